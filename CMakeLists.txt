@@ -1,0 +1,38 @@
+cmake_minimum_required(VERSION 3.25)
+project(skinffd VERSION 0.1.0 LANGUAGES CXX)
+
+# Release by default: the runtime is a performance product and the fitter's
+# least-squares solves are slow without optimisation.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(SKINFFD_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(SKINFFD_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+add_compile_options(-Wall -Wextra)
+
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(TinyGLTF REQUIRED)
+find_package(CLI11 REQUIRED)
+
+add_subdirectory(runtime)
+add_subdirectory(formats)
+add_subdirectory(fitter)
+
+if(SKINFFD_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(SKINFFD_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,11 @@
+add_library(skinffd_fitter STATIC
+  weight_solver.cpp
+  ffd_fit.cpp
+  bake.cpp
+  fit_pipeline.cpp
+)
+add_library(skinffd::fitter ALIAS skinffd_fitter)
+target_link_libraries(skinffd_fitter
+  PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX)
+
+add_subdirectory(cli)

@@ -1,0 +1,99 @@
+// WeightSolver: per-vertex linear blend skinning weights from examples.
+//
+// For vertex v, example e and joint j let q_evj = M_ej * (p_v + d_ev), where
+// M_ej is the skin matrix (G_j * IBM_j) of joint j in example e, p_v the rest
+// position and d_ev an optional per-example bind-space offset (the FFD's
+// correction, when weights are re-fitted under a fitted lattice). The skinned
+// position is x_ev(w) = sum_j w_j q_evj, and the solver minimises
+//
+//   sum_e |x_ev(w) - x*_ev|^2 + prior_weight * s_v * |w - w0_v|^2
+//
+// subject to w >= 0, sum_j w_j = 1 and at most K non-zero w_j. w0_v are the
+// initial (prior) weights, s_v = trace(A^T A) / J the problem's own scale, so
+// prior_weight is dimensionless. A tiny prior_weight (the default) only picks
+// a defined answer where the examples do not determine the weights (joints
+// that move identically, vertices no example moves); larger values keep the
+// user's painted weights where the examples say little.
+//
+// Method (documented in fitter/README.md):
+// 1. The non-negative, affine-constrained least squares is solved exactly by a
+//    primal active-set method on the normal equations (J x J), started from
+//    the best single joint.
+// 2. If more than K weights are non-zero, the best K-subset of the support is
+//    searched exhaustively when the number of subsets is at most
+//    `max_subsets`, each subset solved exactly by step 1; otherwise the K
+//    largest weights are kept and the problem re-solved on them.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "runtime/status.h"
+
+namespace skinffd::fitter {
+
+using Affine3d = std::array<double, 12>;  // row-major 3x4
+
+struct WeightSolverOptions {
+  uint32_t max_influences = 4;  // K
+  double prior_weight = 1e-9;   // dimensionless, see above
+  uint32_t max_subsets = 128;   // exhaustive K-subset search up to this many
+};
+
+struct WeightProblem {
+  uint32_t vertex_count = 0;
+  uint32_t joint_count = 0;
+  uint32_t example_count = 0;
+  std::span<const Affine3d> skin_matrices;  // E*J, [e * J + j]
+  std::span<const double> rest_positions;   // 3V, bind space
+  std::span<const double> rest_offsets;     // empty, or E*3V: [e * 3V + 3v + c]
+  std::span<const double> targets;          // E*3V, model space
+  // Prior weights: prior_influences slots per vertex (joint indices < J).
+  // Empty: the prior is the rigid weight of the joint that alone fits best.
+  uint32_t prior_influences = 0;
+  std::span<const uint32_t> prior_joints;  // V*K0
+  std::span<const double> prior_weights;   // V*K0
+};
+
+// How the cardinality limit was met, per vertex.
+enum class CardinalityOutcome : uint8_t {
+  kInactive = 0,      // the constrained optimum already had <= K non-zero
+  kSubsetSearch = 1,  // best K-subset found exhaustively
+  kKeepLargest = 2,   // too many subsets: K largest kept and re-solved
+};
+
+struct WeightSolution {
+  uint32_t influences = 0;       // K slots per vertex
+  std::vector<uint32_t> joints;  // V*K, slots sorted by decreasing weight
+  std::vector<double> weights;   // V*K, >= 0, summing to 1; unused slots 0
+  std::vector<CardinalityOutcome> outcome;  // V
+  uint32_t limited_by_subset_search = 0;    // counts of the outcomes above
+  uint32_t limited_by_keep_largest = 0;
+  double objective = 0;  // sum over vertices of the example term
+};
+
+// The solve for one vertex from its normal equations: minimise
+// w^T H w - 2 g^T w + c subject to the constraints above (H = A^T A + prior
+// term, g = A^T b + prior term). Exposed for tests and the benchmark.
+// `w` gets J entries. Cost O(J^3) per active-set iteration (J small).
+void SolveSimplexQp(const Eigen::MatrixXd& H, const Eigen::VectorXd& g,
+                    uint32_t max_influences, uint32_t max_subsets,
+                    Eigen::VectorXd* w, CardinalityOutcome* outcome);
+
+class WeightSolver {
+ public:
+  explicit WeightSolver(WeightSolverOptions options) : options_(options) {}
+
+  // Solves every vertex, in parallel over vertices (OpenMP); the result does
+  // not depend on the thread count. Cost O(V * (E*J^2 + J^3)).
+  Status Solve(const WeightProblem& problem, WeightSolution* solution) const;
+
+ private:
+  WeightSolverOptions options_;
+};
+
+}  // namespace skinffd::fitter

@@ -1,0 +1,109 @@
+#include "formats/obj_mesh.h"
+
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <string_view>
+
+#include "formats/atomic_file.h"
+
+namespace skinffd::formats {
+
+namespace {
+
+bool IsBlank(char c) { return c == ' ' || c == '\t' || c == '\r'; }
+
+std::string_view SkipBlanks(std::string_view s) {
+  size_t i = 0;
+  while (i < s.size() && IsBlank(s[i])) ++i;
+  return s.substr(i);
+}
+
+// Parses one number at the front of `*rest` (after blanks) and advances past it.
+// std::from_chars rejects a leading '+', which some writers emit; accept it.
+bool ParseNumber(std::string_view* rest, double* value) {
+  std::string_view s = SkipBlanks(*rest);
+  if (!s.empty() && s[0] == '+') s.remove_prefix(1);
+  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), *value);
+  if (ec != std::errc() || (end != s.data() + s.size() && !IsBlank(*end))) return false;
+  rest->remove_prefix(static_cast<size_t>(end - rest->data()));
+  return true;
+}
+
+// Parses the part of a `v` line after the "v"; appends x, y, z to `positions`.
+Status ParseVertexLine(std::string_view rest, std::vector<double>* positions) {
+  double xyz[3];
+  for (double& value : xyz) {
+    if (!ParseNumber(&rest, &value)) return Status::Error("malformed vertex line: expected 3 numbers");
+    if (!std::isfinite(value)) return Status::Error("vertex coordinate is not finite");
+  }
+  positions->insert(positions->end(), xyz, xyz + 3);
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status ReadObjPositions(const std::string& path, std::vector<double>* positions) {
+  std::vector<char> bytes;
+  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
+  const std::string_view text(bytes.data(), bytes.size());
+  std::vector<double> result;
+  size_t line_number = 0;
+  for (size_t start = 0; start < text.size();) {
+    size_t end = text.find('\n', start);
+    if (end == std::string_view::npos) end = text.size();
+    const std::string_view line = SkipBlanks(text.substr(start, end - start));
+    start = end + 1;
+    ++line_number;
+    if (line.size() < 2 || line[0] != 'v' || !IsBlank(line[1])) continue;  // not `v ` (vt, vn, f...)
+    SKINFFD_RETURN_IF_ERROR(ParseVertexLine(line.substr(1), &result)
+                                .WithContext(path + ":" + std::to_string(line_number)));
+  }
+  *positions = std::move(result);
+  return Status::Ok();
+}
+
+std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
+                      const std::string& comment) {
+  std::string out;
+  out.reserve(positions.size() * 14 + triangles.size() * 8 + comment.size() + 16);
+  for (size_t start = 0; start < comment.size();) {
+    size_t end = comment.find('\n', start);
+    if (end == std::string::npos) end = comment.size();
+    out += "# ";
+    out.append(comment, start, end - start);
+    out += '\n';
+    start = end + 1;
+  }
+  char line[128];
+  for (size_t i = 0; i + 2 < positions.size(); i += 3) {
+    const int n = std::snprintf(line, sizeof line, "v %.9g %.9g %.9g\n", positions[i],
+                                positions[i + 1], positions[i + 2]);
+    out.append(line, static_cast<size_t>(n));
+  }
+  for (size_t i = 0; i + 2 < triangles.size(); i += 3) {
+    const int n = std::snprintf(line, sizeof line, "f %u %u %u\n", triangles[i] + 1,
+                                triangles[i + 1] + 1, triangles[i + 2] + 1);
+    out.append(line, static_cast<size_t>(n));
+  }
+  return out;
+}
+
+Status WriteObj(const std::string& path, std::span<const double> positions,
+                std::span<const uint32_t> triangles, const std::string& comment) {
+  if (positions.size() % 3 != 0)
+    return Status::Error(path + ": position count " + std::to_string(positions.size()) +
+                         " is not a multiple of 3");
+  if (triangles.size() % 3 != 0)
+    return Status::Error(path + ": triangle index count " + std::to_string(triangles.size()) +
+                         " is not a multiple of 3");
+  const size_t vertex_count = positions.size() / 3;
+  for (const uint32_t index : triangles) {
+    if (index >= vertex_count)
+      return Status::Error(path + ": triangle index " + std::to_string(index) +
+                           " out of range (" + std::to_string(vertex_count) + " vertices)");
+  }
+  return WriteFileAtomically(path, FormatObj(positions, triangles, comment));
+}
+
+}  // namespace skinffd::formats

@@ -1,0 +1,31 @@
+// Wavefront OBJ, as far as skinffd needs it: vertex positions in, positions
+// and triangles out. Example meshes only need their `v` lines; everything
+// else (vt, vn, f, groups, materials, comments) is skipped on reading.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "runtime/status.h"
+
+namespace skinffd::formats {
+
+// Reads the `v x y z` lines of an OBJ file into `positions` (3 per vertex, in
+// file order). Numbers after the third (a `w`, or vertex colours) are ignored.
+// Fails with "<path>:<line>: ..." on a malformed or non-finite `v` line.
+Status ReadObjPositions(const std::string& path, std::vector<double>* positions);
+
+// OBJ text: the comment (each of its lines prefixed by "# "), one `v` line per
+// vertex with 9 significant digits (float round-trips) and, if `triangles` is
+// non-empty, one 1-based `f` line per triangle. Expects positions.size() and
+// triangles.size() to be multiples of 3 and indices < vertex count.
+std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
+                      const std::string& comment);
+
+// Checks the expectations of FormatObj, then writes its text atomically.
+Status WriteObj(const std::string& path, std::span<const double> positions,
+                std::span<const uint32_t> triangles, const std::string& comment);
+
+}  // namespace skinffd::formats

@@ -1,0 +1,131 @@
+#include "runtime/rig.h"
+
+#include <cmath>
+#include <string>
+
+#include "runtime/rig_math.h"
+
+namespace skinffd::runtime {
+
+namespace {
+
+bool AllFinite(std::span<const float> values) {
+  for (float v : values)
+    if (!std::isfinite(v)) return false;
+  return true;
+}
+
+bool AllFinite(std::span<const Affine3f> values) {
+  for (const Affine3f& a : values)
+    if (!AllFinite(std::span<const float>(&a.m[0][0], 12))) return false;
+  return true;
+}
+
+Status CheckSize(const char* what, size_t actual, size_t expected) {
+  if (actual == expected) return Status::Ok();
+  return Status::Error(std::string(what) + ": " + std::to_string(actual) +
+                       " values, expected " + std::to_string(expected));
+}
+
+Status ValidateSkeleton(const Skeleton& s) {
+  const size_t J = s.joint_count;
+  if (J == 0) return Status::Error("skeleton has no joints");
+  if (J > kMaxJoints) return Status::Error("skeleton has " + std::to_string(J) + " joints, limit " + std::to_string(kMaxJoints));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("joint parents", s.parents.size(), J));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("rest translations", s.rest_translations.size(), 3 * J));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("rest rotations", s.rest_rotations.size(), 4 * J));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("rest scales", s.rest_scales.size(), 3 * J));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("parent offsets", s.parent_offsets.size(), J));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("inverse bind matrices", s.inverse_bind.size(), J));
+  for (size_t j = 0; j < J; ++j) {
+    // Parents first also rules out cycles: every chain strictly decreases.
+    const int32_t p = s.parents[j];
+    if (p < -1 || p >= static_cast<int32_t>(j))
+      return Status::Error("joint " + std::to_string(j) + " has parent " + std::to_string(p) +
+                           ": joints must be ordered parents first (no cycles)");
+  }
+  if (!AllFinite(s.rest_translations) || !AllFinite(s.rest_rotations) || !AllFinite(s.rest_scales) ||
+      !AllFinite(s.parent_offsets) || !AllFinite(s.inverse_bind))
+    return Status::Error("skeleton holds a NaN or infinite value");
+  for (size_t j = 0; j < J; ++j) {
+    const float* q = &s.rest_rotations[4 * j];
+    const float n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    if (std::abs(n - 1.0f) > 1e-3f)
+      return Status::Error("joint " + std::to_string(j) + " rest rotation is not a unit quaternion");
+  }
+  return Status::Ok();
+}
+
+Status ValidateWeights(const SkinWeights& w, uint32_t V, uint32_t J) {
+  if (w.influences < 1 || w.influences > kMaxInfluences)
+    return Status::Error("influences per vertex is " + std::to_string(w.influences) + ", must be 1.." +
+                         std::to_string(kMaxInfluences));
+  const size_t n = size_t(V) * w.influences;
+  SKINFFD_RETURN_IF_ERROR(CheckSize("skin joint indices", w.joints.size(), n));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("skin weights", w.weights.size(), n));
+  for (uint32_t v = 0; v < V; ++v) {
+    uint32_t sum = 0;
+    for (uint32_t k = 0; k < w.influences; ++k) {
+      const size_t i = size_t(v) * w.influences + k;
+      if (w.joints[i] >= J)
+        return Status::Error("vertex " + std::to_string(v) + " names joint " + std::to_string(w.joints[i]) +
+                             ", the skeleton has " + std::to_string(J));
+      sum += w.weights[i];
+    }
+    if (sum != 65535)
+      return Status::Error("vertex " + std::to_string(v) + " weights sum to " + std::to_string(sum) +
+                           "/65535, not 1");
+  }
+  return Status::Ok();
+}
+
+Status ValidateFfd(const Rig& rig) {
+  for (size_t l = 0; l < rig.lattices.size(); ++l) {
+    const Lattice& lat = rig.lattices[l];
+    for (uint32_t d : lat.divisions)
+      if (d < 1 || d > kMaxLatticeDivisions)
+        return Status::Error("lattice " + std::to_string(l) + " has " + std::to_string(d) +
+                             " divisions on an axis, must be 1.." + std::to_string(kMaxLatticeDivisions));
+    if (!AllFinite(std::span<const float>(&lat.frame.m[0][0], 12)))
+      return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value");
+    Affine3f inverse;
+    if (!rigmath::AffineInverse(&lat.frame.m[0][0], &inverse.m[0][0]))
+      return Status::Error("lattice " + std::to_string(l) + " frame is singular");
+  }
+  size_t expected_coefficients = 0;
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    const Driver& drv = rig.drivers[d];
+    const std::string name = "driver " + std::to_string(d);
+    if (drv.joint >= rig.skeleton.joint_count) return Status::Error(name + " names a joint out of range");
+    if (drv.axis > 2) return Status::Error(name + " has axis " + std::to_string(drv.axis) + ", must be 0..2");
+    if (drv.lattice >= rig.lattices.size()) return Status::Error(name + " names a lattice out of range");
+    if (drv.model != static_cast<uint32_t>(DriverModel::kLinear))
+      return Status::Error(name + " has unknown model " + std::to_string(drv.model));
+    const size_t count = 3 * size_t(ControlPointCount(rig.lattices[drv.lattice]));
+    if (drv.coefficient_offset != expected_coefficients)
+      return Status::Error(name + " coefficients do not follow the previous driver's");
+    expected_coefficients += count;
+  }
+  SKINFFD_RETURN_IF_ERROR(CheckSize("FFD coefficients", rig.coefficients.size(), expected_coefficients));
+  if (!AllFinite(rig.coefficients)) return Status::Error("FFD coefficients hold a NaN or infinite value");
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status ValidateRig(const Rig& rig) {
+  const uint32_t V = rig.vertex_count;
+  if (V == 0) return Status::Error("rig has no vertices");
+  if (V > kMaxVertices)
+    return Status::Error("rig has " + std::to_string(V) + " vertices, limit " + std::to_string(kMaxVertices));
+  SKINFFD_RETURN_IF_ERROR(ValidateSkeleton(rig.skeleton));
+  SKINFFD_RETURN_IF_ERROR(CheckSize("rest positions", rig.rest_positions.size(), 3 * size_t(V)));
+  if (!rig.rest_normals.empty())
+    SKINFFD_RETURN_IF_ERROR(CheckSize("rest normals", rig.rest_normals.size(), 3 * size_t(V)));
+  if (!AllFinite(rig.rest_positions) || !AllFinite(rig.rest_normals))
+    return Status::Error("rest geometry holds a NaN or infinite value");
+  SKINFFD_RETURN_IF_ERROR(ValidateWeights(rig.weights, V, rig.skeleton.joint_count));
+  return ValidateFfd(rig);
+}
+
+}  // namespace skinffd::runtime

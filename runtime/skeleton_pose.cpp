@@ -1,0 +1,90 @@
+#include "runtime/skeleton_pose.h"
+
+#include <cmath>
+#include <string>
+
+#include "runtime/rig_math.h"
+
+namespace skinffd::runtime {
+
+namespace {
+
+Status CheckSpan(const char* what, size_t actual, size_t expected, bool optional) {
+  if (actual == expected || (optional && actual == 0)) return Status::Ok();
+  return Status::Error(std::string("pose ") + what + ": " + std::to_string(actual) + " values, expected " +
+                       std::to_string(expected));
+}
+
+bool AllFinite(std::span<const float> values) {
+  for (float v : values)
+    if (!std::isfinite(v)) return false;
+  return true;
+}
+
+// G_j and skin_j from joint j's posed local rotation (quaternion) and translation.
+inline void ComposeJoint(const Skeleton& s, uint32_t j, const float* local_rotation,
+                         const float* translation, std::span<Affine3f> globals, std::span<Affine3f> skin) {
+  Affine3f local, parent_frame;
+  rigmath::AffineFromTrs(translation, local_rotation, &s.rest_scales[3 * j], &local.m[0][0]);
+  const int32_t parent = s.parents[j];
+  if (parent < 0) {
+    parent_frame = s.parent_offsets[j];
+  } else {
+    rigmath::AffineMultiply(&globals[parent].m[0][0], &s.parent_offsets[j].m[0][0], &parent_frame.m[0][0]);
+  }
+  rigmath::AffineMultiply(&parent_frame.m[0][0], &local.m[0][0], &globals[j].m[0][0]);
+  rigmath::AffineMultiply(&globals[j].m[0][0], &s.inverse_bind[j].m[0][0], &skin[j].m[0][0]);
+}
+
+const float* TranslationOf(const Skeleton& s, std::span<const float> translations, uint32_t j) {
+  return translations.empty() ? &s.rest_translations[3 * j] : &translations[3 * j];
+}
+
+}  // namespace
+
+Status ValidatePose(const Skeleton& s, const EulerPose& pose) {
+  SKINFFD_RETURN_IF_ERROR(CheckSpan("angles", pose.euler_rad.size(), 3 * size_t(s.joint_count), false));
+  SKINFFD_RETURN_IF_ERROR(CheckSpan("translations", pose.translations.size(), 3 * size_t(s.joint_count), true));
+  if (!AllFinite(pose.euler_rad) || !AllFinite(pose.translations))
+    return Status::Error("pose holds a NaN or infinite value");
+  return Status::Ok();
+}
+
+Status ValidatePose(const Skeleton& s, const QuaternionPose& pose) {
+  SKINFFD_RETURN_IF_ERROR(CheckSpan("rotations", pose.rotations.size(), 4 * size_t(s.joint_count), false));
+  SKINFFD_RETURN_IF_ERROR(CheckSpan("translations", pose.translations.size(), 3 * size_t(s.joint_count), true));
+  if (!AllFinite(pose.rotations) || !AllFinite(pose.translations))
+    return Status::Error("pose holds a NaN or infinite value");
+  for (uint32_t j = 0; j < s.joint_count; ++j) {
+    const float* q = &pose.rotations[4 * j];
+    const float n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    if (std::abs(n - 1.0f) > 1e-3f)
+      return Status::Error("pose rotation of joint " + std::to_string(j) + " is not a unit quaternion");
+  }
+  return Status::Ok();
+}
+
+void ComputeSkinMatrices(const Skeleton& s, const EulerPose& pose, std::span<Affine3f> globals,
+                         std::span<Affine3f> skin) {
+  for (uint32_t j = 0; j < s.joint_count; ++j) {
+    float relative[4], rotation[4];
+    rigmath::QuatFromEulerXyz(&pose.euler_rad[3 * j], relative);
+    rigmath::QuatMultiply(&s.rest_rotations[4 * j], relative, rotation);
+    ComposeJoint(s, j, rotation, TranslationOf(s, pose.translations, j), globals, skin);
+  }
+}
+
+void ComputeSkinMatrices(const Skeleton& s, const QuaternionPose& pose, std::span<Affine3f> globals,
+                         std::span<Affine3f> skin) {
+  for (uint32_t j = 0; j < s.joint_count; ++j)
+    ComposeJoint(s, j, &pose.rotations[4 * j], TranslationOf(s, pose.translations, j), globals, skin);
+}
+
+void EulerRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* euler_rad) {
+  float rest_inverse[4], relative[4];
+  rigmath::QuatConjugate(&s.rest_rotations[4 * joint], rest_inverse);
+  rigmath::QuatMultiply(rest_inverse, rotation, relative);
+  rigmath::EulerXyzFromQuat(relative, euler_rad);
+}
+
+}  // namespace skinffd::runtime

@@ -1,0 +1,41 @@
+// Forward kinematics: joint angles -> global joint matrices -> skin matrices.
+#pragma once
+
+#include <span>
+
+#include "runtime/rig.h"
+
+namespace skinffd::runtime {
+
+// A pose as the runtime takes it: every joint's local rotation relative to its
+// rest rotation as Euler angles in radians (posed local rotation =
+// R_rest * Rz(z) * Ry(y) * Rx(x)), and optionally every joint's local
+// translation (empty: the rest translations).
+struct EulerPose {
+  std::span<const float> euler_rad;     // 3J
+  std::span<const float> translations;  // 3J, or empty
+};
+
+// A pose as engines usually hold it: every joint's absolute local rotation
+// (unit quaternion x, y, z, w) and optionally its local translation.
+struct QuaternionPose {
+  std::span<const float> rotations;     // 4J
+  std::span<const float> translations;  // 3J, or empty
+};
+
+Status ValidatePose(const Skeleton& skeleton, const EulerPose& pose);
+Status ValidatePose(const Skeleton& skeleton, const QuaternionPose& pose);
+
+// Skin matrices skin[j] = G_j * IBM_j, G_j = G_parent * parent_offset_j * L_j.
+// `globals` receives G_j. Both spans hold J entries. Cost O(J); no allocation.
+void ComputeSkinMatrices(const Skeleton& skeleton, const EulerPose& pose,
+                         std::span<Affine3f> globals, std::span<Affine3f> skin);
+void ComputeSkinMatrices(const Skeleton& skeleton, const QuaternionPose& pose,
+                         std::span<Affine3f> globals, std::span<Affine3f> skin);
+
+// The Euler angles (relative to rest) of one joint's absolute local rotation:
+// what a driver reads when the pose comes as quaternions.
+void EulerRelativeToRest(const Skeleton& skeleton, uint32_t joint, const float* rotation,
+                         float* euler_rad);
+
+}  // namespace skinffd::runtime

@@ -1,0 +1,35 @@
+include(GoogleTest)
+
+# Tests read the shared data at ../shared/data relative to the project root.
+set(SKINFFD_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data")
+set(SKINFFD_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/data")
+
+function(skinffd_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE skinffd::fitter skinffd::formats GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    SKINFFD_SHARED_DATA="${SKINFFD_SHARED_DATA}"
+    SKINFFD_TEST_DATA="${SKINFFD_TEST_DATA}"
+    SKINFFD_CLI="$<TARGET_FILE:skinffd>")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+skinffd_test(runtime_tests
+  runtime_math_test.cpp
+  lattice_ffd_test.cpp
+  deformer_test.cpp
+)
+skinffd_test(formats_tests
+  obj_mesh_test.cpp
+  gltf_skin_test.cpp
+  example_manifest_test.cpp
+  rig_file_test.cpp
+)
+skinffd_test(fitter_tests
+  weight_solver_test.cpp
+  golden_section_test.cpp
+  ffd_fit_test.cpp
+)
+skinffd_test(pipeline_tests
+  pipeline_test.cpp
+)
