@@ -34,7 +34,8 @@ bool ParseNumber(std::string_view* rest, double* value) {
 Status ParseVertexLine(std::string_view rest, std::vector<double>* positions) {
   double xyz[3];
   for (double& value : xyz) {
-    if (!ParseNumber(&rest, &value)) return Status::Error("malformed vertex line: expected 3 numbers");
+    if (!ParseNumber(&rest, &value))
+      return Status::Error("malformed vertex line: expected 3 numbers");
     if (!std::isfinite(value)) return Status::Error("vertex coordinate is not finite");
   }
   positions->insert(positions->end(), xyz, xyz + 3);
@@ -55,7 +56,8 @@ Status ReadObjPositions(const std::string& path, std::vector<double>* positions)
     const std::string_view line = SkipBlanks(text.substr(start, end - start));
     start = end + 1;
     ++line_number;
-    if (line.size() < 2 || line[0] != 'v' || !IsBlank(line[1])) continue;  // not `v ` (vt, vn, f...)
+    if (line.size() < 2 || line[0] != 'v' || !IsBlank(line[1]))
+      continue;  // not `v ` (vt, vn, f...)
     SKINFFD_RETURN_IF_ERROR(ParseVertexLine(line.substr(1), &result)
                                 .WithContext(path + ":" + std::to_string(line_number)));
   }
@@ -100,8 +102,8 @@ Status WriteObj(const std::string& path, std::span<const double> positions,
   const size_t vertex_count = positions.size() / 3;
   for (const uint32_t index : triangles) {
     if (index >= vertex_count)
-      return Status::Error(path + ": triangle index " + std::to_string(index) +
-                           " out of range (" + std::to_string(vertex_count) + " vertices)");
+      return Status::Error(path + ": triangle index " + std::to_string(index) + " out of range (" +
+                           std::to_string(vertex_count) + " vertices)");
   }
   return WriteFileAtomically(path, FormatObj(positions, triangles, comment));
 }

@@ -1,5 +1,6 @@
 #include "formats/rig_file.h"
 
+#include <algorithm>
 #include <bit>
 #include <cstring>
 #include <limits>
@@ -302,6 +303,28 @@ Status CheckCount(const char* what, uint64_t value, uint64_t limit) {
   return Status::Error(std::string(what) + " is " + std::to_string(value) + ", limit " + std::to_string(limit));
 }
 
+// Sections may not overlap, and the bytes no section covers (alignment
+// padding) must be zero: with the checksums, every byte of the file is
+// checked, so a bit flip anywhere is caught.
+Status CheckSectionsTileTheFile(std::span<const std::byte> bytes, size_t table_end,
+                                std::vector<RigFileSection> sections) {
+  std::sort(sections.begin(), sections.end(),
+            [](const RigFileSection& a, const RigFileSection& b) { return a.offset < b.offset; });
+  size_t cursor = table_end;
+  auto zero_up_to = [&](size_t end) {
+    for (; cursor < end; ++cursor)
+      if (bytes[cursor] != std::byte{0}) return false;
+    return true;
+  };
+  for (const RigFileSection& s : sections) {
+    if (s.offset < cursor) return Status::Error("rig file sections overlap");
+    if (!zero_up_to(s.offset)) return Status::Error("rig file padding is not zero (corrupted)");
+    cursor = s.offset + s.size;
+  }
+  if (!zero_up_to(bytes.size())) return Status::Error("rig file padding is not zero (corrupted)");
+  return Status::Ok();
+}
+
 }  // namespace
 
 void RigFile::AlignedFree::operator()(std::byte* p) const {
@@ -388,6 +411,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
     *slot = SectionBytes{base + offset, size_t(length)};
   }
+  SKINFFD_RETURN_IF_ERROR(CheckSectionsTileTheFile(bytes, table_end, sections_));
   if (skel.data == nullptr || geom.data == nullptr || wght.data == nullptr)
     return Status::Error("rig file lacks a required section (SKEL, GEOM and WGHT are required)");
 

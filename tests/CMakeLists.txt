@@ -33,3 +33,5 @@ skinffd_test(fitter_tests
 skinffd_test(pipeline_tests
   pipeline_test.cpp
 )
+target_link_libraries(pipeline_tests PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(formats_tests PRIVATE nlohmann_json::nlohmann_json)

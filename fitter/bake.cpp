@@ -1,0 +1,102 @@
+#include "fitter/bake.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+namespace skinffd::fitter {
+
+namespace {
+runtime::Affine3f ToFloat(const formats::Affine3d& a) {
+  runtime::Affine3f f;
+  for (int i = 0; i < 12; ++i) (&f.m[0][0])[i] = float(a[i]);
+  return f;
+}
+}  // namespace
+
+runtime::Rig BakedRig::view() const {
+  runtime::Rig rig;
+  rig.vertex_count = vertex_count;
+  rig.skeleton.joint_count = uint32_t(parents.size());
+  rig.skeleton.parents = parents;
+  rig.skeleton.rest_translations = rest_translations;
+  rig.skeleton.rest_rotations = rest_rotations;
+  rig.skeleton.rest_scales = rest_scales;
+  rig.skeleton.parent_offsets = parent_offsets;
+  rig.skeleton.inverse_bind = inverse_bind;
+  rig.rest_positions = rest_positions;
+  rig.rest_normals = rest_normals;
+  rig.weights.influences = influences;
+  rig.weights.joints = joints;
+  rig.weights.weights = weights;
+  rig.lattices = lattices;
+  rig.drivers = drivers;
+  rig.coefficients = coefficients;
+  return rig;
+}
+
+BakedRig BakeRestModel(const formats::RestModel& rest) {
+  BakedRig rig;
+  rig.vertex_count = rest.vertex_count();
+  for (const formats::RestJoint& j : rest.joints) {
+    rig.parents.push_back(j.parent);
+    for (double v : j.translation) rig.rest_translations.push_back(float(v));
+    for (double v : j.rotation) rig.rest_rotations.push_back(float(v));
+    for (double v : j.scale) rig.rest_scales.push_back(float(v));
+    rig.parent_offsets.push_back(ToFloat(j.parent_offset));
+    rig.inverse_bind.push_back(ToFloat(j.inverse_bind));
+    rig.extras.joint_names.push_back(j.name);
+    rig.extras.skin_indices.push_back(j.skin_index);
+  }
+  rig.rest_positions.assign(rest.positions.begin(), rest.positions.end());
+  rig.rest_normals.assign(rest.normals.begin(), rest.normals.end());
+  return rig;
+}
+
+void BakeWeights(uint32_t K, std::span<const uint32_t> joints, std::span<const double> weights, BakedRig* rig) {
+  const uint32_t V = rig->vertex_count;
+  rig->influences = K;
+  rig->joints.assign(size_t(V) * K, 0);
+  rig->weights.assign(size_t(V) * K, 0);
+  std::vector<uint32_t> order(K);
+  for (uint32_t v = 0; v < V; ++v) {
+    const size_t base = size_t(v) * K;
+    uint32_t units[runtime::kMaxInfluences] = {};
+    double remainder[runtime::kMaxInfluences] = {};
+    uint32_t total = 0;
+    for (uint32_t k = 0; k < K; ++k) {
+      const double scaled = std::max(0.0, weights[base + k]) * 65535.0;
+      units[k] = uint32_t(std::floor(scaled));
+      remainder[k] = scaled - units[k];
+      total += units[k];
+    }
+    // Hand the missing units to the largest remainders (ties: lower slot).
+    std::iota(order.begin(), order.end(), 0u);
+    std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return remainder[a] > remainder[b]; });
+    for (uint32_t i = 0; total < 65535; i = (i + 1) % K, ++total) ++units[order[i]];
+    for (uint32_t k = 0; k < K && total > 65535; ++k) {  // only if the input summed above 1
+      const uint32_t take = std::min(units[order[K - 1 - k]], total - 65535);
+      units[order[K - 1 - k]] -= take;
+      total -= take;
+    }
+    for (uint32_t k = 0; k < K; ++k) {
+      rig->weights[base + k] = uint16_t(units[k]);
+      rig->joints[base + k] = units[k] > 0 ? uint16_t(joints[base + k]) : 0;
+    }
+  }
+}
+
+void BakeFfd(const runtime::Lattice& lattice, std::span<const runtime::Driver> drivers,
+             std::span<const double> coefficients, BakedRig* rig) {
+  rig->lattices = {lattice};
+  rig->drivers.assign(drivers.begin(), drivers.end());
+  rig->coefficients.assign(coefficients.begin(), coefficients.end());
+}
+
+void DequantisedWeights(const BakedRig& rig, std::vector<uint32_t>* joints, std::vector<double>* weights) {
+  joints->assign(rig.joints.begin(), rig.joints.end());
+  weights->resize(rig.weights.size());
+  for (size_t i = 0; i < rig.weights.size(); ++i) (*weights)[i] = double(rig.weights[i]) / 65535.0;
+}
+
+}  // namespace skinffd::fitter

@@ -1,0 +1,48 @@
+// Bake: turns fitted values (double) into the runtime's immutable Rig data
+// (float, unorm16 weights), owned by a BakedRig.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "formats/example_set.h"
+#include "formats/rig_file.h"
+#include "runtime/rig.h"
+
+namespace skinffd::fitter {
+
+struct BakedRig {
+  uint32_t vertex_count = 0;
+  std::vector<int32_t> parents;
+  std::vector<float> rest_translations, rest_rotations, rest_scales;
+  std::vector<runtime::Affine3f> parent_offsets, inverse_bind;
+  std::vector<float> rest_positions, rest_normals;
+  uint32_t influences = 0;
+  std::vector<uint16_t> joints, weights;
+  std::vector<runtime::Lattice> lattices;
+  std::vector<runtime::Driver> drivers;
+  std::vector<float> coefficients;
+  formats::RigFileExtras extras;
+
+  // A view of the arrays above; valid while this BakedRig is alive and unchanged.
+  runtime::Rig view() const;
+};
+
+// Skeleton, rest geometry and joint names of the rest model; no weights yet.
+BakedRig BakeRestModel(const formats::RestModel& rest);
+
+// Quantises K-slot weights (each vertex summing to 1) to unorm16 summing to
+// exactly 65535 (largest-remainder rounding: per-weight error <= 1/65535).
+void BakeWeights(uint32_t influences, std::span<const uint32_t> joints, std::span<const double> weights,
+                 BakedRig* rig);
+
+// One lattice shared by `drivers`; coefficients as the runtime expects them
+// (3 per control point per driver, in driver order).
+void BakeFfd(const runtime::Lattice& lattice, std::span<const runtime::Driver> drivers,
+             std::span<const double> coefficients, BakedRig* rig);
+
+// The dequantised weights of a baked rig, as the runtime sees them.
+void DequantisedWeights(const BakedRig& rig, std::vector<uint32_t>* joints, std::vector<double>* weights);
+
+}  // namespace skinffd::fitter

@@ -1,0 +1,279 @@
+// skinffd: the command-line program over the fitter, the formats and the
+// runtime. Libraries return Status; only this file turns it into text on
+// stderr and a non-zero exit code.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <omp.h>
+
+#include "fitter/fit_pipeline.h"
+#include "fitter/rig_error.h"
+#include "formats/atomic_file.h"
+#include "formats/example_manifest.h"
+#include "formats/obj_mesh.h"
+#include "formats/rig_file.h"
+#include "runtime/deformer.h"
+
+namespace {
+
+using skinffd::Status;
+namespace fs = std::filesystem;
+
+int Fail(const Status& status) {
+  std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
+  return 1;
+}
+
+void Progress(const std::string& text) { std::fprintf(stderr, "skinffd: %s\n", text.c_str()); }
+
+Status ParseAxis(const std::string& text, uint32_t* axis) {
+  if (text == "x" || text == "X") *axis = 0;
+  else if (text == "y" || text == "Y") *axis = 1;
+  else if (text == "z" || text == "Z") *axis = 2;
+  else return Status::Error("axis '" + text + "' is not x, y or z");
+  return Status::Ok();
+}
+
+Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions) {
+  unsigned l = 0, m = 0, n = 0;
+  char tail = 0;
+  if (std::sscanf(text.c_str(), "%ux%ux%u%c", &l, &m, &n, &tail) != 3)
+    return Status::Error("--lattice '" + text + "' is not of the form LxMxN (e.g. 1x3x1)");
+  for (unsigned d : {l, m, n})
+    if (d < 1 || d > skinffd::runtime::kMaxLatticeDivisions)
+      return Status::Error("--lattice divisions must be 1.." + std::to_string(skinffd::runtime::kMaxLatticeDivisions));
+  *divisions = {l, m, n};
+  return Status::Ok();
+}
+
+Status ParseAxesMask(const std::string& text, uint32_t* mask) {
+  *mask = 0;
+  for (char c : text) {
+    uint32_t axis;
+    SKINFFD_RETURN_IF_ERROR(ParseAxis(std::string(1, c), &axis).WithContext("--ffd-axes"));
+    *mask |= 1u << axis;
+  }
+  if (*mask == 0) return Status::Error("--ffd-axes is empty");
+  return Status::Ok();
+}
+
+// ------------------------------------------------------------------ fit
+
+struct FitArgs {
+  std::string examples, output, report, lattice = "1x3x1", solver = "exact", axes = "xyz";
+  std::vector<std::string> drivers;
+  uint32_t influences = 4, sweeps = 2;
+  double regularization = 1e-6;
+  bool compare = false;
+};
+
+int RunFit(const FitArgs& args) {
+  skinffd::formats::ExampleSet set;
+  if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
+  for (const std::string& w : set.rest.warnings) Progress("warning: " + w);
+
+  skinffd::fitter::FitOptions options;
+  options.weights.max_influences = args.influences;
+  options.sweeps = args.sweeps;
+  options.compare = args.compare;
+  options.ffd_regularization = args.regularization;
+  if (Status s = ParseLattice(args.lattice, &options.lattice_divisions); !s) return Fail(s);
+  if (Status s = ParseAxesMask(args.axes, &options.axes_mask); !s) return Fail(s);
+  if (args.solver == "exact") options.solver = skinffd::fitter::FfdSolverKind::kExact;
+  else if (args.solver == "golden") options.solver = skinffd::fitter::FfdSolverKind::kGolden;
+  else options.solver = skinffd::fitter::FfdSolverKind::kNone;
+  for (const std::string& text : args.drivers) {
+    const size_t colon = text.rfind(':');
+    if (colon == std::string::npos) return Fail(Status::Error("--driver '" + text + "' is not JOINT:AXIS"));
+    skinffd::fitter::DriverSpec spec;
+    if (Status s = skinffd::formats::ResolveJointName(set.rest, text.substr(0, colon), &spec.joint); !s)
+      return Fail(std::move(s).WithContext("--driver " + text));
+    if (Status s = ParseAxis(text.substr(colon + 1), &spec.axis); !s)
+      return Fail(std::move(s).WithContext("--driver " + text));
+    options.drivers.push_back(spec);
+  }
+
+  skinffd::fitter::FitResult result;
+  if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
+  const std::string report = skinffd::fitter::FitReportJson(set, options, result);
+  result.rig.extras.report_json = report;
+  if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
+    return Fail(s);
+  if (!args.report.empty())
+    if (Status s = skinffd::formats::WriteFileAtomically(args.report, report + "\n"); !s) return Fail(s);
+
+  std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
+              args.examples.c_str(), set.rest.vertex_count(), set.rest.joint_count(), set.examples.size(),
+              set.holdout.size(), result.bbox_diagonal);
+  std::printf("%s", skinffd::fitter::FormatStageTable(result).c_str());
+  std::printf("wrote %s (%s)\n", args.output.c_str(), result.chosen_stage.c_str());
+  return 0;
+}
+
+// ------------------------------------------------------------------ eval
+
+struct EvalArgs {
+  std::string rig, examples, out_dir;
+};
+
+// The rig and the example set must describe the same skeleton and mesh.
+Status CheckRigMatchesSet(const skinffd::formats::RigFile& file, const skinffd::formats::ExampleSet& set) {
+  const skinffd::runtime::Rig& rig = file.rig();
+  if (rig.vertex_count != set.rest.vertex_count())
+    return Status::Error("the rig has " + std::to_string(rig.vertex_count) + " vertices, the example set's rest mesh " +
+                         std::to_string(set.rest.vertex_count()));
+  if (rig.skeleton.joint_count != set.rest.joint_count())
+    return Status::Error("the rig has " + std::to_string(rig.skeleton.joint_count) + " joints, the example set " +
+                         std::to_string(set.rest.joint_count()));
+  const auto& names = file.extras().joint_names;
+  for (uint32_t j = 0; j < names.size(); ++j)
+    if (names[j] != set.rest.joints[j].name)
+      return Status::Error("rig joint " + std::to_string(j) + " is '" + names[j] + "', the example set's is '" +
+                           set.rest.joints[j].name + "'");
+  return Status::Ok();
+}
+
+Status CheckFileName(const std::string& name) {
+  if (name.empty() || name.find_first_of("/\\") != std::string::npos || name == "." || name == "..")
+    return Status::Error("example name '" + name + "' cannot be used as a file name");
+  return Status::Ok();
+}
+
+int RunEval(const EvalArgs& args) {
+  skinffd::formats::RigFile file;
+  if (Status s = skinffd::formats::RigFile::Load(args.rig, &file); !s) return Fail(s);
+  skinffd::formats::ExampleSet set;
+  if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
+  if (Status s = CheckRigMatchesSet(file, set); !s) return Fail(std::move(s).WithContext(args.rig));
+  std::unique_ptr<skinffd::runtime::Deformer> deformer;
+  if (Status s = skinffd::runtime::Deformer::Create(file.rig(), &deformer); !s)
+    return Fail(std::move(s).WithContext(args.rig));
+  std::error_code ec;
+  fs::create_directories(args.out_dir, ec);
+  if (ec) return Fail(Status::Error(args.out_dir + ": cannot create directory: " + ec.message()));
+
+  std::vector<double> rest(file.rig().rest_positions.begin(), file.rig().rest_positions.end());
+  const double diagonal = skinffd::fitter::BoundingBoxDiagonal(rest);
+  std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
+  struct Group {
+    const char* label;
+    const std::vector<skinffd::formats::Example>* poses;
+  };
+  for (const Group& group : {Group{"example", &set.examples}, Group{"holdout", &set.holdout}}) {
+    if (group.poses->empty()) continue;
+    skinffd::fitter::RigErrorReport report;
+    std::vector<std::vector<float>> positions;
+    if (Status s = skinffd::fitter::MeasureRigError(*deformer, *group.poses, &report, &positions); !s)
+      return Fail(s);
+    for (size_t i = 0; i < group.poses->size(); ++i) {
+      const skinffd::formats::Example& ex = (*group.poses)[i];
+      if (Status s = CheckFileName(ex.name); !s) return Fail(std::move(s).WithContext(args.examples));
+      const std::vector<double> mesh(positions[i].begin(), positions[i].end());
+      const std::string path = (fs::path(args.out_dir) / (ex.name + ".obj")).string();
+      if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name); !s)
+        return Fail(s);
+      std::printf("%-16s %-8s %12.6f %10.5f\n", ex.name.c_str(), group.label, report.examples[i].rmse,
+                  report.examples[i].rmse / diagonal);
+    }
+    std::printf("%-16s %-8s %12.6f %10.5f\n", "all", group.label, report.rmse, report.rmse / diagonal);
+  }
+  std::printf("wrote %zu meshes to %s\n", set.examples.size() + set.holdout.size(), args.out_dir.c_str());
+  return 0;
+}
+
+// ------------------------------------------------------------------ inspect
+
+int RunInspect(const std::string& path) {
+  skinffd::formats::RigFile file;
+  if (Status s = skinffd::formats::RigFile::Load(path, &file); !s) return Fail(s);
+  const skinffd::runtime::Rig& rig = file.rig();
+  const auto& names = file.extras().joint_names;
+  auto joint_name = [&](uint32_t j) { return j < names.size() ? names[j] : "#" + std::to_string(j); };
+  std::printf("%s: rig file v%u.%u, %llu bytes\n", path.c_str(), skinffd::formats::kRigFileVersionMajor,
+              file.version_minor(), static_cast<unsigned long long>(file.file_size()));
+  std::printf("vertices: %u (normals: %s)\n", rig.vertex_count, rig.rest_normals.empty() ? "no" : "yes");
+  std::printf("joints: %u\n", rig.skeleton.joint_count);
+  for (uint32_t j = 0; j < rig.skeleton.joint_count; ++j) {
+    const int32_t p = rig.skeleton.parents[j];
+    std::printf("  %3u %-20s parent %s\n", j, joint_name(j).c_str(), p < 0 ? "-" : joint_name(uint32_t(p)).c_str());
+  }
+  std::printf("influences per vertex: %u (unorm16 weights, u16 joint indices)\n", rig.weights.influences);
+  for (size_t l = 0; l < rig.lattices.size(); ++l) {
+    const auto& lat = rig.lattices[l];
+    std::printf("lattice %zu: %ux%ux%u divisions, %u control points, origin (%g, %g, %g), extent (%g, %g, %g)\n", l,
+                lat.divisions[0], lat.divisions[1], lat.divisions[2], skinffd::runtime::ControlPointCount(lat),
+                lat.frame.m[0][3], lat.frame.m[1][3], lat.frame.m[2][3], lat.frame.m[0][0], lat.frame.m[1][1],
+                lat.frame.m[2][2]);
+  }
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    const auto& drv = rig.drivers[d];
+    const uint32_t count = 3 * skinffd::runtime::ControlPointCount(rig.lattices[drv.lattice]);
+    double largest = 0;
+    for (uint32_t i = 0; i < count; ++i)
+      largest = std::max(largest, std::abs(double(rig.coefficients[drv.coefficient_offset + i])));
+    std::printf("driver %zu: %s:%c, lattice %u, linear model, %u coefficients (largest |c| %.6g per radian)\n", d,
+                joint_name(drv.joint).c_str(), "xyz"[drv.axis], drv.lattice, count, largest);
+  }
+  std::printf("sections:\n");
+  for (const auto& s : file.sections())
+    std::printf("  %s %10llu bytes at %8llu%s%s\n", s.tag.c_str(), static_cast<unsigned long long>(s.size),
+                static_cast<unsigned long long>(s.offset), s.required ? " required" : " optional",
+                s.known ? "" : " (unknown, skipped)");
+  if (!file.extras().report_json.empty()) std::printf("fit report: %zu bytes of JSON\n", file.extras().report_json.size());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
+  app.require_subcommand(1);
+  int threads = 0;
+  app.add_option("--threads", threads, "OpenMP threads (default: all cores)")->check(CLI::NonNegativeNumber);
+
+  FitArgs fit;
+  CLI::App* fit_cmd = app.add_subcommand("fit", "Fit weights and an FFD lattice to an example set; write a rig file");
+  fit_cmd->add_option("examples", fit.examples, "Example-set manifest (examples.json)")->required()->check(CLI::ExistingFile);
+  fit_cmd->add_option("-o,--output", fit.output, "Rig file to write")->required();
+  fit_cmd->add_option("--influences", fit.influences, "At most K non-zero weights per vertex")
+      ->check(CLI::Range(1u, skinffd::runtime::kMaxInfluences))->capture_default_str();
+  fit_cmd->add_option("--lattice", fit.lattice, "Lattice divisions LxMxN")->capture_default_str();
+  fit_cmd->add_option("--ffd-solver", fit.solver, "FFD coefficient solver")
+      ->check(CLI::IsMember({"golden", "exact", "none"}))->capture_default_str();
+  fit_cmd->add_option("--sweeps", fit.sweeps, "Golden-section sweeps after 'each alone'")
+      ->check(CLI::Range(1u, 1000u))->capture_default_str();
+  fit_cmd->add_option("--driver", fit.drivers, "FFD driver JOINT:AXIS (repeatable; default: the varying angles)");
+  fit_cmd->add_option("--ffd-axes", fit.axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
+  fit_cmd->add_option("--ffd-regularization", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  fit_cmd->add_flag("--compare", fit.compare, "Also run the other FFD solver, for the result table");
+  fit_cmd->add_option("--report", fit.report, "Write the fit report (JSON) here too");
+
+  EvalArgs eval;
+  CLI::App* eval_cmd = app.add_subcommand("eval", "Evaluate a rig at an example set's poses; write OBJs; print RMSE");
+  eval_cmd->add_option("rig", eval.rig, "Rig file")->required()->check(CLI::ExistingFile);
+  eval_cmd->add_option("--examples", eval.examples, "Example-set manifest")->required()->check(CLI::ExistingFile);
+  eval_cmd->add_option("--out-dir", eval.out_dir, "Folder for <name>.obj per pose")->required();
+
+  std::string inspect_path;
+  CLI::App* inspect_cmd = app.add_subcommand("inspect", "Print what a rig file holds");
+  inspect_cmd->add_option("rig", inspect_path, "Rig file")->required()->check(CLI::ExistingFile);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  if (threads > 0) omp_set_num_threads(threads);
+  if (fit_cmd->parsed()) return RunFit(fit);
+  if (eval_cmd->parsed()) return RunEval(eval);
+  if (inspect_cmd->parsed()) return RunInspect(inspect_path);
+  return 1;
+}

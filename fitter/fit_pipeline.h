@@ -1,0 +1,73 @@
+// FitPipeline: the whole offline job on an example set: weights, then the
+// FFD lattice, then the bake, with every stage's error measured by the
+// runtime on the baked rig.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "fitter/bake.h"
+#include "fitter/weight_solver.h"
+#include "formats/example_set.h"
+
+namespace skinffd::fitter {
+
+enum class FfdSolverKind { kNone, kGolden, kExact };
+
+struct DriverSpec {
+  uint32_t joint = 0;
+  uint32_t axis = 0;  // 0 = x, 1 = y, 2 = z
+};
+
+struct FitOptions {
+  WeightSolverOptions weights;
+  std::array<uint32_t, 3> lattice_divisions{1, 3, 1};
+  double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
+  FfdSolverKind solver = FfdSolverKind::kExact;
+  uint32_t sweeps = 2;              // golden: sweeps after "each alone"
+  std::vector<DriverSpec> drivers;  // empty: the joint angles that vary across examples
+  uint32_t axes_mask = 7;           // displacement axes fitted (bit 0 = x, 1 = y, 2 = z)
+  double ffd_regularization = 1e-6;  // exact solve, see FfdProblem::SolveExact
+  bool compare = false;  // also run the solvers not chosen, for the result table
+};
+
+struct StageReport {
+  std::string name;
+  double example_rmse = 0;  // model units, measured by the runtime on the baked rig
+  double holdout_rmse = 0;  // NaN when the set has no holdout poses
+  double seconds = 0;       // time of the stage's solve
+  std::string note;
+};
+
+struct FitResult {
+  BakedRig rig;  // the chosen solver's rig
+  std::vector<StageReport> stages;
+  std::string chosen_stage;
+  std::vector<DriverSpec> drivers;
+  runtime::Lattice lattice{};
+  double bbox_diagonal = 0;
+  WeightSolution weight_solution;
+};
+
+using ProgressFn = std::function<void(const std::string&)>;
+
+// The joint angles that vary across the examples (range above 1e-4 rad).
+std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set);
+
+// An axis-aligned lattice around the rest mesh, padded on each side.
+runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
+                                   double padding);
+
+Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
+                     const ProgressFn& progress = {});
+
+// The report as JSON text (options, drivers, lattice, stages).
+std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result);
+
+// The stage table as aligned text, RMSE absolute and relative to the diagonal.
+std::string FormatStageTable(const FitResult& result);
+
+}  // namespace skinffd::fitter

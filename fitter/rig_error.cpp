@@ -1,0 +1,56 @@
+#include "fitter/rig_error.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace skinffd::fitter {
+
+void ToRuntimePose(const formats::Pose& pose, std::vector<float>* euler_rad, std::vector<float>* translations) {
+  euler_rad->assign(pose.euler_rad.begin(), pose.euler_rad.end());
+  translations->assign(pose.translations.begin(), pose.translations.end());
+}
+
+Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<formats::Example>& examples,
+                       RigErrorReport* report, std::vector<std::vector<float>>* positions) {
+  const uint32_t V = deformer.vertex_count();
+  runtime::Evaluator evaluator(deformer);
+  std::vector<float> euler, translations, out(3 * size_t(V));
+  report->examples.clear();
+  double total = 0;
+  for (const formats::Example& example : examples) {
+    if (example.positions.size() != out.size())
+      return Status::Error("example " + example.name + " has " + std::to_string(example.positions.size() / 3) +
+                           " vertices, the rig has " + std::to_string(V));
+    ToRuntimePose(example.pose, &euler, &translations);
+    const runtime::EulerPose pose{euler, translations};
+    const runtime::MeshOutput output{out, 3, {}, 3};
+    SKINFFD_RETURN_IF_ERROR(evaluator.Validate(pose, output).WithContext("example " + example.name));
+    evaluator.Run(pose, output);
+    double sum = 0;
+    for (size_t i = 0; i < out.size(); ++i) {
+      const double d = double(out[i]) - example.positions[i];
+      sum += d * d;
+    }
+    total += sum;
+    report->examples.push_back({example.name, std::sqrt(sum / V)});
+    if (positions != nullptr) positions->push_back(out);
+  }
+  report->rmse = examples.empty() ? std::numeric_limits<double>::quiet_NaN()
+                                  : std::sqrt(total / (double(V) * double(examples.size())));
+  return Status::Ok();
+}
+
+double BoundingBoxDiagonal(const std::vector<double>& positions) {
+  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+  for (size_t i = 0; i + 2 < positions.size(); i += 3)
+    for (int c = 0; c < 3; ++c) {
+      lo[c] = std::min(lo[c], positions[i + c]);
+      hi[c] = std::max(hi[c], positions[i + c]);
+    }
+  double d2 = 0;
+  for (int c = 0; c < 3; ++c) d2 += (hi[c] - lo[c]) * (hi[c] - lo[c]);
+  return positions.empty() ? 0.0 : std::sqrt(d2);
+}
+
+}  // namespace skinffd::fitter

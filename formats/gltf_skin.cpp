@@ -1,0 +1,812 @@
+#include "formats/gltf_skin.h"
+
+#include <tiny_gltf.h>
+
+#include <algorithm>
+#include <bit>
+#include <cctype>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <functional>
+#include <queue>
+#include <span>
+#include <string_view>
+
+#include "formats/atomic_file.h"
+#include "runtime/rig_math.h"
+
+namespace skinffd::formats {
+
+namespace {
+
+static_assert(std::endian::native == std::endian::little,
+              "glTF buffers are little-endian and are read without byte swapping");
+
+constexpr Affine3d kIdentity{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+
+// A weight sum within this of 1 is accepted as is (exporters writing float
+// weights are typically off by ~1e-7). Normalised integer weights may also be
+// off by half a quantisation step per slot; that is added on top.
+constexpr double kWeightSumTolerance = 1e-3;
+
+std::string Num(size_t n) { return std::to_string(n); }
+
+std::string FormatNumber(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3g", value);
+  return text;
+}
+
+// ---------------------------------------------------------------- loading
+
+// Textures play no part in skinning: accept every image without decoding it.
+bool SkipImage(tinygltf::Image*, const int, std::string*, std::string*, int, int,
+               const unsigned char*, int, void*) {
+  return true;
+}
+
+bool HasGlbExtension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
+  return ext == ".glb";
+}
+
+// Loads a .gltf or .glb (told apart by the GLB magic). Errors name `path`.
+Status LoadGltf(const std::string& path, tinygltf::Model* gltf) {
+  std::vector<char> bytes;
+  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
+  if (bytes.size() > UINT_MAX) return Status::Error(path + ": file too large for tinygltf");
+  const bool binary = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
+  if (!binary && HasGlbExtension(path))
+    return Status::Error(path + ": not a GLB file (no \"glTF\" magic)");
+
+  tinygltf::TinyGLTF loader;
+  loader.SetImageLoader(SkipImage, nullptr);
+  const std::string base_dir = std::filesystem::path(path).parent_path().string();
+  const auto length = static_cast<unsigned int>(bytes.size());
+  std::string error, warning;
+  bool loaded = false;
+  try {  // tinygltf reports through `error`, but allocation can still throw
+    loaded =
+        binary ? loader.LoadBinaryFromMemory(gltf, &error, &warning,
+                                             reinterpret_cast<const unsigned char*>(bytes.data()),
+                                             length, base_dir)
+               : loader.LoadASCIIFromString(gltf, &error, &warning, bytes.data(), length, base_dir);
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  if (!loaded) {
+    while (!error.empty() && error.back() == '\n') error.pop_back();
+    return Status::Error(path + ": cannot load glTF: " + (error.empty() ? warning : error));
+  }
+  return Status::Ok();
+}
+
+// ------------------------------------------------------- accessor decoding
+
+constexpr int kUnsignedByte = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+constexpr int kUnsignedShort = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+constexpr int kUnsignedInt = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
+constexpr int kFloat = TINYGLTF_COMPONENT_TYPE_FLOAT;
+
+// What an attribute may be stored as, per the glTF 2.0 specification.
+struct AccessorRule {
+  std::string_view what;  // for messages: "POSITION", "indices"...
+  int type;               // TINYGLTF_TYPE_*
+  std::span<const int> component_types;
+  bool normalized_integers;  // integer components must (WEIGHTS) or must not (JOINTS) be normalized
+};
+
+constexpr int kFloatOnly[] = {kFloat};
+constexpr int kWeightComponents[] = {kFloat, kUnsignedByte, kUnsignedShort};
+constexpr int kJointComponents[] = {kUnsignedByte, kUnsignedShort};
+constexpr int kIndexComponents[] = {kUnsignedByte, kUnsignedShort, kUnsignedInt};
+
+constexpr AccessorRule kPositionRule{"POSITION", TINYGLTF_TYPE_VEC3, kFloatOnly, false};
+constexpr AccessorRule kNormalRule{"NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, false};
+constexpr AccessorRule kJointsRule{"JOINTS", TINYGLTF_TYPE_VEC4, kJointComponents, false};
+constexpr AccessorRule kWeightsRule{"WEIGHTS", TINYGLTF_TYPE_VEC4, kWeightComponents, true};
+constexpr AccessorRule kIndicesRule{"indices", TINYGLTF_TYPE_SCALAR, kIndexComponents, false};
+constexpr AccessorRule kInverseBindRule{"inverseBindMatrices", TINYGLTF_TYPE_MAT4, kFloatOnly,
+                                        false};
+
+template <typename T>
+T LoadLittleEndian(const unsigned char* p) {
+  T value;
+  std::memcpy(&value, p, sizeof value);  // unaligned-safe
+  return value;
+}
+
+// One component as a double; normalized integers map to [0, 1].
+double LoadComponent(const unsigned char* p, int component_type, bool normalized) {
+  switch (component_type) {
+    case kUnsignedByte: return LoadLittleEndian<uint8_t>(p) / (normalized ? 255.0 : 1.0);
+    case kUnsignedShort: return LoadLittleEndian<uint16_t>(p) / (normalized ? 65535.0 : 1.0);
+    case kUnsignedInt: return LoadLittleEndian<uint32_t>(p);
+    default: return LoadLittleEndian<float>(p);  // kFloat; rules admit nothing else
+  }
+}
+
+// True if `count` elements of `element_size` bytes, `stride` apart, starting
+// at `offset`, lie within `limit` bytes. Written to never overflow.
+bool RangeFits(size_t offset, size_t count, size_t stride, size_t element_size, size_t limit) {
+  if (offset > limit) return false;
+  if (count == 0) return true;
+  if (element_size > limit - offset) return false;
+  return count - 1 <= (limit - offset - element_size) / stride;
+}
+
+// The bytes of buffer view `index`, checked against its buffer.
+Status ViewBytes(const tinygltf::Model& gltf, int index, std::span<const unsigned char>* bytes) {
+  if (index < 0 || static_cast<size_t>(index) >= gltf.bufferViews.size())
+    return Status::Error("bufferView " + std::to_string(index) + " does not exist");
+  const tinygltf::BufferView& view = gltf.bufferViews[static_cast<size_t>(index)];
+  if (view.buffer < 0 || static_cast<size_t>(view.buffer) >= gltf.buffers.size())
+    return Status::Error("bufferView " + std::to_string(index) + " refers to missing buffer " +
+                         std::to_string(view.buffer));
+  const std::vector<unsigned char>& data = gltf.buffers[static_cast<size_t>(view.buffer)].data;
+  if (!RangeFits(view.byteOffset, 1, 1, view.byteLength, data.size()))
+    return Status::Error("bufferView " + std::to_string(index) + " (offset " +
+                         Num(view.byteOffset) + ", length " + Num(view.byteLength) +
+                         ") exceeds its buffer of " + Num(data.size()) + " bytes");
+  *bytes = std::span<const unsigned char>(data).subspan(view.byteOffset, view.byteLength);
+  return Status::Ok();
+}
+
+struct ElementLayout {
+  size_t offset = 0;  // of the first element within the view
+  size_t stride = 0;  // 0: tightly packed
+  int components = 1;
+  int component_type = kFloat;
+  bool normalized = false;
+};
+
+// Decodes `count` elements laid out as `layout` within `bytes` into `out`.
+Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count,
+                    double* out) {
+  const size_t component_size = static_cast<size_t>(
+      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
+  const size_t element_size = component_size * static_cast<size_t>(layout.components);
+  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
+  if (stride < element_size)
+    return Status::Error("byteStride " + Num(stride) + " is smaller than an element (" +
+                         Num(element_size) + " bytes)");
+  if (!RangeFits(layout.offset, count, stride, element_size, bytes.size()))
+    return Status::Error(Num(count) + " elements at offset " + Num(layout.offset) + ", stride " +
+                         Num(stride) + " exceed the bufferView's " + Num(bytes.size()) + " bytes");
+  for (size_t i = 0; i < count; ++i) {
+    const unsigned char* element = bytes.data() + layout.offset + i * stride;
+    for (int c = 0; c < layout.components; ++c) {
+      const double value = LoadComponent(element + static_cast<size_t>(c) * component_size,
+                                         layout.component_type, layout.normalized);
+      if (!std::isfinite(value)) return Status::Error("element " + Num(i) + " is not finite");
+      *out++ = value;
+    }
+  }
+  return Status::Ok();
+}
+
+// Overwrites the elements a sparse accessor substitutes.
+Status ApplySparse(const tinygltf::Model& gltf, const tinygltf::Accessor& accessor,
+                   std::vector<double>* values) {
+  const auto& sparse = accessor.sparse;
+  if (sparse.count < 1 || static_cast<size_t>(sparse.count) > accessor.count)
+    return Status::Error("sparse count " + std::to_string(sparse.count) + " is not in [1, " +
+                         Num(accessor.count) + "]");
+  if (sparse.indices.byteOffset < 0 || sparse.values.byteOffset < 0)
+    return Status::Error("sparse byteOffset is negative");
+  const int index_type = sparse.indices.componentType;
+  if (index_type != kUnsignedByte && index_type != kUnsignedShort && index_type != kUnsignedInt)
+    return Status::Error("sparse indices have component type " + std::to_string(index_type) +
+                         ", expected unsigned byte, short or int");
+  const auto count = static_cast<size_t>(sparse.count);
+
+  std::span<const unsigned char> index_bytes, value_bytes;
+  std::vector<double> indices(count);
+  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.indices.bufferView, &index_bytes));
+  SKINFFD_RETURN_IF_ERROR(ReadElements(index_bytes,
+                                       {.offset = static_cast<size_t>(sparse.indices.byteOffset),
+                                        .component_type = index_type},
+                                       count, indices.data())
+                              .WithContext("sparse indices"));
+
+  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
+  std::vector<double> substitutes(count * static_cast<size_t>(components));
+  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.values.bufferView, &value_bytes));
+  SKINFFD_RETURN_IF_ERROR(ReadElements(value_bytes,
+                                       {.offset = static_cast<size_t>(sparse.values.byteOffset),
+                                        .components = components,
+                                        .component_type = accessor.componentType,
+                                        .normalized = accessor.normalized},
+                                       count, substitutes.data())
+                              .WithContext("sparse values"));
+
+  const auto width = static_cast<size_t>(components);
+  for (size_t i = 0; i < count; ++i) {
+    const auto index = static_cast<size_t>(indices[i]);
+    if (index >= accessor.count)
+      return Status::Error("sparse index " + Num(index) + " is out of range (count " +
+                           Num(accessor.count) + ")");
+    std::copy_n(substitutes.data() + i * width, width, values->data() + index * width);
+  }
+  return Status::Ok();
+}
+
+std::string TypeName(int type) {
+  switch (type) {
+    case TINYGLTF_TYPE_SCALAR: return "SCALAR";
+    case TINYGLTF_TYPE_VEC2: return "VEC2";
+    case TINYGLTF_TYPE_VEC3: return "VEC3";
+    case TINYGLTF_TYPE_VEC4: return "VEC4";
+    case TINYGLTF_TYPE_MAT2: return "MAT2";
+    case TINYGLTF_TYPE_MAT3: return "MAT3";
+    case TINYGLTF_TYPE_MAT4: return "MAT4";
+    default: return "type " + std::to_string(type);
+  }
+}
+
+Status CheckAccessorFormat(const tinygltf::Accessor& accessor, const AccessorRule& rule) {
+  if (accessor.type != rule.type)
+    return Status::Error("is " + TypeName(accessor.type) + ", expected " + TypeName(rule.type));
+  const int type = accessor.componentType;
+  if (std::find(rule.component_types.begin(), rule.component_types.end(), type) ==
+      rule.component_types.end())
+    return Status::Error("component type " + std::to_string(type) + " is not allowed");
+  if (type != kFloat && accessor.normalized != rule.normalized_integers)
+    return Status::Error(rule.normalized_integers ? "integer components must be normalized"
+                                                  : "components must not be normalized");
+  // Vertex and joint indices are uint32 throughout skinffd.
+  if (accessor.count > UINT32_MAX)
+    return Status::Error("count " + Num(accessor.count) + " too large");
+  return Status::Ok();
+}
+
+// Decodes accessor `index` (components per element given by `rule.type`) to
+// doubles: strided or packed buffer views, sparse substitution, and accessors
+// without a buffer view (zeros unless sparse). Every read is bounds-checked.
+Status DecodeAccessor(const tinygltf::Model& gltf, int index, const AccessorRule& rule,
+                      std::vector<double>* values) {
+  const std::string context =
+      "accessor " + std::to_string(index) + " (" + std::string(rule.what) + ")";
+  if (index < 0 || static_cast<size_t>(index) >= gltf.accessors.size())
+    return Status::Error(context + " does not exist");
+  const tinygltf::Accessor& accessor = gltf.accessors[static_cast<size_t>(index)];
+  SKINFFD_RETURN_IF_ERROR(CheckAccessorFormat(accessor, rule).WithContext(context));
+
+  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
+  values->assign(accessor.count * static_cast<size_t>(components), 0.0);
+  if (accessor.bufferView >= 0) {
+    std::span<const unsigned char> bytes;
+    SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, accessor.bufferView, &bytes).WithContext(context));
+    const ElementLayout layout{
+        .offset = accessor.byteOffset,
+        .stride = gltf.bufferViews[static_cast<size_t>(accessor.bufferView)].byteStride,
+        .components = components,
+        .component_type = accessor.componentType,
+        .normalized = accessor.normalized};
+    SKINFFD_RETURN_IF_ERROR(
+        ReadElements(bytes, layout, accessor.count, values->data()).WithContext(context));
+  }
+  if (accessor.sparse.isSparse)
+    SKINFFD_RETURN_IF_ERROR(ApplySparse(gltf, accessor, values).WithContext(context));
+  return Status::Ok();
+}
+
+// Quantisation step of a weight accessor's components (0 for float).
+double WeightQuantum(const tinygltf::Accessor& accessor) {
+  switch (accessor.componentType) {
+    case kUnsignedByte: return 1.0 / 255.0;
+    case kUnsignedShort: return 1.0 / 65535.0;
+    default: return 0.0;
+  }
+}
+
+// --------------------------------------------------------- node transforms
+
+struct Trs {
+  std::array<double, 3> t{0, 0, 0};
+  std::array<double, 4> q{0, 0, 0, 1};
+  std::array<double, 3> s{1, 1, 1};
+};
+
+bool AllFinite(std::span<const double> values) {
+  return std::all_of(values.begin(), values.end(), [](double v) { return std::isfinite(v); });
+}
+
+// glTF's column-major 4x4 as a row-major 3x4; fails unless the bottom row is 0 0 0 1.
+Status AffineFromColumnMajor(std::span<const double> m, Affine3d* out) {
+  if (!AllFinite(m)) return Status::Error("matrix is not finite");
+  constexpr double kTolerance = 1e-6;
+  if (std::abs(m[3]) > kTolerance || std::abs(m[7]) > kTolerance || std::abs(m[11]) > kTolerance ||
+      std::abs(m[15] - 1) > kTolerance)
+    return Status::Error("matrix is not affine (bottom row is not 0 0 0 1)");
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) (*out)[4 * r + c] = m[4 * c + r];
+  return Status::Ok();
+}
+
+// Unit quaternion (x, y, z, w) of a row-major rotation matrix (Shepperd's
+// method: divide by the largest of the four candidates for stability).
+std::array<double, 4> QuatFromRotationMatrix(const double* r) {
+  const double trace = r[0] + r[4] + r[8];
+  std::array<double, 4> q;
+  if (trace >= r[0] && trace >= r[4] && trace >= r[8]) {
+    const double w4 = 2 * std::sqrt(1 + trace);
+    q = {(r[7] - r[5]) / w4, (r[2] - r[6]) / w4, (r[3] - r[1]) / w4, w4 / 4};
+  } else if (r[0] >= r[4] && r[0] >= r[8]) {
+    const double x4 = 2 * std::sqrt(1 + r[0] - r[4] - r[8]);
+    q = {x4 / 4, (r[1] + r[3]) / x4, (r[2] + r[6]) / x4, (r[7] - r[5]) / x4};
+  } else if (r[4] >= r[8]) {
+    const double y4 = 2 * std::sqrt(1 - r[0] + r[4] - r[8]);
+    q = {(r[1] + r[3]) / y4, y4 / 4, (r[5] + r[7]) / y4, (r[2] - r[6]) / y4};
+  } else {
+    const double z4 = 2 * std::sqrt(1 - r[0] - r[4] + r[8]);
+    q = {(r[2] + r[6]) / z4, (r[5] + r[7]) / z4, z4 / 4, (r[3] - r[1]) / z4};
+  }
+  const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  for (double& v : q) v /= norm;
+  return q;
+}
+
+// Splits an affine into translation * rotation * scale. A mirroring matrix
+// gets a negative x scale. Fails when the matrix has shear (or a zero axis),
+// detected by recomposing and comparing.
+Status DecomposeAffine(const Affine3d& m, Trs* trs) {
+  Trs result;
+  double max_scale = 0;
+  for (int c = 0; c < 3; ++c) {
+    result.t[c] = m[4 * c + 3];
+    result.s[c] = std::hypot(m[c], m[4 + c], m[8 + c]);
+    max_scale = std::max(max_scale, result.s[c]);
+  }
+  if (!(std::min({result.s[0], result.s[1], result.s[2]}) > 1e-9 * max_scale))
+    return Status::Error("matrix has a zero scale axis; cannot decompose into TRS");
+  if (rigmath::AffineDeterminant(m.data()) < 0) result.s[0] = -result.s[0];
+  double rotation[9];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) rotation[3 * r + c] = m[4 * r + c] / result.s[c];
+  result.q = QuatFromRotationMatrix(rotation);
+
+  Affine3d back;
+  rigmath::AffineFromTrs(result.t.data(), result.q.data(), result.s.data(), back.data());
+  for (int i = 0; i < 12; ++i) {
+    if (std::abs(back[i] - m[i]) > 1e-5 * std::max(1.0, max_scale))
+      return Status::Error("matrix has shear; cannot decompose into translation/rotation/scale");
+  }
+  *trs = result;
+  return Status::Ok();
+}
+
+// A node's TRS: its own, or its matrix decomposed.
+Status NodeTrs(const tinygltf::Node& node, Trs* trs) {
+  if (!node.matrix.empty()) {
+    if (node.matrix.size() != 16) return Status::Error("matrix does not have 16 numbers");
+    Affine3d m;
+    SKINFFD_RETURN_IF_ERROR(AffineFromColumnMajor(node.matrix, &m));
+    return DecomposeAffine(m, trs);
+  }
+  Trs result;
+  if (!node.translation.empty()) {
+    if (node.translation.size() != 3) return Status::Error("translation does not have 3 numbers");
+    std::copy_n(node.translation.begin(), 3, result.t.begin());
+  }
+  if (!node.rotation.empty()) {
+    if (node.rotation.size() != 4) return Status::Error("rotation does not have 4 numbers");
+    std::copy_n(node.rotation.begin(), 4, result.q.begin());
+  }
+  if (!node.scale.empty()) {
+    if (node.scale.size() != 3) return Status::Error("scale does not have 3 numbers");
+    std::copy_n(node.scale.begin(), 3, result.s.begin());
+  }
+  if (!AllFinite(result.t) || !AllFinite(result.q) || !AllFinite(result.s))
+    return Status::Error("transform is not finite");
+  // Exporters write float quaternions; renormalise, but refuse a non-rotation.
+  const double norm = std::hypot(result.q[0], result.q[1], std::hypot(result.q[2], result.q[3]));
+  if (std::abs(norm - 1) > 1e-3) return Status::Error("rotation is not a unit quaternion");
+  for (double& v : result.q) v /= norm;
+  *trs = result;
+  return Status::Ok();
+}
+
+Status NodeLocalMatrix(const tinygltf::Node& node, Affine3d* m) {
+  if (!node.matrix.empty()) {
+    if (node.matrix.size() != 16) return Status::Error("matrix does not have 16 numbers");
+    return AffineFromColumnMajor(node.matrix, m);
+  }
+  Trs trs;
+  SKINFFD_RETURN_IF_ERROR(NodeTrs(node, &trs));
+  rigmath::AffineFromTrs(trs.t.data(), trs.q.data(), trs.s.data(), m->data());
+  return Status::Ok();
+}
+
+// Parent node of every node (-1 for roots), from the children lists.
+Status NodeParents(const tinygltf::Model& gltf, std::vector<int>* parents) {
+  const size_t count = gltf.nodes.size();
+  parents->assign(count, -1);
+  for (size_t n = 0; n < count; ++n) {
+    for (const int child : gltf.nodes[n].children) {
+      if (child < 0 || static_cast<size_t>(child) >= count)
+        return Status::Error("node " + Num(n) + " has missing child " + std::to_string(child));
+      int& parent = (*parents)[static_cast<size_t>(child)];
+      if (parent != -1)
+        return Status::Error("node " + std::to_string(child) + " has two parents (nodes " +
+                             std::to_string(parent) + " and " + Num(n) + ")");
+      parent = static_cast<int>(n);
+    }
+  }
+  // In a forest every upward walk ends within `count` steps.
+  for (size_t n = 0; n < count; ++n) {
+    int node = static_cast<int>(n);
+    for (size_t steps = 0; node != -1; ++steps) {
+      if (steps > count) return Status::Error("node hierarchy has a cycle through node " + Num(n));
+      node = (*parents)[static_cast<size_t>(node)];
+    }
+  }
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------- skeleton
+
+std::string NodeLabel(int node) { return "node " + std::to_string(node); }
+
+// Walks up from a joint's node to its nearest ancestor that is a joint,
+// multiplying the local matrices of the non-joint nodes passed on the way.
+Status FindParentJoint(const tinygltf::Model& gltf, const std::vector<int>& node_parents,
+                       const std::vector<int>& joint_of_node, int node, int* parent_joint,
+                       Affine3d* offset) {
+  Affine3d product = kIdentity;
+  int ancestor = node_parents[static_cast<size_t>(node)];
+  while (ancestor != -1 && joint_of_node[static_cast<size_t>(ancestor)] == -1) {
+    Affine3d local, above;
+    SKINFFD_RETURN_IF_ERROR(NodeLocalMatrix(gltf.nodes[static_cast<size_t>(ancestor)], &local)
+                                .WithContext(NodeLabel(ancestor)));
+    rigmath::AffineMultiply(local.data(), product.data(), above.data());
+    product = above;
+    ancestor = node_parents[static_cast<size_t>(ancestor)];
+  }
+  *parent_joint = ancestor == -1 ? -1 : joint_of_node[static_cast<size_t>(ancestor)];
+  *offset = product;
+  return Status::Ok();
+}
+
+// Parents-first order of joints given each one's parent (-1: root), staying
+// as close to the given order as possible: Kahn's algorithm, always taking
+// the smallest ready index. Input already parents first comes out unchanged.
+std::vector<uint32_t> ParentsFirstOrder(const std::vector<int>& parents) {
+  std::vector<std::vector<uint32_t>> children(parents.size());
+  std::priority_queue<uint32_t, std::vector<uint32_t>, std::greater<>> ready;
+  for (uint32_t j = 0; j < parents.size(); ++j) {
+    if (parents[j] == -1)
+      ready.push(j);
+    else
+      children[static_cast<size_t>(parents[j])].push_back(j);
+  }
+  std::vector<uint32_t> order;
+  while (!ready.empty()) {
+    const uint32_t j = ready.top();
+    ready.pop();
+    order.push_back(j);
+    for (const uint32_t child : children[j]) ready.push(child);
+  }
+  return order;
+}
+
+Status ReadInverseBinds(const tinygltf::Model& gltf, const tinygltf::Skin& skin,
+                        std::vector<Affine3d>* inverse_binds) {
+  inverse_binds->assign(skin.joints.size(), kIdentity);
+  if (skin.inverseBindMatrices < 0) return Status::Ok();  // glTF: identity when absent
+  std::vector<double> values;
+  SKINFFD_RETURN_IF_ERROR(
+      DecodeAccessor(gltf, skin.inverseBindMatrices, kInverseBindRule, &values));
+  if (values.size() < 16 * skin.joints.size())
+    return Status::Error("inverseBindMatrices has " + Num(values.size() / 16) + " matrices for " +
+                         Num(skin.joints.size()) + " joints");
+  for (size_t k = 0; k < skin.joints.size(); ++k) {
+    SKINFFD_RETURN_IF_ERROR(
+        AffineFromColumnMajor(std::span<const double>(values).subspan(16 * k, 16),
+                              &(*inverse_binds)[k])
+            .WithContext("inverse bind matrix " + Num(k)));
+  }
+  return Status::Ok();
+}
+
+// The skin's joints, parents first; `new_of_skin[k]` is the new index of skin joint k.
+Status ReadSkeleton(const tinygltf::Model& gltf, const tinygltf::Skin& skin,
+                    std::vector<RestJoint>* joints, std::vector<uint32_t>* new_of_skin) {
+  if (skin.joints.empty()) return Status::Error("skin has no joints");
+  std::vector<int> node_parents;
+  SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &node_parents));
+  std::vector<int> joint_of_node(gltf.nodes.size(), -1);
+  for (size_t k = 0; k < skin.joints.size(); ++k) {
+    const int node = skin.joints[k];
+    if (node < 0 || static_cast<size_t>(node) >= gltf.nodes.size())
+      return Status::Error("skin joint " + Num(k) + " refers to missing " + NodeLabel(node));
+    if (joint_of_node[static_cast<size_t>(node)] != -1)
+      return Status::Error("skin lists " + NodeLabel(node) + " twice");
+    joint_of_node[static_cast<size_t>(node)] = static_cast<int>(k);
+  }
+
+  std::vector<RestJoint> by_skin(skin.joints.size());
+  std::vector<int> parent_skin(skin.joints.size());
+  std::vector<Affine3d> inverse_binds;
+  SKINFFD_RETURN_IF_ERROR(ReadInverseBinds(gltf, skin, &inverse_binds));
+  for (size_t k = 0; k < skin.joints.size(); ++k) {
+    const int node = skin.joints[k];
+    const tinygltf::Node& gltf_node = gltf.nodes[static_cast<size_t>(node)];
+    RestJoint& joint = by_skin[k];
+    joint.name = gltf_node.name.empty() ? "#" + Num(k) : gltf_node.name;
+    joint.skin_index = static_cast<uint32_t>(k);
+    Trs trs;
+    SKINFFD_RETURN_IF_ERROR(NodeTrs(gltf_node, &trs).WithContext(NodeLabel(node)));
+    joint.translation = trs.t;
+    joint.rotation = trs.q;
+    joint.scale = trs.s;
+    joint.inverse_bind = inverse_binds[k];
+    SKINFFD_RETURN_IF_ERROR(FindParentJoint(gltf, node_parents, joint_of_node, node,
+                                            &parent_skin[k], &joint.parent_offset));
+  }
+
+  const std::vector<uint32_t> order = ParentsFirstOrder(parent_skin);
+  new_of_skin->assign(order.size(), 0);
+  for (uint32_t j = 0; j < order.size(); ++j) (*new_of_skin)[order[j]] = j;
+  joints->clear();
+  for (const uint32_t k : order) {
+    RestJoint joint = by_skin[k];
+    joint.parent = parent_skin[k] == -1
+                       ? -1
+                       : static_cast<int32_t>((*new_of_skin)[static_cast<size_t>(parent_skin[k])]);
+    joints->push_back(std::move(joint));
+  }
+  return Status::Ok();
+}
+
+// -------------------------------------------------------------------- mesh
+
+// The mesh's primitives concatenated; weights still as stored (skin indices).
+struct MeshData {
+  std::vector<double> positions;
+  std::vector<double> normals;
+  std::vector<uint32_t> triangles;
+  uint32_t influences = 0;      // 4 per JOINTS_n/WEIGHTS_n pair
+  std::vector<double> joints;   // V*influences, skin joint indices
+  std::vector<double> weights;  // V*influences
+  double weight_quantum = 0;    // coarsest quantisation step among the weight accessors
+  size_t primitives_without_normals = 0;
+  std::vector<std::string> warnings;
+};
+
+int FindAttribute(const tinygltf::Primitive& primitive, const std::string& name) {
+  const auto it = primitive.attributes.find(name);
+  return it == primitive.attributes.end() ? -1 : it->second;
+}
+
+// Number of JOINTS_n/WEIGHTS_n pairs: n = 0, 1, ... while JOINTS_n exists.
+uint32_t InfluenceSets(const tinygltf::Primitive& primitive) {
+  uint32_t sets = 0;
+  while (FindAttribute(primitive, "JOINTS_" + std::to_string(sets)) >= 0) ++sets;
+  return sets;
+}
+
+Status CheckCount(const std::vector<double>& values, size_t components, size_t vertex_count,
+                  const std::string& what) {
+  if (values.size() != components * vertex_count)
+    return Status::Error(what + " has " + Num(values.size() / components) +
+                         " elements, POSITION has " + Num(vertex_count));
+  return Status::Ok();
+}
+
+// Appends the primitive's JOINTS_n/WEIGHTS_n into `mesh->influences` slots per
+// vertex; slots beyond the primitive's own sets get weight 0.
+Status AppendInfluences(const tinygltf::Model& gltf, const tinygltf::Primitive& primitive,
+                        size_t vertex_count, MeshData* mesh) {
+  const size_t slots = mesh->influences;
+  const size_t base = mesh->joints.size();
+  mesh->joints.resize(base + vertex_count * slots, 0.0);
+  mesh->weights.resize(base + vertex_count * slots, 0.0);
+  for (uint32_t set = 0; 4 * set < slots; ++set) {
+    const std::string joints_name = "JOINTS_" + std::to_string(set);
+    const std::string weights_name = "WEIGHTS_" + std::to_string(set);
+    const int joints_accessor = FindAttribute(primitive, joints_name);
+    const int weights_accessor = FindAttribute(primitive, weights_name);
+    if (joints_accessor < 0 && weights_accessor < 0) continue;
+    if (joints_accessor < 0 || weights_accessor < 0)
+      return Status::Error(joints_name + " and " + weights_name + " must come together");
+    std::vector<double> joints, weights;
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, joints_accessor, kJointsRule, &joints));
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, weights_accessor, kWeightsRule, &weights));
+    SKINFFD_RETURN_IF_ERROR(CheckCount(joints, 4, vertex_count, joints_name));
+    SKINFFD_RETURN_IF_ERROR(CheckCount(weights, 4, vertex_count, weights_name));
+    mesh->weight_quantum = std::max(
+        mesh->weight_quantum, WeightQuantum(gltf.accessors[static_cast<size_t>(weights_accessor)]));
+    for (size_t v = 0; v < vertex_count; ++v) {
+      for (size_t c = 0; c < 4; ++c) {
+        mesh->joints[base + v * slots + 4 * set + c] = joints[4 * v + c];
+        mesh->weights[base + v * slots + 4 * set + c] = weights[4 * v + c];
+      }
+    }
+  }
+  return Status::Ok();
+}
+
+// Appends the primitive's triangles, offset by `vertex_base`. Primitives that
+// are not triangle lists keep their vertices but contribute no faces.
+Status AppendTriangles(const tinygltf::Model& gltf, const tinygltf::Primitive& primitive,
+                       size_t primitive_index, uint32_t vertex_base, size_t vertex_count,
+                       MeshData* mesh) {
+  if (primitive.mode != TINYGLTF_MODE_TRIANGLES) {
+    mesh->warnings.push_back("primitive " + Num(primitive_index) + " has mode " +
+                             std::to_string(primitive.mode) +
+                             " (not triangles); its faces were skipped");
+    return Status::Ok();
+  }
+  std::vector<double> indices;
+  if (primitive.indices >= 0) {
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, primitive.indices, kIndicesRule, &indices));
+  } else {  // non-indexed: consecutive vertices form the triangles
+    indices.resize(vertex_count);
+    for (size_t i = 0; i < vertex_count; ++i) indices[i] = static_cast<double>(i);
+  }
+  if (indices.size() % 3 != 0)
+    return Status::Error(Num(indices.size()) + " triangle indices is not a multiple of 3");
+  for (const double index : indices) {
+    if (index >= static_cast<double>(vertex_count))
+      return Status::Error("triangle index " + Num(static_cast<size_t>(index)) +
+                           " is out of range (" + Num(vertex_count) + " vertices)");
+    mesh->triangles.push_back(vertex_base + static_cast<uint32_t>(index));
+  }
+  return Status::Ok();
+}
+
+Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& primitive,
+                       size_t primitive_index, MeshData* mesh) {
+  const int position_accessor = FindAttribute(primitive, "POSITION");
+  if (position_accessor < 0) return Status::Error("has no POSITION");
+  std::vector<double> positions;
+  SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, position_accessor, kPositionRule, &positions));
+  const size_t vertex_count = positions.size() / 3;
+  const size_t vertex_base = mesh->positions.size() / 3;
+  if (vertex_base + vertex_count > UINT32_MAX) return Status::Error("too many vertices");
+
+  const int normal_accessor = FindAttribute(primitive, "NORMAL");
+  if (normal_accessor >= 0) {
+    std::vector<double> normals;
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, normal_accessor, kNormalRule, &normals));
+    SKINFFD_RETURN_IF_ERROR(CheckCount(normals, 3, vertex_count, "NORMAL"));
+    mesh->normals.insert(mesh->normals.end(), normals.begin(), normals.end());
+  } else {
+    ++mesh->primitives_without_normals;
+  }
+  mesh->positions.insert(mesh->positions.end(), positions.begin(), positions.end());
+  SKINFFD_RETURN_IF_ERROR(AppendInfluences(gltf, primitive, vertex_count, mesh));
+  return AppendTriangles(gltf, primitive, primitive_index, static_cast<uint32_t>(vertex_base),
+                         vertex_count, mesh);
+}
+
+Status ReadMesh(const tinygltf::Model& gltf, const tinygltf::Mesh& gltf_mesh, MeshData* mesh) {
+  if (gltf_mesh.primitives.empty()) return Status::Error("mesh has no primitives");
+  for (const tinygltf::Primitive& primitive : gltf_mesh.primitives)
+    mesh->influences = std::max(mesh->influences, 4 * InfluenceSets(primitive));
+  for (size_t p = 0; p < gltf_mesh.primitives.size(); ++p) {
+    SKINFFD_RETURN_IF_ERROR(
+        AppendPrimitive(gltf, gltf_mesh.primitives[p], p, mesh).WithContext("primitive " + Num(p)));
+  }
+  if (mesh->primitives_without_normals > 0 && !mesh->normals.empty()) {
+    mesh->normals.clear();
+    mesh->warnings.push_back(Num(mesh->primitives_without_normals) +
+                             " primitives have no NORMAL; normals dropped for the whole mesh");
+  }
+  return Status::Ok();
+}
+
+// ----------------------------------------------------------------- weights
+
+// Merges duplicate joints within each vertex, remaps skin indices to the
+// parents-first order, and normalises each vertex's weights to sum to 1.
+// Vertices with no weight at all are bound to their first slot's joint.
+Status NormaliseWeights(const MeshData& mesh, const std::vector<uint32_t>& new_of_skin,
+                        RestModel* model) {
+  const size_t slots = mesh.influences;
+  if (slots == 0) return Status::Ok();
+  const size_t vertex_count = mesh.positions.size() / 3;
+  const double tolerance =
+      kWeightSumTolerance + 0.5 * mesh.weight_quantum * static_cast<double>(slots);
+  model->initial_influences = static_cast<uint32_t>(slots);
+  model->initial_joints.assign(vertex_count * slots, 0);
+  model->initial_weights.assign(vertex_count * slots, 0.0);
+  size_t off_sum = 0, all_zero = 0;
+  for (size_t v = 0; v < vertex_count; ++v) {
+    uint32_t* joints = &model->initial_joints[v * slots];
+    double* weights = &model->initial_weights[v * slots];
+    size_t used = 0;
+    double sum = 0;
+    for (size_t s = 0; s < slots; ++s) {
+      const double skin_joint = mesh.joints[v * slots + s];
+      const double weight = mesh.weights[v * slots + s];
+      if (skin_joint >= static_cast<double>(new_of_skin.size()))
+        return Status::Error("vertex " + Num(v) + " refers to joint " +
+                             Num(static_cast<size_t>(skin_joint)) + " of a skin with " +
+                             Num(new_of_skin.size()) + " joints");
+      if (weight < 0) return Status::Error("vertex " + Num(v) + " has a negative weight");
+      const uint32_t joint = new_of_skin[static_cast<size_t>(skin_joint)];
+      const size_t existing = static_cast<size_t>(std::find(joints, joints + used, joint) - joints);
+      if (existing == used) joints[used++] = joint;
+      weights[existing] += weight;
+      sum += weight;
+    }
+    if (sum == 0) {
+      ++all_zero;
+      weights[0] = 1;  // joints[0] is the first slot's joint
+      continue;
+    }
+    if (std::abs(sum - 1) > tolerance) ++off_sum;
+    for (size_t s = 0; s < used; ++s) weights[s] /= sum;
+  }
+  if (off_sum > 0)
+    model->warnings.push_back(Num(off_sum) +
+                              " vertices had WEIGHTS_0 not summing to 1 (tolerance " +
+                              FormatNumber(tolerance) + "); normalised");
+  if (all_zero > 0)
+    model->warnings.push_back(
+        Num(all_zero) +
+        " vertices had all-zero weights; bound rigidly to their first JOINTS_0 joint");
+  return Status::Ok();
+}
+
+// ------------------------------------------------------------------ driver
+
+Status BuildRestModel(const tinygltf::Model& gltf, RestModel* model) {
+  const auto node = std::find_if(gltf.nodes.begin(), gltf.nodes.end(), [](const tinygltf::Node& n) {
+    return n.mesh >= 0 && n.skin >= 0;
+  });
+  if (node == gltf.nodes.end()) return Status::Error("no node has both a mesh and a skin");
+  if (static_cast<size_t>(node->mesh) >= gltf.meshes.size() ||
+      static_cast<size_t>(node->skin) >= gltf.skins.size())
+    return Status::Error("skinned node refers to a missing mesh or skin");
+
+  std::vector<uint32_t> new_of_skin;
+  SKINFFD_RETURN_IF_ERROR(
+      ReadSkeleton(gltf, gltf.skins[static_cast<size_t>(node->skin)], &model->joints, &new_of_skin)
+          .WithContext("skin " + std::to_string(node->skin)));
+  MeshData mesh;
+  SKINFFD_RETURN_IF_ERROR(ReadMesh(gltf, gltf.meshes[static_cast<size_t>(node->mesh)], &mesh)
+                              .WithContext("mesh " + std::to_string(node->mesh)));
+  model->warnings = mesh.warnings;
+  SKINFFD_RETURN_IF_ERROR(NormaliseWeights(mesh, new_of_skin, model));
+  model->positions = std::move(mesh.positions);
+  model->normals = std::move(mesh.normals);
+  model->triangles = std::move(mesh.triangles);
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status ReadSkinnedGltf(const std::string& path, RestModel* model) {
+  tinygltf::Model gltf;
+  SKINFFD_RETURN_IF_ERROR(LoadGltf(path, &gltf));
+  RestModel result;
+  SKINFFD_RETURN_IF_ERROR(BuildRestModel(gltf, &result).WithContext(path));
+  result.source = path;
+  for (std::string& warning : result.warnings) warning = path + ": " + warning;
+  *model = std::move(result);
+  return Status::Ok();
+}
+
+Status ReadGltfPositions(const std::string& path, std::vector<double>* positions) {
+  tinygltf::Model gltf;
+  SKINFFD_RETURN_IF_ERROR(LoadGltf(path, &gltf));
+  if (gltf.meshes.empty() || gltf.meshes[0].primitives.empty())
+    return Status::Error(path + ": has no mesh primitive");
+  const int accessor = FindAttribute(gltf.meshes[0].primitives[0], "POSITION");
+  if (accessor < 0) return Status::Error(path + ": first primitive has no POSITION");
+  std::vector<double> result;
+  SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, &result).WithContext(path));
+  *positions = std::move(result);
+  return Status::Ok();
+}
+
+}  // namespace skinffd::formats

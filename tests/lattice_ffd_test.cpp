@@ -1,0 +1,125 @@
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "fitter/fit_pipeline.h"
+#include "runtime/lattice_ffd.h"
+#include "runtime/rig_math.h"
+#include "test_rigs.h"
+
+namespace skinffd::runtime {
+namespace {
+
+double Binomial(uint32_t n, uint32_t k) {
+  double r = 1;
+  for (uint32_t i = 1; i <= k; ++i) r = r * (n - k + i) / i;
+  return r;
+}
+
+TEST(Bernstein, MatchesClosedFormAndDerivative) {
+  for (uint32_t n = 0; n <= 6; ++n) {
+    for (double s : {0.0, 0.13, 0.5, 0.77, 1.0}) {
+      double b[kMaxLatticeDivisions + 1], db[kMaxLatticeDivisions + 1];
+      BernsteinBasis(n, s, b, db);
+      double sum = 0;
+      for (uint32_t i = 0; i <= n; ++i) {
+        EXPECT_NEAR(b[i], Binomial(n, i) * std::pow(s, i) * std::pow(1 - s, n - i), 1e-14);
+        sum += b[i];
+        // Central difference of the closed form.
+        const double h = 1e-6;
+        auto f = [&](double x) { return Binomial(n, i) * std::pow(x, i) * std::pow(1 - x, n - i); };
+        EXPECT_NEAR(db[i], (f(s + h) - f(s - h)) / (2 * h), 1e-6);
+      }
+      EXPECT_NEAR(sum, 1.0, 1e-14);  // partition of unity
+    }
+  }
+}
+
+// A lattice whose control points all move by one affine map moves every
+// point inside by that map (Bernstein polynomials reproduce linear functions).
+TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) {
+  testing::SyntheticRigOptions o;
+  o.divisions = {2, 3, 4};
+  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const Lattice lattice = rig.lattices[0];
+  const double e[3] = {0.4, -0.3, 0.9}, t[3] = {0.2, -0.1, 0.3}, s[3] = {1, 1, 1};
+  double q[4], motion[12];
+  rigmath::QuatFromEulerXyz(e, q);
+  rigmath::AffineFromTrs(t, q, s, motion);
+  // Coefficient = displacement per radian; evaluated at 1 radian below.
+  const uint32_t l = lattice.divisions[0], m = lattice.divisions[1], n = lattice.divisions[2];
+  for (uint32_t k = 0; k <= n; ++k)
+    for (uint32_t j = 0; j <= m; ++j)
+      for (uint32_t i = 0; i <= l; ++i) {
+        const double stu[3] = {double(i) / l, double(j) / m, double(k) / n};
+        double frame[12], p[3], moved[3];
+        for (int x = 0; x < 12; ++x) frame[x] = (&lattice.frame.m[0][0])[x];
+        rigmath::AffineTransformPoint(frame, stu, p);
+        rigmath::AffineTransformPoint(motion, p, moved);
+        const size_t index = i + (l + 1) * (j + (m + 1) * k);
+        for (int c = 0; c < 3; ++c) rig.coefficients[3 * index + c] = float(moved[c] - p[c]);
+      }
+  const Rig view = rig.view();
+  std::vector<float> dp(3 * size_t(rig.vertex_count)), dn(3 * size_t(rig.vertex_count));
+  ComputeCorrectiveDeltas(view, 0, dp, dn);
+  for (uint32_t v = 0; v < rig.vertex_count; ++v) {
+    const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
+    double expected[3];
+    rigmath::AffineTransformPoint(motion, p, expected);
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(p[c] + dp[3 * v + c], expected[c], 2e-5);
+    // The displacement field's gradient is R - I everywhere: the normal
+    // correction is -(R - I)^T n.
+    const double nrm[3] = {rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1], rig.rest_normals[3 * v + 2]};
+    for (int c = 0; c < 3; ++c) {
+      double g = 0;
+      for (int r = 0; r < 3; ++r) g += (motion[4 * r + c] - (r == c ? 1.0 : 0.0)) * nrm[r];
+      EXPECT_NEAR(dn[3 * v + c], -g, 1e-4);
+    }
+  }
+}
+
+TEST(LatticeFfd, ZeroCoefficientsAreTheIdentity) {
+  testing::SyntheticRigOptions o;
+  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  std::fill(rig.coefficients.begin(), rig.coefficients.end(), 0.0f);
+  std::vector<float> dp(3 * size_t(rig.vertex_count), 1.0f), dn(3 * size_t(rig.vertex_count), 1.0f);
+  ComputeCorrectiveDeltas(rig.view(), 0, dp, dn);
+  for (float d : dp) EXPECT_EQ(d, 0.0f);
+  for (float d : dn) EXPECT_EQ(d, 0.0f);
+  // And the undisplaced lattice maps every inside point to itself.
+  const Lattice& lattice = rig.lattices[0];
+  double frame[12], to_lattice[12];
+  for (int x = 0; x < 12; ++x) frame[x] = (&lattice.frame.m[0][0])[x];
+  ASSERT_TRUE(rigmath::AffineInverse(frame, to_lattice));
+  std::vector<double> w(ControlPointCount(lattice));
+  for (uint32_t v = 0; v < rig.vertex_count; ++v) {
+    const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
+    ASSERT_TRUE(LatticeBasisWeights<double>(lattice, to_lattice, p, w, {}));
+    double sum[3] = {0, 0, 0};
+    const uint32_t l = lattice.divisions[0], m = lattice.divisions[1], n = lattice.divisions[2];
+    for (uint32_t k = 0; k <= n; ++k)
+      for (uint32_t j = 0; j <= m; ++j)
+        for (uint32_t i = 0; i <= l; ++i) {
+          const double stu[3] = {double(i) / l, double(j) / m, double(k) / n};
+          double cp[3];
+          rigmath::AffineTransformPoint(frame, stu, cp);
+          for (int c = 0; c < 3; ++c) sum[c] += w[i + (l + 1) * (j + (m + 1) * k)] * cp[c];
+        }
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(sum[c], p[c], 1e-9);
+  }
+}
+
+TEST(LatticeFfd, PointsOutsideTheLatticeDoNotMove) {
+  testing::SyntheticRigOptions o;
+  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  rig.rest_positions[0] = 100.0f;  // far outside
+  std::vector<float> dp(3 * size_t(rig.vertex_count)), dn(3 * size_t(rig.vertex_count));
+  ComputeCorrectiveDeltas(rig.view(), 0, dp, dn);
+  EXPECT_EQ(dp[0], 0.0f);
+  EXPECT_EQ(dp[1], 0.0f);
+  EXPECT_EQ(dp[2], 0.0f);
+}
+
+}  // namespace
+}  // namespace skinffd::runtime

@@ -1,0 +1,182 @@
+// The twist-arm experiment end to end: the library pipeline, the rig file,
+// and the command-line program.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <omp.h>
+
+#include "fitter/fit_pipeline.h"
+#include "fitter/rig_error.h"
+#include "formats/example_manifest.h"
+#include "formats/rig_file.h"
+#include "runtime/deformer.h"
+
+namespace skinffd::fitter {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kTwistArm = std::string(SKINFFD_SHARED_DATA) + "/twist-arm/examples.json";
+
+const StageReport* FindStage(const FitResult& r, const std::string& name) {
+  for (const StageReport& s : r.stages)
+    if (s.name == name) return &s;
+  return nullptr;
+}
+
+class TwistArm : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    set_ = new formats::ExampleSet;
+    ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, set_).ok());
+    FitOptions options;
+    options.compare = true;
+    result_ = new FitResult;
+    const Status s = FitExampleSet(*set_, options, result_);
+    ASSERT_TRUE(s.ok()) << s.message();
+  }
+  static void TearDownTestSuite() {
+    delete set_;
+    delete result_;
+  }
+  static formats::ExampleSet* set_;
+  static FitResult* result_;
+};
+formats::ExampleSet* TwistArm::set_ = nullptr;
+FitResult* TwistArm::result_ = nullptr;
+
+TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
+  const StageReport* initial = FindStage(*result_, "initial weights");
+  const StageReport* weights = FindStage(*result_, "weights only");
+  const StageReport* alone = FindStage(*result_, "FFD golden each alone");
+  const StageReport* sweep1 = FindStage(*result_, "FFD golden sweep 1");
+  const StageReport* sweep2 = FindStage(*result_, "FFD golden sweep 2");
+  const StageReport* exact = FindStage(*result_, "FFD exact");
+  ASSERT_TRUE(initial && weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(*result_);
+  EXPECT_LT(weights->example_rmse, initial->example_rmse);
+  for (const StageReport* ffd : {alone, sweep1, sweep2, exact}) EXPECT_LT(ffd->example_rmse, weights->example_rmse) << ffd->name;
+  EXPECT_LE(sweep2->example_rmse, sweep1->example_rmse);
+  for (const StageReport* golden : {alone, sweep1, sweep2}) EXPECT_LE(exact->example_rmse, golden->example_rmse) << golden->name;
+  EXPECT_EQ(result_->chosen_stage, "FFD exact");
+  ASSERT_EQ(result_->drivers.size(), 1u);
+  EXPECT_EQ(set_->rest.joints[result_->drivers[0].joint].name, "forearm");
+  EXPECT_EQ(result_->drivers[0].axis, 1u);  // the twist is about the forearm's Y
+}
+
+TEST_F(TwistArm, RigFileReproducesTheFittersError) {
+  std::string bytes;
+  ASSERT_TRUE(formats::SerializeRig(result_->rig.view(), result_->rig.extras, &bytes).ok());
+  formats::RigFile file;
+  ASSERT_TRUE(formats::RigFile::LoadFromMemory(std::as_bytes(std::span<const char>(bytes)), &file).ok());
+  std::unique_ptr<runtime::Deformer> deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
+  RigErrorReport report;
+  ASSERT_TRUE(MeasureRigError(*deformer, set_->examples, &report).ok());
+  EXPECT_DOUBLE_EQ(report.rmse, FindStage(*result_, "FFD exact")->example_rmse);
+}
+
+TEST_F(TwistArm, RigFileIsIdenticalWhateverTheThreadCount) {
+  std::string bytes[2];
+  for (int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    FitResult r;
+    ASSERT_TRUE(FitExampleSet(*set_, FitOptions{}, &r).ok());
+    ASSERT_TRUE(formats::SerializeRig(r.rig.view(), r.rig.extras, &bytes[threads - 1]).ok());
+  }
+  omp_set_num_threads(2);
+  EXPECT_EQ(bytes[0], bytes[1]);
+}
+
+// ---- the command-line program
+
+struct CliRun {
+  int exit_code;
+  std::string output;  // stdout and stderr
+};
+
+CliRun RunCli(const std::string& args) {
+  const std::string command = std::string(SKINFFD_CLI) + " " + args + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  std::string output;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+  const int status = pclose(pipe);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / (std::string("skinffd_cli_") + std::to_string(::getpid()));
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+TEST_F(Cli, FitEvalInspectAgree) {
+  const std::string rig = (dir_ / "arm.rig").string(), report = (dir_ / "report.json").string();
+  const CliRun fit = RunCli("fit " + kTwistArm + " -o " + rig + " --report " + report);
+  ASSERT_EQ(fit.exit_code, 0) << fit.output;
+  EXPECT_NE(fit.output.find("FFD exact"), std::string::npos) << fit.output;
+
+  const CliRun eval = RunCli("eval " + rig + " --examples " + kTwistArm + " --out-dir " + (dir_ / "out").string());
+  ASSERT_EQ(eval.exit_code, 0) << eval.output;
+  for (const char* name : {"twist_000", "twist_015", "twist_050", "twist_085", "twist_100"})
+    EXPECT_TRUE(fs::exists(dir_ / "out" / (std::string(name) + ".obj"))) << name;
+  // "all  example  <rmse>  <relative>" equals the fitter's figure.
+  std::istringstream lines(eval.output);
+  std::string line;
+  double eval_rmse = NAN;
+  while (std::getline(lines, line)) {
+    std::istringstream fields(line);
+    std::string pose, group;
+    double rmse;
+    if (fields >> pose >> group >> rmse && pose == "all" && group == "example") eval_rmse = rmse;
+  }
+  std::ifstream in(report);
+  const nlohmann::json j = nlohmann::json::parse(in);
+  double fitted = NAN;
+  for (const auto& stage : j["stages"])
+    if (stage["name"] == j["chosen_stage"]) fitted = stage["example_rmse"];
+  EXPECT_NEAR(eval_rmse, fitted, 1e-6) << eval.output;
+
+  const CliRun inspect = RunCli("inspect " + rig);
+  ASSERT_EQ(inspect.exit_code, 0) << inspect.output;
+  EXPECT_NE(inspect.output.find("forearm:y"), std::string::npos) << inspect.output;
+  EXPECT_NE(inspect.output.find("SKEL"), std::string::npos) << inspect.output;
+}
+
+TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {
+  const CliRun missing = RunCli("fit " + (dir_ / "nope.json").string() + " -o " + (dir_ / "x.rig").string());
+  EXPECT_NE(missing.exit_code, 0);
+
+  // A corrupted rig is rejected by eval and inspect, naming the file.
+  const std::string rig = (dir_ / "arm.rig").string();
+  ASSERT_EQ(RunCli("fit " + kTwistArm + " -o " + rig + " --ffd-solver none").exit_code, 0);
+  {
+    std::fstream f(rig, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(300);
+    f.put('\x7f');
+  }
+  const CliRun bad = RunCli("inspect " + rig);
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find(rig), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("checksum"), std::string::npos) << bad.output;
+
+  const CliRun lattice = RunCli("fit " + kTwistArm + " -o " + rig + " --lattice 1x0x1");
+  EXPECT_NE(lattice.exit_code, 0);
+  EXPECT_NE(lattice.output.find("--lattice"), std::string::npos) << lattice.output;
+  const CliRun driver = RunCli("fit " + kTwistArm + " -o " + rig + " --driver elbow:y");
+  EXPECT_NE(driver.exit_code, 0);
+  EXPECT_NE(driver.output.find("elbow"), std::string::npos) << driver.output;
+}
+
+}  // namespace
+}  // namespace skinffd::fitter

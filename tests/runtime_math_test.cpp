@@ -1,0 +1,76 @@
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "runtime/rig_math.h"
+
+namespace skinffd {
+namespace {
+
+// Row-major 3x3 products of elementary rotations, built independently of
+// the quaternion code.
+void Rx(double a, double* r) {
+  const double c = std::cos(a), s = std::sin(a);
+  const double m[9] = {1, 0, 0, 0, c, -s, 0, s, c};
+  std::copy(m, m + 9, r);
+}
+void Ry(double a, double* r) {
+  const double c = std::cos(a), s = std::sin(a);
+  const double m[9] = {c, 0, s, 0, 1, 0, -s, 0, c};
+  std::copy(m, m + 9, r);
+}
+void Rz(double a, double* r) {
+  const double c = std::cos(a), s = std::sin(a);
+  const double m[9] = {c, -s, 0, s, c, 0, 0, 0, 1};
+  std::copy(m, m + 9, r);
+}
+void Mul3(const double* a, const double* b, double* out) {
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+}
+
+TEST(RigMath, QuatFromEulerIsRzRyRx) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> angle(-3.0, 3.0);
+  for (int trial = 0; trial < 100; ++trial) {
+    const double e[3] = {angle(rng), angle(rng), angle(rng)};
+    double x[9], y[9], z[9], zy[9], expected[9], q[4], actual[9];
+    Rx(e[0], x);
+    Ry(e[1], y);
+    Rz(e[2], z);
+    Mul3(z, y, zy);
+    Mul3(zy, x, expected);
+    rigmath::QuatFromEulerXyz(e, q);
+    rigmath::QuatToMatrix(q, actual);
+    for (int i = 0; i < 9; ++i) EXPECT_NEAR(actual[i], expected[i], 1e-12);
+  }
+}
+
+TEST(RigMath, EulerFromQuatInvertsQuatFromEuler) {
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> angle(-1.5, 1.5);  // |y| < pi/2: unique
+  for (int trial = 0; trial < 100; ++trial) {
+    const double e[3] = {2 * angle(rng), angle(rng), 2 * angle(rng)};
+    double q[4], back[3];
+    rigmath::QuatFromEulerXyz(e, q);
+    rigmath::EulerXyzFromQuat(q, back);
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(back[i], e[i], 1e-9);
+  }
+}
+
+TEST(RigMath, AffineInverseTimesAffineIsIdentity) {
+  const double t[3] = {1, -2, 3}, s[3] = {0.5, 2, 1.5}, e[3] = {0.3, -0.7, 1.1};
+  double q[4], m[12], inv[12], prod[12], id[12];
+  rigmath::QuatFromEulerXyz(e, q);
+  rigmath::AffineFromTrs(t, q, s, m);
+  ASSERT_TRUE(rigmath::AffineInverse(m, inv));
+  rigmath::AffineMultiply(m, inv, prod);
+  rigmath::AffineIdentity(id);
+  for (int i = 0; i < 12; ++i) EXPECT_NEAR(prod[i], id[i], 1e-12);
+  const double singular[12] = {1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0};
+  EXPECT_FALSE(rigmath::AffineInverse(singular, inv));
+}
+
+}  // namespace
+}  // namespace skinffd

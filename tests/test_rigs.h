@@ -1,0 +1,103 @@
+// Synthetic rigs for tests: a random joint chain, random skinning weights,
+// one lattice and drivers with random coefficients. Deterministic per seed.
+#pragma once
+
+#include <cmath>
+#include <random>
+
+#include "fitter/bake.h"
+#include "fitter/fit_pipeline.h"
+#include "runtime/rig_math.h"
+
+namespace skinffd::testing {
+
+struct SyntheticRigOptions {
+  uint32_t vertices = 500;
+  uint32_t joints = 5;
+  uint32_t influences = 4;
+  uint32_t drivers = 1;
+  bool non_uniform_scale = false;
+  bool sparse_weights = true;  // some slots zero
+  std::array<uint32_t, 3> divisions{2, 3, 2};
+  uint32_t seed = 1;
+};
+
+inline fitter::BakedRig MakeSyntheticRig(const SyntheticRigOptions& o) {
+  std::mt19937 rng(o.seed);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  formats::RestModel rest;
+  for (uint32_t j = 0; j < o.joints; ++j) {
+    formats::RestJoint joint;
+    joint.name = "j";
+    joint.name += std::to_string(j);
+    joint.skin_index = j;
+    joint.parent = j == 0 ? -1 : int32_t(rng() % j);
+    joint.translation = {0.1 * unit(rng), j == 0 ? 0.0 : 0.5, 0.1 * unit(rng)};
+    double euler[3] = {0.3 * unit(rng), 0.3 * unit(rng), 0.3 * unit(rng)};
+    rigmath::QuatFromEulerXyz(euler, joint.rotation.data());
+    if (o.non_uniform_scale) joint.scale = {1.0 + 0.3 * unit(rng), 1.0 + 0.3 * unit(rng), 1.0 + 0.3 * unit(rng)};
+    rest.joints.push_back(joint);
+  }
+  // Inverse bind matrices: inverses of the rest globals (as a DCC exports them).
+  std::vector<formats::Affine3d> globals(o.joints);
+  for (uint32_t j = 0; j < o.joints; ++j) {
+    const formats::RestJoint& joint = rest.joints[j];
+    formats::Affine3d local;
+    rigmath::AffineFromTrs(joint.translation.data(), joint.rotation.data(), joint.scale.data(), local.data());
+    if (joint.parent < 0) globals[j] = local;
+    else rigmath::AffineMultiply(globals[joint.parent].data(), local.data(), globals[j].data());
+    rigmath::AffineInverse(globals[j].data(), rest.joints[j].inverse_bind.data());
+  }
+  for (uint32_t v = 0; v < o.vertices; ++v) {
+    rest.positions.insert(rest.positions.end(), {0.3 * unit(rng), 1.0 + unit(rng), 0.3 * unit(rng)});
+    double n[3] = {unit(rng), unit(rng), unit(rng)};
+    const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) + 1e-9;
+    rest.normals.insert(rest.normals.end(), {n[0] / len, n[1] / len, n[2] / len});
+  }
+  fitter::BakedRig rig = fitter::BakeRestModel(rest);
+  std::vector<uint32_t> joints(size_t(o.vertices) * o.influences);
+  std::vector<double> weights(joints.size());
+  for (uint32_t v = 0; v < o.vertices; ++v) {
+    double sum = 0;
+    for (uint32_t k = 0; k < o.influences; ++k) {
+      joints[v * o.influences + k] = rng() % o.joints;
+      const bool zero = o.sparse_weights && k > 0 && rng() % 3 == 0;
+      weights[v * o.influences + k] = zero ? 0.0 : 0.05 + std::abs(unit(rng));
+      sum += weights[v * o.influences + k];
+    }
+    for (uint32_t k = 0; k < o.influences; ++k) weights[v * o.influences + k] /= sum;
+  }
+  fitter::BakeWeights(o.influences, joints, weights, &rig);
+  if (o.drivers > 0) {
+    const runtime::Lattice lattice = fitter::LatticeAroundMesh(rest.positions, o.divisions, 0.01);
+    const uint32_t P = runtime::ControlPointCount(lattice);
+    std::vector<runtime::Driver> drivers;
+    std::vector<double> coefficients;
+    for (uint32_t d = 0; d < o.drivers; ++d) {
+      runtime::Driver drv;
+      drv.joint = d % o.joints;
+      drv.axis = d % 3;
+      drv.coefficient_offset = uint32_t(coefficients.size());
+      drivers.push_back(drv);
+      for (uint32_t i = 0; i < 3 * P; ++i) coefficients.push_back(0.05 * unit(rng));
+    }
+    fitter::BakeFfd(lattice, drivers, coefficients, &rig);
+  }
+  return rig;
+}
+
+// A random pose: small Euler angles, translations near rest.
+inline void MakeRandomPose(const fitter::BakedRig& rig, uint32_t seed, std::vector<float>* euler,
+                           std::vector<float>* translations) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> unit(-1.0f, 1.0f);
+  const size_t J = rig.parents.size();
+  euler->resize(3 * J);
+  translations->resize(3 * J);
+  for (size_t i = 0; i < 3 * J; ++i) {
+    (*euler)[i] = 0.8f * unit(rng);
+    (*translations)[i] = rig.rest_translations[i] + 0.05f * unit(rng);
+  }
+}
+
+}  // namespace skinffd::testing
