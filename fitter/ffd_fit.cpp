@@ -1,6 +1,7 @@
 #include "fitter/ffd_fit.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include <Eigen/Dense>
@@ -237,20 +238,27 @@ std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relativ
     });
   };
 
+  using Clock = std::chrono::steady_clock;
+  auto seconds_since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
+
   {  // Each coefficient alone (others at zero), then all applied together.
-    GoldenStage stage{"each alone", std::vector<double>(free_.size(), 0.0), 0};
+    const auto start = Clock::now();
+    GoldenStage stage{"each alone", std::vector<double>(free_.size(), 0.0), 0, 0};
     for (uint32_t i : free_index_) stage.coefficients[i] = search(i, residual0_, 0.0, &stage.evaluations);
+    stage.seconds = seconds_since(start);
     stages.push_back(std::move(stage));
   }
   std::vector<double> c(free_.size(), 0.0), r = residual0_;
   for (uint32_t s = 1; s <= sweeps; ++s) {
-    GoldenStage stage{"sweep " + std::to_string(s), {}, 0};
+    const auto start = Clock::now();
+    GoldenStage stage{"sweep " + std::to_string(s), {}, 0, 0};
     for (uint32_t i : free_index_) {
       const double found = search(i, r, c[i], &stage.evaluations);
       apply(i, found - c[i], r);
       c[i] = found;
     }
     stage.coefficients = c;
+    stage.seconds = seconds_since(start);
     stages.push_back(std::move(stage));
   }
   return stages;

@@ -27,6 +27,7 @@ struct GoldenStage {
   std::string name;           // "each alone", "sweep 1", ...
   std::vector<double> coefficients;
   uint32_t evaluations = 0;  // objective evaluations in this stage
+  double seconds = 0;        // time of this stage's searches
 };
 
 class FfdProblem {

@@ -200,13 +200,12 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   const std::string free_note = std::to_string(ffd.free_coefficients().size()) + " coefficients";
   if (options.solver == FfdSolverKind::kGolden || options.compare) {
     say("FFD golden-section search: " + free_note + ", each alone then " + std::to_string(options.sweeps) + " sweeps");
-    start = Clock::now();
     const std::vector<GoldenStage> golden = ffd.SolveGolden(options.sweeps);
-    const double seconds = SecondsSince(start) + build_seconds;
+    // Sweeps continue from the previous one: a sweep's time is its own searches.
     for (size_t s = 0; s < golden.size(); ++s) {
       const bool chosen = options.solver == FfdSolverKind::kGolden && s + 1 == golden.size();
       SKINFFD_RETURN_IF_ERROR(add_stage("FFD golden " + golden[s].name, golden[s].coefficients,
-                                        s == 0 ? seconds : 0.0,
+                                        golden[s].seconds + (s <= 1 ? build_seconds : 0.0),
                                         std::to_string(golden[s].evaluations) + " evaluations", chosen));
     }
   }
