@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (clang, ASan + UBSan) in ./build-fuzz and runs
+# one for a given time on a copy of its committed seed corpus.
+#   bash tests/fuzz/run.sh TARGET SECONDS      TARGET: rig_file obj gltf manifest
+# Findings (crash-*, leak-*, timeout-*) land in build-fuzz/findings/TARGET/;
+# each one becomes a regression test in tests/.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+target=${1:?usage: run.sh rig_file|obj|gltf|manifest SECONDS}
+seconds=${2:-60}
+for p in clang libclang-rt-dev libomp-dev; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$p" >/dev/null; }
+done
+bash .ci/setup >/dev/null  # the Debian packages the libraries need
+CC=clang CXX=clang++ cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKINFFD_FUZZ=ON \
+  -DSKINFFD_BUILD_TESTS=OFF -DSKINFFD_BUILD_BENCH=OFF >/dev/null
+cmake --build build-fuzz -j "$(nproc)" --target "${target}_fuzz"
+work=build-fuzz/corpus/$target findings=build-fuzz/findings/$target
+mkdir -p "$work" "$findings"
+cp -n tests/fuzz/corpus/"$target"/* "$work"/ 2>/dev/null || true
+./build-fuzz/tests/fuzz/"${target}_fuzz" "$work" -max_total_time="$seconds" -max_len=262144 -timeout=10 \
+  -rss_limit_mb=2048 -artifact_prefix="$findings/" -print_final_stats=1
