@@ -12,6 +12,7 @@
 #include "fitter/ffd_fit.h"
 #include "fitter/rig_error.h"
 #include "runtime/deformer.h"
+#include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
 
 namespace skinffd::fitter {
@@ -82,6 +83,30 @@ std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set) {
   return drivers;
 }
 
+void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* joints,
+                         std::vector<double>* weights) {
+  const uint32_t V = rest.vertex_count(), J = rest.joint_count();
+  std::vector<std::array<double, 3>> origins(J);
+  for (uint32_t j = 0; j < J; ++j) {
+    Affine3d bind;
+    if (!rigmath::AffineInverse(rest.joints[j].inverse_bind.data(), bind.data())) bind = {};
+    origins[j] = {bind[3], bind[7], bind[11]};
+  }
+  joints->assign(V, 0);
+  weights->assign(V, 1.0);
+  for (uint32_t v = 0; v < V; ++v) {
+    double best = INFINITY;
+    for (uint32_t j = 0; j < J; ++j) {
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += (rest.positions[3 * v + c] - origins[j][c]) * (rest.positions[3 * v + c] - origins[j][c]);
+      if (d2 < best) {
+        best = d2;
+        (*joints)[v] = j;
+      }
+    }
+  }
+}
+
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
                                    double padding) {
   double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
@@ -115,11 +140,20 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
 
   BakedRig base = BakeRestModel(rest);
 
-  // Stage: the initial weights, as the rest glTF gives them.
-  if (rest.initial_influences > 0) {
+  // Stage: the initial weights (the table's first row and the weight prior).
+  uint32_t initial_influences = rest.initial_influences;
+  std::vector<uint32_t> initial_joints = rest.initial_joints;
+  std::vector<double> initial_weights = rest.initial_weights;
+  std::string initial_note = "JOINTS_0/WEIGHTS_0 of " + rest.source;
+  if (options.initial_weights == InitialWeights::kNearestJoint || initial_influences == 0) {
+    NearestJointWeights(rest, &initial_joints, &initial_weights);
+    initial_influences = 1;
+    initial_note = "rigid, nearest joint";
+  }
+  {
     BakedRig initial = base;
-    BakeWeights(rest.initial_influences, rest.initial_joints, rest.initial_weights, &initial);
-    StageReport stage{"initial weights", 0, 0, 0, "JOINTS_0/WEIGHTS_0 of " + rest.source};
+    BakeWeights(initial_influences, initial_joints, initial_weights, &initial);
+    StageReport stage{"initial weights", 0, 0, 0, initial_note};
     SKINFFD_RETURN_IF_ERROR(MeasureStage(initial, set, &stage));
     result->stages.push_back(stage);
   }
@@ -139,21 +173,28 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   problem.skin_matrices = skin;
   problem.rest_positions = rest.positions;
   problem.targets = targets;
-  problem.prior_influences = rest.initial_influences;
-  problem.prior_joints = rest.initial_joints;
-  problem.prior_weights = rest.initial_weights;
+  problem.prior_influences = initial_influences;
+  problem.prior_joints = initial_joints;
+  problem.prior_weights = initial_weights;
   WeightSolverOptions weight_options = options.weights;
   weight_options.max_influences = K;
   auto start = Clock::now();
+  std::vector<uint32_t> neighbour_offsets, neighbours;
+  if (weight_options.smooth_weight > 0) {
+    BuildVertexNeighbours(rest.positions, rest.triangles, &neighbour_offsets, &neighbours);
+    problem.neighbour_offsets = neighbour_offsets;
+    problem.neighbours = neighbours;
+  }
   SKINFFD_RETURN_IF_ERROR(WeightSolver(weight_options).Solve(problem, &result->weight_solution));
   BakedRig weighted = base;
   const WeightSolution& ws = result->weight_solution;
   BakeWeights(ws.influences, ws.joints, ws.weights, &weighted);
+  const uint32_t limited = ws.limited_by_subset_search + ws.limited_by_support_search + ws.limited_by_keep_largest;
   StageReport weights_stage{"weights only", 0, 0, SecondsSince(start),
-                            "K = " + std::to_string(K) + "; limit active on " +
-                                std::to_string(ws.limited_by_subset_search + ws.limited_by_keep_largest) +
-                                " vertices (" + std::to_string(ws.limited_by_subset_search) + " by subset search, " +
-                                std::to_string(ws.limited_by_keep_largest) + " by keep-largest)"};
+                            "K = " + std::to_string(K) + "; limit active on " + std::to_string(limited) +
+                                " vertices (" + std::to_string(ws.limited_by_subset_search) + " subset search, " +
+                                std::to_string(ws.limited_by_support_search) + " support search, " +
+                                std::to_string(ws.limited_by_keep_largest) + " keep-largest)"};
   SKINFFD_RETURN_IF_ERROR(MeasureStage(weighted, set, &weights_stage));
   result->stages.push_back(weights_stage);
   result->rig = weighted;
@@ -241,8 +282,14 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   for (const DriverSpec& d : result.drivers)
     drivers.push_back(set.rest.joints[d.joint].name + ":" + AxisName(d.axis));
   report["drivers"] = drivers;
-  report["weights"] = {{"limited_by_subset_search", result.weight_solution.limited_by_subset_search},
-                       {"limited_by_keep_largest", result.weight_solution.limited_by_keep_largest}};
+  const WeightSolution& ws = result.weight_solution;
+  report["weights"] = {{"prior_weight", options.weights.prior_weight},
+                       {"smooth_weight", options.weights.smooth_weight},
+                       {"initial_weights", options.initial_weights == InitialWeights::kNearestJoint ? "nearest-joint" : "file"},
+                       {"limited_by_subset_search", ws.limited_by_subset_search},
+                       {"limited_by_support_search", ws.limited_by_support_search},
+                       {"limited_by_keep_largest", ws.limited_by_keep_largest},
+                       {"candidates_added_by_kkt_check", ws.candidates_added}};
   json stages = json::array();
   for (const StageReport& s : result.stages) {
     stages.push_back({{"name", s.name},

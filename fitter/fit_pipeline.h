@@ -22,8 +22,15 @@ struct DriverSpec {
   uint32_t axis = 0;  // 0 = x, 1 = y, 2 = z
 };
 
+enum class InitialWeights {
+  kFile,         // the rest glTF's JOINTS_0/WEIGHTS_0 (nearest joint where it has none)
+  kNearestJoint  // rigid: each vertex bound to the joint whose bind-space origin is nearest
+};
+
 struct FitOptions {
   WeightSolverOptions weights;
+  // The initial weights: the first stage of the table and the weight prior.
+  InitialWeights initial_weights = InitialWeights::kFile;
   std::array<uint32_t, 3> lattice_divisions{1, 3, 1};
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
   FfdSolverKind solver = FfdSolverKind::kExact;
@@ -56,6 +63,11 @@ using ProgressFn = std::function<void(const std::string&)>;
 
 // The joint angles that vary across the examples (range above 1e-4 rad).
 std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set);
+
+// Rigid weights: every vertex on the joint whose bind-space origin
+// (IBM_j^-1 * 0) is nearest; ties to the lower joint. One slot per vertex.
+void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* joints,
+                         std::vector<double>* weights);
 
 // An axis-aligned lattice around the rest mesh, padded on each side.
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,

@@ -12,6 +12,8 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -85,7 +87,8 @@ class SimplexQp {
     const int support_size = static_cast<int>(support_.size());
     if (support_size <= K) return CardinalityOutcome::kInactive;
 
-    // 2. Cardinality limit.
+    // 2. Cardinality limit: the best K-subset of all candidates where there
+    // are few enough subsets (exact), else of the support, else keep-largest.
     CardinalityOutcome outcome;
     if (K == 1) {
       // A single influence is a vertex of the simplex: the best one over all
@@ -93,9 +96,12 @@ class SimplexQp {
       w.setZero();
       w[BestVertex(H, g, all_)] = 1;
       outcome = CardinalityOutcome::kSubsetSearch;
-    } else if (BinomialCapped(support_size, K, max_subsets) <= max_subsets) {
-      SearchSubsetsOfSupport(H, g, K, w);
+    } else if (BinomialCapped(n, K, max_subsets) <= max_subsets) {
+      SearchSubsets(H, g, all_, K, w);
       outcome = CardinalityOutcome::kSubsetSearch;
+    } else if (BinomialCapped(support_size, K, max_subsets) <= max_subsets) {
+      SearchSubsets(H, g, support_, K, w);
+      outcome = CardinalityOutcome::kSupportSearch;
     } else {
       KeepLargest(H, g, K, w);
       outcome = CardinalityOutcome::kKeepLargest;
@@ -126,18 +132,18 @@ class SimplexQp {
     return best;
   }
 
-  // Best K-subset of the support, each subset solved exactly (its optimum may
-  // use fewer than K joints). Subsets in lexicographic order, strict
-  // improvement only, so ties resolve the same way on every run.
-  void SearchSubsetsOfSupport(const MatrixXd& H, const VectorXd& g, int K,
-                              VectorXd& w) {
-    const int s = static_cast<int>(support_.size());
+  // Best K-subset of `pool`, each subset solved exactly (its optimum may use
+  // fewer than K joints). Subsets in lexicographic order, strict improvement
+  // only, so ties resolve the same way on every run.
+  void SearchSubsets(const MatrixXd& H, const VectorXd& g, std::span<const int> pool, int K,
+                     VectorXd& w) {
+    const int s = static_cast<int>(pool.size());
     combination_.clear();
     for (int i = 0; i < K; ++i) combination_.push_back(i);
     double best_objective = std::numeric_limits<double>::infinity();
     while (true) {
       subset_.clear();
-      for (int i : combination_) subset_.push_back(support_[i]);
+      for (int i : combination_) subset_.push_back(pool[i]);
       const double objective = SolveWithoutTinyWeights(H, g, subset_, trial_);
       if (objective < best_objective) {
         best_objective = objective;
@@ -383,6 +389,22 @@ Status Validate(const WeightProblem& p, const WeightSolverOptions& options) {
     return Status::Error("WeightSolverOptions: prior_weight must be finite and >= 0");
   }
 
+  if (!std::isfinite(options.smooth_weight) || options.smooth_weight < 0) {
+    return Status::Error("WeightSolverOptions: smooth_weight must be finite and >= 0");
+  }
+  if (options.smooth_weight > 0) {
+    SKINFFD_RETURN_IF_ERROR(
+        CheckSize("neighbour_offsets", p.neighbour_offsets, V + 1, "V+1 (smoothing)"));
+    for (size_t v = 0; v < V; ++v) {
+      if (p.neighbour_offsets[v] > p.neighbour_offsets[v + 1] ||
+          p.neighbour_offsets[v + 1] > p.neighbours.size()) {
+        return Status::Error("WeightProblem: neighbour_offsets are not a valid CSR index");
+      }
+    }
+    for (uint32_t u : p.neighbours) {
+      if (u >= V) return Status::Error("WeightProblem: a neighbour index is not a vertex");
+    }
+  }
   SKINFFD_RETURN_IF_ERROR(CheckSize("skin_matrices", p.skin_matrices, E * J, "E*J"));
   SKINFFD_RETURN_IF_ERROR(CheckSize("rest_positions", p.rest_positions, 3 * V, "3V"));
   SKINFFD_RETURN_IF_ERROR(CheckSize("targets", p.targets, E * 3 * V, "E*3V"));
@@ -424,27 +446,40 @@ Status Validate(const WeightProblem& p, const WeightSolverOptions& options) {
 }
 
 // ---------------------------------------------------------------------------
-// Per-vertex normal equations.
+// Per-vertex problem.
 
-// Per-thread buffers for one vertex.
+// Per-thread buffers for one vertex. The candidate-space matrices are kept
+// per size, so after warm-up solving a vertex does not touch the heap.
 struct VertexWorkspace {
   VertexWorkspace(int examples, int joints)
       : A(3 * examples, joints),
         b(3 * examples),
         residual(3 * examples),
-        H(joints, joints),
-        g(joints),
+        fit(3 * examples),
+        rigid_error(joints),
         w0(joints),
+        smooth_target(joints),
         w(joints),
-        qp(joints) {}
+        H_by_size(joints + 1),
+        g_by_size(joints + 1),
+        w_by_size(joints + 1),
+        qp(joints) {
+    order.reserve(joints);
+    candidates.reserve(joints);
+    is_candidate.assign(joints, 0);
+  }
 
   MatrixXd A;  // column j: q_evj stacked over e
   VectorXd b;  // x*_ev stacked over e
-  VectorXd residual;
-  MatrixXd H;
-  VectorXd g;
-  VectorXd w0;
-  VectorXd w;
+  VectorXd residual, fit;
+  VectorXd rigid_error;    // |A_j - b|^2
+  VectorXd w0;             // prior weights (dense)
+  VectorXd smooth_target;  // neighbours' mean weights (dense), when smoothing
+  VectorXd w;              // solution (dense)
+  std::vector<MatrixXd> H_by_size;
+  std::vector<VectorXd> g_by_size, w_by_size;
+  std::vector<int> order, candidates;
+  std::vector<char> is_candidate;
   SimplexQp qp;
 };
 
@@ -468,20 +503,7 @@ void BuildLeastSquares(const WeightProblem& p, size_t v, VertexWorkspace& ws) {
     const double* target = &p.targets[e * 3 * V + 3 * v];
     for (int c = 0; c < 3; ++c) ws.b(3 * e + c) = target[c];
   }
-}
-
-// H = A^T A and g = A^T b as explicit dot products: the symmetric half only,
-// and no Eigen GEMM (which may pick thread-dependent code paths under OpenMP).
-void BuildNormalEquations(VertexWorkspace& ws) {
-  const Eigen::Index J = ws.A.cols();
-  for (Eigen::Index j = 0; j < J; ++j) {
-    for (Eigen::Index k = 0; k <= j; ++k) {
-      const double h = ws.A.col(j).dot(ws.A.col(k));
-      ws.H(j, k) = h;
-      ws.H(k, j) = h;
-    }
-    ws.g[j] = ws.A.col(j).dot(ws.b);
-  }
+  for (Eigen::Index j = 0; j < ws.A.cols(); ++j) ws.rigid_error[j] = (ws.A.col(j) - ws.b).squaredNorm();
 }
 
 // The prior weights w0_v: the given ones, or the joint that alone fits best.
@@ -495,18 +517,152 @@ void BuildPrior(const WeightProblem& p, size_t v, VertexWorkspace& ws) {
     return;
   }
   Eigen::Index best = 0;
-  double best_error = std::numeric_limits<double>::infinity();
-  for (Eigen::Index j = 0; j < ws.A.cols(); ++j) {
-    const double error = (ws.A.col(j) - ws.b).squaredNorm();
-    if (error < best_error) {
-      best_error = error;
-      best = j;
-    }
-  }
+  ws.rigid_error.minCoeff(&best);  // first minimum: ties to the lower joint
   ws.w0[best] = 1;
 }
 
+// The candidates: the `count` joints with the smallest rigid error (ties to
+// the lower joint), plus every joint the prior or the smoothing target uses;
+// sorted by joint index so that the solve does not depend on the ranking's
+// order.
+void ChooseCandidates(int count, bool smoothing, VertexWorkspace& ws) {
+  const int J = static_cast<int>(ws.A.cols());
+  ws.order.resize(J);
+  for (int j = 0; j < J; ++j) ws.order[j] = j;
+  std::partial_sort(ws.order.begin(), ws.order.begin() + count, ws.order.end(), [&](int a, int b) {
+    return ws.rigid_error[a] != ws.rigid_error[b] ? ws.rigid_error[a] < ws.rigid_error[b] : a < b;
+  });
+  ws.candidates.clear();
+  for (int j = 0; j < J; ++j) {
+    const bool chosen = ws.w0[j] > 0 || (smoothing && ws.smooth_target[j] > 0);
+    ws.is_candidate[j] = chosen;
+  }
+  for (int i = 0; i < count; ++i) ws.is_candidate[ws.order[i]] = 1;
+  for (int j = 0; j < J; ++j)
+    if (ws.is_candidate[j]) ws.candidates.push_back(j);
+}
+
+// Solves vertex v on its candidates, growing them until no other joint's KKT
+// multiplier asks to enter. The quadratic is
+//   |A w - b|^2 + s (lp |w - w0|^2 + ls |w - m|^2)
+// with lp, ls the prior and smoothing weights and m the smoothing target.
+// Returns the cardinality outcome; ws.w holds the dense solution.
+CardinalityOutcome SolveVertex(const WeightSolverOptions& options, int K, double smooth_weight,
+                               uint32_t* candidates_added, VertexWorkspace& ws) {
+  const int J = static_cast<int>(ws.A.cols());
+  double s = 0;
+  for (int j = 0; j < J; ++j) s += ws.A.col(j).squaredNorm();
+  s /= J;
+  if (!(s > 0)) s = 1;
+  const double ridge = s * (options.prior_weight + smooth_weight);
+  auto g_full = [&](int j) {
+    return ws.A.col(j).dot(ws.b) + s * (options.prior_weight * ws.w0[j] + smooth_weight * ws.smooth_target[j]);
+  };
+
+  // Grow the candidates on the cardinality-free optimum, then meet the limit
+  // on the final candidates.
+  for (;;) {
+    const int n = static_cast<int>(ws.candidates.size());
+    MatrixXd& H = ws.H_by_size[n];
+    VectorXd& g = ws.g_by_size[n];
+    VectorXd& x = ws.w_by_size[n];
+    if (H.rows() != n) {
+      H.resize(n, n);
+      g.resize(n);
+      x.resize(n);
+    }
+    // Symmetric half by explicit dot products: no Eigen GEMM, whose code
+    // path may depend on the thread count under OpenMP.
+    for (int a = 0; a < n; ++a) {
+      const int ja = ws.candidates[a];
+      for (int c = 0; c <= a; ++c) {
+        const double h = ws.A.col(ja).dot(ws.A.col(ws.candidates[c]));
+        H(a, c) = h;
+        H(c, a) = h;
+      }
+      H(a, a) += ridge;
+      g[a] = g_full(ja);
+    }
+    ws.qp.Solve(H, g, n, options.max_subsets, x);
+    ws.w.setZero();
+    int support = 0;
+    for (int a = 0; a < n; ++a) {
+      ws.w[ws.candidates[a]] = x[a];
+      support += x[a] > 0;
+    }
+    auto limited = [&]() {
+      if (support <= K) return CardinalityOutcome::kInactive;
+      const CardinalityOutcome outcome = ws.qp.Solve(H, g, K, options.max_subsets, x);
+      ws.w.setZero();
+      for (int a = 0; a < n; ++a) ws.w[ws.candidates[a]] = x[a];
+      return outcome;
+    };
+    if (n == J) return limited();
+
+    // KKT against the joints left out: half the gradient r_j = (H w - g)_j;
+    // a bound w_j = 0 holds iff r_j - mu >= 0, mu = mean r_i on the support.
+    ws.fit.noalias() = ws.A * ws.w;
+    double mu = 0, scale = 0;
+    for (int j = 0; j < J; ++j) {
+      scale = std::max(scale, ws.A.col(j).squaredNorm() + ridge);
+      if (ws.w[j] > 0) mu += ws.A.col(j).dot(ws.fit) + ridge * ws.w[j] - g_full(j);
+    }
+    mu /= support;
+    int entering = -1;
+    double most_negative = -1e-10 * scale;
+    for (int j = 0; j < J; ++j) {
+      if (ws.is_candidate[j]) continue;
+      const double nu = ws.A.col(j).dot(ws.fit) - g_full(j) - mu;
+      if (nu < most_negative) {
+        most_negative = nu;
+        entering = j;
+      }
+    }
+    if (entering < 0) return limited();
+    ws.is_candidate[entering] = 1;
+    ws.candidates.insert(std::upper_bound(ws.candidates.begin(), ws.candidates.end(), entering), entering);
+    ++*candidates_added;
+  }
+}
+
 }  // namespace
+
+void BuildVertexNeighbours(std::span<const double> positions, std::span<const uint32_t> triangles,
+                           std::vector<uint32_t>* offsets, std::vector<uint32_t>* neighbours) {
+  const uint32_t V = static_cast<uint32_t>(positions.size() / 3);
+  // Weld: every vertex maps to the first vertex at exactly its position.
+  std::vector<uint32_t> order(V), weld(V);
+  for (uint32_t v = 0; v < V; ++v) order[v] = v;
+  auto key = [&](uint32_t v) {
+    return std::tuple(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
+  };
+  std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return key(a) < key(b); });
+  for (uint32_t i = 0; i < V; ++i)
+    weld[order[i]] = (i > 0 && key(order[i]) == key(order[i - 1])) ? weld[order[i - 1]] : order[i];
+  // Edges between welded vertices, each stored at its welded vertex.
+  std::vector<std::pair<uint32_t, uint32_t>> edges;
+  for (size_t t = 0; t + 2 < triangles.size(); t += 3) {
+    for (int e = 0; e < 3; ++e) {
+      const uint32_t a = weld[triangles[t + e]], b = weld[triangles[t + (e + 1) % 3]];
+      if (a == b) continue;
+      edges.emplace_back(a, b);
+      edges.emplace_back(b, a);
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  // Every vertex gets its welded vertex's neighbours.
+  std::vector<uint32_t> first(V + 1, 0);
+  for (const auto& e : edges) ++first[e.first + 1];
+  for (uint32_t v = 0; v < V; ++v) first[v + 1] += first[v];
+  offsets->assign(V + 1, 0);
+  neighbours->clear();
+  for (uint32_t v = 0; v < V; ++v) {
+    const uint32_t w = weld[v];
+    for (uint32_t i = first[w]; i < first[w + 1]; ++i) neighbours->push_back(edges[i].second);
+    (*offsets)[v + 1] = static_cast<uint32_t>(neighbours->size());
+  }
+}
 
 void SolveSimplexQp(const Eigen::MatrixXd& H, const Eigen::VectorXd& g,
                     uint32_t max_influences, uint32_t max_subsets,
@@ -530,68 +686,91 @@ Status WeightSolver::Solve(const WeightProblem& problem,
   const int E = static_cast<int>(problem.example_count);
   const int K = static_cast<int>(options_.max_influences);
   const int64_t V = problem.vertex_count;
-  const double prior_weight = options_.prior_weight;
+  const int candidate_count = std::min(
+      J, options_.candidates > 0 ? static_cast<int>(options_.candidates) : std::max(2 * K, K + 4));
+  const bool smoothing = options_.smooth_weight > 0;
+  const int sweeps = smoothing ? 1 + static_cast<int>(options_.smooth_sweeps) : 1;
 
   WeightSolution& out = *solution;
   out.influences = static_cast<uint32_t>(K);
-  out.joints.assign(static_cast<size_t>(V) * K, 0);
-  out.weights.assign(static_cast<size_t>(V) * K, 0.0);
   out.outcome.assign(static_cast<size_t>(V), CardinalityOutcome::kInactive);
   std::vector<double> vertex_objective(static_cast<size_t>(V), 0.0);
+  std::vector<uint32_t> vertex_added(static_cast<size_t>(V), 0);
+  std::vector<uint32_t> previous_joints;
+  std::vector<double> previous_weights;
 
+  // Sweep 0 fits the examples alone; each smoothing sweep pulls every vertex
+  // toward its neighbours' weights from the sweep before (Jacobi).
+  for (int sweep = 0; sweep < sweeps; ++sweep) {
+    const double smooth_weight = sweep == 0 ? 0.0 : options_.smooth_weight;
+    std::swap(previous_joints, out.joints);
+    std::swap(previous_weights, out.weights);
+    out.joints.assign(static_cast<size_t>(V) * K, 0);
+    out.weights.assign(static_cast<size_t>(V) * K, 0.0);
 #pragma omp parallel
-  {
-    VertexWorkspace ws(E, J);
+    {
+      VertexWorkspace ws(E, J);
 #pragma omp for schedule(dynamic, 64)
-    for (int64_t v = 0; v < V; ++v) {
-      const size_t vi = static_cast<size_t>(v);
-      BuildLeastSquares(problem, vi, ws);
-      BuildNormalEquations(ws);
-      BuildPrior(problem, vi, ws);
-
-      // The prior term prior_weight * s_v * |w - w0|^2, s_v = trace(A^T A)/J.
-      double s = ws.H.trace() / J;
-      if (!(s > 0)) s = 1;
-      ws.H.diagonal().array() += prior_weight * s;
-      ws.g += (prior_weight * s) * ws.w0;
-
-      out.outcome[vi] = ws.qp.Solve(ws.H, ws.g, K, options_.max_subsets, ws.w);
-
-      // Slots by decreasing weight (ties: lower joint first); the solve left
-      // at most K non-zero weights.
-      uint32_t* joints = &out.joints[vi * K];
-      double* weights = &out.weights[vi * K];
-      int used = 0;
-      for (int j = 0; j < J && used < K; ++j) {
-        if (ws.w[j] <= 0) continue;
-        int slot = used++;
-        while (slot > 0 && weights[slot - 1] < ws.w[j]) {
-          weights[slot] = weights[slot - 1];
-          joints[slot] = joints[slot - 1];
-          --slot;
+      for (int64_t v = 0; v < V; ++v) {
+        const size_t vi = static_cast<size_t>(v);
+        BuildLeastSquares(problem, vi, ws);
+        BuildPrior(problem, vi, ws);
+        ws.smooth_target.setZero();
+        if (sweep > 0) {
+          const uint32_t begin = problem.neighbour_offsets[vi], end = problem.neighbour_offsets[vi + 1];
+          for (uint32_t i = begin; i < end; ++i)
+            for (int k = 0; k < K; ++k) {
+              const size_t slot = size_t(problem.neighbours[i]) * K + k;
+              ws.smooth_target[previous_joints[slot]] += previous_weights[slot];
+            }
+          if (end > begin) ws.smooth_target /= double(end - begin);
+          else ws.smooth_target = ws.w0;  // an isolated vertex: no smoothness pull
         }
-        weights[slot] = ws.w[j];
-        joints[slot] = static_cast<uint32_t>(j);
-      }
-      double sum = 0;
-      for (int slot = 0; slot < used; ++slot) sum += weights[slot];
-      for (int slot = 0; slot < used; ++slot) weights[slot] /= sum;
+        ChooseCandidates(candidate_count, sweep > 0, ws);
+        uint32_t added = 0;
+        out.outcome[vi] = SolveVertex(options_, K, smooth_weight, &added, ws);
+        vertex_added[vi] = added;
 
-      // Example term of the objective, from the weights actually output.
-      ws.residual = -ws.b;
-      for (int slot = 0; slot < used; ++slot) {
-        ws.residual += weights[slot] * ws.A.col(joints[slot]);
+        // Slots by decreasing weight (ties: lower joint first); the solve left
+        // at most K non-zero weights.
+        uint32_t* joints = &out.joints[vi * K];
+        double* weights = &out.weights[vi * K];
+        int used = 0;
+        for (int j = 0; j < J && used < K; ++j) {
+          if (ws.w[j] <= 0) continue;
+          int slot = used++;
+          while (slot > 0 && weights[slot - 1] < ws.w[j]) {
+            weights[slot] = weights[slot - 1];
+            joints[slot] = joints[slot - 1];
+            --slot;
+          }
+          weights[slot] = ws.w[j];
+          joints[slot] = static_cast<uint32_t>(j);
+        }
+        double sum = 0;
+        for (int slot = 0; slot < used; ++slot) sum += weights[slot];
+        for (int slot = 0; slot < used; ++slot) weights[slot] /= sum;
+
+        // Example term of the objective, from the weights actually output.
+        ws.residual = -ws.b;
+        for (int slot = 0; slot < used; ++slot) {
+          ws.residual += weights[slot] * ws.A.col(joints[slot]);
+        }
+        vertex_objective[vi] = ws.residual.squaredNorm();
       }
-      vertex_objective[vi] = ws.residual.squaredNorm();
     }
   }
 
   out.limited_by_subset_search = 0;
+  out.limited_by_support_search = 0;
   out.limited_by_keep_largest = 0;
+  out.candidates_added = 0;
   out.objective = 0;
   for (size_t v = 0; v < static_cast<size_t>(V); ++v) {
     out.objective += vertex_objective[v];  // serial: thread-count independent
+    out.candidates_added += vertex_added[v];
     if (out.outcome[v] == CardinalityOutcome::kSubsetSearch) ++out.limited_by_subset_search;
+    if (out.outcome[v] == CardinalityOutcome::kSupportSearch) ++out.limited_by_support_search;
     if (out.outcome[v] == CardinalityOutcome::kKeepLargest) ++out.limited_by_keep_largest;
   }
   return Status::Ok();

@@ -16,13 +16,25 @@
 // user's painted weights where the examples say little.
 //
 // Method (documented in fitter/README.md):
-// 1. The non-negative, affine-constrained least squares is solved exactly by a
-//    primal active-set method on the normal equations (J x J), started from
-//    the best single joint.
-// 2. If more than K weights are non-zero, the best K-subset of the support is
-//    searched exhaustively when the number of subsets is at most
-//    `max_subsets`, each subset solved exactly by step 1; otherwise the K
-//    largest weights are kept and the problem re-solved on them.
+// 0. Candidates, from the examples alone (not mesh connectivity, so UV seams
+//    and disconnected pieces do not matter): the `candidates` joints whose
+//    rigid motion fits the vertex best (smallest sum_e |q_evj - x*_ev|^2),
+//    plus the prior's joints. Ranking costs O(E*J) per vertex; everything
+//    after it works on the candidates only.
+// 1. The non-negative, affine-constrained least squares on the candidates is
+//    solved exactly by a primal active-set method on the normal equations,
+//    started from the best single joint. Its KKT conditions are then checked
+//    against every other joint (O(E*J*support)); a joint that would lower the
+//    error joins the candidates and the solve repeats, so the result is the
+//    optimum over all joints.
+// 2. If more than K weights are non-zero: the best K-subset of the candidates,
+//    searched exhaustively when there are at most `max_subsets` of them (each
+//    subset solved exactly by step 1); else the best K-subset of the support;
+//    else the K largest weights kept and the problem re-solved on them.
+// 3. Optional smoothness (smooth_weight > 0, Le and Deng 2014): a term
+//    smooth_weight * s_v * |w_v - mean of the neighbours' w|^2 per vertex,
+//    solved by Jacobi sweeps (neighbours' weights from the previous sweep),
+//    so every sweep stays per-vertex, parallel and deterministic.
 #pragma once
 
 #include <array>
@@ -42,6 +54,9 @@ struct WeightSolverOptions {
   uint32_t max_influences = 4;  // K
   double prior_weight = 1e-9;   // dimensionless, see above
   uint32_t max_subsets = 128;   // exhaustive K-subset search up to this many
+  uint32_t candidates = 0;      // joints ranked per vertex; 0: max(2K, K + 4)
+  double smooth_weight = 0;     // Laplacian smoothness, dimensionless like prior_weight
+  uint32_t smooth_sweeps = 10;  // Jacobi sweeps when smoothing
 };
 
 struct WeightProblem {
@@ -57,13 +72,25 @@ struct WeightProblem {
   uint32_t prior_influences = 0;
   std::span<const uint32_t> prior_joints;  // V*K0
   std::span<const double> prior_weights;   // V*K0
+  // Mesh neighbours for the smoothness term (CSR: the neighbours of v are
+  // neighbours[neighbour_offsets[v] .. neighbour_offsets[v+1]]), e.g. from
+  // BuildVertexNeighbours. Needed only when smooth_weight > 0.
+  std::span<const uint32_t> neighbour_offsets;  // V+1
+  std::span<const uint32_t> neighbours;
 };
+
+// Vertex adjacency from triangles, with coincident vertices (UV seams: same
+// position, split for texturing) welded first, so smoothing crosses seams.
+// Cost O(V log V + T).
+void BuildVertexNeighbours(std::span<const double> positions, std::span<const uint32_t> triangles,
+                           std::vector<uint32_t>* offsets, std::vector<uint32_t>* neighbours);
 
 // How the cardinality limit was met, per vertex.
 enum class CardinalityOutcome : uint8_t {
-  kInactive = 0,      // the constrained optimum already had <= K non-zero
-  kSubsetSearch = 1,  // best K-subset found exhaustively
-  kKeepLargest = 2,   // too many subsets: K largest kept and re-solved
+  kInactive = 0,       // the constrained optimum already had <= K non-zero
+  kSubsetSearch = 1,   // best K-subset of all candidates, found exhaustively
+  kSupportSearch = 2,  // best K-subset of the optimum's support (too many candidate subsets)
+  kKeepLargest = 3,    // too many subsets: K largest kept and re-solved
 };
 
 struct WeightSolution {
@@ -72,7 +99,9 @@ struct WeightSolution {
   std::vector<double> weights;   // V*K, >= 0, summing to 1; unused slots 0
   std::vector<CardinalityOutcome> outcome;  // V
   uint32_t limited_by_subset_search = 0;    // counts of the outcomes above
+  uint32_t limited_by_support_search = 0;
   uint32_t limited_by_keep_largest = 0;
+  uint32_t candidates_added = 0;  // joints added to candidates by the KKT check
   double objective = 0;  // sum over vertices of the example term
 };
 
@@ -89,7 +118,8 @@ class WeightSolver {
   explicit WeightSolver(WeightSolverOptions options) : options_(options) {}
 
   // Solves every vertex, in parallel over vertices (OpenMP); the result does
-  // not depend on the thread count. Cost O(V * (E*J^2 + J^3)).
+  // not depend on the thread count. Cost O(V * (E*J + E*C^2 + C^3)) for C
+  // candidates, times the smoothing sweeps.
   Status Solve(const WeightProblem& problem, WeightSolution* solution) const;
 
  private:

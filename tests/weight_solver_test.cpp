@@ -129,7 +129,7 @@ QpProblem RandomQp(std::mt19937& rng, int n) {
 TEST(SimplexQp, MatchesBruteForceWithSubsetSearch) {
   std::mt19937 rng(20240611);
   const int kTrials = 1000;
-  int limited = 0, outside_support = 0;
+  int limited = 0;
   for (int trial = 0; trial < kTrials; ++trial) {
     const int n = std::uniform_int_distribution<int>(3, 6)(rng);
     const int K = std::uniform_int_distribution<int>(1, n)(rng);
@@ -154,24 +154,10 @@ TEST(SimplexQp, MatchesBruteForceWithSubsetSearch) {
     }
     ASSERT_EQ(outcome, CardinalityOutcome::kSubsetSearch);  // C(6,K) <= 20
     ++limited;
-    // The search covers the K-subsets of the cardinality-free support, and
-    // there it is exact.
-    VectorXd unlimited;
-    SolveSimplexQp(qp.H, qp.g, n, 128, &unlimited, nullptr);
-    std::vector<int> support;
-    for (int i = 0; i < n; ++i) {
-      if (unlimited[i] > 0) support.push_back(i);
-    }
-    const BruteForceResult on_support = BruteForce(qp.H, qp.g, K, support);
-    EXPECT_NEAR(objective, on_support.objective, tol);
-    if (objective > global.objective + tol) ++outside_support;
+    // Every K-subset of the candidates searched: the global optimum.
+    EXPECT_NEAR(objective, global.objective, tol);
   }
-  // The best K-sparse weights need not lie in the cardinality-free support;
-  // this is the design's known, rare, gap. Both counts are reported.
-  std::printf("  cardinality limited: %d of %d; global optimum outside the "
-              "support: %d\n", limited, kTrials, outside_support);
   EXPECT_GT(limited, kTrials / 10);  // the test does exercise the subset search
-  EXPECT_LE(outside_support, limited / 4);
 }
 
 TEST(SimplexQp, KeepLargestIsFeasibleAndNeverBeatsBruteForce) {
@@ -201,12 +187,13 @@ TEST(SimplexQp, KeepLargestIsFeasibleAndNeverBeatsBruteForce) {
   EXPECT_GT(kept, 30);
 }
 
-// The documented gap of the method: the subset search covers the K-subsets
-// of the cardinality-free support, and the best K-sparse weights can use a
-// joint outside it (about 0.3% of limited random cases, ~1% objective). Found
-// by random search; if the method is ever made globally exact, flip the last
-// expectation.
-TEST(SimplexQp, SubsetSearchCoversOnlyTheSupport) {
+// Searching only the K-subsets of the cardinality-free support can miss the
+// best K-sparse weights, which may use a joint outside the support (about
+// 0.3% of limited random cases, ~1% objective). Found by random search. The
+// solver therefore searches every K-subset of the candidates when that is
+// affordable (here C(6,3) = 20), and falls back to the support only beyond
+// max_subsets.
+TEST(SimplexQp, SubsetSearchCoversAllCandidatesWhenAffordable) {
   MatrixXd H(6, 6);
   H << 4.0255911937300857, 2.3197194365548213, -1.0821831067904069,
       0.076517029209343917, -0.89900172590424143, 2.0533575984804893,
@@ -224,11 +211,9 @@ TEST(SimplexQp, SubsetSearchCoversOnlyTheSupport) {
   g << 0.89326083928816213, 2.0451995353116552, 0.63065664333004112,
       -0.14613915888095735, 2.489719198205965, 3.7966348708818258;
 
-  VectorXd unlimited, w;
+  VectorXd unlimited, w, w_support;
   CardinalityOutcome outcome;
   SolveSimplexQp(H, g, 6, 128, &unlimited, nullptr);
-  SolveSimplexQp(H, g, 3, 128, &w, &outcome);
-  EXPECT_EQ(outcome, CardinalityOutcome::kSubsetSearch);
   EXPECT_EQ(unlimited[3], 0.0);
   std::vector<int> support;
   for (int i = 0; i < 6; ++i) {
@@ -236,10 +221,17 @@ TEST(SimplexQp, SubsetSearchCoversOnlyTheSupport) {
   }
   EXPECT_GT(support.size(), 3u);
   const double tol = 1e-9 * Scale(H, g, 0);
-  EXPECT_NEAR(Objective(H, g, w), BruteForce(H, g, 3, support).objective, tol);
   const BruteForceResult global = BruteForce(H, g, 3, AllJoints(6));
-  EXPECT_GT(global.w[3], 0);
-  EXPECT_LT(global.objective, Objective(H, g, w) - 0.01);
+  EXPECT_GT(global.w[3], 0);  // the optimum uses a joint outside the support
+
+  SolveSimplexQp(H, g, 3, 128, &w, &outcome);
+  EXPECT_EQ(outcome, CardinalityOutcome::kSubsetSearch);
+  EXPECT_NEAR(Objective(H, g, w), global.objective, tol);
+
+  SolveSimplexQp(H, g, 3, 10, &w_support, &outcome);  // C(6,3) = 20 > 10 >= C(4,3)
+  EXPECT_EQ(outcome, CardinalityOutcome::kSupportSearch);
+  EXPECT_NEAR(Objective(H, g, w_support), BruteForce(H, g, 3, support).objective, tol);
+  EXPECT_LT(global.objective, Objective(H, g, w_support) - 0.01);
 }
 
 // Without a cardinality limit the answer is the QP's unique optimum: with
@@ -640,6 +632,84 @@ TEST(WeightSolver, DeterministicAcrossThreadCounts) {
   EXPECT_EQ(one.outcome, two.outcome);
   EXPECT_EQ(one.objective, two.objective);
   EXPECT_GT(one.limited_by_subset_search, 0u);
+}
+
+// Candidates come from the examples; with too few of them the KKT check
+// against every other joint still finds the exact weights.
+TEST(WeightSolver, KktCheckGrowsTooFewCandidates) {
+  std::mt19937 rng(21);
+  const Rig rig = RandomRig(rng, 300, 12, 10, 4, false);
+  WeightSolution solution;
+  ASSERT_TRUE(WeightSolver({.max_influences = 4, .candidates = 1}).Solve(rig.Problem(), &solution).ok());
+  ExpectWellFormed(solution, rig.V, 4);
+  ExpectRecovers(rig, solution);
+  EXPECT_GT(solution.candidates_added, 0u);
+}
+
+// A strip of quads whose middle column of vertices is split (a UV seam: two
+// vertices at one position). Welding joins the two sides.
+TEST(VertexNeighbours, WeldsSeams) {
+  // 0 1 | 2 3 ; column 1 duplicated as vertices 1 and 4 (top), 5 and 6 bottom.
+  const std::vector<double> positions = {0, 0, 0, 1, 0, 0, 2, 0, 0, 0, 1, 0, 1, 0, 0, 1, 1, 0, 2, 1, 0, 1, 1, 0};
+  // Left quad (0, 1, 5, 3) uses the seam copy 1/5; right quad (4, 2, 6, 7) the copy 4/7.
+  const std::vector<uint32_t> triangles = {0, 1, 5, 0, 5, 3, 4, 2, 6, 4, 6, 7};
+  std::vector<uint32_t> offsets, neighbours;
+  BuildVertexNeighbours(positions, triangles, &offsets, &neighbours);
+  ASSERT_EQ(offsets.size(), 9u);
+  auto of = [&](uint32_t v) {
+    std::vector<uint32_t> n(neighbours.begin() + offsets[v], neighbours.begin() + offsets[v + 1]);
+    return n;
+  };
+  EXPECT_EQ(of(1), of(4));  // seam copies share their neighbours
+  EXPECT_EQ(of(5), of(7));
+  // Vertex 0 sees the seam vertex through the weld; vertex 2 too.
+  EXPECT_EQ(of(0), (std::vector<uint32_t>{1, 3, 5}));
+  EXPECT_EQ(of(2), (std::vector<uint32_t>{1, 6}));
+}
+
+// Smoothing trades example error for smooth weights: on noisy examples it
+// lowers the weights' variation across mesh edges, raises the example error,
+// and stays bit-identical across thread counts.
+TEST(WeightSolver, SmoothingSmoothsAndIsDeterministic) {
+  std::mt19937 rng(17);
+  const uint32_t side = 20, V = side * side;
+  Rig rig = RandomRig(rng, V, 6, 8, 4, false);
+  std::vector<uint32_t> triangles;
+  for (uint32_t y = 0; y + 1 < side; ++y)
+    for (uint32_t x = 0; x + 1 < side; ++x) {
+      const uint32_t a = y * side + x, b = a + 1, c = a + side, d = c + 1;
+      triangles.insert(triangles.end(), {a, b, d, a, d, c});
+    }
+  std::normal_distribution<double> normal;
+  for (double& x : rig.targets) x += 0.05 * normal(rng);
+  std::vector<uint32_t> offsets, neighbours;
+  BuildVertexNeighbours(rig.rest, triangles, &offsets, &neighbours);
+  WeightProblem problem = rig.Problem();
+  problem.neighbour_offsets = offsets;
+  problem.neighbours = neighbours;
+  auto roughness = [&](const WeightSolution& s) {
+    double sum = 0;
+    for (size_t t = 0; t < triangles.size(); t += 3)
+      sum += (Dense(s.joints, s.weights, 4, rig.J, triangles[t]) - Dense(s.joints, s.weights, 4, rig.J, triangles[t + 1]))
+                 .squaredNorm();
+    return sum;
+  };
+  WeightSolution plain, smooth_one, smooth_two;
+  ASSERT_TRUE(WeightSolver({.max_influences = 4}).Solve(problem, &plain).ok());
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(1);
+  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 0.5}).Solve(problem, &smooth_one).ok());
+  omp_set_num_threads(2);
+  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 0.5}).Solve(problem, &smooth_two).ok());
+  omp_set_num_threads(saved);
+  ExpectWellFormed(smooth_one, V, 4);
+  EXPECT_LT(roughness(smooth_one), 0.5 * roughness(plain));
+  EXPECT_GT(smooth_one.objective, plain.objective);
+  EXPECT_EQ(smooth_one.weights, smooth_two.weights);
+  EXPECT_EQ(smooth_one.joints, smooth_two.joints);
+  // Smoothing without neighbours is a usage error.
+  WeightSolution bad;
+  EXPECT_FALSE(WeightSolver({.max_influences = 4, .smooth_weight = 0.5}).Solve(rig.Problem(), &bad).ok());
 }
 
 TEST(WeightSolver, EmptyMeshIsFine) {

@@ -13,6 +13,8 @@
 #include <CLI/CLI.hpp>
 #include <omp.h>
 
+#include "fitter/cli/examples_command.h"
+#include "fitter/cli/export_command.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/atomic_file.h"
@@ -72,6 +74,9 @@ struct FitArgs {
   uint32_t influences = 4, sweeps = 2;
   double regularization = 1e-6;
   bool compare = false;
+  double prior = 1e-9, smooth = 0;
+  uint32_t candidates = 0;
+  std::string initial = "file";
 };
 
 int RunFit(const FitArgs& args) {
@@ -81,6 +86,11 @@ int RunFit(const FitArgs& args) {
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
+  options.weights.prior_weight = args.prior;
+  options.weights.smooth_weight = args.smooth;
+  options.weights.candidates = args.candidates;
+  options.initial_weights = args.initial == "nearest-joint" ? skinffd::fitter::InitialWeights::kNearestJoint
+                                                            : skinffd::fitter::InitialWeights::kFile;
   options.sweeps = args.sweeps;
   options.compare = args.compare;
   options.ffd_regularization = args.regularization;
@@ -254,6 +264,14 @@ int main(int argc, char** argv) {
   fit_cmd->add_option("--ffd-regularization", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   fit_cmd->add_flag("--compare", fit.compare, "Also run the other FFD solver, for the result table");
+  fit_cmd->add_option("--initial-weights", fit.initial, "Initial weights (table's first row, weight prior)")
+      ->check(CLI::IsMember({"file", "nearest-joint"}))->capture_default_str();
+  fit_cmd->add_option("--prior", fit.prior, "Pull toward the initial weights (dimensionless)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  fit_cmd->add_option("--smooth", fit.smooth, "Laplacian smoothness of the weights (dimensionless; 0: off)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  fit_cmd->add_option("--candidates", fit.candidates, "Candidate joints per vertex (0: max(2K, K+4))")
+      ->capture_default_str();
   fit_cmd->add_option("--report", fit.report, "Write the fit report (JSON) here too");
 
   EvalArgs eval;
@@ -266,6 +284,10 @@ int main(int argc, char** argv) {
   CLI::App* inspect_cmd = app.add_subcommand("inspect", "Print what a rig file holds");
   inspect_cmd->add_option("rig", inspect_path, "Rig file")->required()->check(CLI::ExistingFile);
 
+  std::function<int()> run_examples, run_export;
+  CLI::App* examples_cmd = skinffd::cli::AddExamplesCommand(app, &run_examples);
+  CLI::App* export_cmd = skinffd::cli::AddExportCommand(app, &run_export);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -275,5 +297,7 @@ int main(int argc, char** argv) {
   if (fit_cmd->parsed()) return RunFit(fit);
   if (eval_cmd->parsed()) return RunEval(eval);
   if (inspect_cmd->parsed()) return RunInspect(inspect_path);
+  if (examples_cmd->parsed()) return run_examples();
+  if (export_cmd->parsed()) return run_export();
   return 1;
 }
