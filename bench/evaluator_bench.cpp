@@ -1,50 +1,90 @@
-// Runtime evaluation throughput: the Evaluator against a plain scalar
-// reference loop (LBS with float weights, no FFD) in the same binary, so each
-// figure comes with a ratio. Counters: vertices per second.
+// Runtime evaluation throughput: the Evaluator at each SIMD level against a
+// plain scalar reference loop (LBS with float weights, no FFD) in the same
+// binary, so each figure comes with a ratio.
+//
+// Names: Evaluator/V:<vertices>/K:<influences>/ffd:<0|1>/threads:<n>/<level>
+//        Reference/V:<vertices>/K:<influences>
+//        Joints128/...    the gather path (J > 64)
+//        Stream/...       streaming stores forced on or off
+// Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
+// (kernel reads, output writes, and the write-allocate read of the output
+// unless streaming stores are used); DRAM, the achieved fraction of
+// kDramBytesPerSecond (meaningful where the data does not fit in cache, 1M).
+// bench/run_bench.sh runs this with repetitions and prints a table.
+#include <cstdlib>
 #include <map>
 #include <memory>
+#include <string>
 #include <tuple>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 
 #include "runtime/deformer.h"
+#include "runtime/kernel.h"
 #include "test_rigs.h"
 
 namespace {
 
 using namespace skinffd;
 
+// Measured single-thread DRAM bandwidth of the target machine class (issue 3).
+constexpr double kDramBytesPerSecond = 36e9;
+
+using AlignedFloats = std::vector<float, runtime::kernel::AlignedAllocator<float>>;
+
 struct Fixture {
   fitter::BakedRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
-  std::vector<float> euler, translations, positions, normals;
+  std::vector<float> euler, translations;
+  AlignedFloats positions, normals;  // 64-byte aligned, as a vertex buffer would be
 };
 
-Fixture& GetFixture(uint32_t vertices, uint32_t influences, uint32_t drivers) {
-  static std::map<std::tuple<uint32_t, uint32_t, uint32_t>, std::unique_ptr<Fixture>> cache;
-  auto& slot = cache[{vertices, influences, drivers}];
+// One fixture per (vertices, K, drivers, joints); benchmarks are registered
+// grouped by vertex count, so fixtures of other sizes are dropped (1M rigs).
+Fixture& GetFixture(uint32_t vertices, uint32_t influences, uint32_t drivers, uint32_t joints = 32) {
+  static std::map<std::tuple<uint32_t, uint32_t, uint32_t, uint32_t>, std::unique_ptr<Fixture>> cache;
+  const auto key = std::make_tuple(vertices, influences, drivers, joints);
+  for (auto it = cache.begin(); it != cache.end();)
+    it = std::get<0>(it->first) != vertices ? cache.erase(it) : std::next(it);
+  auto& slot = cache[key];
   if (!slot) {
     slot = std::make_unique<Fixture>();
     testing::SyntheticRigOptions o;
     o.vertices = vertices;
     o.influences = influences;
     o.drivers = drivers;
-    o.joints = 32;
+    o.joints = joints;
     o.sparse_weights = false;
     slot->rig = testing::MakeSyntheticRig(o);
     if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer).ok()) std::abort();
     testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
-    slot->positions.resize(3 * size_t(vertices));
-    slot->normals.resize(3 * size_t(vertices));
+    slot->positions.assign(3 * size_t(vertices), 0.0f);
+    slot->normals.assign(3 * size_t(vertices), 0.0f);
   }
   return *slot;
 }
 
+void SetCounters(benchmark::State& state, double vertices, double bytes_per_vertex) {
+  state.counters["vertices/s"] = benchmark::Counter(vertices, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["B/vertex"] = bytes_per_vertex;
+  state.counters["DRAM"] =
+      benchmark::Counter(vertices * bytes_per_vertex / kDramBytesPerSecond, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 // Evaluator::Run: FK + FFD + LBS, positions and normals.
-void BM_Evaluator(benchmark::State& state) {
-  Fixture& f = GetFixture(uint32_t(state.range(0)), uint32_t(state.range(1)), uint32_t(state.range(2)));
-  runtime::Evaluator evaluator(*f.deformer, runtime::EvaluatorOptions{int(state.range(3)), 16384});
+void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influences, uint32_t drivers, int threads,
+                  runtime::SimdLevel level, uint32_t joints, runtime::StreamingStores stream) {
+  Fixture& f = GetFixture(vertices, influences, drivers, joints);
+  runtime::EvaluatorOptions options;
+  options.max_threads = threads;
+  options.simd_level = level;
+  options.streaming_stores = stream;
+  runtime::Evaluator evaluator(*f.deformer, options);
+  if (evaluator.simd_level() != level) {
+    state.SkipWithError("SIMD level not supported on this CPU");
+    return;
+  }
   const runtime::EulerPose pose{f.euler, f.translations};
   const runtime::MeshOutput out{f.positions, 3, f.normals, 3};
   if (!evaluator.Validate(pose, out).ok()) std::abort();
@@ -53,13 +93,16 @@ void BM_Evaluator(benchmark::State& state) {
     benchmark::DoNotOptimize(f.positions.data());
     benchmark::ClobberMemory();
   }
-  state.counters["vertices/s"] = benchmark::Counter(double(state.range(0)), benchmark::Counter::kIsIterationInvariantRate);
+  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
+                                              (evaluator.streamed_normals() ? 0 : 12);
+  SetCounters(state, vertices, double(f.deformer->kernel_bytes_per_vertex()) + written + write_allocate);
 }
 
 // The reference: the plain C++ loop a game would write first (single thread,
-// float weights precomputed, LBS of positions and normals, no FFD).
-void BM_ScalarReference(benchmark::State& state) {
-  Fixture& f = GetFixture(uint32_t(state.range(0)), uint32_t(state.range(1)), 0);
+// float weights precomputed, LBS of positions and normals, no FFD, normals
+// not renormalised).
+void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influences) {
+  Fixture& f = GetFixture(vertices, influences, 0);
   const uint32_t V = f.rig.vertex_count, K = f.rig.influences;
   std::vector<float> weights(f.rig.weights.size());
   for (size_t i = 0; i < weights.size(); ++i) weights[i] = f.rig.weights[i] / 65535.0f;
@@ -84,13 +127,63 @@ void BM_ScalarReference(benchmark::State& state) {
     benchmark::DoNotOptimize(f.positions.data());
     benchmark::ClobberMemory();
   }
-  state.counters["vertices/s"] = benchmark::Counter(double(V), benchmark::Counter::kIsIterationInvariantRate);
+  // Reads: positions, normals, u16 joints, float weights; writes + write-allocate.
+  SetCounters(state, V, 24.0 + 6.0 * K + 48.0);
 }
 
-// Args: vertices, influences, drivers (0: LBS only), threads.
-BENCHMARK(BM_Evaluator)->ArgsProduct({{2440, 100000}, {4}, {0, 1}, {1, 2}})->UseRealTime();
-BENCHMARK(BM_ScalarReference)->ArgsProduct({{2440, 100000}, {4}})->UseRealTime();
+void RegisterAll() {
+  using runtime::SimdLevel;
+  using runtime::StreamingStores;
+  const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
+  for (uint32_t V : {2440u, 100000u, 1000000u}) {
+    const std::string v = "/V:" + std::to_string(V);
+    for (uint32_t K : {1u, 2u, 4u, 8u}) {
+      const std::string k = "/K:" + std::to_string(K);
+      benchmark::RegisterBenchmark(("Reference" + v + k).c_str(),
+                                   [=](benchmark::State& s) { RunReference(s, V, K); })
+          ->UseRealTime();
+      for (uint32_t D : {0u, 1u})
+        for (int T : {1, 2})
+          for (SimdLevel L : levels)
+            benchmark::RegisterBenchmark(("Evaluator" + v + k + "/ffd:" + std::to_string(D) +
+                                          "/threads:" + std::to_string(T) + "/" + runtime::SimdLevelName(L))
+                                             .c_str(),
+                                         [=](benchmark::State& s) {
+                                           RunEvaluator(s, V, K, D, T, L, 32, StreamingStores::kAuto);
+                                         })
+                ->UseRealTime();
+    }
+    if (V == 2440) continue;
+    // More joints than the register-permute paths hold: gathers.
+    for (uint32_t D : {0u, 1u})
+      for (SimdLevel L : levels)
+        benchmark::RegisterBenchmark(("Joints128" + v + "/K:4/ffd:" + std::to_string(D) + "/threads:1/" +
+                                      runtime::SimdLevelName(L))
+                                         .c_str(),
+                                     [=](benchmark::State& s) {
+                                       RunEvaluator(s, V, 4, D, 1, L, 128, StreamingStores::kAuto);
+                                     })
+            ->UseRealTime();
+    // Streaming stores on and off (the kAuto threshold's evidence).
+    for (StreamingStores S : {StreamingStores::kAlways, StreamingStores::kNever})
+      for (int T : {1, 2})
+        benchmark::RegisterBenchmark(("Stream" + v + "/K:4/ffd:0/threads:" + std::to_string(T) + "/avx512/" +
+                                      (S == StreamingStores::kAlways ? "nt" : "cached"))
+                                         .c_str(),
+                                     [=](benchmark::State& s) {
+                                       RunEvaluator(s, V, 4, 0, T, SimdLevel::kAvx512, 32, S);
+                                     })
+            ->UseRealTime();
+  }
+}
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  RegisterAll();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

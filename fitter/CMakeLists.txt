@@ -6,6 +6,10 @@ add_library(skinffd_fitter STATIC
   rig_error.cpp
 )
 add_library(skinffd::fitter ALIAS skinffd_fitter)
+# Eigen would otherwise split large products over OpenMP threads, and the
+# summation order, so the last bits of a fit, would depend on the thread
+# count. The fitter parallelises explicitly, per vertex, instead.
+target_compile_definitions(skinffd_fitter PUBLIC EIGEN_DONT_PARALLELIZE)
 target_link_libraries(skinffd_fitter
   PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX
   PRIVATE nlohmann_json::nlohmann_json)

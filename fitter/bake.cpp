@@ -31,6 +31,7 @@ runtime::Rig BakedRig::view() const {
   rig.weights.weights = weights;
   rig.lattices = lattices;
   rig.drivers = drivers;
+  rig.driver_keys = driver_keys;
   rig.coefficients = coefficients;
   return rig;
 }
@@ -87,9 +88,10 @@ void BakeWeights(uint32_t K, std::span<const uint32_t> joints, std::span<const d
 }
 
 void BakeFfd(const runtime::Lattice& lattice, std::span<const runtime::Driver> drivers,
-             std::span<const double> coefficients, BakedRig* rig) {
+             std::span<const float> driver_keys, std::span<const double> coefficients, BakedRig* rig) {
   rig->lattices = {lattice};
   rig->drivers.assign(drivers.begin(), drivers.end());
+  rig->driver_keys.assign(driver_keys.begin(), driver_keys.end());
   rig->coefficients.assign(coefficients.begin(), coefficients.end());
 }
 

@@ -22,6 +22,7 @@ struct BakedRig {
   std::vector<uint16_t> joints, weights;
   std::vector<runtime::Lattice> lattices;
   std::vector<runtime::Driver> drivers;
+  std::vector<float> driver_keys;
   std::vector<float> coefficients;
   formats::RigFileExtras extras;
 
@@ -37,10 +38,10 @@ BakedRig BakeRestModel(const formats::RestModel& rest);
 void BakeWeights(uint32_t influences, std::span<const uint32_t> joints, std::span<const double> weights,
                  BakedRig* rig);
 
-// One lattice shared by `drivers`; coefficients as the runtime expects them
-// (3 per control point per driver, in driver order).
+// One lattice shared by `drivers`; table keys and coefficients as the runtime
+// expects them (3 per control point per basis function, drivers in order).
 void BakeFfd(const runtime::Lattice& lattice, std::span<const runtime::Driver> drivers,
-             std::span<const double> coefficients, BakedRig* rig);
+             std::span<const float> driver_keys, std::span<const double> coefficients, BakedRig* rig);
 
 // The dequantised weights of a baked rig, as the runtime sees them.
 void DequantisedWeights(const BakedRig& rig, std::vector<uint32_t>* joints, std::vector<double>* weights);

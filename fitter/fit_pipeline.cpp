@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <limits>
 #include <memory>
+#include <tuple>
 
 #include <nlohmann/json.hpp>
 
@@ -65,6 +66,182 @@ Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageRe
   return Status::Ok();
 }
 
+const char* ModelName(FfdModelKind model) {
+  return model == FfdModelKind::kTable ? "table" : model == FfdModelKind::kLinear ? "linear" : "auto";
+}
+
+std::string DivisionsText(const std::array<uint32_t, 3>& d) {
+  return std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
+}
+
+// The runtime drivers for `specs` under `model`: a table's keys are the
+// driver's distinct example angles (as floats, what the runtime reads) and
+// the rest angle 0. Coefficient offsets follow each other for lattice 0.
+void MakeDrivers(const formats::ExampleSet& set, const std::vector<DriverSpec>& specs, FfdModelKind model,
+                 uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys) {
+  drivers->clear();
+  keys->clear();
+  uint32_t offset = 0;
+  for (const DriverSpec& spec : specs) {
+    runtime::Driver d;
+    d.joint = spec.joint;
+    d.axis = spec.axis;
+    d.coefficient_offset = offset;
+    if (model == FfdModelKind::kTable) {
+      std::vector<float> angles{0.0f};
+      for (const formats::Example& ex : set.examples) angles.push_back(float(ex.pose.euler_rad[3 * spec.joint + spec.axis]));
+      std::sort(angles.begin(), angles.end());
+      angles.erase(std::unique(angles.begin(), angles.end()), angles.end());
+      if (angles.size() >= 2 && angles.size() <= runtime::kMaxDriverKeys) {
+        d.model = uint32_t(runtime::DriverModel::kTable);
+        d.key_offset = uint32_t(keys->size());
+        d.key_count = uint32_t(angles.size());
+        keys->insert(keys->end(), angles.begin(), angles.end());
+      }
+    }
+    offset += 3 * control_points * runtime::DriverBasisCount(d);
+    drivers->push_back(d);
+  }
+}
+
+// Examples as the weight solver takes them.
+struct WeightInputs {
+  std::vector<Affine3d> skin;
+  std::vector<double> targets;
+  std::vector<uint32_t> neighbour_offsets, neighbours;
+};
+
+Status SolveWeights(const formats::ExampleSet& set, const WeightInputs& in, const WeightSolverOptions& options,
+                    uint32_t prior_influences, const std::vector<uint32_t>& prior_joints,
+                    const std::vector<double>& prior_weights, const std::vector<double>& rest_offsets,
+                    WeightSolution* solution) {
+  WeightProblem problem;
+  problem.vertex_count = set.rest.vertex_count();
+  problem.joint_count = set.rest.joint_count();
+  problem.example_count = uint32_t(set.examples.size());
+  problem.skin_matrices = in.skin;
+  problem.rest_positions = set.rest.positions;
+  problem.rest_offsets = rest_offsets;
+  problem.targets = in.targets;
+  problem.prior_influences = prior_influences;
+  problem.prior_joints = prior_joints;
+  problem.prior_weights = prior_weights;
+  problem.neighbour_offsets = in.neighbour_offsets;
+  problem.neighbours = in.neighbours;
+  return WeightSolver(options).Solve(problem, solution);
+}
+
+std::string WeightNote(const WeightSolution& ws) {
+  const uint32_t limited = ws.limited_by_subset_search + ws.limited_by_support_search + ws.limited_by_keep_largest;
+  return "K = " + std::to_string(ws.influences) + "; limit active on " + std::to_string(limited) + " vertices (" +
+         std::to_string(ws.limited_by_subset_search) + " subset search, " +
+         std::to_string(ws.limited_by_support_search) + " support search, " +
+         std::to_string(ws.limited_by_keep_largest) + " keep-largest)";
+}
+
+// Held-out error of one FFD configuration: fitted on the examples and
+// measured on the holdout poses, or leave-one-example-out when the set has
+// none. RMSE in model units, from the linear model (exact for given weights).
+double ValidationRmse(const FfdProblem& train, const FfdProblem* holdout, const FfdRegularization& reg,
+                      uint32_t vertex_count) {
+  std::vector<double> c;
+  if (holdout != nullptr) {
+    if (!train.SolveExact(reg, &c).ok()) return INFINITY;
+    return std::sqrt(holdout->Objective(c) / (double(vertex_count) * holdout->example_count()));
+  }
+  const uint32_t E = train.example_count();
+  double sum = 0;
+  std::vector<uint8_t> use(E, 1), only(E, 0);
+  for (uint32_t e = 0; e < E; ++e) {
+    use[e] = 0;
+    only[e] = 1;
+    if (!train.SolveExact(reg, &c, use).ok()) return INFINITY;
+    sum += train.Objective(c, only);
+    use[e] = 1;
+    only[e] = 0;
+  }
+  return std::sqrt(sum / (double(vertex_count) * E));
+}
+
+// Chooses model, divisions and smoothness by held-out error. Rule: among the
+// configurations within 1% of the lowest held-out RMSE, the cheapest for the
+// runtime (fewest basis functions evaluated per frame, then fewest delta
+// arrays, then fewest control points), then the lowest RMSE.
+Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, const FitOptions& options,
+                 const std::vector<DriverSpec>& specs, const ProgressFn& say, FfdSelection* selection) {
+  std::vector<FfdModelKind> models = {options.ffd_model};
+  if (options.ffd_model == FfdModelKind::kAuto) models = {FfdModelKind::kLinear, FfdModelKind::kTable};
+  std::vector<std::array<uint32_t, 3>> divisions = {options.lattice_divisions};
+  if (options.lattice_divisions[0] == 0) {
+    divisions.clear();
+    for (uint32_t level : {1u, 2u, 3u, 4u, 6u, 8u}) {
+      const auto d = DivisionsForLevel(set.rest.positions, level);
+      if (std::find(divisions.begin(), divisions.end(), d) == divisions.end()) divisions.push_back(d);
+    }
+  }
+  std::vector<double> smoothness = {options.ffd_smoothness};
+  if (options.ffd_smoothness < 0) smoothness = {0.0, 1e-3, 1e-2, 1e-1, 1.0};
+
+  const bool fixed = models.size() == 1 && divisions.size() == 1 && smoothness.size() == 1;
+  const bool has_holdout = !set.holdout.empty();
+  if (fixed || (!has_holdout && set.examples.size() < 3)) {
+    selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
+    selection->chosen.model = models[0] == FfdModelKind::kAuto ? FfdModelKind::kLinear : models[0];
+    selection->chosen.divisions = divisions[0][0] == 0 ? DivisionsForLevel(set.rest.positions, 3) : divisions[0];
+    selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
+    selection->rule = "as given";
+    return Status::Ok();
+  }
+  selection->validation = has_holdout ? "holdout poses" : "leave-one-example-out";
+  say("choosing the FFD model by " + selection->validation + ": " + std::to_string(models.size()) + " models x " +
+      std::to_string(divisions.size()) + " divisions x " + std::to_string(smoothness.size()) + " smoothness values");
+  const uint32_t V = set.rest.vertex_count();
+  for (const auto& d : divisions) {
+    const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding);
+    const uint32_t P = runtime::ControlPointCount(lattice);
+    FfdProblem train, holdout;
+    SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
+    if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout));
+    for (FfdModelKind model : models) {
+      std::vector<runtime::Driver> drivers;
+      std::vector<float> keys;
+      MakeDrivers(set, specs, model, P, &drivers, &keys);
+      SKINFFD_RETURN_IF_ERROR(train.SetDrivers(drivers, keys, options.axes_mask));
+      if (has_holdout) SKINFFD_RETURN_IF_ERROR(holdout.SetDrivers(drivers, keys, options.axes_mask));
+      uint32_t basis = 0, active = 0;
+      for (const runtime::Driver& drv : drivers) {
+        basis += runtime::DriverBasisCount(drv);
+        active += std::min(2u, runtime::DriverBasisCount(drv));
+      }
+      for (double s : smoothness) {
+        FfdCandidate c;
+        c.model = model;
+        c.divisions = d;
+        c.smoothness = s;
+        c.control_points = P;
+        c.basis_functions = basis;
+        c.active_per_frame = active;
+        c.validation_rmse = ValidationRmse(train, has_holdout ? &holdout : nullptr, {options.ffd_ridge, s}, V);
+        selection->curve.push_back(c);
+      }
+    }
+  }
+  double best = INFINITY;
+  for (const FfdCandidate& c : selection->curve) best = std::min(best, c.validation_rmse);
+  if (!std::isfinite(best)) return Status::Error("FFD model selection: no configuration could be solved");
+  const FfdCandidate* chosen = nullptr;
+  auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
+    return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
+           std::tuple(b.active_per_frame, b.basis_functions, b.control_points, b.validation_rmse);
+  };
+  for (const FfdCandidate& c : selection->curve)
+    if (c.validation_rmse <= best * 1.01 && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
+  selection->chosen = *chosen;
+  selection->rule = "cheapest configuration (basis functions per frame, delta arrays, control points) within 1% of "
+                    "the lowest " + selection->validation + " RMSE";
+  return Status::Ok();
+}
+
 }  // namespace
 
 std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set) {
@@ -98,7 +275,10 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
     double best = INFINITY;
     for (uint32_t j = 0; j < J; ++j) {
       double d2 = 0;
-      for (int c = 0; c < 3; ++c) d2 += (rest.positions[3 * v + c] - origins[j][c]) * (rest.positions[3 * v + c] - origins[j][c]);
+      for (int c = 0; c < 3; ++c) {
+        const double d = rest.positions[3 * v + c] - origins[j][c];
+        d2 += d * d;
+      }
       if (d2 < best) {
         best = d2;
         (*joints)[v] = j;
@@ -124,6 +304,21 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
     lattice.divisions[r] = divisions[r];
   }
   return lattice;
+}
+
+std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, uint32_t level) {
+  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+  for (size_t i = 0; i + 2 < positions.size(); i += 3)
+    for (int c = 0; c < 3; ++c) {
+      lo[c] = std::min(lo[c], positions[i + c]);
+      hi[c] = std::max(hi[c], positions[i + c]);
+    }
+  const double longest = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-12});
+  std::array<uint32_t, 3> d;
+  for (int c = 0; c < 3; ++c)
+    d[c] = std::clamp<uint32_t>(uint32_t(std::lround(level * (hi[c] - lo[c]) / longest)), 1,
+                                runtime::kMaxLatticeDivisions);
+  return d;
 }
 
 Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
@@ -161,40 +356,22 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   // Stage: fitted weights.
   say("fitting weights: " + std::to_string(V) + " vertices, " + std::to_string(J) + " joints, " +
       std::to_string(E) + " examples, K = " + std::to_string(K));
-  std::vector<Affine3d> skin;
-  SKINFFD_RETURN_IF_ERROR(ExampleSkinMatrices(base, set.examples, &skin));
-  std::vector<double> targets;
-  targets.reserve(size_t(E) * 3 * V);
-  for (const formats::Example& ex : set.examples) targets.insert(targets.end(), ex.positions.begin(), ex.positions.end());
-  WeightProblem problem;
-  problem.vertex_count = V;
-  problem.joint_count = J;
-  problem.example_count = E;
-  problem.skin_matrices = skin;
-  problem.rest_positions = rest.positions;
-  problem.targets = targets;
-  problem.prior_influences = initial_influences;
-  problem.prior_joints = initial_joints;
-  problem.prior_weights = initial_weights;
+  WeightInputs inputs;
+  SKINFFD_RETURN_IF_ERROR(ExampleSkinMatrices(base, set.examples, &inputs.skin));
+  inputs.targets.reserve(size_t(E) * 3 * V);
+  for (const formats::Example& ex : set.examples)
+    inputs.targets.insert(inputs.targets.end(), ex.positions.begin(), ex.positions.end());
   WeightSolverOptions weight_options = options.weights;
   weight_options.max_influences = K;
   auto start = Clock::now();
-  std::vector<uint32_t> neighbour_offsets, neighbours;
-  if (weight_options.smooth_weight > 0) {
-    BuildVertexNeighbours(rest.positions, rest.triangles, &neighbour_offsets, &neighbours);
-    problem.neighbour_offsets = neighbour_offsets;
-    problem.neighbours = neighbours;
-  }
-  SKINFFD_RETURN_IF_ERROR(WeightSolver(weight_options).Solve(problem, &result->weight_solution));
+  if (weight_options.smooth_weight > 0)
+    BuildVertexNeighbours(rest.positions, rest.triangles, &inputs.neighbour_offsets, &inputs.neighbours);
+  SKINFFD_RETURN_IF_ERROR(SolveWeights(set, inputs, weight_options, initial_influences, initial_joints,
+                                       initial_weights, {}, &result->weight_solution));
   BakedRig weighted = base;
   const WeightSolution& ws = result->weight_solution;
   BakeWeights(ws.influences, ws.joints, ws.weights, &weighted);
-  const uint32_t limited = ws.limited_by_subset_search + ws.limited_by_support_search + ws.limited_by_keep_largest;
-  StageReport weights_stage{"weights only", 0, 0, SecondsSince(start),
-                            "K = " + std::to_string(K) + "; limit active on " + std::to_string(limited) +
-                                " vertices (" + std::to_string(ws.limited_by_subset_search) + " subset search, " +
-                                std::to_string(ws.limited_by_support_search) + " support search, " +
-                                std::to_string(ws.limited_by_keep_largest) + " keep-largest)"};
+  StageReport weights_stage{"weights only", 0, 0, SecondsSince(start), WeightNote(ws)};
   SKINFFD_RETURN_IF_ERROR(MeasureStage(weighted, set, &weights_stage));
   result->stages.push_back(weights_stage);
   result->rig = weighted;
@@ -207,58 +384,100 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
     say("no joint angle varies across the examples: no FFD driver, weights only");
     return Status::Ok();
   }
-  result->lattice = LatticeAroundMesh(rest.positions, options.lattice_divisions, options.lattice_padding);
+  for (const DriverSpec& d : result->drivers) say("FFD driver: " + rest.joints[d.joint].name + ":" + AxisName(d.axis));
+  start = Clock::now();
+  SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weighted, options, result->drivers, say, &result->selection));
+  const double selection_seconds = SecondsSince(start);
+  const FfdCandidate& chosen = result->selection.chosen;
+  result->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.lattice_padding);
   std::vector<runtime::Driver> drivers;
-  const uint32_t P = runtime::ControlPointCount(result->lattice);
-  for (const DriverSpec& d : result->drivers) {
-    runtime::Driver drv;
-    drv.joint = d.joint;
-    drv.axis = d.axis;
-    drv.lattice = 0;
-    drv.model = uint32_t(runtime::DriverModel::kLinear);
-    drv.coefficient_offset = uint32_t(drivers.size() * 3 * P);
-    drivers.push_back(drv);
-    say("FFD driver: " + rest.joints[d.joint].name + ":" + AxisName(d.axis));
-  }
+  std::vector<float> keys;
+  MakeDrivers(set, result->drivers, chosen.model, runtime::ControlPointCount(result->lattice), &drivers, &keys);
+  const FfdRegularization regularization{options.ffd_ridge, chosen.smoothness};
+  char config[160];
+  std::snprintf(config, sizeof config, "%s model, lattice %s, smoothness %g", ModelName(chosen.model),
+                DivisionsText(chosen.divisions).c_str(), chosen.smoothness);
+  if (!result->selection.curve.empty())
+    say(std::string("chose ") + config + " (" + result->selection.validation + ", " +
+        std::to_string(result->selection.curve.size()) + " configurations)");
+
   FfdProblem ffd;
   start = Clock::now();
-  SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, result->lattice, drivers, set.examples, options.axes_mask, &ffd));
+  SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, result->lattice, drivers, keys, set.examples, options.axes_mask, &ffd));
   const double build_seconds = SecondsSince(start);
 
-  auto add_stage = [&](const std::string& name, const std::vector<double>& coefficients, double seconds,
-                       const std::string& note, bool chosen) -> Status {
-    BakedRig rig = weighted;
-    BakeFfd(result->lattice, drivers, coefficients, &rig);
+  auto add_stage = [&](const std::string& name, const BakedRig& weights, const std::vector<double>& coefficients,
+                       double seconds, const std::string& note, bool chosen_stage) -> Status {
+    BakedRig rig = weights;
+    BakeFfd(result->lattice, drivers, keys, coefficients, &rig);
     StageReport stage{name, 0, 0, seconds, note};
     SKINFFD_RETURN_IF_ERROR(MeasureStage(rig, set, &stage));
     result->stages.push_back(stage);
-    if (chosen) {
+    if (chosen_stage) {
       result->rig = std::move(rig);
       result->chosen_stage = name;
     }
     return Status::Ok();
   };
-  const std::string free_note = std::to_string(ffd.free_coefficients().size()) + " coefficients";
+  const std::string free_note = std::to_string(ffd.free_coefficients().size()) + " coefficients, " + config;
   if (options.solver == FfdSolverKind::kGolden || options.compare) {
     say("FFD golden-section search: " + free_note + ", each alone then " + std::to_string(options.sweeps) + " sweeps");
     const std::vector<GoldenStage> golden = ffd.SolveGolden(options.sweeps);
     // Sweeps continue from the previous one: a sweep's time is its own searches.
     for (size_t s = 0; s < golden.size(); ++s) {
-      const bool chosen = options.solver == FfdSolverKind::kGolden && s + 1 == golden.size();
-      SKINFFD_RETURN_IF_ERROR(add_stage("FFD golden " + golden[s].name, golden[s].coefficients,
+      const bool last = options.solver == FfdSolverKind::kGolden && s + 1 == golden.size();
+      SKINFFD_RETURN_IF_ERROR(add_stage("FFD golden " + golden[s].name, weighted, golden[s].coefficients,
                                         golden[s].seconds + (s <= 1 ? build_seconds : 0.0),
-                                        std::to_string(golden[s].evaluations) + " evaluations", chosen));
+                                        std::to_string(golden[s].evaluations) + " evaluations", last));
     }
   }
-  if (options.solver == FfdSolverKind::kExact || options.compare) {
-    say("FFD exact least squares: " + free_note);
+  if (options.solver != FfdSolverKind::kExact && !options.compare) return Status::Ok();
+
+  say("FFD exact least squares: " + free_note);
+  start = Clock::now();
+  std::vector<double> coefficients;
+  SKINFFD_RETURN_IF_ERROR(ffd.SolveExact(regularization, &coefficients));
+  const bool exact_chosen = options.solver == FfdSolverKind::kExact;
+  SKINFFD_RETURN_IF_ERROR(add_stage("FFD exact", weighted, coefficients,
+                                    SecondsSince(start) + build_seconds + selection_seconds,
+                                    free_note + ", ridge " + std::to_string(options.ffd_ridge), exact_chosen));
+  if (!exact_chosen || options.refine_rounds == 0) return Status::Ok();
+
+  // Joint refinement: weights under the fitted FFD, then the FFD under the
+  // new weights, each exact given the other; a round is kept only if it
+  // lowers the example RMSE (measured by the runtime), so refinement never
+  // raises it.
+  double best_rmse = result->stages.back().example_rmse;
+  std::vector<double> offsets;
+  WeightSolution refined;
+  for (uint32_t round = 1; round <= options.refine_rounds; ++round) {
     start = Clock::now();
-    std::vector<double> coefficients;
-    SKINFFD_RETURN_IF_ERROR(ffd.SolveExact(options.ffd_regularization, &coefficients));
-    char note[96];
-    std::snprintf(note, sizeof note, "%s, regularisation %g", free_note.c_str(), options.ffd_regularization);
-    SKINFFD_RETURN_IF_ERROR(add_stage("FFD exact", coefficients, SecondsSince(start) + build_seconds, note,
-                                      options.solver == FfdSolverKind::kExact));
+    ffd.RestOffsets(coefficients, &offsets);
+    SKINFFD_RETURN_IF_ERROR(SolveWeights(set, inputs, weight_options, initial_influences, initial_joints,
+                                         initial_weights, offsets, &refined));
+    BakedRig reweighted = base;
+    BakeWeights(refined.influences, refined.joints, refined.weights, &reweighted);
+    FfdProblem next;
+    SKINFFD_RETURN_IF_ERROR(
+        FfdProblem::Build(reweighted, result->lattice, drivers, keys, set.examples, options.axes_mask, &next));
+    std::vector<double> next_coefficients;
+    SKINFFD_RETURN_IF_ERROR(next.SolveExact(regularization, &next_coefficients));
+    BakedRig candidate = reweighted;
+    BakeFfd(result->lattice, drivers, keys, next_coefficients, &candidate);
+    StageReport stage{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
+    SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &stage));
+    const bool better = stage.example_rmse < best_rmse * (1 - options.refine_tolerance);
+    if (!better) stage.note += "; not kept (example RMSE did not fall by " + std::to_string(options.refine_tolerance * 100) + "%)";
+    result->stages.push_back(stage);
+    if (stage.example_rmse < best_rmse) {  // keep any improvement, stop when it is small
+      best_rmse = stage.example_rmse;
+      result->rig = std::move(candidate);
+      result->chosen_stage = stage.name;
+      result->weight_solution = refined;
+      ffd = std::move(next);
+      coefficients = std::move(next_coefficients);
+    }
+    if (!better) break;
   }
   return Status::Ok();
 }
@@ -276,8 +495,23 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   report["influences"] = result.rig.influences;
   const char* solvers[] = {"none", "golden", "exact"};
   report["ffd_solver"] = solvers[int(options.solver)];
-  report["lattice"] = {options.lattice_divisions[0], options.lattice_divisions[1], options.lattice_divisions[2]};
-  report["ffd_regularization"] = options.ffd_regularization;
+  const FfdSelection& sel = result.selection;
+  auto candidate_json = [](const FfdCandidate& c) {
+    return json{{"model", ModelName(c.model)},
+                {"lattice", DivisionsText(c.divisions)},
+                {"smoothness", c.smoothness},
+                {"validation_rmse", c.validation_rmse},
+                {"control_points", c.control_points},
+                {"basis_functions", c.basis_functions},
+                {"basis_functions_per_frame", c.active_per_frame}};
+  };
+  json curve = json::array();
+  for (const FfdCandidate& c : sel.curve) curve.push_back(candidate_json(c));
+  report["ffd"] = {{"ridge", options.ffd_ridge},
+                   {"chosen", candidate_json(sel.chosen)},
+                   {"validation", sel.validation},
+                   {"rule", sel.rule},
+                   {"curve", curve}};
   json drivers = json::array();
   for (const DriverSpec& d : result.drivers)
     drivers.push_back(set.rest.joints[d.joint].name + ":" + AxisName(d.axis));
@@ -303,6 +537,34 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   report["stages"] = stages;
   report["chosen_stage"] = result.chosen_stage;
   return report.dump(2);
+}
+
+std::string FormatSelection(const FitResult& result) {
+  const FfdSelection& sel = result.selection;
+  if (sel.curve.empty()) return "";
+  // The best configuration per lattice and model: the divisions curve.
+  std::string out = "FFD selection by " + sel.validation + " (best smoothness per lattice and model):\n";
+  char line[200];
+  std::snprintf(line, sizeof line, "  %-7s %-8s %11s %12s %10s %8s %10s\n", "model", "lattice", "smoothness",
+                "held-out", "rel.diag", "ctrl.pts", "per frame");
+  out += line;
+  for (size_t i = 0; i < sel.curve.size(); ++i) {
+    const FfdCandidate& c = sel.curve[i];
+    bool best = true;
+    for (const FfdCandidate& o : sel.curve)
+      if (o.model == c.model && o.divisions == c.divisions && o.validation_rmse < c.validation_rmse) best = false;
+    if (!best) continue;
+    std::snprintf(line, sizeof line, "  %-7s %-8s %11g %12.6f %10.5f %8u %10u%s\n", ModelName(c.model),
+                  DivisionsText(c.divisions).c_str(), c.smoothness, c.validation_rmse,
+                  c.validation_rmse / result.bbox_diagonal, c.control_points, c.active_per_frame,
+                  (c.model == sel.chosen.model && c.divisions == sel.chosen.divisions &&
+                   c.smoothness == sel.chosen.smoothness)
+                      ? "  <- chosen"
+                      : "");
+    out += line;
+  }
+  out += "  rule: " + sel.rule + "\n";
+  return out;
 }
 
 std::string FormatStageTable(const FitResult& result) {

@@ -13,6 +13,9 @@ add_library(skinffd_formats STATIC
   obj_mesh.cpp
   gltf_skin.cpp
   example_manifest.cpp
+  gltf_animation.cpp
+  example_set_writer.cpp
+  gltf_export.cpp
 )
 add_library(skinffd::formats ALIAS skinffd_formats)
 target_link_libraries(skinffd_formats

@@ -101,10 +101,13 @@ struct WeightsLayout {
 };
 
 struct FfdLayout {
-  FfdLayout(size_t L, size_t D, size_t C)
-      : lattices(l.Add(sizeof(Lattice) * L)), drivers(l.Add(sizeof(Driver) * D)), coefficients(l.Add(4 * C)) {}
+  FfdLayout(size_t L, size_t D, size_t C, size_t N)
+      : lattices(l.Add(sizeof(Lattice) * L)),
+        drivers(l.Add(sizeof(Driver) * D)),
+        coefficients(l.Add(4 * C)),
+        keys(l.Add(4 * N)) {}
   SectionLayout l;
-  ArrayRef lattices, drivers, coefficients;
+  ArrayRef lattices, drivers, coefficients, keys;
 };
 
 struct NamesLayout {
@@ -219,14 +222,16 @@ Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::s
     sections.push_back(std::move(w));
   }
   if (!rig.drivers.empty() || !rig.lattices.empty()) {
-    FfdLayout lay(rig.lattices.size(), rig.drivers.size(), rig.coefficients.size());
+    FfdLayout lay(rig.lattices.size(), rig.drivers.size(), rig.coefficients.size(), rig.driver_keys.size());
     SectionWriter w(kTagFfd, true, lay.l.total());
     w.SetCount(0, uint32_t(rig.lattices.size()));
     w.SetCount(1, uint32_t(rig.drivers.size()));
     w.SetCount(2, uint32_t(rig.coefficients.size()));
+    w.SetCount(3, uint32_t(rig.driver_keys.size()));
     w.Put(lay.lattices, rig.lattices);
     w.Put(lay.drivers, rig.drivers);
     w.Put(lay.coefficients, rig.coefficients);
+    w.Put(lay.keys, rig.driver_keys);
     sections.push_back(std::move(w));
   }
   if (!extras.joint_names.empty()) {
@@ -453,17 +458,19 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     rig.weights.weights = wght.Array<uint16_t>(lay.weights);
   }
   if (ffd.data != nullptr) {
-    const uint32_t L = ffd.Count(0), D = ffd.Count(1), C = ffd.Count(2);
+    const uint32_t L = ffd.Count(0), D = ffd.Count(1), C = ffd.Count(2), N = ffd.Count(3);
     SKINFFD_RETURN_IF_ERROR(CheckCount("lattice count", L, kMaxLattices));
     SKINFFD_RETURN_IF_ERROR(CheckCount("driver count", D, kMaxDrivers));
-    // Coefficients are checked exactly by ValidateRig; bound them first so the
-    // layout arithmetic cannot overflow.
+    // Coefficients and keys are checked exactly by ValidateRig; bound them
+    // first so the layout arithmetic cannot overflow.
     SKINFFD_RETURN_IF_ERROR(CheckCount("coefficient count", C, uint64_t(ffd.size) / 4));
-    FfdLayout lay(L, D, C);
+    SKINFFD_RETURN_IF_ERROR(CheckCount("driver key count", N, uint64_t(ffd.size) / 4));
+    FfdLayout lay(L, D, C, N);
     SKINFFD_RETURN_IF_ERROR(CheckFits("FFDL", lay.l, ffd));
     rig.lattices = ffd.Array<Lattice>(lay.lattices);
     rig.drivers = ffd.Array<Driver>(lay.drivers);
     rig.coefficients = ffd.Array<float>(lay.coefficients);
+    rig.driver_keys = ffd.Array<float>(lay.keys);
   }
   SKINFFD_RETURN_IF_ERROR(runtime::ValidateRig(rig).WithContext("rig file content"));
 

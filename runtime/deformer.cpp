@@ -1,6 +1,7 @@
 #include "runtime/deformer.h"
 
 #include <cmath>
+#include <cstdint>
 #include <string>
 
 #include <omp.h>
@@ -10,21 +11,113 @@
 
 namespace skinffd::runtime {
 
+bool SimdLevelSupported(SimdLevel level) {
+  switch (level) {
+    case SimdLevel::kAuto:
+    case SimdLevel::kScalar:
+      return true;
+    case SimdLevel::kAvx2:
+      return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    case SimdLevel::kAvx512:
+      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+             __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl");
+  }
+  return false;
+}
+
+SimdLevel BestSimdLevel() {
+  static const SimdLevel best = SimdLevelSupported(SimdLevel::kAvx512) ? SimdLevel::kAvx512
+                                : SimdLevelSupported(SimdLevel::kAvx2) ? SimdLevel::kAvx2
+                                                                       : SimdLevel::kScalar;
+  return best;
+}
+
+const char* SimdLevelName(SimdLevel level) {
+  switch (level) {
+    case SimdLevel::kAuto: return "auto";
+    case SimdLevel::kScalar: return "scalar";
+    case SimdLevel::kAvx2: return "avx2";
+    case SimdLevel::kAvx512: return "avx512";
+  }
+  return "?";
+}
+
+namespace {
+
+SimdLevel ResolveLevel(SimdLevel requested) {
+  if (requested == SimdLevel::kAuto) return BestSimdLevel();
+  // Fall back to the best supported level at or below the requested one.
+  for (uint32_t l = uint32_t(requested); l > uint32_t(SimdLevel::kScalar); --l)
+    if (SimdLevelSupported(SimdLevel(l))) return SimdLevel(l);
+  return SimdLevel::kScalar;
+}
+
+}  // namespace
+
 Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out) {
   SKINFFD_RETURN_IF_ERROR(ValidateRig(rig));
   std::unique_ptr<Deformer> deformer(new Deformer(rig));
-  const size_t per_driver = 3 * size_t(rig.vertex_count);
-  deformer->delta_positions_.resize(per_driver * rig.drivers.size());
-  if (!rig.rest_normals.empty()) deformer->delta_normals_.resize(per_driver * rig.drivers.size());
+  uint32_t basis_count = 0;
+  for (const Driver& d : rig.drivers) basis_count += DriverBasisCount(d);
+  deformer->basis_count_ = basis_count;
+  const size_t per_basis = 3 * size_t(rig.vertex_count);
+  deformer->delta_positions_.resize(per_basis * basis_count);
+  if (!rig.rest_normals.empty()) deformer->delta_normals_.resize(per_basis * basis_count);
+  size_t f = 0;
   for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
-    std::span<float> normals;
-    if (!deformer->delta_normals_.empty())
-      normals = std::span<float>(deformer->delta_normals_).subspan(d * per_driver, per_driver);
-    ComputeCorrectiveDeltas(rig, d, std::span<float>(deformer->delta_positions_).subspan(d * per_driver, per_driver),
-                            normals);
+    for (uint32_t b = 0; b < DriverBasisCount(rig.drivers[d]); ++b, ++f) {
+      std::span<float> normals;
+      if (!deformer->delta_normals_.empty())
+        normals = std::span<float>(deformer->delta_normals_).subspan(f * per_basis, per_basis);
+      ComputeCorrectiveDeltas(rig, d, b, std::span<float>(deformer->delta_positions_).subspan(f * per_basis, per_basis),
+                              normals);
+    }
   }
+  deformer->Repack();
   *out = std::move(deformer);
   return Status::Ok();
+}
+
+void Deformer::Repack() {
+  using kernel::kBlock;
+  const uint32_t V = rig_.vertex_count, K = rig_.weights.influences;
+  const size_t D = basis_count_;
+  const bool normals = has_normals();
+  block_count_ = (V + kBlock - 1) / kBlock;
+  pairs_ = (K + 1) / 2;
+  const size_t padded = size_t(block_count_) * kBlock;
+  block_positions_.assign(3 * padded, 0.0f);
+  if (normals) block_normals_.assign(3 * padded, 0.0f);
+  block_joints_.assign(pairs_ * padded, 0u);
+  block_weights_.assign(pairs_ * padded, 0u);
+  const size_t delta_block = D * (normals ? 6 : 3) * kBlock;
+  block_deltas_.assign(delta_block * block_count_, 0.0f);
+  for (uint32_t v = 0; v < V; ++v) {
+    const size_t b = v / kBlock, i = v % kBlock;
+    for (int c = 0; c < 3; ++c) {
+      block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
+      if (normals) block_normals_[(3 * b + c) * kBlock + i] = rig_.rest_normals[3 * size_t(v) + c];
+    }
+    for (uint32_t k = 0; k < K; ++k) {
+      const size_t slot = (b * pairs_ + k / 2) * kBlock + i;
+      const uint32_t shift = 16 * (k % 2);
+      block_joints_[slot] |= uint32_t(rig_.weights.joints[size_t(v) * K + k]) << shift;
+      block_weights_[slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << shift;
+    }
+    for (size_t d = 0; d < D; ++d) {
+      float* dst = &block_deltas_[b * delta_block + d * (normals ? 6 : 3) * kBlock + i];
+      for (int c = 0; c < 3; ++c) {
+        dst[c * kBlock] = delta_positions_[d * 3 * size_t(V) + 3 * size_t(v) + c];
+        if (normals) dst[(3 + c) * kBlock] = delta_normals_[d * 3 * size_t(V) + 3 * size_t(v) + c];
+      }
+    }
+  }
+}
+
+size_t Deformer::kernel_bytes_per_vertex() const {
+  const size_t D = basis_count_;
+  const size_t attributes = has_normals() ? 2 : 1;
+  return attributes * 12 + size_t(pairs_) * 8 + D * attributes * 12;
 }
 
 Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
@@ -32,7 +125,16 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
       options_(options),
       globals_(deformer.joint_count()),
       skin_(deformer.joint_count()),
-      driver_angles_(deformer.rig().drivers.size()) {}
+      activations_(deformer.basis_count()) {
+  level_ = ResolveLevel(options.simd_level);
+  // Rows of 16, 32 or 64 floats for the register-permute kernels, else
+  // rounded up to 16 (64-byte aligned rows).
+  const uint32_t J = deformer.joint_count();
+  skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : J <= 64 ? 64 : (J + 15) / 16 * 16;
+  skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
+  active_basis_.reserve(activations_.size());
+  active_values_.reserve(activations_.size());
+}
 
 Status Evaluator::ValidateOutput(const MeshOutput& out) const {
   const size_t V = deformer_.vertex_count();
@@ -65,66 +167,105 @@ Status Evaluator::Validate(const QuaternionPose& pose, const MeshOutput& out) co
 void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
-  for (size_t d = 0; d < rig.drivers.size(); ++d)
-    driver_angles_[d] = pose.euler_rad[3 * rig.drivers[d].joint + rig.drivers[d].axis];
+  float* activation = activations_.data();
+  for (const Driver& d : rig.drivers) {
+    DriverBasisActivations(d, rig.driver_keys.data(), pose.euler_rad[3 * d.joint + d.axis], activation);
+    activation += DriverBasisCount(d);
+  }
   Deform(out);
 }
 
 void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
-  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+  float* activation = activations_.data();
+  for (const Driver& d : rig.drivers) {
     float euler[3];
-    EulerRelativeToRest(rig.skeleton, rig.drivers[d].joint, &pose.rotations[4 * rig.drivers[d].joint], euler);
-    driver_angles_[d] = euler[rig.drivers[d].axis];
+    EulerRelativeToRest(rig.skeleton, d.joint, &pose.rotations[4 * d.joint], euler);
+    DriverBasisActivations(d, rig.driver_keys.data(), euler[d.axis], activation);
+    activation += DriverBasisCount(d);
   }
   Deform(out);
 }
 
 void Evaluator::Deform(const MeshOutput& out) {
-  const Rig& rig = deformer_.rig();
-  const int64_t V = rig.vertex_count;
-  const uint32_t K = rig.weights.influences;
-  const size_t D = rig.drivers.size();
-  const float* rest_p = rig.rest_positions.data();
-  const float* rest_n = rig.rest_normals.data();
-  const uint16_t* joints = rig.weights.joints.data();
-  const uint16_t* weights = rig.weights.weights.data();
-  const float* delta_p = deformer_.delta_positions().data();
-  const float* delta_n = deformer_.delta_normals().data();
-  const float* angles = driver_angles_.data();
-  const Affine3f* skin = skin_.data();
-  float* out_p = out.positions.data();
-  float* out_n = out.normals.empty() ? nullptr : out.normals.data();
-  const size_t ps = out.position_stride, ns = out.normal_stride;
-  const size_t driver_stride = 3 * size_t(V);
-  const bool parallel = V >= int64_t(options_.parallel_threshold);
+  const Deformer& df = deformer_;
+  const Rig& rig = df.rig();
+  const uint32_t J = df.joint_count();
+
+  // Skin table: transposed (entry-major) and pre-scaled by 1/65535 so the
+  // kernels use the unorm16 weights as integers converted to float.
+  constexpr float kUnorm = 1.0f / 65535.0f;
+  for (uint32_t j = 0; j < J; ++j) {
+    const float* m = &skin_[j].m[0][0];
+    for (int e = 0; e < 12; ++e) skin_table_[size_t(e) * skin_stride_ + j] = m[e] * kUnorm;
+  }
+  // Basis functions at exactly zero contribute nothing: skip their deltas
+  // (memory). A table driver activates at most two per frame.
+  active_basis_.clear();
+  active_values_.clear();
+  for (uint32_t f = 0; f < activations_.size(); ++f) {
+    if (activations_[f] != 0.0f) {
+      active_basis_.push_back(f);
+      active_values_.push_back(activations_[f]);
+    }
+  }
+
+  kernel::Args a;
+  a.vertex_count = df.vertex_count();
+  a.pairs = df.pairs_;
+  a.odd_k = rig.weights.influences % 2 == 1;
+  a.positions = df.block_positions_.data();
+  a.normals = out.normals.empty() ? nullptr : df.block_normals_.data();
+  a.joints = df.block_joints_.data();
+  a.weights = df.block_weights_.data();
+  a.deltas = df.block_deltas_.data();
+  a.driver_count = df.basis_count();
+  a.delta_normals = df.has_normals();
+  a.active = active_basis_.data();
+  a.active_angles = active_values_.data();
+  a.active_count = uint32_t(active_basis_.size());
+  a.skin = skin_table_.data();
+  a.skin_stride = skin_stride_;
+  a.joint_count = J;
+  a.out_positions = out.positions.data();
+  a.position_stride = out.position_stride;
+  a.out_normals = out.normals.empty() ? nullptr : out.normals.data();
+  a.normal_stride = out.normal_stride;
+
+  const size_t V = df.vertex_count();
+  const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2);
+  const bool want_stream = options_.streaming_stores == StreamingStores::kAlways ||
+                           (options_.streaming_stores == StreamingStores::kAuto &&
+                            out_bytes >= options_.streaming_threshold_bytes);
+  auto streamable = [](const float* p, size_t stride) {
+    return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
+  };
+  // The scalar kernel has no streaming stores.
+  a.stream_positions = want_stream && level_ != SimdLevel::kScalar && streamable(a.out_positions, a.position_stride);
+  a.stream_normals = want_stream && level_ != SimdLevel::kScalar && streamable(a.out_normals, a.normal_stride);
+  streamed_positions_ = a.stream_positions;
+  streamed_normals_ = a.stream_normals;
+
+  void (*run)(const kernel::Args&, uint32_t, uint32_t) = kernel::RunScalar;
+  if (level_ == SimdLevel::kAvx512) run = kernel::RunAvx512;
+  else if (level_ == SimdLevel::kAvx2) run = kernel::RunAvx2;
+
+  const uint32_t blocks = df.block_count_;
+  const bool parallel = V >= options_.parallel_threshold && blocks > 1;
   const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
-
-#pragma omp parallel for schedule(static) if (parallel) num_threads(threads)
-  for (int64_t v = 0; v < V; ++v) {
-    float p[3] = {rest_p[3 * v], rest_p[3 * v + 1], rest_p[3 * v + 2]};
-    for (size_t d = 0; d < D; ++d)
-      for (int c = 0; c < 3; ++c) p[c] += angles[d] * delta_p[d * driver_stride + 3 * v + c];
-
-    float m[12] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
-    for (uint32_t k = 0; k < K; ++k) {
-      const float w = float(weights[v * K + k]) * (1.0f / 65535.0f);
-      const float* s = &skin[joints[v * K + k]].m[0][0];
-      for (int i = 0; i < 12; ++i) m[i] += w * s[i];
-    }
-    rigmath::AffineTransformPoint(m, p, &out_p[ps * v]);
-
-    if (out_n != nullptr) {
-      float n[3] = {rest_n[3 * v], rest_n[3 * v + 1], rest_n[3 * v + 2]};
-      for (size_t d = 0; d < D; ++d)
-        for (int c = 0; c < 3; ++c) n[c] += angles[d] * delta_n[d * driver_stride + 3 * v + c];
-      float r[3];
-      rigmath::AffineTransformVector(m, n, r);
-      const float len2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
-      const float inv = len2 > 0 ? 1.0f / std::sqrt(len2) : 0.0f;
-      for (int c = 0; c < 3; ++c) out_n[ns * v + c] = r[c] * inv;
-    }
+  if (!parallel || threads <= 1) {
+    run(a, 0, blocks);
+    return;
+  }
+  // One contiguous range of blocks per thread: each vertex is computed by the
+  // same instructions whichever thread runs it, so results are bitwise
+  // independent of the thread count.
+#pragma omp parallel num_threads(threads)
+  {
+    const uint32_t t = uint32_t(omp_get_thread_num()), n = uint32_t(omp_get_num_threads());
+    const uint32_t begin = uint32_t(uint64_t(blocks) * t / n), end = uint32_t(uint64_t(blocks) * (t + 1) / n);
+    if (begin < end) run(a, begin, end);
   }
 }
 

@@ -10,9 +10,11 @@
 //   (allocated at construction, never per frame). Validate() checks the spans,
 //   Run() evaluates without checks, exceptions or allocation.
 //
-// Per vertex v, with driver angles a_d read from the pose:
-//   p' = p_v + sum_d a_d * delta_p[d][v]             (FFD, bind space)
-//   n' = n_v + sum_d a_d * delta_n[d][v]             (first-order FFD normal)
+// Per vertex v, with the activations a_f of the drivers' basis functions
+// (runtime/rig.h: the angle itself for a linear driver; at most two hat
+// functions of a table driver's keys) read from the pose:
+//   p' = p_v + sum_f a_f * delta_p[f][v]             (FFD, bind space)
+//   n' = n_v + sum_f a_f * delta_n[f][v]             (first-order FFD normal)
 //   M  = sum_k w_vk * Skin[j_vk]                      (blended skin matrix)
 //   position = M p',  normal = normalize(linear(M) n')
 // Normals use the blended matrix's linear part, exact for rigid and
@@ -25,10 +27,22 @@
 #include <span>
 #include <vector>
 
+#include "runtime/kernel.h"
 #include "runtime/rig.h"
 #include "runtime/skeleton_pose.h"
 
 namespace skinffd::runtime {
+
+// Instruction-set level of the vertex kernel. kAuto picks the best the CPU
+// supports (__builtin_cpu_supports): AVX-512 (F, BW, DQ, VL), else AVX2+FMA,
+// else the portable scalar kernel. All levels agree to float tolerance.
+enum class SimdLevel : uint32_t { kAuto = 0, kScalar = 1, kAvx2 = 2, kAvx512 = 3 };
+
+// Whether this CPU can run `level` (kAuto and kScalar: always).
+bool SimdLevelSupported(SimdLevel level);
+// The level kAuto resolves to on this CPU.
+SimdLevel BestSimdLevel();
+const char* SimdLevelName(SimdLevel level);  // "auto", "scalar", "avx2", "avx512"
 
 // Output arrays, caller-owned. Element v is written at [stride * v + 0..2],
 // stride in floats (3 for packed xyz). Normals are optional (empty span).
@@ -50,15 +64,47 @@ class Deformer {
   uint32_t joint_count() const { return rig_.skeleton.joint_count; }
   bool has_normals() const { return !rig_.rest_normals.empty(); }
 
-  // Per driver d: delta_positions()[d * 3V + 3v + c]; likewise normals.
+  // Basis functions over all drivers, in driver order (a linear driver has
+  // one, a table driver one per key).
+  uint32_t basis_count() const { return basis_count_; }
+  // Per basis function f: delta_positions()[f * 3V + 3v + c]; likewise normals.
   std::span<const float> delta_positions() const { return delta_positions_; }
   std::span<const float> delta_normals() const { return delta_normals_; }
 
+  // Bytes the Evaluator's kernel reads per vertex per frame (blocked layout,
+  // all drivers active, normals if the rig has them): positions, normals,
+  // joint and weight pairs, deltas.
+  size_t kernel_bytes_per_vertex() const;
+
  private:
+  friend class Evaluator;
+  template <typename T>
+  using AlignedVector = std::vector<T, kernel::AlignedAllocator<T>>;
+
   explicit Deformer(const Rig& rig) : rig_(rig) {}
+  void Repack();
+
   Rig rig_;
+  uint32_t basis_count_ = 0;
   std::vector<float> delta_positions_;
   std::vector<float> delta_normals_;
+  // The kernel's blocked copy of the rig (see runtime/kernel.h).
+  uint32_t block_count_ = 0;
+  uint32_t pairs_ = 0;
+  AlignedVector<float> block_positions_;
+  AlignedVector<float> block_normals_;
+  AlignedVector<uint32_t> block_joints_;
+  AlignedVector<uint32_t> block_weights_;
+  AlignedVector<float> block_deltas_;
+};
+
+// Non-temporal (streaming) stores bypass the cache for outputs that are not
+// read back soon; they need packed xyz (stride 3) 64-byte aligned output and
+// are used only where the output allows it.
+enum class StreamingStores : uint32_t {
+  kAuto = 0,    // when the outputs exceed `streaming_threshold_bytes`
+  kAlways = 1,
+  kNever = 2,
 };
 
 struct EvaluatorOptions {
@@ -67,6 +113,13 @@ struct EvaluatorOptions {
   // thread start-up would cost more than it saves.
   int max_threads = 0;
   uint32_t parallel_threshold = 16384;
+  // Kernel level; a level the CPU lacks falls back to the best one it has.
+  SimdLevel simd_level = SimdLevel::kAuto;
+  StreamingStores streaming_stores = StreamingStores::kAuto;
+  // Measured on the dev VM: at 1M vertices (24 MB of output) cached stores
+  // were as fast (1 thread) or 14% faster (2 threads), the data staying in
+  // its large last-level cache; hence a threshold above that.
+  size_t streaming_threshold_bytes = size_t(128) << 20;
 };
 
 class Evaluator {
@@ -83,15 +136,29 @@ class Evaluator {
   // The skin matrices of the last Run (J entries).
   std::span<const Affine3f> skin_matrices() const { return skin_; }
 
+  // The kernel level Run uses (options.simd_level resolved on this CPU).
+  SimdLevel simd_level() const { return level_; }
+  // Whether the last Run used streaming stores for positions / normals.
+  bool streamed_positions() const { return streamed_positions_; }
+  bool streamed_normals() const { return streamed_normals_; }
+
  private:
   Status ValidateOutput(const MeshOutput& out) const;
   void Deform(const MeshOutput& out);
 
   const Deformer& deformer_;
   EvaluatorOptions options_;
+  SimdLevel level_;
+  bool streamed_positions_ = false;
+  bool streamed_normals_ = false;
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
-  std::vector<float> driver_angles_;
+  std::vector<float> activations_;  // per basis function, drivers in order
+  // Per frame: the transposed, pre-scaled skin table and the active drivers.
+  Deformer::AlignedVector<float> skin_table_;
+  uint32_t skin_stride_ = 0;
+  std::vector<uint32_t> active_basis_;
+  std::vector<float> active_values_;
 };
 
 }  // namespace skinffd::runtime

@@ -6,12 +6,12 @@
 
 namespace skinffd::runtime {
 
-void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, std::span<float> delta_positions,
+void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, std::span<float> delta_positions,
                              std::span<float> delta_normals) {
   const Driver& drv = rig.drivers[driver];
   const Lattice& lattice = rig.lattices[drv.lattice];
   const uint32_t cp_count = ControlPointCount(lattice);
-  const float* coefficients = &rig.coefficients[drv.coefficient_offset];
+  const float* coefficients = &rig.coefficients[drv.coefficient_offset + size_t(basis) * 3 * cp_count];
   // Basis and deltas in double: done once per rig, and keeps the float deltas
   // as close as possible to the fitter's double-precision model.
   double frame[12], to_lattice[12];

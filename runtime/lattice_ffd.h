@@ -106,14 +106,15 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
   return true;
 }
 
-// Per-vertex corrective deltas of one driver: the FFD displacement per radian
-// of the driver's angle at every rest vertex, delta_positions[3v..3v+2], and
-// the first-order change of the rest normal per radian, delta_normals:
-// the deformation gradient is F = I + angle * G, normals map by F^-T, which is
-// I - angle * G^T to first order. Both are pose-independent, so evaluating
-// the FFD per frame costs 3 multiply-adds per vertex and driver.
-// delta_normals may be empty (rig without normals). Cost O(V * control points).
-void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, std::span<float> delta_positions,
+// Per-vertex corrective deltas of one basis function of a driver: the FFD
+// displacement per unit activation at every rest vertex,
+// delta_positions[3v..3v+2], and the first-order change of the rest normal
+// per unit activation, delta_normals: the deformation gradient is
+// F = I + a * G, normals map by F^-T, which is I - a * G^T to first order.
+// Both are pose-independent, so evaluating the FFD per frame costs 3
+// multiply-adds per vertex and active basis function. delta_normals may be
+// empty (rig without normals). Cost O(V * control points).
+void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, std::span<float> delta_positions,
                              std::span<float> delta_normals);
 
 }  // namespace skinffd::runtime

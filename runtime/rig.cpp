@@ -99,9 +99,24 @@ Status ValidateFfd(const Rig& rig) {
     if (drv.joint >= rig.skeleton.joint_count) return Status::Error(name + " names a joint out of range");
     if (drv.axis > 2) return Status::Error(name + " has axis " + std::to_string(drv.axis) + ", must be 0..2");
     if (drv.lattice >= rig.lattices.size()) return Status::Error(name + " names a lattice out of range");
-    if (drv.model != static_cast<uint32_t>(DriverModel::kLinear))
+    if (drv.model == static_cast<uint32_t>(DriverModel::kTable)) {
+      if (drv.key_count < 2 || drv.key_count > kMaxDriverKeys)
+        return Status::Error(name + " has " + std::to_string(drv.key_count) + " table keys, must be 2.." +
+                             std::to_string(kMaxDriverKeys));
+      if (size_t(drv.key_offset) + drv.key_count > rig.driver_keys.size())
+        return Status::Error(name + " table keys lie outside the key array");
+      for (uint32_t i = 0; i < drv.key_count; ++i) {
+        const float key = rig.driver_keys[drv.key_offset + i];
+        if (!std::isfinite(key)) return Status::Error(name + " has a NaN or infinite table key");
+        if (i > 0 && !(key > rig.driver_keys[drv.key_offset + i - 1]))
+          return Status::Error(name + " table keys are not strictly increasing");
+      }
+    } else if (drv.model != static_cast<uint32_t>(DriverModel::kLinear)) {
       return Status::Error(name + " has unknown model " + std::to_string(drv.model));
-    const size_t count = 3 * size_t(ControlPointCount(rig.lattices[drv.lattice]));
+    } else if (drv.key_count != 0) {
+      return Status::Error(name + " is linear but has table keys");
+    }
+    const size_t count = 3 * size_t(ControlPointCount(rig.lattices[drv.lattice])) * DriverBasisCount(drv);
     if (drv.coefficient_offset != expected_coefficients)
       return Status::Error(name + " coefficients do not follow the previous driver's");
     expected_coefficients += count;

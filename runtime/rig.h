@@ -23,6 +23,7 @@ inline constexpr uint32_t kMaxInfluences = 8;
 inline constexpr uint32_t kMaxJoints = 65535;
 inline constexpr uint32_t kMaxVertices = 1u << 26;  // 67M vertices
 inline constexpr uint32_t kMaxLatticeDivisions = 16;  // per axis
+inline constexpr uint32_t kMaxDriverKeys = 64;        // per table driver
 
 // Row-major 3x4 affine transform: m[r][0..2] linear part, m[r][3] translation.
 struct Affine3f {
@@ -72,24 +73,68 @@ inline uint32_t ControlPointCount(const Lattice& lattice) {
 
 enum class DriverModel : uint32_t {
   // The paper's model: control point displacement = angle * coefficient.
+  // One basis function, a(angle) = angle; coefficients are per radian.
   kLinear = 0,
+  // A coefficient table over keys k_0 < ... < k_{n-1} (radians): the
+  // displacement is piecewise linear in the angle, interpolating the table's
+  // value at each key, and held at the end keys' values outside [k_0, k_n-1].
+  // n basis functions (hat functions a_i(angle)); the coefficients of basis i
+  // are the displacement at key i.
+  kTable = 1,
 };
 
 // A driver is one joint's local rotation angle about one of its own axes,
 // relative to rest (the Euler angle of the rig's rotation order). It moves the
-// control points of one lattice.
+// control points of one lattice through its basis functions:
+//   displacement of control point k = sum_i a_i(angle) * c_ik.
 struct Driver {
   uint32_t joint = 0;
   uint32_t axis = 0;     // 0 = x, 1 = y, 2 = z
   uint32_t lattice = 0;  // index into Rig::lattices
   uint32_t model = 0;    // DriverModel
-  // First of this driver's coefficients in Rig::coefficients: 3 floats
-  // (bind-space x, y, z displacement per radian) per control point of its
+  // First of this driver's coefficients in Rig::coefficients: for each basis
+  // function in turn, 3 floats (bind-space x, y, z) per control point of its
   // lattice, control point index i + (l+1)*(j + (m+1)*k).
   uint32_t coefficient_offset = 0;
-  uint32_t reserved[3] = {0, 0, 0};
+  uint32_t key_offset = 0;  // table: first key in Rig::driver_keys
+  uint32_t key_count = 0;   // table: n >= 2; linear: 0
+  uint32_t reserved = 0;
 };
 static_assert(sizeof(Driver) == 32);
+
+inline uint32_t DriverBasisCount(const Driver& driver) {
+  return driver.model == static_cast<uint32_t>(DriverModel::kTable) ? driver.key_count : 1;
+}
+
+// The activations a_i(angle) of a driver's basis functions (DriverBasisCount
+// entries). Linear: {angle}. Table: the hat functions of the keys, at most
+// two non-zero, summing to 1 inside the keys' range. Cost O(log n).
+template <typename T>
+void DriverBasisActivations(const Driver& driver, const float* keys, T angle, T* activations) {
+  if (driver.model != static_cast<uint32_t>(DriverModel::kTable)) {
+    activations[0] = angle;
+    return;
+  }
+  const uint32_t n = driver.key_count;
+  const float* k = keys + driver.key_offset;
+  for (uint32_t i = 0; i < n; ++i) activations[i] = T(0);
+  if (!(angle > T(k[0]))) {  // also NaN: the first key
+    activations[0] = T(1);
+    return;
+  }
+  if (angle >= T(k[n - 1])) {
+    activations[n - 1] = T(1);
+    return;
+  }
+  uint32_t lo = 0, hi = n - 1;  // k[lo] < angle < k[hi]
+  while (hi - lo > 1) {
+    const uint32_t mid = (lo + hi) / 2;
+    (angle >= T(k[mid]) ? lo : hi) = mid;
+  }
+  const T t = (angle - T(k[lo])) / (T(k[hi]) - T(k[lo]));
+  activations[lo] = T(1) - t;
+  activations[hi] = t;
+}
 
 struct Rig {
   uint32_t vertex_count = 0;
@@ -99,6 +144,7 @@ struct Rig {
   SkinWeights weights;
   std::span<const Lattice> lattices;
   std::span<const Driver> drivers;
+  std::span<const float> driver_keys;  // table drivers' keys, radians
   std::span<const float> coefficients;
 };
 

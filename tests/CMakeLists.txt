@@ -18,6 +18,7 @@ skinffd_test(runtime_tests
   runtime_math_test.cpp
   lattice_ffd_test.cpp
   deformer_test.cpp
+  kernel_levels_test.cpp
 )
 skinffd_test(formats_tests
   obj_mesh_test.cpp
@@ -35,3 +36,11 @@ skinffd_test(pipeline_tests
 )
 target_link_libraries(pipeline_tests PRIVATE nlohmann_json::nlohmann_json)
 target_link_libraries(formats_tests PRIVATE nlohmann_json::nlohmann_json)
+skinffd_test(gltf_io_tests
+  gltf_io_test.cpp
+)
+target_link_libraries(gltf_io_tests PRIVATE nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
+target_compile_definitions(gltf_io_tests PRIVATE
+  SKINFFD_GLTF_VALIDATE="${CMAKE_CURRENT_SOURCE_DIR}/gltf_validator/validate.sh"
+  SKINFFD_NPM_PREFIX="${PROJECT_BINARY_DIR}/npm")
+add_dependencies(gltf_io_tests skinffd)

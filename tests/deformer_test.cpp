@@ -112,20 +112,27 @@ void ExpectMatchesReference(const testing::SyntheticRigOptions& options) {
   const fitter::BakedRig rig = testing::MakeSyntheticRig(options);
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
-  Evaluator evaluator(*deformer);
-  for (uint32_t seed = 1; seed <= 3; ++seed) {
-    std::vector<float> euler, translations;
-    testing::MakeRandomPose(rig, seed, &euler, &translations);
-    std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
-    const EulerPose pose{euler, translations};
-    const MeshOutput out{pos, 3, nrm, 3};
-    ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-    evaluator.Run(pose, out);
-    std::vector<double> ref_pos, ref_nrm;
-    Reference{rig}.Evaluate(euler, translations, &ref_pos, &ref_nrm);
-    for (size_t i = 0; i < pos.size(); ++i) {
-      ASSERT_NEAR(pos[i], ref_pos[i], 1e-4 * (1 + std::abs(ref_pos[i]))) << "position " << i;
-      ASSERT_NEAR(nrm[i], ref_nrm[i], 2e-3) << "normal " << i;
+  // Every kernel level this CPU has.
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    SCOPED_TRACE(SimdLevelName(level));
+    EvaluatorOptions evaluator_options;
+    evaluator_options.simd_level = level;
+    Evaluator evaluator(*deformer, evaluator_options);
+    for (uint32_t seed = 1; seed <= 3; ++seed) {
+      std::vector<float> euler, translations;
+      testing::MakeRandomPose(rig, seed, &euler, &translations);
+      std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
+      const EulerPose pose{euler, translations};
+      const MeshOutput out{pos, 3, nrm, 3};
+      ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+      evaluator.Run(pose, out);
+      std::vector<double> ref_pos, ref_nrm;
+      Reference{rig}.Evaluate(euler, translations, &ref_pos, &ref_nrm);
+      for (size_t i = 0; i < pos.size(); ++i) {
+        ASSERT_NEAR(pos[i], ref_pos[i], 1e-4 * (1 + std::abs(ref_pos[i]))) << "position " << i;
+        ASSERT_NEAR(nrm[i], ref_nrm[i], 2e-3) << "normal " << i;
+      }
     }
   }
 }

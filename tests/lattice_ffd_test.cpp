@@ -62,7 +62,7 @@ TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) {
       }
   const Rig view = rig.view();
   std::vector<float> dp(3 * size_t(rig.vertex_count)), dn(3 * size_t(rig.vertex_count));
-  ComputeCorrectiveDeltas(view, 0, dp, dn);
+  ComputeCorrectiveDeltas(view, 0, 0, dp, dn);
   for (uint32_t v = 0; v < rig.vertex_count; ++v) {
     const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
     double expected[3];
@@ -84,7 +84,7 @@ TEST(LatticeFfd, ZeroCoefficientsAreTheIdentity) {
   fitter::BakedRig rig = testing::MakeSyntheticRig(o);
   std::fill(rig.coefficients.begin(), rig.coefficients.end(), 0.0f);
   std::vector<float> dp(3 * size_t(rig.vertex_count), 1.0f), dn(3 * size_t(rig.vertex_count), 1.0f);
-  ComputeCorrectiveDeltas(rig.view(), 0, dp, dn);
+  ComputeCorrectiveDeltas(rig.view(), 0, 0, dp, dn);
   for (float d : dp) EXPECT_EQ(d, 0.0f);
   for (float d : dn) EXPECT_EQ(d, 0.0f);
   // And the undisplaced lattice maps every inside point to itself.
@@ -115,7 +115,7 @@ TEST(LatticeFfd, PointsOutsideTheLatticeDoNotMove) {
   fitter::BakedRig rig = testing::MakeSyntheticRig(o);
   rig.rest_positions[0] = 100.0f;  // far outside
   std::vector<float> dp(3 * size_t(rig.vertex_count)), dn(3 * size_t(rig.vertex_count));
-  ComputeCorrectiveDeltas(rig.view(), 0, dp, dn);
+  ComputeCorrectiveDeltas(rig.view(), 0, 0, dp, dn);
   EXPECT_EQ(dp[0], 0.0f);
   EXPECT_EQ(dp[1], 0.0f);
   EXPECT_EQ(dp[2], 0.0f);

@@ -30,55 +30,99 @@ const StageReport* FindStage(const FitResult& r, const std::string& name) {
   return nullptr;
 }
 
+// The paper's setting: the linear model on a fixed lattice, no smoothing or
+// refinement, every solver compared.
+FitOptions PaperOptions() {
+  FitOptions options;
+  options.lattice_divisions = {1, 3, 1};
+  options.ffd_model = FfdModelKind::kLinear;
+  options.ffd_smoothness = 0;
+  options.refine_rounds = 0;
+  options.compare = true;
+  return options;
+}
+
 class TwistArm : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     set_ = new formats::ExampleSet;
     ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, set_).ok());
-    FitOptions options;
-    options.compare = true;
-    result_ = new FitResult;
-    const Status s = FitExampleSet(*set_, options, result_);
+    paper_ = new FitResult;
+    Status s = FitExampleSet(*set_, PaperOptions(), paper_);
+    ASSERT_TRUE(s.ok()) << s.message();
+    defaults_ = new FitResult;
+    s = FitExampleSet(*set_, FitOptions{}, defaults_);
     ASSERT_TRUE(s.ok()) << s.message();
   }
   static void TearDownTestSuite() {
     delete set_;
-    delete result_;
+    delete paper_;
+    delete defaults_;
   }
   static formats::ExampleSet* set_;
-  static FitResult* result_;
+  static FitResult* paper_;
+  static FitResult* defaults_;
 };
 formats::ExampleSet* TwistArm::set_ = nullptr;
-FitResult* TwistArm::result_ = nullptr;
+FitResult* TwistArm::paper_ = nullptr;
+FitResult* TwistArm::defaults_ = nullptr;
 
 TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
-  const StageReport* initial = FindStage(*result_, "initial weights");
-  const StageReport* weights = FindStage(*result_, "weights only");
-  const StageReport* alone = FindStage(*result_, "FFD golden each alone");
-  const StageReport* sweep1 = FindStage(*result_, "FFD golden sweep 1");
-  const StageReport* sweep2 = FindStage(*result_, "FFD golden sweep 2");
-  const StageReport* exact = FindStage(*result_, "FFD exact");
-  ASSERT_TRUE(initial && weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(*result_);
+  const StageReport* initial = FindStage(*paper_, "initial weights");
+  const StageReport* weights = FindStage(*paper_, "weights only");
+  const StageReport* alone = FindStage(*paper_, "FFD golden each alone");
+  const StageReport* sweep1 = FindStage(*paper_, "FFD golden sweep 1");
+  const StageReport* sweep2 = FindStage(*paper_, "FFD golden sweep 2");
+  const StageReport* exact = FindStage(*paper_, "FFD exact");
+  ASSERT_TRUE(initial && weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(*paper_);
   EXPECT_LT(weights->example_rmse, initial->example_rmse);
   for (const StageReport* ffd : {alone, sweep1, sweep2, exact}) EXPECT_LT(ffd->example_rmse, weights->example_rmse) << ffd->name;
   EXPECT_LE(sweep2->example_rmse, sweep1->example_rmse);
   for (const StageReport* golden : {alone, sweep1, sweep2}) EXPECT_LE(exact->example_rmse, golden->example_rmse) << golden->name;
-  EXPECT_EQ(result_->chosen_stage, "FFD exact");
-  ASSERT_EQ(result_->drivers.size(), 1u);
-  EXPECT_EQ(set_->rest.joints[result_->drivers[0].joint].name, "forearm");
-  EXPECT_EQ(result_->drivers[0].axis, 1u);  // the twist is about the forearm's Y
+  EXPECT_EQ(paper_->chosen_stage, "FFD exact");
+  ASSERT_EQ(paper_->drivers.size(), 1u);
+  EXPECT_EQ(set_->rest.joints[paper_->drivers[0].joint].name, "forearm");
+  EXPECT_EQ(paper_->drivers[0].axis, 1u);  // the twist is about the forearm's Y
+}
+
+TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
+  const FfdSelection& sel = defaults_->selection;
+  EXPECT_EQ(sel.validation, "leave-one-example-out");  // twist-arm has no holdout poses
+  EXPECT_GE(sel.curve.size(), 20u);
+  const StageReport* exact = FindStage(*defaults_, "FFD exact");
+  ASSERT_NE(exact, nullptr);
+  double previous = exact->example_rmse;
+  for (const StageReport& s : defaults_->stages) {
+    if (s.name.rfind("refine round", 0) != 0) continue;
+    if (s.note.find("not kept") == std::string::npos) {
+      EXPECT_LT(s.example_rmse, previous) << s.name;
+      previous = s.example_rmse;
+    }
+  }
+  // The rig written is the best stage's, never worse than the exact solve.
+  const StageReport* chosen = FindStage(*defaults_, defaults_->chosen_stage);
+  ASSERT_NE(chosen, nullptr);
+  EXPECT_LE(chosen->example_rmse, exact->example_rmse);
+  // Selection is reproducible.
+  FitResult again;
+  ASSERT_TRUE(FitExampleSet(*set_, FitOptions{}, &again).ok());
+  EXPECT_EQ(again.selection.chosen.divisions, sel.chosen.divisions);
+  EXPECT_EQ(again.selection.chosen.model, sel.chosen.model);
+  EXPECT_EQ(again.selection.chosen.smoothness, sel.chosen.smoothness);
 }
 
 TEST_F(TwistArm, RigFileReproducesTheFittersError) {
-  std::string bytes;
-  ASSERT_TRUE(formats::SerializeRig(result_->rig.view(), result_->rig.extras, &bytes).ok());
-  formats::RigFile file;
-  ASSERT_TRUE(formats::RigFile::LoadFromMemory(std::as_bytes(std::span<const char>(bytes)), &file).ok());
-  std::unique_ptr<runtime::Deformer> deformer;
-  ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
-  RigErrorReport report;
-  ASSERT_TRUE(MeasureRigError(*deformer, set_->examples, &report).ok());
-  EXPECT_DOUBLE_EQ(report.rmse, FindStage(*result_, "FFD exact")->example_rmse);
+  for (const FitResult* result : {paper_, defaults_}) {
+    std::string bytes;
+    ASSERT_TRUE(formats::SerializeRig(result->rig.view(), result->rig.extras, &bytes).ok());
+    formats::RigFile file;
+    ASSERT_TRUE(formats::RigFile::LoadFromMemory(std::as_bytes(std::span<const char>(bytes)), &file).ok());
+    std::unique_ptr<runtime::Deformer> deformer;
+    ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
+    RigErrorReport report;
+    ASSERT_TRUE(MeasureRigError(*deformer, set_->examples, &report).ok());
+    EXPECT_DOUBLE_EQ(report.rmse, FindStage(*result, result->chosen_stage)->example_rmse);
+  }
 }
 
 TEST_F(TwistArm, RigFileIsIdenticalWhateverTheThreadCount) {
@@ -90,7 +134,22 @@ TEST_F(TwistArm, RigFileIsIdenticalWhateverTheThreadCount) {
     ASSERT_TRUE(formats::SerializeRig(r.rig.view(), r.rig.extras, &bytes[threads - 1]).ok());
   }
   omp_set_num_threads(2);
-  EXPECT_EQ(bytes[0], bytes[1]);
+  EXPECT_TRUE(bytes[0] == bytes[1]) << "rig files differ between 1 and 2 threads";
+}
+
+// The project's own bend set has holdout poses between the fitted ones: the
+// model is chosen by them, and every stage reports its holdout error.
+TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  FitResult result;
+  ASSERT_TRUE(FitExampleSet(set, FitOptions{}, &result).ok());
+  EXPECT_EQ(result.selection.validation, "holdout poses");
+  const StageReport* weights = FindStage(result, "weights only");
+  const StageReport* chosen = FindStage(result, result.chosen_stage);
+  ASSERT_TRUE(weights && chosen);
+  for (const StageReport& s : result.stages) EXPECT_TRUE(std::isfinite(s.holdout_rmse)) << s.name;
+  EXPECT_LT(chosen->holdout_rmse, 0.5 * weights->holdout_rmse) << FormatStageTable(result);
 }
 
 // ---- the command-line program

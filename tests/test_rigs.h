@@ -19,6 +19,7 @@ struct SyntheticRigOptions {
   bool non_uniform_scale = false;
   bool sparse_weights = true;  // some slots zero
   std::array<uint32_t, 3> divisions{2, 3, 2};
+  std::vector<float> table_keys;  // empty: linear drivers; else every driver a table over these keys
   uint32_t seed = 1;
 };
 
@@ -72,16 +73,23 @@ inline fitter::BakedRig MakeSyntheticRig(const SyntheticRigOptions& o) {
     const runtime::Lattice lattice = fitter::LatticeAroundMesh(rest.positions, o.divisions, 0.01);
     const uint32_t P = runtime::ControlPointCount(lattice);
     std::vector<runtime::Driver> drivers;
+    std::vector<float> keys;
     std::vector<double> coefficients;
     for (uint32_t d = 0; d < o.drivers; ++d) {
       runtime::Driver drv;
       drv.joint = d % o.joints;
       drv.axis = d % 3;
       drv.coefficient_offset = uint32_t(coefficients.size());
+      if (!o.table_keys.empty()) {
+        drv.model = uint32_t(runtime::DriverModel::kTable);
+        drv.key_offset = uint32_t(keys.size());
+        drv.key_count = uint32_t(o.table_keys.size());
+        keys.insert(keys.end(), o.table_keys.begin(), o.table_keys.end());
+      }
       drivers.push_back(drv);
-      for (uint32_t i = 0; i < 3 * P; ++i) coefficients.push_back(0.05 * unit(rng));
+      for (uint32_t i = 0; i < 3 * P * runtime::DriverBasisCount(drv); ++i) coefficients.push_back(0.05 * unit(rng));
     }
-    fitter::BakeFfd(lattice, drivers, coefficients, &rig);
+    fitter::BakeFfd(lattice, drivers, keys, coefficients, &rig);
   }
   return rig;
 }

@@ -2,6 +2,7 @@
 // runtime. Libraries return Status; only this file turns it into text on
 // stderr and a non-zero exit code.
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -69,7 +70,9 @@ Status ParseAxesMask(const std::string& text, uint32_t* mask) {
 // ------------------------------------------------------------------ fit
 
 struct FitArgs {
-  std::string examples, output, report, lattice = "1x3x1", solver = "exact", axes = "xyz";
+  std::string examples, output, report, lattice = "auto", solver = "exact", axes = "xyz", model = "auto",
+                                         smoothness = "auto";
+  uint32_t refine = 8;
   std::vector<std::string> drivers;
   uint32_t influences = 4, sweeps = 2;
   double regularization = 1e-6;
@@ -93,8 +96,19 @@ int RunFit(const FitArgs& args) {
                                                             : skinffd::fitter::InitialWeights::kFile;
   options.sweeps = args.sweeps;
   options.compare = args.compare;
-  options.ffd_regularization = args.regularization;
-  if (Status s = ParseLattice(args.lattice, &options.lattice_divisions); !s) return Fail(s);
+  options.ffd_ridge = args.regularization;
+  if (args.lattice != "auto")
+    if (Status s = ParseLattice(args.lattice, &options.lattice_divisions); !s) return Fail(s);
+  options.ffd_model = args.model == "linear"  ? skinffd::fitter::FfdModelKind::kLinear
+                      : args.model == "table" ? skinffd::fitter::FfdModelKind::kTable
+                                              : skinffd::fitter::FfdModelKind::kAuto;
+  if (args.smoothness != "auto") {
+    char* end = nullptr;
+    options.ffd_smoothness = std::strtod(args.smoothness.c_str(), &end);
+    if (end == args.smoothness.c_str() || *end != '\0' || !(options.ffd_smoothness >= 0))
+      return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
+  }
+  options.refine_rounds = args.refine;
   if (Status s = ParseAxesMask(args.axes, &options.axes_mask); !s) return Fail(s);
   if (args.solver == "exact") options.solver = skinffd::fitter::FfdSolverKind::kExact;
   else if (args.solver == "golden") options.solver = skinffd::fitter::FfdSolverKind::kGolden;
@@ -122,6 +136,7 @@ int RunFit(const FitArgs& args) {
   std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
               args.examples.c_str(), set.rest.vertex_count(), set.rest.joint_count(), set.examples.size(),
               set.holdout.size(), result.bbox_diagonal);
+  std::printf("%s", skinffd::fitter::FormatSelection(result).c_str());
   std::printf("%s", skinffd::fitter::FormatStageTable(result).c_str());
   std::printf("wrote %s (%s)\n", args.output.c_str(), result.chosen_stage.c_str());
   return 0;
@@ -254,14 +269,22 @@ int main(int argc, char** argv) {
   fit_cmd->add_option("-o,--output", fit.output, "Rig file to write")->required();
   fit_cmd->add_option("--influences", fit.influences, "At most K non-zero weights per vertex")
       ->check(CLI::Range(1u, skinffd::runtime::kMaxInfluences))->capture_default_str();
-  fit_cmd->add_option("--lattice", fit.lattice, "Lattice divisions LxMxN")->capture_default_str();
+  fit_cmd->add_option("--lattice", fit.lattice, "Lattice divisions LxMxN, or auto (by held-out error)")
+      ->capture_default_str();
+  fit_cmd->add_option("--ffd-model", fit.model, "Coefficient model: linear (the paper's), table, or auto")
+      ->check(CLI::IsMember({"auto", "linear", "table"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-smoothness", fit.smoothness,
+                      "Smoothness across control points and keys (dimensionless), or auto")
+      ->capture_default_str();
+  fit_cmd->add_option("--refine", fit.refine, "Rounds of joint weight/FFD refinement (0: off)")
+      ->check(CLI::Range(0u, 100u))->capture_default_str();
   fit_cmd->add_option("--ffd-solver", fit.solver, "FFD coefficient solver")
       ->check(CLI::IsMember({"golden", "exact", "none"}))->capture_default_str();
   fit_cmd->add_option("--sweeps", fit.sweeps, "Golden-section sweeps after 'each alone'")
       ->check(CLI::Range(1u, 1000u))->capture_default_str();
   fit_cmd->add_option("--driver", fit.drivers, "FFD driver JOINT:AXIS (repeatable; default: the varying angles)");
   fit_cmd->add_option("--ffd-axes", fit.axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
-  fit_cmd->add_option("--ffd-regularization", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
+  fit_cmd->add_option("--ffd-ridge", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   fit_cmd->add_flag("--compare", fit.compare, "Also run the other FFD solver, for the result table");
   fit_cmd->add_option("--initial-weights", fit.initial, "Initial weights (table's first row, weight prior)")

@@ -1,0 +1,48 @@
+#!/usr/bin/env python3
+"""Formats skinffd_bench's JSON (with repetitions) as a compact table.
+
+Medians of vertices/s in millions, the ratio to the plain scalar reference
+loop at the same V and K, B/vertex and the fraction of DRAM bandwidth; for
+K = 4 the ratio to ozz-animation 0.16 SkinningJob (AVX2+FMA, one thread,
+positions + normals) as quoted in issue 3: 224 M/s at 100k, 205 M/s at 1M.
+Standard library only.
+"""
+import json
+import re
+import sys
+
+OZZ = {100000: 224e6, 1000000: 205e6}
+
+
+def main(path):
+    with open(path) as f:
+        data = json.load(f)
+    med = {}
+    for b in data["benchmarks"]:
+        if b.get("aggregate_name") != "median" or b.get("error_occurred"):
+            continue
+        med[b["run_name"].replace("/real_time", "")] = b
+    ref = {}
+    for name, b in med.items():
+        m = re.match(r"Reference/V:(\d+)/K:(\d+)$", name)
+        if m:
+            ref[(int(m[1]), int(m[2]))] = b["vertices/s"]
+    cpu = data.get("context", {})
+    print(f"# {cpu.get('host_name', '')}, {cpu.get('num_cpus', '?')} CPUs, "
+          f"{data['benchmarks'][0].get('repetitions', '?')} repetitions, medians")
+    head = f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x ozz':>6} {'B/vert':>7} {'DRAM':>6}"
+    print(head)
+    print("-" * len(head))
+    for name, b in med.items():
+        m = re.search(r"/V:(\d+)/K:(\d+)", name)
+        V, K = int(m[1]), int(m[2])
+        vps = b["vertices/s"]
+        r = ref.get((V, K))
+        ratio = f"{vps / r:7.2f}" if r else f"{'':7}"
+        ozz = f"{vps / OZZ[V]:6.2f}" if K == 4 and V in OZZ else f"{'':6}"
+        dram = f"{b['DRAM']:6.2f}" if V >= 1000000 else f"{'':6}"
+        print(f"{name:58} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

@@ -1,0 +1,546 @@
+#include "formats/gltf_animation.h"
+
+#include <tiny_gltf.h>
+
+#include <algorithm>
+#include <bit>
+#include <cctype>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <set>
+#include <span>
+
+#include "formats/atomic_file.h"
+#include "formats/gltf_skin.h"
+#include "runtime/rig_math.h"
+
+namespace skinffd::formats {
+
+namespace {
+
+static_assert(std::endian::native == std::endian::little,
+              "glTF buffers are little-endian and are read without byte swapping");
+
+std::string Num(size_t n) { return std::to_string(n); }
+
+bool SkipImage(tinygltf::Image*, const int, std::string*, std::string*, int, int,
+               const unsigned char*, int, void*) {
+  return true;
+}
+
+// Loads a .gltf or .glb (told apart by the GLB magic). Errors name `path`.
+Status LoadGltf(const std::string& path, tinygltf::Model* gltf) {
+  std::vector<char> bytes;
+  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
+  if (bytes.size() > UINT_MAX) return Status::Error(path + ": file too large for tinygltf");
+  const bool binary = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
+  tinygltf::TinyGLTF loader;
+  loader.SetImageLoader(SkipImage, nullptr);
+  const std::string base_dir = std::filesystem::path(path).parent_path().string();
+  const auto length = static_cast<unsigned int>(bytes.size());
+  std::string error, warning;
+  bool loaded = false;
+  try {
+    loaded =
+        binary ? loader.LoadBinaryFromMemory(gltf, &error, &warning,
+                                             reinterpret_cast<const unsigned char*>(bytes.data()),
+                                             length, base_dir)
+               : loader.LoadASCIIFromString(gltf, &error, &warning, bytes.data(), length, base_dir);
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  if (!loaded) {
+    while (!error.empty() && error.back() == '\n') error.pop_back();
+    std::string message = path;
+    message += ": cannot load glTF: ";
+    message += error.empty() ? warning : error;
+    return Status::Error(message);
+  }
+  return Status::Ok();
+}
+
+// ------------------------------------------------------- accessor decoding
+
+// Components an animation accessor may use: float always; normalised
+// integers where `integers` is true (rotation outputs, per the spec).
+double LoadComponent(const unsigned char* p, int type) {
+  switch (type) {
+    case TINYGLTF_COMPONENT_TYPE_BYTE: {
+      int8_t v;
+      std::memcpy(&v, p, 1);
+      return std::max(v / 127.0, -1.0);
+    }
+    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return *p / 255.0;
+    case TINYGLTF_COMPONENT_TYPE_SHORT: {
+      int16_t v;
+      std::memcpy(&v, p, 2);
+      return std::max(v / 32767.0, -1.0);
+    }
+    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
+      uint16_t v;
+      std::memcpy(&v, p, 2);
+      return v / 65535.0;
+    }
+    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
+      uint32_t v;
+      std::memcpy(&v, p, 4);
+      return v;
+    }
+    default: {
+      float v;
+      std::memcpy(&v, p, 4);
+      return v;
+    }
+  }
+}
+
+size_t ComponentSize(int type) {
+  switch (type) {
+    case TINYGLTF_COMPONENT_TYPE_BYTE:
+    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return 1;
+    case TINYGLTF_COMPONENT_TYPE_SHORT:
+    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: return 2;
+    default: return 4;
+  }
+}
+
+Status ViewBytes(const tinygltf::Model& gltf, int index, std::span<const unsigned char>* bytes) {
+  if (index < 0 || static_cast<size_t>(index) >= gltf.bufferViews.size())
+    return Status::Error("bufferView " + std::to_string(index) + " does not exist");
+  const tinygltf::BufferView& view = gltf.bufferViews[static_cast<size_t>(index)];
+  if (view.buffer < 0 || static_cast<size_t>(view.buffer) >= gltf.buffers.size())
+    return Status::Error("bufferView " + std::to_string(index) + " refers to a missing buffer");
+  const std::vector<unsigned char>& data = gltf.buffers[static_cast<size_t>(view.buffer)].data;
+  if (view.byteOffset > data.size() || view.byteLength > data.size() - view.byteOffset)
+    return Status::Error("bufferView " + std::to_string(index) + " exceeds its buffer");
+  *bytes = std::span<const unsigned char>(data).subspan(view.byteOffset, view.byteLength);
+  return Status::Ok();
+}
+
+// `count` elements of `components` components each, `stride` apart (0: packed).
+Status ReadElements(std::span<const unsigned char> bytes, size_t offset, size_t stride,
+                    size_t count, int components, int component_type, double* out) {
+  const size_t element = ComponentSize(component_type) * static_cast<size_t>(components);
+  if (stride == 0) stride = element;
+  if (stride < element) return Status::Error("byteStride is smaller than an element");
+  if (count > 0 && (offset > bytes.size() || element > bytes.size() - offset ||
+                    (count - 1) > (bytes.size() - offset - element) / stride))
+    return Status::Error(Num(count) + " elements exceed their bufferView");
+  for (size_t i = 0; i < count; ++i) {
+    const unsigned char* p = bytes.data() + offset + i * stride;
+    for (int c = 0; c < components; ++c) {
+      const double v = LoadComponent(p + static_cast<size_t>(c) * ComponentSize(component_type),
+                                     component_type);
+      if (!std::isfinite(v)) return Status::Error("element " + Num(i) + " is not finite");
+      *out++ = v;
+    }
+  }
+  return Status::Ok();
+}
+
+// Decodes an animation sampler accessor (strided, sparse or without view).
+// `type` is the expected TINYGLTF_TYPE_*; `integers` allows normalised
+// (signed or unsigned) byte and short components besides float.
+Status DecodeAccessor(const tinygltf::Model& gltf, int index, int type, bool integers,
+                      std::vector<double>* values) {
+  const std::string context = "accessor " + std::to_string(index);
+  if (index < 0 || static_cast<size_t>(index) >= gltf.accessors.size())
+    return Status::Error(context + " does not exist");
+  const tinygltf::Accessor& a = gltf.accessors[static_cast<size_t>(index)];
+  if (a.type != type) return Status::Error(context + " has the wrong type for its channel");
+  const int ct = a.componentType;
+  const bool is_float = ct == TINYGLTF_COMPONENT_TYPE_FLOAT;
+  const bool is_small_int =
+      ct == TINYGLTF_COMPONENT_TYPE_BYTE || ct == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE ||
+      ct == TINYGLTF_COMPONENT_TYPE_SHORT || ct == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+  if (!is_float && !(integers && is_small_int && a.normalized))
+    return Status::Error(context + " has component type " + std::to_string(ct) +
+                         (integers ? " (expected float or normalized byte/short)"
+                                   : " (expected float)"));
+  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(type));
+  values->assign(a.count * static_cast<size_t>(components), 0.0);
+  if (a.bufferView >= 0) {
+    std::span<const unsigned char> bytes;
+    SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, a.bufferView, &bytes).WithContext(context));
+    SKINFFD_RETURN_IF_ERROR(
+        ReadElements(bytes, a.byteOffset,
+                     gltf.bufferViews[static_cast<size_t>(a.bufferView)].byteStride, a.count,
+                     components, ct, values->data())
+            .WithContext(context));
+  }
+  if (a.sparse.isSparse) {
+    const auto count = static_cast<size_t>(std::max(a.sparse.count, 0));
+    if (count < 1 || count > a.count) return Status::Error(context + ": bad sparse count");
+    const int it = a.sparse.indices.componentType;
+    if (it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE &&
+        it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT && it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
+      return Status::Error(context + ": bad sparse index component type");
+    if (a.sparse.indices.byteOffset < 0 || a.sparse.values.byteOffset < 0)
+      return Status::Error(context + ": negative sparse byteOffset");
+    std::span<const unsigned char> index_bytes, value_bytes;
+    std::vector<double> indices(count), substitutes(count * static_cast<size_t>(components));
+    SKINFFD_RETURN_IF_ERROR(
+        ViewBytes(gltf, a.sparse.indices.bufferView, &index_bytes).WithContext(context));
+    SKINFFD_RETURN_IF_ERROR(
+        ReadElements(index_bytes, static_cast<size_t>(a.sparse.indices.byteOffset), 0, count, 1,
+                     it, indices.data())
+            .WithContext(context + " sparse indices"));
+    SKINFFD_RETURN_IF_ERROR(
+        ViewBytes(gltf, a.sparse.values.bufferView, &value_bytes).WithContext(context));
+    SKINFFD_RETURN_IF_ERROR(
+        ReadElements(value_bytes, static_cast<size_t>(a.sparse.values.byteOffset), 0, count,
+                     components, ct, substitutes.data())
+            .WithContext(context + " sparse values"));
+    const auto width = static_cast<size_t>(components);
+    for (size_t i = 0; i < count; ++i) {
+      const auto at = static_cast<size_t>(indices[i]);
+      if (at >= a.count) return Status::Error(context + ": sparse index out of range");
+      std::copy_n(substitutes.data() + i * width, width, values->data() + at * width);
+    }
+  }
+  return Status::Ok();
+}
+
+// ------------------------------------------------------------------- nodes
+
+Status NodeParents(const tinygltf::Model& gltf, std::vector<int>* parents) {
+  parents->assign(gltf.nodes.size(), -1);
+  for (size_t n = 0; n < gltf.nodes.size(); ++n) {
+    for (const int child : gltf.nodes[n].children) {
+      if (child < 0 || static_cast<size_t>(child) >= gltf.nodes.size())
+        return Status::Error("node " + Num(n) + " has a missing child");
+      (*parents)[static_cast<size_t>(child)] = static_cast<int>(n);
+    }
+  }
+  return Status::Ok();  // cycles were refused by ReadSkinnedGltf
+}
+
+LocalTrs NodeRestTrs(const tinygltf::Node& node) {
+  LocalTrs trs;
+  if (node.translation.size() == 3) std::copy_n(node.translation.begin(), 3, trs.translation.begin());
+  if (node.rotation.size() == 4) std::copy_n(node.rotation.begin(), 4, trs.rotation.begin());
+  if (node.scale.size() == 3) std::copy_n(node.scale.begin(), 3, trs.scale.begin());
+  return trs;
+}
+
+std::string PercentDecode(const std::string& uri) {
+  std::string out;
+  for (size_t i = 0; i < uri.size(); ++i) {
+    if (uri[i] == '%' && i + 2 < uri.size() && std::isxdigit(static_cast<unsigned char>(uri[i + 1])) &&
+        std::isxdigit(static_cast<unsigned char>(uri[i + 2]))) {
+      out += static_cast<char>(std::stoi(uri.substr(i + 1, 2), nullptr, 16));
+      i += 2;
+    } else {
+      out += uri[i];
+    }
+  }
+  return out;
+}
+
+std::string FormatTime(double t) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.6g s", t);
+  return text;
+}
+
+void Normalise4(double* q) {
+  const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  if (n > 0)
+    for (int i = 0; i < 4; ++i) q[i] /= n;
+  else
+    q[0] = q[1] = q[2] = 0, q[3] = 1;
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------ sampling
+
+void SkinAnimation::SampleTrack(const Track& track, double time, double* out) {
+  const size_t w = static_cast<size_t>(track.width);
+  const size_t keys = track.times.size();
+  const bool cubic = track.interpolation == Interpolation::kCubicSpline;
+  // Value of key k (the middle element of a CUBICSPLINE triple).
+  auto value = [&](size_t k) { return &track.values[(cubic ? 3 * k + 1 : k) * w]; };
+  auto finish = [&] {
+    if (track.path == Path::kRotation) Normalise4(out);
+  };
+  if (keys == 1 || time <= track.times.front()) {
+    std::copy_n(value(0), w, out);
+    return finish();
+  }
+  if (time >= track.times.back()) {
+    std::copy_n(value(keys - 1), w, out);
+    return finish();
+  }
+  const size_t k = static_cast<size_t>(
+      std::upper_bound(track.times.begin(), track.times.end(), time) - track.times.begin() - 1);
+  const double t0 = track.times[k], td = track.times[k + 1] - t0;
+  const double s = (time - t0) / td;
+  const double* a = value(k);
+  const double* b = value(k + 1);
+  switch (track.interpolation) {
+    case Interpolation::kStep: std::copy_n(a, w, out); break;
+    case Interpolation::kLinear:
+      if (track.path == Path::kRotation) {
+        // glTF 2.0 Appendix C: slerp along the shorter arc; nlerp when nearly parallel.
+        double d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+        const double sign = d < 0 ? -1.0 : 1.0;
+        d *= sign;
+        double wa = 1 - s, wb = s;
+        if (d < 0.9995) {
+          const double theta = std::acos(std::min(d, 1.0));
+          wa = std::sin((1 - s) * theta) / std::sin(theta);
+          wb = std::sin(s * theta) / std::sin(theta);
+        }
+        for (size_t c = 0; c < 4; ++c) out[c] = wa * a[c] + wb * sign * b[c];
+      } else {
+        for (size_t c = 0; c < w; ++c) out[c] = (1 - s) * a[c] + s * b[c];
+      }
+      break;
+    case Interpolation::kCubicSpline: {
+      const double* out_tangent = &track.values[(3 * k + 2) * w];
+      const double* in_tangent = &track.values[(3 * (k + 1)) * w];
+      const double s2 = s * s, s3 = s2 * s;
+      const double h00 = 2 * s3 - 3 * s2 + 1, h10 = s3 - 2 * s2 + s;
+      const double h01 = -2 * s3 + 3 * s2, h11 = s3 - s2;
+      for (size_t c = 0; c < w; ++c)
+        out[c] = h00 * a[c] + h10 * td * out_tangent[c] + h01 * b[c] + h11 * td * in_tangent[c];
+      break;
+    }
+  }
+  finish();
+}
+
+void SkinAnimation::Sample(double time, std::vector<LocalTrs>* locals) const {
+  locals->resize(rest_.joints.size());
+  for (size_t j = 0; j < rest_.joints.size(); ++j) {
+    const RestJoint& joint = rest_.joints[j];
+    (*locals)[j] = LocalTrs{joint.translation, joint.rotation, joint.scale};
+  }
+  for (const Track& track : tracks_) {
+    if (track.joint < 0) continue;
+    LocalTrs& local = (*locals)[static_cast<size_t>(track.joint)];
+    double* out = track.path == Path::kTranslation ? local.translation.data()
+                  : track.path == Path::kRotation  ? local.rotation.data()
+                                                   : local.scale.data();
+    SampleTrack(track, time, out);
+  }
+}
+
+Status SkinAnimation::CheckManifestCompatible(double time,
+                                              const std::vector<LocalTrs>& locals) const {
+  for (size_t j = 0; j < locals.size() && j < rest_.joints.size(); ++j) {
+    const RestJoint& joint = rest_.joints[j];
+    for (int c = 0; c < 3; ++c) {
+      const double rest = joint.scale[c], animated = locals[j].scale[c];
+      if (std::abs(animated - rest) > kAnimatedScaleTolerance * std::max(std::abs(rest), 1e-12)) {
+        char text[96];
+        std::snprintf(text, sizeof text, "%c scale %.9g (rest %.9g)", "xyz"[c], animated, rest);
+        std::string message = source_;
+        message += ": animation " + std::to_string(animation_index_) + " scales joint \"" +
+                   joint.name + "\" at " + FormatTime(time) + ": ";
+        message += text;
+        message +=
+            "; the example-set manifest has no scale, so such a pose cannot be an example";
+        return Status::Error(message);
+      }
+    }
+  }
+  for (const AncestorRest& ancestor : ancestors_) {
+    LocalTrs sampled = ancestor.rest;
+    for (const Track& track : tracks_) {
+      if (track.node != ancestor.node) continue;
+      double* out = track.path == Path::kTranslation ? sampled.translation.data()
+                    : track.path == Path::kRotation  ? sampled.rotation.data()
+                                                     : sampled.scale.data();
+      SampleTrack(track, time, out);
+    }
+    double rest_m[12], sampled_m[12];
+    rigmath::AffineFromTrs(ancestor.rest.translation.data(), ancestor.rest.rotation.data(),
+                           ancestor.rest.scale.data(), rest_m);
+    rigmath::AffineFromTrs(sampled.translation.data(), sampled.rotation.data(),
+                           sampled.scale.data(), sampled_m);
+    for (int i = 0; i < 12; ++i) {
+      const double scale = i % 4 == 3 ? std::max(1.0, std::abs(rest_m[i])) : 1.0;
+      if (std::abs(rest_m[i] - sampled_m[i]) > 1e-6 * scale) {
+        std::string message = source_;
+        message += ": animation " + std::to_string(animation_index_) + " moves node " +
+                   std::to_string(ancestor.node) + " (an ancestor of the skin's joints that is "
+                   "not a joint) at " + FormatTime(time) +
+                   "; the example-set manifest poses joints only, so such a pose cannot be an "
+                   "example (make the node a joint, or bake its motion into the root joint)";
+        return Status::Error(message);
+      }
+    }
+  }
+  return Status::Ok();
+}
+
+// ------------------------------------------------------------------ loading
+
+Status SkinAnimation::Load(const std::string& path, int animation_index, SkinAnimation* out) {
+  SkinAnimation result;
+  result.source_ = path;
+  SKINFFD_RETURN_IF_ERROR(ReadSkinnedGltf(path, &result.rest_));
+  result.warnings_ = result.rest_.warnings;
+  tinygltf::Model gltf;
+  SKINFFD_RETURN_IF_ERROR(LoadGltf(path, &gltf));
+  result.animation_count_ = static_cast<int>(gltf.animations.size());
+  result.animation_index_ = animation_index;
+  const std::string prefix = path + ": ";
+  if (gltf.animations.empty()) return Status::Error(prefix + "has no animations");
+  if (animation_index < 0 || animation_index >= result.animation_count_)
+    return Status::Error(prefix + "has no animation " + std::to_string(animation_index) +
+                         " (it has " + std::to_string(result.animation_count_) + ")");
+
+  for (const tinygltf::Buffer& buffer : gltf.buffers)
+    if (!buffer.uri.empty() && buffer.uri.rfind("data:", 0) != 0)
+      result.external_uris_.push_back(PercentDecode(buffer.uri));
+  for (const tinygltf::Image& image : gltf.images)
+    if (!image.uri.empty() && image.uri.rfind("data:", 0) != 0)
+      result.external_uris_.push_back(PercentDecode(image.uri));
+  {
+    std::vector<std::string> unique;
+    for (const std::string& uri : result.external_uris_)
+      if (std::find(unique.begin(), unique.end(), uri) == unique.end()) unique.push_back(uri);
+    result.external_uris_ = std::move(unique);
+  }
+
+  // The skinned node, as ReadSkinnedGltf chose it.
+  const auto skinned = std::find_if(gltf.nodes.begin(), gltf.nodes.end(), [](const tinygltf::Node& n) {
+    return n.mesh >= 0 && n.skin >= 0;
+  });
+  const int skinned_node = static_cast<int>(skinned - gltf.nodes.begin());
+  const tinygltf::Skin& skin = gltf.skins[static_cast<size_t>(skinned->skin)];
+  std::vector<int> joint_of_node(gltf.nodes.size(), -1);
+  for (size_t j = 0; j < result.rest_.joints.size(); ++j)
+    joint_of_node[static_cast<size_t>(skin.joints[result.rest_.joints[j].skin_index])] =
+        static_cast<int>(j);
+  std::vector<int> parents;
+  SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &parents).WithContext(path));
+  std::vector<bool> joint_ancestor(gltf.nodes.size(), false);  // non-joint ancestors of joints
+  for (const int node : skin.joints)
+    for (int a = parents[static_cast<size_t>(node)]; a != -1; a = parents[static_cast<size_t>(a)])
+      if (joint_of_node[static_cast<size_t>(a)] == -1) joint_ancestor[static_cast<size_t>(a)] = true;
+
+  const tinygltf::Animation& animation = gltf.animations[static_cast<size_t>(animation_index)];
+  result.name_ = animation.name;
+  const std::string where = prefix + "animation " + std::to_string(animation_index);
+  size_t ignored_other = 0, ignored_untargeted = 0, ignored_mesh_node = 0;
+  std::set<std::pair<int, int>> seen;  // (node, path) pairs
+  for (size_t c = 0; c < animation.channels.size(); ++c) {
+    const tinygltf::AnimationChannel& channel = animation.channels[c];
+    const std::string context = where + " channel " + Num(c);
+    if (channel.target_node < 0 || static_cast<size_t>(channel.target_node) >= gltf.nodes.size()) {
+      ++ignored_untargeted;
+      continue;
+    }
+    const int node = channel.target_node;
+    const std::string& path_name = channel.target_path;
+    const int joint = joint_of_node[static_cast<size_t>(node)];
+    const bool ancestor = joint_ancestor[static_cast<size_t>(node)];
+    if (path_name == "weights") {
+      if (node == skinned_node && !gltf.meshes[static_cast<size_t>(skinned->mesh)].primitives.empty() &&
+          !gltf.meshes[static_cast<size_t>(skinned->mesh)].primitives[0].targets.empty())
+        return Status::Error(context + " animates the morph target weights of the skinned mesh; "
+                             "an example set cannot represent morph targets");
+      ++ignored_other;
+      continue;
+    }
+    Path p;
+    if (path_name == "translation") p = Path::kTranslation;
+    else if (path_name == "rotation") p = Path::kRotation;
+    else if (path_name == "scale") p = Path::kScale;
+    else return Status::Error(context + " has unknown target path \"" + path_name + "\"");
+    if (joint < 0 && !ancestor) {
+      ++(node == skinned_node ? ignored_mesh_node : ignored_other);
+      continue;
+    }
+    if (!gltf.nodes[static_cast<size_t>(node)].matrix.empty())
+      return Status::Error(context + " animates node " + std::to_string(node) +
+                           ", which has a matrix (glTF 2.0 forbids animating such nodes)");
+    if (!seen.insert({node, static_cast<int>(p)}).second)
+      return Status::Error(context + " animates " + path_name + " of node " +
+                           std::to_string(node) + " a second time");
+    if (channel.sampler < 0 || static_cast<size_t>(channel.sampler) >= animation.samplers.size())
+      return Status::Error(context + " refers to missing sampler " + std::to_string(channel.sampler));
+    const tinygltf::AnimationSampler& sampler = animation.samplers[static_cast<size_t>(channel.sampler)];
+
+    Track track;
+    track.joint = joint;
+    track.node = node;
+    track.path = p;
+    track.width = p == Path::kRotation ? 4 : 3;
+    if (sampler.interpolation == "LINEAR" || sampler.interpolation.empty())
+      track.interpolation = Interpolation::kLinear;
+    else if (sampler.interpolation == "STEP")
+      track.interpolation = Interpolation::kStep;
+    else if (sampler.interpolation == "CUBICSPLINE")
+      track.interpolation = Interpolation::kCubicSpline;
+    else
+      return Status::Error(context + " has unknown interpolation \"" + sampler.interpolation + "\"");
+
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, sampler.input, TINYGLTF_TYPE_SCALAR, false,
+                                           &track.times)
+                                .WithContext(context + " input"));
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, sampler.output,
+                                           p == Path::kRotation ? TINYGLTF_TYPE_VEC4 : TINYGLTF_TYPE_VEC3,
+                                           p == Path::kRotation, &track.values)
+                                .WithContext(context + " output"));
+    if (track.times.empty()) return Status::Error(context + " has no keyframes");
+    for (size_t k = 1; k < track.times.size(); ++k)
+      if (!(track.times[k] > track.times[k - 1]))
+        return Status::Error(context + " input times are not strictly increasing (key " + Num(k) + ")");
+    const size_t per_key = (track.interpolation == Interpolation::kCubicSpline ? 3 : 1) *
+                           static_cast<size_t>(track.width);
+    if (track.values.size() != per_key * track.times.size())
+      return Status::Error(context + " output has " +
+                           Num(track.values.size() / static_cast<size_t>(track.width)) +
+                           " elements for " + Num(track.times.size()) + " keyframes" +
+                           (track.interpolation == Interpolation::kCubicSpline
+                                ? " (CUBICSPLINE needs 3 per keyframe)"
+                                : ""));
+    if (p == Path::kRotation && track.interpolation != Interpolation::kCubicSpline) {
+      // Keys must be unit quaternions; quantised (byte/short) ones are off by
+      // up to a step, and slerp assumes unit keys: normalise them.
+      for (size_t k = 0; k < track.times.size(); ++k) {
+        double* q = &track.values[4 * k];
+        if (std::abs(std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1) > 1e-2)
+          return Status::Error(context + " key " + Num(k) + " is not a unit quaternion");
+        Normalise4(q);
+      }
+    }
+    if (joint < 0 &&
+        std::none_of(result.ancestors_.begin(), result.ancestors_.end(),
+                     [node](const AncestorRest& a) { return a.node == node; }))
+      result.ancestors_.push_back({node, NodeRestTrs(gltf.nodes[static_cast<size_t>(node)])});
+    result.tracks_.push_back(std::move(track));
+  }
+  if (result.tracks_.empty())
+    return Status::Error(where + " animates none of the skin's joints");
+  result.start_ = result.tracks_.front().times.front();
+  result.end_ = result.tracks_.front().times.back();
+  for (const Track& track : result.tracks_) {
+    result.start_ = std::min(result.start_, track.times.front());
+    result.end_ = std::max(result.end_, track.times.back());
+  }
+  if (ignored_other > 0)
+    result.warnings_.push_back(where + ": " + Num(ignored_other) +
+                               " channels animate nodes or morph weights that do not affect the "
+                               "skinned mesh; ignored");
+  if (ignored_mesh_node > 0)
+    result.warnings_.push_back(where + ": " + Num(ignored_mesh_node) +
+                               " channels animate the skinned mesh node's own transform, which "
+                               "glTF ignores for skinned meshes; ignored");
+  if (ignored_untargeted > 0)
+    result.warnings_.push_back(where + ": " + Num(ignored_untargeted) +
+                               " channels have no target node (an extension); ignored");
+  *out = std::move(result);
+  return Status::Ok();
+}
+
+}  // namespace skinffd::formats

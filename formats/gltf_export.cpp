@@ -1,0 +1,441 @@
+#include "formats/gltf_export.h"
+
+#include <tiny_gltf.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <numbers>
+#include <sstream>
+
+#include "formats/atomic_file.h"
+#include "runtime/deformer.h"
+#include "runtime/rig_math.h"
+
+namespace skinffd::formats {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kSweepStep = 5 * kPi / 180;  // largest angle between sweep keys
+constexpr double kSweepKeySeconds = 1.0 / 24;
+
+std::string Num(size_t n) { return std::to_string(n); }
+
+// Accumulates one buffer and its views/accessors in a tinygltf model.
+class ModelBuilder {
+ public:
+  explicit ModelBuilder(tinygltf::Model* model) : m_(*model) { m_.buffers.emplace_back(); }
+
+  int AddView(const void* bytes, size_t size, int target) {
+    std::vector<unsigned char>& data = m_.buffers[0].data;
+    while (data.size() % 4 != 0) data.push_back(0);
+    tinygltf::BufferView view;
+    view.buffer = 0;
+    view.byteOffset = data.size();
+    view.byteLength = size;
+    view.target = target;
+    const auto* p = static_cast<const unsigned char*>(bytes);
+    data.insert(data.end(), p, p + size);
+    m_.bufferViews.push_back(view);
+    return static_cast<int>(m_.bufferViews.size() - 1);
+  }
+
+  // Float accessor of `type` (components per element `width`); min/max when asked.
+  int AddFloats(const std::vector<float>& values, int type, int width, int target, bool bounds) {
+    tinygltf::Accessor a;
+    a.bufferView = AddView(values.data(), values.size() * sizeof(float), target);
+    a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+    a.type = type;
+    a.count = values.size() / static_cast<size_t>(width);
+    if (bounds) {
+      a.minValues.assign(static_cast<size_t>(width), std::numeric_limits<double>::infinity());
+      a.maxValues.assign(static_cast<size_t>(width), -std::numeric_limits<double>::infinity());
+      for (size_t i = 0; i < values.size(); ++i) {
+        const size_t c = i % static_cast<size_t>(width);
+        a.minValues[c] = std::min(a.minValues[c], double(values[i]));
+        a.maxValues[c] = std::max(a.maxValues[c], double(values[i]));
+      }
+    }
+    m_.accessors.push_back(a);
+    return static_cast<int>(m_.accessors.size() - 1);
+  }
+
+  template <typename T>
+  int AddIntegers(const std::vector<T>& values, int component_type, int type, int width,
+                  bool normalized, int target) {
+    tinygltf::Accessor a;
+    a.bufferView = AddView(values.data(), values.size() * sizeof(T), target);
+    a.componentType = component_type;
+    a.type = type;
+    a.normalized = normalized;
+    a.count = values.size() / static_cast<size_t>(width);
+    m_.accessors.push_back(a);
+    return static_cast<int>(m_.accessors.size() - 1);
+  }
+
+ private:
+  tinygltf::Model& m_;
+};
+
+bool IsIdentity(const runtime::Affine3f& a) {
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c)
+      if (a.m[r][c] != (r == c ? 1.0f : 0.0f)) return false;
+  return true;
+}
+
+std::vector<double> ColumnMajor(const runtime::Affine3f& a) {
+  std::vector<double> m(16, 0.0);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m[static_cast<size_t>(4 * c + r)] = a.m[r][c];
+  m[15] = 1;
+  return m;
+}
+
+void Normalise(double* q, int n) {
+  double s = 0;
+  for (int i = 0; i < n; ++i) s += q[i] * q[i];
+  s = std::sqrt(s);
+  for (int i = 0; i < n; ++i) q[i] /= s;
+}
+
+// Posed local rotation of joint j: R_rest * Rz * Ry * Rx, normalised in double.
+void PosedRotation(const runtime::Rig& rig, uint32_t j, const double* euler, double* q) {
+  double rest[4], relative[4];
+  for (int c = 0; c < 4; ++c) rest[c] = rig.skeleton.rest_rotations[4 * j + c];
+  Normalise(rest, 4);
+  rigmath::QuatFromEulerXyz(euler, relative);
+  rigmath::QuatMultiply(rest, relative, q);
+  Normalise(q, 4);
+}
+
+struct PoseKeys {
+  std::vector<float> times;
+  std::vector<std::vector<float>> rotations, translations;  // per joint: 4 / 3 per key
+  std::vector<float> weights;                               // D per key
+};
+
+void AddPoseKey(const runtime::Rig& rig, double time, const double* euler, const double* translations,
+                PoseKeys* keys) {
+  const uint32_t J = rig.skeleton.joint_count;
+  keys->rotations.resize(J);
+  keys->translations.resize(J);
+  keys->times.push_back(static_cast<float>(time));
+  for (uint32_t j = 0; j < J; ++j) {
+    double q[4];
+    PosedRotation(rig, j, euler + 3 * j, q);
+    for (int c = 0; c < 4; ++c) keys->rotations[j].push_back(static_cast<float>(q[c]));
+    for (int c = 0; c < 3; ++c)
+      keys->translations[j].push_back(translations != nullptr
+                                          ? static_cast<float>(translations[3 * j + c])
+                                          : rig.skeleton.rest_translations[3 * j + c]);
+  }
+  // Morph weights are the basis activations (the driver angle for a linear
+  // driver, the hat functions of a table's keys).
+  for (const runtime::Driver& d : rig.drivers) {
+    double activations[runtime::kMaxDriverKeys];
+    runtime::DriverBasisActivations<double>(d, rig.driver_keys.data(), euler[3 * d.joint + d.axis], activations);
+    for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
+      keys->weights.push_back(static_cast<float>(activations[i]));
+  }
+}
+
+void AddAnimation(ModelBuilder& b, tinygltf::Model& m, const runtime::Rig& rig, const std::string& name,
+                  const std::vector<int>& joint_nodes, int mesh_node, const PoseKeys& keys) {
+  tinygltf::Animation animation;
+  animation.name = name;
+  const int input = b.AddFloats(keys.times, TINYGLTF_TYPE_SCALAR, 1, 0, true);
+  auto add = [&](int output, int node, const char* path) {
+    tinygltf::AnimationSampler sampler;
+    sampler.input = input;
+    sampler.output = output;
+    sampler.interpolation = "LINEAR";
+    animation.samplers.push_back(sampler);
+    tinygltf::AnimationChannel channel;
+    channel.sampler = static_cast<int>(animation.samplers.size() - 1);
+    channel.target_node = node;
+    channel.target_path = path;
+    animation.channels.push_back(channel);
+  };
+  for (uint32_t j = 0; j < rig.skeleton.joint_count; ++j) {
+    add(b.AddFloats(keys.rotations[j], TINYGLTF_TYPE_VEC4, 4, 0, false), joint_nodes[j], "rotation");
+    add(b.AddFloats(keys.translations[j], TINYGLTF_TYPE_VEC3, 3, 0, false), joint_nodes[j], "translation");
+  }
+  if (!rig.drivers.empty())
+    add(b.AddFloats(keys.weights, TINYGLTF_TYPE_SCALAR, 1, 0, false), mesh_node, "weights");
+  m.animations.push_back(std::move(animation));
+}
+
+Status CheckOptions(const runtime::Rig& rig, const GltfExportOptions& o) {
+  const uint32_t J = rig.skeleton.joint_count;
+  if (o.triangles.size() % 3 != 0)
+    return Status::Error("triangle index count " + Num(o.triangles.size()) + " is not a multiple of 3");
+  for (const uint32_t index : o.triangles)
+    if (index >= rig.vertex_count)
+      return Status::Error("triangle index " + Num(index) + " is out of range (the rig has " +
+                           Num(rig.vertex_count) + " vertices)");
+  if (!o.joint_names.empty() && o.joint_names.size() != J)
+    return Status::Error(Num(o.joint_names.size()) + " joint names for " + Num(J) + " joints");
+  for (const GltfExportPose& pose : o.poses) {
+    if (pose.euler_rad.size() != 3 * size_t(J) ||
+        (!pose.translations.empty() && pose.translations.size() != 3 * size_t(J)))
+      return Status::Error("pose \"" + pose.name + "\" does not have 3 angles (and translations) per joint");
+    for (double v : pose.euler_rad)
+      if (!std::isfinite(v)) return Status::Error("pose \"" + pose.name + "\" is not finite");
+    for (double v : pose.translations)
+      if (!std::isfinite(v)) return Status::Error("pose \"" + pose.name + "\" is not finite");
+  }
+  if (!o.driver_ranges.empty() && o.driver_ranges.size() != rig.drivers.size())
+    return Status::Error(Num(o.driver_ranges.size()) + " sweep ranges for " + Num(rig.drivers.size()) +
+                         " drivers");
+  for (const auto& [low, high] : o.driver_ranges)
+    if (!std::isfinite(low) || !std::isfinite(high) || low > high)
+      return Status::Error("a sweep range is not finite or has low > high");
+  if (!(std::isfinite(o.sweep_default) && o.sweep_default > 0))
+    return Status::Error("the default sweep range must be positive");
+  return Status::Ok();
+}
+
+Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, const GltfExportOptions& o,
+                  tinygltf::Model* model) {
+  tinygltf::Model& m = *model;
+  ModelBuilder b(&m);
+  const uint32_t J = rig.skeleton.joint_count, V = rig.vertex_count, K = rig.weights.influences;
+  const size_t D = rig.drivers.size();
+  m.asset.version = "2.0";
+  m.asset.generator = o.generator;
+  m.scenes.emplace_back();
+  m.defaultScene = 0;
+
+  // Skeleton nodes.
+  auto joint_name = [&](uint32_t j) { return o.joint_names.empty() ? "#" + Num(j) : o.joint_names[j]; };
+  std::vector<int> joint_nodes(J);
+  for (uint32_t j = 0; j < J; ++j) {
+    const int32_t parent = rig.skeleton.parents[j];
+    int attach = parent < 0 ? -1 : joint_nodes[static_cast<size_t>(parent)];  // node to hang under
+    if (!IsIdentity(rig.skeleton.parent_offsets[j])) {
+      tinygltf::Node offset;
+      offset.name = joint_name(j) + ".parent_offset";
+      offset.matrix = ColumnMajor(rig.skeleton.parent_offsets[j]);
+      m.nodes.push_back(offset);
+      const int index = static_cast<int>(m.nodes.size() - 1);
+      if (attach < 0) m.scenes[0].nodes.push_back(index);
+      else m.nodes[static_cast<size_t>(attach)].children.push_back(index);
+      attach = index;
+    }
+    tinygltf::Node node;
+    node.name = joint_name(j);
+    double q[4];
+    for (int c = 0; c < 4; ++c) q[c] = rig.skeleton.rest_rotations[4 * j + c];
+    Normalise(q, 4);
+    node.rotation.assign(q, q + 4);
+    for (int c = 0; c < 3; ++c) {
+      node.translation.push_back(rig.skeleton.rest_translations[3 * j + c]);
+      node.scale.push_back(rig.skeleton.rest_scales[3 * j + c]);
+    }
+    m.nodes.push_back(node);
+    joint_nodes[j] = static_cast<int>(m.nodes.size() - 1);
+    if (attach < 0) m.scenes[0].nodes.push_back(joint_nodes[j]);
+    else m.nodes[static_cast<size_t>(attach)].children.push_back(joint_nodes[j]);
+  }
+
+  // Skin.
+  std::vector<float> inverse_bind;
+  for (uint32_t j = 0; j < J; ++j)
+    for (double v : ColumnMajor(rig.skeleton.inverse_bind[j])) inverse_bind.push_back(static_cast<float>(v));
+  tinygltf::Skin skin;
+  skin.name = "skin";
+  skin.joints = joint_nodes;
+  skin.inverseBindMatrices = b.AddFloats(inverse_bind, TINYGLTF_TYPE_MAT4, 16, 0, false);
+  m.skins.push_back(skin);
+
+  // Mesh.
+  tinygltf::Primitive primitive;
+  std::vector<float> positions(rig.rest_positions.begin(), rig.rest_positions.end());
+  primitive.attributes["POSITION"] =
+      b.AddFloats(positions, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, true);
+  const bool normals = !rig.rest_normals.empty();
+  if (normals) {
+    std::vector<float> n(rig.rest_normals.begin(), rig.rest_normals.end());
+    for (size_t v = 0; v < V; ++v) {  // unit length as the validator checks it
+      double d[3] = {n[3 * v], n[3 * v + 1], n[3 * v + 2]};
+      const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      if (len > 0)
+        for (int c = 0; c < 3; ++c) n[3 * v + c] = static_cast<float>(d[c] / len);
+    }
+    primitive.attributes["NORMAL"] = b.AddFloats(n, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+  }
+  // Slots padded to a multiple of 4; a joint named twice in one vertex is
+  // merged into its first slot (glTF forbids duplicates; the sum of unorm16
+  // weights is unchanged); unused slots are joint 0, weight 0.
+  const uint32_t sets = (K + 3) / 4, slots = 4 * sets;
+  std::vector<uint16_t> all_weights(size_t(V) * slots, 0), all_joints(size_t(V) * slots, 0);
+  for (size_t v = 0; v < V; ++v) {
+    uint32_t used = 0;
+    for (uint32_t k = 0; k < K; ++k) {
+      const uint16_t w = rig.weights.weights[v * K + k], j = rig.weights.joints[v * K + k];
+      if (w == 0) continue;
+      uint32_t s = 0;
+      while (s < used && all_joints[v * slots + s] != j) ++s;
+      if (s == used) all_joints[v * slots + used++] = j;
+      all_weights[v * slots + s] = static_cast<uint16_t>(all_weights[v * slots + s] + w);
+    }
+  }
+  for (uint32_t set = 0; set < sets; ++set) {
+    std::vector<uint16_t> weights(4 * size_t(V)), joints16(4 * size_t(V));
+    for (size_t v = 0; v < V; ++v)
+      for (uint32_t c = 0; c < 4; ++c) {
+        weights[4 * v + c] = all_weights[v * slots + 4 * set + c];
+        joints16[4 * v + c] = all_joints[v * slots + 4 * set + c];
+      }
+    const std::string suffix = std::to_string(set);
+    if (J <= 256) {
+      std::vector<uint8_t> joints8(joints16.begin(), joints16.end());
+      primitive.attributes["JOINTS_" + suffix] =
+          b.AddIntegers(joints8, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE, TINYGLTF_TYPE_VEC4, 4, false,
+                        TINYGLTF_TARGET_ARRAY_BUFFER);
+    } else {
+      primitive.attributes["JOINTS_" + suffix] =
+          b.AddIntegers(joints16, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, false,
+                        TINYGLTF_TARGET_ARRAY_BUFFER);
+    }
+    primitive.attributes["WEIGHTS_" + suffix] =
+        b.AddIntegers(weights, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, true,
+                      TINYGLTF_TARGET_ARRAY_BUFFER);
+  }
+  if (o.triangles.empty()) {
+    primitive.mode = TINYGLTF_MODE_POINTS;
+  } else {
+    primitive.mode = TINYGLTF_MODE_TRIANGLES;
+    if (V <= 65535) {
+      std::vector<uint16_t> indices(o.triangles.begin(), o.triangles.end());
+      primitive.indices = b.AddIntegers(indices, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_SCALAR,
+                                        1, false, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
+    } else {
+      primitive.indices = b.AddIntegers(o.triangles, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR,
+                                        1, false, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
+    }
+  }
+  tinygltf::Mesh mesh;
+  mesh.name = "rig";
+  std::vector<tinygltf::Value> target_names;
+  const size_t per_basis = 3 * size_t(V);
+  std::vector<std::string> basis_names;
+  for (const runtime::Driver& drv : rig.drivers) {
+    std::string name = joint_name(drv.joint);
+    name += ':';
+    name += "xyz"[drv.axis];
+    for (uint32_t i = 0; i < runtime::DriverBasisCount(drv); ++i) {
+      std::string basis_name = name;
+      if (drv.model == uint32_t(runtime::DriverModel::kTable)) {
+        char key[32];
+        std::snprintf(key, sizeof key, "@%.6gdeg", double(rig.driver_keys[drv.key_offset + i]) * 180.0 / std::numbers::pi);
+        basis_name += key;
+      }
+      basis_names.push_back(basis_name);
+    }
+  }
+  for (size_t d = 0; d < deformer.basis_count(); ++d) {
+    std::map<std::string, int> target;
+    const auto dp = deformer.delta_positions().subspan(d * per_basis, per_basis);
+    target["POSITION"] = b.AddFloats(std::vector<float>(dp.begin(), dp.end()), TINYGLTF_TYPE_VEC3, 3,
+                                     TINYGLTF_TARGET_ARRAY_BUFFER, true);
+    if (normals) {
+      const auto dn = deformer.delta_normals().subspan(d * per_basis, per_basis);
+      target["NORMAL"] = b.AddFloats(std::vector<float>(dn.begin(), dn.end()), TINYGLTF_TYPE_VEC3, 3,
+                                     TINYGLTF_TARGET_ARRAY_BUFFER, false);
+    }
+    primitive.targets.push_back(target);
+    target_names.emplace_back(basis_names[d]);
+    mesh.weights.push_back(0.0);
+  }
+  mesh.primitives.push_back(primitive);
+  if (D > 0) {
+    tinygltf::Value::Object extras;
+    extras["targetNames"] = tinygltf::Value(std::move(target_names));
+    mesh.extras = tinygltf::Value(std::move(extras));
+  }
+  m.meshes.push_back(mesh);
+  tinygltf::Node mesh_node;
+  mesh_node.name = "rig";
+  mesh_node.mesh = 0;
+  mesh_node.skin = 0;
+  m.nodes.push_back(mesh_node);
+  const int mesh_node_index = static_cast<int>(m.nodes.size() - 1);
+  m.scenes[0].nodes.insert(m.scenes[0].nodes.begin(), mesh_node_index);
+
+  // Animations.
+  if (!o.poses.empty()) {
+    PoseKeys keys;
+    for (size_t i = 0; i < o.poses.size(); ++i)
+      AddPoseKey(rig, double(i), o.poses[i].euler_rad.data(),
+                 o.poses[i].translations.empty() ? nullptr : o.poses[i].translations.data(), &keys);
+    AddAnimation(b, m, rig, "examples", joint_nodes, mesh_node_index, keys);
+  }
+  if (o.sweep && D > 0) {
+    PoseKeys keys;
+    std::vector<double> euler(3 * size_t(J), 0.0);
+    double time = 0;
+    for (size_t d = 0; d < D; ++d) {
+      const auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default}
+                                                        : o.driver_ranges[d];
+      const size_t slot = 3 * size_t(rig.drivers[d].joint) + rig.drivers[d].axis;
+      const double legs[4] = {0, low, high, 0};
+      if (d == 0) AddPoseKey(rig, time, euler.data(), nullptr, &keys);
+      for (int leg = 0; leg < 3; ++leg) {
+        const double from = legs[leg], to = legs[leg + 1];
+        const int steps = std::max(1, static_cast<int>(std::ceil(std::abs(to - from) / kSweepStep)));
+        for (int s = 1; s <= steps; ++s) {
+          euler[slot] = from + (to - from) * s / steps;
+          time += kSweepKeySeconds;
+          AddPoseKey(rig, time, euler.data(), nullptr, &keys);
+        }
+      }
+      euler[slot] = 0;
+    }
+    AddAnimation(b, m, rig, "sweep", joint_nodes, mesh_node_index, keys);
+  }
+  return Status::Ok();
+}
+
+bool HasGlbExtension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".glb";
+}
+
+}  // namespace
+
+Status SerializeRigAsGltf(const runtime::Rig& rig, const GltfExportOptions& options, bool binary,
+                          std::string* bytes) {
+  std::unique_ptr<runtime::Deformer> deformer;
+  SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(rig, &deformer));
+  SKINFFD_RETURN_IF_ERROR(CheckOptions(rig, options));
+  tinygltf::Model model;
+  SKINFFD_RETURN_IF_ERROR(BuildModel(rig, *deformer, options, &model));
+  std::ostringstream stream;
+  try {
+    tinygltf::TinyGLTF writer;
+    if (!writer.WriteGltfSceneToStream(&model, stream, /*prettyPrint=*/!binary, binary))
+      return Status::Error("tinygltf could not serialise the glTF");
+  } catch (const std::exception& e) {
+    return Status::Error(std::string("cannot serialise the glTF: ") + e.what());
+  }
+  *bytes = std::move(stream).str();
+  return Status::Ok();
+}
+
+Status WriteRigAsGltf(const std::string& path, const runtime::Rig& rig, const GltfExportOptions& options) {
+  std::string bytes;
+  SKINFFD_RETURN_IF_ERROR(SerializeRigAsGltf(rig, options, HasGlbExtension(path), &bytes).WithContext(path));
+  return WriteFileAtomically(path, bytes);
+}
+
+}  // namespace skinffd::formats

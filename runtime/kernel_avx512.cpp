@@ -1,0 +1,178 @@
+// AVX-512 (F, BW, DQ, VL) kernel, compiled with its own -mavx512* flags (see
+// runtime/CMakeLists.txt) and only called after a CPU feature check.
+//
+// One block of 16 vertices per iteration, 16 lanes = 16 vertices, so every
+// value below is SoA and no horizontal operation is needed:
+//  - joint/weight pairs: one u32 load per pair of slots, split by AND/shift;
+//  - skin matrix entries: 12 per influence, fetched from the transposed skin
+//    table. With J <= 16 / 32 / 64 the table rows live in 1 / 2 / 4 registers
+//    and a fetch is a register permute (vpermps / vpermt2ps); above, a gather;
+//  - FFD: p += a_d * delta_p, n += a_d * delta_n, fused, active drivers only;
+//  - normal: linear part of the blended matrix, rsqrt14 + one Newton step;
+//  - output: SoA -> packed xyz with 6 two-source permutes per attribute, then
+//    3 full-line stores (non-temporal when requested), or a strided scalar
+//    store for other strides and the last partial block.
+// GCC 12's own AVX-512 headers trip -Wmaybe-uninitialized through
+// _mm512_undefined_* (GCC PR 105593), a false positive: silenced here only.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+#include <immintrin.h>
+
+#include <array>
+
+#include "runtime/kernel.h"
+
+namespace skinffd::runtime::kernel {
+namespace {
+
+enum FetchMode { kPermute16, kPermute32, kPermute64, kGather };
+
+template <int kMode>
+struct Fetch {
+  const float* skin;
+  size_t stride;
+
+  // Entry e of the skin matrix of joint idx (per lane). For permutes only the
+  // low index bits matter, so idx may carry the other u16 half in its high bits.
+  inline __m512 operator()(int e, __m512i idx) const {
+    const float* row = skin + size_t(e) * stride;
+    if constexpr (kMode == kPermute16) {
+      return _mm512_permutexvar_ps(idx, _mm512_load_ps(row));
+    } else if constexpr (kMode == kPermute32) {
+      return _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
+    } else if constexpr (kMode == kPermute64) {
+      const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
+      const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(row + 32), idx, _mm512_load_ps(row + 48));
+      return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
+    } else {
+      return _mm512_i32gather_ps(_mm512_and_si512(idx, _mm512_set1_epi32(0xffff)), row, 4);
+    }
+  }
+};
+
+// Permute indices for SoA x, y, z (16 each) -> packed xyz (48 floats):
+// output vector k, lane l is component (16k + l) % 3 of vertex (16k + l) / 3.
+struct InterleaveIndices {
+  std::array<std::array<int, 16>, 3> xy, z;
+};
+constexpr InterleaveIndices MakeInterleave() {
+  InterleaveIndices t{};
+  for (int k = 0; k < 3; ++k)
+    for (int l = 0; l < 16; ++l) {
+      const int f = 16 * k + l, v = f / 3, c = f % 3;
+      t.xy[k][l] = c == 0 ? v : c == 1 ? 16 + v : 0;
+      t.z[k][l] = c == 2 ? 16 + v : l;
+    }
+  return t;
+}
+constexpr InterleaveIndices kInterleave = MakeInterleave();
+
+inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, uint32_t count, bool stream) {
+  if (stride == 3 && count == kBlock) {
+    for (int k = 0; k < 3; ++k) {
+      const __m512i ixy = _mm512_loadu_si512(kInterleave.xy[k].data());
+      const __m512i iz = _mm512_loadu_si512(kInterleave.z[k].data());
+      const __m512 v = _mm512_permutex2var_ps(_mm512_permutex2var_ps(x, ixy, y), iz, z);
+      if (stream) _mm512_stream_ps(out + 16 * k, v);
+      else _mm512_storeu_ps(out + 16 * k, v);
+    }
+    return;
+  }
+  alignas(64) float bx[kBlock], by[kBlock], bz[kBlock];
+  _mm512_store_ps(bx, x);
+  _mm512_store_ps(by, y);
+  _mm512_store_ps(bz, z);
+  StoreStrided(bx, by, bz, count, out, stride);
+}
+
+template <int kMode, bool kNormals>
+void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
+  const Fetch<kMode> fetch{a.skin, a.skin_stride};
+  const size_t delta_block = a.DeltaBlockFloats();
+  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
+  const uint32_t full_pairs = a.odd_k ? a.pairs - 1 : a.pairs;
+  const __m512i low16 = _mm512_set1_epi32(0xffff);
+  for (uint32_t b = block_begin; b < block_end; ++b) {
+    const uint32_t* jb = a.joints + size_t(b) * a.pairs * kBlock;
+    const uint32_t* wb = a.weights + size_t(b) * a.pairs * kBlock;
+    __m512 m[12];
+    for (int e = 0; e < 12; ++e) m[e] = _mm512_setzero_ps();
+    for (uint32_t p = 0; p < full_pairs; ++p) {
+      const __m512i ji = _mm512_load_si512(jb + p * kBlock);
+      const __m512i wi = _mm512_load_si512(wb + p * kBlock);
+      const __m512 w0 = _mm512_cvtepi32_ps(_mm512_and_si512(wi, low16));
+      const __m512 w1 = _mm512_cvtepi32_ps(_mm512_srli_epi32(wi, 16));
+      const __m512i j1 = _mm512_srli_epi32(ji, 16);
+      for (int e = 0; e < 12; ++e) {
+        m[e] = _mm512_fmadd_ps(w0, fetch(e, ji), m[e]);
+        m[e] = _mm512_fmadd_ps(w1, fetch(e, j1), m[e]);
+      }
+    }
+    if (a.odd_k) {
+      const uint32_t p = a.pairs - 1;
+      const __m512i ji = _mm512_load_si512(jb + p * kBlock);
+      const __m512 w0 = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_load_si512(wb + p * kBlock), low16));
+      for (int e = 0; e < 12; ++e) m[e] = _mm512_fmadd_ps(w0, fetch(e, ji), m[e]);
+    }
+
+    const float* pb = a.positions + size_t(b) * 3 * kBlock;
+    const float* db = a.deltas + b * delta_block;
+    __m512 px = _mm512_load_ps(pb), py = _mm512_load_ps(pb + kBlock), pz = _mm512_load_ps(pb + 2 * kBlock);
+    for (uint32_t d = 0; d < a.active_count; ++d) {
+      const float* dd = db + a.active[d] * delta_attr * kBlock;
+      const __m512 angle = _mm512_set1_ps(a.active_angles[d]);
+      px = _mm512_fmadd_ps(angle, _mm512_load_ps(dd), px);
+      py = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + kBlock), py);
+      pz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 2 * kBlock), pz);
+    }
+    const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));
+    const __m512 oy = _mm512_fmadd_ps(m[6], pz, _mm512_fmadd_ps(m[5], py, _mm512_fmadd_ps(m[4], px, m[7])));
+    const __m512 oz = _mm512_fmadd_ps(m[10], pz, _mm512_fmadd_ps(m[9], py, _mm512_fmadd_ps(m[8], px, m[11])));
+    const uint32_t first = b * kBlock;
+    const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
+    StoreBlock(ox, oy, oz, a.out_positions + a.position_stride * first, a.position_stride, count,
+               a.stream_positions);
+
+    if constexpr (kNormals) {
+      const float* nb = a.normals + size_t(b) * 3 * kBlock;
+      __m512 nx = _mm512_load_ps(nb), ny = _mm512_load_ps(nb + kBlock), nz = _mm512_load_ps(nb + 2 * kBlock);
+      for (uint32_t d = 0; d < a.active_count; ++d) {
+        const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
+        const __m512 angle = _mm512_set1_ps(a.active_angles[d]);
+        nx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd), nx);
+        ny = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + kBlock), ny);
+        nz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 2 * kBlock), nz);
+      }
+      const __m512 rx = _mm512_fmadd_ps(m[2], nz, _mm512_fmadd_ps(m[1], ny, _mm512_mul_ps(m[0], nx)));
+      const __m512 ry = _mm512_fmadd_ps(m[6], nz, _mm512_fmadd_ps(m[5], ny, _mm512_mul_ps(m[4], nx)));
+      const __m512 rz = _mm512_fmadd_ps(m[10], nz, _mm512_fmadd_ps(m[9], ny, _mm512_mul_ps(m[8], nx)));
+      const __m512 len2 = _mm512_fmadd_ps(rz, rz, _mm512_fmadd_ps(ry, ry, _mm512_mul_ps(rx, rx)));
+      // 1/sqrt: 14-bit estimate and one Newton step (~23 bits); 0 for a zero normal.
+      const __mmask16 nonzero = _mm512_cmp_ps_mask(len2, _mm512_setzero_ps(), _CMP_GT_OQ);
+      const __m512 y0 = _mm512_maskz_rsqrt14_ps(nonzero, len2);
+      const __m512 half_len2_y0 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), len2), y0);
+      const __m512 inv = _mm512_mul_ps(y0, _mm512_fnmadd_ps(half_len2_y0, y0, _mm512_set1_ps(1.5f)));
+      StoreBlock(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv),
+                 a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
+    }
+  }
+}
+
+template <int kMode>
+void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
+  if (a.normals != nullptr) Run<kMode, true>(a, block_begin, block_end);
+  else Run<kMode, false>(a, block_begin, block_end);
+}
+
+}  // namespace
+
+void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
+  if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
+  else if (a.joint_count <= 32) RunMode<kPermute32>(a, block_begin, block_end);
+  else if (a.joint_count <= 64) RunMode<kPermute64>(a, block_begin, block_end);
+  else RunMode<kGather>(a, block_begin, block_end);
+  if (a.stream_positions || a.stream_normals) _mm_sfence();
+}
+
+}  // namespace skinffd::runtime::kernel

@@ -1,0 +1,155 @@
+// The SIMD kernels against the scalar kernel: every level this CPU has, on
+// random rigs (K = 1..8, K below the slot count, zero weights, non-uniform
+// scale, joint counts on every fetch path, vertex counts around the block
+// size), with and without FFD and normals, packed and strided, cached and
+// streaming stores; and thread-count independence, bitwise.
+#include <cmath>
+#include <memory>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "runtime/deformer.h"
+#include "test_rigs.h"
+
+namespace skinffd::runtime {
+namespace {
+
+struct Case {
+  uint32_t vertices, joints, influences, drivers;
+  bool non_uniform_scale, sparse;
+};
+
+std::vector<SimdLevel> SupportedLevels() {
+  std::vector<SimdLevel> levels;
+  for (SimdLevel l : {SimdLevel::kAvx2, SimdLevel::kAvx512})
+    if (SimdLevelSupported(l)) levels.push_back(l);
+  return levels;
+}
+
+// 64-byte aligned output (so streaming stores are really exercised).
+struct AlignedFloats {
+  explicit AlignedFloats(size_t n) : data(n, 0.0f) {}
+  std::vector<float, kernel::AlignedAllocator<float>> data;
+  std::span<float> span() { return data; }
+};
+
+void Evaluate(const Deformer& deformer, EvaluatorOptions options, const EulerPose& pose, bool normals,
+              size_t stride, std::vector<float>* pos, std::vector<float>* nrm, SimdLevel* used = nullptr) {
+  Evaluator evaluator(deformer, options);
+  if (used != nullptr) *used = evaluator.simd_level();
+  const size_t V = deformer.vertex_count();
+  AlignedFloats p(stride * V), n(stride * V);
+  MeshOutput out{p.span(), stride, normals ? n.span() : std::span<float>(), stride};
+  ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+  evaluator.Run(pose, out);
+  pos->assign(p.data.begin(), p.data.end());
+  nrm->assign(n.data.begin(), n.data.end());
+}
+
+void ExpectClose(const std::vector<float>& got, const std::vector<float>& want, const char* what,
+                 SimdLevel level) {
+  ASSERT_EQ(got.size(), want.size());
+  for (size_t i = 0; i < got.size(); ++i)
+    ASSERT_NEAR(got[i], want[i], 1e-5 * std::max(1.0f, std::abs(want[i])))
+        << what << " " << i << " at " << SimdLevelName(level);
+}
+
+TEST(KernelLevels, ReportsLevels) {
+  EXPECT_TRUE(SimdLevelSupported(SimdLevel::kScalar));
+  EXPECT_TRUE(SimdLevelSupported(BestSimdLevel()));
+  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  EXPECT_EQ(Evaluator(*deformer).simd_level(), BestSimdLevel());
+  EXPECT_EQ(Evaluator(*deformer, EvaluatorOptions{.simd_level = SimdLevel::kScalar}).simd_level(),
+            SimdLevel::kScalar);
+  for (SimdLevel l : SupportedLevels())
+    EXPECT_EQ(Evaluator(*deformer, EvaluatorOptions{.simd_level = l}).simd_level(), l);
+}
+
+TEST(KernelLevels, SimdMatchesScalarOnRandomRigs) {
+  const std::vector<Case> cases = {
+      {1, 3, 1, 0, false, false},     {15, 5, 2, 1, true, true},     {17, 12, 3, 2, false, true},
+      {1001, 20, 4, 1, true, true},   {1001, 32, 4, 0, false, false}, {33, 40, 5, 3, true, true},
+      {100, 64, 6, 1, false, true},   {257, 70, 7, 2, true, true},    {1001, 150, 8, 1, true, true},
+      {31, 9, 8, 0, false, true},     {16, 16, 4, 1, true, false},    {48, 8, 1, 2, false, true},
+  };
+  uint32_t seed = 11;
+  for (const Case& c : cases) {
+    testing::SyntheticRigOptions o;
+    o.vertices = c.vertices;
+    o.joints = c.joints;
+    o.influences = c.influences;
+    o.drivers = c.drivers;
+    o.non_uniform_scale = c.non_uniform_scale;
+    o.sparse_weights = c.sparse;
+    o.seed = seed++;
+    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    std::unique_ptr<Deformer> deformer;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+    std::vector<float> euler, translations;
+    testing::MakeRandomPose(rig, seed, &euler, &translations);
+    if (c.drivers > 1) euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
+    const EulerPose pose{euler, translations};
+    for (bool normals : {true, false}) {
+      for (size_t stride : {size_t(3), size_t(4)}) {
+        std::vector<float> ref_p, ref_n;
+        EvaluatorOptions scalar;
+        scalar.simd_level = SimdLevel::kScalar;
+        Evaluate(*deformer, scalar, pose, normals, stride, &ref_p, &ref_n);
+        for (SimdLevel level : SupportedLevels()) {
+          for (StreamingStores stream : {StreamingStores::kNever, StreamingStores::kAlways}) {
+            SCOPED_TRACE(::testing::Message() << "V=" << c.vertices << " J=" << c.joints << " K=" << c.influences
+                                            << " D=" << c.drivers << " normals=" << normals
+                                            << " stride=" << stride << " stream=" << int(stream));
+            EvaluatorOptions options;
+            options.simd_level = level;
+            options.streaming_stores = stream;
+            std::vector<float> p, n;
+            SimdLevel used;
+            Evaluate(*deformer, options, pose, normals, stride, &p, &n, &used);
+            ASSERT_EQ(used, level);
+            ExpectClose(p, ref_p, "position", level);
+            ExpectClose(n, ref_n, "normal", level);
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(KernelLevels, ThreadCountDoesNotChangeResultsAtAnyLevel) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 20001;
+  o.joints = 24;
+  o.drivers = 2;
+  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 4, &euler, &translations);
+  std::vector<SimdLevel> levels = SupportedLevels();
+  levels.push_back(SimdLevel::kScalar);
+  for (SimdLevel level : levels) {
+    std::vector<float> first_p, first_n;
+    for (int threads : {1, 2, 3}) {
+      EvaluatorOptions options;
+      options.max_threads = threads;
+      options.parallel_threshold = 0;
+      options.simd_level = level;
+      std::vector<float> p, n;
+      Evaluate(*deformer, options, EulerPose{euler, translations}, true, 3, &p, &n);
+      if (threads == 1) {
+        first_p = p;
+        first_n = n;
+      } else {
+        EXPECT_EQ(p, first_p) << SimdLevelName(level) << " threads " << threads;
+        EXPECT_EQ(n, first_n) << SimdLevelName(level) << " threads " << threads;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace skinffd::runtime
