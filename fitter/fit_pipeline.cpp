@@ -242,6 +242,25 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, const
   return Status::Ok();
 }
 
+// Per-vertex L1 distance between two K-slot weight sets (joint indices < J).
+void WeightDistance(uint32_t V, uint32_t J, uint32_t Ka, const std::vector<uint32_t>& ja,
+                    const std::vector<double>& wa, uint32_t Kb, const std::vector<uint32_t>& jb,
+                    const std::vector<double>& wb, double* mean, double* max) {
+  std::vector<double> dense(J, 0.0);
+  double sum = 0;
+  *max = 0;
+  for (uint32_t v = 0; v < V; ++v) {
+    std::fill(dense.begin(), dense.end(), 0.0);
+    for (uint32_t k = 0; k < Ka; ++k) dense[ja[size_t(v) * Ka + k]] += wa[size_t(v) * Ka + k];
+    for (uint32_t k = 0; k < Kb; ++k) dense[jb[size_t(v) * Kb + k]] -= wb[size_t(v) * Kb + k];
+    double l1 = 0;
+    for (double d : dense) l1 += std::abs(d);
+    sum += l1;
+    *max = std::max(*max, l1);
+  }
+  *mean = V > 0 ? sum / V : 0.0;
+}
+
 }  // namespace
 
 std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set) {
@@ -372,6 +391,10 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   const WeightSolution& ws = result->weight_solution;
   BakeWeights(ws.influences, ws.joints, ws.weights, &weighted);
   StageReport weights_stage{"weights only", 0, 0, SecondsSince(start), WeightNote(ws)};
+  result->weights_l1_mean = result->weights_l1_max = std::numeric_limits<double>::quiet_NaN();
+  if (rest.initial_influences > 0)
+    WeightDistance(V, J, ws.influences, ws.joints, ws.weights, rest.initial_influences, rest.initial_joints,
+                   rest.initial_weights, &result->weights_l1_mean, &result->weights_l1_max);
   SKINFFD_RETURN_IF_ERROR(MeasureStage(weighted, set, &weights_stage));
   result->stages.push_back(weights_stage);
   result->rig = weighted;
@@ -523,7 +546,9 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                        {"limited_by_subset_search", ws.limited_by_subset_search},
                        {"limited_by_support_search", ws.limited_by_support_search},
                        {"limited_by_keep_largest", ws.limited_by_keep_largest},
-                       {"candidates_added_by_kkt_check", ws.candidates_added}};
+                       {"candidates_added_by_kkt_check", ws.candidates_added},
+                       {"l1_to_file_weights_mean", number(result.weights_l1_mean)},
+                       {"l1_to_file_weights_max", number(result.weights_l1_max)}};
   json stages = json::array();
   for (const StageReport& s : result.stages) {
     stages.push_back({{"name", s.name},
@@ -578,9 +603,9 @@ std::string FormatStageTable(const FitResult& result) {
     char holdout[32] = "-", holdout_rel[32] = "-";
     if (has_holdout) {
       std::snprintf(holdout, sizeof holdout, "%.6f", s.holdout_rmse);
-      std::snprintf(holdout_rel, sizeof holdout_rel, "%.5f", s.holdout_rmse / result.bbox_diagonal);
+      std::snprintf(holdout_rel, sizeof holdout_rel, "%.3e", s.holdout_rmse / result.bbox_diagonal);
     }
-    std::snprintf(line, sizeof line, "%-24s %12.6f %10.5f %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
+    std::snprintf(line, sizeof line, "%-24s %12.6f %10.3e %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
                   s.example_rmse / result.bbox_diagonal, holdout, holdout_rel, s.seconds,
                   s.name == result.chosen_stage ? "  <- rig" : "");
     out += line;

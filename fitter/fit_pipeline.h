@@ -87,6 +87,10 @@ struct FitResult {
   FfdSelection selection;
   double bbox_diagonal = 0;
   WeightSolution weight_solution;
+  // The fitted weights against the rest glTF's own (normalised) weights, when
+  // it has them: per-vertex L1 distance sum_j |w_fit - w_file|, mean and max
+  // over vertices (NaN without file weights).
+  double weights_l1_mean = 0, weights_l1_max = 0;
 };
 
 using ProgressFn = std::function<void(const std::string&)>;

@@ -608,22 +608,29 @@ CardinalityOutcome SolveVertex(const WeightSolverOptions& options, int K, double
       if (ws.w[j] > 0) mu += ws.A.col(j).dot(ws.fit) + ridge * ws.w[j] - g_full(j);
     }
     mu /= support;
-    int entering = -1;
-    double most_negative = -1e-10 * scale;
+    // Every joint whose multiplier asks to enter joins at once (one re-solve
+    // per round rather than per joint).
+    bool grown = false;
     for (int j = 0; j < J; ++j) {
       if (ws.is_candidate[j]) continue;
       const double nu = ws.A.col(j).dot(ws.fit) - g_full(j) - mu;
-      if (nu < most_negative) {
-        most_negative = nu;
-        entering = j;
+      if (nu < -1e-10 * scale) {
+        ws.is_candidate[j] = 1;
+        ws.candidates.insert(std::upper_bound(ws.candidates.begin(), ws.candidates.end(), j), j);
+        ++*candidates_added;
+        grown = true;
       }
     }
-    if (entering < 0) return limited();
-    ws.is_candidate[entering] = 1;
-    ws.candidates.insert(std::upper_bound(ws.candidates.begin(), ws.candidates.end(), entering), entering);
-    ++*candidates_added;
+    if (!grown) return limited();
   }
 }
+
+// Below kAllCandidatesUpTo joints the full QP over every joint costs less
+// than ranking plus KKT growth (measured on cesium_man, 19 joints: 33 ms
+// against 59 ms with 8 candidates), so every joint is a candidate.
+constexpr int kAllCandidatesUpTo = 24;
+
+int AutomaticCandidates(int J, int K) { return J <= kAllCandidatesUpTo ? J : std::max(2 * K, K + 4); }
 
 }  // namespace
 
@@ -686,8 +693,8 @@ Status WeightSolver::Solve(const WeightProblem& problem,
   const int E = static_cast<int>(problem.example_count);
   const int K = static_cast<int>(options_.max_influences);
   const int64_t V = problem.vertex_count;
-  const int candidate_count = std::min(
-      J, options_.candidates > 0 ? static_cast<int>(options_.candidates) : std::max(2 * K, K + 4));
+  const int candidate_count =
+      std::min(J, options_.candidates > 0 ? static_cast<int>(options_.candidates) : AutomaticCandidates(J, K));
   const bool smoothing = options_.smooth_weight > 0;
   const int sweeps = smoothing ? 1 + static_cast<int>(options_.smooth_sweeps) : 1;
 

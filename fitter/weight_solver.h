@@ -54,7 +54,7 @@ struct WeightSolverOptions {
   uint32_t max_influences = 4;  // K
   double prior_weight = 1e-9;   // dimensionless, see above
   uint32_t max_subsets = 128;   // exhaustive K-subset search up to this many
-  uint32_t candidates = 0;      // joints ranked per vertex; 0: max(2K, K + 4)
+  uint32_t candidates = 0;      // joints ranked per vertex; 0: all up to 24 joints, else max(2K, K + 4)
   double smooth_weight = 0;     // Laplacian smoothness, dimensionless like prior_weight
   uint32_t smooth_sweeps = 10;  // Jacobi sweeps when smoothing
 };

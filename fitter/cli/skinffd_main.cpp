@@ -138,6 +138,9 @@ int RunFit(const FitArgs& args) {
               set.holdout.size(), result.bbox_diagonal);
   std::printf("%s", skinffd::fitter::FormatSelection(result).c_str());
   std::printf("%s", skinffd::fitter::FormatStageTable(result).c_str());
+  if (std::isfinite(result.weights_l1_mean))
+    std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e\n",
+                result.weights_l1_mean, result.weights_l1_max);
   std::printf("wrote %s (%s)\n", args.output.c_str(), result.chosen_stage.c_str());
   return 0;
 }
@@ -293,7 +296,7 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   fit_cmd->add_option("--smooth", fit.smooth, "Laplacian smoothness of the weights (dimensionless; 0: off)")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
-  fit_cmd->add_option("--candidates", fit.candidates, "Candidate joints per vertex (0: max(2K, K+4))")
+  fit_cmd->add_option("--candidates", fit.candidates, "Candidate joints per vertex (0: all up to 24 joints, else max(2K, K+4))")
       ->capture_default_str();
   fit_cmd->add_option("--report", fit.report, "Write the fit report (JSON) here too");
 
