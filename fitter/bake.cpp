@@ -28,6 +28,7 @@ runtime::Rig BakedRig::view() const {
   rig.rest_normals = rest_normals;
   rig.weights.influences = influences;
   rig.weights.joints = joints;
+  rig.weights.joints8 = joints8;
   rig.weights.weights = weights;
   rig.lattices = lattices;
   rig.drivers = drivers;
@@ -57,7 +58,9 @@ BakedRig BakeRestModel(const formats::RestModel& rest) {
 void BakeWeights(uint32_t K, std::span<const uint32_t> joints, std::span<const double> weights, BakedRig* rig) {
   const uint32_t V = rig->vertex_count;
   rig->influences = K;
-  rig->joints.assign(size_t(V) * K, 0);
+  const bool u8 = rig->parents.size() <= 256;
+  rig->joints.assign(u8 ? 0 : size_t(V) * K, 0);
+  rig->joints8.assign(u8 ? size_t(V) * K : 0, 0);
   rig->weights.assign(size_t(V) * K, 0);
   std::vector<uint32_t> order(K);
   for (uint32_t v = 0; v < V; ++v) {
@@ -82,7 +85,9 @@ void BakeWeights(uint32_t K, std::span<const uint32_t> joints, std::span<const d
     }
     for (uint32_t k = 0; k < K; ++k) {
       rig->weights[base + k] = uint16_t(units[k]);
-      rig->joints[base + k] = units[k] > 0 ? uint16_t(joints[base + k]) : 0;
+      const uint32_t joint = units[k] > 0 ? joints[base + k] : 0;
+      if (u8) rig->joints8[base + k] = uint8_t(joint);
+      else rig->joints[base + k] = uint16_t(joint);
     }
   }
 }
@@ -96,7 +101,8 @@ void BakeFfd(const runtime::Lattice& lattice, std::span<const runtime::Driver> d
 }
 
 void DequantisedWeights(const BakedRig& rig, std::vector<uint32_t>* joints, std::vector<double>* weights) {
-  joints->assign(rig.joints.begin(), rig.joints.end());
+  if (rig.joints8.empty()) joints->assign(rig.joints.begin(), rig.joints.end());
+  else joints->assign(rig.joints8.begin(), rig.joints8.end());
   weights->resize(rig.weights.size());
   for (size_t i = 0; i < rig.weights.size(); ++i) (*weights)[i] = double(rig.weights[i]) / 65535.0;
 }

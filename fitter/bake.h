@@ -19,7 +19,12 @@ struct BakedRig {
   std::vector<runtime::Affine3f> parent_offsets, inverse_bind;
   std::vector<float> rest_positions, rest_normals;
   uint32_t influences = 0;
-  std::vector<uint16_t> joints, weights;
+  // Joint indices: u8 (joints8) when the skeleton has at most 256 joints,
+  // else u16 (joints); exactly one is non-empty once weights are baked. Read
+  // them with runtime::JointIndex(view().weights, slot) or joint(slot).
+  std::vector<uint16_t> joints;
+  std::vector<uint8_t> joints8;
+  std::vector<uint16_t> weights;
   std::vector<runtime::Lattice> lattices;
   std::vector<runtime::Driver> drivers;
   std::vector<float> driver_keys;
@@ -28,6 +33,8 @@ struct BakedRig {
 
   // A view of the arrays above; valid while this BakedRig is alive and unchanged.
   runtime::Rig view() const;
+  // The joint index of weight slot v*K + k, whichever the encoding.
+  uint32_t joint(size_t slot) const { return joints8.empty() ? uint32_t(joints[slot]) : uint32_t(joints8[slot]); }
 };
 
 // Skeleton, rest geometry and joint names of the rest model; no weights yet.
@@ -35,6 +42,8 @@ BakedRig BakeRestModel(const formats::RestModel& rest);
 
 // Quantises K-slot weights (each vertex summing to 1) to unorm16 summing to
 // exactly 65535 (largest-remainder rounding: per-weight error <= 1/65535).
+// Joint indices (< the rig's joint count) are stored as u8 when the rig has at
+// most 256 joints (parents.size()), else as u16.
 void BakeWeights(uint32_t influences, std::span<const uint32_t> joints, std::span<const double> weights,
                  BakedRig* rig);
 

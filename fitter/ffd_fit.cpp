@@ -26,7 +26,8 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
   if (E == 0) return Status::Error("FFD fit needs at least one example");
   FfdProblem p;
   p.E_ = E, p.V_ = V, p.P_ = P, p.J_ = J;
-  p.divisions_ = {lattice.divisions[0], lattice.divisions[1], lattice.divisions[2]};
+  p.grid_ = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
+             runtime::ControlPointsAlong(lattice, 2)};
 
   // Bernstein weight of every control point at every rest vertex.
   double frame[12], to_lattice[12];
@@ -84,6 +85,20 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
   // U^T (A_ev^T r0_ev): everything the normal equations need, for any
   // drivers, model, regularisation or subset of examples.
   const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> U(p.basis_.data(), V, P);
+  // A B-spline lattice's rows are sparse (at most 64 control points felt per
+  // vertex): accumulate outer products of the non-zeros, O(V * nnz^2), rather
+  // than the dense product, O(V * P^2).
+  std::vector<uint32_t> row_start{0}, nz_index;
+  std::vector<double> nz_value;
+  for (uint32_t v = 0; v < V; ++v) {
+    for (uint32_t k = 0; k < P; ++k)
+      if (p.basis_[size_t(v) * P + k] != 0) {
+        nz_index.push_back(k);
+        nz_value.push_back(p.basis_[size_t(v) * P + k]);
+      }
+    row_start.push_back(uint32_t(nz_index.size()));
+  }
+  const bool sparse = nz_index.size() < size_t(V) * P / 4;
   Eigen::VectorXd S(V);
   Eigen::MatrixXd proj(V, 3);
   for (uint32_t e = 0; e < E; ++e) {
@@ -93,7 +108,17 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
         const double* A = &p.linear_[9 * (size_t(e) * V + v)];
         S[v] = A[a] * A[b] + A[3 + a] * A[3 + b] + A[6 + a] * A[6 + b];
       }
-      p.gram_.push_back(U.transpose() * (S.asDiagonal() * U));
+      if (!sparse) {
+        p.gram_.push_back(U.transpose() * (S.asDiagonal() * U));
+        continue;
+      }
+      Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(P, P);
+      for (uint32_t v = 0; v < V; ++v)
+        for (uint32_t x = row_start[v]; x < row_start[v + 1]; ++x) {
+          const double sx = S[v] * nz_value[x];
+          for (uint32_t y = row_start[v]; y < row_start[v + 1]; ++y) gram(nz_index[x], nz_index[y]) += sx * nz_value[y];
+        }
+      p.gram_.push_back(std::move(gram));
     }
     for (uint32_t v = 0; v < V; ++v) {
       const size_t ev = size_t(e) * V + v;
@@ -198,8 +223,8 @@ double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t>
 Eigen::MatrixXd FfdProblem::SmoothnessMatrix() const {
   const size_t n = free_.size();
   Eigen::MatrixXd R = Eigen::MatrixXd::Zero(n, n);
-  const uint32_t l = divisions_[0], m = divisions_[1], nz = divisions_[2];
-  auto cp = [&](uint32_t i, uint32_t j, uint32_t k) { return i + (l + 1) * (j + (m + 1) * k); };
+  const uint32_t l = grid_[0] - 1, m = grid_[1] - 1, nz = grid_[2] - 1;  // last index per axis
+  auto cp = [&](uint32_t i, uint32_t j, uint32_t k) { return i + grid_[0] * (j + grid_[1] * k); };
   // First differences along every lattice edge, per basis function and axis.
   for (uint32_t f = 0; f < F_; ++f)
     for (uint32_t k = 0; k <= nz; ++k)
@@ -242,6 +267,9 @@ Status FfdProblem::SolveExact(const FfdRegularization& regularization, std::vect
   const size_t F = free_index_.size();
   coefficients->assign(free_.size(), 0.0);
   if (F == 0) return Status::Ok();
+  if (F > kMaxExactCoefficients)
+    return Status::Error("FFD fit: " + std::to_string(F) + " free coefficients exceed the exact solver's limit of " +
+                         std::to_string(kMaxExactCoefficients) + "; use fewer lattice divisions, keys or drivers");
   // Position of each coefficient among the free ones (or -1).
   std::vector<int64_t> slot(free_.size(), -1);
   for (size_t f = 0; f < F; ++f) slot[free_index_[f]] = int64_t(f);
@@ -294,9 +322,17 @@ Status FfdProblem::SolveExact(const FfdRegularization& regularization, std::vect
     const double r_mean = Rf.diagonal().mean();
     if (r_mean > 0) N += (regularization.smoothness * mean_diagonal / r_mean) * Rf;
   }
-  const Eigen::LDLT<Eigen::MatrixXd> ldlt(N);
-  if (ldlt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised");
-  const Eigen::VectorXd solution = ldlt.solve(rhs);
+  // The ridge makes N positive definite: Cholesky (blocked, the fastest
+  // dense factorisation), with LDLT as the fallback for rounding trouble.
+  Eigen::VectorXd solution;
+  const Eigen::LLT<Eigen::MatrixXd> llt(N);
+  if (llt.info() == Eigen::Success) {
+    solution = llt.solve(rhs);
+  } else {
+    const Eigen::LDLT<Eigen::MatrixXd> ldlt(N);
+    if (ldlt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised");
+    solution = ldlt.solve(rhs);
+  }
   if (!solution.allFinite()) return Status::Error("FFD solve produced non-finite coefficients");
   for (size_t f = 0; f < F; ++f) (*coefficients)[free_index_[f]] = solution[f];
   return Status::Ok();

@@ -28,6 +28,10 @@
 
 namespace skinffd::fitter {
 
+// The exact solve factorises a dense n x n normal matrix (8 n^2 bytes,
+// n^3 / 3 flops): beyond this many free coefficients it refuses.
+inline constexpr size_t kMaxExactCoefficients = 12000;
+
 struct GoldenStage {
   std::string name;           // "each alone", "sweep 1", ...
   std::vector<double> coefficients;
@@ -103,7 +107,7 @@ class FfdProblem {
 
   uint32_t E_ = 0, V_ = 0, P_ = 0, F_ = 0, J_ = 0;  // F_: basis functions, all drivers
   std::vector<float> euler_;         // E*3J: the examples' angles, as the runtime reads them
-  std::array<uint32_t, 3> divisions_{};
+  std::array<uint32_t, 3> grid_{};  // control points per axis
   std::vector<double> linear_;       // E*V*9: A_ev row-major
   std::vector<double> residual0_;    // E*V*3: x0_ev - x*_ev
   std::vector<double> basis_;        // V*P: b_vk

@@ -66,6 +66,10 @@ Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageRe
   return Status::Ok();
 }
 
+const char* BasisName(LatticeBasisKind basis) {
+  return basis == LatticeBasisKind::kBSpline ? "bspline" : basis == LatticeBasisKind::kBernstein ? "bernstein" : "auto";
+}
+
 const char* ModelName(FfdModelKind model) {
   return model == FfdModelKind::kTable ? "table" : model == FfdModelKind::kLinear ? "linear" : "auto";
 }
@@ -163,6 +167,8 @@ double ValidationRmse(const FfdProblem& train, const FfdProblem* holdout, const 
   return std::sqrt(sum / (double(vertex_count) * E));
 }
 
+constexpr size_t kMaxSelectionCoefficients = 1000;
+
 // Chooses model, divisions and smoothness by held-out error. Rule: among the
 // configurations within 1% of the lowest held-out RMSE, the cheapest for the
 // runtime (fewest basis functions evaluated per frame, then fewest delta
@@ -180,25 +186,31 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, const
     }
   }
   std::vector<double> smoothness = {options.ffd_smoothness};
-  if (options.ffd_smoothness < 0) smoothness = {0.0, 1e-3, 1e-2, 1e-1, 1.0};
+  if (options.ffd_smoothness < 0) smoothness = {0.0, 1e-3, 1e-2, 1e-1};
+  std::vector<LatticeBasisKind> bases = {options.lattice_basis};
+  if (options.lattice_basis == LatticeBasisKind::kAuto) bases = {LatticeBasisKind::kBernstein, LatticeBasisKind::kBSpline};
 
-  const bool fixed = models.size() == 1 && divisions.size() == 1 && smoothness.size() == 1;
+  const bool fixed = models.size() == 1 && divisions.size() == 1 && smoothness.size() == 1 && bases.size() == 1;
   const bool has_holdout = !set.holdout.empty();
   if (fixed || (!has_holdout && set.examples.size() < 3)) {
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
     selection->chosen.model = models[0] == FfdModelKind::kAuto ? FfdModelKind::kLinear : models[0];
     selection->chosen.divisions = divisions[0][0] == 0 ? DivisionsForLevel(set.rest.positions, 3) : divisions[0];
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
+    selection->chosen.basis = bases[0] == LatticeBasisKind::kAuto ? LatticeBasisKind::kBernstein : bases[0];
     selection->rule = "as given";
     return Status::Ok();
   }
   selection->validation = has_holdout ? "holdout poses" : "leave-one-example-out";
   say("choosing the FFD model by " + selection->validation + ": " + std::to_string(models.size()) + " models x " +
-      std::to_string(divisions.size()) + " divisions x " + std::to_string(smoothness.size()) + " smoothness values");
+      std::to_string(bases.size()) + " lattice bases x " + std::to_string(divisions.size()) + " divisions x " +
+      std::to_string(smoothness.size()) + " smoothness values");
   const uint32_t V = set.rest.vertex_count();
+  for (LatticeBasisKind basis_kind : bases)
   for (const auto& d : divisions) {
-    const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding);
+    const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding, basis_kind);
     const uint32_t P = runtime::ControlPointCount(lattice);
+    if (3 * size_t(P) * specs.size() > kMaxSelectionCoefficients) continue;  // too large even for linear drivers
     FfdProblem train, holdout;
     SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
     if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout));
@@ -213,15 +225,25 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, const
         basis += runtime::DriverBasisCount(drv);
         active += std::min(2u, runtime::DriverBasisCount(drv));
       }
-      for (double s : smoothness) {
+      // The dense normal equations cost O(n^3) per solve, and selection
+      // solves each configuration once per fold: skip the large ones.
+      if (train.free_coefficients().size() > kMaxSelectionCoefficients) continue;
+      // The smoothness values are independent solves: one per thread, the
+      // results kept in order (deterministic).
+      std::vector<double> rmse(smoothness.size());
+#pragma omp parallel for schedule(dynamic, 1)
+      for (int64_t i = 0; i < int64_t(smoothness.size()); ++i)
+        rmse[i] = ValidationRmse(train, has_holdout ? &holdout : nullptr, {options.ffd_ridge, smoothness[i]}, V);
+      for (size_t i = 0; i < smoothness.size(); ++i) {
         FfdCandidate c;
         c.model = model;
+        c.basis = basis_kind;
         c.divisions = d;
-        c.smoothness = s;
+        c.smoothness = smoothness[i];
         c.control_points = P;
         c.basis_functions = basis;
         c.active_per_frame = active;
-        c.validation_rmse = ValidationRmse(train, has_holdout ? &holdout : nullptr, {options.ffd_ridge, s}, V);
+        c.validation_rmse = rmse[i];
         selection->curve.push_back(c);
       }
     }
@@ -307,7 +329,7 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
 }
 
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
-                                   double padding) {
+                                   double padding, LatticeBasisKind basis) {
   double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
   for (size_t i = 0; i + 2 < positions.size(); i += 3)
     for (int c = 0; c < 3; ++c) {
@@ -322,6 +344,8 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
     lattice.frame.m[r][3] = float(lo[r] - pad);
     lattice.divisions[r] = divisions[r];
   }
+  lattice.basis = uint32_t(basis == LatticeBasisKind::kBSpline ? runtime::LatticeBasis::kCubicBSpline
+                                                               : runtime::LatticeBasis::kBernstein);
   return lattice;
 }
 
@@ -348,6 +372,19 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   const formats::RestModel& rest = set.rest;
   const uint32_t V = rest.vertex_count(), J = rest.joint_count(), E = uint32_t(set.examples.size());
   if (E == 0) return Status::Error(set.manifest_path + ": no examples to fit");
+  // Examples that all share one pose cannot tell the joints apart: every
+  // weight would come from the prior alone. That is an input error.
+  auto same_pose = [](const formats::Pose& a, const formats::Pose& b) {
+    for (size_t i = 0; i < a.euler_rad.size(); ++i)
+      if (std::abs(a.euler_rad[i] - b.euler_rad[i]) > 1e-9) return false;
+    for (size_t i = 0; i < a.translations.size(); ++i)
+      if (std::abs(a.translations[i] - b.translations[i]) > 1e-9) return false;
+    return true;
+  };
+  if (E >= 2 && std::all_of(set.examples.begin(), set.examples.end(),
+                            [&](const formats::Example& ex) { return same_pose(ex.pose, set.examples[0].pose); }))
+    return Status::Error(set.manifest_path + ": all " + std::to_string(E) +
+                         " examples have the same pose; the fit needs examples in different poses");
   const uint32_t K = std::min(options.weights.max_influences, J);
   *result = FitResult{};
   result->bbox_diagonal = BoundingBoxDiagonal(rest.positions);
@@ -412,14 +449,14 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weighted, options, result->drivers, say, &result->selection));
   const double selection_seconds = SecondsSince(start);
   const FfdCandidate& chosen = result->selection.chosen;
-  result->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.lattice_padding);
+  result->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.lattice_padding, chosen.basis);
   std::vector<runtime::Driver> drivers;
   std::vector<float> keys;
   MakeDrivers(set, result->drivers, chosen.model, runtime::ControlPointCount(result->lattice), &drivers, &keys);
   const FfdRegularization regularization{options.ffd_ridge, chosen.smoothness};
   char config[160];
-  std::snprintf(config, sizeof config, "%s model, lattice %s, smoothness %g", ModelName(chosen.model),
-                DivisionsText(chosen.divisions).c_str(), chosen.smoothness);
+  std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", ModelName(chosen.model),
+                BasisName(chosen.basis), DivisionsText(chosen.divisions).c_str(), chosen.smoothness);
   if (!result->selection.curve.empty())
     say(std::string("chose ") + config + " (" + result->selection.validation + ", " +
         std::to_string(result->selection.curve.size()) + " configurations)");
@@ -521,6 +558,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   const FfdSelection& sel = result.selection;
   auto candidate_json = [](const FfdCandidate& c) {
     return json{{"model", ModelName(c.model)},
+                {"basis", BasisName(c.basis)},
                 {"lattice", DivisionsText(c.divisions)},
                 {"smoothness", c.smoothness},
                 {"validation_rmse", c.validation_rmse},
@@ -570,19 +608,21 @@ std::string FormatSelection(const FitResult& result) {
   // The best configuration per lattice and model: the divisions curve.
   std::string out = "FFD selection by " + sel.validation + " (best smoothness per lattice and model):\n";
   char line[200];
-  std::snprintf(line, sizeof line, "  %-7s %-8s %11s %12s %10s %8s %10s\n", "model", "lattice", "smoothness",
-                "held-out", "rel.diag", "ctrl.pts", "per frame");
+  std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11s %12s %10s %8s %10s\n", "model", "basis", "lattice",
+                "smoothness", "held-out", "rel.diag", "ctrl.pts", "per frame");
   out += line;
   for (size_t i = 0; i < sel.curve.size(); ++i) {
     const FfdCandidate& c = sel.curve[i];
     bool best = true;
     for (const FfdCandidate& o : sel.curve)
-      if (o.model == c.model && o.divisions == c.divisions && o.validation_rmse < c.validation_rmse) best = false;
+      if (o.model == c.model && o.basis == c.basis && o.divisions == c.divisions &&
+          o.validation_rmse < c.validation_rmse)
+        best = false;
     if (!best) continue;
-    std::snprintf(line, sizeof line, "  %-7s %-8s %11g %12.6f %10.5f %8u %10u%s\n", ModelName(c.model),
-                  DivisionsText(c.divisions).c_str(), c.smoothness, c.validation_rmse,
+    std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6f %10.3e %8u %10u%s\n", ModelName(c.model),
+                  BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness, c.validation_rmse,
                   c.validation_rmse / result.bbox_diagonal, c.control_points, c.active_per_frame,
-                  (c.model == sel.chosen.model && c.divisions == sel.chosen.divisions &&
+                  (c.model == sel.chosen.model && c.basis == sel.chosen.basis && c.divisions == sel.chosen.divisions &&
                    c.smoothness == sel.chosen.smoothness)
                       ? "  <- chosen"
                       : "");

@@ -19,6 +19,7 @@ namespace skinffd::fitter {
 
 enum class FfdSolverKind { kNone, kGolden, kExact };
 enum class FfdModelKind { kAuto, kLinear, kTable };
+enum class LatticeBasisKind { kAuto, kBernstein, kBSpline };
 
 enum class InitialWeights {
   kFile,         // the rest glTF's JOINTS_0/WEIGHTS_0 (nearest joint where it has none)
@@ -37,6 +38,7 @@ struct FitOptions {
   // Lattice divisions; {0, 0, 0}: chosen by held-out error (see ChooseFfd).
   std::array<uint32_t, 3> lattice_divisions{0, 0, 0};
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
+  LatticeBasisKind lattice_basis = LatticeBasisKind::kAuto;
   FfdSolverKind solver = FfdSolverKind::kExact;
   FfdModelKind ffd_model = FfdModelKind::kAuto;
   uint32_t sweeps = 2;              // golden: sweeps after "each alone"
@@ -63,6 +65,7 @@ struct StageReport {
 // One configuration tried by the FFD model selection.
 struct FfdCandidate {
   FfdModelKind model = FfdModelKind::kLinear;
+  LatticeBasisKind basis = LatticeBasisKind::kBernstein;
   std::array<uint32_t, 3> divisions{1, 1, 1};
   double smoothness = 0;
   double validation_rmse = 0;  // holdout poses, or leave-one-example-out
@@ -105,7 +108,7 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
 
 // An axis-aligned lattice around the rest mesh, padded on each side.
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
-                                   double padding);
+                                   double padding, LatticeBasisKind basis = LatticeBasisKind::kBernstein);
 
 // Divisions of "level" n for a box: n along its longest side, the others in
 // proportion (at least 1).

@@ -280,7 +280,8 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   for (size_t v = 0; v < V; ++v) {
     uint32_t used = 0;
     for (uint32_t k = 0; k < K; ++k) {
-      const uint16_t w = rig.weights.weights[v * K + k], j = rig.weights.joints[v * K + k];
+      const uint16_t w = rig.weights.weights[v * K + k];
+      const auto j = static_cast<uint16_t>(runtime::JointIndex(rig.weights, v * K + k));
       if (w == 0) continue;
       uint32_t s = 0;
       while (s < used && all_joints[v * slots + s] != j) ++s;

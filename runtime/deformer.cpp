@@ -101,7 +101,7 @@ void Deformer::Repack() {
     for (uint32_t k = 0; k < K; ++k) {
       const size_t slot = (b * pairs_ + k / 2) * kBlock + i;
       const uint32_t shift = 16 * (k % 2);
-      block_joints_[slot] |= uint32_t(rig_.weights.joints[size_t(v) * K + k]) << shift;
+      block_joints_[slot] |= JointIndex(rig_.weights, size_t(v) * K + k) << shift;
       block_weights_[slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << shift;
     }
     for (size_t d = 0; d < D; ++d) {

@@ -1,11 +1,12 @@
-// LatticeFfd: Sederberg-Parry free-form deformation with a trivariate
-// Bernstein lattice, evaluated in bind space.
+// LatticeFfd: free-form deformation with a trivariate lattice, evaluated in
+// bind space: Sederberg-Parry's Bernstein polynomials, or uniform cubic
+// B-splines (local support).
 //
 // A point p with lattice coordinates (s, t, u) in [0,1]^3 moves by
-//   D(p) = sum_{ijk} B_i^l(s) B_j^m(t) B_k^n(u) d_ijk
-// where d_ijk is the displacement of control point ijk. Bernstein polynomials
-// reproduce the undisplaced lattice exactly, so zero displacements are the
-// identity. Points outside the lattice are not moved.
+//   D(p) = sum_{ijk} B_i(s) B_j(t) B_k(u) d_ijk
+// where d_ijk is the displacement of control point ijk. Both bases reproduce
+// the undisplaced lattice exactly, so zero displacements are the identity.
+// Points outside the lattice are not moved.
 //
 // Templates so the fitter (double) and the runtime (float) share one
 // definition of the basis.
@@ -50,6 +51,37 @@ void BernsteinBasis(uint32_t n, T s, T* b, T* db) {
   }
 }
 
+// Uniform cubic B-spline basis over `spans` spans at s in [0, 1]: spans+3
+// values b[i], at most four non-zero, and d/ds in db if not null. Control
+// point i sits at lattice coordinate (i - 1) / spans (its Greville abscissa),
+// so the basis reproduces linear functions, as Bernstein's does.
+template <typename T>
+void CubicBSplineBasis(uint32_t spans, T s, T* b, T* db) {
+  const T u = s * T(spans);
+  int j = static_cast<int>(u);
+  j = j < 0 ? 0 : (j > int(spans) - 1 ? int(spans) - 1 : j);
+  const T t = u - T(j), t2 = t * t, t3 = t2 * t, r = T(1) - t;
+  for (uint32_t i = 0; i < spans + 3; ++i) b[i] = T(0);
+  b[j] = r * r * r / T(6);
+  b[j + 1] = (T(3) * t3 - T(6) * t2 + T(4)) / T(6);
+  b[j + 2] = (T(-3) * t3 + T(3) * t2 + T(3) * t + T(1)) / T(6);
+  b[j + 3] = t3 / T(6);
+  if (db == nullptr) return;
+  for (uint32_t i = 0; i < spans + 3; ++i) db[i] = T(0);
+  const T n = T(spans);
+  db[j] = -n * r * r / T(2);
+  db[j + 1] = n * (T(3) * t2 - T(4) * t) / T(2);
+  db[j + 2] = n * (T(-3) * t2 + T(2) * t + T(1)) / T(2);
+  db[j + 3] = n * t2 / T(2);
+}
+
+// Lattice coordinate along one axis of control point i (Bernstein: i / l;
+// B-spline: the Greville abscissa (i - 1) / l).
+inline double ControlPointCoordinate(const Lattice& lattice, int axis, uint32_t i) {
+  const double d = lattice.divisions[axis];
+  return lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline) ? (double(i) - 1.0) / d : double(i) / d;
+}
+
 // Lattice coordinates of bind-space point p; `to_lattice` is the inverse of
 // Lattice::frame (12 scalars, row-major 3x4).
 template <typename T>
@@ -67,14 +99,13 @@ bool InsideLattice(const T* stu) {
 }
 
 // Basis weight of every control point at p (ControlPointCount entries, index
-// i + (l+1)*(j + (m+1)*k)) and, if `gradients` is not null, each weight's
+// i + nx*(j + ny*k), ControlPointsAlong) and, if `gradients` is not null, each weight's
 // gradient with respect to bind-space p (3 per control point). Returns false,
 // with all weights zero, when p lies outside the lattice.
 // Cost O((l+1)(m+1)(n+1)).
 template <typename T>
 bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p, std::span<T> weights,
                          std::span<T> gradients) {
-  const uint32_t l = lattice.divisions[0], m = lattice.divisions[1], n = lattice.divisions[2];
   T stu[3];
   LatticeCoordinates(to_lattice, p, stu);
   if (!InsideLattice(stu)) {
@@ -82,16 +113,24 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
     for (T& g : gradients) g = T(0);
     return false;
   }
-  T bs[kMaxLatticeDivisions + 1], bt[kMaxLatticeDivisions + 1], bu[kMaxLatticeDivisions + 1];
-  T ds[kMaxLatticeDivisions + 1], dt[kMaxLatticeDivisions + 1], du[kMaxLatticeDivisions + 1];
+  constexpr uint32_t kMax = kMaxLatticeDivisions + 3;
+  T basis[3][kMax], derivative[3][kMax];
   const bool want_gradients = !gradients.empty();
-  BernsteinBasis(l, stu[0], bs, want_gradients ? ds : nullptr);
-  BernsteinBasis(m, stu[1], bt, want_gradients ? dt : nullptr);
-  BernsteinBasis(n, stu[2], bu, want_gradients ? du : nullptr);
+  const bool bspline = lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline);
+  for (int a = 0; a < 3; ++a) {
+    if (bspline)
+      CubicBSplineBasis(lattice.divisions[a], stu[a], basis[a], want_gradients ? derivative[a] : nullptr);
+    else
+      BernsteinBasis(lattice.divisions[a], stu[a], basis[a], want_gradients ? derivative[a] : nullptr);
+  }
+  const T *bs = basis[0], *bt = basis[1], *bu = basis[2];
+  const T *ds = derivative[0], *dt = derivative[1], *du = derivative[2];
+  const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1),
+                 nz = ControlPointsAlong(lattice, 2);
   uint32_t index = 0;
-  for (uint32_t k = 0; k <= n; ++k) {
-    for (uint32_t j = 0; j <= m; ++j) {
-      for (uint32_t i = 0; i <= l; ++i, ++index) {
+  for (uint32_t k = 0; k < nz; ++k) {
+    for (uint32_t j = 0; j < ny; ++j) {
+      for (uint32_t i = 0; i < nx; ++i, ++index) {
         weights[index] = bs[i] * bt[j] * bu[k];
         if (want_gradients) {
           // d/dstu, then chain rule through the linear part of to_lattice.

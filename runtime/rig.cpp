@@ -61,14 +61,18 @@ Status ValidateWeights(const SkinWeights& w, uint32_t V, uint32_t J) {
     return Status::Error("influences per vertex is " + std::to_string(w.influences) + ", must be 1.." +
                          std::to_string(kMaxInfluences));
   const size_t n = size_t(V) * w.influences;
-  SKINFFD_RETURN_IF_ERROR(CheckSize("skin joint indices", w.joints.size(), n));
+  if (w.joints.empty() == w.joints8.empty())
+    return Status::Error(w.joints.empty() ? "skin joint indices are missing"
+                                          : "skin joint indices are given both as u8 and as u16");
+  SKINFFD_RETURN_IF_ERROR(CheckSize("skin joint indices", w.joints.empty() ? w.joints8.size() : w.joints.size(), n));
   SKINFFD_RETURN_IF_ERROR(CheckSize("skin weights", w.weights.size(), n));
   for (uint32_t v = 0; v < V; ++v) {
     uint32_t sum = 0;
     for (uint32_t k = 0; k < w.influences; ++k) {
       const size_t i = size_t(v) * w.influences + k;
-      if (w.joints[i] >= J)
-        return Status::Error("vertex " + std::to_string(v) + " names joint " + std::to_string(w.joints[i]) +
+      const uint32_t joint = JointIndex(w, i);
+      if (joint >= J)
+        return Status::Error("vertex " + std::to_string(v) + " names joint " + std::to_string(joint) +
                              ", the skeleton has " + std::to_string(J));
       sum += w.weights[i];
     }
@@ -86,6 +90,8 @@ Status ValidateFfd(const Rig& rig) {
       if (d < 1 || d > kMaxLatticeDivisions)
         return Status::Error("lattice " + std::to_string(l) + " has " + std::to_string(d) +
                              " divisions on an axis, must be 1.." + std::to_string(kMaxLatticeDivisions));
+    if (lat.basis > static_cast<uint32_t>(LatticeBasis::kCubicBSpline))
+      return Status::Error("lattice " + std::to_string(l) + " has unknown basis " + std::to_string(lat.basis));
     if (!AllFinite(std::span<const float>(&lat.frame.m[0][0], 12)))
       return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value");
     Affine3f inverse;

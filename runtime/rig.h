@@ -47,28 +47,51 @@ struct Skeleton {
 
 // K weight slots per vertex. Weights are unorm16 (value / 65535); each
 // vertex's weights sum to exactly 65535. Unused slots have weight 0 and
-// joint 0.
+// joint 0. Joint indices are u8 (joints8) or u16 (joints): exactly one of the
+// two spans is non-empty (the rig file and the bake use u8 when the skeleton
+// has at most 256 joints). Read them with JointIndex.
 struct SkinWeights {
-  uint32_t influences = 0;          // K, 1..kMaxInfluences
-  std::span<const uint16_t> joints;   // V*K
+  uint32_t influences = 0;            // K, 1..kMaxInfluences
+  std::span<const uint16_t> joints;   // V*K u16 joint indices, or empty
+  std::span<const uint8_t> joints8;   // V*K u8 joint indices, or empty
   std::span<const uint16_t> weights;  // V*K
 };
 
-// A Sederberg-Parry lattice: trivariate Bernstein polynomials of degree
-// (l, m, n) over a parallelepiped in bind space.
+// Bytes per joint index: 1 (u8) or 2 (u16).
+inline uint32_t JointIndexBytes(const SkinWeights& w) { return w.joints8.empty() ? 2 : 1; }
+
+// The joint index of weight slot `slot` (v*K + k), whichever the encoding.
+inline uint32_t JointIndex(const SkinWeights& w, size_t slot) {
+  return w.joints8.empty() ? uint32_t(w.joints[slot]) : uint32_t(w.joints8[slot]);
+}
+
+enum class LatticeBasis : uint32_t {
+  // Sederberg-Parry: trivariate Bernstein polynomials of degree (l, m, n);
+  // (l+1)(m+1)(n+1) control points, each felt by every point inside.
+  kBernstein = 0,
+  // Uniform cubic B-splines with (l, m, n) spans per axis; (l+3)(m+3)(n+3)
+  // control points, each felt only near it (local support: 64 per point).
+  kCubicBSpline = 1,
+};
+
+// A free-form deformation lattice over a parallelepiped in bind space.
 struct Lattice {
   // Lattice coordinates (s, t, u) in [0,1]^3 -> bind space:
   // p = origin + s*axis_s + t*axis_t + u*axis_u, stored as an affine whose
   // columns are axis_s, axis_t, axis_u and whose translation is the origin.
   Affine3f frame;
-  uint32_t divisions[3];  // l, m, n; (l+1)(m+1)(n+1) control points
-  uint32_t reserved = 0;
+  uint32_t divisions[3];  // l, m, n: polynomial degrees (Bernstein) or spans (B-spline)
+  uint32_t basis = 0;     // LatticeBasis
 };
 static_assert(sizeof(Lattice) == 64);
 
+// Control points per axis; point (i, j, k) has index i + nx*(j + ny*k).
+inline uint32_t ControlPointsAlong(const Lattice& lattice, int axis) {
+  return lattice.divisions[axis] + (lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline) ? 3 : 1);
+}
+
 inline uint32_t ControlPointCount(const Lattice& lattice) {
-  return (lattice.divisions[0] + 1) * (lattice.divisions[1] + 1) *
-         (lattice.divisions[2] + 1);
+  return ControlPointsAlong(lattice, 0) * ControlPointsAlong(lattice, 1) * ControlPointsAlong(lattice, 2);
 }
 
 enum class DriverModel : uint32_t {

@@ -1,5 +1,9 @@
 include(GoogleTest)
 
+# Where the npm package gltf-validator is installed (.ci/setup installs it;
+# tests/gltf_validator/validate.sh installs it on first use otherwise).
+set(SKINFFD_NPM_PREFIX "${PROJECT_BINARY_DIR}/npm" CACHE PATH "npm prefix holding gltf-validator")
+
 # Tests read the shared data at ../shared/data relative to the project root.
 set(SKINFFD_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data")
 set(SKINFFD_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/data")
@@ -42,5 +46,8 @@ skinffd_test(gltf_io_tests
 target_link_libraries(gltf_io_tests PRIVATE nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
 target_compile_definitions(gltf_io_tests PRIVATE
   SKINFFD_GLTF_VALIDATE="${CMAKE_CURRENT_SOURCE_DIR}/gltf_validator/validate.sh"
-  SKINFFD_NPM_PREFIX="${PROJECT_BINARY_DIR}/npm")
+  SKINFFD_NPM_PREFIX="${SKINFFD_NPM_PREFIX}")
 add_dependencies(gltf_io_tests skinffd)
+skinffd_test(hostile_inputs_tests hostile_inputs_test.cpp)
+target_link_libraries(hostile_inputs_tests PRIVATE nlohmann_json::nlohmann_json)
+add_dependencies(hostile_inputs_tests skinffd)

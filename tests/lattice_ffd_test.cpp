@@ -37,10 +37,11 @@ TEST(Bernstein, MatchesClosedFormAndDerivative) {
 }
 
 // A lattice whose control points all move by one affine map moves every
-// point inside by that map (Bernstein polynomials reproduce linear functions).
-TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) {
+// point inside by that map (both bases reproduce linear functions).
+void ExpectRigidLatticeMovesMeshRigidly(bool bspline) {
   testing::SyntheticRigOptions o;
   o.divisions = {2, 3, 4};
+  o.bspline = bspline;
   fitter::BakedRig rig = testing::MakeSyntheticRig(o);
   const Lattice lattice = rig.lattices[0];
   const double e[3] = {0.4, -0.3, 0.9}, t[3] = {0.2, -0.1, 0.3}, s[3] = {1, 1, 1};
@@ -48,16 +49,18 @@ TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) {
   rigmath::QuatFromEulerXyz(e, q);
   rigmath::AffineFromTrs(t, q, s, motion);
   // Coefficient = displacement per radian; evaluated at 1 radian below.
-  const uint32_t l = lattice.divisions[0], m = lattice.divisions[1], n = lattice.divisions[2];
-  for (uint32_t k = 0; k <= n; ++k)
-    for (uint32_t j = 0; j <= m; ++j)
-      for (uint32_t i = 0; i <= l; ++i) {
-        const double stu[3] = {double(i) / l, double(j) / m, double(k) / n};
+  const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1),
+                 nz = ControlPointsAlong(lattice, 2);
+  for (uint32_t k = 0; k < nz; ++k)
+    for (uint32_t j = 0; j < ny; ++j)
+      for (uint32_t i = 0; i < nx; ++i) {
+        const double stu[3] = {ControlPointCoordinate(lattice, 0, i), ControlPointCoordinate(lattice, 1, j),
+                               ControlPointCoordinate(lattice, 2, k)};
         double frame[12], p[3], moved[3];
         for (int x = 0; x < 12; ++x) frame[x] = (&lattice.frame.m[0][0])[x];
         rigmath::AffineTransformPoint(frame, stu, p);
         rigmath::AffineTransformPoint(motion, p, moved);
-        const size_t index = i + (l + 1) * (j + (m + 1) * k);
+        const size_t index = i + nx * (j + ny * k);
         for (int c = 0; c < 3; ++c) rig.coefficients[3 * index + c] = float(moved[c] - p[c]);
       }
   const Rig view = rig.view();
@@ -75,6 +78,33 @@ TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) {
       double g = 0;
       for (int r = 0; r < 3; ++r) g += (motion[4 * r + c] - (r == c ? 1.0 : 0.0)) * nrm[r];
       EXPECT_NEAR(dn[3 * v + c], -g, 1e-4);
+    }
+  }
+}
+
+TEST(LatticeFfd, RigidlyMovedLatticeMovesMeshRigidly) { ExpectRigidLatticeMovesMeshRigidly(false); }
+TEST(LatticeFfd, RigidlyMovedBSplineLatticeMovesMeshRigidly) { ExpectRigidLatticeMovesMeshRigidly(true); }
+
+// The uniform cubic B-spline basis: partition of unity, local support (four
+// non-zero), the derivative against central differences.
+TEST(CubicBSpline, PartitionOfUnityLocalSupportAndDerivative) {
+  for (uint32_t spans : {1u, 2u, 5u}) {
+    for (double s : {0.0, 0.07, 0.5, 0.93, 1.0}) {
+      double b[kMaxLatticeDivisions + 3], db[kMaxLatticeDivisions + 3], bp[kMaxLatticeDivisions + 3],
+          bm[kMaxLatticeDivisions + 3];
+      CubicBSplineBasis(spans, s, b, db);
+      double sum = 0;
+      int nonzero = 0;
+      for (uint32_t i = 0; i < spans + 3; ++i) {
+        sum += b[i];
+        nonzero += b[i] != 0;
+      }
+      EXPECT_NEAR(sum, 1.0, 1e-14);
+      EXPECT_LE(nonzero, 4);
+      const double h = 1e-6, lo = std::max(0.0, s - h), hi = std::min(1.0, s + h);
+      CubicBSplineBasis<double>(spans, hi, bp, nullptr);
+      CubicBSplineBasis<double>(spans, lo, bm, nullptr);
+      for (uint32_t i = 0; i < spans + 3; ++i) EXPECT_NEAR(db[i], (bp[i] - bm[i]) / (hi - lo), 1e-4) << spans << " " << s;
     }
   }
 }

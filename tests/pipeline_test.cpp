@@ -35,6 +35,7 @@ const StageReport* FindStage(const FitResult& r, const std::string& name) {
 FitOptions PaperOptions() {
   FitOptions options;
   options.lattice_divisions = {1, 3, 1};
+  options.lattice_basis = LatticeBasisKind::kBernstein;
   options.ffd_model = FfdModelKind::kLinear;
   options.ffd_smoothness = 0;
   options.refine_rounds = 0;

@@ -20,6 +20,7 @@ struct SyntheticRigOptions {
   bool sparse_weights = true;  // some slots zero
   std::array<uint32_t, 3> divisions{2, 3, 2};
   std::vector<float> table_keys;  // empty: linear drivers; else every driver a table over these keys
+  bool bspline = false;           // lattice basis: cubic B-spline instead of Bernstein
   uint32_t seed = 1;
 };
 
@@ -70,7 +71,8 @@ inline fitter::BakedRig MakeSyntheticRig(const SyntheticRigOptions& o) {
   }
   fitter::BakeWeights(o.influences, joints, weights, &rig);
   if (o.drivers > 0) {
-    const runtime::Lattice lattice = fitter::LatticeAroundMesh(rest.positions, o.divisions, 0.01);
+    const runtime::Lattice lattice = fitter::LatticeAroundMesh(
+        rest.positions, o.divisions, 0.01, o.bspline ? fitter::LatticeBasisKind::kBSpline : fitter::LatticeBasisKind::kBernstein);
     const uint32_t P = runtime::ControlPointCount(lattice);
     std::vector<runtime::Driver> drivers;
     std::vector<float> keys;

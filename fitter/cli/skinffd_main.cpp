@@ -71,7 +71,7 @@ Status ParseAxesMask(const std::string& text, uint32_t* mask) {
 
 struct FitArgs {
   std::string examples, output, report, lattice = "auto", solver = "exact", axes = "xyz", model = "auto",
-                                         smoothness = "auto";
+                                         smoothness = "auto", basis = "auto";
   uint32_t refine = 8;
   std::vector<std::string> drivers;
   uint32_t influences = 4, sweeps = 2;
@@ -109,6 +109,9 @@ int RunFit(const FitArgs& args) {
       return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
   }
   options.refine_rounds = args.refine;
+  options.lattice_basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
+                          : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
+                                                    : skinffd::fitter::LatticeBasisKind::kAuto;
   if (Status s = ParseAxesMask(args.axes, &options.axes_mask); !s) return Fail(s);
   if (args.solver == "exact") options.solver = skinffd::fitter::FfdSolverKind::kExact;
   else if (args.solver == "golden") options.solver = skinffd::fitter::FfdSolverKind::kGolden;
@@ -232,11 +235,21 @@ int RunInspect(const std::string& path) {
     const int32_t p = rig.skeleton.parents[j];
     std::printf("  %3u %-20s parent %s\n", j, joint_name(j).c_str(), p < 0 ? "-" : joint_name(uint32_t(p)).c_str());
   }
-  std::printf("influences per vertex: %u (unorm16 weights, u16 joint indices)\n", rig.weights.influences);
+  {
+    const uint32_t K = rig.weights.influences, index_bytes = skinffd::runtime::JointIndexBytes(rig.weights);
+    std::printf("influences per vertex: %u (weights unorm16, joint indices u%u): %u bytes per vertex (%u index + %u "
+                "weight)\n",
+                K, 8 * index_bytes, K * (index_bytes + 2), K * index_bytes, 2 * K);
+    const uint32_t geometry_bytes = rig.rest_normals.empty() ? 12 : 24;
+    std::printf("per vertex: %u bytes of geometry + %u of skinning = %u; whole file %.1f bytes per vertex\n",
+                geometry_bytes, K * (index_bytes + 2), geometry_bytes + K * (index_bytes + 2),
+                double(file.file_size()) / rig.vertex_count);
+  }
   for (size_t l = 0; l < rig.lattices.size(); ++l) {
     const auto& lat = rig.lattices[l];
-    std::printf("lattice %zu: %ux%ux%u divisions, %u control points, origin (%g, %g, %g), extent (%g, %g, %g)\n", l,
-                lat.divisions[0], lat.divisions[1], lat.divisions[2], skinffd::runtime::ControlPointCount(lat),
+    std::printf("lattice %zu: %s, %ux%ux%u divisions, %u control points, origin (%g, %g, %g), extent (%g, %g, %g)\n", l,
+                lat.basis == 1 ? "cubic B-spline" : "Bernstein", lat.divisions[0], lat.divisions[1], lat.divisions[2],
+                skinffd::runtime::ControlPointCount(lat),
                 lat.frame.m[0][3], lat.frame.m[1][3], lat.frame.m[2][3], lat.frame.m[0][0], lat.frame.m[1][1],
                 lat.frame.m[2][2]);
   }
@@ -274,6 +287,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1u, skinffd::runtime::kMaxInfluences))->capture_default_str();
   fit_cmd->add_option("--lattice", fit.lattice, "Lattice divisions LxMxN, or auto (by held-out error)")
       ->capture_default_str();
+  fit_cmd->add_option("--lattice-basis", fit.basis, "Lattice basis: bernstein (the paper's), bspline, or auto")
+      ->check(CLI::IsMember({"auto", "bernstein", "bspline"}))->capture_default_str();
   fit_cmd->add_option("--ffd-model", fit.model, "Coefficient model: linear (the paper's), table, or auto")
       ->check(CLI::IsMember({"auto", "linear", "table"}))->capture_default_str();
   fit_cmd->add_option("--ffd-smoothness", fit.smoothness,
