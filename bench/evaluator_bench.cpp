@@ -106,6 +106,8 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
   const uint32_t V = f.rig.vertex_count, K = f.rig.influences;
   std::vector<float> weights(f.rig.weights.size());
   for (size_t i = 0; i < weights.size(); ++i) weights[i] = f.rig.weights[i] / 65535.0f;
+  std::vector<uint16_t> joints(f.rig.weights.size());
+  for (size_t i = 0; i < joints.size(); ++i) joints[i] = uint16_t(f.rig.joint(i));
   runtime::Evaluator evaluator(*f.deformer);
   evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3});
   const auto skin = evaluator.skin_matrices();
@@ -114,7 +116,7 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
       float m[12] = {};
       for (uint32_t k = 0; k < K; ++k) {
         const float w = weights[v * K + k];
-        const float* s = &skin[f.rig.joints[v * K + k]].m[0][0];
+        const float* s = &skin[joints[v * K + k]].m[0][0];
         for (int i = 0; i < 12; ++i) m[i] += w * s[i];
       }
       const float* p = &f.rig.rest_positions[3 * v];

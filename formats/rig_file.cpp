@@ -29,7 +29,9 @@ constexpr uint32_t kMaxLattices = 256;
 constexpr uint32_t kMaxDrivers = 1024;
 constexpr uint32_t kRequiredFlag = 1;
 constexpr uint32_t kWeightFormatUnorm16 = 1;
+constexpr uint32_t kIndexFormatU8 = 1;
 constexpr uint32_t kIndexFormatU16 = 2;
+constexpr uint32_t kMaxJointsForU8 = 256;
 constexpr uint32_t kRotationOrderXyz = 0;
 
 constexpr uint32_t Tag(const char (&s)[5]) {
@@ -95,7 +97,7 @@ struct GeometryLayout {
 };
 
 struct WeightsLayout {
-  explicit WeightsLayout(size_t VK) : joints(l.Add(2 * VK)), weights(l.Add(2 * VK)) {}
+  WeightsLayout(size_t VK, size_t index_bytes) : joints(l.Add(index_bytes * VK)), weights(l.Add(2 * VK)) {}
   SectionLayout l;
   ArrayRef joints, weights;
 };
@@ -211,14 +213,28 @@ Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::s
     sections.push_back(std::move(w));
   }
   {
-    WeightsLayout lay(V * K);
+    // Joint indices at the smallest width the joint count allows, whatever
+    // width the Rig holds them at (converted only if they differ).
+    const bool u8 = J <= kMaxJointsForU8;
+    WeightsLayout lay(V * K, u8 ? 1 : 2);
     SectionWriter w(kTagWeights, true, lay.l.total());
     w.SetCount(0, uint32_t(V));
     w.SetCount(1, uint32_t(K));
     w.SetCount(2, kWeightFormatUnorm16);
-    w.SetCount(3, kIndexFormatU16);
-    w.Put(lay.joints, rig.weights.joints);
-    w.Put(lay.weights, rig.weights.weights);
+    w.SetCount(3, u8 ? kIndexFormatU8 : kIndexFormatU16);
+    const runtime::SkinWeights& sw = rig.weights;
+    if (u8 && !sw.joints8.empty()) {
+      w.Put(lay.joints, sw.joints8);
+    } else if (!u8 && !sw.joints.empty()) {
+      w.Put(lay.joints, sw.joints);
+    } else if (u8) {  // every index < J <= 256 (validated above)
+      std::vector<uint8_t> narrow(sw.joints.begin(), sw.joints.end());
+      w.Put(lay.joints, std::span<const uint8_t>(narrow));
+    } else {
+      std::vector<uint16_t> wide(sw.joints8.begin(), sw.joints8.end());
+      w.Put(lay.joints, std::span<const uint16_t>(wide));
+    }
+    w.Put(lay.weights, sw.weights);
     sections.push_back(std::move(w));
   }
   if (!rig.drivers.empty() || !rig.lattices.empty()) {
@@ -449,12 +465,19 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     const uint32_t V = wght.Count(0), K = wght.Count(1);
     if (V != rig.vertex_count) return Status::Error("WGHT section vertex count differs from GEOM's");
     SKINFFD_RETURN_IF_ERROR(CheckCount("influences per vertex", K, runtime::kMaxInfluences));
-    if (wght.Count(2) != kWeightFormatUnorm16 || wght.Count(3) != kIndexFormatU16)
-      return Status::Error("WGHT section uses an unknown weight or index encoding");
-    WeightsLayout lay(size_t(V) * K);
+    const uint32_t weight_format = wght.Count(2), index_format = wght.Count(3);
+    if (weight_format != kWeightFormatUnorm16)
+      return Status::Error("WGHT section uses unknown weight encoding " + std::to_string(weight_format) +
+                           " (1 = unorm16)");
+    if (index_format != kIndexFormatU8 && index_format != kIndexFormatU16)
+      return Status::Error("WGHT section uses unknown joint index encoding " + std::to_string(index_format) +
+                           " (1 = u8, 2 = u16)");
+    const bool u8 = index_format == kIndexFormatU8;
+    WeightsLayout lay(size_t(V) * K, u8 ? 1 : 2);
     SKINFFD_RETURN_IF_ERROR(CheckFits("WGHT", lay.l, wght));
     rig.weights.influences = K;
-    rig.weights.joints = wght.Array<uint16_t>(lay.joints);
+    if (u8) rig.weights.joints8 = wght.Array<uint8_t>(lay.joints);
+    else rig.weights.joints = wght.Array<uint16_t>(lay.joints);
     rig.weights.weights = wght.Array<uint16_t>(lay.weights);
   }
   if (ffd.data != nullptr) {

@@ -97,7 +97,7 @@ struct Reference {
                                                         rig.rest_normals[3 * v + 2]);
       }
       Mat4 m = Mat4::Zero();
-      for (uint32_t k = 0; k < K; ++k) m += (rig.weights[v * K + k] / 65535.0) * skin[rig.joints[v * K + k]];
+      for (uint32_t k = 0; k < K; ++k) m += (rig.weights[v * K + k] / 65535.0) * skin[rig.joint(v * K + k)];
       const Eigen::Vector3d x = m.topRows<3>() * moved.homogeneous();
       const Eigen::Vector3d y = (m.topLeftCorner<3, 3>() * n).normalized();
       for (int c = 0; c < 3; ++c) {
@@ -243,7 +243,8 @@ TEST(Deformer, CreateRejectsInvalidRig) {
   rig.weights[0] += 1;  // sum no longer 65535
   EXPECT_FALSE(Deformer::Create(rig.view(), &deformer).ok());
   rig = testing::MakeSyntheticRig({});
-  rig.joints[0] = 99;  // joint out of range
+  ASSERT_FALSE(rig.joints8.empty());  // 5 joints: u8 indices
+  rig.joints8[0] = 99;  // joint out of range
   EXPECT_FALSE(Deformer::Create(rig.view(), &deformer).ok());
 }
 

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -7,7 +8,10 @@
 
 #include "formats/atomic_file.h"
 #include "formats/crc32.h"
+#include "formats/example_manifest.h"
 #include "formats/rig_file.h"
+#include "fitter/rig_error.h"
+#include "runtime/skeleton_pose.h"
 #include "test_rigs.h"
 
 namespace skinffd::formats {
@@ -57,6 +61,7 @@ TEST(RigFile, RoundTripIsBitExact) {
   ExpectSpansEqual(a.rest_positions, b.rest_positions);
   ExpectSpansEqual(a.rest_normals, b.rest_normals);
   ExpectSpansEqual(a.weights.joints, b.weights.joints);
+  ExpectSpansEqual(a.weights.joints8, b.weights.joints8);
   ExpectSpansEqual(a.weights.weights, b.weights.weights);
   ExpectSpansEqual(a.lattices, b.lattices);
   ExpectSpansEqual(a.drivers, b.drivers);
@@ -150,9 +155,9 @@ TEST(RigFile, RejectsContentErrorsBehindValidChecksums) {
   const float nan = NAN;
   Status s = Load(PatchSection(bytes, "GEOM", 64, &nan, 4), &file);  // first position
   EXPECT_NE(s.message().find("NaN"), std::string::npos) << s.message();
-  const uint16_t joint = 999;
-  s = Load(PatchSection(bytes, "WGHT", 64, &joint, 2), &file);  // first joint index
-  EXPECT_NE(s.message().find("names joint 999"), std::string::npos) << s.message();
+  const uint8_t joint = 200;  // 5 joints: u8 indices
+  s = Load(PatchSection(bytes, "WGHT", 64, &joint, 1), &file);  // first joint index
+  EXPECT_NE(s.message().find("names joint 200"), std::string::npos) << s.message();
   const int32_t parent = 4;  // joint 2's parent after it: a cycle or disorder
   s = Load(PatchSection(bytes, "SKEL", 64 + 8, &parent, 4), &file);
   EXPECT_NE(s.message().find("parents first"), std::string::npos) << s.message();
@@ -160,6 +165,168 @@ TEST(RigFile, RejectsContentErrorsBehindValidChecksums) {
   s = Load(PatchSection(bytes, "GEOM", 0, &huge, 4), &file);
   EXPECT_FALSE(s.ok());
   EXPECT_NE(s.message().find("vertex count"), std::string::npos) << s.message();
+}
+
+// WGHT count 3: the joint index encoding (1 = u8, 2 = u16).
+uint32_t IndexEncoding(const std::string& bytes) {
+  RigFile file;
+  EXPECT_TRUE(Load(bytes, &file).ok());
+  for (const RigFileSection& s : file.sections())
+    if (s.tag == "WGHT") {
+      uint32_t v;
+      std::memcpy(&v, &bytes[s.offset + 12], 4);
+      return v;
+    }
+  return 0;
+}
+
+uint64_t SectionSize(const RigFile& file, const std::string& tag) {
+  for (const RigFileSection& s : file.sections())
+    if (s.tag == tag) return s.size;
+  return 0;
+}
+
+TEST(RigFile, EightBitJointIndicesUpTo256Joints) {
+  for (uint32_t J : {1u, 5u, 256u}) {
+    testing::SyntheticRigOptions o;
+    o.joints = J;
+    o.vertices = 300;
+    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    // The bake chooses u8 too.
+    EXPECT_TRUE(rig.joints.empty()) << J;
+    ASSERT_EQ(rig.joints8.size(), size_t(o.vertices) * o.influences) << J;
+    const std::string bytes = Serialize(rig);
+    EXPECT_EQ(IndexEncoding(bytes), 1u) << J;
+    RigFile file;
+    ASSERT_TRUE(Load(bytes, &file).ok()) << J;
+    const runtime::SkinWeights& w = file.rig().weights;
+    EXPECT_TRUE(w.joints.empty());
+    EXPECT_EQ(runtime::JointIndexBytes(w), 1u);
+    ExpectSpansEqual(std::span<const uint8_t>(rig.joints8), w.joints8);
+    ExpectSpansEqual(std::span<const uint16_t>(rig.weights), w.weights);
+    // In place: the indices point into the loaded buffer, 64-byte aligned.
+    EXPECT_EQ(reinterpret_cast<uintptr_t>(w.joints8.data()) % 64, 0u);
+    // WGHT: header, V*K bytes of indices padded to 64, V*K u16 weights.
+    const size_t VK = size_t(o.vertices) * o.influences;
+    EXPECT_EQ(SectionSize(file, "WGHT"), 64 + (VK + 63) / 64 * 64 + 2 * VK);
+    std::string again;
+    ASSERT_TRUE(SerializeRig(file.rig(), file.extras(), &again).ok());
+    EXPECT_EQ(again, bytes);
+  }
+}
+
+TEST(RigFile, SixteenBitJointIndicesAbove256Joints) {
+  for (uint32_t J : {257u, 300u}) {
+    testing::SyntheticRigOptions o;
+    o.joints = J;
+    o.vertices = 400;
+    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    EXPECT_TRUE(rig.joints8.empty()) << J;
+    ASSERT_EQ(rig.joints.size(), size_t(o.vertices) * o.influences) << J;
+    uint32_t largest = 0;
+    for (uint16_t j : rig.joints) largest = std::max<uint32_t>(largest, j);
+    EXPECT_GE(largest, 256u) << "the test should need 16 bits";
+    const std::string bytes = Serialize(rig);
+    EXPECT_EQ(IndexEncoding(bytes), 2u) << J;
+    RigFile file;
+    ASSERT_TRUE(Load(bytes, &file).ok()) << J;
+    const runtime::SkinWeights& w = file.rig().weights;
+    EXPECT_TRUE(w.joints8.empty());
+    EXPECT_EQ(runtime::JointIndexBytes(w), 2u);
+    ExpectSpansEqual(std::span<const uint16_t>(rig.joints), w.joints);
+    ExpectSpansEqual(std::span<const uint16_t>(rig.weights), w.weights);
+    for (size_t i = 0; i < rig.joints.size(); ++i) ASSERT_EQ(runtime::JointIndex(w, i), rig.joint(i));
+    std::string again;
+    ASSERT_TRUE(SerializeRig(file.rig(), file.extras(), &again).ok());
+    EXPECT_EQ(again, bytes);
+  }
+}
+
+TEST(RigFile, WriterNarrowsOrWidensIndicesToTheJointCount) {
+  // A Rig holding u16 indices for 5 joints is written with u8 ones, and one
+  // holding u8 indices for 300 joints with u16 ones: same bytes as the bake's.
+  const fitter::BakedRig small = testing::MakeSyntheticRig({});
+  fitter::BakedRig wide = small;
+  wide.joints.assign(small.joints8.begin(), small.joints8.end());
+  wide.joints8.clear();
+  ASSERT_TRUE(runtime::ValidateRig(wide.view()).ok());
+  EXPECT_EQ(Serialize(wide), Serialize(small));
+
+  testing::SyntheticRigOptions o;
+  o.joints = 300;
+  o.vertices = 200;
+  fitter::BakedRig big = testing::MakeSyntheticRig(o);
+  for (uint16_t& j : big.joints) j = uint16_t(j % 256);  // representable in u8
+  fitter::BakedRig narrow = big;
+  narrow.joints8.assign(big.joints.begin(), big.joints.end());
+  narrow.joints.clear();
+  ASSERT_TRUE(runtime::ValidateRig(narrow.view()).ok());
+  EXPECT_EQ(Serialize(narrow), Serialize(big));
+  EXPECT_EQ(IndexEncoding(Serialize(narrow)), 2u);
+}
+
+TEST(RigFile, RejectsOutOfRangeJointIndicesInBothEncodings) {
+  RigFile file;
+  {  // u8: 5 joints, index 5 (the first out of range) and 255
+    const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+    ASSERT_EQ(IndexEncoding(bytes), 1u);
+    for (uint8_t joint : {uint8_t(5), uint8_t(255)}) {
+      const size_t slot = 7;
+      const Status s = Load(PatchSection(bytes, "WGHT", 64 + slot, &joint, 1), &file);
+      EXPECT_FALSE(s.ok());
+      EXPECT_NE(s.message().find("names joint " + std::to_string(joint) + ", the skeleton has 5"), std::string::npos)
+          << s.message();
+    }
+  }
+  {  // u16: 300 joints, index 300 and 65535
+    testing::SyntheticRigOptions o;
+    o.joints = 300;
+    o.vertices = 100;
+    const std::string bytes = Serialize(testing::MakeSyntheticRig(o));
+    ASSERT_EQ(IndexEncoding(bytes), 2u);
+    for (uint16_t joint : {uint16_t(300), uint16_t(65535)}) {
+      const size_t slot = 9;
+      const Status s = Load(PatchSection(bytes, "WGHT", 64 + 2 * slot, &joint, 2), &file);
+      EXPECT_FALSE(s.ok());
+      EXPECT_NE(s.message().find("names joint " + std::to_string(joint) + ", the skeleton has 300"),
+                std::string::npos)
+          << s.message();
+    }
+  }
+}
+
+TEST(RigFile, RejectsUnknownWeightAndIndexEncodings) {
+  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  RigFile file;
+  for (uint32_t encoding : {0u, 3u}) {
+    Status s = Load(PatchSection(bytes, "WGHT", 12, &encoding, 4), &file);
+    EXPECT_NE(s.message().find("unknown joint index encoding " + std::to_string(encoding)), std::string::npos)
+        << s.message();
+    s = Load(PatchSection(bytes, "WGHT", 8, &encoding, 4), &file);
+    EXPECT_NE(s.message().find("unknown weight encoding"), std::string::npos) << s.message();
+  }
+  // u16 declared over u8 data: the section is too short for its counts.
+  const uint32_t u16 = 2;
+  const Status s = Load(PatchSection(bytes, "WGHT", 12, &u16, 4), &file);
+  EXPECT_FALSE(s.ok());
+}
+
+TEST(ValidateRig, NeedsExactlyOneJointIndexArray) {
+  fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  runtime::Rig view = rig.view();
+  ASSERT_TRUE(runtime::ValidateRig(view).ok());
+  std::vector<uint16_t> wide(rig.joints8.begin(), rig.joints8.end());
+  view.weights.joints = wide;
+  Status s = runtime::ValidateRig(view);
+  EXPECT_NE(s.message().find("both as u8 and as u16"), std::string::npos) << s.message();
+  view.weights.joints8 = {};
+  EXPECT_TRUE(runtime::ValidateRig(view).ok());
+  view.weights.joints = {};
+  s = runtime::ValidateRig(view);
+  EXPECT_NE(s.message().find("missing"), std::string::npos) << s.message();
+  view.weights.joints8 = std::span<const uint8_t>(rig.joints8).first(10);
+  s = runtime::ValidateRig(view);
+  EXPECT_NE(s.message().find("skin joint indices"), std::string::npos) << s.message();
 }
 
 TEST(RigFile, SkipsUnknownOptionalSectionAndRejectsUnknownRequired) {
@@ -197,6 +364,73 @@ TEST(RigFile, ParseInPlaceNeedsAlignment) {
   std::memmove(aligned + 4, aligned, bytes.size());
   EXPECT_FALSE(RigFile::ParseInPlace(std::span<const std::byte>(aligned + 4, bytes.size()), &file).ok());
   ::operator delete[](aligned, std::align_val_t(64));
+}
+
+// The RMSE change unorm16 quantisation causes, on twist-arm's fitted weights
+// (weights only, so both evaluations are plain LBS in double from the rest
+// positions): below 1e-5 of the bounding-box diagonal, and every vertex's
+// displacement within the bound docs/rig-file.md derives,
+// |dx| <= floor(K/2)/65535 * max_{k,l} |M_k p - M_l p|.
+TEST(Quantisation, TwistArmWeightsRmseChangeIsWithinTheStatedBound) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_SHARED_DATA) + "/twist-arm/examples.json", &set).ok());
+  fitter::FitOptions options;
+  options.solver = fitter::FfdSolverKind::kNone;
+  fitter::FitResult result;
+  ASSERT_TRUE(fitter::FitExampleSet(set, options, &result).ok());
+  const fitter::BakedRig& rig = result.rig;
+  const fitter::WeightSolution& ws = result.weight_solution;
+  ASSERT_TRUE(rig.drivers.empty());
+  fitter::BakedRig again = rig;
+  fitter::BakeWeights(ws.influences, ws.joints, ws.weights, &again);
+  ASSERT_EQ(again.weights, rig.weights) << "the rig's weights are the quantised solution";
+  ASSERT_EQ(again.joints8, rig.joints8);
+  ASSERT_FALSE(rig.joints8.empty());
+  const runtime::Rig view = rig.view();
+  const uint32_t V = rig.vertex_count, K = rig.influences, J = view.skeleton.joint_count;
+  std::vector<runtime::Affine3f> globals(J), skin(J);
+  std::vector<float> euler, translations;
+  double se_q = 0, se_d = 0, largest_dx = 0;
+  size_t n = 0;
+  for (const formats::Example& ex : set.examples) {
+    fitter::ToRuntimePose(ex.pose, &euler, &translations);
+    runtime::ComputeSkinMatrices(view.skeleton, runtime::EulerPose{euler, translations}, globals, skin);
+    for (uint32_t v = 0; v < V; ++v) {
+      const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
+      auto image = [&](uint32_t j, int r) {
+        const float* m = skin[j].m[r];
+        return m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3];
+      };
+      double xq[3] = {}, xd[3] = {}, spread = 0;
+      for (uint32_t k = 0; k < K; ++k) {
+        const size_t i = size_t(v) * K + k;
+        for (int r = 0; r < 3; ++r) {
+          xq[r] += rig.weights[i] / 65535.0 * image(rig.joint(i), r);
+          xd[r] += ws.weights[i] * image(ws.joints[i], r);
+        }
+        for (uint32_t l = 0; l < K; ++l) {
+          const size_t o = size_t(v) * K + l;
+          if (ws.weights[i] == 0 || ws.weights[o] == 0) continue;
+          double d2 = 0;
+          for (int r = 0; r < 3; ++r) d2 += std::pow(image(ws.joints[i], r) - image(ws.joints[o], r), 2);
+          spread = std::max(spread, std::sqrt(d2));
+        }
+      }
+      double dx2 = 0;
+      for (int r = 0; r < 3; ++r) {
+        se_q += std::pow(xq[r] - ex.positions[3 * v + r], 2);
+        se_d += std::pow(xd[r] - ex.positions[3 * v + r], 2);
+        dx2 += std::pow(xq[r] - xd[r], 2);
+      }
+      ASSERT_LE(std::sqrt(dx2), (K / 2) / 65535.0 * spread + 1e-12) << "vertex " << v << " of " << ex.name;
+      largest_dx = std::max(largest_dx, std::sqrt(dx2));
+      ++n;
+    }
+  }
+  const double rmse_q = std::sqrt(se_q / n), rmse_d = std::sqrt(se_d / n);
+  EXPECT_LE(std::abs(rmse_q - rmse_d), 1e-5 * result.bbox_diagonal) << rmse_q << " vs " << rmse_d;
+  EXPECT_LE(largest_dx, 1e-5 * result.bbox_diagonal);
+  EXPECT_GT(largest_dx, 0.0) << "the poses should move some vertex's joints apart";
 }
 
 TEST(AtomicFile, FailedWriteLeavesExistingFileUntouched) {
