@@ -646,6 +646,45 @@ TEST(WeightSolver, KktCheckGrowsTooFewCandidates) {
   EXPECT_GT(solution.candidates_added, 0u);
 }
 
+// A grid mesh cut by a UV seam (its middle column of vertices duplicated,
+// each side's triangles using its own copy): noise-free LBS examples give the
+// known weights back to 1e-4 on both sides of the seam, and the two copies of
+// every seam vertex get the same weights (candidates come from the examples,
+// not from connectivity, so the cut changes nothing).
+TEST(WeightSolver, RecoversKnownWeightsOnAMeshWithUvSeams) {
+  std::mt19937 rng(23);
+  const uint32_t side = 12, J = 8, E = 10, K = 4;
+  Rig rig = RandomRig(rng, side * side, J, E, K, false);
+  // Positions on a grid; the seam column x = side/2 gets a duplicate per row.
+  rig.rest.clear();
+  for (uint32_t y = 0; y < side; ++y)
+    for (uint32_t x = 0; x < side; ++x) rig.rest.insert(rig.rest.end(), {double(x) / side, double(y) / side, 0.1 * x * y / (side * side)});
+  std::vector<uint32_t> seam_copy(side);
+  for (uint32_t y = 0; y < side; ++y) {
+    const uint32_t original = y * side + side / 2;
+    seam_copy[y] = rig.V++;
+    for (int c = 0; c < 3; ++c) rig.rest.push_back(rig.rest[3 * original + c]);
+    for (uint32_t k = 0; k < K; ++k) {
+      rig.true_joints.push_back(rig.true_joints[original * K + k]);
+      rig.true_weights.push_back(rig.true_weights[original * K + k]);
+    }
+  }
+  rig.ComputeTargets();
+  WeightSolution solution;
+  ASSERT_TRUE(WeightSolver({.max_influences = K}).Solve(rig.Problem(), &solution).ok());
+  ExpectWellFormed(solution, rig.V, K);
+  for (uint32_t v = 0; v < rig.V; ++v) {
+    const VectorXd expected = Dense(rig.true_joints, rig.true_weights, K, J, v);
+    const VectorXd actual = Dense(solution.joints, solution.weights, K, J, v);
+    EXPECT_LT((actual - expected).cwiseAbs().maxCoeff(), 1e-4) << "vertex " << v;
+  }
+  for (uint32_t y = 0; y < side; ++y) {
+    const uint32_t original = y * side + side / 2;
+    EXPECT_EQ(Dense(solution.joints, solution.weights, K, J, original),
+              Dense(solution.joints, solution.weights, K, J, seam_copy[y]));
+  }
+}
+
 // A strip of quads whose middle column of vertices is split (a UV seam: two
 // vertices at one position). Welding joins the two sides.
 TEST(VertexNeighbours, WeldsSeams) {
