@@ -504,10 +504,13 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   if (!exact_chosen || options.refine_rounds == 0) return Status::Ok();
 
   // Joint refinement: weights under the fitted FFD, then the FFD under the
-  // new weights, each exact given the other; a round is kept only if it
-  // lowers the example RMSE (measured by the runtime), so refinement never
-  // raises it.
-  double best_rmse = result->stages.back().example_rmse;
+  // new weights, each exact given the other, while the example RMSE falls by
+  // more than refine_tolerance (a round that does not lower it is dropped).
+  // The rig written is the round with the lowest held-out RMSE when the set
+  // has holdout poses (more rounds can overfit), else the lowest example RMSE.
+  const bool by_holdout = !set.holdout.empty();
+  auto score = [&](const StageReport& stage) { return by_holdout ? stage.holdout_rmse : stage.example_rmse; };
+  double example_rmse = result->stages.back().example_rmse, best_score = score(result->stages.back());
   std::vector<double> offsets;
   WeightSolution refined;
   for (uint32_t round = 1; round <= options.refine_rounds; ++round) {
@@ -526,18 +529,21 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
     BakeFfd(result->lattice, drivers, keys, next_coefficients, &candidate);
     StageReport stage{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
     SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &stage));
-    const bool better = stage.example_rmse < best_rmse * (1 - options.refine_tolerance);
-    if (!better) stage.note += "; not kept (example RMSE did not fall by " + std::to_string(options.refine_tolerance * 100) + "%)";
+    const bool lower = stage.example_rmse < example_rmse;
+    const bool converging = stage.example_rmse < example_rmse * (1 - options.refine_tolerance);
+    if (!lower) stage.note += "; not kept (example RMSE did not fall)";
     result->stages.push_back(stage);
-    if (stage.example_rmse < best_rmse) {  // keep any improvement, stop when it is small
-      best_rmse = stage.example_rmse;
+    if (!lower) break;
+    example_rmse = stage.example_rmse;
+    if (score(stage) < best_score) {
+      best_score = score(stage);
       result->rig = std::move(candidate);
       result->chosen_stage = stage.name;
       result->weight_solution = refined;
-      ffd = std::move(next);
-      coefficients = std::move(next_coefficients);
     }
-    if (!better) break;
+    ffd = std::move(next);
+    coefficients = std::move(next_coefficients);
+    if (!converging) break;
   }
   return Status::Ok();
 }
