@@ -1,4 +1,5 @@
 add_executable(skinffd skinffd_main.cpp
+  cli_common.cpp
   examples_command.cpp
   export_command.cpp
 )

@@ -4,6 +4,7 @@
 #include <memory>
 #include <string>
 
+#include "fitter/cli/cli_common.h"
 #include "formats/example_set_writer.h"
 
 namespace skinffd::cli {
@@ -17,11 +18,8 @@ struct ExamplesArgs {
 int RunExamples(const ExamplesArgs& args) {
   formats::ExamplesFromGltfResult result;
   const Status status = formats::WriteExamplesFromGltf(args.options, &result);
-  if (!status.ok()) {
-    std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
-    return 1;
-  }
-  for (const std::string& w : result.warnings) std::fprintf(stderr, "skinffd: warning: %s\n", w.c_str());
+  if (!status.ok()) return Fail(status);
+  for (const std::string& w : result.warnings) Warn(w);
   std::printf("%s: animation %d over [%.6g, %.6g] s%s; %u vertices, %u joints\n",
               args.options.gltf_path.c_str(), args.options.animation, result.start_time, result.end_time,
               result.looping ? " (loop)" : "", result.vertex_count, result.joint_count);

@@ -6,6 +6,7 @@
 #include <numbers>
 #include <string>
 
+#include "fitter/cli/cli_common.h"
 #include "formats/example_manifest.h"
 #include "formats/gltf_export.h"
 #include "formats/rig_file.h"
@@ -20,27 +21,6 @@ struct ExportArgs {
   double sweep_degrees = 45;
 };
 
-int Fail(const Status& status) {
-  std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
-  return 1;
-}
-
-// The example set must describe the rig's mesh and skeleton.
-Status CheckSetMatchesRig(const formats::RigFile& file, const formats::ExampleSet& set) {
-  const runtime::Rig& rig = file.rig();
-  if (rig.vertex_count != set.rest.vertex_count())
-    return Status::Error("the rig has " + std::to_string(rig.vertex_count) +
-                         " vertices, the example set's rest mesh " + std::to_string(set.rest.vertex_count()));
-  if (rig.skeleton.joint_count != set.rest.joint_count())
-    return Status::Error("the rig has " + std::to_string(rig.skeleton.joint_count) + " joints, the example set " +
-                         std::to_string(set.rest.joint_count()));
-  const auto& names = file.extras().joint_names;
-  for (uint32_t j = 0; j < names.size(); ++j)
-    if (names[j] != set.rest.joints[j].name)
-      return Status::Error("rig joint " + std::to_string(j) + " is '" + names[j] + "', the example set's is '" +
-                           set.rest.joints[j].name + "'");
-  return Status::Ok();
-}
 
 int RunExport(const ExportArgs& args) {
   formats::RigFile file;
@@ -53,7 +33,7 @@ int RunExport(const ExportArgs& args) {
   if (!args.examples.empty()) {
     formats::ExampleSet set;
     if (Status s = formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
-    if (Status s = CheckSetMatchesRig(file, set); !s) return Fail(std::move(s).WithContext(args.examples));
+    if (Status s = CheckRigMatchesSet(file, set); !s) return Fail(std::move(s).WithContext(args.examples));
     options.triangles = set.rest.triangles;
     for (const auto* list : {&set.examples, &set.holdout})
       for (const formats::Example& ex : *list)

@@ -16,6 +16,7 @@
 
 #include "fitter/cli/examples_command.h"
 #include "fitter/cli/export_command.h"
+#include "fitter/cli/cli_common.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/atomic_file.h"
@@ -29,12 +30,9 @@ namespace {
 using skinffd::Status;
 namespace fs = std::filesystem;
 
-int Fail(const Status& status) {
-  std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
-  return 1;
-}
-
-void Progress(const std::string& text) { std::fprintf(stderr, "skinffd: %s\n", text.c_str()); }
+using skinffd::cli::CheckRigMatchesSet;
+using skinffd::cli::Fail;
+using skinffd::cli::Progress;
 
 Status ParseAxis(const std::string& text, uint32_t* axis) {
   if (text == "x" || text == "X") *axis = 0;
@@ -85,7 +83,7 @@ struct FitArgs {
 int RunFit(const FitArgs& args) {
   skinffd::formats::ExampleSet set;
   if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
-  for (const std::string& w : set.rest.warnings) Progress("warning: " + w);
+  for (const std::string& w : set.rest.warnings) skinffd::cli::Warn(w);
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
@@ -154,22 +152,6 @@ struct EvalArgs {
   std::string rig, examples, out_dir;
 };
 
-// The rig and the example set must describe the same skeleton and mesh.
-Status CheckRigMatchesSet(const skinffd::formats::RigFile& file, const skinffd::formats::ExampleSet& set) {
-  const skinffd::runtime::Rig& rig = file.rig();
-  if (rig.vertex_count != set.rest.vertex_count())
-    return Status::Error("the rig has " + std::to_string(rig.vertex_count) + " vertices, the example set's rest mesh " +
-                         std::to_string(set.rest.vertex_count()));
-  if (rig.skeleton.joint_count != set.rest.joint_count())
-    return Status::Error("the rig has " + std::to_string(rig.skeleton.joint_count) + " joints, the example set " +
-                         std::to_string(set.rest.joint_count()));
-  const auto& names = file.extras().joint_names;
-  for (uint32_t j = 0; j < names.size(); ++j)
-    if (names[j] != set.rest.joints[j].name)
-      return Status::Error("rig joint " + std::to_string(j) + " is '" + names[j] + "', the example set's is '" +
-                           set.rest.joints[j].name + "'");
-  return Status::Ok();
-}
 
 Status CheckFileName(const std::string& name) {
   if (name.empty() || name.find_first_of("/\\") != std::string::npos || name == "." || name == "..")
