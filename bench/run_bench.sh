@@ -12,7 +12,7 @@ reps="${1:-5}"
 [ $# -gt 0 ] && shift
 json="${TMPDIR:-/tmp}/skinffd_bench.$$.json"
 trap 'rm -f "$json"' EXIT
-flock /tmp/skinffd-build.lock ./build/bench/skinffd_bench \
+./build/bench/skinffd_bench \
   --benchmark_min_time="${MIN_TIME:-0.1}" --benchmark_repetitions="$reps" \
   --benchmark_report_aggregates_only=true \
   --benchmark_out="$json" --benchmark_out_format=json "$@" >/dev/null
