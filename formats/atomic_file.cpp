@@ -1,13 +1,15 @@
 #include "formats/atomic_file.h"
 
 #include <cerrno>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
+#include <new>
 #include <random>
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 namespace skinffd::formats {
@@ -24,9 +26,9 @@ Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
   size_t written = 0;
   while (written < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const std::string why = ErrnoText();
+    if (n <= 0) {
+      if (n < 0 && errno == EINTR) continue;
+      const std::string why = n < 0 ? ErrnoText() : "no progress (disk full?)";
       ::close(fd);
       ::unlink(tmp.c_str());
       return Status::Error(path + ": write failed: " + why);
@@ -34,8 +36,10 @@ Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
     written += static_cast<size_t>(n);
   }
   // fsync so that the rename never exposes a file whose data is not on disk.
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    const std::string why = ErrnoText();
+  const bool synced = ::fsync(fd) == 0;
+  const std::string sync_error = synced ? "" : ErrnoText();
+  if (::close(fd) != 0 || !synced) {
+    const std::string why = synced ? ErrnoText() : sync_error;
     ::unlink(tmp.c_str());
     return Status::Error(path + ": write failed: " + why);
   }
@@ -48,16 +52,37 @@ Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
 }
 
 Status ReadWholeFile(const std::string& path, std::vector<char>* bytes) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) return Status::Error(path + ": is a directory");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return Status::Error(path + ": cannot open: " + ErrnoText());
-  in.seekg(0, std::ios::end);
-  const std::streamoff size = in.tellg();
-  if (size < 0) return Status::Error(path + ": cannot read size");
-  in.seekg(0, std::ios::beg);
-  bytes->resize(static_cast<size_t>(size));
-  if (size > 0 && !in.read(bytes->data(), size)) return Status::Error(path + ": read failed");
+  // O_NONBLOCK: opening a FIFO must not wait for a writer; only regular files
+  // are read (a FIFO, a device or /dev/zero could block or never end).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) {
+    if (errno == EISDIR) return Status::Error(path + ": is a directory");
+    return Status::Error(path + ": cannot open: " + ErrnoText());
+  }
+  struct FdCloser {
+    int fd;
+    ~FdCloser() { ::close(fd); }
+  } closer{fd};
+  struct stat info;
+  if (::fstat(fd, &info) != 0) return Status::Error(path + ": cannot read size: " + ErrnoText());
+  if (S_ISDIR(info.st_mode)) return Status::Error(path + ": is a directory");
+  if (!S_ISREG(info.st_mode)) return Status::Error(path + ": is not a regular file");
+  if (info.st_size < 0) return Status::Error(path + ": cannot read size");
+  const auto size = static_cast<uint64_t>(info.st_size);
+  if (size > bytes->max_size()) return Status::Error(path + ": file too large (" + std::to_string(size) + " bytes)");
+  try {
+    bytes->resize(static_cast<size_t>(size));
+  } catch (const std::bad_alloc&) {
+    return Status::Error(path + ": file too large to read (" + std::to_string(size) + " bytes)");
+  }
+  size_t done = 0;
+  while (done < bytes->size()) {
+    const ssize_t n = ::read(fd, bytes->data() + done, bytes->size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return Status::Error(path + ": read failed: " + ErrnoText());
+    if (n == 0) return Status::Error(path + ": read failed: file shrank while being read");
+    done += static_cast<size_t>(n);
+  }
   return Status::Ok();
 }
 

@@ -28,6 +28,9 @@ constexpr std::string_view kFormat = "skinffd-examples";
 // off, it is more likely a mistake (e.g. w first, or Euler angles) than rounding.
 constexpr double kUnitQuaternionTolerance = 1e-3;
 
+// Largest "examples" (and, separately, "holdout") list accepted.
+constexpr size_t kMaxExamples = 100000;
+
 // What the examples of one manifest share.
 struct ManifestContext {
   std::filesystem::path folder;  // paths in the manifest are relative to it
@@ -180,6 +183,9 @@ Status ReadExampleList(const json& manifest, const char* key, bool required,
   }
   if (!list->is_array()) return Status::Error(Quoted(key) + " must be an array");
   if (required && list->empty()) return Status::Error(Quoted(key) + " is empty");
+  if (list->size() > kMaxExamples)
+    return Status::Error(Quoted(key) + " has " + std::to_string(list->size()) +
+                         " entries, more than the limit of " + std::to_string(kMaxExamples));
   out->resize(list->size());
   for (size_t i = 0; i < list->size(); ++i) {
     SKINFFD_RETURN_IF_ERROR(ReadExample((*list)[i], context, &(*out)[i])

@@ -17,6 +17,7 @@
 #include <string_view>
 
 #include "formats/atomic_file.h"
+#include "runtime/rig.h"
 #include "runtime/rig_math.h"
 
 namespace skinffd::formats {
@@ -32,6 +33,14 @@ constexpr Affine3d kIdentity{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
 // weights are typically off by ~1e-7). Normalised integer weights may also be
 // off by half a quantisation step per slot; that is added on top.
 constexpr double kWeightSumTolerance = 1e-3;
+
+// Limits beyond runtime/rig.h's. An accessor without a bufferView is all
+// zeros (plus any sparse substitutes): its count is not backed by bytes in the
+// file, so it is bounded by a constant instead. Real exporters store vertex
+// data in buffers; this only stops a tiny file from demanding gigabytes.
+constexpr size_t kMaxZeroFilledElements = size_t{1} << 20;
+// JOINTS_n/WEIGHTS_n pairs read per primitive (4 influences each).
+constexpr uint32_t kMaxInfluenceSets = 8;
 
 std::string Num(size_t n) { return std::to_string(n); }
 
@@ -56,6 +65,23 @@ bool HasGlbExtension(const std::string& path) {
   return ext == ".glb";
 }
 
+// tinygltf's own FileExists opens the file, which blocks on a FIFO.
+bool ExternalFileExists(const std::string& path, void*) {
+  std::error_code ec;
+  return std::filesystem::exists(path, ec);
+}
+
+bool ReadExternalFile(std::vector<unsigned char>* out, std::string* error, const std::string& path, void*) {
+  std::vector<char> bytes;
+  const Status status = ReadWholeFile(path, &bytes);
+  if (!status.ok()) {
+    if (error != nullptr) *error += status.message() + "\n";
+    return false;
+  }
+  out->assign(bytes.begin(), bytes.end());
+  return true;
+}
+
 // Loads a .gltf or .glb (told apart by the GLB magic). Errors name `path`.
 Status LoadGltf(const std::string& path, tinygltf::Model* gltf) {
   std::vector<char> bytes;
@@ -67,6 +93,10 @@ Status LoadGltf(const std::string& path, tinygltf::Model* gltf) {
 
   tinygltf::TinyGLTF loader;
   loader.SetImageLoader(SkipImage, nullptr);
+  // External buffers are read like every other input: regular files only (a
+  // FIFO or device named by a "uri" must not block or never end).
+  loader.SetFsCallbacks({&ExternalFileExists, &tinygltf::ExpandFilePath, &ReadExternalFile,
+                         &tinygltf::WriteWholeFile, nullptr});
   const std::string base_dir = std::filesystem::path(path).parent_path().string();
   const auto length = static_cast<unsigned int>(bytes.size());
   std::string error, warning;
@@ -100,6 +130,8 @@ struct AccessorRule {
   int type;               // TINYGLTF_TYPE_*
   std::span<const int> component_types;
   bool normalized_integers;  // integer components must (WEIGHTS) or must not (JOINTS) be normalized
+  size_t max_count;          // elements accepted
+  std::string_view limit;    // for messages: what max_count is
 };
 
 constexpr int kFloatOnly[] = {kFloat};
@@ -107,13 +139,20 @@ constexpr int kWeightComponents[] = {kFloat, kUnsignedByte, kUnsignedShort};
 constexpr int kJointComponents[] = {kUnsignedByte, kUnsignedShort};
 constexpr int kIndexComponents[] = {kUnsignedByte, kUnsignedShort, kUnsignedInt};
 
-constexpr AccessorRule kPositionRule{"POSITION", TINYGLTF_TYPE_VEC3, kFloatOnly, false};
-constexpr AccessorRule kNormalRule{"NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, false};
-constexpr AccessorRule kJointsRule{"JOINTS", TINYGLTF_TYPE_VEC4, kJointComponents, false};
-constexpr AccessorRule kWeightsRule{"WEIGHTS", TINYGLTF_TYPE_VEC4, kWeightComponents, true};
-constexpr AccessorRule kIndicesRule{"indices", TINYGLTF_TYPE_SCALAR, kIndexComponents, false};
+constexpr std::string_view kVertexLimit = "the vertex limit";
+constexpr AccessorRule kPositionRule{"POSITION", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
+                                     runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kNormalRule{"NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
+                                   runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kJointsRule{"JOINTS", TINYGLTF_TYPE_VEC4, kJointComponents, false,
+                                   runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kWeightsRule{"WEIGHTS", TINYGLTF_TYPE_VEC4, kWeightComponents, true,
+                                    runtime::kMaxVertices, kVertexLimit};
+// Vertex and joint indices are uint32 throughout skinffd.
+constexpr AccessorRule kIndicesRule{"indices", TINYGLTF_TYPE_SCALAR, kIndexComponents, false,
+                                    UINT32_MAX, "the uint32 range"};
 constexpr AccessorRule kInverseBindRule{"inverseBindMatrices", TINYGLTF_TYPE_MAT4, kFloatOnly,
-                                        false};
+                                        false, runtime::kMaxJoints, "the joint limit"};
 
 template <typename T>
 T LoadLittleEndian(const unsigned char* p) {
@@ -166,9 +205,8 @@ struct ElementLayout {
   bool normalized = false;
 };
 
-// Decodes `count` elements laid out as `layout` within `bytes` into `out`.
-Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count,
-                    double* out) {
+// Checks that `count` elements laid out as `layout` lie within `bytes`.
+Status CheckElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count) {
   const size_t component_size = static_cast<size_t>(
       tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
   const size_t element_size = component_size * static_cast<size_t>(layout.components);
@@ -179,6 +217,17 @@ Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& l
   if (!RangeFits(layout.offset, count, stride, element_size, bytes.size()))
     return Status::Error(Num(count) + " elements at offset " + Num(layout.offset) + ", stride " +
                          Num(stride) + " exceed the bufferView's " + Num(bytes.size()) + " bytes");
+  return Status::Ok();
+}
+
+// Decodes `count` elements laid out as `layout` within `bytes` into `out`.
+Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count,
+                    double* out) {
+  SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, count));
+  const size_t component_size = static_cast<size_t>(
+      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
+  const size_t element_size = component_size * static_cast<size_t>(layout.components);
+  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
   for (size_t i = 0; i < count; ++i) {
     const unsigned char* element = bytes.data() + layout.offset + i * stride;
     for (int c = 0; c < layout.components; ++c) {
@@ -260,9 +309,13 @@ Status CheckAccessorFormat(const tinygltf::Accessor& accessor, const AccessorRul
   if (type != kFloat && accessor.normalized != rule.normalized_integers)
     return Status::Error(rule.normalized_integers ? "integer components must be normalized"
                                                   : "components must not be normalized");
-  // Vertex and joint indices are uint32 throughout skinffd.
-  if (accessor.count > UINT32_MAX)
-    return Status::Error("count " + Num(accessor.count) + " too large");
+  if (accessor.count > rule.max_count)
+    return Status::Error("count " + Num(accessor.count) + " exceeds " + std::string(rule.limit) +
+                         " (" + Num(rule.max_count) + ")");
+  if (accessor.bufferView < 0 && accessor.count > kMaxZeroFilledElements)
+    return Status::Error("count " + Num(accessor.count) +
+                         " without a bufferView exceeds the limit for zero-filled accessors (" +
+                         Num(kMaxZeroFilledElements) + ")");
   return Status::Ok();
 }
 
@@ -279,19 +332,22 @@ Status DecodeAccessor(const tinygltf::Model& gltf, int index, const AccessorRule
   SKINFFD_RETURN_IF_ERROR(CheckAccessorFormat(accessor, rule).WithContext(context));
 
   const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
-  values->assign(accessor.count * static_cast<size_t>(components), 0.0);
+  std::span<const unsigned char> bytes;
+  ElementLayout layout;
   if (accessor.bufferView >= 0) {
-    std::span<const unsigned char> bytes;
     SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, accessor.bufferView, &bytes).WithContext(context));
-    const ElementLayout layout{
-        .offset = accessor.byteOffset,
-        .stride = gltf.bufferViews[static_cast<size_t>(accessor.bufferView)].byteStride,
-        .components = components,
-        .component_type = accessor.componentType,
-        .normalized = accessor.normalized};
+    layout = {.offset = accessor.byteOffset,
+              .stride = gltf.bufferViews[static_cast<size_t>(accessor.bufferView)].byteStride,
+              .components = components,
+              .component_type = accessor.componentType,
+              .normalized = accessor.normalized};
+    // Before allocating: the count is only trusted once its bytes exist.
+    SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, accessor.count).WithContext(context));
+  }
+  values->assign(accessor.count * static_cast<size_t>(components), 0.0);
+  if (accessor.bufferView >= 0)
     SKINFFD_RETURN_IF_ERROR(
         ReadElements(bytes, layout, accessor.count, values->data()).WithContext(context));
-  }
   if (accessor.sparse.isSparse)
     SKINFFD_RETURN_IF_ERROR(ApplySparse(gltf, accessor, values).WithContext(context));
   return Status::Ok();
@@ -519,6 +575,9 @@ Status ReadInverseBinds(const tinygltf::Model& gltf, const tinygltf::Skin& skin,
 Status ReadSkeleton(const tinygltf::Model& gltf, const tinygltf::Skin& skin,
                     std::vector<RestJoint>* joints, std::vector<uint32_t>* new_of_skin) {
   if (skin.joints.empty()) return Status::Error("skin has no joints");
+  if (skin.joints.size() > runtime::kMaxJoints)
+    return Status::Error("skin has " + Num(skin.joints.size()) + " joints, more than the limit of " +
+                         Num(runtime::kMaxJoints));
   std::vector<int> node_parents;
   SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &node_parents));
   std::vector<int> joint_of_node(gltf.nodes.size(), -1);
@@ -588,7 +647,8 @@ int FindAttribute(const tinygltf::Primitive& primitive, const std::string& name)
 // Number of JOINTS_n/WEIGHTS_n pairs: n = 0, 1, ... while JOINTS_n exists.
 uint32_t InfluenceSets(const tinygltf::Primitive& primitive) {
   uint32_t sets = 0;
-  while (FindAttribute(primitive, "JOINTS_" + std::to_string(sets)) >= 0) ++sets;
+  while (sets <= kMaxInfluenceSets && FindAttribute(primitive, "JOINTS_" + std::to_string(sets)) >= 0)
+    ++sets;
   return sets;
 }
 
@@ -670,7 +730,8 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
   SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, position_accessor, kPositionRule, &positions));
   const size_t vertex_count = positions.size() / 3;
   const size_t vertex_base = mesh->positions.size() / 3;
-  if (vertex_base + vertex_count > UINT32_MAX) return Status::Error("too many vertices");
+  if (vertex_base + vertex_count > runtime::kMaxVertices)
+    return Status::Error("more than " + Num(runtime::kMaxVertices) + " vertices (the vertex limit)");
 
   const int normal_accessor = FindAttribute(primitive, "NORMAL");
   if (normal_accessor >= 0) {
@@ -681,7 +742,10 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
   } else {
     ++mesh->primitives_without_normals;
   }
-  mesh->positions.insert(mesh->positions.end(), positions.begin(), positions.end());
+  if (mesh->positions.empty())
+    mesh->positions = std::move(positions);
+  else
+    mesh->positions.insert(mesh->positions.end(), positions.begin(), positions.end());
   SKINFFD_RETURN_IF_ERROR(AppendInfluences(gltf, primitive, vertex_count, mesh));
   return AppendTriangles(gltf, primitive, primitive_index, static_cast<uint32_t>(vertex_base),
                          vertex_count, mesh);
@@ -689,8 +753,25 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
 
 Status ReadMesh(const tinygltf::Model& gltf, const tinygltf::Mesh& gltf_mesh, MeshData* mesh) {
   if (gltf_mesh.primitives.empty()) return Status::Error("mesh has no primitives");
-  for (const tinygltf::Primitive& primitive : gltf_mesh.primitives)
-    mesh->influences = std::max(mesh->influences, 4 * InfluenceSets(primitive));
+  // Every count is checked before anything is decoded: the primitives'
+  // vertices together within the vertex limit (they may share accessors).
+  size_t total_vertices = 0;
+  for (size_t p = 0; p < gltf_mesh.primitives.size(); ++p) {
+    const tinygltf::Primitive& primitive = gltf_mesh.primitives[p];
+    const uint32_t sets = InfluenceSets(primitive);
+    if (sets > kMaxInfluenceSets)
+      return Status::Error("primitive " + Num(p) + " has more than " + Num(kMaxInfluenceSets) +
+                           " JOINTS_n sets (the limit)");
+    mesh->influences = std::max(mesh->influences, 4 * sets);
+    const int position = FindAttribute(primitive, "POSITION");
+    const size_t count = position >= 0 && static_cast<size_t>(position) < gltf.accessors.size()
+                             ? gltf.accessors[static_cast<size_t>(position)].count
+                             : 0;
+    if (count > runtime::kMaxVertices - total_vertices)
+      return Status::Error("the mesh's primitives have more than " + Num(runtime::kMaxVertices) +
+                           " vertices (the vertex limit)");
+    total_vertices += count;
+  }
   for (size_t p = 0; p < gltf_mesh.primitives.size(); ++p) {
     SKINFFD_RETURN_IF_ERROR(
         AppendPrimitive(gltf, gltf_mesh.primitives[p], p, mesh).WithContext("primitive " + Num(p)));

@@ -6,6 +6,7 @@
 #include <string_view>
 
 #include "formats/atomic_file.h"
+#include "runtime/rig.h"
 
 namespace skinffd::formats {
 
@@ -19,23 +20,30 @@ std::string_view SkipBlanks(std::string_view s) {
   return s.substr(i);
 }
 
+enum class Parsed { kOk, kMalformed, kOutOfRange };
+
 // Parses one number at the front of `*rest` (after blanks) and advances past it.
 // std::from_chars rejects a leading '+', which some writers emit; accept it.
-bool ParseNumber(std::string_view* rest, double* value) {
+Parsed ParseNumber(std::string_view* rest, double* value) {
   std::string_view s = SkipBlanks(*rest);
   if (!s.empty() && s[0] == '+') s.remove_prefix(1);
   const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), *value);
-  if (ec != std::errc() || (end != s.data() + s.size() && !IsBlank(*end))) return false;
+  if (end != s.data() + s.size() && !IsBlank(*end)) return Parsed::kMalformed;
+  if (ec == std::errc::result_out_of_range) return Parsed::kOutOfRange;  // e.g. 1e999
+  if (ec != std::errc()) return Parsed::kMalformed;
   rest->remove_prefix(static_cast<size_t>(end - rest->data()));
-  return true;
+  return Parsed::kOk;
 }
 
 // Parses the part of a `v` line after the "v"; appends x, y, z to `positions`.
 Status ParseVertexLine(std::string_view rest, std::vector<double>* positions) {
   double xyz[3];
   for (double& value : xyz) {
-    if (!ParseNumber(&rest, &value))
-      return Status::Error("malformed vertex line: expected 3 numbers");
+    switch (ParseNumber(&rest, &value)) {
+      case Parsed::kOk: break;
+      case Parsed::kOutOfRange: return Status::Error("vertex coordinate is out of range");
+      case Parsed::kMalformed: return Status::Error("malformed vertex line: expected 3 numbers");
+    }
     if (!std::isfinite(value)) return Status::Error("vertex coordinate is not finite");
   }
   positions->insert(positions->end(), xyz, xyz + 3);
@@ -44,10 +52,12 @@ Status ParseVertexLine(std::string_view rest, std::vector<double>* positions) {
 
 }  // namespace
 
-Status ReadObjPositions(const std::string& path, std::vector<double>* positions) {
-  std::vector<char> bytes;
-  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
-  const std::string_view text(bytes.data(), bytes.size());
+namespace internal {
+
+// ReadObjPositions after reading the file, with the vertex limit as a
+// parameter (tests use a small one).
+Status ParseObjPositions(std::string_view text, const std::string& path, size_t max_vertices,
+                         std::vector<double>* positions) {
   std::vector<double> result;
   size_t line_number = 0;
   for (size_t start = 0; start < text.size();) {
@@ -58,11 +68,24 @@ Status ReadObjPositions(const std::string& path, std::vector<double>* positions)
     ++line_number;
     if (line.size() < 2 || line[0] != 'v' || !IsBlank(line[1]))
       continue;  // not `v ` (vt, vn, f...)
+    if (result.size() / 3 >= max_vertices)
+      return Status::Error(path + ":" + std::to_string(line_number) + ": more than " +
+                           std::to_string(max_vertices) + " vertices (the vertex limit)");
     SKINFFD_RETURN_IF_ERROR(ParseVertexLine(line.substr(1), &result)
                                 .WithContext(path + ":" + std::to_string(line_number)));
   }
+  if (result.empty()) return Status::Error(path + ": has no vertices (no `v` lines)");
   *positions = std::move(result);
   return Status::Ok();
+}
+
+}  // namespace internal
+
+Status ReadObjPositions(const std::string& path, std::vector<double>* positions) {
+  std::vector<char> bytes;
+  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
+  return internal::ParseObjPositions(std::string_view(bytes.data(), bytes.size()), path,
+                                     runtime::kMaxVertices, positions);
 }
 
 std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,

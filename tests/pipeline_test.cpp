@@ -43,57 +43,66 @@ FitOptions PaperOptions() {
   return options;
 }
 
+// Each test runs in its own process (gtest_discover_tests), so the fits are
+// made lazily: a test pays only for the ones it reads. The default fit runs
+// with 2 threads, so that the determinism test can compare it with 1.
 class TwistArm : public ::testing::Test {
  protected:
-  static void SetUpTestSuite() {
-    set_ = new formats::ExampleSet;
-    ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, set_).ok());
-    paper_ = new FitResult;
-    Status s = FitExampleSet(*set_, PaperOptions(), paper_);
-    ASSERT_TRUE(s.ok()) << s.message();
-    defaults_ = new FitResult;
-    s = FitExampleSet(*set_, FitOptions{}, defaults_);
-    ASSERT_TRUE(s.ok()) << s.message();
+  static const formats::ExampleSet& Set() {
+    static const formats::ExampleSet set = [] {
+      formats::ExampleSet s;
+      EXPECT_TRUE(formats::ReadExampleSet(kTwistArm, &s).ok());
+      return s;
+    }();
+    return set;
   }
-  static void TearDownTestSuite() {
-    delete set_;
-    delete paper_;
-    delete defaults_;
+  static FitResult Fit(const FitOptions& options, int threads) {
+    omp_set_num_threads(threads);
+    FitResult result;
+    const Status s = FitExampleSet(Set(), options, &result);
+    EXPECT_TRUE(s.ok()) << s.message();
+    omp_set_num_threads(2);
+    return result;
   }
-  static formats::ExampleSet* set_;
-  static FitResult* paper_;
-  static FitResult* defaults_;
+  static const FitResult& Paper() {
+    static const FitResult result = Fit(PaperOptions(), 2);
+    return result;
+  }
+  static const FitResult& Defaults() {
+    static const FitResult result = Fit(FitOptions{}, 2);
+    return result;
+  }
 };
-formats::ExampleSet* TwistArm::set_ = nullptr;
-FitResult* TwistArm::paper_ = nullptr;
-FitResult* TwistArm::defaults_ = nullptr;
 
 TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
-  const StageReport* initial = FindStage(*paper_, "initial weights");
-  const StageReport* weights = FindStage(*paper_, "weights only");
-  const StageReport* alone = FindStage(*paper_, "FFD golden each alone");
-  const StageReport* sweep1 = FindStage(*paper_, "FFD golden sweep 1");
-  const StageReport* sweep2 = FindStage(*paper_, "FFD golden sweep 2");
-  const StageReport* exact = FindStage(*paper_, "FFD exact");
-  ASSERT_TRUE(initial && weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(*paper_);
+  const FitResult* paper = &Paper();
+  const formats::ExampleSet* set = &Set();
+  const StageReport* initial = FindStage(*paper, "initial weights");
+  const StageReport* weights = FindStage(*paper, "weights only");
+  const StageReport* alone = FindStage(*paper, "FFD golden each alone");
+  const StageReport* sweep1 = FindStage(*paper, "FFD golden sweep 1");
+  const StageReport* sweep2 = FindStage(*paper, "FFD golden sweep 2");
+  const StageReport* exact = FindStage(*paper, "FFD exact");
+  ASSERT_TRUE(initial && weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(*paper);
   EXPECT_LT(weights->example_rmse, initial->example_rmse);
   for (const StageReport* ffd : {alone, sweep1, sweep2, exact}) EXPECT_LT(ffd->example_rmse, weights->example_rmse) << ffd->name;
   EXPECT_LE(sweep2->example_rmse, sweep1->example_rmse);
   for (const StageReport* golden : {alone, sweep1, sweep2}) EXPECT_LE(exact->example_rmse, golden->example_rmse) << golden->name;
-  EXPECT_EQ(paper_->chosen_stage, "FFD exact");
-  ASSERT_EQ(paper_->drivers.size(), 1u);
-  EXPECT_EQ(set_->rest.joints[paper_->drivers[0].joint].name, "forearm");
-  EXPECT_EQ(paper_->drivers[0].axis, 1u);  // the twist is about the forearm's Y
+  EXPECT_EQ(paper->chosen_stage, "FFD exact");
+  ASSERT_EQ(paper->drivers.size(), 1u);
+  EXPECT_EQ(set->rest.joints[paper->drivers[0].joint].name, "forearm");
+  EXPECT_EQ(paper->drivers[0].axis, 1u);  // the twist is about the forearm's Y
 }
 
 TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
-  const FfdSelection& sel = defaults_->selection;
+  const FitResult* defaults = &Defaults();
+  const FfdSelection& sel = defaults->selection;
   EXPECT_EQ(sel.validation, "leave-one-example-out");  // twist-arm has no holdout poses
   EXPECT_GE(sel.curve.size(), 20u);
-  const StageReport* exact = FindStage(*defaults_, "FFD exact");
+  const StageReport* exact = FindStage(*defaults, "FFD exact");
   ASSERT_NE(exact, nullptr);
   double previous = exact->example_rmse;
-  for (const StageReport& s : defaults_->stages) {
+  for (const StageReport& s : defaults->stages) {
     if (s.name.rfind("refine round", 0) != 0) continue;
     if (s.note.find("not kept") == std::string::npos) {
       EXPECT_LT(s.example_rmse, previous) << s.name;
@@ -101,19 +110,18 @@ TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
     }
   }
   // The rig written is the best stage's, never worse than the exact solve.
-  const StageReport* chosen = FindStage(*defaults_, defaults_->chosen_stage);
+  const StageReport* chosen = FindStage(*defaults, defaults->chosen_stage);
   ASSERT_NE(chosen, nullptr);
   EXPECT_LE(chosen->example_rmse, exact->example_rmse);
   // Selection is reproducible.
-  FitResult again;
-  ASSERT_TRUE(FitExampleSet(*set_, FitOptions{}, &again).ok());
+  const FitResult again = Fit(FitOptions{}, 2);
   EXPECT_EQ(again.selection.chosen.divisions, sel.chosen.divisions);
   EXPECT_EQ(again.selection.chosen.model, sel.chosen.model);
   EXPECT_EQ(again.selection.chosen.smoothness, sel.chosen.smoothness);
 }
 
 TEST_F(TwistArm, RigFileReproducesTheFittersError) {
-  for (const FitResult* result : {paper_, defaults_}) {
+  for (const FitResult* result : {&Paper(), &Defaults()}) {
     std::string bytes;
     ASSERT_TRUE(formats::SerializeRig(result->rig.view(), result->rig.extras, &bytes).ok());
     formats::RigFile file;
@@ -121,20 +129,16 @@ TEST_F(TwistArm, RigFileReproducesTheFittersError) {
     std::unique_ptr<runtime::Deformer> deformer;
     ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
     RigErrorReport report;
-    ASSERT_TRUE(MeasureRigError(*deformer, set_->examples, &report).ok());
+    ASSERT_TRUE(MeasureRigError(*deformer, Set().examples, &report).ok());
     EXPECT_DOUBLE_EQ(report.rmse, FindStage(*result, result->chosen_stage)->example_rmse);
   }
 }
 
 TEST_F(TwistArm, RigFileIsIdenticalWhateverTheThreadCount) {
   std::string bytes[2];
-  for (int threads : {1, 2}) {
-    omp_set_num_threads(threads);
-    FitResult r;
-    ASSERT_TRUE(FitExampleSet(*set_, FitOptions{}, &r).ok());
-    ASSERT_TRUE(formats::SerializeRig(r.rig.view(), r.rig.extras, &bytes[threads - 1]).ok());
-  }
-  omp_set_num_threads(2);
+  const FitResult one = Fit(FitOptions{}, 1);
+  ASSERT_TRUE(formats::SerializeRig(one.rig.view(), one.rig.extras, &bytes[0]).ok());
+  ASSERT_TRUE(formats::SerializeRig(Defaults().rig.view(), Defaults().rig.extras, &bytes[1]).ok());
   EXPECT_TRUE(bytes[0] == bytes[1]) << "rig files differ between 1 and 2 threads";
 }
 

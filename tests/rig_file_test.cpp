@@ -30,7 +30,7 @@ Status Load(const std::string& bytes, RigFile* file) {
 template <typename T>
 void ExpectSpansEqual(std::span<const T> a, std::span<const T> b) {
   ASSERT_EQ(a.size(), b.size());
-  EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size_bytes()), 0);
+  if (!a.empty()) EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size_bytes()), 0);  // empty spans may be null
 }
 
 TEST(Crc32, KnownVector) {

@@ -12,10 +12,14 @@ for p in clang libclang-rt-dev libomp-dev; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$p" >/dev/null; }
 done
-bash .ci/setup >/dev/null  # the Debian packages the libraries need
+# Builds run under a lock shared with other builds on this machine (set
+# SKINFFD_BUILD_LOCK to change it); the fuzzing itself does not hold it.
+lock=${SKINFFD_BUILD_LOCK:-/tmp/skinffd-build.lock}
+jobs=${SKINFFD_BUILD_JOBS:-$(nproc)}
+flock "$lock" bash .ci/setup >/dev/null  # the Debian packages the libraries need
 CC=clang CXX=clang++ cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKINFFD_FUZZ=ON \
   -DSKINFFD_BUILD_TESTS=OFF -DSKINFFD_BUILD_BENCH=OFF >/dev/null
-cmake --build build-fuzz -j "$(nproc)" --target "${target}_fuzz"
+flock "$lock" cmake --build build-fuzz -j "$jobs" --target "${target}_fuzz"
 work=build-fuzz/corpus/$target findings=build-fuzz/findings/$target
 mkdir -p "$work" "$findings"
 cp -n tests/fuzz/corpus/"$target"/* "$work"/ 2>/dev/null || true

@@ -1,0 +1,961 @@
+// Hostile and broken inputs (issue 7): every reader, and the `skinffd`
+// program over them, answers with a clear error and a non-zero exit, never a
+// crash, a hang or an allocation sized from an unchecked count. Also: writes
+// that fail or are killed midway leave an existing file untouched, and the
+// documented limits are enforced with a clear message.
+//
+// Regression inputs found by fuzzing live in tests/data/hostile/ (see
+// tests/fuzz/README.md); FuzzRegressions reads every one of them.
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "formats/atomic_file.h"
+#include "formats/crc32.h"
+#include "formats/example_manifest.h"
+#include "formats/gltf_skin.h"
+#include "formats/obj_mesh.h"
+#include "formats/rig_file.h"
+#include "runtime/deformer.h"
+#include "runtime/rig.h"
+#include "test_rigs.h"
+
+namespace skinffd::formats {
+namespace internal {
+// obj_mesh.cpp: ReadObjPositions with the vertex limit as a parameter.
+Status ParseObjPositions(std::string_view text, const std::string& path, size_t max_vertices,
+                         std::vector<double>* positions);
+}  // namespace internal
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+const std::string kTwistArm = std::string(SKINFFD_SHARED_DATA) + "/twist-arm";
+const std::string kHostileData = std::string(SKINFFD_TEST_DATA) + "/hostile";
+
+// ------------------------------------------------------------------ helpers
+
+struct CliRun {
+  int exit_code;       // -1 if killed by a signal
+  std::string output;  // stdout and stderr
+};
+
+CliRun RunCli(const std::string& args) {
+  const std::string command = std::string(SKINFFD_CLI) + " " + args + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  std::string output;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+  const int status = pclose(pipe);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
+}
+
+// The program failed cleanly: exit code 1 (not a signal, not a sanitizer's
+// report) and exactly one line, "skinffd: error: ..." naming `file` and
+// containing `part`.
+void ExpectCliError(const CliRun& run, const std::string& file, const std::string& part) {
+  EXPECT_EQ(run.exit_code, 1) << run.output;
+  EXPECT_EQ(run.output.rfind("skinffd: error: ", 0), 0u) << run.output;
+  ASSERT_FALSE(run.output.empty());
+  EXPECT_EQ(run.output.find('\n'), run.output.size() - 1) << "not one line:\n" << run.output;
+  EXPECT_NE(run.output.find(file), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find(part), std::string::npos) << "expected '" << part << "' in: " << run.output;
+}
+
+void ExpectError(const Status& status, std::initializer_list<std::string> parts) {
+  ASSERT_FALSE(status.ok()) << "expected an error containing " << *parts.begin();
+  for (const std::string& part : parts)
+    EXPECT_NE(status.message().find(part), std::string::npos)
+        << "expected '" << part << "' in: " << status.message();
+}
+
+std::string Base64(const std::string& bytes) {
+  static const char kAlphabet[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (size_t i = 0; i < bytes.size(); i += 3) {
+    uint32_t chunk = static_cast<uint8_t>(bytes[i]) << 16;
+    if (i + 1 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 1]) << 8;
+    if (i + 2 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 2]);
+    out += kAlphabet[(chunk >> 18) & 63];
+    out += kAlphabet[(chunk >> 12) & 63];
+    out += i + 1 < bytes.size() ? kAlphabet[(chunk >> 6) & 63] : '=';
+    out += i + 2 < bytes.size() ? kAlphabet[chunk & 63] : '=';
+  }
+  return out;
+}
+
+template <typename T>
+std::string Pack(std::initializer_list<T> values) {
+  std::string bytes(values.size() * sizeof(T), '\0');
+  std::memcpy(bytes.data(), values.begin(), bytes.size());
+  return bytes;
+}
+
+// A minimal skinned glTF: one triangle, two joints (node 0 "root" > node 1
+// "tip"), node 2 holds the mesh and the skin; the scene lists nodes 0 and 2.
+// Buffer: positions [0, 36), u8 joints [36, 48), float weights [48, 96), u16
+// indices [96, 102).
+struct TinyGltf {
+  json doc;
+  std::string buffer;
+
+  TinyGltf() {
+    buffer = Pack<float>({0, 0, 0, 1, 0, 0, 0, 1, 0}) + Pack<uint8_t>({0, 1, 0, 0, 0, 1, 0, 0, 1, 0, 0, 0}) +
+             Pack<float>({0.5f, 0.5f, 0, 0, 0.5f, 0.5f, 0, 0, 1, 0, 0, 0}) + Pack<uint16_t>({0, 1, 2, 0});
+    doc = {
+        {"asset", {{"version", "2.0"}}},
+        {"scene", 0},
+        {"scenes", {{{"nodes", {0, 2}}}}},
+        {"nodes",
+         {{{"name", "root"}, {"children", {1}}},
+          {{"name", "tip"}, {"translation", {0, 1, 0}}},
+          {{"name", "body"}, {"mesh", 0}, {"skin", 0}}}},
+        {"skins", {{{"joints", {0, 1}}}}},
+        {"meshes",
+         {{{"primitives",
+            {{{"attributes", {{"POSITION", 0}, {"JOINTS_0", 1}, {"WEIGHTS_0", 2}}}, {"indices", 3}}}}}}},
+        {"accessors",
+         {{{"bufferView", 0}, {"componentType", 5126}, {"count", 3}, {"type", "VEC3"}},
+          {{"bufferView", 1}, {"componentType", 5121}, {"count", 3}, {"type", "VEC4"}},
+          {{"bufferView", 2}, {"componentType", 5126}, {"count", 3}, {"type", "VEC4"}},
+          {{"bufferView", 3}, {"componentType", 5123}, {"count", 3}, {"type", "SCALAR"}}}},
+        {"bufferViews",
+         {{{"buffer", 0}, {"byteOffset", 0}, {"byteLength", 36}},
+          {{"buffer", 0}, {"byteOffset", 36}, {"byteLength", 12}},
+          {{"buffer", 0}, {"byteOffset", 48}, {"byteLength", 48}},
+          {{"buffer", 0}, {"byteOffset", 96}, {"byteLength", 6}}}},
+    };
+  }
+  void SetFloat(size_t at, float value) { std::memcpy(&buffer[at], &value, 4); }
+  std::string Text() const {
+    json d = doc;
+    d["buffers"] = {{{"byteLength", buffer.size()},
+                     {"uri", "data:application/octet-stream;base64," + Base64(buffer)}}};
+    return d.dump();
+  }
+};
+
+class Hostile : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("skinffd_hostile_" + std::to_string(::getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
+  std::string Write(const std::string& name, const std::string& bytes) const {
+    const std::string path = Path(name);
+    std::ofstream(path, std::ios::binary) << bytes;
+    return path;
+  }
+  std::string ReadBack(const std::string& path) const {
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  }
+  std::vector<std::string> DirectoryEntries() const {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir_)) names.push_back(e.path().filename().string());
+    std::sort(names.begin(), names.end());
+    return names;
+  }
+
+  Status ReadGltf(const TinyGltf& gltf, RestModel* model = nullptr) const {
+    RestModel scratch;
+    return ReadSkinnedGltf(Write("model.gltf", gltf.Text()), model ? model : &scratch);
+  }
+
+  // A manifest over the twist-arm rest model (absolute paths unless a path is given).
+  static json Manifest(json examples, const std::string& rest = kTwistArm + "/rest.gltf") {
+    return {{"format", "skinffd-examples"}, {"version", 1}, {"rest", rest}, {"examples", std::move(examples)}};
+  }
+  static json Example(const std::string& name, json pose, const std::string& mesh) {
+    return {{"name", name}, {"pose", std::move(pose)}, {"mesh", mesh}};
+  }
+  static json TwistPose(int degrees) { return {{"forearm", {{"euler", {0, degrees, 0}}}}}; }
+  Status ReadManifest(const json& manifest, const std::string& name = "examples.json") const {
+    ExampleSet set;
+    return ReadExampleSet(Write(name, manifest.dump()), &set);
+  }
+
+  fs::path dir_;
+};
+
+// --------------------------------------------------------- rig-file patching
+
+std::string SerializeSynthetic(const testing::SyntheticRigOptions& options = {}) {
+  const fitter::BakedRig rig = testing::MakeSyntheticRig(options);
+  std::string bytes;
+  EXPECT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
+  return bytes;
+}
+
+Status LoadRig(const std::string& bytes, RigFile* file = nullptr) {
+  RigFile scratch;
+  return RigFile::LoadFromMemory(std::as_bytes(std::span<const char>(bytes.data(), bytes.size())),
+                                 file ? file : &scratch);
+}
+
+// File offset of an array of the (valid) rig `bytes`: parsed in place, the
+// Rig's spans point into the buffer, so no knowledge of the layout is needed.
+size_t ArrayOffset(const std::string& bytes, const std::function<const void*(const runtime::Rig&)>& pick) {
+  auto* aligned = static_cast<std::byte*>(::operator new[](bytes.size(), std::align_val_t(64)));
+  std::memcpy(aligned, bytes.data(), bytes.size());
+  RigFile file;
+  const Status s = RigFile::ParseInPlace(std::span<const std::byte>(aligned, bytes.size()), &file);
+  EXPECT_TRUE(s.ok()) << s.message();
+  const size_t offset = s.ok() ? size_t(static_cast<const std::byte*>(pick(file.rig())) - aligned) : 0;
+  ::operator delete[](aligned, std::align_val_t(64));
+  return offset;
+}
+
+uint32_t SectionCount(const std::string& bytes) {
+  uint32_t count;
+  std::memcpy(&count, &bytes[24], 4);
+  return count;
+}
+
+void FixHeaderChecksums(std::string& bytes) {
+  const uint32_t table_crc = Crc32(&bytes[64], 32 * size_t(SectionCount(bytes)));
+  std::memcpy(&bytes[28], &table_crc, 4);
+  const uint32_t header_crc = Crc32(bytes.data(), 60);
+  std::memcpy(&bytes[60], &header_crc, 4);
+}
+
+// The section table as written (read directly: the file may already be patched).
+std::vector<RigFileSection> RawSections(const std::string& bytes) {
+  std::vector<RigFileSection> sections;
+  for (size_t i = 0; i < SectionCount(bytes); ++i) {
+    RigFileSection s;
+    s.tag = bytes.substr(64 + 32 * i, 4);
+    std::memcpy(&s.offset, &bytes[64 + 32 * i + 8], 8);
+    std::memcpy(&s.size, &bytes[64 + 32 * i + 16], 8);
+    sections.push_back(s);
+  }
+  return sections;
+}
+
+// Writes `size` bytes at file offset `at` (inside a section) and fixes every
+// checksum, so that the checks behind the checksums are what is tested.
+std::string Patch(std::string bytes, size_t at, const void* value, size_t size) {
+  const std::vector<RigFileSection> sections = RawSections(bytes);
+  for (size_t i = 0; i < sections.size(); ++i) {
+    if (at < sections[i].offset || at + size > sections[i].offset + sections[i].size) continue;
+    std::memcpy(&bytes[at], value, size);
+    const uint32_t crc = Crc32(&bytes[sections[i].offset], sections[i].size);
+    std::memcpy(&bytes[64 + 32 * i + 24], &crc, 4);
+    FixHeaderChecksums(bytes);
+    return bytes;
+  }
+  ADD_FAILURE() << "offset " << at << " is in no section";
+  return bytes;
+}
+
+size_t SectionOffset(const std::string& bytes, const std::string& tag, size_t* index = nullptr) {
+  const std::vector<RigFileSection> sections = RawSections(bytes);
+  for (size_t i = 0; i < sections.size(); ++i)
+    if (sections[i].tag == tag) {
+      if (index) *index = i;
+      return sections[i].offset;
+    }
+  ADD_FAILURE() << "no section " << tag;
+  return 0;
+}
+
+// Sets u32 count `k` of the section's count header (docs/rig-file.md).
+std::string PatchCount(const std::string& bytes, const std::string& tag, int k, uint32_t value) {
+  return Patch(bytes, SectionOffset(bytes, tag) + 4 * size_t(k), &value, 4);
+}
+
+template <typename T>
+std::string PatchValue(const std::string& bytes, size_t at, T value) {
+  return Patch(bytes, at, &value, sizeof value);
+}
+
+// --------------------------------------------------------- rig files: CLI
+
+TEST_F(Hostile, TruncatedRigThroughInspectAndEval) {
+  const std::string bytes = SerializeSynthetic();
+  for (const size_t size : {size_t(0), size_t(10), size_t(64), size_t(200), bytes.size() / 2, bytes.size() - 1}) {
+    const std::string rig = Write("truncated_" + std::to_string(size) + ".rig", bytes.substr(0, size));
+    ExpectCliError(RunCli("inspect " + rig), rig, size < 64 ? "shorter than the header" : "truncated");
+    ExpectCliError(RunCli("eval " + rig + " --examples " + kTwistArm + "/examples.json --out-dir " + Path("out")),
+                   rig, size < 64 ? "shorter than the header" : "truncated");
+  }
+  EXPECT_FALSE(fs::exists(Path("out")));
+}
+
+TEST_F(Hostile, BitFlippedRigThroughInspectAndEval) {
+  const std::string bytes = SerializeSynthetic();
+  for (const size_t at : {size_t(3), size_t(20), size_t(70), bytes.size() / 3, bytes.size() - 70}) {
+    std::string bad = bytes;
+    bad[at] = char(bad[at] ^ 0x04);
+    const std::string rig = Write("flip_" + std::to_string(at) + ".rig", bad);
+    const CliRun inspect = RunCli("inspect " + rig);
+    ExpectCliError(inspect, rig, at < 8 ? "magic" : "");
+    if (at >= 8) {
+      EXPECT_NE(inspect.output.find("corrupted"), std::string::npos) << inspect.output;
+    }
+    ExpectCliError(RunCli("eval " + rig + " --examples " + kTwistArm + "/examples.json --out-dir " + Path("out")),
+                   rig, "");
+  }
+}
+
+// ------------------------------------------- rig files: counts and offsets
+
+TEST_F(Hostile, RigVertexCountTimesInfluencesOverflows32Bits) {
+  const std::string bytes = SerializeSynthetic();
+  // V * K * 2 bytes = 2^29 * 8 * 2 = 2^33: overflows 32 bits twice over.
+  std::string bad = PatchCount(PatchCount(PatchCount(bytes, "GEOM", 0, 1u << 29), "WGHT", 0, 1u << 29), "WGHT", 1, 8);
+  ExpectError(LoadRig(bad), {"vertex count is 536870912, limit 67108864"});
+  // At the vertex limit, the counts are believed only once the bytes exist.
+  bad = PatchCount(PatchCount(bytes, "GEOM", 0, runtime::kMaxVertices), "WGHT", 0, runtime::kMaxVertices);
+  ExpectError(LoadRig(bad), {"GEOM section is", "its counts need"});
+  ExpectError(LoadRig(PatchCount(bytes, "WGHT", 1, 0xFFFFFFFFu)), {"influences per vertex is 4294967295"});
+  ExpectError(LoadRig(PatchCount(bytes, "SKEL", 0, 0xFFFFFFFFu)), {"joint count is 4294967295"});
+  ExpectError(LoadRig(PatchCount(bytes, "FFDL", 2, 0xFFFFFFFFu)), {"coefficient count is 4294967295"});
+  ExpectError(LoadRig(PatchCount(bytes, "FFDL", 0, 0xFFFFFFFFu)), {"lattice count is 4294967295"});
+}
+
+TEST_F(Hostile, RigSectionOffsetPastTheEnd) {
+  const std::string bytes = SerializeSynthetic();
+  size_t index = 0;
+  SectionOffset(bytes, "WGHT", &index);
+  for (const uint64_t offset : {uint64_t(bytes.size()) + 64, uint64_t(1) << 62, ~uint64_t(63)}) {
+    std::string bad = bytes;
+    std::memcpy(&bad[64 + 32 * index + 8], &offset, 8);
+    FixHeaderChecksums(bad);
+    ExpectError(LoadRig(bad), {"section WGHT lies outside the file"});
+  }
+  for (const uint64_t size : {uint64_t(bytes.size()), ~uint64_t(0)}) {  // size past the end, and wrapping
+    std::string bad = bytes;
+    std::memcpy(&bad[64 + 32 * index + 16], &size, 8);
+    FixHeaderChecksums(bad);
+    ExpectError(LoadRig(bad), {"section WGHT lies outside the file"});
+  }
+  // A header-only file whose section table would run past its end.
+  std::string header = bytes.substr(0, 64);
+  const uint64_t file_size = 64;
+  std::memcpy(&header[16], &file_size, 8);
+  const uint32_t header_crc = Crc32(header.data(), 60);
+  std::memcpy(&header[60], &header_crc, 4);
+  ExpectError(LoadRig(header), {"section table runs past the end of the file"});
+}
+
+TEST_F(Hostile, RigNonFiniteValuesAnywhere) {
+  const std::string bytes = SerializeSynthetic();
+  const float kBad[] = {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(),
+                        -std::numeric_limits<float>::infinity()};
+  const size_t positions = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.rest_positions.data() + 7; });
+  const size_t normals = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.rest_normals.data() + 4; });
+  const size_t coefficients = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.coefficients.data() + 5; });
+  const size_t translations =
+      ArrayOffset(bytes, [](const runtime::Rig& r) { return r.skeleton.rest_translations.data() + 4; });
+  const size_t inverse_bind =
+      ArrayOffset(bytes, [](const runtime::Rig& r) { return &r.skeleton.inverse_bind[2].m[1][3]; });
+  const size_t frame = ArrayOffset(bytes, [](const runtime::Rig& r) { return &r.lattices[0].frame.m[0][0]; });
+  for (const float bad : kBad) {
+    ExpectError(LoadRig(PatchValue(bytes, positions, bad)), {"rest geometry holds a NaN or infinite value"});
+    ExpectError(LoadRig(PatchValue(bytes, normals, bad)), {"rest geometry holds a NaN or infinite value"});
+    ExpectError(LoadRig(PatchValue(bytes, coefficients, bad)), {"FFD coefficients hold a NaN or infinite value"});
+    ExpectError(LoadRig(PatchValue(bytes, translations, bad)), {"skeleton holds a NaN or infinite value"});
+    ExpectError(LoadRig(PatchValue(bytes, inverse_bind, bad)), {"skeleton holds a NaN or infinite value"});
+    ExpectError(LoadRig(PatchValue(bytes, frame, bad)), {"frame holds a NaN or infinite value"});
+  }
+  // Table keys too.
+  testing::SyntheticRigOptions table;
+  table.table_keys = {-1.0f, 0.0f, 1.0f};
+  const std::string tabled = SerializeSynthetic(table);
+  const size_t key = ArrayOffset(tabled, [](const runtime::Rig& r) { return r.driver_keys.data() + 1; });
+  ExpectError(LoadRig(PatchValue(tabled, key, kBad[0])), {"NaN or infinite table key"});
+}
+
+TEST_F(Hostile, RigJointIndicesOutOfRange) {
+  const std::string bytes = SerializeSynthetic();  // 5 joints
+  RigFile file;
+  ASSERT_TRUE(LoadRig(bytes, &file).ok());
+  const bool u8 = runtime::JointIndexBytes(file.rig().weights) == 1;
+  const size_t slot = ArrayOffset(bytes, [u8](const runtime::Rig& r) -> const void* {
+    return u8 ? static_cast<const void*>(r.weights.joints8.data() + 9) : r.weights.joints.data() + 9;
+  });
+  const std::string bad = u8 ? PatchValue<uint8_t>(bytes, slot, 5) : PatchValue<uint16_t>(bytes, slot, 5);
+  ExpectError(LoadRig(bad), {"names joint 5, the skeleton has 5"});
+  // A parent index out of range, and one pointing at itself (a cycle).
+  const size_t parent = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.skeleton.parents.data() + 3; });
+  for (const int32_t p : {3, 7, -2, std::numeric_limits<int32_t>::max()})
+    ExpectError(LoadRig(PatchValue<int32_t>(bytes, parent, p)), {"joint 3 has parent", "parents first"});
+  // A driver naming a joint or lattice that does not exist.
+  const size_t driver = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.drivers.data(); });
+  ExpectError(LoadRig(PatchValue<uint32_t>(bytes, driver + offsetof(runtime::Driver, joint), 5)),
+              {"driver 0 names a joint out of range"});
+  ExpectError(LoadRig(PatchValue<uint32_t>(bytes, driver + offsetof(runtime::Driver, lattice), 1)),
+              {"driver 0 names a lattice out of range"});
+}
+
+TEST_F(Hostile, RigLimitsAreEnforced) {
+  const std::string bytes = SerializeSynthetic();
+  ExpectError(LoadRig(PatchCount(bytes, "SKEL", 0, runtime::kMaxJoints + 1)), {"joint count is 65536, limit 65535"});
+  ExpectError(LoadRig(PatchCount(PatchCount(bytes, "GEOM", 0, runtime::kMaxVertices + 1), "WGHT", 0,
+                                 runtime::kMaxVertices + 1)),
+              {"vertex count is 67108865, limit 67108864"});
+  ExpectError(LoadRig(PatchCount(bytes, "WGHT", 1, runtime::kMaxInfluences + 1)), {"influences per vertex is 9"});
+  const size_t lattice = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.lattices.data(); });
+  ExpectError(LoadRig(PatchValue<uint32_t>(bytes, lattice + offsetof(runtime::Lattice, divisions) + 4,
+                                           runtime::kMaxLatticeDivisions + 1)),
+              {"lattice 0 has 17 divisions on an axis, must be 1..16"});
+  testing::SyntheticRigOptions table;
+  table.table_keys = {-1.0f, 0.0f, 1.0f};
+  const std::string tabled = SerializeSynthetic(table);
+  const size_t driver = ArrayOffset(tabled, [](const runtime::Rig& r) { return r.drivers.data(); });
+  ExpectError(LoadRig(PatchValue<uint32_t>(tabled, driver + offsetof(runtime::Driver, key_count),
+                                           runtime::kMaxDriverKeys + 1)),
+              {"has 65 table keys, must be 2..64"});
+}
+
+TEST_F(Hostile, ZeroByteFileForEveryReader) {
+  const std::string empty_rig = Write("empty.rig", "");
+  RigFile rig;
+  ExpectError(RigFile::Load(empty_rig, &rig), {empty_rig, "shorter than the header"});
+  ExpectCliError(RunCli("inspect " + empty_rig), empty_rig, "shorter than the header");
+
+  std::vector<double> positions;
+  const std::string empty_obj = Write("empty.obj", "");
+  ExpectError(ReadObjPositions(empty_obj, &positions), {empty_obj, "no vertices"});
+
+  RestModel model;
+  const std::string empty_gltf = Write("empty.gltf", "");
+  ExpectError(ReadSkinnedGltf(empty_gltf, &model), {empty_gltf});
+  ExpectError(ReadGltfPositions(empty_gltf, &positions), {empty_gltf});
+  const std::string empty_glb = Write("empty.glb", "");
+  ExpectError(ReadSkinnedGltf(empty_glb, &model), {empty_glb, "not a GLB file"});
+
+  ExampleSet set;
+  const std::string empty_manifest = Write("examples.json", "");
+  ExpectError(ReadExampleSet(empty_manifest, &set), {empty_manifest, "invalid JSON"});
+  ExpectCliError(RunCli("fit " + empty_manifest + " -o " + Path("x.rig")), empty_manifest, "invalid JSON");
+  EXPECT_FALSE(fs::exists(Path("x.rig")));
+}
+
+// -------------------------------------------------------------------- glTF
+
+TEST_F(Hostile, GltfTinyModelIsValid) {  // the base of the glTF tests below
+  RestModel model;
+  const Status s = ReadGltf(TinyGltf(), &model);
+  ASSERT_TRUE(s.ok()) << s.message();
+  EXPECT_EQ(model.vertex_count(), 3u);
+  EXPECT_EQ(model.joint_count(), 2u);
+}
+
+TEST_F(Hostile, GltfAccessorCountTimesStrideOverflows) {
+  TinyGltf gltf;
+  // 0x40000001 u32 indices: count * 4 wraps to 4 in 32 bits; never allocated.
+  gltf.doc["accessors"][3]["componentType"] = 5125;
+  gltf.doc["accessors"][3]["count"] = 0x40000001;
+  ExpectError(ReadGltf(gltf), {"accessor 3 (indices)", "1073741825 elements", "exceed the bufferView's 6 bytes"});
+  // The same with a stride: count * 252 overflows 32 bits.
+  gltf = TinyGltf();
+  gltf.doc["bufferViews"][1]["byteStride"] = 252;
+  gltf.doc["accessors"][1]["count"] = 0x01040000;
+  ExpectError(ReadGltf(gltf), {"accessor 1 (JOINTS)", "exceed"});
+  // Counts beyond 32 bits.
+  gltf = TinyGltf();
+  gltf.doc["accessors"][3]["count"] = uint64_t(1) << 40;
+  ExpectError(ReadGltf(gltf), {"accessor 3 (indices)", "exceeds the uint32 range"});
+}
+
+TEST_F(Hostile, GltfOffsetsPastTheEnd) {
+  TinyGltf gltf;
+  gltf.doc["bufferViews"][2]["byteOffset"] = 100;  // 48 bytes from 100: past the 104-byte buffer
+  ExpectError(ReadGltf(gltf), {"bufferView 2 (offset 100, length 48) exceeds its buffer of 104 bytes"});
+  gltf = TinyGltf();
+  gltf.doc["bufferViews"][0]["byteLength"] = uint64_t(1) << 62;
+  ExpectError(ReadGltf(gltf), {"bufferView 0", "exceeds its buffer"});
+  gltf = TinyGltf();
+  gltf.doc["accessors"][0]["byteOffset"] = 36;  // past its 36-byte view
+  ExpectError(ReadGltf(gltf), {"accessor 0 (POSITION)", "exceed the bufferView's 36 bytes"});
+  gltf = TinyGltf();
+  gltf.doc["bufferViews"][0]["buffer"] = 3;
+  ExpectError(ReadGltf(gltf), {"refers to missing buffer 3"});
+  gltf = TinyGltf();
+  gltf.doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = 17;
+  ExpectError(ReadGltf(gltf), {"accessor 17 (POSITION) does not exist"});
+}
+
+TEST_F(Hostile, GltfNonFiniteValues) {
+  for (const float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
+    TinyGltf gltf;
+    gltf.SetFloat(4 * 4, bad);  // POSITION of vertex 1, y
+    ExpectError(ReadGltf(gltf), {"accessor 0 (POSITION)", "element 1 is not finite"});
+    std::vector<double> positions;
+    ExpectError(ReadGltfPositions(Write("positions.gltf", gltf.Text()), &positions), {"element 1 is not finite"});
+    gltf = TinyGltf();
+    gltf.SetFloat(48 + 4, bad);  // a weight
+    ExpectError(ReadGltf(gltf), {"accessor 2 (WEIGHTS)", "not finite"});
+  }
+  // JSON has no NaN; 1e999 would be infinity, which tinygltf's JSON parser
+  // refuses ("number overflow"). A NaN or infinite matrix in the buffer:
+  TinyGltf gltf;
+  gltf.doc["nodes"][0]["matrix"] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  gltf.doc["nodes"][0]["matrix"][12] = 1e308;
+  gltf.doc["nodes"][0]["matrix"][13] = 1e308;
+  RestModel model;
+  Status s = ReadGltf(gltf, &model);
+  EXPECT_TRUE(s.ok()) << s.message();  // huge but finite: accepted here (the fitter judges)
+  gltf.doc["skins"][0]["inverseBindMatrices"] = 0;  // POSITION as MAT4: refused by type
+  ExpectError(ReadGltf(gltf), {"inverseBindMatrices", "expected MAT4"});
+  gltf = TinyGltf();
+  std::string text = gltf.Text();
+  const std::string translation = "\"translation\":[0,1,0]";
+  ASSERT_NE(text.find(translation), std::string::npos);
+  text.replace(text.find(translation), translation.size(), "\"translation\":[0,1e999,0]");
+  ExpectError(ReadSkinnedGltf(Write("inf.gltf", text), &model), {"inf.gltf", "number overflow"});
+}
+
+TEST_F(Hostile, GltfJointIndicesOutOfRange) {
+  TinyGltf gltf;
+  gltf.buffer[36 + 4] = 9;  // vertex 1's first joint: skin joint 9 of 2
+  ExpectError(ReadGltf(gltf), {"vertex 1 refers to joint 9 of a skin with 2 joints"});
+  gltf = TinyGltf();
+  gltf.doc["skins"][0]["joints"] = {0, 99};
+  ExpectError(ReadGltf(gltf), {"skin joint 1 refers to missing node 99"});
+  gltf = TinyGltf();
+  gltf.doc["skins"][0]["joints"] = {0, -5};
+  ExpectError(ReadGltf(gltf), {"refers to missing node -5"});
+  gltf = TinyGltf();
+  gltf.doc["nodes"][0]["children"] = {1, 42};
+  ExpectError(ReadGltf(gltf), {"node 0 has missing child 42"});
+}
+
+TEST_F(Hostile, GltfCyclicHierarchies) {
+  TinyGltf gltf;
+  gltf.doc["nodes"][1]["children"] = {0};  // 0 > 1 > 0
+  ExpectError(ReadGltf(gltf), {"cycle"});
+  gltf = TinyGltf();
+  gltf.doc["nodes"][0].erase("children");
+  gltf.doc["nodes"][1]["children"] = {1};  // 1 > 1
+  ExpectError(ReadGltf(gltf), {"cycle"});
+  gltf = TinyGltf();
+  gltf.doc["nodes"][2]["children"] = {1};  // two parents
+  ExpectError(ReadGltf(gltf), {"node 1 has two parents"});
+}
+
+// A skin whose joints have several roots is valid glTF (e.g. a character and
+// a prop in one skin): it is accepted, every root joint gets parent -1. A
+// joint node that no scene lists is fine too: the skin, not the scene,
+// defines the skeleton.
+TEST_F(Hostile, GltfDisconnectedHierarchiesAreAccepted) {
+  TinyGltf gltf;
+  gltf.doc["nodes"][0].erase("children");  // root and tip: two separate roots
+  gltf.doc["scenes"][0]["nodes"] = {0, 1, 2};
+  RestModel model;
+  Status s = ReadGltf(gltf, &model);
+  ASSERT_TRUE(s.ok()) << s.message();
+  ASSERT_EQ(model.joint_count(), 2u);
+  EXPECT_EQ(model.joints[0].parent, -1);
+  EXPECT_EQ(model.joints[1].parent, -1);
+
+  gltf = TinyGltf();
+  gltf.doc["scenes"][0]["nodes"] = {2};  // the joints are in no scene
+  s = ReadGltf(gltf, &model);
+  ASSERT_TRUE(s.ok()) << s.message();
+  EXPECT_EQ(model.joints[1].parent, 0);
+}
+
+TEST_F(Hostile, GltfLimitsAreEnforced) {
+  TinyGltf gltf;
+  gltf.doc["accessors"][0]["count"] = runtime::kMaxVertices + 1;
+  ExpectError(ReadGltf(gltf), {"more than 67108864 vertices (the vertex limit)"});
+  std::vector<double> positions;
+  ExpectError(ReadGltfPositions(Write("many.gltf", gltf.Text()), &positions),
+              {"accessor 0 (POSITION): count 67108865 exceeds the vertex limit (67108864)"});
+  // Primitives sharing one accessor: their total is what counts, checked
+  // before anything is decoded.
+  gltf = TinyGltf();
+  gltf.doc["accessors"][0] = {{"componentType", 5126}, {"count", 1 << 20}, {"type", "VEC3"}};  // zeros
+  json primitives = json::array();
+  for (int p = 0; p < 65; ++p) primitives.push_back({{"attributes", {{"POSITION", 0}}}, {"mode", 0}});
+  gltf.doc["meshes"][0]["primitives"] = primitives;
+  ExpectError(ReadGltf(gltf), {"the mesh's primitives have more than 67108864 vertices"});
+  // An accessor without a bufferView has no bytes behind its count.
+  gltf = TinyGltf();
+  gltf.doc["accessors"].push_back({{"componentType", 5126}, {"count", (1 << 20) + 1}, {"type", "VEC3"}});
+  gltf.doc["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = 4;
+  ExpectError(ReadGltf(gltf), {"accessor 4 (NORMAL): count 1048577 without a bufferView exceeds the limit "
+                               "for zero-filled accessors (1048576)"});
+  // Joints: the skin lists more than kMaxJoints (checked before the nodes).
+  gltf = TinyGltf();
+  gltf.doc["skins"][0]["joints"] = std::vector<int>(runtime::kMaxJoints + 1, 0);
+  ExpectError(ReadGltf(gltf), {"skin has 65536 joints, more than the limit of 65535"});
+  // Influence sets: JOINTS_0..JOINTS_8 (all the same accessor).
+  gltf = TinyGltf();
+  for (int n = 0; n <= 8; ++n) {
+    gltf.doc["meshes"][0]["primitives"][0]["attributes"]["JOINTS_" + std::to_string(n)] = 1;
+    gltf.doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_" + std::to_string(n)] = 2;
+  }
+  ExpectError(ReadGltf(gltf), {"more than 8 JOINTS_n sets"});
+}
+
+TEST_F(Hostile, GltfExternalBufferThatIsNotAFile) {
+  TinyGltf gltf;
+  fs::create_directories(dir_ / "buffer.bin");
+  ASSERT_EQ(::mkfifo(Path("fifo.bin").c_str(), 0644), 0);
+  for (const char* uri : {"buffer.bin", "fifo.bin", "missing.bin"}) {
+    json doc = gltf.doc;
+    doc["buffers"] = {{{"byteLength", gltf.buffer.size()}, {"uri", uri}}};
+    RestModel model;
+    const std::string path = Write("external.gltf", doc.dump());
+    ExpectError(ReadSkinnedGltf(path, &model), {path});  // and no hang on the FIFO
+  }
+}
+
+// --------------------------------------------------------------------- OBJ
+
+TEST_F(Hostile, ObjAbsurdLines) {
+  struct Case {
+    std::string text, expected;
+  };
+  const std::string digits(1 << 20, '7');
+  const Case cases[] = {
+      {"v 1e999 0 0\n", ":1: vertex coordinate is out of range"},
+      {"v 0 -1e999 0\n", ":1: vertex coordinate is out of range"},
+      {"v 0 0 0\nv nan 0 0\n", ":2: vertex coordinate is not finite"},
+      {"v inf 0 0\n", "not finite"},
+      {"v -infinity 0 0\n", "not finite"},
+      {"v " + digits + " 0 0\n", "out of range"},  // a 1 MB integer
+      {"v 1 " + digits + "\n", "out of range"},
+      {"v 1 2\n", "expected 3 numbers"},
+      {"v 1 2 3x\n", "expected 3 numbers"},
+      {std::string("v 1 \0 3\n", 8), "expected 3 numbers"},
+      {"v\t\t\t\t\n", "expected 3 numbers"},
+      {"f 1 2 3\nvt 0 0\n# v 1 2 3\n", "no vertices"},
+      {std::string(1 << 20, '\n'), "no vertices"},
+  };
+  for (const Case& c : cases) {
+    std::vector<double> positions;
+    const std::string path = Write("absurd.obj", c.text);
+    ExpectError(ReadObjPositions(path, &positions), {path, c.expected});
+  }
+  // A 1 MB number is still a number; extra numbers on a line are ignored.
+  std::vector<double> positions;
+  const Status ok = ReadObjPositions(Write("long.obj", "v 0." + digits + " 1 2 3 4 5 6\n"), &positions);
+  ASSERT_TRUE(ok.ok()) << ok.message();
+  EXPECT_EQ(positions.size(), 3u);
+}
+
+TEST_F(Hostile, ObjVertexLimitIsEnforced) {
+  std::vector<double> positions;
+  ASSERT_TRUE(internal::ParseObjPositions("v 0 0 0\nv 1 0 0\n", "m.obj", 2, &positions).ok());
+  ExpectError(internal::ParseObjPositions("v 0 0 0\nv 1 0 0\nv 2 0 0\n", "m.obj", 2, &positions),
+              {"m.obj:3: more than 2 vertices (the vertex limit)"});
+  // ReadObjPositions applies runtime::kMaxVertices: a file that large (1.6 GB
+  // of doubles) is not made here.
+}
+
+// ---------------------------------------------------------------- manifests
+
+TEST_F(Hostile, ManifestNonFiniteNumbers) {
+  // JSON cannot hold NaN or infinity: the literal NaN is invalid JSON, and
+  // nlohmann::json refuses 1e999 (which would overflow to infinity) as a
+  // number overflow. Either way the manifest is refused before any check of
+  // ours; ReadNumbers' finiteness check is the second line of defence.
+  const std::string base = Manifest({Example("a", TwistPose(15), kTwistArm + "/twist_015.obj")}).dump();
+  struct Case {
+    std::string from, to, expected;
+  };
+  const std::string euler = "\"euler\":[0,15,0]";
+  const Case cases[] = {
+      {euler, "\"euler\":[0,1e999,0]", "invalid JSON: [json.exception.out_of_range.406] number overflow parsing '1e999'"},
+      {euler, "\"euler\":[-1e999,0,0]", "number overflow parsing '-1e999'"},
+      {euler, "\"euler\":[0,NaN,0]", "invalid JSON"},
+      {euler, "\"euler\":[0,Infinity,0]", "invalid JSON"},
+      {euler, "\"euler\":[0,15,0],\"translation\":[1e999,0,0]", "number overflow"},
+      {euler, "\"rotation\":[0,0,1e999,1]", "number overflow"},
+      {"\"version\":1", "\"version\":1e999", "number overflow"},
+      {euler, "\"euler\":[0,\"15\",0]", "\"euler\" must be an array of 3 finite numbers"},
+      {euler, "\"euler\":[0,15]", "\"euler\" must be an array of 3 finite numbers"},
+  };
+  for (const Case& c : cases) {
+    std::string text = base;
+    ASSERT_NE(text.find(c.from), std::string::npos) << text;
+    text.replace(text.find(c.from), c.from.size(), c.to);
+    ExampleSet set;
+    const std::string path = Write("examples.json", text);
+    ExpectError(ReadExampleSet(path, &set), {path, c.expected});
+  }
+  // Finite but absurd: the pose overflows once posed; the fitter refuses it.
+  const json absurd = Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj"),
+                                Example("b", {{"forearm", {{"euler", {0, 1e300, 0}}, {"translation", {1e300, 0, 0}}}}},
+                                        kTwistArm + "/twist_050.obj")});
+  const CliRun run = RunCli("fit " + Write("absurd.json", absurd.dump()) + " -o " + Path("x.rig"));
+  ExpectCliError(run, "example b", "NaN or infinite");
+  EXPECT_FALSE(fs::exists(Path("x.rig")));
+  // An OBJ example mesh with a non-finite coordinate, through the program.
+  const std::string obj = Write("bad.obj", "v 0 0 0\nv 1e999 0 0\n");
+  const std::string manifest = Write("examples.json", Manifest({Example("a", TwistPose(15), obj)}).dump());
+  ExpectCliError(RunCli("fit " + manifest + " -o " + Path("x.rig")), obj + ":2", "out of range");
+}
+
+TEST_F(Hostile, ManifestExampleMeshWithWrongVertexCount) {
+  const std::string obj = Write("three.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n");
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), obj)})),
+              {"example \"a\"", obj, "has 3 vertices, the rest mesh has"});
+  const std::string manifest = Write("examples.json", Manifest({Example("a", TwistPose(0), obj)}).dump());
+  ExpectCliError(RunCli("fit " + manifest + " -o " + Path("x.rig")), obj, "has 3 vertices");
+}
+
+TEST_F(Hostile, ManifestUnknownJointNames) {
+  const std::string mesh = kTwistArm + "/twist_015.obj";
+  ExpectError(ReadManifest(Manifest({Example("a", {{"elbow", {{"euler", {0, 1, 0}}}}}, mesh)})),
+              {"example \"a\"", "unknown joint \"elbow\""});
+  ExpectError(ReadManifest(Manifest({Example("a", {{"#99", {{"euler", {0, 1, 0}}}}}, mesh)})),
+              {"no joint \"#99\": the skin has 3 joints"});
+  ExpectError(ReadManifest(Manifest({Example("a", {{"#99999999999999999999", {{"euler", {0, 1, 0}}}}}, mesh)})),
+              {"unknown joint"});
+  ExpectError(ReadManifest(Manifest({Example("a", {{"", {{"euler", {0, 1, 0}}}}}, mesh)})), {"unknown joint \"\""});
+}
+
+TEST_F(Hostile, ManifestEmptyExampleList) {
+  ExpectError(ReadManifest(Manifest(json::array())), {"\"examples\" is empty"});
+  const std::string manifest = Write("examples.json", Manifest(json::array()).dump());
+  ExpectCliError(RunCli("fit " + manifest + " -o " + Path("x.rig")), manifest, "\"examples\" is empty");
+}
+
+TEST_F(Hostile, ManifestExampleCountLimit) {
+  // 100,001 entries: refused before any entry is read.
+  json examples = json::array();
+  for (int i = 0; i <= 100000; ++i) examples.push_back(json::object());
+  ExpectError(ReadManifest(Manifest(examples)), {"\"examples\" has 100001 entries, more than the limit of 100000"});
+  json manifest = Manifest({Example("a", TwistPose(15), kTwistArm + "/twist_015.obj")});
+  manifest["holdout"] = examples;
+  ExpectError(ReadManifest(manifest), {"\"holdout\" has 100001 entries"});
+}
+
+// Every example in one pose: nothing to fit an FFD driver to. The fitter
+// refuses it (fit_pipeline) rather than producing garbage.
+TEST_F(Hostile, RankDeficientExamplesAllInOnePose) {
+  const json manifest = Manifest({Example("a", TwistPose(15), kTwistArm + "/twist_015.obj"),
+                                  Example("b", TwistPose(15), kTwistArm + "/twist_050.obj"),
+                                  Example("c", TwistPose(15), kTwistArm + "/twist_100.obj")});
+  const std::string path = Write("examples.json", manifest.dump());
+  const CliRun run = RunCli("fit " + path + " -o " + Path("x.rig"));
+  EXPECT_NE(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.exit_code, -1) << run.output;
+  EXPECT_NE(run.output.find("skinffd: error: "), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("same pose"), std::string::npos) << run.output;
+  EXPECT_FALSE(fs::exists(Path("x.rig")));
+}
+
+TEST_F(Hostile, ManifestPointingAtItselfOrADirectory) {
+  const std::string mesh = kTwistArm + "/twist_015.obj";
+  // Itself as a mesh: not a mesh format.
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), Path("examples.json"))})),
+              {"unsupported mesh format"});
+  // A manifest named .obj naming itself: read as an OBJ without vertices.
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), Path("self.obj"))}), "self.obj"),
+              {"self.obj: has no vertices"});
+  // A manifest named .gltf as its own rest model, and as its own mesh.
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), mesh)}, "self.gltf"), "self.gltf"),
+              {"self.gltf: cannot load glTF"});
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), "self.gltf")}), "self.gltf"),
+              {"self.gltf: cannot load glTF"});
+  // Directories as meshes and as the rest model; a FIFO (must not hang).
+  fs::create_directories(dir_ / "folder.obj");
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), Path("folder.obj"))})), {"folder.obj: is a directory"});
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), "")})), {"unsupported mesh format"});
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), mesh)}, dir_.string())), {"is a directory"});
+  ASSERT_EQ(::mkfifo(Path("fifo.obj").c_str(), 0644), 0);
+  ExpectError(ReadManifest(Manifest({Example("a", TwistPose(0), Path("fifo.obj"))})),
+              {"fifo.obj: is not a regular file"});
+  // Through the program: the manifest itself a directory or a FIFO.
+  ExpectCliError(RunCli("fit " + Path("fifo.obj") + " -o " + Path("x.rig")), "fifo.obj", "");
+  const std::string directory = (dir_ / "folder.obj").string();
+  EXPECT_NE(RunCli("fit " + directory + " -o " + Path("x.rig")).exit_code, 0);
+}
+
+// ------------------------------------------------------------ atomic writes
+
+// Runs `body` in a child process and returns its exit status (the child
+// leaves with _exit, so no test-framework or leak-check teardown runs there).
+int InChild(const std::function<int()>& body) {
+  const pid_t pid = ::fork();
+  if (pid == 0) ::_exit(body());
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return status;
+}
+
+TEST_F(Hostile, WriteFailingMidwayLeavesTheExistingFile) {
+  const std::string path = Path("out.rig");
+  const std::string old_contents = "the old file, which must survive";
+  ASSERT_TRUE(WriteFileAtomically(path, old_contents).ok());
+  testing::SyntheticRigOptions options;
+  options.vertices = 20000;
+  const fitter::BakedRig big = testing::MakeSyntheticRig(options);
+  std::string big_bytes;
+  ASSERT_TRUE(SerializeRig(big.view(), big.extras, &big_bytes).ok());
+  ASSERT_GT(big_bytes.size(), 100000u);
+
+  // The child may write at most 8 KB per file; SIGXFSZ is ignored so that
+  // write(2) fails with EFBIG instead of killing it.
+  auto limited = [](const std::function<Status()>& write) {
+    return [write] {
+      const rlimit limit{8192, 8192};
+      if (::setrlimit(RLIMIT_FSIZE, &limit) != 0) return 2;
+      ::signal(SIGXFSZ, SIG_IGN);
+      const Status s = write();
+      if (s.ok()) return 3;
+      return s.message().find("write failed") != std::string::npos ? 0 : 4;
+    };
+  };
+  int status = InChild(limited([&] { return WriteFileAtomically(path, std::string(1 << 20, 'x')); }));
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_EQ(ReadBack(path), old_contents);
+  EXPECT_EQ(DirectoryEntries(), std::vector<std::string>{"out.rig"});  // no temporary file left
+
+  status = InChild(limited([&] { return WriteRigFile(path, big.view(), big.extras); }));
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_EQ(ReadBack(path), old_contents);
+  EXPECT_EQ(DirectoryEntries(), std::vector<std::string>{"out.rig"});
+
+  // Without the limit the same write succeeds and replaces the file.
+  ASSERT_TRUE(WriteRigFile(path, big.view(), big.extras).ok());
+  EXPECT_EQ(ReadBack(path), big_bytes);
+  EXPECT_EQ(DirectoryEntries(), std::vector<std::string>{"out.rig"});
+}
+
+// SIGKILL during a large write: the target keeps its old bytes. The killed
+// process cannot clean up, so its temporary file (out.rig.tmp-*) may remain:
+// that is allowed (the next successful write does not depend on it).
+TEST_F(Hostile, WriteKilledMidwayLeavesTheExistingFile) {
+  const std::string path = Path("out.rig");
+  const std::string old_contents = "old rig bytes";
+  ASSERT_TRUE(WriteFileAtomically(path, old_contents).ok());
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    const std::string big(200u << 20, 'n');  // 200 MB
+    ::_exit(WriteFileAtomically(path, big).ok() ? 0 : 1);
+  }
+  // Kill the child as soon as its temporary file holds some bytes.
+  bool killed = false;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (!killed && std::chrono::steady_clock::now() < deadline) {
+    for (const auto& e : fs::directory_iterator(dir_)) {
+      std::error_code ec;
+      if (e.path().filename().string().rfind("out.rig.tmp-", 0) == 0 && fs::file_size(e.path(), ec) > 0 && !ec) {
+        ::kill(pid, SIGKILL);
+        killed = true;
+        break;
+      }
+    }
+    if (!killed) std::this_thread::sleep_for(std::chrono::microseconds(200));
+  }
+  if (!killed) ::kill(pid, SIGKILL);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ASSERT_TRUE(killed) << "the temporary file never appeared";
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL)
+      << "the child finished its 200 MB write before it could be killed";
+  EXPECT_EQ(ReadBack(path), old_contents);
+  // Only the target and possibly the killed writer's temporary file.
+  for (const std::string& name : DirectoryEntries())
+    EXPECT_TRUE(name == "out.rig" || name.rfind("out.rig.tmp-", 0) == 0) << name;
+  // A later write succeeds regardless.
+  ASSERT_TRUE(WriteFileAtomically(path, "new").ok());
+  EXPECT_EQ(ReadBack(path), "new");
+}
+
+TEST_F(Hostile, ReadersRefuseNonRegularFiles) {
+  std::vector<char> bytes;
+  ExpectError(ReadWholeFile(dir_.string(), &bytes), {"is a directory"});
+  ASSERT_EQ(::mkfifo(Path("fifo").c_str(), 0644), 0);
+  ExpectError(ReadWholeFile(Path("fifo"), &bytes), {"is not a regular file"});
+  ExpectError(ReadWholeFile("/dev/zero", &bytes), {"/dev/zero: is not a regular file"});
+  RigFile rig;
+  ExpectError(RigFile::Load(Path("fifo"), &rig), {"is not a regular file"});
+}
+
+// ---------------------------------------------------- fuzzing regressions
+
+// Every input under tests/data/hostile/<target>/ (fuzzer findings and the
+// hostile files behind fixed bugs; see tests/fuzz/README.md) is read as its
+// fuzz target reads it, without a crash, and refused with an error unless its
+// name contains ".accepted".
+TEST_F(Hostile, FuzzRegressions) {
+  size_t inputs = 0;
+  if (!fs::exists(kHostileData)) GTEST_SKIP() << "no " << kHostileData;
+  for (const auto& target : fs::directory_iterator(kHostileData)) {
+    if (!target.is_directory()) continue;
+    const std::string name = target.path().filename().string();
+    for (const auto& input : fs::directory_iterator(target.path())) {
+      ++inputs;
+      const std::string path = input.path().string();
+      SCOPED_TRACE(path);
+      const bool accepted = path.find(".accepted") != std::string::npos;
+      Status status;
+      if (name == "rig_file") {
+        RigFile file;
+        status = RigFile::Load(path, &file);
+        if (status.ok()) {
+          std::unique_ptr<runtime::Deformer> deformer;
+          EXPECT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
+        }
+      } else if (name == "obj") {
+        std::vector<double> positions;
+        status = ReadObjPositions(path, &positions);
+      } else if (name == "gltf") {
+        RestModel model;
+        status = ReadSkinnedGltf(path, &model);
+        std::vector<double> positions;
+        const Status positions_status = ReadGltfPositions(path, &positions);
+        if (status.ok()) status = positions_status;
+      } else if (name == "manifest") {
+        // Read beside the fuzz target's rest model and meshes, as fuzzed.
+        for (const char* file : {"rest.gltf", "a.obj", "b.obj"})
+          fs::copy_file(fs::path(SKINFFD_TEST_DATA) / "../fuzz/data" / file, dir_ / file,
+                        fs::copy_options::overwrite_existing);
+        fs::copy_file(input.path(), dir_ / "examples.json", fs::copy_options::overwrite_existing);
+        ExampleSet set;
+        status = ReadExampleSet(Path("examples.json"), &set);
+      } else {
+        ADD_FAILURE() << "unknown fuzz target folder " << name;
+      }
+      EXPECT_EQ(status.ok(), accepted) << status.message();
+      if (!status.ok()) {
+        EXPECT_FALSE(status.message().empty());
+      }
+    }
+  }
+  std::printf("%zu fuzzing regression inputs\n", inputs);
+}
+
+}  // namespace
+}  // namespace skinffd::formats
