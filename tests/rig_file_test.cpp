@@ -30,7 +30,9 @@ Status Load(const std::string& bytes, RigFile* file) {
 template <typename T>
 void ExpectSpansEqual(std::span<const T> a, std::span<const T> b) {
   ASSERT_EQ(a.size(), b.size());
-  if (!a.empty()) EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size_bytes()), 0);  // empty spans may be null
+  if (!a.empty()) {  // empty spans may hold null pointers, which memcmp must not get
+    EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size_bytes()), 0);
+  }
 }
 
 TEST(Crc32, KnownVector) {
