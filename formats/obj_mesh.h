@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "runtime/status.h"
@@ -16,6 +17,13 @@ namespace skinffd::formats {
 // file order). Numbers after the third (a `w`, or vertex colours) are ignored.
 // Fails with "<path>:<line>: ..." on a malformed or non-finite `v` line.
 Status ReadObjPositions(const std::string& path, std::vector<double>* positions);
+
+namespace internal {
+// ReadObjPositions on text already read, with the vertex limit as a
+// parameter (tests use a small one; ReadObjPositions passes kMaxVertices).
+Status ParseObjPositions(std::string_view text, const std::string& path, size_t max_vertices,
+                         std::vector<double>* positions);
+}  // namespace internal
 
 // OBJ text: the comment (each of its lines prefixed by "# "), one `v` line per
 // vertex with 9 significant digits (float round-trips) and, if `triangles` is

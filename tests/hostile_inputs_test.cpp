@@ -43,12 +43,6 @@
 #include "test_rigs.h"
 
 namespace skinffd::formats {
-namespace internal {
-// obj_mesh.cpp: ReadObjPositions with the vertex limit as a parameter.
-Status ParseObjPositions(std::string_view text, const std::string& path, size_t max_vertices,
-                         std::vector<double>* positions);
-}  // namespace internal
-
 namespace {
 
 namespace fs = std::filesystem;
