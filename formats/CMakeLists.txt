@@ -11,6 +11,7 @@ target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
 # Interchange formats for the tools: manifest, glTF, OBJ.
 add_library(skinffd_formats STATIC
   obj_mesh.cpp
+  gltf_document.cpp
   gltf_skin.cpp
   example_manifest.cpp
   gltf_animation.cpp

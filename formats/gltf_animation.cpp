@@ -14,6 +14,7 @@
 #include <set>
 #include <span>
 
+#include "formats/gltf_document.h"
 #include "formats/atomic_file.h"
 #include "formats/gltf_skin.h"
 #include "runtime/rig_math.h"
@@ -26,42 +27,6 @@ static_assert(std::endian::native == std::endian::little,
               "glTF buffers are little-endian and are read without byte swapping");
 
 std::string Num(size_t n) { return std::to_string(n); }
-
-bool SkipImage(tinygltf::Image*, const int, std::string*, std::string*, int, int,
-               const unsigned char*, int, void*) {
-  return true;
-}
-
-// Loads a .gltf or .glb (told apart by the GLB magic). Errors name `path`.
-Status LoadGltf(const std::string& path, tinygltf::Model* gltf) {
-  std::vector<char> bytes;
-  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
-  if (bytes.size() > UINT_MAX) return Status::Error(path + ": file too large for tinygltf");
-  const bool binary = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
-  tinygltf::TinyGLTF loader;
-  loader.SetImageLoader(SkipImage, nullptr);
-  const std::string base_dir = std::filesystem::path(path).parent_path().string();
-  const auto length = static_cast<unsigned int>(bytes.size());
-  std::string error, warning;
-  bool loaded = false;
-  try {
-    loaded =
-        binary ? loader.LoadBinaryFromMemory(gltf, &error, &warning,
-                                             reinterpret_cast<const unsigned char*>(bytes.data()),
-                                             length, base_dir)
-               : loader.LoadASCIIFromString(gltf, &error, &warning, bytes.data(), length, base_dir);
-  } catch (const std::exception& e) {
-    error = e.what();
-  }
-  if (!loaded) {
-    while (!error.empty() && error.back() == '\n') error.pop_back();
-    std::string message = path;
-    message += ": cannot load glTF: ";
-    message += error.empty() ? warning : error;
-    return Status::Error(message);
-  }
-  return Status::Ok();
-}
 
 // ------------------------------------------------------- accessor decoding
 
@@ -388,7 +353,7 @@ Status SkinAnimation::Load(const std::string& path, int animation_index, SkinAni
   SKINFFD_RETURN_IF_ERROR(ReadSkinnedGltf(path, &result.rest_));
   result.warnings_ = result.rest_.warnings;
   tinygltf::Model gltf;
-  SKINFFD_RETURN_IF_ERROR(LoadGltf(path, &gltf));
+  SKINFFD_RETURN_IF_ERROR(LoadGltfDocument(path, &gltf));
   result.animation_count_ = static_cast<int>(gltf.animations.size());
   result.animation_index_ = animation_index;
   const std::string prefix = path + ": ";

@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "formats/atomic_file.h"
+#include "formats/gltf_document.h"
 #include "runtime/deformer.h"
 #include "runtime/rig_math.h"
 
@@ -406,11 +407,6 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   return Status::Ok();
 }
 
-bool HasGlbExtension(const std::string& path) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-  return ext == ".glb";
-}
 
 }  // namespace
 
