@@ -1,5 +1,6 @@
 #include "runtime/deformer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -84,40 +85,56 @@ void Deformer::Repack() {
   const size_t D = basis_count_;
   const bool normals = has_normals();
   block_count_ = (V + kBlock - 1) / kBlock;
-  pairs_ = (K + 1) / 2;
+  joint_bits_ = joint_count() <= 256 ? 8 : 16;
+  const uint32_t per_row = 32 / joint_bits_;
+  const uint32_t joint_rows = (K + per_row - 1) / per_row, weight_rows = (K + 1) / 2;
   const size_t padded = size_t(block_count_) * kBlock;
   block_positions_.assign(3 * padded, 0.0f);
-  if (normals) block_normals_.assign(3 * padded, 0.0f);
-  block_joints_.assign(pairs_ * padded, 0u);
-  block_weights_.assign(pairs_ * padded, 0u);
+  if (normals) {
+    block_normals_xy_.assign(padded, 0u);
+    block_normals_z_.assign(padded, 0);
+  }
+  block_joints_.assign(joint_rows * padded, 0u);
+  block_weights_.assign(weight_rows * padded, 0u);
   const size_t delta_block = D * (normals ? 6 : 3) * kBlock;
   block_deltas_.assign(delta_block * block_count_, 0.0f);
   for (uint32_t v = 0; v < V; ++v) {
     const size_t b = v / kBlock, i = v % kBlock;
-    for (int c = 0; c < 3; ++c) {
-      block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
-      if (normals) block_normals_[(3 * b + c) * kBlock + i] = rig_.rest_normals[3 * size_t(v) + c];
+    for (int c = 0; c < 3; ++c) block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
+    // snorm16 normal, scaled so its largest component is +-32767; its FFD
+    // deltas get the same factor, so the direction of n + sum a_d dn_d is kept.
+    float normal_scale = 0.0f;
+    if (normals) {
+      const float* n = &rig_.rest_normals[3 * size_t(v)];
+      const float largest = std::max({std::abs(n[0]), std::abs(n[1]), std::abs(n[2])});
+      normal_scale = largest > 0.0f ? 32767.0f / largest : 32767.0f;
+      int16_t q[3];
+      for (int c = 0; c < 3; ++c)
+        q[c] = int16_t(std::clamp(std::lround(n[c] * normal_scale), -32767L, 32767L));
+      block_normals_xy_[b * kBlock + i] = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
+      block_normals_z_[b * kBlock + i] = q[2];
     }
     for (uint32_t k = 0; k < K; ++k) {
-      const size_t slot = (b * pairs_ + k / 2) * kBlock + i;
-      const uint32_t shift = 16 * (k % 2);
-      block_joints_[slot] |= JointIndex(rig_.weights, size_t(v) * K + k) << shift;
-      block_weights_[slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << shift;
+      const size_t joint_slot = (b * joint_rows + k / per_row) * kBlock + i;
+      block_joints_[joint_slot] |= JointIndex(rig_.weights, size_t(v) * K + k) << (joint_bits_ * (k % per_row));
+      const size_t weight_slot = (b * weight_rows + k / 2) * kBlock + i;
+      block_weights_[weight_slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << (16 * (k % 2));
     }
     for (size_t d = 0; d < D; ++d) {
       float* dst = &block_deltas_[b * delta_block + d * (normals ? 6 : 3) * kBlock + i];
       for (int c = 0; c < 3; ++c) {
         dst[c * kBlock] = delta_positions_[d * 3 * size_t(V) + 3 * size_t(v) + c];
-        if (normals) dst[(3 + c) * kBlock] = delta_normals_[d * 3 * size_t(V) + 3 * size_t(v) + c];
+        if (normals) dst[(3 + c) * kBlock] = normal_scale * delta_normals_[d * 3 * size_t(V) + 3 * size_t(v) + c];
       }
     }
   }
 }
 
 size_t Deformer::kernel_bytes_per_vertex() const {
-  const size_t D = basis_count_;
-  const size_t attributes = has_normals() ? 2 : 1;
-  return attributes * 12 + size_t(pairs_) * 8 + D * attributes * 12;
+  const size_t D = basis_count_, K = rig_.weights.influences;
+  const size_t per_row = 32 / joint_bits_;
+  const size_t joints = (K + per_row - 1) / per_row * 4, weights = (K + 1) / 2 * 4;
+  return 12 + (has_normals() ? 6 : 0) + joints + weights + D * (has_normals() ? 24 : 12);
 }
 
 Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
@@ -213,11 +230,14 @@ void Evaluator::Deform(const MeshOutput& out) {
 
   kernel::Args a;
   a.vertex_count = df.vertex_count();
-  a.pairs = df.pairs_;
-  a.odd_k = rig.weights.influences % 2 == 1;
+  a.influences = rig.weights.influences;
   a.positions = df.block_positions_.data();
-  a.normals = out.normals.empty() ? nullptr : df.block_normals_.data();
+  if (!out.normals.empty()) {
+    a.normals_xy = df.block_normals_xy_.data();
+    a.normals_z = df.block_normals_z_.data();
+  }
   a.joints = df.block_joints_.data();
+  a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
   a.deltas = df.block_deltas_.data();
   a.driver_count = df.basis_count();

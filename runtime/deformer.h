@@ -73,7 +73,7 @@ class Deformer {
 
   // Bytes the Evaluator's kernel reads per vertex per frame (blocked layout,
   // all drivers active, normals if the rig has them): positions, normals,
-  // joint and weight pairs, deltas.
+  // joints, weights, deltas.
   size_t kernel_bytes_per_vertex() const;
 
  private:
@@ -90,9 +90,10 @@ class Deformer {
   std::vector<float> delta_normals_;
   // The kernel's blocked copy of the rig (see runtime/kernel.h).
   uint32_t block_count_ = 0;
-  uint32_t pairs_ = 0;
+  uint32_t joint_bits_ = 8;
   AlignedVector<float> block_positions_;
-  AlignedVector<float> block_normals_;
+  AlignedVector<uint32_t> block_normals_xy_;
+  AlignedVector<int16_t> block_normals_z_;
   AlignedVector<uint32_t> block_joints_;
   AlignedVector<uint32_t> block_weights_;
   AlignedVector<float> block_deltas_;

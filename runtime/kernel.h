@@ -3,25 +3,36 @@
 //
 // Layout (built once by Deformer::Create): vertices in blocks of kBlock = 16,
 // the last block padded (position 0, weight 0, joint 0). Per block b:
-//   positions  [b][c][16] floats, c = x, y, z           (SoA within the block)
-//   normals    [b][c][16] floats                          (if the rig has normals)
-//   joints     [b][pair][16] u32, pair = K/2 rounded up: u32 lane i holds
-//   weights    [b][pair][16] u32   slot 2*pair in its low 16 bits and slot
-//                                  2*pair+1 in its high 16 bits (0 if K odd)
-//   deltas     [b][d][c][16] floats, positions then normals per driver d
-// The u16 pairs are split in-register with an AND and a shift (no shuffle),
-// and the weights stay unorm16 in memory: the per-frame skin table is
-// pre-scaled by 1/65535 so the weight needs only an int->float convert.
+//   positions   [b][c][16] floats, c = x, y, z          (SoA within the block)
+//   normals_xy  [b][16] u32: x in the low, y in the high 16 bits, snorm16
+//   normals_z   [b][16] i16                              (if the rig has normals)
+//   joints      [b][row][16] u32: 4 u8 joint indices per lane (J <= 256), slot
+//               4*row + s in bits 8s..8s+7; or 2 u16 (J > 256), slot 2*row + s
+//               in bits 16s..16s+15
+//   weights     [b][pair][16] u32: slot 2*pair in the low 16 bits, 2*pair+1
+//               in the high 16 bits (0 if K is odd), unorm16
+//   deltas      [b][d][c][16] floats, positions then normals per basis function d
+// Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
+// and u16 joints. The 100k-vertex benchmark is bound by the last-level
+// cache's bandwidth on the development machine, so bytes are time there.
+// Joints and weights are split in registers by shifts and an AND (no
+// shuffle: the vector permute port is the kernel's bottleneck). Permute
+// indices ignore the bits above the joint, so only the gathers mask.
+// Weights stay unorm16: the per-frame skin table is pre-scaled by 1/65535, so
+// a weight needs only an int->float convert. A normal is stored scaled so its
+// largest component is +-32767 (its FFD deltas scaled by the same factor), so
+// its direction keeps 15 bits; the kernel renormalises after skinning anyway.
 //
 // The skin table (built per frame by the Evaluator): the J skin matrices
 // transposed, row e = 0..11 (row-major 3x4 entry) holding entry e of every
-// joint, each row padded to `skin_stride` floats (a multiple of 16, 64-byte
-// aligned), already multiplied by 1/65535.
+// joint, each row padded to `skin_stride` floats (16, 32, 64 for J <= 16, 32,
+// 64, else a multiple of 16; 64-byte aligned), already multiplied by 1/65535.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 #include <new>
+#include <type_traits>
 
 namespace skinffd::runtime::kernel {
 
@@ -43,11 +54,12 @@ struct AlignedAllocator {
 
 struct Args {
   uint32_t vertex_count = 0;
-  uint32_t pairs = 0;        // ceil(K / 2)
-  bool odd_k = false;        // K odd: the last pair's high half is padding
+  uint32_t influences = 0;  // K, 1..8
   const float* positions = nullptr;
-  const float* normals = nullptr;  // null: no normal output
+  const uint32_t* normals_xy = nullptr;  // null: no normal output
+  const int16_t* normals_z = nullptr;
   const uint32_t* joints = nullptr;
+  uint32_t joint_bits = 8;  // 8 (J <= 256) or 16
   const uint32_t* weights = nullptr;
   // FFD: blocks of `driver_count` drivers; only the active ones (angle != 0)
   // are read, in increasing driver order.
@@ -69,6 +81,10 @@ struct Args {
   bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
   bool stream_normals = false;
 
+  // Joint indices per u32 lane, and u32 rows of joints / weights per block.
+  uint32_t joints_per_row() const { return 32 / joint_bits; }
+  uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
+  uint32_t weight_rows() const { return (influences + 1) / 2; }
   // Floats per block of the delta array.
   size_t DeltaBlockFloats() const { return size_t(driver_count) * (delta_normals ? 6 : 3) * kBlock; }
 };
@@ -78,6 +94,24 @@ struct Args {
 void RunScalar(const Args& args, uint32_t block_begin, uint32_t block_end);
 void RunAvx2(const Args& args, uint32_t block_begin, uint32_t block_end);
 void RunAvx512(const Args& args, uint32_t block_begin, uint32_t block_end);
+
+// Calls fn(std::integral_constant<uint32_t, K>) for K = influences (1..8),
+// so the SIMD kernels get K at compile time: their pair loop unrolls into
+// straight-line code the scheduler sees whole (about 10% faster at K = 4
+// with AVX-512 than a run-time loop, measured).
+template <typename Fn>
+inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
+  switch (influences) {
+    case 1: return fn(std::integral_constant<uint32_t, 1>{});
+    case 2: return fn(std::integral_constant<uint32_t, 2>{});
+    case 3: return fn(std::integral_constant<uint32_t, 3>{});
+    case 4: return fn(std::integral_constant<uint32_t, 4>{});
+    case 5: return fn(std::integral_constant<uint32_t, 5>{});
+    case 6: return fn(std::integral_constant<uint32_t, 6>{});
+    case 7: return fn(std::integral_constant<uint32_t, 7>{});
+    case 8: return fn(std::integral_constant<uint32_t, 8>{});
+  }
+}
 
 // Writes lanes [0, count) of a block's SoA x/y/z to a strided output.
 inline void StoreStrided(const float* x, const float* y, const float* z, uint32_t count, float* out,

@@ -11,7 +11,8 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-enum FetchMode { kPermute8, kPermute16, kGather };
+// kGather: u8 joint indices (J <= 256); kGatherWide: u16.
+enum FetchMode { kPermute8, kPermute16, kGather, kGatherWide };
 
 template <int kMode>
 struct Fetch {
@@ -28,7 +29,8 @@ struct Fetch {
       // blendv selects by each lane's sign bit: index bit 3 moved there.
       return _mm256_blendv_ps(lo, hi, _mm256_castsi256_ps(_mm256_slli_epi32(idx, 28)));
     } else {
-      return _mm256_i32gather_ps(row, _mm256_and_si256(idx, _mm256_set1_epi32(0xffff)), 4);
+      const __m256i mask = _mm256_set1_epi32(kMode == kGather ? 0xff : 0xffff);
+      return _mm256_i32gather_ps(row, _mm256_and_si256(idx, mask), 4);
     }
   }
 };
@@ -62,39 +64,34 @@ inline void StoreHalf(__m256 x, __m256 y, __m256 z, float* out, size_t stride, u
   StoreStrided(bx, by, bz, count, out, stride);
 }
 
-template <int kMode, bool kNormals>
+template <int kMode, bool kNormals, uint32_t kK>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
+  constexpr uint32_t kJointBits = kMode == kGatherWide ? 16 : 8, kPerRow = 32 / kJointBits;
+  constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const Fetch<kMode> fetch{a.skin, a.skin_stride};
   const size_t delta_block = a.DeltaBlockFloats();
   const uint32_t delta_attr = a.delta_normals ? 6 : 3;
-  const uint32_t full_pairs = a.odd_k ? a.pairs - 1 : a.pairs;
   const __m256i low16 = _mm256_set1_epi32(0xffff);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     for (uint32_t h = 0; h < 2; ++h) {
       const uint32_t first = b * kBlock + 8 * h;
       if (first >= a.vertex_count) break;
       const uint32_t count = a.vertex_count - first < 8 ? a.vertex_count - first : 8;
-      const uint32_t* jb = a.joints + size_t(b) * a.pairs * kBlock + 8 * h;
-      const uint32_t* wb = a.weights + size_t(b) * a.pairs * kBlock + 8 * h;
-      __m256 m[12];
-      for (int e = 0; e < 12; ++e) m[e] = _mm256_setzero_ps();
-      for (uint32_t p = 0; p < full_pairs; ++p) {
-        const __m256i ji = _mm256_load_si256(reinterpret_cast<const __m256i*>(jb + p * kBlock));
-        const __m256i wi = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + p * kBlock));
-        const __m256 w0 = _mm256_cvtepi32_ps(_mm256_and_si256(wi, low16));
-        const __m256 w1 = _mm256_cvtepi32_ps(_mm256_srli_epi32(wi, 16));
-        const __m256i j1 = _mm256_srli_epi32(ji, 16);
-        for (int e = 0; e < 12; ++e) {
-          m[e] = _mm256_fmadd_ps(w0, fetch(e, ji), m[e]);
-          m[e] = _mm256_fmadd_ps(w1, fetch(e, j1), m[e]);
-        }
-      }
-      if (a.odd_k) {
-        const uint32_t p = a.pairs - 1;
-        const __m256i ji = _mm256_load_si256(reinterpret_cast<const __m256i*>(jb + p * kBlock));
-        const __m256i wi = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + p * kBlock));
-        const __m256 w0 = _mm256_cvtepi32_ps(_mm256_and_si256(wi, low16));
-        for (int e = 0; e < 12; ++e) m[e] = _mm256_fmadd_ps(w0, fetch(e, ji), m[e]);
+      const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock + 8 * h;
+      const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock + 8 * h;
+      __m256 m[12] = {};  // (all set at s = 0; zeroed for the compiler)
+      __m256i joint_row = _mm256_setzero_si256(), weight_row = _mm256_setzero_si256();
+#pragma GCC unroll 8
+      for (uint32_t s = 0; s < kK; ++s) {  // unrolled: kK is a constant
+        if (s % kPerRow == 0)
+          joint_row = _mm256_load_si256(reinterpret_cast<const __m256i*>(jb + s / kPerRow * kBlock));
+        if (s % 2 == 0) weight_row = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + s / 2 * kBlock));
+        const __m256i j =
+            s % kPerRow == 0 ? joint_row : _mm256_srli_epi32(joint_row, kJointBits * (s % kPerRow));
+        const __m256 w = _mm256_cvtepi32_ps(s % 2 == 0 ? _mm256_and_si256(weight_row, low16)
+                                                       : _mm256_srli_epi32(weight_row, 16));
+        for (int e = 0; e < 12; ++e)
+          m[e] = s == 0 ? _mm256_mul_ps(w, fetch(e, j)) : _mm256_fmadd_ps(w, fetch(e, j), m[e]);
       }
 
       const float* pb = a.positions + size_t(b) * 3 * kBlock + 8 * h;
@@ -114,8 +111,13 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
                 a.stream_positions);
 
       if constexpr (kNormals) {
-        const float* nb = a.normals + size_t(b) * 3 * kBlock + 8 * h;
-        __m256 nx = _mm256_load_ps(nb), ny = _mm256_load_ps(nb + kBlock), nz = _mm256_load_ps(nb + 2 * kBlock);
+        // snorm16 x | y pairs split by shifts (sign-extending), z widened.
+        const __m256i xy =
+            _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_xy + size_t(b) * kBlock + 8 * h));
+        __m256 nx = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(xy, 16), 16));
+        __m256 ny = _mm256_cvtepi32_ps(_mm256_srai_epi32(xy, 16));
+        __m256 nz = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(
+            _mm_load_si128(reinterpret_cast<const __m128i*>(a.normals_z + size_t(b) * kBlock + 8 * h))));
         for (uint32_t d = 0; d < a.active_count; ++d) {
           const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
           const __m256 angle = _mm256_set1_ps(a.active_angles[d]);
@@ -141,8 +143,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
 
 template <int kMode>
 void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  if (a.normals != nullptr) Run<kMode, true>(a, block_begin, block_end);
-  else Run<kMode, false>(a, block_begin, block_end);
+  DispatchInfluences(a.influences, [&](auto k) {
+    if (a.normals_xy != nullptr) Run<kMode, true, decltype(k)::value>(a, block_begin, block_end);
+    else Run<kMode, false, decltype(k)::value>(a, block_begin, block_end);
+  });
 }
 
 }  // namespace
@@ -150,7 +154,8 @@ void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
 void RunAvx2(const Args& a, uint32_t block_begin, uint32_t block_end) {
   if (a.joint_count <= 8) RunMode<kPermute8>(a, block_begin, block_end);
   else if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
-  else RunMode<kGather>(a, block_begin, block_end);
+  else if (a.joint_bits == 8) RunMode<kGather>(a, block_begin, block_end);
+  else RunMode<kGatherWide>(a, block_begin, block_end);
   if (a.stream_positions || a.stream_normals) _mm_sfence();
 }
 

@@ -26,27 +26,35 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-enum FetchMode { kPermute16, kPermute32, kPermute64, kGather };
+// kGather: u8 joint indices (J <= 256); kGatherWide: u16.
+enum FetchMode { kPermute16, kPermute32, kPermute64, kGather, kGatherWide };
 
 template <int kMode>
 struct Fetch {
   const float* skin;
-  size_t stride;
+  size_t stride;  // floats per table row: 16, 32, 64 for the permute modes
+
+  // The table to fetch one influence's 12 entries from. The rows stay in
+  // registers where they fit (the compiler's choice; loading them per
+  // influence instead measured 5-15% slower).
+  inline const float* Table() const { return skin; }
 
   // Entry e of the skin matrix of joint idx (per lane). For permutes only the
   // low index bits matter, so idx may carry the other u16 half in its high bits.
-  inline __m512 operator()(int e, __m512i idx) const {
-    const float* row = skin + size_t(e) * stride;
+  inline __m512 operator()(const float* table, int e, __m512i idx) const {
     if constexpr (kMode == kPermute16) {
-      return _mm512_permutexvar_ps(idx, _mm512_load_ps(row));
+      return _mm512_permutexvar_ps(idx, _mm512_load_ps(table + 16 * e));
     } else if constexpr (kMode == kPermute32) {
+      const float* row = table + 32 * e;
       return _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
     } else if constexpr (kMode == kPermute64) {
+      const float* row = table + 64 * e;
       const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
       const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(row + 32), idx, _mm512_load_ps(row + 48));
       return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
     } else {
-      return _mm512_i32gather_ps(_mm512_and_si512(idx, _mm512_set1_epi32(0xffff)), row, 4);
+      const __m512i mask = _mm512_set1_epi32(kMode == kGather ? 0xff : 0xffff);
+      return _mm512_i32gather_ps(_mm512_and_si512(idx, mask), table + e * stride, 4);
     }
   }
 };
@@ -86,34 +94,29 @@ inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, 
   StoreStrided(bx, by, bz, count, out, stride);
 }
 
-template <int kMode, bool kNormals>
+template <int kMode, bool kNormals, uint32_t kK>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
+  constexpr uint32_t kJointBits = kMode == kGatherWide ? 16 : 8, kPerRow = 32 / kJointBits;
+  constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const Fetch<kMode> fetch{a.skin, a.skin_stride};
   const size_t delta_block = a.DeltaBlockFloats();
   const uint32_t delta_attr = a.delta_normals ? 6 : 3;
-  const uint32_t full_pairs = a.odd_k ? a.pairs - 1 : a.pairs;
   const __m512i low16 = _mm512_set1_epi32(0xffff);
   for (uint32_t b = block_begin; b < block_end; ++b) {
-    const uint32_t* jb = a.joints + size_t(b) * a.pairs * kBlock;
-    const uint32_t* wb = a.weights + size_t(b) * a.pairs * kBlock;
-    __m512 m[12];
-    for (int e = 0; e < 12; ++e) m[e] = _mm512_setzero_ps();
-    for (uint32_t p = 0; p < full_pairs; ++p) {
-      const __m512i ji = _mm512_load_si512(jb + p * kBlock);
-      const __m512i wi = _mm512_load_si512(wb + p * kBlock);
-      const __m512 w0 = _mm512_cvtepi32_ps(_mm512_and_si512(wi, low16));
-      const __m512 w1 = _mm512_cvtepi32_ps(_mm512_srli_epi32(wi, 16));
-      const __m512i j1 = _mm512_srli_epi32(ji, 16);
-      for (int e = 0; e < 12; ++e) {
-        m[e] = _mm512_fmadd_ps(w0, fetch(e, ji), m[e]);
-        m[e] = _mm512_fmadd_ps(w1, fetch(e, j1), m[e]);
-      }
-    }
-    if (a.odd_k) {
-      const uint32_t p = a.pairs - 1;
-      const __m512i ji = _mm512_load_si512(jb + p * kBlock);
-      const __m512 w0 = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_load_si512(wb + p * kBlock), low16));
-      for (int e = 0; e < 12; ++e) m[e] = _mm512_fmadd_ps(w0, fetch(e, ji), m[e]);
+    const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
+    const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
+    __m512 m[12] = {};  // (all set at s = 0; zeroed for the compiler)
+    __m512i joint_row = _mm512_setzero_si512(), weight_row = _mm512_setzero_si512();
+#pragma GCC unroll 8
+    for (uint32_t s = 0; s < kK; ++s) {  // unrolled: kK is a constant
+      if (s % kPerRow == 0) joint_row = _mm512_load_si512(jb + s / kPerRow * kBlock);
+      if (s % 2 == 0) weight_row = _mm512_load_si512(wb + s / 2 * kBlock);
+      const __m512i j = s % kPerRow == 0 ? joint_row : _mm512_srli_epi32(joint_row, kJointBits * (s % kPerRow));
+      const __m512 w =
+          _mm512_cvtepi32_ps(s % 2 == 0 ? _mm512_and_si512(weight_row, low16) : _mm512_srli_epi32(weight_row, 16));
+      const float* t = fetch.Table();
+      for (int e = 0; e < 12; ++e)
+        m[e] = s == 0 ? _mm512_mul_ps(w, fetch(t, e, j)) : _mm512_fmadd_ps(w, fetch(t, e, j), m[e]);
     }
 
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
@@ -135,8 +138,12 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
                a.stream_positions);
 
     if constexpr (kNormals) {
-      const float* nb = a.normals + size_t(b) * 3 * kBlock;
-      __m512 nx = _mm512_load_ps(nb), ny = _mm512_load_ps(nb + kBlock), nz = _mm512_load_ps(nb + 2 * kBlock);
+      // snorm16 x | y pairs split by shifts (sign-extending), z widened.
+      const __m512i xy = _mm512_load_si512(a.normals_xy + size_t(b) * kBlock);
+      __m512 nx = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
+      __m512 ny = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
+      __m512 nz = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(
+          _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_z + size_t(b) * kBlock))));
       for (uint32_t d = 0; d < a.active_count; ++d) {
         const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
         const __m512 angle = _mm512_set1_ps(a.active_angles[d]);
@@ -161,8 +168,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
 
 template <int kMode>
 void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  if (a.normals != nullptr) Run<kMode, true>(a, block_begin, block_end);
-  else Run<kMode, false>(a, block_begin, block_end);
+  DispatchInfluences(a.influences, [&](auto k) {
+    if (a.normals_xy != nullptr) Run<kMode, true, decltype(k)::value>(a, block_begin, block_end);
+    else Run<kMode, false, decltype(k)::value>(a, block_begin, block_end);
+  });
 }
 
 }  // namespace
@@ -171,7 +180,8 @@ void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
   if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
   else if (a.joint_count <= 32) RunMode<kPermute32>(a, block_begin, block_end);
   else if (a.joint_count <= 64) RunMode<kPermute64>(a, block_begin, block_end);
-  else RunMode<kGather>(a, block_begin, block_end);
+  else if (a.joint_bits == 8) RunMode<kGather>(a, block_begin, block_end);
+  else RunMode<kGatherWide>(a, block_begin, block_end);
   if (a.stream_positions || a.stream_normals) _mm_sfence();
 }
 

@@ -12,21 +12,20 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
   const uint32_t delta_attr = a.delta_normals ? 6 : 3;
   const float* skin = a.skin;
   const size_t ss = a.skin_stride;
+  const uint32_t per_row = a.joints_per_row(), joint_mask = (1u << a.joint_bits) - 1;
   for (uint32_t b = block_begin; b < block_end; ++b) {
-    const uint32_t* jb = a.joints + size_t(b) * a.pairs * kBlock;
-    const uint32_t* wb = a.weights + size_t(b) * a.pairs * kBlock;
+    const uint32_t* jb = a.joints + size_t(b) * a.joint_rows() * kBlock;
+    const uint32_t* wb = a.weights + size_t(b) * a.weight_rows() * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     const float* db = a.deltas + b * delta_block;
     float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
       float m[12] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
-      for (uint32_t p = 0; p < a.pairs; ++p) {
-        const uint32_t j = jb[p * kBlock + i], w = wb[p * kBlock + i];
-        const float w0 = float(w & 0xffffu), w1 = float(w >> 16);
-        const uint32_t j0 = j & 0xffffu, j1 = j >> 16;
-        for (int e = 0; e < 12; ++e) m[e] += w0 * skin[e * ss + j0];
-        if (p + 1 < a.pairs || !a.odd_k)
-          for (int e = 0; e < 12; ++e) m[e] += w1 * skin[e * ss + j1];
+      for (uint32_t s = 0; s < a.influences; ++s) {
+        const uint32_t row = jb[s / per_row * kBlock + i] >> (a.joint_bits * (s % per_row));
+        const uint32_t j = row & joint_mask;
+        const float w = float((wb[s / 2 * kBlock + i] >> (16 * (s % 2))) & 0xffffu);
+        for (int e = 0; e < 12; ++e) m[e] += w * skin[e * ss + j];
       }
       float q[3] = {pb[i], pb[kBlock + i], pb[2 * kBlock + i]};
       for (uint32_t d = 0; d < a.active_count; ++d) {
@@ -36,9 +35,9 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       ox[i] = m[0] * q[0] + m[1] * q[1] + m[2] * q[2] + m[3];
       oy[i] = m[4] * q[0] + m[5] * q[1] + m[6] * q[2] + m[7];
       oz[i] = m[8] * q[0] + m[9] * q[1] + m[10] * q[2] + m[11];
-      if (a.normals != nullptr) {
-        const float* nb = a.normals + size_t(b) * 3 * kBlock;
-        float n[3] = {nb[i], nb[kBlock + i], nb[2 * kBlock + i]};
+      if (a.normals_xy != nullptr) {
+        const uint32_t xy = a.normals_xy[size_t(b) * kBlock + i];
+        float n[3] = {float(int16_t(xy & 0xffffu)), float(int16_t(xy >> 16)), float(a.normals_z[size_t(b) * kBlock + i])};
         for (uint32_t d = 0; d < a.active_count; ++d) {
           const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
           for (int c = 0; c < 3; ++c) n[c] += a.active_angles[d] * dd[c * kBlock + i];
@@ -56,7 +55,7 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     StoreStrided(ox, oy, oz, count, a.out_positions + a.position_stride * first, a.position_stride);
-    if (a.normals != nullptr)
+    if (a.normals_xy != nullptr)
       StoreStrided(nx, ny, nz, count, a.out_normals + a.normal_stride * first, a.normal_stride);
   }
 }
