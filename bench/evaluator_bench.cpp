@@ -137,7 +137,7 @@ void RegisterAll() {
   using runtime::SimdLevel;
   using runtime::StreamingStores;
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
-  for (uint32_t V : {2440u, 100000u, 1000000u}) {
+  for (uint32_t V : {2440u, 16384u, 100000u, 1000000u}) {
     const std::string v = "/V:" + std::to_string(V);
     for (uint32_t K : {1u, 2u, 4u, 8u}) {
       const std::string k = "/K:" + std::to_string(K);

@@ -1,4 +1,5 @@
 #include <cmath>
+#include <cstdio>
 #include <memory>
 
 #include <Eigen/Dense>
@@ -154,6 +155,39 @@ TEST(Deformer, MatchesDoubleReferenceWithOneInfluence) {
   o.influences = 1;
   o.seed = 5;
   ExpectMatchesReference(o);
+}
+
+// The blocked layout stores normals as snorm16 (largest component +-32767):
+// without drivers the only error left against the double reference is that
+// rounding, at most about 2.6e-5 rad of direction, plus float arithmetic.
+TEST(Deformer, NormalQuantisationErrorIsBounded) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 4000;
+  o.drivers = 0;
+  o.non_uniform_scale = true;
+  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    EvaluatorOptions options;
+    options.simd_level = level;
+    Evaluator evaluator(*deformer, options);
+    std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
+    evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3});
+    std::vector<double> ref_pos, ref_nrm;
+    Reference{rig}.Evaluate(euler, translations, &ref_pos, &ref_nrm);
+    double worst = 0;
+    for (uint32_t v = 0; v < rig.vertex_count; ++v) {
+      const Eigen::Vector3d got(nrm[3 * v], nrm[3 * v + 1], nrm[3 * v + 2]);
+      const Eigen::Vector3d want(ref_nrm[3 * v], ref_nrm[3 * v + 1], ref_nrm[3 * v + 2]);
+      worst = std::max(worst, std::atan2(got.cross(want).norm(), got.dot(want)));
+    }
+    std::printf("[ measured ] %s: largest normal direction error %.3g rad\n", SimdLevelName(level), worst);
+    EXPECT_LT(worst, 4e-5) << SimdLevelName(level);
+  }
 }
 
 TEST(Deformer, ThreadCountDoesNotChangeResults) {
