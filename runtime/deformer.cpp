@@ -149,6 +149,7 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
   const uint32_t J = deformer.joint_count();
   skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : J <= 64 ? 64 : (J + 15) / 16 * 16;
   skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
+  if (level_ == SimdLevel::kAvx2) skin_columns_.assign(16 * size_t(J), 0.0f);
   active_basis_.reserve(activations_.size());
   active_values_.reserve(activations_.size());
 }
@@ -215,7 +216,13 @@ void Evaluator::Deform(const MeshOutput& out) {
   constexpr float kUnorm = 1.0f / 65535.0f;
   for (uint32_t j = 0; j < J; ++j) {
     const float* m = &skin_[j].m[0][0];
-    for (int e = 0; e < 12; ++e) skin_table_[size_t(e) * skin_stride_ + j] = m[e] * kUnorm;
+    if (level_ == SimdLevel::kAvx2) {
+      float* columns = &skin_columns_[16 * size_t(j)];
+      for (int c = 0; c < 4; ++c)
+        for (int r = 0; r < 3; ++r) columns[4 * c + r] = m[4 * r + c] * kUnorm;
+    } else {
+      for (int e = 0; e < 12; ++e) skin_table_[size_t(e) * skin_stride_ + j] = m[e] * kUnorm;
+    }
   }
   // Basis functions at exactly zero contribute nothing: skip their deltas
   // (memory). A table driver activates at most two per frame.
@@ -247,6 +254,7 @@ void Evaluator::Deform(const MeshOutput& out) {
   a.active_count = uint32_t(active_basis_.size());
   a.skin = skin_table_.data();
   a.skin_stride = skin_stride_;
+  a.skin_columns = skin_columns_.data();
   a.joint_count = J;
   a.out_positions = out.positions.data();
   a.position_stride = out.position_stride;
@@ -261,9 +269,10 @@ void Evaluator::Deform(const MeshOutput& out) {
   auto streamable = [](const float* p, size_t stride) {
     return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
   };
-  // The scalar kernel has no streaming stores.
-  a.stream_positions = want_stream && level_ != SimdLevel::kScalar && streamable(a.out_positions, a.position_stride);
-  a.stream_normals = want_stream && level_ != SimdLevel::kScalar && streamable(a.out_normals, a.normal_stride);
+  // Only the AVX-512 kernel has streaming stores (it writes whole lines).
+  const bool can_stream = want_stream && level_ == SimdLevel::kAvx512;
+  a.stream_positions = can_stream && streamable(a.out_positions, a.position_stride);
+  a.stream_normals = can_stream && streamable(a.out_normals, a.normal_stride);
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
 

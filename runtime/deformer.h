@@ -117,10 +117,12 @@ struct EvaluatorOptions {
   // Kernel level; a level the CPU lacks falls back to the best one it has.
   SimdLevel simd_level = SimdLevel::kAuto;
   StreamingStores streaming_stores = StreamingStores::kAuto;
-  // Measured on the dev VM: at 1M vertices (24 MB of output) cached stores
-  // were as fast (1 thread) or 14% faster (2 threads), the data staying in
-  // its large last-level cache; hence a threshold above that.
-  size_t streaming_threshold_bytes = size_t(128) << 20;
+  // Outputs larger than the L2 cache are evicted before the caller reads
+  // them; streaming them skips the read-for-ownership. Measured on the dev VM
+  // (2 MiB L2, K = 4, medians): 16k vertices (384 KiB of output) 418 M/s
+  // cached vs 398 streamed; 100k (2.3 MiB) 425 vs 431 with 1 thread, 806 vs
+  // 855 with 2; 1M 382 vs 399, 737 vs 758.
+  size_t streaming_threshold_bytes = size_t(2) << 20;
 };
 
 class Evaluator {
@@ -157,6 +159,7 @@ class Evaluator {
   std::vector<float> activations_;  // per basis function, drivers in order
   // Per frame: the transposed, pre-scaled skin table and the active drivers.
   Deformer::AlignedVector<float> skin_table_;
+  Deformer::AlignedVector<float> skin_columns_;  // AVX2 level only
   uint32_t skin_stride_ = 0;
   std::vector<uint32_t> active_basis_;
   std::vector<float> active_values_;

@@ -23,7 +23,8 @@
 // largest component is +-32767 (its FFD deltas scaled by the same factor), so
 // its direction keeps 15 bits; the kernel renormalises after skinning anyway.
 //
-// The skin table (built per frame by the Evaluator): the J skin matrices
+// The skin table (built per frame by the Evaluator, for the scalar and
+// AVX-512 kernels; the AVX2 kernel's per-joint table is in Args): the J skin matrices
 // transposed, row e = 0..11 (row-major 3x4 entry) holding entry e of every
 // joint, each row padded to `skin_stride` floats (16, 32, 64 for J <= 16, 32,
 // 64, else a multiple of 16; 64-byte aligned), already multiplied by 1/65535.
@@ -69,9 +70,12 @@ struct Args {
   const uint32_t* active = nullptr;
   const float* active_angles = nullptr;
   uint32_t active_count = 0;
-  // Skin table.
+  // Skin table, transposed (scalar and AVX-512 kernels).
   const float* skin = nullptr;
   uint32_t skin_stride = 0;
+  // Skin table per joint (AVX2 kernel): 16 floats, the matrix's 4 columns
+  // (m0c, m1c, m2c, 0), pre-scaled by 1/65535 like the transposed table.
+  const float* skin_columns = nullptr;
   uint32_t joint_count = 0;
   // Output.
   float* out_positions = nullptr;

@@ -1,9 +1,25 @@
 // AVX2 + FMA kernel, compiled with -mavx2 -mfma (see runtime/CMakeLists.txt)
-// and only called after a CPU feature check. Same algorithm as the AVX-512
-// kernel on 8 lanes (each 16-vertex block in two halves): skin entries by
-// register permute for J <= 8 / 16, else by gather from the transposed skin
-// table; rsqrt + one Newton step for normals; SoA -> packed xyz by the
-// 9-shuffle transpose; optional non-temporal stores.
+// and only called after a CPU feature check.
+//
+// Unlike the AVX-512 kernel it blends one vertex at a time ("AoS"): AVX2 has
+// no two-source permute and its gathers are slow (the SoA kernel with
+// gathers ran at 115 M vertices/s at J = 32, K = 4 on the development
+// machine), while here every fetch is a plain load, for any J:
+//  - the skin table is per joint: 16 floats, columns c0 | c1 and c2 | c3 of
+//    the 3x4 matrix (each (m0c, m1c, m2c, 0)) in two 8-float halves;
+//  - per influence: A += w * [c0 | c1], B += w * [c2 | c3] (2 FMAs, the
+//    table as memory operand, the weight a broadcast load);
+//  - position: A * [x x x x | y y y y] + B * [z z z z | 1 1 1 1], then the
+//    two 128-bit halves added: (x', y', z', 0). The normal likewise, with 0
+//    for the translation column; normals are then normalised 8 at a time in
+//    SoA (transpose, rsqrt and one Newton step, interleave);
+//  - per block, weights are converted to floats and the FFD deltas added in
+//    SoA first, 8 lanes at a time, into small stack buffers.
+// Output: positions by one 16-byte store per vertex for packed xyz (the 4th
+// float is overwritten by the next vertex) and a 3-float masked store for the
+// last vertex of a block and other strides, so nothing outside a vertex's own
+// 3 floats is ever written; normals as 8-vertex lines. No streaming stores at
+// this level.
 #include <immintrin.h>
 
 #include "runtime/kernel.h"
@@ -11,31 +27,45 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-// kGather: u8 joint indices (J <= 256); kGatherWide: u16.
-enum FetchMode { kPermute8, kPermute16, kGather, kGatherWide };
+// Joint index of slot s of lane i: a byte or u16 load.
+template <uint32_t kJointBits>
+inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
+  constexpr uint32_t kPerRow = 32 / kJointBits;
+  const uint32_t* word = jb + s / kPerRow * kBlock + i;
+  if constexpr (kJointBits == 8) return reinterpret_cast<const uint8_t*>(word)[s % kPerRow];
+  else return reinterpret_cast<const uint16_t*>(word)[s % kPerRow];
+}
 
-template <int kMode>
-struct Fetch {
-  const float* skin;
-  size_t stride;
+inline __m128 SumHalves(__m256 v) { return _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1)); }
 
-  inline __m256 operator()(int e, __m256i idx) const {
-    const float* row = skin + size_t(e) * stride;
-    if constexpr (kMode == kPermute8) {
-      return _mm256_permutevar8x32_ps(_mm256_load_ps(row), idx);
-    } else if constexpr (kMode == kPermute16) {
-      const __m256 lo = _mm256_permutevar8x32_ps(_mm256_load_ps(row), idx);
-      const __m256 hi = _mm256_permutevar8x32_ps(_mm256_load_ps(row + 8), idx);
-      // blendv selects by each lane's sign bit: index bit 3 moved there.
-      return _mm256_blendv_ps(lo, hi, _mm256_castsi256_ps(_mm256_slli_epi32(idx, 28)));
-    } else {
-      const __m256i mask = _mm256_set1_epi32(kMode == kGather ? 0xff : 0xffff);
-      return _mm256_i32gather_ps(row, _mm256_and_si256(idx, mask), 4);
-    }
+// 8 lanes of `src` plus sum_d angle_d * deltas_d, into dst.
+inline void AddDeltas(const Args& a, const float* src, const float* deltas, uint32_t offset, float* dst) {
+  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
+  for (uint32_t h = 0; h < kBlock; h += 8) {
+    __m256 v = _mm256_load_ps(src + h);
+    for (uint32_t d = 0; d < a.active_count; ++d)
+      v = _mm256_fmadd_ps(_mm256_set1_ps(a.active_angles[d]),
+                          _mm256_load_ps(deltas + (a.active[d] * delta_attr + offset) * kBlock + h), v);
+    _mm256_store_ps(dst + h, v);
   }
-};
+}
 
-inline void StoreHalf(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count, bool stream) {
+// Normalises 8 normals held as (x, y, z, 0) rows and writes `count` of them
+// to a strided output: a transpose to SoA, rsqrt and one Newton step (~22
+// bits; 0 for a zero normal), and for packed xyz the 9-shuffle interleave.
+inline void StoreUnitNormals(const float (*rows)[4], float* out, size_t stride, uint32_t count) {
+  const __m256 r0 = _mm256_loadu2_m128(rows[4], rows[0]), r1 = _mm256_loadu2_m128(rows[5], rows[1]);
+  const __m256 r2 = _mm256_loadu2_m128(rows[6], rows[2]), r3 = _mm256_loadu2_m128(rows[7], rows[3]);
+  const __m256 t0 = _mm256_unpacklo_ps(r0, r1), t1 = _mm256_unpackhi_ps(r0, r1);
+  const __m256 t2 = _mm256_unpacklo_ps(r2, r3), t3 = _mm256_unpackhi_ps(r2, r3);
+  __m256 x = _mm256_shuffle_ps(t0, t2, 0x44), y = _mm256_shuffle_ps(t0, t2, 0xee), z = _mm256_shuffle_ps(t1, t3, 0x44);
+  const __m256 len2 = _mm256_fmadd_ps(z, z, _mm256_fmadd_ps(y, y, _mm256_mul_ps(x, x)));
+  const __m256 y0 = _mm256_and_ps(_mm256_rsqrt_ps(len2), _mm256_cmp_ps(len2, _mm256_setzero_ps(), _CMP_GT_OQ));
+  const __m256 half_len2_y0 = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f), len2), y0);
+  const __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(half_len2_y0, y0, _mm256_set1_ps(1.5f)));
+  x = _mm256_mul_ps(x, inv);
+  y = _mm256_mul_ps(y, inv);
+  z = _mm256_mul_ps(z, inv);
   if (stride == 3 && count == 8) {
     const __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
@@ -43,18 +73,9 @@ inline void StoreHalf(__m256 x, __m256 y, __m256 z, float* out, size_t stride, u
     const __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
     const __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
-    const __m256 o0 = _mm256_permute2f128_ps(r03, r14, 0x20);
-    const __m256 o1 = _mm256_permute2f128_ps(r25, r03, 0x30);
-    const __m256 o2 = _mm256_permute2f128_ps(r14, r25, 0x31);
-    if (stream) {
-      _mm256_stream_ps(out, o0);
-      _mm256_stream_ps(out + 8, o1);
-      _mm256_stream_ps(out + 16, o2);
-    } else {
-      _mm256_storeu_ps(out, o0);
-      _mm256_storeu_ps(out + 8, o1);
-      _mm256_storeu_ps(out + 16, o2);
-    }
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(r03, r14, 0x20));
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(r25, r03, 0x30));
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(r14, r25, 0x31));
     return;
   }
   alignas(32) float bx[8], by[8], bz[8];
@@ -64,99 +85,98 @@ inline void StoreHalf(__m256 x, __m256 y, __m256 z, float* out, size_t stride, u
   StoreStrided(bx, by, bz, count, out, stride);
 }
 
-template <int kMode, bool kNormals, uint32_t kK>
+template <bool kNormals, uint32_t kK, uint32_t kJointBits>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  constexpr uint32_t kJointBits = kMode == kGatherWide ? 16 : 8, kPerRow = 32 / kJointBits;
+  constexpr uint32_t kPerRow = 32 / kJointBits;
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
-  const Fetch<kMode> fetch{a.skin, a.skin_stride};
   const size_t delta_block = a.DeltaBlockFloats();
-  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
   const __m256i low16 = _mm256_set1_epi32(0xffff);
+  const __m256 one_high = _mm256_setr_ps(0, 0, 0, 0, 1, 1, 1, 1);
+  const __m128i xyz_mask = _mm_setr_epi32(-1, -1, -1, 0);
+  alignas(32) float weights[kK][kBlock];
+  alignas(32) float moved[6][kBlock];  // positions, normals after the FFD (SoA)
+  // Skinned normals (x, y, z, 0) per vertex, normalised 8 at a time in SoA:
+  // a dot product per vertex would sit on a long latency chain.
+  alignas(32) float normals[kBlock][4] = {};
   for (uint32_t b = block_begin; b < block_end; ++b) {
-    for (uint32_t h = 0; h < 2; ++h) {
-      const uint32_t first = b * kBlock + 8 * h;
-      if (first >= a.vertex_count) break;
-      const uint32_t count = a.vertex_count - first < 8 ? a.vertex_count - first : 8;
-      const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock + 8 * h;
-      const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock + 8 * h;
-      __m256 m[12] = {};  // (all set at s = 0; zeroed for the compiler)
-      __m256i joint_row = _mm256_setzero_si256(), weight_row = _mm256_setzero_si256();
-#pragma GCC unroll 8
-      for (uint32_t s = 0; s < kK; ++s) {  // unrolled: kK is a constant
-        if (s % kPerRow == 0)
-          joint_row = _mm256_load_si256(reinterpret_cast<const __m256i*>(jb + s / kPerRow * kBlock));
-        if (s % 2 == 0) weight_row = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + s / 2 * kBlock));
-        const __m256i j =
-            s % kPerRow == 0 ? joint_row : _mm256_srli_epi32(joint_row, kJointBits * (s % kPerRow));
-        const __m256 w = _mm256_cvtepi32_ps(s % 2 == 0 ? _mm256_and_si256(weight_row, low16)
-                                                       : _mm256_srli_epi32(weight_row, 16));
-        for (int e = 0; e < 12; ++e)
-          m[e] = s == 0 ? _mm256_mul_ps(w, fetch(e, j)) : _mm256_fmadd_ps(w, fetch(e, j), m[e]);
+    const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
+    const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
+    for (uint32_t s = 0; s < kK; s += 2)
+      for (uint32_t h = 0; h < kBlock; h += 8) {
+        const __m256i pair = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + s / 2 * kBlock + h));
+        _mm256_store_ps(&weights[s][h], _mm256_cvtepi32_ps(_mm256_and_si256(pair, low16)));
+        if (s + 1 < kK) _mm256_store_ps(&weights[s + 1][h], _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16)));
       }
+    const float* pb = a.positions + size_t(b) * 3 * kBlock;
+    const float* db = a.deltas + b * delta_block;
+    const float* px = pb;
+    if (a.active_count > 0) {
+      for (uint32_t c = 0; c < 3; ++c) AddDeltas(a, pb + c * kBlock, db, c, moved[c]);
+      px = moved[0];
+    }
+    const float* py = px + kBlock;
+    const float* pz = px + 2 * kBlock;
+    if constexpr (kNormals) {
+      // snorm16 x | y pairs split by shifts (sign-extending), z widened.
+      for (uint32_t h = 0; h < kBlock; h += 8) {
+        const __m256i xy =
+            _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_xy + size_t(b) * kBlock + h));
+        _mm256_store_ps(&moved[3][h], _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(xy, 16), 16)));
+        _mm256_store_ps(&moved[4][h], _mm256_cvtepi32_ps(_mm256_srai_epi32(xy, 16)));
+        _mm256_store_ps(&moved[5][h], _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(
+                                          reinterpret_cast<const __m128i*>(a.normals_z + size_t(b) * kBlock + h)))));
+      }
+      if (a.active_count > 0)
+        for (uint32_t c = 0; c < 3; ++c) AddDeltas(a, moved[3 + c], db, 3 + c, moved[3 + c]);
+    }
 
-      const float* pb = a.positions + size_t(b) * 3 * kBlock + 8 * h;
-      const float* db = a.deltas + b * delta_block + 8 * h;
-      __m256 px = _mm256_load_ps(pb), py = _mm256_load_ps(pb + kBlock), pz = _mm256_load_ps(pb + 2 * kBlock);
-      for (uint32_t d = 0; d < a.active_count; ++d) {
-        const float* dd = db + a.active[d] * delta_attr * kBlock;
-        const __m256 angle = _mm256_set1_ps(a.active_angles[d]);
-        px = _mm256_fmadd_ps(angle, _mm256_load_ps(dd), px);
-        py = _mm256_fmadd_ps(angle, _mm256_load_ps(dd + kBlock), py);
-        pz = _mm256_fmadd_ps(angle, _mm256_load_ps(dd + 2 * kBlock), pz);
+    const uint32_t first = b * kBlock;
+    const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
+    float* out_p = a.out_positions + a.position_stride * first;
+    float* out_n = kNormals ? a.out_normals + a.normal_stride * first : nullptr;
+    for (uint32_t i = 0; i < count; ++i) {
+      __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
+#pragma GCC unroll 8
+      for (uint32_t s = 0; s < kK; ++s) {
+        const float* column = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, i));
+        const __m256 w = _mm256_broadcast_ss(&weights[s][i]);
+        m01 = _mm256_fmadd_ps(w, _mm256_load_ps(column), m01);
+        m23 = _mm256_fmadd_ps(w, _mm256_load_ps(column + 8), m23);
       }
-      const __m256 ox = _mm256_fmadd_ps(m[2], pz, _mm256_fmadd_ps(m[1], py, _mm256_fmadd_ps(m[0], px, m[3])));
-      const __m256 oy = _mm256_fmadd_ps(m[6], pz, _mm256_fmadd_ps(m[5], py, _mm256_fmadd_ps(m[4], px, m[7])));
-      const __m256 oz = _mm256_fmadd_ps(m[10], pz, _mm256_fmadd_ps(m[9], py, _mm256_fmadd_ps(m[8], px, m[11])));
-      StoreHalf(ox, oy, oz, a.out_positions + a.position_stride * first, a.position_stride, count,
-                a.stream_positions);
+      const __m256 xy = _mm256_blend_ps(_mm256_broadcast_ss(px + i), _mm256_broadcast_ss(py + i), 0xf0);
+      const __m256 z1 = _mm256_blend_ps(_mm256_broadcast_ss(pz + i), one_high, 0xf0);
+      const __m128 p = SumHalves(_mm256_fmadd_ps(m23, z1, _mm256_mul_ps(m01, xy)));
+      // Packed output: the 4th float lands on the next vertex's x, which that
+      // vertex then writes; the block's last vertex writes exactly 3.
+      const bool whole = a.position_stride == 3 && i + 1 < count;
+      if (whole) _mm_storeu_ps(out_p + 3 * i, p);
+      else _mm_maskstore_ps(out_p + a.position_stride * i, xyz_mask, p);
 
       if constexpr (kNormals) {
-        // snorm16 x | y pairs split by shifts (sign-extending), z widened.
-        const __m256i xy =
-            _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_xy + size_t(b) * kBlock + 8 * h));
-        __m256 nx = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(xy, 16), 16));
-        __m256 ny = _mm256_cvtepi32_ps(_mm256_srai_epi32(xy, 16));
-        __m256 nz = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(
-            _mm_load_si128(reinterpret_cast<const __m128i*>(a.normals_z + size_t(b) * kBlock + 8 * h))));
-        for (uint32_t d = 0; d < a.active_count; ++d) {
-          const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
-          const __m256 angle = _mm256_set1_ps(a.active_angles[d]);
-          nx = _mm256_fmadd_ps(angle, _mm256_load_ps(dd), nx);
-          ny = _mm256_fmadd_ps(angle, _mm256_load_ps(dd + kBlock), ny);
-          nz = _mm256_fmadd_ps(angle, _mm256_load_ps(dd + 2 * kBlock), nz);
-        }
-        const __m256 rx = _mm256_fmadd_ps(m[2], nz, _mm256_fmadd_ps(m[1], ny, _mm256_mul_ps(m[0], nx)));
-        const __m256 ry = _mm256_fmadd_ps(m[6], nz, _mm256_fmadd_ps(m[5], ny, _mm256_mul_ps(m[4], nx)));
-        const __m256 rz = _mm256_fmadd_ps(m[10], nz, _mm256_fmadd_ps(m[9], ny, _mm256_mul_ps(m[8], nx)));
-        const __m256 len2 = _mm256_fmadd_ps(rz, rz, _mm256_fmadd_ps(ry, ry, _mm256_mul_ps(rx, rx)));
-        // 1/sqrt: 12-bit estimate and one Newton step (~22 bits); 0 for a zero normal.
-        const __m256 nonzero = _mm256_cmp_ps(len2, _mm256_setzero_ps(), _CMP_GT_OQ);
-        const __m256 y0 = _mm256_and_ps(_mm256_rsqrt_ps(len2), nonzero);
-        const __m256 half_len2_y0 = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f), len2), y0);
-        const __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(half_len2_y0, y0, _mm256_set1_ps(1.5f)));
-        StoreHalf(_mm256_mul_ps(rx, inv), _mm256_mul_ps(ry, inv), _mm256_mul_ps(rz, inv),
-                  a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
+        const __m256 nxy = _mm256_blend_ps(_mm256_broadcast_ss(&moved[3][i]), _mm256_broadcast_ss(&moved[4][i]), 0xf0);
+        const __m256 nz0 = _mm256_blend_ps(_mm256_broadcast_ss(&moved[5][i]), _mm256_setzero_ps(), 0xf0);
+        _mm_store_ps(normals[i], SumHalves(_mm256_fmadd_ps(m23, nz0, _mm256_mul_ps(m01, nxy))));
       }
     }
+    if constexpr (kNormals)
+      for (uint32_t h = 0; h < count; h += 8)
+        StoreUnitNormals(normals + h, out_n + a.normal_stride * h, a.normal_stride, count - h < 8 ? count - h : 8);
   }
-}
-
-template <int kMode>
-void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  DispatchInfluences(a.influences, [&](auto k) {
-    if (a.normals_xy != nullptr) Run<kMode, true, decltype(k)::value>(a, block_begin, block_end);
-    else Run<kMode, false, decltype(k)::value>(a, block_begin, block_end);
-  });
 }
 
 }  // namespace
 
 void RunAvx2(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  if (a.joint_count <= 8) RunMode<kPermute8>(a, block_begin, block_end);
-  else if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
-  else if (a.joint_bits == 8) RunMode<kGather>(a, block_begin, block_end);
-  else RunMode<kGatherWide>(a, block_begin, block_end);
-  if (a.stream_positions || a.stream_normals) _mm_sfence();
+  DispatchInfluences(a.influences, [&](auto k) {
+    constexpr uint32_t kK = decltype(k)::value;
+    if (a.normals_xy != nullptr) {
+      if (a.joint_bits == 8) Run<true, kK, 8>(a, block_begin, block_end);
+      else Run<true, kK, 16>(a, block_begin, block_end);
+    } else {
+      if (a.joint_bits == 8) Run<false, kK, 8>(a, block_begin, block_end);
+      else Run<false, kK, 16>(a, block_begin, block_end);
+    }
+  });
 }
 
 }  // namespace skinffd::runtime::kernel
