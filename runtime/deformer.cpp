@@ -149,7 +149,11 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
   const uint32_t J = deformer.joint_count();
   skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : J <= 64 ? 64 : (J + 15) / 16 * 16;
   skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
-  if (level_ == SimdLevel::kAvx2) skin_columns_.assign(16 * size_t(J), 0.0f);
+  // The per-vertex (AVX2) kernel needs no permute or gather, so it also
+  // serves the AVX-512 level above 64 joints, where the SoA kernel would
+  // gather: 177 vs 124 M vertices/s at J = 128, K = 4, 1M vertices, measured.
+  per_vertex_kernel_ = level_ == SimdLevel::kAvx2 || (level_ == SimdLevel::kAvx512 && J > 64);
+  if (per_vertex_kernel_) skin_columns_.assign(16 * size_t(J), 0.0f);
   active_basis_.reserve(activations_.size());
   active_values_.reserve(activations_.size());
 }
@@ -216,7 +220,7 @@ void Evaluator::Deform(const MeshOutput& out) {
   constexpr float kUnorm = 1.0f / 65535.0f;
   for (uint32_t j = 0; j < J; ++j) {
     const float* m = &skin_[j].m[0][0];
-    if (level_ == SimdLevel::kAvx2) {
+    if (per_vertex_kernel_) {
       float* columns = &skin_columns_[16 * size_t(j)];
       for (int c = 0; c < 4; ++c)
         for (int r = 0; r < 3; ++r) columns[4 * c + r] = m[4 * r + c] * kUnorm;
@@ -270,15 +274,15 @@ void Evaluator::Deform(const MeshOutput& out) {
     return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
   };
   // Only the AVX-512 kernel has streaming stores (it writes whole lines).
-  const bool can_stream = want_stream && level_ == SimdLevel::kAvx512;
+  const bool can_stream = want_stream && level_ == SimdLevel::kAvx512 && !per_vertex_kernel_;
   a.stream_positions = can_stream && streamable(a.out_positions, a.position_stride);
   a.stream_normals = can_stream && streamable(a.out_normals, a.normal_stride);
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
 
   void (*run)(const kernel::Args&, uint32_t, uint32_t) = kernel::RunScalar;
-  if (level_ == SimdLevel::kAvx512) run = kernel::RunAvx512;
-  else if (level_ == SimdLevel::kAvx2) run = kernel::RunAvx2;
+  if (per_vertex_kernel_) run = kernel::RunAvx2;
+  else if (level_ == SimdLevel::kAvx512) run = kernel::RunAvx512;
 
   const uint32_t blocks = df.block_count_;
   const bool parallel = V >= options_.parallel_threshold && blocks > 1;

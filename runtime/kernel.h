@@ -16,8 +16,8 @@
 // and u16 joints. The 100k-vertex benchmark is bound by the last-level
 // cache's bandwidth on the development machine, so bytes are time there.
 // Joints and weights are split in registers by shifts and an AND (no
-// shuffle: the vector permute port is the kernel's bottleneck). Permute
-// indices ignore the bits above the joint, so only the gathers mask.
+// shuffle: the vector permute port is the AVX-512 kernel's bottleneck).
+// Permute indices ignore the bits above the joint, so they are not masked.
 // Weights stay unorm16: the per-frame skin table is pre-scaled by 1/65535, so
 // a weight needs only an int->float convert. A normal is stored scaled so its
 // largest component is +-32767 (its FFD deltas scaled by the same factor), so

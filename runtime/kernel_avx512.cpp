@@ -1,14 +1,19 @@
 // AVX-512 (F, BW, DQ, VL) kernel, compiled with its own -mavx512* flags (see
-// runtime/CMakeLists.txt) and only called after a CPU feature check.
+// runtime/CMakeLists.txt) and only called after a CPU feature check, for
+// J <= 64 (above, the Evaluator runs the per-vertex AVX2 kernel, which needs
+// no gathers).
 //
 // One block of 16 vertices per iteration, 16 lanes = 16 vertices, so every
 // value below is SoA and no horizontal operation is needed:
-//  - joint/weight pairs: one u32 load per pair of slots, split by AND/shift;
+//  - joints: one u32 load per 4 slots, split by shifts; weights: one per 2
+//    slots, split by AND/shift; K is a template parameter, so all unrolls;
 //  - skin matrix entries: 12 per influence, fetched from the transposed skin
 //    table. With J <= 16 / 32 / 64 the table rows live in 1 / 2 / 4 registers
-//    and a fetch is a register permute (vpermps / vpermt2ps); above, a gather;
+//    and a fetch is a register permute (vpermps / vpermt2ps). The permute port
+//    is the bottleneck: 48 permutes and about as many FMAs per block at K = 4;
 //  - FFD: p += a_d * delta_p, n += a_d * delta_n, fused, active drivers only;
-//  - normal: linear part of the blended matrix, rsqrt14 + one Newton step;
+//  - normal: snorm16 decoded by shifts, linear part of the blended matrix,
+//    rsqrt14 + one Newton step;
 //  - output: SoA -> packed xyz with 6 two-source permutes per attribute, then
 //    3 full-line stores (non-temporal when requested), or a strided scalar
 //    store for other strides and the last partial block.
@@ -26,35 +31,30 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-// kGather: u8 joint indices (J <= 256); kGatherWide: u16.
-enum FetchMode { kPermute16, kPermute32, kPermute64, kGather, kGatherWide };
+enum FetchMode { kPermute16, kPermute32, kPermute64 };
 
 template <int kMode>
 struct Fetch {
-  const float* skin;
-  size_t stride;  // floats per table row: 16, 32, 64 for the permute modes
+  const float* skin;  // rows of 16, 32, 64 floats for kPermute16, 32, 64
 
   // The table to fetch one influence's 12 entries from. The rows stay in
   // registers where they fit (the compiler's choice; loading them per
   // influence instead measured 5-15% slower).
   inline const float* Table() const { return skin; }
 
-  // Entry e of the skin matrix of joint idx (per lane). For permutes only the
-  // low index bits matter, so idx may carry the other u16 half in its high bits.
+  // Entry e of the skin matrix of joint idx (per lane). Permutes use only the
+  // low index bits, so idx may carry the other slots' bytes above them.
   inline __m512 operator()(const float* table, int e, __m512i idx) const {
     if constexpr (kMode == kPermute16) {
       return _mm512_permutexvar_ps(idx, _mm512_load_ps(table + 16 * e));
     } else if constexpr (kMode == kPermute32) {
       const float* row = table + 32 * e;
       return _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
-    } else if constexpr (kMode == kPermute64) {
+    } else {
       const float* row = table + 64 * e;
       const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(row), idx, _mm512_load_ps(row + 16));
       const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(row + 32), idx, _mm512_load_ps(row + 48));
       return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
-    } else {
-      const __m512i mask = _mm512_set1_epi32(kMode == kGather ? 0xff : 0xffff);
-      return _mm512_i32gather_ps(_mm512_and_si512(idx, mask), table + e * stride, 4);
     }
   }
 };
@@ -96,9 +96,9 @@ inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, 
 
 template <int kMode, bool kNormals, uint32_t kK>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  constexpr uint32_t kJointBits = kMode == kGatherWide ? 16 : 8, kPerRow = 32 / kJointBits;
+  constexpr uint32_t kJointBits = 8, kPerRow = 32 / kJointBits;  // J <= 64: u8 indices
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
-  const Fetch<kMode> fetch{a.skin, a.skin_stride};
+  const Fetch<kMode> fetch{a.skin};
   const size_t delta_block = a.DeltaBlockFloats();
   const uint32_t delta_attr = a.delta_normals ? 6 : 3;
   const __m512i low16 = _mm512_set1_epi32(0xffff);
@@ -179,9 +179,7 @@ void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
 void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
   if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
   else if (a.joint_count <= 32) RunMode<kPermute32>(a, block_begin, block_end);
-  else if (a.joint_count <= 64) RunMode<kPermute64>(a, block_begin, block_end);
-  else if (a.joint_bits == 8) RunMode<kGather>(a, block_begin, block_end);
-  else RunMode<kGatherWide>(a, block_begin, block_end);
+  else RunMode<kPermute64>(a, block_begin, block_end);
   if (a.stream_positions || a.stream_normals) _mm_sfence();
 }
 
