@@ -174,6 +174,26 @@ void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
   });
 }
 
+// Zeroes zmm16-31 (which vzeroupper leaves alone) and the upper halves of
+// zmm0-15. A nonzero upper zmm16-31 keeps the core in its "dirty upper"
+// state, in which every legacy-SSE instruction afterwards pays a merge: the
+// caller's own code ran about 6x slower after a Run (forward kinematics of
+// 32 joints: 14.6 us instead of 2.4, measured), until this was added.
+inline void ClearUpperState() {
+  asm volatile(
+      "vpxord %%xmm16, %%xmm16, %%xmm16\n\tvpxord %%xmm17, %%xmm17, %%xmm17\n\t"
+      "vpxord %%xmm18, %%xmm18, %%xmm18\n\tvpxord %%xmm19, %%xmm19, %%xmm19\n\t"
+      "vpxord %%xmm20, %%xmm20, %%xmm20\n\tvpxord %%xmm21, %%xmm21, %%xmm21\n\t"
+      "vpxord %%xmm22, %%xmm22, %%xmm22\n\tvpxord %%xmm23, %%xmm23, %%xmm23\n\t"
+      "vpxord %%xmm24, %%xmm24, %%xmm24\n\tvpxord %%xmm25, %%xmm25, %%xmm25\n\t"
+      "vpxord %%xmm26, %%xmm26, %%xmm26\n\tvpxord %%xmm27, %%xmm27, %%xmm27\n\t"
+      "vpxord %%xmm28, %%xmm28, %%xmm28\n\tvpxord %%xmm29, %%xmm29, %%xmm29\n\t"
+      "vpxord %%xmm30, %%xmm30, %%xmm30\n\tvpxord %%xmm31, %%xmm31, %%xmm31\n\t"
+      "vzeroupper" ::
+          : "xmm16", "xmm17", "xmm18", "xmm19", "xmm20", "xmm21", "xmm22", "xmm23", "xmm24", "xmm25", "xmm26",
+            "xmm27", "xmm28", "xmm29", "xmm30", "xmm31");
+}
+
 }  // namespace
 
 void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
@@ -181,6 +201,7 @@ void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
   else if (a.joint_count <= 32) RunMode<kPermute32>(a, block_begin, block_end);
   else RunMode<kPermute64>(a, block_begin, block_end);
   if (a.stream_positions || a.stream_normals) _mm_sfence();
+  ClearUpperState();
 }
 
 }  // namespace skinffd::runtime::kernel
