@@ -2,10 +2,12 @@
 """Formats skinffd_bench's JSON (with repetitions) as a compact table.
 
 Medians of vertices/s in millions, the ratio to the plain scalar reference
-loop at the same V and K, B/vertex and the fraction of DRAM bandwidth; for
-K = 4 the ratio to ozz-animation 0.16 SkinningJob (AVX2+FMA, one thread,
-positions + normals) as quoted in issue 3: 224 M/s at 100k, 205 M/s at 1M.
-Standard library only.
+loop at the same V and K, B/vertex; for K = 4 the ratio to ozz-animation 0.16
+SkinningJob (AVX2+FMA, one thread, positions + normals) as quoted in issue 3:
+224 M/s at 100k, 205 M/s at 1M. For V >= 1M: "x36GB" is the fraction of the
+issue's machine's 36 GB/s, and "x mem" the bytes per second moved as a
+fraction of Memory/copy's, a one-thread streaming copy on this machine (above
+1 with 2 threads, or where the data sits in cache). Standard library only.
 """
 import json
 import re
@@ -27,21 +29,32 @@ def main(path):
         m = re.match(r"Reference/V:(\d+)/K:(\d+)$", name)
         if m:
             ref[(int(m[1]), int(m[2]))] = b["vertices/s"]
+    mem = {name: b["bytes/s"] for name, b in med.items() if name.startswith("Memory/")}
+    copy_bw = mem.get("Memory/copy")
     cpu = data.get("context", {})
     print(f"# {cpu.get('host_name', '')}, {cpu.get('num_cpus', '?')} CPUs, "
           f"{data['benchmarks'][0].get('repetitions', '?')} repetitions, medians")
-    head = f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x ozz':>6} {'B/vert':>7} {'DRAM':>6}"
+    for name, bw in mem.items():
+        print(f"# {name}: {bw / 1e9:.1f} GB/s")
+    head = (f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x ozz':>6} {'B/vert':>7} "
+            f"{'x36GB':>6} {'x mem':>6}")
     print(head)
     print("-" * len(head))
     for name, b in med.items():
         m = re.search(r"/V:(\d+)/K:(\d+)", name)
+        if not m:
+            continue
         V, K = int(m[1]), int(m[2])
         vps = b["vertices/s"]
         r = ref.get((V, K))
         ratio = f"{vps / r:7.2f}" if r else f"{'':7}"
         ozz = f"{vps / OZZ[V]:6.2f}" if K == 4 and V in OZZ else f"{'':6}"
-        dram = f"{b['DRAM']:6.2f}" if V >= 1000000 else f"{'':6}"
-        print(f"{name:58} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram}")
+        big = V >= 1000000
+        dram = f"{b['DRAM']:6.2f}" if big else f"{'':6}"
+        own = f"{'':6}"
+        if big and copy_bw:
+            own = f"{vps * b['B/vertex'] / copy_bw:6.2f}"
+        print(f"{name:58} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram} {own}")
 
 
 if __name__ == "__main__":

@@ -4,13 +4,17 @@
 //
 // Names: Evaluator/V:<vertices>/K:<influences>/ffd:<0|1>/threads:<n>/<level>
 //        Reference/V:<vertices>/K:<influences>
-//        Joints128/...    the gather path (J > 64)
+//        Joints128/...    J = 128, above the register-permute paths (J > 64)
 //        Stream/...       streaming stores forced on or off
+//        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
 // (kernel reads, output writes, and the write-allocate read of the output
 // unless streaming stores are used); DRAM, the achieved fraction of
-// kDramBytesPerSecond (meaningful where the data does not fit in cache, 1M).
+// kDramBytesPerSecond, the machine's bandwidth (meaningful where the
+// data does not fit in cache). bench_table.py adds the fraction of this
+// machine's own limit, Memory/copy's bytes per second.
 // bench/run_bench.sh runs this with repetitions and prints a table.
+#include <algorithm>
 #include <cstdlib>
 #include <map>
 #include <memory>
@@ -19,6 +23,9 @@
 #include <vector>
 
 #include <benchmark/benchmark.h>
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
 
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
@@ -133,20 +140,74 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
   SetCounters(state, V, 24.0 + 6.0 * K + 48.0);
 }
 
+// Eight independent 4-wide sums per 128 bytes, so the loop is bound by
+// memory, not by add latency (one accumulator reached 2/3 of the rate).
+float Sum(const float* p, size_t n) {
+#if defined(__SSE2__)
+  __m128 s[8];
+  for (__m128& v : s) v = _mm_setzero_ps();
+  for (size_t i = 0; i + 32 <= n; i += 32)
+    for (int k = 0; k < 8; ++k) s[k] = _mm_add_ps(s[k], _mm_load_ps(p + i + 4 * k));
+  for (int k = 1; k < 8; ++k) s[0] = _mm_add_ps(s[0], s[k]);
+  float lanes[4];
+  _mm_storeu_ps(lanes, s[0]);
+  return lanes[0] + lanes[1] + lanes[2] + lanes[3];
+#else
+  float s = 0;
+  for (size_t i = 0; i < n; ++i) s += p[i];
+  return s;
+#endif
+}
+
+// A streaming copy: loads, and non-temporal stores where the target has
+// them, as the kernel's own output.
+void StreamCopy(const float* src, float* dst, size_t n) {
+#if defined(__SSE2__)
+  for (size_t i = 0; i + 16 <= n; i += 16)
+    for (int k = 0; k < 4; ++k) _mm_stream_ps(dst + i + 4 * k, _mm_load_ps(src + i + 4 * k));
+  _mm_sfence();
+#else
+  std::copy(src, src + n, dst);
+#endif
+}
+
+// This machine's memory bandwidth, one thread, over buffers far larger than
+// any cache: the reference for the DRAM-bound case. Memory/copy writes as
+// many bytes as it reads, near the kernel's mix (30 B read, 24 written per
+// vertex at K = 4); bench_table.py divides each large case's bytes per
+// second by its rate.
+void RunMemory(benchmark::State& state, bool copy) {
+  const size_t bytes = size_t(1) << 30;  // moved per iteration
+  AlignedFloats src((copy ? bytes / 2 : bytes) / sizeof(float), 1.0f), dst(copy ? src.size() : 0, 0.0f);
+  for (auto _ : state) {
+    if (copy) StreamCopy(src.data(), dst.data(), src.size());
+    else benchmark::DoNotOptimize(Sum(src.data(), src.size()));
+    benchmark::ClobberMemory();
+  }
+  state.counters["bytes/s"] = benchmark::Counter(double(bytes), benchmark::Counter::kIsIterationInvariantRate);
+}
+
 void RegisterAll() {
   using runtime::SimdLevel;
   using runtime::StreamingStores;
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
-  for (uint32_t V : {2440u, 16384u, 100000u, 1000000u}) {
+  benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
+  benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
+  // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
+  for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {
+    const bool full = V == 2440 || V == 100000 || V == 1000000;  // the sizes: the whole matrix
     const std::string v = "/V:" + std::to_string(V);
     for (uint32_t K : {1u, 2u, 4u, 8u}) {
+      if (!full && K != 4) continue;
       const std::string k = "/K:" + std::to_string(K);
       benchmark::RegisterBenchmark(("Reference" + v + k).c_str(),
                                    [=](benchmark::State& s) { RunReference(s, V, K); })
           ->UseRealTime();
       for (uint32_t D : {0u, 1u})
         for (int T : {1, 2})
-          for (SimdLevel L : levels)
+          for (SimdLevel L : levels) {
+            if (!full && L != SimdLevel::kAvx512) continue;
             benchmark::RegisterBenchmark(("Evaluator" + v + k + "/ffd:" + std::to_string(D) +
                                           "/threads:" + std::to_string(T) + "/" + runtime::SimdLevelName(L))
                                              .c_str(),
@@ -154,18 +215,20 @@ void RegisterAll() {
                                            RunEvaluator(s, V, K, D, T, L, 32, StreamingStores::kAuto);
                                          })
                 ->UseRealTime();
+          }
     }
     if (V == 2440) continue;
-    // More joints than the register-permute paths hold: gathers.
-    for (uint32_t D : {0u, 1u})
-      for (SimdLevel L : levels)
-        benchmark::RegisterBenchmark(("Joints128" + v + "/K:4/ffd:" + std::to_string(D) + "/threads:1/" +
-                                      runtime::SimdLevelName(L))
-                                         .c_str(),
-                                     [=](benchmark::State& s) {
-                                       RunEvaluator(s, V, 4, D, 1, L, 128, StreamingStores::kAuto);
-                                     })
-            ->UseRealTime();
+    // More joints than the register-permute paths hold: the per-vertex kernel.
+    if (full)
+      for (uint32_t D : {0u, 1u})
+        for (SimdLevel L : levels)
+          benchmark::RegisterBenchmark(("Joints128" + v + "/K:4/ffd:" + std::to_string(D) + "/threads:1/" +
+                                        runtime::SimdLevelName(L))
+                                           .c_str(),
+                                       [=](benchmark::State& s) {
+                                         RunEvaluator(s, V, 4, D, 1, L, 128, StreamingStores::kAuto);
+                                       })
+              ->UseRealTime();
     // Streaming stores on and off (the kAuto threshold's evidence).
     for (StreamingStores S : {StreamingStores::kAlways, StreamingStores::kNever})
       for (int T : {1, 2})
