@@ -11,6 +11,8 @@ add_library(skinffd_runtime STATIC
 # Each SIMD kernel is compiled for its own instruction set and only called
 # after a run-time CPU check (Evaluator, __builtin_cpu_supports); everything
 # else stays baseline x86-64.
+# The scalar kernel's normalisation loop vectorises only without errno.
+set_source_files_properties(kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno")
 set_source_files_properties(kernel_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
 set_source_files_properties(kernel_avx512.cpp PROPERTIES COMPILE_OPTIONS
   "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mavx2;-mfma;-mprefer-vector-width=512")

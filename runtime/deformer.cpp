@@ -144,16 +144,18 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
       skin_(deformer.joint_count()),
       activations_(deformer.basis_count()) {
   level_ = ResolveLevel(options.simd_level);
-  // Rows of 16, 32 or 64 floats for the register-permute kernels, else
-  // rounded up to 16 (64-byte aligned rows).
   const uint32_t J = deformer.joint_count();
-  skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : J <= 64 ? 64 : (J + 15) / 16 * 16;
-  skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
   // The per-vertex (AVX2) kernel needs no permute or gather, so it also
   // serves the AVX-512 level above 64 joints, where the SoA kernel would
   // gather: 177 vs 124 M vertices/s at J = 128, K = 4, 1M vertices, measured.
+  // It and the scalar kernel read the per-joint column table.
   per_vertex_kernel_ = level_ == SimdLevel::kAvx2 || (level_ == SimdLevel::kAvx512 && J > 64);
-  if (per_vertex_kernel_) skin_columns_.assign(16 * size_t(J), 0.0f);
+  column_table_ = per_vertex_kernel_ || level_ == SimdLevel::kScalar;
+  if (column_table_) skin_columns_.assign(16 * size_t(J), 0.0f);
+  // The AVX-512 kernel's transposed table: rows of 16, 32 or 64 floats, as
+  // many as its register permutes take.
+  skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : 64;
+  if (!column_table_) skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
   active_basis_.reserve(activations_.size());
   active_values_.reserve(activations_.size());
 }
@@ -215,12 +217,12 @@ void Evaluator::Deform(const MeshOutput& out) {
   const Rig& rig = df.rig();
   const uint32_t J = df.joint_count();
 
-  // Skin table: transposed (entry-major) and pre-scaled by 1/65535 so the
-  // kernels use the unorm16 weights as integers converted to float.
+  // Skin table, per joint (columns) or transposed (entry-major), pre-scaled
+  // by 1/65535 so the kernels use the unorm16 weights as integers.
   constexpr float kUnorm = 1.0f / 65535.0f;
   for (uint32_t j = 0; j < J; ++j) {
     const float* m = &skin_[j].m[0][0];
-    if (per_vertex_kernel_) {
+    if (column_table_) {
       float* columns = &skin_columns_[16 * size_t(j)];
       for (int c = 0; c < 4; ++c)
         for (int r = 0; r < 3; ++r) columns[4 * c + r] = m[4 * r + c] * kUnorm;
