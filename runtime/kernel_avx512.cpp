@@ -37,9 +37,8 @@ template <int kMode>
 struct Fetch {
   const float* skin;  // rows of 16, 32, 64 floats for kPermute16, 32, 64
 
-  // The table to fetch one influence's 12 entries from. The rows stay in
-  // registers where they fit (the compiler's choice; loading them per
-  // influence instead measured 5-15% slower).
+  // The table to fetch from. Its rows are left to the compiler (loading
+  // them per influence through an opaque pointer measured 5-15% slower).
   inline const float* Table() const { return skin; }
 
   // Entry e of the skin matrix of joint idx (per lane). Permutes use only the
@@ -105,18 +104,26 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
-    __m512 m[12] = {};  // (all set at s = 0; zeroed for the compiler)
-    __m512i joint_row = _mm512_setzero_si512(), weight_row = _mm512_setzero_si512();
+    // Joints and weights of every slot first, then the blend entry by entry:
+    // each accumulator finishes its K multiply-adds in a row, so the table
+    // rows of one entry are live at a time, not all 12 (fewer spills; 9%
+    // faster at J = 32, K = 4 than slot by slot, measured).
+    __m512i j[kK];
+    __m512 w[kK];
 #pragma GCC unroll 8
     for (uint32_t s = 0; s < kK; ++s) {  // unrolled: kK is a constant
-      if (s % kPerRow == 0) joint_row = _mm512_load_si512(jb + s / kPerRow * kBlock);
-      if (s % 2 == 0) weight_row = _mm512_load_si512(wb + s / 2 * kBlock);
-      const __m512i j = s % kPerRow == 0 ? joint_row : _mm512_srli_epi32(joint_row, kJointBits * (s % kPerRow));
-      const __m512 w =
-          _mm512_cvtepi32_ps(s % 2 == 0 ? _mm512_and_si512(weight_row, low16) : _mm512_srli_epi32(weight_row, 16));
-      const float* t = fetch.Table();
-      for (int e = 0; e < 12; ++e)
-        m[e] = s == 0 ? _mm512_mul_ps(w, fetch(t, e, j)) : _mm512_fmadd_ps(w, fetch(t, e, j), m[e]);
+      const __m512i joint_row = _mm512_load_si512(jb + s / kPerRow * kBlock);
+      j[s] = s % kPerRow == 0 ? joint_row : _mm512_srli_epi32(joint_row, kJointBits * (s % kPerRow));
+      const __m512i weight_row = _mm512_load_si512(wb + s / 2 * kBlock);
+      w[s] = _mm512_cvtepi32_ps(s % 2 == 0 ? _mm512_and_si512(weight_row, low16) : _mm512_srli_epi32(weight_row, 16));
+    }
+    const float* t = fetch.Table();
+    __m512 m[12];
+#pragma GCC unroll 12
+    for (int e = 0; e < 12; ++e) {
+      m[e] = _mm512_mul_ps(w[0], fetch(t, e, j[0]));
+#pragma GCC unroll 8
+      for (uint32_t s = 1; s < kK; ++s) m[e] = _mm512_fmadd_ps(w[s], fetch(t, e, j[s]), m[e]);
     }
 
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
