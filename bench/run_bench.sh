@@ -5,7 +5,8 @@
 # (cmake --build build --target skinffd_bench).
 #   bench/run_bench.sh [REPETITIONS] [extra benchmark args, e.g. --benchmark_filter=V:100000]
 # MIN_TIME (seconds per repetition, default 0.1) trades time for noise; the
-# whole matrix takes about 3 minutes at the defaults.
+# whole matrix takes about 4 minutes at the defaults, 5 at MIN_TIME=0.2 (the
+# 12M-vertex fixture alone needs about 1.5 GB of memory).
 set -eu
 cd "$(dirname "$0")/.."
 reps="${1:-5}"
