@@ -74,7 +74,7 @@ TEST(KernelLevels, SimdMatchesScalarOnRandomRigs) {
       {1001, 20, 4, 1, true, true},   {1001, 32, 4, 0, false, false}, {33, 40, 5, 3, true, true},
       {100, 64, 6, 1, false, true},   {257, 70, 7, 2, true, true},    {1001, 150, 8, 1, true, true},
       {31, 9, 8, 0, false, true},     {16, 16, 4, 1, true, false},    {48, 8, 1, 2, false, true},
-      // Above 256 joints the indices are u16 (the wide gather path).
+      // Above 256 joints the indices are u16 (the per-vertex kernel reads them wide).
       {100, 300, 4, 1, false, true},  {40, 600, 3, 0, true, true},
   };
   uint32_t seed = 11;
