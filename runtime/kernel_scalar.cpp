@@ -5,13 +5,12 @@
 // reference the SIMD levels are tested against.
 #include <cmath>
 
+#include "runtime/float4.h"
 #include "runtime/kernel.h"
 
 namespace skinffd::runtime::kernel {
 
-// GCC / Clang generic vectors: 4 floats, SSE2 on x86-64, NEON on ARM, plain
-// code elsewhere. No intrinsics, so the file stays portable.
-using Float4 = float __attribute__((vector_size(16)));
+using runtime::Float4;
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
   const size_t delta_block = a.DeltaBlockFloats();
