@@ -12,6 +12,7 @@
 #include "formats/gltf_skin.h"
 #include "formats/obj_mesh.h"
 #include "runtime/rig_math.h"
+#include "test_files.h"
 
 namespace skinffd::formats {
 namespace {
@@ -22,21 +23,8 @@ const std::string kTwistArm = std::string(SKINFFD_SHARED_DATA) + "/twist-arm";
 const std::string kCesiumMan = std::string(SKINFFD_SHARED_DATA) + "/khronos/cesium_man.gltf";
 constexpr double kDegree = std::numbers::pi / 180;
 
-class ExampleManifestTest : public ::testing::Test {
+class ExampleManifestTest : public testing::TempDirTest {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           (std::string("skinffd_manifest_test_") + std::to_string(::getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
-
-  std::string Write(const std::string& name, const std::string& text) {
-    const std::string path = (dir_ / name).string();
-    std::ofstream(path, std::ios::binary) << text;
-    return path;
-  }
 
   // A manifest over the twist-arm rest model and meshes (absolute paths).
   static json TwistManifest(json examples) {
@@ -68,7 +56,6 @@ class ExampleManifestTest : public ::testing::Test {
       EXPECT_NE(status.message().find(part), std::string::npos) << status.message();
   }
 
-  std::filesystem::path dir_;
 };
 
 TEST_F(ExampleManifestTest, ReadsTwistArm) {

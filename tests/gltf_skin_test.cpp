@@ -10,9 +10,13 @@
 #include <nlohmann/json.hpp>
 
 #include "runtime/rig_math.h"
+#include "test_files.h"
 
 namespace skinffd::formats {
 namespace {
+
+using testing::Base64;
+using testing::Pack;
 
 using nlohmann::json;
 
@@ -69,29 +73,6 @@ bool AnyWarningContains(const RestModel& model, const std::string& text) {
   for (const std::string& warning : model.warnings)
     if (warning.find(text) != std::string::npos) return true;
   return false;
-}
-
-std::string Base64(const std::string& bytes) {
-  static const char kAlphabet[] =
-      "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-  std::string out;
-  for (size_t i = 0; i < bytes.size(); i += 3) {
-    uint32_t chunk = static_cast<uint8_t>(bytes[i]) << 16;
-    if (i + 1 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 1]) << 8;
-    if (i + 2 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 2]);
-    out += kAlphabet[(chunk >> 18) & 63];
-    out += kAlphabet[(chunk >> 12) & 63];
-    out += i + 1 < bytes.size() ? kAlphabet[(chunk >> 6) & 63] : '=';
-    out += i + 2 < bytes.size() ? kAlphabet[chunk & 63] : '=';
-  }
-  return out;
-}
-
-template <typename T>
-std::string Pack(std::initializer_list<T> values) {
-  std::string bytes(values.size() * sizeof(T), '\0');
-  std::memcpy(bytes.data(), values.begin(), bytes.size());
-  return bytes;
 }
 
 // Builds the binary buffer and its bufferViews of a hand-made glTF.
@@ -226,21 +207,8 @@ struct HandMadeGltf {
   }
 };
 
-class GltfSkinTest : public ::testing::Test {
+class GltfSkinTest : public testing::TempDirTest {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           (std::string("skinffd_gltf_test_") + std::to_string(::getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
-
-  std::string Write(const std::string& name, const std::string& bytes) {
-    const std::string path = (dir_ / name).string();
-    std::ofstream(path, std::ios::binary) << bytes;
-    return path;
-  }
   std::string WriteGltf(const json& document) { return Write("model.gltf", document.dump()); }
 
   // Reads `document`, expecting failure with a message naming the file and `text`.
@@ -253,7 +221,6 @@ class GltfSkinTest : public ::testing::Test {
     EXPECT_NE(status.message().find(text), std::string::npos) << status.message();
   }
 
-  std::filesystem::path dir_;
   HandMadeGltf gltf_;
 };
 

@@ -41,9 +41,15 @@
 #include "runtime/deformer.h"
 #include "runtime/rig.h"
 #include "test_rigs.h"
+#include "test_files.h"
 
 namespace skinffd::formats {
 namespace {
+
+using testing::Base64;
+using testing::Pack;
+using testing::CliRun;
+using testing::RunCli;
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -52,21 +58,6 @@ const std::string kTwistArm = std::string(SKINFFD_SHARED_DATA) + "/twist-arm";
 const std::string kHostileData = std::string(SKINFFD_TEST_DATA) + "/hostile";
 
 // ------------------------------------------------------------------ helpers
-
-struct CliRun {
-  int exit_code;       // -1 if killed by a signal
-  std::string output;  // stdout and stderr
-};
-
-CliRun RunCli(const std::string& args) {
-  const std::string command = std::string(SKINFFD_CLI) + " " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
-  const int status = pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
-}
 
 // The program failed cleanly: exit code 1 (not a signal, not a sanitizer's
 // report) and exactly one line, "skinffd: error: ..." naming `file` and
@@ -85,28 +76,6 @@ void ExpectError(const Status& status, std::initializer_list<std::string> parts)
   for (const std::string& part : parts)
     EXPECT_NE(status.message().find(part), std::string::npos)
         << "expected '" << part << "' in: " << status.message();
-}
-
-std::string Base64(const std::string& bytes) {
-  static const char kAlphabet[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-  std::string out;
-  for (size_t i = 0; i < bytes.size(); i += 3) {
-    uint32_t chunk = static_cast<uint8_t>(bytes[i]) << 16;
-    if (i + 1 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 1]) << 8;
-    if (i + 2 < bytes.size()) chunk |= static_cast<uint8_t>(bytes[i + 2]);
-    out += kAlphabet[(chunk >> 18) & 63];
-    out += kAlphabet[(chunk >> 12) & 63];
-    out += i + 1 < bytes.size() ? kAlphabet[(chunk >> 6) & 63] : '=';
-    out += i + 2 < bytes.size() ? kAlphabet[chunk & 63] : '=';
-  }
-  return out;
-}
-
-template <typename T>
-std::string Pack(std::initializer_list<T> values) {
-  std::string bytes(values.size() * sizeof(T), '\0');
-  std::memcpy(bytes.data(), values.begin(), bytes.size());
-  return bytes;
 }
 
 // A minimal skinned glTF: one triangle, two joints (node 0 "root" > node 1

@@ -1,4 +1,5 @@
 #include "formats/obj_mesh.h"
+#include "test_files.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -10,23 +11,9 @@ namespace skinffd::formats {
 namespace {
 
 // A fresh folder per test, removed afterwards.
-class ObjMeshTest : public ::testing::Test {
+class ObjMeshTest : public testing::TempDirTest {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           (std::string("skinffd_obj_test_") + std::to_string(::getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
 
-  std::string Write(const std::string& name, const std::string& text) {
-    const std::string path = (dir_ / name).string();
-    std::ofstream(path, std::ios::binary) << text;
-    return path;
-  }
-
-  std::filesystem::path dir_;
 };
 
 TEST_F(ObjMeshTest, ReadsOnlyVertexLines) {

@@ -16,9 +16,13 @@
 #include "formats/example_manifest.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
+#include "test_files.h"
 
 namespace skinffd::fitter {
 namespace {
+
+using testing::CliRun;
+using testing::RunCli;
 
 namespace fs = std::filesystem;
 
@@ -158,21 +162,6 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
 }
 
 // ---- the command-line program
-
-struct CliRun {
-  int exit_code;
-  std::string output;  // stdout and stderr
-};
-
-CliRun RunCli(const std::string& args) {
-  const std::string command = std::string(SKINFFD_CLI) + " " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
-  const int status = pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
-}
 
 class Cli : public ::testing::Test {
  protected:
