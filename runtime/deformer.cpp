@@ -259,7 +259,6 @@ void Evaluator::Deform(const MeshOutput& out) {
   a.active_angles = active_values_.data();
   a.active_count = uint32_t(active_basis_.size());
   a.skin = skin_table_.data();
-  a.skin_stride = skin_stride_;
   a.skin_columns = skin_columns_.data();
   a.joint_count = J;
   a.out_positions = out.positions.data();

@@ -157,10 +157,11 @@ class Evaluator {
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
   std::vector<float> activations_;  // per basis function, drivers in order
-  // Per frame: the transposed, pre-scaled skin table and the active drivers.
-  Deformer::AlignedVector<float> skin_table_;
+  // Per frame: the pre-scaled skin table the kernel reads (runtime/kernel.h)
+  // and the active drivers.
   bool per_vertex_kernel_ = false;  // the AVX2 kernel runs (AVX2, or AVX-512 above 64 joints)
   bool column_table_ = false;       // the kernel reads skin_columns_ (else skin_table_)
+  Deformer::AlignedVector<float> skin_table_;
   Deformer::AlignedVector<float> skin_columns_;
   uint32_t skin_stride_ = 0;
   std::vector<uint32_t> active_basis_;

@@ -23,11 +23,13 @@
 // largest component is +-32767 (its FFD deltas scaled by the same factor), so
 // its direction keeps 15 bits; the kernel renormalises after skinning anyway.
 //
-// The skin table (built per frame by the Evaluator, for the scalar and
-// AVX-512 kernels; the AVX2 kernel's per-joint table is in Args): the J skin matrices
-// transposed, row e = 0..11 (row-major 3x4 entry) holding entry e of every
-// joint, each row padded to `skin_stride` floats (16, 32, 64 for J <= 16, 32,
-// 64, else a multiple of 16; 64-byte aligned), already multiplied by 1/65535.
+// The skin tables (built per frame by the Evaluator, one of the two, both
+// pre-scaled by 1/65535):
+//   skin          AVX-512 kernel: the J skin matrices transposed, row e = 0..11
+//                 (row-major 3x4 entry) holding entry e of every joint, rows
+//                 of 16, 32 or 64 floats for J <= 16, 32, 64, 64-byte aligned
+//   skin_columns  AVX2 and scalar kernels: per joint 16 floats, the matrix's
+//                 4 columns (m0c, m1c, m2c, 0)
 #pragma once
 
 #include <cstddef>
@@ -70,11 +72,8 @@ struct Args {
   const uint32_t* active = nullptr;
   const float* active_angles = nullptr;
   uint32_t active_count = 0;
-  // Skin table, transposed (scalar and AVX-512 kernels).
+  // Skin tables (see above): the one the kernel reads is set.
   const float* skin = nullptr;
-  uint32_t skin_stride = 0;
-  // Skin table per joint (AVX2 kernel): 16 floats, the matrix's 4 columns
-  // (m0c, m1c, m2c, 0), pre-scaled by 1/65535 like the transposed table.
   const float* skin_columns = nullptr;
   uint32_t joint_count = 0;
   // Output.

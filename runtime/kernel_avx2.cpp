@@ -27,13 +27,14 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-// Joint index of slot s of lane i: a byte or u16 load.
+// Joint index of slot s of lane i: a byte load (u8 indices; bytes may alias
+// anything), or a shift of the u32 (u16 indices).
 template <uint32_t kJointBits>
 inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
   const uint32_t* word = jb + s / kPerRow * kBlock + i;
   if constexpr (kJointBits == 8) return reinterpret_cast<const uint8_t*>(word)[s % kPerRow];
-  else return reinterpret_cast<const uint16_t*>(word)[s % kPerRow];
+  else return (*word >> (16 * (s % kPerRow))) & 0xffffu;
 }
 
 inline __m128 SumHalves(__m256 v) { return _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1)); }

@@ -11,6 +11,7 @@
 namespace skinffd::runtime::kernel {
 
 using runtime::Float4;
+using runtime::LoadFloat4;
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
   const size_t delta_block = a.DeltaBlockFloats();
@@ -27,9 +28,9 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       Float4 column[4] = {};  // the blended matrix's columns (m0c, m1c, m2c, 0)
       for (uint32_t s = 0; s < a.influences; ++s) {
         const uint32_t row = jb[s / per_row * kBlock + i] >> (a.joint_bits * (s % per_row));
-        const Float4* joint = reinterpret_cast<const Float4*>(columns + 16 * size_t(row & joint_mask));
+        const float* joint = columns + 16 * size_t(row & joint_mask);
         const float w = float((wb[s / 2 * kBlock + i] >> (16 * (s % 2))) & 0xffffu);
-        for (int c = 0; c < 4; ++c) column[c] += w * joint[c];
+        for (int c = 0; c < 4; ++c) column[c] += w * LoadFloat4(joint + 4 * c);
       }
       float q[3] = {pb[i], pb[kBlock + i], pb[2 * kBlock + i]};
       for (uint32_t d = 0; d < a.active_count; ++d) {
