@@ -2,6 +2,7 @@ add_library(skinffd_fitter STATIC
   weight_solver.cpp
   ffd_fit.cpp
   bake.cpp
+  ffd_selection.cpp
   fit_pipeline.cpp
   rig_error.cpp
 )

@@ -38,10 +38,10 @@ const StageReport* FindStage(const FitResult& r, const std::string& name) {
 // refinement, every solver compared.
 FitOptions PaperOptions() {
   FitOptions options;
-  options.lattice_divisions = {1, 3, 1};
-  options.lattice_basis = LatticeBasisKind::kBernstein;
-  options.ffd_model = FfdModelKind::kLinear;
-  options.ffd_smoothness = 0;
+  options.selection.divisions = {1, 3, 1};
+  options.selection.basis = LatticeBasisKind::kBernstein;
+  options.selection.model = FfdModelKind::kLinear;
+  options.selection.smoothness = 0;
   options.refine_rounds = 0;
   options.compare = true;
   return options;

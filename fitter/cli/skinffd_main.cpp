@@ -94,23 +94,23 @@ int RunFit(const FitArgs& args) {
                                                             : skinffd::fitter::InitialWeights::kFile;
   options.sweeps = args.sweeps;
   options.compare = args.compare;
-  options.ffd_ridge = args.regularization;
+  options.selection.ridge = args.regularization;
   if (args.lattice != "auto")
-    if (Status s = ParseLattice(args.lattice, &options.lattice_divisions); !s) return Fail(s);
-  options.ffd_model = args.model == "linear"  ? skinffd::fitter::FfdModelKind::kLinear
+    if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
+  options.selection.model = args.model == "linear"  ? skinffd::fitter::FfdModelKind::kLinear
                       : args.model == "table" ? skinffd::fitter::FfdModelKind::kTable
                                               : skinffd::fitter::FfdModelKind::kAuto;
   if (args.smoothness != "auto") {
     char* end = nullptr;
-    options.ffd_smoothness = std::strtod(args.smoothness.c_str(), &end);
-    if (end == args.smoothness.c_str() || *end != '\0' || !(options.ffd_smoothness >= 0))
+    options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
+    if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0))
       return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
   }
   options.refine_rounds = args.refine;
-  options.lattice_basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
+  options.selection.basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
                           : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
                                                     : skinffd::fitter::LatticeBasisKind::kAuto;
-  if (Status s = ParseAxesMask(args.axes, &options.axes_mask); !s) return Fail(s);
+  if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
   if (args.solver == "exact") options.solver = skinffd::fitter::FfdSolverKind::kExact;
   else if (args.solver == "golden") options.solver = skinffd::fitter::FfdSolverKind::kGolden;
   else options.solver = skinffd::fitter::FfdSolverKind::kNone;

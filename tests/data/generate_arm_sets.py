@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
 """Generates the project's own example sets for bending and twisting arms.
 
-    python3 tests/data/generate_arm_sets.py      (writes tests/data/bend-arm, tests/data/twist-bend-arm)
+    python3 tests/data/generate_arm_sets.py
 
-Both sets share one rest model: a cylinder along +Y (radius 0.25, length 2,
+writes tests/data/bend-arm, tests/data/twist-bend-arm, tests/data/twist-wide-arm
+and tests/data/flex-bulge-arm.
+
+All sets share one rest model: a cylinder along +Y (radius 0.25, length 2,
 33 rings of 24 vertices), joints upperarm (y = 0) -> forearm (the elbow,
 y = 1) -> hand (y = 2), rigid initial weights (upperarm below the elbow,
 forearm above), like ../shared/data/twist-arm.
@@ -20,7 +23,34 @@ alone cannot reproduce them:
 
 bend-arm: flex 0, 30, 60, 90, 120 degrees; holdout 15, 45, 75, 105.
 twist-bend-arm: twist {0, 45, 90} x flex {0, 60, 120}; holdout four poses in
-between. Standard library only; deterministic output.
+between.
+
+twist-wide-arm (sculpt_twist_wide): forearm twist (Euler Y) only, over
+negative and beyond-100-degree angles: examples -60, -25, 0, 35, 70, 110, 150
+degrees; holdout -45, -12, 18, 52, 90, 130. The twist is spread along the
+forearm as above. Near the elbow (centred at y = 1.12, on the forearm side)
+the flesh changes its radius, non-linearly and asymmetrically in the angle:
+a positive twist swells it by 0.05 * (1 - cos t) / 2 (quadratic for small t,
+0.047 at 150 degrees), weighted towards +Z; a negative twist thins it by
+0.04 * sin^2 t (0.03 at -60 degrees), weighted towards -Z. So the correction
+is V-shaped around 0 and curved on each side: a table of corrections can
+follow it, a correction linear in the angle cannot.
+
+flex-bulge-arm (sculpt_flex_bulge): elbow flex (Euler Z) only, from slight
+hyperextension to deep flex: examples -20, 0, 25, 50, 80, 110, 140 degrees;
+holdout -10, 12, 38, 65, 95, 125. The flex is spread around the elbow as
+above. Sculpted on top of it:
+- a biceps-like bulge on the inner side (-X) centred at y = 0.55 that swells
+  with a saturating profile, 0.07 * smoothstep(flex / 110) (zero for negative
+  flex, full from 110 degrees on);
+- a volume-preserving thickening all round the elbow (y = 1.0), by
+  0.03 * (1 - cos flex) / 2;
+- a crease on the folding side of the elbow, pulled in by
+  0.035 * smoothstep(flex / 140) on the inner side (-X) when flexing and by
+  0.015 * smoothstep(-flex / 40) on the outer side (+X) when hyperextended.
+
+Example files are named t<twist>_b<flex>, with an "m" before negative angles
+(tm060_b000 is twist -60). Standard library only; deterministic output.
 """
 import base64
 import json
@@ -82,6 +112,56 @@ def sculpt(p, twist_deg, bend_deg):
     return (local[0], local[1] + ELBOW, local[2])
 
 
+def _ramp_twist_bend(p, twist_deg, bend_deg):
+    """Twist spread along the forearm, then flex spread around the elbow (as in sculpt)."""
+    x, y, z = p
+    local = (x, y - ELBOW, z)
+    local = rot_y(math.radians(twist_deg) * min(max((y - ELBOW) / (LENGTH - ELBOW), 0.0), 1.0), local)
+    local = rot_z(math.radians(bend_deg) * smoothstep((y - (ELBOW - 0.2)) / 0.4), local)
+    return (local[0], local[1] + ELBOW, local[2])
+
+
+def _scale_radius(p, dr):
+    """Moves p away from the Y axis by dr (inwards for dr < 0)."""
+    x, y, z = p
+    r = math.hypot(x, z)
+    if r == 0:
+        return p
+    return (x * (1 + dr / r), y, z * (1 + dr / r))
+
+
+def sculpt_twist_wide(p, twist_deg, bend_deg):
+    """twist-wide-arm: twist spread along the forearm plus an elbow radius
+    change that is V-shaped/curved and asymmetric in the twist angle."""
+    x, y, z = p
+    t = math.radians(twist_deg)
+    r = math.hypot(x, z)
+    side = z / r if r > 0 else 0.0  # +1 on the +Z side, -1 on the -Z side
+    near_elbow = math.exp(-((y - 1.12) / 0.15) ** 2)
+    if t >= 0:
+        dr = 0.05 * (1 - math.cos(t)) / 2 * (0.7 + 0.3 * side)
+    else:
+        dr = -0.04 * math.sin(t) ** 2 * (0.7 - 0.3 * side)
+    p = _scale_radius(p, dr * near_elbow)
+    return _ramp_twist_bend(p, twist_deg, bend_deg)
+
+
+def sculpt_flex_bulge(p, twist_deg, bend_deg):
+    """flex-bulge-arm: flex spread around the elbow plus a saturating biceps
+    bulge, a volume-preserving elbow thickening and a crease on the folding side."""
+    x, y, z = p
+    r = math.hypot(x, z)
+    inner = max(0.0, -x / r) if r > 0 else 0.0
+    outer = max(0.0, x / r) if r > 0 else 0.0
+    biceps = 0.07 * smoothstep(bend_deg / 110.0) * math.exp(-((y - 0.55) / 0.18) ** 2) * inner * inner
+    thick = 0.03 * (1 - math.cos(math.radians(bend_deg))) / 2 * math.exp(-((y - ELBOW) / 0.15) ** 2)
+    band = math.exp(-((y - ELBOW) / 0.07) ** 2)
+    crease = (0.035 * smoothstep(bend_deg / 140.0) * inner ** 3
+              + 0.015 * smoothstep(-bend_deg / 40.0) * outer ** 3) * band
+    p = _scale_radius(p, biceps + thick - crease)
+    return _ramp_twist_bend(p, twist_deg, bend_deg)
+
+
 def write_gltf(path, positions, normals, triangles):
     joints, weights = [], []
     for p in positions:
@@ -136,18 +216,22 @@ def write_gltf(path, positions, normals, triangles):
         f.write("\n")
 
 
-def write_set(folder, examples, holdout, positions, normals, triangles):
+def _angle_name(a):
+    return ("m%03d" % -a) if a < 0 else ("%03d" % a)
+
+
+def write_set(folder, examples, holdout, positions, normals, triangles, shape=sculpt):
     os.makedirs(folder, exist_ok=True)
     write_gltf(os.path.join(folder, "rest.gltf"), positions, normals, triangles)
 
     def entries(poses):
         out = []
         for twist, bend in poses:
-            name = "t%03d_b%03d" % (twist, bend)
+            name = "t%s_b%s" % (_angle_name(twist), _angle_name(bend))
             with open(os.path.join(folder, name + ".obj"), "w") as f:
                 f.write("# skinffd generated: twist %g, bend %g degrees\n" % (twist, bend))
                 for p in positions:
-                    f.write("v %.7f %.7f %.7f\n" % sculpt(p, twist, bend))
+                    f.write("v %.7f %.7f %.7f\n" % shape(p, twist, bend))
             out.append({"name": name, "pose": {"forearm": {"euler": [0.0, float(twist), float(bend)]}},
                         "mesh": name + ".obj"})
         return out
@@ -166,6 +250,12 @@ def main():
               [(0, b) for b in (15, 45, 75, 105)], positions, normals, triangles)
     write_set(os.path.join(here, "twist-bend-arm"), [(t, b) for t in (0, 45, 90) for b in (0, 60, 120)],
               [(22, 30), (67, 90), (30, 100), (80, 20)], positions, normals, triangles)
+    write_set(os.path.join(here, "twist-wide-arm"), [(t, 0) for t in (-60, -25, 0, 35, 70, 110, 150)],
+              [(t, 0) for t in (-45, -12, 18, 52, 90, 130)], positions, normals, triangles,
+              shape=sculpt_twist_wide)
+    write_set(os.path.join(here, "flex-bulge-arm"), [(0, b) for b in (-20, 0, 25, 50, 80, 110, 140)],
+              [(0, b) for b in (-10, 12, 38, 65, 95, 125)], positions, normals, triangles,
+              shape=sculpt_flex_bulge)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,123 @@
+// FfdSelection: the corrective's configuration (driver model, lattice basis
+// and divisions, smoothness) chosen by held-out error, with the weights fixed.
+//
+// Held-out error is measured the way the shipped rig would meet a pose it was
+// not fitted to: each fold rebuilds the table drivers' keys from the fold's
+// own examples, so a left-out pose is predicted by interpolating across the
+// gap (or, beyond the end keys, by the end key's value, as the runtime does).
+// The folds are the manifest's holdout poses where asked, else leave one
+// example out (up to `FfdSelectionOptions::max_leave_one_out` examples), else
+// k strided folds. Every fold is a sparse exact solve (ffd_fit.h) on the same
+// assembled problem less the fold's examples.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "fitter/bake.h"
+#include "formats/example_set.h"
+#include "runtime/rig.h"
+
+namespace skinffd::fitter {
+
+using ProgressFn = std::function<void(const std::string&)>;
+
+enum class FfdModelKind { kAuto, kLinear, kTable };
+enum class LatticeBasisKind { kAuto, kBernstein, kBSpline };
+// How the held-out error is measured. kAuto: the holdout poses when the set
+// has them, else leave-one-example-out, else k-fold.
+enum class ValidationKind { kAuto, kHoldout, kLeaveOneOut, kKFold };
+
+const char* ModelName(FfdModelKind model);
+const char* BasisName(LatticeBasisKind basis);
+const char* ValidationName(ValidationKind validation);
+std::string DivisionsText(const std::array<uint32_t, 3>& divisions);  // "LxMxN"
+
+struct DriverSpec {
+  uint32_t joint = 0;
+  uint32_t axis = 0;  // 0 = x, 1 = y, 2 = z
+};
+
+struct FfdSelectionOptions {
+  // Each of these fixes one dimension of the search; auto/0/negative searches it.
+  FfdModelKind model = FfdModelKind::kAuto;
+  LatticeBasisKind basis = LatticeBasisKind::kAuto;
+  std::array<uint32_t, 3> divisions{0, 0, 0};
+  double smoothness = -1;
+  double ridge = 1e-6;            // FfdRegularization::ridge
+  double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
+  uint32_t axes_mask = 7;         // displacement axes fitted (bit 0 = x, 1 = y, 2 = z)
+  ValidationKind validation = ValidationKind::kAuto;
+  uint32_t max_leave_one_out = 12;  // kAuto: more examples than this use k-fold
+  uint32_t folds = 8;               // k of k-fold
+  // The cost rule: the cheapest configuration within this fraction of the
+  // lowest held-out RMSE.
+  double tolerance = 0.01;
+  // The search over lattice levels stops when `flat_levels` levels in a row
+  // lowered the best held-out RMSE by less than `tolerance`.
+  uint32_t flat_levels = 2;
+  // Enforced limits: a configuration whose normal matrix and factor would
+  // exceed `memory_limit_bytes` is not solved (said in the curve), and no new
+  // configuration starts once the search has run `time_limit_seconds`.
+  size_t memory_limit_bytes = size_t(2) << 30;
+  double time_limit_seconds = 120;
+};
+
+// One configuration tried.
+struct FfdCandidate {
+  FfdModelKind model = FfdModelKind::kLinear;
+  LatticeBasisKind basis = LatticeBasisKind::kBernstein;
+  std::array<uint32_t, 3> divisions{1, 1, 1};
+  double smoothness = 0;
+  double validation_rmse = 0;  // the held-out error the choice is made by
+  // Scoring only, never used by the choice: the configuration fitted on all
+  // examples and measured on the holdout poses, when the set has them and
+  // validation does not use them (the "hindsight" column). NaN otherwise.
+  double holdout_rmse = 0;
+  uint32_t control_points = 0;
+  uint32_t basis_functions = 0;   // all drivers: runtime delta arrays (24 bytes/vertex each)
+  uint32_t active_per_frame = 0;  // basis functions a frame evaluates (cost per vertex)
+  uint64_t coefficients = 0;      // free coefficients solved
+  uint64_t factor_nonzeros = 0;   // of the sparse Cholesky factor
+  double seconds = 0;             // every fold and smoothness value of this lattice and model
+  std::string skipped;            // why it was not solved (limits), empty when solved
+};
+
+struct FfdSelection {
+  std::string validation;  // the rule, in words
+  std::vector<FfdCandidate> curve;
+  FfdCandidate chosen;
+  std::string rule;
+  std::string stopped;  // why the search stopped
+  double seconds = 0;
+};
+
+// The runtime drivers for `specs` under `model`, every coefficient on lattice
+// 0 with `control_points` control points: a table's keys are the distinct
+// angles of the examples marked in `use` (empty: all) as floats, what the
+// runtime reads, plus the rest angle 0. A driver with fewer than two keys, or
+// more than runtime::kMaxDriverKeys, stays linear.
+void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, FfdModelKind model,
+                 uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
+                 std::span<const uint8_t> use = {});
+
+// An axis-aligned lattice around the rest mesh, padded on each side.
+runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
+                                   double padding, LatticeBasisKind basis = LatticeBasisKind::kBernstein);
+
+// Divisions of "level" n for a box: n along its longest side, the others in
+// proportion (at least 1).
+std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, uint32_t level);
+
+// Chooses the configuration by held-out error (see the top of this file);
+// the rule among near-ties: fewest basis functions evaluated per frame, then
+// fewest delta arrays, then fewest control points, then the lowest error.
+// `progress` gets a line per configuration tried.
+Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                 const FfdSelectionOptions& options, const ProgressFn& progress, FfdSelection* selection);
+
+}  // namespace skinffd::fitter
