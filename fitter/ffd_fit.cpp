@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
+#include <map>
 
-#include <Eigen/Dense>
+#include <Eigen/SparseCholesky>
 
 #include "fitter/golden_section.h"
 #include "fitter/rig_error.h"
@@ -15,42 +17,226 @@
 namespace skinffd::fitter {
 
 namespace {
+// The six distinct entries (a <= b) of a symmetric 3x3 matrix, and the index
+// of (a, b) among them.
 constexpr int kPairs[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+constexpr int kPairIndex[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};
 }  // namespace
 
+// Everything about the fit that does not depend on the drivers.
+struct FfdProblem::Geometry {
+  uint32_t E = 0, V = 0, P = 0, J = 0;
+  std::array<uint32_t, 3> grid{};  // control points per axis
+  // Every vertex's basis support is a box of box[0] x box[1] x box[2]
+  // control points (4x4x4 for cubic B-splines, the whole grid for
+  // Bernstein) at origin[v]; its weights in box order (x fastest), which is
+  // also ascending control-point order.
+  std::array<uint32_t, 3> box{};
+  uint32_t box_size = 0;
+  std::vector<uint32_t> origin;  // V: control-point index of the box's first corner
+  std::vector<uint32_t> cells;    // the distinct origins, ascending
+  std::vector<uint32_t> cell_of;  // V: index into cells
+  std::vector<uint8_t> inside;   // V: the vertex lies in the lattice (else no support)
+  std::vector<double> weight;    // V * box_size
+  std::vector<uint32_t> box_offset;  // box_size: control-point index offset of box entry x
+  // The transpose: for each control point, the (vertex, weight) pairs.
+  std::vector<uint32_t> cp_start, cp_vertex;
+  std::vector<double> cp_weight;
+  std::vector<bool> felt;  // per control point
+  // The pattern of control-point pairs (k <= k') that share a vertex, as
+  // slots; for each k its neighbours (both sides, ascending) with the slot.
+  uint32_t slots = 0;
+  std::vector<uint32_t> nb_start, nb_cp, nb_slot;
+  std::vector<float> euler;       // E*3J: the examples' angles, as the runtime reads them
+  std::vector<double> linear;     // E*V*9: A_ev row-major
+  std::vector<double> residual0;  // E*V*3: x0_ev - x*_ev
+  std::vector<double> projected;  // E*P*3: U^T (A_ev^T r0_ev)
+  // Per example: 6 values per slot (pair order kPairs) of U^T diag(S_e,ab) U,
+  // S_e,ab[v] = (A_ev^T A_ev)[a, b]; empty when not cached.
+  std::vector<std::vector<double>> gram;
+  double diagonal = 1;
+
+  // Gram values of example e into `out` (6 * slots).
+  void ComputeGram(uint32_t e, const std::vector<uint32_t>& pair_slots, std::vector<double>* out) const;
+  // The slot of every box pair (x, y >= x) of every cell, row-major over the
+  // upper triangle, so the Gram accumulation needs no search.
+  void PairSlots(std::vector<uint32_t>* out) const;
+  uint32_t SlotOf(uint32_t k, uint32_t k2) const {
+    const uint32_t* begin = &nb_cp[nb_start[k]];
+    const uint32_t* end = &nb_cp[nb_start[k + 1]];
+    const uint32_t* it = std::lower_bound(begin, end, k2);
+    return nb_slot[nb_start[k] + uint32_t(it - begin)];
+  }
+  size_t Bytes() const {
+    size_t b = weight.size() * 8 + origin.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 +
+               (linear.size() + residual0.size() + projected.size()) * 8;
+    for (const auto& g : gram) b += g.size() * 8;
+    return b;
+  }
+};
+
+void FfdProblem::Geometry::PairSlots(std::vector<uint32_t>* out) const {
+  const size_t pairs = size_t(box_size) * (box_size + 1) / 2;
+  out->assign(cells.size() * pairs, 0);
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < int64_t(cells.size()); ++c) {
+    uint32_t* s = &(*out)[size_t(c) * pairs];
+    for (uint32_t x = 0; x < box_size; ++x)
+      for (uint32_t y = x; y < box_size; ++y) *s++ = SlotOf(cells[c] + box_offset[x], cells[c] + box_offset[y]);
+  }
+}
+
+void FfdProblem::Geometry::ComputeGram(uint32_t e, const std::vector<uint32_t>& pair_slots,
+                                       std::vector<double>* out) const {
+  out->assign(size_t(6) * slots, 0.0);
+  double* g = out->data();
+  const size_t pairs = size_t(box_size) * (box_size + 1) / 2;
+  for (uint32_t v = 0; v < V; ++v) {
+    if (!inside[v]) continue;
+    const double* A = &linear[9 * (size_t(e) * V + v)];
+    double S[6];
+    for (int p = 0; p < 6; ++p) {
+      const int a = kPairs[p][0], b = kPairs[p][1];
+      S[p] = A[a] * A[b] + A[3 + a] * A[3 + b] + A[6 + a] * A[6 + b];
+    }
+    const double* w = &weight[size_t(v) * box_size];
+    const uint32_t* s = &pair_slots[size_t(cell_of[v]) * pairs];
+    for (uint32_t x = 0; x < box_size; ++x) {
+      const double wx = w[x];
+      if (wx == 0) {
+        s += box_size - x;
+        continue;
+      }
+      for (uint32_t y = x; y < box_size; ++y, ++s) {
+        const double wxy = wx * w[y];
+        double* gs = g + size_t(6) * *s;
+        for (int p = 0; p < 6; ++p) gs[p] += wxy * S[p];
+      }
+    }
+  }
+}
+
 Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
-                         const std::vector<formats::Example>& examples, FfdProblem* out) {
+                         const std::vector<formats::Example>& examples, FfdProblem* out,
+                         const FfdBuildOptions& options) {
   const runtime::Rig view = rig.view();
   const uint32_t V = rig.vertex_count, J = view.skeleton.joint_count, K = rig.influences;
   const uint32_t E = uint32_t(examples.size()), P = runtime::ControlPointCount(lattice);
   if (E == 0) return Status::Error("FFD fit needs at least one example");
-  FfdProblem p;
-  p.E_ = E, p.V_ = V, p.P_ = P, p.J_ = J;
-  p.grid_ = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
-             runtime::ControlPointsAlong(lattice, 2)};
+  auto geometry = std::make_shared<Geometry>();
+  Geometry& g = *geometry;
+  g.E = E, g.V = V, g.P = P, g.J = J;
+  g.grid = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
+            runtime::ControlPointsAlong(lattice, 2)};
+  const bool bspline = lattice.basis == uint32_t(runtime::LatticeBasis::kCubicBSpline);
+  for (int a = 0; a < 3; ++a) g.box[a] = bspline ? 4u : g.grid[a];
+  g.box_size = g.box[0] * g.box[1] * g.box[2];
+  for (uint32_t z = 0; z < g.box[2]; ++z)
+    for (uint32_t y = 0; y < g.box[1]; ++y)
+      for (uint32_t x = 0; x < g.box[0]; ++x) g.box_offset.push_back(x + g.grid[0] * (y + g.grid[1] * z));
 
-  // Bernstein weight of every control point at every rest vertex.
+  // The basis at every rest vertex, per axis then as the tensor product of
+  // the box: O(V * s), not O(V * P).
   double frame[12], to_lattice[12];
   for (int i = 0; i < 12; ++i) frame[i] = (&lattice.frame.m[0][0])[i];
   if (!rigmath::AffineInverse(frame, to_lattice)) return Status::Error("FFD lattice frame is singular");
-  p.basis_.assign(size_t(V) * P, 0.0);
+  g.origin.assign(V, 0);
+  g.inside.assign(V, 0);
+  g.weight.assign(size_t(V) * g.box_size, 0.0);
   for (uint32_t v = 0; v < V; ++v) {
     const double rest[3] = {view.rest_positions[3 * v], view.rest_positions[3 * v + 1], view.rest_positions[3 * v + 2]};
-    runtime::LatticeBasisWeights<double>(lattice, to_lattice, rest, std::span<double>(&p.basis_[size_t(v) * P], P),
-                                         {});
+    double stu[3];
+    runtime::LatticeCoordinates(to_lattice, rest, stu);
+    if (!runtime::InsideLattice(stu)) continue;
+    g.inside[v] = 1;
+    constexpr uint32_t kMax = runtime::kMaxLatticeDivisions + 3;
+    double basis[3][kMax];
+    uint32_t first[3];
+    for (int a = 0; a < 3; ++a) {
+      if (bspline) {
+        runtime::CubicBSplineBasis<double>(lattice.divisions[a], stu[a], basis[a], nullptr);
+        // The four non-zero entries start at the span index (as the basis
+        // function computes it).
+        const double u = stu[a] * double(lattice.divisions[a]);
+        first[a] = uint32_t(std::clamp(int(u), 0, int(lattice.divisions[a]) - 1));
+      } else {
+        runtime::BernsteinBasis<double>(lattice.divisions[a], stu[a], basis[a], nullptr);
+        first[a] = 0;
+      }
+    }
+    g.origin[v] = first[0] + g.grid[0] * (first[1] + g.grid[1] * first[2]);
+    double* w = &g.weight[size_t(v) * g.box_size];
+    for (uint32_t z = 0, x = 0; z < g.box[2]; ++z)
+      for (uint32_t y = 0; y < g.box[1]; ++y)
+        for (uint32_t i = 0; i < g.box[0]; ++i, ++x)
+          w[x] = basis[0][first[0] + i] * basis[1][first[1] + y] * basis[2][first[2] + z];
   }
-  p.felt_.assign(P, false);
+  // The transpose, and which control points any vertex feels.
+  g.felt.assign(P, false);
+  g.cp_start.assign(P + 1, 0);
   for (uint32_t v = 0; v < V; ++v)
+    if (g.inside[v])
+      for (uint32_t x = 0; x < g.box_size; ++x)
+        if (g.weight[size_t(v) * g.box_size + x] != 0) ++g.cp_start[g.origin[v] + g.box_offset[x] + 1];
+  for (uint32_t k = 0; k < P; ++k) g.cp_start[k + 1] += g.cp_start[k];
+  g.cp_vertex.resize(g.cp_start[P]);
+  g.cp_weight.resize(g.cp_start[P]);
+  {
+    std::vector<uint32_t> fill(g.cp_start.begin(), g.cp_start.end() - 1);
+    for (uint32_t v = 0; v < V; ++v)
+      if (g.inside[v])
+        for (uint32_t x = 0; x < g.box_size; ++x) {
+          const double w = g.weight[size_t(v) * g.box_size + x];
+          if (w == 0) continue;
+          const uint32_t k = g.origin[v] + g.box_offset[x];
+          g.cp_vertex[fill[k]] = v;
+          g.cp_weight[fill[k]++] = w;
+          if (w > 1e-12) g.felt[k] = true;
+        }
+  }
+
+  // The pattern: control-point pairs that share a vertex's box. Boxes are
+  // few (distinct origins), so collect pairs per distinct origin.
+  {
+    std::vector<uint32_t>& origins = g.cells;
+    for (uint32_t v = 0; v < V; ++v)
+      if (g.inside[v]) origins.push_back(g.origin[v]);
+    std::sort(origins.begin(), origins.end());
+    origins.erase(std::unique(origins.begin(), origins.end()), origins.end());
+    g.cell_of.assign(V, 0);
+    for (uint32_t v = 0; v < V; ++v)
+      if (g.inside[v])
+        g.cell_of[v] = uint32_t(std::lower_bound(origins.begin(), origins.end(), g.origin[v]) - origins.begin());
+    std::vector<std::vector<uint32_t>> neighbours(P);
+    for (uint32_t o : origins)
+      for (uint32_t x = 0; x < g.box_size; ++x)
+        for (uint32_t y = 0; y < g.box_size; ++y) neighbours[o + g.box_offset[x]].push_back(o + g.box_offset[y]);
+    g.nb_start.assign(P + 1, 0);
+    for (uint32_t k = 0; k < P; ++k) {
+      auto& n = neighbours[k];
+      std::sort(n.begin(), n.end());
+      n.erase(std::unique(n.begin(), n.end()), n.end());
+      g.nb_start[k + 1] = g.nb_start[k] + uint32_t(n.size());
+    }
+    g.nb_cp.reserve(g.nb_start[P]);
+    for (uint32_t k = 0; k < P; ++k) g.nb_cp.insert(g.nb_cp.end(), neighbours[k].begin(), neighbours[k].end());
+    // Slots for k <= k' in order; the lower side reuses its mirror's slot.
+    g.nb_slot.assign(g.nb_cp.size(), 0);
     for (uint32_t k = 0; k < P; ++k)
-      if (p.basis_[size_t(v) * P + k] > 1e-12) p.felt_[k] = true;
+      for (uint32_t x = g.nb_start[k]; x < g.nb_start[k + 1]; ++x)
+        if (g.nb_cp[x] >= k) g.nb_slot[x] = g.slots++;
+    for (uint32_t k = 0; k < P; ++k)
+      for (uint32_t x = g.nb_start[k]; x < g.nb_start[k + 1]; ++x)
+        if (g.nb_cp[x] < k) g.nb_slot[x] = g.SlotOf(g.nb_cp[x], k);
+  }
 
   // Blended skin matrix of every vertex in every example, from the runtime's
   // own forward kinematics and the baked weights.
   std::vector<uint32_t> joints;
   std::vector<double> weights;
   DequantisedWeights(rig, &joints, &weights);
-  p.linear_.assign(size_t(E) * V * 9, 0.0);
-  p.residual0_.assign(size_t(E) * V * 3, 0.0);
+  g.linear.assign(size_t(E) * V * 9, 0.0);
+  g.residual0.assign(size_t(E) * V * 3, 0.0);
   std::vector<runtime::Affine3f> globals(J), skin(J);
   std::vector<float> euler, translations;
   for (uint32_t e = 0; e < E; ++e) {
@@ -61,7 +247,7 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
     const runtime::EulerPose pose{euler, translations};
     SKINFFD_RETURN_IF_ERROR(runtime::ValidatePose(view.skeleton, pose).WithContext("example " + ex.name));
     runtime::ComputeSkinMatrices(view.skeleton, pose, globals, skin);
-    p.euler_.insert(p.euler_.end(), euler.begin(), euler.end());
+    g.euler.insert(g.euler.end(), euler.begin(), euler.end());
 #pragma omp parallel for schedule(static)
     for (int64_t v = 0; v < int64_t(V); ++v) {
       double m[12] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
@@ -72,64 +258,42 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
       }
       const size_t ev = size_t(e) * V + v;
       for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) p.linear_[9 * ev + 3 * r + c] = m[4 * r + c];
+        for (int c = 0; c < 3; ++c) g.linear[9 * ev + 3 * r + c] = m[4 * r + c];
       const double rest[3] = {view.rest_positions[3 * v], view.rest_positions[3 * v + 1],
                               view.rest_positions[3 * v + 2]};
       double x[3];
       rigmath::AffineTransformPoint(m, rest, x);
-      for (int r = 0; r < 3; ++r) p.residual0_[3 * ev + r] = x[r] - ex.positions[3 * size_t(v) + r];
+      for (int r = 0; r < 3; ++r) g.residual0[3 * ev + r] = x[r] - ex.positions[3 * size_t(v) + r];
     }
   }
-
-  // Per example: U^T diag(S_ab) U with S_ab[v] = (A_ev^T A_ev)[a, b], and
-  // U^T (A_ev^T r0_ev): everything the normal equations need, for any
-  // drivers, model, regularisation or subset of examples.
-  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> U(p.basis_.data(), V, P);
-  // A B-spline lattice's rows are sparse (at most 64 control points felt per
-  // vertex): accumulate outer products of the non-zeros, O(V * nnz^2), rather
-  // than the dense product, O(V * P^2).
-  std::vector<uint32_t> row_start{0}, nz_index;
-  std::vector<double> nz_value;
-  for (uint32_t v = 0; v < V; ++v) {
-    for (uint32_t k = 0; k < P; ++k)
-      if (p.basis_[size_t(v) * P + k] != 0) {
-        nz_index.push_back(k);
-        nz_value.push_back(p.basis_[size_t(v) * P + k]);
-      }
-    row_start.push_back(uint32_t(nz_index.size()));
-  }
-  const bool sparse = nz_index.size() < size_t(V) * P / 4;
-  Eigen::VectorXd S(V);
-  Eigen::MatrixXd proj(V, 3);
-  for (uint32_t e = 0; e < E; ++e) {
-    for (const auto& pair : kPairs) {
-      const int a = pair[0], b = pair[1];
-      for (uint32_t v = 0; v < V; ++v) {
-        const double* A = &p.linear_[9 * (size_t(e) * V + v)];
-        S[v] = A[a] * A[b] + A[3 + a] * A[3 + b] + A[6 + a] * A[6 + b];
-      }
-      if (!sparse) {
-        p.gram_.push_back(U.transpose() * (S.asDiagonal() * U));
-        continue;
-      }
-      Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(P, P);
-      for (uint32_t v = 0; v < V; ++v)
-        for (uint32_t x = row_start[v]; x < row_start[v + 1]; ++x) {
-          const double sx = S[v] * nz_value[x];
-          for (uint32_t y = row_start[v]; y < row_start[v + 1]; ++y) gram(nz_index[x], nz_index[y]) += sx * nz_value[y];
-        }
-      p.gram_.push_back(std::move(gram));
-    }
+  // U^T (A_ev^T r0_ev) per example: the right-hand side's pieces.
+  g.projected.assign(size_t(E) * P * 3, 0.0);
+  for (uint32_t e = 0; e < E; ++e)
     for (uint32_t v = 0; v < V; ++v) {
+      if (!g.inside[v]) continue;
       const size_t ev = size_t(e) * V + v;
-      const double* A = &p.linear_[9 * ev];
-      const double* r = &p.residual0_[3 * ev];
-      for (int a = 0; a < 3; ++a) proj(v, a) = A[a] * r[0] + A[3 + a] * r[1] + A[6 + a] * r[2];
+      const double* A = &g.linear[9 * ev];
+      const double* r = &g.residual0[3 * ev];
+      double q[3];
+      for (int a = 0; a < 3; ++a) q[a] = A[a] * r[0] + A[3 + a] * r[1] + A[6 + a] * r[2];
+      for (uint32_t x = 0; x < g.box_size; ++x) {
+        const double w = g.weight[size_t(v) * g.box_size + x];
+        if (w == 0) continue;
+        double* out_k = &g.projected[(size_t(e) * P + g.origin[v] + g.box_offset[x]) * 3];
+        for (int a = 0; a < 3; ++a) out_k[a] += w * q[a];
+      }
     }
-    p.projected_.push_back(U.transpose() * proj);
+  // Per-example Gram matrices, one example per thread, while they fit.
+  if (size_t(E) * g.slots * 6 * sizeof(double) <= options.gram_cache_bytes) {
+    std::vector<uint32_t> pair_slots;
+    g.PairSlots(&pair_slots);
+    g.gram.resize(E);
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int64_t e = 0; e < int64_t(E); ++e) g.ComputeGram(uint32_t(e), pair_slots, &g.gram[e]);
   }
-  p.diagonal_ = BoundingBoxDiagonal(std::vector<double>(view.rest_positions.begin(), view.rest_positions.end()));
-  *out = std::move(p);
+  g.diagonal = BoundingBoxDiagonal(std::vector<double>(view.rest_positions.begin(), view.rest_positions.end()));
+  *out = FfdProblem{};
+  out->g_ = std::move(geometry);
   return Status::Ok();
 }
 
@@ -140,14 +304,20 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
   return out->SetDrivers(drivers, keys, axes_mask);
 }
 
+uint32_t FfdProblem::example_count() const { return g_ ? g_->E : 0; }
+uint32_t FfdProblem::control_point_count() const { return g_ ? g_->P : 0; }
+size_t FfdProblem::geometry_bytes() const { return g_ ? g_->Bytes() : 0; }
+
 Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::span<const float> keys,
                               uint32_t axes_mask) {
+  if (!g_) return Status::Error("FFD fit: the problem was not built");
+  const Geometry& g = *g_;
   if (drivers.empty()) return Status::Error("FFD fit needs at least one driver");
   if ((axes_mask & 7u) == 0) return Status::Error("FFD fit: no displacement axis is free");
   uint32_t F = 0;
   std::vector<bool> basis_free;
   for (const runtime::Driver& d : drivers) {
-    if (d.joint >= J_ || d.axis > 2) return Status::Error("FFD fit: a driver names a joint or axis out of range");
+    if (d.joint >= g.J || d.axis > 2) return Status::Error("FFD fit: a driver names a joint or axis out of range");
     const bool table = d.model == uint32_t(runtime::DriverModel::kTable);
     if (table && (d.key_count < 2 || size_t(d.key_offset) + d.key_count > keys.size()))
       return Status::Error("FFD fit: a table driver's keys are out of range");
@@ -157,190 +327,481 @@ Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::spa
   }
   F_ = F;
   drivers_.assign(drivers.begin(), drivers.end());
+  keys_.assign(keys.begin(), keys.end());
   // Activations from the float angles, as the runtime computes them.
-  activations_.assign(size_t(E_) * F, 0.0);
+  activations_.assign(size_t(g.E) * F, 0.0);
   double max_activation = 0;
-  for (uint32_t e = 0; e < E_; ++e) {
+  for (uint32_t e = 0; e < g.E; ++e) {
     double* activation = &activations_[size_t(e) * F];
     for (const runtime::Driver& d : drivers) {
-      runtime::DriverBasisActivations<double>(d, keys.data(), euler_[size_t(e) * 3 * J_ + 3 * d.joint + d.axis],
+      runtime::DriverBasisActivations<double>(d, keys.data(), g.euler[size_t(e) * 3 * g.J + 3 * d.joint + d.axis],
                                               activation);
       for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
         max_activation = std::max(max_activation, std::abs(activation[i]));
       activation += runtime::DriverBasisCount(d);
     }
   }
-  free_.assign(size_t(3) * P_ * F, false);
+  free_.assign(size_t(3) * g.P * F, false);
   free_index_.clear();
   for (uint32_t f = 0; f < F; ++f)
-    for (uint32_t k = 0; k < P_; ++k)
+    for (uint32_t k = 0; k < g.P; ++k)
       for (uint32_t a = 0; a < 3; ++a) {
-        const uint32_t i = (f * P_ + k) * 3 + a;
-        if (basis_free[f] && felt_[k] && (axes_mask >> a & 1u)) {
+        const uint32_t i = (f * g.P + k) * 3 + a;
+        if (basis_free[f] && g.felt[k] && (axes_mask >> a & 1u)) {
           free_[i] = true;
           free_index_.push_back(i);
         }
       }
-  bracket_ = max_activation > 0 ? diagonal_ / max_activation : diagonal_;
+  bracket_ = max_activation > 0 ? g.diagonal / max_activation : g.diagonal;
   return Status::Ok();
 }
 
 template <typename F>
 void FfdProblem::ForEachColumnEntry(uint32_t i, F&& f) const {
-  const uint32_t a = i % 3, k = (i / 3) % P_, basis = i / (3 * P_);
-  for (uint32_t e = 0; e < E_; ++e) {
+  const Geometry& g = *g_;
+  const uint32_t a = i % 3, k = (i / 3) % g.P, basis = i / (3 * g.P);
+  for (uint32_t e = 0; e < g.E; ++e) {
     const double activation = activations_[size_t(e) * F_ + basis];
     if (activation == 0) continue;
-    for (uint32_t v = 0; v < V_; ++v) {
-      const double b = basis_[size_t(v) * P_ + k];
-      if (b == 0) continue;
-      const size_t ev = size_t(e) * V_ + v;
-      const double s = activation * b;
-      f(ev, s * linear_[9 * ev + a], s * linear_[9 * ev + 3 + a], s * linear_[9 * ev + 6 + a]);
+    for (uint32_t x = g.cp_start[k]; x < g.cp_start[k + 1]; ++x) {
+      const size_t ev = size_t(e) * g.V + g.cp_vertex[x];
+      const double s = activation * g.cp_weight[x];
+      f(ev, s * g.linear[9 * ev + a], s * g.linear[9 * ev + 3 + a], s * g.linear[9 * ev + 6 + a]);
+    }
+  }
+}
+
+void FfdProblem::Displacements(uint32_t e, std::span<const double> c, double* out) const {
+  const Geometry& g = *g_;
+  std::fill(out, out + 3 * size_t(g.V), 0.0);
+  const double* alpha = &activations_[size_t(e) * F_];
+  for (uint32_t f = 0; f < F_; ++f) {
+    if (alpha[f] == 0) continue;
+    const double* cf = &c[size_t(f) * g.P * 3];
+    for (uint32_t v = 0; v < g.V; ++v) {
+      if (!g.inside[v]) continue;
+      const double* w = &g.weight[size_t(v) * g.box_size];
+      double d[3] = {0, 0, 0};
+      for (uint32_t x = 0; x < g.box_size; ++x) {
+        const double* ck = cf + size_t(g.origin[v] + g.box_offset[x]) * 3;
+        d[0] += w[x] * ck[0];
+        d[1] += w[x] * ck[1];
+        d[2] += w[x] * ck[2];
+      }
+      for (int a = 0; a < 3; ++a) out[3 * size_t(v) + a] += alpha[f] * d[a];
     }
   }
 }
 
 double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t> use) const {
-  std::vector<double> r = residual0_;
-  for (uint32_t i : free_index_) {
-    if (c[i] == 0) continue;
-    const double ci = c[i];
-    ForEachColumnEntry(i, [&](size_t ev, double x, double y, double z) {
-      r[3 * ev] += ci * x;
-      r[3 * ev + 1] += ci * y;
-      r[3 * ev + 2] += ci * z;
-    });
-  }
+  const Geometry& g = *g_;
   double sum = 0;
-  for (uint32_t e = 0; e < E_; ++e) {
+  std::vector<double> d(3 * size_t(g.V));
+  for (uint32_t e = 0; e < g.E; ++e) {
     if (!use.empty() && !use[e]) continue;
-    for (size_t i = size_t(e) * 3 * V_; i < size_t(e + 1) * 3 * V_; ++i) sum += r[i] * r[i];
+    Displacements(e, c, d.data());
+    for (uint32_t v = 0; v < g.V; ++v) {
+      const size_t ev = size_t(e) * g.V + v;
+      const double* A = &g.linear[9 * ev];
+      const double* r0 = &g.residual0[3 * ev];
+      const double* dv = &d[3 * size_t(v)];
+      for (int r = 0; r < 3; ++r) {
+        const double x = r0[r] + A[3 * r] * dv[0] + A[3 * r + 1] * dv[1] + A[3 * r + 2] * dv[2];
+        sum += x * x;
+      }
+    }
   }
   return sum;
 }
 
-Eigen::MatrixXd FfdProblem::SmoothnessMatrix() const {
-  const size_t n = free_.size();
-  Eigen::MatrixXd R = Eigen::MatrixXd::Zero(n, n);
-  const uint32_t l = grid_[0] - 1, m = grid_[1] - 1, nz = grid_[2] - 1;  // last index per axis
-  auto cp = [&](uint32_t i, uint32_t j, uint32_t k) { return i + grid_[0] * (j + grid_[1] * k); };
+void FfdProblem::SmoothnessTriplets(const std::vector<int64_t>& slot, std::vector<Eigen::Triplet<double>>* lattice,
+                                    std::vector<Eigen::Triplet<double>>* keys) const {
+  const Geometry& g = *g_;
+  const uint32_t P = g.P;
+  // Adds w * (sum_i u_i c_{x_i})^2 over the free coefficients (fixed ones
+  // are zero), lower triangle only.
+  auto add_term = [&](std::vector<Eigen::Triplet<double>>* triplets,
+                      std::initializer_list<std::pair<size_t, double>> terms) {
+    for (const auto& [x, wx] : terms)
+      for (const auto& [y, wy] : terms) {
+        const int64_t sx = slot[x], sy = slot[y];
+        if (sx >= 0 && sy >= 0 && sx >= sy) triplets->emplace_back(int(sx), int(sy), wx * wy);
+      }
+  };
+  const uint32_t l = g.grid[0] - 1, m = g.grid[1] - 1, n = g.grid[2] - 1;
+  auto cp = [&](uint32_t i, uint32_t j, uint32_t k) { return i + g.grid[0] * (j + g.grid[1] * k); };
   // First differences along every lattice edge, per basis function and axis.
   for (uint32_t f = 0; f < F_; ++f)
-    for (uint32_t k = 0; k <= nz; ++k)
+    for (uint32_t k = 0; k <= n; ++k)
       for (uint32_t j = 0; j <= m; ++j)
         for (uint32_t i = 0; i <= l; ++i) {
           const uint32_t here = cp(i, j, k);
           const uint32_t next[3] = {i < l ? cp(i + 1, j, k) : here, j < m ? cp(i, j + 1, k) : here,
-                                    k < nz ? cp(i, j, k + 1) : here};
+                                    k < n ? cp(i, j, k + 1) : here};
           for (uint32_t there : next) {
             if (there == here) continue;
-            for (uint32_t a = 0; a < 3; ++a) {
-              const size_t x = (size_t(f) * P_ + here) * 3 + a, y = (size_t(f) * P_ + there) * 3 + a;
-              R(x, x) += 1;
-              R(y, y) += 1;
-              R(x, y) -= 1;
-              R(y, x) -= 1;
-            }
+            for (uint32_t a = 0; a < 3; ++a)
+              add_term(lattice, {{(size_t(f) * P + here) * 3 + a, 1.0}, {(size_t(f) * P + there) * 3 + a, -1.0}});
           }
         }
-  // Second differences across consecutive keys of every table driver.
+  // Second divided differences across consecutive keys of every table
+  // driver, times the mean key spacing squared (uniform keys: 1, -2, 1), so
+  // a gap where a fold left a key out is smoothed as the gap it is.
+  if (keys == nullptr) return;
   uint32_t first = 0;
   for (const runtime::Driver& d : drivers_) {
     const uint32_t count = runtime::DriverBasisCount(d);
-    for (uint32_t b = first + 1; b + 1 < first + count; ++b)
-      for (uint32_t k = 0; k < P_; ++k)
-        for (uint32_t a = 0; a < 3; ++a) {
-          const size_t idx[3] = {(size_t(b - 1) * P_ + k) * 3 + a, (size_t(b) * P_ + k) * 3 + a,
-                                 (size_t(b + 1) * P_ + k) * 3 + a};
-          const double w[3] = {1, -2, 1};
-          for (int x = 0; x < 3; ++x)
-            for (int y = 0; y < 3; ++y) R(idx[x], idx[y]) += w[x] * w[y];
-        }
+    if (count >= 3) {
+      const float* key = &keys_[d.key_offset];
+      const double mean_h = (double(key[count - 1]) - key[0]) / (count - 1);
+      for (uint32_t b = 1; b + 1 < count; ++b) {
+        const double h1 = double(key[b]) - key[b - 1], h2 = double(key[b + 1]) - key[b];
+        const double w[3] = {2 * mean_h * mean_h / (h1 * (h1 + h2)), -2 * mean_h * mean_h / (h1 * h2),
+                             2 * mean_h * mean_h / (h2 * (h1 + h2))};
+        for (uint32_t k = 0; k < P; ++k)
+          for (uint32_t a = 0; a < 3; ++a)
+            add_term(keys, {{(size_t(first + b - 1) * P + k) * 3 + a, w[0]},
+                      {(size_t(first + b) * P + k) * 3 + a, w[1]},
+                      {(size_t(first + b + 1) * P + k) * 3 + a, w[2]}});
+      }
+    }
     first += count;
   }
-  return R;
+}
+
+Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
+                            const FfdScales* scales) const {
+  if (!g_) return Status::Error("FFD fit: the problem was not built");
+  const Geometry& g = *g_;
+  const uint32_t P = g.P, F = F_;
+  const size_t n = free_index_.size();
+  *out = FfdNormalEquations{};
+  out->free_index_ = free_index_;
+  out->coefficient_count_ = free_.size();
+  out->couple_keys_ = couple_keys;
+  std::vector<int64_t> slot(free_.size(), -1);
+  for (size_t i = 0; i < n; ++i) slot[free_index_[i]] = int64_t(i);
+
+  // Block moments: for every pair (f <= f') of basis functions co-active in
+  // some used example, sum_e alpha_ef alpha_ef' G_e (6 values per slot).
+  // Basis functions coupled this way (or by key smoothness) form one block
+  // of the solve: union-find over f.
+  std::vector<uint32_t> parent(F);
+  for (uint32_t f = 0; f < F; ++f) parent[f] = f;
+  auto root = [&](uint32_t f) {
+    while (parent[f] != f) f = parent[f] = parent[parent[f]];
+    return f;
+  };
+  auto unite = [&](uint32_t a, uint32_t b) { parent[root(a)] = root(b); };
+  std::vector<int32_t> block_of(size_t(F) * F, -1);
+  std::vector<std::vector<double>> moments;
+  std::vector<std::vector<uint32_t>> touching(F);  // used examples with alpha_ef != 0
+  std::vector<uint32_t> pair_slots;  // only when the Gram matrices are not cached
+  std::vector<double> gram_scratch;
+  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(Eigen::Index(n));
+  for (uint32_t e = 0; e < g.E; ++e) {
+    if (!use.empty() && !use[e]) continue;
+    const double* alpha = &activations_[size_t(e) * F];
+    std::vector<uint32_t> active;
+    for (uint32_t f = 0; f < F; ++f)
+      if (alpha[f] != 0) active.push_back(f);
+    if (active.empty()) continue;
+    for (uint32_t f : active) {
+      touching[f].push_back(e);
+      unite(f, active[0]);
+    }
+    const std::vector<double>* gram = nullptr;
+    if (!g.gram.empty()) {
+      gram = &g.gram[e];
+    } else {
+      if (pair_slots.empty()) g.PairSlots(&pair_slots);
+      g.ComputeGram(e, pair_slots, &gram_scratch);
+      gram = &gram_scratch;
+    }
+    for (size_t x = 0; x < active.size(); ++x)
+      for (size_t y = x; y < active.size(); ++y) {
+        const uint32_t f = active[x], f2 = active[y];
+        int32_t& b = block_of[size_t(f) * F + f2];
+        if (b < 0) {
+          b = int32_t(moments.size());
+          moments.emplace_back(size_t(6) * g.slots, 0.0);
+        }
+        const double w = alpha[f] * alpha[f2];
+        double* dst = moments[b].data();
+        const double* src = gram->data();
+        const size_t count = size_t(6) * g.slots;
+        for (size_t i = 0; i < count; ++i) dst[i] += w * src[i];
+      }
+    for (uint32_t f : active)
+      for (uint32_t k = 0; k < P; ++k)
+        for (uint32_t a = 0; a < 3; ++a) {
+          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
+          if (row >= 0) rhs[row] -= alpha[f] * g.projected[(size_t(e) * P + k) * 3 + a];
+        }
+  }
+  // Key smoothness couples each table driver's keys.
+  if (couple_keys) {
+    uint32_t first = 0;
+    for (const runtime::Driver& d : drivers_) {
+      const uint32_t count = runtime::DriverBasisCount(d);
+      if (count >= 3)
+        for (uint32_t b = first + 1; b < first + count; ++b) unite(b, first);
+      first += count;
+    }
+  }
+
+  // The lower triangle in compressed columns, rows ascending: for column
+  // (f', k', b), rows (f >= f', k neighbour of k', a), row >= column.
+  std::vector<int> outer(n + 1, 0), inner;
+  std::vector<double> values;
+  inner.reserve(n * 64);
+  values.reserve(n * 64);
+  double diagonal_sum = 0;
+  for (size_t col = 0; col < n; ++col) {
+    const uint32_t ci = free_index_[col];
+    const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
+    for (uint32_t f = f2; f < F; ++f) {
+      const int32_t block = block_of[size_t(f2) * F + f];
+      if (block < 0) continue;
+      const double* bv = moments[block].data();
+      for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
+        const uint32_t k = g.nb_cp[x];
+        if (f == f2 && k < k2) continue;
+        const double* sv = bv + size_t(6) * g.nb_slot[x];
+        for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
+          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
+          if (row < 0) continue;
+          if (size_t(row) == col) diagonal_sum += sv[kPairIndex[a][b]];
+          inner.push_back(int(row));
+          values.push_back(sv[kPairIndex[a][b]]);
+        }
+      }
+    }
+    outer[col + 1] = int(inner.size());
+  }
+  moments.clear();
+  std::vector<Eigen::Triplet<double>> lattice_terms, key_terms;
+  SmoothnessTriplets(slot, &lattice_terms, couple_keys ? &key_terms : nullptr);
+  Eigen::SparseMatrix<double> data{Eigen::Index(n), Eigen::Index(n)}, smooth{Eigen::Index(n), Eigen::Index(n)},
+      key{Eigen::Index(n), Eigen::Index(n)};
+  data.resizeNonZeros(Eigen::Index(inner.size()));
+  std::copy(outer.begin(), outer.end(), data.outerIndexPtr());
+  std::copy(inner.begin(), inner.end(), data.innerIndexPtr());
+  std::copy(values.begin(), values.end(), data.valuePtr());
+  std::vector<int>().swap(inner);
+  std::vector<double>().swap(values);
+  smooth.setFromTriplets(lattice_terms.begin(), lattice_terms.end());
+  key.setFromTriplets(key_terms.begin(), key_terms.end());
+  if (scales != nullptr) {
+    out->data_scale_ = scales->data;
+    out->smooth_scale_ = scales->smooth;
+    out->key_scale_ = scales->key;
+  } else if (n > 0) {
+    out->data_scale_ = diagonal_sum / double(n);
+    out->smooth_scale_ = smooth.diagonal().sum() / double(n);
+    out->key_scale_ = key.diagonal().sum() / double(n);
+  }
+
+  // Split into blocks. A block's unknowns keep their order, and no entry
+  // couples two blocks, so each block's columns copy over as they are.
+  std::vector<int32_t> block_index(F, -1);
+  std::vector<uint32_t> local(n, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const uint32_t r = root(free_index_[i] / (3 * P));
+    if (block_index[r] < 0) {
+      block_index[r] = int32_t(out->blocks_.size());
+      out->blocks_.emplace_back();
+    }
+    FfdNormalEquations::Block& block = out->blocks_[block_index[r]];
+    local[i] = uint32_t(block.unknowns.size());
+    block.unknowns.push_back(uint32_t(i));
+  }
+  auto extract = [&](const Eigen::SparseMatrix<double>& m, const FfdNormalEquations::Block& block) {
+    const Eigen::Index size = Eigen::Index(block.unknowns.size());
+    Eigen::SparseMatrix<double> sub(size, size);
+    size_t count = 0;
+    for (uint32_t i : block.unknowns) count += size_t(m.outerIndexPtr()[i + 1] - m.outerIndexPtr()[i]);
+    sub.resizeNonZeros(Eigen::Index(count));
+    int fill = 0;
+    for (Eigen::Index c = 0; c < size; ++c) {
+      sub.outerIndexPtr()[c] = fill;
+      const uint32_t i = block.unknowns[size_t(c)];
+      for (int x = m.outerIndexPtr()[i]; x < m.outerIndexPtr()[i + 1]; ++x) {
+        sub.innerIndexPtr()[fill] = int(local[size_t(m.innerIndexPtr()[x])]);
+        sub.valuePtr()[fill++] = m.valuePtr()[x];
+      }
+    }
+    sub.outerIndexPtr()[size] = fill;
+    return sub;
+  };
+  // The signature: what the block's solution depends on, in terms that do
+  // not change between folds (driver position and key value, not basis
+  // index; example indices; the scales).
+  std::vector<std::string> basis_name(F);
+  {
+    uint32_t f = 0;
+    for (size_t d = 0; d < drivers_.size(); ++d) {
+      const uint32_t count = runtime::DriverBasisCount(drivers_[d]);
+      for (uint32_t i = 0; i < count; ++i, ++f) {
+        basis_name[f] = std::to_string(d) + ":";
+        if (drivers_[d].model == uint32_t(runtime::DriverModel::kTable)) {
+          uint32_t bits;
+          std::memcpy(&bits, &keys_[drivers_[d].key_offset + i], 4);
+          basis_name[f] += std::to_string(bits);
+        } else {
+          basis_name[f] += "linear";
+        }
+      }
+    }
+  }
+  char scale_text[96];
+  std::snprintf(scale_text, sizeof scale_text, "|%a|%a|%a|%d", out->data_scale_, out->smooth_scale_,
+                out->key_scale_, int(couple_keys));
+  for (FfdNormalEquations::Block& block : out->blocks_) {
+    block.data = extract(data, block);
+    block.smooth = extract(smooth, block);
+    block.key = extract(key, block);
+    Eigen::SparseMatrix<double> identity{block.data.rows(), block.data.cols()};
+    identity.setIdentity();
+    block.pattern = block.data + identity + block.smooth + block.key;
+    block.rhs.resize(Eigen::Index(block.unknowns.size()));
+    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
+    std::vector<uint32_t> functions, examples;
+    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
+    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
+    for (uint32_t f : functions) {
+      block.signature += basis_name[f] + ",";
+      examples.insert(examples.end(), touching[f].begin(), touching[f].end());
+    }
+    std::sort(examples.begin(), examples.end());
+    examples.erase(std::unique(examples.begin(), examples.end()), examples.end());
+    block.signature += "|";
+    for (uint32_t e : examples) block.signature += std::to_string(e) + ",";
+    block.signature += scale_text;
+  }
+  return Status::Ok();
+}
+
+// The sparse Cholesky factor, with the symbolic part's size visible: Eigen
+// allocates L's column structure in analyzePattern.
+struct FfdNormalEquations::Factor
+    : Eigen::SimplicialLLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> {
+  size_t symbolic_nonzeros() const { return size_t(m_matrix.nonZeros()); }
+};
+
+FfdNormalEquations::FfdNormalEquations() = default;
+FfdNormalEquations::~FfdNormalEquations() = default;
+FfdNormalEquations::FfdNormalEquations(FfdNormalEquations&&) noexcept = default;
+FfdNormalEquations& FfdNormalEquations::operator=(FfdNormalEquations&&) noexcept = default;
+
+const std::vector<double>* FfdSolutionCache::Find(const std::string& key) const {
+  for (const auto& [k, v] : entries)
+    if (k == key) return &v;
+  return nullptr;
+}
+
+size_t FfdNormalEquations::nonzeros() const {
+  size_t count = 0;
+  for (const Block& b : blocks_) count += size_t(b.pattern.nonZeros());
+  return count;
+}
+
+size_t FfdNormalEquations::factor_nonzeros() const {
+  size_t count = 0;
+  for (const Block& b : blocks_)
+    if (b.factor) count += b.factor->symbolic_nonzeros();
+  return count;
+}
+
+Status FfdNormalEquations::Analyze() {
+  for (Block& b : blocks_) {
+    if (b.factor) continue;
+    b.factor = std::make_unique<Factor>();
+    b.factor->analyzePattern(b.pattern);
+    if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
+  }
+  return Status::Ok();
+}
+
+size_t FfdNormalEquations::bytes() const {
+  const size_t per_nonzero = sizeof(double) + sizeof(int);
+  // Per block: data, smoothness, key and pattern, and the factor; while one
+  // block factorises, its regularised copy and Eigen's permuted copy.
+  size_t total = 0, largest = 0;
+  for (const Block& b : blocks_) {
+    total += size_t(b.data.nonZeros() + b.smooth.nonZeros() + b.key.nonZeros() + b.pattern.nonZeros()) +
+             (b.factor ? b.factor->symbolic_nonzeros() : 0);
+    largest = std::max(largest, 2 * size_t(b.pattern.nonZeros()));
+  }
+  return (total + largest) * per_nonzero;
+}
+
+Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
+                                 const FfdSolutionCache* reuse, FfdSolutionCache* store) {
+  coefficients->assign(coefficient_count_, 0.0);
+  if (unknowns() == 0) return Status::Ok();
+  // No example moves the drivers: zero is optimal.
+  if (!(data_scale_ > 0)) return Status::Ok();
+  if (regularization.key_smoothness > 0 && !couple_keys_)
+    return Status::Error("FFD normal equations were assembled without key smoothness terms");
+  const double ridge = regularization.ridge * data_scale_;
+  const double smooth = regularization.smoothness > 0 && smooth_scale_ > 0
+                            ? regularization.smoothness * data_scale_ / smooth_scale_
+                            : 0.0;
+  const double key = regularization.key_smoothness > 0 && key_scale_ > 0
+                         ? regularization.key_smoothness * data_scale_ / key_scale_
+                         : 0.0;
+  char reg_text[96];
+  std::snprintf(reg_text, sizeof reg_text, "|%a|%a|%a", regularization.ridge, regularization.smoothness,
+                regularization.key_smoothness);
+  for (Block& b : blocks_) {
+    const std::string cache_key = b.signature + reg_text;
+    const std::vector<double>* cached = reuse != nullptr ? reuse->Find(cache_key) : nullptr;
+    Eigen::VectorXd solution;
+    if (cached != nullptr && cached->size() == b.unknowns.size()) {
+      solution = Eigen::Map<const Eigen::VectorXd>(cached->data(), Eigen::Index(cached->size()));
+    } else {
+      if (!b.factor) {
+        b.factor = std::make_unique<Factor>();
+        b.factor->analyzePattern(b.pattern);
+      }
+      Eigen::SparseMatrix<double> identity{b.data.rows(), b.data.cols()};
+      identity.setIdentity();
+      // Same pattern as `pattern` whatever the weights (sparse sums keep the
+      // union of their operands' structure), so the symbolic analysis holds.
+      const Eigen::SparseMatrix<double> N = b.data + ridge * identity + smooth * b.smooth + key * b.key;
+      if (N.nonZeros() != b.pattern.nonZeros())
+        return Status::Error("FFD normal equations: the regularised matrix lost its pattern");
+      b.factor->factorize(N);
+      if (b.factor->info() == Eigen::Success) {
+        solution = b.factor->solve(b.rhs);
+      } else {
+        // Rounding made the matrix indefinite: LDLT pivots through it.
+        Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(N);
+        if (ldlt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised");
+        solution = ldlt.solve(b.rhs);
+      }
+      if (!solution.allFinite()) return Status::Error("FFD solve produced non-finite coefficients");
+      if (store != nullptr)
+        store->entries.emplace_back(cache_key, std::vector<double>(solution.data(), solution.data() + solution.size()));
+    }
+    for (size_t i = 0; i < b.unknowns.size(); ++i)
+      (*coefficients)[free_index_[b.unknowns[i]]] = solution[Eigen::Index(i)];
+  }
+  return Status::Ok();
 }
 
 Status FfdProblem::SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,
                               std::span<const uint8_t> use) const {
-  const size_t F = free_index_.size();
-  coefficients->assign(free_.size(), 0.0);
-  if (F == 0) return Status::Ok();
-  if (F > kMaxExactCoefficients)
-    return Status::Error("FFD fit: " + std::to_string(F) + " free coefficients exceed the exact solver's limit of " +
-                         std::to_string(kMaxExactCoefficients) + "; use fewer lattice divisions, keys or drivers");
-  // Position of each coefficient among the free ones (or -1).
-  std::vector<int64_t> slot(free_.size(), -1);
-  for (size_t f = 0; f < F; ++f) slot[free_index_[f]] = int64_t(f);
-
-  // N[(f,k,a),(f',k',a')] = sum_e alpha_ef alpha_ef' gram_e,aa'(k, k'), and
-  // rhs[(f,k,a)] = -sum_e alpha_ef projected_e(k, a).
-  Eigen::MatrixXd N = Eigen::MatrixXd::Zero(F, F);
-  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(F);
-  for (uint32_t e = 0; e < E_; ++e) {
-    if (!use.empty() && !use[e]) continue;
-    const double* alpha = &activations_[size_t(e) * F_];
-    for (int pair = 0; pair < 6; ++pair) {
-      const int a = kPairs[pair][0], b = kPairs[pair][1];
-      const Eigen::MatrixXd& gram = gram_[size_t(e) * 6 + pair];
-      for (uint32_t f = 0; f < F_; ++f) {
-        if (alpha[f] == 0) continue;
-        for (uint32_t f2 = 0; f2 < F_; ++f2) {
-          const double w = alpha[f] * alpha[f2];
-          if (w == 0) continue;
-          for (uint32_t k = 0; k < P_; ++k) {
-            const int64_t row_a = slot[(f * P_ + k) * 3 + a], row_b = slot[(f * P_ + k) * 3 + b];
-            for (uint32_t k2 = 0; k2 < P_; ++k2) {
-              const double g = w * gram(k, k2);
-              const int64_t col_b = slot[(f2 * P_ + k2) * 3 + b];
-              if (row_a >= 0 && col_b >= 0) N(row_a, col_b) += g;
-              if (a != b) {  // the (b, a) block, from the same Gram matrix
-                const int64_t col_a = slot[(f2 * P_ + k2) * 3 + a];
-                if (row_b >= 0 && col_a >= 0) N(row_b, col_a) += g;
-              }
-            }
-          }
-        }
-      }
-    }
-    for (uint32_t f = 0; f < F_; ++f)
-      for (uint32_t k = 0; k < P_; ++k)
-        for (uint32_t a = 0; a < 3; ++a) {
-          const int64_t row = slot[(f * P_ + k) * 3 + a];
-          if (row >= 0) rhs[row] -= alpha[f] * projected_[e](k, a);
-        }
-  }
-  const double mean_diagonal = N.diagonal().mean();
-  if (!(mean_diagonal > 0)) return Status::Ok();  // no example moves the drivers: zero is optimal
-  N.diagonal().array() += regularization.ridge * mean_diagonal;
-  if (regularization.smoothness > 0) {
-    const Eigen::MatrixXd R = SmoothnessMatrix();
-    Eigen::MatrixXd Rf(F, F);
-    for (size_t x = 0; x < F; ++x)
-      for (size_t y = 0; y < F; ++y) Rf(x, y) = R(free_index_[x], free_index_[y]);
-    const double r_mean = Rf.diagonal().mean();
-    if (r_mean > 0) N += (regularization.smoothness * mean_diagonal / r_mean) * Rf;
-  }
-  // The ridge makes N positive definite: Cholesky (blocked, the fastest
-  // dense factorisation), with LDLT as the fallback for rounding trouble.
-  Eigen::VectorXd solution;
-  const Eigen::LLT<Eigen::MatrixXd> llt(N);
-  if (llt.info() == Eigen::Success) {
-    solution = llt.solve(rhs);
-  } else {
-    const Eigen::LDLT<Eigen::MatrixXd> ldlt(N);
-    if (ldlt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised");
-    solution = ldlt.solve(rhs);
-  }
-  if (!solution.allFinite()) return Status::Error("FFD solve produced non-finite coefficients");
-  for (size_t f = 0; f < F; ++f) (*coefficients)[free_index_[f]] = solution[f];
-  return Status::Ok();
+  FfdNormalEquations normal;
+  SKINFFD_RETURN_IF_ERROR(Assemble(use, regularization.key_smoothness > 0, &normal));
+  return normal.Solve(regularization, coefficients);
 }
 
 std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relative_tolerance) const {
   std::vector<GoldenStage> stages;
   const double tolerance = relative_tolerance * bracket_;
+  const std::vector<double>& residual0 = g_->residual0;
 
   // Searches coefficient i given the residual r of the current coefficients c.
   auto search = [&](uint32_t i, const std::vector<double>& r, double current, uint32_t* evaluations) {
@@ -356,9 +817,9 @@ std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relativ
       });
       return changed;
     };
-    const GoldenSectionResult g = GoldenSectionMinimize(objective, -bracket_, bracket_, tolerance);
-    *evaluations += g.evaluations;
-    return g.x;
+    const GoldenSectionResult gs = GoldenSectionMinimize(objective, -bracket_, bracket_, tolerance);
+    *evaluations += gs.evaluations;
+    return gs.x;
   };
   auto apply = [&](uint32_t i, double delta, std::vector<double>& r) {
     ForEachColumnEntry(i, [&](size_t ev, double x, double y, double z) {
@@ -373,11 +834,11 @@ std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relativ
   {  // Each coefficient alone (others at zero), then all applied together.
     const auto start = Clock::now();
     GoldenStage stage{"each alone", std::vector<double>(free_.size(), 0.0), 0, 0};
-    for (uint32_t i : free_index_) stage.coefficients[i] = search(i, residual0_, 0.0, &stage.evaluations);
+    for (uint32_t i : free_index_) stage.coefficients[i] = search(i, residual0, 0.0, &stage.evaluations);
     stage.seconds = seconds_since(start);
     stages.push_back(std::move(stage));
   }
-  std::vector<double> c(free_.size(), 0.0), r = residual0_;
+  std::vector<double> c(free_.size(), 0.0), r = residual0;
   for (uint32_t s = 1; s <= sweeps; ++s) {
     const auto start = Clock::now();
     GoldenStage stage{"sweep " + std::to_string(s), {}, 0, 0};
@@ -394,22 +855,9 @@ std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relativ
 }
 
 void FfdProblem::RestOffsets(std::span<const double> c, std::vector<double>* offsets) const {
-  offsets->assign(size_t(E_) * 3 * V_, 0.0);
-  for (uint32_t e = 0; e < E_; ++e) {
-    const double* alpha = &activations_[size_t(e) * F_];
-    for (uint32_t f = 0; f < F_; ++f) {
-      if (alpha[f] == 0) continue;
-      for (uint32_t v = 0; v < V_; ++v) {
-        double* out = &(*offsets)[size_t(e) * 3 * V_ + 3 * v];
-        for (uint32_t k = 0; k < P_; ++k) {
-          const double b = basis_[size_t(v) * P_ + k];
-          if (b == 0) continue;
-          const double* ck = &c[(size_t(f) * P_ + k) * 3];
-          for (int a = 0; a < 3; ++a) out[a] += alpha[f] * b * ck[a];
-        }
-      }
-    }
-  }
+  const Geometry& g = *g_;
+  offsets->assign(size_t(g.E) * 3 * g.V, 0.0);
+  for (uint32_t e = 0; e < g.E; ++e) Displacements(e, c, &(*offsets)[size_t(e) * 3 * g.V]);
 }
 
 }  // namespace skinffd::fitter

@@ -6,31 +6,37 @@
 // where x0_ev is the plain LBS result, alpha_ef the activation of basis
 // function f (of its driver's angle: the angle itself for a linear driver, a
 // hat function of the table's keys for a table driver; runtime/rig.h),
-// b_vk the Bernstein weight of control point k at the rest vertex and A_ev the
-// linear part of the vertex's blended skin matrix. The result is linear in c,
-// so the squared error is a quadratic in c:
-// - SolveExact finds its minimum with one regularised linear solve (default);
+// b_vk the lattice basis weight of control point k at the rest vertex and
+// A_ev the linear part of the vertex's blended skin matrix. The result is
+// linear in c, so the squared error is a quadratic in c:
+// - SolveExact finds its minimum with one regularised sparse Cholesky solve
+//   (default);
 // - SolveGolden is the paper's method: golden-section search on one
 //   coefficient at a time (coordinate descent on the same quadratic).
+//
+// Storage is O(E*V + V*s + E*G): per example and vertex the skin matrix's
+// linear part and the LBS residual; per vertex the s control points whose
+// basis is non-zero there (64 for a cubic B-spline lattice, all of them for a
+// Bernstein one); and per example the lattice Gram matrix on its sparsity
+// pattern (G non-zeros), kept while they fit `FfdBuildOptions::gram_cache_bytes`
+// and otherwise recomputed when the normal equations are assembled.
 #pragma once
 
 #include <array>
 #include <cstdint>
+#include <memory>
+#include <utility>
 #include <span>
 #include <string>
 #include <vector>
 
-#include <Eigen/Core>
+#include <Eigen/SparseCore>
 
 #include "fitter/bake.h"
 #include "formats/example_set.h"
 #include "runtime/rig.h"
 
 namespace skinffd::fitter {
-
-// The exact solve factorises a dense n x n normal matrix (8 n^2 bytes,
-// n^3 / 3 flops): beyond this many free coefficients it refuses.
-inline constexpr size_t kMaxExactCoefficients = 12000;
 
 struct GoldenStage {
   std::string name;           // "each alone", "sweep 1", ...
@@ -39,26 +45,103 @@ struct GoldenStage {
   double seconds = 0;        // time of this stage's searches
 };
 
-// Both terms are dimensionless: scaled by the mean diagonal of the normal
-// matrix (and, for smoothness, divided by the smoothness matrix's own).
+// Every term is dimensionless: scaled by the mean diagonal of the normal
+// matrix (and, for the smoothness terms, divided by their own matrix's).
 struct FfdRegularization {
   // lambda * |c|^2: keeps coefficients the examples cannot see at zero.
   double ridge = 1e-6;
-  // lambda * (sum over lattice edges and axes of (c_k - c_k')^2 + sum over
-  // consecutive table keys of the second difference squared): smooth across
-  // neighbouring control points and across keys, so tables do not overfit.
+  // lambda * sum over lattice edges and axes of (c_k - c_k')^2, per basis
+  // function: smooth across neighbouring control points.
   double smoothness = 0;
+  // lambda * sum over consecutive table keys of the squared second divided
+  // difference, scaled by the driver's mean key spacing squared (uniform
+  // keys: 1, -2, 1): smooth across keys. It couples a table's keys into one
+  // solve; at 0 each key whose examples touch no other key solves alone.
+  double key_smoothness = 0;
+};
+
+struct FfdBuildOptions {
+  // Per-example Gram matrices are kept while all of them fit in this many
+  // bytes; beyond it each assembly recomputes them (O(V*s^2) per example).
+  size_t gram_cache_bytes = size_t(512) << 20;
+};
+
+// Solutions of independent blocks of the normal equations, keyed by what
+// determines them (the blocks' basis functions by driver and key, the
+// examples that touch them, the regularisation), so cross-validation folds
+// reuse the blocks a left-out example does not touch. Not thread-safe to
+// write; read concurrently once filled.
+struct FfdSolutionCache {
+  std::vector<std::pair<std::string, std::vector<double>>> entries;
+  const std::vector<double>* Find(const std::string& key) const;
+};
+
+// The normal equations of the quadratic on some examples, assembled once and
+// solved for any regularisation. They split into independent blocks (sets of
+// basis functions no example or key smoothness couples, e.g. the keys of one
+// table driver); each block's sparsity pattern, ordering and symbolic
+// factorisation are computed once and reused by every Solve.
+class FfdNormalEquations {
+ public:
+  FfdNormalEquations();
+  ~FfdNormalEquations();
+  FfdNormalEquations(FfdNormalEquations&&) noexcept;
+  FfdNormalEquations& operator=(FfdNormalEquations&&) noexcept;
+
+  size_t unknowns() const { return free_index_.size(); }
+  size_t blocks() const { return blocks_.size(); }
+  // Stored non-zeros of the regularised normal matrix (lower triangle).
+  size_t nonzeros() const;
+  // The symbolic factorisation of every block (AMD ordering, elimination
+  // tree, column counts): after it, factor_nonzeros() and bytes() are known.
+  Status Analyze();
+  size_t factor_nonzeros() const;
+  // Memory the solve holds: the matrices and the factors (after Analyze).
+  size_t bytes() const;
+  // The scales the dimensionless regularisation is measured against.
+  double data_scale() const { return data_scale_; }
+  double smooth_scale() const { return smooth_scale_; }
+  double key_scale() const { return key_scale_; }
+  // Minimises the quadratic plus the regularisation; `coefficients` gets all
+  // coefficients (fixed ones zero). Cost: one sparse numeric factorisation
+  // per block not found in `reuse`; solved blocks are added to `store`.
+  Status Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
+               const FfdSolutionCache* reuse = nullptr, FfdSolutionCache* store = nullptr);
+
+ private:
+  friend class FfdProblem;
+  struct Factor;
+  struct Block {
+    std::vector<uint32_t> unknowns;  // indices into free_index_, ascending
+    Eigen::SparseMatrix<double> data, smooth, key, pattern;  // lower triangles
+    Eigen::VectorXd rhs;
+    std::string signature;
+    std::unique_ptr<Factor> factor;
+  };
+  std::vector<Block> blocks_;
+  std::vector<uint32_t> free_index_;
+  size_t coefficient_count_ = 0;
+  bool couple_keys_ = false;
+  double data_scale_ = 0, smooth_scale_ = 0, key_scale_ = 0;  // mean diagonals
+};
+
+// Scales to measure the regularisation against, when several assemblies
+// (cross-validation folds) must regularise alike: the full problem's.
+struct FfdScales {
+  double data = 0, smooth = 0, key = 0;
 };
 
 class FfdProblem {
  public:
-  // The geometry of the fit, independent of drivers and model: the Bernstein
-  // basis at every rest vertex, every vertex's blended skin matrix in every
-  // example (from the runtime's FK and `rig`'s baked weights: what ships),
-  // and per example the weighted Gram matrices of the basis. Cost
-  // O(E*V*(K + P^2)).
+  // The geometry of the fit, independent of drivers and model: the basis at
+  // every rest vertex, every vertex's blended skin matrix in every example
+  // (from the runtime's FK and `rig`'s baked weights: what ships), and the
+  // per-example Gram matrices of the basis. Cost O(E*V*(K + s^2)). Copies of
+  // the problem share the geometry (immutable), so a copy with other drivers
+  // is cheap.
   static Status Build(const BakedRig& rig, const runtime::Lattice& lattice,
-                      const std::vector<formats::Example>& examples, FfdProblem* out);
+                      const std::vector<formats::Example>& examples, FfdProblem* out,
+                      const FfdBuildOptions& options = {});
 
   // Build, then SetDrivers.
   static Status Build(const BakedRig& rig, const runtime::Lattice& lattice,
@@ -71,19 +154,27 @@ class FfdProblem {
   // zero, so there is no correction at rest. `keys` are Rig::driver_keys.
   Status SetDrivers(std::span<const runtime::Driver> drivers, std::span<const float> keys, uint32_t axes_mask);
 
-  uint32_t example_count() const { return E_; }
+  uint32_t example_count() const;
+  uint32_t control_point_count() const;
+  // Bytes held by the geometry (shared by copies).
+  size_t geometry_bytes() const;
   // All coefficients in the runtime's layout: 3 per control point per basis
   // function, drivers in order.
   size_t coefficient_count() const { return free_.size(); }
   const std::vector<uint32_t>& free_coefficients() const { return free_index_; }
 
   // sum over the examples in `use` (empty: all) of sum_v |x_ev(c) - x*_ev|^2.
-  // Cost O(E*V*|c != 0|).
+  // Cost O(E*V*s*active basis functions).
   double Objective(std::span<const double> coefficients, std::span<const uint8_t> use = {}) const;
 
-  // Minimises Objective(c, use) + the regularisation, with one LDLT solve of
-  // the normal equations on the free coefficients. Cost O(E*F^2*P^2 + n^3),
-  // F basis functions, n free coefficients.
+  // The normal equations on the examples in `use` (empty: all), with key
+  // smoothness terms when `couple_keys`; regularisation scaled by `scales`
+  // when given, else by this assembly's own. Cost O(E * pairs of co-active
+  // basis functions * G) plus O(nonzeros).
+  Status Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
+                  const FfdScales* scales = nullptr) const;
+
+  // Assemble, then Solve: the minimum of Objective(c, use) + regularisation.
   Status SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,
                     std::span<const uint8_t> use = {}) const;
 
@@ -100,23 +191,20 @@ class FfdProblem {
   void RestOffsets(std::span<const double> coefficients, std::vector<double>* offsets) const;
 
  private:
+  struct Geometry;
   // col_i,ev = alpha_ef * b_vk * A_ev[:, a], applied as a scaled update.
   template <typename F>
   void ForEachColumnEntry(uint32_t i, F&& f) const;
-  Eigen::MatrixXd SmoothnessMatrix() const;
+  // The displacement sum_f alpha_ef sum_k b_vk c_fk of every vertex in example e.
+  void Displacements(uint32_t e, std::span<const double> c, double* out) const;
+  void SmoothnessTriplets(const std::vector<int64_t>& slot, std::vector<Eigen::Triplet<double>>* lattice,
+                          std::vector<Eigen::Triplet<double>>* keys) const;
 
-  uint32_t E_ = 0, V_ = 0, P_ = 0, F_ = 0, J_ = 0;  // F_: basis functions, all drivers
-  std::vector<float> euler_;         // E*3J: the examples' angles, as the runtime reads them
-  std::array<uint32_t, 3> grid_{};  // control points per axis
-  std::vector<double> linear_;       // E*V*9: A_ev row-major
-  std::vector<double> residual0_;    // E*V*3: x0_ev - x*_ev
-  std::vector<double> basis_;        // V*P: b_vk
-  std::vector<Eigen::MatrixXd> gram_;       // E*6: U^T diag(S_e,ab) U, pairs (a <= b)
-  std::vector<Eigen::MatrixXd> projected_;  // E: U^T (A_ev^T r0_ev), P x 3
-  std::vector<bool> felt_;                  // per control point
-  double diagonal_ = 1;
+  std::shared_ptr<const Geometry> g_;
   // Set by SetDrivers.
+  uint32_t F_ = 0;  // basis functions, all drivers
   std::vector<runtime::Driver> drivers_;
+  std::vector<float> keys_;
   std::vector<double> activations_;  // E*F: alpha_ef
   std::vector<bool> free_;           // per coefficient
   std::vector<uint32_t> free_index_;

@@ -1,8 +1,13 @@
 #include "fitter/ffd_selection.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <limits>
 #include <tuple>
+
+#include <omp.h>
 
 #include "fitter/ffd_fit.h"
 #include "fitter/rig_error.h"
@@ -99,36 +104,139 @@ std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, 
 
 namespace {
 
-// Held-out error of one FFD configuration: fitted on the examples and
-// measured on the holdout poses, or leave-one-example-out when the set has
-// none. RMSE in model units, from the linear model (exact for given weights).
-double ValidationRmse(const FfdProblem& train, const FfdProblem* holdout, const FfdRegularization& reg,
-                      uint32_t vertex_count) {
-  std::vector<double> c;
-  if (holdout != nullptr) {
-    if (!train.SolveExact(reg, &c).ok()) return INFINITY;
-    return std::sqrt(holdout->Objective(c) / (double(vertex_count) * holdout->example_count()));
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
+
+// One cross-validation fold: the examples fitted, and those it is measured on.
+struct Fold {
+  std::vector<uint8_t> train, eval;  // per example
+};
+
+// Held-out squared error of one (lattice, model) per smoothness value,
+// summed over the folds, and the hindsight column.
+struct Evaluation {
+  std::vector<double> validation_sq, holdout_sq;
+  double validation_count = 0, holdout_count = 0;  // vertex-poses measured
+  uint64_t coefficients = 0, factor_nonzeros = 0;
+  std::string skipped;
+};
+
+// Fits every fold for every smoothness value. The fit on all examples comes
+// first: it gives the holdout error (validation by holdout poses, or the
+// hindsight column), the regularisation scales every fold uses, and the
+// blocks' solutions that folds whose left-out examples do not touch them
+// reuse. Folds then run in parallel, each on its own copy of the problem (the
+// geometry is shared) with the drivers' keys rebuilt from the fold's own
+// examples; sums are taken in fold order, so the result does not depend on
+// the thread count.
+Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const FfdProblem* holdout,
+                std::span<const DriverSpec> specs, FfdModelKind model, const FfdSelectionOptions& options,
+                const std::vector<Fold>& folds, bool by_holdout, const std::vector<double>& smoothness,
+                Evaluation* out) {
+  const uint32_t P = train.control_point_count(), V = set.rest.vertex_count();
+  const size_t S = smoothness.size();
+  const bool couple_keys = options.key_smoothness > 0;
+  int threads = 1;
+#pragma omp parallel
+  {
+#pragma omp single
+    threads = omp_get_num_threads();
   }
-  const uint32_t E = train.example_count();
-  double sum = 0;
-  std::vector<uint8_t> use(E, 1), only(E, 0);
-  for (uint32_t e = 0; e < E; ++e) {
-    use[e] = 0;
-    only[e] = 1;
-    if (!train.SolveExact(reg, &c, use).ok()) return INFINITY;
-    sum += train.Objective(c, only);
-    use[e] = 1;
-    only[e] = 0;
+  const size_t budget = options.memory_limit_bytes / size_t(std::max(threads, 1));
+  auto over_budget = [&](const FfdNormalEquations& normal) {
+    return "normal equations and factors need " + std::to_string(normal.bytes() >> 20) + " MiB per thread, over " +
+           std::to_string(budget >> 20) + " MiB (memory limit / threads)";
+  };
+
+  FfdSolutionCache cache;
+  FfdScales scales;
+  out->holdout_sq.assign(S, std::numeric_limits<double>::quiet_NaN());
+  {
+    std::vector<runtime::Driver> drivers;
+    std::vector<float> keys;
+    MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
+    FfdProblem problem = train;
+    SKINFFD_RETURN_IF_ERROR(problem.SetDrivers(drivers, keys, options.axes_mask));
+    FfdProblem measure;
+    if (holdout != nullptr) {
+      measure = *holdout;
+      SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask));
+    }
+    FfdNormalEquations normal;
+    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal));
+    SKINFFD_RETURN_IF_ERROR(normal.Analyze());
+    out->coefficients = normal.unknowns();
+    out->factor_nonzeros = normal.factor_nonzeros();
+    if (normal.bytes() > budget) {
+      out->skipped = over_budget(normal);
+      return Status::Ok();
+    }
+    scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};
+    std::vector<double> c;
+    for (size_t i = 0; i < S; ++i) {
+      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, nullptr, &cache).ok()) continue;
+      if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c);
+    }
+    out->holdout_count = holdout != nullptr ? double(V) * set.holdout.size() : 0;
   }
-  return std::sqrt(sum / (double(vertex_count) * E));
+  if (by_holdout) {
+    out->validation_sq = out->holdout_sq;
+    for (double& x : out->validation_sq)
+      if (!std::isfinite(x)) x = INFINITY;
+    out->validation_count = out->holdout_count;
+    return Status::Ok();
+  }
+
+  std::vector<std::vector<double>> error(folds.size(), std::vector<double>(S, INFINITY));
+  std::vector<Status> status(folds.size(), Status::Ok());
+  std::vector<std::string> skipped(folds.size());
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int64_t r = 0; r < int64_t(folds.size()); ++r) {
+    const Fold& fold = folds[r];
+    std::vector<runtime::Driver> drivers;
+    std::vector<float> keys;
+    MakeDrivers(set.examples, specs, model, P, &drivers, &keys, fold.train);
+    FfdProblem problem = train;
+    Status s = problem.SetDrivers(drivers, keys, options.axes_mask);
+    FfdNormalEquations normal;
+    if (s.ok()) s = problem.Assemble(fold.train, couple_keys, &normal, &scales);
+    if (!s.ok()) {
+      status[r] = std::move(s);
+      continue;
+    }
+    if (normal.bytes() > budget) {  // before Analyze: the matrices alone
+      skipped[r] = over_budget(normal);
+      continue;
+    }
+    std::vector<double> c;
+    for (size_t i = 0; i < S; ++i) {
+      // Left INFINITY when it cannot be solved: the configuration loses.
+      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) break;
+      error[r][i] = problem.Objective(c, fold.eval);
+    }
+  }
+  for (size_t r = 0; r < folds.size(); ++r) {
+    SKINFFD_RETURN_IF_ERROR(status[r]);
+    if (!skipped[r].empty()) {
+      out->skipped = skipped[r];
+      return Status::Ok();
+    }
+  }
+  out->validation_sq.assign(S, 0.0);
+  for (size_t r = 0; r < folds.size(); ++r) {
+    for (size_t i = 0; i < S; ++i) out->validation_sq[i] += error[r][i];
+    out->validation_count += double(V) * std::count(folds[r].eval.begin(), folds[r].eval.end(), uint8_t(1));
+  }
+  return Status::Ok();
 }
 
-constexpr size_t kMaxSelectionCoefficients = 1000;
+std::string Seconds(double s) {
+  char text[32];
+  std::snprintf(text, sizeof text, s < 10 ? "%.1f s" : "%.0f s", s);
+  return text;
+}
 
-// Chooses model, divisions and smoothness by held-out error. Rule: among the
-// configurations within 1% of the lowest held-out RMSE, the cheapest for the
-// runtime (fewest basis functions evaluated per frame, then fewest delta
-// arrays, then fewest control points), then the lowest RMSE.
 }  // namespace
 
 Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
@@ -136,94 +244,200 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   auto say = [&](const std::string& text) {
     if (progress) progress(text);
   };
+  *selection = FfdSelection{};
+  const auto start = Clock::now();
   std::vector<FfdModelKind> models = {options.model};
   if (options.model == FfdModelKind::kAuto) models = {FfdModelKind::kLinear, FfdModelKind::kTable};
-  std::vector<std::array<uint32_t, 3>> divisions = {options.divisions};
-  if (options.divisions[0] == 0) {
-    divisions.clear();
-    for (uint32_t level : {1u, 2u, 3u, 4u, 6u, 8u}) {
-      const auto d = DivisionsForLevel(set.rest.positions, level);
-      if (std::find(divisions.begin(), divisions.end(), d) == divisions.end()) divisions.push_back(d);
-    }
-  }
-  std::vector<double> smoothness = {options.smoothness};
-  if (options.smoothness < 0) smoothness = {0.0, 1e-3, 1e-2, 1e-1};
   std::vector<LatticeBasisKind> bases = {options.basis};
-  if (options.basis == LatticeBasisKind::kAuto) bases = {LatticeBasisKind::kBernstein, LatticeBasisKind::kBSpline};
+  if (options.basis == LatticeBasisKind::kAuto) bases = {LatticeBasisKind::kBSpline, LatticeBasisKind::kBernstein};
+  const bool divisions_fixed = options.divisions[0] != 0;
+  std::vector<double> smoothness = {options.smoothness};
+  if (options.smoothness < 0) smoothness = {0.0, 1e-4, 1e-3, 1e-2, 1e-1};
 
-  const bool fixed = models.size() == 1 && divisions.size() == 1 && smoothness.size() == 1 && bases.size() == 1;
+  const uint32_t E = uint32_t(set.examples.size());
   const bool has_holdout = !set.holdout.empty();
-  if (fixed || (!has_holdout && set.examples.size() < 3)) {
+  ValidationKind kind = options.validation;
+  if (kind == ValidationKind::kAuto)
+    kind = has_holdout ? ValidationKind::kHoldout
+                       : (E <= options.max_leave_one_out ? ValidationKind::kLeaveOneOut : ValidationKind::kKFold);
+  if (kind == ValidationKind::kHoldout && !has_holdout)
+    return Status::Error(set.manifest_path + ": validation by holdout poses was asked for, but the set has none");
+
+  const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
+  if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
     selection->chosen.model = models[0] == FfdModelKind::kAuto ? FfdModelKind::kLinear : models[0];
-    selection->chosen.divisions = divisions[0][0] == 0 ? DivisionsForLevel(set.rest.positions, 3) : divisions[0];
+    selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(set.rest.positions, 3);
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
-    selection->chosen.basis = bases[0] == LatticeBasisKind::kAuto ? LatticeBasisKind::kBernstein : bases[0];
+    selection->chosen.basis = bases[0] == LatticeBasisKind::kAuto ? LatticeBasisKind::kBSpline : bases[0];
     selection->rule = "as given";
     return Status::Ok();
   }
-  selection->validation = has_holdout ? "holdout poses" : "leave-one-example-out";
-  say("choosing the FFD model by " + selection->validation + ": " + std::to_string(models.size()) + " models x " +
-      std::to_string(bases.size()) + " lattice bases x " + std::to_string(divisions.size()) + " divisions x " +
-      std::to_string(smoothness.size()) + " smoothness values");
+
+  std::vector<Fold> folds;
+  if (kind == ValidationKind::kHoldout) {
+    selection->validation = "holdout poses (" + std::to_string(set.holdout.size()) + ")";
+  } else {
+    const uint32_t k = kind == ValidationKind::kLeaveOneOut ? E : std::clamp(options.folds, 2u, E);
+    for (uint32_t f = 0; f < k; ++f) {
+      Fold fold{std::vector<uint8_t>(E, 1), std::vector<uint8_t>(E, 0)};
+      for (uint32_t e = f; e < E; e += k) fold.train[e] = 0, fold.eval[e] = 1;  // strided: folds span the range
+      folds.push_back(std::move(fold));
+    }
+    selection->validation = kind == ValidationKind::kLeaveOneOut
+                                ? "leave-one-example-out (" + std::to_string(E) + " folds)"
+                                : std::to_string(k) + "-fold (every " + std::to_string(k) + "th example)";
+    selection->validation += ", table keys rebuilt from each fold's examples";
+  }
+  const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
+
+  // The lattice levels: n divisions along the longest side (see
+  // DivisionsForLevel), rising until the curve flattens. Bernstein lattices
+  // are global polynomials of degree n: beyond 6 they only ring.
+  const std::vector<uint32_t> all_levels = {1, 2, 3, 4, 6, 8, 12, 16, 24, 32};
   const uint32_t V = set.rest.vertex_count();
-  for (LatticeBasisKind basis_kind : bases)
-  for (const auto& d : divisions) {
-    const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding, basis_kind);
-    const uint32_t P = runtime::ControlPointCount(lattice);
-    if (3 * size_t(P) * specs.size() > kMaxSelectionCoefficients) continue;  // too large even for linear drivers
-    FfdProblem train, holdout;
-    SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
-    if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout));
-    for (FfdModelKind model : models) {
-      std::vector<runtime::Driver> drivers;
-      std::vector<float> keys;
-      MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
-      SKINFFD_RETURN_IF_ERROR(train.SetDrivers(drivers, keys, options.axes_mask));
-      if (has_holdout) SKINFFD_RETURN_IF_ERROR(holdout.SetDrivers(drivers, keys, options.axes_mask));
-      uint32_t basis = 0, active = 0;
-      for (const runtime::Driver& drv : drivers) {
-        basis += runtime::DriverBasisCount(drv);
-        active += std::min(2u, runtime::DriverBasisCount(drv));
+  say("choosing the FFD configuration by " + selection->validation + ": " + std::to_string(models.size()) +
+      " models x " + std::to_string(bases.size()) + " lattice bases x lattice levels until the curve flattens x " +
+      std::to_string(smoothness.size()) + " smoothness values; limits " + std::to_string(options.memory_limit_bytes >> 20) +
+      " MiB, " + Seconds(options.time_limit_seconds));
+  size_t tried = 0;
+  double best_rmse = INFINITY;
+  std::string best_text;
+  for (LatticeBasisKind basis : bases) {
+    double basis_best = INFINITY;
+    uint32_t flat = 0;
+    std::vector<uint8_t> dropped(models.size(), 0);
+    std::vector<double> model_best(models.size(), INFINITY);
+    std::vector<std::array<uint32_t, 3>> seen;
+    for (uint32_t level : all_levels) {
+      std::array<uint32_t, 3> d = options.divisions;
+      if (!divisions_fixed) {
+        if (basis == LatticeBasisKind::kBernstein && level > 6) break;
+        d = DivisionsForLevel(set.rest.positions, std::min(level, runtime::kMaxLatticeDivisions));
+        if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
+        seen.push_back(d);
       }
-      // The dense normal equations cost O(n^3) per solve, and selection
-      // solves each configuration once per fold: skip the large ones.
-      if (train.free_coefficients().size() > kMaxSelectionCoefficients) continue;
-      // The smoothness values are independent solves: one per thread, the
-      // results kept in order (deterministic).
-      std::vector<double> rmse(smoothness.size());
-#pragma omp parallel for schedule(dynamic, 1)
-      for (int64_t i = 0; i < int64_t(smoothness.size()); ++i)
-        rmse[i] = ValidationRmse(train, has_holdout ? &holdout : nullptr, {options.ridge, smoothness[i]}, V);
-      for (size_t i = 0; i < smoothness.size(); ++i) {
+      if (SecondsSince(start) > options.time_limit_seconds) {
+        selection->stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
+        break;
+      }
+      const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding, basis);
+      const auto lattice_start = Clock::now();
+      FfdProblem train, holdout;
+      SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
+      if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout));
+      const uint32_t P = runtime::ControlPointCount(lattice);
+      double level_best = INFINITY;
+      for (FfdModelKind model : models) {
+        // A model that trailed the best by more than `prune_factor` times the
+        // tolerance at the last level stops rising: it cannot come within
+        // the tolerance on a finer lattice unless its curve falls faster
+        // than the leader's, which it has not done.
+        const size_t m = size_t(std::find(models.begin(), models.end(), model) - models.begin());
+        if (dropped[m]) continue;
+        const auto config_start = Clock::now();
+        std::vector<runtime::Driver> drivers;
+        std::vector<float> keys;
+        MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
+        uint32_t basis_functions = 0, active = 0;
+        for (const runtime::Driver& drv : drivers) {
+          basis_functions += runtime::DriverBasisCount(drv);
+          active += std::min(2u, runtime::DriverBasisCount(drv));
+        }
+        Evaluation ev;
+        SKINFFD_RETURN_IF_ERROR(Evaluate(set, train, has_holdout ? &holdout : nullptr, specs, model, options, folds,
+                                         kind == ValidationKind::kHoldout, smoothness, &ev));
+        // The lattice's build counts to its first model.
+        const double seconds = SecondsSince(model == models[0] ? lattice_start : config_start);
+        ++tried;
         FfdCandidate c;
         c.model = model;
-        c.basis = basis_kind;
+        c.basis = basis;
         c.divisions = d;
-        c.smoothness = smoothness[i];
         c.control_points = P;
-        c.basis_functions = basis;
+        c.basis_functions = basis_functions;
         c.active_per_frame = active;
-        c.validation_rmse = rmse[i];
-        selection->curve.push_back(c);
+        c.coefficients = ev.coefficients;
+        c.factor_nonzeros = ev.factor_nonzeros;
+        c.seconds = seconds;
+        char line[320];
+        if (!ev.skipped.empty()) {
+          c.skipped = ev.skipped;
+          c.validation_rmse = c.holdout_rmse = INFINITY;
+          selection->curve.push_back(c);
+          say("  " + std::string(ModelName(model)) + " " + BasisName(basis) + " " + DivisionsText(d) + ": skipped, " +
+              ev.skipped);
+          continue;
+        }
+        size_t best_i = 0;
+        for (size_t i = 0; i < smoothness.size(); ++i) {
+          c.smoothness = smoothness[i];
+          c.validation_rmse = std::sqrt(ev.validation_sq[i] / ev.validation_count);
+          c.holdout_rmse = hindsight ? std::sqrt(ev.holdout_sq[i] / ev.holdout_count)
+                                     : std::numeric_limits<double>::quiet_NaN();
+          if (!std::isfinite(c.validation_rmse)) c.validation_rmse = INFINITY;
+          selection->curve.push_back(c);
+          if (c.validation_rmse < selection->curve[selection->curve.size() - 1 - i + best_i].validation_rmse)
+            best_i = i;
+        }
+        const FfdCandidate& best_here = selection->curve[selection->curve.size() - smoothness.size() + best_i];
+        level_best = std::min(level_best, best_here.validation_rmse);
+        model_best[m] = best_here.validation_rmse;
+        if (best_here.validation_rmse < best_rmse) {
+          best_rmse = best_here.validation_rmse;
+          std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", ModelName(model), BasisName(basis),
+                        DivisionsText(d).c_str(), best_here.smoothness, best_rmse);
+          best_text = line;
+        }
+        // The time left, assuming each further configuration costs what the
+        // last did: an estimate, said as one.
+        std::snprintf(line, sizeof line,
+                      "  [%zu] %s %s %s: %llu coefficients, held-out RMSE %.6g (smoothness %g), %s; best so far %s",
+                      tried, ModelName(model), BasisName(basis), DivisionsText(d).c_str(),
+                      static_cast<unsigned long long>(c.coefficients), best_here.validation_rmse, best_here.smoothness,
+                      Seconds(seconds).c_str(), best_text.c_str());
+        say(line);
+      }
+      if (divisions_fixed) break;
+      for (size_t m = 0; m < models.size(); ++m)
+        if (model_best[m] > level_best * (1 + options.prune_factor * options.tolerance)) dropped[m] = 1;
+      // The curve flattens: `flat_levels` levels in a row that lowered the
+      // best by less than the tolerance.
+      if (level_best < basis_best * (1 - options.tolerance)) {
+        basis_best = level_best;
+        flat = 0;
+      } else if (++flat >= options.flat_levels) {
+        if (selection->stopped.empty())
+          selection->stopped = "curve flat: " + std::to_string(flat) + " lattice levels in a row without a " +
+                               std::to_string(options.tolerance * 100).substr(0, 4) + "% gain";
+        break;
       }
     }
   }
+  if (selection->stopped.empty()) selection->stopped = "every lattice level tried";
   double best = INFINITY;
   for (const FfdCandidate& c : selection->curve) best = std::min(best, c.validation_rmse);
-  if (!std::isfinite(best)) return Status::Error("FFD model selection: no configuration could be solved");
+  if (!std::isfinite(best))
+    return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
+                         std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
+                         Seconds(options.time_limit_seconds) + ")");
   const FfdCandidate* chosen = nullptr;
   auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
     return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
            std::tuple(b.active_per_frame, b.basis_functions, b.control_points, b.validation_rmse);
   };
   for (const FfdCandidate& c : selection->curve)
-    if (c.validation_rmse <= best * 1.01 && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
+    if (c.validation_rmse <= best * (1 + options.tolerance) && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
   selection->chosen = *chosen;
-  selection->rule = "cheapest configuration (basis functions per frame, delta arrays, control points) within 1% of "
-                    "the lowest " + selection->validation + " RMSE";
+  selection->seconds = SecondsSince(start);
+  char rule[200];
+  std::snprintf(rule, sizeof rule,
+                "cheapest configuration (basis functions per frame, delta arrays, control points) within %g%% of the "
+                "lowest held-out RMSE",
+                options.tolerance * 100);
+  selection->rule = rule;
+  (void)V;
   return Status::Ok();
 }
-
 
 }  // namespace skinffd::fitter

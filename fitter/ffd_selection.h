@@ -49,6 +49,7 @@ struct FfdSelectionOptions {
   std::array<uint32_t, 3> divisions{0, 0, 0};
   double smoothness = -1;
   double ridge = 1e-6;            // FfdRegularization::ridge
+  double key_smoothness = 0;      // FfdRegularization::key_smoothness (not searched)
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
   uint32_t axes_mask = 7;         // displacement axes fitted (bit 0 = x, 1 = y, 2 = z)
   ValidationKind validation = ValidationKind::kAuto;
@@ -60,11 +61,14 @@ struct FfdSelectionOptions {
   // The search over lattice levels stops when `flat_levels` levels in a row
   // lowered the best held-out RMSE by less than `tolerance`.
   uint32_t flat_levels = 2;
+  // A model more than prune_factor * tolerance behind the best at one level
+  // is not tried on finer lattices.
+  double prune_factor = 5;
   // Enforced limits: a configuration whose normal matrix and factor would
   // exceed `memory_limit_bytes` is not solved (said in the curve), and no new
   // configuration starts once the search has run `time_limit_seconds`.
   size_t memory_limit_bytes = size_t(2) << 30;
-  double time_limit_seconds = 120;
+  double time_limit_seconds = 60;
 };
 
 // One configuration tried.

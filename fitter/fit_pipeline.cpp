@@ -254,7 +254,7 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   std::vector<runtime::Driver> drivers;
   std::vector<float> keys;
   MakeDrivers(set.examples, result->drivers, chosen.model, runtime::ControlPointCount(result->lattice), &drivers, &keys);
-  const FfdRegularization regularization{options.selection.ridge, chosen.smoothness};
+  const FfdRegularization regularization{options.selection.ridge, chosen.smoothness, options.selection.key_smoothness};
   char config[160];
   std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", ModelName(chosen.model),
                 BasisName(chosen.basis), DivisionsText(chosen.divisions).c_str(), chosen.smoothness);
