@@ -12,7 +12,6 @@ add_library(skinffd::fitter ALIAS skinffd_fitter)
 # count. The fitter parallelises explicitly, per vertex, instead.
 target_compile_definitions(skinffd_fitter PUBLIC EIGEN_DONT_PARALLELIZE)
 target_link_libraries(skinffd_fitter
-  PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX
-  PRIVATE nlohmann_json::nlohmann_json)
+  PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX)
 
 add_subdirectory(cli)

@@ -6,9 +6,6 @@
 #include <cstdio>
 #include <limits>
 #include <memory>
-#include <tuple>
-
-#include <nlohmann/json.hpp>
 
 #include "fitter/ffd_fit.h"
 #include "fitter/rig_error.h"
@@ -27,6 +24,14 @@ double SecondsSince(Clock::time_point start) {
 }
 
 const char* AxisName(uint32_t axis) { return axis == 0 ? "x" : axis == 1 ? "y" : "z"; }
+
+// A configuration in words, for the progress lines and the FFD rows' notes.
+std::string ConfigText(const FfdCandidate& c) {
+  char config[160];
+  std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", ModelName(c.model),
+                BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness);
+  return config;
+}
 
 // Skin matrices of every example, from the runtime's forward kinematics on
 // the baked skeleton (so the weights are fitted to what the runtime computes).
@@ -66,14 +71,7 @@ Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageRe
   return Status::Ok();
 }
 
-// Examples as the weight solver takes them.
-struct WeightInputs {
-  std::vector<Affine3d> skin;
-  std::vector<double> targets;
-  std::vector<uint32_t> neighbour_offsets, neighbours;
-};
-
-Status SolveWeights(const formats::ExampleSet& set, const WeightInputs& in, const WeightSolverOptions& options,
+Status SolveWeights(const formats::ExampleSet& set, const WeightExamples& in, const WeightSolverOptions& options,
                     uint32_t prior_influences, const std::vector<uint32_t>& prior_joints,
                     const std::vector<double>& prior_weights, const std::vector<double>& rest_offsets,
                     WeightSolution* solution) {
@@ -165,13 +163,8 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
   }
 }
 
-Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
-                     const ProgressFn& progress) {
-  auto say = [&](const std::string& text) {
-    if (progress) progress(text);
-  };
-  const formats::RestModel& rest = set.rest;
-  const uint32_t V = rest.vertex_count(), J = rest.joint_count(), E = uint32_t(set.examples.size());
+Status CheckExampleSet(const formats::ExampleSet& set) {
+  const size_t E = set.examples.size();
   if (E == 0) return Status::Error(set.manifest_path + ": no examples to fit");
   // Examples that all share one pose cannot tell the joints apart: every
   // weight would come from the prior alone. That is an input error.
@@ -186,108 +179,132 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
                             [&](const formats::Example& ex) { return same_pose(ex.pose, set.examples[0].pose); }))
     return Status::Error(set.manifest_path + ": all " + std::to_string(E) +
                          " examples have the same pose; the fit needs examples in different poses");
-  const uint32_t K = std::min(options.weights.max_influences, J);
-  *result = FitResult{};
-  result->bbox_diagonal = BoundingBoxDiagonal(rest.positions);
+  return Status::Ok();
+}
 
-  BakedRig base = BakeRestModel(rest);
-
-  // Stage: the initial weights (the table's first row and the weight prior).
-  uint32_t initial_influences = rest.initial_influences;
-  std::vector<uint32_t> initial_joints = rest.initial_joints;
-  std::vector<double> initial_weights = rest.initial_weights;
-  std::string initial_note = "JOINTS_0/WEIGHTS_0 of " + rest.source;
-  if (options.initial_weights == InitialWeights::kNearestJoint || initial_influences == 0) {
-    NearestJointWeights(rest, &initial_joints, &initial_weights);
-    initial_influences = 1;
-    initial_note = "rigid, nearest joint";
+Status FitInitialWeights(const formats::ExampleSet& set, const InitialWeightsOptions& options,
+                         const ProgressFn& /*progress: too quick to report*/, InitialWeightsStage* stage) {
+  const formats::RestModel& rest = set.rest;
+  *stage = InitialWeightsStage{};
+  stage->influences = rest.initial_influences;
+  stage->joints = rest.initial_joints;
+  stage->weights = rest.initial_weights;
+  std::string note = "JOINTS_0/WEIGHTS_0 of " + rest.source;
+  if (options.kind == InitialWeights::kNearestJoint || stage->influences == 0) {
+    NearestJointWeights(rest, &stage->joints, &stage->weights);
+    stage->influences = 1;
+    note = "rigid, nearest joint";
   }
-  {
-    BakedRig initial = base;
-    BakeWeights(initial_influences, initial_joints, initial_weights, &initial);
-    StageReport stage{"initial weights", 0, 0, 0, initial_note};
-    SKINFFD_RETURN_IF_ERROR(MeasureStage(initial, set, &stage));
-    result->stages.push_back(stage);
-  }
+  BakedRig rig = BakeRestModel(rest);
+  BakeWeights(stage->influences, stage->joints, stage->weights, &rig);
+  stage->report = {"initial weights", 0, 0, 0, note};
+  return MeasureStage(rig, set, &stage->report);
+}
 
-  // Stage: fitted weights.
+Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& initial,
+                  const WeightSolverOptions& options, const ProgressFn& progress, WeightStage* stage) {
+  auto say = [&](const std::string& text) {
+    if (progress) progress(text);
+  };
+  SKINFFD_RETURN_IF_ERROR(CheckExampleSet(set));
+  const formats::RestModel& rest = set.rest;
+  const uint32_t V = rest.vertex_count(), J = rest.joint_count(), E = uint32_t(set.examples.size());
+  *stage = WeightStage{};
+  stage->options = options;
+  stage->options.max_influences = std::min(options.max_influences, J);
   say("fitting weights: " + std::to_string(V) + " vertices, " + std::to_string(J) + " joints, " +
-      std::to_string(E) + " examples, K = " + std::to_string(K));
-  WeightInputs inputs;
-  SKINFFD_RETURN_IF_ERROR(ExampleSkinMatrices(base, set.examples, &inputs.skin));
-  inputs.targets.reserve(size_t(E) * 3 * V);
+      std::to_string(E) + " examples, K = " + std::to_string(stage->options.max_influences));
+  const BakedRig base = BakeRestModel(rest);
+  WeightExamples& examples = stage->examples;
+  SKINFFD_RETURN_IF_ERROR(ExampleSkinMatrices(base, set.examples, &examples.skin));
+  examples.targets.reserve(size_t(E) * 3 * V);
   for (const formats::Example& ex : set.examples)
-    inputs.targets.insert(inputs.targets.end(), ex.positions.begin(), ex.positions.end());
-  WeightSolverOptions weight_options = options.weights;
-  weight_options.max_influences = K;
-  auto start = Clock::now();
-  if (weight_options.smooth_weight > 0)
-    BuildVertexNeighbours(rest.positions, rest.triangles, &inputs.neighbour_offsets, &inputs.neighbours);
-  SKINFFD_RETURN_IF_ERROR(SolveWeights(set, inputs, weight_options, initial_influences, initial_joints,
-                                       initial_weights, {}, &result->weight_solution));
-  BakedRig weighted = base;
-  const WeightSolution& ws = result->weight_solution;
-  BakeWeights(ws.influences, ws.joints, ws.weights, &weighted);
-  StageReport weights_stage{"weights only", 0, 0, SecondsSince(start), WeightNote(ws)};
-  result->weights_l1_mean = result->weights_l1_max = std::numeric_limits<double>::quiet_NaN();
+    examples.targets.insert(examples.targets.end(), ex.positions.begin(), ex.positions.end());
+  const auto start = Clock::now();
+  if (stage->options.smooth_weight > 0)
+    BuildVertexNeighbours(rest.positions, rest.triangles, &examples.neighbour_offsets, &examples.neighbours);
+  SKINFFD_RETURN_IF_ERROR(SolveWeights(set, examples, stage->options, initial.influences, initial.joints,
+                                       initial.weights, {}, &stage->solution));
+  const WeightSolution& ws = stage->solution;
+  stage->rig = base;
+  BakeWeights(ws.influences, ws.joints, ws.weights, &stage->rig);
+  stage->report = {"weights only", 0, 0, SecondsSince(start), WeightNote(ws)};
+  stage->weights_l1_mean = stage->weights_l1_max = std::numeric_limits<double>::quiet_NaN();
   if (rest.initial_influences > 0)
     WeightDistance(V, J, ws.influences, ws.joints, ws.weights, rest.initial_influences, rest.initial_joints,
-                   rest.initial_weights, &result->weights_l1_mean, &result->weights_l1_max);
-  SKINFFD_RETURN_IF_ERROR(MeasureStage(weighted, set, &weights_stage));
-  result->stages.push_back(weights_stage);
-  result->rig = weighted;
-  result->chosen_stage = weights_stage.name;
-  if (options.solver == FfdSolverKind::kNone) return Status::Ok();
+                   rest.initial_weights, &stage->weights_l1_mean, &stage->weights_l1_max);
+  SKINFFD_RETURN_IF_ERROR(MeasureStage(stage->rig, set, &stage->report));
+  char line[80];
+  std::snprintf(line, sizeof line, "fitted weights in %.3f s", stage->report.seconds);
+  say(line);
+  return Status::Ok();
+}
 
-  // Stages: the FFD lattice, driven by the joint angles.
-  result->drivers = options.drivers.empty() ? DetectDrivers(set) : options.drivers;
-  if (result->drivers.empty()) {
+Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
+                 const FfdSelectionOptions& options, const ProgressFn& progress, SelectionStage* stage) {
+  auto say = [&](const std::string& text) {
+    if (progress) progress(text);
+  };
+  const formats::RestModel& rest = set.rest;
+  *stage = SelectionStage{};
+  stage->drivers = drivers.empty() ? DetectDrivers(set) : std::vector<DriverSpec>(drivers.begin(), drivers.end());
+  stage->holdout_validation =
+      options.validation == ValidationKind::kHoldout ||
+      (options.validation == ValidationKind::kAuto && !set.holdout.empty());
+  if (stage->drivers.empty()) {
     say("no joint angle varies across the examples: no FFD driver, weights only");
     return Status::Ok();
   }
-  for (const DriverSpec& d : result->drivers) say("FFD driver: " + rest.joints[d.joint].name + ":" + AxisName(d.axis));
-  start = Clock::now();
-  SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weighted, result->drivers, options.selection, say, &result->selection));
-  const double selection_seconds = SecondsSince(start);
-  const FfdCandidate& chosen = result->selection.chosen;
-  result->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.selection.lattice_padding, chosen.basis);
-  std::vector<runtime::Driver> drivers;
-  std::vector<float> keys;
-  MakeDrivers(set.examples, result->drivers, chosen.model, runtime::ControlPointCount(result->lattice), &drivers, &keys);
-  const FfdRegularization regularization{options.selection.ridge, chosen.smoothness};
-  char config[160];
-  std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", ModelName(chosen.model),
-                BasisName(chosen.basis), DivisionsText(chosen.divisions).c_str(), chosen.smoothness);
-  if (!result->selection.curve.empty())
-    say(std::string("chose ") + config + " (" + result->selection.validation + ", " +
-        std::to_string(result->selection.curve.size()) + " configurations)");
+  for (const DriverSpec& d : stage->drivers) say("FFD driver: " + rest.joints[d.joint].name + ":" + AxisName(d.axis));
+  const auto start = Clock::now();
+  SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weights.rig, stage->drivers, options, progress, &stage->selection));
+  stage->seconds = SecondsSince(start);
+  const FfdCandidate& chosen = stage->selection.chosen;
+  stage->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.lattice_padding, chosen.basis);
+  MakeDrivers(set.examples, stage->drivers, chosen.model, runtime::ControlPointCount(stage->lattice),
+              &stage->runtime_drivers, &stage->keys);
+  stage->regularization = {options.ridge, chosen.smoothness};
+  stage->axes_mask = options.axes_mask;
+  if (!stage->selection.curve.empty())
+    say("chose " + ConfigText(chosen) + " (" + stage->selection.validation + ", " +
+        std::to_string(stage->selection.curve.size()) + " configurations)");
+  return Status::Ok();
+}
 
-  FfdProblem ffd;
-  start = Clock::now();
-  SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, result->lattice, drivers, keys, set.examples, options.selection.axes_mask, &ffd));
+Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const SelectionStage& selection,
+              const FfdSolveOptions& options, const ProgressFn& progress, FfdStage* stage) {
+  auto say = [&](const std::string& text) {
+    if (progress) progress(text);
+  };
+  *stage = FfdStage{};
+  if (options.solver == FfdSolverKind::kNone || selection.drivers.empty()) return Status::Ok();
+  auto start = Clock::now();
+  SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weights.rig, selection.lattice, selection.runtime_drivers, selection.keys,
+                                            set.examples, selection.axes_mask, &stage->problem));
   const double build_seconds = SecondsSince(start);
 
-  auto add_stage = [&](const std::string& name, const BakedRig& weights, const std::vector<double>& coefficients,
-                       double seconds, const std::string& note, bool chosen_stage) -> Status {
-    BakedRig rig = weights;
-    BakeFfd(result->lattice, drivers, keys, coefficients, &rig);
-    StageReport stage{name, 0, 0, seconds, note};
-    SKINFFD_RETURN_IF_ERROR(MeasureStage(rig, set, &stage));
-    result->stages.push_back(stage);
-    if (chosen_stage) {
-      result->rig = std::move(rig);
-      result->chosen_stage = name;
+  auto add_stage = [&](const std::string& name, const std::vector<double>& coefficients, double seconds,
+                       const std::string& note, bool chosen) -> Status {
+    BakedRig rig = weights.rig;
+    BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, coefficients, &rig);
+    StageReport report{name, 0, 0, seconds, note};
+    SKINFFD_RETURN_IF_ERROR(MeasureStage(rig, set, &report));
+    stage->reports.push_back(report);
+    if (chosen) {
+      stage->rig = std::move(rig);
+      stage->chosen_stage = name;
     }
     return Status::Ok();
   };
-  const std::string free_note = std::to_string(ffd.free_coefficients().size()) + " coefficients, " + config;
+  const std::string free_note = std::to_string(stage->problem.free_coefficients().size()) + " coefficients, " +
+                                ConfigText(selection.selection.chosen);
   if (options.solver == FfdSolverKind::kGolden || options.compare) {
     say("FFD golden-section search: " + free_note + ", each alone then " + std::to_string(options.sweeps) + " sweeps");
-    const std::vector<GoldenStage> golden = ffd.SolveGolden(options.sweeps);
+    const std::vector<GoldenStage> golden = stage->problem.SolveGolden(options.sweeps);
     // Sweeps continue from the previous one: a sweep's time is its own searches.
     for (size_t s = 0; s < golden.size(); ++s) {
       const bool last = options.solver == FfdSolverKind::kGolden && s + 1 == golden.size();
-      SKINFFD_RETURN_IF_ERROR(add_stage("FFD golden " + golden[s].name, weighted, golden[s].coefficients,
+      SKINFFD_RETURN_IF_ERROR(add_stage("FFD golden " + golden[s].name, golden[s].coefficients,
                                         golden[s].seconds + (s <= 1 ? build_seconds : 0.0),
                                         std::to_string(golden[s].evaluations) + " evaluations", last));
     }
@@ -296,168 +313,129 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
 
   say("FFD exact least squares: " + free_note);
   start = Clock::now();
-  std::vector<double> coefficients;
-  SKINFFD_RETURN_IF_ERROR(ffd.SolveExact(regularization, &coefficients));
-  const bool exact_chosen = options.solver == FfdSolverKind::kExact;
-  SKINFFD_RETURN_IF_ERROR(add_stage("FFD exact", weighted, coefficients,
-                                    SecondsSince(start) + build_seconds + selection_seconds,
-                                    free_note + ", ridge " + std::to_string(options.selection.ridge), exact_chosen));
-  if (!exact_chosen || options.refine_rounds == 0) return Status::Ok();
+  SKINFFD_RETURN_IF_ERROR(stage->problem.SolveExact(selection.regularization, &stage->coefficients));
+  stage->solved_exact = true;
+  // The exact row's time includes the selection, which solves the same problem per configuration and fold.
+  return add_stage("FFD exact", stage->coefficients, SecondsSince(start) + build_seconds + selection.seconds,
+                   free_note + ", ridge " + std::to_string(selection.regularization.ridge),
+                   options.solver == FfdSolverKind::kExact);
+}
 
-  // Joint refinement: weights under the fitted FFD, then the FFD under the
-  // new weights, each exact given the other, while the example RMSE falls by
-  // more than refine_tolerance (a round that does not lower it is dropped).
-  // The rig written is the round with the lowest held-out RMSE when the set
-  // has holdout poses (more rounds can overfit), else the lowest example RMSE.
-  const bool by_holdout = !set.holdout.empty();
-  auto score = [&](const StageReport& stage) { return by_holdout ? stage.holdout_rmse : stage.example_rmse; };
-  double example_rmse = result->stages.back().example_rmse, best_score = score(result->stages.back());
-  std::vector<double> offsets;
+Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& initial, const WeightStage& weights,
+                     const SelectionStage& selection, const FfdStage& ffd, const RefinementOptions& options,
+                     const ProgressFn& progress, RefinementStage* stage) {
+  auto say = [&](const std::string& text) {
+    if (progress) progress(text);
+  };
+  *stage = RefinementStage{};
+  if (!ffd.solved_exact) return Status::Error("joint refinement continues from the exact FFD solve, which did not run");
+  // Weights under the fitted FFD, then the FFD under the new weights, each
+  // exact given the other, while the example RMSE falls by more than the
+  // tolerance (a round that does not lower it is dropped). More rounds can
+  // overfit, so the round kept is the lowest held-out RMSE when the holdout
+  // poses are the validation set; when they are only a test set, choosing by
+  // them would leak it into the fit, so the lowest example RMSE then.
+  stage->by_holdout = selection.holdout_validation && !set.holdout.empty();
+  auto score = [&](const StageReport& report) { return stage->by_holdout ? report.holdout_rmse : report.example_rmse; };
+  const StageReport& exact = ffd.reports.back();
+  double example_rmse = exact.example_rmse, best_score = score(exact);
+  const BakedRig base = BakeRestModel(set.rest);
+  const FfdProblem* current = &ffd.problem;
+  FfdProblem latest;  // the last kept round's problem, once there is one
+  std::vector<double> coefficients = ffd.coefficients, offsets;
   WeightSolution refined;
-  for (uint32_t round = 1; round <= options.refine_rounds; ++round) {
-    start = Clock::now();
-    ffd.RestOffsets(coefficients, &offsets);
-    SKINFFD_RETURN_IF_ERROR(SolveWeights(set, inputs, weight_options, initial_influences, initial_joints,
-                                         initial_weights, offsets, &refined));
+  for (uint32_t round = 1; round <= options.rounds; ++round) {
+    const auto start = Clock::now();
+    current->RestOffsets(coefficients, &offsets);
+    SKINFFD_RETURN_IF_ERROR(SolveWeights(set, weights.examples, weights.options, initial.influences, initial.joints,
+                                         initial.weights, offsets, &refined));
     BakedRig reweighted = base;
     BakeWeights(refined.influences, refined.joints, refined.weights, &reweighted);
     FfdProblem next;
-    SKINFFD_RETURN_IF_ERROR(
-        FfdProblem::Build(reweighted, result->lattice, drivers, keys, set.examples, options.selection.axes_mask, &next));
+    SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,
+                                              selection.keys, set.examples, selection.axes_mask, &next));
     std::vector<double> next_coefficients;
-    SKINFFD_RETURN_IF_ERROR(next.SolveExact(regularization, &next_coefficients));
+    SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients));
     BakedRig candidate = reweighted;
-    BakeFfd(result->lattice, drivers, keys, next_coefficients, &candidate);
-    StageReport stage{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
-    SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &stage));
-    const bool lower = stage.example_rmse < example_rmse;
-    const bool converging = stage.example_rmse < example_rmse * (1 - options.refine_tolerance);
-    if (!lower) stage.note += "; not kept (example RMSE did not fall)";
-    result->stages.push_back(stage);
+    BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, next_coefficients, &candidate);
+    StageReport report{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
+    SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &report));
+    const bool lower = report.example_rmse < example_rmse;
+    const bool converging = report.example_rmse < example_rmse * (1 - options.tolerance);
+    if (!lower) report.note += "; not kept (example RMSE did not fall)";
+    stage->rounds.push_back(report);
+    char line[160];
+    if (std::isfinite(report.holdout_rmse))
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, holdout RMSE %.6f, %.3f s%s", report.name.c_str(),
+                    report.example_rmse, report.holdout_rmse, report.seconds, lower ? "" : " (not kept)");
+    else
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, %.3f s%s", report.name.c_str(), report.example_rmse,
+                    report.seconds, lower ? "" : " (not kept)");
+    say(line);
     if (!lower) break;
-    example_rmse = stage.example_rmse;
-    if (score(stage) < best_score) {
-      best_score = score(stage);
-      result->rig = std::move(candidate);
-      result->chosen_stage = stage.name;
-      result->weight_solution = refined;
+    example_rmse = report.example_rmse;
+    if (score(report) < best_score) {
+      best_score = score(report);
+      stage->rig = std::move(candidate);
+      stage->chosen_stage = report.name;
+      stage->weight_solution = refined;
     }
-    ffd = std::move(next);
+    latest = std::move(next);
+    current = &latest;
     coefficients = std::move(next_coefficients);
     if (!converging) break;
   }
   return Status::Ok();
 }
 
-std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result) {
-  using nlohmann::json;
-  auto number = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
-  json report;
-  report["examples"] = set.manifest_path;
-  report["vertices"] = set.rest.vertex_count();
-  report["joints"] = set.rest.joint_count();
-  report["example_count"] = set.examples.size();
-  report["holdout_count"] = set.holdout.size();
-  report["bbox_diagonal"] = result.bbox_diagonal;
-  report["influences"] = result.rig.influences;
-  const char* solvers[] = {"none", "golden", "exact"};
-  report["ffd_solver"] = solvers[int(options.solver)];
-  const FfdSelection& sel = result.selection;
-  auto candidate_json = [](const FfdCandidate& c) {
-    return json{{"model", ModelName(c.model)},
-                {"basis", BasisName(c.basis)},
-                {"lattice", DivisionsText(c.divisions)},
-                {"smoothness", c.smoothness},
-                {"validation_rmse", c.validation_rmse},
-                {"control_points", c.control_points},
-                {"basis_functions", c.basis_functions},
-                {"basis_functions_per_frame", c.active_per_frame}};
+Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
+                     const ProgressFn& progress) {
+  SKINFFD_RETURN_IF_ERROR(CheckExampleSet(set));
+  *result = FitResult{};
+  result->bbox_diagonal = BoundingBoxDiagonal(set.rest.positions);
+  auto add = [&](const std::vector<StageReport>& reports) {
+    result->stages.insert(result->stages.end(), reports.begin(), reports.end());
   };
-  json curve = json::array();
-  for (const FfdCandidate& c : sel.curve) curve.push_back(candidate_json(c));
-  report["ffd"] = {{"ridge", options.selection.ridge},
-                   {"chosen", candidate_json(sel.chosen)},
-                   {"validation", sel.validation},
-                   {"rule", sel.rule},
-                   {"curve", curve}};
-  json drivers = json::array();
-  for (const DriverSpec& d : result.drivers)
-    drivers.push_back(set.rest.joints[d.joint].name + ":" + AxisName(d.axis));
-  report["drivers"] = drivers;
-  const WeightSolution& ws = result.weight_solution;
-  report["weights"] = {{"prior_weight", options.weights.prior_weight},
-                       {"smooth_weight", options.weights.smooth_weight},
-                       {"initial_weights", options.initial_weights == InitialWeights::kNearestJoint ? "nearest-joint" : "file"},
-                       {"limited_by_subset_search", ws.limited_by_subset_search},
-                       {"limited_by_support_search", ws.limited_by_support_search},
-                       {"limited_by_keep_largest", ws.limited_by_keep_largest},
-                       {"candidates_added_by_kkt_check", ws.candidates_added},
-                       {"l1_to_file_weights_mean", number(result.weights_l1_mean)},
-                       {"l1_to_file_weights_max", number(result.weights_l1_max)}};
-  json stages = json::array();
-  for (const StageReport& s : result.stages) {
-    stages.push_back({{"name", s.name},
-                      {"example_rmse", number(s.example_rmse)},
-                      {"example_rmse_relative", number(s.example_rmse / result.bbox_diagonal)},
-                      {"holdout_rmse", number(s.holdout_rmse)},
-                      {"holdout_rmse_relative", number(s.holdout_rmse / result.bbox_diagonal)},
-                      {"seconds", s.seconds},
-                      {"note", s.note}});
-  }
-  report["stages"] = stages;
-  report["chosen_stage"] = result.chosen_stage;
-  return report.dump(2);
-}
 
-std::string FormatSelection(const FitResult& result) {
-  const FfdSelection& sel = result.selection;
-  if (sel.curve.empty()) return "";
-  // The best configuration per lattice and model: the divisions curve.
-  std::string out = "FFD selection by " + sel.validation + " (best smoothness per lattice and model):\n";
-  char line[200];
-  std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11s %12s %10s %8s %10s\n", "model", "basis", "lattice",
-                "smoothness", "held-out", "rel.diag", "ctrl.pts", "per frame");
-  out += line;
-  for (size_t i = 0; i < sel.curve.size(); ++i) {
-    const FfdCandidate& c = sel.curve[i];
-    bool best = true;
-    for (const FfdCandidate& o : sel.curve)
-      if (o.model == c.model && o.basis == c.basis && o.divisions == c.divisions &&
-          o.validation_rmse < c.validation_rmse)
-        best = false;
-    if (!best) continue;
-    std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6f %10.3e %8u %10u%s\n", ModelName(c.model),
-                  BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness, c.validation_rmse,
-                  c.validation_rmse / result.bbox_diagonal, c.control_points, c.active_per_frame,
-                  (c.model == sel.chosen.model && c.basis == sel.chosen.basis && c.divisions == sel.chosen.divisions &&
-                   c.smoothness == sel.chosen.smoothness)
-                      ? "  <- chosen"
-                      : "");
-    out += line;
-  }
-  out += "  rule: " + sel.rule + "\n";
-  return out;
-}
+  InitialWeightsStage initial;
+  SKINFFD_RETURN_IF_ERROR(FitInitialWeights(set, options.initial, progress, &initial));
+  add({initial.report});
 
-std::string FormatStageTable(const FitResult& result) {
-  std::string out;
-  char line[256];
-  std::snprintf(line, sizeof line, "%-24s %12s %10s %12s %10s %9s\n", "stage", "RMSE", "rel.diag", "holdout",
-                "rel.diag", "seconds");
-  out += line;
-  for (const StageReport& s : result.stages) {
-    const bool has_holdout = std::isfinite(s.holdout_rmse);
-    char holdout[32] = "-", holdout_rel[32] = "-";
-    if (has_holdout) {
-      std::snprintf(holdout, sizeof holdout, "%.6f", s.holdout_rmse);
-      std::snprintf(holdout_rel, sizeof holdout_rel, "%.3e", s.holdout_rmse / result.bbox_diagonal);
-    }
-    std::snprintf(line, sizeof line, "%-24s %12.6f %10.3e %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
-                  s.example_rmse / result.bbox_diagonal, holdout, holdout_rel, s.seconds,
-                  s.name == result.chosen_stage ? "  <- rig" : "");
-    out += line;
+  WeightStage weights;
+  SKINFFD_RETURN_IF_ERROR(FitWeights(set, initial, options.weights, progress, &weights));
+  add({weights.report});
+  result->rig = weights.rig;
+  result->chosen_stage = weights.report.name;
+  result->weight_solution = weights.solution;
+  result->weights_l1_mean = weights.weights_l1_mean;
+  result->weights_l1_max = weights.weights_l1_max;
+  if (options.ffd.solver == FfdSolverKind::kNone) return Status::Ok();
+
+  SelectionStage selection;
+  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.selection, progress, &selection));
+  result->drivers = selection.drivers;
+  if (selection.drivers.empty()) return Status::Ok();
+  result->selection = selection.selection;
+  result->lattice = selection.lattice;
+
+  FfdStage ffd;
+  SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, progress, &ffd));
+  add(ffd.reports);
+  result->rig = ffd.rig;
+  result->chosen_stage = ffd.chosen_stage;
+  // Refinement continues the chosen solve, so only the exact one.
+  if (options.ffd.solver != FfdSolverKind::kExact || options.refinement.rounds == 0) return Status::Ok();
+
+  RefinementStage refinement;
+  SKINFFD_RETURN_IF_ERROR(
+      RefineJointly(set, initial, weights, selection, ffd, options.refinement, progress, &refinement));
+  add(refinement.rounds);
+  if (!refinement.chosen_stage.empty()) {
+    result->rig = std::move(refinement.rig);
+    result->chosen_stage = refinement.chosen_stage;
+    result->weight_solution = std::move(refinement.weight_solution);
   }
-  return out;
+  return Status::Ok();
 }
 
 }  // namespace skinffd::fitter

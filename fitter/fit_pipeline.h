@@ -1,12 +1,17 @@
-// FitPipeline: the whole offline job on an example set: weights, then the
-// FFD lattice (its model, divisions and regularisation chosen by held-out
-// error unless given), optional joint refinement, then the bake, with every
-// stage's error measured by the runtime on the baked rig.
+// FitPipeline: the whole offline job on an example set, as stages run in
+// order, each measured by the runtime on its baked rig:
+//   1. initial weights  (FitInitialWeights)  the table's first row and the weight prior
+//   2. weights          (FitWeights)         the constrained least squares per vertex
+//   3. selection        (SelectFfd)          drivers, then the FFD configuration by held-out error
+//   4. FFD              (FitFfd)             the lattice's coefficients: golden schedules and/or exact
+//   5. refinement       (RefineJointly)      rounds of weights given the FFD, FFD given the weights
+// FitExampleSet runs them all. Each stage takes the earlier stages' results,
+// its own options and a progress callback, so a stage can be run (or re-run
+// with other options) alone.
 #pragma once
 
-#include <array>
 #include <cstdint>
-#include <functional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -25,22 +30,34 @@ enum class InitialWeights {
   kNearestJoint  // rigid: each vertex bound to the joint whose bind-space origin is nearest
 };
 
+struct InitialWeightsOptions {
+  InitialWeights kind = InitialWeights::kFile;
+};
+
+struct FfdSolveOptions {
+  FfdSolverKind solver = FfdSolverKind::kExact;
+  uint32_t sweeps = 2;   // golden: sweeps after "each alone"
+  bool compare = false;  // also run the solver not chosen, for the result table
+};
+
+// Joint refinement: rounds of (weights given the FFD, FFD given the weights),
+// each exact given the other, while the example RMSE falls by more than
+// `tolerance` (relative). 0 rounds: off.
+struct RefinementOptions {
+  uint32_t rounds = 8;
+  double tolerance = 1e-3;
+};
+
 struct FitOptions {
-  WeightSolverOptions weights;
   // The initial weights: the first stage of the table and the weight prior.
-  InitialWeights initial_weights = InitialWeights::kFile;
+  InitialWeightsOptions initial;
+  WeightSolverOptions weights;
+  std::vector<DriverSpec> drivers;  // empty: the joint angles that vary across examples
   // The corrective's configuration: each field fixed, or searched by
   // held-out error (ffd_selection.h).
   FfdSelectionOptions selection;
-  FfdSolverKind solver = FfdSolverKind::kExact;
-  uint32_t sweeps = 2;              // golden: sweeps after "each alone"
-  std::vector<DriverSpec> drivers;  // empty: the joint angles that vary across examples
-  // Joint refinement: rounds of (weights given the FFD, FFD given the
-  // weights), each exact given the other, while the example RMSE falls by
-  // more than `refine_tolerance` (relative). 0 rounds: off.
-  uint32_t refine_rounds = 8;
-  double refine_tolerance = 1e-3;
-  bool compare = false;  // also run the solvers not chosen, for the result table
+  FfdSolveOptions ffd;
+  RefinementOptions refinement;
 };
 
 struct StageReport {
@@ -51,6 +68,72 @@ struct StageReport {
   std::string note;
 };
 
+struct InitialWeightsStage {
+  uint32_t influences = 0;       // slots per vertex
+  std::vector<uint32_t> joints;  // V*influences
+  std::vector<double> weights;   // V*influences
+  StageReport report;
+};
+
+// The examples as the weight solver takes them; refinement re-solves on them.
+struct WeightExamples {
+  std::vector<Affine3d> skin;   // E*J skin matrices, from the runtime's FK on the baked skeleton
+  std::vector<double> targets;  // E*3V
+  std::vector<uint32_t> neighbour_offsets, neighbours;  // mesh neighbours (CSR), only when smoothing
+};
+
+struct WeightStage {
+  WeightSolverOptions options;  // as solved: max_influences at most the joint count
+  WeightExamples examples;
+  WeightSolution solution;
+  BakedRig rig;  // the rest model with the fitted weights, no FFD
+  StageReport report;
+  // The fitted weights against the rest glTF's own (normalised) weights, when
+  // it has them: per-vertex L1 distance sum_j |w_fit - w_file|, mean and max
+  // over vertices (NaN without file weights).
+  double weights_l1_mean = 0, weights_l1_max = 0;
+};
+
+struct SelectionStage {
+  std::vector<DriverSpec> drivers;  // empty: no angle varies, so no FFD
+  FfdSelection selection;
+  // Whether the held-out error is the holdout poses' (validation kHoldout, or
+  // kAuto on a set that has them). Otherwise the holdout poses are a test set
+  // only, and no later stage may choose by them.
+  bool holdout_validation = false;
+  // The chosen configuration, ready to solve and bake.
+  runtime::Lattice lattice{};
+  std::vector<runtime::Driver> runtime_drivers;
+  std::vector<float> keys;
+  FfdRegularization regularization;
+  uint32_t axes_mask = 7;
+  double seconds = 0;
+};
+
+struct FfdStage {
+  // Golden schedules (when run), then the exact solve (when run), in the
+  // table's order.
+  std::vector<StageReport> reports;
+  BakedRig rig;              // the chosen solver's rig
+  std::string chosen_stage;  // its report's name
+  // The exact solve, which refinement continues from: its problem (on the
+  // weight stage's rig) and coefficients; reports.back() is its report.
+  bool solved_exact = false;
+  FfdProblem problem;
+  std::vector<double> coefficients;
+};
+
+struct RefinementStage {
+  std::vector<StageReport> rounds;  // every round run, the last possibly "not kept"
+  // Whether the round kept is the lowest holdout RMSE (else example RMSE).
+  bool by_holdout = false;
+  // The round kept, when one beat the exact FFD solve: its name (empty when
+  // none did), rig and weights.
+  std::string chosen_stage;
+  BakedRig rig;
+  WeightSolution weight_solution;
+};
+
 struct FitResult {
   BakedRig rig;  // the chosen stage's rig
   std::vector<StageReport> stages;
@@ -59,10 +142,8 @@ struct FitResult {
   runtime::Lattice lattice{};
   FfdSelection selection;
   double bbox_diagonal = 0;
-  WeightSolution weight_solution;
-  // The fitted weights against the rest glTF's own (normalised) weights, when
-  // it has them: per-vertex L1 distance sum_j |w_fit - w_file|, mean and max
-  // over vertices (NaN without file weights).
+  WeightSolution weight_solution;  // the chosen stage's weights
+  // WeightStage::weights_l1_* of the weight stage.
   double weights_l1_mean = 0, weights_l1_max = 0;
 };
 
@@ -74,16 +155,46 @@ std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set);
 void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* joints,
                          std::vector<double>* weights);
 
+// The set can be fitted: it has examples, and not all in one pose (which
+// could not tell the joints apart). Cost O(E*J).
+Status CheckExampleSet(const formats::ExampleSet& set);
+
+// Stage 1: the rest file's weights, or nearest-joint ones, baked and measured.
+// Cost O(V*J) plus one runtime evaluation per pose.
+Status FitInitialWeights(const formats::ExampleSet& set, const InitialWeightsOptions& options,
+                         const ProgressFn& progress, InitialWeightsStage* stage);
+
+// Stage 2: the weights fitted to the examples with `initial` as the prior
+// (WeightSolver). Cost O(V*(E*J + E*C^2 + C^3)) for C candidate joints; the
+// slowest stage on large meshes.
+Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& initial,
+                  const WeightSolverOptions& options, const ProgressFn& progress, WeightStage* stage);
+
+// Stage 3: the drivers (`drivers`, or DetectDrivers when empty) and the FFD
+// configuration by held-out error on the weight stage's rig (ChooseFfd). Cost:
+// one exact FFD solve per configuration, smoothness value and fold, bounded by
+// the options' limits; nothing when every dimension is fixed.
+Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
+                 const FfdSelectionOptions& options, const ProgressFn& progress, SelectionStage* stage);
+
+// Stage 4: the FFD coefficients of the selected configuration with the
+// weights fixed: golden-section schedules and/or the exact solve. Cost
+// O(E*V*(K + P^2)) to build the problem (P control points), then one exact
+// solve (FfdProblem::SolveExact), or per golden sweep one search per coefficient.
+Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const SelectionStage& selection,
+              const FfdSolveOptions& options, const ProgressFn& progress, FfdStage* stage);
+
+// Stage 5: joint refinement from the exact FFD solve (an error without it).
+// Keeps the round with the lowest holdout RMSE when the selection validated
+// on the holdout poses (more rounds can overfit), else the lowest example
+// RMSE. Cost per round: one weight stage plus one exact FFD solve.
+Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& initial, const WeightStage& weights,
+                     const SelectionStage& selection, const FfdStage& ffd, const RefinementOptions& options,
+                     const ProgressFn& progress, RefinementStage* stage);
+
+// Every stage in order; the FFD stages only when options.ffd.solver is not
+// kNone and some angle drives it, refinement only after the exact solve.
 Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
                      const ProgressFn& progress = {});
-
-// The report as JSON text (options, drivers, lattice, selection curve, stages).
-std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result);
-
-// The stage table as aligned text, RMSE absolute and relative to the diagonal.
-std::string FormatStageTable(const FitResult& result);
-
-// The FFD selection curve as aligned text (empty when nothing was selected).
-std::string FormatSelection(const FitResult& result);
 
 }  // namespace skinffd::fitter

@@ -38,7 +38,7 @@ skinffd_test(fitter_tests
 skinffd_test(pipeline_tests
   pipeline_test.cpp
 )
-target_link_libraries(pipeline_tests PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(pipeline_tests PRIVATE skinffd_cli_report nlohmann_json::nlohmann_json)
 target_link_libraries(formats_tests PRIVATE nlohmann_json::nlohmann_json)
 skinffd_test(gltf_io_tests
   gltf_io_test.cpp

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <omp.h>
 
+#include "fitter/cli/fit_report.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/example_manifest.h"
@@ -21,6 +22,7 @@
 namespace skinffd::fitter {
 namespace {
 
+using cli::FormatStageTable;
 using testing::CliRun;
 using testing::RunCli;
 
@@ -42,8 +44,8 @@ FitOptions PaperOptions() {
   options.selection.basis = LatticeBasisKind::kBernstein;
   options.selection.model = FfdModelKind::kLinear;
   options.selection.smoothness = 0;
-  options.refine_rounds = 0;
-  options.compare = true;
+  options.refinement.rounds = 0;
+  options.ffd.compare = true;
   return options;
 }
 
@@ -159,6 +161,72 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
   ASSERT_TRUE(weights && chosen);
   for (const StageReport& s : result.stages) EXPECT_TRUE(std::isfinite(s.holdout_rmse)) << s.name;
   EXPECT_LT(chosen->holdout_rmse, 0.5 * weights->holdout_rmse) << FormatStageTable(result);
+}
+
+// The stages run one at a time give FitExampleSet's table and rig; the
+// configuration is fixed so that the test pays for no selection.
+FitOptions FixedBendOptions() {
+  FitOptions options;
+  options.selection.divisions = {1, 3, 1};
+  options.selection.basis = LatticeBasisKind::kBernstein;
+  options.selection.model = FfdModelKind::kLinear;
+  options.selection.smoothness = 0;
+  return options;
+}
+
+Status RunStages(const formats::ExampleSet& set, const FitOptions& options, std::vector<StageReport>* reports,
+                 RefinementStage* refinement) {
+  InitialWeightsStage initial;
+  WeightStage weights;
+  SelectionStage selection;
+  FfdStage ffd;
+  SKINFFD_RETURN_IF_ERROR(FitInitialWeights(set, options.initial, {}, &initial));
+  SKINFFD_RETURN_IF_ERROR(FitWeights(set, initial, options.weights, {}, &weights));
+  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.selection, {}, &selection));
+  SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, {}, &ffd));
+  SKINFFD_RETURN_IF_ERROR(RefineJointly(set, initial, weights, selection, ffd, options.refinement, {}, refinement));
+  *reports = {initial.report, weights.report};
+  reports->insert(reports->end(), ffd.reports.begin(), ffd.reports.end());
+  reports->insert(reports->end(), refinement->rounds.begin(), refinement->rounds.end());
+  return Status::Ok();
+}
+
+TEST(BendArm, StagesRunAloneGiveTheWholeFitsTable) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  const FitOptions options = FixedBendOptions();
+  FitResult whole;
+  ASSERT_TRUE(FitExampleSet(set, options, &whole).ok());
+  std::vector<StageReport> reports;
+  RefinementStage refinement;
+  ASSERT_TRUE(RunStages(set, options, &reports, &refinement).ok());
+  ASSERT_EQ(reports.size(), whole.stages.size()) << FormatStageTable(whole);
+  ASSERT_GE(refinement.rounds.size(), 1u);
+  for (size_t i = 0; i < reports.size(); ++i) {
+    EXPECT_EQ(reports[i].name, whole.stages[i].name);
+    EXPECT_EQ(reports[i].example_rmse, whole.stages[i].example_rmse) << reports[i].name;
+    EXPECT_EQ(reports[i].holdout_rmse, whole.stages[i].holdout_rmse) << reports[i].name;
+  }
+  EXPECT_TRUE(refinement.by_holdout);  // auto validation on a set with holdout poses
+  EXPECT_EQ(refinement.chosen_stage.empty() ? "FFD exact" : refinement.chosen_stage, whole.chosen_stage);
+}
+
+// Unless the holdout poses are the validation set, they are a test set only:
+// refinement then keeps the round by example RMSE, whatever the holdout says.
+TEST(BendArm, RefinementChoosesByExampleErrorUnlessTheHoldoutValidates) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  FitOptions options = FixedBendOptions();
+  options.selection.validation = ValidationKind::kLeaveOneOut;
+  std::vector<StageReport> reports;
+  RefinementStage refinement;
+  ASSERT_TRUE(RunStages(set, options, &reports, &refinement).ok());
+  EXPECT_FALSE(refinement.by_holdout);
+  // Kept rounds lower the example RMSE, so by example RMSE the last kept round wins.
+  std::string last_kept;
+  for (const StageReport& r : refinement.rounds)
+    if (r.note.find("not kept") == std::string::npos) last_kept = r.name;
+  EXPECT_EQ(refinement.chosen_stage, last_kept);
 }
 
 // ---- the command-line program

@@ -377,7 +377,7 @@ TEST(Quantisation, TwistArmWeightsRmseChangeIsWithinTheStatedBound) {
   formats::ExampleSet set;
   ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_SHARED_DATA) + "/twist-arm/examples.json", &set).ok());
   fitter::FitOptions options;
-  options.solver = fitter::FfdSolverKind::kNone;
+  options.ffd.solver = fitter::FfdSolverKind::kNone;
   fitter::FitResult result;
   ASSERT_TRUE(fitter::FitExampleSet(set, options, &result).ok());
   const fitter::BakedRig& rig = result.rig;

@@ -17,6 +17,7 @@
 #include "fitter/cli/examples_command.h"
 #include "fitter/cli/export_command.h"
 #include "fitter/cli/cli_common.h"
+#include "fitter/cli/fit_report.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/atomic_file.h"
@@ -78,6 +79,8 @@ struct FitArgs {
   double prior = 1e-9, smooth = 0;
   uint32_t candidates = 0;
   std::string initial = "file";
+  std::string validation = "auto";
+  uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
 };
 
 int RunFit(const FitArgs& args) {
@@ -90,10 +93,10 @@ int RunFit(const FitArgs& args) {
   options.weights.prior_weight = args.prior;
   options.weights.smooth_weight = args.smooth;
   options.weights.candidates = args.candidates;
-  options.initial_weights = args.initial == "nearest-joint" ? skinffd::fitter::InitialWeights::kNearestJoint
-                                                            : skinffd::fitter::InitialWeights::kFile;
-  options.sweeps = args.sweeps;
-  options.compare = args.compare;
+  options.initial.kind = args.initial == "nearest-joint" ? skinffd::fitter::InitialWeights::kNearestJoint
+                                                         : skinffd::fitter::InitialWeights::kFile;
+  options.ffd.sweeps = args.sweeps;
+  options.ffd.compare = args.compare;
   options.selection.ridge = args.regularization;
   if (args.lattice != "auto")
     if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
@@ -106,14 +109,19 @@ int RunFit(const FitArgs& args) {
     if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0))
       return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
   }
-  options.refine_rounds = args.refine;
+  options.refinement.rounds = args.refine;
   options.selection.basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
                           : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
                                                     : skinffd::fitter::LatticeBasisKind::kAuto;
   if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
-  if (args.solver == "exact") options.solver = skinffd::fitter::FfdSolverKind::kExact;
-  else if (args.solver == "golden") options.solver = skinffd::fitter::FfdSolverKind::kGolden;
-  else options.solver = skinffd::fitter::FfdSolverKind::kNone;
+  options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
+                                 : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
+                                 : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
+                                                                      : skinffd::fitter::ValidationKind::kAuto;
+  options.selection.folds = args.folds;
+  if (args.solver == "exact") options.ffd.solver = skinffd::fitter::FfdSolverKind::kExact;
+  else if (args.solver == "golden") options.ffd.solver = skinffd::fitter::FfdSolverKind::kGolden;
+  else options.ffd.solver = skinffd::fitter::FfdSolverKind::kNone;
   for (const std::string& text : args.drivers) {
     const size_t colon = text.rfind(':');
     if (colon == std::string::npos) return Fail(Status::Error("--driver '" + text + "' is not JOINT:AXIS"));
@@ -127,7 +135,7 @@ int RunFit(const FitArgs& args) {
 
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
-  const std::string report = skinffd::fitter::FitReportJson(set, options, result);
+  const std::string report = skinffd::cli::FitReportJson(set, options, result);
   result.rig.extras.report_json = report;
   if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
     return Fail(s);
@@ -137,8 +145,8 @@ int RunFit(const FitArgs& args) {
   std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
               args.examples.c_str(), set.rest.vertex_count(), set.rest.joint_count(), set.examples.size(),
               set.holdout.size(), result.bbox_diagonal);
-  std::printf("%s", skinffd::fitter::FormatSelection(result).c_str());
-  std::printf("%s", skinffd::fitter::FormatStageTable(result).c_str());
+  std::printf("%s", skinffd::cli::FormatSelection(result).c_str());
+  std::printf("%s", skinffd::cli::FormatStageTable(result).c_str());
   if (std::isfinite(result.weights_l1_mean))
     std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e\n",
                 result.weights_l1_mean, result.weights_l1_max);
@@ -276,6 +284,12 @@ int main(int argc, char** argv) {
   fit_cmd->add_option("--ffd-smoothness", fit.smoothness,
                       "Smoothness across control points and keys (dimensionless), or auto")
       ->capture_default_str();
+  fit_cmd->add_option("--validation", fit.validation,
+                      "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, or auto (holdout when "
+                      "the set has them); refinement chooses its round by the holdout poses only when they validate")
+      ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold"}))->capture_default_str();
+  fit_cmd->add_option("--folds", fit.folds, "k of --validation k-fold")
+      ->check(CLI::Range(2u, 1000u))->capture_default_str();
   fit_cmd->add_option("--refine", fit.refine, "Rounds of joint weight/FFD refinement (0: off)")
       ->check(CLI::Range(0u, 100u))->capture_default_str();
   fit_cmd->add_option("--ffd-solver", fit.solver, "FFD coefficient solver")

@@ -1,0 +1,23 @@
+// FitReport: what `skinffd fit` shows of a fit: the JSON report (written
+// into the rig file and by --report) and the tables it prints. Kept out of
+// the fitter library, which returns data and never formats it.
+#pragma once
+
+#include <string>
+
+#include "fitter/fit_pipeline.h"
+#include "formats/example_set.h"
+
+namespace skinffd::cli {
+
+// The report as JSON text (options, drivers, lattice, selection curve, stages).
+std::string FitReportJson(const formats::ExampleSet& set, const fitter::FitOptions& options,
+                          const fitter::FitResult& result);
+
+// The stage table as aligned text, RMSE absolute and relative to the diagonal.
+std::string FormatStageTable(const fitter::FitResult& result);
+
+// The FFD selection curve as aligned text (empty when nothing was selected).
+std::string FormatSelection(const fitter::FitResult& result);
+
+}  // namespace skinffd::cli
