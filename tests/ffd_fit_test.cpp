@@ -119,6 +119,64 @@ TEST(FfdFit, ExactIsNoWorseThanEveryGoldenSchedule) {
   for (size_t i = 1; i < exact.size(); i += 3) EXPECT_EQ(exact[i], 0.0);
 }
 
+// The sparse solve on a B-spline lattice with two table drivers whose
+// examples sit on the grid of their keys: the result must be the minimum the
+// generating coefficients reach. (Single-driver tables at their keys' angles,
+// which split into one block per key, are exercised by ffd_selection_test.)
+TEST(FfdFit, SparseBlockSolveRecoversBSplineTables) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 900;
+  o.divisions = {2, 3, 2};
+  o.bspline = true;
+  o.drivers = 2;
+  o.table_keys = {-0.5f, 0.0f, 0.5f};
+  BakedRig truth = testing::MakeSyntheticRig(o);
+  const uint32_t P = runtime::ControlPointCount(truth.lattices[0]);
+  for (const runtime::Driver& d : truth.drivers)  // zero at the rest key, as fitted rigs are
+    for (uint32_t i = 0; i < 3 * P; ++i) truth.coefficients[d.coefficient_offset + 3 * P + i] = 0.0f;
+  std::vector<formats::Example> examples = ExamplesFromRig(truth, 9);
+  std::unique_ptr<runtime::Deformer> deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(truth.view(), &deformer).ok());
+  runtime::Evaluator evaluator(*deformer);
+  for (size_t e = 0; e < examples.size(); ++e) {  // every pair of keys of the two drivers
+    std::vector<float> euler(examples[e].pose.euler_rad.begin(), examples[e].pose.euler_rad.end());
+    std::vector<float> translations(examples[e].pose.translations.begin(), examples[e].pose.translations.end());
+    const runtime::Driver& d0 = truth.drivers[0];
+    const runtime::Driver& d1 = truth.drivers[1];
+    euler[3 * d0.joint + d0.axis] = o.table_keys[e % 3];
+    euler[3 * d1.joint + d1.axis] = o.table_keys[e / 3];
+    std::vector<float> out(3 * size_t(truth.vertex_count));
+    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+    examples[e].pose.euler_rad.assign(euler.begin(), euler.end());
+    examples[e].positions.assign(out.begin(), out.end());
+  }
+  FfdProblem problem;
+  ASSERT_TRUE(
+      FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
+  FfdNormalEquations normal;
+  ASSERT_TRUE(problem.Assemble({}, false, &normal).ok());
+  std::vector<double> c;
+  ASSERT_TRUE(normal.Solve({1e-12, 0, 0}, &c).ok());
+  EXPECT_EQ(normal.blocks(), 1u);  // the 3 x 3 grid of key pairs couples every key
+  // The independent answer: the generating coefficients reach (nearly) zero
+  // error; the solve, a minimiser, must do at least as well. Coefficients of
+  // control points that only the lattice's edge vertices feel are weakly
+  // determined (float targets), so they are compared through the error.
+  const std::vector<double> truth_c(truth.coefficients.begin(), truth.coefficients.end());
+  const double zero_error = problem.Objective(std::vector<double>(c.size(), 0.0));
+  const double truth_error = problem.Objective(truth_c);
+  EXPECT_LT(truth_error, 1e-6 * zero_error);
+  EXPECT_LE(problem.Objective(c), truth_error * (1 + 1e-6) + 1e-12 * zero_error);
+  size_t close = 0;
+  for (size_t i = 0; i < c.size(); ++i) close += std::abs(c[i] - truth_c[i]) < 1e-3;
+  EXPECT_GT(close, c.size() * 9 / 10);
+  // With key smoothness the keys couple into one solve; at a negligible
+  // weight it finds the same minimum.
+  std::vector<double> coupled;
+  ASSERT_TRUE(problem.SolveExact({1e-12, 0, 1e-12}, &coupled).ok());
+  EXPECT_LE(problem.Objective(coupled), truth_error * (1 + 1e-6) + 1e-12 * zero_error);
+}
+
 TEST(FfdFit, BuildRejectsEmptyInputs) {
   const BakedRig rig = testing::MakeSyntheticRig({});
   FfdProblem problem;

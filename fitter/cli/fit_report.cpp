@@ -1,0 +1,169 @@
+#include "fitter/cli/fit_report.h"
+
+#include <cmath>
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+namespace skinffd::cli {
+
+using fitter::BasisName;
+using fitter::DivisionsText;
+using fitter::DriverSpec;
+using fitter::FfdCandidate;
+using fitter::FfdSelection;
+using fitter::FitOptions;
+using fitter::FitResult;
+using fitter::InitialWeights;
+using fitter::ModelName;
+using fitter::StageReport;
+using fitter::WeightSolution;
+
+std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result) {
+  using nlohmann::json;
+  auto number = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  json report;
+  report["examples"] = set.manifest_path;
+  report["vertices"] = set.rest.vertex_count();
+  report["joints"] = set.rest.joint_count();
+  report["example_count"] = set.examples.size();
+  report["holdout_count"] = set.holdout.size();
+  report["bbox_diagonal"] = result.bbox_diagonal;
+  report["influences"] = result.rig.influences;
+  const char* solvers[] = {"none", "golden", "exact"};
+  report["ffd_solver"] = solvers[int(options.ffd.solver)];
+  const FfdSelection& sel = result.selection;
+  auto candidate_json = [&](const FfdCandidate& c) {
+    return json{{"model", ModelName(c.model)},
+                {"basis", BasisName(c.basis)},
+                {"lattice", DivisionsText(c.divisions)},
+                {"smoothness", c.smoothness},
+                {"validation_rmse", number(c.validation_rmse)},
+                {"holdout_rmse_scoring_only", number(c.holdout_rmse)},
+                {"control_points", c.control_points},
+                {"coefficients", c.coefficients},
+                {"factor_nonzeros", c.factor_nonzeros},
+                {"seconds", c.seconds},
+                {"skipped", c.skipped},
+                {"basis_functions", c.basis_functions},
+                {"basis_functions_per_frame", c.active_per_frame}};
+  };
+  json curve = json::array();
+  for (const FfdCandidate& c : sel.curve) curve.push_back(candidate_json(c));
+  report["ffd"] = {{"ridge", options.selection.ridge},
+                   {"chosen", candidate_json(sel.chosen)},
+                   {"validation", sel.validation},
+                   {"rule", sel.rule},
+                   {"stopped", sel.stopped},
+                   {"seconds", sel.seconds},
+                   {"key_smoothness", options.selection.key_smoothness},
+                   {"curve", curve}};
+  json drivers = json::array();
+  for (const DriverSpec& d : result.drivers)
+    drivers.push_back(set.rest.joints[d.joint].name + ":" + "xyz"[d.axis]);
+  report["drivers"] = drivers;
+  const WeightSolution& ws = result.weight_solution;
+  const bool nearest_joint = options.initial.kind == InitialWeights::kNearestJoint;
+  report["weights"] = {{"prior_weight", options.weights.prior_weight},
+                       {"smooth_weight", options.weights.smooth_weight},
+                       {"initial_weights", nearest_joint ? "nearest-joint" : "file"},
+                       {"limited_by_subset_search", ws.limited_by_subset_search},
+                       {"limited_by_support_search", ws.limited_by_support_search},
+                       {"limited_by_keep_largest", ws.limited_by_keep_largest},
+                       {"candidates_added_by_kkt_check", ws.candidates_added},
+                       {"l1_to_file_weights_mean", number(result.weights_l1_mean)},
+                       {"l1_to_file_weights_max", number(result.weights_l1_max)}};
+  json stages = json::array();
+  for (const StageReport& s : result.stages) {
+    stages.push_back({{"name", s.name},
+                      {"example_rmse", number(s.example_rmse)},
+                      {"example_rmse_relative", number(s.example_rmse / result.bbox_diagonal)},
+                      {"holdout_rmse", number(s.holdout_rmse)},
+                      {"holdout_rmse_relative", number(s.holdout_rmse / result.bbox_diagonal)},
+                      {"seconds", s.seconds},
+                      {"note", s.note}});
+  }
+  report["stages"] = stages;
+  report["chosen_stage"] = result.chosen_stage;
+  return report.dump(2);
+}
+
+std::string FormatSelection(const FitResult& result) {
+  const FfdSelection& sel = result.selection;
+  if (sel.curve.empty()) return "";
+  auto same = [](const FfdCandidate& a, const FfdCandidate& b) {
+    return a.model == b.model && a.basis == b.basis && a.divisions == b.divisions;
+  };
+  // The hindsight column: the holdout poses' error of each configuration,
+  // fitted on all examples; the choice never saw it.
+  bool hindsight = false;
+  for (const FfdCandidate& c : sel.curve) hindsight = hindsight || std::isfinite(c.holdout_rmse);
+  // The best configuration per lattice and model: the divisions curve.
+  std::string out = "FFD selection by " + sel.validation + " (best smoothness per lattice and model):\n";
+  char line[256];
+  std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11s %12s %10s %12s %8s %7s %8s\n", "model", "basis", "lattice",
+                "smoothness", "held-out", "rel.diag", hindsight ? "holdout*" : "", "coeffs", "per frm", "seconds");
+  out += line;
+  const FfdCandidate* hindsight_best = nullptr;
+  for (size_t i = 0; i < sel.curve.size(); ++i) {
+    const FfdCandidate& c = sel.curve[i];
+    if (std::isfinite(c.holdout_rmse) && (hindsight_best == nullptr || c.holdout_rmse < hindsight_best->holdout_rmse))
+      hindsight_best = &c;
+    bool best = true;
+    for (size_t j = 0; j < sel.curve.size(); ++j)
+      if (same(sel.curve[j], c) && (sel.curve[j].validation_rmse < c.validation_rmse ||
+                                    (sel.curve[j].validation_rmse == c.validation_rmse && j < i)))
+        best = false;
+    if (!best) continue;
+    if (!c.skipped.empty()) {
+      std::snprintf(line, sizeof line, "  %-7s %-9s %-8s skipped: %s\n", ModelName(c.model), BasisName(c.basis),
+                    DivisionsText(c.divisions).c_str(), c.skipped.c_str());
+      out += line;
+      continue;
+    }
+    char holdout[32] = "";
+    if (hindsight) std::snprintf(holdout, sizeof holdout, "%.6f", c.holdout_rmse);
+    std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6f %10.3e %12s %8llu %7u %8.2f%s\n",
+                  ModelName(c.model), BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
+                  c.validation_rmse, c.validation_rmse / result.bbox_diagonal, holdout,
+                  static_cast<unsigned long long>(c.coefficients), c.active_per_frame, c.seconds,
+                  (same(c, sel.chosen) && c.smoothness == sel.chosen.smoothness) ? "  <- chosen" : "");
+    out += line;
+  }
+  out += "  rule: " + sel.rule + "\n";
+  out += "  search stopped: " + sel.stopped + "; " + std::to_string(sel.curve.size()) + " configurations in " +
+         std::to_string(sel.seconds).substr(0, std::to_string(sel.seconds).find('.') + 2) + " s\n";
+  if (hindsight && hindsight_best != nullptr) {
+    std::snprintf(line, sizeof line,
+                  "  * holdout poses, scoring only: chosen %.6f, best in hindsight %.6f (%s %s %s, smoothness %g): "
+                  "%.3fx\n",
+                  sel.chosen.holdout_rmse, hindsight_best->holdout_rmse, ModelName(hindsight_best->model),
+                  BasisName(hindsight_best->basis), DivisionsText(hindsight_best->divisions).c_str(),
+                  hindsight_best->smoothness, sel.chosen.holdout_rmse / hindsight_best->holdout_rmse);
+    out += line;
+  }
+  return out;
+}
+
+std::string FormatStageTable(const FitResult& result) {
+  std::string out;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-24s %12s %10s %12s %10s %9s\n", "stage", "RMSE", "rel.diag", "holdout",
+                "rel.diag", "seconds");
+  out += line;
+  for (const StageReport& s : result.stages) {
+    const bool has_holdout = std::isfinite(s.holdout_rmse);
+    char holdout[32] = "-", holdout_rel[32] = "-";
+    if (has_holdout) {
+      std::snprintf(holdout, sizeof holdout, "%.6f", s.holdout_rmse);
+      std::snprintf(holdout_rel, sizeof holdout_rel, "%.3e", s.holdout_rmse / result.bbox_diagonal);
+    }
+    std::snprintf(line, sizeof line, "%-24s %12.6f %10.3e %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
+                  s.example_rmse / result.bbox_diagonal, holdout, holdout_rel, s.seconds,
+                  s.name == result.chosen_stage ? "  <- rig" : "");
+    out += line;
+  }
+  return out;
+}
+
+}  // namespace skinffd::cli
