@@ -6,6 +6,7 @@
 #include <cstring>
 #include <map>
 
+#include <Eigen/Cholesky>
 #include <Eigen/SparseCholesky>
 
 #include "fitter/golden_section.h"
@@ -788,6 +789,35 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
     for (size_t i = 0; i < b.unknowns.size(); ++i)
       (*coefficients)[free_index_[b.unknowns[i]]] = solution[Eigen::Index(i)];
   }
+  return Status::Ok();
+}
+
+Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
+                                      std::vector<double>* coefficients) const {
+  coefficients->assign(coefficient_count_, 0.0);
+  const Eigen::Index n = Eigen::Index(unknowns());
+  if (n == 0 || !(data_scale_ > 0)) return Status::Ok();
+  const double ridge = regularization.ridge * data_scale_;
+  const double smooth = regularization.smoothness > 0 && smooth_scale_ > 0
+                            ? regularization.smoothness * data_scale_ / smooth_scale_
+                            : 0.0;
+  const double key = regularization.key_smoothness > 0 && key_scale_ > 0
+                         ? regularization.key_smoothness * data_scale_ / key_scale_
+                         : 0.0;
+  Eigen::MatrixXd N = Eigen::MatrixXd::Zero(n, n);
+  Eigen::VectorXd rhs(n);
+  for (const Block& b : blocks_) {
+    const Eigen::SparseMatrix<double> M = b.data + smooth * b.smooth + key * b.key;
+    for (Eigen::Index col = 0; col < M.outerSize(); ++col)
+      for (Eigen::SparseMatrix<double>::InnerIterator it(M, col); it; ++it)
+        N(b.unknowns[size_t(it.row())], b.unknowns[size_t(col)]) = it.value();
+    for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[b.unknowns[i]] = b.rhs[Eigen::Index(i)];
+  }
+  N.diagonal().array() += ridge;
+  const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(N);
+  if (llt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised (dense)");
+  const Eigen::VectorXd solution = llt.solve(rhs);
+  for (Eigen::Index f = 0; f < n; ++f) (*coefficients)[free_index_[size_t(f)]] = solution[f];
   return Status::Ok();
 }
 

@@ -107,6 +107,10 @@ class FfdNormalEquations {
   // per block not found in `reuse`; solved blocks are added to `store`.
   Status Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
                const FfdSolutionCache* reuse = nullptr, FfdSolutionCache* store = nullptr);
+  // The reference: the same equations as one dense matrix, factorised by
+  // dense Cholesky (the fitter's previous path), for benchmarks and tests.
+  // O(n^2) memory, O(n^3) time.
+  Status SolveDense(const FfdRegularization& regularization, std::vector<double>* coefficients) const;
 
  private:
   friend class FfdProblem;

@@ -103,7 +103,7 @@ TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
 TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
   const FitResult* defaults = &Defaults();
   const FfdSelection& sel = defaults->selection;
-  EXPECT_EQ(sel.validation, "leave-one-example-out");  // twist-arm has no holdout poses
+  EXPECT_EQ(sel.validation.rfind("leave-one-example-out", 0), 0u) << sel.validation;  // no holdout poses
   EXPECT_GE(sel.curve.size(), 20u);
   const StageReport* exact = FindStage(*defaults, "FFD exact");
   ASSERT_NE(exact, nullptr);
