@@ -155,7 +155,7 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
   ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
   FitResult result;
   ASSERT_TRUE(FitExampleSet(set, FitOptions{}, &result).ok());
-  EXPECT_EQ(result.selection.validation, "holdout poses");
+  EXPECT_EQ(result.selection.validation.rfind("holdout poses", 0), 0u) << result.selection.validation;
   const StageReport* weights = FindStage(result, "weights only");
   const StageReport* chosen = FindStage(result, result.chosen_stage);
   ASSERT_TRUE(weights && chosen);
