@@ -11,7 +11,13 @@ add_library(skinffd::fitter ALIAS skinffd_fitter)
 # summation order, so the last bits of a fit, would depend on the thread
 # count. The fitter parallelises explicitly, per vertex, instead.
 target_compile_definitions(skinffd_fitter PUBLIC EIGEN_DONT_PARALLELIZE)
+# CHOLMOD (Debian's libsuitesparse-dev) factorises the FFD normal equations;
+# its supernodal kernels call BLAS (OpenBLAS where installed).
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+target_include_directories(skinffd_fitter PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(skinffd_fitter
-  PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX)
+  PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX
+  PRIVATE ${CHOLMOD_LIBRARY})
 
 add_subdirectory(cli)

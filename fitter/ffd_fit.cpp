@@ -4,8 +4,10 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
-#include <map>
 
+#include <mutex>
+
+#include <Eigen/CholmodSupport>
 #include <Eigen/Cholesky>
 #include <Eigen/SparseCholesky>
 
@@ -471,8 +473,10 @@ void FfdProblem::SmoothnessTriplets(const std::vector<int64_t>& slot, std::vecto
 }
 
 Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
-                            const FfdScales* scales) const {
+                            const FfdScales* scales, const FfdSolutionCache* reuse) const {
   if (!g_) return Status::Error("FFD fit: the problem was not built");
+  if (reuse != nullptr && scales == nullptr)
+    return Status::Error("FFD fit: reusing solved blocks needs the scales they were solved with");
   const Geometry& g = *g_;
   const uint32_t P = g.P, F = F_;
   const size_t n = free_index_.size();
@@ -480,13 +484,12 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   out->free_index_ = free_index_;
   out->coefficient_count_ = free_.size();
   out->couple_keys_ = couple_keys;
+  out->reuse_ = reuse;
   std::vector<int64_t> slot(free_.size(), -1);
   for (size_t i = 0; i < n; ++i) slot[free_index_[i]] = int64_t(i);
 
-  // Block moments: for every pair (f <= f') of basis functions co-active in
-  // some used example, sum_e alpha_ef alpha_ef' G_e (6 values per slot).
-  // Basis functions coupled this way (or by key smoothness) form one block
-  // of the solve: union-find over f.
+  // Blocks: basis functions that some used example activates together (or
+  // that key smoothness couples) solve together; union-find over f.
   std::vector<uint32_t> parent(F);
   for (uint32_t f = 0; f < F; ++f) parent[f] = f;
   auto root = [&](uint32_t f) {
@@ -494,53 +497,17 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     return f;
   };
   auto unite = [&](uint32_t a, uint32_t b) { parent[root(a)] = root(b); };
-  std::vector<int32_t> block_of(size_t(F) * F, -1);
-  std::vector<std::vector<double>> moments;
-  std::vector<std::vector<uint32_t>> touching(F);  // used examples with alpha_ef != 0
-  std::vector<uint32_t> pair_slots;  // only when the Gram matrices are not cached
-  std::vector<double> gram_scratch;
-  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(Eigen::Index(n));
+  std::vector<std::vector<uint32_t>> active(g.E);   // per used example, f with alpha_ef != 0
+  std::vector<std::vector<uint32_t>> touching(F);  // per f, the used examples activating it
   for (uint32_t e = 0; e < g.E; ++e) {
     if (!use.empty() && !use[e]) continue;
-    const double* alpha = &activations_[size_t(e) * F];
-    std::vector<uint32_t> active;
     for (uint32_t f = 0; f < F; ++f)
-      if (alpha[f] != 0) active.push_back(f);
-    if (active.empty()) continue;
-    for (uint32_t f : active) {
-      touching[f].push_back(e);
-      unite(f, active[0]);
-    }
-    const std::vector<double>* gram = nullptr;
-    if (!g.gram.empty()) {
-      gram = &g.gram[e];
-    } else {
-      if (pair_slots.empty()) g.PairSlots(&pair_slots);
-      g.ComputeGram(e, pair_slots, &gram_scratch);
-      gram = &gram_scratch;
-    }
-    for (size_t x = 0; x < active.size(); ++x)
-      for (size_t y = x; y < active.size(); ++y) {
-        const uint32_t f = active[x], f2 = active[y];
-        int32_t& b = block_of[size_t(f) * F + f2];
-        if (b < 0) {
-          b = int32_t(moments.size());
-          moments.emplace_back(size_t(6) * g.slots, 0.0);
-        }
-        const double w = alpha[f] * alpha[f2];
-        double* dst = moments[b].data();
-        const double* src = gram->data();
-        const size_t count = size_t(6) * g.slots;
-        for (size_t i = 0; i < count; ++i) dst[i] += w * src[i];
+      if (activations_[size_t(e) * F + f] != 0) {
+        active[e].push_back(f);
+        touching[f].push_back(e);
+        unite(f, active[e][0]);
       }
-    for (uint32_t f : active)
-      for (uint32_t k = 0; k < P; ++k)
-        for (uint32_t a = 0; a < 3; ++a) {
-          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
-          if (row >= 0) rhs[row] -= alpha[f] * g.projected[(size_t(e) * P + k) * 3 + a];
-        }
   }
-  // Key smoothness couples each table driver's keys.
   if (couple_keys) {
     uint32_t first = 0;
     for (const runtime::Driver& d : drivers_) {
@@ -550,25 +517,118 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       first += count;
     }
   }
+  std::vector<int32_t> block_of_root(F, -1);
+  std::vector<uint32_t> local(n, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const uint32_t r = root(free_index_[i] / (3 * P));
+    if (block_of_root[r] < 0) {
+      block_of_root[r] = int32_t(out->blocks_.size());
+      out->blocks_.emplace_back();
+    }
+    FfdNormalEquations::Block& block = out->blocks_[size_t(block_of_root[r])];
+    local[i] = uint32_t(block.unknowns.size());
+    block.unknowns.push_back(uint32_t(i));
+  }
+  auto block_of = [&](uint32_t f) { return block_of_root[root(f)]; };
+
+  // The signature: what a block's solution depends on, in terms that do not
+  // change between folds (driver position and key value, not basis index;
+  // example indices; the scales, appended once known).
+  for (FfdNormalEquations::Block& block : out->blocks_) {
+    std::vector<uint32_t> functions, examples;
+    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
+    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
+    for (uint32_t f : functions) {
+      uint32_t d = 0, first = 0;
+      while (first + runtime::DriverBasisCount(drivers_[d]) <= f) first += runtime::DriverBasisCount(drivers_[d++]);
+      block.signature += std::to_string(d) + ":";
+      if (drivers_[d].model == uint32_t(runtime::DriverModel::kTable)) {
+        uint32_t bits;
+        std::memcpy(&bits, &keys_[drivers_[d].key_offset + (f - first)], 4);
+        block.signature += std::to_string(bits) + ",";
+      } else {
+        block.signature += "linear,";
+      }
+      examples.insert(examples.end(), touching[f].begin(), touching[f].end());
+    }
+    std::sort(examples.begin(), examples.end());
+    examples.erase(std::unique(examples.begin(), examples.end()), examples.end());
+    block.signature += "|";
+    for (uint32_t e : examples) block.signature += std::to_string(e) + ",";
+  }
+  auto scale_text = [&](double data, double smooth, double key) {
+    char text[96];
+    std::snprintf(text, sizeof text, "|%a|%a|%a|%d", data, smooth, key, int(couple_keys));
+    return std::string(text);
+  };
+  if (scales != nullptr) {
+    out->data_scale_ = scales->data;
+    out->smooth_scale_ = scales->smooth;
+    out->key_scale_ = scales->key;
+    const std::string text = scale_text(scales->data, scales->smooth, scales->key);
+    for (FfdNormalEquations::Block& block : out->blocks_) {
+      block.signature += text;
+      block.cached = reuse != nullptr && reuse->blocks.count(block.signature) > 0;
+    }
+  }
+  auto built = [&](uint32_t f) { return !out->blocks_[size_t(block_of(f))].cached; };
+
+  // Block moments: for every pair (f <= f') of basis functions co-active in
+  // some used example, sum_e alpha_ef alpha_ef' G_e (6 values per slot).
+  std::vector<int32_t> moment_of(size_t(F) * F, -1);
+  std::vector<std::vector<double>> moments;
+  std::vector<uint32_t> pair_slots;  // only when the Gram matrices are not cached
+  std::vector<double> gram_scratch;
+  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(Eigen::Index(n));
+  const size_t gram_size = size_t(6) * g.slots;
+  for (uint32_t e = 0; e < g.E; ++e) {
+    if (active[e].empty() || !built(active[e][0])) continue;
+    const double* alpha = &activations_[size_t(e) * F];
+    const double* gram = nullptr;
+    if (!g.gram.empty()) {
+      gram = g.gram[e].data();
+    } else {
+      if (pair_slots.empty()) g.PairSlots(&pair_slots);
+      g.ComputeGram(e, pair_slots, &gram_scratch);
+      gram = gram_scratch.data();
+    }
+    for (size_t x = 0; x < active[e].size(); ++x)
+      for (size_t y = x; y < active[e].size(); ++y) {
+        const uint32_t f = active[e][x], f2 = active[e][y];
+        int32_t& m = moment_of[size_t(f) * F + f2];
+        if (m < 0) {
+          m = int32_t(moments.size());
+          moments.emplace_back(gram_size, 0.0);
+        }
+        const double w = alpha[f] * alpha[f2];
+        double* dst = moments[size_t(m)].data();
+        for (size_t i = 0; i < gram_size; ++i) dst[i] += w * gram[i];
+      }
+    for (uint32_t f : active[e])
+      for (uint32_t k = 0; k < P; ++k)
+        for (uint32_t a = 0; a < 3; ++a) {
+          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
+          if (row >= 0) rhs[row] -= alpha[f] * g.projected[(size_t(e) * P + k) * 3 + a];
+        }
+  }
 
   // The lower triangle in compressed columns, rows ascending: for column
-  // (f', k', b), rows (f >= f', k neighbour of k', a), row >= column.
+  // (f', k', b), rows (f >= f', k neighbour of k', a), row >= column. A
+  // cached block's columns stay empty.
   std::vector<int> outer(n + 1, 0), inner;
   std::vector<double> values;
-  inner.reserve(n * 64);
-  values.reserve(n * 64);
   double diagonal_sum = 0;
   for (size_t col = 0; col < n; ++col) {
     const uint32_t ci = free_index_[col];
     const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
-    for (uint32_t f = f2; f < F; ++f) {
-      const int32_t block = block_of[size_t(f2) * F + f];
-      if (block < 0) continue;
-      const double* bv = moments[block].data();
+    for (uint32_t f = f2; f < F && built(f2); ++f) {
+      const int32_t m = moment_of[size_t(f2) * F + f];
+      if (m < 0) continue;
+      const double* mv = moments[size_t(m)].data();
       for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
         const uint32_t k = g.nb_cp[x];
         if (f == f2 && k < k2) continue;
-        const double* sv = bv + size_t(6) * g.nb_slot[x];
+        const double* sv = mv + size_t(6) * g.nb_slot[x];
         for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
           const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
           if (row < 0) continue;
@@ -580,7 +640,7 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     }
     outer[col + 1] = int(inner.size());
   }
-  moments.clear();
+  std::vector<std::vector<double>>().swap(moments);
   std::vector<Eigen::Triplet<double>> lattice_terms, key_terms;
   SmoothnessTriplets(slot, &lattice_terms, couple_keys ? &key_terms : nullptr);
   Eigen::SparseMatrix<double> data{Eigen::Index(n), Eigen::Index(n)}, smooth{Eigen::Index(n), Eigen::Index(n)},
@@ -593,30 +653,16 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   std::vector<double>().swap(values);
   smooth.setFromTriplets(lattice_terms.begin(), lattice_terms.end());
   key.setFromTriplets(key_terms.begin(), key_terms.end());
-  if (scales != nullptr) {
-    out->data_scale_ = scales->data;
-    out->smooth_scale_ = scales->smooth;
-    out->key_scale_ = scales->key;
-  } else if (n > 0) {
+  if (scales == nullptr && n > 0) {
     out->data_scale_ = diagonal_sum / double(n);
     out->smooth_scale_ = smooth.diagonal().sum() / double(n);
     out->key_scale_ = key.diagonal().sum() / double(n);
+    const std::string text = scale_text(out->data_scale_, out->smooth_scale_, out->key_scale_);
+    for (FfdNormalEquations::Block& block : out->blocks_) block.signature += text;
   }
 
-  // Split into blocks. A block's unknowns keep their order, and no entry
-  // couples two blocks, so each block's columns copy over as they are.
-  std::vector<int32_t> block_index(F, -1);
-  std::vector<uint32_t> local(n, 0);
-  for (size_t i = 0; i < n; ++i) {
-    const uint32_t r = root(free_index_[i] / (3 * P));
-    if (block_index[r] < 0) {
-      block_index[r] = int32_t(out->blocks_.size());
-      out->blocks_.emplace_back();
-    }
-    FfdNormalEquations::Block& block = out->blocks_[block_index[r]];
-    local[i] = uint32_t(block.unknowns.size());
-    block.unknowns.push_back(uint32_t(i));
-  }
+  // Each built block's matrices: its unknowns keep their order and no entry
+  // couples two blocks, so its columns copy over as they are.
   auto extract = [&](const Eigen::SparseMatrix<double>& m, const FfdNormalEquations::Block& block) {
     const Eigen::Index size = Eigen::Index(block.unknowns.size());
     Eigen::SparseMatrix<double> sub(size, size);
@@ -635,30 +681,8 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     sub.outerIndexPtr()[size] = fill;
     return sub;
   };
-  // The signature: what the block's solution depends on, in terms that do
-  // not change between folds (driver position and key value, not basis
-  // index; example indices; the scales).
-  std::vector<std::string> basis_name(F);
-  {
-    uint32_t f = 0;
-    for (size_t d = 0; d < drivers_.size(); ++d) {
-      const uint32_t count = runtime::DriverBasisCount(drivers_[d]);
-      for (uint32_t i = 0; i < count; ++i, ++f) {
-        basis_name[f] = std::to_string(d) + ":";
-        if (drivers_[d].model == uint32_t(runtime::DriverModel::kTable)) {
-          uint32_t bits;
-          std::memcpy(&bits, &keys_[drivers_[d].key_offset + i], 4);
-          basis_name[f] += std::to_string(bits);
-        } else {
-          basis_name[f] += "linear";
-        }
-      }
-    }
-  }
-  char scale_text[96];
-  std::snprintf(scale_text, sizeof scale_text, "|%a|%a|%a|%d", out->data_scale_, out->smooth_scale_,
-                out->key_scale_, int(couple_keys));
   for (FfdNormalEquations::Block& block : out->blocks_) {
+    if (block.cached) continue;
     block.data = extract(data, block);
     block.smooth = extract(smooth, block);
     block.key = extract(key, block);
@@ -667,39 +691,42 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     block.pattern = block.data + identity + block.smooth + block.key;
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
     for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
-    std::vector<uint32_t> functions, examples;
-    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
-    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
-    for (uint32_t f : functions) {
-      block.signature += basis_name[f] + ",";
-      examples.insert(examples.end(), touching[f].begin(), touching[f].end());
-    }
-    std::sort(examples.begin(), examples.end());
-    examples.erase(std::unique(examples.begin(), examples.end()), examples.end());
-    block.signature += "|";
-    for (uint32_t e : examples) block.signature += std::to_string(e) + ",";
-    block.signature += scale_text;
   }
   return Status::Ok();
 }
 
-// The sparse Cholesky factor, with the symbolic part's size visible: Eigen
-// allocates L's column structure in analyzePattern.
-struct FfdNormalEquations::Factor
-    : Eigen::SimplicialLLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> {
-  size_t symbolic_nonzeros() const { return size_t(m_matrix.nonZeros()); }
+// OpenBLAS's own threads are off: the fitter runs folds and blocks on its
+// OpenMP threads, and one BLAS thread per call keeps every result the same
+// whatever the thread count. A weak reference, so another BLAS links too.
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+
+namespace {
+void SingleThreadedBlas() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    if (openblas_set_num_threads != nullptr) openblas_set_num_threads(1);
+  });
+}
+}  // namespace
+
+// CHOLMOD's supernodal Cholesky (dense BLAS-3 kernels on the supernodes: the
+// blocks of small lattices are nearly dense), AMD ordering only, quiet; the
+// symbolic factor's size is visible after analyzePattern.
+struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> {
+  Factor() {
+    SingleThreadedBlas();
+    cholmod().print = 0;
+    cholmod().nmethods = 1;
+    cholmod().method[0].ordering = CHOLMOD_AMD;
+    cholmod().postorder = 1;
+  }
+  size_t symbolic_nonzeros() const { return m_cholmodFactor != nullptr ? size_t(m_cholmodFactor->xsize) : 0; }
 };
 
 FfdNormalEquations::FfdNormalEquations() = default;
 FfdNormalEquations::~FfdNormalEquations() = default;
 FfdNormalEquations::FfdNormalEquations(FfdNormalEquations&&) noexcept = default;
 FfdNormalEquations& FfdNormalEquations::operator=(FfdNormalEquations&&) noexcept = default;
-
-const std::vector<double>* FfdSolutionCache::Find(const std::string& key) const {
-  for (const auto& [k, v] : entries)
-    if (k == key) return &v;
-  return nullptr;
-}
 
 size_t FfdNormalEquations::nonzeros() const {
   size_t count = 0;
@@ -716,7 +743,7 @@ size_t FfdNormalEquations::factor_nonzeros() const {
 
 Status FfdNormalEquations::Analyze() {
   for (Block& b : blocks_) {
-    if (b.factor) continue;
+    if (b.cached || b.factor) continue;
     b.factor = std::make_unique<Factor>();
     b.factor->analyzePattern(b.pattern);
     if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
@@ -726,8 +753,8 @@ Status FfdNormalEquations::Analyze() {
 
 size_t FfdNormalEquations::bytes() const {
   const size_t per_nonzero = sizeof(double) + sizeof(int);
-  // Per block: data, smoothness, key and pattern, and the factor; while one
-  // block factorises, its regularised copy and Eigen's permuted copy.
+  // Per block: data, smoothness, key and pattern, and the factor; while a
+  // block factorises, its regularised copy and the factoriser's permuted one.
   size_t total = 0, largest = 0;
   for (const Block& b : blocks_) {
     total += size_t(b.data.nonZeros() + b.smooth.nonZeros() + b.key.nonZeros() + b.pattern.nonZeros()) +
@@ -737,57 +764,84 @@ size_t FfdNormalEquations::bytes() const {
   return (total + largest) * per_nonzero;
 }
 
+FfdNormalEquations::Weights FfdNormalEquations::WeightsOf(const FfdRegularization& r) const {
+  Weights w;
+  w.ridge = r.ridge * data_scale_;
+  if (r.smoothness > 0 && smooth_scale_ > 0) w.smooth = r.smoothness * data_scale_ / smooth_scale_;
+  if (r.key_smoothness > 0 && key_scale_ > 0) w.key = r.key_smoothness * data_scale_ / key_scale_;
+  return w;
+}
+
+namespace {
+std::string RegularizationText(const FfdRegularization& r) {
+  char text[96];
+  std::snprintf(text, sizeof text, "%a|%a|%a", r.ridge, r.smoothness, r.key_smoothness);
+  return text;
+}
+}  // namespace
+
 Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
-                                 const FfdSolutionCache* reuse, FfdSolutionCache* store) {
+                                 FfdSolutionCache* store) {
   coefficients->assign(coefficient_count_, 0.0);
   if (unknowns() == 0) return Status::Ok();
   // No example moves the drivers: zero is optimal.
   if (!(data_scale_ > 0)) return Status::Ok();
   if (regularization.key_smoothness > 0 && !couple_keys_)
     return Status::Error("FFD normal equations were assembled without key smoothness terms");
-  const double ridge = regularization.ridge * data_scale_;
-  const double smooth = regularization.smoothness > 0 && smooth_scale_ > 0
-                            ? regularization.smoothness * data_scale_ / smooth_scale_
-                            : 0.0;
-  const double key = regularization.key_smoothness > 0 && key_scale_ > 0
-                         ? regularization.key_smoothness * data_scale_ / key_scale_
-                         : 0.0;
-  char reg_text[96];
-  std::snprintf(reg_text, sizeof reg_text, "|%a|%a|%a", regularization.ridge, regularization.smoothness,
-                regularization.key_smoothness);
-  for (Block& b : blocks_) {
-    const std::string cache_key = b.signature + reg_text;
-    const std::vector<double>* cached = reuse != nullptr ? reuse->Find(cache_key) : nullptr;
-    Eigen::VectorXd solution;
-    if (cached != nullptr && cached->size() == b.unknowns.size()) {
-      solution = Eigen::Map<const Eigen::VectorXd>(cached->data(), Eigen::Index(cached->size()));
-    } else {
-      if (!b.factor) {
-        b.factor = std::make_unique<Factor>();
-        b.factor->analyzePattern(b.pattern);
+  const Weights w = WeightsOf(regularization);
+  const std::string reg_text = RegularizationText(regularization);
+  // Blocks are independent: one per thread (serial inside an outer parallel
+  // region, such as the selection's folds).
+  std::vector<Eigen::VectorXd> solutions(blocks_.size());
+  std::vector<Status> status(blocks_.size(), Status::Ok());
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int64_t i = 0; i < int64_t(blocks_.size()); ++i) {
+    Block& b = blocks_[size_t(i)];
+    Eigen::VectorXd& solution = solutions[size_t(i)];
+    if (b.cached) {
+      const auto& by_reg = reuse_->blocks.at(b.signature);
+      const auto it = by_reg.find(reg_text);
+      if (it == by_reg.end() || it->second.size() != b.unknowns.size()) {
+        status[size_t(i)] = Status::Error("FFD normal equations: a reused block has no solution for this regularisation");
+        continue;
       }
-      Eigen::SparseMatrix<double> identity{b.data.rows(), b.data.cols()};
-      identity.setIdentity();
-      // Same pattern as `pattern` whatever the weights (sparse sums keep the
-      // union of their operands' structure), so the symbolic analysis holds.
-      const Eigen::SparseMatrix<double> N = b.data + ridge * identity + smooth * b.smooth + key * b.key;
-      if (N.nonZeros() != b.pattern.nonZeros())
-        return Status::Error("FFD normal equations: the regularised matrix lost its pattern");
-      b.factor->factorize(N);
-      if (b.factor->info() == Eigen::Success) {
-        solution = b.factor->solve(b.rhs);
-      } else {
-        // Rounding made the matrix indefinite: LDLT pivots through it.
-        Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(N);
-        if (ldlt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised");
-        solution = ldlt.solve(b.rhs);
-      }
-      if (!solution.allFinite()) return Status::Error("FFD solve produced non-finite coefficients");
-      if (store != nullptr)
-        store->entries.emplace_back(cache_key, std::vector<double>(solution.data(), solution.data() + solution.size()));
+      solution = Eigen::Map<const Eigen::VectorXd>(it->second.data(), Eigen::Index(it->second.size()));
+      continue;
     }
-    for (size_t i = 0; i < b.unknowns.size(); ++i)
-      (*coefficients)[free_index_[b.unknowns[i]]] = solution[Eigen::Index(i)];
+    if (!b.factor) {
+      b.factor = std::make_unique<Factor>();
+      b.factor->analyzePattern(b.pattern);
+    }
+    Eigen::SparseMatrix<double> identity{b.data.rows(), b.data.cols()};
+    identity.setIdentity();
+    // Same pattern as `pattern` whatever the weights (sparse sums keep the
+    // union of their operands' structure), so the symbolic analysis holds.
+    const Eigen::SparseMatrix<double> N = b.data + w.ridge * identity + w.smooth * b.smooth + w.key * b.key;
+    if (N.nonZeros() != b.pattern.nonZeros()) {
+      status[size_t(i)] = Status::Error("FFD normal equations: the regularised matrix lost its pattern");
+      continue;
+    }
+    b.factor->factorize(N);
+    if (b.factor->info() == Eigen::Success) {
+      solution = b.factor->solve(b.rhs);
+    } else {
+      // Rounding made the matrix indefinite: LDLT pivots through it.
+      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(N);
+      if (ldlt.info() != Eigen::Success) {
+        status[size_t(i)] = Status::Error("FFD normal equations could not be factorised");
+        continue;
+      }
+      solution = ldlt.solve(b.rhs);
+    }
+    if (!solution.allFinite()) status[size_t(i)] = Status::Error("FFD solve produced non-finite coefficients");
+  }
+  for (size_t i = 0; i < blocks_.size(); ++i) {
+    SKINFFD_RETURN_IF_ERROR(status[i]);
+    const Block& b = blocks_[i];
+    for (size_t x = 0; x < b.unknowns.size(); ++x)
+      (*coefficients)[free_index_[b.unknowns[x]]] = solutions[i][Eigen::Index(x)];
+    if (store != nullptr && !b.cached)
+      store->blocks[b.signature][reg_text].assign(solutions[i].data(), solutions[i].data() + solutions[i].size());
   }
   return Status::Ok();
 }
@@ -797,23 +851,18 @@ Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
   coefficients->assign(coefficient_count_, 0.0);
   const Eigen::Index n = Eigen::Index(unknowns());
   if (n == 0 || !(data_scale_ > 0)) return Status::Ok();
-  const double ridge = regularization.ridge * data_scale_;
-  const double smooth = regularization.smoothness > 0 && smooth_scale_ > 0
-                            ? regularization.smoothness * data_scale_ / smooth_scale_
-                            : 0.0;
-  const double key = regularization.key_smoothness > 0 && key_scale_ > 0
-                         ? regularization.key_smoothness * data_scale_ / key_scale_
-                         : 0.0;
+  const Weights w = WeightsOf(regularization);
   Eigen::MatrixXd N = Eigen::MatrixXd::Zero(n, n);
   Eigen::VectorXd rhs(n);
   for (const Block& b : blocks_) {
-    const Eigen::SparseMatrix<double> M = b.data + smooth * b.smooth + key * b.key;
+    if (b.cached) return Status::Error("FFD normal equations: the dense reference needs every block assembled");
+    const Eigen::SparseMatrix<double> M = b.data + w.smooth * b.smooth + w.key * b.key;
     for (Eigen::Index col = 0; col < M.outerSize(); ++col)
       for (Eigen::SparseMatrix<double>::InnerIterator it(M, col); it; ++it)
         N(b.unknowns[size_t(it.row())], b.unknowns[size_t(col)]) = it.value();
     for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[b.unknowns[i]] = b.rhs[Eigen::Index(i)];
   }
-  N.diagonal().array() += ridge;
+  N.diagonal().array() += w.ridge;
   const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(N);
   if (llt.info() != Eigen::Success) return Status::Error("FFD normal equations could not be factorised (dense)");
   const Eigen::VectorXd solution = llt.solve(rhs);

@@ -24,8 +24,8 @@
 
 #include <array>
 #include <cstdint>
+#include <map>
 #include <memory>
-#include <utility>
 #include <span>
 #include <string>
 #include <vector>
@@ -67,13 +67,13 @@ struct FfdBuildOptions {
 };
 
 // Solutions of independent blocks of the normal equations, keyed by what
-// determines them (the blocks' basis functions by driver and key, the
-// examples that touch them, the regularisation), so cross-validation folds
-// reuse the blocks a left-out example does not touch. Not thread-safe to
-// write; read concurrently once filled.
+// determines them (the block's signature: its basis functions by driver and
+// key, the examples that touch them, the regularisation scales; then the
+// regularisation), so cross-validation folds neither assemble nor factorise
+// the blocks a left-out example does not touch. Read concurrently once
+// filled; written by one thread.
 struct FfdSolutionCache {
-  std::vector<std::pair<std::string, std::vector<double>>> entries;
-  const std::vector<double>* Find(const std::string& key) const;
+  std::map<std::string, std::map<std::string, std::vector<double>>> blocks;
 };
 
 // The normal equations of the quadratic on some examples, assembled once and
@@ -103,13 +103,15 @@ class FfdNormalEquations {
   double smooth_scale() const { return smooth_scale_; }
   double key_scale() const { return key_scale_; }
   // Minimises the quadratic plus the regularisation; `coefficients` gets all
-  // coefficients (fixed ones zero). Cost: one sparse numeric factorisation
-  // per block not found in `reuse`; solved blocks are added to `store`.
+  // coefficients (fixed ones zero). Cost: one supernodal sparse numeric
+  // factorisation per assembled block (blocks in parallel); blocks left to
+  // the cache given to Assemble are copied from it. Solved blocks are added
+  // to `store` when given.
   Status Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
-               const FfdSolutionCache* reuse = nullptr, FfdSolutionCache* store = nullptr);
+               FfdSolutionCache* store = nullptr);
   // The reference: the same equations as one dense matrix, factorised by
   // dense Cholesky (the fitter's previous path), for benchmarks and tests.
-  // O(n^2) memory, O(n^3) time.
+  // O(n^2) memory, O(n^3) time. Needs every block assembled.
   Status SolveDense(const FfdRegularization& regularization, std::vector<double>* coefficients) const;
 
  private:
@@ -117,16 +119,23 @@ class FfdNormalEquations {
   struct Factor;
   struct Block {
     std::vector<uint32_t> unknowns;  // indices into free_index_, ascending
+    std::string signature;
+    bool cached = false;  // solutions come from reuse_; nothing below is built
     Eigen::SparseMatrix<double> data, smooth, key, pattern;  // lower triangles
     Eigen::VectorXd rhs;
-    std::string signature;
     std::unique_ptr<Factor> factor;
   };
+  // The absolute weights of the regularisation terms.
+  struct Weights {
+    double ridge = 0, smooth = 0, key = 0;
+  };
+  Weights WeightsOf(const FfdRegularization& regularization) const;
   std::vector<Block> blocks_;
   std::vector<uint32_t> free_index_;
   size_t coefficient_count_ = 0;
   bool couple_keys_ = false;
   double data_scale_ = 0, smooth_scale_ = 0, key_scale_ = 0;  // mean diagonals
+  const FfdSolutionCache* reuse_ = nullptr;
 };
 
 // Scales to measure the regularisation against, when several assemblies
@@ -173,10 +182,11 @@ class FfdProblem {
 
   // The normal equations on the examples in `use` (empty: all), with key
   // smoothness terms when `couple_keys`; regularisation scaled by `scales`
-  // when given, else by this assembly's own. Cost O(E * pairs of co-active
-  // basis functions * G) plus O(nonzeros).
+  // when given, else by this assembly's own. Blocks whose signature `reuse`
+  // holds are not built (needs `scales`; `reuse` must outlive `out`). Cost
+  // O(E * pairs of co-active basis functions * G) plus O(nonzeros).
   Status Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
-                  const FfdScales* scales = nullptr) const;
+                  const FfdScales* scales = nullptr, const FfdSolutionCache* reuse = nullptr) const;
 
   // Assemble, then Solve: the minimum of Objective(c, use) + regularisation.
   Status SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,

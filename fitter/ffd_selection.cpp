@@ -26,15 +26,6 @@ std::string DivisionsText(const std::array<uint32_t, 3>& d) {
   return std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
 }
 
-const char* ValidationName(ValidationKind validation) {
-  switch (validation) {
-    case ValidationKind::kHoldout: return "holdout";
-    case ValidationKind::kLeaveOneOut: return "leave-one-out";
-    case ValidationKind::kKFold: return "k-fold";
-    default: return "auto";
-  }
-}
-
 void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, FfdModelKind model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use) {
@@ -64,15 +55,22 @@ void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const 
   }
 }
 
-
-runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
-                                   double padding, LatticeBasisKind basis) {
-  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+namespace {
+// The axis-aligned bounds of 3-vectors.
+void Bounds(const std::vector<double>& positions, double lo[3], double hi[3]) {
+  for (int c = 0; c < 3; ++c) lo[c] = INFINITY, hi[c] = -INFINITY;
   for (size_t i = 0; i + 2 < positions.size(); i += 3)
     for (int c = 0; c < 3; ++c) {
       lo[c] = std::min(lo[c], positions[i + c]);
       hi[c] = std::max(hi[c], positions[i + c]);
     }
+}
+}  // namespace
+
+runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
+                                   double padding, LatticeBasisKind basis) {
+  double lo[3], hi[3];
+  Bounds(positions, lo, hi);
   const double pad = std::max(padding * BoundingBoxDiagonal(positions), 1e-6);
   runtime::Lattice lattice{};
   for (int r = 0; r < 3; ++r) {
@@ -87,12 +85,8 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
 }
 
 std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, uint32_t level) {
-  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (size_t i = 0; i + 2 < positions.size(); i += 3)
-    for (int c = 0; c < 3; ++c) {
-      lo[c] = std::min(lo[c], positions[i + c]);
-      hi[c] = std::max(hi[c], positions[i + c]);
-    }
+  double lo[3], hi[3];
+  Bounds(positions, lo, hi);
   const double longest = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-12});
   std::array<uint32_t, 3> d;
   for (int c = 0; c < 3; ++c)
@@ -100,7 +94,6 @@ std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, 
                                 runtime::kMaxLatticeDivisions);
   return d;
 }
-
 
 namespace {
 
@@ -137,13 +130,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   const uint32_t P = train.control_point_count(), V = set.rest.vertex_count();
   const size_t S = smoothness.size();
   const bool couple_keys = options.key_smoothness > 0;
-  int threads = 1;
-#pragma omp parallel
-  {
-#pragma omp single
-    threads = omp_get_num_threads();
-  }
-  const size_t budget = options.memory_limit_bytes / size_t(std::max(threads, 1));
+  const size_t budget = options.memory_limit_bytes / size_t(std::max(omp_get_max_threads(), 1));
   auto over_budget = [&](const FfdNormalEquations& normal) {
     return "normal equations and factors need " + std::to_string(normal.bytes() >> 20) + " MiB per thread, over " +
            std::to_string(budget >> 20) + " MiB (memory limit / threads)";
@@ -175,7 +162,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};
     std::vector<double> c;
     for (size_t i = 0; i < S; ++i) {
-      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, nullptr, &cache).ok()) continue;
+      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) continue;
       if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c);
     }
     out->holdout_count = holdout != nullptr ? double(V) * set.holdout.size() : 0;
@@ -200,7 +187,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     FfdProblem problem = train;
     Status s = problem.SetDrivers(drivers, keys, options.axes_mask);
     FfdNormalEquations normal;
-    if (s.ok()) s = problem.Assemble(fold.train, couple_keys, &normal, &scales);
+    if (s.ok()) s = problem.Assemble(fold.train, couple_keys, &normal, &scales, &cache);
     if (!s.ok()) {
       status[r] = std::move(s);
       continue;
@@ -212,7 +199,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     std::vector<double> c;
     for (size_t i = 0; i < S; ++i) {
       // Left INFINITY when it cannot be solved: the configuration loses.
-      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) break;
+      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c).ok()) break;
       error[r][i] = problem.Objective(c, fold.eval);
     }
   }
@@ -263,6 +250,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   if (kind == ValidationKind::kHoldout && !has_holdout)
     return Status::Error(set.manifest_path + ": validation by holdout poses was asked for, but the set has none");
 
+  selection->by_holdout = kind == ValidationKind::kHoldout;
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
@@ -295,7 +283,6 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   // DivisionsForLevel), rising until the curve flattens. Bernstein lattices
   // are global polynomials of degree n: beyond 6 they only ring.
   const std::vector<uint32_t> all_levels = {1, 2, 3, 4, 6, 8, 12, 16, 24, 32};
-  const uint32_t V = set.rest.vertex_count();
   say("choosing the FFD configuration by " + selection->validation + ": " + std::to_string(models.size()) +
       " models x " + std::to_string(bases.size()) + " lattice bases x lattice levels until the curve flattens x " +
       std::to_string(smoothness.size()) + " smoothness values; limits " + std::to_string(options.memory_limit_bytes >> 20) +
@@ -303,7 +290,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   size_t tried = 0;
   double best_rmse = INFINITY;
   std::string best_text;
+  char tolerance_text[32];
+  std::snprintf(tolerance_text, sizeof tolerance_text, "%g%%", options.tolerance * 100);
   for (LatticeBasisKind basis : bases) {
+    std::string stopped = "every lattice level tried";
     double basis_best = INFINITY;
     uint32_t flat = 0;
     std::vector<uint8_t> dropped(models.size(), 0);
@@ -318,14 +308,15 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         seen.push_back(d);
       }
       if (SecondsSince(start) > options.time_limit_seconds) {
-        selection->stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
+        stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
         break;
       }
       const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding, basis);
       const auto lattice_start = Clock::now();
       FfdProblem train, holdout;
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
-      if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout));
+      // The holdout poses are only measured (Objective): no Gram matrices.
+      if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
       const uint32_t P = runtime::ControlPointCount(lattice);
       double level_best = INFINITY;
       for (FfdModelKind model : models) {
@@ -389,8 +380,6 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
                         DivisionsText(d).c_str(), best_here.smoothness, best_rmse);
           best_text = line;
         }
-        // The time left, assuming each further configuration costs what the
-        // last did: an estimate, said as one.
         std::snprintf(line, sizeof line,
                       "  [%zu] %s %s %s: %llu coefficients, held-out RMSE %.6g (smoothness %g), %s; best so far %s",
                       tried, ModelName(model), BasisName(basis), DivisionsText(d).c_str(),
@@ -399,6 +388,25 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         say(line);
       }
       if (divisions_fixed) break;
+      // The time left: the next level's cost estimated from this one's,
+      // grown with the control points to the power 1.5 (the solves' cost
+      // grows faster than linearly: wider supernodes), and the limit.
+      size_t next_level = size_t(std::find(all_levels.begin(), all_levels.end(), level) - all_levels.begin()) + 1;
+      std::array<uint32_t, 3> next = d;
+      for (; next_level < all_levels.size() && next == d; ++next_level)
+        next = DivisionsForLevel(set.rest.positions, std::min(all_levels[next_level], runtime::kMaxLatticeDivisions));
+      const bool has_next = next != d && !(basis == LatticeBasisKind::kBernstein && all_levels[next_level - 1] > 6);
+      if (has_next) {
+        const double next_p = double(runtime::ControlPointCount(
+            LatticeAroundMesh(set.rest.positions, next, options.lattice_padding, basis)));
+        char line[200];
+        std::snprintf(line, sizeof line, "  lattice %s done in %s; the next (%s) about %s; at most %s left (limit)",
+                      DivisionsText(d).c_str(), Seconds(SecondsSince(lattice_start)).c_str(),
+                      DivisionsText(next).c_str(),
+                      Seconds(SecondsSince(lattice_start) * std::pow(next_p / P, 1.5)).c_str(),
+                      Seconds(std::max(0.0, options.time_limit_seconds - SecondsSince(start))).c_str());
+        say(line);
+      }
       for (size_t m = 0; m < models.size(); ++m)
         if (model_best[m] > level_best * (1 + options.prune_factor * options.tolerance)) dropped[m] = 1;
       // The curve flattens: `flat_levels` levels in a row that lowered the
@@ -407,14 +415,13 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         basis_best = level_best;
         flat = 0;
       } else if (++flat >= options.flat_levels) {
-        if (selection->stopped.empty())
-          selection->stopped = "curve flat: " + std::to_string(flat) + " lattice levels in a row without a " +
-                               std::to_string(options.tolerance * 100).substr(0, 4) + "% gain";
+        stopped = "curve flat (" + std::to_string(flat) + " levels in a row without a " + tolerance_text + " gain)";
         break;
       }
     }
+    if (!selection->stopped.empty()) selection->stopped += "; ";
+    selection->stopped += std::string(BasisName(basis)) + ": " + stopped;
   }
-  if (selection->stopped.empty()) selection->stopped = "every lattice level tried";
   double best = INFINITY;
   for (const FfdCandidate& c : selection->curve) best = std::min(best, c.validation_rmse);
   if (!std::isfinite(best))
@@ -432,11 +439,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   selection->seconds = SecondsSince(start);
   char rule[200];
   std::snprintf(rule, sizeof rule,
-                "cheapest configuration (basis functions per frame, delta arrays, control points) within %g%% of the "
+                "cheapest configuration (basis functions per frame, delta arrays, control points) within %s of the "
                 "lowest held-out RMSE",
-                options.tolerance * 100);
+                tolerance_text);
   selection->rule = rule;
-  (void)V;
   return Status::Ok();
 }
 

@@ -34,7 +34,6 @@ enum class ValidationKind { kAuto, kHoldout, kLeaveOneOut, kKFold };
 
 const char* ModelName(FfdModelKind model);
 const char* BasisName(LatticeBasisKind basis);
-const char* ValidationName(ValidationKind validation);
 std::string DivisionsText(const std::array<uint32_t, 3>& divisions);  // "LxMxN"
 
 struct DriverSpec {
@@ -93,6 +92,9 @@ struct FfdCandidate {
 
 struct FfdSelection {
   std::string validation;  // the rule, in words
+  // The held-out error is the holdout poses' (validation kHoldout, or kAuto
+  // on a set that has them), also when the configuration was fixed.
+  bool by_holdout = false;
   std::vector<FfdCandidate> curve;
   FfdCandidate chosen;
   std::string rule;

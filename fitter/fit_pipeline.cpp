@@ -248,9 +248,6 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   const formats::RestModel& rest = set.rest;
   *stage = SelectionStage{};
   stage->drivers = drivers.empty() ? DetectDrivers(set) : std::vector<DriverSpec>(drivers.begin(), drivers.end());
-  stage->holdout_validation =
-      options.validation == ValidationKind::kHoldout ||
-      (options.validation == ValidationKind::kAuto && !set.holdout.empty());
   if (stage->drivers.empty()) {
     say("no joint angle varies across the examples: no FFD driver, weights only");
     return Status::Ok();
@@ -335,7 +332,7 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   // overfit, so the round kept is the lowest held-out RMSE when the holdout
   // poses are the validation set; when they are only a test set, choosing by
   // them would leak it into the fit, so the lowest example RMSE then.
-  stage->by_holdout = selection.holdout_validation && !set.holdout.empty();
+  stage->by_holdout = selection.selection.by_holdout && !set.holdout.empty();
   auto score = [&](const StageReport& report) { return stage->by_holdout ? report.holdout_rmse : report.example_rmse; };
   const StageReport& exact = ffd.reports.back();
   double example_rmse = exact.example_rmse, best_score = score(exact);

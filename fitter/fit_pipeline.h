@@ -97,10 +97,6 @@ struct WeightStage {
 struct SelectionStage {
   std::vector<DriverSpec> drivers;  // empty: no angle varies, so no FFD
   FfdSelection selection;
-  // Whether the held-out error is the holdout poses' (validation kHoldout, or
-  // kAuto on a set that has them). Otherwise the holdout poses are a test set
-  // only, and no later stage may choose by them.
-  bool holdout_validation = false;
   // The chosen configuration, ready to solve and bake.
   runtime::Lattice lattice{};
   std::vector<runtime::Driver> runtime_drivers;
@@ -179,8 +175,9 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
 
 // Stage 4: the FFD coefficients of the selected configuration with the
 // weights fixed: golden-section schedules and/or the exact solve. Cost
-// O(E*V*(K + P^2)) to build the problem (P control points), then one exact
-// solve (FfdProblem::SolveExact), or per golden sweep one search per coefficient.
+// O(E*V*(K + s^2)) to build the problem (s control points felt per vertex),
+// then one exact solve (FfdProblem::SolveExact), or per golden sweep one
+// search per coefficient.
 Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const SelectionStage& selection,
               const FfdSolveOptions& options, const ProgressFn& progress, FfdStage* stage);
 

@@ -3,13 +3,15 @@
 
     python3 tests/data/generate_arm_sets.py
 
-writes tests/data/bend-arm, tests/data/twist-bend-arm, tests/data/twist-wide-arm
-and tests/data/flex-bulge-arm.
+writes tests/data/bend-arm, tests/data/twist-bend-arm, tests/data/twist-wide-arm,
+tests/data/flex-bulge-arm and tests/data/twist-arm-4k.
 
 All sets share one rest model: a cylinder along +Y (radius 0.25, length 2,
-33 rings of 24 vertices), joints upperarm (y = 0) -> forearm (the elbow,
-y = 1) -> hand (y = 2), rigid initial weights (upperarm below the elbow,
-forearm above), like ../shared/data/twist-arm.
+33 rings of 24 vertices = 792 vertices), joints upperarm (y = 0) -> forearm
+(the elbow, y = 1) -> hand (y = 2), rigid initial weights (upperarm below the
+elbow, forearm above), like ../shared/data/twist-arm. The exception is
+twist-arm-4k, whose rest model is the same arm at a finer resolution
+(rest_mesh(100, 40): 100 rings of 40 vertices = 4,000 vertices).
 
 The example shapes are sculpted analytically, not skinned, so that weights
 alone cannot reproduce them:
@@ -49,6 +51,9 @@ above. Sculpted on top of it:
   0.035 * smoothstep(flex / 140) on the inner side (-X) when flexing and by
   0.015 * smoothstep(-flex / 40) on the outer side (+X) when hyperextended.
 
+twist-arm-4k: twist-wide-arm (same sculpt_twist_wide, same example and holdout
+angles) on the 4,000-vertex rest model, for sizes nearer a real character.
+
 Example files are named t<twist>_b<flex>, with an "m" before negative angles
 (tm060_b000 is twist -60). Standard library only; deterministic output.
 """
@@ -62,20 +67,22 @@ RINGS, SEGMENTS, RADIUS, LENGTH = 33, 24, 0.25, 2.0
 ELBOW = 1.0
 
 
-def rest_mesh():
+def rest_mesh(rings=RINGS, segments=SEGMENTS):
+    """The rest cylinder: `rings` rings (y = 0 to LENGTH) of `segments` vertices each."""
     positions, normals, triangles = [], [], []
-    for r in range(RINGS):
-        y = LENGTH * r / (RINGS - 1)
-        for s in range(SEGMENTS):
-            phi = 2 * math.pi * s / SEGMENTS
+    for r in range(rings):
+        y = LENGTH * r / (rings - 1)
+        for s in range(segments):
+            phi = 2 * math.pi * s / segments
             positions.append((RADIUS * math.cos(phi), y, RADIUS * math.sin(phi)))
             normals.append((math.cos(phi), 0.0, math.sin(phi)))
-    for r in range(RINGS - 1):
-        for s in range(SEGMENTS):
-            a = r * SEGMENTS + s
-            b = r * SEGMENTS + (s + 1) % SEGMENTS
-            c, d = a + SEGMENTS, b + SEGMENTS
+    for r in range(rings - 1):
+        for s in range(segments):
+            a = r * segments + s
+            b = r * segments + (s + 1) % segments
+            c, d = a + segments, b + segments
             triangles += [a, c, b, b, c, d]
+    assert len(positions) <= 65536  # indices are written as unsigned shorts
     return positions, normals, triangles
 
 
@@ -243,6 +250,10 @@ def write_set(folder, examples, holdout, positions, normals, triangles, shape=sc
         f.write("\n")
 
 
+TWIST_WIDE_EXAMPLES = [(t, 0) for t in (-60, -25, 0, 35, 70, 110, 150)]
+TWIST_WIDE_HOLDOUT = [(t, 0) for t in (-45, -12, 18, 52, 90, 130)]
+
+
 def main():
     here = os.path.dirname(os.path.abspath(__file__))
     positions, normals, triangles = rest_mesh()
@@ -250,12 +261,14 @@ def main():
               [(0, b) for b in (15, 45, 75, 105)], positions, normals, triangles)
     write_set(os.path.join(here, "twist-bend-arm"), [(t, b) for t in (0, 45, 90) for b in (0, 60, 120)],
               [(22, 30), (67, 90), (30, 100), (80, 20)], positions, normals, triangles)
-    write_set(os.path.join(here, "twist-wide-arm"), [(t, 0) for t in (-60, -25, 0, 35, 70, 110, 150)],
-              [(t, 0) for t in (-45, -12, 18, 52, 90, 130)], positions, normals, triangles,
-              shape=sculpt_twist_wide)
+    write_set(os.path.join(here, "twist-wide-arm"), TWIST_WIDE_EXAMPLES, TWIST_WIDE_HOLDOUT,
+              positions, normals, triangles, shape=sculpt_twist_wide)
     write_set(os.path.join(here, "flex-bulge-arm"), [(0, b) for b in (-20, 0, 25, 50, 80, 110, 140)],
               [(0, b) for b in (-10, 12, 38, 65, 95, 125)], positions, normals, triangles,
               shape=sculpt_flex_bulge)
+    positions_4k, normals_4k, triangles_4k = rest_mesh(100, 40)
+    write_set(os.path.join(here, "twist-arm-4k"), TWIST_WIDE_EXAMPLES, TWIST_WIDE_HOLDOUT,
+              positions_4k, normals_4k, triangles_4k, shape=sculpt_twist_wide)
 
 
 if __name__ == "__main__":
