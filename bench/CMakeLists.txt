@@ -6,4 +6,5 @@ target_link_libraries(skinffd_weight_bench PRIVATE skinffd::fitter benchmark::be
 add_executable(skinffd_ffd_bench ffd_fit_bench.cpp)
 target_include_directories(skinffd_ffd_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_link_libraries(skinffd_ffd_bench PRIVATE skinffd::fitter benchmark::benchmark)
-target_compile_definitions(skinffd_ffd_bench PRIVATE SKINFFD_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
+target_compile_definitions(skinffd_ffd_bench PRIVATE SKINFFD_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data"
+  SKINFFD_TEST_DATA="${PROJECT_SOURCE_DIR}/tests/data")

@@ -1,21 +1,25 @@
 // FFD fitting speed and memory, reference in the same run:
-// - Solve/*: one exact solve of a configuration on twist-arm, the sparse
-//   block Cholesky (default) against the dense Cholesky of the same normal
-//   equations (the previous path);
-// - Selection/twist-arm: the default configuration search (leave-one-out
-//   over 5 examples), the fit's dominant stage;
+// - Solve/*: one exact solve of a configuration on twist-arm (assembly
+//   included), the supernodal sparse block Cholesky (default) against the
+//   dense Cholesky of the same normal equations (the previous path);
+// - Selection: the default configuration search on twist-arm (leave-one-out
+//   over 5 examples);
+// - DefaultFit/*: `skinffd fit` with no flags, every stage, on twist-arm
+//   (2,440 vertices) and tests/data/twist-arm-4k (4,000 vertices, holdout);
 // - SelectionMemory/E: a 20-vertex mesh with E examples: the bytes the
-//   selection holds (geometry, and normal equations plus factor), per example.
+//   selection holds (geometry, and normal equations plus factor).
 #include <cmath>
-#include <memory>
 #include <string>
+
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include <benchmark/benchmark.h>
 
 #include "fitter/ffd_selection.h"
 #include "fitter/fit_pipeline.h"
 #include "formats/example_manifest.h"
-#include "runtime/deformer.h"
 #include "test_rigs.h"
 
 namespace {
@@ -91,6 +95,24 @@ void Selection(benchmark::State& state) {
 }
 BENCHMARK(Selection)->Unit(benchmark::kSecond)->Iterations(1);
 
+// Arg 0: twist-arm (shared data), 1: tests/data/twist-arm-4k.
+void DefaultFit(benchmark::State& state) {
+  formats::ExampleSet set;
+  const std::string path = state.range(0) == 0 ? SKINFFD_SHARED_DATA "/twist-arm/examples.json"
+                                               : SKINFFD_TEST_DATA "/twist-arm-4k/examples.json";
+  if (!formats::ReadExampleSet(path, &set).ok()) {
+    state.SkipWithError("cannot read the example set");
+    return;
+  }
+  fitter::FitResult result;
+  for (auto _ : state)
+    if (!fitter::FitExampleSet(set, fitter::FitOptions{}, &result).ok()) state.SkipWithError("fit failed");
+  state.counters["vertices"] = set.rest.vertex_count();
+  state.counters["selection_s"] = result.selection.seconds;
+  state.SetLabel(std::string(state.range(0) == 0 ? "twist-arm" : "twist-arm-4k") + ", kept " + result.chosen_stage);
+}
+BENCHMARK(DefaultFit)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
+
 // A 20-vertex mesh with E examples (k-fold above 12): the selection's
 // memory. Counters: bytes of the problem's geometry per example, and of the
 // largest normal equations plus factor.
@@ -101,22 +123,8 @@ void SelectionMemory(benchmark::State& state) {
   o.divisions = {1, 2, 1};
   o.bspline = true;
   const fitter::BakedRig truth = testing::MakeSyntheticRig(o);
-  std::unique_ptr<runtime::Deformer> deformer;
-  if (!runtime::Deformer::Create(truth.view(), &deformer).ok()) std::abort();
-  runtime::Evaluator evaluator(*deformer);
-  std::vector<formats::Example> examples;
-  for (uint32_t e = 0; e < E; ++e) {
-    std::vector<float> euler, translations;
-    testing::MakeRandomPose(truth, e, &euler, &translations);
-    euler[0] = -1.0f + 2.0f * float(e) / float(E);
-    std::vector<float> out(3 * size_t(truth.vertex_count));
-    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
-    formats::Example ex;
-    ex.pose.euler_rad.assign(euler.begin(), euler.end());
-    ex.pose.translations.assign(translations.begin(), translations.end());
-    ex.positions.assign(out.begin(), out.end());
-    examples.push_back(std::move(ex));
-  }
+  const std::vector<formats::Example> examples = testing::ExamplesFromRig(
+      truth, E, 0, [&](uint32_t e, std::vector<float>& euler) { euler[0] = -1.0f + 2.0f * float(e) / float(E); });
   const fitter::DriverSpec spec{0, 0};
   size_t geometry = 0, normal_bytes = 0;
   for (auto _ : state) {
@@ -145,4 +153,16 @@ BENCHMARK(SelectionMemory)->Arg(10)->Arg(100)->Arg(1000)->Unit(benchmark::kMilli
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  // As the skinffd program runs (cli::KeepFreedMemoryForReuse): freed
+  // matrices stay in the heap for the next one.
+#if defined(__GLIBC__)
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+#endif
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

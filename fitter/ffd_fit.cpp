@@ -618,6 +618,17 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   std::vector<int> outer(n + 1, 0), inner;
   std::vector<double> values;
   double diagonal_sum = 0;
+  {  // An upper bound of the entries, so the arrays grow once.
+    size_t bound = 0;
+    for (size_t col = 0; col < n; ++col) {
+      const uint32_t ci = free_index_[col], k2 = (ci / 3) % P, f2 = ci / (3 * P);
+      if (!built(f2)) continue;
+      for (uint32_t f = f2; f < F; ++f)
+        if (moment_of[size_t(f2) * F + f] >= 0) bound += 3 * size_t(g.nb_start[k2 + 1] - g.nb_start[k2]);
+    }
+    inner.reserve(bound);
+    values.reserve(bound);
+  }
   for (size_t col = 0; col < n; ++col) {
     const uint32_t ci = free_index_[col];
     const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
@@ -683,12 +694,22 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   };
   for (FfdNormalEquations::Block& block : out->blocks_) {
     if (block.cached) continue;
-    block.data = extract(data, block);
-    block.smooth = extract(smooth, block);
-    block.key = extract(key, block);
-    Eigen::SparseMatrix<double> identity{block.data.rows(), block.data.cols()};
+    const Eigen::SparseMatrix<double> d = extract(data, block), s = extract(smooth, block), k = extract(key, block);
+    Eigen::SparseMatrix<double> identity{d.rows(), d.cols()};
     identity.setIdentity();
-    block.pattern = block.data + identity + block.smooth + block.key;
+    // Sparse sums keep the union of their operands' structure (no value is
+    // dropped), so each term's values land on the same pattern.
+    block.matrix = d + identity + s + k;
+    bool aligned = true;
+    auto values_on_pattern = [&](const Eigen::SparseMatrix<double>& sum) {
+      aligned = aligned && sum.nonZeros() == block.matrix.nonZeros();
+      return std::vector<double>(sum.valuePtr(), sum.valuePtr() + sum.nonZeros());
+    };
+    block.data = values_on_pattern(d + 0.0 * identity + 0.0 * s + 0.0 * k);
+    block.identity = values_on_pattern(0.0 * d + identity + 0.0 * s + 0.0 * k);
+    block.smooth = values_on_pattern(0.0 * d + 0.0 * identity + s + 0.0 * k);
+    block.key = values_on_pattern(0.0 * d + 0.0 * identity + 0.0 * s + k);
+    if (!aligned) return Status::Error("FFD normal equations: a term's values do not align with the pattern");
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
     for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
   }
@@ -730,7 +751,7 @@ FfdNormalEquations& FfdNormalEquations::operator=(FfdNormalEquations&&) noexcept
 
 size_t FfdNormalEquations::nonzeros() const {
   size_t count = 0;
-  for (const Block& b : blocks_) count += size_t(b.pattern.nonZeros());
+  for (const Block& b : blocks_) count += size_t(b.matrix.nonZeros());
   return count;
 }
 
@@ -745,7 +766,7 @@ Status FfdNormalEquations::Analyze() {
   for (Block& b : blocks_) {
     if (b.cached || b.factor) continue;
     b.factor = std::make_unique<Factor>();
-    b.factor->analyzePattern(b.pattern);
+    b.factor->analyzePattern(b.matrix);
     if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
   }
   return Status::Ok();
@@ -753,15 +774,16 @@ Status FfdNormalEquations::Analyze() {
 
 size_t FfdNormalEquations::bytes() const {
   const size_t per_nonzero = sizeof(double) + sizeof(int);
-  // Per block: data, smoothness, key and pattern, and the factor; while a
-  // block factorises, its regularised copy and the factoriser's permuted one.
+  // Per block: the matrix, its four terms' values and the factor; while a
+  // block factorises, the factoriser's permuted copy of the matrix.
   size_t total = 0, largest = 0;
   for (const Block& b : blocks_) {
-    total += size_t(b.data.nonZeros() + b.smooth.nonZeros() + b.key.nonZeros() + b.pattern.nonZeros()) +
-             (b.factor ? b.factor->symbolic_nonzeros() : 0);
-    largest = std::max(largest, 2 * size_t(b.pattern.nonZeros()));
+    const size_t nnz = size_t(b.matrix.nonZeros());
+    total += nnz * per_nonzero + 4 * nnz * sizeof(double) +
+             (b.factor ? b.factor->symbolic_nonzeros() * sizeof(double) : 0);
+    largest = std::max(largest, nnz * per_nonzero);
   }
-  return (total + largest) * per_nonzero;
+  return total + largest;
 }
 
 FfdNormalEquations::Weights FfdNormalEquations::WeightsOf(const FfdRegularization& r) const {
@@ -810,23 +832,17 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
     }
     if (!b.factor) {
       b.factor = std::make_unique<Factor>();
-      b.factor->analyzePattern(b.pattern);
+      b.factor->analyzePattern(b.matrix);
     }
-    Eigen::SparseMatrix<double> identity{b.data.rows(), b.data.cols()};
-    identity.setIdentity();
-    // Same pattern as `pattern` whatever the weights (sparse sums keep the
-    // union of their operands' structure), so the symbolic analysis holds.
-    const Eigen::SparseMatrix<double> N = b.data + w.ridge * identity + w.smooth * b.smooth + w.key * b.key;
-    if (N.nonZeros() != b.pattern.nonZeros()) {
-      status[size_t(i)] = Status::Error("FFD normal equations: the regularised matrix lost its pattern");
-      continue;
-    }
-    b.factor->factorize(N);
+    double* values = b.matrix.valuePtr();
+    for (size_t x = 0; x < b.data.size(); ++x)
+      values[x] = b.data[x] + w.ridge * b.identity[x] + w.smooth * b.smooth[x] + w.key * b.key[x];
+    b.factor->factorize(b.matrix);
     if (b.factor->info() == Eigen::Success) {
       solution = b.factor->solve(b.rhs);
     } else {
       // Rounding made the matrix indefinite: LDLT pivots through it.
-      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(N);
+      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(b.matrix);
       if (ldlt.info() != Eigen::Success) {
         status[size_t(i)] = Status::Error("FFD normal equations could not be factorised");
         continue;
@@ -856,10 +872,10 @@ Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
   Eigen::VectorXd rhs(n);
   for (const Block& b : blocks_) {
     if (b.cached) return Status::Error("FFD normal equations: the dense reference needs every block assembled");
-    const Eigen::SparseMatrix<double> M = b.data + w.smooth * b.smooth + w.key * b.key;
-    for (Eigen::Index col = 0; col < M.outerSize(); ++col)
-      for (Eigen::SparseMatrix<double>::InnerIterator it(M, col); it; ++it)
-        N(b.unknowns[size_t(it.row())], b.unknowns[size_t(col)]) = it.value();
+    for (Eigen::Index col = 0; col < b.matrix.outerSize(); ++col)
+      for (Eigen::Index x = b.matrix.outerIndexPtr()[col]; x < b.matrix.outerIndexPtr()[col + 1]; ++x)
+        N(b.unknowns[size_t(b.matrix.innerIndexPtr()[x])], b.unknowns[size_t(col)]) =
+            b.data[size_t(x)] + w.smooth * b.smooth[size_t(x)] + w.key * b.key[size_t(x)];
     for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[b.unknowns[i]] = b.rhs[Eigen::Index(i)];
   }
   N.diagonal().array() += w.ridge;

@@ -121,7 +121,11 @@ class FfdNormalEquations {
     std::vector<uint32_t> unknowns;  // indices into free_index_, ascending
     std::string signature;
     bool cached = false;  // solutions come from reuse_; nothing below is built
-    Eigen::SparseMatrix<double> data, smooth, key, pattern;  // lower triangles
+    // The regularised matrix's pattern (lower triangle; data, identity,
+    // smoothness and key smoothness together) and each term's values on it,
+    // so a solve fills `matrix` in place for any weights.
+    Eigen::SparseMatrix<double> matrix;
+    std::vector<double> data, identity, smooth, key;
     Eigen::VectorXd rhs;
     std::unique_ptr<Factor> factor;
   };

@@ -3,10 +3,16 @@
 #pragma once
 
 #include <cmath>
+#include <functional>
+#include <memory>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "fitter/bake.h"
 #include "fitter/fit_pipeline.h"
+#include "formats/example_set.h"
+#include "runtime/deformer.h"
 #include "runtime/rig_math.h"
 
 namespace skinffd::testing {
@@ -108,6 +114,33 @@ inline void MakeRandomPose(const fitter::BakedRig& rig, uint32_t seed, std::vect
     (*euler)[i] = 0.8f * unit(rng);
     (*translations)[i] = rig.rest_translations[i] + 0.05f * unit(rng);
   }
+}
+
+// Examples evaluated by the runtime on `rig` (its FFD included): random
+// poses (seeds `seed`, `seed` + 1, ...), each edited by `pose(e, euler)`
+// when given (to put a driver at a chosen angle) before it is evaluated.
+inline std::vector<formats::Example> ExamplesFromRig(
+    const fitter::BakedRig& rig, uint32_t count, uint32_t seed = 100,
+    const std::function<void(uint32_t, std::vector<float>&)>& pose = {}) {
+  std::unique_ptr<runtime::Deformer> deformer;
+  if (!runtime::Deformer::Create(rig.view(), &deformer).ok()) return {};
+  runtime::Evaluator evaluator(*deformer);
+  std::vector<formats::Example> examples;
+  for (uint32_t e = 0; e < count; ++e) {
+    std::vector<float> euler, translations;
+    MakeRandomPose(rig, seed + e, &euler, &translations);
+    if (pose) pose(e, euler);
+    std::vector<float> out(3 * size_t(rig.vertex_count));
+    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+    formats::Example ex;
+    ex.name = "e";
+    ex.name += std::to_string(e);
+    ex.pose.euler_rad.assign(euler.begin(), euler.end());
+    ex.pose.translations.assign(translations.begin(), translations.end());
+    ex.positions.assign(out.begin(), out.end());
+    examples.push_back(std::move(ex));
+  }
+  return examples;
 }
 
 }  // namespace skinffd::testing

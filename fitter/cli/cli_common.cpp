@@ -2,6 +2,10 @@
 
 #include <cstdio>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace skinffd::cli {
 
 int Fail(const Status& status) {
@@ -27,6 +31,13 @@ Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSe
       return Status::Error("rig joint " + std::to_string(j) + " is '" + names[j] + "', the example set's is '" +
                            set.rest.joints[j].name + "'");
   return Status::Ok();
+}
+
+void KeepFreedMemoryForReuse() {
+#if defined(__GLIBC__)
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+#endif
 }
 
 }  // namespace skinffd::cli

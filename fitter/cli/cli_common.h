@@ -15,6 +15,13 @@ namespace skinffd::cli {
 int Fail(const Status& status);
 // "skinffd: <text>" on stderr.
 void Progress(const std::string& text);
+
+// Keeps freed memory in the process's heap instead of returning it to the
+// system: the fitter allocates and frees many matrices of megabytes, and
+// glibc's default maps each afresh, so every one pays its page faults again
+// (measured: the default twist-arm fit takes half the time with this).
+// A process-wide choice, so the program's, not the libraries'.
+void KeepFreedMemoryForReuse();
 // "skinffd: warning: <text>" on stderr.
 void Warn(const std::string& text);
 

@@ -266,6 +266,7 @@ int RunInspect(const std::string& path) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  skinffd::cli::KeepFreedMemoryForReuse();
   CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
   app.require_subcommand(1);
   int threads = 0;
