@@ -54,6 +54,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                    {"chosen", candidate_json(sel.chosen)},
                    {"validation", sel.validation},
                    {"rule", sel.rule},
+                   {"validation_is_holdout", sel.by_holdout},
                    {"stopped", sel.stopped},
                    {"seconds", sel.seconds},
                    {"key_smoothness", options.selection.key_smoothness},

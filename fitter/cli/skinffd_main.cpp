@@ -102,8 +102,8 @@ int RunFit(const FitArgs& args) {
   if (args.lattice != "auto")
     if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
   options.selection.model = args.model == "linear"  ? skinffd::fitter::FfdModelKind::kLinear
-                      : args.model == "table" ? skinffd::fitter::FfdModelKind::kTable
-                                              : skinffd::fitter::FfdModelKind::kAuto;
+                            : args.model == "table" ? skinffd::fitter::FfdModelKind::kTable
+                                                    : skinffd::fitter::FfdModelKind::kAuto;
   if (args.smoothness != "auto") {
     char* end = nullptr;
     options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
@@ -112,8 +112,8 @@ int RunFit(const FitArgs& args) {
   }
   options.refinement.rounds = args.refine;
   options.selection.basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
-                          : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
-                                                    : skinffd::fitter::LatticeBasisKind::kAuto;
+                            : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
+                                                      : skinffd::fitter::LatticeBasisKind::kAuto;
   if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
   options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
                                  : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
