@@ -113,8 +113,9 @@ void DefaultFit(benchmark::State& state) {
 }
 BENCHMARK(DefaultFit)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
 
-// A 20-vertex mesh with E examples (k-fold above 12): the selection's
-// memory. Counters: bytes of the problem's geometry per example, and of the
+// A 20-vertex mesh with E examples, its driver (a table) at 8 distinct
+// angles, the other joints posed at random: the selection's memory.
+// Counters: bytes of the problem's geometry per example, and of the
 // largest normal equations plus factor.
 void SelectionMemory(benchmark::State& state) {
   const uint32_t E = uint32_t(state.range(0));
@@ -124,7 +125,7 @@ void SelectionMemory(benchmark::State& state) {
   o.bspline = true;
   const fitter::BakedRig truth = testing::MakeSyntheticRig(o);
   const std::vector<formats::Example> examples = testing::ExamplesFromRig(
-      truth, E, 0, [&](uint32_t e, std::vector<float>& euler) { euler[0] = -1.0f + 2.0f * float(e) / float(E); });
+      truth, E, 0, [&](uint32_t e, std::vector<float>& euler) { euler[0] = -1.0f + 2.0f * float(e % 8) / 7.0f; });
   const fitter::DriverSpec spec{0, 0};
   size_t geometry = 0, normal_bytes = 0;
   for (auto _ : state) {
