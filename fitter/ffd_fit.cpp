@@ -571,7 +571,12 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       block.cached = reuse != nullptr && reuse->blocks.count(block.signature) > 0;
     }
   }
-  auto built = [&](uint32_t f) { return !out->blocks_[size_t(block_of(f))].cached; };
+  // Whether f's block is built: it has free unknowns (a table's rest key
+  // alone has none) and the cache does not hold it.
+  auto built = [&](uint32_t f) {
+    const int32_t b = block_of(f);
+    return b >= 0 && !out->blocks_[size_t(b)].cached;
+  };
 
   // Block moments: for every pair (f <= f') of basis functions co-active in
   // some used example, sum_e alpha_ef alpha_ef' G_e (6 values per slot).
