@@ -42,7 +42,7 @@ const TwistArm& GetTwistArm() {
     fitter::FitResult result;
     if (!fitter::FitExampleSet(a.set, options, &result).ok()) std::abort();
     a.weighted = result.rig;
-    a.drivers = fitter::DetectDrivers(a.set);
+    a.drivers = fitter::DetectDrivers(a.set).drivers;
     return a;
   }();
   return arm;
@@ -51,10 +51,10 @@ const TwistArm& GetTwistArm() {
 // Args: model (0 linear, 1 table), level, dense (0/1).
 void Solve(benchmark::State& state) {
   const TwistArm& arm = GetTwistArm();
-  const auto model = state.range(0) ? fitter::FfdModelKind::kTable : fitter::FfdModelKind::kLinear;
+  const auto model = state.range(0) ? runtime::DriverModel::kTable : runtime::DriverModel::kLinear;
   const auto d = fitter::DivisionsForLevel(arm.set.rest.positions, uint32_t(state.range(1)));
   const runtime::Lattice lattice =
-      fitter::LatticeAroundMesh(arm.set.rest.positions, d, 0.01, fitter::LatticeBasisKind::kBSpline);
+      fitter::LatticeAroundMesh(arm.set.rest.positions, d, 0.01, runtime::LatticeBasis::kCubicBSpline);
   std::vector<runtime::Driver> drivers;
   std::vector<float> keys;
   fitter::MakeDrivers(arm.set.examples, arm.drivers, model, runtime::ControlPointCount(lattice), &drivers, &keys);
@@ -90,7 +90,7 @@ void Selection(benchmark::State& state) {
       state.SkipWithError("selection failed");
   }
   state.counters["configurations"] = double(selection.curve.size());
-  state.SetLabel("chose " + std::string(fitter::ModelName(selection.chosen.model)) + " " +
+  state.SetLabel("chose " + std::string(runtime::DriverModelName(selection.chosen.model)) + " " +
                  fitter::DivisionsText(selection.chosen.divisions));
 }
 BENCHMARK(Selection)->Unit(benchmark::kSecond)->Iterations(1);
@@ -133,10 +133,10 @@ void SelectionMemory(benchmark::State& state) {
       const auto d = fitter::DivisionsForLevel(std::vector<double>(truth.rest_positions.begin(), truth.rest_positions.end()), level);
       const runtime::Lattice lattice = fitter::LatticeAroundMesh(
           std::vector<double>(truth.rest_positions.begin(), truth.rest_positions.end()), d, 0.01,
-          fitter::LatticeBasisKind::kBSpline);
+          runtime::LatticeBasis::kCubicBSpline);
       std::vector<runtime::Driver> drivers;
       std::vector<float> keys;
-      fitter::MakeDrivers(examples, std::span(&spec, 1), fitter::FfdModelKind::kTable,
+      fitter::MakeDrivers(examples, std::span(&spec, 1), runtime::DriverModel::kTable,
                           runtime::ControlPointCount(lattice), &drivers, &keys);
       fitter::FfdProblem problem;
       if (!fitter::FfdProblem::Build(truth, lattice, drivers, keys, examples, 7, &problem).ok()) std::abort();

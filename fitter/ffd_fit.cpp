@@ -51,6 +51,12 @@ struct FfdProblem::Geometry {
   uint32_t slots = 0;
   std::vector<uint32_t> nb_start, nb_cp, nb_slot;
   std::vector<float> euler;       // E*3J: the examples' angles, as the runtime reads them
+  // The baked weights (K per vertex, dequantised) and the joints' parents,
+  // for the drivers' supports.
+  uint32_t K = 0;
+  std::vector<uint32_t> weight_joints;
+  std::vector<double> weight_values;
+  std::vector<int32_t> parents;
   std::vector<double> linear;     // E*V*9: A_ev row-major
   std::vector<double> residual0;  // E*V*3: x0_ev - x*_ev
   std::vector<double> projected;  // E*P*3: U^T (A_ev^T r0_ev)
@@ -131,7 +137,7 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
   g.E = E, g.V = V, g.P = P, g.J = J;
   g.grid = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
             runtime::ControlPointsAlong(lattice, 2)};
-  const bool bspline = lattice.basis == uint32_t(runtime::LatticeBasis::kCubicBSpline);
+  const bool bspline = lattice.basis == runtime::LatticeBasis::kCubicBSpline;
   for (int a = 0; a < 3; ++a) g.box[a] = bspline ? 4u : g.grid[a];
   g.box_size = g.box[0] * g.box[1] * g.box[2];
   for (uint32_t z = 0; z < g.box[2]; ++z)
@@ -235,9 +241,11 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
 
   // Blended skin matrix of every vertex in every example, from the runtime's
   // own forward kinematics and the baked weights.
-  std::vector<uint32_t> joints;
-  std::vector<double> weights;
+  std::vector<uint32_t>& joints = g.weight_joints;
+  std::vector<double>& weights = g.weight_values;
   DequantisedWeights(rig, &joints, &weights);
+  g.K = K;
+  g.parents.assign(view.skeleton.parents.begin(), view.skeleton.parents.end());
   g.linear.assign(size_t(E) * V * 9, 0.0);
   g.residual0.assign(size_t(E) * V * 3, 0.0);
   std::vector<runtime::Affine3f> globals(J), skin(J);
@@ -302,9 +310,10 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
 
 Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
                          std::span<const runtime::Driver> drivers, std::span<const float> keys,
-                         const std::vector<formats::Example>& examples, uint32_t axes_mask, FfdProblem* out) {
+                         const std::vector<formats::Example>& examples, uint32_t axes_mask, FfdProblem* out,
+                         const FfdSupport& support) {
   SKINFFD_RETURN_IF_ERROR(Build(rig, lattice, examples, out));
-  return out->SetDrivers(drivers, keys, axes_mask);
+  return out->SetDrivers(drivers, keys, axes_mask, support);
 }
 
 uint32_t FfdProblem::example_count() const { return g_ ? g_->E : 0; }
@@ -312,7 +321,7 @@ uint32_t FfdProblem::control_point_count() const { return g_ ? g_->P : 0; }
 size_t FfdProblem::geometry_bytes() const { return g_ ? g_->Bytes() : 0; }
 
 Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::span<const float> keys,
-                              uint32_t axes_mask) {
+                              uint32_t axes_mask, const FfdSupport& support) {
   if (!g_) return Status::Error("FFD fit: the problem was not built");
   const Geometry& g = *g_;
   if (drivers.empty()) return Status::Error("FFD fit needs at least one driver");
@@ -321,7 +330,7 @@ Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::spa
   std::vector<bool> basis_free;
   for (const runtime::Driver& d : drivers) {
     if (d.joint >= g.J || d.axis > 2) return Status::Error("FFD fit: a driver names a joint or axis out of range");
-    const bool table = d.model == uint32_t(runtime::DriverModel::kTable);
+    const bool table = d.model == runtime::DriverModel::kTable;
     if (table && (d.key_count < 2 || size_t(d.key_offset) + d.key_count > keys.size()))
       return Status::Error("FFD fit: a table driver's keys are out of range");
     for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
@@ -331,14 +340,45 @@ Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::spa
   F_ = F;
   drivers_.assign(drivers.begin(), drivers.end());
   keys_.assign(keys.begin(), keys.end());
+  driver_of_.clear();
+  for (uint32_t d = 0; d < drivers.size(); ++d) driver_of_.insert(driver_of_.end(), runtime::DriverBasisCount(drivers[d]), d);
+  // Supports: per joint, the control points felt by a vertex its joint or
+  // the joint's parent weights at min_weight or more.
+  masks_.assign(drivers.size(), {});
+  if (support.kind == DriverSupport::kJointRegion) {
+    std::map<uint32_t, std::vector<uint8_t>> by_joint;
+    for (uint32_t d = 0; d < drivers.size(); ++d) {
+      const uint32_t joint = drivers[d].joint;
+      auto [it, added] = by_joint.try_emplace(joint);
+      if (added) {
+        std::vector<uint8_t>& mask = it->second;
+        mask.assign(g.P, 0);
+        const int32_t parent = g.parents[joint];
+        for (uint32_t v = 0; v < g.V; ++v) {
+          if (!g.inside[v]) continue;
+          bool in_region = false;
+          for (uint32_t k = 0; k < g.K; ++k) {
+            const uint32_t j = g.weight_joints[size_t(v) * g.K + k];
+            if ((j == joint || int32_t(j) == parent) && g.weight_values[size_t(v) * g.K + k] >= support.min_weight)
+              in_region = true;
+          }
+          if (!in_region) continue;
+          const double* w = &g.weight[size_t(v) * g.box_size];
+          for (uint32_t x = 0; x < g.box_size; ++x)
+            if (w[x] != 0) mask[g.origin[v] + g.box_offset[x]] = 1;
+        }
+      }
+      masks_[d] = it->second;
+    }
+  }
   // Activations from the float angles, as the runtime computes them.
   activations_.assign(size_t(g.E) * F, 0.0);
   double max_activation = 0;
   for (uint32_t e = 0; e < g.E; ++e) {
     double* activation = &activations_[size_t(e) * F];
     for (const runtime::Driver& d : drivers) {
-      runtime::DriverBasisActivations<double>(d, keys.data(), g.euler[size_t(e) * 3 * g.J + 3 * d.joint + d.axis],
-                                              activation);
+      const float value = runtime::DriverValueFromEuler(d, &g.euler[size_t(e) * 3 * g.J + 3 * d.joint]);
+      runtime::DriverBasisActivations<double>(d, keys.data(), double(value), activation);
       for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
         max_activation = std::max(max_activation, std::abs(activation[i]));
       activation += runtime::DriverBasisCount(d);
@@ -350,7 +390,7 @@ Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::spa
     for (uint32_t k = 0; k < g.P; ++k)
       for (uint32_t a = 0; a < 3; ++a) {
         const uint32_t i = (f * g.P + k) * 3 + a;
-        if (basis_free[f] && g.felt[k] && (axes_mask >> a & 1u)) {
+        if (basis_free[f] && g.felt[k] && ControlPointFree(driver_of_[f], k) && (axes_mask >> a & 1u)) {
           free_[i] = true;
           free_index_.push_back(i);
         }
@@ -473,7 +513,7 @@ void FfdProblem::SmoothnessTriplets(const std::vector<int64_t>& slot, std::vecto
 }
 
 Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
-                            const FfdScales* scales, const FfdSolutionCache* reuse) const {
+                            const FfdScales* scales, const FfdSolutionCache* reuse, size_t byte_limit) const {
   if (!g_) return Status::Error("FFD fit: the problem was not built");
   if (reuse != nullptr && scales == nullptr)
     return Status::Error("FFD fit: reusing solved blocks needs the scales they were solved with");
@@ -488,8 +528,80 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   std::vector<int64_t> slot(free_.size(), -1);
   for (size_t i = 0; i < n; ++i) slot[free_index_[i]] = int64_t(i);
 
-  // Blocks: basis functions that some used example activates together (or
-  // that key smoothness couples) solve together; union-find over f.
+  // has(f, k): basis function f has a free coefficient at control point k.
+  auto has = [&](uint32_t f, uint32_t k) {
+    const size_t i = (size_t(f) * P + k) * 3;
+    return slot[i] >= 0 || slot[i + 1] >= 0 || slot[i + 2] >= 0;
+  };
+  // The shared pattern of two basis functions: control-point pairs (k2 of
+  // the first, k of the second) that some vertex feels together, visited in
+  // the order the columns are assembled in (k2 ascending, then k); for one
+  // function with itself only k >= k2. `visit(k2, x)` gets nb index x.
+  auto for_each_shared = [&](uint32_t fa, uint32_t fb, auto&& visit) {
+    for (uint32_t k2 = 0; k2 < P; ++k2) {
+      if (!has(fa, k2)) continue;
+      for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
+        const uint32_t k = g.nb_cp[x];
+        if ((fa == fb && k < k2) || !has(fb, k)) continue;
+        visit(k2, x);
+      }
+    }
+  };
+
+  // Co-active pairs (f <= f2) of basis functions: some used example
+  // activates both.
+  std::vector<std::vector<uint32_t>> active(g.E);   // per used example, f with alpha_ef != 0
+  std::vector<std::vector<uint32_t>> touching(F);  // per f, the used examples activating it
+  std::vector<std::vector<uint32_t>> coactive(F);  // per f, the f2 >= f co-active with it
+  for (uint32_t e = 0; e < g.E; ++e) {
+    if (!use.empty() && !use[e]) continue;
+    for (uint32_t f = 0; f < F; ++f)
+      if (activations_[size_t(e) * F + f] != 0) {
+        active[e].push_back(f);
+        touching[f].push_back(e);
+      }
+    for (size_t x = 0; x < active[e].size(); ++x)
+      for (size_t y = x; y < active[e].size(); ++y) coactive[active[e][x]].push_back(active[e][y]);
+  }
+  // Their shared pattern's size, counted once per pair of drivers (basis
+  // functions of one driver share its support): zero means they never meet.
+  std::vector<uint8_t> any_free(F, 0);
+  for (size_t i = 0; i < n; ++i) any_free[free_index_[i] / (3 * P)] = 1;
+  std::map<std::pair<uint32_t, uint32_t>, std::array<size_t, 2>> shared_by_drivers;  // {f != f2, f == f2}
+  auto shared_size = [&](uint32_t f, uint32_t f2) -> size_t {
+    // The free basis functions of one driver have the same free control
+    // points, so one count stands for every pair of the two drivers.
+    if (!any_free[f] || !any_free[f2]) return 0;
+    const std::pair<uint32_t, uint32_t> key{driver_of_[f], driver_of_[f2]};
+    auto it = shared_by_drivers.find(key);
+    if (it == shared_by_drivers.end()) {
+      std::array<size_t, 2> count{0, 0};
+      if (key.first == key.second) {
+        for_each_shared(f, f, [&](uint32_t, uint32_t) { ++count[1]; });
+        // Distinct functions of one driver: both orders of every pair.
+        for (uint32_t k2 = 0; k2 < P; ++k2)
+          if (has(f, k2))
+            for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) count[0] += has(f, g.nb_cp[x]);
+      } else {
+        for_each_shared(f, f2, [&](uint32_t, uint32_t) { ++count[0]; });
+        count[1] = count[0];
+      }
+      it = shared_by_drivers.emplace(key, count).first;
+    }
+    return it->second[f == f2 ? 1 : 0];
+  };
+  std::vector<std::vector<std::pair<uint32_t, size_t>>> partners(F);  // per f: (f2 >= f, shared size)
+  for (uint32_t f = 0; f < F; ++f) {
+    std::vector<uint32_t>& c = coactive[f];
+    std::sort(c.begin(), c.end());
+    c.erase(std::unique(c.begin(), c.end()), c.end());
+    for (uint32_t f2 : c)
+      if (const size_t size = shared_size(f, f2); size > 0) partners[f].push_back({f2, size});
+    std::vector<uint32_t>().swap(c);
+  }
+
+  // Blocks: basis functions that couple (co-active and sharing a vertex, or
+  // coupled by key smoothness) solve together; union-find over f.
   std::vector<uint32_t> parent(F);
   for (uint32_t f = 0; f < F; ++f) parent[f] = f;
   auto root = [&](uint32_t f) {
@@ -497,17 +609,8 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     return f;
   };
   auto unite = [&](uint32_t a, uint32_t b) { parent[root(a)] = root(b); };
-  std::vector<std::vector<uint32_t>> active(g.E);   // per used example, f with alpha_ef != 0
-  std::vector<std::vector<uint32_t>> touching(F);  // per f, the used examples activating it
-  for (uint32_t e = 0; e < g.E; ++e) {
-    if (!use.empty() && !use[e]) continue;
-    for (uint32_t f = 0; f < F; ++f)
-      if (activations_[size_t(e) * F + f] != 0) {
-        active[e].push_back(f);
-        touching[f].push_back(e);
-        unite(f, active[e][0]);
-      }
-  }
+  for (uint32_t f = 0; f < F; ++f)
+    for (const auto& [f2, size] : partners[f]) unite(f, f2);
   if (couple_keys) {
     uint32_t first = 0;
     for (const runtime::Driver& d : drivers_) {
@@ -542,7 +645,7 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       uint32_t d = 0, first = 0;
       while (first + runtime::DriverBasisCount(drivers_[d]) <= f) first += runtime::DriverBasisCount(drivers_[d++]);
       block.signature += std::to_string(d) + ":";
-      if (drivers_[d].model == uint32_t(runtime::DriverModel::kTable)) {
+      if (drivers_[d].model == runtime::DriverModel::kTable) {
         uint32_t bits;
         std::memcpy(&bits, &keys_[drivers_[d].key_offset + (f - first)], 4);
         block.signature += std::to_string(bits) + ",";
@@ -578,16 +681,44 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     return b >= 0 && !out->blocks_[size_t(b)].cached;
   };
 
-  // Block moments: for every pair (f <= f') of basis functions co-active in
-  // some used example, sum_e alpha_ef alpha_ef' G_e (6 values per slot).
-  std::vector<int32_t> moment_of(size_t(F) * F, -1);
+  // The memory estimate, before anything large is allocated: per shared
+  // pattern entry 6 moment values, and up to 9 matrix entries (index and
+  // value, then the four terms' values on the pattern, and the largest
+  // block's copy while it factorises).
+  {
+    size_t entries = 0;
+    for (uint32_t f = 0; f < F; ++f)
+      if (built(f))
+        for (const auto& [f2, size] : partners[f]) entries += size;
+    const size_t nonzeros = 9 * entries;
+    out->estimated_bytes_ = entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + 4 * sizeof(double));
+    if (out->estimated_bytes_ > byte_limit) {
+      out->over_limit_ = true;
+      return Status::Ok();
+    }
+  }
+
+  // Moments: for every coupled pair (f <= f2), sum_e alpha_ef alpha_ef' G_e
+  // on their shared pattern (6 values per entry, in visiting order).
   std::vector<std::vector<double>> moments;
+  std::vector<std::vector<uint32_t>> moment_of(F);  // parallel to partners
+  for (uint32_t f = 0; f < F; ++f) {
+    moment_of[f].assign(partners[f].size(), UINT32_MAX);
+    if (!built(f)) continue;
+    for (size_t p = 0; p < partners[f].size(); ++p) {
+      moment_of[f][p] = uint32_t(moments.size());
+      moments.emplace_back(6 * partners[f][p].second, 0.0);
+    }
+  }
   std::vector<uint32_t> pair_slots;  // only when the Gram matrices are not cached
   std::vector<double> gram_scratch;
   Eigen::VectorXd rhs = Eigen::VectorXd::Zero(Eigen::Index(n));
-  const size_t gram_size = size_t(6) * g.slots;
+  std::vector<double> alpha_of(F, 0.0);
   for (uint32_t e = 0; e < g.E; ++e) {
-    if (active[e].empty() || !built(active[e][0])) continue;
+    if (active[e].empty()) continue;
+    bool any_built = false;
+    for (uint32_t f : active[e]) any_built = any_built || built(f);
+    if (!any_built) continue;
     const double* alpha = &activations_[size_t(e) * F];
     const double* gram = nullptr;
     if (!g.gram.empty()) {
@@ -597,18 +728,24 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       g.ComputeGram(e, pair_slots, &gram_scratch);
       gram = gram_scratch.data();
     }
-    for (size_t x = 0; x < active[e].size(); ++x)
-      for (size_t y = x; y < active[e].size(); ++y) {
-        const uint32_t f = active[e][x], f2 = active[e][y];
-        int32_t& m = moment_of[size_t(f) * F + f2];
-        if (m < 0) {
-          m = int32_t(moments.size());
-          moments.emplace_back(gram_size, 0.0);
-        }
-        const double w = alpha[f] * alpha[f2];
-        double* dst = moments[size_t(m)].data();
-        for (size_t i = 0; i < gram_size; ++i) dst[i] += w * gram[i];
-      }
+    // Pairs in parallel: each writes only its own moment.
+    std::vector<std::pair<uint32_t, size_t>> work;  // (f, partner index)
+    for (uint32_t f : active[e]) {
+      if (!built(f)) continue;
+      for (size_t p = 0; p < partners[f].size(); ++p)
+        if (alpha[partners[f][p].first] != 0) work.push_back({f, p});
+    }
+#pragma omp parallel for schedule(dynamic, 4)
+    for (int64_t w = 0; w < int64_t(work.size()); ++w) {
+      const uint32_t f = work[w].first, f2 = partners[f][work[w].second].first;
+      const double weight = alpha[f] * alpha[f2];
+      double* dst = moments[moment_of[f][work[w].second]].data();
+      for_each_shared(f, f2, [&](uint32_t, uint32_t x) {
+        const double* src = gram + size_t(6) * g.nb_slot[x];
+        for (int q = 0; q < 6; ++q) dst[q] += weight * src[q];
+        dst += 6;
+      });
+    }
     for (uint32_t f : active[e])
       for (uint32_t k = 0; k < P; ++k)
         for (uint32_t a = 0; a < 3; ++a) {
@@ -619,39 +756,44 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
 
   // The lower triangle in compressed columns, rows ascending: for column
   // (f', k', b), rows (f >= f', k neighbour of k', a), row >= column. A
-  // cached block's columns stay empty.
+  // cached block's columns stay empty. Each pair's moment is read in its
+  // visiting order: `cursor` is where the current k' starts in it.
   std::vector<int> outer(n + 1, 0), inner;
   std::vector<double> values;
   double diagonal_sum = 0;
-  {  // An upper bound of the entries, so the arrays grow once.
+  {
     size_t bound = 0;
-    for (size_t col = 0; col < n; ++col) {
-      const uint32_t ci = free_index_[col], k2 = (ci / 3) % P, f2 = ci / (3 * P);
-      if (!built(f2)) continue;
-      for (uint32_t f = f2; f < F; ++f)
-        if (moment_of[size_t(f2) * F + f] >= 0) bound += 3 * size_t(g.nb_start[k2 + 1] - g.nb_start[k2]);
-    }
+    for (const auto& m : moments) bound += m.size() / 6 * 9;
     inner.reserve(bound);
     values.reserve(bound);
   }
+  std::vector<size_t> cursor(moments.size(), 0), next(moments.size(), 0);
+  std::vector<int64_t> cursor_cp(moments.size(), -1);
   for (size_t col = 0; col < n; ++col) {
     const uint32_t ci = free_index_[col];
     const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
-    for (uint32_t f = f2; f < F && built(f2); ++f) {
-      const int32_t m = moment_of[size_t(f2) * F + f];
-      if (m < 0) continue;
-      const double* mv = moments[size_t(m)].data();
-      for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
-        const uint32_t k = g.nb_cp[x];
-        if (f == f2 && k < k2) continue;
-        const double* sv = mv + size_t(6) * g.nb_slot[x];
-        for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
-          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
-          if (row < 0) continue;
-          if (size_t(row) == col) diagonal_sum += sv[kPairIndex[a][b]];
-          inner.push_back(int(row));
-          values.push_back(sv[kPairIndex[a][b]]);
+    if (built(f2)) {
+      for (size_t p = 0; p < partners[f2].size(); ++p) {
+        const uint32_t f = partners[f2][p].first, m = moment_of[f2][p];
+        if (cursor_cp[m] != int64_t(k2)) {
+          cursor[m] = next[m];
+          cursor_cp[m] = k2;
         }
+        size_t at = cursor[m];
+        const double* mv = moments[m].data();
+        for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
+          const uint32_t k = g.nb_cp[x];
+          if ((f == f2 && k < k2) || !has(f, k)) continue;
+          const double* sv = mv + 6 * at++;
+          for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
+            const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
+            if (row < 0) continue;
+            if (size_t(row) == col) diagonal_sum += sv[kPairIndex[a][b]];
+            inner.push_back(int(row));
+            values.push_back(sv[kPairIndex[a][b]]);
+          }
+        }
+        next[m] = at;
       }
     }
     outer[col + 1] = int(inner.size());
@@ -778,6 +920,7 @@ Status FfdNormalEquations::Analyze() {
 }
 
 size_t FfdNormalEquations::bytes() const {
+  if (over_limit_) return estimated_bytes_;
   const size_t per_nonzero = sizeof(double) + sizeof(int);
   // Per block: the matrix, its four terms' values and the factor; while a
   // block factorises, the factoriser's permuted copy of the matrix.
@@ -810,6 +953,7 @@ std::string RegularizationText(const FfdRegularization& r) {
 Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::vector<double>* coefficients,
                                  FfdSolutionCache* store) {
   coefficients->assign(coefficient_count_, 0.0);
+  if (over_limit_) return Status::Error("FFD normal equations were not assembled: over the memory limit");
   if (unknowns() == 0) return Status::Ok();
   // No example moves the drivers: zero is optimal.
   if (!(data_scale_ > 0)) return Status::Ok();

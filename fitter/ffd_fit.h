@@ -23,6 +23,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -60,6 +61,23 @@ struct FfdRegularization {
   double key_smoothness = 0;
 };
 
+// Where a driver's corrective may move the mesh.
+enum class DriverSupport {
+  kGlobal,  // every control point of the lattice
+  // The control points whose basis meets the vertices that the driver's
+  // joint or its parent weights at `FfdSupport::min_weight` or more (the
+  // flesh the joint bends): the corrective moves those vertices and, through
+  // a B-spline's reach, at most two lattice spans around them; every other
+  // vertex is exactly unmoved by it. With a Bernstein lattice (every control
+  // point felt everywhere) this is no restriction.
+  kJointRegion,
+};
+
+struct FfdSupport {
+  DriverSupport kind = DriverSupport::kGlobal;
+  double min_weight = 0.05;
+};
+
 struct FfdBuildOptions {
   // Per-example Gram matrices are kept while all of them fit in this many
   // bytes; beyond it each assembly recomputes them (O(V*s^2) per example).
@@ -89,6 +107,9 @@ class FfdNormalEquations {
   FfdNormalEquations& operator=(FfdNormalEquations&&) noexcept;
 
   size_t unknowns() const { return free_index_.size(); }
+  // Whether Assemble stopped before building anything because its estimate
+  // exceeded the byte limit; bytes() is then that estimate.
+  bool over_limit() const { return over_limit_; }
   size_t blocks() const { return blocks_.size(); }
   // Stored non-zeros of the regularised normal matrix (lower triangle).
   size_t nonzeros() const;
@@ -140,6 +161,8 @@ class FfdNormalEquations {
   bool couple_keys_ = false;
   double data_scale_ = 0, smooth_scale_ = 0, key_scale_ = 0;  // mean diagonals
   const FfdSolutionCache* reuse_ = nullptr;
+  bool over_limit_ = false;
+  size_t estimated_bytes_ = 0;
 };
 
 // Scales to measure the regularisation against, when several assemblies
@@ -163,13 +186,21 @@ class FfdProblem {
   // Build, then SetDrivers.
   static Status Build(const BakedRig& rig, const runtime::Lattice& lattice,
                       std::span<const runtime::Driver> drivers, std::span<const float> keys,
-                      const std::vector<formats::Example>& examples, uint32_t axes_mask, FfdProblem* out);
+                      const std::vector<formats::Example>& examples, uint32_t axes_mask, FfdProblem* out,
+                      const FfdSupport& support = {});
 
-  // The drivers (their activations at every example) and which coefficients
-  // are fitted: enabled axes (bit 0 = x, 1 = y, 2 = z) of control points some
-  // vertex feels; a table driver's basis at a key of 0 (the rest angle) stays
-  // zero, so there is no correction at rest. `keys` are Rig::driver_keys.
-  Status SetDrivers(std::span<const runtime::Driver> drivers, std::span<const float> keys, uint32_t axes_mask);
+  // The drivers (their activations at every example, from the values the
+  // runtime reads: runtime::DriverValueFromEuler) and which coefficients are
+  // fitted: enabled axes (bit 0 = x, 1 = y, 2 = z) of control points some
+  // vertex feels and the driver's support allows; a table driver's basis at a
+  // key of 0 (the rest angle) stays zero, so there is no correction at rest.
+  // `keys` are Rig::driver_keys. Cost O(E*D + D*V*s).
+  Status SetDrivers(std::span<const runtime::Driver> drivers, std::span<const float> keys, uint32_t axes_mask,
+                    const FfdSupport& support = {});
+  // Per driver, whether each control point may move (SetDrivers' support).
+  bool ControlPointFree(uint32_t driver, uint32_t control_point) const {
+    return masks_[driver].empty() || masks_[driver][control_point] != 0;
+  }
 
   uint32_t example_count() const;
   uint32_t control_point_count() const;
@@ -187,10 +218,15 @@ class FfdProblem {
   // The normal equations on the examples in `use` (empty: all), with key
   // smoothness terms when `couple_keys`; regularisation scaled by `scales`
   // when given, else by this assembly's own. Blocks whose signature `reuse`
-  // holds are not built (needs `scales`; `reuse` must outlive `out`). Cost
-  // O(E * pairs of co-active basis functions * G) plus O(nonzeros).
+  // holds are not built (needs `scales`; `reuse` must outlive `out`). Two
+  // basis functions couple only where some used example activates both and
+  // some vertex feels control points of both. Memory O(nonzeros): when the
+  // estimate (matrices and the moments they are summed from, before the
+  // factor) exceeds `byte_limit`, nothing is built and out->over_limit() is
+  // set. Cost O(E * co-active pairs * their shared pattern) plus O(nonzeros).
   Status Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
-                  const FfdScales* scales = nullptr, const FfdSolutionCache* reuse = nullptr) const;
+                  const FfdScales* scales = nullptr, const FfdSolutionCache* reuse = nullptr,
+                  size_t byte_limit = SIZE_MAX) const;
 
   // Assemble, then Solve: the minimum of Objective(c, use) + regularisation.
   Status SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,
@@ -224,6 +260,8 @@ class FfdProblem {
   std::vector<runtime::Driver> drivers_;
   std::vector<float> keys_;
   std::vector<double> activations_;  // E*F: alpha_ef
+  std::vector<uint32_t> driver_of_;  // F: the driver of each basis function
+  std::vector<std::vector<uint8_t>> masks_;  // per driver: P flags, or empty (every control point)
   std::vector<bool> free_;           // per coefficient
   std::vector<uint32_t> free_index_;
   double bracket_ = 1;

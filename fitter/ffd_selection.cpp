@@ -14,19 +14,17 @@
 
 namespace skinffd::fitter {
 
-const char* BasisName(LatticeBasisKind basis) {
-  return basis == LatticeBasisKind::kBSpline ? "bspline" : basis == LatticeBasisKind::kBernstein ? "bernstein" : "auto";
-}
-
-const char* ModelName(FfdModelKind model) {
-  return model == FfdModelKind::kTable ? "table" : model == FfdModelKind::kLinear ? "linear" : "auto";
-}
-
 std::string DivisionsText(const std::array<uint32_t, 3>& d) {
   return std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
 }
 
-void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, FfdModelKind model,
+float DriverValue(const formats::Pose& pose, const runtime::Driver& driver) {
+  const float euler[3] = {float(pose.euler_rad[3 * driver.joint]), float(pose.euler_rad[3 * driver.joint + 1]),
+                          float(pose.euler_rad[3 * driver.joint + 2])};
+  return runtime::DriverValueFromEuler(driver, euler);
+}
+
+void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, runtime::DriverModel model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use) {
   drivers->clear();
@@ -36,15 +34,16 @@ void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const 
     runtime::Driver d;
     d.joint = spec.joint;
     d.axis = spec.axis;
+    d.coordinate = spec.coordinate;
     d.coefficient_offset = offset;
-    if (model == FfdModelKind::kTable) {
+    if (model == runtime::DriverModel::kTable) {
       std::vector<float> angles{0.0f};
       for (size_t e = 0; e < examples.size(); ++e)
-        if (use.empty() || use[e]) angles.push_back(float(examples[e].pose.euler_rad[3 * spec.joint + spec.axis]));
+        if (use.empty() || use[e]) angles.push_back(DriverValue(examples[e].pose, d));
       std::sort(angles.begin(), angles.end());
       angles.erase(std::unique(angles.begin(), angles.end()), angles.end());
       if (angles.size() >= 2 && angles.size() <= runtime::kMaxDriverKeys) {
-        d.model = uint32_t(runtime::DriverModel::kTable);
+        d.model = runtime::DriverModel::kTable;
         d.key_offset = uint32_t(keys->size());
         d.key_count = uint32_t(angles.size());
         keys->insert(keys->end(), angles.begin(), angles.end());
@@ -68,7 +67,7 @@ void Bounds(const std::vector<double>& positions, double lo[3], double hi[3]) {
 }  // namespace
 
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
-                                   double padding, LatticeBasisKind basis) {
+                                   double padding, runtime::LatticeBasis basis) {
   double lo[3], hi[3];
   Bounds(positions, lo, hi);
   const double pad = std::max(padding * BoundingBoxDiagonal(positions), 1e-6);
@@ -79,8 +78,7 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
     lattice.frame.m[r][3] = float(lo[r] - pad);
     lattice.divisions[r] = divisions[r];
   }
-  lattice.basis = uint32_t(basis == LatticeBasisKind::kBSpline ? runtime::LatticeBasis::kCubicBSpline
-                                                               : runtime::LatticeBasis::kBernstein);
+  lattice.basis = basis;
   return lattice;
 }
 
@@ -124,7 +122,7 @@ struct Evaluation {
 // examples; sums are taken in fold order, so the result does not depend on
 // the thread count.
 Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const FfdProblem* holdout,
-                std::span<const DriverSpec> specs, FfdModelKind model, const FfdSelectionOptions& options,
+                std::span<const DriverSpec> specs, runtime::DriverModel model, const FfdSelectionOptions& options,
                 const std::vector<Fold>& folds, bool by_holdout, const std::vector<double>& smoothness,
                 Evaluation* out) {
   const uint32_t P = train.control_point_count(), V = set.rest.vertex_count();
@@ -144,16 +142,16 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     std::vector<float> keys;
     MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
     FfdProblem problem = train;
-    SKINFFD_RETURN_IF_ERROR(problem.SetDrivers(drivers, keys, options.axes_mask));
+    SKINFFD_RETURN_IF_ERROR(problem.SetDrivers(drivers, keys, options.axes_mask, options.support));
     FfdProblem measure;
     if (holdout != nullptr) {
       measure = *holdout;
-      SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask));
+      SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask, options.support));
     }
     FfdNormalEquations normal;
-    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal));
-    SKINFFD_RETURN_IF_ERROR(normal.Analyze());
+    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, budget));
     out->coefficients = normal.unknowns();
+    if (!normal.over_limit()) SKINFFD_RETURN_IF_ERROR(normal.Analyze());
     out->factor_nonzeros = normal.factor_nonzeros();
     if (normal.bytes() > budget) {
       out->skipped = over_budget(normal);
@@ -185,9 +183,9 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     std::vector<float> keys;
     MakeDrivers(set.examples, specs, model, P, &drivers, &keys, fold.train);
     FfdProblem problem = train;
-    Status s = problem.SetDrivers(drivers, keys, options.axes_mask);
+    Status s = problem.SetDrivers(drivers, keys, options.axes_mask, options.support);
     FfdNormalEquations normal;
-    if (s.ok()) s = problem.Assemble(fold.train, couple_keys, &normal, &scales, &cache);
+    if (s.ok()) s = problem.Assemble(fold.train, couple_keys, &normal, &scales, &cache, budget);
     if (!s.ok()) {
       status[r] = std::move(s);
       continue;
@@ -233,10 +231,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   };
   *selection = FfdSelection{};
   const auto start = Clock::now();
-  std::vector<FfdModelKind> models = {options.model};
-  if (options.model == FfdModelKind::kAuto) models = {FfdModelKind::kLinear, FfdModelKind::kTable};
-  std::vector<LatticeBasisKind> bases = {options.basis};
-  if (options.basis == LatticeBasisKind::kAuto) bases = {LatticeBasisKind::kBSpline, LatticeBasisKind::kBernstein};
+  std::vector<runtime::DriverModel> models = {runtime::DriverModel::kLinear, runtime::DriverModel::kTable};
+  if (options.model) models = {*options.model};
+  std::vector<runtime::LatticeBasis> bases = {runtime::LatticeBasis::kCubicBSpline, runtime::LatticeBasis::kBernstein};
+  if (options.basis) bases = {*options.basis};
   const bool divisions_fixed = options.divisions[0] != 0;
   std::vector<double> smoothness = {options.smoothness};
   if (options.smoothness < 0) smoothness = {0.0, 1e-4, 1e-3, 1e-2, 1e-1};
@@ -254,10 +252,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
-    selection->chosen.model = models[0] == FfdModelKind::kAuto ? FfdModelKind::kLinear : models[0];
+    selection->chosen.model = models[0];
     selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(set.rest.positions, 3);
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
-    selection->chosen.basis = bases[0] == LatticeBasisKind::kAuto ? LatticeBasisKind::kBSpline : bases[0];
+    selection->chosen.basis = bases[0];
     selection->rule = "as given";
     return Status::Ok();
   }
@@ -292,7 +290,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   std::string best_text;
   char tolerance_text[32];
   std::snprintf(tolerance_text, sizeof tolerance_text, "%g%%", options.tolerance * 100);
-  for (LatticeBasisKind basis : bases) {
+  for (runtime::LatticeBasis basis : bases) {
     std::string stopped = "every lattice level tried";
     double basis_best = INFINITY;
     uint32_t flat = 0;
@@ -302,7 +300,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     for (uint32_t level : all_levels) {
       std::array<uint32_t, 3> d = options.divisions;
       if (!divisions_fixed) {
-        if (basis == LatticeBasisKind::kBernstein && level > 6) break;
+        if (basis == runtime::LatticeBasis::kBernstein && level > 6) break;
         d = DivisionsForLevel(set.rest.positions, std::min(level, runtime::kMaxLatticeDivisions));
         if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
         seen.push_back(d);
@@ -319,7 +317,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
       const uint32_t P = runtime::ControlPointCount(lattice);
       double level_best = INFINITY;
-      for (FfdModelKind model : models) {
+      for (runtime::DriverModel model : models) {
         // A model that trailed the best by more than `prune_factor` times the
         // tolerance at the last level stops rising: it cannot come within
         // the tolerance on a finer lattice unless its curve falls faster
@@ -356,7 +354,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
           c.skipped = ev.skipped;
           c.validation_rmse = c.holdout_rmse = INFINITY;
           selection->curve.push_back(c);
-          say("  " + std::string(ModelName(model)) + " " + BasisName(basis) + " " + DivisionsText(d) + ": skipped, " +
+          say("  " + std::string(runtime::DriverModelName(model)) + " " + runtime::LatticeBasisName(basis) + " " + DivisionsText(d) + ": skipped, " +
               ev.skipped);
           continue;
         }
@@ -376,13 +374,13 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         model_best[m] = best_here.validation_rmse;
         if (best_here.validation_rmse < best_rmse) {
           best_rmse = best_here.validation_rmse;
-          std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", ModelName(model), BasisName(basis),
+          std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", runtime::DriverModelName(model), runtime::LatticeBasisName(basis),
                         DivisionsText(d).c_str(), best_here.smoothness, best_rmse);
           best_text = line;
         }
         std::snprintf(line, sizeof line,
                       "  [%zu] %s %s %s: %llu coefficients, held-out RMSE %.6g (smoothness %g), %s; best so far %s",
-                      tried, ModelName(model), BasisName(basis), DivisionsText(d).c_str(),
+                      tried, runtime::DriverModelName(model), runtime::LatticeBasisName(basis), DivisionsText(d).c_str(),
                       static_cast<unsigned long long>(c.coefficients), best_here.validation_rmse, best_here.smoothness,
                       Seconds(seconds).c_str(), best_text.c_str());
         say(line);
@@ -395,7 +393,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       std::array<uint32_t, 3> next = d;
       for (; next_level < all_levels.size() && next == d; ++next_level)
         next = DivisionsForLevel(set.rest.positions, std::min(all_levels[next_level], runtime::kMaxLatticeDivisions));
-      const bool has_next = next != d && !(basis == LatticeBasisKind::kBernstein && all_levels[next_level - 1] > 6);
+      const bool has_next = next != d && !(basis == runtime::LatticeBasis::kBernstein && all_levels[next_level - 1] > 6);
       if (has_next) {
         const double next_p = double(runtime::ControlPointCount(
             LatticeAroundMesh(set.rest.positions, next, options.lattice_padding, basis)));
@@ -420,7 +418,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       }
     }
     if (!selection->stopped.empty()) selection->stopped += "; ";
-    selection->stopped += std::string(BasisName(basis)) + ": " + stopped;
+    selection->stopped += std::string(runtime::LatticeBasisName(basis)) + ": " + stopped;
   }
   double best = INFINITY;
   for (const FfdCandidate& c : selection->curve) best = std::min(best, c.validation_rmse);

@@ -14,11 +14,13 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "fitter/bake.h"
+#include "fitter/ffd_fit.h"
 #include "formats/example_set.h"
 #include "runtime/rig.h"
 
@@ -26,31 +28,33 @@ namespace skinffd::fitter {
 
 using ProgressFn = std::function<void(const std::string&)>;
 
-enum class FfdModelKind { kAuto, kLinear, kTable };
-enum class LatticeBasisKind { kAuto, kBernstein, kBSpline };
 // How the held-out error is measured. kAuto: the holdout poses when the set
 // has them, else leave-one-example-out, else k-fold.
 enum class ValidationKind { kAuto, kHoldout, kLeaveOneOut, kKFold };
 
-const char* ModelName(FfdModelKind model);
-const char* BasisName(LatticeBasisKind basis);
 std::string DivisionsText(const std::array<uint32_t, 3>& divisions);  // "LxMxN"
 
+// One coordinate of one joint's rotation (runtime::DriverCoordinate).
 struct DriverSpec {
   uint32_t joint = 0;
-  uint32_t axis = 0;  // 0 = x, 1 = y, 2 = z
+  uint32_t axis = 0;  // 0 = x, 1 = y, 2 = z: the Euler axis, or the twist axis
+  runtime::DriverCoordinate coordinate = runtime::DriverCoordinate::kEuler;
 };
 
 struct FfdSelectionOptions {
-  // Each of these fixes one dimension of the search; auto/0/negative searches it.
-  FfdModelKind model = FfdModelKind::kAuto;
-  LatticeBasisKind basis = LatticeBasisKind::kAuto;
+  // Each of these fixes one dimension of the search; nullopt/0/negative searches it.
+  std::optional<runtime::DriverModel> model;
+  std::optional<runtime::LatticeBasis> basis;
   std::array<uint32_t, 3> divisions{0, 0, 0};
   double smoothness = -1;
   double ridge = 1e-6;            // FfdRegularization::ridge
   double key_smoothness = 0;      // FfdRegularization::key_smoothness (not searched)
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
   uint32_t axes_mask = 7;         // displacement axes fitted (bit 0 = x, 1 = y, 2 = z)
+  // Where each driver's corrective may move the mesh (ffd_fit.h): by
+  // default the flesh its joint bends, so a whole character's correctives
+  // stay local (on one limb every driver's region is the limb).
+  FfdSupport support{DriverSupport::kJointRegion};
   ValidationKind validation = ValidationKind::kAuto;
   uint32_t max_leave_one_out = 12;  // kAuto: more examples than this use k-fold
   uint32_t folds = 8;               // k of k-fold
@@ -72,8 +76,8 @@ struct FfdSelectionOptions {
 
 // One configuration tried.
 struct FfdCandidate {
-  FfdModelKind model = FfdModelKind::kLinear;
-  LatticeBasisKind basis = LatticeBasisKind::kBernstein;
+  runtime::DriverModel model = runtime::DriverModel::kLinear;
+  runtime::LatticeBasis basis = runtime::LatticeBasis::kBernstein;
   std::array<uint32_t, 3> divisions{1, 1, 1};
   double smoothness = 0;
   double validation_rmse = 0;  // the held-out error the choice is made by
@@ -102,18 +106,22 @@ struct FfdSelection {
   double seconds = 0;
 };
 
+// The value `driver` reads from an example's pose, as the runtime reads it
+// (float angles, runtime::DriverValueFromEuler).
+float DriverValue(const formats::Pose& pose, const runtime::Driver& driver);
+
 // The runtime drivers for `specs` under `model`, every coefficient on lattice
 // 0 with `control_points` control points: a table's keys are the distinct
 // angles of the examples marked in `use` (empty: all) as floats, what the
 // runtime reads, plus the rest angle 0. A driver with fewer than two keys, or
 // more than runtime::kMaxDriverKeys, stays linear.
-void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, FfdModelKind model,
+void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, runtime::DriverModel model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use = {});
 
 // An axis-aligned lattice around the rest mesh, padded on each side.
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
-                                   double padding, LatticeBasisKind basis = LatticeBasisKind::kBernstein);
+                                   double padding, runtime::LatticeBasis basis = runtime::LatticeBasis::kBernstein);
 
 // Divisions of "level" n for a box: n along its longest side, the others in
 // proportion (at least 1).

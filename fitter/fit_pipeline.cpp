@@ -23,13 +23,12 @@ double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
 }
 
-const char* AxisName(uint32_t axis) { return axis == 0 ? "x" : axis == 1 ? "y" : "z"; }
 
 // A configuration in words, for the progress lines and the FFD rows' notes.
 std::string ConfigText(const FfdCandidate& c) {
   char config[160];
-  std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", ModelName(c.model),
-                BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness);
+  std::snprintf(config, sizeof config, "%s model, %s lattice %s, smoothness %g", runtime::DriverModelName(c.model),
+                runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness);
   return config;
 }
 
@@ -120,20 +119,120 @@ void WeightDistance(uint32_t V, uint32_t J, uint32_t Ka, const std::vector<uint3
 
 }  // namespace
 
-std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set) {
-  std::vector<DriverSpec> drivers;
-  const uint32_t J = set.rest.joint_count();
+std::string DriverName(const formats::RestModel& rest, const DriverSpec& spec) {
+  return rest.joints[spec.joint].name + ":" + runtime::DriverCoordinateName(spec.coordinate, spec.axis);
+}
+
+DetectedDrivers DetectDrivers(const formats::ExampleSet& set, const DriverDetectionOptions& options) {
+  DetectedDrivers out;
+  const formats::RestModel& rest = set.rest;
+  const uint32_t J = rest.joint_count(), E = uint32_t(set.examples.size());
+  struct Candidate {
+    DriverSpec spec;
+    std::vector<double> values;  // per example
+    double range = 0;
+  };
+  auto candidate = [&](uint32_t joint, uint32_t axis, runtime::DriverCoordinate coordinate) {
+    Candidate c;
+    c.spec = {joint, axis, coordinate};
+    runtime::Driver d;
+    d.joint = joint;
+    d.axis = axis;
+    d.coordinate = coordinate;
+    double lo = INFINITY, hi = -INFINITY;
+    for (const formats::Example& ex : set.examples) {
+      c.values.push_back(DriverValue(ex.pose, d));
+      lo = std::min(lo, c.values.back());
+      hi = std::max(hi, c.values.back());
+    }
+    c.range = E > 0 ? hi - lo : 0;
+    return c;
+  };
+  auto degrees = [](double rad) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%.2f degrees", rad * 180 / M_PI);
+    return std::string(text);
+  };
+  std::vector<Candidate> kept;
   for (uint32_t j = 0; j < J; ++j) {
-    for (uint32_t a = 0; a < 3; ++a) {
-      double lo = INFINITY, hi = -INFINITY;
-      for (const formats::Example& ex : set.examples) {
-        lo = std::min(lo, ex.pose.euler_rad[3 * j + a]);
-        hi = std::max(hi, ex.pose.euler_rad[3 * j + a]);
+    // The bone axis: the joint's own axis nearest its first child's offset.
+    int32_t bone_axis = -1;
+    for (uint32_t c = j + 1; c < J && bone_axis < 0; ++c)
+      if (rest.joints[c].parent == int32_t(j)) {
+        const auto& t = rest.joints[c].translation;
+        const double len = std::hypot(t[0], t[1], t[2]);
+        if (len > 0) {
+          bone_axis = 0;
+          for (int a = 1; a < 3; ++a)
+            if (std::abs(t[a]) > std::abs(t[bone_axis])) bone_axis = a;
+        }
       }
-      if (hi - lo > 1e-4) drivers.push_back({j, a});
+    std::vector<Candidate> euler, swing_twist;
+    for (uint32_t a = 0; a < 3; ++a) euler.push_back(candidate(j, a, runtime::DriverCoordinate::kEuler));
+    if (bone_axis >= 0)
+      for (auto c : {runtime::DriverCoordinate::kTwist, runtime::DriverCoordinate::kSwingA,
+                     runtime::DriverCoordinate::kSwingB})
+        swing_twist.push_back(candidate(j, uint32_t(bone_axis), c));
+    auto moving = [&](const std::vector<Candidate>& cs) {
+      return std::count_if(cs.begin(), cs.end(), [&](const Candidate& c) { return c.range >= options.min_range_rad; });
+    };
+    bool use_swing_twist = false;
+    switch (options.coordinates) {
+      case DriverCoordinates::kEuler: break;
+      case DriverCoordinates::kSwingTwist: use_swing_twist = !swing_twist.empty(); break;
+      case DriverCoordinates::kAuto:
+        use_swing_twist = !swing_twist.empty() && moving(swing_twist) < moving(euler);
+        break;
+    }
+    for (Candidate& c : use_swing_twist ? swing_twist : euler) {
+      if (c.range < 1e-4) continue;  // does not move at all: not worth a line
+      if (c.range < options.min_range_rad) {
+        out.dropped.push_back(DriverName(rest, c.spec) + ": moves " + degrees(c.range) + " over the examples, under " +
+                              degrees(options.min_range_rad));
+        continue;
+      }
+      kept.push_back(std::move(c));
     }
   }
-  return drivers;
+  // Correlated drivers whose regions meet: keep the one that moves most.
+  auto region_meets = [&](uint32_t a, uint32_t b) {
+    const int32_t pa = rest.joints[a].parent, pb = rest.joints[b].parent;
+    return a == b || pa == int32_t(b) || pb == int32_t(a) || (pa >= 0 && pa == pb);
+  };
+  auto correlation = [&](const Candidate& a, const Candidate& b) {
+    double ma = 0, mb = 0;
+    for (uint32_t e = 0; e < E; ++e) ma += a.values[e], mb += b.values[e];
+    ma /= E, mb /= E;
+    double sab = 0, saa = 0, sbb = 0;
+    for (uint32_t e = 0; e < E; ++e) {
+      sab += (a.values[e] - ma) * (b.values[e] - mb);
+      saa += (a.values[e] - ma) * (a.values[e] - ma);
+      sbb += (b.values[e] - mb) * (b.values[e] - mb);
+    }
+    return saa > 0 && sbb > 0 ? sab / std::sqrt(saa * sbb) : 0.0;
+  };
+  std::vector<uint32_t> order(kept.size());
+  for (uint32_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return kept[a].range > kept[b].range; });
+  std::vector<uint8_t> drop(kept.size(), 0);
+  for (size_t x = 0; x < order.size(); ++x) {
+    const Candidate& big = kept[order[x]];
+    if (drop[order[x]]) continue;
+    for (size_t y = x + 1; y < order.size(); ++y) {
+      Candidate& small = kept[order[y]];
+      if (drop[order[y]] || !region_meets(big.spec.joint, small.spec.joint)) continue;
+      const double r = correlation(big, small);
+      if (std::abs(r) > options.max_correlation) {
+        drop[order[y]] = 1;
+        char text[64];
+        std::snprintf(text, sizeof text, " (r = %.4f), which moves more", r);
+        out.dropped.push_back(DriverName(rest, small.spec) + ": follows " + DriverName(rest, big.spec) + text);
+      }
+    }
+  }
+  for (size_t i = 0; i < kept.size(); ++i)
+    if (!drop[i]) out.drivers.push_back(kept[i].spec);
+  return out;
 }
 
 void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* joints,
@@ -241,18 +340,26 @@ Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& ini
 }
 
 Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
-                 const FfdSelectionOptions& options, const ProgressFn& progress, SelectionStage* stage) {
+                 const DriverDetectionOptions& detection, const FfdSelectionOptions& options,
+                 const ProgressFn& progress, SelectionStage* stage) {
   auto say = [&](const std::string& text) {
     if (progress) progress(text);
   };
   const formats::RestModel& rest = set.rest;
   *stage = SelectionStage{};
-  stage->drivers = drivers.empty() ? DetectDrivers(set) : std::vector<DriverSpec>(drivers.begin(), drivers.end());
+  if (drivers.empty()) {
+    DetectedDrivers detected = DetectDrivers(set, detection);
+    stage->drivers = std::move(detected.drivers);
+    stage->dropped_drivers = std::move(detected.dropped);
+    for (const std::string& line : stage->dropped_drivers) say("FFD driver dropped: " + line);
+  } else {
+    stage->drivers.assign(drivers.begin(), drivers.end());
+  }
   if (stage->drivers.empty()) {
     say("no joint angle varies across the examples: no FFD driver, weights only");
     return Status::Ok();
   }
-  for (const DriverSpec& d : stage->drivers) say("FFD driver: " + rest.joints[d.joint].name + ":" + AxisName(d.axis));
+  for (const DriverSpec& d : stage->drivers) say("FFD driver: " + DriverName(rest, d));
   const auto start = Clock::now();
   SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weights.rig, stage->drivers, options, progress, &stage->selection));
   stage->seconds = SecondsSince(start);
@@ -262,6 +369,7 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
               &stage->runtime_drivers, &stage->keys);
   stage->regularization = {options.ridge, chosen.smoothness, options.key_smoothness};
   stage->axes_mask = options.axes_mask;
+  stage->support = options.support;
   if (!stage->selection.curve.empty())
     say("chose " + ConfigText(chosen) + " (" + stage->selection.validation + ", " +
         std::to_string(stage->selection.curve.size()) + " configurations)");
@@ -277,7 +385,7 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
   if (options.solver == FfdSolverKind::kNone || selection.drivers.empty()) return Status::Ok();
   auto start = Clock::now();
   SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weights.rig, selection.lattice, selection.runtime_drivers, selection.keys,
-                                            set.examples, selection.axes_mask, &stage->problem));
+                                            set.examples, selection.axes_mask, &stage->problem, selection.support));
   const double build_seconds = SecondsSince(start);
 
   auto add_stage = [&](const std::string& name, const std::vector<double>& coefficients, double seconds,
@@ -350,7 +458,8 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     BakeWeights(refined.influences, refined.joints, refined.weights, &reweighted);
     FfdProblem next;
     SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,
-                                              selection.keys, set.examples, selection.axes_mask, &next));
+                                              selection.keys, set.examples, selection.axes_mask, &next,
+                                              selection.support));
     std::vector<double> next_coefficients;
     SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients));
     BakedRig candidate = reweighted;
@@ -409,8 +518,10 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   if (options.ffd.solver == FfdSolverKind::kNone) return Status::Ok();
 
   SelectionStage selection;
-  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.selection, progress, &selection));
+  SKINFFD_RETURN_IF_ERROR(
+      SelectFfd(set, weights, options.drivers, options.detection, options.selection, progress, &selection));
   result->drivers = selection.drivers;
+  result->dropped_drivers = selection.dropped_drivers;
   if (selection.drivers.empty()) return Status::Ok();
   result->selection = selection.selection;
   result->lattice = selection.lattice;

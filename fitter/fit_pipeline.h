@@ -48,11 +48,40 @@ struct RefinementOptions {
   double tolerance = 1e-3;
 };
 
+// Which coordinates of a joint's rotation DetectDrivers offers.
+enum class DriverCoordinates {
+  kEuler,       // the Euler angles x, y, z
+  kSwingTwist,  // twist about the bone axis and the swing's two components (joints with a child)
+  // Per joint, swing-twist where it moves fewer coordinates than Euler (a
+  // coordinate moves when its range reaches min_range_rad), else Euler: a
+  // hinge or a twist is one coordinate either way, but a quaternion-animated
+  // joint spreads over more Euler angles than swing-twist coordinates.
+  kAuto,
+};
+
+struct DriverDetectionOptions {
+  DriverCoordinates coordinates = DriverCoordinates::kAuto;
+  // A coordinate whose range over the examples is below this is dropped: its
+  // joint barely moves, and a driver the examples cannot see only overfits.
+  double min_range_rad = 2.0 * 3.14159265358979323846 / 180.0;
+  // Of two drivers whose regions meet (same joint, or one the other's parent
+  // or sibling) and whose values over the examples correlate above this
+  // (|Pearson r|), the one with the smaller range is dropped: the examples
+  // cannot tell them apart, so the correction goes to the one that moves most.
+  double max_correlation = 0.99;
+};
+
+struct DetectedDrivers {
+  std::vector<DriverSpec> drivers;
+  std::vector<std::string> dropped;  // one line per coordinate dropped, with why
+};
+
 struct FitOptions {
   // The initial weights: the first stage of the table and the weight prior.
   InitialWeightsOptions initial;
   WeightSolverOptions weights;
-  std::vector<DriverSpec> drivers;  // empty: the joint angles that vary across examples
+  std::vector<DriverSpec> drivers;  // empty: DetectDrivers with `detection`
+  DriverDetectionOptions detection;
   // The corrective's configuration: each field fixed, or searched by
   // held-out error (ffd_selection.h).
   FfdSelectionOptions selection;
@@ -96,6 +125,7 @@ struct WeightStage {
 
 struct SelectionStage {
   std::vector<DriverSpec> drivers;  // empty: no angle varies, so no FFD
+  std::vector<std::string> dropped_drivers;  // DetectedDrivers::dropped
   FfdSelection selection;
   // The chosen configuration, ready to solve and bake.
   runtime::Lattice lattice{};
@@ -103,6 +133,7 @@ struct SelectionStage {
   std::vector<float> keys;
   FfdRegularization regularization;
   uint32_t axes_mask = 7;
+  FfdSupport support;
   double seconds = 0;
 };
 
@@ -135,6 +166,7 @@ struct FitResult {
   std::vector<StageReport> stages;
   std::string chosen_stage;
   std::vector<DriverSpec> drivers;
+  std::vector<std::string> dropped_drivers;
   runtime::Lattice lattice{};
   FfdSelection selection;
   double bbox_diagonal = 0;
@@ -143,8 +175,12 @@ struct FitResult {
   double weights_l1_mean = 0, weights_l1_max = 0;
 };
 
-// The joint angles that vary across the examples (range above 1e-4 rad).
-std::vector<DriverSpec> DetectDrivers(const formats::ExampleSet& set);
+// The drivers of a set when none are given: per joint, the coordinates its
+// examples move (see DriverDetectionOptions). Cost O(E*J + D^2*E).
+DetectedDrivers DetectDrivers(const formats::ExampleSet& set, const DriverDetectionOptions& options = {});
+
+// "joint:coordinate", as --driver takes it.
+std::string DriverName(const formats::RestModel& rest, const DriverSpec& spec);
 
 // Rigid weights: every vertex on the joint whose bind-space origin
 // (IBM_j^-1 * 0) is nearest; ties to the lower joint. One slot per vertex.
@@ -171,7 +207,8 @@ Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& ini
 // one exact FFD solve per configuration, smoothness value and fold, bounded by
 // the options' limits; nothing when every dimension is fixed.
 Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
-                 const FfdSelectionOptions& options, const ProgressFn& progress, SelectionStage* stage);
+                 const DriverDetectionOptions& detection, const FfdSelectionOptions& options,
+                 const ProgressFn& progress, SelectionStage* stage);
 
 // Stage 4: the FFD coefficients of the selected configuration with the
 // weights fixed: golden-section schedules and/or the exact solve. Cost

@@ -336,7 +336,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     name += "xyz"[drv.axis];
     for (uint32_t i = 0; i < runtime::DriverBasisCount(drv); ++i) {
       std::string basis_name = name;
-      if (drv.model == uint32_t(runtime::DriverModel::kTable)) {
+      if (drv.model == runtime::DriverModel::kTable) {
         char key[32];
         std::snprintf(key, sizeof key, "@%.6gdeg", double(rig.driver_keys[drv.key_offset + i]) * 180.0 / std::numbers::pi);
         basis_name += key;

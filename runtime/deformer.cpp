@@ -193,7 +193,8 @@ void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
   float* activation = activations_.data();
   for (const Driver& d : rig.drivers) {
-    DriverBasisActivations(d, rig.driver_keys.data(), pose.euler_rad[3 * d.joint + d.axis], activation);
+    DriverBasisActivations(d, rig.driver_keys.data(), DriverValueFromEuler(d, &pose.euler_rad[3 * d.joint]),
+                           activation);
     activation += DriverBasisCount(d);
   }
   Deform(out);
@@ -204,9 +205,9 @@ void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
   float* activation = activations_.data();
   for (const Driver& d : rig.drivers) {
-    float euler[3];
-    EulerRelativeToRest(rig.skeleton, d.joint, &pose.rotations[4 * d.joint], euler);
-    DriverBasisActivations(d, rig.driver_keys.data(), euler[d.axis], activation);
+    float relative[4];
+    RotationRelativeToRest(rig.skeleton, d.joint, &pose.rotations[4 * d.joint], relative);
+    DriverBasisActivations(d, rig.driver_keys.data(), DriverValueFromRelativeRotation(d, relative), activation);
     activation += DriverBasisCount(d);
   }
   Deform(out);

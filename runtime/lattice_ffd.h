@@ -79,7 +79,7 @@ void CubicBSplineBasis(uint32_t spans, T s, T* b, T* db) {
 // B-spline: the Greville abscissa (i - 1) / l).
 inline double ControlPointCoordinate(const Lattice& lattice, int axis, uint32_t i) {
   const double d = lattice.divisions[axis];
-  return lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline) ? (double(i) - 1.0) / d : double(i) / d;
+  return lattice.basis == LatticeBasis::kCubicBSpline ? (double(i) - 1.0) / d : double(i) / d;
 }
 
 // Lattice coordinates of bind-space point p; `to_lattice` is the inverse of
@@ -116,7 +116,7 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
   constexpr uint32_t kMax = kMaxLatticeDivisions + 3;
   T basis[3][kMax], derivative[3][kMax];
   const bool want_gradients = !gradients.empty();
-  const bool bspline = lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline);
+  const bool bspline = lattice.basis == LatticeBasis::kCubicBSpline;
   for (int a = 0; a < 3; ++a) {
     if (bspline)
       CubicBSplineBasis(lattice.divisions[a], stu[a], basis[a], want_gradients ? derivative[a] : nullptr);

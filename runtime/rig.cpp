@@ -90,8 +90,9 @@ Status ValidateFfd(const Rig& rig) {
       if (d < 1 || d > kMaxLatticeDivisions)
         return Status::Error("lattice " + std::to_string(l) + " has " + std::to_string(d) +
                              " divisions on an axis, must be 1.." + std::to_string(kMaxLatticeDivisions));
-    if (lat.basis > static_cast<uint32_t>(LatticeBasis::kCubicBSpline))
-      return Status::Error("lattice " + std::to_string(l) + " has unknown basis " + std::to_string(lat.basis));
+    if (lat.basis != LatticeBasis::kBernstein && lat.basis != LatticeBasis::kCubicBSpline)
+      return Status::Error("lattice " + std::to_string(l) + " has unknown basis " +
+                           std::to_string(uint32_t(lat.basis)));
     if (!AllFinite(std::span<const float>(&lat.frame.m[0][0], 12)))
       return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value");
     Affine3f inverse;
@@ -105,7 +106,9 @@ Status ValidateFfd(const Rig& rig) {
     if (drv.joint >= rig.skeleton.joint_count) return Status::Error(name + " names a joint out of range");
     if (drv.axis > 2) return Status::Error(name + " has axis " + std::to_string(drv.axis) + ", must be 0..2");
     if (drv.lattice >= rig.lattices.size()) return Status::Error(name + " names a lattice out of range");
-    if (drv.model == static_cast<uint32_t>(DriverModel::kTable)) {
+    if (uint32_t(drv.coordinate) > uint32_t(DriverCoordinate::kSwingB))
+      return Status::Error(name + " has unknown coordinate " + std::to_string(uint32_t(drv.coordinate)));
+    if (drv.model == DriverModel::kTable) {
       if (drv.key_count < 2 || drv.key_count > kMaxDriverKeys)
         return Status::Error(name + " has " + std::to_string(drv.key_count) + " table keys, must be 2.." +
                              std::to_string(kMaxDriverKeys));
@@ -117,8 +120,8 @@ Status ValidateFfd(const Rig& rig) {
         if (i > 0 && !(key > rig.driver_keys[drv.key_offset + i - 1]))
           return Status::Error(name + " table keys are not strictly increasing");
       }
-    } else if (drv.model != static_cast<uint32_t>(DriverModel::kLinear)) {
-      return Status::Error(name + " has unknown model " + std::to_string(drv.model));
+    } else if (drv.model != DriverModel::kLinear) {
+      return Status::Error(name + " has unknown model " + std::to_string(uint32_t(drv.model)));
     } else if (drv.key_count != 0) {
       return Status::Error(name + " is linear but has table keys");
     }
@@ -147,6 +150,62 @@ Status ValidateRig(const Rig& rig) {
     return Status::Error("rest geometry holds a NaN or infinite value");
   SKINFFD_RETURN_IF_ERROR(ValidateWeights(rig.weights, V, rig.skeleton.joint_count));
   return ValidateFfd(rig);
+}
+
+const char* DriverModelName(DriverModel model) {
+  switch (model) {
+    case DriverModel::kLinear: return "linear";
+    case DriverModel::kTable: return "table";
+  }
+  return "unknown";
+}
+
+const char* LatticeBasisName(LatticeBasis basis) {
+  switch (basis) {
+    case LatticeBasis::kBernstein: return "bernstein";
+    case LatticeBasis::kCubicBSpline: return "bspline";
+  }
+  return "unknown";
+}
+
+namespace {
+constexpr const char* kAxisNames[3] = {"x", "y", "z"};
+}  // namespace
+
+std::string DriverCoordinateName(DriverCoordinate coordinate, uint32_t axis) {
+  if (axis > 2) return "unknown";
+  const std::string a = kAxisNames[axis];
+  switch (coordinate) {
+    case DriverCoordinate::kEuler: return a;
+    case DriverCoordinate::kTwist: return "twist-" + a;
+    case DriverCoordinate::kSwingA: return "swing-" + a + "." + kAxisNames[(axis + 1) % 3];
+    case DriverCoordinate::kSwingB: return "swing-" + a + "." + kAxisNames[(axis + 2) % 3];
+  }
+  return "unknown";
+}
+
+bool ParseDriverModel(std::string_view name, DriverModel* model) {
+  for (DriverModel m : {DriverModel::kLinear, DriverModel::kTable})
+    if (name == DriverModelName(m)) return *model = m, true;
+  return false;
+}
+
+bool ParseLatticeBasis(std::string_view name, LatticeBasis* basis) {
+  for (LatticeBasis b : {LatticeBasis::kBernstein, LatticeBasis::kCubicBSpline})
+    if (name == LatticeBasisName(b)) return *basis = b, true;
+  return false;
+}
+
+bool ParseDriverCoordinate(std::string_view name, DriverCoordinate* coordinate, uint32_t* axis) {
+  for (uint32_t a = 0; a < 3; ++a)
+    for (DriverCoordinate c : {DriverCoordinate::kEuler, DriverCoordinate::kTwist, DriverCoordinate::kSwingA,
+                               DriverCoordinate::kSwingB})
+      if (name == DriverCoordinateName(c, a)) {
+        *coordinate = c;
+        *axis = a;
+        return true;
+      }
+  return false;
 }
 
 }  // namespace skinffd::runtime

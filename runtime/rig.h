@@ -13,6 +13,8 @@
 
 #include <cstdint>
 #include <span>
+#include <string>
+#include <string_view>
 
 #include "status.h"
 
@@ -81,13 +83,13 @@ struct Lattice {
   // columns are axis_s, axis_t, axis_u and whose translation is the origin.
   Affine3f frame;
   uint32_t divisions[3];  // l, m, n: polynomial degrees (Bernstein) or spans (B-spline)
-  uint32_t basis = 0;     // LatticeBasis
+  LatticeBasis basis = LatticeBasis::kBernstein;
 };
 static_assert(sizeof(Lattice) == 64);
 
 // Control points per axis; point (i, j, k) has index i + nx*(j + ny*k).
 inline uint32_t ControlPointsAlong(const Lattice& lattice, int axis) {
-  return lattice.divisions[axis] + (lattice.basis == static_cast<uint32_t>(LatticeBasis::kCubicBSpline) ? 3 : 1);
+  return lattice.divisions[axis] + (lattice.basis == LatticeBasis::kCubicBSpline ? 3 : 1);
 }
 
 inline uint32_t ControlPointCount(const Lattice& lattice) {
@@ -106,27 +108,45 @@ enum class DriverModel : uint32_t {
   kTable = 1,
 };
 
-// A driver is one joint's local rotation angle about one of its own axes,
-// relative to rest (the Euler angle of the rig's rotation order). It moves the
-// control points of one lattice through its basis functions:
-//   displacement of control point k = sum_i a_i(angle) * c_ik.
+// Which coordinate of a joint's rotation relative to rest a driver reads.
+// Every coordinate is a function of the rotation, not of its encoding: a
+// rotation and the same rotation plus a full turn give the same value.
+enum class DriverCoordinate : uint32_t {
+  // The Euler angle about `axis` (the rig's rotation order, posed local
+  // rotation = R_rest * Rz(z) * Ry(y) * Rx(x)), wrapped to [-pi, pi]. From a
+  // quaternion pose: the decomposition with the middle (y) angle in
+  // [-pi/2, pi/2].
+  kEuler = 0,
+  // Swing-twist about the joint's own `axis` (the bone axis): relative
+  // rotation = swing * twist, twist a rotation about `axis`, swing about an
+  // axis perpendicular to it. kTwist reads the twist angle in [-pi, pi];
+  // kSwingA and kSwingB the swing's rotation vector (axis times angle)
+  // along the next axes, (axis + 1) % 3 and (axis + 2) % 3.
+  kTwist = 1,
+  kSwingA = 2,
+  kSwingB = 3,
+};
+
+// A driver is one coordinate of one joint's local rotation relative to rest.
+// It moves the control points of one lattice through its basis functions:
+//   displacement of control point k = sum_i a_i(value) * c_ik.
 struct Driver {
   uint32_t joint = 0;
-  uint32_t axis = 0;     // 0 = x, 1 = y, 2 = z
+  uint32_t axis = 0;     // 0 = x, 1 = y, 2 = z: the Euler axis, or the twist axis
   uint32_t lattice = 0;  // index into Rig::lattices
-  uint32_t model = 0;    // DriverModel
+  DriverModel model = DriverModel::kLinear;
   // First of this driver's coefficients in Rig::coefficients: for each basis
   // function in turn, 3 floats (bind-space x, y, z) per control point of its
   // lattice, control point index i + (l+1)*(j + (m+1)*k).
   uint32_t coefficient_offset = 0;
   uint32_t key_offset = 0;  // table: first key in Rig::driver_keys
   uint32_t key_count = 0;   // table: n >= 2; linear: 0
-  uint32_t reserved = 0;
+  DriverCoordinate coordinate = DriverCoordinate::kEuler;
 };
 static_assert(sizeof(Driver) == 32);
 
 inline uint32_t DriverBasisCount(const Driver& driver) {
-  return driver.model == static_cast<uint32_t>(DriverModel::kTable) ? driver.key_count : 1;
+  return driver.model == DriverModel::kTable ? driver.key_count : 1;
 }
 
 // The activations a_i(angle) of a driver's basis functions (DriverBasisCount
@@ -134,7 +154,7 @@ inline uint32_t DriverBasisCount(const Driver& driver) {
 // two non-zero, summing to 1 inside the keys' range. Cost O(log n).
 template <typename T>
 void DriverBasisActivations(const Driver& driver, const float* keys, T angle, T* activations) {
-  if (driver.model != static_cast<uint32_t>(DriverModel::kTable)) {
+  if (driver.model != DriverModel::kTable) {
     activations[0] = angle;
     return;
   }
@@ -158,6 +178,17 @@ void DriverBasisActivations(const Driver& driver, const float* keys, T angle, T*
   activations[lo] = T(1) - t;
   activations[hi] = t;
 }
+
+// Names, as the command line and the report spell them: "linear" / "table",
+// "bernstein" / "bspline", and a driver's coordinate: "x", "y", "z" (Euler),
+// "twist-y", "swing-y.z", "swing-y.x" (twist axis y, swing components z, x).
+const char* DriverModelName(DriverModel model);
+const char* LatticeBasisName(LatticeBasis basis);
+std::string DriverCoordinateName(DriverCoordinate coordinate, uint32_t axis);
+// The inverse of the names above; false for an unknown name.
+bool ParseDriverModel(std::string_view name, DriverModel* model);
+bool ParseLatticeBasis(std::string_view name, LatticeBasis* basis);
+bool ParseDriverCoordinate(std::string_view name, DriverCoordinate* coordinate, uint32_t* axis);
 
 struct Rig {
   uint32_t vertex_count = 0;

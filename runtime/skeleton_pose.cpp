@@ -93,11 +93,72 @@ void ComputeSkinMatrices(const Skeleton& s, const QuaternionPose& pose, std::spa
     ComposeJoint(s, j, &pose.rotations[4 * j], TranslationOf(s, pose.translations, j), globals, skin);
 }
 
-void EulerRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* euler_rad) {
-  float rest_inverse[4], relative[4];
+void RotationRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* relative) {
+  float rest_inverse[4];
   rigmath::QuatConjugate(&s.rest_rotations[4 * joint], rest_inverse);
   rigmath::QuatMultiply(rest_inverse, rotation, relative);
+}
+
+void EulerRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* euler_rad) {
+  float relative[4];
+  RotationRelativeToRest(s, joint, rotation, relative);
   rigmath::EulerXyzFromQuat(relative, euler_rad);
+}
+
+void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]) {
+  // q and -q are one rotation: take w >= 0, so the twist's half angle
+  // atan2(q_axis, w) is in [-pi/2, pi/2].
+  const float sign = rotation[3] < 0.0f ? -1.0f : 1.0f;
+  const float q[4] = {sign * rotation[0], sign * rotation[1], sign * rotation[2], sign * rotation[3]};
+  const float norm = std::sqrt(q[axis] * q[axis] + q[3] * q[3]);
+  float twist[4] = {0.0f, 0.0f, 0.0f, 1.0f};
+  *twist_rad = 0.0f;
+  if (norm > 1e-12f) {  // else a half turn of pure swing: no twist
+    twist[axis] = q[axis] / norm;
+    twist[3] = q[3] / norm;
+    *twist_rad = 2.0f * std::atan2(q[axis], q[3]);
+  }
+  float twist_inverse[4], s[4];
+  rigmath::QuatConjugate(twist, twist_inverse);
+  rigmath::QuatMultiply(q, twist_inverse, s);
+  s[axis] = 0.0f;  // zero in exact arithmetic; rounding only
+  const float sin_half = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+  // s_w = norm >= 0: the swing angle 2 atan2(|v|, w) is in [0, pi].
+  const float scale = sin_half > 1e-12f ? 2.0f * std::atan2(sin_half, s[3]) / sin_half : 2.0f;
+  for (int c = 0; c < 3; ++c) swing[c] = scale * s[c];
+}
+
+namespace {
+float SwingTwistValue(const Driver& d, const float* relative) {
+  float twist, swing[3];
+  SwingTwist(relative, d.axis, &twist, swing);
+  switch (d.coordinate) {
+    case DriverCoordinate::kTwist: return twist;
+    case DriverCoordinate::kSwingA: return swing[(d.axis + 1) % 3];
+    case DriverCoordinate::kSwingB: return swing[(d.axis + 2) % 3];
+    case DriverCoordinate::kEuler: break;
+  }
+  return 0.0f;
+}
+}  // namespace
+
+float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
+  if (d.coordinate == DriverCoordinate::kEuler) {
+    // remainder: the angle minus the nearest multiple of a full turn.
+    return std::remainder(euler_rad[d.axis], 6.28318530717958647692f);
+  }
+  float relative[4];
+  rigmath::QuatFromEulerXyz(euler_rad, relative);
+  return SwingTwistValue(d, relative);
+}
+
+float DriverValueFromRelativeRotation(const Driver& d, const float* relative) {
+  if (d.coordinate == DriverCoordinate::kEuler) {
+    float euler[3];
+    rigmath::EulerXyzFromQuat(relative, euler);
+    return euler[d.axis];
+  }
+  return SwingTwistValue(d, relative);
 }
 
 }  // namespace skinffd::runtime

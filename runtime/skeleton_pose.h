@@ -38,4 +38,22 @@ void ComputeSkinMatrices(const Skeleton& skeleton, const QuaternionPose& pose,
 void EulerRelativeToRest(const Skeleton& skeleton, uint32_t joint, const float* rotation,
                          float* euler_rad);
 
+// Swing-twist decomposition of a rotation (unit quaternion x, y, z, w) about
+// its own `axis`: q = swing * twist, twist about `axis` by `twist_rad` in
+// [-pi, pi], swing about an axis perpendicular to it, returned as its rotation
+// vector (axis times angle, zero along `axis`). Cost O(1).
+void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]);
+
+// The value driver `driver` reads (runtime/rig.h, DriverCoordinate), from its
+// joint's Euler angles relative to rest (3 floats, as EulerPose holds them),
+// or from the joint's rotation relative to rest (R_rest^-1 * R, a unit
+// quaternion). The two agree on the same rotation, except that an Euler
+// coordinate read from Euler angles keeps the given middle angle (wrapped),
+// where the quaternion's decomposition keeps it in [-pi/2, pi/2].
+float DriverValueFromEuler(const Driver& driver, const float* euler_rad);
+float DriverValueFromRelativeRotation(const Driver& driver, const float* relative_rotation);
+
+// R_rest^-1 * R for one joint's absolute local rotation R.
+void RotationRelativeToRest(const Skeleton& skeleton, uint32_t joint, const float* rotation, float* relative);
+
 }  // namespace skinffd::runtime

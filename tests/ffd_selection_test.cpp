@@ -23,7 +23,7 @@ formats::ExampleSet SetFromRig(const BakedRig& truth, const std::vector<float>& 
 
 FfdSelectionOptions OnTheTruthsLattice(const testing::SyntheticRigOptions& o) {
   FfdSelectionOptions options;
-  options.basis = o.bspline ? LatticeBasisKind::kBSpline : LatticeBasisKind::kBernstein;
+  options.basis = o.bspline ? runtime::LatticeBasis::kCubicBSpline : runtime::LatticeBasis::kBernstein;
   options.divisions = o.divisions;
   options.smoothness = 0;
   options.validation = ValidationKind::kLeaveOneOut;
@@ -60,10 +60,10 @@ TEST(FfdSelection, LeaveOneOutSelectsTheTableOnATableGeneratedSet) {
   const std::vector<DriverSpec> drivers = {{0, 0}};
   FfdSelection selection;
   ASSERT_TRUE(ChooseFfd(set, truth, drivers, OnTheTruthsLattice(o), {}, &selection).ok());
-  EXPECT_EQ(selection.chosen.model, FfdModelKind::kTable);
+  EXPECT_EQ(selection.chosen.model, runtime::DriverModel::kTable);
   double linear = INFINITY, table = INFINITY;
   for (const FfdCandidate& c : selection.curve)
-    (c.model == FfdModelKind::kLinear ? linear : table) = c.validation_rmse;
+    (c.model == runtime::DriverModel::kLinear ? linear : table) = c.validation_rmse;
   EXPECT_LT(table, 0.5 * linear) << "table " << table << ", linear " << linear;
   EXPECT_NE(selection.validation.find("leave-one-example-out"), std::string::npos);
 }
@@ -79,7 +79,7 @@ TEST(FfdSelection, CostRuleKeepsTheLinearModelOnALinearGeneratedSet) {
   const std::vector<DriverSpec> drivers = {{0, 0}};
   FfdSelection selection;
   ASSERT_TRUE(ChooseFfd(set, truth, drivers, OnTheTruthsLattice(o), {}, &selection).ok());
-  EXPECT_EQ(selection.chosen.model, FfdModelKind::kLinear);
+  EXPECT_EQ(selection.chosen.model, runtime::DriverModel::kLinear);
   EXPECT_LT(selection.chosen.validation_rmse, 1e-4);
 }
 
@@ -97,7 +97,7 @@ TEST(FfdSelection, KFoldAndMemoryLimit) {
   FfdSelection selection;
   ASSERT_TRUE(ChooseFfd(set, truth, drivers, options, {}, &selection).ok());
   EXPECT_NE(selection.validation.find("8-fold"), std::string::npos) << selection.validation;
-  EXPECT_EQ(selection.chosen.model, FfdModelKind::kTable);
+  EXPECT_EQ(selection.chosen.model, runtime::DriverModel::kTable);
   options.memory_limit_bytes = 1024;
   const Status s = ChooseFfd(set, truth, drivers, options, {}, &selection);
   ASSERT_FALSE(s.ok());

@@ -41,8 +41,8 @@ const StageReport* FindStage(const FitResult& r, const std::string& name) {
 FitOptions PaperOptions() {
   FitOptions options;
   options.selection.divisions = {1, 3, 1};
-  options.selection.basis = LatticeBasisKind::kBernstein;
-  options.selection.model = FfdModelKind::kLinear;
+  options.selection.basis = runtime::LatticeBasis::kBernstein;
+  options.selection.model = runtime::DriverModel::kLinear;
   options.selection.smoothness = 0;
   options.refinement.rounds = 0;
   options.ffd.compare = true;
@@ -168,8 +168,8 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
 FitOptions FixedBendOptions() {
   FitOptions options;
   options.selection.divisions = {1, 3, 1};
-  options.selection.basis = LatticeBasisKind::kBernstein;
-  options.selection.model = FfdModelKind::kLinear;
+  options.selection.basis = runtime::LatticeBasis::kBernstein;
+  options.selection.model = runtime::DriverModel::kLinear;
   options.selection.smoothness = 0;
   return options;
 }
@@ -182,7 +182,7 @@ Status RunStages(const formats::ExampleSet& set, const FitOptions& options, std:
   FfdStage ffd;
   SKINFFD_RETURN_IF_ERROR(FitInitialWeights(set, options.initial, {}, &initial));
   SKINFFD_RETURN_IF_ERROR(FitWeights(set, initial, options.weights, {}, &weights));
-  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.selection, {}, &selection));
+  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.detection, options.selection, {}, &selection));
   SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, {}, &ffd));
   SKINFFD_RETURN_IF_ERROR(RefineJointly(set, initial, weights, selection, ffd, options.refinement, {}, refinement));
   *reports = {initial.report, weights.report};

@@ -78,7 +78,7 @@ inline fitter::BakedRig MakeSyntheticRig(const SyntheticRigOptions& o) {
   fitter::BakeWeights(o.influences, joints, weights, &rig);
   if (o.drivers > 0) {
     const runtime::Lattice lattice = fitter::LatticeAroundMesh(
-        rest.positions, o.divisions, 0.01, o.bspline ? fitter::LatticeBasisKind::kBSpline : fitter::LatticeBasisKind::kBernstein);
+        rest.positions, o.divisions, 0.01, o.bspline ? runtime::LatticeBasis::kCubicBSpline : runtime::LatticeBasis::kBernstein);
     const uint32_t P = runtime::ControlPointCount(lattice);
     std::vector<runtime::Driver> drivers;
     std::vector<float> keys;
@@ -89,7 +89,7 @@ inline fitter::BakedRig MakeSyntheticRig(const SyntheticRigOptions& o) {
       drv.axis = d % 3;
       drv.coefficient_offset = uint32_t(coefficients.size());
       if (!o.table_keys.empty()) {
-        drv.model = uint32_t(runtime::DriverModel::kTable);
+        drv.model = runtime::DriverModel::kTable;
         drv.key_offset = uint32_t(keys.size());
         drv.key_count = uint32_t(o.table_keys.size());
         keys.insert(keys.end(), o.table_keys.begin(), o.table_keys.end());

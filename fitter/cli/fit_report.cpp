@@ -7,7 +7,6 @@
 
 namespace skinffd::cli {
 
-using fitter::BasisName;
 using fitter::DivisionsText;
 using fitter::DriverSpec;
 using fitter::FfdCandidate;
@@ -15,7 +14,6 @@ using fitter::FfdSelection;
 using fitter::FitOptions;
 using fitter::FitResult;
 using fitter::InitialWeights;
-using fitter::ModelName;
 using fitter::StageReport;
 using fitter::WeightSolution;
 
@@ -34,8 +32,8 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   report["ffd_solver"] = solvers[int(options.ffd.solver)];
   const FfdSelection& sel = result.selection;
   auto candidate_json = [&](const FfdCandidate& c) {
-    return json{{"model", ModelName(c.model)},
-                {"basis", BasisName(c.basis)},
+    return json{{"model", runtime::DriverModelName(c.model)},
+                {"basis", runtime::LatticeBasisName(c.basis)},
                 {"lattice", DivisionsText(c.divisions)},
                 {"smoothness", c.smoothness},
                 {"validation_rmse", number(c.validation_rmse)},
@@ -61,8 +59,9 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                    {"curve", curve}};
   json drivers = json::array();
   for (const DriverSpec& d : result.drivers)
-    drivers.push_back(set.rest.joints[d.joint].name + ":" + "xyz"[d.axis]);
+    drivers.push_back(fitter::DriverName(set.rest, d));
   report["drivers"] = drivers;
+  report["dropped_drivers"] = result.dropped_drivers;
   const WeightSolution& ws = result.weight_solution;
   const bool nearest_joint = options.initial.kind == InitialWeights::kNearestJoint;
   report["weights"] = {{"prior_weight", options.weights.prior_weight},
@@ -117,7 +116,7 @@ std::string FormatSelection(const FitResult& result) {
         best = false;
     if (!best) continue;
     if (!c.skipped.empty()) {
-      std::snprintf(line, sizeof line, "  %-7s %-9s %-8s skipped: %s\n", ModelName(c.model), BasisName(c.basis),
+      std::snprintf(line, sizeof line, "  %-7s %-9s %-8s skipped: %s\n", runtime::DriverModelName(c.model), runtime::LatticeBasisName(c.basis),
                     DivisionsText(c.divisions).c_str(), c.skipped.c_str());
       out += line;
       continue;
@@ -125,7 +124,7 @@ std::string FormatSelection(const FitResult& result) {
     char holdout[32] = "";
     if (hindsight) std::snprintf(holdout, sizeof holdout, "%.6f", c.holdout_rmse);
     std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6f %10.3e %12s %8llu %7u %8.2f%s\n",
-                  ModelName(c.model), BasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
+                  runtime::DriverModelName(c.model), runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
                   c.validation_rmse, c.validation_rmse / result.bbox_diagonal, holdout,
                   static_cast<unsigned long long>(c.coefficients), c.active_per_frame, c.seconds,
                   (same(c, sel.chosen) && c.smoothness == sel.chosen.smoothness) ? "  <- chosen" : "");
@@ -138,8 +137,8 @@ std::string FormatSelection(const FitResult& result) {
     std::snprintf(line, sizeof line,
                   "  * holdout poses, scoring only: chosen %.6f, best in hindsight %.6f (%s %s %s, smoothness %g): "
                   "%.3fx\n",
-                  sel.chosen.holdout_rmse, hindsight_best->holdout_rmse, ModelName(hindsight_best->model),
-                  BasisName(hindsight_best->basis), DivisionsText(hindsight_best->divisions).c_str(),
+                  sel.chosen.holdout_rmse, hindsight_best->holdout_rmse, runtime::DriverModelName(hindsight_best->model),
+                  runtime::LatticeBasisName(hindsight_best->basis), DivisionsText(hindsight_best->divisions).c_str(),
                   hindsight_best->smoothness, sel.chosen.holdout_rmse / hindsight_best->holdout_rmse);
     out += line;
   }

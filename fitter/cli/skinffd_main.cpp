@@ -58,7 +58,7 @@ Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions)
 Status ParseAxesMask(const std::string& text, uint32_t* mask) {
   *mask = 0;
   for (char c : text) {
-    uint32_t axis;
+    uint32_t axis = 0;
     SKINFFD_RETURN_IF_ERROR(ParseAxis(std::string(1, c), &axis).WithContext("--ffd-axes"));
     *mask |= 1u << axis;
   }
@@ -101,9 +101,8 @@ int RunFit(const FitArgs& args) {
   options.selection.ridge = args.regularization;
   if (args.lattice != "auto")
     if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
-  options.selection.model = args.model == "linear"  ? skinffd::fitter::FfdModelKind::kLinear
-                            : args.model == "table" ? skinffd::fitter::FfdModelKind::kTable
-                                                    : skinffd::fitter::FfdModelKind::kAuto;
+  if (skinffd::runtime::DriverModel model; skinffd::runtime::ParseDriverModel(args.model, &model))
+    options.selection.model = model;
   if (args.smoothness != "auto") {
     char* end = nullptr;
     options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
@@ -111,9 +110,8 @@ int RunFit(const FitArgs& args) {
       return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
   }
   options.refinement.rounds = args.refine;
-  options.selection.basis = args.basis == "bernstein" ? skinffd::fitter::LatticeBasisKind::kBernstein
-                            : args.basis == "bspline" ? skinffd::fitter::LatticeBasisKind::kBSpline
-                                                      : skinffd::fitter::LatticeBasisKind::kAuto;
+  if (skinffd::runtime::LatticeBasis basis; skinffd::runtime::ParseLatticeBasis(args.basis, &basis))
+    options.selection.basis = basis;
   if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
   options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
                                  : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
@@ -130,8 +128,9 @@ int RunFit(const FitArgs& args) {
     skinffd::fitter::DriverSpec spec;
     if (Status s = skinffd::formats::ResolveJointName(set.rest, text.substr(0, colon), &spec.joint); !s)
       return Fail(std::move(s).WithContext("--driver " + text));
-    if (Status s = ParseAxis(text.substr(colon + 1), &spec.axis); !s)
-      return Fail(std::move(s).WithContext("--driver " + text));
+    if (!skinffd::runtime::ParseDriverCoordinate(text.substr(colon + 1), &spec.coordinate, &spec.axis))
+      return Fail(Status::Error("--driver " + text + ": '" + text.substr(colon + 1) +
+                                "' is not a coordinate: x, y, z (Euler), twist-A, swing-A.B (A the twist axis)"));
     options.drivers.push_back(spec);
   }
 
@@ -240,19 +239,35 @@ int RunInspect(const std::string& path) {
   for (size_t l = 0; l < rig.lattices.size(); ++l) {
     const auto& lat = rig.lattices[l];
     std::printf("lattice %zu: %s, %ux%ux%u divisions, %u control points, origin (%g, %g, %g), extent (%g, %g, %g)\n", l,
-                lat.basis == 1 ? "cubic B-spline" : "Bernstein", lat.divisions[0], lat.divisions[1], lat.divisions[2],
+                lat.basis == skinffd::runtime::LatticeBasis::kCubicBSpline ? "cubic B-spline" : "Bernstein",
+                lat.divisions[0], lat.divisions[1], lat.divisions[2],
                 skinffd::runtime::ControlPointCount(lat),
                 lat.frame.m[0][3], lat.frame.m[1][3], lat.frame.m[2][3], lat.frame.m[0][0], lat.frame.m[1][1],
                 lat.frame.m[2][2]);
   }
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const auto& drv = rig.drivers[d];
-    const uint32_t count = 3 * skinffd::runtime::ControlPointCount(rig.lattices[drv.lattice]);
+    const uint32_t per_basis = 3 * skinffd::runtime::ControlPointCount(rig.lattices[drv.lattice]);
+    const uint32_t count = per_basis * skinffd::runtime::DriverBasisCount(drv);
     double largest = 0;
-    for (uint32_t i = 0; i < count; ++i)
-      largest = std::max(largest, std::abs(double(rig.coefficients[drv.coefficient_offset + i])));
-    std::printf("driver %zu: %s:%c, lattice %u, linear model, %u coefficients (largest |c| %.6g per radian)\n", d,
-                joint_name(drv.joint).c_str(), "xyz"[drv.axis], drv.lattice, count, largest);
+    uint32_t nonzero = 0;
+    for (uint32_t i = 0; i < count; ++i) {
+      const double c = std::abs(double(rig.coefficients[drv.coefficient_offset + i]));
+      largest = std::max(largest, c);
+      nonzero += c != 0;
+    }
+    std::string model = std::string(skinffd::runtime::DriverModelName(drv.model)) + " model";
+    if (drv.model == skinffd::runtime::DriverModel::kTable) {
+      const float* keys = &rig.driver_keys[drv.key_offset];
+      char range[96];
+      std::snprintf(range, sizeof range, " (%u keys over [%.4g, %.4g] degrees)", drv.key_count,
+                    double(keys[0]) * 180 / M_PI, double(keys[drv.key_count - 1]) * 180 / M_PI);
+      model += range;
+    }
+    std::printf("driver %zu: %s:%s, lattice %u, %s, %u coefficients (%u non-zero, largest |c| %.6g%s)\n", d,
+                joint_name(drv.joint).c_str(), skinffd::runtime::DriverCoordinateName(drv.coordinate, drv.axis).c_str(),
+                drv.lattice, model.c_str(), count, nonzero, largest,
+                drv.model == skinffd::runtime::DriverModel::kTable ? "" : " per radian");
   }
   std::printf("sections:\n");
   for (const auto& s : file.sections())
