@@ -6,6 +6,9 @@
 //        Reference/V:<vertices>/K:<influences>
 //        Joints128/...    J = 128, above the register-permute paths (J > 64)
 //        Stream/...       streaming stores forced on or off
+//        Character/V:20580/K:4/drivers:<0|60>/threads:<n>/<level>
+//                         a character-sized rig, 60 joints, 60 local linear
+//                         drivers (or none: LBS alone, the ratio's base)
 //        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
 // (kernel reads, output writes, and the write-allocate read of the output
@@ -102,7 +105,73 @@ void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influence
   }
   const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
                                               (evaluator.streamed_normals() ? 0 : 12);
-  SetCounters(state, vertices, double(f.deformer->kernel_bytes_per_vertex()) + written + write_allocate);
+  SetCounters(state, vertices, f.deformer->kernel_bytes_per_vertex() + written + write_allocate);
+}
+
+// A whole-character rig (tests/test_rigs.h MakeRegionRig): 3x4x5 cells of
+// 7^3 vertices (20,580), one joint per cell (60), K = 4, and 60 linear
+// drivers, one per joint, each with a lattice over its cell grown by half a
+// cell on each side, so it moves 1/11.4 of the vertices on average (the
+// moved/driver counter; 1/18 at the box's corners, 1/7.5 inside). Every
+// driver is active (the pose's angles are all non-zero). drivers:0 is the
+// same rig without drivers (LBS alone), so the two rows give the ratio
+// LBS + correctives / LBS.
+struct CharacterFixture {
+  fitter::BakedRig rig;
+  std::unique_ptr<runtime::Deformer> deformer;
+  std::vector<float> euler, translations;
+  AlignedFloats positions, normals;
+};
+
+CharacterFixture& GetCharacterFixture(uint32_t drivers) {
+  static std::map<uint32_t, std::unique_ptr<CharacterFixture>> cache;
+  auto& slot = cache[drivers];
+  if (!slot) {
+    slot = std::make_unique<CharacterFixture>();
+    testing::RegionRigOptions o;
+    o.drivers = drivers;
+    slot->rig = testing::MakeRegionRig(o);
+    if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer).ok()) std::abort();
+    testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
+    for (const runtime::Driver& d : slot->rig.drivers)
+      if (slot->euler[3 * d.joint + d.axis] == 0.0f) std::abort();  // all active
+    slot->positions.assign(3 * size_t(slot->rig.vertex_count), 0.0f);
+    slot->normals.assign(3 * size_t(slot->rig.vertex_count), 0.0f);
+  }
+  return *slot;
+}
+
+void RunCharacter(benchmark::State& state, uint32_t drivers, int threads, runtime::SimdLevel level) {
+  CharacterFixture& f = GetCharacterFixture(drivers);
+  runtime::EvaluatorOptions options;
+  options.max_threads = threads;
+  options.simd_level = level;
+  runtime::Evaluator evaluator(*f.deformer, options);
+  if (evaluator.simd_level() != level) {
+    state.SkipWithError("SIMD level not supported on this CPU");
+    return;
+  }
+  const runtime::EulerPose pose{f.euler, f.translations};
+  const runtime::MeshOutput out{f.positions, 3, f.normals, 3};
+  if (!evaluator.Validate(pose, out).ok()) std::abort();
+  for (auto _ : state) {
+    evaluator.Run(pose, out);
+    benchmark::DoNotOptimize(f.positions.data());
+    benchmark::ClobberMemory();
+  }
+  const uint32_t V = f.rig.vertex_count, blocks = (V + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock;
+  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
+                                              (evaluator.streamed_normals() ? 0 : 12);
+  SetCounters(state, V, f.deformer->kernel_bytes_per_vertex() + written + write_allocate);
+  // Basis functions read per block (of 60), and the vertices a driver moves
+  // on average, as a fraction of the mesh.
+  state.counters["entries/block"] = double(f.deformer->ffd_entry_count()) / blocks;
+  if (drivers > 0) {
+    const auto dp = f.deformer->delta_positions();
+    size_t moved = 0;
+    for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
+    state.counters["moved/driver"] = double(moved) / drivers / V;
+  }
 }
 
 // The reference: the plain C++ loop a game would write first (single thread,
@@ -193,6 +262,14 @@ void RegisterAll() {
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
   benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  for (uint32_t D : {0u, 60u})
+    for (int T : {1, 2})
+      for (SimdLevel L : levels)
+        benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + "/threads:" +
+                                      std::to_string(T) + "/" + runtime::SimdLevelName(L))
+                                         .c_str(),
+                                     [=](benchmark::State& s) { RunCharacter(s, D, T, L); })
+            ->UseRealTime();
   // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
   // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
   for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {

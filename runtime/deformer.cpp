@@ -96,8 +96,7 @@ void Deformer::Repack() {
   }
   block_joints_.assign(joint_rows * padded, 0u);
   block_weights_.assign(weight_rows * padded, 0u);
-  const size_t delta_block = D * (normals ? 6 : 3) * kBlock;
-  block_deltas_.assign(delta_block * block_count_, 0.0f);
+  std::vector<float> normal_scales(normals ? V : 0);
   for (uint32_t v = 0; v < V; ++v) {
     const size_t b = v / kBlock, i = v % kBlock;
     for (int c = 0; c < 3; ++c) block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
@@ -113,6 +112,7 @@ void Deformer::Repack() {
         q[c] = int16_t(std::clamp(std::lround(n[c] * normal_scale), -32767L, 32767L));
       block_normals_xy_[b * kBlock + i] = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
       block_normals_z_[b * kBlock + i] = q[2];
+      normal_scales[v] = normal_scale;
     }
     for (uint32_t k = 0; k < K; ++k) {
       const size_t joint_slot = (b * joint_rows + k / per_row) * kBlock + i;
@@ -120,21 +120,57 @@ void Deformer::Repack() {
       const size_t weight_slot = (b * weight_rows + k / 2) * kBlock + i;
       block_weights_[weight_slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << (16 * (k % 2));
     }
+  }
+  // FFD deltas, sparse: per block only the basis functions with a non-zero
+  // (as stored: normal deltas scaled) delta at one of its vertices, so a
+  // driver costs nothing per frame in the blocks it does not move. Entries
+  // are appended block by block, basis functions ascending.
+  const size_t rows = normals ? 6 : 3, entry_floats = rows * kBlock;
+  block_basis_start_.assign(size_t(block_count_) + 1, 0u);
+  block_basis_.clear();
+  block_deltas_.clear();
+  std::vector<float> entry(entry_floats);
+  for (uint32_t b = 0; b < block_count_; ++b) {
+    block_basis_start_[b] = uint32_t(block_basis_.size());
+    const uint32_t first = b * kBlock, count = std::min(kBlock, V - first);
     for (size_t d = 0; d < D; ++d) {
-      float* dst = &block_deltas_[b * delta_block + d * (normals ? 6 : 3) * kBlock + i];
-      for (int c = 0; c < 3; ++c) {
-        dst[c * kBlock] = delta_positions_[d * 3 * size_t(V) + 3 * size_t(v) + c];
-        if (normals) dst[(3 + c) * kBlock] = normal_scale * delta_normals_[d * 3 * size_t(V) + 3 * size_t(v) + c];
+      std::fill(entry.begin(), entry.end(), 0.0f);  // padded lanes stay 0
+      bool nonzero = false;
+      for (uint32_t i = 0; i < count; ++i) {
+        const size_t v = first + i;
+        for (int c = 0; c < 3; ++c) {
+          float& p = entry[c * kBlock + i];
+          p = delta_positions_[d * 3 * size_t(V) + 3 * v + c];
+          nonzero |= p != 0.0f;
+          if (normals) {
+            float& n = entry[(3 + c) * kBlock + i];
+            n = normal_scales[v] * delta_normals_[d * 3 * size_t(V) + 3 * v + c];
+            nonzero |= n != 0.0f;
+          }
+        }
       }
+      if (!nonzero) continue;
+      block_basis_.push_back(uint32_t(d));
+      block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
     }
   }
+  block_basis_start_[block_count_] = uint32_t(block_basis_.size());
+  block_deltas_.shrink_to_fit();
 }
 
-size_t Deformer::kernel_bytes_per_vertex() const {
-  const size_t D = basis_count_, K = rig_.weights.influences;
+double Deformer::kernel_bytes_per_vertex() const {
+  const size_t K = rig_.weights.influences;
   const size_t per_row = 32 / joint_bits_;
   const size_t joints = (K + per_row - 1) / per_row * 4, weights = (K + 1) / 2 * 4;
-  return 12 + (has_normals() ? 6 : 0) + joints + weights + D * (has_normals() ? 24 : 12);
+  // Per block: the whole padded block of each attribute is read.
+  const double padded = double(block_count_) * kernel::kBlock / double(vertex_count());
+  const double blocked = padded * double(12 + (has_normals() ? 6 : 0) + joints + weights);
+  // Every entry's deltas and basis id, and each block's start index.
+  const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
+  const double ffd = double(block_deltas_.size() * sizeof(float) + block_basis_.size() * sizeof(uint32_t) +
+                            starts * sizeof(uint32_t)) /
+                     double(vertex_count());
+  return blocked + ffd;
 }
 
 Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
@@ -156,8 +192,6 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
   // many as its register permutes take.
   skin_stride_ = J <= 16 ? 16 : J <= 32 ? 32 : 64;
   if (!column_table_) skin_table_.assign(12 * size_t(skin_stride_), 0.0f);
-  active_basis_.reserve(activations_.size());
-  active_values_.reserve(activations_.size());
 }
 
 Status Evaluator::ValidateOutput(const MeshOutput& out) const {
@@ -230,16 +264,12 @@ void Evaluator::Deform(const MeshOutput& out) {
       for (int e = 0; e < 12; ++e) skin_table_[size_t(e) * skin_stride_ + j] = m[e] * kUnorm;
     }
   }
-  // Basis functions at exactly zero contribute nothing: skip their deltas
-  // (memory). A table driver activates at most two per frame.
-  active_basis_.clear();
-  active_values_.clear();
-  for (uint32_t f = 0; f < activations_.size(); ++f) {
-    if (activations_[f] != 0.0f) {
-      active_basis_.push_back(f);
-      active_values_.push_back(activations_[f]);
-    }
-  }
+  // The kernels look each block's entries up in the dense activations and
+  // skip those at exactly zero (their deltas are not read; a table driver
+  // activates at most two basis functions per frame). With none active, no
+  // entry is visited at all.
+  const bool ffd_active =
+      std::any_of(activations_.begin(), activations_.end(), [](float a) { return a != 0.0f; });
 
   kernel::Args a;
   a.vertex_count = df.vertex_count();
@@ -253,11 +283,11 @@ void Evaluator::Deform(const MeshOutput& out) {
   a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
   a.deltas = df.block_deltas_.data();
-  a.driver_count = df.basis_count();
+  a.delta_start = df.block_basis_start_.data();
+  a.delta_basis = df.block_basis_.data();
   a.delta_normals = df.has_normals();
-  a.active = active_basis_.data();
-  a.active_angles = active_values_.data();
-  a.active_count = uint32_t(active_basis_.size());
+  a.activations = activations_.data();
+  a.ffd_active = ffd_active;
   a.skin = skin_table_.data();
   a.skin_columns = skin_columns_.data();
   a.joint_count = J;

@@ -5,7 +5,9 @@
 //   any number of Evaluators on any threads may share it. It holds what does
 //   not depend on the pose: the per-vertex corrective deltas of each driver
 //   (see ComputeCorrectiveDeltas), so the FFD costs 3 multiply-adds per vertex
-//   and driver per frame instead of a lattice evaluation.
+//   and driver per frame instead of a lattice evaluation; the kernel's copy
+//   holds, per block of 16 vertices, only the basis functions that move one
+//   of them (runtime/kernel.h), so a driver costs nothing where it is zero.
 // - Evaluator: one per character instance; owns the joint-matrix workspace
 //   (allocated at construction, never per frame). Validate() checks the spans,
 //   Run() evaluates without checks, exceptions or allocation.
@@ -71,10 +73,17 @@ class Deformer {
   std::span<const float> delta_positions() const { return delta_positions_; }
   std::span<const float> delta_normals() const { return delta_normals_; }
 
-  // Bytes the Evaluator's kernel reads per vertex per frame (blocked layout,
-  // all drivers active, normals if the rig has them): positions, normals,
-  // joints, weights, deltas.
-  size_t kernel_bytes_per_vertex() const;
+  // Bytes the Evaluator's kernel reads per vertex per frame, averaged over
+  // the vertices: positions, normals, joints, weights, and each block's
+  // sparse FFD entries (deltas and indices, runtime/kernel.h). Assumes every
+  // basis function is active (a frame reads less: an entry whose activation
+  // is 0, e.g. all but two keys of a table driver, is skipped) and normals
+  // if the rig has them; the per-frame activation array (4 bytes per basis
+  // function, cached) is not counted.
+  double kernel_bytes_per_vertex() const;
+  // FFD entries of the blocked layout: (block, basis function) pairs with a
+  // non-zero delta at some vertex of the block.
+  size_t ffd_entry_count() const { return block_basis_.size(); }
 
  private:
   friend class Evaluator;
@@ -96,6 +105,11 @@ class Deformer {
   AlignedVector<int16_t> block_normals_z_;
   AlignedVector<uint32_t> block_joints_;
   AlignedVector<uint32_t> block_weights_;
+  // Sparse FFD deltas (CSR): block b's entries [block_basis_start_[b],
+  // block_basis_start_[b + 1]), basis ids in block_basis_, deltas in the same
+  // order (runtime/kernel.h).
+  std::vector<uint32_t> block_basis_start_;
+  std::vector<uint32_t> block_basis_;
   AlignedVector<float> block_deltas_;
 };
 
@@ -157,15 +171,12 @@ class Evaluator {
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
   std::vector<float> activations_;  // per basis function, drivers in order
-  // Per frame: the pre-scaled skin table the kernel reads (runtime/kernel.h)
-  // and the active drivers.
+  // Per frame: the pre-scaled skin table the kernel reads (runtime/kernel.h).
   bool per_vertex_kernel_ = false;  // the AVX2 kernel runs (AVX2, or AVX-512 above 64 joints)
   bool column_table_ = false;       // the kernel reads skin_columns_ (else skin_table_)
   Deformer::AlignedVector<float> skin_table_;
   Deformer::AlignedVector<float> skin_columns_;
   uint32_t skin_stride_ = 0;
-  std::vector<uint32_t> active_basis_;
-  std::vector<float> active_values_;
 };
 
 }  // namespace skinffd::runtime

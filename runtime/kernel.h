@@ -11,10 +11,24 @@
 //               in bits 16s..16s+15
 //   weights     [b][pair][16] u32: slot 2*pair in the low 16 bits, 2*pair+1
 //               in the high 16 bits (0 if K is odd), unorm16
-//   deltas      [b][d][c][16] floats, positions then normals per basis function d
+//   FFD, sparse per block (CSR): block b's entries are
+//   [delta_start[b], delta_start[b + 1]), one per basis function whose delta
+//   is non-zero (exactly) at some vertex of the block, positions or normals,
+//   in ascending basis order; entry e is basis function delta_basis[e] and
+//   its deltas are
+//   deltas      [e][c][16] floats, c = x, y, z of positions, then (if the rig
+//               has normals) of normals
+//   so a block reads only the basis functions that move it: a driver over a
+//   local part of the mesh costs nothing in the blocks it does not touch.
+//   A vertex whose deltas are all zero in a block that has entries gets
+//   p + a * 0 = p: the same bits as without the FFD.
 // Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
-// and u16 joints. The 100k-vertex benchmark is bound by the last-level
-// cache's bandwidth on the development machine, so bytes are time there.
+// and u16 joints. The FFD adds 24 (12 without normals) per entry per vertex
+// of its block, and 4 bytes per entry and per block of indices (the starts
+// are not read when no basis function is active). The 100k-vertex benchmark
+// is bound by the last-level cache's bandwidth on the development machine,
+// so bytes are time there; so is the FFD of the Character benchmark's 60
+// local drivers (9 entries per block, 219 bytes per vertex).
 // Joints and weights are split in registers by shifts and an AND (no
 // shuffle: the vector permute port is the AVX-512 kernel's bottleneck).
 // Permute indices ignore the bits above the joint, so they are not masked.
@@ -64,14 +78,14 @@ struct Args {
   const uint32_t* joints = nullptr;
   uint32_t joint_bits = 8;  // 8 (J <= 256) or 16
   const uint32_t* weights = nullptr;
-  // FFD: blocks of `driver_count` drivers; only the active ones (angle != 0)
-  // are read, in increasing driver order.
+  // FFD (see above): per block, its entries; an entry whose basis function's
+  // activation is exactly 0 this frame is skipped (its deltas not read).
   const float* deltas = nullptr;
-  uint32_t driver_count = 0;
-  bool delta_normals = false;  // deltas hold normal deltas after positions
-  const uint32_t* active = nullptr;
-  const float* active_angles = nullptr;
-  uint32_t active_count = 0;
+  const uint32_t* delta_start = nullptr;  // block count + 1
+  const uint32_t* delta_basis = nullptr;  // per entry
+  bool delta_normals = false;             // entries hold normal deltas after positions
+  const float* activations = nullptr;     // per basis function, this frame's a_f
+  bool ffd_active = false;                // some a_f != 0 (else no entry is visited)
   // Skin tables (see above): the one the kernel reads is set.
   const float* skin = nullptr;
   const float* skin_columns = nullptr;
@@ -88,8 +102,13 @@ struct Args {
   uint32_t joints_per_row() const { return 32 / joint_bits; }
   uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
   uint32_t weight_rows() const { return (influences + 1) / 2; }
-  // Floats per block of the delta array.
-  size_t DeltaBlockFloats() const { return size_t(driver_count) * (delta_normals ? 6 : 3) * kBlock; }
+  // Floats per entry of the delta array.
+  size_t DeltaEntryFloats() const { return size_t(delta_normals ? 6 : 3) * kBlock; }
+  // Block b's entries [*begin, *end): empty when no basis function is active.
+  void DeltaEntries(uint32_t b, uint32_t* begin, uint32_t* end) const {
+    *begin = ffd_active ? delta_start[b] : 0;
+    *end = ffd_active ? delta_start[b + 1] : 0;
+  }
 };
 
 // Evaluate blocks [block_begin, block_end). Each vertex's result depends on

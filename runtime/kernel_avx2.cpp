@@ -13,8 +13,9 @@
 //    two 128-bit halves added: (x', y', z', 0). The normal likewise, with 0
 //    for the translation column; normals are then normalised 8 at a time in
 //    SoA (transpose, rsqrt and one Newton step, interleave);
-//  - per block, weights are converted to floats and the FFD deltas added in
-//    SoA first, 8 lanes at a time, into small stack buffers.
+//  - per block, weights are converted to floats and the FFD deltas of the
+//    block's entries added in SoA first, 16 lanes (two halves) at a time in
+//    registers, into small stack buffers.
 // Output: positions by one 16-byte store per vertex for packed xyz (the 4th
 // float is overwritten by the next vertex) and a 3-float masked store for the
 // last vertex of a block and other strides, so nothing outside a vertex's own
@@ -39,16 +40,28 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
 
 inline __m128 SumHalves(__m256 v) { return _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1)); }
 
-// 8 lanes of `src` plus sum_d angle_d * deltas_d, into dst.
-inline void AddDeltas(const Args& a, const float* src, const float* deltas, uint32_t offset, float* dst) {
-  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
-  for (uint32_t h = 0; h < kBlock; h += 8) {
-    __m256 v = _mm256_load_ps(src + h);
-    for (uint32_t d = 0; d < a.active_count; ++d)
-      v = _mm256_fmadd_ps(_mm256_set1_ps(a.active_angles[d]),
-                          _mm256_load_ps(deltas + (a.active[d] * delta_attr + offset) * kBlock + h), v);
-    _mm256_store_ps(dst + h, v);
+// The block's FFD: moved[r] = src_r + sum_e a_e * delta_e row r over entries
+// [entry_begin, entry_end) with a_e != 0; rows 0..2 (positions) from
+// `positions`, rows 3..5 (normals, kRows = 6) from moved itself. All rows of
+// both halves are accumulated at once (12 registers at kRows = 6), so an
+// entry's activation is looked up and tested once.
+template <uint32_t kRows>
+inline void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
+                      float (*moved)[kBlock]) {
+  const size_t delta_entry = a.DeltaEntryFloats();
+  __m256 v[kRows][2];
+  for (uint32_t r = 0; r < kRows; ++r)
+    for (uint32_t h = 0; h < 2; ++h) v[r][h] = _mm256_load_ps((r < 3 ? positions + r * kBlock : moved[r]) + 8 * h);
+  for (uint32_t e = entry_begin; e < entry_end; ++e) {
+    const float angle = a.activations[a.delta_basis[e]];
+    if (angle == 0.0f) continue;
+    const __m256 w = _mm256_set1_ps(angle);
+    const float* dd = a.deltas + e * delta_entry;
+    for (uint32_t r = 0; r < kRows; ++r)
+      for (uint32_t h = 0; h < 2; ++h) v[r][h] = _mm256_fmadd_ps(w, _mm256_load_ps(dd + r * kBlock + 8 * h), v[r][h]);
   }
+  for (uint32_t r = 0; r < kRows; ++r)
+    for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[r] + 8 * h, v[r][h]);
 }
 
 // Normalises 8 normals held as (x, y, z, 0) rows and writes `count` of them
@@ -90,7 +103,6 @@ template <bool kNormals, uint32_t kK, uint32_t kJointBits>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
-  const size_t delta_block = a.DeltaBlockFloats();
   const __m256i low16 = _mm256_set1_epi32(0xffff);
   const __m256 one_high = _mm256_setr_ps(0, 0, 0, 0, 1, 1, 1, 1);
   const __m128i xyz_mask = _mm_setr_epi32(-1, -1, -1, 0);
@@ -109,12 +121,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         if (s + 1 < kK) _mm256_store_ps(&weights[s + 1][h], _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16)));
       }
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    const float* db = a.deltas + b * delta_block;
-    const float* px = pb;
-    if (a.active_count > 0) {
-      for (uint32_t c = 0; c < 3; ++c) AddDeltas(a, pb + c * kBlock, db, c, moved[c]);
-      px = moved[0];
-    }
+    uint32_t entry_begin, entry_end;
+    a.DeltaEntries(b, &entry_begin, &entry_end);
+    // A block no basis function moves reads its positions in place.
+    const float* px = entry_begin < entry_end ? moved[0] : pb;
     const float* py = px + kBlock;
     const float* pz = px + 2 * kBlock;
     if constexpr (kNormals) {
@@ -127,9 +137,8 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         _mm256_store_ps(&moved[5][h], _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(
                                           reinterpret_cast<const __m128i*>(a.normals_z + size_t(b) * kBlock + h)))));
       }
-      if (a.active_count > 0)
-        for (uint32_t c = 0; c < 3; ++c) AddDeltas(a, moved[3 + c], db, 3 + c, moved[3 + c]);
     }
+    if (entry_begin < entry_end) AddDeltas<kNormals ? 6 : 3>(a, entry_begin, entry_end, pb, moved);
 
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;

@@ -11,7 +11,9 @@
 //    table. With J <= 16 / 32 / 64 the table rows live in 1 / 2 / 4 registers
 //    and a fetch is a register permute (vpermps / vpermt2ps). The permute port
 //    is the bottleneck: 48 permutes and about as many FMAs per block at K = 4;
-//  - FFD: p += a_d * delta_p, n += a_d * delta_n, fused, active drivers only;
+//  - FFD: p += a_e * delta_p, n += a_e * delta_n over the block's entries
+//    whose activation is non-zero, positions and normals in one pass (one
+//    lookup and test of the activation per entry);
 //  - normal: snorm16 decoded by shifts, linear part of the blended matrix,
 //    rsqrt14 + one Newton step;
 //  - output: SoA -> packed xyz with 6 two-source permutes per attribute, then
@@ -96,8 +98,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kJointBits = 8, kPerRow = 32 / kJointBits;  // J <= 64: u8 indices
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const Fetch<kMode> fetch{a.skin};
-  const size_t delta_block = a.DeltaBlockFloats();
-  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
+  const size_t delta_entry = a.DeltaEntryFloats();
   const __m512i low16 = _mm512_set1_epi32(0xffff);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
@@ -124,14 +125,31 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     }
 
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    const float* db = a.deltas + b * delta_block;
     __m512 px = _mm512_load_ps(pb), py = _mm512_load_ps(pb + kBlock), pz = _mm512_load_ps(pb + 2 * kBlock);
-    for (uint32_t d = 0; d < a.active_count; ++d) {
-      const float* dd = db + a.active[d] * delta_attr * kBlock;
-      const __m512 angle = _mm512_set1_ps(a.active_angles[d]);
+    __m512 nx = _mm512_setzero_ps(), ny = _mm512_setzero_ps(), nz = _mm512_setzero_ps();
+    if constexpr (kNormals) {
+      // snorm16 x | y pairs split by shifts (sign-extending), z widened.
+      const __m512i xy = _mm512_load_si512(a.normals_xy + size_t(b) * kBlock);
+      nx = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
+      ny = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
+      nz = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(
+          _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_z + size_t(b) * kBlock))));
+    }
+    uint32_t entry_begin, entry_end;
+    a.DeltaEntries(b, &entry_begin, &entry_end);
+    for (uint32_t e = entry_begin; e < entry_end; ++e) {
+      const float activation = a.activations[a.delta_basis[e]];
+      if (activation == 0.0f) continue;
+      const float* dd = a.deltas + e * delta_entry;
+      const __m512 angle = _mm512_set1_ps(activation);
       px = _mm512_fmadd_ps(angle, _mm512_load_ps(dd), px);
       py = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + kBlock), py);
       pz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 2 * kBlock), pz);
+      if constexpr (kNormals) {
+        nx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 3 * kBlock), nx);
+        ny = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 4 * kBlock), ny);
+        nz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 5 * kBlock), nz);
+      }
     }
     const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));
     const __m512 oy = _mm512_fmadd_ps(m[6], pz, _mm512_fmadd_ps(m[5], py, _mm512_fmadd_ps(m[4], px, m[7])));
@@ -142,19 +160,6 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
                a.stream_positions);
 
     if constexpr (kNormals) {
-      // snorm16 x | y pairs split by shifts (sign-extending), z widened.
-      const __m512i xy = _mm512_load_si512(a.normals_xy + size_t(b) * kBlock);
-      __m512 nx = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
-      __m512 ny = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
-      __m512 nz = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(
-          _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_z + size_t(b) * kBlock))));
-      for (uint32_t d = 0; d < a.active_count; ++d) {
-        const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
-        const __m512 angle = _mm512_set1_ps(a.active_angles[d]);
-        nx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd), nx);
-        ny = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + kBlock), ny);
-        nz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 2 * kBlock), nz);
-      }
       const __m512 rx = _mm512_fmadd_ps(m[2], nz, _mm512_fmadd_ps(m[1], ny, _mm512_mul_ps(m[0], nx)));
       const __m512 ry = _mm512_fmadd_ps(m[6], nz, _mm512_fmadd_ps(m[5], ny, _mm512_mul_ps(m[4], nx)));
       const __m512 rz = _mm512_fmadd_ps(m[10], nz, _mm512_fmadd_ps(m[9], ny, _mm512_mul_ps(m[8], nx)));

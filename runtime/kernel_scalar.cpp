@@ -14,15 +14,15 @@ using runtime::Float4;
 using runtime::LoadFloat4;
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  const size_t delta_block = a.DeltaBlockFloats();
-  const uint32_t delta_attr = a.delta_normals ? 6 : 3;
+  const size_t delta_entry = a.DeltaEntryFloats();
   const float* columns = a.skin_columns;
   const uint32_t per_row = a.joints_per_row(), joint_mask = (1u << a.joint_bits) - 1;
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * a.joint_rows() * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * a.weight_rows() * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    const float* db = a.deltas + b * delta_block;
+    uint32_t entry_begin, entry_end;
+    a.DeltaEntries(b, &entry_begin, &entry_end);
     float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
       Float4 column[4] = {};  // the blended matrix's columns (m0c, m1c, m2c, 0)
@@ -33,9 +33,11 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         for (int c = 0; c < 4; ++c) column[c] += w * LoadFloat4(joint + 4 * c);
       }
       float q[3] = {pb[i], pb[kBlock + i], pb[2 * kBlock + i]};
-      for (uint32_t d = 0; d < a.active_count; ++d) {
-        const float* dd = db + a.active[d] * delta_attr * kBlock;
-        for (int c = 0; c < 3; ++c) q[c] += a.active_angles[d] * dd[c * kBlock + i];
+      for (uint32_t e = entry_begin; e < entry_end; ++e) {
+        const float angle = a.activations[a.delta_basis[e]];
+        if (angle == 0.0f) continue;
+        const float* dd = a.deltas + e * delta_entry;
+        for (int c = 0; c < 3; ++c) q[c] += angle * dd[c * kBlock + i];
       }
       const Float4 p = column[0] * q[0] + column[1] * q[1] + column[2] * q[2] + column[3];
       ox[i] = p[0];
@@ -44,9 +46,11 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       if (a.normals_xy != nullptr) {
         const uint32_t xy = a.normals_xy[size_t(b) * kBlock + i];
         float n[3] = {float(int16_t(xy & 0xffffu)), float(int16_t(xy >> 16)), float(a.normals_z[size_t(b) * kBlock + i])};
-        for (uint32_t d = 0; d < a.active_count; ++d) {
-          const float* dd = db + a.active[d] * delta_attr * kBlock + 3 * kBlock;
-          for (int c = 0; c < 3; ++c) n[c] += a.active_angles[d] * dd[c * kBlock + i];
+        for (uint32_t e = entry_begin; e < entry_end; ++e) {
+          const float angle = a.activations[a.delta_basis[e]];
+          if (angle == 0.0f) continue;
+          const float* dd = a.deltas + e * delta_entry + 3 * kBlock;
+          for (int c = 0; c < 3; ++c) n[c] += angle * dd[c * kBlock + i];
         }
         const Float4 r = column[0] * n[0] + column[1] * n[1] + column[2] * n[2];
         nx[i] = r[0];

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -7,6 +8,7 @@
 #include <omp.h>
 
 #include "runtime/deformer.h"
+#include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "test_rigs.h"
 
@@ -188,6 +190,173 @@ TEST(Deformer, NormalQuantisationErrorIsBounded) {
     std::printf("[ measured ] %s: largest normal direction error %.3g rad\n", SimdLevelName(level), worst);
     EXPECT_LT(worst, 4e-5) << SimdLevelName(level);
   }
+}
+
+// Rigs whose drivers each move only part of the mesh, as the sparse blocked
+// layout stores them (runtime/kernel.h): every level against a reference
+// built from the drivers' own corrective deltas (ComputeCorrectiveDeltas, not
+// the Deformer's copies), p' = p + sum_f a_f dp_f, n' = n + sum_f a_f dn_f,
+// skinned in double; the vertices no basis function moves must equal, bit
+// for bit, the same rig's plain LBS (its drivers removed), including those
+// in blocks other vertices of which are moved. Also checks the layout holds
+// exactly the (block, basis function) pairs with a non-zero delta.
+void ExpectLocalDriversMatchReference(const fitter::BakedRig& rig, std::vector<float> euler,
+                                      const std::vector<float>& translations) {
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  fitter::BakedRig lbs_rig = rig;
+  lbs_rig.lattices.clear();
+  lbs_rig.drivers.clear();
+  lbs_rig.driver_keys.clear();
+  lbs_rig.coefficients.clear();
+  std::unique_ptr<Deformer> lbs;
+  ASSERT_TRUE(Deformer::Create(lbs_rig.view(), &lbs).ok());
+
+  const Rig view = rig.view();
+  const uint32_t V = rig.vertex_count, K = rig.influences;
+  const size_t per_basis = 3 * size_t(V);
+  std::vector<std::vector<float>> dp, dn;
+  std::vector<double> activation;
+  for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
+    const Driver& drv = rig.drivers[d];
+    std::vector<float> a(DriverBasisCount(drv));
+    DriverBasisActivations(drv, rig.driver_keys.data(), euler[3 * drv.joint + drv.axis], a.data());
+    for (uint32_t f = 0; f < a.size(); ++f) {
+      dp.emplace_back(per_basis);
+      dn.emplace_back(per_basis);
+      ComputeCorrectiveDeltas(view, d, f, dp.back(), dn.back());
+      activation.push_back(a[f]);
+    }
+  }
+  const size_t F = dp.size();
+  ASSERT_EQ(F, deformer->basis_count());
+  auto moves = [&](size_t f, uint32_t v) {
+    for (int c = 0; c < 3; ++c)
+      if (dp[f][3 * v + c] != 0.0f || dn[f][3 * v + c] != 0.0f) return true;
+    return false;
+  };
+  std::vector<bool> moved(V, false);
+  size_t entries = 0;
+  const uint32_t blocks = (V + kernel::kBlock - 1) / kernel::kBlock;
+  for (uint32_t b = 0; b < blocks; ++b)
+    for (size_t f = 0; f < F; ++f) {
+      bool any = false;
+      for (uint32_t v = b * kernel::kBlock; v < std::min(V, (b + 1) * kernel::kBlock); ++v)
+        if (moves(f, v)) any = moved[v] = true;
+      entries += any;
+    }
+  EXPECT_EQ(deformer->ffd_entry_count(), entries);
+  EXPECT_LT(entries, size_t(blocks) * F) << "no block without some basis function: the rig is not local";
+  // The rig must exercise all three cases: moved vertices, unmoved vertices
+  // in blocks with entries, blocks without entries.
+  uint32_t moved_count = 0, still_in_moved_block = 0, still_blocks = 0;
+  for (uint32_t b = 0; b < blocks; ++b) {
+    const uint32_t first = b * kernel::kBlock, last = std::min(V, first + kernel::kBlock);
+    const uint32_t in_block = uint32_t(std::count(moved.begin() + first, moved.begin() + last, true));
+    moved_count += in_block;
+    if (in_block == 0) ++still_blocks;
+    else still_in_moved_block += last - first - in_block;
+  }
+  ASSERT_GT(moved_count, 0u);
+  ASSERT_GT(still_in_moved_block, 0u);
+  ASSERT_GT(still_blocks, 0u);
+
+  const std::vector<Mat4> skin = Reference{rig}.SkinMatrices(euler, translations);
+  std::vector<double> ref_pos(3 * size_t(V)), ref_nrm(3 * size_t(V));
+  for (uint32_t v = 0; v < V; ++v) {
+    Eigen::Vector3d p, n;
+    for (int c = 0; c < 3; ++c) {
+      p[c] = rig.rest_positions[3 * v + c];
+      n[c] = rig.rest_normals[3 * v + c];
+      for (size_t f = 0; f < F; ++f) {
+        p[c] += activation[f] * dp[f][3 * v + c];
+        n[c] += activation[f] * dn[f][3 * v + c];
+      }
+    }
+    Mat4 m = Mat4::Zero();
+    for (uint32_t k = 0; k < K; ++k) m += (rig.weights[v * K + k] / 65535.0) * skin[rig.joint(v * K + k)];
+    const Eigen::Vector3d x = m.topRows<3>() * p.homogeneous();
+    const Eigen::Vector3d y = (m.topLeftCorner<3, 3>() * n).normalized();
+    for (int c = 0; c < 3; ++c) {
+      ref_pos[3 * v + c] = x[c];
+      ref_nrm[3 * v + c] = y[c];
+    }
+  }
+
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    SCOPED_TRACE(SimdLevelName(level));
+    EvaluatorOptions options;
+    options.simd_level = level;
+    Evaluator evaluator(*deformer, options), plain(*lbs, options);
+    std::vector<float> pos(3 * size_t(V)), nrm(pos.size()), lbs_pos(pos.size()), lbs_nrm(pos.size());
+    const EulerPose pose{euler, translations};
+    ASSERT_TRUE(evaluator.Validate(pose, MeshOutput{pos, 3, nrm, 3}).ok());
+    evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3});
+    plain.Run(pose, MeshOutput{lbs_pos, 3, lbs_nrm, 3});
+    for (uint32_t v = 0; v < V; ++v)
+      for (int c = 0; c < 3; ++c) {
+        const size_t i = 3 * size_t(v) + c;
+        ASSERT_NEAR(pos[i], ref_pos[i], 1e-4 * (1 + std::abs(ref_pos[i]))) << "position " << i;
+        ASSERT_NEAR(nrm[i], ref_nrm[i], 2e-4) << "normal " << i;
+        if (!moved[v]) {
+          ASSERT_EQ(pos[i], lbs_pos[i]) << "unmoved vertex " << v << " position differs from LBS";
+          ASSERT_EQ(nrm[i], lbs_nrm[i]) << "unmoved vertex " << v << " normal differs from LBS";
+        }
+      }
+  }
+}
+
+TEST(Deformer, LocalLinearDriversMatchReference) {
+  testing::RegionRigOptions o;
+  o.cells = {3, 2, 2};
+  o.cell_vertices = 5;
+  o.drivers = 4;
+  const fitter::BakedRig rig = testing::MakeRegionRig(o);
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  euler[3 * rig.drivers[2].joint + rig.drivers[2].axis] = 0.0f;  // an inactive driver
+  ExpectLocalDriversMatchReference(rig, euler, translations);
+}
+
+TEST(Deformer, LocalTableDriversMatchReference) {
+  testing::RegionRigOptions o;
+  o.cells = {2, 2, 3};
+  o.cell_vertices = 6;
+  o.drivers = 5;
+  o.influences = 3;
+  o.table_keys = {-0.6f, 0.0f, 0.6f};  // two of three keys active per driver
+  o.seed = 4;
+  const fitter::BakedRig rig = testing::MakeRegionRig(o);
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 5, &euler, &translations);
+  ExpectLocalDriversMatchReference(rig, euler, translations);
+}
+
+// One B-spline lattice over the whole mesh, drivers' coefficients only on
+// the control points of one corner: the deltas vanish outside their support.
+// Vertices in random order, so most blocks mix moved and unmoved vertices.
+TEST(Deformer, BSplineCornerDriversMatchReference) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 2000;
+  o.joints = 9;
+  o.drivers = 3;
+  o.bspline = true;
+  o.divisions = {4, 4, 4};
+  o.seed = 6;
+  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const Lattice& lattice = rig.lattices[0];
+  const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1);
+  const uint32_t P = ControlPointCount(lattice);
+  for (size_t f = 0; f < rig.drivers.size(); ++f)
+    for (uint32_t p = 0; p < P; ++p) {
+      const uint32_t i = p % nx, j = p / nx % ny, k = p / (nx * ny);
+      if (i > 1 || j > 1 || k > 1)
+        for (int c = 0; c < 3; ++c) rig.coefficients[rig.drivers[f].coefficient_offset + 3 * p + c] = 0.0f;
+    }
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 8, &euler, &translations);
+  ExpectLocalDriversMatchReference(rig, euler, translations);
 }
 
 TEST(Deformer, ThreadCountDoesNotChangeResults) {

@@ -3,6 +3,7 @@
 // scale, joint counts on every fetch path, vertex counts around the block
 // size), with and without FFD and normals, packed and strided, cached and
 // streaming stores; and thread-count independence, bitwise.
+#include <array>
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -68,6 +69,36 @@ TEST(KernelLevels, ReportsLevels) {
     EXPECT_EQ(Evaluator(*deformer, EvaluatorOptions{.simd_level = l}).simd_level(), l);
 }
 
+// Every supported SIMD level against the scalar kernel on `rig` at `pose`:
+// with and without normals, packed and strided, cached and streaming stores.
+void ExpectLevelsMatchScalar(const fitter::BakedRig& rig, const EulerPose& pose) {
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  for (bool normals : {true, false}) {
+    for (size_t stride : {size_t(3), size_t(4)}) {
+      std::vector<float> ref_p, ref_n;
+      EvaluatorOptions scalar;
+      scalar.simd_level = SimdLevel::kScalar;
+      Evaluate(*deformer, scalar, pose, normals, stride, &ref_p, &ref_n);
+      for (SimdLevel level : SupportedLevels()) {
+        for (StreamingStores stream : {StreamingStores::kNever, StreamingStores::kAlways}) {
+          SCOPED_TRACE(::testing::Message() << "normals=" << normals << " stride=" << stride
+                                            << " stream=" << int(stream));
+          EvaluatorOptions options;
+          options.simd_level = level;
+          options.streaming_stores = stream;
+          std::vector<float> p, n;
+          SimdLevel used;
+          Evaluate(*deformer, options, pose, normals, stride, &p, &n, &used);
+          ASSERT_EQ(used, level);
+          ExpectClose(p, ref_p, "position", level);
+          ExpectClose(n, ref_n, "normal", level);
+        }
+      }
+    }
+  }
+}
+
 TEST(KernelLevels, SimdMatchesScalarOnRandomRigs) {
   const std::vector<Case> cases = {
       {1, 3, 1, 0, false, false},     {15, 5, 2, 1, true, true},     {17, 12, 3, 2, false, true},
@@ -88,36 +119,47 @@ TEST(KernelLevels, SimdMatchesScalarOnRandomRigs) {
     o.sparse_weights = c.sparse;
     o.seed = seed++;
     const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
-    std::unique_ptr<Deformer> deformer;
-    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
     std::vector<float> euler, translations;
     testing::MakeRandomPose(rig, seed, &euler, &translations);
     if (c.drivers > 1) euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
-    const EulerPose pose{euler, translations};
-    for (bool normals : {true, false}) {
-      for (size_t stride : {size_t(3), size_t(4)}) {
-        std::vector<float> ref_p, ref_n;
-        EvaluatorOptions scalar;
-        scalar.simd_level = SimdLevel::kScalar;
-        Evaluate(*deformer, scalar, pose, normals, stride, &ref_p, &ref_n);
-        for (SimdLevel level : SupportedLevels()) {
-          for (StreamingStores stream : {StreamingStores::kNever, StreamingStores::kAlways}) {
-            SCOPED_TRACE(::testing::Message() << "V=" << c.vertices << " J=" << c.joints << " K=" << c.influences
-                                            << " D=" << c.drivers << " normals=" << normals
-                                            << " stride=" << stride << " stream=" << int(stream));
-            EvaluatorOptions options;
-            options.simd_level = level;
-            options.streaming_stores = stream;
-            std::vector<float> p, n;
-            SimdLevel used;
-            Evaluate(*deformer, options, pose, normals, stride, &p, &n, &used);
-            ASSERT_EQ(used, level);
-            ExpectClose(p, ref_p, "position", level);
-            ExpectClose(n, ref_n, "normal", level);
-          }
-        }
-      }
-    }
+    SCOPED_TRACE(::testing::Message() << "V=" << c.vertices << " J=" << c.joints << " K=" << c.influences
+                                      << " D=" << c.drivers);
+    ExpectLevelsMatchScalar(rig, EulerPose{euler, translations});
+  }
+}
+
+// Drivers that each move a local part of the mesh: blocks with several
+// entries, with none, and entries of inactive basis functions (an angle at
+// 0; table drivers' inactive keys), above and below 64 joints (the AVX-512
+// level's SoA and per-vertex kernels).
+TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
+  struct LocalCase {
+    std::array<uint32_t, 3> cells;
+    uint32_t cell_vertices, influences, drivers;
+    std::vector<float> table_keys;
+  };
+  const std::vector<LocalCase> cases = {
+      {{3, 2, 2}, 5, 4, 6, {}},
+      {{2, 3, 2}, 4, 2, 12, {-0.5f, 0.1f, 0.7f}},
+      {{5, 4, 4}, 3, 8, 40, {}},  // 80 joints
+  };
+  uint32_t seed = 21;
+  for (const LocalCase& c : cases) {
+    testing::RegionRigOptions o;
+    o.cells = c.cells;
+    o.cell_vertices = c.cell_vertices;
+    o.influences = c.influences;
+    o.drivers = c.drivers;
+    o.table_keys = c.table_keys;
+    o.seed = seed++;
+    const fitter::BakedRig rig = testing::MakeRegionRig(o);
+    std::vector<float> euler, translations;
+    testing::MakeRandomPose(rig, seed, &euler, &translations);
+    euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
+    SCOPED_TRACE(::testing::Message() << "cells=" << c.cells[0] << "x" << c.cells[1] << "x" << c.cells[2]
+                                      << " K=" << c.influences << " D=" << c.drivers
+                                      << " keys=" << c.table_keys.size());
+    ExpectLevelsMatchScalar(rig, EulerPose{euler, translations});
   }
 }
 
