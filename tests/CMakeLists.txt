@@ -43,6 +43,7 @@ target_link_libraries(pipeline_tests PRIVATE skinffd_cli_report nlohmann_json::n
 target_link_libraries(formats_tests PRIVATE nlohmann_json::nlohmann_json)
 skinffd_test(gltf_io_tests
   gltf_io_test.cpp
+  sculpt_walk_test.cpp
 )
 target_link_libraries(gltf_io_tests PRIVATE nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
 target_compile_definitions(gltf_io_tests PRIVATE
@@ -52,3 +53,11 @@ add_dependencies(gltf_io_tests skinffd)
 skinffd_test(hostile_inputs_tests hostile_inputs_test.cpp)
 target_link_libraries(hostile_inputs_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(hostile_inputs_tests skinffd)
+
+# The Cesium Man walk set's sculpt (tests/data/sculpt_walk.cpp,
+# tests/data/make_cesium_walk.sh): a program, so the set can be regenerated
+# without the test suite; gltf_io_tests runs it (sculpt_walk_test.cpp).
+add_executable(skinffd_sculpt_walk data/sculpt_walk.cpp)
+target_link_libraries(skinffd_sculpt_walk PRIVATE skinffd::formats skinffd::runtime)
+target_compile_definitions(gltf_io_tests PRIVATE SKINFFD_SCULPT_WALK="$<TARGET_FILE:skinffd_sculpt_walk>")
+add_dependencies(gltf_io_tests skinffd_sculpt_walk)
