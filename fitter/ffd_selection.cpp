@@ -149,12 +149,17 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
       SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask, options.support));
     }
     FfdNormalEquations normal;
-    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, budget));
+    // One solve at a time here (the folds run in parallel): validated by
+    // the holdout poses, it may use the whole limit.
+    const size_t limit = by_holdout ? options.memory_limit_bytes : budget;
+    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, limit));
     out->coefficients = normal.unknowns();
     if (!normal.over_limit()) SKINFFD_RETURN_IF_ERROR(normal.Analyze());
     out->factor_nonzeros = normal.factor_nonzeros();
-    if (normal.bytes() > budget) {
-      out->skipped = over_budget(normal);
+    if (normal.bytes() > limit) {
+      out->skipped = by_holdout ? "normal equations and factors need " + std::to_string(normal.bytes() >> 20) +
+                                      " MiB, over the " + std::to_string(limit >> 20) + " MiB memory limit"
+                                : over_budget(normal);
       return Status::Ok();
     }
     scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};
@@ -409,6 +414,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         if (model_best[m] > level_best * (1 + options.prune_factor * options.tolerance)) dropped[m] = 1;
       // The curve flattens: `flat_levels` levels in a row that lowered the
       // best by less than the tolerance.
+      // A level where nothing could be solved (over the memory limit) says
+      // nothing about the curve: a finer lattice with local supports can
+      // need less memory than a coarse one.
+      if (!std::isfinite(level_best)) continue;
       if (level_best < basis_best * (1 - options.tolerance)) {
         basis_best = level_best;
         flat = 0;

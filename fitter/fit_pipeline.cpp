@@ -184,8 +184,18 @@ DetectedDrivers DetectDrivers(const formats::ExampleSet& set, const DriverDetect
         use_swing_twist = !swing_twist.empty() && moving(swing_twist) < moving(euler);
         break;
     }
-    for (Candidate& c : use_swing_twist ? swing_twist : euler) {
+    std::vector<Candidate>& chosen = use_swing_twist ? swing_twist : euler;
+    double largest = 0;
+    for (const Candidate& c : chosen) largest = std::max(largest, c.range);
+    for (Candidate& c : chosen) {
       if (c.range < 1e-4) continue;  // does not move at all: not worth a line
+      if (c.range >= options.min_range_rad && c.range < options.secondary_fraction * largest) {
+        char text[96];
+        std::snprintf(text, sizeof text, ", under %g of the joint's largest (%s)", options.secondary_fraction,
+                      degrees(largest).c_str());
+        out.dropped.push_back(DriverName(rest, c.spec) + ": moves " + degrees(c.range) + text);
+        continue;
+      }
       if (c.range < options.min_range_rad) {
         out.dropped.push_back(DriverName(rest, c.spec) + ": moves " + degrees(c.range) + " over the examples, under " +
                               degrees(options.min_range_rad));

@@ -64,6 +64,10 @@ struct DriverDetectionOptions {
   // A coordinate whose range over the examples is below this is dropped: its
   // joint barely moves, and a driver the examples cannot see only overfits.
   double min_range_rad = 2.0 * 3.14159265358979323846 / 180.0;
+  // A joint's coordinate whose range is below this fraction of the joint's
+  // largest is dropped: the joint's motion is mostly about its main axis, and
+  // every extra driver on a region multiplies the solve's size.
+  double secondary_fraction = 0.5;
   // Of two drivers whose regions meet (same joint, or one the other's parent
   // or sibling) and whose values over the examples correlate above this
   // (|Pearson r|), the one with the smaller range is dropped: the examples

@@ -453,3 +453,48 @@ TEST(Deformer, CreateRejectsInvalidRig) {
 
 }  // namespace
 }  // namespace skinffd::runtime
+
+namespace skinffd::runtime {
+namespace {
+
+// Driver values are read from the rotation: 50, 410 and -310 degrees are one
+// rotation, so every coordinate (Euler, twist, swing) and model (linear,
+// table) gives one shape; the Euler and quaternion poses of it agree too.
+TEST(Deformer, ARotationPlusFullTurnsGivesTheSameShape) {
+  for (bool table : {false, true}) {
+    testing::SyntheticRigOptions o;
+    o.drivers = 4;
+    if (table) o.table_keys = {-1.0f, 0.0f, 0.5f, 1.2f};
+    fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    const DriverCoordinate coordinates[4] = {DriverCoordinate::kEuler, DriverCoordinate::kTwist,
+                                             DriverCoordinate::kSwingA, DriverCoordinate::kSwingB};
+    for (size_t d = 0; d < rig.drivers.size(); ++d) rig.drivers[d].coordinate = coordinates[d % 4];
+    std::unique_ptr<Deformer> deformer;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+    Evaluator evaluator(*deformer);
+    std::vector<float> euler, translations;
+    testing::MakeRandomPose(rig, 5, &euler, &translations);
+    const float kDegree = 3.14159265f / 180.0f;
+    std::vector<std::vector<float>> shapes;
+    for (float turns : {0.0f, 1.0f, -1.0f}) {
+      std::vector<float> pose = euler;
+      for (size_t j = 0; j < rig.parents.size(); ++j) {
+        pose[3 * j] = (50.0f + 360.0f * turns) * kDegree;
+        pose[3 * j + 2] += 360.0f * turns * kDegree;
+      }
+      shapes.emplace_back(3 * size_t(rig.vertex_count));
+      evaluator.Run(EulerPose{pose, translations}, MeshOutput{shapes.back(), 3, {}, 3});
+    }
+    double largest_correction = 0;
+    for (size_t i = 0; i < shapes[0].size(); ++i) {
+      EXPECT_NEAR(shapes[1][i], shapes[0][i], 2e-5) << "table " << table << " at " << i;
+      EXPECT_NEAR(shapes[2][i], shapes[0][i], 2e-5) << "table " << table << " at " << i;
+    }
+    // The drivers are active: the corrections are not zero.
+    for (float a : deformer->delta_positions()) largest_correction = std::max(largest_correction, double(std::abs(a)));
+    EXPECT_GT(largest_correction, 1e-3);
+  }
+}
+
+}  // namespace
+}  // namespace skinffd::runtime

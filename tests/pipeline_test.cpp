@@ -17,6 +17,8 @@
 #include "formats/example_manifest.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
+#include "runtime/lattice_ffd.h"
+#include "runtime/rig_math.h"
 #include "test_files.h"
 
 namespace skinffd::fitter {
@@ -161,6 +163,101 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
   ASSERT_TRUE(weights && chosen);
   for (const StageReport& s : result.stages) EXPECT_TRUE(std::isfinite(s.holdout_rmse)) << s.name;
   EXPECT_LT(chosen->holdout_rmse, 0.5 * weights->holdout_rmse) << FormatStageTable(result);
+}
+
+// A driver's corrective stays in its joint's region: on the bend arm, a
+// driver on the hand (its region: the vertices the hand or the forearm
+// weights at >= 0.05) may move only vertices that feel a control point whose
+// B-spline basis meets that region, computed here from the lattice's
+// definition; every other vertex is exactly where plain LBS puts it.
+TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  const uint32_t hand = 2, forearm = 1;
+  ASSERT_EQ(set.rest.joints[hand].parent, int32_t(forearm));
+  // The hand's own angle follows the bend, so its driver sees the sculpt.
+  for (auto* examples : {&set.examples, &set.holdout})
+    for (formats::Example& ex : *examples) ex.pose.euler_rad[3 * hand + 2] = ex.pose.euler_rad[3 * forearm + 2];
+  FitOptions options;
+  options.drivers = {{hand, 2, runtime::DriverCoordinate::kEuler}};
+  options.selection.divisions = {1, 16, 1};
+  options.selection.basis = runtime::LatticeBasis::kCubicBSpline;
+  options.selection.model = runtime::DriverModel::kLinear;
+  options.selection.smoothness = 0;
+  options.refinement.rounds = 0;
+  FitResult result;
+  ASSERT_TRUE(FitExampleSet(set, options, &result).ok());
+  const runtime::Rig rig = result.rig.view();
+  ASSERT_EQ(rig.drivers.size(), 1u);
+  ASSERT_EQ(rig.lattices.size(), 1u);
+  const runtime::Lattice& lattice = rig.lattices[0];
+  const uint32_t V = rig.vertex_count, K = rig.weights.influences;
+  const uint32_t nx = runtime::ControlPointsAlong(lattice, 0), ny = runtime::ControlPointsAlong(lattice, 1);
+
+  // The control points with a non-zero basis value at each vertex.
+  float to_lattice[12];
+  ASSERT_TRUE(rigmath::AffineInverse(&lattice.frame.m[0][0], to_lattice));
+  auto felt = [&](uint32_t v) {
+    std::vector<uint32_t> cps;
+    float stu[3];
+    runtime::LatticeCoordinates(to_lattice, &rig.rest_positions[3 * size_t(v)], stu);
+    if (!runtime::InsideLattice(stu)) return cps;
+    float basis[3][runtime::kMaxLatticeDivisions + 3];
+    for (int a = 0; a < 3; ++a) runtime::CubicBSplineBasis<float>(lattice.divisions[a], stu[a], basis[a], nullptr);
+    for (uint32_t k = 0; k < runtime::ControlPointsAlong(lattice, 2); ++k)
+      for (uint32_t j = 0; j < ny; ++j)
+        for (uint32_t i = 0; i < nx; ++i)
+          if (basis[0][i] * basis[1][j] * basis[2][k] != 0) cps.push_back(i + nx * (j + ny * k));
+    return cps;
+  };
+  std::vector<uint8_t> region_cps(runtime::ControlPointCount(lattice), 0);
+  uint32_t region_vertices = 0;
+  for (uint32_t v = 0; v < V; ++v) {
+    bool in_region = false;
+    for (uint32_t k = 0; k < K; ++k) {
+      const uint32_t j = runtime::JointIndex(rig.weights, size_t(v) * K + k);
+      in_region = in_region || ((j == hand || j == forearm) && rig.weights.weights[size_t(v) * K + k] >= 0.05 * 65535);
+    }
+    if (!in_region) continue;
+    ++region_vertices;
+    for (uint32_t cp : felt(v)) region_cps[cp] = 1;
+  }
+  // The same pose on the rig and on its LBS alone (no lattice, no driver).
+  runtime::Rig lbs = rig;
+  lbs.lattices = {};
+  lbs.drivers = {};
+  lbs.driver_keys = {};
+  lbs.coefficients = {};
+  std::unique_ptr<runtime::Deformer> deformer, lbs_deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(rig, &deformer).ok());
+  ASSERT_TRUE(runtime::Deformer::Create(lbs, &lbs_deformer).ok());
+  std::vector<float> bent(3 * size_t(rig.skeleton.joint_count), 0.0f);
+  bent[3 * hand + 2] = bent[3 * forearm + 2] = 1.2f;
+  std::vector<float> with(3 * size_t(V)), without(3 * size_t(V));
+  runtime::Evaluator(*deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{with, 3, {}, 3});
+  runtime::Evaluator(*lbs_deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{without, 3, {}, 3});
+  uint32_t outside = 0, moved_inside = 0;
+  for (uint32_t v = 0; v < V; ++v) {
+    bool touched = false;
+    for (uint32_t cp : felt(v)) touched = touched || region_cps[cp];
+    double moved = 0;
+    for (int c = 0; c < 3; ++c) moved = std::max(moved, double(std::abs(with[3 * v + c] - without[3 * v + c])));
+    if (touched) {
+      moved_inside += moved > 1e-4;
+      continue;
+    }
+    ++outside;
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_EQ(deformer->delta_positions()[3 * size_t(v) + c], 0.0f) << "vertex " << v;
+      EXPECT_EQ(with[3 * v + c], without[3 * v + c]) << "vertex " << v;
+    }
+  }
+  // The test means something: the region is part of the arm, many vertices
+  // lie outside its reach, and the corrective moves vertices inside it.
+  EXPECT_GT(region_vertices, V / 4) << region_vertices;
+  EXPECT_LT(region_vertices, 3 * V / 4) << region_vertices;
+  EXPECT_GT(outside, V / 10);
+  EXPECT_GT(moved_inside, V / 10);
 }
 
 // The stages run one at a time give FitExampleSet's table and rig; the

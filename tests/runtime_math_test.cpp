@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "runtime/rig_math.h"
+#include "runtime/skeleton_pose.h"
 
 namespace skinffd {
 namespace {
@@ -74,3 +75,43 @@ TEST(RigMath, AffineInverseTimesAffineIsIdentity) {
 
 }  // namespace
 }  // namespace skinffd
+
+// Swing-twist against rotations built from known parts: q = swing * twist.
+TEST(SwingTwist, PureTwistHasZeroSwing) {
+  for (uint32_t axis = 0; axis < 3; ++axis)
+    for (float angle : {-2.9f, -1.0f, 0.3f, 1.7f, 3.1f}) {
+      float q[4] = {0, 0, 0, std::cos(angle / 2)};
+      q[axis] = std::sin(angle / 2);
+      float twist, swing[3];
+      skinffd::runtime::SwingTwist(q, axis, &twist, swing);
+      EXPECT_NEAR(twist, angle, 1e-5f) << axis;
+      for (int c = 0; c < 3; ++c) EXPECT_EQ(swing[c], 0.0f) << axis << " " << c;
+      // -q is the same rotation.
+      const float minus[4] = {-q[0], -q[1], -q[2], -q[3]};
+      skinffd::runtime::SwingTwist(minus, axis, &twist, swing);
+      EXPECT_NEAR(twist, angle, 1e-5f);
+    }
+}
+
+TEST(SwingTwist, RecoversTheSwingAndTwistARotationWasBuiltFrom) {
+  namespace rm = skinffd::rigmath;
+  const uint32_t axis = 1;  // twist about y, swing in the x-z plane
+  const float twist_angle = 0.8f, swing_vector[3] = {0.5f, 0.0f, -0.9f};
+  const float swing_angle = std::hypot(swing_vector[0], swing_vector[2]);
+  float swing_q[4] = {0, 0, 0, std::cos(swing_angle / 2)};
+  for (int c = 0; c < 3; ++c) swing_q[c] = std::sin(swing_angle / 2) * swing_vector[c] / swing_angle;
+  const float twist_q[4] = {0, std::sin(twist_angle / 2), 0, std::cos(twist_angle / 2)};
+  float q[4];
+  rm::QuatMultiply(swing_q, twist_q, q);
+  float twist, swing[3];
+  skinffd::runtime::SwingTwist(q, axis, &twist, swing);
+  EXPECT_NEAR(twist, twist_angle, 1e-5f);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(swing[c], swing_vector[c], 1e-5f) << c;
+  // The driver coordinates name the swing's components after the twist axis.
+  skinffd::runtime::Driver d;
+  d.axis = axis;
+  d.coordinate = skinffd::runtime::DriverCoordinate::kSwingA;  // along z
+  EXPECT_NEAR(skinffd::runtime::DriverValueFromRelativeRotation(d, q), swing_vector[2], 1e-5f);
+  d.coordinate = skinffd::runtime::DriverCoordinate::kSwingB;  // along x
+  EXPECT_NEAR(skinffd::runtime::DriverValueFromRelativeRotation(d, q), swing_vector[0], 1e-5f);
+}

@@ -189,14 +189,14 @@ inline fitter::BakedRig MakeRegionRig(const RegionRigOptions& o) {
       lattice.frame.m[r][3] = float(cell[r] - o.overlap);
       lattice.divisions[r] = 3;
     }
-    lattice.basis = uint32_t(runtime::LatticeBasis::kBernstein);
+    lattice.basis = runtime::LatticeBasis::kBernstein;
     runtime::Driver drv;
     drv.joint = d;
     drv.axis = d % 3;
     drv.lattice = d;
     drv.coefficient_offset = uint32_t(rig.coefficients.size());
     if (!o.table_keys.empty()) {
-      drv.model = uint32_t(runtime::DriverModel::kTable);
+      drv.model = runtime::DriverModel::kTable;
       drv.key_offset = uint32_t(rig.driver_keys.size());
       drv.key_count = uint32_t(o.table_keys.size());
       rig.driver_keys.insert(rig.driver_keys.end(), o.table_keys.begin(), o.table_keys.end());

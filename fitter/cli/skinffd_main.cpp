@@ -82,6 +82,9 @@ struct FitArgs {
   std::string validation = "auto";
   double key_smoothness = 0;
   uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
+  size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
+  double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;
+  std::string coordinates = "auto", support = "joint";
 };
 
 int RunFit(const FitArgs& args) {
@@ -118,6 +121,13 @@ int RunFit(const FitArgs& args) {
                                  : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
                                                                       : skinffd::fitter::ValidationKind::kAuto;
   options.selection.folds = args.folds;
+  options.selection.memory_limit_bytes = args.memory_limit_mib << 20;
+  options.selection.time_limit_seconds = args.time_limit;
+  options.detection.coordinates = args.coordinates == "euler"         ? skinffd::fitter::DriverCoordinates::kEuler
+                                  : args.coordinates == "swing-twist" ? skinffd::fitter::DriverCoordinates::kSwingTwist
+                                                                      : skinffd::fitter::DriverCoordinates::kAuto;
+  options.selection.support.kind = args.support == "global" ? skinffd::fitter::DriverSupport::kGlobal
+                                                            : skinffd::fitter::DriverSupport::kJointRegion;
   options.selection.key_smoothness = args.key_smoothness;
   if (args.solver == "exact") options.ffd.solver = skinffd::fitter::FfdSolverKind::kExact;
   else if (args.solver == "golden") options.ffd.solver = skinffd::fitter::FfdSolverKind::kGolden;
@@ -311,13 +321,27 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold"}))->capture_default_str();
   fit_cmd->add_option("--folds", fit.folds, "k of --validation k-fold")
       ->check(CLI::Range(2u, 1000u))->capture_default_str();
+  fit_cmd->add_option("--memory-limit", fit.memory_limit_mib,
+                      "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
+      ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
+  fit_cmd->add_option("--time-limit", fit.time_limit, "Seconds after which the FFD search starts no new configuration")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  fit_cmd->add_option("--driver-coordinates", fit.coordinates,
+                      "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
+                      "joint, swing-twist where it moves fewer coordinates)")
+      ->check(CLI::IsMember({"auto", "euler", "swing-twist"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-support", fit.support,
+                      "Where a driver's corrective may move the mesh: joint (the flesh its joint and the joint's parent "
+                      "weight) or global (the whole lattice)")
+      ->check(CLI::IsMember({"joint", "global"}))->capture_default_str();
   fit_cmd->add_option("--refine", fit.refine, "Rounds of joint weight/FFD refinement (0: off)")
       ->check(CLI::Range(0u, 100u))->capture_default_str();
   fit_cmd->add_option("--ffd-solver", fit.solver, "FFD coefficient solver")
       ->check(CLI::IsMember({"golden", "exact", "none"}))->capture_default_str();
   fit_cmd->add_option("--sweeps", fit.sweeps, "Golden-section sweeps after 'each alone'")
       ->check(CLI::Range(1u, 1000u))->capture_default_str();
-  fit_cmd->add_option("--driver", fit.drivers, "FFD driver JOINT:AXIS (repeatable; default: the varying angles)");
+  fit_cmd->add_option("--driver", fit.drivers, "FFD driver JOINT:COORDINATE, COORDINATE x, y, z (Euler) or twist-A, swing-A.B (A the "
+                      "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)");
   fit_cmd->add_option("--ffd-axes", fit.axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
   fit_cmd->add_option("--ffd-ridge", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
