@@ -4,6 +4,7 @@ add_library(skinffd_fitter STATIC
   bake.cpp
   ffd_selection.cpp
   fit_pipeline.cpp
+  region_ffd.cpp
   rig_error.cpp
 )
 add_library(skinffd::fitter ALIAS skinffd_fitter)

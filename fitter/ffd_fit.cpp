@@ -436,7 +436,11 @@ void FfdProblem::Displacements(uint32_t e, std::span<const double> c, double* ou
   }
 }
 
-double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t> use) const {
+uint32_t FfdProblem::inside_count() const {
+  return g_ ? uint32_t(std::count(g_->inside.begin(), g_->inside.end(), uint8_t(1))) : 0;
+}
+
+double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t> use, bool inside_only) const {
   const Geometry& g = *g_;
   double sum = 0;
   std::vector<double> d(3 * size_t(g.V));
@@ -444,6 +448,7 @@ double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t>
     if (!use.empty() && !use[e]) continue;
     Displacements(e, c, d.data());
     for (uint32_t v = 0; v < g.V; ++v) {
+      if (inside_only && !g.inside[v]) continue;
       const size_t ev = size_t(e) * g.V + v;
       const double* A = &g.linear[9 * ev];
       const double* r0 = &g.residual0[3 * ev];
@@ -1102,6 +1107,17 @@ void FfdProblem::RestOffsets(std::span<const double> c, std::vector<double>* off
   const Geometry& g = *g_;
   offsets->assign(size_t(g.E) * 3 * g.V, 0.0);
   for (uint32_t e = 0; e < g.E; ++e) Displacements(e, c, &(*offsets)[size_t(e) * 3 * g.V]);
+}
+
+void FfdProblem::SkinnedOffsets(std::span<const double> c, std::vector<double>* out) const {
+  const Geometry& g = *g_;
+  RestOffsets(c, out);
+  for (size_t ev = 0; ev < size_t(g.E) * g.V; ++ev) {
+    const double* A = &g.linear[9 * ev];
+    double* d = &(*out)[3 * ev];
+    const double x = d[0], y = d[1], z = d[2];
+    for (int r = 0; r < 3; ++r) d[r] = A[3 * r] * x + A[3 * r + 1] * y + A[3 * r + 2] * z;
+  }
 }
 
 }  // namespace skinffd::fitter

@@ -213,7 +213,12 @@ class FfdProblem {
 
   // sum over the examples in `use` (empty: all) of sum_v |x_ev(c) - x*_ev|^2.
   // Cost O(E*V*s*active basis functions).
-  double Objective(std::span<const double> coefficients, std::span<const uint8_t> use = {}) const;
+  // With `inside_only`, only the vertices inside the lattice count (the
+  // others' error is a constant the coefficients cannot change).
+  double Objective(std::span<const double> coefficients, std::span<const uint8_t> use = {},
+                   bool inside_only = false) const;
+  // Vertices inside the lattice.
+  uint32_t inside_count() const;
 
   // The normal equations on the examples in `use` (empty: all), with key
   // smoothness terms when `couple_keys`; regularisation scaled by `scales`
@@ -243,6 +248,9 @@ class FfdProblem {
   // Bind-space FFD offsets of every vertex in every example under c:
   // offsets[e * 3V + 3v + i] (the weight solver's rest_offsets).
   void RestOffsets(std::span<const double> coefficients, std::vector<double>* offsets) const;
+  // The same offsets as the skinned mesh sees them: A_ev * offset, per
+  // example, vertex and model-space axis (out[e * 3V + 3v + r]).
+  void SkinnedOffsets(std::span<const double> coefficients, std::vector<double>* out) const;
 
  private:
   struct Geometry;

@@ -166,9 +166,10 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     std::vector<double> c;
     for (size_t i = 0; i < S; ++i) {
       if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) continue;
-      if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c);
+      if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c, {}, options.measure_inside_lattice);
     }
-    out->holdout_count = holdout != nullptr ? double(V) * set.holdout.size() : 0;
+    const double measured = options.measure_inside_lattice ? double(train.inside_count()) : double(V);
+    out->holdout_count = holdout != nullptr ? measured * set.holdout.size() : 0;
   }
   if (by_holdout) {
     out->validation_sq = out->holdout_sq;
@@ -203,7 +204,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     for (size_t i = 0; i < S; ++i) {
       // Left INFINITY when it cannot be solved: the configuration loses.
       if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c).ok()) break;
-      error[r][i] = problem.Objective(c, fold.eval);
+      error[r][i] = problem.Objective(c, fold.eval, options.measure_inside_lattice);
     }
   }
   for (size_t r = 0; r < folds.size(); ++r) {
@@ -216,7 +217,8 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   out->validation_sq.assign(S, 0.0);
   for (size_t r = 0; r < folds.size(); ++r) {
     for (size_t i = 0; i < S; ++i) out->validation_sq[i] += error[r][i];
-    out->validation_count += double(V) * std::count(folds[r].eval.begin(), folds[r].eval.end(), uint8_t(1));
+    const double measured = options.measure_inside_lattice ? double(train.inside_count()) : double(V);
+    out->validation_count += measured * std::count(folds[r].eval.begin(), folds[r].eval.end(), uint8_t(1));
   }
   return Status::Ok();
 }
@@ -236,6 +238,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   };
   *selection = FfdSelection{};
   const auto start = Clock::now();
+  const std::vector<double>& around = options.lattice_around.empty() ? set.rest.positions : options.lattice_around;
   std::vector<runtime::DriverModel> models = {runtime::DriverModel::kLinear, runtime::DriverModel::kTable};
   if (options.model) models = {*options.model};
   std::vector<runtime::LatticeBasis> bases = {runtime::LatticeBasis::kCubicBSpline, runtime::LatticeBasis::kBernstein};
@@ -258,7 +261,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
     selection->chosen.model = models[0];
-    selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(set.rest.positions, 3);
+    selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(around, 3);
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
     selection->chosen.basis = bases[0];
     selection->rule = "as given";
@@ -306,7 +309,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       std::array<uint32_t, 3> d = options.divisions;
       if (!divisions_fixed) {
         if (basis == runtime::LatticeBasis::kBernstein && level > 6) break;
-        d = DivisionsForLevel(set.rest.positions, std::min(level, runtime::kMaxLatticeDivisions));
+        d = DivisionsForLevel(around, std::min(level, runtime::kMaxLatticeDivisions));
         if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
         seen.push_back(d);
       }
@@ -314,7 +317,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
         break;
       }
-      const runtime::Lattice lattice = LatticeAroundMesh(set.rest.positions, d, options.lattice_padding, basis);
+      const runtime::Lattice lattice = LatticeAroundMesh(around, d, options.lattice_padding, basis);
       const auto lattice_start = Clock::now();
       FfdProblem train, holdout;
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
@@ -397,11 +400,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       size_t next_level = size_t(std::find(all_levels.begin(), all_levels.end(), level) - all_levels.begin()) + 1;
       std::array<uint32_t, 3> next = d;
       for (; next_level < all_levels.size() && next == d; ++next_level)
-        next = DivisionsForLevel(set.rest.positions, std::min(all_levels[next_level], runtime::kMaxLatticeDivisions));
+        next = DivisionsForLevel(around, std::min(all_levels[next_level], runtime::kMaxLatticeDivisions));
       const bool has_next = next != d && !(basis == runtime::LatticeBasis::kBernstein && all_levels[next_level - 1] > 6);
       if (has_next) {
         const double next_p = double(runtime::ControlPointCount(
-            LatticeAroundMesh(set.rest.positions, next, options.lattice_padding, basis)));
+            LatticeAroundMesh(around, next, options.lattice_padding, basis)));
         char line[200];
         std::snprintf(line, sizeof line, "  lattice %s done in %s; the next (%s) about %s; at most %s left (limit)",
                       DivisionsText(d).c_str(), Seconds(SecondsSince(lattice_start)).c_str(),

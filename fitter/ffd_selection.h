@@ -41,7 +41,15 @@ struct DriverSpec {
   runtime::DriverCoordinate coordinate = runtime::DriverCoordinate::kEuler;
 };
 
+// How the correctives are laid out (fit_pipeline.h, region_ffd.h).
+enum class FfdLayout {
+  kOneLattice,  // one lattice around the mesh, every driver on it
+  kRegions,     // one lattice per joint region (region_ffd.h)
+  kAuto,        // regions when the drivers sit on two joints or more, else one lattice
+};
+
 struct FfdSelectionOptions {
+  FfdLayout layout = FfdLayout::kAuto;
   // Each of these fixes one dimension of the search; nullopt/0/negative searches it.
   std::optional<runtime::DriverModel> model;
   std::optional<runtime::LatticeBasis> basis;
@@ -50,6 +58,13 @@ struct FfdSelectionOptions {
   double ridge = 1e-6;            // FfdRegularization::ridge
   double key_smoothness = 0;      // FfdRegularization::key_smoothness (not searched)
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
+  // Bind-space points (3 per point) the lattice is placed around and sized
+  // for; empty: the rest mesh.
+  std::vector<double> lattice_around;
+  // Held-out error over the vertices inside the lattice only, so that the
+  // cost rule's tolerance is relative to the error the lattice can reduce
+  // (a region's search; the rest of the mesh would swamp it).
+  bool measure_inside_lattice = false;
   uint32_t axes_mask = 7;         // displacement axes fitted (bit 0 = x, 1 = y, 2 = z)
   // Where each driver's corrective may move the mesh (ffd_fit.h): by
   // default the flesh its joint bends, so a whole character's correctives

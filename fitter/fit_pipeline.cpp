@@ -351,7 +351,7 @@ Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& ini
 
 Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
                  const DriverDetectionOptions& detection, const FfdSelectionOptions& options,
-                 const ProgressFn& progress, SelectionStage* stage) {
+                 const ProgressFn& progress, SelectionStage* stage, const RegionFfdOptions& region_options) {
   auto say = [&](const std::string& text) {
     if (progress) progress(text);
   };
@@ -371,6 +371,39 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   }
   for (const DriverSpec& d : stage->drivers) say("FFD driver: " + DriverName(rest, d));
   const auto start = Clock::now();
+  std::vector<uint32_t> joints;
+  for (const DriverSpec& d : stage->drivers) joints.push_back(d.joint);
+  std::sort(joints.begin(), joints.end());
+  const size_t distinct = size_t(std::unique(joints.begin(), joints.end()) - joints.begin());
+  stage->regional = options.layout == FfdLayout::kRegions || (options.layout == FfdLayout::kAuto && distinct >= 2);
+  stage->options = options;
+  stage->region_options = region_options;
+  stage->axes_mask = options.axes_mask;
+  stage->support = options.support;
+  if (stage->regional) {
+    say("FFD regions: a lattice per joint with drivers (" + std::to_string(distinct) +
+        " joints), each configuration chosen on its region's residual, then solved by block Gauss-Seidel");
+    for (const DriverSpec& d : stage->drivers) {
+      auto it = std::find_if(stage->regions.regions.begin(), stage->regions.regions.end(),
+                             [&](const FfdRegion& r) { return r.joint == d.joint; });
+      if (it == stage->regions.regions.end()) {
+        stage->regions.regions.emplace_back();
+        stage->regions.regions.back().joint = d.joint;
+        it = stage->regions.regions.end() - 1;
+      }
+      it->specs.push_back(d);
+    }
+    SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, weights.rig, options, region_options, true, progress, &stage->regions));
+    stage->seconds = SecondsSince(start);
+    // Every region's search validated alike.
+    const FfdSelection& first = stage->regions.regions.front().selection;
+    stage->selection.validation = first.validation;
+    stage->selection.by_holdout = first.by_holdout;
+    stage->selection.rule = first.rule;
+    say("FFD regions: " + std::to_string(stage->regions.regions.size()) + " regions, " +
+        std::to_string(stage->regions.sweeps_run) + " rounds (" + stage->regions.stopped + ")");
+    return Status::Ok();
+  }
   SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weights.rig, stage->drivers, options, progress, &stage->selection));
   stage->seconds = SecondsSince(start);
   const FfdCandidate& chosen = stage->selection.chosen;
@@ -378,8 +411,6 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   MakeDrivers(set.examples, stage->drivers, chosen.model, runtime::ControlPointCount(stage->lattice),
               &stage->runtime_drivers, &stage->keys);
   stage->regularization = {options.ridge, chosen.smoothness, options.key_smoothness};
-  stage->axes_mask = options.axes_mask;
-  stage->support = options.support;
   if (!stage->selection.curve.empty())
     say("chose " + ConfigText(chosen) + " (" + stage->selection.validation + ", " +
         std::to_string(stage->selection.curve.size()) + " configurations)");
@@ -393,6 +424,27 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
   };
   *stage = FfdStage{};
   if (options.solver == FfdSolverKind::kNone || selection.drivers.empty()) return Status::Ok();
+  if (selection.regional) {
+    if (options.solver != FfdSolverKind::kExact || options.compare)
+      return Status::Error("the golden-section search fits one lattice: regional correctives need --ffd-solver exact "
+                           "(or --ffd-layout one)");
+    stage->regions = selection.regions;
+    BakedRig rig = weights.rig;
+    BakeRegionFfd(stage->regions, &rig);
+    size_t coefficients = 0;
+    for (const FfdRegion& r : stage->regions.regions) coefficients += r.coefficients.size();
+    StageReport report{"FFD exact", 0, 0, selection.seconds,
+                       std::to_string(stage->regions.regions.size()) + " regional lattices, " +
+                           std::to_string(coefficients) + " coefficients, " +
+                           std::to_string(stage->regions.sweeps_run) + " Gauss-Seidel rounds"};
+    SKINFFD_RETURN_IF_ERROR(MeasureStage(rig, set, &report));
+    say("FFD exact least squares: " + report.note);
+    stage->reports.push_back(report);
+    stage->rig = std::move(rig);
+    stage->chosen_stage = report.name;
+    stage->solved_exact = true;
+    return Status::Ok();
+  }
   auto start = Clock::now();
   SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weights.rig, selection.lattice, selection.runtime_drivers, selection.keys,
                                             set.examples, selection.axes_mask, &stage->problem, selection.support));
@@ -459,21 +511,33 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   FfdProblem latest;  // the last kept round's problem, once there is one
   std::vector<double> coefficients = ffd.coefficients, offsets;
   WeightSolution refined;
+  RegionFfd regions = ffd.regions;
   for (uint32_t round = 1; round <= options.rounds; ++round) {
     const auto start = Clock::now();
-    current->RestOffsets(coefficients, &offsets);
+    if (selection.regional) SKINFFD_RETURN_IF_ERROR(RegionRestOffsets(set, weights.rig, regions, &offsets));
+    else current->RestOffsets(coefficients, &offsets);
     SKINFFD_RETURN_IF_ERROR(SolveWeights(set, weights.examples, weights.options, initial.influences, initial.joints,
                                          initial.weights, offsets, &refined));
     BakedRig reweighted = base;
     BakeWeights(refined.influences, refined.joints, refined.weights, &reweighted);
     FfdProblem next;
-    SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,
-                                              selection.keys, set.examples, selection.axes_mask, &next,
-                                              selection.support));
     std::vector<double> next_coefficients;
-    SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients));
+    RegionFfd next_regions = regions;
     BakedRig candidate = reweighted;
-    BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, next_coefficients, &candidate);
+    if (selection.regional) {
+      // One Gauss-Seidel round per refinement round: it starts from the
+      // last round's coefficients, and the rounds alternate anyway.
+      RegionFfdOptions one_round = selection.region_options;
+      one_round.sweeps = 1;
+      SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, reweighted, selection.options, one_round, false, {}, &next_regions));
+      BakeRegionFfd(next_regions, &candidate);
+    } else {
+      SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,
+                                                selection.keys, set.examples, selection.axes_mask, &next,
+                                                selection.support));
+      SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients));
+      BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, next_coefficients, &candidate);
+    }
     StageReport report{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
     SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &report));
     const bool lower = report.example_rmse < example_rmse;
@@ -490,6 +554,8 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     say(line);
     if (!lower) break;
     example_rmse = report.example_rmse;
+    const bool holdout_converging =
+        !stage->by_holdout || score(report) < best_score * (1 - options.holdout_tolerance);
     if (score(report) < best_score) {
       best_score = score(report);
       stage->rig = std::move(candidate);
@@ -499,7 +565,8 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     latest = std::move(next);
     current = &latest;
     coefficients = std::move(next_coefficients);
-    if (!converging) break;
+    regions = std::move(next_regions);
+    if (!converging || !holdout_converging) break;
   }
   return Status::Ok();
 }
@@ -528,13 +595,18 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   if (options.ffd.solver == FfdSolverKind::kNone) return Status::Ok();
 
   SelectionStage selection;
-  SKINFFD_RETURN_IF_ERROR(
-      SelectFfd(set, weights, options.drivers, options.detection, options.selection, progress, &selection));
+  // The golden-section search fits one lattice.
+  FfdSelectionOptions selection_options = options.selection;
+  if (options.ffd.solver != FfdSolverKind::kExact || options.ffd.compare)
+    selection_options.layout = FfdLayout::kOneLattice;
+  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.detection, selection_options, progress,
+                                    &selection, options.regions));
   result->drivers = selection.drivers;
   result->dropped_drivers = selection.dropped_drivers;
   if (selection.drivers.empty()) return Status::Ok();
   result->selection = selection.selection;
   result->lattice = selection.lattice;
+  result->regions = selection.regions;
 
   FfdStage ffd;
   SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, progress, &ffd));

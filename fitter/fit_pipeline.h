@@ -18,6 +18,7 @@
 #include "fitter/bake.h"
 #include "fitter/ffd_fit.h"
 #include "fitter/ffd_selection.h"
+#include "fitter/region_ffd.h"
 #include "fitter/weight_solver.h"
 #include "formats/example_set.h"
 
@@ -46,6 +47,10 @@ struct FfdSolveOptions {
 struct RefinementOptions {
   uint32_t rounds = 8;
   double tolerance = 1e-3;
+  // Validated by the holdout poses, the rounds also stop at the first that
+  // lowers their error by less than this (relative): later ones only fit
+  // the examples closer.
+  double holdout_tolerance = 0.01;
 };
 
 // Which coordinates of a joint's rotation DetectDrivers offers.
@@ -89,6 +94,7 @@ struct FitOptions {
   // The corrective's configuration: each field fixed, or searched by
   // held-out error (ffd_selection.h).
   FfdSelectionOptions selection;
+  RegionFfdOptions regions;  // when the layout is regions
   FfdSolveOptions ffd;
   RefinementOptions refinement;
 };
@@ -139,6 +145,12 @@ struct SelectionStage {
   uint32_t axes_mask = 7;
   FfdSupport support;
   double seconds = 0;
+  // Regions (FfdLayout::kRegions): each region's configuration, chosen and
+  // solved here; `options` as the regions were fitted with, for refinement.
+  bool regional = false;
+  RegionFfd regions;
+  FfdSelectionOptions options;
+  RegionFfdOptions region_options;
 };
 
 struct FfdStage {
@@ -152,6 +164,7 @@ struct FfdStage {
   bool solved_exact = false;
   FfdProblem problem;
   std::vector<double> coefficients;
+  RegionFfd regions;  // regions: the solved regions instead of problem and coefficients
 };
 
 struct RefinementStage {
@@ -173,6 +186,9 @@ struct FitResult {
   std::vector<std::string> dropped_drivers;
   runtime::Lattice lattice{};
   FfdSelection selection;
+  // When the correctives are regional (then `lattice` and `selection.curve`
+  // are unset): each region's choice and coefficients as first solved.
+  RegionFfd regions;
   double bbox_diagonal = 0;
   WeightSolution weight_solution;  // the chosen stage's weights
   // WeightStage::weights_l1_* of the weight stage.
@@ -212,7 +228,7 @@ Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& ini
 // the options' limits; nothing when every dimension is fixed.
 Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
                  const DriverDetectionOptions& detection, const FfdSelectionOptions& options,
-                 const ProgressFn& progress, SelectionStage* stage);
+                 const ProgressFn& progress, SelectionStage* stage, const RegionFfdOptions& region_options = {});
 
 // Stage 4: the FFD coefficients of the selected configuration with the
 // weights fixed: golden-section schedules and/or the exact solve. Cost

@@ -62,6 +62,23 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
     drivers.push_back(fitter::DriverName(set.rest, d));
   report["drivers"] = drivers;
   report["dropped_drivers"] = result.dropped_drivers;
+  if (!result.regions.regions.empty()) {
+    json regions = json::array();
+    for (const fitter::FfdRegion& r : result.regions.regions) {
+      json specs = json::array();
+      for (const DriverSpec& d : r.specs) specs.push_back(fitter::DriverName(set.rest, d));
+      regions.push_back({{"joint", set.rest.joints[r.joint].name},
+                         {"drivers", specs},
+                         {"vertices", r.vertex_count},
+                         {"chosen", candidate_json(r.selection.chosen)},
+                         {"configurations_tried", r.selection.curve.size()},
+                         {"coefficients", r.coefficients.size()}});
+    }
+    report["regions"] = {{"validation", result.selection.validation},
+                         {"rounds", result.regions.sweeps_run},
+                         {"stopped", result.regions.stopped},
+                         {"regions", regions}};
+  }
   const WeightSolution& ws = result.weight_solution;
   const bool nearest_joint = options.initial.kind == InitialWeights::kNearestJoint;
   report["weights"] = {{"prior_weight", options.weights.prior_weight},
@@ -88,7 +105,36 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   return report.dump(2);
 }
 
-std::string FormatSelection(const FitResult& result) {
+namespace {
+// One line per region: its drivers and chosen configuration.
+std::string FormatRegions(const formats::ExampleSet& set, const FitResult& result) {
+  std::string out = "FFD regions (a lattice per joint; configuration chosen per region by " +
+                    result.selection.validation + " over the region's lattice; " +
+                    std::to_string(result.regions.sweeps_run) + " Gauss-Seidel rounds, " + result.regions.stopped +
+                    "):\n";
+  char line[320];
+  std::snprintf(line, sizeof line, "  %-12s %8s  %-7s %-9s %-8s %10s %12s %8s  %s\n", "joint", "vertices", "model",
+                "basis", "lattice", "smoothness", "held-out", "coeffs", "drivers");
+  out += line;
+  for (const fitter::FfdRegion& r : result.regions.regions) {
+    std::string drivers;
+    for (const DriverSpec& d : r.specs) {
+      if (!drivers.empty()) drivers += ' ';
+      drivers += fitter::DriverName(set.rest, d);
+    }
+    const FfdCandidate& c = r.selection.chosen;
+    std::snprintf(line, sizeof line, "  %-12s %8u  %-7s %-9s %-8s %10g %12.6f %8zu  %s\n",
+                  set.rest.joints[r.joint].name.c_str(), r.vertex_count, runtime::DriverModelName(c.model),
+                  runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
+                  c.validation_rmse, r.coefficients.size(), drivers.c_str());
+    out += line;
+  }
+  return out;
+}
+}  // namespace
+
+std::string FormatSelection(const formats::ExampleSet& set, const FitResult& result) {
+  if (!result.regions.regions.empty()) return FormatRegions(set, result);
   const FfdSelection& sel = result.selection;
   if (sel.curve.empty()) return "";
   auto same = [](const FfdCandidate& a, const FfdCandidate& b) {

@@ -17,7 +17,8 @@ std::string FitReportJson(const formats::ExampleSet& set, const fitter::FitOptio
 // The stage table as aligned text, RMSE absolute and relative to the diagonal.
 std::string FormatStageTable(const fitter::FitResult& result);
 
-// The FFD selection curve as aligned text (empty when nothing was selected).
-std::string FormatSelection(const fitter::FitResult& result);
+// The FFD selection curve as aligned text (empty when nothing was selected),
+// or the regions' choices when the correctives are regional.
+std::string FormatSelection(const formats::ExampleSet& set, const fitter::FitResult& result);
 
 }  // namespace skinffd::cli

@@ -156,7 +156,7 @@ int RunFit(const FitArgs& args) {
   std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
               args.examples.c_str(), set.rest.vertex_count(), set.rest.joint_count(), set.examples.size(),
               set.holdout.size(), result.bbox_diagonal);
-  std::printf("%s", skinffd::cli::FormatSelection(result).c_str());
+  std::printf("%s", skinffd::cli::FormatSelection(set, result).c_str());
   std::printf("%s", skinffd::cli::FormatStageTable(result).c_str());
   if (std::isfinite(result.weights_l1_mean))
     std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e\n",
