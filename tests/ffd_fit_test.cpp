@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include "fitter/ffd_fit.h"
+#include "fitter/region_ffd.h"
+#include "formats/example_manifest.h"
 #include "runtime/deformer.h"
 #include "test_rigs.h"
 
@@ -176,6 +178,69 @@ TEST(FfdFit, BuildRejectsEmptyInputs) {
   EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, {}, 7, &problem).ok());
   EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], {}, {}, ExamplesFromRig(rig, 2), 7, &problem).ok());
   EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, ExamplesFromRig(rig, 2), 0, &problem).ok());
+}
+
+}  // namespace
+}  // namespace skinffd::fitter
+
+namespace skinffd::fitter {
+namespace {
+
+// Block Gauss-Seidel over regions converges to the joint optimum: two regions
+// on one lattice (the bend arm's forearm and hand, the hand's angle a
+// correlated function of the bend) against the one sparse solve of both
+// drivers together. One round is not there yet; thirty are, to 1e-6.
+TEST(RegionFfd, GaussSeidelRoundsReachTheJointSolve) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  const uint32_t forearm = 1, hand = 2;
+  for (formats::Example& ex : set.examples) {
+    const double bend = ex.pose.euler_rad[3 * forearm + 2];
+    ex.pose.euler_rad[3 * hand + 2] = bend * bend - bend;  // partly correlated: the rounds matter
+  }
+  set.holdout.clear();
+  BakedRig rig = BakeRestModel(set.rest);
+  BakeWeights(set.rest.initial_influences, set.rest.initial_joints, set.rest.initial_weights, &rig);
+  const runtime::Lattice lattice =
+      LatticeAroundMesh(set.rest.positions, {1, 4, 1}, 0.01, runtime::LatticeBasis::kCubicBSpline);
+  const uint32_t P = runtime::ControlPointCount(lattice);
+  const FfdRegularization regularization{1e-9, 0, 0};
+
+  // The reference: both drivers in one problem.
+  std::vector<runtime::Driver> both(2);
+  both[0].joint = forearm, both[0].axis = 2;
+  both[1].joint = hand, both[1].axis = 2, both[1].coefficient_offset = 3 * P;
+  FfdProblem joint;
+  ASSERT_TRUE(FfdProblem::Build(rig, lattice, both, {}, set.examples, 7, &joint).ok());
+  std::vector<double> optimum;
+  ASSERT_TRUE(joint.SolveExact(regularization, &optimum).ok());
+  const double best = joint.Objective(optimum);
+
+  auto gauss_seidel = [&](uint32_t rounds) {
+    RegionFfd fit;
+    for (const runtime::Driver& d : both) {
+      FfdRegion region;
+      region.joint = d.joint;
+      region.lattice = lattice;
+      region.drivers = {d};
+      region.drivers[0].coefficient_offset = 0;
+      region.regularization = regularization;
+      region.coefficients.assign(3 * P, 0.0);
+      fit.regions.push_back(region);
+    }
+    FfdSelectionOptions selection;
+    selection.support = {};  // global: the joint problem's
+    RegionFfdOptions options;
+    options.sweeps = rounds;
+    options.tolerance = 0;
+    EXPECT_TRUE(FitRegionFfd(set, rig, selection, options, false, {}, &fit).ok());
+    std::vector<double> c = fit.regions[0].coefficients;
+    c.insert(c.end(), fit.regions[1].coefficients.begin(), fit.regions[1].coefficients.end());
+    return joint.Objective(c);
+  };
+  const double one = gauss_seidel(1), thirty = gauss_seidel(30);
+  EXPECT_GT(one, best * (1 + 1e-3)) << one << " vs " << best;
+  EXPECT_NEAR(thirty, best, 1e-6 * best) << thirty << " vs " << best;
 }
 
 }  // namespace

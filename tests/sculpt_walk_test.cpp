@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -241,6 +242,42 @@ TEST_F(SculptWalk, RefusesAFolderWithoutASet) {
   std::string output;
   EXPECT_EQ(RunSculpt(dir_ / "nothing", &output), 1);
   EXPECT_NE(output.find("examples.json"), std::string::npos) << output;
+}
+
+// The whole-character target, as a user runs it: on the sculpted walk (16
+// examples, 8 holdout frames), `skinffd fit` with no options lays the
+// correctives out per joint region, and its holdout error is at most half
+// that of the weights alone (K = 4). The search is bounded in time, so under
+// the sanitizers (several times slower) it tries fewer configurations: there
+// the fit need only beat the weights.
+TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
+  const fs::path dir = fs::temp_directory_path() / ("skinffd_cesium_walk_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  formats::ExamplesFromGltfResult written;
+  ASSERT_TRUE(
+      formats::WriteExamplesFromGltf({.gltf_path = kCesium, .frames = 16, .holdout = 8, .out_dir = dir.string()},
+                                     &written)
+          .ok());
+  std::string output;
+  ASSERT_EQ(RunSculpt(dir, &output), 0) << output;
+  const std::string command = std::string(SKINFFD_CLI) + " fit " + (dir / "examples.json").string() + " -o " +
+                              (dir / "walk.rig").string() + " --report " + (dir / "report.json").string() +
+                              " > /dev/null 2>&1";
+  ASSERT_EQ(std::system(command.c_str()), 0) << command;
+  const nlohmann::json report = nlohmann::json::parse(ReadText(dir / "report.json"));
+  fs::remove_all(dir);
+  ASSERT_TRUE(report.contains("regions"));
+  EXPECT_GE(report["regions"]["regions"].size(), 10u);
+  double weights = NAN, chosen = NAN;
+  for (const auto& stage : report["stages"]) {
+    if (stage["name"] == "weights only") weights = stage["holdout_rmse"];
+    if (stage["name"] == report["chosen_stage"]) chosen = stage["holdout_rmse"];
+  }
+#if defined(__SANITIZE_ADDRESS__)
+  EXPECT_LT(chosen, weights) << report["chosen_stage"];
+#else
+  EXPECT_LE(chosen, 0.5 * weights) << report["chosen_stage"] << " " << chosen << " vs weights only " << weights;
+#endif
 }
 
 }  // namespace

@@ -84,7 +84,7 @@ struct FitArgs {
   uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
   size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
   double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;
-  std::string coordinates = "auto", support = "joint";
+  std::string coordinates = "auto", support = "joint", layout = "auto";
 };
 
 int RunFit(const FitArgs& args) {
@@ -126,6 +126,9 @@ int RunFit(const FitArgs& args) {
   options.detection.coordinates = args.coordinates == "euler"         ? skinffd::fitter::DriverCoordinates::kEuler
                                   : args.coordinates == "swing-twist" ? skinffd::fitter::DriverCoordinates::kSwingTwist
                                                                       : skinffd::fitter::DriverCoordinates::kAuto;
+  options.selection.layout = args.layout == "one"       ? skinffd::fitter::FfdLayout::kOneLattice
+                             : args.layout == "regions" ? skinffd::fitter::FfdLayout::kRegions
+                                                        : skinffd::fitter::FfdLayout::kAuto;
   options.selection.support.kind = args.support == "global" ? skinffd::fitter::DriverSupport::kGlobal
                                                             : skinffd::fitter::DriverSupport::kJointRegion;
   options.selection.key_smoothness = args.key_smoothness;
@@ -330,6 +333,10 @@ int main(int argc, char** argv) {
                       "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
                       "joint, swing-twist where it moves fewer coordinates)")
       ->check(CLI::IsMember({"auto", "euler", "swing-twist"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-layout", fit.layout,
+                      "Correctives on one lattice around the mesh (one), a lattice per joint region (regions), or "
+                      "auto (regions when the drivers sit on two joints or more)")
+      ->check(CLI::IsMember({"auto", "one", "regions"}))->capture_default_str();
   fit_cmd->add_option("--ffd-support", fit.support,
                       "Where a driver's corrective may move the mesh: joint (the flesh its joint and the joint's parent "
                       "weight) or global (the whole lattice)")
