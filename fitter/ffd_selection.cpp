@@ -149,17 +149,12 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
       SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask, options.support));
     }
     FfdNormalEquations normal;
-    // One solve at a time here (the folds run in parallel): validated by
-    // the holdout poses, it may use the whole limit.
-    const size_t limit = by_holdout ? options.memory_limit_bytes : budget;
-    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, limit));
+    SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, budget));
     out->coefficients = normal.unknowns();
     if (!normal.over_limit()) SKINFFD_RETURN_IF_ERROR(normal.Analyze());
     out->factor_nonzeros = normal.factor_nonzeros();
-    if (normal.bytes() > limit) {
-      out->skipped = by_holdout ? "normal equations and factors need " + std::to_string(normal.bytes() >> 20) +
-                                      " MiB, over the " + std::to_string(limit >> 20) + " MiB memory limit"
-                                : over_budget(normal);
+    if (normal.bytes() > budget) {
+      out->skipped = over_budget(normal);
       return Status::Ok();
     }
     scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};

@@ -50,7 +50,7 @@ struct RefinementOptions {
   // Validated by the holdout poses, the rounds also stop at the first that
   // lowers their error by less than this (relative): later ones only fit
   // the examples closer.
-  double holdout_tolerance = 0.01;
+  double holdout_tolerance = 0.005;
 };
 
 // Which coordinates of a joint's rotation DetectDrivers offers.
