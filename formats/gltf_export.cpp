@@ -18,6 +18,7 @@
 #include "formats/gltf_document.h"
 #include "runtime/deformer.h"
 #include "runtime/rig_math.h"
+#include "runtime/skeleton_pose.h"
 
 namespace skinffd::formats {
 
@@ -62,6 +63,53 @@ class ModelBuilder {
         const size_t c = i % static_cast<size_t>(width);
         a.minValues[c] = std::min(a.minValues[c], double(values[i]));
         a.maxValues[c] = std::max(a.maxValues[c], double(values[i]));
+      }
+    }
+    m_.accessors.push_back(a);
+    return static_cast<int>(m_.accessors.size() - 1);
+  }
+
+  // A morph target's VEC3 deltas: a sparse accessor (indices and values of
+  // the non-zero vertices over zeros, no base buffer view) when that takes
+  // at most 3/4 of the dense bytes, which is the case for a local
+  // corrective; else dense. min/max of the values as the target sees them.
+  int AddMorphDeltas(const std::vector<float>& values, bool bounds, uint32_t vertex_count) {
+    std::vector<uint32_t> moved;
+    for (uint32_t v = 0; v < vertex_count; ++v)
+      if (values[3 * size_t(v)] != 0 || values[3 * size_t(v) + 1] != 0 || values[3 * size_t(v) + 2] != 0)
+        moved.push_back(v);
+    const bool short_indices = vertex_count <= 65536;
+    const size_t sparse_bytes = moved.size() * ((short_indices ? 2 : 4) + 12), dense_bytes = 12 * size_t(vertex_count);
+    if (4 * sparse_bytes > 3 * dense_bytes) return AddFloats(values, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, bounds);
+    if (moved.empty()) moved.push_back(0);  // a sparse accessor holds at least one element
+    std::vector<float> moved_values;
+    for (uint32_t v : moved) moved_values.insert(moved_values.end(), &values[3 * size_t(v)], &values[3 * size_t(v)] + 3);
+    tinygltf::Accessor a;
+    a.bufferView = -1;  // the base: zeros
+    a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+    a.type = TINYGLTF_TYPE_VEC3;
+    a.count = vertex_count;
+    a.sparse.isSparse = true;
+    a.sparse.count = static_cast<int>(moved.size());
+    if (short_indices) {
+      const std::vector<uint16_t> indices(moved.begin(), moved.end());
+      a.sparse.indices.bufferView = AddView(indices.data(), indices.size() * 2, 0);
+      a.sparse.indices.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+    } else {
+      a.sparse.indices.bufferView = AddView(moved.data(), moved.size() * 4, 0);
+      a.sparse.indices.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
+    }
+    a.sparse.indices.byteOffset = 0;
+    a.sparse.values.bufferView = AddView(moved_values.data(), moved_values.size() * 4, 0);
+    a.sparse.values.byteOffset = 0;
+    if (bounds) {
+      // The zeros of the vertices not listed count too.
+      const bool all_listed = moved.size() == vertex_count;
+      a.minValues.assign(3, all_listed ? std::numeric_limits<double>::infinity() : 0.0);
+      a.maxValues.assign(3, all_listed ? -std::numeric_limits<double>::infinity() : 0.0);
+      for (size_t i = 0; i < moved_values.size(); ++i) {
+        a.minValues[i % 3] = std::min(a.minValues[i % 3], double(moved_values[i]));
+        a.maxValues[i % 3] = std::max(a.maxValues[i % 3], double(moved_values[i]));
       }
     }
     m_.accessors.push_back(a);
@@ -138,11 +186,14 @@ void AddPoseKey(const runtime::Rig& rig, double time, const double* euler, const
                                           ? static_cast<float>(translations[3 * j + c])
                                           : rig.skeleton.rest_translations[3 * j + c]);
   }
-  // Morph weights are the basis activations (the driver angle for a linear
-  // driver, the hat functions of a table's keys).
+  // Morph weights are the basis activations (the driver's value for a linear
+  // driver, the hat functions of a table's keys), of the value the runtime
+  // reads from the pose (its coordinate of the rotation, from float angles).
   for (const runtime::Driver& d : rig.drivers) {
+    const float angles[3] = {float(euler[3 * d.joint]), float(euler[3 * d.joint + 1]), float(euler[3 * d.joint + 2])};
     double activations[runtime::kMaxDriverKeys];
-    runtime::DriverBasisActivations<double>(d, rig.driver_keys.data(), euler[3 * d.joint + d.axis], activations);
+    runtime::DriverBasisActivations<double>(d, rig.driver_keys.data(), double(runtime::DriverValueFromEuler(d, angles)),
+                                            activations);
     for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
       keys->weights.push_back(static_cast<float>(activations[i]));
   }
@@ -333,7 +384,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   for (const runtime::Driver& drv : rig.drivers) {
     std::string name = joint_name(drv.joint);
     name += ':';
-    name += "xyz"[drv.axis];
+    name += runtime::DriverCoordinateName(drv.coordinate, drv.axis);
     for (uint32_t i = 0; i < runtime::DriverBasisCount(drv); ++i) {
       std::string basis_name = name;
       if (drv.model == runtime::DriverModel::kTable) {
@@ -347,12 +398,10 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   for (size_t d = 0; d < deformer.basis_count(); ++d) {
     std::map<std::string, int> target;
     const auto dp = deformer.delta_positions().subspan(d * per_basis, per_basis);
-    target["POSITION"] = b.AddFloats(std::vector<float>(dp.begin(), dp.end()), TINYGLTF_TYPE_VEC3, 3,
-                                     TINYGLTF_TARGET_ARRAY_BUFFER, true);
+    target["POSITION"] = b.AddMorphDeltas(std::vector<float>(dp.begin(), dp.end()), true, V);
     if (normals) {
       const auto dn = deformer.delta_normals().subspan(d * per_basis, per_basis);
-      target["NORMAL"] = b.AddFloats(std::vector<float>(dn.begin(), dn.end()), TINYGLTF_TYPE_VEC3, 3,
-                                     TINYGLTF_TARGET_ARRAY_BUFFER, false);
+      target["NORMAL"] = b.AddMorphDeltas(std::vector<float>(dn.begin(), dn.end()), false, V);
     }
     primitive.targets.push_back(target);
     target_names.emplace_back(basis_names[d]);
@@ -388,7 +437,13 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     for (size_t d = 0; d < D; ++d) {
       const auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default}
                                                         : o.driver_ranges[d];
-      const size_t slot = 3 * size_t(rig.drivers[d].joint) + rig.drivers[d].axis;
+      // The Euler angle whose rotation alone moves this coordinate by as
+      // much: a twist's own axis, a swing component's axis.
+      const runtime::Driver& drv = rig.drivers[d];
+      const uint32_t offset = drv.coordinate == runtime::DriverCoordinate::kSwingA   ? 1
+                              : drv.coordinate == runtime::DriverCoordinate::kSwingB ? 2
+                                                                                     : 0;
+      const size_t slot = 3 * size_t(drv.joint) + (drv.axis + offset) % 3;
       const double legs[4] = {0, low, high, 0};
       if (d == 0) AddPoseKey(rig, time, euler.data(), nullptr, &keys);
       for (int leg = 0; leg < 3; ++leg) {

@@ -458,6 +458,32 @@ TEST(ExampleSetWriter, CliWritesASetAndFailsClearly) {
 // Decodes a (packed or strided) float / unsigned byte / unsigned short accessor.
 std::vector<double> Decode(const tinygltf::Model& m, int index) {
   const tinygltf::Accessor& a = m.accessors[static_cast<size_t>(index)];
+  if (a.sparse.isSparse) {  // zeros (this test's exports have no base view), then the listed elements
+    EXPECT_EQ(a.bufferView, -1);
+    EXPECT_EQ(a.componentType, TINYGLTF_COMPONENT_TYPE_FLOAT);
+    const size_t n = size_t(tinygltf::GetNumComponentsInType(static_cast<uint32_t>(a.type)));
+    std::vector<double> out(a.count * n, 0.0);
+    const auto& iv = m.bufferViews[static_cast<size_t>(a.sparse.indices.bufferView)];
+    const auto& vv = m.bufferViews[static_cast<size_t>(a.sparse.values.bufferView)];
+    const unsigned char* indices = m.buffers[size_t(iv.buffer)].data.data() + iv.byteOffset + a.sparse.indices.byteOffset;
+    const unsigned char* values = m.buffers[size_t(vv.buffer)].data.data() + vv.byteOffset + a.sparse.values.byteOffset;
+    for (int i = 0; i < a.sparse.count; ++i) {
+      uint32_t at = 0;
+      if (a.sparse.indices.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT) {
+        uint16_t u;
+        std::memcpy(&u, indices + 2 * i, 2);
+        at = u;
+      } else {
+        std::memcpy(&at, indices + 4 * i, 4);
+      }
+      for (size_t c = 0; c < n; ++c) {
+        float f;
+        std::memcpy(&f, values + 4 * (size_t(i) * n + c), 4);
+        out[at * n + c] = f;
+      }
+    }
+    return out;
+  }
   const tinygltf::BufferView& view = m.bufferViews[static_cast<size_t>(a.bufferView)];
   const unsigned char* base = m.buffers[static_cast<size_t>(view.buffer)].data.data() + view.byteOffset + a.byteOffset;
   const int n = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(a.type));
@@ -627,7 +653,18 @@ void ExpectMatchesRuntime(const Reimported& got, const RuntimeResult& want, cons
 struct ExportCase {
   uint32_t joints, influences, drivers;
   bool triangles;
+  bool swing_twist = false;  // drivers read twist, swing A, swing B in turn (else Euler angles)
+  bool local = false;        // B-spline lattice, coefficients on a corner only: sparse morph targets
 };
+
+// The Euler angle a driver's coordinate moves with alone (a twist's own
+// axis, a swing component's axis).
+size_t SweepSlot(const runtime::Driver& d) {
+  const uint32_t offset = d.coordinate == runtime::DriverCoordinate::kSwingA   ? 1
+                          : d.coordinate == runtime::DriverCoordinate::kSwingB ? 2
+                                                                               : 0;
+  return 3 * size_t(d.joint) + (d.axis + offset) % 3;
+}
 
 void CheckExport(const ExportCase& c) {
   testing::SyntheticRigOptions o;
@@ -635,7 +672,18 @@ void CheckExport(const ExportCase& c) {
   o.joints = c.joints;
   o.influences = c.influences;
   o.drivers = c.drivers;
+  if (c.local) {
+    o.bspline = true;
+    o.divisions = {4, 6, 4};
+  }
   fitter::BakedRig baked = testing::MakeSyntheticRig(o);
+  if (c.local) {  // only control points i, j, k < 3 move: the vertices near one corner
+    const uint32_t nx = runtime::ControlPointsAlong(baked.lattices[0], 0), ny = runtime::ControlPointsAlong(baked.lattices[0], 1);
+    for (size_t i = 0; i < baked.coefficients.size(); ++i) {
+      const uint32_t k = uint32_t(i / 3 % runtime::ControlPointCount(baked.lattices[0]));
+      if (k % nx >= 3 || k / nx % ny >= 3 || k / (nx * ny) >= 3) baked.coefficients[i] = 0;
+    }
+  }
   // Non-joint nodes above a root and between two joints.
   const double offset_euler[3] = {0.3, -0.2, 0.5}, t[3] = {0.1, 0.2, -0.3}, one[3] = {1, 1, 1};
   double q[4], m[12];
@@ -643,6 +691,12 @@ void CheckExport(const ExportCase& c) {
   rigmath::AffineFromTrs(t, q, one, m);
   for (uint32_t j : {0u, std::min(2u, c.joints - 1)})
     for (int i = 0; i < 12; ++i) baked.parent_offsets[j].m[i / 4][i % 4] = float(m[i]);
+  if (c.swing_twist) {
+    const runtime::DriverCoordinate coordinates[3] = {runtime::DriverCoordinate::kTwist,
+                                                      runtime::DriverCoordinate::kSwingA,
+                                                      runtime::DriverCoordinate::kSwingB};
+    for (size_t d = 0; d < baked.drivers.size(); ++d) baked.drivers[d].coordinate = coordinates[d % 3];
+  }
   const runtime::Rig rig = baked.view();
   std::unique_ptr<runtime::Deformer> deformer;
   ASSERT_TRUE(runtime::Deformer::Create(rig, &deformer).ok());
@@ -674,9 +728,12 @@ void CheckExport(const ExportCase& c) {
     ASSERT_EQ(model.animations.size(), c.drivers > 0 ? 2u : 1u);
     EXPECT_EQ(model.meshes[0].primitives[0].mode, c.triangles ? TINYGLTF_MODE_TRIANGLES : TINYGLTF_MODE_POINTS);
     EXPECT_EQ(model.meshes[0].primitives[0].targets.size(), c.drivers);
+    size_t sparse = 0;
+    for (const auto& a : model.accessors) sparse += a.sparse.isSparse;
+    EXPECT_EQ(sparse > 0, c.local) << "sparse accessors: " << sparse;
     for (size_t i = 0; i < options.poses.size(); ++i) {
       const Reimported got = EvaluateGltf(model, 0, i);
-      for (size_t d = 0; d < rig.drivers.size(); ++d)
+      for (size_t d = 0; d < rig.drivers.size() && !c.swing_twist; ++d)
         EXPECT_NEAR(got.morph_weights[d], options.poses[i].euler_rad[3 * rig.drivers[d].joint + rig.drivers[d].axis],
                     1e-6);
       ExpectMatchesRuntime(got, EvaluateRuntime(*deformer, options.poses[i].euler_rad, options.poses[i].translations),
@@ -690,7 +747,7 @@ void CheckExport(const ExportCase& c) {
         const Reimported got = EvaluateGltf(model, 1, key);
         std::vector<double> euler(3 * size_t(c.joints), 0.0);
         for (size_t d = 0; d < rig.drivers.size(); ++d)
-          if (got.morph_weights[d] != 0) euler[3 * rig.drivers[d].joint + rig.drivers[d].axis] = got.morph_weights[d];
+          if (got.morph_weights[d] != 0) euler[SweepSlot(rig.drivers[d])] = got.morph_weights[d];
         ExpectMatchesRuntime(got, EvaluateRuntime(*deformer, euler, rest_t), what + " sweep key " + std::to_string(key));
       }
     }
@@ -701,6 +758,11 @@ TEST(GltfExport, FourInfluencesValidatesAndReimportsAsTheRuntime) { CheckExport(
 TEST(GltfExport, EightInfluencesUseTwoSets) { CheckExport({6, 7, 2, true}); }
 TEST(GltfExport, ManyJointsAndNoTrianglesGivePoints) { CheckExport({300, 3, 1, false}); }
 TEST(GltfExport, WeightsOnly) { CheckExport({3, 2, 0, true}); }
+// Swing-twist drivers: the morph weights are the coordinates the runtime
+// reads, so the imported mesh is the runtime's in every pose.
+TEST(GltfExport, SwingTwistDriversPlayAsTheRuntime) { CheckExport({5, 4, 3, true, true}); }
+// Local correctives: morph targets as sparse accessors over the vertices they move.
+TEST(GltfExport, LocalCorrectivesAreSparseMorphTargets) { CheckExport({5, 4, 2, true, false, true}); }
 
 TEST(GltfExport, RefusesMismatchedOptions) {
   testing::SyntheticRigOptions o;

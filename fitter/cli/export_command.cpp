@@ -7,6 +7,7 @@
 #include <string>
 
 #include "fitter/cli/cli_common.h"
+#include "fitter/ffd_selection.h"
 #include "formats/example_manifest.h"
 #include "formats/gltf_export.h"
 #include "formats/rig_file.h"
@@ -38,21 +39,25 @@ int RunExport(const ExportArgs& args) {
     for (const auto* list : {&set.examples, &set.holdout})
       for (const formats::Example& ex : *list)
         options.poses.push_back({ex.name, ex.pose.euler_rad, ex.pose.translations});
-    // Sweep each driver over the angles the examples span (0 included).
+    // Sweep each driver over the values the examples span (0 included).
     for (const runtime::Driver& d : rig.drivers) {
       double low = 0, high = 0;
-      for (const auto& pose : options.poses) {
-        low = std::min(low, pose.euler_rad[3 * d.joint + d.axis]);
-        high = std::max(high, pose.euler_rad[3 * d.joint + d.axis]);
-      }
+      for (const auto* list : {&set.examples, &set.holdout})
+        for (const formats::Example& ex : *list) {
+          const double value = fitter::DriverValue(ex.pose, d);
+          low = std::min(low, value);
+          high = std::max(high, value);
+        }
       if (high - low <= 0) low = -options.sweep_default, high = options.sweep_default;
       options.driver_ranges.push_back({low, high});
     }
   }
   if (Status s = formats::WriteRigAsGltf(args.output, rig, options); !s) return Fail(s);
+  size_t targets = 0;  // one per basis function: a table driver has one per key
+  for (const runtime::Driver& d : rig.drivers) targets += runtime::DriverBasisCount(d);
   std::printf("wrote %s: %u vertices (%s), %u joints, %zu morph targets%s%s\n", args.output.c_str(),
               rig.vertex_count, options.triangles.empty() ? "points, no triangles" : "triangles",
-              rig.skeleton.joint_count, rig.drivers.size(),
+              rig.skeleton.joint_count, targets,
               options.poses.empty() ? "" : ", animation \"examples\"",
               args.animation && !rig.drivers.empty() ? ", animation \"sweep\"" : "");
   return 0;
