@@ -82,6 +82,27 @@ void SetCounters(benchmark::State& state, double vertices, double bytes_per_vert
       benchmark::Counter(vertices * bytes_per_vertex / kDramBytesPerSecond, benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// Times Evaluator::Run at `options.simd_level` (skipped where the CPU lacks
+// it) and sets the throughput counters: the kernel's bytes read per vertex,
+// the outputs written and, where not streamed, their write-allocate reads.
+void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, const runtime::EvaluatorOptions& options,
+                   const runtime::EulerPose& pose, const runtime::MeshOutput& out) {
+  runtime::Evaluator evaluator(deformer, options);
+  if (evaluator.simd_level() != options.simd_level) {
+    state.SkipWithError("SIMD level not supported on this CPU");
+    return;
+  }
+  if (!evaluator.Validate(pose, out).ok()) std::abort();
+  for (auto _ : state) {
+    evaluator.Run(pose, out);
+    benchmark::DoNotOptimize(out.positions.data());
+    benchmark::ClobberMemory();
+  }
+  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
+                                              (evaluator.streamed_normals() ? 0 : 12);
+  SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate);
+}
+
 // Evaluator::Run: FK + FFD + LBS, positions and normals.
 void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influences, uint32_t drivers, int threads,
                   runtime::SimdLevel level, uint32_t joints, runtime::StreamingStores stream) {
@@ -90,22 +111,8 @@ void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influence
   options.max_threads = threads;
   options.simd_level = level;
   options.streaming_stores = stream;
-  runtime::Evaluator evaluator(*f.deformer, options);
-  if (evaluator.simd_level() != level) {
-    state.SkipWithError("SIMD level not supported on this CPU");
-    return;
-  }
-  const runtime::EulerPose pose{f.euler, f.translations};
-  const runtime::MeshOutput out{f.positions, 3, f.normals, 3};
-  if (!evaluator.Validate(pose, out).ok()) std::abort();
-  for (auto _ : state) {
-    evaluator.Run(pose, out);
-    benchmark::DoNotOptimize(f.positions.data());
-    benchmark::ClobberMemory();
-  }
-  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
-                                              (evaluator.streamed_normals() ? 0 : 12);
-  SetCounters(state, vertices, f.deformer->kernel_bytes_per_vertex() + written + write_allocate);
+  TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations},
+                runtime::MeshOutput{f.positions, 3, f.normals, 3});
 }
 
 // A whole-character rig (tests/test_rigs.h MakeRegionRig): 3x4x5 cells of
@@ -146,23 +153,9 @@ void RunCharacter(benchmark::State& state, uint32_t drivers, int threads, runtim
   runtime::EvaluatorOptions options;
   options.max_threads = threads;
   options.simd_level = level;
-  runtime::Evaluator evaluator(*f.deformer, options);
-  if (evaluator.simd_level() != level) {
-    state.SkipWithError("SIMD level not supported on this CPU");
-    return;
-  }
-  const runtime::EulerPose pose{f.euler, f.translations};
-  const runtime::MeshOutput out{f.positions, 3, f.normals, 3};
-  if (!evaluator.Validate(pose, out).ok()) std::abort();
-  for (auto _ : state) {
-    evaluator.Run(pose, out);
-    benchmark::DoNotOptimize(f.positions.data());
-    benchmark::ClobberMemory();
-  }
+  TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations},
+                runtime::MeshOutput{f.positions, 3, f.normals, 3});
   const uint32_t V = f.rig.vertex_count, blocks = (V + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock;
-  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
-                                              (evaluator.streamed_normals() ? 0 : 12);
-  SetCounters(state, V, f.deformer->kernel_bytes_per_vertex() + written + write_allocate);
   // Basis functions read per block (of 60), and the vertices a driver moves
   // on average, as a fraction of the mesh.
   state.counters["entries/block"] = double(f.deformer->ffd_entry_count()) / blocks;

@@ -383,17 +383,8 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   if (stage->regional) {
     say("FFD regions: a lattice per joint with drivers (" + std::to_string(distinct) +
         " joints), each configuration chosen on its region's residual, then solved by block Gauss-Seidel");
-    for (const DriverSpec& d : stage->drivers) {
-      auto it = std::find_if(stage->regions.regions.begin(), stage->regions.regions.end(),
-                             [&](const FfdRegion& r) { return r.joint == d.joint; });
-      if (it == stage->regions.regions.end()) {
-        stage->regions.regions.emplace_back();
-        stage->regions.regions.back().joint = d.joint;
-        it = stage->regions.regions.end() - 1;
-      }
-      it->specs.push_back(d);
-    }
-    SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, weights.rig, options, region_options, true, progress, &stage->regions));
+    SKINFFD_RETURN_IF_ERROR(
+        FitRegionFfd(set, weights.rig, stage->drivers, options, region_options, progress, &stage->regions));
     stage->seconds = SecondsSince(start);
     // Every region's search validated alike.
     const FfdSelection& first = stage->regions.regions.front().selection;
@@ -529,7 +520,7 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
       // last round's coefficients, and the rounds alternate anyway.
       RegionFfdOptions one_round = selection.region_options;
       one_round.sweeps = 1;
-      SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, reweighted, selection.options, one_round, false, {}, &next_regions));
+      SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, reweighted, {}, selection.options, one_round, {}, &next_regions));
       BakeRegionFfd(next_regions, &candidate);
     } else {
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,

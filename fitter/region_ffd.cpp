@@ -96,18 +96,16 @@ std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const Dri
   return regions;
 }
 
-Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, const FfdSelectionOptions& selection,
-                    const RegionFfdOptions& options, bool choose, const ProgressFn& progress, RegionFfd* fit) {
+Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                    const FfdSelectionOptions& selection, const RegionFfdOptions& options, const ProgressFn& progress,
+                    RegionFfd* fit) {
   auto say = [&](const std::string& text) {
     if (progress) progress(text);
   };
   const auto start = Clock::now();
+  const bool choose = !specs.empty();
   std::vector<std::vector<double>> positions;
-  if (choose) {
-    std::vector<DriverSpec> specs;
-    for (const FfdRegion& r : fit->regions) specs.insert(specs.end(), r.specs.begin(), r.specs.end());
-    fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, &positions);
-  }
+  if (choose) fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, &positions);
   std::vector<FfdRegion>& regions = fit->regions;
   if (regions.empty()) return Status::Error("FFD regions: no driver's joint weights any vertex");
   const size_t R = regions.size();

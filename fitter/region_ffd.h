@@ -65,13 +65,15 @@ struct RegionFfd {
 std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const DriverSpec> specs, double min_weight,
                                    std::vector<std::vector<double>>* region_positions);
 
-// Chooses each region's configuration (when `choose`; else keeps the
-// regions' own, as refinement does) and solves the coefficients by block
-// Gauss-Seidel (see the top of this file). `selection` gives every region's
-// search its dimensions and limits; the time limit is shared out among the
-// regions. Cost per round: one exact solve per region on its lattice.
-Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, const FfdSelectionOptions& selection,
-                    const RegionFfdOptions& options, bool choose, const ProgressFn& progress, RegionFfd* fit);
+// With `specs`: makes their regions (MakeRegions), chooses each region's
+// configuration and solves the coefficients by block Gauss-Seidel (see the
+// top of this file); `selection` gives every region's search its dimensions
+// and limits. With no specs: keeps `fit`'s regions and configurations and
+// continues from their coefficients, as refinement does. Cost per round: one
+// exact solve per region on its lattice.
+Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                    const FfdSelectionOptions& selection, const RegionFfdOptions& options, const ProgressFn& progress,
+                    RegionFfd* fit);
 
 // Bind-space offsets of every vertex in every example (the weight solver's
 // rest_offsets), summed over the regions. Cost O(regions * E*V*s).

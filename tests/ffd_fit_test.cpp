@@ -233,7 +233,7 @@ TEST(RegionFfd, GaussSeidelRoundsReachTheJointSolve) {
     RegionFfdOptions options;
     options.sweeps = rounds;
     options.tolerance = 0;
-    EXPECT_TRUE(FitRegionFfd(set, rig, selection, options, false, {}, &fit).ok());
+    EXPECT_TRUE(FitRegionFfd(set, rig, {}, selection, options, {}, &fit).ok());
     std::vector<double> c = fit.regions[0].coefficients;
     c.insert(c.end(), fit.regions[1].coefficients.begin(), fit.regions[1].coefficients.end());
     return joint.Objective(c);
