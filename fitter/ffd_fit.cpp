@@ -7,6 +7,8 @@
 
 #include <mutex>
 
+#include <omp.h>
+
 #include <Eigen/CholmodSupport>
 #include <Eigen/Cholesky>
 #include <Eigen/SparseCholesky>
@@ -882,6 +884,22 @@ void SingleThreadedBlas() {
 }
 }  // namespace
 
+// CHOLMOD's supernodal factorisation opens OpenMP regions of its own (4
+// threads, compiled into Debian's library). Inside an active region of ours
+// they run serially (one active level); with no active region around them
+// (one thread, or a team of one) each call started threads of its own that
+// spun against ours: a one-thread default fit took 24 s instead of 10.
+// Then this makes them serial too. Only one thread runs when no region is
+// active, so the process-wide setting cannot race.
+template <typename Body>
+void WithCholmodSerial(Body&& body) {
+  if (omp_get_active_level() > 0) return body();
+  const int levels = omp_get_max_active_levels();
+  omp_set_max_active_levels(0);
+  body();
+  omp_set_max_active_levels(levels);
+}
+
 // CHOLMOD's supernodal Cholesky (dense BLAS-3 kernels on the supernodes: the
 // blocks of small lattices are nearly dense), AMD ordering only, quiet; the
 // symbolic factor's size is visible after analyzePattern.
@@ -918,7 +936,7 @@ Status FfdNormalEquations::Analyze() {
   for (Block& b : blocks_) {
     if (b.cached || b.factor) continue;
     b.factor = std::make_unique<Factor>();
-    b.factor->analyzePattern(b.matrix);
+    WithCholmodSerial([&] { b.factor->analyzePattern(b.matrix); });
     if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
   }
   return Status::Ok();
@@ -986,14 +1004,14 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
     }
     if (!b.factor) {
       b.factor = std::make_unique<Factor>();
-      b.factor->analyzePattern(b.matrix);
+      WithCholmodSerial([&] { b.factor->analyzePattern(b.matrix); });
     }
     double* values = b.matrix.valuePtr();
     for (size_t x = 0; x < b.data.size(); ++x)
       values[x] = b.data[x] + w.ridge * b.identity[x] + w.smooth * b.smooth[x] + w.key * b.key[x];
-    b.factor->factorize(b.matrix);
+    WithCholmodSerial([&] { b.factor->factorize(b.matrix); });
     if (b.factor->info() == Eigen::Success) {
-      solution = b.factor->solve(b.rhs);
+      WithCholmodSerial([&] { solution = b.factor->solve(b.rhs); });
     } else {
       // Rounding made the matrix indefinite: LDLT pivots through it.
       Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(b.matrix);

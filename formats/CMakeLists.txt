@@ -12,6 +12,7 @@ target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
 add_library(skinffd_formats STATIC
   obj_mesh.cpp
   gltf_document.cpp
+  json_text.cpp
   gltf_skin.cpp
   example_manifest.cpp
   gltf_animation.cpp

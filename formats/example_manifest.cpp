@@ -6,13 +6,16 @@
 #include <cmath>
 #include <exception>
 #include <filesystem>
-#include <nlohmann/json.hpp>
 #include <numbers>
 #include <set>
+#include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "formats/atomic_file.h"
 #include "formats/gltf_skin.h"
+#include "formats/json_text.h"
 #include "formats/obj_mesh.h"
 #include "runtime/rig_math.h"
 
@@ -280,8 +283,24 @@ Status ReadExampleSet(const std::string& manifest_path, ExampleSet* set) {
   SKINFFD_RETURN_IF_ERROR(ReadWholeFile(manifest_path, &bytes));
   ExampleSet result;
   result.manifest_path = manifest_path;
+  SKINFFD_RETURN_IF_ERROR(CheckJsonDepth(std::string_view(bytes.data(), bytes.size())).WithContext(manifest_path));
   try {  // nlohmann reports by exception; none may leave this function
-    const json manifest = json::parse(bytes.begin(), bytes.end());
+    // A key repeated in one object (a joint posed twice, a second
+    // "examples") is an error: nlohmann would keep the last silently.
+    std::vector<std::set<std::string>> keys;
+    std::string duplicate;
+    const json::parser_callback_t check_keys = [&](int, json::parse_event_t event, json& parsed) {
+      if (event == json::parse_event_t::object_start) keys.emplace_back();
+      else if (event == json::parse_event_t::object_end && !keys.empty()) keys.pop_back();
+      else if (event == json::parse_event_t::key && !keys.empty() && duplicate.empty() &&
+               !keys.back().insert(parsed.get<std::string>()).second)
+        duplicate = parsed.get<std::string>();
+      return true;
+    };
+    const json manifest = json::parse(bytes.begin(), bytes.end(), check_keys);
+    if (!duplicate.empty())
+      return Status::Error(manifest_path + ": the key " + Quoted(duplicate) +
+                           " appears twice in one object (each may be given once)");
     SKINFFD_RETURN_IF_ERROR(
         ParseManifest(manifest, manifest_path, &result).WithContext(manifest_path));
   } catch (const json::exception& e) {

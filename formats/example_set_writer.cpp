@@ -17,11 +17,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::ordered_json;
 
-std::string FormatTime(double t) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.9g", t);
-  return text;
-}
 
 // True if the two poses are the same within float noise.
 bool SamePose(const std::vector<LocalTrs>& a, const std::vector<LocalTrs>& b) {
@@ -81,8 +76,8 @@ Status PlanFrameTimes(double start, double end, bool looping, uint32_t frames, u
     return Status::Error("the animation's time range is invalid");
   const double duration = end - start;
   if (duration == 0 && frames + holdout > 1)
-    return Status::Error("the animation has a single instant (" + FormatTime(start) +
-                         " s): only --frames 1 without --holdout is possible");
+    return Status::Error("the animation has a single instant (" + FormatSeconds(start) +
+                         "): only --frames 1 without --holdout is possible");
   const uint32_t gaps = looping ? frames : frames - 1;
   if (holdout > 0 && gaps == 0)
     return Status::Error("--holdout needs at least 2 frames (holdout poses go between examples)");
@@ -160,7 +155,7 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
   if (out.looping && options.frames > 1)
     out.warnings.push_back(options.gltf_path + ": animation " + std::to_string(options.animation) +
                            " ends in the pose it starts with (a loop); examples spread over [" +
-                           FormatTime(out.start_time) + ", " + FormatTime(out.end_time) +
+                           FormatSeconds(out.start_time) + ", " + FormatSeconds(out.end_time) +
                            ") so the first pose is not sampled twice");
   SKINFFD_RETURN_IF_ERROR(PlanFrameTimes(out.start_time, out.end_time, out.looping, options.frames,
                                          options.holdout, &out.example_times, &out.holdout_times)
@@ -222,7 +217,7 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
       std::string comment = "skinffd examples: ";
       comment += options.gltf_path;
       comment += ", animation " + std::to_string(options.animation) + " at t = " +
-                 FormatTime(times[i]) + " s";
+                 FormatSeconds(times[i]);
       SKINFFD_RETURN_IF_ERROR(WriteObj((dir / mesh).string(), positions, rest.triangles, comment));
       list->push_back({{"name", name}, {"time", times[i]}, {"pose", pose}, {"mesh", mesh}});
     }

@@ -30,159 +30,21 @@ std::string Num(size_t n) { return std::to_string(n); }
 
 // ------------------------------------------------------- accessor decoding
 
-// Components an animation accessor may use: float always; normalised
-// integers where `integers` is true (rotation outputs, per the spec).
-double LoadComponent(const unsigned char* p, int type) {
-  switch (type) {
-    case TINYGLTF_COMPONENT_TYPE_BYTE: {
-      int8_t v;
-      std::memcpy(&v, p, 1);
-      return std::max(v / 127.0, -1.0);
-    }
-    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return *p / 255.0;
-    case TINYGLTF_COMPONENT_TYPE_SHORT: {
-      int16_t v;
-      std::memcpy(&v, p, 2);
-      return std::max(v / 32767.0, -1.0);
-    }
-    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
-      uint16_t v;
-      std::memcpy(&v, p, 2);
-      return v / 65535.0;
-    }
-    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
-      uint32_t v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-    default: {
-      float v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-  }
-}
-
-size_t ComponentSize(int type) {
-  switch (type) {
-    case TINYGLTF_COMPONENT_TYPE_BYTE:
-    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return 1;
-    case TINYGLTF_COMPONENT_TYPE_SHORT:
-    case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: return 2;
-    default: return 4;
-  }
-}
-
-Status ViewBytes(const tinygltf::Model& gltf, int index, std::span<const unsigned char>* bytes) {
-  if (index < 0 || static_cast<size_t>(index) >= gltf.bufferViews.size())
-    return Status::Error("bufferView " + std::to_string(index) + " does not exist");
-  const tinygltf::BufferView& view = gltf.bufferViews[static_cast<size_t>(index)];
-  if (view.buffer < 0 || static_cast<size_t>(view.buffer) >= gltf.buffers.size())
-    return Status::Error("bufferView " + std::to_string(index) + " refers to a missing buffer");
-  const std::vector<unsigned char>& data = gltf.buffers[static_cast<size_t>(view.buffer)].data;
-  if (view.byteOffset > data.size() || view.byteLength > data.size() - view.byteOffset)
-    return Status::Error("bufferView " + std::to_string(index) + " exceeds its buffer");
-  *bytes = std::span<const unsigned char>(data).subspan(view.byteOffset, view.byteLength);
-  return Status::Ok();
-}
-
-// `count` elements of `components` components each, `stride` apart (0: packed).
-Status ReadElements(std::span<const unsigned char> bytes, size_t offset, size_t stride,
-                    size_t count, int components, int component_type, double* out) {
-  const size_t element = ComponentSize(component_type) * static_cast<size_t>(components);
-  if (stride == 0) stride = element;
-  if (stride < element) return Status::Error("byteStride is smaller than an element");
-  if (count > 0 && (offset > bytes.size() || element > bytes.size() - offset ||
-                    (count - 1) > (bytes.size() - offset - element) / stride))
-    return Status::Error(Num(count) + " elements exceed their bufferView");
-  for (size_t i = 0; i < count; ++i) {
-    const unsigned char* p = bytes.data() + offset + i * stride;
-    for (int c = 0; c < components; ++c) {
-      const double v = LoadComponent(p + static_cast<size_t>(c) * ComponentSize(component_type),
-                                     component_type);
-      if (!std::isfinite(v)) return Status::Error("element " + Num(i) + " is not finite");
-      *out++ = v;
-    }
-  }
-  return Status::Ok();
-}
-
-// Decodes an animation sampler accessor (strided, sparse or without view).
-// `type` is the expected TINYGLTF_TYPE_*; `integers` allows normalised
-// (signed or unsigned) byte and short components besides float.
-Status DecodeAccessor(const tinygltf::Model& gltf, int index, int type, bool integers,
-                      std::vector<double>* values) {
-  const std::string context = "accessor " + std::to_string(index);
-  if (index < 0 || static_cast<size_t>(index) >= gltf.accessors.size())
-    return Status::Error(context + " does not exist");
-  const tinygltf::Accessor& a = gltf.accessors[static_cast<size_t>(index)];
-  if (a.type != type) return Status::Error(context + " has the wrong type for its channel");
-  const int ct = a.componentType;
-  const bool is_float = ct == TINYGLTF_COMPONENT_TYPE_FLOAT;
-  const bool is_small_int =
-      ct == TINYGLTF_COMPONENT_TYPE_BYTE || ct == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE ||
-      ct == TINYGLTF_COMPONENT_TYPE_SHORT || ct == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
-  if (!is_float && !(integers && is_small_int && a.normalized))
-    return Status::Error(context + " has component type " + std::to_string(ct) +
-                         (integers ? " (expected float or normalized byte/short)"
-                                   : " (expected float)"));
-  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(type));
-  values->assign(a.count * static_cast<size_t>(components), 0.0);
-  if (a.bufferView >= 0) {
-    std::span<const unsigned char> bytes;
-    SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, a.bufferView, &bytes).WithContext(context));
-    SKINFFD_RETURN_IF_ERROR(
-        ReadElements(bytes, a.byteOffset,
-                     gltf.bufferViews[static_cast<size_t>(a.bufferView)].byteStride, a.count,
-                     components, ct, values->data())
-            .WithContext(context));
-  }
-  if (a.sparse.isSparse) {
-    const auto count = static_cast<size_t>(std::max(a.sparse.count, 0));
-    if (count < 1 || count > a.count) return Status::Error(context + ": bad sparse count");
-    const int it = a.sparse.indices.componentType;
-    if (it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE &&
-        it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT && it != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
-      return Status::Error(context + ": bad sparse index component type");
-    if (a.sparse.indices.byteOffset < 0 || a.sparse.values.byteOffset < 0)
-      return Status::Error(context + ": negative sparse byteOffset");
-    std::span<const unsigned char> index_bytes, value_bytes;
-    std::vector<double> indices(count), substitutes(count * static_cast<size_t>(components));
-    SKINFFD_RETURN_IF_ERROR(
-        ViewBytes(gltf, a.sparse.indices.bufferView, &index_bytes).WithContext(context));
-    SKINFFD_RETURN_IF_ERROR(
-        ReadElements(index_bytes, static_cast<size_t>(a.sparse.indices.byteOffset), 0, count, 1,
-                     it, indices.data())
-            .WithContext(context + " sparse indices"));
-    SKINFFD_RETURN_IF_ERROR(
-        ViewBytes(gltf, a.sparse.values.bufferView, &value_bytes).WithContext(context));
-    SKINFFD_RETURN_IF_ERROR(
-        ReadElements(value_bytes, static_cast<size_t>(a.sparse.values.byteOffset), 0, count,
-                     components, ct, substitutes.data())
-            .WithContext(context + " sparse values"));
-    const auto width = static_cast<size_t>(components);
-    for (size_t i = 0; i < count; ++i) {
-      const auto at = static_cast<size_t>(indices[i]);
-      if (at >= a.count) return Status::Error(context + ": sparse index out of range");
-      std::copy_n(substitutes.data() + i * width, width, values->data() + at * width);
-    }
-  }
-  return Status::Ok();
-}
+// What a sampler's accessors may be (the glTF 2.0 specification's animation
+// table), decoded by the one accessor reader (gltf_document.h), which
+// checks each count against its bytes before allocating.
+constexpr int kFloatOnly[] = {kFloat};
+constexpr int kRotationComponents[] = {kFloat, kByte, kUnsignedByte, kShort, kUnsignedShort};
+// Keys per sampler: 2^24 is over a day of 120 Hz keys, per joint.
+constexpr size_t kMaxKeyframes = size_t{1} << 24;
+constexpr std::string_view kKeyframeLimit = "the keyframe limit";
+constexpr AccessorRule kTimeRule{"input", TINYGLTF_TYPE_SCALAR, kFloatOnly, false, kMaxKeyframes, kKeyframeLimit};
+constexpr AccessorRule kVectorRule{"output", TINYGLTF_TYPE_VEC3, kFloatOnly, false, 3 * kMaxKeyframes,
+                                   kKeyframeLimit};
+constexpr AccessorRule kRotationRule{"output", TINYGLTF_TYPE_VEC4, kRotationComponents, true, 3 * kMaxKeyframes,
+                                     kKeyframeLimit};
 
 // ------------------------------------------------------------------- nodes
-
-Status NodeParents(const tinygltf::Model& gltf, std::vector<int>* parents) {
-  parents->assign(gltf.nodes.size(), -1);
-  for (size_t n = 0; n < gltf.nodes.size(); ++n) {
-    for (const int child : gltf.nodes[n].children) {
-      if (child < 0 || static_cast<size_t>(child) >= gltf.nodes.size())
-        return Status::Error("node " + Num(n) + " has a missing child");
-      (*parents)[static_cast<size_t>(child)] = static_cast<int>(n);
-    }
-  }
-  return Status::Ok();  // cycles were refused by ReadSkinnedGltf
-}
 
 LocalTrs NodeRestTrs(const tinygltf::Node& node) {
   LocalTrs trs;
@@ -206,11 +68,6 @@ std::string PercentDecode(const std::string& uri) {
   return out;
 }
 
-std::string FormatTime(double t) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.6g s", t);
-  return text;
-}
 
 void Normalise4(double* q) {
   const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
@@ -221,6 +78,12 @@ void Normalise4(double* q) {
 }
 
 }  // namespace
+
+std::string FormatSeconds(double seconds) {
+  char text[40];
+  std::snprintf(text, sizeof text, "%.9g s", seconds);
+  return text;
+}
 
 // ------------------------------------------------------------------ sampling
 
@@ -307,7 +170,7 @@ Status SkinAnimation::CheckManifestCompatible(double time,
         std::snprintf(text, sizeof text, "%c scale %.9g (rest %.9g)", "xyz"[c], animated, rest);
         std::string message = source_;
         message += ": animation " + std::to_string(animation_index_) + " scales joint \"" +
-                   joint.name + "\" at " + FormatTime(time) + ": ";
+                   joint.name + "\" at " + FormatSeconds(time) + ": ";
         message += text;
         message +=
             "; the example-set manifest has no scale, so such a pose cannot be an example";
@@ -335,7 +198,7 @@ Status SkinAnimation::CheckManifestCompatible(double time,
         std::string message = source_;
         message += ": animation " + std::to_string(animation_index_) + " moves node " +
                    std::to_string(ancestor.node) + " (an ancestor of the skin's joints that is "
-                   "not a joint) at " + FormatTime(time) +
+                   "not a joint) at " + FormatSeconds(time) +
                    "; the example-set manifest poses joints only, so such a pose cannot be an "
                    "example (make the node a joint, or bake its motion into the root joint)";
         return Status::Error(message);
@@ -449,13 +312,10 @@ Status SkinAnimation::Load(const std::string& path, int animation_index, SkinAni
     else
       return Status::Error(context + " has unknown interpolation \"" + sampler.interpolation + "\"");
 
-    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, sampler.input, TINYGLTF_TYPE_SCALAR, false,
-                                           &track.times)
-                                .WithContext(context + " input"));
-    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, sampler.output,
-                                           p == Path::kRotation ? TINYGLTF_TYPE_VEC4 : TINYGLTF_TYPE_VEC3,
-                                           p == Path::kRotation, &track.values)
-                                .WithContext(context + " output"));
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, sampler.input, kTimeRule, &track.times).WithContext(context));
+    SKINFFD_RETURN_IF_ERROR(
+        DecodeAccessor(gltf, sampler.output, p == Path::kRotation ? kRotationRule : kVectorRule, &track.values)
+            .WithContext(context));
     if (track.times.empty()) return Status::Error(context + " has no keyframes");
     for (size_t k = 1; k < track.times.size(); ++k)
       if (!(track.times[k] > track.times[k - 1]))

@@ -36,6 +36,9 @@ struct LocalTrs {
 // (cesium_man animates scales of 0.9999998) is accepted.
 inline constexpr double kAnimatedScaleTolerance = 1e-5;
 
+// An animation time for messages and comments: "%.9g s".
+std::string FormatSeconds(double seconds);
+
 class SkinAnimation {
  public:
   SkinAnimation() = default;

@@ -3,16 +3,193 @@
 #include <algorithm>
 #include <cctype>
 #include <climits>
+#include <cmath>
+#include <cstdint>
+#include <span>
+#include <string>
 #include <cstring>
 #include <exception>
 #include <filesystem>
 #include <vector>
 
 #include "formats/atomic_file.h"
+#include "formats/json_text.h"
 
 namespace skinffd::formats {
 
 namespace {
+
+std::string Num(size_t n) { return std::to_string(n); }
+
+
+template <typename T>
+T LoadLittleEndian(const unsigned char* p) {
+  T value;
+  std::memcpy(&value, p, sizeof value);  // unaligned-safe
+  return value;
+}
+
+// One component as a double; normalized integers map to [0, 1] (unsigned)
+// or [-1, 1] (signed, per the glTF 2.0 specification's max(c / 127, -1)).
+double LoadComponent(const unsigned char* p, int component_type, bool normalized) {
+  switch (component_type) {
+    case kByte: return normalized ? std::max(LoadLittleEndian<int8_t>(p) / 127.0, -1.0) : LoadLittleEndian<int8_t>(p);
+    case kShort:
+      return normalized ? std::max(LoadLittleEndian<int16_t>(p) / 32767.0, -1.0) : LoadLittleEndian<int16_t>(p);
+    case kUnsignedByte: return LoadLittleEndian<uint8_t>(p) / (normalized ? 255.0 : 1.0);
+    case kUnsignedShort: return LoadLittleEndian<uint16_t>(p) / (normalized ? 65535.0 : 1.0);
+    case kUnsignedInt: return LoadLittleEndian<uint32_t>(p);
+    default: return LoadLittleEndian<float>(p);  // kFloat; rules admit nothing else
+  }
+}
+
+// True if `count` elements of `element_size` bytes, `stride` apart, starting
+// at `offset`, lie within `limit` bytes. Written to never overflow.
+bool RangeFits(size_t offset, size_t count, size_t stride, size_t element_size, size_t limit) {
+  if (offset > limit) return false;
+  if (count == 0) return true;
+  if (element_size > limit - offset) return false;
+  return count - 1 <= (limit - offset - element_size) / stride;
+}
+
+// The bytes of buffer view `index`, checked against its buffer.
+Status ViewBytes(const tinygltf::Model& gltf, int index, std::span<const unsigned char>* bytes) {
+  if (index < 0 || static_cast<size_t>(index) >= gltf.bufferViews.size())
+    return Status::Error("bufferView " + std::to_string(index) + " does not exist");
+  const tinygltf::BufferView& view = gltf.bufferViews[static_cast<size_t>(index)];
+  if (view.buffer < 0 || static_cast<size_t>(view.buffer) >= gltf.buffers.size())
+    return Status::Error("bufferView " + std::to_string(index) + " refers to missing buffer " +
+                         std::to_string(view.buffer));
+  const std::vector<unsigned char>& data = gltf.buffers[static_cast<size_t>(view.buffer)].data;
+  if (!RangeFits(view.byteOffset, 1, 1, view.byteLength, data.size()))
+    return Status::Error("bufferView " + std::to_string(index) + " (offset " +
+                         Num(view.byteOffset) + ", length " + Num(view.byteLength) +
+                         ") exceeds its buffer of " + Num(data.size()) + " bytes");
+  *bytes = std::span<const unsigned char>(data).subspan(view.byteOffset, view.byteLength);
+  return Status::Ok();
+}
+
+struct ElementLayout {
+  size_t offset = 0;  // of the first element within the view
+  size_t stride = 0;  // 0: tightly packed
+  int components = 1;
+  int component_type = kFloat;
+  bool normalized = false;
+};
+
+// Checks that `count` elements laid out as `layout` lie within `bytes`.
+Status CheckElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count) {
+  const size_t component_size = static_cast<size_t>(
+      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
+  const size_t element_size = component_size * static_cast<size_t>(layout.components);
+  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
+  if (stride < element_size)
+    return Status::Error("byteStride " + Num(stride) + " is smaller than an element (" +
+                         Num(element_size) + " bytes)");
+  if (!RangeFits(layout.offset, count, stride, element_size, bytes.size()))
+    return Status::Error(Num(count) + " elements at offset " + Num(layout.offset) + ", stride " +
+                         Num(stride) + " exceed the bufferView's " + Num(bytes.size()) + " bytes");
+  return Status::Ok();
+}
+
+// Decodes `count` elements laid out as `layout` within `bytes` into `out`.
+Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count,
+                    double* out) {
+  SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, count));
+  const size_t component_size = static_cast<size_t>(
+      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
+  const size_t element_size = component_size * static_cast<size_t>(layout.components);
+  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
+  for (size_t i = 0; i < count; ++i) {
+    const unsigned char* element = bytes.data() + layout.offset + i * stride;
+    for (int c = 0; c < layout.components; ++c) {
+      const double value = LoadComponent(element + static_cast<size_t>(c) * component_size,
+                                         layout.component_type, layout.normalized);
+      if (!std::isfinite(value)) return Status::Error("element " + Num(i) + " is not finite");
+      *out++ = value;
+    }
+  }
+  return Status::Ok();
+}
+
+// Overwrites the elements a sparse accessor substitutes.
+Status ApplySparse(const tinygltf::Model& gltf, const tinygltf::Accessor& accessor,
+                   std::vector<double>* values) {
+  const auto& sparse = accessor.sparse;
+  if (sparse.count < 1 || static_cast<size_t>(sparse.count) > accessor.count)
+    return Status::Error("sparse count " + std::to_string(sparse.count) + " is not in [1, " +
+                         Num(accessor.count) + "]");
+  if (sparse.indices.byteOffset < 0 || sparse.values.byteOffset < 0)
+    return Status::Error("sparse byteOffset is negative");
+  const int index_type = sparse.indices.componentType;
+  if (index_type != kUnsignedByte && index_type != kUnsignedShort && index_type != kUnsignedInt)
+    return Status::Error("sparse indices have component type " + std::to_string(index_type) +
+                         ", expected unsigned byte, short or int");
+  const auto count = static_cast<size_t>(sparse.count);
+
+  std::span<const unsigned char> index_bytes, value_bytes;
+  std::vector<double> indices(count);
+  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.indices.bufferView, &index_bytes));
+  SKINFFD_RETURN_IF_ERROR(ReadElements(index_bytes,
+                                       {.offset = static_cast<size_t>(sparse.indices.byteOffset),
+                                        .component_type = index_type},
+                                       count, indices.data())
+                              .WithContext("sparse indices"));
+
+  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
+  std::vector<double> substitutes(count * static_cast<size_t>(components));
+  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.values.bufferView, &value_bytes));
+  SKINFFD_RETURN_IF_ERROR(ReadElements(value_bytes,
+                                       {.offset = static_cast<size_t>(sparse.values.byteOffset),
+                                        .components = components,
+                                        .component_type = accessor.componentType,
+                                        .normalized = accessor.normalized},
+                                       count, substitutes.data())
+                              .WithContext("sparse values"));
+
+  const auto width = static_cast<size_t>(components);
+  for (size_t i = 0; i < count; ++i) {
+    const auto index = static_cast<size_t>(indices[i]);
+    if (index >= accessor.count)
+      return Status::Error("sparse index " + Num(index) + " is out of range (count " +
+                           Num(accessor.count) + ")");
+    std::copy_n(substitutes.data() + i * width, width, values->data() + index * width);
+  }
+  return Status::Ok();
+}
+
+std::string TypeName(int type) {
+  switch (type) {
+    case TINYGLTF_TYPE_SCALAR: return "SCALAR";
+    case TINYGLTF_TYPE_VEC2: return "VEC2";
+    case TINYGLTF_TYPE_VEC3: return "VEC3";
+    case TINYGLTF_TYPE_VEC4: return "VEC4";
+    case TINYGLTF_TYPE_MAT2: return "MAT2";
+    case TINYGLTF_TYPE_MAT3: return "MAT3";
+    case TINYGLTF_TYPE_MAT4: return "MAT4";
+    default: return "type " + std::to_string(type);
+  }
+}
+
+Status CheckAccessorFormat(const tinygltf::Accessor& accessor, const AccessorRule& rule) {
+  if (accessor.type != rule.type)
+    return Status::Error("is " + TypeName(accessor.type) + ", expected " + TypeName(rule.type));
+  const int type = accessor.componentType;
+  if (std::find(rule.component_types.begin(), rule.component_types.end(), type) ==
+      rule.component_types.end())
+    return Status::Error("component type " + std::to_string(type) + " is not allowed");
+  if (type != kFloat && accessor.normalized != rule.normalized_integers)
+    return Status::Error(rule.normalized_integers ? "integer components must be normalized"
+                                                  : "components must not be normalized");
+  if (accessor.count > rule.max_count)
+    return Status::Error("count " + Num(accessor.count) + " exceeds " + std::string(rule.limit) +
+                         " (" + Num(rule.max_count) + ")");
+  if (accessor.bufferView < 0 && accessor.count > kMaxZeroFilledElements)
+    return Status::Error("count " + Num(accessor.count) +
+                         " without a bufferView exceeds the limit for zero-filled accessors (" +
+                         Num(kMaxZeroFilledElements) + ")");
+  return Status::Ok();
+}
 
 
 // Textures play no part in skinning: accept every image without decoding it.
@@ -56,6 +233,16 @@ Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf) {
   if (!binary && HasGlbExtension(path))
     return Status::Error(path + ": not a GLB file (no \"glTF\" magic)");
 
+  // The JSON's depth is bounded before tinygltf parses it (json_text.h): a
+  // GLB's JSON chunk, or the whole .gltf.
+  std::string_view json(bytes.data(), bytes.size());
+  if (binary) {
+    uint32_t chunk = 0;
+    if (bytes.size() >= 20) std::memcpy(&chunk, bytes.data() + 12, 4);
+    json = bytes.size() >= 20 ? json.substr(20, std::min<size_t>(chunk, bytes.size() - 20)) : std::string_view();
+  }
+  SKINFFD_RETURN_IF_ERROR(CheckJsonDepth(json).WithContext(path));
+
   tinygltf::TinyGLTF loader;
   loader.SetImageLoader(SkipImage, nullptr);
   // External buffers are read like every other input: regular files only (a
@@ -78,6 +265,75 @@ Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf) {
   if (!loaded) {
     while (!error.empty() && error.back() == '\n') error.pop_back();
     return Status::Error(path + ": cannot load glTF: " + (error.empty() ? warning : error));
+  }
+  // An extension the file requires changes what its data means; one that
+  // compresses or quantises geometry read as plain accessors gives zeros
+  // or garbage. Only extensions confined to what skinning ignores
+  // (materials, textures, lights, cameras) are accepted.
+  for (const std::string& extension : gltf->extensionsRequired) {
+    const bool harmless = extension.rfind("KHR_materials_", 0) == 0 || extension.rfind("KHR_texture_", 0) == 0 ||
+                          extension.rfind("EXT_texture_", 0) == 0 || extension == "KHR_lights_punctual";
+    if (!harmless)
+      return Status::Error(path + ": requires the glTF extension " + extension +
+                           ", which skinffd does not read (decompress or dequantise the file first)");
+  }
+  return Status::Ok();
+}
+
+Status DecodeAccessor(const tinygltf::Model& gltf, int index, const AccessorRule& rule,
+                      std::vector<double>* values) {
+  const std::string context =
+      "accessor " + std::to_string(index) + " (" + std::string(rule.what) + ")";
+  if (index < 0 || static_cast<size_t>(index) >= gltf.accessors.size())
+    return Status::Error(context + " does not exist");
+  const tinygltf::Accessor& accessor = gltf.accessors[static_cast<size_t>(index)];
+  SKINFFD_RETURN_IF_ERROR(CheckAccessorFormat(accessor, rule).WithContext(context));
+
+  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
+  std::span<const unsigned char> bytes;
+  ElementLayout layout;
+  if (accessor.bufferView >= 0) {
+    SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, accessor.bufferView, &bytes).WithContext(context));
+    layout = {.offset = accessor.byteOffset,
+              .stride = gltf.bufferViews[static_cast<size_t>(accessor.bufferView)].byteStride,
+              .components = components,
+              .component_type = accessor.componentType,
+              .normalized = accessor.normalized};
+    // Before allocating: the count is only trusted once its bytes exist.
+    SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, accessor.count).WithContext(context));
+  }
+  values->assign(accessor.count * static_cast<size_t>(components), 0.0);
+  if (accessor.bufferView >= 0)
+    SKINFFD_RETURN_IF_ERROR(
+        ReadElements(bytes, layout, accessor.count, values->data()).WithContext(context));
+  if (accessor.sparse.isSparse)
+    SKINFFD_RETURN_IF_ERROR(ApplySparse(gltf, accessor, values).WithContext(context));
+  return Status::Ok();
+}
+
+
+// Parent node of every node (-1 for roots), from the children lists.
+Status NodeParents(const tinygltf::Model& gltf, std::vector<int>* parents) {
+  const size_t count = gltf.nodes.size();
+  parents->assign(count, -1);
+  for (size_t n = 0; n < count; ++n) {
+    for (const int child : gltf.nodes[n].children) {
+      if (child < 0 || static_cast<size_t>(child) >= count)
+        return Status::Error("node " + Num(n) + " has missing child " + std::to_string(child));
+      int& parent = (*parents)[static_cast<size_t>(child)];
+      if (parent != -1)
+        return Status::Error("node " + std::to_string(child) + " has two parents (nodes " +
+                             std::to_string(parent) + " and " + Num(n) + ")");
+      parent = static_cast<int>(n);
+    }
+  }
+  // In a forest every upward walk ends within `count` steps.
+  for (size_t n = 0; n < count; ++n) {
+    int node = static_cast<int>(n);
+    for (size_t steps = 0; node != -1; ++steps) {
+      if (steps > count) return Status::Error("node hierarchy has a cycle through node " + Num(n));
+      node = (*parents)[static_cast<size_t>(node)];
+    }
   }
   return Status::Ok();
 }

@@ -435,8 +435,13 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     std::vector<double> euler(3 * size_t(J), 0.0);
     double time = 0;
     for (size_t d = 0; d < D; ++d) {
-      const auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default}
-                                                        : o.driver_ranges[d];
+      auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default}
+                                                  : o.driver_ranges[d];
+      // Every coordinate is an angle of one rotation, read in [-pi, pi]
+      // (runtime::DriverValueFromEuler): a wider range repeats itself, and
+      // clamping bounds the sweep at 3 x 72 keys per driver whatever the
+      // input says.
+      low = std::max(low, -kPi), high = std::min(high, kPi);
       // The Euler angle whose rotation alone moves this coordinate by as
       // much: a twist's own axis, a swing component's axis.
       const runtime::Driver& drv = rig.drivers[d];
@@ -485,6 +490,10 @@ Status SerializeRigAsGltf(const runtime::Rig& rig, const GltfExportOptions& opti
 }
 
 Status WriteRigAsGltf(const std::string& path, const runtime::Rig& rig, const GltfExportOptions& options) {
+  std::string extension = std::filesystem::path(path).extension().string();
+  std::transform(extension.begin(), extension.end(), extension.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (extension != ".gltf" && extension != ".glb")
+    return Status::Error(path + ": a glTF output must end in .gltf (JSON, embedded buffer) or .glb (binary)");
   std::string bytes;
   SKINFFD_RETURN_IF_ERROR(SerializeRigAsGltf(rig, options, HasGlbExtension(path), &bytes).WithContext(path));
   return WriteFileAtomically(path, bytes);

@@ -35,38 +35,8 @@ constexpr Affine3d kIdentity{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
 // off by half a quantisation step per slot; that is added on top.
 constexpr double kWeightSumTolerance = 1e-3;
 
-// Limits beyond runtime/rig.h's. An accessor without a bufferView is all
-// zeros (plus any sparse substitutes): its count is not backed by bytes in the
-// file, so it is bounded by a constant instead. Real exporters store vertex
-// data in buffers; this only stops a tiny file from demanding gigabytes.
-constexpr size_t kMaxZeroFilledElements = size_t{1} << 20;
 // JOINTS_n/WEIGHTS_n pairs read per primitive (4 influences each).
 constexpr uint32_t kMaxInfluenceSets = 8;
-
-std::string Num(size_t n) { return std::to_string(n); }
-
-std::string FormatNumber(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.3g", value);
-  return text;
-}
-
-// ------------------------------------------------------- accessor decoding
-
-constexpr int kUnsignedByte = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
-constexpr int kUnsignedShort = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
-constexpr int kUnsignedInt = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
-constexpr int kFloat = TINYGLTF_COMPONENT_TYPE_FLOAT;
-
-// What an attribute may be stored as, per the glTF 2.0 specification.
-struct AccessorRule {
-  std::string_view what;  // for messages: "POSITION", "indices"...
-  int type;               // TINYGLTF_TYPE_*
-  std::span<const int> component_types;
-  bool normalized_integers;  // integer components must (WEIGHTS) or must not (JOINTS) be normalized
-  size_t max_count;          // elements accepted
-  std::string_view limit;    // for messages: what max_count is
-};
 
 constexpr int kFloatOnly[] = {kFloat};
 constexpr int kWeightComponents[] = {kFloat, kUnsignedByte, kUnsignedShort};
@@ -88,203 +58,13 @@ constexpr AccessorRule kIndicesRule{"indices", TINYGLTF_TYPE_SCALAR, kIndexCompo
 constexpr AccessorRule kInverseBindRule{"inverseBindMatrices", TINYGLTF_TYPE_MAT4, kFloatOnly,
                                         false, runtime::kMaxJoints, "the joint limit"};
 
-template <typename T>
-T LoadLittleEndian(const unsigned char* p) {
-  T value;
-  std::memcpy(&value, p, sizeof value);  // unaligned-safe
-  return value;
-}
 
-// One component as a double; normalized integers map to [0, 1].
-double LoadComponent(const unsigned char* p, int component_type, bool normalized) {
-  switch (component_type) {
-    case kUnsignedByte: return LoadLittleEndian<uint8_t>(p) / (normalized ? 255.0 : 1.0);
-    case kUnsignedShort: return LoadLittleEndian<uint16_t>(p) / (normalized ? 65535.0 : 1.0);
-    case kUnsignedInt: return LoadLittleEndian<uint32_t>(p);
-    default: return LoadLittleEndian<float>(p);  // kFloat; rules admit nothing else
-  }
-}
+std::string Num(size_t n) { return std::to_string(n); }
 
-// True if `count` elements of `element_size` bytes, `stride` apart, starting
-// at `offset`, lie within `limit` bytes. Written to never overflow.
-bool RangeFits(size_t offset, size_t count, size_t stride, size_t element_size, size_t limit) {
-  if (offset > limit) return false;
-  if (count == 0) return true;
-  if (element_size > limit - offset) return false;
-  return count - 1 <= (limit - offset - element_size) / stride;
-}
-
-// The bytes of buffer view `index`, checked against its buffer.
-Status ViewBytes(const tinygltf::Model& gltf, int index, std::span<const unsigned char>* bytes) {
-  if (index < 0 || static_cast<size_t>(index) >= gltf.bufferViews.size())
-    return Status::Error("bufferView " + std::to_string(index) + " does not exist");
-  const tinygltf::BufferView& view = gltf.bufferViews[static_cast<size_t>(index)];
-  if (view.buffer < 0 || static_cast<size_t>(view.buffer) >= gltf.buffers.size())
-    return Status::Error("bufferView " + std::to_string(index) + " refers to missing buffer " +
-                         std::to_string(view.buffer));
-  const std::vector<unsigned char>& data = gltf.buffers[static_cast<size_t>(view.buffer)].data;
-  if (!RangeFits(view.byteOffset, 1, 1, view.byteLength, data.size()))
-    return Status::Error("bufferView " + std::to_string(index) + " (offset " +
-                         Num(view.byteOffset) + ", length " + Num(view.byteLength) +
-                         ") exceeds its buffer of " + Num(data.size()) + " bytes");
-  *bytes = std::span<const unsigned char>(data).subspan(view.byteOffset, view.byteLength);
-  return Status::Ok();
-}
-
-struct ElementLayout {
-  size_t offset = 0;  // of the first element within the view
-  size_t stride = 0;  // 0: tightly packed
-  int components = 1;
-  int component_type = kFloat;
-  bool normalized = false;
-};
-
-// Checks that `count` elements laid out as `layout` lie within `bytes`.
-Status CheckElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count) {
-  const size_t component_size = static_cast<size_t>(
-      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
-  const size_t element_size = component_size * static_cast<size_t>(layout.components);
-  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
-  if (stride < element_size)
-    return Status::Error("byteStride " + Num(stride) + " is smaller than an element (" +
-                         Num(element_size) + " bytes)");
-  if (!RangeFits(layout.offset, count, stride, element_size, bytes.size()))
-    return Status::Error(Num(count) + " elements at offset " + Num(layout.offset) + ", stride " +
-                         Num(stride) + " exceed the bufferView's " + Num(bytes.size()) + " bytes");
-  return Status::Ok();
-}
-
-// Decodes `count` elements laid out as `layout` within `bytes` into `out`.
-Status ReadElements(std::span<const unsigned char> bytes, const ElementLayout& layout, size_t count,
-                    double* out) {
-  SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, count));
-  const size_t component_size = static_cast<size_t>(
-      tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(layout.component_type)));
-  const size_t element_size = component_size * static_cast<size_t>(layout.components);
-  const size_t stride = layout.stride == 0 ? element_size : layout.stride;
-  for (size_t i = 0; i < count; ++i) {
-    const unsigned char* element = bytes.data() + layout.offset + i * stride;
-    for (int c = 0; c < layout.components; ++c) {
-      const double value = LoadComponent(element + static_cast<size_t>(c) * component_size,
-                                         layout.component_type, layout.normalized);
-      if (!std::isfinite(value)) return Status::Error("element " + Num(i) + " is not finite");
-      *out++ = value;
-    }
-  }
-  return Status::Ok();
-}
-
-// Overwrites the elements a sparse accessor substitutes.
-Status ApplySparse(const tinygltf::Model& gltf, const tinygltf::Accessor& accessor,
-                   std::vector<double>* values) {
-  const auto& sparse = accessor.sparse;
-  if (sparse.count < 1 || static_cast<size_t>(sparse.count) > accessor.count)
-    return Status::Error("sparse count " + std::to_string(sparse.count) + " is not in [1, " +
-                         Num(accessor.count) + "]");
-  if (sparse.indices.byteOffset < 0 || sparse.values.byteOffset < 0)
-    return Status::Error("sparse byteOffset is negative");
-  const int index_type = sparse.indices.componentType;
-  if (index_type != kUnsignedByte && index_type != kUnsignedShort && index_type != kUnsignedInt)
-    return Status::Error("sparse indices have component type " + std::to_string(index_type) +
-                         ", expected unsigned byte, short or int");
-  const auto count = static_cast<size_t>(sparse.count);
-
-  std::span<const unsigned char> index_bytes, value_bytes;
-  std::vector<double> indices(count);
-  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.indices.bufferView, &index_bytes));
-  SKINFFD_RETURN_IF_ERROR(ReadElements(index_bytes,
-                                       {.offset = static_cast<size_t>(sparse.indices.byteOffset),
-                                        .component_type = index_type},
-                                       count, indices.data())
-                              .WithContext("sparse indices"));
-
-  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
-  std::vector<double> substitutes(count * static_cast<size_t>(components));
-  SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, sparse.values.bufferView, &value_bytes));
-  SKINFFD_RETURN_IF_ERROR(ReadElements(value_bytes,
-                                       {.offset = static_cast<size_t>(sparse.values.byteOffset),
-                                        .components = components,
-                                        .component_type = accessor.componentType,
-                                        .normalized = accessor.normalized},
-                                       count, substitutes.data())
-                              .WithContext("sparse values"));
-
-  const auto width = static_cast<size_t>(components);
-  for (size_t i = 0; i < count; ++i) {
-    const auto index = static_cast<size_t>(indices[i]);
-    if (index >= accessor.count)
-      return Status::Error("sparse index " + Num(index) + " is out of range (count " +
-                           Num(accessor.count) + ")");
-    std::copy_n(substitutes.data() + i * width, width, values->data() + index * width);
-  }
-  return Status::Ok();
-}
-
-std::string TypeName(int type) {
-  switch (type) {
-    case TINYGLTF_TYPE_SCALAR: return "SCALAR";
-    case TINYGLTF_TYPE_VEC2: return "VEC2";
-    case TINYGLTF_TYPE_VEC3: return "VEC3";
-    case TINYGLTF_TYPE_VEC4: return "VEC4";
-    case TINYGLTF_TYPE_MAT2: return "MAT2";
-    case TINYGLTF_TYPE_MAT3: return "MAT3";
-    case TINYGLTF_TYPE_MAT4: return "MAT4";
-    default: return "type " + std::to_string(type);
-  }
-}
-
-Status CheckAccessorFormat(const tinygltf::Accessor& accessor, const AccessorRule& rule) {
-  if (accessor.type != rule.type)
-    return Status::Error("is " + TypeName(accessor.type) + ", expected " + TypeName(rule.type));
-  const int type = accessor.componentType;
-  if (std::find(rule.component_types.begin(), rule.component_types.end(), type) ==
-      rule.component_types.end())
-    return Status::Error("component type " + std::to_string(type) + " is not allowed");
-  if (type != kFloat && accessor.normalized != rule.normalized_integers)
-    return Status::Error(rule.normalized_integers ? "integer components must be normalized"
-                                                  : "components must not be normalized");
-  if (accessor.count > rule.max_count)
-    return Status::Error("count " + Num(accessor.count) + " exceeds " + std::string(rule.limit) +
-                         " (" + Num(rule.max_count) + ")");
-  if (accessor.bufferView < 0 && accessor.count > kMaxZeroFilledElements)
-    return Status::Error("count " + Num(accessor.count) +
-                         " without a bufferView exceeds the limit for zero-filled accessors (" +
-                         Num(kMaxZeroFilledElements) + ")");
-  return Status::Ok();
-}
-
-// Decodes accessor `index` (components per element given by `rule.type`) to
-// doubles: strided or packed buffer views, sparse substitution, and accessors
-// without a buffer view (zeros unless sparse). Every read is bounds-checked.
-Status DecodeAccessor(const tinygltf::Model& gltf, int index, const AccessorRule& rule,
-                      std::vector<double>* values) {
-  const std::string context =
-      "accessor " + std::to_string(index) + " (" + std::string(rule.what) + ")";
-  if (index < 0 || static_cast<size_t>(index) >= gltf.accessors.size())
-    return Status::Error(context + " does not exist");
-  const tinygltf::Accessor& accessor = gltf.accessors[static_cast<size_t>(index)];
-  SKINFFD_RETURN_IF_ERROR(CheckAccessorFormat(accessor, rule).WithContext(context));
-
-  const int components = tinygltf::GetNumComponentsInType(static_cast<uint32_t>(accessor.type));
-  std::span<const unsigned char> bytes;
-  ElementLayout layout;
-  if (accessor.bufferView >= 0) {
-    SKINFFD_RETURN_IF_ERROR(ViewBytes(gltf, accessor.bufferView, &bytes).WithContext(context));
-    layout = {.offset = accessor.byteOffset,
-              .stride = gltf.bufferViews[static_cast<size_t>(accessor.bufferView)].byteStride,
-              .components = components,
-              .component_type = accessor.componentType,
-              .normalized = accessor.normalized};
-    // Before allocating: the count is only trusted once its bytes exist.
-    SKINFFD_RETURN_IF_ERROR(CheckElements(bytes, layout, accessor.count).WithContext(context));
-  }
-  values->assign(accessor.count * static_cast<size_t>(components), 0.0);
-  if (accessor.bufferView >= 0)
-    SKINFFD_RETURN_IF_ERROR(
-        ReadElements(bytes, layout, accessor.count, values->data()).WithContext(context));
-  if (accessor.sparse.isSparse)
-    SKINFFD_RETURN_IF_ERROR(ApplySparse(gltf, accessor, values).WithContext(context));
-  return Status::Ok();
+std::string FormatNumber(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3g", value);
+  return text;
 }
 
 // Quantisation step of a weight accessor's components (0 for float).
@@ -411,32 +191,6 @@ Status NodeLocalMatrix(const tinygltf::Node& node, Affine3d* m) {
   Trs trs;
   SKINFFD_RETURN_IF_ERROR(NodeTrs(node, &trs));
   rigmath::AffineFromTrs(trs.t.data(), trs.q.data(), trs.s.data(), m->data());
-  return Status::Ok();
-}
-
-// Parent node of every node (-1 for roots), from the children lists.
-Status NodeParents(const tinygltf::Model& gltf, std::vector<int>* parents) {
-  const size_t count = gltf.nodes.size();
-  parents->assign(count, -1);
-  for (size_t n = 0; n < count; ++n) {
-    for (const int child : gltf.nodes[n].children) {
-      if (child < 0 || static_cast<size_t>(child) >= count)
-        return Status::Error("node " + Num(n) + " has missing child " + std::to_string(child));
-      int& parent = (*parents)[static_cast<size_t>(child)];
-      if (parent != -1)
-        return Status::Error("node " + std::to_string(child) + " has two parents (nodes " +
-                             std::to_string(parent) + " and " + Num(n) + ")");
-      parent = static_cast<int>(n);
-    }
-  }
-  // In a forest every upward walk ends within `count` steps.
-  for (size_t n = 0; n < count; ++n) {
-    int node = static_cast<int>(n);
-    for (size_t steps = 0; node != -1; ++steps) {
-      if (steps > count) return Status::Error("node hierarchy has a cycle through node " + Num(n));
-      node = (*parents)[static_cast<size_t>(node)];
-    }
-  }
   return Status::Ok();
 }
 

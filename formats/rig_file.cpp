@@ -392,6 +392,10 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
                          ".x)");
   version_minor_ = version[1];
   if (GetU32(base + 12) != kHeaderBytes) return Status::Error("rig file header size is not 64");
+  // Reserved bytes are zero: a later version that uses them says so with a
+  // required section, never by a value this reader would misread.
+  for (size_t i = 32; i < 60; ++i)
+    if (base[i] != std::byte{0}) return Status::Error("rig file header reserved bytes are not zero");
   file_size_ = GetU64(base + 16);
   if (file_size_ != size)
     return Status::Error("rig file is " + std::to_string(size) + " bytes but its header says " +
@@ -409,6 +413,8 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     const std::byte* e = base + kHeaderBytes + kSectionEntryBytes * i;
     const uint32_t tag = GetU32(e);
     const bool required = (GetU32(e + 4) & kRequiredFlag) != 0;
+    if ((GetU32(e + 4) & ~kRequiredFlag) != 0 || GetU32(e + 28) != 0)
+      return Status::Error("rig file section " + TagText(tag) + " has unknown flag bits or a non-zero reserved field");
     const uint64_t offset = GetU64(e + 8), length = GetU64(e + 16);
     const std::string name = "rig file section " + TagText(tag);
     if (offset % kRigFileAlignment != 0 || offset < table_end || offset > size || length > size - offset)
@@ -431,6 +437,10 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     if (slot->data != nullptr) return Status::Error(name + " appears twice");
     if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
     *slot = SectionBytes{base + offset, size_t(length)};
+    // The count header's unused words are zero (docs/rig-file.md).
+    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport ? 1 : 2;
+    for (int k = used; k < int(kSectionHeaderBytes / 4); ++k)
+      if (slot->Count(k) != 0) return Status::Error(name + " count header has a non-zero reserved word");
   }
   SKINFFD_RETURN_IF_ERROR(CheckSectionsTileTheFile(bytes, table_end, sections_));
   if (skel.data == nullptr || geom.data == nullptr || wght.data == nullptr)

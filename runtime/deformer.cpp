@@ -74,6 +74,11 @@ Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out) {
                               normals);
     }
   }
+  // The bounds ValidateRig enforces keep these finite; a rig that still
+  // overflows is refused here rather than evaluated to NaN every frame.
+  for (const std::vector<float>* deltas : {&deformer->delta_positions_, &deformer->delta_normals_})
+    for (float x : *deltas)
+      if (!std::isfinite(x)) return Status::Error("rig's corrections are not finite in float arithmetic");
   deformer->Repack();
   *out = std::move(deformer);
   return Status::Ok();

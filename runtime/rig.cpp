@@ -1,7 +1,9 @@
 #include "runtime/rig.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "runtime/rig_math.h"
 
@@ -9,9 +11,10 @@ namespace skinffd::runtime {
 
 namespace {
 
+// Finite and at most kMaxMagnitude in magnitude (NaN fails the comparison).
 bool AllFinite(std::span<const float> values) {
   for (float v : values)
-    if (!std::isfinite(v)) return false;
+    if (!(std::abs(v) <= kMaxMagnitude)) return false;
   return true;
 }
 
@@ -46,7 +49,19 @@ Status ValidateSkeleton(const Skeleton& s) {
   }
   if (!AllFinite(s.rest_translations) || !AllFinite(s.rest_rotations) || !AllFinite(s.rest_scales) ||
       !AllFinite(s.parent_offsets) || !AllFinite(s.inverse_bind))
-    return Status::Error("skeleton holds a NaN or infinite value");
+    return Status::Error("skeleton holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
+  // The largest scale a joint's chain can compose: bounded, so that no
+  // product of rest transforms overflows.
+  std::vector<double> chain(J, 1.0);
+  for (size_t j = 0; j < J; ++j) {
+    double largest = 0;
+    for (int c = 0; c < 3; ++c) largest = std::max(largest, double(std::abs(s.rest_scales[3 * j + c])));
+    if (largest > kMaxRestScale)
+      return Status::Error("joint " + std::to_string(j) + " rest scale is beyond " + std::to_string(int(kMaxRestScale)));
+    chain[j] = largest * (s.parents[j] < 0 ? 1.0 : chain[size_t(s.parents[j])]);
+    if (chain[j] > kMaxChainScale)
+      return Status::Error("joint " + std::to_string(j) + ": its chain's rest scales multiply to beyond 1e6");
+  }
   for (size_t j = 0; j < J; ++j) {
     const float* q = &s.rest_rotations[4 * j];
     const float n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
@@ -94,10 +109,11 @@ Status ValidateFfd(const Rig& rig) {
       return Status::Error("lattice " + std::to_string(l) + " has unknown basis " +
                            std::to_string(uint32_t(lat.basis)));
     if (!AllFinite(std::span<const float>(&lat.frame.m[0][0], 12)))
-      return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value");
+      return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
     Affine3f inverse;
-    if (!rigmath::AffineInverse(&lat.frame.m[0][0], &inverse.m[0][0]))
-      return Status::Error("lattice " + std::to_string(l) + " frame is singular");
+    if (!rigmath::AffineInverse(&lat.frame.m[0][0], &inverse.m[0][0]) ||
+        !AllFinite(std::span<const float>(&inverse.m[0][0], 12)))
+      return Status::Error("lattice " + std::to_string(l) + " frame is singular (or its inverse beyond 1e8)");
   }
   size_t expected_coefficients = 0;
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
@@ -131,7 +147,7 @@ Status ValidateFfd(const Rig& rig) {
     expected_coefficients += count;
   }
   SKINFFD_RETURN_IF_ERROR(CheckSize("FFD coefficients", rig.coefficients.size(), expected_coefficients));
-  if (!AllFinite(rig.coefficients)) return Status::Error("FFD coefficients hold a NaN or infinite value");
+  if (!AllFinite(rig.coefficients)) return Status::Error("FFD coefficients hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
   return Status::Ok();
 }
 
@@ -147,7 +163,7 @@ Status ValidateRig(const Rig& rig) {
   if (!rig.rest_normals.empty())
     SKINFFD_RETURN_IF_ERROR(CheckSize("rest normals", rig.rest_normals.size(), 3 * size_t(V)));
   if (!AllFinite(rig.rest_positions) || !AllFinite(rig.rest_normals))
-    return Status::Error("rest geometry holds a NaN or infinite value");
+    return Status::Error("rest geometry holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
   SKINFFD_RETURN_IF_ERROR(ValidateWeights(rig.weights, V, rig.skeleton.joint_count));
   return ValidateFfd(rig);
 }

@@ -26,6 +26,16 @@ inline constexpr uint32_t kMaxJoints = 65535;
 inline constexpr uint32_t kMaxVertices = 1u << 26;  // 67M vertices
 inline constexpr uint32_t kMaxLatticeDivisions = 16;  // per axis
 inline constexpr uint32_t kMaxDriverKeys = 64;        // per table driver
+// Bounds on stored values that keep every evaluation finite in float (a
+// value of 3e38 is finite, but its products are not): positions,
+// translations, matrix entries and coefficients at most kMaxMagnitude in
+// magnitude; each rest scale component at most kMaxRestScale, and the product
+// of the largest scale components along any chain of joints at most
+// kMaxChainScale. Evaluation still checks (Deformer::Create refuses a rig
+// whose precomputed corrections are not finite).
+inline constexpr float kMaxMagnitude = 1e8f;
+inline constexpr float kMaxRestScale = 1e3f;
+inline constexpr double kMaxChainScale = 1e6;
 
 // Row-major 3x4 affine transform: m[r][0..2] linear part, m[r][3] translation.
 struct Affine3f {

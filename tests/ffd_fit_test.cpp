@@ -1,9 +1,13 @@
+#include <algorithm>
 #include <cmath>
 #include <memory>
+#include <random>
 
 #include <gtest/gtest.h>
 
+#include "fitter/bake.h"
 #include "fitter/ffd_fit.h"
+#include "fitter/rig_error.h"
 #include "fitter/region_ffd.h"
 #include "formats/example_manifest.h"
 #include "runtime/deformer.h"
@@ -241,6 +245,121 @@ TEST(RegionFfd, GaussSeidelRoundsReachTheJointSolve) {
   const double one = gauss_seidel(1), thirty = gauss_seidel(30);
   EXPECT_GT(one, best * (1 + 1e-3)) << one << " vs " << best;
   EXPECT_NEAR(thirty, best, 1e-6 * best) << thirty << " vs " << best;
+}
+
+// Quantised weights against a brute force: every way of rounding each
+// 65535 w_k down or up that sums to 65535; the bake's must have the least
+// total rounding error (the largest-remainder rule), within one unit each.
+TEST(BakeWeights, RoundingMatchesTheBestOfEveryRounding) {
+  std::mt19937 rng(11);
+  for (int trial = 0; trial < 2000; ++trial) {
+    const uint32_t K = std::uniform_int_distribution<uint32_t>(2, 8)(rng);
+    std::vector<double> w(K);
+    for (double& x : w) x = std::uniform_real_distribution<double>(0, 1)(rng);
+    double sum = 0;
+    for (double x : w) sum += x;
+    for (double& x : w) x /= sum;
+    BakedRig rig;
+    rig.vertex_count = 1;
+    rig.parents.assign(8, -1);
+    std::vector<uint32_t> joints(K);
+    for (uint32_t k = 0; k < K; ++k) joints[k] = k;
+    BakeWeights(K, joints, w, &rig);
+    uint32_t total = 0;
+    double error = 0;
+    for (uint32_t k = 0; k < K; ++k) {
+      total += rig.weights[k];
+      EXPECT_LE(std::abs(double(rig.weights[k]) - 65535 * w[k]), 1.0) << "slot " << k;
+      error += std::abs(double(rig.weights[k]) - 65535 * w[k]);
+    }
+    EXPECT_EQ(total, 65535u);
+    double best = INFINITY;
+    for (uint32_t mask = 0; mask < (1u << K); ++mask) {
+      uint32_t units = 0;
+      double e = 0;
+      for (uint32_t k = 0; k < K; ++k) {
+        const double q = std::floor(65535 * w[k]) + ((mask >> k) & 1);
+        units += uint32_t(q);
+        e += std::abs(q - 65535 * w[k]);
+      }
+      if (units == 65535) best = std::min(best, e);
+    }
+    EXPECT_NEAR(error, best, 1e-9) << "trial " << trial;
+  }
+}
+
+// RMSE by hand: the rig's own rest pose reproduces its rest mesh, so
+// targets moved by known offsets give a known error. Two examples of V
+// vertices, one with a vertex moved by (3, 4, 0) (squared distance 25), the
+// other with a vertex moved by (0, 0, 1): per example sqrt(25 / V) and
+// sqrt(1 / V), over both sqrt(26 / (2 V)).
+TEST(RigError, RmseByHand) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 40;
+  o.drivers = 0;
+  const BakedRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<runtime::Deformer> deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(rig.view(), &deformer).ok());
+  const uint32_t V = rig.vertex_count, J = uint32_t(rig.parents.size());
+  std::vector<formats::Example> examples(2);
+  for (formats::Example& ex : examples) {
+    ex.pose.euler_rad.assign(3 * size_t(J), 0.0);
+    ex.pose.translations.assign(rig.rest_translations.begin(), rig.rest_translations.end());
+    ex.positions.assign(rig.rest_positions.begin(), rig.rest_positions.end());
+  }
+  examples[0].positions[3 * 5 + 0] += 3;
+  examples[0].positions[3 * 5 + 1] += 4;
+  examples[1].positions[3 * 17 + 2] += 1;
+  RigErrorReport report;
+  ASSERT_TRUE(MeasureRigError(*deformer, examples, &report).ok());
+  ASSERT_EQ(report.examples.size(), 2u);
+  // The rest pose evaluates to the rest mesh to float rounding only.
+  EXPECT_NEAR(report.examples[0].rmse, std::sqrt(25.0 / V), 1e-5);
+  EXPECT_NEAR(report.examples[1].rmse, std::sqrt(1.0 / V), 1e-5);
+  EXPECT_NEAR(report.rmse, std::sqrt(26.0 / (2.0 * V)), 1e-5);
+}
+
+// Smoothness by an independent measure: the lattice-edge roughness of the
+// coefficients, sum over neighbouring control points of |c_a - c_b|^2,
+// computed here from the lattice's index rule. Raising the smoothness
+// weight must lower it, and raise the data error (the data term alone is
+// minimised at smoothness 0).
+TEST(FfdFit, SmoothnessTradesDataErrorForSmootherCoefficients) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 800;
+  o.divisions = {2, 3, 2};
+  o.drivers = 1;
+  o.bspline = true;
+  const BakedRig truth = testing::MakeSyntheticRig(o);
+  const auto examples = ExamplesFromRig(truth, 6);
+  FfdProblem problem;
+  ASSERT_TRUE(FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
+  const runtime::Lattice& lattice = truth.lattices[0];
+  const uint32_t n[3] = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
+                         runtime::ControlPointsAlong(lattice, 2)};
+  auto roughness = [&](const std::vector<double>& c) {
+    double r = 0;
+    for (uint32_t k = 0; k < n[2]; ++k)
+      for (uint32_t j = 0; j < n[1]; ++j)
+        for (uint32_t i = 0; i < n[0]; ++i) {
+          const uint32_t p = i + n[0] * (j + n[1] * k);
+          const uint32_t next[3] = {i + 1 < n[0] ? p + 1 : p, j + 1 < n[1] ? p + n[0] : p,
+                                    k + 1 < n[2] ? p + n[0] * n[1] : p};
+          for (uint32_t q : next)
+            for (int a = 0; a < 3; ++a) r += (c[3 * p + a] - c[3 * q + a]) * (c[3 * p + a] - c[3 * q + a]);
+        }
+    return r;
+  };
+  std::vector<double> previous;
+  double previous_roughness = INFINITY, previous_error = -INFINITY;
+  for (double smoothness : {0.0, 1e-3, 1e-1, 10.0}) {
+    std::vector<double> c;
+    ASSERT_TRUE(problem.SolveExact({1e-9, smoothness}, &c).ok());
+    const double r = roughness(c), error = problem.Objective(c);
+    EXPECT_LT(r, previous_roughness) << "smoothness " << smoothness;
+    EXPECT_GT(error, previous_error) << "smoothness " << smoothness;
+    previous_roughness = r, previous_error = error;
+  }
 }
 
 }  // namespace

@@ -23,6 +23,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -35,7 +36,10 @@
 #include "formats/atomic_file.h"
 #include "formats/crc32.h"
 #include "formats/example_manifest.h"
+#include "formats/gltf_animation.h"
+#include "formats/gltf_export.h"
 #include "formats/gltf_skin.h"
+#include "formats/json_text.h"
 #include "formats/obj_mesh.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
@@ -872,6 +876,236 @@ TEST_F(Hostile, ReadersRefuseNonRegularFiles) {
 // hostile files behind fixed bugs; see tests/fuzz/README.md) is read as its
 // fuzz target reads it, without a crash, and refused with an error unless its
 // name contains ".accepted".
+// ------------------------------------------------- round two (issue 16)
+
+TEST_F(Hostile, JsonDepthIsBoundedBeforeParsing) {
+  // The bound itself, against hand-built text: brackets in strings do not count.
+  EXPECT_TRUE(CheckJsonDepth(std::string(512, '[') + std::string(512, ']')).ok());
+  ExpectError(CheckJsonDepth(std::string(513, '[') + std::string(513, ']')), {"more than 512 deep", "byte 512"});
+  EXPECT_TRUE(CheckJsonDepth("{\"a\": \"" + std::string(2000, '[') + "\\\"[\"}").ok());
+  // 20,000 arrays deep in a glTF's extras crashed tinygltf (stack overflow),
+  // in `examples` and in every command reading a manifest's rest model.
+  const std::string deep = std::string(20000, '[') + std::string(20000, ']');
+  std::string text = TinyGltf().Text();
+  text.insert(1, "\"extras\": " + deep + ",");
+  const std::string gltf = Write("deep.gltf", text);
+  RestModel model;
+  ExpectError(ReadSkinnedGltf(gltf, &model), {"deep.gltf", "more than 512 deep"});
+  ExpectCliError(RunCli("examples --from-gltf " + gltf + " --frames 2 -o " + Path("set")), "deep.gltf",
+                 "more than 512 deep");
+  std::string manifest = Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj")}).dump();
+  manifest.insert(1, "\"extras\": " + deep + ",");
+  ExpectError(ReadExampleSet(Write("examples.json", manifest), nullptr), {"examples.json", "more than 512 deep"});
+}
+
+TEST_F(Hostile, AnimationAccessorCountIsCheckedBeforeAllocating) {
+  // A sampler input claiming 2^31 - 1 keys in a 4-byte view: the reader
+  // allocated 16 GB before checking the count against its bytes.
+  TinyGltf gltf;
+  const size_t at = gltf.buffer.size();
+  gltf.buffer += Pack<float>({0.0f}) + Pack<float>({0, 0, 0, 1});
+  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4}});
+  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at + 4}, {"byteLength", 16}});
+  gltf.doc["accessors"].push_back({{"bufferView", 4}, {"componentType", 5126}, {"count", 2147483647}, {"type", "SCALAR"}});
+  gltf.doc["accessors"].push_back({{"bufferView", 5}, {"componentType", 5126}, {"count", 1}, {"type", "VEC4"}});
+  gltf.doc["animations"] = {{{"samplers", {{{"input", 4}, {"output", 5}}}},
+                             {"channels", {{{"sampler", 0}, {"target", {{"node", 1}, {"path", "rotation"}}}}}}}};
+  const std::string path = Write("animated.gltf", gltf.Text());
+  SkinAnimation animation;
+  ExpectError(SkinAnimation::Load(path, 0, &animation), {"animated.gltf", "count 2147483647 exceeds the keyframe limit"});
+  // Under the limit, the count is checked against the view's 4 bytes before
+  // 16 million keys are allocated.
+  gltf.doc["accessors"][4]["count"] = 16000000;
+  ExpectError(SkinAnimation::Load(Write("animated.gltf", gltf.Text()), 0, &animation),
+              {"animated.gltf", "16000000 elements", "exceed the bufferView's 4 bytes"});
+  // The same file with a true count loads: the check is the count's, not the layout's.
+  gltf.doc["accessors"][4]["count"] = 1;
+  EXPECT_TRUE(SkinAnimation::Load(Write("animated.gltf", gltf.Text()), 0, &animation).ok());
+}
+
+TEST_F(Hostile, GltfRequiringAnUnreadExtensionIsRefused) {
+  TinyGltf gltf;
+  gltf.doc["extensionsUsed"] = {"KHR_draco_mesh_compression"};
+  gltf.doc["extensionsRequired"] = {"KHR_draco_mesh_compression"};
+  ExpectError(ReadGltf(gltf), {"model.gltf", "KHR_draco_mesh_compression", "does not read"});
+  // One that only changes materials does not touch the skinning.
+  gltf.doc["extensionsUsed"] = {"KHR_materials_unlit"};
+  gltf.doc["extensionsRequired"] = {"KHR_materials_unlit"};
+  EXPECT_TRUE(ReadGltf(gltf).ok());
+}
+
+TEST_F(Hostile, ManifestKeyGivenTwice) {
+  const std::string mesh = kTwistArm + "/twist_015.obj";
+  const std::string rest = kTwistArm + "/rest.gltf";
+  // A joint posed twice in one pose, and a second "examples" list.
+  const std::string twice =
+      R"({"format": "skinffd-examples", "version": 1, "rest": ")" + rest +
+      R"(", "examples": [{"name": "a", "mesh": ")" + mesh +
+      R"(", "pose": {"forearm": {"euler": [0, 15, 0]}, "forearm": {"euler": [0, 90, 0]}}}]})";
+  ExampleSet set;
+  ExpectError(ReadExampleSet(Write("twice.json", twice), &set), {"twice.json", "\"forearm\"", "appears twice"});
+  const std::string lists = R"({"format": "skinffd-examples", "version": 1, "rest": ")" + rest +
+                            R"(", "examples": [{"name": "a", "mesh": ")" + mesh +
+                            R"(", "pose": {"forearm": {"euler": [0, 15, 0]}}}], "examples": []})";
+  ExpectError(ReadExampleSet(Write("lists.json", lists), &set), {"lists.json", "\"examples\"", "appears twice"});
+  // The same key in two different objects is fine.
+  const std::string fine = R"({"format": "skinffd-examples", "version": 1, "rest": ")" + rest +
+                           R"(", "examples": [{"name": "a", "mesh": ")" + mesh +
+                           R"(", "pose": {"forearm": {"euler": [0, 15, 0]}}}, {"name": "b", "mesh": ")" + mesh +
+                           R"(", "pose": {"forearm": {"euler": [0, 15, 0]}}}]})";
+  EXPECT_TRUE(ReadExampleSet(Write("fine.json", fine), &set).ok());
+}
+
+// A copy of the twist-arm set in the test's folder, and a weights-only rig of it.
+struct CopiedSet {
+  std::string folder, manifest, rig;
+};
+CopiedSet CopyTwistArm(const fs::path& dir) {
+  CopiedSet c{(dir / "set").string(), (dir / "set" / "examples.json").string(), (dir / "arm.rig").string()};
+  fs::copy(kTwistArm, c.folder, fs::copy_options::recursive);
+  EXPECT_EQ(RunCli("fit " + c.manifest + " -o " + c.rig + " --ffd-solver none").exit_code, 0);
+  return c;
+}
+
+TEST_F(Hostile, OutputsNeverReplaceInputs) {
+  const CopiedSet set = CopyTwistArm(dir_);
+  std::map<std::string, std::string> before;
+  for (const auto& e : fs::directory_iterator(set.folder)) before[e.path().string()] = ReadBack(e.path().string());
+  const std::string rig_bytes = ReadBack(set.rig);
+  // eval into the set's own folder would replace its target meshes.
+  ExpectCliError(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + set.folder),
+                 "twist_000.obj", "is an input");
+  // fit over its own manifest, export over its own rig, and through a link.
+  ExpectCliError(RunCli("fit " + set.manifest + " -o " + set.manifest + " --ffd-solver none"), "examples.json",
+                 "is an input");
+  ExpectCliError(RunCli("export " + set.rig + " -o " + set.rig), "arm.rig", "is an input");
+  fs::create_symlink(set.rig, dir_ / "link.gltf");
+  ExpectCliError(RunCli("export " + set.rig + " -o " + Path("link.gltf")), "link.gltf", "is an input");
+  for (const auto& [path, bytes] : before) EXPECT_EQ(ReadBack(path), bytes) << path;
+  EXPECT_EQ(ReadBack(set.rig), rig_bytes);
+  // A file of another kind is not replaced unless asked.
+  const std::string notes = Write("notes.rig", "my notes, not a rig\n");
+  ExpectCliError(RunCli("fit " + set.manifest + " -o " + notes + " --ffd-solver none"), "notes.rig",
+                 "not a rig file");
+  EXPECT_EQ(ReadBack(notes), "my notes, not a rig\n");
+  EXPECT_EQ(RunCli("--force fit " + set.manifest + " -o " + notes + " --ffd-solver none").exit_code, 0);
+  RigFile replaced;
+  EXPECT_TRUE(RigFile::Load(notes, &replaced).ok());
+  // Replacing a rig with a rig is what -o is for.
+  EXPECT_EQ(RunCli("fit " + set.manifest + " -o " + set.rig + " --ffd-solver none").exit_code, 0);
+  // A glTF output must say which glTF it is.
+  ExpectCliError(RunCli("export " + set.rig + " -o " + Path("out.txt")), "out.txt", "must end in .gltf");
+}
+
+TEST_F(Hostile, SweepOfAHugeAngleIsBounded) {
+  const CopiedSet set = CopyTwistArm(dir_);
+  const std::string rig = Path("linear.rig");
+  ASSERT_EQ(RunCli("fit " + set.manifest + " -o " + rig +
+                   " --lattice 1x1x1 --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0")
+                .exit_code,
+            0);
+  // One example at 1e9 degrees: the sweep grew a key every 5 degrees to it (1.6 GB).
+  std::ifstream in(set.manifest);
+  json manifest = json::parse(in);
+  manifest["examples"][1]["pose"]["forearm"]["euler"] = {0, 1e9, 0};
+  const std::string huge = (fs::path(set.folder) / "huge.json").string();
+  std::ofstream(huge) << manifest.dump();
+  const std::string out = Path("sweep.glb");
+  const CliRun run = RunCli("export " + rig + " -o " + out + " --examples " + huge + " --animation");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  // The mesh and its one morph target are about 120 kB; the sweep over one
+  // turn at most 217 keys of 3 joints (a few kB).
+  EXPECT_LT(fs::file_size(out), 400u * 1024) << run.output;
+  // The exporter bounds a range it is handed, whatever its caller read: a
+  // sweep over [-1e7, 1e7] radians is one turn's keys.
+  const fitter::BakedRig synthetic = testing::MakeSyntheticRig({});
+  GltfExportOptions options;
+  options.sweep = true;
+  std::string turn, wide;
+  options.driver_ranges = {{-3.14159, 3.14159}};
+  ASSERT_TRUE(SerializeRigAsGltf(synthetic.view(), options, true, &turn).ok());
+  options.driver_ranges = {{-1e7, 1e7}};
+  ASSERT_TRUE(SerializeRigAsGltf(synthetic.view(), options, true, &wide).ok());
+  EXPECT_LE(wide.size(), turn.size() + 64);
+}
+
+TEST_F(Hostile, ArgumentErrorsAreOneLine) {
+  const std::string set = kTwistArm + "/examples.json", rig = Path("x.rig");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --lattic 2x2x2"), "--lattic", "did you mean --lattice?");
+  ExpectCliError(RunCli("--threads 100000 fit " + set + " -o " + rig), "--threads", "not in range");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --lattice 4294967297x3x1"), "4294967297x3x1",
+                 "divisions must be 1..16");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-ridge nan"), "--ffd-ridge", "not a finite number");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-smoothness inf"), "--ffd-smoothness", "number >= 0");
+  ExpectCliError(RunCli("fit"), "examples", "required");
+  EXPECT_FALSE(fs::exists(rig));
+  EXPECT_EQ(RunCli("--help").exit_code, 0);
+}
+
+TEST_F(Hostile, RigsThatWouldEvaluateToNaNAreRefused) {
+  // Every value finite, but their products are not in float (issue 16:
+  // `eval` printed RMSE -nan and exit 0).
+  const std::string bytes = SerializeSynthetic();
+  const size_t coefficients = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.coefficients.data() + 5; });
+  const size_t scales = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.skeleton.rest_scales.data() + 3; });
+  const size_t positions = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.rest_positions.data() + 7; });
+  ExpectError(LoadRig(PatchValue(bytes, coefficients, 3e38f)), {"FFD coefficients", "beyond 1e8"});
+  ExpectError(LoadRig(PatchValue(bytes, scales, 1e30f)), {"skeleton", "beyond 1e8"});
+  ExpectError(LoadRig(PatchValue(bytes, scales, 5e4f)), {"rest scale is beyond 1000"});
+  ExpectError(LoadRig(PatchValue(bytes, positions, -2e8f)), {"rest geometry", "beyond 1e8"});
+  // Within the bounds, each alone, the rig loads and evaluates finite...
+  RigFile file;
+  ASSERT_TRUE(LoadRig(PatchValue(PatchValue(bytes, coefficients, 9e7f), scales, 900.0f), &file).ok());
+  std::unique_ptr<runtime::Deformer> deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
+  // ...and a chain of three joints each scaled by 999 (999^3 > 1e6) is refused.
+  ASSERT_TRUE(LoadRig(bytes, &file).ok());
+  const auto parents = file.rig().skeleton.parents;
+  size_t grandchild = 0;
+  for (size_t j = 0; j < parents.size() && grandchild == 0; ++j)
+    if (parents[j] >= 0 && parents[size_t(parents[j])] >= 0) grandchild = j;
+  ASSERT_GT(grandchild, 0u) << "the synthetic skeleton has no chain of three joints";
+  std::string chained = bytes;
+  const size_t scale0 = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.skeleton.rest_scales.data(); });
+  for (size_t j : {grandchild, size_t(parents[grandchild]), size_t(parents[size_t(parents[grandchild])])})
+    chained = PatchValue(chained, scale0 + 12 * j, 999.0f);
+  ExpectError(LoadRig(chained), {"rest scales multiply to beyond 1e6"});
+}
+
+TEST_F(Hostile, RigReservedFieldsAreChecked) {
+  const std::string bytes = SerializeSynthetic();
+  ASSERT_TRUE(LoadRig(bytes).ok());
+  std::string header = bytes;
+  header[40] = 1;  // header reserved bytes 32..59
+  FixHeaderChecksums(header);
+  ExpectError(LoadRig(header), {"header reserved bytes are not zero"});
+  std::string flags = bytes;
+  flags[64 + 4] |= 2;  // the first section entry's flags: bit 1 is not defined
+  FixHeaderChecksums(flags);
+  ExpectError(LoadRig(flags), {"unknown flag bits"});
+  std::string entry = bytes;
+  entry[64 + 28] = 1;  // the first section entry's reserved u32
+  FixHeaderChecksums(entry);
+  ExpectError(LoadRig(entry), {"non-zero reserved field"});
+  for (const char* tag : {"SKEL", "GEOM", "WGHT", "FFDL"})
+    ExpectError(LoadRig(PatchCount(bytes, tag, 9, 7)), {std::string("section ") + tag, "reserved word"});
+}
+
+TEST_F(Hostile, RigByteFlippedInsideEverySection) {
+  // Each section's own checksum catches a change inside it (the bit-flip
+  // test elsewhere flips bytes at fixed offsets, which missed FFDL's).
+  const std::string bytes = SerializeSynthetic();
+  const std::vector<RigFileSection> sections = RawSections(bytes);
+  ASSERT_GE(sections.size(), 5u);
+  for (const RigFileSection& section : sections) {
+    for (const size_t at : {section.offset, section.offset + section.size / 2, section.offset + section.size - 1}) {
+      std::string flipped = bytes;
+      flipped[at] ^= 0x10;
+      ExpectError(LoadRig(flipped), {"section " + section.tag, "checksum mismatch"});
+    }
+  }
+}
+
 TEST_F(Hostile, FuzzRegressions) {
   size_t inputs = 0;
   if (!fs::exists(kHostileData)) GTEST_SKIP() << "no " << kHostileData;

@@ -142,13 +142,6 @@ TEST_F(TwistArm, RigFileReproducesTheFittersError) {
   }
 }
 
-TEST_F(TwistArm, RigFileIsIdenticalWhateverTheThreadCount) {
-  std::string bytes[2];
-  const FitResult one = Fit(FitOptions{}, 1);
-  ASSERT_TRUE(formats::SerializeRig(one.rig.view(), one.rig.extras, &bytes[0]).ok());
-  ASSERT_TRUE(formats::SerializeRig(Defaults().rig.view(), Defaults().rig.extras, &bytes[1]).ok());
-  EXPECT_TRUE(bytes[0] == bytes[1]) << "rig files differ between 1 and 2 threads";
-}
 
 // The project's own bend set has holdout poses between the fitted ones: the
 // model is chosen by them, and every stage reports its holdout error.
@@ -369,6 +362,28 @@ TEST_F(Cli, FitEvalInspectAgree) {
   ASSERT_EQ(inspect.exit_code, 0) << inspect.output;
   EXPECT_NE(inspect.output.find("forearm:y"), std::string::npos) << inspect.output;
   EXPECT_NE(inspect.output.find("SKEL"), std::string::npos) << inspect.output;
+}
+
+TEST_F(Cli, FitWritesTheSameFileWhateverTheThreadCount) {
+  // The README's determinism claim, on the file the program writes (its
+  // embedded report included): run to run, and on 1 and on 2 threads.
+  const std::string one = (dir_ / "one.rig").string(), two = (dir_ / "two.rig").string();
+  const std::string report = (dir_ / "report.json").string();
+  ASSERT_EQ(RunCli("--threads 1 fit " + kTwistArm + " -o " + one + " --report " + report).exit_code, 0);
+  ASSERT_EQ(RunCli("--threads 2 fit " + kTwistArm + " -o " + two).exit_code, 0);
+  auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  const std::string bytes = read(one);
+  EXPECT_TRUE(bytes == read(two)) << "rig files differ between 1 and 2 threads";
+  // The embedded report is there, without the wall-clock seconds the
+  // --report file has.
+  formats::RigFile file;
+  ASSERT_TRUE(formats::RigFile::Load(one, &file).ok());
+  ASSERT_FALSE(file.extras().report_json.empty());
+  EXPECT_EQ(file.extras().report_json.find("\"seconds\""), std::string::npos);
+  EXPECT_NE(read(report).find("\"seconds\""), std::string::npos);
 }
 
 TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {

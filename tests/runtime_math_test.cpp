@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include "runtime/rig.h"
 #include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
 
@@ -71,6 +72,39 @@ TEST(RigMath, AffineInverseTimesAffineIsIdentity) {
   for (int i = 0; i < 12; ++i) EXPECT_NEAR(prod[i], id[i], 1e-12);
   const double singular[12] = {1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0};
   EXPECT_FALSE(rigmath::AffineInverse(singular, inv));
+}
+
+// A table driver's hat activations at hand-computed points: keys -1, 0, 2
+// (radians). Between keys k_lo < a < k_hi the weights are
+// ((k_hi - a) / (k_hi - k_lo), (a - k_lo) / (k_hi - k_lo)); outside, the end key.
+TEST(DriverBasis, TableHatActivationsByHand) {
+  const float keys[3] = {-1.0f, 0.0f, 2.0f};
+  runtime::Driver table{};
+  table.model = runtime::DriverModel::kTable;
+  table.key_offset = 0;
+  table.key_count = 3;
+  struct Case {
+    double angle, expected[3];
+  };
+  const Case cases[] = {
+      {0.5, {0, 0.75, 0.25}},   // (2 - 0.5) / 2, (0.5 - 0) / 2
+      {-0.25, {0.25, 0.75, 0}}, // (0 + 0.25) / 1 ... (-0.25 + 1) / 1
+      {1.5, {0, 0.25, 0.75}},
+      {0.0, {0, 1, 0}},
+      {-1.0, {1, 0, 0}},
+      {2.0, {0, 0, 1}},
+      {-7.0, {1, 0, 0}},        // held at the first key
+      {9.0, {0, 0, 1}},         // held at the last key
+  };
+  for (const Case& c : cases) {
+    double a[3];
+    runtime::DriverBasisActivations(table, keys, c.angle, a);
+    for (int i = 0; i < 3; ++i) EXPECT_DOUBLE_EQ(a[i], c.expected[i]) << "angle " << c.angle << ", key " << i;
+  }
+  runtime::Driver linear{};
+  double a = 0;
+  runtime::DriverBasisActivations(linear, keys, 0.3, &a);
+  EXPECT_DOUBLE_EQ(a, 0.3);
 }
 
 }  // namespace

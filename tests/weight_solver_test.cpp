@@ -146,18 +146,55 @@ TEST(SimplexQp, MatchesBruteForceWithSubsetSearch) {
     const BruteForceResult global = BruteForce(qp.H, qp.g, K, AllJoints(n));
     const double tol = 1e-9 * Scale(qp.H, qp.g, global.objective);
     EXPECT_GE(objective, global.objective - tol);
+    // H = A^T A is positive definite here, so the optimum is unique: the
+    // weights themselves must match the brute force's, not only the
+    // objective (which is flat to second order around the optimum: a step
+    // that lets weights reach -1e-4 changes it by ~1e-8 only).
     if (outcome == CardinalityOutcome::kInactive || K == 1) {
       // Cardinality-free optimum within K, or K = 1 (every vertex searched):
       // exactly the global optimum.
       EXPECT_NEAR(objective, global.objective, tol);
+      EXPECT_LT((w - global.w).cwiseAbs().maxCoeff(), 1e-8) << w.transpose() << " vs " << global.w.transpose();
       continue;
     }
     ASSERT_EQ(outcome, CardinalityOutcome::kSubsetSearch);  // C(6,K) <= 20
     ++limited;
     // Every K-subset of the candidates searched: the global optimum.
     EXPECT_NEAR(objective, global.objective, tol);
+    EXPECT_LT((w - global.w).cwiseAbs().maxCoeff(), 1e-8) << w.transpose() << " vs " << global.w.transpose();
   }
   EXPECT_GT(limited, kTrials / 10);  // the test does exercise the subset search
+}
+
+// Problems whose optimum on the plane sum(w) = 1 has one weight just below
+// zero (-1e-6 .. -1e-3): g = H w_plane makes w_plane that optimum, so the
+// true optimum holds that weight at its bound, and the active-set path
+// often meets it in its ratio test. The weights must match the brute
+// force's: an objective comparison cannot see a weight let down to -1e-4
+// (the objective is flat to second order there).
+TEST(SimplexQp, OptimaJustInsideTheBoundMatchBruteForce) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> normal;
+  for (int trial = 0; trial < 2000; ++trial) {
+    const int n = std::uniform_int_distribution<int>(3, 6)(rng);
+    MatrixXd A(3 * n, n);
+    for (double& a : A.reshaped()) a = normal(rng);
+    const MatrixXd H = A.transpose() * A;
+    VectorXd plane(n);
+    for (double& x : plane) x = std::uniform_real_distribution<double>(0.05, 1)(rng);
+    plane /= plane.sum();
+    const int low = std::uniform_int_distribution<int>(0, n - 1)(rng);
+    plane[low] = -std::pow(10.0, std::uniform_real_distribution<double>(-6, -3)(rng));
+    plane /= plane.sum();
+    const VectorXd g = H * plane;
+    SCOPED_TRACE("trial " + std::to_string(trial));
+    VectorXd w;
+    CardinalityOutcome outcome;
+    SolveSimplexQp(H, g, n, 128, &w, &outcome);
+    ExpectFeasible(w, n);
+    const BruteForceResult global = BruteForce(H, g, n, AllJoints(n));
+    ASSERT_LT((w - global.w).cwiseAbs().maxCoeff(), 1e-9) << w.transpose() << " vs " << global.w.transpose();
+  }
 }
 
 TEST(SimplexQp, KeepLargestIsFeasibleAndNeverBeatsBruteForce) {

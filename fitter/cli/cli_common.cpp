@@ -1,6 +1,15 @@
 #include "fitter/cli/cli_common.h"
 
+#include <pthread.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <exception>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <set>
 
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -31,6 +40,150 @@ Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSe
       return Status::Error("rig joint " + std::to_string(j) + " is '" + names[j] + "', the example set's is '" +
                            set.rest.joints[j].name + "'");
   return Status::Ok();
+}
+
+namespace {
+
+size_t EditDistance(const std::string& a, const std::string& b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diagonal = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] != b[j - 1])});
+      diagonal = up;
+    }
+  }
+  return row[b.size()];
+}
+
+// The long flags of `app` and its subcommands (the parsed ones only, when
+// one was parsed: a misspelled fit flag is matched against fit's).
+void LongFlags(const CLI::App& app, std::set<std::string>* flags) {
+  for (const CLI::Option* option : app.get_options())
+    for (const std::string& name : option->get_lnames()) flags->insert("--" + name);
+  std::vector<const CLI::App*> subcommands;
+  for (const CLI::App* sub : app.get_subcommands({})) subcommands.push_back(sub);
+  std::vector<const CLI::App*> parsed;
+  for (const CLI::App* sub : subcommands)
+    if (sub->parsed()) parsed.push_back(sub);
+  for (const CLI::App* sub : parsed.empty() ? subcommands : parsed) LongFlags(*sub, flags);
+}
+
+}  // namespace
+
+int ParseFailure(const CLI::App& app, const CLI::ParseError& error) {
+  if (error.get_exit_code() == static_cast<int>(CLI::ExitCodes::Success)) return app.exit(error);
+  std::string message = error.what();
+  std::replace(message.begin(), message.end(), '\n', ' ');
+  // A flag the parser did not know: the nearest known one, if close.
+  std::set<std::string> flags;
+  LongFlags(app, &flags);
+  std::string suggestion;
+  size_t start = 0;
+  while ((start = message.find("--", start)) != std::string::npos) {
+    size_t end = message.find_first_of(" ,;:=", start);
+    if (end == std::string::npos) end = message.size();
+    const std::string word = message.substr(start, end - start);
+    start = end;
+    if (flags.count(word)) continue;
+    size_t best = 3;
+    for (const std::string& flag : flags)
+      if (const size_t d = EditDistance(word, flag); d < best && d <= word.size() / 3) best = d, suggestion = flag;
+    if (!suggestion.empty()) break;
+  }
+  if (!suggestion.empty()) message += " (did you mean " + suggestion + "?)";
+  std::fprintf(stderr, "skinffd: error: %s; see --help\n", message.c_str());
+  return 1;
+}
+
+const CLI::Validator& FiniteNonNegative() {
+  static const CLI::Validator validator(
+      [](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double value = std::strtod(text.c_str(), &end);
+        if (end == text.c_str() || *end != '\0' || !std::isfinite(value) || value < 0)
+          return "'" + text + "' is not a finite number >= 0";
+        return "";
+      },
+      "FINITE>=0");
+  return validator;
+}
+
+bool& ForceOverwrite() {
+  static bool force = false;
+  return force;
+}
+
+void ReportOutOfMemoryOnTerminate() {
+  std::set_terminate([] {
+    const char* what = "an unexpected error";
+    try {
+      if (std::exception_ptr e = std::current_exception()) std::rethrow_exception(e);
+    } catch (const std::bad_alloc&) {
+      what = "out of memory (the process's memory limit, or the machine's, was reached)";
+    } catch (...) {
+    }
+    std::fprintf(stderr, "skinffd: error: %s\n", what);
+    std::fflush(stderr);
+    std::_Exit(1);
+  });
+}
+
+int ThreadsThatStart(int requested) {
+  std::vector<pthread_t> started;
+  for (int i = 1; i < requested; ++i) {
+    pthread_t thread;
+    // Default attributes: the stack size OpenMP's own threads get.
+    if (pthread_create(&thread, nullptr, [](void*) -> void* { return nullptr; }, nullptr) != 0) break;
+    started.push_back(thread);
+  }
+  for (pthread_t thread : started) pthread_join(thread, nullptr);
+  return int(started.size()) + 1;
+}
+
+Status CheckOutputIsNotAnInput(const std::string& output, const std::vector<std::string>& inputs) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::exists(output, ec)) return Status::Ok();
+  for (const std::string& input : inputs)
+    if (fs::equivalent(output, input, ec))
+      return Status::Error(output + ": is an input of this command (" + input +
+                           "); writing it would destroy that input: choose another output");
+  return Status::Ok();
+}
+
+bool SameFile(const std::string& a, const std::string& b) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (fs::exists(a, ec) && fs::exists(b, ec)) return fs::equivalent(a, b, ec);
+  return fs::weakly_canonical(a, ec) == fs::weakly_canonical(b, ec);
+}
+
+Status CheckOverwrite(const std::string& output, const std::string& kind, bool force) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::file_status status = fs::status(output, ec);
+  if (!fs::exists(status)) return Status::Ok();
+  if (fs::is_directory(status)) return Status::Error(output + ": is a directory, not a file to write");
+  if (force) return Status::Ok();
+  char head[16] = {};
+  std::ifstream in(output, std::ios::binary);
+  in.read(head, sizeof head);
+  const size_t n = size_t(in.gcount());
+  if (n == 0) return Status::Ok();
+  size_t first = 0;  // the first non-space byte, for the text formats
+  while (first < n && (head[first] == ' ' || head[first] == '\n' || head[first] == '\r' || head[first] == '\t')) ++first;
+  const char c = first < n ? head[first] : '\0';
+  bool same_kind = false;
+  if (kind == "rig") same_kind = n >= 8 && std::string(head, 7) == "SKFDRIG";
+  else if (kind == "gltf") same_kind = (n >= 4 && std::string(head, 4) == "glTF") || c == '{';
+  else if (kind == "json") same_kind = c == '{';
+  else if (kind == "obj") same_kind = first == n || std::string("#vofgsmul").find(c) != std::string::npos;
+  if (same_kind) return Status::Ok();
+  return Status::Error(output + ": exists and is not a " + kind + " file; not overwriting it (--force to replace it)");
 }
 
 void KeepFreedMemoryForReuse() {

@@ -4,6 +4,9 @@
 #pragma once
 
 #include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "formats/example_set.h"
 #include "formats/rig_file.h"
@@ -24,6 +27,42 @@ void Progress(const std::string& text);
 void KeepFreedMemoryForReuse();
 // "skinffd: warning: <text>" on stderr.
 void Warn(const std::string& text);
+
+// The argument parser's error as the one line every other error takes,
+// "skinffd: error: ...", with the nearest known flag for a misspelled one;
+// --help and --version print as CLI11 does. Returns the exit code (0 for
+// help, 1 for an error).
+int ParseFailure(const CLI::App& app, const CLI::ParseError& error);
+
+// A number >= 0 that is finite: CLI11's NonNegativeNumber lets "nan" and
+// "inf" through.
+const CLI::Validator& FiniteNonNegative();
+
+// The most threads `--threads` accepts: beyond it each thread's stack alone
+// is gigabytes, and no machine this runs on has more cores.
+inline constexpr int kMaxThreads = 1024;
+// How many of `requested` OpenMP threads can be created now (the process's
+// memory limit may not leave room for their stacks): tries them, and
+// returns the count that started (at least 1). OpenMP itself aborts the
+// process when a thread cannot be created, with no error of ours.
+int ThreadsThatStart(int requested);
+
+// --force: replace an existing output that is not of the kind written.
+bool& ForceOverwrite();
+
+// Makes an allocation failure that escapes a parallel region (where no
+// catch can reach it) end in the one error line and exit code 1 too.
+void ReportOutOfMemoryOnTerminate();
+
+// An output that is, or resolves to, one of `inputs` (the same file by
+// path, link or hard link) is refused: writing it would destroy an input.
+Status CheckOutputIsNotAnInput(const std::string& output, const std::vector<std::string>& inputs);
+// Whether two paths name the same file (or would, once written).
+bool SameFile(const std::string& a, const std::string& b);
+// An existing file at `output` that does not look like `kind` (its first
+// bytes: "rig", "gltf", "obj", "json") is refused unless `force`: a mistyped
+// -o must not replace an unrelated file.
+Status CheckOverwrite(const std::string& output, const std::string& kind, bool force);
 
 // Vertex count, joint count and (where the rig has them) joint names agree.
 Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSet& set);

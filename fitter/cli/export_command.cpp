@@ -27,6 +27,7 @@ int RunExport(const ExportArgs& args) {
   formats::RigFile file;
   if (Status s = formats::RigFile::Load(args.rig, &file); !s) return Fail(s);
   const runtime::Rig& rig = file.rig();
+  std::vector<std::string> inputs = {args.rig};
   formats::GltfExportOptions options;
   options.joint_names = file.extras().joint_names;
   options.sweep = args.animation;
@@ -35,6 +36,7 @@ int RunExport(const ExportArgs& args) {
     formats::ExampleSet set;
     if (Status s = formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
     if (Status s = CheckRigMatchesSet(file, set); !s) return Fail(std::move(s).WithContext(args.examples));
+    inputs.insert(inputs.end(), {set.manifest_path, set.rest.source});
     options.triangles = set.rest.triangles;
     for (const auto* list : {&set.examples, &set.holdout})
       for (const formats::Example& ex : *list)
@@ -52,6 +54,8 @@ int RunExport(const ExportArgs& args) {
       options.driver_ranges.push_back({low, high});
     }
   }
+  if (Status s = CheckOutputIsNotAnInput(args.output, inputs); !s) return Fail(s);
+  if (Status s = CheckOverwrite(args.output, "gltf", ForceOverwrite()); !s) return Fail(s);
   if (Status s = formats::WriteRigAsGltf(args.output, rig, options); !s) return Fail(s);
   size_t targets = 0;  // one per basis function: a table driver has one per key
   for (const runtime::Driver& d : rig.drivers) targets += runtime::DriverBasisCount(d);

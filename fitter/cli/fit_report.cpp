@@ -17,7 +17,8 @@ using fitter::InitialWeights;
 using fitter::StageReport;
 using fitter::WeightSolution;
 
-std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result) {
+std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result,
+                          ReportTimings timings) {
   using nlohmann::json;
   auto number = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
   json report;
@@ -32,7 +33,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   report["ffd_solver"] = solvers[int(options.ffd.solver)];
   const FfdSelection& sel = result.selection;
   auto candidate_json = [&](const FfdCandidate& c) {
-    return json{{"model", runtime::DriverModelName(c.model)},
+    json j{{"model", runtime::DriverModelName(c.model)},
                 {"basis", runtime::LatticeBasisName(c.basis)},
                 {"lattice", DivisionsText(c.divisions)},
                 {"smoothness", c.smoothness},
@@ -41,10 +42,11 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                 {"control_points", c.control_points},
                 {"coefficients", c.coefficients},
                 {"factor_nonzeros", c.factor_nonzeros},
-                {"seconds", c.seconds},
                 {"skipped", c.skipped},
                 {"basis_functions", c.basis_functions},
                 {"basis_functions_per_frame", c.active_per_frame}};
+    if (timings == ReportTimings::kInclude) j["seconds"] = c.seconds;
+    return j;
   };
   json curve = json::array();
   for (const FfdCandidate& c : sel.curve) curve.push_back(candidate_json(c));
@@ -54,9 +56,9 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                    {"rule", sel.rule},
                    {"validation_is_holdout", sel.by_holdout},
                    {"stopped", sel.stopped},
-                   {"seconds", sel.seconds},
                    {"key_smoothness", options.selection.key_smoothness},
                    {"curve", curve}};
+  if (timings == ReportTimings::kInclude) report["ffd"]["seconds"] = sel.seconds;
   json drivers = json::array();
   for (const DriverSpec& d : result.drivers)
     drivers.push_back(fitter::DriverName(set.rest, d));
@@ -97,8 +99,8 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                       {"example_rmse_relative", number(s.example_rmse / result.bbox_diagonal)},
                       {"holdout_rmse", number(s.holdout_rmse)},
                       {"holdout_rmse_relative", number(s.holdout_rmse / result.bbox_diagonal)},
-                      {"seconds", s.seconds},
                       {"note", s.note}});
+    if (timings == ReportTimings::kInclude) stages.back()["seconds"] = s.seconds;
   }
   report["stages"] = stages;
   report["chosen_stage"] = result.chosen_stage;

@@ -10,9 +10,14 @@
 
 namespace skinffd::cli {
 
+// Whether the report carries wall-clock seconds. The report embedded in the
+// rig file does not: the file `skinffd fit` writes is then the same bytes
+// run to run and whatever the thread count; the --report file does.
+enum class ReportTimings { kInclude, kOmit };
+
 // The report as JSON text (options, drivers, lattice, selection curve, stages).
 std::string FitReportJson(const formats::ExampleSet& set, const fitter::FitOptions& options,
-                          const fitter::FitResult& result);
+                          const fitter::FitResult& result, ReportTimings timings);
 
 // The stage table as aligned text, RMSE absolute and relative to the diagonal.
 std::string FormatStageTable(const fitter::FitResult& result);

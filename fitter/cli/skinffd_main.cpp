@@ -44,14 +44,21 @@ Status ParseAxis(const std::string& text, uint32_t* axis) {
 }
 
 Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions) {
-  unsigned l = 0, m = 0, n = 0;
-  char tail = 0;
-  if (std::sscanf(text.c_str(), "%ux%ux%u%c", &l, &m, &n, &tail) != 3)
-    return Status::Error("--lattice '" + text + "' is not of the form LxMxN (e.g. 1x3x1)");
-  for (unsigned d : {l, m, n})
-    if (d < 1 || d > skinffd::runtime::kMaxLatticeDivisions)
-      return Status::Error("--lattice divisions must be 1.." + std::to_string(skinffd::runtime::kMaxLatticeDivisions));
-  *divisions = {l, m, n};
+  // Digits only, each read in full: sscanf's %u wraps 4294967297 to 1.
+  const auto bad = [&] { return Status::Error("--lattice '" + text + "' is not of the form LxMxN (e.g. 1x3x1)"); };
+  const char* p = text.c_str();
+  for (int axis = 0; axis < 3; ++axis) {
+    if (axis > 0 && *p++ != 'x') return bad();
+    uint64_t value = 0;
+    const char* digits = p;
+    for (; *p >= '0' && *p <= '9'; ++p) value = std::min<uint64_t>(value * 10 + uint64_t(*p - '0'), UINT32_MAX + 1ull);
+    if (p == digits) return bad();
+    if (value < 1 || value > skinffd::runtime::kMaxLatticeDivisions)
+      return Status::Error("--lattice '" + text + "': divisions must be 1.." +
+                           std::to_string(skinffd::runtime::kMaxLatticeDivisions));
+    (*divisions)[axis] = uint32_t(value);
+  }
+  if (*p != '\0') return bad();
   return Status::Ok();
 }
 
@@ -64,6 +71,14 @@ Status ParseAxesMask(const std::string& text, uint32_t* mask) {
   }
   if (*mask == 0) return Status::Error("--ffd-axes is empty");
   return Status::Ok();
+}
+
+// Every file an example set was read from: what no output may replace.
+std::vector<std::string> InputsOf(const skinffd::formats::ExampleSet& set) {
+  std::vector<std::string> inputs = {set.manifest_path, set.rest.source};
+  for (const auto* list : {&set.examples, &set.holdout})
+    for (const skinffd::formats::Example& ex : *list) inputs.push_back(ex.mesh_path);
+  return inputs;
 }
 
 // ------------------------------------------------------------------ fit
@@ -109,7 +124,7 @@ int RunFit(const FitArgs& args) {
   if (args.smoothness != "auto") {
     char* end = nullptr;
     options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
-    if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0))
+    if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0) || !std::isfinite(options.selection.smoothness))
       return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
   }
   options.refinement.rounds = args.refine;
@@ -147,10 +162,20 @@ int RunFit(const FitArgs& args) {
     options.drivers.push_back(spec);
   }
 
+  for (const std::string* out : {&args.output, &args.report}) {
+    if (out->empty()) continue;
+    if (Status s = skinffd::cli::CheckOutputIsNotAnInput(*out, InputsOf(set)); !s) return Fail(s);
+    if (Status s = skinffd::cli::CheckOverwrite(*out, out == &args.output ? "rig" : "json", skinffd::cli::ForceOverwrite()); !s)
+      return Fail(s);
+  }
+  if (!args.report.empty() && skinffd::cli::SameFile(args.output, args.report))
+    return Fail(Status::Error(args.output + ": given as both the rig and the report"));
+
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
-  const std::string report = skinffd::cli::FitReportJson(set, options, result);
-  result.rig.extras.report_json = report;
+  const std::string report = skinffd::cli::FitReportJson(set, options, result, skinffd::cli::ReportTimings::kInclude);
+  result.rig.extras.report_json =
+      skinffd::cli::FitReportJson(set, options, result, skinffd::cli::ReportTimings::kOmit);
   if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
     return Fail(s);
   if (!args.report.empty())
@@ -196,22 +221,41 @@ int RunEval(const EvalArgs& args) {
 
   std::vector<double> rest(file.rig().rest_positions.begin(), file.rig().rest_positions.end());
   const double diagonal = skinffd::fitter::BoundingBoxDiagonal(rest);
-  std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
   struct Group {
     const char* label;
     const std::vector<skinffd::formats::Example>* poses;
   };
+  // Every output path is checked before the first is written: none may be
+  // an input (an --out-dir that is the set's own folder would replace its
+  // target meshes) or two poses' same file.
+  std::vector<std::string> inputs = InputsOf(set);
+  inputs.push_back(args.rig);
+  std::vector<std::string> outputs;
+  for (const auto* list : {&set.examples, &set.holdout})
+    for (const skinffd::formats::Example& ex : *list) {
+      if (Status s = CheckFileName(ex.name); !s) return Fail(std::move(s).WithContext(args.examples));
+      outputs.push_back((fs::path(args.out_dir) / (ex.name + ".obj")).string());
+      if (Status s = skinffd::cli::CheckOutputIsNotAnInput(outputs.back(), inputs); !s) return Fail(s);
+      if (Status s = skinffd::cli::CheckOverwrite(outputs.back(), "obj", skinffd::cli::ForceOverwrite()); !s) return Fail(s);
+    }
+  size_t next_output = 0;
+  std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
   for (const Group& group : {Group{"example", &set.examples}, Group{"holdout", &set.holdout}}) {
     if (group.poses->empty()) continue;
     skinffd::fitter::RigErrorReport report;
     std::vector<std::vector<float>> positions;
     if (Status s = skinffd::fitter::MeasureRigError(*deformer, *group.poses, &report, &positions); !s)
       return Fail(s);
+    // A rig whose every stored value is finite can still overflow when
+    // evaluated (the reader bounds what it can, docs/rig-file.md); a
+    // non-finite result is an error, never an RMSE of NaN and exit 0.
+    if (!std::isfinite(report.rmse))
+      return Fail(Status::Error(args.rig + ": evaluates to non-finite positions at the " + group.label +
+                                " poses of " + args.examples + " (values too large for float arithmetic)"));
     for (size_t i = 0; i < group.poses->size(); ++i) {
       const skinffd::formats::Example& ex = (*group.poses)[i];
-      if (Status s = CheckFileName(ex.name); !s) return Fail(std::move(s).WithContext(args.examples));
       const std::vector<double> mesh(positions[i].begin(), positions[i].end());
-      const std::string path = (fs::path(args.out_dir) / (ex.name + ".obj")).string();
+      const std::string& path = outputs[next_output++];
       if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name); !s)
         return Fail(s);
       std::printf("%-16s %-8s %12.6f %10.5f\n", ex.name.c_str(), group.label, report.examples[i].rmse,
@@ -295,10 +339,13 @@ int RunInspect(const std::string& path) {
 
 int main(int argc, char** argv) {
   skinffd::cli::KeepFreedMemoryForReuse();
+  skinffd::cli::ReportOutOfMemoryOnTerminate();
   CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
   app.require_subcommand(1);
   int threads = 0;
-  app.add_option("--threads", threads, "OpenMP threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  app.add_option("--threads", threads, "OpenMP threads (default: all cores)")
+      ->check(CLI::Range(0, skinffd::cli::kMaxThreads));
+  app.add_flag("--force", skinffd::cli::ForceOverwrite(), "Replace an existing output file that is not of the kind written");
 
   FitArgs fit;
   CLI::App* fit_cmd = app.add_subcommand("fit", "Fit weights and an FFD lattice to an example set; write a rig file");
@@ -317,7 +364,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   fit_cmd->add_option("--ffd-key-smoothness", fit.key_smoothness,
                       "Smoothness across a table's keys (dimensionless; 0: each key solved alone)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(skinffd::cli::FiniteNonNegative())->capture_default_str();
   fit_cmd->add_option("--validation", fit.validation,
                       "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, or auto (holdout when "
                       "the set has them); refinement chooses its round by the holdout poses only when they validate")
@@ -328,7 +375,7 @@ int main(int argc, char** argv) {
                       "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
   fit_cmd->add_option("--time-limit", fit.time_limit, "Seconds after which the FFD search starts no new configuration")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(skinffd::cli::FiniteNonNegative())->capture_default_str();
   fit_cmd->add_option("--driver-coordinates", fit.coordinates,
                       "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
                       "joint, swing-twist where it moves fewer coordinates)")
@@ -351,14 +398,14 @@ int main(int argc, char** argv) {
                       "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)");
   fit_cmd->add_option("--ffd-axes", fit.axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
   fit_cmd->add_option("--ffd-ridge", fit.regularization, "Exact solve's ridge, relative to the normal matrix")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(skinffd::cli::FiniteNonNegative())->capture_default_str();
   fit_cmd->add_flag("--compare", fit.compare, "Also run the other FFD solver, for the result table");
   fit_cmd->add_option("--initial-weights", fit.initial, "Initial weights (table's first row, weight prior)")
       ->check(CLI::IsMember({"file", "nearest-joint"}))->capture_default_str();
   fit_cmd->add_option("--prior", fit.prior, "Pull toward the initial weights (dimensionless)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(skinffd::cli::FiniteNonNegative())->capture_default_str();
   fit_cmd->add_option("--smooth", fit.smooth, "Laplacian smoothness of the weights (dimensionless; 0: off)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(skinffd::cli::FiniteNonNegative())->capture_default_str();
   fit_cmd->add_option("--candidates", fit.candidates, "Candidate joints per vertex (0: all up to 24 joints, else max(2K, K+4))")
       ->capture_default_str();
   fit_cmd->add_option("--report", fit.report, "Write the fit report (JSON) here too");
@@ -380,13 +427,26 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    return skinffd::cli::ParseFailure(app, e);
   }
-  if (threads > 0) omp_set_num_threads(threads);
-  if (fit_cmd->parsed()) return RunFit(fit);
-  if (eval_cmd->parsed()) return RunEval(eval);
-  if (inspect_cmd->parsed()) return RunInspect(inspect_path);
-  if (examples_cmd->parsed()) return run_examples();
-  if (export_cmd->parsed()) return run_export();
+  const int wanted = threads > 0 ? threads : omp_get_max_threads();
+  const int started = skinffd::cli::ThreadsThatStart(wanted);
+  if (started < wanted)
+    skinffd::cli::Warn("only " + std::to_string(started) + " of " + std::to_string(wanted) +
+                       " threads could be started (memory limit?); running on " + std::to_string(started));
+  omp_set_num_threads(started);
+  // Allocation failure anywhere (a limit on the process's memory) ends in
+  // the one error line too, not in std::terminate.
+  try {
+    if (fit_cmd->parsed()) return RunFit(fit);
+    if (eval_cmd->parsed()) return RunEval(eval);
+    if (inspect_cmd->parsed()) return RunInspect(inspect_path);
+    if (examples_cmd->parsed()) return run_examples();
+    if (export_cmd->parsed()) return run_export();
+  } catch (const std::bad_alloc&) {
+    return Fail(Status::Error("out of memory (the process's memory limit, or the machine's, was reached)"));
+  } catch (const std::exception& e) {
+    return Fail(Status::Error(std::string("internal error: ") + e.what()));
+  }
   return 1;
 }
