@@ -4,6 +4,7 @@
 #include <cctype>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <exception>
 #include <filesystem>
 #include <numbers>
@@ -17,6 +18,7 @@
 #include "formats/gltf_skin.h"
 #include "formats/json_text.h"
 #include "formats/obj_mesh.h"
+#include "runtime/rig.h"
 #include "runtime/rig_math.h"
 
 namespace skinffd::formats {
@@ -42,6 +44,12 @@ struct ManifestContext {
 };
 
 std::string Quoted(const std::string& s) { return "\"" + s + "\""; }
+
+std::string Number(double v) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", v);
+  return text;
+}
 
 // `out` gets the n numbers of `value`, which must be an array of n finite numbers.
 Status ReadNumbers(const json& value, size_t n, const std::string& what, double* out) {
@@ -78,6 +86,8 @@ std::string LowercaseExtension(const std::string& path) {
 
 // ------------------------------------------------------------------- poses
 
+constexpr double kMaxPoseRadians = 1e6 * 3.14159265358979323846 / 180;
+
 // Quaternion (x, y, z, w) from a manifest array; normalised, must be near unit.
 Status ReadUnitQuaternion(const json& value, double* q) {
   SKINFFD_RETURN_IF_ERROR(ReadNumbers(value, 4, "\"rotation\"", q));
@@ -105,7 +115,14 @@ Status ReadJointPose(const json& spec, const RestJoint& joint, double radians_pe
     return Status::Error("gives both \"euler\" and \"rotation\"");
   if (has_euler) {
     SKINFFD_RETURN_IF_ERROR(ReadNumbers(spec["euler"], 3, "\"euler\"", euler));
-    for (int i = 0; i < 3; ++i) euler[i] *= radians_per_unit;
+    for (int i = 0; i < 3; ++i) {
+      euler[i] *= radians_per_unit;
+      // Angles are read as floats by the runtime: beyond this they lose
+      // whole degrees (and 1e300 degrees is infinite there).
+      if (!(std::abs(euler[i]) <= kMaxPoseRadians))
+        return Status::Error("\"euler\" angle " + Number(euler[i] / radians_per_unit) +
+                             " is beyond +-1e6 degrees");
+    }
   } else if (spec.contains("rotation")) {
     double q[4], rest_inverse[4], relative[4];
     SKINFFD_RETURN_IF_ERROR(ReadUnitQuaternion(spec["rotation"], q));
@@ -114,7 +131,12 @@ Status ReadJointPose(const json& spec, const RestJoint& joint, double radians_pe
     rigmath::EulerXyzFromQuat(relative, euler);
   }
   if (spec.contains("translation"))
+  {
     SKINFFD_RETURN_IF_ERROR(ReadNumbers(spec["translation"], 3, "\"translation\"", translation));
+    for (int i = 0; i < 3; ++i)
+      if (!(std::abs(translation[i]) <= runtime::kMaxMagnitude))
+        return Status::Error("\"translation\" " + Number(translation[i]) + " is beyond +-1e8");
+  }
   return Status::Ok();
 }
 
@@ -165,6 +187,11 @@ Status ReadExample(const json& entry, const ManifestContext& context, Example* o
   if (!entry.is_object()) return Status::Error("must be an object");
   SKINFFD_RETURN_IF_ERROR(ReadString(entry, "name", nullptr, &out->name));
   if (out->name.empty()) return Status::Error("\"name\" is empty");
+  // Names become file names and terminal output: no control characters (a
+  // NUL truncated the output path).
+  for (unsigned char c : out->name)
+    if (c < 0x20 || c == 0x7f)
+      return Status::Error("\"name\" holds a control character (byte " + std::to_string(int(c)) + ")");
   const std::string where = "example " + Quoted(out->name);
   static const json kRestPose = json::object();
   const auto pose = entry.find("pose");

@@ -1,10 +1,16 @@
 #include "formats/example_set_writer.h"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+
+#include <fcntl.h>
+#include <stdio.h>
+#include <unistd.h>
 
 #include "formats/atomic_file.h"
 #include "formats/obj_mesh.h"
@@ -66,6 +72,64 @@ Status CopyFileAtomically(const std::string& from, const std::string& to) {
   if (ec) return Status::Error(fs::path(to).parent_path().string() + ": cannot create directory: " + ec.message());
   return WriteFileAtomically(to, std::string_view(bytes.data(), bytes.size()));
 }
+
+// An existing output folder may be replaced only if it is empty or holds an
+// example set (its examples.json says "skinffd-examples").
+Status CheckReplaceableSet(const fs::path& target) {
+  std::error_code ec;
+  const fs::file_status status = fs::symlink_status(target, ec);
+  if (!fs::exists(status)) return Status::Ok();
+  if (!fs::is_directory(status)) return Status::Error(target.string() + ": exists and is not a folder");
+  if (fs::is_empty(target, ec)) return Status::Ok();
+  std::vector<char> bytes;
+  const Status read = ReadWholeFile((target / "examples.json").string(), &bytes);
+  const std::string text(bytes.begin(), bytes.end());
+  if (!read.ok() || text.find("\"skinffd-examples\"") == std::string::npos)
+    return Status::Error(target.string() +
+                         ": exists and is not an example set (no skinffd examples.json); not replacing it: "
+                         "choose a new or empty folder");
+  return Status::Ok();
+}
+
+// A folder beside the target that the set is written into; SwapIn puts it
+// in the target's place (an atomic exchange where the system has one). The
+// destructor removes whatever is left there (a failed write, or the set
+// that was replaced).
+struct StagingFolder {
+  fs::path target, path;
+  explicit StagingFolder(const fs::path& t)
+      : target(t), path(t.string() + ".skinffd-staging-" + std::to_string(::getpid())) {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+  ~StagingFolder() {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+  Status SwapIn() {
+    std::error_code ec;
+    if (!fs::exists(fs::symlink_status(target, ec))) {
+      if (std::rename(path.c_str(), target.c_str()) != 0)
+        return Status::Error(target.string() + ": cannot move the new set into place: " + std::strerror(errno));
+      return Status::Ok();
+    }
+#if defined(__linux__) && defined(RENAME_EXCHANGE)
+    if (::renameat2(AT_FDCWD, path.c_str(), AT_FDCWD, target.c_str(), RENAME_EXCHANGE) == 0) return Status::Ok();
+#endif
+    // No atomic exchange: the old set steps aside first, so the target is
+    // briefly absent but never mixed.
+    const fs::path old = target.string() + ".skinffd-old-" + std::to_string(::getpid());
+    if (std::rename(target.c_str(), old.c_str()) != 0)
+      return Status::Error(target.string() + ": cannot move the old set aside: " + std::strerror(errno));
+    if (std::rename(path.c_str(), target.c_str()) != 0) {
+      const std::string why = std::strerror(errno);
+      std::rename(old.c_str(), target.c_str());
+      return Status::Error(target.string() + ": cannot move the new set into place: " + why);
+    }
+    fs::remove_all(old, ec);
+    return Status::Ok();
+  }
+};
 
 }  // namespace
 
@@ -161,10 +225,20 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
                                          options.holdout, &out.example_times, &out.holdout_times)
                               .WithContext(options.gltf_path));
 
+  // The set is written into a staging folder beside the output and swapped
+  // in whole at the end: a failure midway (disk full) leaves any existing
+  // set as it was, never old and new files mixed. What is replaced must be
+  // an example set (or an empty folder): never a folder of other files.
   std::error_code ec;
-  fs::create_directories(options.out_dir, ec);
+  fs::path target = fs::absolute(options.out_dir, ec).lexically_normal();
+  if (target.filename().empty()) target = target.parent_path();  // "set/"
+  SKINFFD_RETURN_IF_ERROR(CheckReplaceableSet(target));
+  if (!target.parent_path().empty()) fs::create_directories(target.parent_path(), ec);
   if (ec) return Status::Error(options.out_dir + ": cannot create directory: " + ec.message());
-  const fs::path dir(options.out_dir);
+  StagingFolder staging(target);
+  fs::create_directory(staging.path, ec);
+  if (ec) return Status::Error(staging.path.string() + ": cannot create directory: " + ec.message());
+  const fs::path& dir = staging.path;
 
   // The rest file: a copy (with its external resources), or a reference.
   const std::string source_ext = fs::path(options.gltf_path).extension().string();
@@ -173,8 +247,14 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
     out.rest = fs::absolute(options.gltf_path).lexically_normal().string();
   } else {
     out.rest = glb ? "rest.glb" : "rest.gltf";
+    const fs::path source_dir = fs::path(options.gltf_path).parent_path();
     for (const std::string& uri : animation.external_uris()) {
-      if (!IsContainedRelative(uri))
+      // Contained by name and, once links are resolved, by place: a link
+      // inside the folder to a file outside it is not copied either.
+      const fs::path base = fs::weakly_canonical(source_dir.empty() ? fs::path(".") : source_dir, ec);
+      const fs::path resolved = fs::weakly_canonical(source_dir / uri, ec);
+      const auto [end, _] = std::mismatch(base.begin(), base.end(), resolved.begin(), resolved.end());
+      if (!IsContainedRelative(uri) || end != base.end())
         return Status::Error(options.gltf_path + ": refers to \"" + uri +
                              "\" outside its folder; cannot copy it beside the rest file "
                              "(use --reference-rest to refer to the source instead)");
@@ -233,8 +313,9 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
       SKINFFD_RETURN_IF_ERROR(CopyFileAtomically((source_dir / uri).string(), (dir / uri).string()));
     SKINFFD_RETURN_IF_ERROR(CopyFileAtomically(options.gltf_path, (dir / out.rest).string()));
   }
-  out.manifest_path = (dir / "examples.json").string();
-  SKINFFD_RETURN_IF_ERROR(WriteFileAtomically(out.manifest_path, manifest.dump(2) + "\n"));
+  SKINFFD_RETURN_IF_ERROR(WriteFileAtomically((dir / "examples.json").string(), manifest.dump(2) + "\n"));
+  SKINFFD_RETURN_IF_ERROR(staging.SwapIn());
+  out.manifest_path = (target / "examples.json").string();
   *result = std::move(out);
   return Status::Ok();
 }

@@ -353,9 +353,43 @@ void RigFile::AlignedFree::operator()(std::byte* p) const {
 }
 
 Status RigFile::Load(const std::string& path, RigFile* out) {
-  std::vector<char> bytes;
-  SKINFFD_RETURN_IF_ERROR(ReadWholeFile(path, &bytes));
-  return LoadFromMemory(std::as_bytes(std::span<const char>(bytes)), out).WithContext(path);
+  // The header first: a file that is not a rig (or whose header disagrees
+  // with its size) is refused before its bytes are read, and a rig is read
+  // once, straight into the aligned storage it is parsed in.
+  char head[kHeaderBytes] = {};
+  uint64_t size = 0;
+  SKINFFD_RETURN_IF_ERROR(ReadFile(
+      path,
+      [&](uint64_t file_size, char** buffer) {
+        size = file_size;
+        *buffer = head;
+        return Status::Ok();
+      },
+      kHeaderBytes));
+  if (size >= 8 && std::memcmp(head, kMagic, 8) != 0)
+    return Status::Error(path + ": not a rig file (wrong magic number)");
+  if (size >= kHeaderBytes &&
+      GetU32(reinterpret_cast<const std::byte*>(head) + 60) != Crc32(reinterpret_cast<const std::byte*>(head), 60))
+    return Status::Error(path + ": rig file header checksum mismatch (corrupted)");
+  if (size >= kHeaderBytes && GetU64(reinterpret_cast<const std::byte*>(head) + 16) != size)
+    return Status::Error(path + ": rig file is " + std::to_string(size) + " bytes but its header says " +
+                         std::to_string(GetU64(reinterpret_cast<const std::byte*>(head) + 16)) +
+                         " (truncated or padded)");
+  RigFile file;
+  SKINFFD_RETURN_IF_ERROR(ReadFile(path, [&](uint64_t file_size, char** buffer) {
+    if (file_size != size) return Status::Error(path + ": changed while being read");
+    try {
+      file.storage_.reset(static_cast<std::byte*>(
+          ::operator new[](std::max<size_t>(size_t(file_size), 1), std::align_val_t(kRigFileAlignment))));
+    } catch (const std::bad_alloc&) {
+      return Status::Error(path + ": file too large to read (" + std::to_string(file_size) + " bytes)");
+    }
+    *buffer = reinterpret_cast<char*>(file.storage_.get());
+    return Status::Ok();
+  }));
+  SKINFFD_RETURN_IF_ERROR(file.Parse(std::span<const std::byte>(file.storage_.get(), size_t(size))).WithContext(path));
+  *out = std::move(file);
+  return Status::Ok();
 }
 
 Status RigFile::LoadFromMemory(std::span<const std::byte> bytes, RigFile* out) {

@@ -37,6 +37,7 @@
 #include "formats/crc32.h"
 #include "formats/example_manifest.h"
 #include "formats/gltf_animation.h"
+#include "formats/example_set_writer.h"
 #include "formats/gltf_export.h"
 #include "formats/gltf_skin.h"
 #include "formats/json_text.h"
@@ -676,12 +677,13 @@ TEST_F(Hostile, ManifestNonFiniteNumbers) {
     const std::string path = Write("examples.json", text);
     ExpectError(ReadExampleSet(path, &set), {path, c.expected});
   }
-  // Finite but absurd: the pose overflows once posed; the fitter refuses it.
+  // Finite but absurd: the pose would overflow once posed.
   const json absurd = Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj"),
                                 Example("b", {{"forearm", {{"euler", {0, 1e300, 0}}, {"translation", {1e300, 0, 0}}}}},
                                         kTwistArm + "/twist_050.obj")});
   const CliRun run = RunCli("fit " + Write("absurd.json", absurd.dump()) + " -o " + Path("x.rig"));
-  ExpectCliError(run, "example b", "NaN or infinite");
+  // Refused by the reader, naming the file (issue 16: the fitter's error did not).
+  ExpectCliError(run, "absurd.json", "example \"b\": joint \"forearm\": \"euler\" angle 1e+300 is beyond +-1e6 degrees");
   EXPECT_FALSE(fs::exists(Path("x.rig")));
   // An OBJ example mesh with a non-finite coordinate, through the program.
   const std::string obj = Write("bad.obj", "v 0 0 0\nv 1e999 0 0\n");
@@ -934,6 +936,18 @@ TEST_F(Hostile, GltfRequiringAnUnreadExtensionIsRefused) {
   EXPECT_TRUE(ReadGltf(gltf).ok());
 }
 
+TEST_F(Hostile, ManifestPoseBoundsAndNamesNameTheFile) {
+  const std::string mesh = kTwistArm + "/twist_015.obj";
+  ExpectError(ReadManifest(Manifest({Example("a", {{"forearm", {{"euler", {0, 1e300, 0}}}}}, mesh)})),
+              {"examples.json", "forearm", "1e+300 is beyond +-1e6 degrees"});
+  ExpectError(ReadManifest(Manifest({Example("a", {{"forearm", {{"translation", {1e39, 0, 0}}}}}, mesh)})),
+              {"examples.json", "forearm", "1e+39 is beyond +-1e8"});
+  EXPECT_TRUE(ReadManifest(Manifest({Example("a", {{"forearm", {{"euler", {0, 9e5, 0}}}}}, mesh)})).ok());
+  ExpectError(ReadManifest(Manifest({Example(std::string("a\0b", 3), TwistPose(15), mesh)})),
+              {"examples.json", "control character (byte 0)"});
+  ExpectError(ReadManifest(Manifest({Example("a\x1b[31m", TwistPose(15), mesh)})), {"control character (byte 27)"});
+}
+
 TEST_F(Hostile, ManifestKeyGivenTwice) {
   const std::string mesh = kTwistArm + "/twist_015.obj";
   const std::string rest = kTwistArm + "/rest.gltf";
@@ -1004,10 +1018,11 @@ TEST_F(Hostile, SweepOfAHugeAngleIsBounded) {
                    " --lattice 1x1x1 --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0")
                 .exit_code,
             0);
-  // One example at 1e9 degrees: the sweep grew a key every 5 degrees to it (1.6 GB).
+  // One example at 900,000 degrees (the reader refuses beyond 1e6): the
+  // sweep grew a key every 5 degrees to the angle read (1e9 degrees: 1.6 GB).
   std::ifstream in(set.manifest);
   json manifest = json::parse(in);
-  manifest["examples"][1]["pose"]["forearm"]["euler"] = {0, 1e9, 0};
+  manifest["examples"][1]["pose"]["forearm"]["euler"] = {0, 9e5, 0};
   const std::string huge = (fs::path(set.folder) / "huge.json").string();
   std::ofstream(huge) << manifest.dump();
   const std::string out = Path("sweep.glb");
@@ -1104,6 +1119,122 @@ TEST_F(Hostile, RigByteFlippedInsideEverySection) {
       ExpectError(LoadRig(flipped), {"section " + section.tag, "checksum mismatch"});
     }
   }
+}
+
+TEST_F(Hostile, ExampleSetIsReplacedWholeOrNotAtAll) {
+  ExamplesFromGltfOptions options;
+  options.gltf_path = std::string(SKINFFD_SHARED_DATA) + "/khronos/cesium_man.gltf";
+  options.frames = 4;
+  options.out_dir = Path("set");
+  ExamplesFromGltfResult result;
+  ASSERT_TRUE(WriteExamplesFromGltf(options, &result).ok());
+  auto snapshot = [&] {
+    std::map<std::string, std::string> files;
+    for (const auto& e : fs::directory_iterator(Path("set"))) files[e.path().filename().string()] = ReadBack(e.path().string());
+    return files;
+  };
+  const auto before = snapshot();
+  ASSERT_EQ(before.count("example_003.obj"), 1u);
+  // A write that fails midway (the file-size limit stops the first mesh):
+  // the old set is left exactly as it was, and no staging folder remains.
+  options.frames = 3;
+  const int status = InChild([&] {
+    ::signal(SIGXFSZ, SIG_IGN);
+    const rlimit limit{20000, 20000};
+    ::setrlimit(RLIMIT_FSIZE, &limit);
+    ExamplesFromGltfResult r;
+    return WriteExamplesFromGltf(options, &r).ok() ? 0 : 3;
+  });
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 3);
+  EXPECT_TRUE(snapshot() == before) << "the old set changed";
+  EXPECT_EQ(DirectoryEntries(), std::vector<std::string>{"set"});
+  // A write that succeeds replaces the set whole: no mesh of the old
+  // sampling is left beside the new manifest.
+  ASSERT_TRUE(WriteExamplesFromGltf(options, &result).ok());
+  const auto after = snapshot();
+  EXPECT_EQ(after.count("example_003.obj"), 0u);
+  EXPECT_EQ(after.count("example_002.obj"), 1u);
+  ExampleSet set;
+  ASSERT_TRUE(ReadExampleSet(Path("set/examples.json"), &set).ok());
+  EXPECT_EQ(set.examples.size(), 3u);
+  // A folder that is not an example set is never replaced.
+  fs::create_directories(dir_ / "mine");
+  Write("mine/notes.txt", "keep me");
+  options.out_dir = Path("mine");
+  ExpectError(WriteExamplesFromGltf(options, &result), {"mine", "is not an example set"});
+  EXPECT_EQ(ReadBack(Path("mine/notes.txt")), "keep me");
+}
+
+TEST_F(Hostile, ExampleSetDoesNotCopyALinkOutOfTheSourceFolder) {
+  // A glTF whose buffer is a link, inside its folder, to a file outside it.
+  fs::create_directories(dir_ / "src");
+  fs::create_directories(dir_ / "secret");
+  TinyGltf gltf;
+  const size_t at = gltf.buffer.size();
+  gltf.buffer += Pack<float>({0.0f}) + Pack<float>({0, 0, 0, 1});
+  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4}});
+  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at + 4}, {"byteLength", 16}});
+  gltf.doc["accessors"].push_back({{"bufferView", 4}, {"componentType", 5126}, {"count", 1}, {"type", "SCALAR"}});
+  gltf.doc["accessors"].push_back({{"bufferView", 5}, {"componentType", 5126}, {"count", 1}, {"type", "VEC4"}});
+  gltf.doc["animations"] = {{{"samplers", {{{"input", 4}, {"output", 5}}}},
+                             {"channels", {{{"sampler", 0}, {"target", {{"node", 1}, {"path", "rotation"}}}}}}}};
+  Write("secret/data.bin", gltf.buffer);
+  fs::create_symlink(dir_ / "secret" / "data.bin", dir_ / "src" / "data.bin");
+  json doc = gltf.doc;
+  doc["buffers"] = {{{"byteLength", gltf.buffer.size()}, {"uri", "data.bin"}}};
+  Write("src/model.gltf", doc.dump());
+  // The same file beside its real buffer is copied.
+  fs::create_directories(dir_ / "plain");
+  Write("plain/data.bin", gltf.buffer);
+  Write("plain/model.gltf", doc.dump());
+  {
+    ExamplesFromGltfOptions plain;
+    plain.gltf_path = Path("plain/model.gltf");
+    plain.frames = 1;
+    plain.out_dir = Path("plain_set");
+    ExamplesFromGltfResult r;
+    const Status s = WriteExamplesFromGltf(plain, &r);
+    ASSERT_TRUE(s.ok()) << s.message();
+    EXPECT_TRUE(fs::exists(dir_ / "plain_set" / "data.bin"));
+  }
+  ExamplesFromGltfOptions options;
+  options.gltf_path = Path("src/model.gltf");
+  options.frames = 1;
+  options.out_dir = Path("set");
+  ExamplesFromGltfResult result;
+  const Status status = WriteExamplesFromGltf(options, &result);
+  ExpectError(status, {"data.bin", "outside its folder"});
+  EXPECT_FALSE(fs::exists(dir_ / "set" / "data.bin"));
+}
+
+TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {
+  fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  rig.extras.joint_names = {"root", "\x1b[2Jclear", "bell\x07", "ok", "tab\there"};
+  std::string bytes;
+  ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
+  const CliRun run = RunCli("inspect " + Write("names.rig", bytes));
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  for (char c : run.output) EXPECT_TRUE(c == '\n' || (c >= 0x20 && c != 0x7f)) << "byte " << int(c);
+  EXPECT_NE(run.output.find("\\x1b[2Jclear"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("bell\\x07"), std::string::npos) << run.output;
+}
+
+TEST_F(Hostile, InspectRefusesANonRigWithoutReadingIt) {
+  // 1 GB of zeros, sparse: the reader refused it only after reading and
+  // copying all of it (2.1 GB); now the header decides first.
+  const std::string path = Path("big.rig");
+  {
+    std::ofstream out(path, std::ios::binary);
+    out.seekp((std::streamoff(1) << 30) - 1);
+    out.put('\0');
+  }
+  RigFile file;
+  ExpectError(RigFile::Load(path, &file), {"big.rig", "not a rig file (wrong magic number)"});
+  // A rig whose header says another size is refused on its header too.
+  std::string bytes = SerializeSynthetic();
+  bytes += std::string(64, '\0');
+  ExpectError(RigFile::Load(Write("padded.rig", bytes), &file), {"padded.rig", "truncated or padded"});
 }
 
 TEST_F(Hostile, FuzzRegressions) {

@@ -274,7 +274,22 @@ int RunInspect(const std::string& path) {
   if (Status s = skinffd::formats::RigFile::Load(path, &file); !s) return Fail(s);
   const skinffd::runtime::Rig& rig = file.rig();
   const auto& names = file.extras().joint_names;
-  auto joint_name = [&](uint32_t j) { return j < names.size() ? names[j] : "#" + std::to_string(j); };
+  // Names come from the file: control characters (a terminal's escape
+  // sequences) are printed as \xNN, never sent to the terminal.
+  auto joint_name = [&](uint32_t j) {
+    if (j >= names.size()) return "#" + std::to_string(j);
+    std::string printable;
+    for (unsigned char c : names[j]) {
+      if (c < 0x20 || c == 0x7f) {
+        char escaped[8];
+        std::snprintf(escaped, sizeof escaped, "\\x%02x", c);
+        printable += escaped;
+      } else {
+        printable += char(c);
+      }
+    }
+    return printable;
+  };
   std::printf("%s: rig file v%u.%u, %llu bytes\n", path.c_str(), skinffd::formats::kRigFileVersionMajor,
               file.version_minor(), static_cast<unsigned long long>(file.file_size()));
   std::printf("vertices: %u (normals: %s)\n", rig.vertex_count, rig.rest_normals.empty() ? "no" : "yes");
