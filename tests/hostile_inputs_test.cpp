@@ -119,6 +119,18 @@ struct TinyGltf {
     };
   }
   void SetFloat(size_t at, float value) { std::memcpy(&buffer[at], &value, 4); }
+  // Animation 0: one rotation key (identity at t = 0) on node 1, its input
+  // accessor (4) claiming `input_count` keys; accessors 4 and 5 on views 4, 5.
+  void AddRotationKey(int64_t input_count) {
+    const size_t at = buffer.size();
+    buffer += Pack<float>({0.0f}) + Pack<float>({0, 0, 0, 1});
+    doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4}});
+    doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at + 4}, {"byteLength", 16}});
+    doc["accessors"].push_back({{"bufferView", 4}, {"componentType", 5126}, {"count", input_count}, {"type", "SCALAR"}});
+    doc["accessors"].push_back({{"bufferView", 5}, {"componentType", 5126}, {"count", 1}, {"type", "VEC4"}});
+    doc["animations"] = {{{"samplers", {{{"input", 4}, {"output", 5}}}},
+                          {"channels", {{{"sampler", 0}, {"target", {{"node", 1}, {"path", "rotation"}}}}}}}};
+  }
   std::string Text() const {
     json d = doc;
     d["buffers"] = {{{"byteLength", buffer.size()},
@@ -904,14 +916,7 @@ TEST_F(Hostile, AnimationAccessorCountIsCheckedBeforeAllocating) {
   // A sampler input claiming 2^31 - 1 keys in a 4-byte view: the reader
   // allocated 16 GB before checking the count against its bytes.
   TinyGltf gltf;
-  const size_t at = gltf.buffer.size();
-  gltf.buffer += Pack<float>({0.0f}) + Pack<float>({0, 0, 0, 1});
-  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4}});
-  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at + 4}, {"byteLength", 16}});
-  gltf.doc["accessors"].push_back({{"bufferView", 4}, {"componentType", 5126}, {"count", 2147483647}, {"type", "SCALAR"}});
-  gltf.doc["accessors"].push_back({{"bufferView", 5}, {"componentType", 5126}, {"count", 1}, {"type", "VEC4"}});
-  gltf.doc["animations"] = {{{"samplers", {{{"input", 4}, {"output", 5}}}},
-                             {"channels", {{{"sampler", 0}, {"target", {{"node", 1}, {"path", "rotation"}}}}}}}};
+  gltf.AddRotationKey(2147483647);
   const std::string path = Write("animated.gltf", gltf.Text());
   SkinAnimation animation;
   ExpectError(SkinAnimation::Load(path, 0, &animation), {"animated.gltf", "count 2147483647 exceeds the keyframe limit"});
@@ -1171,14 +1176,7 @@ TEST_F(Hostile, ExampleSetDoesNotCopyALinkOutOfTheSourceFolder) {
   fs::create_directories(dir_ / "src");
   fs::create_directories(dir_ / "secret");
   TinyGltf gltf;
-  const size_t at = gltf.buffer.size();
-  gltf.buffer += Pack<float>({0.0f}) + Pack<float>({0, 0, 0, 1});
-  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4}});
-  gltf.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at + 4}, {"byteLength", 16}});
-  gltf.doc["accessors"].push_back({{"bufferView", 4}, {"componentType", 5126}, {"count", 1}, {"type", "SCALAR"}});
-  gltf.doc["accessors"].push_back({{"bufferView", 5}, {"componentType", 5126}, {"count", 1}, {"type", "VEC4"}});
-  gltf.doc["animations"] = {{{"samplers", {{{"input", 4}, {"output", 5}}}},
-                             {"channels", {{{"sampler", 0}, {"target", {{"node", 1}, {"path", "rotation"}}}}}}}};
+  gltf.AddRotationKey(1);
   Write("secret/data.bin", gltf.buffer);
   fs::create_symlink(dir_ / "secret" / "data.bin", dir_ / "src" / "data.bin");
   json doc = gltf.doc;
