@@ -427,10 +427,10 @@ TEST(Deformer, ValidateRejectsBadSpans) {
   Evaluator evaluator(*deformer);
   std::vector<float> euler(3 * rig.parents.size()), pos(3 * size_t(rig.vertex_count));
   std::vector<float> short_angles(2), short_out(10);
-  EXPECT_FALSE(evaluator.Validate(EulerPose{short_angles, {}}, MeshOutput{pos, 3, {}, 3}).ok());
-  EXPECT_FALSE(evaluator.Validate(EulerPose{euler, short_angles}, MeshOutput{pos, 3, {}, 3}).ok());
-  EXPECT_FALSE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{short_out, 3, {}, 3}).ok());
-  EXPECT_FALSE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{pos, 2, {}, 3}).ok());
+  EXPECT_NE(evaluator.Validate(EulerPose{short_angles, {}}, MeshOutput{pos, 3, {}, 3}).message().find("pose angles: 2 values, expected"), std::string::npos);
+  EXPECT_NE(evaluator.Validate(EulerPose{euler, short_angles}, MeshOutput{pos, 3, {}, 3}).message().find("pose translations: 2 values, expected"), std::string::npos);
+  EXPECT_NE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{short_out, 3, {}, 3}).message().find("position output holds 10 floats"), std::string::npos);
+  EXPECT_NE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{pos, 2, {}, 3}).message().find("position stride is below 3 floats"), std::string::npos);
   euler[0] = NAN;
   const Status s = evaluator.Validate(EulerPose{euler, {}}, MeshOutput{pos, 3, {}, 3});
   EXPECT_FALSE(s.ok());
@@ -441,14 +441,14 @@ TEST(Deformer, CreateRejectsInvalidRig) {
   fitter::BakedRig rig = testing::MakeSyntheticRig({});
   rig.parents[1] = 3;  // child before parent
   std::unique_ptr<Deformer> deformer;
-  EXPECT_FALSE(Deformer::Create(rig.view(), &deformer).ok());
+  EXPECT_NE(Deformer::Create(rig.view(), &deformer).message().find("must be ordered parents first"), std::string::npos);
   rig = testing::MakeSyntheticRig({});
   rig.weights[0] += 1;  // sum no longer 65535
-  EXPECT_FALSE(Deformer::Create(rig.view(), &deformer).ok());
+  EXPECT_NE(Deformer::Create(rig.view(), &deformer).message().find("weights sum to 65536/65535"), std::string::npos);
   rig = testing::MakeSyntheticRig({});
   ASSERT_FALSE(rig.joints8.empty());  // 5 joints: u8 indices
   rig.joints8[0] = 99;  // joint out of range
-  EXPECT_FALSE(Deformer::Create(rig.view(), &deformer).ok());
+  EXPECT_NE(Deformer::Create(rig.view(), &deformer).message().find("names joint 99, the skeleton has 5"), std::string::npos);
 }
 
 }  // namespace

@@ -179,9 +179,9 @@ TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
 TEST(FfdFit, BuildRejectsEmptyInputs) {
   const BakedRig rig = testing::MakeSyntheticRig({});
   FfdProblem problem;
-  EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, {}, 7, &problem).ok());
-  EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], {}, {}, ExamplesFromRig(rig, 2), 7, &problem).ok());
-  EXPECT_FALSE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, ExamplesFromRig(rig, 2), 0, &problem).ok());
+  EXPECT_NE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, {}, 7, &problem).message().find("needs at least one example"), std::string::npos);
+  EXPECT_NE(FfdProblem::Build(rig, rig.lattices[0], {}, {}, ExamplesFromRig(rig, 2), 7, &problem).message().find("needs at least one driver"), std::string::npos);
+  EXPECT_NE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, ExamplesFromRig(rig, 2), 0, &problem).message().find("no displacement axis is free"), std::string::npos);
 }
 
 }  // namespace

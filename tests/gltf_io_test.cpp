@@ -289,9 +289,9 @@ TEST(ExampleSetWriter, PlansExamplesEvenlyAndHoldoutsBetween) {
   EXPECT_EQ(ho, (std::vector<double>{1.25, 1.5, 1.75}));  // 3 in one gap split it evenly
   ASSERT_TRUE(formats::PlanFrameTimes(0, 2, false, 1, 0, &ex, &ho).ok());
   EXPECT_EQ(ex, (std::vector<double>{0}));
-  EXPECT_FALSE(formats::PlanFrameTimes(0, 2, false, 1, 1, &ex, &ho).ok());
-  EXPECT_FALSE(formats::PlanFrameTimes(1, 1, false, 2, 0, &ex, &ho).ok());
-  EXPECT_FALSE(formats::PlanFrameTimes(0, 2, false, 0, 0, &ex, &ho).ok());
+  EXPECT_NE(formats::PlanFrameTimes(0, 2, false, 1, 1, &ex, &ho).message().find("--holdout needs at least 2 frames"), std::string::npos);
+  EXPECT_NE(formats::PlanFrameTimes(1, 1, false, 2, 0, &ex, &ho).message().find("single instant (1 s)"), std::string::npos);
+  EXPECT_NE(formats::PlanFrameTimes(0, 2, false, 0, 0, &ex, &ho).message().find("--frames must be at least 1"), std::string::npos);
 }
 
 // ------------------------------------- the file's own skinning, independently

@@ -1,6 +1,6 @@
 # libFuzzer targets (configure with CXX=clang++ -DSKINFFD_FUZZ=ON; see
 # tests/fuzz/README.md). Each links the library it attacks.
-foreach(target rig_file_fuzz obj_fuzz gltf_fuzz manifest_fuzz)
+foreach(target rig_file_fuzz obj_fuzz gltf_fuzz manifest_fuzz gltf_animation_fuzz gltf_export_fuzz)
   add_executable(${target} ${target}.cpp)
   target_link_libraries(${target} PRIVATE skinffd::fitter skinffd::formats)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer)

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer targets (clang, ASan + UBSan) in ./build-fuzz and runs
 # one for a given time on a copy of its committed seed corpus.
-#   bash tests/fuzz/run.sh TARGET SECONDS      TARGET: rig_file obj gltf manifest
+#   bash tests/fuzz/run.sh TARGET SECONDS      TARGET: rig_file obj gltf manifest gltf_animation gltf_export
 # Findings (crash-*, leak-*, timeout-*) land in build-fuzz/findings/TARGET/;
 # each one becomes a regression test in tests/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-target=${1:?usage: run.sh rig_file|obj|gltf|manifest SECONDS}
+target=${1:?usage: run.sh rig_file|obj|gltf|manifest|gltf_animation|gltf_export SECONDS}
 seconds=${2:-60}
 for p in clang libclang-rt-dev libomp-dev; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
