@@ -32,7 +32,8 @@ double Binomial(uint32_t n, uint32_t k) {
 
 // Independent double-precision reference of FK + FFD + LBS: elementary
 // rotation matrices instead of quaternions for the pose, the closed-form
-// Bernstein basis, and a finite-difference deformation gradient for normals.
+// Bernstein basis and the Cox-de Boor B-spline, table hat functions by a
+// linear scan, and a finite-difference deformation gradient for normals.
 struct Reference {
   const fitter::BakedRig& rig;
 
@@ -58,23 +59,67 @@ struct Reference {
     return skin;
   }
 
-  Eigen::Vector3d Displacement(uint32_t d, const Eigen::Vector3d& p) const {
+  // The uniform cubic B-spline N on knots 0, 1, 2, 3, 4 by the Cox-de Boor
+  // recursion (not the runtime's closed-form pieces).
+  static double UniformCubicBSpline(double x) {
+    double n[4];
+    for (int i = 0; i < 4; ++i) n[i] = (x >= i && x < i + 1) ? 1.0 : 0.0;
+    for (int degree = 1; degree <= 3; ++degree)
+      for (int i = 0; i + degree < 4; ++i)
+        n[i] = ((x - i) * n[i] + (i + degree + 1 - x) * n[i + 1]) / degree;
+    return n[0];
+  }
+
+  // Basis function i along one axis of `divisions` at lattice coordinate s.
+  static double AxisBasis(LatticeBasis basis, uint32_t divisions, uint32_t i, double s) {
+    if (basis == LatticeBasis::kBernstein)
+      return Binomial(divisions, i) * std::pow(s, i) * std::pow(1 - s, divisions - i);
+    // l spans, l + 3 functions, B_i(s) = N(l s - i + 3); at s = 1 the last
+    // span's right end (N is right-open).
+    const double x = divisions * std::min(s, 1 - 1e-15) - double(i) + 3;
+    return UniformCubicBSpline(x);
+  }
+
+  // Basis function f's displacement of driver d at bind-space point p.
+  Eigen::Vector3d Displacement(uint32_t d, uint32_t f, const Eigen::Vector3d& p) const {
     const Lattice& lat = rig.lattices[rig.drivers[d].lattice];
     const Eigen::Vector3d stu = ToMat4(lat.frame).inverse().topRows<3>() * p.homogeneous();
     for (int c = 0; c < 3; ++c)
       if (stu[c] < -1e-6 || stu[c] > 1 + 1e-6) return Eigen::Vector3d::Zero();
-    const uint32_t l = lat.divisions[0], m = lat.divisions[1], n = lat.divisions[2];
+    const uint32_t extra = lat.basis == LatticeBasis::kCubicBSpline ? 3 : 1;
+    const uint32_t n0 = lat.divisions[0] + extra, n1 = lat.divisions[1] + extra, n2 = lat.divisions[2] + extra;
+    const size_t per_basis = 3 * size_t(n0) * n1 * n2;
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-    for (uint32_t k = 0; k <= n; ++k)
-      for (uint32_t j = 0; j <= m; ++j)
-        for (uint32_t i = 0; i <= l; ++i) {
-          const double b = Binomial(l, i) * std::pow(stu[0], i) * std::pow(1 - stu[0], l - i) * Binomial(m, j) *
-                           std::pow(stu[1], j) * std::pow(1 - stu[1], m - j) * Binomial(n, k) *
-                           std::pow(stu[2], k) * std::pow(1 - stu[2], n - k);
-          const float* c = &rig.coefficients[rig.drivers[d].coefficient_offset + 3 * (i + (l + 1) * (j + (m + 1) * k))];
+    for (uint32_t k = 0; k < n2; ++k)
+      for (uint32_t j = 0; j < n1; ++j)
+        for (uint32_t i = 0; i < n0; ++i) {
+          const double b = AxisBasis(lat.basis, lat.divisions[0], i, std::clamp(stu[0], 0.0, 1.0)) *
+                           AxisBasis(lat.basis, lat.divisions[1], j, std::clamp(stu[1], 0.0, 1.0)) *
+                           AxisBasis(lat.basis, lat.divisions[2], k, std::clamp(stu[2], 0.0, 1.0));
+          const float* c = &rig.coefficients[rig.drivers[d].coefficient_offset + f * per_basis +
+                                             3 * (i + n0 * (j + n1 * k))];
           sum += b * Eigen::Vector3d(c[0], c[1], c[2]);
         }
     return sum;
+  }
+
+  // The activations of driver d's basis functions at `angle`: the angle
+  // itself (linear), or a table's hat functions found by a linear scan.
+  std::vector<double> Activations(uint32_t d, double angle) const {
+    const Driver& drv = rig.drivers[d];
+    if (drv.model != DriverModel::kTable) return {angle};
+    const float* k = &rig.driver_keys[drv.key_offset];
+    const uint32_t n = drv.key_count;
+    std::vector<double> a(n, 0.0);
+    if (angle <= k[0]) a[0] = 1;
+    else if (angle >= k[n - 1]) a[n - 1] = 1;
+    else
+      for (uint32_t i = 0; i + 1 < n; ++i)
+        if (angle >= k[i] && angle < k[i + 1]) {
+          a[i] = (k[i + 1] - angle) / (k[i + 1] - k[i]);
+          a[i + 1] = (angle - k[i]) / (k[i + 1] - k[i]);
+        }
+    return a;
   }
 
   void Evaluate(const std::vector<float>& euler, const std::vector<float>& translations, std::vector<double>* pos,
@@ -88,16 +133,19 @@ struct Reference {
       Eigen::Vector3d n(rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1], rig.rest_normals[3 * v + 2]);
       Eigen::Vector3d moved = p;
       for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
-        const double angle = euler[3 * rig.drivers[d].joint + rig.drivers[d].axis];
-        moved += angle * Displacement(d, p);
-        Eigen::Matrix3d grad;
-        const double h = 1e-5;
-        for (int c = 0; c < 3; ++c) {
-          const Eigen::Vector3d e = h * Eigen::Vector3d::Unit(c);
-          grad.col(c) = (Displacement(d, p + e) - Displacement(d, p - e)) / (2 * h);
+        const std::vector<double> a = Activations(d, euler[3 * rig.drivers[d].joint + rig.drivers[d].axis]);
+        for (uint32_t f = 0; f < a.size(); ++f) {
+          if (a[f] == 0) continue;
+          moved += a[f] * Displacement(d, f, p);
+          Eigen::Matrix3d grad;
+          const double h = 1e-5;
+          for (int c = 0; c < 3; ++c) {
+            const Eigen::Vector3d e = h * Eigen::Vector3d::Unit(c);
+            grad.col(c) = (Displacement(d, f, p + e) - Displacement(d, f, p - e)) / (2 * h);
+          }
+          n -= a[f] * grad.transpose() *
+               Eigen::Vector3d(rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1], rig.rest_normals[3 * v + 2]);
         }
-        n -= angle * grad.transpose() * Eigen::Vector3d(rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1],
-                                                        rig.rest_normals[3 * v + 2]);
       }
       Mat4 m = Mat4::Zero();
       for (uint32_t k = 0; k < K; ++k) m += (rig.weights[v * K + k] / 65535.0) * skin[rig.joint(v * K + k)];
@@ -149,6 +197,25 @@ TEST(Deformer, MatchesDoubleReferenceWithNonUniformScaleAndTwoDrivers) {
   o.joints = 7;
   o.influences = 8;
   o.seed = 9;
+  ExpectMatchesReference(o);
+}
+
+TEST(Deformer, MatchesDoubleReferenceWithTableDrivers) {
+  testing::SyntheticRigOptions o;
+  o.drivers = 2;
+  o.table_keys = {-0.5f, 0.0f, 0.3f, 0.9f};
+  o.seed = 4;
+  ExpectMatchesReference(o);
+}
+
+TEST(Deformer, MatchesDoubleReferenceWithBSplineLattices) {
+  testing::SyntheticRigOptions o;
+  o.bspline = true;
+  o.drivers = 2;
+  o.seed = 6;
+  ExpectMatchesReference(o);
+  o.table_keys = {-0.7f, -0.1f, 0.0f, 0.6f};
+  o.seed = 8;
   ExpectMatchesReference(o);
 }
 

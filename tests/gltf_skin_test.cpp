@@ -480,6 +480,21 @@ TEST_F(GltfSkinTest, JointIndexOutOfRange) {
   ExpectError(document, "refers to joint 2 of a skin with 2 joints");
 }
 
+// Two non-joint nodes between hip and knee whose transforms do not commute:
+// "mid" (+1 y) and below it "turn" (Rz 90 degrees). The knee's parent offset
+// is mid * turn, by hand [Rz90 | (0, 1, 0)]; the other order, turn * mid,
+// would put the translation at (-1, 0, 0).
+TEST_F(GltfSkinTest, NonJointAncestorsComposeInHierarchyOrder) {
+  json document = gltf_.document;
+  document["nodes"].push_back({{"name", "turn"}, {"rotation", {0, 0, std::sqrt(0.5), std::sqrt(0.5)}}, {"children", {3}}});
+  document["nodes"][2]["children"] = {6};
+  RestModel model;
+  const Status status = ReadSkinnedGltf(WriteGltf(document), &model);
+  ASSERT_TRUE(status.ok()) << status.message();
+  ASSERT_EQ(model.joints[1].name, "knee");
+  ExpectAffineNear(model.joints[1].parent_offset, {0, -1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0}, 1e-12);
+}
+
 TEST_F(GltfSkinTest, NodeWithTwoParents) {
   json document = gltf_.document;
   document["nodes"][5]["children"] = {1};
