@@ -44,6 +44,9 @@ constexpr uint32_t kTagWeights = Tag("WGHT");
 constexpr uint32_t kTagFfd = Tag("FFDL");
 constexpr uint32_t kTagNames = Tag("NAME");
 constexpr uint32_t kTagReport = Tag("RPRT");
+constexpr uint32_t kTagTriangles = Tag("TRIS");
+// Triangles a rig may carry: 2^27 (twice the vertex limit, as a closed mesh has).
+constexpr uint32_t kMaxTriangles = 1u << 27;
 
 std::string TagText(uint32_t tag) {
   std::string s(4, ' ');
@@ -116,6 +119,12 @@ struct NamesLayout {
   NamesLayout(size_t J, size_t text) : skin_indices(l.Add(4 * J)), offsets(l.Add(4 * (J + 1))), text(l.Add(text)) {}
   SectionLayout l;
   ArrayRef skin_indices, offsets, text;
+};
+
+struct TrianglesLayout {
+  explicit TrianglesLayout(size_t T) : indices(l.Add(12 * T)) {}
+  SectionLayout l;
+  ArrayRef indices;
 };
 
 struct TextLayout {
@@ -267,6 +276,20 @@ Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::s
     w.Put(lay.skin_indices, std::span<const uint32_t>(skin_indices));
     w.Put(lay.offsets, std::span<const uint32_t>(offsets));
     w.Put(lay.text, std::span<const char>(text.data(), text.size()));
+    sections.push_back(std::move(w));
+  }
+  if (!extras.triangles.empty()) {
+    if (extras.triangles.size() % 3 != 0 || extras.triangles.size() / 3 > kMaxTriangles)
+      return Status::Error("rig file: " + std::to_string(extras.triangles.size()) +
+                           " triangle indices, not a multiple of 3 within the limit");
+    for (uint32_t i : extras.triangles)
+      if (i >= rig.vertex_count)
+        return Status::Error("rig file: triangle index " + std::to_string(i) + " is not a vertex (" +
+                             std::to_string(rig.vertex_count) + ")");
+    TrianglesLayout lay(extras.triangles.size() / 3);
+    SectionWriter w(kTagTriangles, false, lay.l.total());
+    w.SetCount(0, uint32_t(extras.triangles.size() / 3));
+    w.Put(lay.indices, std::span<const uint32_t>(extras.triangles));
     sections.push_back(std::move(w));
   }
   if (!extras.report_json.empty()) {
@@ -441,7 +464,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
   if (GetU32(base + 28) != Crc32(base + kHeaderBytes, table_end - kHeaderBytes))
     return Status::Error("rig file section table checksum mismatch (corrupted)");
 
-  SectionBytes skel, geom, wght, ffd, names, report;
+  SectionBytes skel, geom, wght, ffd, names, report, triangles;
   sections_.clear();
   for (uint32_t i = 0; i < section_count; ++i) {
     const std::byte* e = base + kHeaderBytes + kSectionEntryBytes * i;
@@ -462,6 +485,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     else if (tag == kTagFfd) slot = &ffd;
     else if (tag == kTagNames) slot = &names;
     else if (tag == kTagReport) slot = &report;
+    else if (tag == kTagTriangles) slot = &triangles;
     sections_.push_back({TagText(tag), required, offset, length, slot != nullptr});
     if (slot == nullptr) {
       // A newer writer's addition: skip it if optional, refuse if required.
@@ -472,7 +496,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
     *slot = SectionBytes{base + offset, size_t(length)};
     // The count header's unused words are zero (docs/rig-file.md).
-    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport ? 1 : 2;
+    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport || tag == kTagTriangles ? 1 : 2;
     for (int k = used; k < int(kSectionHeaderBytes / 4); ++k)
       if (slot->Count(k) != 0) return Status::Error(name + " count header has a non-zero reserved word");
   }
@@ -564,6 +588,18 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     TextLayout lay(text_bytes);
     SKINFFD_RETURN_IF_ERROR(CheckFits("RPRT", lay.l, report));
     extras_.report_json.assign(report.Array<char>(lay.text).data(), text_bytes);
+  }
+  if (triangles.data != nullptr) {
+    const uint32_t T = triangles.Count(0);
+    SKINFFD_RETURN_IF_ERROR(CheckCount("triangle count", T, kMaxTriangles));
+    TrianglesLayout lay(T);
+    SKINFFD_RETURN_IF_ERROR(CheckFits("TRIS", lay.l, triangles));
+    const auto indices = triangles.Array<uint32_t>(lay.indices);
+    for (uint32_t i : indices)
+      if (i >= rig.vertex_count)
+        return Status::Error("TRIS section index " + std::to_string(i) + " is not a vertex (the rig has " +
+                             std::to_string(rig.vertex_count) + ")");
+    extras_.triangles.assign(indices.begin(), indices.end());
   }
   rig_ = rig;
   return Status::Ok();

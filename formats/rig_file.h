@@ -29,6 +29,9 @@ struct RigFileExtras {
   std::vector<std::string> joint_names;  // empty, or one per joint
   std::vector<uint32_t> skin_indices;    // empty, or one per joint
   std::string report_json;               // empty: no report section
+  // The rest mesh's triangles, 3 vertex indices each (empty: a point cloud),
+  // so that an exported rig is a mesh without its example set.
+  std::vector<uint32_t> triangles;
 };
 
 struct RigFileSection {

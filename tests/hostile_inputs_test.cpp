@@ -1111,6 +1111,25 @@ TEST_F(Hostile, RigReservedFieldsAreChecked) {
     ExpectError(LoadRig(PatchCount(bytes, tag, 9, 7)), {std::string("section ") + tag, "reserved word"});
 }
 
+TEST_F(Hostile, RigTrianglesAreChecked) {
+  fitter::BakedRig rig = testing::MakeSyntheticRig({});  // 500 vertices
+  rig.extras.triangles = {0, 1, 2, 2, 1, 499};
+  std::string bytes;
+  ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
+  RigFile file;
+  ASSERT_TRUE(LoadRig(bytes, &file).ok());
+  EXPECT_EQ(file.extras().triangles, rig.extras.triangles);
+  // An index past the last vertex, patched into the file (checksums fixed).
+  size_t tris = 0;
+  const size_t at = SectionOffset(bytes, "TRIS", &tris) + 64 + 4 * 5;
+  ExpectError(LoadRig(PatchValue(bytes, at, uint32_t(500))), {"TRIS section index 500 is not a vertex"});
+  // And the writer refuses one.
+  rig.extras.triangles = {0, 1, 500};
+  ExpectError(SerializeRig(rig.view(), rig.extras, &bytes), {"triangle index 500 is not a vertex"});
+  rig.extras.triangles = {0, 1};
+  ExpectError(SerializeRig(rig.view(), rig.extras, &bytes), {"not a multiple of 3"});
+}
+
 TEST_F(Hostile, RigByteFlippedInsideEverySection) {
   // Each section's own checksum catches a change inside it (the bit-flip
   // test elsewhere flips bytes at fixed offsets, which missed FFDL's).

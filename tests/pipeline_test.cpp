@@ -15,6 +15,7 @@
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/example_manifest.h"
+#include "formats/gltf_skin.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
 #include "runtime/lattice_ffd.h"
@@ -362,6 +363,19 @@ TEST_F(Cli, FitEvalInspectAgree) {
   ASSERT_EQ(inspect.exit_code, 0) << inspect.output;
   EXPECT_NE(inspect.output.find("forearm:y"), std::string::npos) << inspect.output;
   EXPECT_NE(inspect.output.find("SKEL"), std::string::npos) << inspect.output;
+  EXPECT_NE(inspect.output.find("triangles: 4800"), std::string::npos) << inspect.output;
+
+  // The rig carries the rest mesh's triangles: exported without its example
+  // set it is a mesh, with the triangles of the source rest.gltf.
+  const std::string glb = (dir_ / "arm.glb").string();
+  const CliRun exported = RunCli("export " + rig + " -o " + glb);
+  ASSERT_EQ(exported.exit_code, 0) << exported.output;
+  EXPECT_NE(exported.output.find("(triangles)"), std::string::npos) << exported.output;
+  formats::RestModel source, round_trip;
+  ASSERT_TRUE(formats::ReadSkinnedGltf(std::string(SKINFFD_SHARED_DATA) + "/twist-arm/rest.gltf", &source).ok());
+  ASSERT_TRUE(formats::ReadSkinnedGltf(glb, &round_trip).ok());
+  ASSERT_EQ(source.triangles.size(), 3u * 4800);
+  EXPECT_EQ(round_trip.triangles, source.triangles);
 }
 
 TEST_F(Cli, FitWritesTheSameFileWhateverTheThreadCount) {

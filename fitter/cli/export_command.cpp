@@ -30,6 +30,7 @@ int RunExport(const ExportArgs& args) {
   std::vector<std::string> inputs = {args.rig};
   formats::GltfExportOptions options;
   options.joint_names = file.extras().joint_names;
+  options.triangles = file.extras().triangles;  // the rig's own (TRIS), if it has them
   options.sweep = args.animation;
   options.sweep_default = args.sweep_degrees * std::numbers::pi / 180;
   if (!args.examples.empty()) {

@@ -292,7 +292,8 @@ int RunInspect(const std::string& path) {
   };
   std::printf("%s: rig file v%u.%u, %llu bytes\n", path.c_str(), skinffd::formats::kRigFileVersionMajor,
               file.version_minor(), static_cast<unsigned long long>(file.file_size()));
-  std::printf("vertices: %u (normals: %s)\n", rig.vertex_count, rig.rest_normals.empty() ? "no" : "yes");
+  std::printf("vertices: %u (normals: %s), triangles: %zu\n", rig.vertex_count, rig.rest_normals.empty() ? "no" : "yes",
+              file.extras().triangles.size() / 3);
   std::printf("joints: %u\n", rig.skeleton.joint_count);
   for (uint32_t j = 0; j < rig.skeleton.joint_count; ++j) {
     const int32_t p = rig.skeleton.parents[j];
