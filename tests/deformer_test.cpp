@@ -190,6 +190,40 @@ void ExpectMatchesReference(const testing::SyntheticRigOptions& options) {
 
 TEST(Deformer, MatchesDoubleReference) { ExpectMatchesReference({}); }
 
+// Output normals are unit vectors to float precision at every kernel level:
+// |n| within 2e-6 of 1, whatever the pose (by definition; no reference
+// needed). A reciprocal square root estimate alone (rsqrt14: 2^-14
+// relative, rsqrt: 1.5 * 2^-12) is off by about 1e-4; one Newton step
+// brings it to about 1e-7.
+TEST(Deformer, NormalsAreUnitAtEveryLevel) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 1000;
+  o.drivers = 2;
+  o.non_uniform_scale = true;
+  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    SCOPED_TRACE(SimdLevelName(level));
+    EvaluatorOptions options;
+    options.simd_level = level;
+    Evaluator evaluator(*deformer, options);
+    double worst = 0;
+    for (uint32_t seed = 1; seed <= 4; ++seed) {
+      std::vector<float> euler, translations;
+      testing::MakeRandomPose(rig, seed, &euler, &translations);
+      std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
+      evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3});
+      for (uint32_t v = 0; v < rig.vertex_count; ++v) {
+        const double x = nrm[3 * v], y = nrm[3 * v + 1], z = nrm[3 * v + 2];
+        worst = std::max(worst, std::abs(std::sqrt(x * x + y * y + z * z) - 1));
+      }
+    }
+    EXPECT_LT(worst, 2e-6);
+  }
+}
+
 TEST(Deformer, MatchesDoubleReferenceWithNonUniformScaleAndTwoDrivers) {
   testing::SyntheticRigOptions o;
   o.non_uniform_scale = true;
