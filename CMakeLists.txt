@@ -16,6 +16,22 @@ option(SKINFFD_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SKINFFD_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(SKINFFD_SANITIZE "Build everything with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(SKINFFD_FUZZ "Build the libFuzzer targets (clang only)" OFF)
+# The runtime alone: the runtime, the rig-file reader and the C API, needing
+# the standard library (and OpenMP, below) and nothing else; no fitter, no
+# tools, no tests.
+option(SKINFFD_RUNTIME_ONLY "Build only the runtime, the rig-file reader and the C API" OFF)
+# OpenMP threads the runtime's vertex loop above 16k vertices (2 threads:
+# 1.9x one at 100k vertices, README). Off: the caller's thread runs it all,
+# for engines with their own job system.
+option(SKINFFD_OPENMP "Thread the runtime's vertex loop with OpenMP" ON)
+if(SKINFFD_RUNTIME_ONLY)
+  set(SKINFFD_BUILD_TESTS OFF)
+  set(SKINFFD_BUILD_BENCH OFF)
+  set(SKINFFD_FUZZ OFF)
+elseif(NOT SKINFFD_OPENMP)
+  message(FATAL_ERROR "SKINFFD_OPENMP=OFF is for the runtime alone (SKINFFD_RUNTIME_ONLY=ON): the fitter needs OpenMP")
+endif()
+include(GNUInstallDirs)
 
 add_compile_options(-Wall -Wextra)
 if(SKINFFD_SANITIZE)
@@ -28,15 +44,24 @@ if(SKINFFD_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-find_package(OpenMP REQUIRED COMPONENTS CXX)
-find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(nlohmann_json 3.10 REQUIRED)
-find_package(TinyGLTF REQUIRED)
-find_package(CLI11 REQUIRED)
+if(SKINFFD_OPENMP)
+  find_package(OpenMP REQUIRED COMPONENTS CXX)
+endif()
+if(NOT SKINFFD_RUNTIME_ONLY)
+  # The tools' dependencies, needed only for the tools.
+  find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+  find_package(nlohmann_json 3.10 REQUIRED)
+  find_package(TinyGLTF REQUIRED)
+  find_package(CLI11 REQUIRED)
+endif()
 
 add_subdirectory(runtime)
 add_subdirectory(formats)
-add_subdirectory(fitter)
+add_subdirectory(bindings/c)
+if(NOT SKINFFD_RUNTIME_ONLY)
+  add_subdirectory(fitter)
+endif()
+include(cmake/install.cmake)
 
 if(SKINFFD_BUILD_TESTS)
   find_package(GTest REQUIRED)

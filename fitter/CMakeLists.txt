@@ -21,4 +21,10 @@ target_link_libraries(skinffd_fitter
   PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX
   PRIVATE ${CHOLMOD_LIBRARY})
 
+# Installed for the tools component (headers as "fitter/bake.h" under include/skinffd).
+target_include_directories(skinffd_fitter INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/skinffd>)
+set_target_properties(skinffd_fitter PROPERTIES EXPORT_NAME fitter)
+install(FILES bake.h ffd_fit.h ffd_selection.h fit_pipeline.h golden_section.h region_ffd.h rig_error.h
+  weight_solver.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/fitter COMPONENT tools)
+
 add_subdirectory(cli)

@@ -7,6 +7,12 @@ add_library(skinffd_rig_file STATIC
 )
 add_library(skinffd::rig_file ALIAS skinffd_rig_file)
 target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
+set_target_properties(skinffd_rig_file PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME rig_file)
+install(FILES rig_file.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT runtime)
+
+if(SKINFFD_RUNTIME_ONLY)
+  return()
+endif()
 
 # Interchange formats for the tools: manifest, glTF, OBJ.
 add_library(skinffd_formats STATIC
@@ -23,3 +29,9 @@ add_library(skinffd::formats ALIAS skinffd_formats)
 target_link_libraries(skinffd_formats
   PUBLIC skinffd::rig_file
   PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json)
+# Installed for the tools component, whose headers keep the tree's spelling
+# ("formats/example_set.h") under include/skinffd.
+target_include_directories(skinffd_formats INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/skinffd>)
+set_target_properties(skinffd_formats PROPERTIES EXPORT_NAME formats)
+install(FILES atomic_file.h example_manifest.h example_set.h example_set_writer.h gltf_animation.h gltf_export.h
+  gltf_skin.h obj_mesh.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT tools)

@@ -14,8 +14,8 @@
 #include <string>
 #include <vector>
 
-#include "runtime/rig.h"
-#include "runtime/status.h"
+#include "../runtime/rig.h"
+#include "../runtime/status.h"
 
 namespace skinffd::formats {
 

@@ -5,7 +5,9 @@
 #include <cstdint>
 #include <string>
 
+#ifdef _OPENMP
 #include <omp.h>
+#endif
 
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
@@ -17,11 +19,18 @@ bool SimdLevelSupported(SimdLevel level) {
     case SimdLevel::kAuto:
     case SimdLevel::kScalar:
       return true;
+#if SKINFFD_X86_KERNELS
     case SimdLevel::kAvx2:
       return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
     case SimdLevel::kAvx512:
       return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
              __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl");
+#else
+    // Not built for x86-64: only the portable kernel exists.
+    case SimdLevel::kAvx2:
+    case SimdLevel::kAvx512:
+      return false;
+#endif
   }
   return false;
 }
@@ -252,6 +261,43 @@ void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
   Deform(out);
 }
 
+Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const {
+  const Rig& rig = deformer_.rig();
+  if (pose.skin_matrices.size() != rig.skeleton.joint_count)
+    return Status::Error("pose holds " + std::to_string(pose.skin_matrices.size()) + " skin matrices, the rig has " +
+                         std::to_string(rig.skeleton.joint_count) + " joints");
+  for (size_t j = 0; j < pose.skin_matrices.size(); ++j)
+    for (const float* e = &pose.skin_matrices[j].m[0][0]; e != &pose.skin_matrices[j].m[0][0] + 12; ++e)
+      if (!std::isfinite(*e)) return Status::Error("skin matrix of joint " + std::to_string(j) + " is not finite");
+  if (pose.driver_values.size() != rig.drivers.size())
+    return Status::Error("pose holds " + std::to_string(pose.driver_values.size()) + " driver values, the rig has " +
+                         std::to_string(rig.drivers.size()) + " drivers");
+  for (size_t d = 0; d < pose.driver_values.size(); ++d)
+    if (!std::isfinite(pose.driver_values[d]))
+      return Status::Error("value of driver " + std::to_string(d) + " is not finite");
+  return ValidateOutput(out);
+}
+
+void Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
+  const Rig& rig = deformer_.rig();
+  std::copy(pose.skin_matrices.begin(), pose.skin_matrices.end(), skin_.begin());
+  float* activation = activations_.data();
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    DriverBasisActivations(rig.drivers[d], rig.driver_keys.data(), pose.driver_values[d], activation);
+    activation += DriverBasisCount(rig.drivers[d]);
+  }
+  Deform(out);
+}
+
+void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations, std::span<float> values) {
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    const Driver& driver = rig.drivers[d];
+    float relative[4];
+    RotationRelativeToRest(rig.skeleton, driver.joint, &local_rotations[4 * driver.joint], relative);
+    values[d] = DriverValueFromRelativeRotation(driver, relative);
+  }
+}
+
 void Evaluator::Deform(const MeshOutput& out) {
   const Deformer& df = deformer_;
   const Rig& rig = df.rig();
@@ -318,10 +364,13 @@ void Evaluator::Deform(const MeshOutput& out) {
   streamed_normals_ = a.stream_normals;
 
   void (*run)(const kernel::Args&, uint32_t, uint32_t) = kernel::RunScalar;
+#if SKINFFD_X86_KERNELS
   if (per_vertex_kernel_) run = kernel::RunAvx2;
   else if (level_ == SimdLevel::kAvx512) run = kernel::RunAvx512;
+#endif
 
   const uint32_t blocks = df.block_count_;
+#ifdef _OPENMP
   const bool parallel = V >= options_.parallel_threshold && blocks > 1;
   const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
   if (!parallel || threads <= 1) {
@@ -337,6 +386,10 @@ void Evaluator::Deform(const MeshOutput& out) {
     const uint32_t begin = uint32_t(uint64_t(blocks) * t / n), end = uint32_t(uint64_t(blocks) * (t + 1) / n);
     if (begin < end) run(a, begin, end);
   }
+#else
+  // Built without OpenMP (SKINFFD_OPENMP=OFF): the caller's thread runs all.
+  run(a, 0, blocks);
+#endif
 }
 
 }  // namespace skinffd::runtime

@@ -29,9 +29,9 @@
 #include <span>
 #include <vector>
 
-#include "runtime/kernel.h"
-#include "runtime/rig.h"
-#include "runtime/skeleton_pose.h"
+#include "kernel.h"
+#include "rig.h"
+#include "skeleton_pose.h"
 
 namespace skinffd::runtime {
 
@@ -139,16 +139,38 @@ struct EvaluatorOptions {
   size_t streaming_threshold_bytes = size_t(2) << 20;
 };
 
+// A pose as an engine that runs its own forward kinematics hands it in:
+// the skin matrices it would upload for GPU skinning, and the drivers' values.
+struct SkinnedPose {
+  // J entries, joint order of the rig: model-space joint matrix times the
+  // joint's inverse bind matrix (Skeleton::inverse_bind), row-major 3x4, no
+  // alignment needed (copied into the evaluator's table). The same matrices
+  // ComputeSkinMatrices returns.
+  std::span<const Affine3f> skin_matrices;
+  // One value per driver, in Rig::drivers order: the coordinate the driver
+  // reads, in radians (DriverValueFromEuler / DriverValueFromRelativeRotation
+  // from the joint's local rotation, or ComputeDriverValues). Finite.
+  std::span<const float> driver_values;
+};
+
+// The driver values of a pose given as local rotations (QuaternionPose's
+// `rotations`, 4J floats): what an engine calls once per frame before
+// Run(SkinnedPose). `values` holds rig.drivers.size() floats. Cost O(drivers).
+void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations, std::span<float> values);
+
 class Evaluator {
  public:
   explicit Evaluator(const Deformer& deformer, EvaluatorOptions options = {});
 
   Status Validate(const EulerPose& pose, const MeshOutput& out) const;
   Status Validate(const QuaternionPose& pose, const MeshOutput& out) const;
+  Status Validate(const SkinnedPose& pose, const MeshOutput& out) const;
 
   // Evaluate; the pose and output must have passed Validate().
   void Run(const EulerPose& pose, const MeshOutput& out);
   void Run(const QuaternionPose& pose, const MeshOutput& out);
+  // The engine's entry: no forward kinematics, the matrices are used as given.
+  void Run(const SkinnedPose& pose, const MeshOutput& out);
 
   // The skin matrices of the last Run (J entries).
   std::span<const Affine3f> skin_matrices() const { return skin_; }

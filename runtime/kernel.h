@@ -51,6 +51,14 @@
 #include <new>
 #include <type_traits>
 
+// The AVX2 and AVX-512 kernels exist only in an x86-64 build (the build
+// compiles their files only there); elsewhere the portable kernel runs.
+#if defined(__x86_64__) || defined(_M_X64)
+#define SKINFFD_X86_KERNELS 1
+#else
+#define SKINFFD_X86_KERNELS 0
+#endif
+
 namespace skinffd::runtime::kernel {
 
 inline constexpr uint32_t kBlock = 16;
@@ -114,8 +122,10 @@ struct Args {
 // Evaluate blocks [block_begin, block_end). Each vertex's result depends on
 // nothing but its own data, so any partition of blocks gives the same bits.
 void RunScalar(const Args& args, uint32_t block_begin, uint32_t block_end);
+#if SKINFFD_X86_KERNELS
 void RunAvx2(const Args& args, uint32_t block_begin, uint32_t block_end);
 void RunAvx512(const Args& args, uint32_t block_begin, uint32_t block_end);
+#endif
 
 // Calls fn(std::integral_constant<uint32_t, K>) for K = influences (1..8),
 // so the SIMD kernels get K at compile time: their pair loop unrolls into

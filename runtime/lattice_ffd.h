@@ -15,7 +15,7 @@
 #include <cstdint>
 #include <span>
 
-#include "runtime/rig.h"
+#include "rig.h"
 
 namespace skinffd::runtime {
 

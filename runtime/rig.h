@@ -124,8 +124,9 @@ enum class DriverModel : uint32_t {
 enum class DriverCoordinate : uint32_t {
   // The Euler angle about `axis` (the rig's rotation order, posed local
   // rotation = R_rest * Rz(z) * Ry(y) * Rx(x)), wrapped to [-pi, pi]. From a
-  // quaternion pose: the decomposition with the middle (y) angle in
-  // [-pi/2, pi/2].
+  // quaternion pose: the decomposition nearest rest, |x| + |z| <= pi
+  // (rigmath::EulerXyzFromMatrix), so a twist of 100 degrees about y reads
+  // 100 either way.
   kEuler = 0,
   // Swing-twist about the joint's own `axis` (the bone axis): relative
   // rotation = swing * twist, twist a rotation about `axis`, swing about an

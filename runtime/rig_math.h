@@ -61,6 +61,11 @@ void QuatToMatrix(const T* q, T* r) {
 }
 
 // Euler XYZ angles of a row-major rotation matrix R = Rz(z) Ry(y) Rx(x).
+// Every rotation has two triples, (x, y, z) and (x - pi sgn x, sgn(y) pi - y,
+// z - pi sgn z); this returns the one nearest rest, |x| + |z| <= pi, so y may
+// pass a quarter turn. A twist of 100 degrees about y then reads back as
+// (0, 100, 0), not as (180, 80, 180): a driver on the middle axis sees the
+// same value whether the pose came as Euler angles or as a quaternion.
 // At the singularity |y| = pi/2 the split between x and z is arbitrary; x = 0.
 template <typename T>
 void EulerXyzFromMatrix(const T* r, T* euler) {
@@ -72,6 +77,12 @@ void EulerXyzFromMatrix(const T* r, T* euler) {
   } else {
     euler[0] = 0;
     euler[2] = std::atan2(-r[1], r[4]);
+  }
+  const T pi = T(3.14159265358979323846);
+  if (std::abs(euler[0]) + std::abs(euler[2]) > pi) {
+    euler[0] -= std::copysign(pi, euler[0]);
+    euler[1] = std::copysign(pi, euler[1]) - euler[1];
+    euler[2] -= std::copysign(pi, euler[2]);
   }
 }
 

@@ -3,7 +3,7 @@
 
 #include <span>
 
-#include "runtime/rig.h"
+#include "rig.h"
 
 namespace skinffd::runtime {
 
@@ -47,9 +47,9 @@ void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float sw
 // The value driver `driver` reads (runtime/rig.h, DriverCoordinate), from its
 // joint's Euler angles relative to rest (3 floats, as EulerPose holds them),
 // or from the joint's rotation relative to rest (R_rest^-1 * R, a unit
-// quaternion). The two agree on the same rotation, except that an Euler
-// coordinate read from Euler angles keeps the given middle angle (wrapped),
-// where the quaternion's decomposition keeps it in [-pi/2, pi/2].
+// quaternion). The two agree on the same rotation whenever the given Euler
+// angles (wrapped) have |x| + |z| <= pi: the quaternion's decomposition is
+// the one nearest rest (rigmath::EulerXyzFromMatrix).
 float DriverValueFromEuler(const Driver& driver, const float* euler_rad);
 float DriverValueFromRelativeRotation(const Driver& driver, const float* relative_rotation);
 

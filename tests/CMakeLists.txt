@@ -61,3 +61,35 @@ add_executable(skinffd_sculpt_walk data/sculpt_walk.cpp)
 target_link_libraries(skinffd_sculpt_walk PRIVATE skinffd::formats skinffd::runtime)
 target_compile_definitions(gltf_io_tests PRIVATE SKINFFD_SCULPT_WALK="$<TARGET_FILE:skinffd_sculpt_walk>")
 add_dependencies(gltf_io_tests skinffd_sculpt_walk)
+
+# The C API from a C program (tests/consumer/pose_rig.c, compiled as C99),
+# in the tree so the sanitizer build checks it too: it poses a twist-arm rig
+# the fixture fits, and must give `skinffd eval`'s mesh.
+enable_language(C)
+add_executable(c_api_test consumer/pose_rig.c)
+set_target_properties(c_api_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_compile_options(c_api_test PRIVATE -pedantic)
+target_link_libraries(c_api_test PRIVATE skinffd::c m)
+set(SKINFFD_C_API_WORK "${CMAKE_CURRENT_BINARY_DIR}/c_api")
+add_test(NAME CApi.FitAndEvalTheTwistArm COMMAND bash -c
+  "rm -rf '${SKINFFD_C_API_WORK}' && mkdir -p '${SKINFFD_C_API_WORK}' && \
+   '$<TARGET_FILE:skinffd>' fit '${SKINFFD_SHARED_DATA}/twist-arm/examples.json' -o '${SKINFFD_C_API_WORK}/arm.rig' \
+     --ffd-model table --lattice 1x3x1 --lattice-basis bspline --ffd-smoothness 0 --refine 0 >/dev/null && \
+   '$<TARGET_FILE:skinffd>' eval '${SKINFFD_C_API_WORK}/arm.rig' \
+     --examples '${SKINFFD_SHARED_DATA}/twist-arm/examples.json' --out-dir '${SKINFFD_C_API_WORK}/eval' >/dev/null")
+set_tests_properties(CApi.FitAndEvalTheTwistArm PROPERTIES FIXTURES_SETUP c_api_rig)
+add_test(NAME CApi.PoseTheTwistArmFromC COMMAND bash -c
+  "for a in 0 15 50 85 100; do n=$(printf twist_%03d $a); \
+     '$<TARGET_FILE:c_api_test>' '${SKINFFD_C_API_WORK}/arm.rig' forearm 0 $a 0 '${SKINFFD_C_API_WORK}/c_'$n.obj && \
+     python3 '${CMAKE_CURRENT_SOURCE_DIR}/consumer/compare_obj.py' '${SKINFFD_C_API_WORK}/eval/'$n.obj \
+       '${SKINFFD_C_API_WORK}/c_'$n.obj 1e-6 || exit 1; done")
+set_tests_properties(CApi.PoseTheTwistArmFromC PROPERTIES FIXTURES_REQUIRED c_api_rig)
+
+# The installed package, consumed by projects outside the tree
+# (tests/consumer/run.sh). Not under the sanitizers: the consumers are built
+# without them.
+if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
+  add_test(NAME Install.ConsumerProjectsMatchEval COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh"
+    "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}" "${CMAKE_CURRENT_BINARY_DIR}/consumer" "${SKINFFD_SHARED_DATA}")
+  set_tests_properties(Install.ConsumerProjectsMatchEval PROPERTIES TIMEOUT 900)
+endif()

@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <memory>
 
 #include <Eigen/Dense>
@@ -159,8 +160,18 @@ struct Reference {
   }
 };
 
-void ExpectMatchesReference(const testing::SyntheticRigOptions& options) {
+// Which entry of the Evaluator a reference comparison goes through.
+enum class PoseEntry {
+  kEuler,  // Run(EulerPose): the runtime's own FK
+  // Run(SkinnedPose): skin matrices from the reference's double-precision FK
+  // (elementary rotations, not the runtime's quaternions) and driver values
+  // read off the Euler angles by hand, as an engine would hand them in.
+  kEngine,
+};
+
+void ExpectMatchesReference(const testing::SyntheticRigOptions& options, PoseEntry entry = PoseEntry::kEuler) {
   const fitter::BakedRig rig = testing::MakeSyntheticRig(options);
+  const Reference reference{rig};
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   // Every kernel level this CPU has.
@@ -174,12 +185,25 @@ void ExpectMatchesReference(const testing::SyntheticRigOptions& options) {
       std::vector<float> euler, translations;
       testing::MakeRandomPose(rig, seed, &euler, &translations);
       std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
-      const EulerPose pose{euler, translations};
       const MeshOutput out{pos, 3, nrm, 3};
-      ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-      evaluator.Run(pose, out);
+      if (entry == PoseEntry::kEuler) {
+        const EulerPose pose{euler, translations};
+        ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+        evaluator.Run(pose, out);
+      } else {
+        const std::vector<Mat4> skin = reference.SkinMatrices(euler, translations);
+        std::vector<Affine3f> matrices(skin.size());
+        for (size_t j = 0; j < skin.size(); ++j)
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 4; ++c) matrices[j].m[r][c] = float(skin[j](r, c));
+        std::vector<float> values;
+        for (const Driver& d : rig.drivers) values.push_back(euler[3 * d.joint + d.axis]);
+        const SkinnedPose pose{matrices, values};
+        ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+        evaluator.Run(pose, out);
+      }
       std::vector<double> ref_pos, ref_nrm;
-      Reference{rig}.Evaluate(euler, translations, &ref_pos, &ref_nrm);
+      reference.Evaluate(euler, translations, &ref_pos, &ref_nrm);
       for (size_t i = 0; i < pos.size(); ++i) {
         ASSERT_NEAR(pos[i], ref_pos[i], 1e-4 * (1 + std::abs(ref_pos[i]))) << "position " << i;
         ASSERT_NEAR(nrm[i], ref_nrm[i], 2e-3) << "normal " << i;
@@ -498,6 +522,74 @@ TEST(Deformer, QuaternionPoseEqualsEulerPose) {
   ASSERT_TRUE(evaluator.Validate(qpose, MeshOutput{b, 3, {}, 3}).ok());
   evaluator.Run(qpose, MeshOutput{b, 3, {}, 3});
   for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], b[i], 1e-5);
+}
+
+// The engine's entry (SkinnedPose) gives the double reference's mesh, at
+// every kernel level, for linear drivers on a Bernstein lattice and table
+// drivers on a B-spline one.
+TEST(Deformer, EngineSkinMatricesAndDriverValuesMatchDoubleReference) {
+  testing::SyntheticRigOptions o;
+  o.drivers = 2;
+  o.seed = 12;
+  ExpectMatchesReference(o, PoseEntry::kEngine);
+  o.bspline = true;
+  o.table_keys = {-0.6f, 0.0f, 0.2f, 0.8f};
+  o.seed = 11;
+  ExpectMatchesReference(o, PoseEntry::kEngine);
+}
+
+// ComputeDriverValues reads the drivers' Euler coordinates back from local
+// quaternions built from known angles (inside (-pi/2, pi/2), where the
+// decomposition is unique).
+TEST(Deformer, DriverValuesFromLocalRotationsAreTheAngles) {
+  testing::SyntheticRigOptions o;
+  o.drivers = 3;
+  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 7, &euler, &translations);
+  std::vector<float> rotations(4 * rig.parents.size());
+  for (size_t j = 0; j < rig.parents.size(); ++j) {
+    // R_rest * Rz * Ry * Rx from Eigen's angle-axis product, not rigmath.
+    const Eigen::Quaterniond relative = Eigen::AngleAxisd(euler[3 * j + 2], Eigen::Vector3d::UnitZ()) *
+                                        Eigen::AngleAxisd(euler[3 * j + 1], Eigen::Vector3d::UnitY()) *
+                                        Eigen::AngleAxisd(euler[3 * j + 0], Eigen::Vector3d::UnitX());
+    const float* r = &rig.rest_rotations[4 * j];
+    const Eigen::Quaterniond q = Eigen::Quaterniond(r[3], r[0], r[1], r[2]) * relative;
+    rotations[4 * j] = float(q.x());
+    rotations[4 * j + 1] = float(q.y());
+    rotations[4 * j + 2] = float(q.z());
+    rotations[4 * j + 3] = float(q.w());
+  }
+  std::vector<float> values(rig.drivers.size(), -99.0f);
+  ComputeDriverValues(rig.view(), rotations, values);
+  for (size_t d = 0; d < rig.drivers.size(); ++d)
+    EXPECT_NEAR(values[d], euler[3 * rig.drivers[d].joint + rig.drivers[d].axis], 2e-5) << "driver " << d;
+}
+
+TEST(Deformer, ValidateRejectsBadEngineInput) {
+  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  Evaluator evaluator(*deformer);
+  std::vector<Affine3f> matrices(rig.parents.size(), Affine3f{{{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}}});
+  std::vector<float> values(rig.drivers.size(), 0.1f);
+  std::vector<float> pos(3 * size_t(rig.vertex_count));
+  const MeshOutput out{pos, 3, {}, 3};
+  EXPECT_TRUE(evaluator.Validate(SkinnedPose{matrices, values}, out).ok());
+  const std::vector<Affine3f> short_matrices(matrices.begin(), matrices.end() - 1);
+  EXPECT_EQ(evaluator.Validate(SkinnedPose{short_matrices, values}, out).message(),
+            "pose holds " + std::to_string(matrices.size() - 1) + " skin matrices, the rig has " +
+                std::to_string(matrices.size()) + " joints");
+  matrices[2].m[1][3] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(evaluator.Validate(SkinnedPose{matrices, values}, out).message(),
+            "skin matrix of joint 2 is not finite");
+  matrices[2].m[1][3] = 0;
+  values.push_back(0);
+  EXPECT_NE(evaluator.Validate(SkinnedPose{matrices, values}, out).message().find("driver values"),
+            std::string::npos);
+  values.pop_back();
+  values[0] = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(evaluator.Validate(SkinnedPose{matrices, values}, out).message(), "value of driver 0 is not finite");
 }
 
 TEST(Deformer, StridedOutputMatchesPacked) {

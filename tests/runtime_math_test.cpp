@@ -49,16 +49,42 @@ TEST(RigMath, QuatFromEulerIsRzRyRx) {
   }
 }
 
-TEST(RigMath, EulerFromQuatInvertsQuatFromEuler) {
+// Euler XYZ from a quaternion returns the triple nearest rest: for any
+// angles with |x| + |z| < pi (y anywhere in (-pi, pi)) it gives them back;
+// otherwise it gives the rotation's other triple, checked by hand:
+// (x - pi sgn x, sgn(y) pi - y, z - pi sgn z).
+TEST(RigMath, EulerFromQuatReturnsTheTripleNearestRest) {
   std::mt19937 rng(4);
-  std::uniform_real_distribution<double> angle(-1.5, 1.5);  // |y| < pi/2: unique
-  for (int trial = 0; trial < 100; ++trial) {
-    const double e[3] = {2 * angle(rng), angle(rng), 2 * angle(rng)};
+  std::uniform_real_distribution<double> angle(-3.1, 3.1);
+  const double pi = std::acos(-1.0);
+  int near = 0, far = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    const double e[3] = {angle(rng), angle(rng), angle(rng)};
+    if (std::abs(std::abs(e[0]) + std::abs(e[2]) - pi) < 1e-3 || std::abs(std::abs(e[1]) - pi / 2) < 1e-3) continue;
     double q[4], back[3];
     rigmath::QuatFromEulerXyz(e, q);
     rigmath::EulerXyzFromQuat(q, back);
-    for (int i = 0; i < 3; ++i) EXPECT_NEAR(back[i], e[i], 1e-9);
+    double expected[3] = {e[0], e[1], e[2]};
+    if (std::abs(e[0]) + std::abs(e[2]) > pi) {
+      ++far;
+      expected[0] = e[0] - std::copysign(pi, e[0]);
+      expected[1] = std::copysign(pi, e[1]) - e[1];
+      expected[2] = e[2] - std::copysign(pi, e[2]);
+    } else {
+      ++near;
+    }
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(back[i], expected[i], 1e-8) << "trial " << trial << " axis " << i;
   }
+  EXPECT_GT(near, 100);
+  EXPECT_GT(far, 100);
+  // The twist-arm's last example: 100 degrees about y alone.
+  const double twist[3] = {0, 100 * pi / 180, 0};
+  double q[4], back[3];
+  rigmath::QuatFromEulerXyz(twist, q);
+  rigmath::EulerXyzFromQuat(q, back);
+  EXPECT_NEAR(back[0], 0, 1e-12);
+  EXPECT_NEAR(back[1], twist[1], 1e-12);
+  EXPECT_NEAR(back[2], 0, 1e-12);
 }
 
 TEST(RigMath, AffineInverseTimesAffineIsIdentity) {

@@ -9,3 +9,4 @@ add_executable(skinffd skinffd_main.cpp
   export_command.cpp
 )
 target_link_libraries(skinffd PRIVATE skinffd_cli_report skinffd::fitter skinffd::formats CLI11::CLI11)
+install(TARGETS skinffd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)

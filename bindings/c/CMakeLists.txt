@@ -1,0 +1,16 @@
+# The C API (skinffd.h) as a shared library, libskinffd.so: what C, C#
+# (P/Invoke), Rust and Lua (FFI) load. It exports the skinffd_* functions
+# only; the C++ runtime inside is hidden.
+add_library(skinffd_c SHARED skinffd_c.cpp)
+add_library(skinffd::c ALIAS skinffd_c)
+target_link_libraries(skinffd_c PRIVATE skinffd::rig_file skinffd::runtime)
+target_include_directories(skinffd_c PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_definitions(skinffd_c PRIVATE SKINFFD_BUILDING_C_API)
+set_target_properties(skinffd_c PROPERTIES
+  OUTPUT_NAME skinffd EXPORT_NAME c
+  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+# Nothing of the static libraries' C++ symbols leaks out of the .so.
+target_link_options(skinffd_c PRIVATE -Wl,--exclude-libs,ALL)
+install(FILES include/skinffd/skinffd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd COMPONENT runtime)

@@ -1,0 +1,116 @@
+/* skinffd.h: the runtime's C API, for engines written in C, C#, Rust or Lua.
+ *
+ * Load a rig file, create one evaluator per character instance, and evaluate
+ * LBS + FFD each frame into caller-owned float arrays. Opaque handles, plain
+ * arrays, error codes; no C++ exception crosses this boundary. The C++ API it
+ * wraps is runtime/deformer.h (the job contract is the same: create once,
+ * evaluate per frame with no allocation).
+ *
+ * Errors: every call that can fail returns a skinffd_status; on failure
+ * skinffd_last_error() returns its message (naming the file, where there is
+ * one) until the next failing call on the same thread.
+ *
+ * Threads: a rig is immutable after loading; any number of evaluators on any
+ * threads may share it. An evaluator is used by one thread at a time.
+ */
+#ifndef SKINFFD_H_
+#define SKINFFD_H_
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* The shared library exports exactly the functions marked SKINFFD_API. */
+#if defined(SKINFFD_BUILDING_C_API) && defined(__GNUC__)
+#define SKINFFD_API __attribute__((visibility("default")))
+#else
+#define SKINFFD_API
+#endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef enum skinffd_status {
+  SKINFFD_OK = 0,
+  SKINFFD_ERROR_INVALID_ARGUMENT = 1, /* a null handle, a span of the wrong size, a non-finite value */
+  SKINFFD_ERROR_INVALID_FILE = 2,     /* the rig file is missing, unreadable or invalid */
+  SKINFFD_ERROR_OUT_OF_MEMORY = 3
+} skinffd_status;
+
+/* The message of the last failed call on this thread ("" if none). Valid
+ * until the next failing call on this thread. */
+SKINFFD_API const char* skinffd_last_error(void);
+
+/* A loaded rig: the rig file's data and the pose-independent precomputation
+ * (the Deformer). Cost O(file size + V x control points), once. */
+typedef struct skinffd_rig skinffd_rig;
+
+SKINFFD_API skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig);
+/* The same from bytes in memory (copied once; `bytes` may be freed after). */
+SKINFFD_API skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_rig** out_rig);
+SKINFFD_API void skinffd_rig_free(skinffd_rig* rig); /* null is allowed */
+
+SKINFFD_API uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig);
+SKINFFD_API uint32_t skinffd_rig_joint_count(const skinffd_rig* rig);
+SKINFFD_API uint32_t skinffd_rig_driver_count(const skinffd_rig* rig);
+SKINFFD_API int skinffd_rig_has_normals(const skinffd_rig* rig); /* 1 or 0 */
+/* The joint's name as the rig file stores it (UTF-8), "" if the file has no
+ * names; NULL if `joint` is out of range. Owned by the rig. */
+SKINFFD_API const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint);
+/* The joint's parent (parents come first), -1 for a root or out of range. */
+SKINFFD_API int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t joint);
+/* The joint a driver reads (its index), UINT32_MAX if out of range. */
+SKINFFD_API uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver);
+
+/* One character instance's workspace. `max_threads`: OpenMP threads for the
+ * vertex loop (0: OpenMP's default; small meshes run on the calling thread).
+ * The rig must outlive the evaluator. */
+typedef struct skinffd_evaluator skinffd_evaluator;
+
+SKINFFD_API skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator);
+SKINFFD_API void skinffd_evaluator_free(skinffd_evaluator* evaluator); /* null is allowed */
+
+/* Caller-owned outputs. Vertex v is written at [stride * v + 0..2]; stride in
+ * floats, at least 3 (3: packed xyz; 8: an interleaved vertex with the
+ * normal at +4, say). `*_floats` is the array's length in floats, checked
+ * against stride * (V - 1) + 3. Normals are optional (null, 0). */
+typedef struct skinffd_output {
+  float* positions;
+  size_t position_floats;
+  size_t position_stride;
+  float* normals;
+  size_t normal_floats;
+  size_t normal_stride;
+} skinffd_output;
+
+/* A pose as Euler angles relative to rest, radians, 3 per joint (posed local
+ * rotation = R_rest * Rz * Ry * Rx), and optionally local translations, 3 per
+ * joint (null and 0: the rest translations). Counts are in floats. */
+SKINFFD_API skinffd_status skinffd_evaluate_euler(skinffd_evaluator* evaluator, const float* euler_rad, size_t euler_floats,
+                                      const float* translations, size_t translation_floats,
+                                      const skinffd_output* output);
+
+/* A pose as absolute local rotations, unit quaternions x, y, z, w, 4 per
+ * joint, and optional local translations as above. */
+SKINFFD_API skinffd_status skinffd_evaluate_quaternion(skinffd_evaluator* evaluator, const float* rotations,
+                                           size_t rotation_floats, const float* translations,
+                                           size_t translation_floats, const skinffd_output* output);
+
+/* For an engine that runs its own forward kinematics: the skin matrices it
+ * would upload for GPU skinning (model-space joint matrix x inverse bind,
+ * row-major 3x4, 12 floats per joint, any alignment), and one value per
+ * driver (skinffd_compute_driver_values). No forward kinematics is done. */
+SKINFFD_API skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator, const float* skin_matrices,
+                                        size_t skin_matrix_floats, const float* driver_values,
+                                        size_t driver_value_count, const skinffd_output* output);
+
+/* The drivers' values from absolute local rotations (4 floats per joint, as
+ * skinffd_evaluate_quaternion takes them), one per driver into `values`. */
+SKINFFD_API skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float* rotations, size_t rotation_floats,
+                                             float* values, size_t value_count);
+
+#ifdef __cplusplus
+} /* extern "C" */
+#endif
+
+#endif /* SKINFFD_H_ */

@@ -1,0 +1,227 @@
+// The C API (skinffd.h) over runtime/deformer.h and formats/rig_file.h.
+// Every entry point catches what the C++ side can throw (allocation failure)
+// and turns it into a status: no exception crosses into C.
+#include "skinffd/skinffd.h"
+
+#include <cmath>
+#include <memory>
+#include <new>
+#include <string>
+
+#include "formats/rig_file.h"
+#include "runtime/deformer.h"
+
+struct skinffd_rig {
+  skinffd::formats::RigFile file;
+  std::unique_ptr<skinffd::runtime::Deformer> deformer;
+};
+
+struct skinffd_evaluator {
+  explicit skinffd_evaluator(const skinffd::runtime::Deformer& deformer, skinffd::runtime::EvaluatorOptions options)
+      : evaluator(deformer, options) {}
+  const skinffd_rig* rig = nullptr;
+  skinffd::runtime::Evaluator evaluator;
+};
+
+namespace {
+
+thread_local std::string last_error;
+
+skinffd_status Fail(skinffd_status status, const std::string& message) {
+  try {
+    last_error = message;
+  } catch (...) {
+    last_error.clear();  // no memory for the message: the code still says what happened
+  }
+  return status;
+}
+
+// Runs `body` (returning a status), turning an allocation failure or any
+// other exception into an error code.
+template <typename Body>
+skinffd_status Guarded(Body body) {
+  try {
+    return body();
+  } catch (const std::bad_alloc&) {
+    return Fail(SKINFFD_ERROR_OUT_OF_MEMORY, "out of memory");
+  } catch (const std::exception& e) {
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, e.what());
+  } catch (...) {
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "unknown error");
+  }
+}
+
+skinffd_status MakeRig(skinffd::formats::RigFile file, skinffd_rig** out_rig) {
+  auto rig = std::make_unique<skinffd_rig>();
+  rig->file = std::move(file);
+  const skinffd::Status created = skinffd::runtime::Deformer::Create(rig->file.rig(), &rig->deformer);
+  if (!created.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, created.message());
+  *out_rig = rig.release();
+  return SKINFFD_OK;
+}
+
+// Null pointers with a non-zero count, and the output struct itself.
+bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out, std::string* why) {
+  if (output == nullptr) return *why = "output is null", false;
+  if (output->positions == nullptr) return *why = "output positions are null", false;
+  if (output->normals == nullptr && output->normal_floats != 0) return *why = "output normals are null", false;
+  out->positions = {output->positions, output->position_floats};
+  out->position_stride = output->position_stride;
+  if (output->normals != nullptr) out->normals = {output->normals, output->normal_floats};
+  out->normal_stride = output->normal_stride;
+  return true;
+}
+
+std::span<const float> Span(const float* data, size_t count) {
+  return data == nullptr ? std::span<const float>() : std::span<const float>(data, count);
+}
+
+template <typename Pose>
+skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const skinffd_output* output) {
+  skinffd::runtime::MeshOutput out;
+  std::string why;
+  if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
+  const skinffd::Status valid = evaluator->evaluator.Validate(pose, out);
+  if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
+  evaluator->evaluator.Run(pose, out);
+  return SKINFFD_OK;
+}
+
+// The two FK entries: rotations (Euler angles or quaternions) and optional
+// translations.
+template <typename Pose>
+skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, size_t rotation_floats,
+                          const char* rotations_name, const float* translations, size_t translation_floats,
+                          const skinffd_output* output) {
+  if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
+  if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " is null");
+  if (translations == nullptr && translation_floats != 0)
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are null");
+  return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
+}
+
+}  // namespace
+
+extern "C" {
+
+const char* skinffd_last_error(void) { return last_error.c_str(); }
+
+skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig) {
+  if (out_rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_rig is null");
+  *out_rig = nullptr;
+  if (path == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "path is null");
+  return Guarded([&] {
+    skinffd::formats::RigFile file;
+    const skinffd::Status loaded = skinffd::formats::RigFile::Load(path, &file);
+    if (!loaded.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, loaded.message());
+    return MakeRig(std::move(file), out_rig);
+  });
+}
+
+skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_rig** out_rig) {
+  if (out_rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_rig is null");
+  *out_rig = nullptr;
+  if (bytes == nullptr && size != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "bytes are null");
+  return Guarded([&] {
+    skinffd::formats::RigFile file;
+    const skinffd::Status loaded = skinffd::formats::RigFile::LoadFromMemory(
+        std::span<const std::byte>(static_cast<const std::byte*>(bytes), size), &file);
+    if (!loaded.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, loaded.message());
+    return MakeRig(std::move(file), out_rig);
+  });
+}
+
+void skinffd_rig_free(skinffd_rig* rig) { delete rig; }
+
+uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->file.rig().vertex_count : 0; }
+uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->file.rig().skeleton.joint_count : 0; }
+uint32_t skinffd_rig_driver_count(const skinffd_rig* rig) {
+  return rig ? uint32_t(rig->file.rig().drivers.size()) : 0;
+}
+int skinffd_rig_has_normals(const skinffd_rig* rig) { return rig && rig->deformer->has_normals() ? 1 : 0; }
+
+const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint) {
+  if (rig == nullptr || joint >= rig->file.rig().skeleton.joint_count) return nullptr;
+  const auto& names = rig->file.extras().joint_names;
+  return joint < names.size() ? names[joint].c_str() : "";
+}
+
+int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t joint) {
+  if (rig == nullptr || joint >= rig->file.rig().skeleton.joint_count) return -1;
+  return rig->file.rig().skeleton.parents[joint];
+}
+
+uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver) {
+  if (rig == nullptr || driver >= rig->file.rig().drivers.size()) return UINT32_MAX;
+  return rig->file.rig().drivers[driver].joint;
+}
+
+skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator) {
+  if (out_evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_evaluator is null");
+  *out_evaluator = nullptr;
+  if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
+  if (max_threads < 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "max_threads is negative");
+  return Guarded([&] {
+    skinffd::runtime::EvaluatorOptions options;
+    options.max_threads = max_threads;
+    auto evaluator = std::make_unique<skinffd_evaluator>(*rig->deformer, options);
+    evaluator->rig = rig;
+    *out_evaluator = evaluator.release();
+    return SKINFFD_OK;
+  });
+}
+
+void skinffd_evaluator_free(skinffd_evaluator* evaluator) { delete evaluator; }
+
+skinffd_status skinffd_evaluate_euler(skinffd_evaluator* evaluator, const float* euler_rad, size_t euler_floats,
+                                      const float* translations, size_t translation_floats,
+                                      const skinffd_output* output) {
+  return EvaluateFk<skinffd::runtime::EulerPose>(evaluator, euler_rad, euler_floats, "euler_rad", translations,
+                                                 translation_floats, output);
+}
+
+skinffd_status skinffd_evaluate_quaternion(skinffd_evaluator* evaluator, const float* rotations,
+                                           size_t rotation_floats, const float* translations,
+                                           size_t translation_floats, const skinffd_output* output) {
+  return EvaluateFk<skinffd::runtime::QuaternionPose>(evaluator, rotations, rotation_floats, "rotations",
+                                                      translations, translation_floats, output);
+}
+
+skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator, const float* skin_matrices,
+                                        size_t skin_matrix_floats, const float* driver_values,
+                                        size_t driver_value_count, const skinffd_output* output) {
+  if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
+  if (skin_matrices == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "skin_matrices are null");
+  if (driver_values == nullptr && driver_value_count != 0)
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "driver_values are null");
+  if (skin_matrix_floats % 12 != 0)
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT,
+                "skin_matrix_floats is " + std::to_string(skin_matrix_floats) + ", not 12 per joint");
+  // Affine3f is 12 floats with float alignment, so the caller's array is
+  // read in place.
+  const skinffd::runtime::SkinnedPose pose{
+      std::span<const skinffd::runtime::Affine3f>(reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices),
+                                                  skin_matrix_floats / 12),
+      Span(driver_values, driver_value_count)};
+  return Evaluate(evaluator, pose, output);
+}
+
+skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float* rotations, size_t rotation_floats,
+                                             float* values, size_t value_count) {
+  if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
+  if (rotations == nullptr || values == nullptr)
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations or values are null");
+  const skinffd::runtime::Rig& r = rig->file.rig();
+  if (rotation_floats != 4 * size_t(r.skeleton.joint_count))
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations hold " + std::to_string(rotation_floats) + " floats, " +
+                                                    std::to_string(4 * size_t(r.skeleton.joint_count)) + " needed");
+  if (value_count != r.drivers.size())
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values hold " + std::to_string(value_count) + " floats, the rig has " +
+                                                    std::to_string(r.drivers.size()) + " drivers");
+  for (size_t i = 0; i < rotation_floats; ++i)
+    if (!std::isfinite(rotations[i])) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations are not finite");
+  skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
+  return SKINFFD_OK;
+}
+
+}  // extern "C"
