@@ -31,7 +31,16 @@ if(SKINFFD_RUNTIME_ONLY)
 elseif(NOT SKINFFD_OPENMP)
   message(FATAL_ERROR "SKINFFD_OPENMP=OFF is for the runtime alone (SKINFFD_RUNTIME_ONLY=ON): the fitter needs OpenMP")
 endif()
+# The Python module (bindings/python): pybind11 and numpy from Debian. Not
+# with the sanitizers, whose runtime a plain python3 cannot load.
+option(SKINFFD_PYTHON "Build the Python module (pybind11)" ON)
+if(SKINFFD_RUNTIME_ONLY OR SKINFFD_SANITIZE OR SKINFFD_FUZZ)
+  set(SKINFFD_PYTHON OFF)
+endif()
 include(GNUInstallDirs)
+# Every library position-independent: the C API's libskinffd.so and the
+# Python module link them (the cost in the kernels is nil on x86-64).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 add_compile_options(-Wall -Wextra)
 if(SKINFFD_SANITIZE)
@@ -60,6 +69,9 @@ add_subdirectory(formats)
 add_subdirectory(bindings/c)
 if(NOT SKINFFD_RUNTIME_ONLY)
   add_subdirectory(fitter)
+endif()
+if(SKINFFD_PYTHON)
+  add_subdirectory(bindings/python)
 endif()
 include(cmake/install.cmake)
 

@@ -7,7 +7,7 @@ add_library(skinffd_rig_file STATIC
 )
 add_library(skinffd::rig_file ALIAS skinffd_rig_file)
 target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
-set_target_properties(skinffd_rig_file PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME rig_file)
+set_target_properties(skinffd_rig_file PROPERTIES EXPORT_NAME rig_file)
 install(FILES rig_file.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT runtime)
 
 if(SKINFFD_RUNTIME_ONLY)

@@ -22,8 +22,7 @@ add_library(skinffd::runtime ALIAS skinffd_runtime)
 # In the tree: #include "runtime/deformer.h". Installed: <skinffd/runtime/deformer.h>.
 target_include_directories(skinffd_runtime PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-# Position-independent, so the C API's shared library can link it.
-set_target_properties(skinffd_runtime PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME deformer)
+set_target_properties(skinffd_runtime PROPERTIES EXPORT_NAME deformer)
 if(SKINFFD_OPENMP)
   target_link_libraries(skinffd_runtime PUBLIC OpenMP::OpenMP_CXX)
 else()

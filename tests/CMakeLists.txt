@@ -93,3 +93,11 @@ if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
     "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}" "${CMAKE_CURRENT_BINARY_DIR}/consumer" "${SKINFFD_SHARED_DATA}")
   set_tests_properties(Install.ConsumerProjectsMatchEval PROPERTIES TIMEOUT 900)
 endif()
+
+# The Python module (bindings/python) with Debian's python3 and numpy.
+if(SKINFFD_PYTHON)
+  add_test(NAME Python.Bindings COMMAND ${SKINFFD_PYTHON_EXECUTABLE} -m unittest -v test_bindings
+    WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(Python.Bindings PROPERTIES ENVIRONMENT
+    "PYTHONPATH=$<TARGET_FILE_DIR:skinffd_python>;SKINFFD_CLI=$<TARGET_FILE:skinffd>;SKINFFD_SHARED_DATA=${SKINFFD_SHARED_DATA};PYTHONDONTWRITEBYTECODE=1")
+endif()

@@ -17,9 +17,23 @@
 
 namespace skinffd::cli {
 
+namespace {
+thread_local std::string last_failure;
+}  // namespace
+
 int Fail(const Status& status) {
+  last_failure = status.message();
   std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
   return 1;
+}
+
+const std::string& LastFailure() { return last_failure; }
+
+std::vector<std::string> InputsOf(const formats::ExampleSet& set) {
+  std::vector<std::string> inputs = {set.manifest_path, set.rest.source};
+  for (const auto* list : {&set.examples, &set.holdout})
+    for (const formats::Example& ex : *list) inputs.push_back(ex.mesh_path);
+  return inputs;
 }
 
 void Progress(const std::string& text) { std::fprintf(stderr, "skinffd: %s\n", text.c_str()); }
@@ -95,6 +109,7 @@ int ParseFailure(const CLI::App& app, const CLI::ParseError& error) {
     if (!suggestion.empty()) break;
   }
   if (!suggestion.empty()) message += " (did you mean " + suggestion + "?)";
+  last_failure = message;
   std::fprintf(stderr, "skinffd: error: %s; see --help\n", message.c_str());
   return 1;
 }

@@ -16,6 +16,9 @@ namespace skinffd::cli {
 
 // Prints "skinffd: error: <message>" and returns the exit code 1.
 int Fail(const Status& status);
+// The message of the last Fail or ParseFailure on this thread (what a
+// caller that is not a terminal, the Python binding, raises).
+const std::string& LastFailure();
 // "skinffd: <text>" on stderr.
 void Progress(const std::string& text);
 
@@ -63,6 +66,9 @@ bool SameFile(const std::string& a, const std::string& b);
 // bytes: "rig", "gltf", "obj", "json") is refused unless `force`: a mistyped
 // -o must not replace an unrelated file.
 Status CheckOverwrite(const std::string& output, const std::string& kind, bool force);
+
+// Every file an example set was read from: what no output may replace.
+std::vector<std::string> InputsOf(const formats::ExampleSet& set);
 
 // Vertex count, joint count and (where the rig has them) joint names agree.
 Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSet& set);

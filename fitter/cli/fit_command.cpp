@@ -1,0 +1,241 @@
+// `skinffd fit EXAMPLES.json -o RIG [options]`: the fit subcommand, its
+// options and its run, shared by the program and the Python binding
+// (bindings/python), so both take the same options with the same checks.
+#include "fitter/cli/fit_command.h"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "fitter/cli/cli_common.h"
+#include "fitter/cli/fit_report.h"
+#include "fitter/fit_pipeline.h"
+#include "formats/atomic_file.h"
+#include "formats/example_manifest.h"
+#include "formats/rig_file.h"
+
+namespace skinffd::cli {
+namespace {
+
+Status ParseAxis(const std::string& text, uint32_t* axis) {
+  if (text == "x" || text == "X") *axis = 0;
+  else if (text == "y" || text == "Y") *axis = 1;
+  else if (text == "z" || text == "Z") *axis = 2;
+  else return Status::Error("axis '" + text + "' is not x, y or z");
+  return Status::Ok();
+}
+
+Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions) {
+  // Digits only, each read in full: sscanf's %u wraps 4294967297 to 1.
+  const auto bad = [&] { return Status::Error("--lattice '" + text + "' is not of the form LxMxN (e.g. 1x3x1)"); };
+  const char* p = text.c_str();
+  for (int axis = 0; axis < 3; ++axis) {
+    if (axis > 0 && *p++ != 'x') return bad();
+    uint64_t value = 0;
+    const char* digits = p;
+    for (; *p >= '0' && *p <= '9'; ++p) value = std::min<uint64_t>(value * 10 + uint64_t(*p - '0'), UINT32_MAX + 1ull);
+    if (p == digits) return bad();
+    if (value < 1 || value > skinffd::runtime::kMaxLatticeDivisions)
+      return Status::Error("--lattice '" + text + "': divisions must be 1.." +
+                           std::to_string(skinffd::runtime::kMaxLatticeDivisions));
+    (*divisions)[axis] = uint32_t(value);
+  }
+  if (*p != '\0') return bad();
+  return Status::Ok();
+}
+
+Status ParseAxesMask(const std::string& text, uint32_t* mask) {
+  *mask = 0;
+  for (char c : text) {
+    uint32_t axis = 0;
+    SKINFFD_RETURN_IF_ERROR(ParseAxis(std::string(1, c), &axis).WithContext("--ffd-axes"));
+    *mask |= 1u << axis;
+  }
+  if (*mask == 0) return Status::Error("--ffd-axes is empty");
+  return Status::Ok();
+}
+
+struct FitArgs {
+  std::string examples, output, report, lattice = "auto", solver = "exact", axes = "xyz", model = "auto",
+                                         smoothness = "auto", basis = "auto";
+  uint32_t refine = 8;
+  std::vector<std::string> drivers;
+  uint32_t influences = 4, sweeps = 2;
+  double regularization = 1e-6;
+  bool compare = false;
+  double prior = 1e-9, smooth = 0;
+  uint32_t candidates = 0;
+  std::string initial = "file";
+  std::string validation = "auto";
+  double key_smoothness = 0;
+  uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
+  size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
+  double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;
+  std::string coordinates = "auto", support = "joint", layout = "auto";
+};
+
+int RunFit(const FitArgs& args, std::string* report_out) {
+  skinffd::formats::ExampleSet set;
+  if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
+  for (const std::string& w : set.rest.warnings) Warn(w);
+
+  skinffd::fitter::FitOptions options;
+  options.weights.max_influences = args.influences;
+  options.weights.prior_weight = args.prior;
+  options.weights.smooth_weight = args.smooth;
+  options.weights.candidates = args.candidates;
+  options.initial.kind = args.initial == "nearest-joint" ? skinffd::fitter::InitialWeights::kNearestJoint
+                                                         : skinffd::fitter::InitialWeights::kFile;
+  options.ffd.sweeps = args.sweeps;
+  options.ffd.compare = args.compare;
+  options.selection.ridge = args.regularization;
+  if (args.lattice != "auto")
+    if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
+  if (skinffd::runtime::DriverModel model; skinffd::runtime::ParseDriverModel(args.model, &model))
+    options.selection.model = model;
+  if (args.smoothness != "auto") {
+    char* end = nullptr;
+    options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
+    if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0) || !std::isfinite(options.selection.smoothness))
+      return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
+  }
+  options.refinement.rounds = args.refine;
+  if (skinffd::runtime::LatticeBasis basis; skinffd::runtime::ParseLatticeBasis(args.basis, &basis))
+    options.selection.basis = basis;
+  if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
+  options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
+                                 : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
+                                 : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
+                                                                      : skinffd::fitter::ValidationKind::kAuto;
+  options.selection.folds = args.folds;
+  options.selection.memory_limit_bytes = args.memory_limit_mib << 20;
+  options.selection.time_limit_seconds = args.time_limit;
+  options.detection.coordinates = args.coordinates == "euler"         ? skinffd::fitter::DriverCoordinates::kEuler
+                                  : args.coordinates == "swing-twist" ? skinffd::fitter::DriverCoordinates::kSwingTwist
+                                                                      : skinffd::fitter::DriverCoordinates::kAuto;
+  options.selection.layout = args.layout == "one"       ? skinffd::fitter::FfdLayout::kOneLattice
+                             : args.layout == "regions" ? skinffd::fitter::FfdLayout::kRegions
+                                                        : skinffd::fitter::FfdLayout::kAuto;
+  options.selection.support.kind = args.support == "global" ? skinffd::fitter::DriverSupport::kGlobal
+                                                            : skinffd::fitter::DriverSupport::kJointRegion;
+  options.selection.key_smoothness = args.key_smoothness;
+  if (args.solver == "exact") options.ffd.solver = skinffd::fitter::FfdSolverKind::kExact;
+  else if (args.solver == "golden") options.ffd.solver = skinffd::fitter::FfdSolverKind::kGolden;
+  else options.ffd.solver = skinffd::fitter::FfdSolverKind::kNone;
+  for (const std::string& text : args.drivers) {
+    const size_t colon = text.rfind(':');
+    if (colon == std::string::npos) return Fail(Status::Error("--driver '" + text + "' is not JOINT:AXIS"));
+    skinffd::fitter::DriverSpec spec;
+    if (Status s = skinffd::formats::ResolveJointName(set.rest, text.substr(0, colon), &spec.joint); !s)
+      return Fail(std::move(s).WithContext("--driver " + text));
+    if (!skinffd::runtime::ParseDriverCoordinate(text.substr(colon + 1), &spec.coordinate, &spec.axis))
+      return Fail(Status::Error("--driver " + text + ": '" + text.substr(colon + 1) +
+                                "' is not a coordinate: x, y, z (Euler), twist-A, swing-A.B (A the twist axis)"));
+    options.drivers.push_back(spec);
+  }
+
+  for (const std::string* out : {&args.output, &args.report}) {
+    if (out->empty()) continue;
+    if (Status s = CheckOutputIsNotAnInput(*out, InputsOf(set)); !s) return Fail(s);
+    if (Status s = CheckOverwrite(*out, out == &args.output ? "rig" : "json", ForceOverwrite()); !s)
+      return Fail(s);
+  }
+  if (!args.report.empty() && SameFile(args.output, args.report))
+    return Fail(Status::Error(args.output + ": given as both the rig and the report"));
+
+  skinffd::fitter::FitResult result;
+  if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
+  const std::string report = FitReportJson(set, options, result, ReportTimings::kInclude);
+  result.rig.extras.report_json =
+      FitReportJson(set, options, result, ReportTimings::kOmit);
+  if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
+    return Fail(s);
+  if (!args.report.empty())
+    if (Status s = skinffd::formats::WriteFileAtomically(args.report, report + "\n"); !s) return Fail(s);
+  if (report_out != nullptr) *report_out = report;
+
+  std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
+              args.examples.c_str(), set.rest.vertex_count(), set.rest.joint_count(), set.examples.size(),
+              set.holdout.size(), result.bbox_diagonal);
+  std::printf("%s", FormatSelection(set, result).c_str());
+  std::printf("%s", FormatStageTable(result).c_str());
+  if (std::isfinite(result.weights_l1_mean))
+    std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e\n",
+                result.weights_l1_mean, result.weights_l1_max);
+  std::printf("wrote %s (%s)\n", args.output.c_str(), result.chosen_stage.c_str());
+  return 0;
+}
+
+}  // namespace
+
+CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* report) {
+  auto fit = std::make_shared<FitArgs>();
+  CLI::App* fit_cmd = app.add_subcommand("fit", "Fit weights and an FFD lattice to an example set; write a rig file");
+  fit_cmd->add_option("examples", fit->examples, "Example-set manifest (examples.json)")->required()->check(CLI::ExistingFile);
+  fit_cmd->add_option("-o,--output", fit->output, "Rig file to write")->required();
+  fit_cmd->add_option("--influences", fit->influences, "At most K non-zero weights per vertex")
+      ->check(CLI::Range(1u, skinffd::runtime::kMaxInfluences))->capture_default_str();
+  fit_cmd->add_option("--lattice", fit->lattice, "Lattice divisions LxMxN, or auto (by held-out error)")
+      ->capture_default_str();
+  fit_cmd->add_option("--lattice-basis", fit->basis, "Lattice basis: bernstein (the paper's), bspline, or auto")
+      ->check(CLI::IsMember({"auto", "bernstein", "bspline"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-model", fit->model, "Coefficient model: linear (the paper's), table, or auto")
+      ->check(CLI::IsMember({"auto", "linear", "table"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-smoothness", fit->smoothness,
+                      "Smoothness across neighbouring control points (dimensionless), or auto")
+      ->capture_default_str();
+  fit_cmd->add_option("--ffd-key-smoothness", fit->key_smoothness,
+                      "Smoothness across a table's keys (dimensionless; 0: each key solved alone)")
+      ->check(FiniteNonNegative())->capture_default_str();
+  fit_cmd->add_option("--validation", fit->validation,
+                      "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, or auto (holdout when "
+                      "the set has them); refinement chooses its round by the holdout poses only when they validate")
+      ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold"}))->capture_default_str();
+  fit_cmd->add_option("--folds", fit->folds, "k of --validation k-fold")
+      ->check(CLI::Range(2u, 1000u))->capture_default_str();
+  fit_cmd->add_option("--memory-limit", fit->memory_limit_mib,
+                      "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
+      ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
+  fit_cmd->add_option("--time-limit", fit->time_limit, "Seconds after which the FFD search starts no new configuration")
+      ->check(FiniteNonNegative())->capture_default_str();
+  fit_cmd->add_option("--driver-coordinates", fit->coordinates,
+                      "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
+                      "joint, swing-twist where it moves fewer coordinates)")
+      ->check(CLI::IsMember({"auto", "euler", "swing-twist"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-layout", fit->layout,
+                      "Correctives on one lattice around the mesh (one), a lattice per joint region (regions), or "
+                      "auto (regions when the drivers sit on two joints or more)")
+      ->check(CLI::IsMember({"auto", "one", "regions"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-support", fit->support,
+                      "Where a driver's corrective may move the mesh: joint (the flesh its joint and the joint's parent "
+                      "weight) or global (the whole lattice)")
+      ->check(CLI::IsMember({"joint", "global"}))->capture_default_str();
+  fit_cmd->add_option("--refine", fit->refine, "Rounds of joint weight/FFD refinement (0: off)")
+      ->check(CLI::Range(0u, 100u))->capture_default_str();
+  fit_cmd->add_option("--ffd-solver", fit->solver, "FFD coefficient solver")
+      ->check(CLI::IsMember({"golden", "exact", "none"}))->capture_default_str();
+  fit_cmd->add_option("--sweeps", fit->sweeps, "Golden-section sweeps after 'each alone'")
+      ->check(CLI::Range(1u, 1000u))->capture_default_str();
+  fit_cmd->add_option("--driver", fit->drivers, "FFD driver JOINT:COORDINATE, COORDINATE x, y, z (Euler) or twist-A, swing-A.B (A the "
+                      "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)");
+  fit_cmd->add_option("--ffd-axes", fit->axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
+  fit_cmd->add_option("--ffd-ridge", fit->regularization, "Exact solve's ridge, relative to the normal matrix")
+      ->check(FiniteNonNegative())->capture_default_str();
+  fit_cmd->add_flag("--compare", fit->compare, "Also run the other FFD solver, for the result table");
+  fit_cmd->add_option("--initial-weights", fit->initial, "Initial weights (table's first row, weight prior)")
+      ->check(CLI::IsMember({"file", "nearest-joint"}))->capture_default_str();
+  fit_cmd->add_option("--prior", fit->prior, "Pull toward the initial weights (dimensionless)")
+      ->check(FiniteNonNegative())->capture_default_str();
+  fit_cmd->add_option("--smooth", fit->smooth, "Laplacian smoothness of the weights (dimensionless; 0: off)")
+      ->check(FiniteNonNegative())->capture_default_str();
+  fit_cmd->add_option("--candidates", fit->candidates, "Candidate joints per vertex (0: all up to 24 joints, else max(2K, K+4))")
+      ->capture_default_str();
+  fit_cmd->add_option("--report", fit->report, "Write the fit report (JSON) here too");
+
+  *run = [fit, report] { return RunFit(*fit, report); };
+  return fit_cmd;
+}
+
+}  // namespace skinffd::cli

@@ -1,0 +1,125 @@
+"""Tests of the Python module `skinffd` (bindings/python), run by ctest as
+Python.Bindings with Debian's python3 and numpy:
+
+  PYTHONPATH=build/bindings/python SKINFFD_CLI=build/fitter/cli/skinffd \
+  SKINFFD_SHARED_DATA=../shared/data python3 -m unittest -v test_bindings
+
+Independent answers: `skinffd eval` (the command line) for the evaluated
+meshes, numpy's own RMSE against the example meshes for the fit report, and
+quaternions built by hand for the quaternion entry."""
+import math
+import os
+import subprocess
+import tempfile
+import unittest
+
+import numpy as np
+
+import skinffd
+
+DATA = os.environ["SKINFFD_SHARED_DATA"]
+CLI = os.environ["SKINFFD_CLI"]
+TWIST_ARM = os.path.join(DATA, "twist-arm", "examples.json")
+ANGLES = [0, 15, 50, 85, 100]  # the twist-arm's examples: degrees about the forearm's y
+
+
+def read_obj(path):
+    with open(path) as f:
+        return np.array([[float(x) for x in line.split()[1:4]] for line in f if line.startswith("v ")])
+
+
+class TwistArm(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.TemporaryDirectory()
+        cls.rig_path = os.path.join(cls.tmp.name, "arm.rig")
+        cls.report = skinffd.fit(TWIST_ARM, cls.rig_path, ffd_model="table", lattice="1x3x1",
+                                 lattice_basis="bspline", ffd_smoothness=0, refine=0)
+        cls.rig = skinffd.Rig(cls.rig_path)
+        subprocess.run([CLI, "eval", cls.rig_path, "--examples", TWIST_ARM, "--out-dir",
+                        os.path.join(cls.tmp.name, "eval")], check=True, capture_output=True)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.tmp.cleanup()
+
+    def euler_poses(self):
+        forearm = self.rig.joint_names.index("forearm")
+        euler = np.zeros((len(ANGLES), self.rig.joint_count, 3), dtype=np.float32)
+        euler[:, forearm, 1] = np.radians(ANGLES)
+        return euler
+
+    def test_rig_describes_the_fit(self):
+        self.assertEqual(self.rig.vertex_count, 2440)
+        self.assertEqual(self.rig.joint_names, ["upperarm", "forearm", "hand"])
+        self.assertEqual(self.rig.parents, [-1, 0, 1])
+        self.assertEqual(len(self.rig.drivers), 1)
+        driver = self.rig.drivers[0]
+        self.assertEqual((driver["joint"], driver["coordinate"], driver["model"]), (1, "y", "table"))
+        np.testing.assert_allclose(driver["keys"], np.radians(ANGLES), rtol=1e-6)
+        self.assertEqual(self.rig.report["chosen_stage"], self.report["chosen_stage"])
+        self.assertEqual(self.rig.rest_positions.shape, (2440, 3))
+        self.assertGreater(self.rig.triangles.shape[0], 0)
+
+    def test_a_batch_gives_the_command_lines_meshes(self):
+        positions = self.rig.evaluate(self.euler_poses())
+        self.assertEqual(positions.shape, (len(ANGLES), 2440, 3))
+        self.assertEqual(positions.dtype, np.float32)
+        for i, angle in enumerate(ANGLES):
+            reference = read_obj(os.path.join(self.tmp.name, "eval", "twist_%03d.obj" % angle))
+            diagonal = np.linalg.norm(reference.max(0) - reference.min(0))
+            worst = np.linalg.norm(positions[i] - reference, axis=1).max()
+            self.assertLess(worst, 1e-6 * diagonal, "pose %d degrees" % angle)
+
+    def test_the_report_rmse_is_numpys(self):
+        positions = self.rig.evaluate(self.euler_poses()).astype(np.float64)
+        targets = np.stack([read_obj(os.path.join(DATA, "twist-arm", "twist_%03d.obj" % a)) for a in ANGLES])
+        rmse = math.sqrt(np.mean(np.sum((positions - targets) ** 2, axis=2)))
+        chosen = [s for s in self.report["stages"] if s["name"] == self.report["chosen_stage"]][0]
+        self.assertAlmostEqual(rmse, chosen["example_rmse"], delta=1e-5 * chosen["example_rmse"])
+
+    def test_quaternions_give_the_euler_shape(self):
+        # R = R_rest * Ry(angle), by hand: q_rel = (0, sin(a/2), 0, cos(a/2)).
+        euler = self.euler_poses()
+        forearm = self.rig.joint_names.index("forearm")
+        rest = self.rig.rest_rotations.astype(np.float64)
+        rotations = np.tile(rest, (len(ANGLES), 1, 1))
+        for i, angle in enumerate(np.radians(ANGLES)):
+            x, y, z, w = rest[forearm]
+            s, c = math.sin(angle / 2), math.cos(angle / 2)
+            rotations[i, forearm] = [x * c - z * s, y * c + w * s, z * c + x * s, w * c - y * s]
+        a, na = self.rig.evaluate(euler, normals=True)
+        b, nb = self.rig.evaluate_quaternion(rotations, normals=True)
+        np.testing.assert_allclose(b, a, atol=2e-5)
+        np.testing.assert_allclose(nb, na, atol=2e-4)
+
+    def test_batch_dimensions_are_kept(self):
+        euler = self.euler_poses()[1:5].reshape(2, 2, self.rig.joint_count, 3)
+        positions = self.rig.evaluate(euler)
+        self.assertEqual(positions.shape, (2, 2, 2440, 3))
+        np.testing.assert_array_equal(positions[1, 0], self.rig.evaluate(euler[1, 0]))
+        # Translations replace the rest ones: the rest translations give the
+        # same mesh, and the root moved by 0.5 along x moves every vertex so.
+        translations = np.broadcast_to(self.rig.rest_translations, euler.shape).copy()
+        np.testing.assert_allclose(self.rig.evaluate(euler, translations=translations), positions, atol=1e-6)
+        translations[..., 0, 0] += 0.5
+        moved = self.rig.evaluate(euler, translations=translations)
+        np.testing.assert_allclose(moved - positions, np.broadcast_to([0.5, 0, 0], positions.shape), atol=1e-5)
+
+    def test_errors_are_exceptions_with_the_reason(self):
+        with self.assertRaisesRegex(ValueError, "/nonexistent/arm.rig"):
+            skinffd.Rig("/nonexistent/arm.rig")
+        with self.assertRaisesRegex(ValueError, "shape"):
+            self.rig.evaluate(np.zeros((2, 3)))
+        with self.assertRaisesRegex(ValueError, "pose 1: pose holds a NaN"):
+            euler = self.euler_poses()
+            euler[1, 0, 0] = np.nan
+            self.rig.evaluate(euler)
+        with self.assertRaisesRegex(ValueError, "did you mean --lattice"):
+            skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), latice="1x3x1")
+        with self.assertRaisesRegex(RuntimeError, "output .* is an input|is one of the inputs|input"):
+            skinffd.fit(TWIST_ARM, TWIST_ARM, refine=0)
+
+
+if __name__ == "__main__":
+    unittest.main()
