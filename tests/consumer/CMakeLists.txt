@@ -16,3 +16,12 @@ add_executable(pose_rig_c pose_rig.c)
 set_target_properties(pose_rig_c PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 target_compile_options(pose_rig_c PRIVATE -Wall -Wextra -Werror -pedantic)
 target_link_libraries(pose_rig_c PRIVATE skinffd::c m)
+
+# The tools' components, where the install has them (a full build's).
+option(SKINFFD_CONSUMER_FITTER "Also build against the fitter component" OFF)
+if(SKINFFD_CONSUMER_FITTER)
+  find_package(skinffd 0.1 REQUIRED COMPONENTS fitter)
+  add_executable(measure_rig measure_rig.cpp)
+  target_compile_options(measure_rig PRIVATE -Wall -Wextra -Werror)
+  target_link_libraries(measure_rig PRIVATE skinffd::fitter)
+endif()

@@ -8,7 +8,9 @@
 # 2. The runtime alone (SKINFFD_RUNTIME_ONLY=ON, SKINFFD_OPENMP=OFF) is
 #    configured with Eigen, TinyGLTF, nlohmann_json, CLI11, GTest and
 #    benchmark made unfindable, built, installed, and consumed the same way.
-# 3. Every consumer poses a twist-arm rig at each example's angle and must
+# 3. With COMPONENTS fitter, a consumer of skinffd::fitter and
+#    skinffd::formats measures the rig's RMSE, which must be eval's.
+# 4. Every consumer poses a twist-arm rig at each example's angle and must
 #    give `skinffd eval`'s mesh, every vertex within 1e-6 of the diagonal.
 set -euo pipefail
 src=$1 build=$2 work=$3 data=$4
@@ -17,7 +19,8 @@ cli="$build/fitter/cli/skinffd"
 jobs=${SKINFFD_BUILD_JOBS:-$(nproc)}
 
 cmake --install "$build" --prefix "$work/prefix" >/dev/null
-cmake -S "$src/tests/consumer" -B "$work/consumer" -DCMAKE_PREFIX_PATH="$work/prefix" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake -S "$src/tests/consumer" -B "$work/consumer" -DCMAKE_PREFIX_PATH="$work/prefix" -DCMAKE_BUILD_TYPE=Release \
+  -DSKINFFD_CONSUMER_FITTER=ON >/dev/null
 cmake --build "$work/consumer" -j "$jobs" >/dev/null
 PKG_CONFIG_PATH="$work/prefix/lib/pkgconfig" pkg-config --exists skinffd-c skinffd
 cc -std=c99 -Wall -Wextra -Werror -pedantic "$src/tests/consumer/pose_rig.c" -o "$work/pose_rig_pc" \
@@ -54,4 +57,12 @@ for angle in 0 15 50 85 100; do
     python3 "$src/tests/consumer/compare_obj.py" "$work/eval/$name.obj" "$out" 1e-6
   done
 done
-echo "consumers match skinffd eval at 5 poses, 6 builds"
+# The fitter component measures the rig's error as `skinffd eval` prints it.
+expected=$("$cli" eval "$work/arm.rig" --examples "$data/twist-arm/examples.json" --out-dir "$work/eval2" |
+  awk '$1 == "all" && $2 == "example" { print $3 }')
+got=$("$work/consumer/measure_rig" "$work/arm.rig" "$data/twist-arm/examples.json" | awk '{ print $3 }')
+if [ -z "$expected" ] || [ "$got" != "$expected" ]; then
+  echo "measure_rig (installed fitter component) says RMSE '$got', skinffd eval '$expected'" >&2
+  exit 1
+fi
+echo "consumers match skinffd eval at 5 poses, 6 builds; the fitter component's RMSE $got is eval's"
