@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 cmake_minimum_required(VERSION 3.25)
 project(skinffd VERSION 0.1.0 LANGUAGES CXX)
 
@@ -24,8 +25,12 @@ option(SKINFFD_RUNTIME_ONLY "Build only the runtime, the rig-file reader and the
 # 1.9x one at 100k vertices, README). Off: the caller's thread runs it all,
 # for engines with their own job system.
 option(SKINFFD_OPENMP "Thread the runtime's vertex loop with OpenMP" ON)
+# With the runtime alone, its own tests only, on request (they need GTest and
+# Eigen's headers for the double-precision reference): what a cross-compiled
+# target runs (.ci/portability).
+option(SKINFFD_RUNTIME_TESTS "With SKINFFD_RUNTIME_ONLY: build the runtime's tests and the C API's test program" OFF)
 if(SKINFFD_RUNTIME_ONLY)
-  set(SKINFFD_BUILD_TESTS OFF)
+  set(SKINFFD_BUILD_TESTS ${SKINFFD_RUNTIME_TESTS})
   set(SKINFFD_BUILD_BENCH OFF)
   set(SKINFFD_FUZZ OFF)
 elseif(NOT SKINFFD_OPENMP)
@@ -76,6 +81,9 @@ endif()
 include(cmake/install.cmake)
 
 if(SKINFFD_BUILD_TESTS)
+  if(SKINFFD_RUNTIME_ONLY)
+    find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+  endif()
   find_package(GTest REQUIRED)
   enable_testing()
   add_subdirectory(tests)

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: MIT
 """Formats skinffd_bench's JSON (with repetitions) as a compact table.
 
 Medians of vertices/s in millions, the ratio to the plain scalar reference

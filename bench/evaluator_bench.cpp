@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Runtime evaluation throughput: the Evaluator at each SIMD level against a
 // plain scalar reference loop (LBS with float weights, no FFD) in the same
 // binary, so each figure comes with a ratio.
@@ -32,7 +33,7 @@
 
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
-#include "test_rigs.h"
+#include "runtime_rigs.h"
 
 namespace {
 
@@ -44,7 +45,7 @@ constexpr double kDramBytesPerSecond = 36e9;
 using AlignedFloats = std::vector<float, runtime::kernel::AlignedAllocator<float>>;
 
 struct Fixture {
-  fitter::BakedRig rig;
+  testing::TestRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<float> euler, translations;
   AlignedFloats positions, normals;  // 64-byte aligned, as a vertex buffer would be
@@ -124,7 +125,7 @@ void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influence
 // same rig without drivers (LBS alone), so the two rows give the ratio
 // LBS + correctives / LBS.
 struct CharacterFixture {
-  fitter::BakedRig rig;
+  testing::TestRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<float> euler, translations;
   AlignedFloats positions, normals;

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // FFD fitting speed and memory, reference in the same run:
 // - Solve/*: one exact solve of a configuration on twist-arm (assembly
 //   included), the supernodal sparse block Cholesky (default) against the
@@ -123,7 +124,7 @@ void SelectionMemory(benchmark::State& state) {
   o.vertices = 20;
   o.divisions = {1, 2, 1};
   o.bspline = true;
-  const fitter::BakedRig truth = testing::MakeSyntheticRig(o);
+  const fitter::BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const std::vector<formats::Example> examples = testing::ExamplesFromRig(
       truth, E, 0, [&](uint32_t e, std::vector<float>& euler) { euler[0] = -1.0f + 2.0f * float(e % 8) / 7.0f; });
   const fitter::DriverSpec spec{0, 0};

@@ -1,4 +1,5 @@
 #!/bin/sh
+# SPDX-License-Identifier: MIT
 # Runs the evaluator benchmark with repetitions and prints a table of medians
 # with ratios to the plain scalar reference loop and to ozz-animation 0.16's
 # figures from issue 3. Assumes ./build is configured and built

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Weight-solve throughput: vertices per second of WeightSolver::Solve by K
 // (influences) and candidate count, on noise-free LBS examples of a
 // cesium_man-sized problem (3,273 vertices, 19 joints, 16 examples, true

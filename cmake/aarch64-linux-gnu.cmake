@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # Cross-compiling for 64-bit ARM Linux with Debian's g++-aarch64-linux-gnu;
 # tests run under qemu-user (Debian's qemu-user) with the arm64 libraries of
 # Debian's multiarch packages (libc6:arm64 puts the arm64 loader at

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # `cmake --install`: the CMake package (find_package(skinffd)) and the
 # pkg-config files. Components:
 #   runtime  skinffd::runtime (runtime + rig-file reader, standard library and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 add_library(skinffd_fitter STATIC
   weight_solver.cpp
   ffd_fit.cpp

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Bake: turns fitted values (double) into the runtime's immutable Rig data
 // (float, unorm16 weights), owned by a BakedRig.
 #pragma once
@@ -9,41 +10,22 @@
 #include "formats/example_set.h"
 #include "formats/rig_file.h"
 #include "runtime/rig.h"
+#include "runtime/rig_arrays.h"
 
 namespace skinffd::fitter {
 
-struct BakedRig {
-  uint32_t vertex_count = 0;
-  std::vector<int32_t> parents;
-  std::vector<float> rest_translations, rest_rotations, rest_scales;
-  std::vector<runtime::Affine3f> parent_offsets, inverse_bind;
-  std::vector<float> rest_positions, rest_normals;
-  uint32_t influences = 0;
-  // Joint indices: u8 (joints8) when the skeleton has at most 256 joints,
-  // else u16 (joints); exactly one is non-empty once weights are baked. Read
-  // them with runtime::JointIndex(view().weights, slot) or joint(slot).
-  std::vector<uint16_t> joints;
-  std::vector<uint8_t> joints8;
-  std::vector<uint16_t> weights;
-  std::vector<runtime::Lattice> lattices;
-  std::vector<runtime::Driver> drivers;
-  std::vector<float> driver_keys;
-  std::vector<float> coefficients;
+// The rig's arrays (runtime::RigArrays) and what the rig file carries
+// beside them (joint names, skin indices, report, triangles).
+struct BakedRig : runtime::RigArrays {
   formats::RigFileExtras extras;
-
-  // A view of the arrays above; valid while this BakedRig is alive and unchanged.
-  runtime::Rig view() const;
-  // The joint index of weight slot v*K + k, whichever the encoding.
-  uint32_t joint(size_t slot) const { return joints8.empty() ? uint32_t(joints[slot]) : uint32_t(joints8[slot]); }
 };
 
 // Skeleton, rest geometry and joint names of the rest model; no weights yet.
 BakedRig BakeRestModel(const formats::RestModel& rest);
 
 // Quantises K-slot weights (each vertex summing to 1) to unorm16 summing to
-// exactly 65535 (largest-remainder rounding: per-weight error <= 1/65535).
-// Joint indices (< the rig's joint count) are stored as u8 when the rig has at
-// most 256 joints (parents.size()), else as u16.
+// exactly 65535 (runtime::QuantiseWeights: largest-remainder rounding,
+// per-weight error <= 1/65535; u8 joint indices up to 256 joints, else u16).
 void BakeWeights(uint32_t influences, std::span<const uint32_t> joints, std::span<const double> weights,
                  BakedRig* rig);
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/ffd_fit.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // FfdFit: the lattice's coefficient tables, with the skinning weights fixed.
 //
 // For example e, vertex v and coefficient i = (basis function f, control

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // FfdSelection: the corrective's configuration (driver model, lattice basis
 // and divisions, smoothness) chosen by held-out error, with the weights fixed.
 //

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/fit_pipeline.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // FitPipeline: the whole offline job on an example set, as stages run in
 // order, each measured by the runtime on its baked rig:
 //   1. initial weights  (FitInitialWeights)  the table's first row and the weight prior

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Golden-section search: the paper's 1-D minimiser.
 //
 // Finds the minimum of f on [lo, hi], assuming f has a single minimum there

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/region_ffd.h"
 
 #include <algorithm>

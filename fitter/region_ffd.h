@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // RegionFfd: a whole character's correctives as one lattice per joint region.
 //
 // A driver's corrective lives where its joint deforms the mesh: the vertices

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/rig_error.h"
 
 #include <algorithm>

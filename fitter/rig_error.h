@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // RigError: how far a rig's runtime evaluation is from example meshes.
 //
 // Evaluated with the runtime's own Deformer/Evaluator, so the figure the

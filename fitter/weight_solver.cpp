@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // WeightSolver: see weight_solver.h for the problem and the method.
 //
 // Notation follows the header: for one vertex, A is the 3E x J matrix whose

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // WeightSolver: per-vertex linear blend skinning weights from examples.
 //
 // For vertex v, example e and joint j let q_evj = M_ej * (p_v + d_ev), where

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # The rig file: runtime + standard library only, so a game links
 # skinffd::runtime and skinffd::rig_file and nothing else.
 add_library(skinffd_rig_file STATIC

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Whole-file reads and atomic writes (standard library only).
 //
 // An output is written to a temporary file beside the target, flushed, and

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/crc32.h"
 
 #include <array>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // CRC-32 (IEEE 802.3, the zlib/PNG polynomial), standard library only, so the
 // rig-file reader needs no zlib.
 #pragma once

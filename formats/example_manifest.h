@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The example-set manifest (examples.json, format "skinffd-examples",
 // version 1; see shared/data/README.md): the rest glTF, and per example a
 // pose and a mesh of deformed positions. Reading resolves joint names,

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // ExampleSet: what the user gives the fitter, read from an example-set folder
 // (manifest, rest glTF, example meshes), in double precision.
 //

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/example_set_writer.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Writes an example set (shared/data/README.md's manifest format) sampled
 // from a skinned, animated glTF, with the file's own skinning as the target:
 // how a user re-fits an existing character.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/gltf_animation.h"
 
 #include <tiny_gltf.h>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF 2.0 animations of a skinned mesh's joints: the channels of one
 // animation, decoded once, sampled at any time into every joint's local TRS.
 //

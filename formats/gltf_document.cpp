@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/gltf_document.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The one glTF module every reader in formats/ uses (the rest model, the
 // animation sampler): loading a document with tinygltf (.gltf or .glb told
 // apart by the GLB magic, the JSON's depth bounded first, images never

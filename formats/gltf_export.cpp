@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/gltf_export.h"
 
 #include <tiny_gltf.h>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF 2.0 export of a rig: what `skinffd export` writes. Any glTF engine
 // evaluating the file gives the runtime's result (runtime::Evaluator):
 //

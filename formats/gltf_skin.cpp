@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/gltf_skin.h"
 
 #include <tiny_gltf.h>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF 2.0 reading for the fitter: the rest model (skinned mesh + skeleton)
 // and plain positions of example meshes. Accepts .gltf (embedded data URIs or
 // external buffers) and .glb. tinygltf stays an implementation detail.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Checks on JSON text before a parser builds a tree from it. Internal to
 // formats/ (the manifest and the glTF readers).
 #pragma once

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/obj_mesh.h"
 
 #include <charconv>

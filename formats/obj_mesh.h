@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Wavefront OBJ, as far as skinffd needs it: vertex positions in, positions
 // and triangles out. Example meshes only need their `v` lines; everything
 // else (vt, vn, f, groups, materials, comments) is skipped on reading.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "formats/rig_file.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // RigFile: the binary rig file (`.rig`), specified in docs/rig-file.md.
 //
 // Standard library only: a game links skinffd::runtime + skinffd::rig_file.

@@ -1,6 +1,8 @@
+# SPDX-License-Identifier: MIT
 # The runtime: standard library only (OpenMP and SIMD intrinsics aside).
 add_library(skinffd_runtime STATIC
   rig.cpp
+  rig_arrays.cpp
   skeleton_pose.cpp
   lattice_ffd.cpp
   deformer.cpp
@@ -31,5 +33,5 @@ else()
 endif()
 
 # The headers an engine includes (kernel.h: the blocked layout deformer.h holds).
-set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h kernel.h)
+set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h kernel.h)
 install(FILES ${SKINFFD_RUNTIME_HEADERS} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/runtime COMPONENT runtime)

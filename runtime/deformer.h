@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Deformer and Evaluator: LBS + FFD evaluation of a Rig, in the shape of an
 // ozz-animation job.
 //

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Internal: a 4-float vector for the portable code paths (the scalar kernel,
 // forward kinematics). GCC / Clang generic vectors: SSE2 on x86-64, NEON on
 // ARM, plain code elsewhere; no intrinsics, so the files using it stay

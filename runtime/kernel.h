@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Internal: the vertex kernels of the Evaluator and the blocked layout the
 // Deformer repacks the rig into. Not part of the public API.
 //

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // AVX2 + FMA kernel, compiled with -mavx2 -mfma (see runtime/CMakeLists.txt)
 // and only called after a CPU feature check.
 //

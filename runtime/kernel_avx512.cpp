@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // AVX-512 (F, BW, DQ, VL) kernel, compiled with its own -mavx512* flags (see
 // runtime/CMakeLists.txt) and only called after a CPU feature check, for
 // J <= 64 (above, the Evaluator runs the per-vertex AVX2 kernel, which needs

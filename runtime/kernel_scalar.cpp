@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The portable kernel (baseline x86-64 or any other target): the same blocked
 // layout as the SIMD kernels, one vertex at a time, blending the per-joint
 // column table's 4 columns as 4-float generic vectors (with the transposed

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "runtime/lattice_ffd.h"
 
 #include <vector>

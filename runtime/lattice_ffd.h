@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // LatticeFfd: free-form deformation with a trivariate lattice, evaluated in
 // bind space: Sederberg-Parry's Bernstein polynomials, or uniform cubic
 // B-splines (local support).

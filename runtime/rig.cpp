@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "runtime/rig.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Rig: the immutable data the runtime evaluates, as a view over arrays it
 // does not own.
 //

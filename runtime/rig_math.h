@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Small rotation and affine helpers shared by the runtime (float) and the
 // tools (double). Header-only templates so both precisions use one definition.
 //

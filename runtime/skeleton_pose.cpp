@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "runtime/skeleton_pose.h"
 
 #include <cmath>

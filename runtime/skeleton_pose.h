@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Forward kinematics: joint angles -> global joint matrices -> skin matrices.
 #pragma once
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Status: the error type of every skinffd library call that can fail.
 //
 // Libraries never print and never exit; they return a Status whose message

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 include(GoogleTest)
 
 # Where the npm package gltf-validator is installed (.ci/setup installs it;
@@ -18,12 +19,33 @@ function(skinffd_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-skinffd_test(runtime_tests
+# The runtime's tests link the runtime alone (their rigs come from
+# runtime_rigs.h, not the fitter; Eigen, header-only, is the double-precision
+# reference), so the runtime is tested as an engine gets it, and on a
+# cross-compiled target without the fitter's libraries (.ci/portability).
+add_executable(runtime_tests
   runtime_math_test.cpp
   lattice_ffd_test.cpp
   deformer_test.cpp
   kernel_levels_test.cpp
 )
+target_link_libraries(runtime_tests PRIVATE skinffd::runtime Eigen3::Eigen GTest::gtest_main)
+gtest_discover_tests(runtime_tests DISCOVERY_TIMEOUT 60)
+
+# The C API from a C program (tests/consumer/pose_rig.c, compiled as C99),
+# in the tree so the sanitizer build checks it too: it poses a twist-arm rig
+# the fixture fits, and must give `skinffd eval`'s mesh (the tests CApi.*
+# below; on aarch64, .ci/portability runs it on a rig the host fitted).
+enable_language(C)
+add_executable(c_api_test consumer/pose_rig.c)
+set_target_properties(c_api_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_compile_options(c_api_test PRIVATE -pedantic)
+target_link_libraries(c_api_test PRIVATE skinffd::c m)
+set(SKINFFD_C_API_WORK "${CMAKE_CURRENT_BINARY_DIR}/c_api")
+if(SKINFFD_RUNTIME_ONLY)
+  return()  # the runtime's tests alone (SKINFFD_RUNTIME_TESTS)
+endif()
+
 skinffd_test(formats_tests
   obj_mesh_test.cpp
   gltf_skin_test.cpp
@@ -62,15 +84,7 @@ target_link_libraries(skinffd_sculpt_walk PRIVATE skinffd::formats skinffd::runt
 target_compile_definitions(gltf_io_tests PRIVATE SKINFFD_SCULPT_WALK="$<TARGET_FILE:skinffd_sculpt_walk>")
 add_dependencies(gltf_io_tests skinffd_sculpt_walk)
 
-# The C API from a C program (tests/consumer/pose_rig.c, compiled as C99),
-# in the tree so the sanitizer build checks it too: it poses a twist-arm rig
-# the fixture fits, and must give `skinffd eval`'s mesh.
-enable_language(C)
-add_executable(c_api_test consumer/pose_rig.c)
-set_target_properties(c_api_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(c_api_test PRIVATE -pedantic)
-target_link_libraries(c_api_test PRIVATE skinffd::c m)
-set(SKINFFD_C_API_WORK "${CMAKE_CURRENT_BINARY_DIR}/c_api")
+# The C API's tests (c_api_test above).
 add_test(NAME CApi.FitAndEvalTheTwistArm COMMAND bash -c
   "rm -rf '${SKINFFD_C_API_WORK}' && mkdir -p '${SKINFFD_C_API_WORK}' && \
    '$<TARGET_FILE:skinffd>' fit '${SKINFFD_SHARED_DATA}/twist-arm/examples.json' -o '${SKINFFD_C_API_WORK}/arm.rig' \

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -11,7 +12,7 @@
 #include "runtime/deformer.h"
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
-#include "test_rigs.h"
+#include "runtime_rigs.h"
 
 namespace skinffd::runtime {
 namespace {
@@ -36,7 +37,7 @@ double Binomial(uint32_t n, uint32_t k) {
 // Bernstein basis and the Cox-de Boor B-spline, table hat functions by a
 // linear scan, and a finite-difference deformation gradient for normals.
 struct Reference {
-  const fitter::BakedRig& rig;
+  const testing::TestRig& rig;
 
   std::vector<Mat4> SkinMatrices(const std::vector<float>& euler, const std::vector<float>& translations) const {
     const size_t J = rig.parents.size();
@@ -170,7 +171,7 @@ enum class PoseEntry {
 };
 
 void ExpectMatchesReference(const testing::SyntheticRigOptions& options, PoseEntry entry = PoseEntry::kEuler) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(options);
+  const testing::TestRig rig = testing::MakeSyntheticRig(options);
   const Reference reference{rig};
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
@@ -224,7 +225,7 @@ TEST(Deformer, NormalsAreUnitAtEveryLevel) {
   o.vertices = 1000;
   o.drivers = 2;
   o.non_uniform_scale = true;
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
@@ -292,7 +293,7 @@ TEST(Deformer, NormalQuantisationErrorIsBounded) {
   o.vertices = 4000;
   o.drivers = 0;
   o.non_uniform_scale = true;
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   std::vector<float> euler, translations;
@@ -325,11 +326,11 @@ TEST(Deformer, NormalQuantisationErrorIsBounded) {
 // for bit, the same rig's plain LBS (its drivers removed), including those
 // in blocks other vertices of which are moved. Also checks the layout holds
 // exactly the (block, basis function) pairs with a non-zero delta.
-void ExpectLocalDriversMatchReference(const fitter::BakedRig& rig, std::vector<float> euler,
+void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<float> euler,
                                       const std::vector<float>& translations) {
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
-  fitter::BakedRig lbs_rig = rig;
+  testing::TestRig lbs_rig = rig;
   lbs_rig.lattices.clear();
   lbs_rig.drivers.clear();
   lbs_rig.driver_keys.clear();
@@ -437,7 +438,7 @@ TEST(Deformer, LocalLinearDriversMatchReference) {
   o.cells = {3, 2, 2};
   o.cell_vertices = 5;
   o.drivers = 4;
-  const fitter::BakedRig rig = testing::MakeRegionRig(o);
+  const testing::TestRig rig = testing::MakeRegionRig(o);
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 3, &euler, &translations);
   euler[3 * rig.drivers[2].joint + rig.drivers[2].axis] = 0.0f;  // an inactive driver
@@ -452,7 +453,7 @@ TEST(Deformer, LocalTableDriversMatchReference) {
   o.influences = 3;
   o.table_keys = {-0.6f, 0.0f, 0.6f};  // two of three keys active per driver
   o.seed = 4;
-  const fitter::BakedRig rig = testing::MakeRegionRig(o);
+  const testing::TestRig rig = testing::MakeRegionRig(o);
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 5, &euler, &translations);
   ExpectLocalDriversMatchReference(rig, euler, translations);
@@ -469,7 +470,7 @@ TEST(Deformer, BSplineCornerDriversMatchReference) {
   o.bspline = true;
   o.divisions = {4, 4, 4};
   o.seed = 6;
-  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  testing::TestRig rig = testing::MakeSyntheticRig(o);
   const Lattice& lattice = rig.lattices[0];
   const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1);
   const uint32_t P = ControlPointCount(lattice);
@@ -487,7 +488,7 @@ TEST(Deformer, BSplineCornerDriversMatchReference) {
 TEST(Deformer, ThreadCountDoesNotChangeResults) {
   testing::SyntheticRigOptions o;
   o.vertices = 20000;
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   std::vector<float> euler, translations;
@@ -504,7 +505,7 @@ TEST(Deformer, ThreadCountDoesNotChangeResults) {
 }
 
 TEST(Deformer, QuaternionPoseEqualsEulerPose) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   Evaluator evaluator(*deformer);
@@ -544,7 +545,7 @@ TEST(Deformer, EngineSkinMatricesAndDriverValuesMatchDoubleReference) {
 TEST(Deformer, DriverValuesFromLocalRotationsAreTheAngles) {
   testing::SyntheticRigOptions o;
   o.drivers = 3;
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 7, &euler, &translations);
   std::vector<float> rotations(4 * rig.parents.size());
@@ -567,7 +568,7 @@ TEST(Deformer, DriverValuesFromLocalRotationsAreTheAngles) {
 }
 
 TEST(Deformer, ValidateRejectsBadEngineInput) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   Evaluator evaluator(*deformer);
@@ -593,7 +594,7 @@ TEST(Deformer, ValidateRejectsBadEngineInput) {
 }
 
 TEST(Deformer, StridedOutputMatchesPacked) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   Evaluator evaluator(*deformer);
@@ -614,7 +615,7 @@ TEST(Deformer, StridedOutputMatchesPacked) {
 }
 
 TEST(Deformer, ValidateRejectsBadSpans) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   Evaluator evaluator(*deformer);
@@ -631,7 +632,7 @@ TEST(Deformer, ValidateRejectsBadSpans) {
 }
 
 TEST(Deformer, CreateRejectsInvalidRig) {
-  fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  testing::TestRig rig = testing::MakeSyntheticRig({});
   rig.parents[1] = 3;  // child before parent
   std::unique_ptr<Deformer> deformer;
   EXPECT_NE(Deformer::Create(rig.view(), &deformer).message().find("must be ordered parents first"), std::string::npos);
@@ -658,7 +659,7 @@ TEST(Deformer, ARotationPlusFullTurnsGivesTheSameShape) {
     testing::SyntheticRigOptions o;
     o.drivers = 4;
     if (table) o.table_keys = {-1.0f, 0.0f, 0.5f, 1.2f};
-    fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    testing::TestRig rig = testing::MakeSyntheticRig(o);
     const DriverCoordinate coordinates[4] = {DriverCoordinate::kEuler, DriverCoordinate::kTwist,
                                              DriverCoordinate::kSwingA, DriverCoordinate::kSwingB};
     for (size_t d = 0; d < rig.drivers.size(); ++d) rig.drivers[d].coordinate = coordinates[d % 4];

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -23,7 +24,7 @@ TEST(FfdFit, ExactSolveRecoversALinearModel) {
   o.vertices = 800;
   o.divisions = {1, 2, 1};
   o.drivers = 2;
-  const BakedRig truth = testing::MakeSyntheticRig(o);
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const auto examples = ExamplesFromRig(truth, 12);
   FfdProblem problem;
   ASSERT_TRUE(FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
@@ -44,7 +45,7 @@ TEST(FfdFit, TableAtExampleAnglesIsRecoveredExactly) {
   o.divisions = {1, 2, 1};
   o.drivers = 1;
   o.table_keys = {-0.6f, 0.0f, 0.4f, 0.9f};
-  BakedRig truth = testing::MakeSyntheticRig(o);
+  BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const uint32_t P = runtime::ControlPointCount(truth.lattices[0]);
   for (uint32_t i = 0; i < 3 * P; ++i) truth.coefficients[3 * P + i] = 0.0f;  // zero at the rest key
   // Poses whose driver angle (joint 0, x) sits at each key, and between keys.
@@ -65,7 +66,7 @@ TEST(FfdFit, ExactIsNoWorseThanEveryGoldenSchedule) {
   o.vertices = 600;
   o.divisions = {1, 3, 1};
   o.seed = 4;
-  const BakedRig truth = testing::MakeSyntheticRig(o);
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const auto examples = ExamplesFromRig(truth, 6);
   // Fit with the weights only: a rig without the FFD.
   FfdProblem problem;
@@ -102,7 +103,7 @@ TEST(FfdFit, SparseBlockSolveRecoversBSplineTables) {
   o.bspline = true;
   o.drivers = 2;
   o.table_keys = {-0.5f, 0.0f, 0.5f};
-  BakedRig truth = testing::MakeSyntheticRig(o);
+  BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const uint32_t P = runtime::ControlPointCount(truth.lattices[0]);
   for (const runtime::Driver& d : truth.drivers)  // zero at the rest key, as fitted rigs are
     for (uint32_t i = 0; i < 3 * P; ++i) truth.coefficients[d.coefficient_offset + 3 * P + i] = 0.0f;
@@ -150,7 +151,7 @@ TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
   o.divisions = {1, 2, 1};
   o.bspline = true;
   o.table_keys = {-0.6f, -0.3f, 0.0f, 0.3f, 0.6f};
-  const BakedRig truth = testing::MakeSyntheticRig(o);
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const std::vector<formats::Example> examples = ExamplesFromRig(
       truth, 4, 100, [&](uint32_t e, std::vector<float>& euler) { euler[0] = o.table_keys[e < 2 ? e : e + 1]; });
   FfdProblem problem;
@@ -177,7 +178,7 @@ TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
 }
 
 TEST(FfdFit, BuildRejectsEmptyInputs) {
-  const BakedRig rig = testing::MakeSyntheticRig({});
+  const BakedRig rig = testing::MakeSyntheticBakedRig({});
   FfdProblem problem;
   EXPECT_NE(FfdProblem::Build(rig, rig.lattices[0], rig.drivers, rig.driver_keys, {}, 7, &problem).message().find("needs at least one example"), std::string::npos);
   EXPECT_NE(FfdProblem::Build(rig, rig.lattices[0], {}, {}, ExamplesFromRig(rig, 2), 7, &problem).message().find("needs at least one driver"), std::string::npos);
@@ -297,7 +298,7 @@ TEST(RigError, RmseByHand) {
   testing::SyntheticRigOptions o;
   o.vertices = 40;
   o.drivers = 0;
-  const BakedRig rig = testing::MakeSyntheticRig(o);
+  const BakedRig rig = testing::MakeSyntheticBakedRig(o);
   std::unique_ptr<runtime::Deformer> deformer;
   ASSERT_TRUE(runtime::Deformer::Create(rig.view(), &deformer).ok());
   const uint32_t V = rig.vertex_count, J = uint32_t(rig.parents.size());
@@ -330,7 +331,7 @@ TEST(FfdFit, SmoothnessTradesDataErrorForSmootherCoefficients) {
   o.divisions = {2, 3, 2};
   o.drivers = 1;
   o.bspline = true;
-  const BakedRig truth = testing::MakeSyntheticRig(o);
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
   const auto examples = ExamplesFromRig(truth, 6);
   FfdProblem problem;
   ASSERT_TRUE(FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());

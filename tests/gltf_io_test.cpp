@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF in (animation sampling, example sets from an animated glTF) and glTF
 // out (rig export: validator, re-import against the runtime).
 #include <gtest/gtest.h>
@@ -676,7 +677,7 @@ void CheckExport(const ExportCase& c) {
     o.bspline = true;
     o.divisions = {4, 6, 4};
   }
-  fitter::BakedRig baked = testing::MakeSyntheticRig(o);
+  fitter::BakedRig baked = testing::MakeSyntheticBakedRig(o);
   if (c.local) {  // only control points i, j, k < 3 move: the vertices near one corner
     const uint32_t nx = runtime::ControlPointsAlong(baked.lattices[0], 0), ny = runtime::ControlPointsAlong(baked.lattices[0], 1);
     for (size_t i = 0; i < baked.coefficients.size(); ++i) {
@@ -767,7 +768,7 @@ TEST(GltfExport, LocalCorrectivesAreSparseMorphTargets) { CheckExport({5, 4, 2, 
 TEST(GltfExport, RefusesMismatchedOptions) {
   testing::SyntheticRigOptions o;
   o.vertices = 30;
-  const fitter::BakedRig baked = testing::MakeSyntheticRig(o);
+  const fitter::BakedRig baked = testing::MakeSyntheticBakedRig(o);
   std::string bytes;
   formats::GltfExportOptions options;
   options.triangles = {0, 1, 30};

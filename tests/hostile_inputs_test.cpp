@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Hostile and broken inputs (issue 7): every reader, and the `skinffd`
 // program over them, answers with a clear error and a non-zero exit, never a
 // crash, a hang or an allocation sized from an unchecked count. Also: writes
@@ -191,7 +192,7 @@ class Hostile : public ::testing::Test {
 // --------------------------------------------------------- rig-file patching
 
 std::string SerializeSynthetic(const testing::SyntheticRigOptions& options = {}) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(options);
+  const fitter::BakedRig rig = testing::MakeSyntheticBakedRig(options);
   std::string bytes;
   EXPECT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
   return bytes;
@@ -798,7 +799,7 @@ TEST_F(Hostile, WriteFailingMidwayLeavesTheExistingFile) {
   ASSERT_TRUE(WriteFileAtomically(path, old_contents).ok());
   testing::SyntheticRigOptions options;
   options.vertices = 20000;
-  const fitter::BakedRig big = testing::MakeSyntheticRig(options);
+  const fitter::BakedRig big = testing::MakeSyntheticBakedRig(options);
   std::string big_bytes;
   ASSERT_TRUE(SerializeRig(big.view(), big.extras, &big_bytes).ok());
   ASSERT_GT(big_bytes.size(), 100000u);
@@ -1038,7 +1039,7 @@ TEST_F(Hostile, SweepOfAHugeAngleIsBounded) {
   EXPECT_LT(fs::file_size(out), 400u * 1024) << run.output;
   // The exporter bounds a range it is handed, whatever its caller read: a
   // sweep over [-1e7, 1e7] radians is one turn's keys.
-  const fitter::BakedRig synthetic = testing::MakeSyntheticRig({});
+  const fitter::BakedRig synthetic = testing::MakeSyntheticBakedRig({});
   GltfExportOptions options;
   options.sweep = true;
   std::string turn, wide;
@@ -1112,7 +1113,7 @@ TEST_F(Hostile, RigReservedFieldsAreChecked) {
 }
 
 TEST_F(Hostile, RigTrianglesAreChecked) {
-  fitter::BakedRig rig = testing::MakeSyntheticRig({});  // 500 vertices
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});  // 500 vertices
   rig.extras.triangles = {0, 1, 2, 2, 1, 499};
   std::string bytes;
   ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
@@ -1226,7 +1227,7 @@ TEST_F(Hostile, ExampleSetDoesNotCopyALinkOutOfTheSourceFolder) {
 }
 
 TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {
-  fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
   rig.extras.joint_names = {"root", "\x1b[2Jclear", "bell\x07", "ok", "tab\there"};
   std::string bytes;
   ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());

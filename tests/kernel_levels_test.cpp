@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The SIMD kernels against the scalar kernel: every level this CPU has, on
 // random rigs (K = 1..8, K below the slot count, zero weights, non-uniform
 // scale, joint counts on every fetch path, vertex counts around the block
@@ -11,7 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "runtime/deformer.h"
-#include "test_rigs.h"
+#include "runtime_rigs.h"
 
 namespace skinffd::runtime {
 namespace {
@@ -59,7 +60,7 @@ void ExpectClose(const std::vector<float>& got, const std::vector<float>& want, 
 TEST(KernelLevels, ReportsLevels) {
   EXPECT_TRUE(SimdLevelSupported(SimdLevel::kScalar));
   EXPECT_TRUE(SimdLevelSupported(BestSimdLevel()));
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   EXPECT_EQ(Evaluator(*deformer).simd_level(), BestSimdLevel());
@@ -71,7 +72,7 @@ TEST(KernelLevels, ReportsLevels) {
 
 // Every supported SIMD level against the scalar kernel on `rig` at `pose`:
 // with and without normals, packed and strided, cached and streaming stores.
-void ExpectLevelsMatchScalar(const fitter::BakedRig& rig, const EulerPose& pose) {
+void ExpectLevelsMatchScalar(const testing::TestRig& rig, const EulerPose& pose) {
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   for (bool normals : {true, false}) {
@@ -118,7 +119,7 @@ TEST(KernelLevels, SimdMatchesScalarOnRandomRigs) {
     o.non_uniform_scale = c.non_uniform_scale;
     o.sparse_weights = c.sparse;
     o.seed = seed++;
-    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    const testing::TestRig rig = testing::MakeSyntheticRig(o);
     std::vector<float> euler, translations;
     testing::MakeRandomPose(rig, seed, &euler, &translations);
     if (c.drivers > 1) euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
@@ -152,7 +153,7 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
     o.drivers = c.drivers;
     o.table_keys = c.table_keys;
     o.seed = seed++;
-    const fitter::BakedRig rig = testing::MakeRegionRig(o);
+    const testing::TestRig rig = testing::MakeRegionRig(o);
     std::vector<float> euler, translations;
     testing::MakeRandomPose(rig, seed, &euler, &translations);
     euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
@@ -168,7 +169,7 @@ TEST(KernelLevels, ThreadCountDoesNotChangeResultsAtAnyLevel) {
   o.vertices = 20001;
   o.joints = 24;
   o.drivers = 2;
-  const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   std::vector<float> euler, translations;

@@ -1,12 +1,12 @@
+// SPDX-License-Identifier: MIT
 #include <cmath>
 #include <random>
 
 #include <gtest/gtest.h>
 
-#include "fitter/fit_pipeline.h"
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
-#include "test_rigs.h"
+#include "runtime_rigs.h"
 
 namespace skinffd::runtime {
 namespace {
@@ -42,7 +42,7 @@ void ExpectRigidLatticeMovesMeshRigidly(bool bspline) {
   testing::SyntheticRigOptions o;
   o.divisions = {2, 3, 4};
   o.bspline = bspline;
-  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  testing::TestRig rig = testing::MakeSyntheticRig(o);
   const Lattice lattice = rig.lattices[0];
   const double e[3] = {0.4, -0.3, 0.9}, t[3] = {0.2, -0.1, 0.3}, s[3] = {1, 1, 1};
   double q[4], motion[12];
@@ -111,7 +111,7 @@ TEST(CubicBSpline, PartitionOfUnityLocalSupportAndDerivative) {
 
 TEST(LatticeFfd, ZeroCoefficientsAreTheIdentity) {
   testing::SyntheticRigOptions o;
-  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  testing::TestRig rig = testing::MakeSyntheticRig(o);
   std::fill(rig.coefficients.begin(), rig.coefficients.end(), 0.0f);
   std::vector<float> dp(3 * size_t(rig.vertex_count), 1.0f), dn(3 * size_t(rig.vertex_count), 1.0f);
   ComputeCorrectiveDeltas(rig.view(), 0, 0, dp, dn);
@@ -142,7 +142,7 @@ TEST(LatticeFfd, ZeroCoefficientsAreTheIdentity) {
 
 TEST(LatticeFfd, PointsOutsideTheLatticeDoNotMove) {
   testing::SyntheticRigOptions o;
-  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  testing::TestRig rig = testing::MakeSyntheticRig(o);
   rig.rest_positions[0] = 100.0f;  // far outside
   std::vector<float> dp(3 * size_t(rig.vertex_count)), dn(3 * size_t(rig.vertex_count));
   ComputeCorrectiveDeltas(rig.view(), 0, 0, dp, dn);

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The twist-arm experiment end to end: the library pipeline, the rig file,
 // and the command-line program.
 #include <cmath>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -10,6 +11,7 @@
 #include "formats/crc32.h"
 #include "formats/example_manifest.h"
 #include "formats/rig_file.h"
+#include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "runtime/skeleton_pose.h"
 #include "test_rigs.h"
@@ -45,7 +47,7 @@ TEST(Crc32, KnownVector) {
 TEST(RigFile, RoundTripIsBitExact) {
   testing::SyntheticRigOptions o;
   o.drivers = 2;
-  fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig(o);
   rig.extras.report_json = "{\"note\": \"test\"}";
   const std::string bytes = Serialize(rig);
   EXPECT_EQ(bytes.size() % kRigFileAlignment, 0u);
@@ -81,7 +83,7 @@ TEST(RigFile, RoundTripIsBitExact) {
 }
 
 TEST(RigFile, WriteAndLoadFromPath) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
   const std::string path = (std::filesystem::temp_directory_path() / "skinffd_rig_file_test.rig").string();
   ASSERT_TRUE(WriteRigFile(path, rig.view(), rig.extras).ok());
   RigFile file;
@@ -94,7 +96,7 @@ TEST(RigFile, WriteAndLoadFromPath) {
 }
 
 TEST(RigFile, RejectsEveryTruncation) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   for (size_t size = 0; size < bytes.size(); size += 1 + size / 7) {
     RigFile file;
     EXPECT_FALSE(Load(bytes.substr(0, size), &file).ok()) << "size " << size;
@@ -102,7 +104,7 @@ TEST(RigFile, RejectsEveryTruncation) {
 }
 
 TEST(RigFile, RejectsBitFlipsAnywhere) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   for (size_t at = 0; at < bytes.size(); at += 1 + at / 13) {
     std::string bad = bytes;
     bad[at] = char(bad[at] ^ 0x10);
@@ -112,7 +114,7 @@ TEST(RigFile, RejectsBitFlipsAnywhere) {
 }
 
 TEST(RigFile, RejectsWrongMagicAndVersion) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   std::string bad = bytes;
   bad[0] = 'X';
   RigFile file;
@@ -151,7 +153,7 @@ std::string PatchSection(std::string bytes, const std::string& tag, size_t at, c
 }
 
 TEST(RigFile, RejectsContentErrorsBehindValidChecksums) {
-  const fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  const fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
   const std::string bytes = Serialize(rig);
   RigFile file;
   const float nan = NAN;
@@ -193,7 +195,7 @@ TEST(RigFile, EightBitJointIndicesUpTo256Joints) {
     testing::SyntheticRigOptions o;
     o.joints = J;
     o.vertices = 300;
-    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    const fitter::BakedRig rig = testing::MakeSyntheticBakedRig(o);
     // The bake chooses u8 too.
     EXPECT_TRUE(rig.joints.empty()) << J;
     ASSERT_EQ(rig.joints8.size(), size_t(o.vertices) * o.influences) << J;
@@ -222,7 +224,7 @@ TEST(RigFile, SixteenBitJointIndicesAbove256Joints) {
     testing::SyntheticRigOptions o;
     o.joints = J;
     o.vertices = 400;
-    const fitter::BakedRig rig = testing::MakeSyntheticRig(o);
+    const fitter::BakedRig rig = testing::MakeSyntheticBakedRig(o);
     EXPECT_TRUE(rig.joints8.empty()) << J;
     ASSERT_EQ(rig.joints.size(), size_t(o.vertices) * o.influences) << J;
     uint32_t largest = 0;
@@ -247,7 +249,7 @@ TEST(RigFile, SixteenBitJointIndicesAbove256Joints) {
 TEST(RigFile, WriterNarrowsOrWidensIndicesToTheJointCount) {
   // A Rig holding u16 indices for 5 joints is written with u8 ones, and one
   // holding u8 indices for 300 joints with u16 ones: same bytes as the bake's.
-  const fitter::BakedRig small = testing::MakeSyntheticRig({});
+  const fitter::BakedRig small = testing::MakeSyntheticBakedRig({});
   fitter::BakedRig wide = small;
   wide.joints.assign(small.joints8.begin(), small.joints8.end());
   wide.joints8.clear();
@@ -257,7 +259,7 @@ TEST(RigFile, WriterNarrowsOrWidensIndicesToTheJointCount) {
   testing::SyntheticRigOptions o;
   o.joints = 300;
   o.vertices = 200;
-  fitter::BakedRig big = testing::MakeSyntheticRig(o);
+  fitter::BakedRig big = testing::MakeSyntheticBakedRig(o);
   for (uint16_t& j : big.joints) j = uint16_t(j % 256);  // representable in u8
   fitter::BakedRig narrow = big;
   narrow.joints8.assign(big.joints.begin(), big.joints.end());
@@ -270,7 +272,7 @@ TEST(RigFile, WriterNarrowsOrWidensIndicesToTheJointCount) {
 TEST(RigFile, RejectsOutOfRangeJointIndicesInBothEncodings) {
   RigFile file;
   {  // u8: 5 joints, index 5 (the first out of range) and 255
-    const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+    const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
     ASSERT_EQ(IndexEncoding(bytes), 1u);
     for (uint8_t joint : {uint8_t(5), uint8_t(255)}) {
       const size_t slot = 7;
@@ -284,7 +286,7 @@ TEST(RigFile, RejectsOutOfRangeJointIndicesInBothEncodings) {
     testing::SyntheticRigOptions o;
     o.joints = 300;
     o.vertices = 100;
-    const std::string bytes = Serialize(testing::MakeSyntheticRig(o));
+    const std::string bytes = Serialize(testing::MakeSyntheticBakedRig(o));
     ASSERT_EQ(IndexEncoding(bytes), 2u);
     for (uint16_t joint : {uint16_t(300), uint16_t(65535)}) {
       const size_t slot = 9;
@@ -298,7 +300,7 @@ TEST(RigFile, RejectsOutOfRangeJointIndicesInBothEncodings) {
 }
 
 TEST(RigFile, RejectsUnknownWeightAndIndexEncodings) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   RigFile file;
   for (uint32_t encoding : {0u, 3u}) {
     Status s = Load(PatchSection(bytes, "WGHT", 12, &encoding, 4), &file);
@@ -314,7 +316,7 @@ TEST(RigFile, RejectsUnknownWeightAndIndexEncodings) {
 }
 
 TEST(ValidateRig, NeedsExactlyOneJointIndexArray) {
-  fitter::BakedRig rig = testing::MakeSyntheticRig({});
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
   runtime::Rig view = rig.view();
   ASSERT_TRUE(runtime::ValidateRig(view).ok());
   std::vector<uint16_t> wide(rig.joints8.begin(), rig.joints8.end());
@@ -332,7 +334,7 @@ TEST(ValidateRig, NeedsExactlyOneJointIndexArray) {
 }
 
 TEST(RigFile, SkipsUnknownOptionalSectionAndRejectsUnknownRequired) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   RigFile file;
   ASSERT_TRUE(Load(bytes, &file).ok());
   // Rename the NAME section (optional) to an unknown tag: still loads.
@@ -356,7 +358,7 @@ TEST(RigFile, SkipsUnknownOptionalSectionAndRejectsUnknownRequired) {
 }
 
 TEST(RigFile, ParseInPlaceNeedsAlignment) {
-  const std::string bytes = Serialize(testing::MakeSyntheticRig({}));
+  const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   auto* aligned = static_cast<std::byte*>(::operator new[](bytes.size() + 64, std::align_val_t(64)));
   std::memcpy(aligned, bytes.data(), bytes.size());
   RigFile file;

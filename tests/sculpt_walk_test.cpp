@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // skinffd_sculpt_walk (tests/data/sculpt_walk.cpp) on a small Cesium Man set
 // with two hand-made poses added: the rest pose, and one knee flexed with
 // every other joint at rest. Checked against the file's own skinning,

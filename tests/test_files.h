@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Test helpers around files: a fresh temporary folder per test, the bytes of
 // hand-made glTF buffers (packing, base64), and running the skinffd program.
 #pragma once

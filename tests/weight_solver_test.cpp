@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Tests of the LBS weight solver: the simplex QP against brute force and the
 // KKT conditions, and WeightSolver::Solve on synthetic skinning problems.
 #include "fitter/weight_solver.h"

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # The C API (skinffd.h) as a shared library, libskinffd.so: what C, C#
 # (P/Invoke), Rust and Lua (FFI) load. It exports the skinffd_* functions
 # only; the C++ runtime inside is hidden.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The C API (skinffd.h) over runtime/deformer.h and formats/rig_file.h.
 // Every entry point catches what the C++ side can throw (allocation failure)
 // and turns it into a status: no exception crosses into C.

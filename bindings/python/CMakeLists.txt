@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # The Python module `skinffd` (Debian's pybind11-dev and python3-numpy, for
 # Debian's /usr/bin/python3 unless PYTHON_EXECUTABLE says otherwise).
 if(NOT DEFINED PYTHON_EXECUTABLE AND EXISTS /usr/bin/python3)

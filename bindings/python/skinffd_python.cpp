@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The Python module `skinffd` (pybind11, numpy): load a rig and evaluate
 // batches of poses into numpy arrays; fit an example set with the command
 // line's options and read the report as a dict. See bindings/README.md.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # The fit report and tables: the program's presentation of a FitResult, its
 # own target so the tests check what the program prints.
 add_library(skinffd_cli_report STATIC fit_report.cpp)

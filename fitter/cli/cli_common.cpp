@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/cli/cli_common.h"
 
 #include <pthread.h>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // What every `skinffd` command shares: turning a Status into one line on
 // stderr and an exit code, progress and warning lines, and the check that a
 // rig file and an example set describe the same mesh and skeleton.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/cli/examples_command.h"
 
 #include <cstdio>

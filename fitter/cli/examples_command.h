@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // `skinffd examples --from-gltf FILE --frames N [--holdout M] [--animation I] -o DIR`:
 // an example set sampled from a skinned, animated glTF (formats/example_set_writer.h).
 #pragma once

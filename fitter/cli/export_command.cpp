@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/cli/export_command.h"
 
 #include <algorithm>

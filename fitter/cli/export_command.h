@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // `skinffd export RIG -o OUT.gltf|.glb [--examples EXAMPLES.json] [--animation]`:
 // the rig as standard glTF 2.0 (formats/gltf_export.h).
 #pragma once

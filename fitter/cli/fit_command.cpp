@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // `skinffd fit EXAMPLES.json -o RIG [options]`: the fit subcommand, its
 // options and its run, shared by the program and the Python binding
 // (bindings/python), so both take the same options with the same checks.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // `skinffd fit EXAMPLES.json -o RIG [options]`: fits weights and correctives
 // to an example set and writes the rig file (fitter/fit_pipeline.h), with
 // the report on stdout and optionally as JSON (--report).

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 #include "fitter/cli/fit_report.h"
 
 #include <cmath>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // FitReport: what `skinffd fit` shows of a fit: the JSON report (written
 // into the rig file and by --report) and the tables it prints. Kept out of
 // the fitter library, which returns data and never formats it.

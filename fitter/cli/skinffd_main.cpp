@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // skinffd: the command-line program over the fitter, the formats and the
 // runtime. Libraries return Status; only this file turns it into text on
 // stderr and a non-zero exit code.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # A project outside the tree that uses the installed skinffd the way an
 # engine would: find_package, link skinffd::runtime (C++) and skinffd::c (C).
 # tests/consumer/run.sh configures it against a fresh `cmake --install`.

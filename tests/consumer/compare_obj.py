@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 """compare_obj.py REFERENCE.obj CANDIDATE.obj TOLERANCE
 
 Fails unless both OBJs hold the same number of vertices and every vertex of

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The installed fitter and formats components (find_package(skinffd
 // COMPONENTS fitter)): `measure_rig RIG EXAMPLES.json` reads the example set
 // (skinffd::formats), loads the rig (skinffd::runtime) and prints the RMSE

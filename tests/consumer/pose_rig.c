@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /* Poses an installed skinffd rig from C, through skinffd.h only:
  * `pose_rig_c RIG JOINT X Y Z OUT.obj`, as pose_rig.cpp (one joint's Euler
  * angles in degrees, the others at rest; OBJ vertex lines out). Before that

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Poses an installed skinffd rig from C++: `pose_rig RIG JOINT X Y Z OUT.obj`
 // sets one joint's Euler angles (degrees, relative to rest; the others at
 // rest) and writes the deformed positions as OBJ vertex lines. It evaluates

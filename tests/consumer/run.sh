@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: MIT
 # The installed package as an engine sees it (ctest: Install.ConsumerProjectsMatchEval).
 #   run.sh SOURCE_DIR BUILD_DIR WORK_DIR SHARED_DATA
 # 1. `cmake --install BUILD_DIR` into WORK_DIR/prefix; a consumer project
@@ -10,7 +11,8 @@
 #    benchmark made unfindable, built, installed, and consumed the same way.
 # 3. With COMPONENTS fitter, a consumer of skinffd::fitter and
 #    skinffd::formats measures the rig's RMSE, which must be eval's.
-# 4. Every consumer poses a twist-arm rig at each example's angle and must
+# 4. runtime/README.md's integration example compiles (pkg-config) and runs.
+# 5. Every consumer poses a twist-arm rig at each example's angle and must
 #    give `skinffd eval`'s mesh, every vertex within 1e-6 of the diagonal.
 set -euo pipefail
 src=$1 build=$2 work=$3 data=$4
@@ -26,6 +28,12 @@ PKG_CONFIG_PATH="$work/prefix/lib/pkgconfig" pkg-config --exists skinffd-c skinf
 cc -std=c99 -Wall -Wextra -Werror -pedantic "$src/tests/consumer/pose_rig.c" -o "$work/pose_rig_pc" \
   $(PKG_CONFIG_PATH="$work/prefix/lib/pkgconfig" pkg-config --cflags --libs skinffd-c) -lm
 c++ -std=c++20 -O2 -Wall -Wextra -Werror "$src/tests/consumer/pose_rig.cpp" -o "$work/pose_rig_pc_cxx" \
+  $(PKG_CONFIG_PATH="$work/prefix/lib/pkgconfig" pkg-config --cflags --libs skinffd)
+
+# runtime/README.md's integration example, as written there.
+sed -n '/<!-- consumer-example begin -->/,/<!-- consumer-example end -->/p' "$src/runtime/README.md" |
+  sed '1,2d;$d' | sed '$d' > "$work/readme_example.cpp"
+c++ -std=c++20 -O2 -Wall -Wextra -Werror "$work/readme_example.cpp" -o "$work/readme_example" \
   $(PKG_CONFIG_PATH="$work/prefix/lib/pkgconfig" pkg-config --cflags --libs skinffd)
 
 # The runtime alone, without the tools' dependencies.
@@ -57,6 +65,9 @@ for angle in 0 15 50 85 100; do
     python3 "$src/tests/consumer/compare_obj.py" "$work/eval/$name.obj" "$out" 1e-6
   done
 done
+"$work/readme_example" "$work/arm.rig" | grep -q '^vertex 0 at (' ||
+  { echo "runtime/README.md's integration example did not run" >&2; exit 1; }
+
 # The fitter component measures the rig's error as `skinffd eval` prints it.
 expected=$("$cli" eval "$work/arm.rig" --examples "$data/twist-arm/examples.json" --out-dir "$work/eval2" |
   awk '$1 == "all" && $2 == "example" { print $3 }')

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: MIT
 """Generates the project's own example sets for bending and twisting arms.
 
     python3 tests/data/generate_arm_sets.py

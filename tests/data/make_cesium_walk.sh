@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: MIT
 # Writes the Cesium Man walk set (see tests/data/sculpt_walk.cpp) into OUT_DIR:
 # 16 examples and 8 holdout poses of the file's own walk, sampled by
 # `skinffd examples`, then sculpted by skinffd_sculpt_walk.

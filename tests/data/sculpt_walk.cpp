@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // skinffd_sculpt_walk: sculpts a whole character's example set so that its
 // targets are beyond linear blend skinning.
 //

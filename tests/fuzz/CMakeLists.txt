@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 # libFuzzer targets (configure with CXX=clang++ -DSKINFFD_FUZZ=ON; see
 # tests/fuzz/README.md). Each links the library it attacks.
 foreach(target rig_file_fuzz obj_fuzz gltf_fuzz manifest_fuzz gltf_animation_fuzz gltf_export_fuzz)

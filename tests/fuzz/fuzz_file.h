@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // The fuzz input as a file: the readers under test take paths, as the
 // command line does. Written to /dev/shm (memory) when it exists.
 #pragma once

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF animation sampler: an animated skinned .gltf/.glb is read or refused;
 // one that is read is sampled at its ends, its middle and outside its range,
 // and every sampled transform must be finite with a unit rotation (the

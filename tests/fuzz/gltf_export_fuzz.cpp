@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF exporter: any rig file the reader accepts is exported (JSON and GLB,
 // with poses and the sweep animation), and the export must read back through
 // the glTF reader with the rig's vertex and joint counts (the harness aborts

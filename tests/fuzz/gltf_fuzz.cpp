@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // glTF importer: .gltf text or .glb bytes (by magic) are read or refused.
 #include <cstdint>
 #include <cstring>

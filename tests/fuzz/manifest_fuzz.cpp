@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Example-manifest reader: the input is examples.json in a folder holding a
 // small rest model (rest.gltf, 160 vertices) and example meshes (a.obj,
 // b.obj); any manifest is read or refused.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // OBJ reader: any text is read or refused, never a crash.
 #include <cstdint>
 #include <vector>

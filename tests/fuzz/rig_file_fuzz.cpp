@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: MIT
 // Rig-file loader: any bytes either load as a valid rig, which then
 // evaluates without fault, or are refused with a Status.
 #include <cstdint>

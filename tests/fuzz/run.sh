@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: MIT
 # Builds the libFuzzer targets (clang, ASan + UBSan) in ./build-fuzz and runs
 # one for a given time on a copy of its committed seed corpus.
 #   bash tests/fuzz/run.sh TARGET SECONDS      TARGET: rig_file obj gltf manifest gltf_animation gltf_export

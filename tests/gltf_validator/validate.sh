@@ -1,4 +1,5 @@
 #!/bin/sh
+# SPDX-License-Identifier: MIT
 # Runs the Khronos glTF-Validator on the given files; installs the npm package
 # `gltf-validator` under $SKINFFD_NPM_PREFIX (default: <repo>/build/npm) first
 # if it is missing. Exit status: 0 no errors, 1 errors, 2 usage/install failure.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: MIT
 """Tests of the Python module `skinffd` (bindings/python), run by ctest as
 Python.Bindings with Debian's python3 and numpy:
 

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /* skinffd.h: the runtime's C API, for engines written in C, C#, Rust or Lua.
  *
  * Load a rig file, create one evaluator per character instance, and evaluate
