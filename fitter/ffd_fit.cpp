@@ -4,11 +4,14 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 
 #include <mutex>
 
 #include <omp.h>
+#include <sys/resource.h>
+#include <unistd.h>
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/Cholesky>
@@ -901,18 +904,45 @@ void WithCholmodSerial(Body&& body) {
   omp_set_max_active_levels(levels);
 }
 
+// Whether BLAS may run: the address space left under RLIMIT_AS (ulimit -v)
+// holds OpenBLAS's buffers, 128 MiB per calling thread, with room to spare.
+// Short of that OpenBLAS retries its buffer allocation forever instead of
+// failing (measured: a default twist-arm fit under a 300 MB limit hung in
+// blas_memory_alloc), so the factorisation goes simplicial: no BLAS at all,
+// and an allocation failure ends in the error line like any other. Only then:
+// simplicial is about 6x slower on these nearly dense blocks (a default
+// twist-arm fit 32 s against 5.5 s, measured). Cost: one read of
+// /proc/self/statm when a limit is set.
+bool BlasHasRoom() {
+  rlimit limit{};
+  if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return true;
+  size_t pages = 0;
+  if (FILE* f = std::fopen("/proc/self/statm", "r")) {
+    if (std::fscanf(f, "%zu", &pages) != 1) pages = 0;
+    std::fclose(f);
+  }
+  const size_t used = pages * size_t(sysconf(_SC_PAGESIZE));
+  const size_t needed = (size_t(omp_get_num_procs()) + 1) * (size_t(128) << 20) + (size_t(256) << 20);
+  return used < limit.rlim_cur && limit.rlim_cur - used >= needed;
+}
+
 // CHOLMOD's supernodal Cholesky (dense BLAS-3 kernels on the supernodes: the
 // blocks of small lattices are nearly dense), AMD ordering only, quiet; the
-// symbolic factor's size is visible after analyzePattern.
+// symbolic factor's size is visible after analyzePattern. Simplicial under
+// an address-space limit that leaves BLAS no room (BlasHasRoom).
 struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> {
   Factor() {
-    SingleThreadedBlas();
+    if (BlasHasRoom()) SingleThreadedBlas();
+    else cholmod().supernodal = CHOLMOD_SIMPLICIAL;
     cholmod().print = 0;
     cholmod().nmethods = 1;
     cholmod().method[0].ordering = CHOLMOD_AMD;
     cholmod().postorder = 1;
   }
-  size_t symbolic_nonzeros() const { return m_cholmodFactor != nullptr ? size_t(m_cholmodFactor->xsize) : 0; }
+  size_t symbolic_nonzeros() const {
+    if (m_cholmodFactor == nullptr) return 0;
+    return size_t(m_cholmodFactor->is_super ? m_cholmodFactor->xsize : m_cholmodFactor->nzmax);
+  }
 };
 
 FfdNormalEquations::FfdNormalEquations() = default;

@@ -1063,6 +1063,39 @@ TEST_F(Hostile, ArgumentErrorsAreOneLine) {
   EXPECT_EQ(RunCli("--help").exit_code, 0);
 }
 
+// Under an address-space limit (ulimit -v) a default fit that runs out of
+// memory ends in the error line and exit code 1, and leaves no rig. Issue 16:
+// OpenBLAS's worker retried its buffer allocation forever under 150 MB and
+// the exit hung joining it; under 300 MB the supernodal factorisation's BLAS
+// call did the same (timeout's exit code 124 here). Not under the sanitizers,
+// whose shadow memory needs terabytes of address space.
+TEST_F(Hostile, FitUnderAnAddressSpaceLimitEndsInTheErrorLine) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer cannot run under ulimit -v";
+#else
+  for (const int kib : {150000, 300000}) {
+    SCOPED_TRACE(std::to_string(kib) + " KiB");
+    const std::string rig = Path("limited.rig");
+    const std::string command = "bash -c 'ulimit -v " + std::to_string(kib) + " && exec timeout 120 " +
+                                std::string(SKINFFD_CLI) + " fit " + kTwistArm + "/examples.json -o " + rig +
+                                "' 2>&1";
+    FILE* pipe = popen(command.c_str(), "r");
+    ASSERT_NE(pipe, nullptr);
+    std::string output;
+    char buffer[4096];
+    while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+    const int status = pclose(pipe);
+    ASSERT_TRUE(WIFEXITED(status)) << output;
+    EXPECT_EQ(WEXITSTATUS(status), 1) << output;
+    const size_t last = output.rfind("skinffd: error: ");
+    ASSERT_NE(last, std::string::npos) << output;
+    EXPECT_EQ(output.compare(last, 30, "skinffd: error: out of memory "), 0) << output;
+    EXPECT_EQ(output.find('\n', last), output.size() - 1) << "the error line is the last: " << output;
+    EXPECT_FALSE(fs::exists(rig));
+  }
+#endif
+}
+
 TEST_F(Hostile, RigsThatWouldEvaluateToNaNAreRefused) {
   // Every value finite, but their products are not in float (issue 16:
   // `eval` printed RMSE -nan and exit 0).

@@ -2,6 +2,8 @@
 #include "fitter/cli/cli_common.h"
 
 #include <pthread.h>
+#include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -29,6 +31,14 @@ int Fail(const Status& status) {
 }
 
 const std::string& LastFailure() { return last_failure; }
+
+void SingleThreadedBlasUnderMemoryLimit(char** argv) {
+  rlimit limit{};
+  if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return;
+  if (std::getenv("OPENBLAS_NUM_THREADS") != nullptr) return;
+  if (setenv("OPENBLAS_NUM_THREADS", "1", 1) != 0) return;
+  execv("/proc/self/exe", argv);  // returns only on failure: carry on as we are
+}
 
 std::vector<std::string> InputsOf(const formats::ExampleSet& set) {
   std::vector<std::string> inputs = {set.manifest_path, set.rest.source};

@@ -29,6 +29,14 @@ void Progress(const std::string& text);
 // (measured: the default twist-arm fit takes half the time with this).
 // A process-wide choice, so the program's, not the libraries'.
 void KeepFreedMemoryForReuse();
+// Under a limit on the address space (ulimit -v), re-executes the program
+// with OPENBLAS_NUM_THREADS=1 unless it is set: OpenBLAS starts its worker
+// threads when it is loaded, before main, and each retries its 128 MiB
+// buffer allocation forever when the limit leaves no room (measured: under
+// 150 MB the worker spun from the start and the exit hung joining it). The
+// fitter never uses OpenBLAS's threads (one BLAS thread per caller), so
+// nothing is lost. Returns only if no re-execution was needed or it failed.
+void SingleThreadedBlasUnderMemoryLimit(char** argv);
 // "skinffd: warning: <text>" on stderr.
 void Warn(const std::string& text);
 
