@@ -193,6 +193,7 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
       options_(options),
       globals_(deformer.joint_count()),
       skin_(deformer.joint_count()),
+      driver_values_(deformer.rig().drivers.size()),
       activations_(deformer.basis_count()) {
   level_ = ResolveLevel(options.simd_level);
   const uint32_t J = deformer.joint_count();
@@ -237,28 +238,29 @@ Status Evaluator::Validate(const QuaternionPose& pose, const MeshOutput& out) co
   return ValidateOutput(out);
 }
 
+void Evaluator::SetActivations(std::span<const float> driver_values) {
+  const Rig& rig = deformer_.rig();
+  float* activation = activations_.data();
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    DriverBasisActivations(rig.drivers[d], rig.driver_keys.data(), driver_values[d], activation);
+    activation += DriverBasisCount(rig.drivers[d]);
+  }
+}
+
 void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
-  float* activation = activations_.data();
-  for (const Driver& d : rig.drivers) {
-    DriverBasisActivations(d, rig.driver_keys.data(), DriverValueFromEuler(d, &pose.euler_rad[3 * d.joint]),
-                           activation);
-    activation += DriverBasisCount(d);
-  }
+  for (size_t d = 0; d < rig.drivers.size(); ++d)
+    driver_values_[d] = DriverValueFromEuler(rig.drivers[d], &pose.euler_rad[3 * rig.drivers[d].joint]);
+  SetActivations(driver_values_);
   Deform(out);
 }
 
 void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
-  float* activation = activations_.data();
-  for (const Driver& d : rig.drivers) {
-    float relative[4];
-    RotationRelativeToRest(rig.skeleton, d.joint, &pose.rotations[4 * d.joint], relative);
-    DriverBasisActivations(d, rig.driver_keys.data(), DriverValueFromRelativeRotation(d, relative), activation);
-    activation += DriverBasisCount(d);
-  }
+  ComputeDriverValues(rig, pose.rotations, driver_values_);
+  SetActivations(driver_values_);
   Deform(out);
 }
 
@@ -280,13 +282,8 @@ Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const
 }
 
 void Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
-  const Rig& rig = deformer_.rig();
   std::copy(pose.skin_matrices.begin(), pose.skin_matrices.end(), skin_.begin());
-  float* activation = activations_.data();
-  for (size_t d = 0; d < rig.drivers.size(); ++d) {
-    DriverBasisActivations(rig.drivers[d], rig.driver_keys.data(), pose.driver_values[d], activation);
-    activation += DriverBasisCount(rig.drivers[d]);
-  }
+  SetActivations(pose.driver_values);
   Deform(out);
 }
 

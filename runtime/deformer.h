@@ -184,6 +184,8 @@ class Evaluator {
 
  private:
   Status ValidateOutput(const MeshOutput& out) const;
+  // The drivers' basis activations from one value per driver.
+  void SetActivations(std::span<const float> driver_values);
   void Deform(const MeshOutput& out);
 
   const Deformer& deformer_;
@@ -193,7 +195,8 @@ class Evaluator {
   bool streamed_normals_ = false;
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
-  std::vector<float> activations_;  // per basis function, drivers in order
+  std::vector<float> driver_values_;  // per driver (the FK entries' workspace)
+  std::vector<float> activations_;    // per basis function, drivers in order
   // Per frame: the pre-scaled skin table the kernel reads (runtime/kernel.h).
   bool per_vertex_kernel_ = false;  // the AVX2 kernel runs (AVX2, or AVX-512 above 64 joints)
   bool column_table_ = false;       // the kernel reads skin_columns_ (else skin_table_)
