@@ -172,8 +172,22 @@ struct PoseKeys {
   std::vector<float> weights;                               // D per key
 };
 
-void AddPoseKey(const runtime::Rig& rig, double time, const double* euler, const double* translations,
-                PoseKeys* keys) {
+// The driver value at which a linear driver's two morph targets reach weight
+// 1: the largest |value| of its range (the examples' span, or the sweep's),
+// else pi, the end of every coordinate's range. Weights then stay in [0, 1]
+// over the range, where engines that clamp weights (Blender's shape-key
+// sliders, three.js) play the file exactly; beyond it a weight exceeds 1.
+std::vector<double> LinearTargetScales(const runtime::Rig& rig, const GltfExportOptions& o) {
+  std::vector<double> scales(rig.drivers.size(), kPi);
+  for (size_t d = 0; d < o.driver_ranges.size(); ++d) {
+    const double extent = std::max(std::abs(o.driver_ranges[d].first), std::abs(o.driver_ranges[d].second));
+    if (extent > 0) scales[d] = std::min(extent, kPi);
+  }
+  return scales;
+}
+
+void AddPoseKey(const runtime::Rig& rig, const std::vector<double>& linear_scales, double time, const double* euler,
+                const double* translations, PoseKeys* keys) {
   const uint32_t J = rig.skeleton.joint_count;
   keys->rotations.resize(J);
   keys->translations.resize(J);
@@ -187,14 +201,21 @@ void AddPoseKey(const runtime::Rig& rig, double time, const double* euler, const
                                           ? static_cast<float>(translations[3 * j + c])
                                           : rig.skeleton.rest_translations[3 * j + c]);
   }
-  // Morph weights are the basis activations (the driver's value for a linear
-  // driver, the hat functions of a table's keys), of the value the runtime
-  // reads from the pose (its coordinate of the rotation, from float angles).
-  for (const runtime::Driver& d : rig.drivers) {
+  // Morph weights are the basis activations of the value the runtime reads
+  // from the pose (its coordinate of the rotation, from float angles): a
+  // table's hat functions, or for a linear driver value v and scale s the
+  // pair (max(v, 0) / s, max(-v, 0) / s).
+  for (size_t di = 0; di < rig.drivers.size(); ++di) {
+    const runtime::Driver& d = rig.drivers[di];
     const float angles[3] = {float(euler[3 * d.joint]), float(euler[3 * d.joint + 1]), float(euler[3 * d.joint + 2])};
+    const double value = double(runtime::DriverValueFromEuler(d, angles));
+    if (d.model != runtime::DriverModel::kTable) {
+      keys->weights.push_back(static_cast<float>(std::max(value, 0.0) / linear_scales[di]));
+      keys->weights.push_back(static_cast<float>(std::max(-value, 0.0) / linear_scales[di]));
+      continue;
+    }
     double activations[runtime::kMaxDriverKeys];
-    runtime::DriverBasisActivations<double>(d, rig.driver_keys.data(), double(runtime::DriverValueFromEuler(d, angles)),
-                                            activations);
+    runtime::DriverBasisActivations<double>(d, rig.driver_keys.data(), value, activations);
     for (uint32_t i = 0; i < runtime::DriverBasisCount(d); ++i)
       keys->weights.push_back(static_cast<float>(activations[i]));
   }
@@ -251,6 +272,15 @@ Status CheckOptions(const runtime::Rig& rig, const GltfExportOptions& o) {
   for (const auto& [low, high] : o.driver_ranges)
     if (!std::isfinite(low) || !std::isfinite(high) || low > high)
       return Status::Error("a sweep range is not finite or has low > high");
+  if (o.error_values.size() != (o.error_colors.empty() ? 0 : size_t(rig.vertex_count)) ||
+      o.error_colors.size() != (o.error_values.empty() ? 0 : 3 * size_t(rig.vertex_count)))
+    return Status::Error("an error map needs one value and one colour per vertex");
+  for (float c : o.error_colors)
+    if (!(c >= 0 && c <= 1)) return Status::Error("an error map colour is outside [0, 1]");
+  for (float v : o.error_values)
+    if (!std::isfinite(v)) return Status::Error("an error map value is not finite");
+  if (!o.error_values.empty() && !(std::isfinite(o.error_map_high) && o.error_map_high > 0))
+    return Status::Error("an error map's top value must be positive");
   if (!(std::isfinite(o.sweep_default) && o.sweep_default > 0))
     return Status::Error("the default sweep range must be positive");
   return Status::Ok();
@@ -325,6 +355,21 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     }
     primitive.attributes["NORMAL"] = b.AddFloats(n, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
   }
+  if (!o.error_values.empty()) {  // the error map: colours any viewer shows, and the values
+    primitive.attributes["COLOR_0"] =
+        b.AddFloats(o.error_colors, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+    primitive.attributes["_ERROR"] =
+        b.AddFloats(o.error_values, TINYGLTF_TYPE_SCALAR, 1, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+    tinygltf::Value::Object map;
+    map["quantity"] = tinygltf::Value(o.error_map_quantity);
+    map["scale"] = tinygltf::Value(o.error_map_scale);
+    map["attribute"] = tinygltf::Value(std::string("_ERROR"));
+    map["low"] = tinygltf::Value(0.0);
+    map["high"] = tinygltf::Value(o.error_map_high);
+    tinygltf::Value::Object extras;
+    extras["skinffdErrorMap"] = tinygltf::Value(std::move(map));
+    m.asset.extras = tinygltf::Value(std::move(extras));
+  }
   // Slots padded to a multiple of 4; a joint named twice in one vertex is
   // merged into its first slot (glTF forbids duplicates; the sum of unorm16
   // weights is unchanged); unused slots are joint 0, weight 0.
@@ -381,37 +426,47 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   mesh.name = "rig";
   std::vector<tinygltf::Value> target_names;
   const size_t per_basis = 3 * size_t(V);
-  std::vector<std::string> basis_names;
-  for (const runtime::Driver& drv : rig.drivers) {
-    std::string name = joint_name(drv.joint);
-    name += ':';
-    name += runtime::DriverCoordinateName(drv.coordinate, drv.axis);
-    for (uint32_t i = 0; i < runtime::DriverBasisCount(drv); ++i) {
-      std::string basis_name = name;
-      if (drv.model == runtime::DriverModel::kTable) {
-        char key[32];
-        std::snprintf(key, sizeof key, "@%.6gdeg", double(rig.driver_keys[drv.key_offset + i]) * 180.0 / std::numbers::pi);
-        basis_name += key;
-      }
-      basis_names.push_back(basis_name);
-    }
-  }
-  for (size_t d = 0; d < deformer.basis_count(); ++d) {
+  // One target per table key (weight: its hat function), two per linear
+  // driver (the delta per radian times +s and -s). Each is named after the
+  // driver value at which its weight is 1.
+  const std::vector<double> linear_scales = LinearTargetScales(rig, o);
+  std::vector<tinygltf::Value> target_values;
+  auto add_target = [&](size_t basis, double scale, const std::string& name, double value) {
     std::map<std::string, int> target;
-    const auto dp = deformer.delta_positions().subspan(d * per_basis, per_basis);
-    target["POSITION"] = b.AddMorphDeltas(std::vector<float>(dp.begin(), dp.end()), true, V);
+    const auto dp = deformer.delta_positions().subspan(basis * per_basis, per_basis);
+    std::vector<float> scaled(dp.size());
+    for (size_t i = 0; i < dp.size(); ++i) scaled[i] = static_cast<float>(scale * double(dp[i]));
+    target["POSITION"] = b.AddMorphDeltas(scaled, true, V);
     if (normals) {
-      const auto dn = deformer.delta_normals().subspan(d * per_basis, per_basis);
-      target["NORMAL"] = b.AddMorphDeltas(std::vector<float>(dn.begin(), dn.end()), false, V);
+      const auto dn = deformer.delta_normals().subspan(basis * per_basis, per_basis);
+      for (size_t i = 0; i < dn.size(); ++i) scaled[i] = static_cast<float>(scale * double(dn[i]));
+      target["NORMAL"] = b.AddMorphDeltas(scaled, false, V);
     }
     primitive.targets.push_back(target);
-    target_names.emplace_back(basis_names[d]);
+    char degrees[32];
+    std::snprintf(degrees, sizeof degrees, "@%.6gdeg", value * 180.0 / kPi);
+    target_names.emplace_back(name + degrees);
+    target_values.emplace_back(value);
     mesh.weights.push_back(0.0);
+  };
+  size_t basis = 0;
+  for (size_t d = 0; d < D; ++d) {
+    const runtime::Driver& drv = rig.drivers[d];
+    const std::string name = joint_name(drv.joint) + ':' + runtime::DriverCoordinateName(drv.coordinate, drv.axis);
+    if (drv.model == runtime::DriverModel::kTable) {
+      for (uint32_t i = 0; i < drv.key_count; ++i, ++basis)
+        add_target(basis, 1.0, name, double(rig.driver_keys[drv.key_offset + i]));
+    } else {
+      add_target(basis, linear_scales[d], name, linear_scales[d]);
+      add_target(basis, -linear_scales[d], name, -linear_scales[d]);
+      ++basis;
+    }
   }
   mesh.primitives.push_back(primitive);
   if (D > 0) {
     tinygltf::Value::Object extras;
     extras["targetNames"] = tinygltf::Value(std::move(target_names));
+    extras["targetDriverValues"] = tinygltf::Value(std::move(target_values));  // radians at weight 1
     mesh.extras = tinygltf::Value(std::move(extras));
   }
   m.meshes.push_back(mesh);
@@ -427,7 +482,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   if (!o.poses.empty()) {
     PoseKeys keys;
     for (size_t i = 0; i < o.poses.size(); ++i)
-      AddPoseKey(rig, double(i), o.poses[i].euler_rad.data(),
+      AddPoseKey(rig, linear_scales, double(i), o.poses[i].euler_rad.data(),
                  o.poses[i].translations.empty() ? nullptr : o.poses[i].translations.data(), &keys);
     AddAnimation(b, m, rig, "examples", joint_nodes, mesh_node_index, keys);
   }
@@ -451,14 +506,14 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
                                                                                      : 0;
       const size_t slot = 3 * size_t(drv.joint) + (drv.axis + offset) % 3;
       const double legs[4] = {0, low, high, 0};
-      if (d == 0) AddPoseKey(rig, time, euler.data(), nullptr, &keys);
+      if (d == 0) AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
       for (int leg = 0; leg < 3; ++leg) {
         const double from = legs[leg], to = legs[leg + 1];
         const int steps = std::max(1, static_cast<int>(std::ceil(std::abs(to - from) / kSweepStep)));
         for (int s = 1; s <= steps; ++s) {
           euler[slot] = from + (to - from) * s / steps;
           time += kSweepKeySeconds;
-          AddPoseKey(rig, time, euler.data(), nullptr, &keys);
+          AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
         }
       }
       euler[slot] = 0;

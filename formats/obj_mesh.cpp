@@ -90,7 +90,7 @@ Status ReadObjPositions(const std::string& path, std::vector<double>* positions)
 }
 
 std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
-                      const std::string& comment) {
+                      const std::string& comment, std::span<const float> colors) {
   std::string out;
   out.reserve(positions.size() * 14 + triangles.size() * 8 + comment.size() + 16);
   for (size_t start = 0; start < comment.size();) {
@@ -103,8 +103,12 @@ std::string FormatObj(std::span<const double> positions, std::span<const uint32_
   }
   char line[128];
   for (size_t i = 0; i + 2 < positions.size(); i += 3) {
-    const int n = std::snprintf(line, sizeof line, "v %.9g %.9g %.9g\n", positions[i],
-                                positions[i + 1], positions[i + 2]);
+    const int n = colors.empty()
+                      ? std::snprintf(line, sizeof line, "v %.9g %.9g %.9g\n", positions[i], positions[i + 1],
+                                      positions[i + 2])
+                      : std::snprintf(line, sizeof line, "v %.9g %.9g %.9g %.4f %.4f %.4f\n", positions[i],
+                                      positions[i + 1], positions[i + 2], double(colors[i]), double(colors[i + 1]),
+                                      double(colors[i + 2]));
     out.append(line, static_cast<size_t>(n));
   }
   for (size_t i = 0; i + 2 < triangles.size(); i += 3) {
@@ -116,7 +120,8 @@ std::string FormatObj(std::span<const double> positions, std::span<const uint32_
 }
 
 Status WriteObj(const std::string& path, std::span<const double> positions,
-                std::span<const uint32_t> triangles, const std::string& comment) {
+                std::span<const uint32_t> triangles, const std::string& comment,
+                std::span<const float> colors) {
   if (positions.size() % 3 != 0)
     return Status::Error(path + ": position count " + std::to_string(positions.size()) +
                          " is not a multiple of 3");
@@ -129,7 +134,10 @@ Status WriteObj(const std::string& path, std::span<const double> positions,
       return Status::Error(path + ": triangle index " + std::to_string(index) + " out of range (" +
                            std::to_string(vertex_count) + " vertices)");
   }
-  return WriteFileAtomically(path, FormatObj(positions, triangles, comment));
+  if (!colors.empty() && colors.size() != positions.size())
+    return Status::Error(path + ": " + std::to_string(colors.size() / 3) + " vertex colours for " +
+                         std::to_string(positions.size() / 3) + " vertices");
+  return WriteFileAtomically(path, FormatObj(positions, triangles, comment, colors));
 }
 
 }  // namespace skinffd::formats

@@ -29,12 +29,15 @@ Status ParseObjPositions(std::string_view text, const std::string& path, size_t 
 // OBJ text: the comment (each of its lines prefixed by "# "), one `v` line per
 // vertex with 9 significant digits (float round-trips) and, if `triangles` is
 // non-empty, one 1-based `f` line per triangle. Expects positions.size() and
-// triangles.size() to be multiples of 3 and indices < vertex count.
+// triangles.size() to be multiples of 3 and indices < vertex count. With
+// `colors` (3 per vertex, in [0, 1]) each `v` line carries r g b after x y z,
+// the vertex-colour extension MeshLab, Blender and most OBJ readers read.
 std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
-                      const std::string& comment);
+                      const std::string& comment, std::span<const float> colors = {});
 
 // Checks the expectations of FormatObj, then writes its text atomically.
 Status WriteObj(const std::string& path, std::span<const double> positions,
-                std::span<const uint32_t> triangles, const std::string& comment);
+                std::span<const uint32_t> triangles, const std::string& comment,
+                std::span<const float> colors = {});
 
 }  // namespace skinffd::formats

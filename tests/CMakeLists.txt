@@ -108,6 +108,21 @@ if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
   set_tests_properties(Install.ConsumerProjectsMatchEval PROPERTIES TIMEOUT 900)
 endif()
 
+# Blender's own glTF importer plays the export as `skinffd eval` gives it
+# (tests/blender/run.sh; `.ci/setup --tests` installs Debian's blender and
+# chromium). They write the pictures in docs/ (see docs/README.md).
+# Not under the sanitizers: it tests the file, not the fitter's memory.
+if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
+  add_test(NAME Blender.ImportPlaysAsEval COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/blender/run.sh"
+    "$<TARGET_FILE:skinffd>" "${SKINFFD_SHARED_DATA}" "${CMAKE_CURRENT_SOURCE_DIR}/data"
+    "${CMAKE_CURRENT_BINARY_DIR}/blender")
+  set_tests_properties(Blender.ImportPlaysAsEval PROPERTIES TIMEOUT 600)
+  # The HTML report in headless Chromium (tests/report/run.sh).
+  add_test(NAME Report.HtmlRendersInChromium COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/report/run.sh"
+    "$<TARGET_FILE:skinffd>" "${CMAKE_CURRENT_SOURCE_DIR}/data" "${CMAKE_CURRENT_BINARY_DIR}/report")
+  set_tests_properties(Report.HtmlRendersInChromium PROPERTIES TIMEOUT 600)
+endif()
+
 # The Python module (bindings/python) with Debian's python3 and numpy.
 if(SKINFFD_PYTHON)
   add_test(NAME Python.Bindings COMMAND ${SKINFFD_PYTHON_EXECUTABLE} -m unittest -v test_bindings

@@ -19,6 +19,7 @@
 #include "formats/example_set_writer.h"
 #include "formats/gltf_animation.h"
 #include "formats/gltf_export.h"
+#include "formats/obj_mesh.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
 #include "runtime/rig_math.h"
@@ -728,14 +729,23 @@ void CheckExport(const ExportCase& c) {
     const tinygltf::Model model = LoadExported(bytes, binary);
     ASSERT_EQ(model.animations.size(), c.drivers > 0 ? 2u : 1u);
     EXPECT_EQ(model.meshes[0].primitives[0].mode, c.triangles ? TINYGLTF_MODE_TRIANGLES : TINYGLTF_MODE_POINTS);
-    EXPECT_EQ(model.meshes[0].primitives[0].targets.size(), c.drivers);
+    // Two targets per linear driver, weight 1 at +-pi (no driver_ranges).
+    EXPECT_EQ(model.meshes[0].primitives[0].targets.size(), 2 * c.drivers);
+    auto driver_value = [](const Reimported& got, size_t d) {
+      EXPECT_GE(got.morph_weights[2 * d], 0.0);
+      EXPECT_LE(got.morph_weights[2 * d], 1.0);
+      EXPECT_GE(got.morph_weights[2 * d + 1], 0.0);
+      EXPECT_LE(got.morph_weights[2 * d + 1], 1.0);
+      EXPECT_EQ(got.morph_weights[2 * d] * got.morph_weights[2 * d + 1], 0.0);
+      return (got.morph_weights[2 * d] - got.morph_weights[2 * d + 1]) * std::numbers::pi;
+    };
     size_t sparse = 0;
     for (const auto& a : model.accessors) sparse += a.sparse.isSparse;
     EXPECT_EQ(sparse > 0, c.local) << "sparse accessors: " << sparse;
     for (size_t i = 0; i < options.poses.size(); ++i) {
       const Reimported got = EvaluateGltf(model, 0, i);
       for (size_t d = 0; d < rig.drivers.size() && !c.swing_twist; ++d)
-        EXPECT_NEAR(got.morph_weights[d], options.poses[i].euler_rad[3 * rig.drivers[d].joint + rig.drivers[d].axis],
+        EXPECT_NEAR(driver_value(got, d), options.poses[i].euler_rad[3 * rig.drivers[d].joint + rig.drivers[d].axis],
                     1e-6);
       ExpectMatchesRuntime(got, EvaluateRuntime(*deformer, options.poses[i].euler_rad, options.poses[i].translations),
                            what + " " + options.poses[i].name);
@@ -748,7 +758,7 @@ void CheckExport(const ExportCase& c) {
         const Reimported got = EvaluateGltf(model, 1, key);
         std::vector<double> euler(3 * size_t(c.joints), 0.0);
         for (size_t d = 0; d < rig.drivers.size(); ++d)
-          if (got.morph_weights[d] != 0) euler[SweepSlot(rig.drivers[d])] = got.morph_weights[d];
+          if (const double v = driver_value(got, d); v != 0) euler[SweepSlot(rig.drivers[d])] = v;
         ExpectMatchesRuntime(got, EvaluateRuntime(*deformer, euler, rest_t), what + " sweep key " + std::to_string(key));
       }
     }
@@ -826,6 +836,101 @@ TEST(GltfExport, CliExamplesFitExportReimport) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("vertices"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir / "bad.glb"));
+}
+
+// `export --error-map` and `eval --error-map` on a coarse twist-arm fit,
+// against an error computed here from `eval`'s OBJs and the set's meshes:
+// _ERROR is each vertex's RMS distance over the poses, COLOR_0 is the
+// viridis colour of it, linearised (the endpoints' values computed by hand
+// from #440154 and #fde725), and the eval OBJs' colours put the largest
+// distance at the top of the scale in sRGB.
+TEST(GltfExport, ErrorMapIsTheFitsPerVertexError) {
+  TempDir dir;
+  const std::string examples = kShared + "/twist-arm/examples.json";
+  CommandRun r = RunCli("--threads 1 fit " + examples + " -o " + (dir / "arm.rig") +
+                        " --ffd-model linear --lattice 1x3x1 --refine 0");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = RunCli("export " + (dir / "arm.rig") + " -o " + (dir / "map.glb") + " --examples " + examples + " --error-map");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const CommandRun validation = Validate(dir / "map.glb");
+  EXPECT_NE(validation.output.find(": 0 errors"), std::string::npos) << validation.output;
+  r = RunCli("eval " + (dir / "arm.rig") + " --examples " + examples + " --out-dir " + (dir / "plain"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = RunCli("eval " + (dir / "arm.rig") + " --examples " + examples + " --out-dir " + (dir / "map") + " --error-map");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(examples, &set).ok());
+  const size_t V = set.rest.vertex_count();
+  std::vector<double> sum(V, 0.0);
+  double largest = 0;
+  size_t largest_vertex = 0;
+  for (const formats::Example& ex : set.examples) {
+    std::vector<double> got;
+    ASSERT_TRUE(formats::ReadObjPositions(dir / ("plain/" + ex.name + ".obj"), &got).ok());
+    for (size_t v = 0; v < V; ++v) {
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += std::pow(got[3 * v + c] - ex.positions[3 * v + c], 2);
+      sum[v] += d2;
+      if (std::sqrt(d2) > largest) largest = std::sqrt(d2), largest_vertex = v;
+    }
+  }
+  std::ifstream in(dir / "map.glb", std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const tinygltf::Model model = LoadExported(bytes, true);
+  const tinygltf::Primitive& prim = model.meshes[0].primitives[0];
+  ASSERT_TRUE(prim.attributes.count("COLOR_0") && prim.attributes.count("_ERROR"));
+  const std::vector<double> error = Decode(model, prim.attributes.at("_ERROR"));
+  const std::vector<double> color = Decode(model, prim.attributes.at("COLOR_0"));
+  ASSERT_EQ(error.size(), V);
+  ASSERT_EQ(color.size(), 3 * V);
+  const double diagonal = BoundingBoxDiagonal(set.rest.positions);
+  size_t top = 0, bottom = 0;
+  for (size_t v = 0; v < V; ++v) {
+    EXPECT_NEAR(error[v], std::sqrt(sum[v] / double(set.examples.size())), 1e-6 * diagonal) << "vertex " << v;
+    if (error[v] > error[top]) top = v;
+    if (error[v] < error[bottom]) bottom = v;
+  }
+  const tinygltf::Value& info = model.asset.extras.Get("skinffdErrorMap");
+  ASSERT_TRUE(info.IsObject());
+  EXPECT_FLOAT_EQ(float(info.Get("high").GetNumberAsDouble()), float(error[top]));
+  EXPECT_EQ(info.Get("scale").Get<std::string>(), "viridis");
+  const double top_linear[3] = {0.982251, 0.799103, 0.0185};
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(color[3 * top + c], top_linear[c], 1e-5);
+  // The bottom vertex is near, not at, zero error: its colour lies between
+  // the scale's first two samples, dark and blue-violet.
+  const double t = error[bottom] / error[top];
+  EXPECT_LT(t, 0.1);
+  EXPECT_GT(color[3 * bottom + 2], color[3 * bottom + 0]);
+  EXPECT_LT(color[3 * bottom + 1], 0.05);
+
+  // eval's colours: sRGB, one range over all poses, #fde725 at the largest distance.
+  for (const formats::Example& ex : set.examples) {
+    std::ifstream obj(dir / ("map/" + ex.name + ".obj"));
+    std::string line;
+    size_t v = 0;
+    while (std::getline(obj, line)) {
+      if (line.rfind("v ", 0) != 0) continue;
+      double x, y, z, rgb[3];
+      ASSERT_EQ(std::sscanf(line.c_str(), "v %lf %lf %lf %lf %lf %lf", &x, &y, &z, &rgb[0], &rgb[1], &rgb[2]), 6) << line;
+      for (double c : rgb) EXPECT_TRUE(c >= 0 && c <= 1) << line;
+      if (v == largest_vertex) {
+        double d2 = 0;
+        const double p[3] = {x, y, z};
+        for (int c = 0; c < 3; ++c) d2 += std::pow(p[c] - ex.positions[3 * v + c], 2);
+        if (std::abs(std::sqrt(d2) - largest) < 1e-9 * diagonal) {
+          EXPECT_NEAR(rgb[0], 0xfd / 255.0, 1e-4);
+          EXPECT_NEAR(rgb[1], 0xe7 / 255.0, 1e-4);
+          EXPECT_NEAR(rgb[2], 0x25 / 255.0, 1e-4);
+        }
+      }
+      ++v;
+    }
+    EXPECT_EQ(v, V) << ex.name;
+  }
+  r = RunCli("export " + (dir / "arm.rig") + " -o " + (dir / "nomap.glb") + " --error-map");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("--examples"), std::string::npos) << r.output;
 }
 
 }  // namespace

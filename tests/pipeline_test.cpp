@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <regex>
 #include <sstream>
 
 #include <gtest/gtest.h>
@@ -424,6 +425,47 @@ TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {
   const CliRun driver = RunCli("fit " + kTwistArm + " -o " + rig + " --driver elbow:y");
   EXPECT_NE(driver.exit_code, 0);
   EXPECT_NE(driver.output.find("elbow"), std::string::npos) << driver.output;
+}
+
+// The program's manners: --version, the program's options after the command
+// name, outputs refused before any work, RMSEs that fixed notation would
+// print as 0.000000.
+TEST_F(Cli, VersionLateOptionsEarlyOutputChecksAndSmallNumbers) {
+  const CliRun version = RunCli("--version");
+  EXPECT_EQ(version.exit_code, 0);
+  EXPECT_TRUE(std::regex_match(version.output, std::regex("skinffd [0-9]+\\.[0-9]+\\.[0-9]+\n"))) << version.output;
+
+  const std::string quick = " --ffd-model table --lattice 1x3x1 --lattice-basis bspline --ffd-smoothness 0 --refine 0";
+  const std::string before = (dir_ / "before.rig").string(), after = (dir_ / "after.rig").string();
+  ASSERT_EQ(RunCli("--threads 1 fit " + kTwistArm + " -o " + before + quick).exit_code, 0);
+  const CliRun late = RunCli("fit " + kTwistArm + " -o " + after + quick + " --threads 1");
+  ASSERT_EQ(late.exit_code, 0) << late.output;
+  std::ifstream a(before, std::ios::binary), b(after, std::ios::binary);
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(a), {}), std::string(std::istreambuf_iterator<char>(b), {}));
+
+  // An output that is a folder, or a report that is the rig: refused before the fit starts.
+  for (const std::string& outputs : {" -o " + dir_.string(), " -o " + after + " --report-html " + after}) {
+    const CliRun refused = RunCli("fit " + kTwistArm + outputs);
+    EXPECT_EQ(refused.exit_code, 1) << refused.output;
+    EXPECT_EQ(refused.output.find("fitting weights"), std::string::npos) << refused.output;
+    EXPECT_EQ(std::count(refused.output.begin(), refused.output.end(), '\n'), 1) << refused.output;
+  }
+
+  // A weights-only rig on a set whose targets it reproduces to float noise:
+  // a rig fitted to its own evaluation. eval's RMSE must not read 0.000000.
+  const CliRun eval = RunCli("eval " + before + " --examples " + kTwistArm + " --out-dir " + (dir_ / "eval").string());
+  ASSERT_EQ(eval.exit_code, 0) << eval.output;
+  EXPECT_EQ(eval.output.find("0.000000"), std::string::npos) << eval.output;
+  std::istringstream lines(eval.output);
+  for (std::string line; std::getline(lines, line);) {
+    std::istringstream fields(line);
+    std::string pose, group;
+    double rmse = -1;
+    if (fields >> pose >> group >> rmse && pose == "twist_000") {
+      EXPECT_GT(rmse, 0);
+      EXPECT_LT(rmse, 1e-5);  // the rest pose: float noise only, now legible
+    }
+  }
 }
 
 }  // namespace

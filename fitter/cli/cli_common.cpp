@@ -2,10 +2,12 @@
 #include "fitter/cli/cli_common.h"
 
 #include <pthread.h>
+#include <sys/ioctl.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <exception>
@@ -13,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <string_view>
 
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -22,9 +25,11 @@ namespace skinffd::cli {
 
 namespace {
 thread_local std::string last_failure;
+bool status_line_showing = false;
 }  // namespace
 
 int Fail(const Status& status) {
+  EndProgress();
   last_failure = status.message();
   std::fprintf(stderr, "skinffd: error: %s\n", status.message().c_str());
   return 1;
@@ -47,9 +52,38 @@ std::vector<std::string> InputsOf(const formats::ExampleSet& set) {
   return inputs;
 }
 
-void Progress(const std::string& text) { std::fprintf(stderr, "skinffd: %s\n", text.c_str()); }
+void Progress(const std::string& text) {
+  static const bool terminal = isatty(STDERR_FILENO) == 1 && std::getenv("TERM") != nullptr &&
+                               std::string_view(std::getenv("TERM")) != "dumb";
+  if (!terminal) {
+    std::fprintf(stderr, "skinffd: %s\n", text.c_str());
+    return;
+  }
+  static const auto start = std::chrono::steady_clock::now();
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  winsize size{};
+  const size_t width = ioctl(STDERR_FILENO, TIOCGWINSZ, &size) == 0 && size.ws_col > 20 ? size.ws_col : 80;
+  char head[48];
+  std::snprintf(head, sizeof head, "skinffd: [%.1f s] ", seconds);
+  std::string line = head + text;
+  std::replace(line.begin(), line.end(), '\n', ' ');
+  if (line.size() >= width) line = line.substr(0, width - 4) + "...";
+  std::fprintf(stderr, "\r\033[K%s", line.c_str());  // carriage return, clear to the end of the line
+  std::fflush(stderr);
+  status_line_showing = true;
+}
 
-void Warn(const std::string& text) { std::fprintf(stderr, "skinffd: warning: %s\n", text.c_str()); }
+void EndProgress() {
+  if (!status_line_showing) return;
+  std::fputs("\r\033[K", stderr);
+  std::fflush(stderr);
+  status_line_showing = false;
+}
+
+void Warn(const std::string& text) {
+  EndProgress();
+  std::fprintf(stderr, "skinffd: warning: %s\n", text.c_str());
+}
 
 Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSet& set) {
   const runtime::Rig& rig = file.rig();
@@ -207,6 +241,7 @@ Status CheckOverwrite(const std::string& output, const std::string& kind, bool f
   if (kind == "rig") same_kind = n >= 8 && std::string(head, 7) == "SKFDRIG";
   else if (kind == "gltf") same_kind = (n >= 4 && std::string(head, 4) == "glTF") || c == '{';
   else if (kind == "json") same_kind = c == '{';
+  else if (kind == "html") same_kind = c == '<';
   else if (kind == "obj") same_kind = first == n || std::string("#vofgsmul").find(c) != std::string::npos;
   if (same_kind) return Status::Ok();
   return Status::Error(output + ": exists and is not a " + kind + " file; not overwriting it (--force to replace it)");

@@ -20,8 +20,13 @@ int Fail(const Status& status);
 // The message of the last Fail or ParseFailure on this thread (what a
 // caller that is not a terminal, the Python binding, raises).
 const std::string& LastFailure();
-// "skinffd: <text>" on stderr.
+// Progress of work that takes more than a second. On a terminal, one status
+// line rewritten in place ("skinffd: [12.3 s] <text>", cut to the terminal's
+// width); otherwise (a log, a pipe) "skinffd: <text>" lines.
 void Progress(const std::string& text);
+// Ends the status line, if one is showing, so that what follows starts on a
+// clean line (Fail and Warn call it; call it before printing results).
+void EndProgress();
 
 // Keeps freed memory in the process's heap instead of returning it to the
 // system: the fitter allocates and frees many matrices of megabytes, and

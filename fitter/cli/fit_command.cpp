@@ -8,11 +8,15 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <utility>
 #include <string>
 #include <vector>
 
 #include "fitter/cli/cli_common.h"
 #include "fitter/cli/fit_report.h"
+#include "fitter/cli/fit_report_html.h"
+#include "fitter/rig_error.h"
+#include "runtime/deformer.h"
 #include "fitter/fit_pipeline.h"
 #include "formats/atomic_file.h"
 #include "formats/example_manifest.h"
@@ -60,7 +64,7 @@ Status ParseAxesMask(const std::string& text, uint32_t* mask) {
 }
 
 struct FitArgs {
-  std::string examples, output, report, lattice = "auto", solver = "exact", axes = "xyz", model = "auto",
+  std::string examples, output, report, report_html, lattice = "auto", solver = "exact", axes = "xyz", model = "auto",
                                          smoothness = "auto", basis = "auto";
   uint32_t refine = 8;
   std::vector<std::string> drivers;
@@ -138,17 +142,21 @@ int RunFit(const FitArgs& args, std::string* report_out) {
     options.drivers.push_back(spec);
   }
 
-  for (const std::string* out : {&args.output, &args.report}) {
+  // Every output is checked before the fit starts (it can take minutes).
+  const std::pair<const std::string*, const char*> outputs[] = {
+      {&args.output, "rig"}, {&args.report, "json"}, {&args.report_html, "html"}};
+  for (const auto& [out, kind] : outputs) {
     if (out->empty()) continue;
     if (Status s = CheckOutputIsNotAnInput(*out, InputsOf(set)); !s) return Fail(s);
-    if (Status s = CheckOverwrite(*out, out == &args.output ? "rig" : "json", ForceOverwrite()); !s)
-      return Fail(s);
+    if (Status s = CheckOverwrite(*out, kind, ForceOverwrite()); !s) return Fail(s);
+    for (const auto& [other, other_kind] : outputs)
+      if (other != out && !other->empty() && SameFile(*out, *other))
+        return Fail(Status::Error(*out + ": given as both the " + kind + " output and the " + other_kind + " output"));
   }
-  if (!args.report.empty() && SameFile(args.output, args.report))
-    return Fail(Status::Error(args.output + ": given as both the rig and the report"));
 
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
+  EndProgress();
   const std::string report = FitReportJson(set, options, result, ReportTimings::kInclude);
   result.rig.extras.report_json =
       FitReportJson(set, options, result, ReportTimings::kOmit);
@@ -156,6 +164,17 @@ int RunFit(const FitArgs& args, std::string* report_out) {
     return Fail(s);
   if (!args.report.empty())
     if (Status s = skinffd::formats::WriteFileAtomically(args.report, report + "\n"); !s) return Fail(s);
+  if (!args.report_html.empty()) {
+    // The per-pose bars are the rig as written, evaluated by the runtime.
+    std::unique_ptr<skinffd::runtime::Deformer> deformer;
+    if (Status s = skinffd::runtime::Deformer::Create(result.rig.view(), &deformer); !s) return Fail(s);
+    skinffd::fitter::RigErrorReport examples, holdout;
+    if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.examples, &examples); !s) return Fail(s);
+    if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.holdout, &holdout); !s) return Fail(s);
+    if (Status s = skinffd::formats::WriteFileAtomically(args.report_html, FitReportHtml(set, result, examples, holdout));
+        !s)
+      return Fail(s);
+  }
   if (report_out != nullptr) *report_out = report;
 
   std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
@@ -235,6 +254,9 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--candidates", fit->candidates, "Candidate joints per vertex (0: all up to 24 joints, else max(2K, K+4))")
       ->capture_default_str();
   fit_cmd->add_option("--report", fit->report, "Write the fit report (JSON) here too");
+  fit_cmd->add_option("--report-html", fit->report_html,
+                      "Write the fit report as one self-contained HTML page (stages, selection curve, per-pose errors, "
+                      "drivers)");
 
   *run = [fit, report] { return RunFit(*fit, report); };
   return fit_cmd;

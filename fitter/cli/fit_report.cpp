@@ -126,7 +126,7 @@ std::string FormatRegions(const formats::ExampleSet& set, const FitResult& resul
       drivers += fitter::DriverName(set.rest, d);
     }
     const FfdCandidate& c = r.selection.chosen;
-    std::snprintf(line, sizeof line, "  %-12s %8u  %-7s %-9s %-8s %10g %12.6f %8zu  %s\n",
+    std::snprintf(line, sizeof line, "  %-12s %8u  %-7s %-9s %-8s %10g %12.6g %8zu  %s\n",
                   set.rest.joints[r.joint].name.c_str(), r.vertex_count, runtime::DriverModelName(c.model),
                   runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
                   c.validation_rmse, r.coefficients.size(), drivers.c_str());
@@ -171,8 +171,8 @@ std::string FormatSelection(const formats::ExampleSet& set, const FitResult& res
       continue;
     }
     char holdout[32] = "";
-    if (hindsight) std::snprintf(holdout, sizeof holdout, "%.6f", c.holdout_rmse);
-    std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6f %10.3e %12s %8llu %7u %8.2f%s\n",
+    if (hindsight) std::snprintf(holdout, sizeof holdout, "%.6g", c.holdout_rmse);
+    std::snprintf(line, sizeof line, "  %-7s %-9s %-8s %11g %12.6g %10.3e %12s %8llu %7u %8.2f%s\n",
                   runtime::DriverModelName(c.model), runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), c.smoothness,
                   c.validation_rmse, c.validation_rmse / result.bbox_diagonal, holdout,
                   static_cast<unsigned long long>(c.coefficients), c.active_per_frame, c.seconds,
@@ -184,7 +184,7 @@ std::string FormatSelection(const formats::ExampleSet& set, const FitResult& res
          std::to_string(sel.seconds).substr(0, std::to_string(sel.seconds).find('.') + 2) + " s\n";
   if (hindsight && hindsight_best != nullptr) {
     std::snprintf(line, sizeof line,
-                  "  * holdout poses, scoring only: chosen %.6f, best in hindsight %.6f (%s %s %s, smoothness %g): "
+                  "  * holdout poses, scoring only: chosen %.6g, best in hindsight %.6g (%s %s %s, smoothness %g): "
                   "%.3fx\n",
                   sel.chosen.holdout_rmse, hindsight_best->holdout_rmse, runtime::DriverModelName(hindsight_best->model),
                   runtime::LatticeBasisName(hindsight_best->basis), DivisionsText(hindsight_best->divisions).c_str(),
@@ -204,10 +204,10 @@ std::string FormatStageTable(const FitResult& result) {
     const bool has_holdout = std::isfinite(s.holdout_rmse);
     char holdout[32] = "-", holdout_rel[32] = "-";
     if (has_holdout) {
-      std::snprintf(holdout, sizeof holdout, "%.6f", s.holdout_rmse);
+      std::snprintf(holdout, sizeof holdout, "%.6g", s.holdout_rmse);
       std::snprintf(holdout_rel, sizeof holdout_rel, "%.3e", s.holdout_rmse / result.bbox_diagonal);
     }
-    std::snprintf(line, sizeof line, "%-24s %12.6f %10.3e %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
+    std::snprintf(line, sizeof line, "%-24s %12.6g %10.3e %12s %10s %9.3f%s\n", s.name.c_str(), s.example_rmse,
                   s.example_rmse / result.bbox_diagonal, holdout, holdout_rel, s.seconds,
                   s.name == result.chosen_stage ? "  <- rig" : "");
     out += line;

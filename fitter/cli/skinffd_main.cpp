@@ -19,6 +19,7 @@
 #include "fitter/cli/fit_command.h"
 #include "fitter/cli/export_command.h"
 #include "fitter/cli/cli_common.h"
+#include "fitter/cli/error_map.h"
 #include "fitter/cli/fit_report.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
@@ -41,6 +42,7 @@ using skinffd::cli::Progress;
 
 struct EvalArgs {
   std::string rig, examples, out_dir;
+  bool error_map = false;
 };
 
 
@@ -83,13 +85,30 @@ int RunEval(const EvalArgs& args) {
       if (Status s = skinffd::cli::CheckOverwrite(outputs.back(), "obj", skinffd::cli::ForceOverwrite()); !s) return Fail(s);
     }
   size_t next_output = 0;
-  std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
-  for (const Group& group : {Group{"example", &set.examples}, Group{"holdout", &set.holdout}}) {
-    if (group.poses->empty()) continue;
-    skinffd::fitter::RigErrorReport report;
-    std::vector<std::vector<float>> positions;
-    if (Status s = skinffd::fitter::MeasureRigError(*deformer, *group.poses, &report, &positions); !s)
+  // Every pose is evaluated first, so that an error map has one range over
+  // all of them (the same colour is the same error in every OBJ).
+  const Group groups[2] = {{"example", &set.examples}, {"holdout", &set.holdout}};
+  skinffd::fitter::RigErrorReport reports[2];
+  std::vector<std::vector<float>> positions_of[2];
+  std::vector<std::vector<double>> distances_of[2];
+  double high = 0;
+  for (int g = 0; g < 2; ++g) {
+    if (groups[g].poses->empty()) continue;
+    if (Status s = skinffd::fitter::MeasureRigError(*deformer, *groups[g].poses, &reports[g], &positions_of[g]); !s)
       return Fail(s);
+    if (!args.error_map) continue;
+    for (size_t i = 0; i < groups[g].poses->size(); ++i) {
+      distances_of[g].push_back(skinffd::cli::VertexDistances(positions_of[g][i], (*groups[g].poses)[i].positions));
+      for (double d : distances_of[g].back()) high = std::max(high, d);
+    }
+  }
+  if (!(high > 0)) high = 1;  // no error anywhere (or non-finite: reported below)
+  std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
+  for (int g = 0; g < 2; ++g) {
+    const Group& group = groups[g];
+    if (group.poses->empty()) continue;
+    const skinffd::fitter::RigErrorReport& report = reports[g];
+    const std::vector<std::vector<float>>& positions = positions_of[g];
     // A rig whose every stored value is finite can still overflow when
     // evaluated (the reader bounds what it can, docs/rig-file.md); a
     // non-finite result is an error, never an RMSE of NaN and exit 0.
@@ -100,14 +119,18 @@ int RunEval(const EvalArgs& args) {
       const skinffd::formats::Example& ex = (*group.poses)[i];
       const std::vector<double> mesh(positions[i].begin(), positions[i].end());
       const std::string& path = outputs[next_output++];
-      if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name); !s)
+      std::vector<float> colors;
+      if (args.error_map) colors = skinffd::cli::ErrorColors(distances_of[g][i], high, /*linear=*/false);
+      if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name, colors); !s)
         return Fail(s);
-      std::printf("%-16s %-8s %12.6f %10.5f\n", ex.name.c_str(), group.label, report.examples[i].rmse,
+      std::printf("%-16s %-8s %12.6g %10.4g\n", ex.name.c_str(), group.label, report.examples[i].rmse,
                   report.examples[i].rmse / diagonal);
     }
-    std::printf("%-16s %-8s %12.6f %10.5f\n", "all", group.label, report.rmse, report.rmse / diagonal);
+    std::printf("%-16s %-8s %12.6g %10.4g\n", "all", group.label, report.rmse, report.rmse / diagonal);
   }
   std::printf("wrote %zu meshes to %s\n", set.examples.size() + set.holdout.size(), args.out_dir.c_str());
+  if (args.error_map)
+    std::printf("error map: vertex colours (viridis) of |rig - example mesh|, 0 to %.6g (the largest distance)\n", high);
   return 0;
 }
 
@@ -203,6 +226,10 @@ int main(int argc, char** argv) {
   skinffd::cli::ReportOutOfMemoryOnTerminate();
   CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("skinffd ") + SKINFFD_VERSION);
+  // The program's options (--threads, --force) are accepted after the
+  // command name too: a subcommand passes what it does not know up.
+  app.fallthrough();
   int threads = 0;
   app.add_option("--threads", threads, "OpenMP threads (default: all cores)")
       ->check(CLI::Range(0, skinffd::cli::kMaxThreads));
@@ -216,6 +243,8 @@ int main(int argc, char** argv) {
   eval_cmd->add_option("rig", eval.rig, "Rig file")->required()->check(CLI::ExistingFile);
   eval_cmd->add_option("--examples", eval.examples, "Example-set manifest")->required()->check(CLI::ExistingFile);
   eval_cmd->add_option("--out-dir", eval.out_dir, "Folder for <name>.obj per pose")->required();
+  eval_cmd->add_flag("--error-map", eval.error_map,
+                     "Colour each OBJ's vertices by their distance to the example mesh (viridis, one range for all)");
 
   std::string inspect_path;
   CLI::App* inspect_cmd = app.add_subcommand("inspect", "Print what a rig file holds");

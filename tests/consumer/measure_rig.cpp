@@ -29,6 +29,6 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "measure_rig: %s\n", s.message().c_str());
     return 1;
   }
-  std::printf("all example %.6f\n", report.rmse);
+  std::printf("all example %.6g\n", report.rmse);  // as `skinffd eval` prints it
   return 0;
 }
