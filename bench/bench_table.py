@@ -3,9 +3,11 @@
 """Formats skinffd_bench's JSON (with repetitions) as a compact table.
 
 Medians of vertices/s in millions, the ratio to the plain scalar reference
-loop at the same V and K, B/vertex; for K = 4 the ratio to ozz-animation 0.16
-SkinningJob (AVX2+FMA, one thread, positions + normals) as quoted in issue 3:
-224 M/s at 100k, 205 M/s at 1M. For V >= 1M: "x36GB" is the fraction of the
+loop at the same V and K ("x ref"), and to the ozz-style AoS reference of
+the same run ("x AoS": AosReference, the field's standard layout written as
+ozz-animation's SkinningJob is, AVX2+FMA, one thread, positions + normals),
+B/vertex. Both references run in the same binary on the same machine, so no
+ratio mixes machines. For V >= 1M: "x36GB" is the fraction of the
 issue's machine's 36 GB/s, and "x mem" the bytes per second moved as a
 fraction of Memory/copy's, a one-thread streaming copy on this machine (above
 1 with 2 threads, or where the data sits in cache). Standard library only.
@@ -13,8 +15,6 @@ fraction of Memory/copy's, a one-thread streaming copy on this machine (above
 import json
 import re
 import sys
-
-OZZ = {100000: 224e6, 1000000: 205e6}
 
 
 def main(path):
@@ -25,11 +25,11 @@ def main(path):
         if b.get("aggregate_name") != "median" or b.get("error_occurred"):
             continue
         med[b["run_name"].replace("/real_time", "")] = b
-    ref = {}
+    ref, aos = {}, {}
     for name, b in med.items():
-        m = re.match(r"Reference/V:(\d+)/K:(\d+)$", name)
+        m = re.match(r"(Aos)?Reference/V:(\d+)/K:(\d+)$", name)
         if m:
-            ref[(int(m[1]), int(m[2]))] = b["vertices/s"]
+            (aos if m[1] else ref)[(int(m[2]), int(m[3]))] = b["vertices/s"]
     mem = {name: b["bytes/s"] for name, b in med.items() if name.startswith("Memory/")}
     copy_bw = mem.get("Memory/copy")
     cpu = data.get("context", {})
@@ -37,7 +37,7 @@ def main(path):
           f"{data['benchmarks'][0].get('repetitions', '?')} repetitions, medians")
     for name, bw in mem.items():
         print(f"# {name}: {bw / 1e9:.1f} GB/s")
-    head = (f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x ozz':>6} {'B/vert':>7} "
+    head = (f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x AoS':>6} {'B/vert':>7} "
             f"{'x36GB':>6} {'x mem':>6}")
     print(head)
     print("-" * len(head))
@@ -49,7 +49,8 @@ def main(path):
         vps = b["vertices/s"]
         r = ref.get((V, K))
         ratio = f"{vps / r:7.2f}" if r else f"{'':7}"
-        ozz = f"{vps / OZZ[V]:6.2f}" if K == 4 and V in OZZ else f"{'':6}"
+        a = aos.get((V, K))
+        ozz = f"{vps / a:6.2f}" if a else f"{'':6}"
         big = V >= 1000000
         dram = f"{b['DRAM']:6.2f}" if big else f"{'':6}"
         own = f"{'':6}"

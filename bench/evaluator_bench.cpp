@@ -10,6 +10,15 @@
 //        Character/V:20580/K:4/drivers:<0|60>/threads:<n>/<level>
 //                         a character-sized rig, 60 joints, 60 local linear
 //                         drivers (or none: LBS alone, the ratio's base)
+//        AosReference/V:<vertices>/K:<influences>
+//                         the field's standard layout, written as ozz's
+//                         SkinningJob is: AoS float3 in and out, u16 joints,
+//                         K - 1 float weights (the last implied), 4x4 matrices
+//                         blended per vertex in 4-wide SIMD (SSE with FMA)
+//        Crowd/instances:500/V:5000/K:4/threads:<n>/<level>
+//                         CrowdEvaluator over 500 instances of one 5,000-vertex
+//                         rig, beside Single/V:2500000/..., one Evaluator over
+//                         as many vertices
 //        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
 // (kernel reads, output writes, and the write-allocate read of the output
@@ -19,6 +28,7 @@
 // machine's own limit, Memory/copy's bytes per second.
 // bench/run_bench.sh runs this with repetitions and prints a table.
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <map>
 #include <memory>
@@ -31,6 +41,7 @@
 #include <immintrin.h>
 #endif
 
+#include "runtime/crowd.h"
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
 #include "runtime_rigs.h"
@@ -203,6 +214,157 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
   SetCounters(state, V, 24.0 + 6.0 * K + 48.0);
 }
 
+#if defined(__x86_64__)
+// The AoS reference's vertex loop, compiled for AVX2 + FMA as the issue's
+// ozz build was (-mavx2 -mfma), still 4-wide: ozz's math is SSE-shaped.
+// Per vertex: the K joints' 4x4 column-major matrices blended column by
+// column (the last weight is 1 minus the others, as ozz stores K - 1), then
+// the point (c0 x + c1 y + c2 z + c3) and the normal (c0 x + c1 y + c2 z).
+__attribute__((target("avx2,fma"))) void AosSkin(uint32_t V, uint32_t K, const float* positions, const float* normals,
+                                                 const uint16_t* joints, const float* weights, const float* matrices,
+                                                 float* out_positions, float* out_normals) {
+  for (uint32_t v = 0; v < V; ++v) {
+    const uint16_t* j = joints + size_t(v) * K;
+    const float* w = weights + size_t(v) * (K - 1);
+    __m128 c[4];
+    __m128 rest = _mm_set1_ps(1.0f);
+    for (int col = 0; col < 4; ++col) c[col] = _mm_setzero_ps();
+    for (uint32_t k = 0; k < K; ++k) {
+      __m128 wk;
+      if (k + 1 < K) {
+        wk = _mm_set1_ps(w[k]);
+        rest = _mm_sub_ps(rest, wk);
+      } else {
+        wk = rest;
+      }
+      const float* m = matrices + 16 * size_t(j[k]);
+      for (int col = 0; col < 4; ++col) c[col] = _mm_fmadd_ps(wk, _mm_load_ps(m + 4 * col), c[col]);
+    }
+    const float* p = positions + 3 * size_t(v);
+    const float* n = normals + 3 * size_t(v);
+    const __m128 op = _mm_fmadd_ps(c[0], _mm_set1_ps(p[0]),
+                                   _mm_fmadd_ps(c[1], _mm_set1_ps(p[1]), _mm_fmadd_ps(c[2], _mm_set1_ps(p[2]), c[3])));
+    const __m128 on = _mm_fmadd_ps(c[0], _mm_set1_ps(n[0]),
+                                   _mm_mul_ps(c[1], _mm_set1_ps(n[1])));
+    const __m128 on2 = _mm_fmadd_ps(c[2], _mm_set1_ps(n[2]), on);
+    alignas(16) float tp[4], tn[4];
+    _mm_store_ps(tp, op);
+    _mm_store_ps(tn, on2);
+    std::copy(tp, tp + 3, out_positions + 3 * size_t(v));
+    std::copy(tn, tn + 3, out_normals + 3 * size_t(v));
+  }
+}
+
+// The ozz-style reference (see AosSkin) on the same rig and pose as the
+// Evaluator rows: the field's standard layout, so "x AoS" ratios do not
+// depend on another machine's ozz figures.
+void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influences) {
+  if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
+    state.SkipWithError("AVX2 + FMA not supported on this CPU");
+    return;
+  }
+  Fixture& f = GetFixture(vertices, influences, 0);
+  const uint32_t V = f.rig.vertex_count, K = f.rig.influences;
+  std::vector<float> weights(size_t(V) * (K - 1));
+  std::vector<uint16_t> joints(size_t(V) * K);
+  for (uint32_t v = 0; v < V; ++v)
+    for (uint32_t k = 0; k < K; ++k) {
+      joints[size_t(v) * K + k] = uint16_t(f.rig.joint(size_t(v) * K + k));
+      if (k + 1 < K) weights[size_t(v) * (K - 1) + k] = f.rig.weights[size_t(v) * K + k] / 65535.0f;
+    }
+  runtime::Evaluator evaluator(*f.deformer);
+  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3});
+  AlignedFloats matrices(16 * size_t(f.rig.parents.size()), 0.0f);  // column-major 4x4, as ozz's Float4x4
+  for (size_t j = 0; j < f.rig.parents.size(); ++j) {
+    const auto& m = evaluator.skin_matrices()[j].m;
+    for (int col = 0; col < 4; ++col)
+      for (int row = 0; row < 3; ++row) matrices[16 * j + 4 * col + row] = m[row][col];
+    matrices[16 * j + 15] = 1.0f;
+  }
+  // Once, untimed: the reference must agree with the Evaluator it is
+  // compared with (float tolerance; it uses float weights, not unorm16).
+  AosSkin(V, K, f.rig.rest_positions.data(), f.rig.rest_normals.data(), joints.data(), weights.data(), matrices.data(),
+          f.positions.data(), f.normals.data());
+  std::vector<float> want(f.positions.size());
+  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{want, 3, {}, 3});
+  for (size_t i = 0; i < want.size(); ++i)
+    if (std::abs(want[i] - f.positions[i]) > 1e-3f * (1 + std::abs(want[i]))) {
+      state.SkipWithError("the AoS reference disagrees with the Evaluator");
+      return;
+    }
+  for (auto _ : state) {
+    AosSkin(V, K, f.rig.rest_positions.data(), f.rig.rest_normals.data(), joints.data(), weights.data(),
+            matrices.data(), f.positions.data(), f.normals.data());
+    benchmark::DoNotOptimize(f.positions.data());
+    benchmark::ClobberMemory();
+  }
+  // Reads: float3 position and normal, u16 joints, K - 1 float weights;
+  // writes + write-allocate of both outputs.
+  SetCounters(state, V, 24.0 + 2.0 * K + 4.0 * (K - 1) + 48.0);
+}
+#endif
+
+// A crowd: 500 instances of one 5,000-vertex rig (J = 32, K = 4, normals, no
+// FFD), 16 distinct poses cycled, one output per instance; and, for the
+// ratio, one Evaluator over a 2.5M-vertex rig (the same total).
+struct CrowdFixture {
+  testing::TestRig rig;
+  std::unique_ptr<runtime::Deformer> deformer;
+  std::vector<std::vector<float>> euler, translations;
+  std::vector<AlignedFloats> positions, normals;
+  std::vector<runtime::EulerPose> poses;
+  std::vector<runtime::MeshOutput> outputs;
+};
+
+constexpr uint32_t kCrowdInstances = 500, kCrowdVertices = 5000;
+
+CrowdFixture& GetCrowdFixture() {
+  static std::unique_ptr<CrowdFixture> f;
+  if (!f) {
+    f = std::make_unique<CrowdFixture>();
+    testing::SyntheticRigOptions o;
+    o.vertices = kCrowdVertices;
+    o.influences = 4;
+    o.drivers = 0;
+    o.joints = 32;
+    o.sparse_weights = false;
+    f->rig = testing::MakeSyntheticRig(o);
+    if (!runtime::Deformer::Create(f->rig.view(), &f->deformer).ok()) std::abort();
+    f->euler.resize(16);
+    f->translations.resize(16);
+    for (uint32_t p = 0; p < 16; ++p) testing::MakeRandomPose(f->rig, 1 + p, &f->euler[p], &f->translations[p]);
+    f->positions.resize(kCrowdInstances);
+    f->normals.resize(kCrowdInstances);
+    for (uint32_t i = 0; i < kCrowdInstances; ++i) {
+      f->positions[i].assign(3 * size_t(kCrowdVertices), 0.0f);
+      f->normals[i].assign(3 * size_t(kCrowdVertices), 0.0f);
+      f->poses.push_back({f->euler[i % 16], f->translations[i % 16]});
+      f->outputs.push_back({f->positions[i], 3, f->normals[i], 3});
+    }
+  }
+  return *f;
+}
+
+void RunCrowd(benchmark::State& state, int threads, runtime::SimdLevel level) {
+  CrowdFixture& f = GetCrowdFixture();
+  const std::vector<const runtime::Deformer*> instances(kCrowdInstances, f.deformer.get());
+  runtime::CrowdOptions options;
+  options.max_threads = threads;
+  options.simd_level = level;
+  runtime::CrowdEvaluator crowd(instances, options);
+  if (crowd.simd_level() != level) {
+    state.SkipWithError("SIMD level not supported on this CPU");
+    return;
+  }
+  if (!crowd.Validate(f.poses, f.outputs).ok()) std::abort();
+  for (auto _ : state) {
+    crowd.Run(f.poses, f.outputs);
+    benchmark::DoNotOptimize(f.outputs.data());
+    benchmark::ClobberMemory();
+  }
+  SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + 48);
+}
+
 // Eight independent 4-wide sums per 128 bytes, so the loop is bound by
 // memory, not by add latency (one accumulator reached 2/3 of the rate).
 float Sum(const float* p, size_t n) {
@@ -256,6 +418,20 @@ void RegisterAll() {
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
   benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  // The crowd and the single job of the same vertex count, each level with
+  // SIMD (the scalar level's ratios are the AVX2 ones' story again).
+  for (int T : {1, 2})
+    for (SimdLevel L : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+      const std::string suffix = "/K:4/threads:" + std::to_string(T) + "/" + runtime::SimdLevelName(L);
+      benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
+                                   [=](benchmark::State& s) { RunCrowd(s, T, L); })
+          ->UseRealTime();
+      benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),
+                                   [=](benchmark::State& s) {
+                                     RunEvaluator(s, 2500000, 4, 0, T, L, 32, StreamingStores::kAuto);
+                                   })
+          ->UseRealTime();
+    }
   for (uint32_t D : {0u, 60u})
     for (int T : {1, 2})
       for (SimdLevel L : levels)
@@ -275,6 +451,12 @@ void RegisterAll() {
       benchmark::RegisterBenchmark(("Reference" + v + k).c_str(),
                                    [=](benchmark::State& s) { RunReference(s, V, K); })
           ->UseRealTime();
+#if defined(__x86_64__)
+      if (K > 1)
+        benchmark::RegisterBenchmark(("AosReference" + v + k).c_str(),
+                                     [=](benchmark::State& s) { RunAosReference(s, V, K); })
+            ->UseRealTime();
+#endif
       for (uint32_t D : {0u, 1u})
         for (int T : {1, 2})
           for (SimdLevel L : levels) {

@@ -6,6 +6,7 @@ add_library(skinffd_runtime STATIC
   skeleton_pose.cpp
   lattice_ffd.cpp
   deformer.cpp
+  crowd.cpp
   kernel_scalar.cpp
 )
 # The scalar kernel's normalisation loop vectorises only without errno.
@@ -33,5 +34,5 @@ else()
 endif()
 
 # The headers an engine includes (kernel.h: the blocked layout deformer.h holds).
-set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h kernel.h)
+set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h crowd.h kernel.h)
 install(FILES ${SKINFFD_RUNTIME_HEADERS} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/runtime COMPONENT runtime)

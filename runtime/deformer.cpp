@@ -247,20 +247,33 @@ void Evaluator::SetActivations(std::span<const float> driver_values) {
   }
 }
 
-void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
+void Evaluator::Pose(const EulerPose& pose) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
   for (size_t d = 0; d < rig.drivers.size(); ++d)
     driver_values_[d] = DriverValueFromEuler(rig.drivers[d], &pose.euler_rad[3 * rig.drivers[d].joint]);
   SetActivations(driver_values_);
-  Deform(out);
 }
 
-void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
+void Evaluator::Pose(const QuaternionPose& pose) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
   ComputeDriverValues(rig, pose.rotations, driver_values_);
   SetActivations(driver_values_);
+}
+
+void Evaluator::Pose(const SkinnedPose& pose) {
+  std::copy(pose.skin_matrices.begin(), pose.skin_matrices.end(), skin_.begin());
+  SetActivations(pose.driver_values);
+}
+
+void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
+  Pose(pose);
+  Deform(out);
+}
+
+void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
+  Pose(pose);
   Deform(out);
 }
 
@@ -282,8 +295,7 @@ Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const
 }
 
 void Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
-  std::copy(pose.skin_matrices.begin(), pose.skin_matrices.end(), skin_.begin());
-  SetActivations(pose.driver_values);
+  Pose(pose);
   Deform(out);
 }
 
@@ -296,7 +308,8 @@ void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations,
   }
 }
 
-void Evaluator::Deform(const MeshOutput& out) {
+void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
+                              void (**run)(const kernel::Args&, uint32_t, uint32_t)) {
   const Deformer& df = deformer_;
   const Rig& rig = df.rig();
   const uint32_t J = df.joint_count();
@@ -321,7 +334,8 @@ void Evaluator::Deform(const MeshOutput& out) {
   const bool ffd_active =
       std::any_of(activations_.begin(), activations_.end(), [](float a) { return a != 0.0f; });
 
-  kernel::Args a;
+  kernel::Args& a = *args;
+  a = kernel::Args{};
   a.vertex_count = df.vertex_count();
   a.influences = rig.weights.influences;
   a.positions = df.block_positions_.data();
@@ -361,13 +375,19 @@ void Evaluator::Deform(const MeshOutput& out) {
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
 
-  void (*run)(const kernel::Args&, uint32_t, uint32_t) = kernel::RunScalar;
+  *run = kernel::RunScalar;
 #if SKINFFD_X86_KERNELS
-  if (per_vertex_kernel_) run = kernel::RunAvx2;
-  else if (level_ == SimdLevel::kAvx512) run = kernel::RunAvx512;
+  if (per_vertex_kernel_) *run = kernel::RunAvx2;
+  else if (level_ == SimdLevel::kAvx512) *run = kernel::RunAvx512;
 #endif
+}
 
-  const uint32_t blocks = df.block_count_;
+void Evaluator::Deform(const MeshOutput& out) {
+  kernel::Args a;
+  void (*run)(const kernel::Args&, uint32_t, uint32_t) = nullptr;
+  PrepareKernel(out, &a, &run);
+  const uint32_t blocks = deformer_.block_count_;
+  [[maybe_unused]] const size_t V = deformer_.vertex_count();
 #ifdef _OPENMP
   const bool parallel = V >= options_.parallel_threshold && blocks > 1;
   const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();

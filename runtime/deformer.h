@@ -88,6 +88,7 @@ class Deformer {
 
  private:
   friend class Evaluator;
+  friend class CrowdEvaluator;
   template <typename T>
   using AlignedVector = std::vector<T, kernel::AlignedAllocator<T>>;
 
@@ -187,6 +188,15 @@ class Evaluator {
   // The drivers' basis activations from one value per driver.
   void SetActivations(std::span<const float> driver_values);
   void Deform(const MeshOutput& out);
+  // The per-frame skin table and the kernel's arguments for `out`, and the
+  // kernel to run them with over any range of blocks (Deform runs all;
+  // CrowdEvaluator splits them among threads).
+  void PrepareKernel(const MeshOutput& out, kernel::Args* args, void (**run)(const kernel::Args&, uint32_t, uint32_t));
+  // The pose entries' first half: skin matrices and activations, no vertex.
+  void Pose(const EulerPose& pose);
+  void Pose(const QuaternionPose& pose);
+  void Pose(const SkinnedPose& pose);
+  friend class CrowdEvaluator;
 
   const Deformer& deformer_;
   EvaluatorOptions options_;

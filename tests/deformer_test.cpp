@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include "runtime/crowd.h"
 #include "runtime/deformer.h"
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
@@ -220,6 +221,80 @@ TEST(Deformer, MatchesDoubleReference) { ExpectMatchesReference({}); }
 // needed). A reciprocal square root estimate alone (rsqrt14: 2^-14
 // relative, rsqrt: 1.5 * 2^-12) is off by about 1e-4; one Newton step
 // brings it to about 1e-7.
+// A crowd of instances of two rigs (one with table drivers), chunked finer
+// than an instance so chunks of one instance land on different threads:
+// every instance matches the double-precision reference, and is bitwise what
+// Evaluator::Run gives at the same level, at 1 and 2 threads.
+TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
+  testing::SyntheticRigOptions with_tables;
+  with_tables.vertices = 700;
+  with_tables.drivers = 2;
+  with_tables.table_keys = {-0.6f, -0.1f, 0.3f, 0.9f};
+  testing::SyntheticRigOptions plain;
+  plain.vertices = 333;
+  plain.joints = 40;
+  plain.drivers = 0;
+  const testing::TestRig rigs[2] = {testing::MakeSyntheticRig(with_tables), testing::MakeSyntheticRig(plain)};
+  std::unique_ptr<Deformer> deformers[2];
+  for (int r = 0; r < 2; ++r) ASSERT_TRUE(Deformer::Create(rigs[r].view(), &deformers[r]).ok());
+  const int kInstances = 9;
+  std::vector<const Deformer*> instances;
+  std::vector<int> rig_of;
+  for (int i = 0; i < kInstances; ++i) {
+    rig_of.push_back(i % 3 == 2 ? 1 : 0);
+    instances.push_back(deformers[rig_of.back()].get());
+  }
+  std::vector<std::vector<float>> euler(kInstances), translations(kInstances), pos(kInstances), nrm(kInstances);
+  std::vector<EulerPose> poses;
+  std::vector<MeshOutput> outputs;
+  for (int i = 0; i < kInstances; ++i) {
+    testing::MakeRandomPose(rigs[rig_of[i]], 10 + i, &euler[i], &translations[i]);
+    pos[i].assign(3 * size_t(rigs[rig_of[i]].vertex_count), -1.0f);
+    nrm[i].assign(pos[i].size(), -1.0f);
+  }
+  for (int i = 0; i < kInstances; ++i) {
+    poses.push_back({euler[i], translations[i]});
+    outputs.push_back({pos[i], 3, nrm[i], 3});
+  }
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    for (int threads : {1, 2}) {
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + ", threads " + std::to_string(threads));
+      CrowdOptions options;
+      options.simd_level = level;
+      options.max_threads = threads;
+      options.chunk_vertices = 64;
+      CrowdEvaluator crowd(instances, options);
+      EXPECT_EQ(crowd.vertex_count(), 6u * 700 + 3u * 333);
+      ASSERT_TRUE(crowd.Validate(poses, outputs).ok());
+      crowd.Run(poses, outputs);
+      for (int i = 0; i < kInstances; ++i) {
+        std::vector<double> ref_pos, ref_nrm;
+        Reference{rigs[rig_of[i]]}.Evaluate(euler[i], translations[i], &ref_pos, &ref_nrm);
+        EvaluatorOptions single;
+        single.simd_level = level;
+        Evaluator evaluator(*instances[i], single);
+        std::vector<float> p(pos[i].size()), n(pos[i].size());
+        evaluator.Run(poses[i], MeshOutput{p, 3, n, 3});
+        for (size_t k = 0; k < p.size(); ++k) {
+          ASSERT_NEAR(pos[i][k], ref_pos[k], 1e-4 * (1 + std::abs(ref_pos[k]))) << "instance " << i << " position " << k;
+          ASSERT_NEAR(nrm[i][k], ref_nrm[k], 2e-3) << "instance " << i << " normal " << k;
+          ASSERT_EQ(pos[i][k], p[k]) << "instance " << i << " position " << k;
+          ASSERT_EQ(nrm[i][k], n[k]) << "instance " << i << " normal " << k;
+        }
+      }
+    }
+  }
+  // Validation names the instance at fault.
+  CrowdEvaluator crowd(instances);
+  std::vector<MeshOutput> short_outputs = outputs;
+  short_outputs[4].positions = short_outputs[4].positions.first(10);
+  const Status s = crowd.Validate(poses, short_outputs);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("instance 4"), std::string::npos) << s.message();
+  EXPECT_FALSE(crowd.Validate(std::span(poses).first(3), outputs).ok());
+}
+
 TEST(Deformer, NormalsAreUnitAtEveryLevel) {
   testing::SyntheticRigOptions o;
   o.vertices = 1000;

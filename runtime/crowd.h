@@ -1,0 +1,83 @@
+// SPDX-License-Identifier: MIT
+// CrowdEvaluator: many character instances per frame (a crowd: hundreds of
+// instances of a few rigs), evaluated as one job.
+//
+// Built once for a fixed list of instances, each naming the Deformer of its
+// rig (shared, immutable: a rig's data is held once however many instances
+// use it). Each instance gets its own Evaluator workspace at construction;
+// Run() allocates nothing. One Run evaluates every instance's pose into its
+// own output, in one OpenMP parallel region with two work-shared loops:
+//   1. per instance: forward kinematics (or the engine's skin matrices), the
+//      driver activations, the per-frame skin table (cost O(J + drivers));
+//   2. per chunk of at most `chunk_vertices` vertices of any instance: the
+//      vertex kernel (cost O(vertices in the chunk)), dynamically scheduled,
+//      so small and large instances spread evenly over the threads.
+// Each vertex is computed by the same kernel instructions as
+// Evaluator::Run at the same SIMD level, so the results are the same bits,
+// whatever the thread count or chunking.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "deformer.h"
+
+namespace skinffd::runtime {
+
+struct CrowdOptions {
+  // OpenMP threads for the whole job (0: OpenMP's default).
+  int max_threads = 0;
+  // The kernel level every instance uses (see EvaluatorOptions).
+  SimdLevel simd_level = SimdLevel::kAuto;
+  // Largest unit of vertex work handed to a thread: small enough that 2
+  // threads balance over a few large instances, large enough that the
+  // per-chunk overhead (one kernel call, about 0.1 us) stays under 1%.
+  uint32_t chunk_vertices = 4096;
+};
+
+class CrowdEvaluator {
+ public:
+  // One instance per entry; a Deformer may appear any number of times and
+  // must outlive the CrowdEvaluator. Cost: one Evaluator per instance
+  // (O(J + basis functions) floats each).
+  explicit CrowdEvaluator(std::span<const Deformer* const> instances, CrowdOptions options = {});
+
+  uint32_t instance_count() const { return uint32_t(evaluators_.size()); }
+  SimdLevel simd_level() const;
+  // Vertices over all instances.
+  uint64_t vertex_count() const { return vertex_count_; }
+
+  // One pose and one output per instance, in instance order; each checked as
+  // Evaluator::Validate checks it. Errors name the instance.
+  Status Validate(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs) const;
+  Status Validate(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs) const;
+  Status Validate(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs) const;
+
+  // Evaluate every instance; poses and outputs must have passed Validate().
+  void Run(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs);
+  void Run(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs);
+  void Run(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs);
+
+ private:
+  struct Chunk {
+    uint32_t instance, block_begin, block_end;
+  };
+  struct Prepared {  // per instance, written by loop 1, read by loop 2
+    kernel::Args args;
+    void (*run)(const kernel::Args&, uint32_t, uint32_t) = nullptr;
+  };
+  template <typename PoseT>
+  Status ValidateAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) const;
+  template <typename PoseT>
+  void RunAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs);
+
+  CrowdOptions options_;
+  std::vector<std::unique_ptr<Evaluator>> evaluators_;
+  std::vector<Prepared> prepared_;
+  std::vector<Chunk> chunks_;
+  uint64_t vertex_count_ = 0;
+};
+
+}  // namespace skinffd::runtime
