@@ -74,19 +74,23 @@ Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out) {
   const size_t per_basis = 3 * size_t(rig.vertex_count);
   deformer->delta_positions_.resize(per_basis * basis_count);
   if (!rig.rest_normals.empty()) deformer->delta_normals_.resize(per_basis * basis_count);
+  if (!rig.rest_tangents.empty()) deformer->delta_tangents_.resize(per_basis * basis_count);
   size_t f = 0;
   for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
     for (uint32_t b = 0; b < DriverBasisCount(rig.drivers[d]); ++b, ++f) {
-      std::span<float> normals;
+      std::span<float> normals, tangents;
       if (!deformer->delta_normals_.empty())
         normals = std::span<float>(deformer->delta_normals_).subspan(f * per_basis, per_basis);
+      if (!deformer->delta_tangents_.empty())
+        tangents = std::span<float>(deformer->delta_tangents_).subspan(f * per_basis, per_basis);
       ComputeCorrectiveDeltas(rig, d, b, std::span<float>(deformer->delta_positions_).subspan(f * per_basis, per_basis),
-                              normals);
+                              normals, tangents);
     }
   }
   // The bounds ValidateRig enforces keep these finite; a rig that still
   // overflows is refused here rather than evaluated to NaN every frame.
-  for (const std::vector<float>* deltas : {&deformer->delta_positions_, &deformer->delta_normals_})
+  for (const std::vector<float>* deltas :
+       {&deformer->delta_positions_, &deformer->delta_normals_, &deformer->delta_tangents_})
     for (float x : *deltas)
       if (!std::isfinite(x)) return Status::Error("rig's corrections are not finite in float arithmetic");
   deformer->Repack();
@@ -98,7 +102,7 @@ void Deformer::Repack() {
   using kernel::kBlock;
   const uint32_t V = rig_.vertex_count, K = rig_.weights.influences;
   const size_t D = basis_count_;
-  const bool normals = has_normals();
+  const bool normals = has_normals(), tangents = has_tangents();
   block_count_ = (V + kBlock - 1) / kBlock;
   joint_bits_ = joint_count() <= 256 ? 8 : 16;
   const uint32_t per_row = 32 / joint_bits_;
@@ -109,25 +113,37 @@ void Deformer::Repack() {
     block_normals_xy_.assign(padded, 0u);
     block_normals_z_.assign(padded, 0);
   }
+  if (tangents) {
+    block_tangents_xy_.assign(padded, 0u);
+    block_tangents_z_.assign(padded, 0);
+    block_tangent_signs_.assign(block_count_, 0);
+  }
   block_joints_.assign(joint_rows * padded, 0u);
   block_weights_.assign(weight_rows * padded, 0u);
-  std::vector<float> normal_scales(normals ? V : 0);
+  std::vector<float> normal_scales(normals ? V : 0), tangent_scales(tangents ? V : 0);
+  // snorm16, scaled so the largest component is +-32767 (its FFD deltas get
+  // the same factor, so the direction of x + sum a_d dx_d is kept).
+  auto quantise = [](const float* x, uint32_t* xy, int16_t* z) {
+    const float largest = std::max({std::abs(x[0]), std::abs(x[1]), std::abs(x[2])});
+    const float scale = largest > 0.0f ? 32767.0f / largest : 32767.0f;
+    int16_t q[3];
+    for (int c = 0; c < 3; ++c) q[c] = int16_t(std::clamp(std::lround(x[c] * scale), -32767L, 32767L));
+    *xy = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
+    *z = q[2];
+    return scale;
+  };
   for (uint32_t v = 0; v < V; ++v) {
     const size_t b = v / kBlock, i = v % kBlock;
     for (int c = 0; c < 3; ++c) block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
     // snorm16 normal, scaled so its largest component is +-32767; its FFD
     // deltas get the same factor, so the direction of n + sum a_d dn_d is kept.
-    float normal_scale = 0.0f;
-    if (normals) {
-      const float* n = &rig_.rest_normals[3 * size_t(v)];
-      const float largest = std::max({std::abs(n[0]), std::abs(n[1]), std::abs(n[2])});
-      normal_scale = largest > 0.0f ? 32767.0f / largest : 32767.0f;
-      int16_t q[3];
-      for (int c = 0; c < 3; ++c)
-        q[c] = int16_t(std::clamp(std::lround(n[c] * normal_scale), -32767L, 32767L));
-      block_normals_xy_[b * kBlock + i] = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
-      block_normals_z_[b * kBlock + i] = q[2];
-      normal_scales[v] = normal_scale;
+    if (normals)
+      normal_scales[v] = quantise(&rig_.rest_normals[3 * size_t(v)], &block_normals_xy_[b * kBlock + i],
+                                  &block_normals_z_[b * kBlock + i]);
+    if (tangents) {
+      tangent_scales[v] = quantise(&rig_.rest_tangents[4 * size_t(v)], &block_tangents_xy_[b * kBlock + i],
+                                   &block_tangents_z_[b * kBlock + i]);
+      if (rig_.rest_tangents[4 * size_t(v) + 3] < 0) block_tangent_signs_[b] |= uint16_t(1u << i);
     }
     for (uint32_t k = 0; k < K; ++k) {
       const size_t joint_slot = (b * joint_rows + k / per_row) * kBlock + i;
@@ -140,7 +156,7 @@ void Deformer::Repack() {
   // (as stored: normal deltas scaled) delta at one of its vertices, so a
   // driver costs nothing per frame in the blocks it does not move. Entries
   // are appended block by block, basis functions ascending.
-  const size_t rows = normals ? 6 : 3, entry_floats = rows * kBlock;
+  const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_floats = rows * kBlock;
   block_basis_start_.assign(size_t(block_count_) + 1, 0u);
   block_basis_.clear();
   block_deltas_.clear();
@@ -162,6 +178,11 @@ void Deformer::Repack() {
             n = normal_scales[v] * delta_normals_[d * 3 * size_t(V) + 3 * v + c];
             nonzero |= n != 0.0f;
           }
+          if (tangents) {
+            float& t = entry[(6 + c) * kBlock + i];
+            t = tangent_scales[v] * delta_tangents_[d * 3 * size_t(V) + 3 * v + c];
+            nonzero |= t != 0.0f;
+          }
         }
       }
       if (!nonzero) continue;
@@ -179,7 +200,8 @@ double Deformer::kernel_bytes_per_vertex() const {
   const size_t joints = (K + per_row - 1) / per_row * 4, weights = (K + 1) / 2 * 4;
   // Per block: the whole padded block of each attribute is read.
   const double padded = double(block_count_) * kernel::kBlock / double(vertex_count());
-  const double blocked = padded * double(12 + (has_normals() ? 6 : 0) + joints + weights);
+  const double blocked = padded * double(12 + (has_normals() ? 6 : 0) + joints + weights) +
+                         (has_tangents() ? padded * 6.0 + 2.0 * block_count_ / double(vertex_count()) : 0.0);
   // Every entry's deltas and basis id, and each block's start index.
   const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
   const double ffd = double(block_deltas_.size() * sizeof(float) + block_basis_.size() * sizeof(uint32_t) +
@@ -224,6 +246,15 @@ Status Evaluator::ValidateOutput(const MeshOutput& out) const {
   if (!out.normals.empty()) {
     if (!deformer_.has_normals()) return Status::Error("normals requested but the rig has none");
     SKINFFD_RETURN_IF_ERROR(check("normal", out.normals, out.normal_stride));
+  }
+  if (!out.tangents.empty()) {
+    if (!deformer_.has_tangents()) return Status::Error("tangents requested but the rig has none");
+    if (out.normals.empty()) return Status::Error("tangents are requested without normals");
+    if (out.tangent_stride < 4) return Status::Error("tangent stride is below 4 floats");
+    const size_t needed = out.tangent_stride * (V - 1) + 4;
+    if (out.tangents.size() < needed)
+      return Status::Error("tangent output holds " + std::to_string(out.tangents.size()) + " floats, " +
+                           std::to_string(needed) + " needed");
   }
   return Status::Ok();
 }
@@ -350,6 +381,14 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.delta_start = df.block_basis_start_.data();
   a.delta_basis = df.block_basis_.data();
   a.delta_normals = df.has_normals();
+  a.delta_tangents = df.has_tangents();
+  if (!out.tangents.empty()) {
+    a.tangents_xy = df.block_tangents_xy_.data();
+    a.tangents_z = df.block_tangents_z_.data();
+    a.tangent_signs = df.block_tangent_signs_.data();
+    a.out_tangents = out.tangents.data();
+    a.tangent_stride = out.tangent_stride;
+  }
   a.activations = activations_.data();
   a.ffd_active = ffd_active;
   a.skin = skin_table_.data();

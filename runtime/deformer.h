@@ -18,8 +18,10 @@
 // functions of a table driver's keys) read from the pose:
 //   p' = p_v + sum_f a_f * delta_p[f][v]             (FFD, bind space)
 //   n' = n_v + sum_f a_f * delta_n[f][v]             (first-order FFD normal)
+//   t' = t_v + sum_f a_f * delta_t[f][v]             (first-order FFD tangent)
 //   M  = sum_k w_vk * Skin[j_vk]                      (blended skin matrix)
-//   position = M p',  normal = normalize(linear(M) n')
+//   position = M p',  normal = normalize(linear(M) n'),
+//   tangent = (normalize(linear(M) t'), w_v)          (handedness kept)
 // Normals use the blended matrix's linear part, exact for rigid and
 // uniformly scaled joints (the usual game approximation otherwise).
 #pragma once
@@ -49,11 +51,15 @@ const char* SimdLevelName(SimdLevel level);  // "auto", "scalar", "avx2", "avx51
 
 // Output arrays, caller-owned. Element v is written at [stride * v + 0..2],
 // stride in floats (3 for packed xyz). Normals are optional (empty span).
+// Tangents are optional too (they need normals): x, y, z and the handedness
+// w at [stride * v + 0..3], as glTF's TANGENT (stride 4 packed).
 struct MeshOutput {
   std::span<float> positions;
   size_t position_stride = 3;
   std::span<float> normals;
   size_t normal_stride = 3;
+  std::span<float> tangents = {};
+  size_t tangent_stride = 4;
 };
 
 class Deformer {
@@ -66,6 +72,7 @@ class Deformer {
   uint32_t vertex_count() const { return rig_.vertex_count; }
   uint32_t joint_count() const { return rig_.skeleton.joint_count; }
   bool has_normals() const { return !rig_.rest_normals.empty(); }
+  bool has_tangents() const { return !rig_.rest_tangents.empty(); }
 
   // Basis functions over all drivers, in driver order (a linear driver has
   // one, a table driver one per key).
@@ -73,13 +80,14 @@ class Deformer {
   // Per basis function f: delta_positions()[f * 3V + 3v + c]; likewise normals.
   std::span<const float> delta_positions() const { return delta_positions_; }
   std::span<const float> delta_normals() const { return delta_normals_; }
+  std::span<const float> delta_tangents() const { return delta_tangents_; }
 
   // Bytes the Evaluator's kernel reads per vertex per frame, averaged over
   // the vertices: positions, normals, joints, weights, and each block's
   // sparse FFD entries (deltas and indices, runtime/kernel.h). Assumes every
   // basis function is active (a frame reads less: an entry whose activation
   // is 0, e.g. all but two keys of a table driver, is skipped) and normals
-  // if the rig has them; the per-frame activation array (4 bytes per basis
+  // and tangents if the rig has them; the per-frame activation array (4 bytes per basis
   // function, cached) is not counted.
   double kernel_bytes_per_vertex() const;
   // FFD entries of the blocked layout: (block, basis function) pairs with a
@@ -99,12 +107,16 @@ class Deformer {
   uint32_t basis_count_ = 0;
   std::vector<float> delta_positions_;
   std::vector<float> delta_normals_;
+  std::vector<float> delta_tangents_;
   // The kernel's blocked copy of the rig (see runtime/kernel.h).
   uint32_t block_count_ = 0;
   uint32_t joint_bits_ = 8;
   AlignedVector<float> block_positions_;
   AlignedVector<uint32_t> block_normals_xy_;
   AlignedVector<int16_t> block_normals_z_;
+  AlignedVector<uint32_t> block_tangents_xy_;  // as the normals
+  AlignedVector<int16_t> block_tangents_z_;
+  std::vector<uint16_t> block_tangent_signs_;  // per block: bit i set = lane i's w is -1
   AlignedVector<uint32_t> block_joints_;
   AlignedVector<uint32_t> block_weights_;
   // Sparse FFD deltas (CSR): block b's entries [block_basis_start_[b],

@@ -7,6 +7,8 @@
 //   positions   [b][c][16] floats, c = x, y, z          (SoA within the block)
 //   normals_xy  [b][16] u32: x in the low, y in the high 16 bits, snorm16
 //   normals_z   [b][16] i16                              (if the rig has normals)
+//   tangents_xy, tangents_z  as the normals               (if the rig has tangents)
+//   tangent_signs [b] u16: bit i set when lane i's handedness w is -1
 //   joints      [b][row][16] u32: 4 u8 joint indices per lane (J <= 256), slot
 //               4*row + s in bits 8s..8s+7; or 2 u16 (J > 256), slot 2*row + s
 //               in bits 16s..16s+15
@@ -18,7 +20,7 @@
 //   in ascending basis order; entry e is basis function delta_basis[e] and
 //   its deltas are
 //   deltas      [e][c][16] floats, c = x, y, z of positions, then (if the rig
-//               has normals) of normals
+//               has normals) of normals, then (if it has tangents) of tangents
 //   so a block reads only the basis functions that move it: a driver over a
 //   local part of the mesh costs nothing in the blocks it does not touch.
 //   A vertex whose deltas are all zero in a block that has entries gets
@@ -84,6 +86,11 @@ struct Args {
   const float* positions = nullptr;
   const uint32_t* normals_xy = nullptr;  // null: no normal output
   const int16_t* normals_z = nullptr;
+  // Tangents as the normals (null: no tangent output; needs normals), and
+  // per block a u16 of handedness signs (bit i: lane i's w is -1).
+  const uint32_t* tangents_xy = nullptr;
+  const int16_t* tangents_z = nullptr;
+  const uint16_t* tangent_signs = nullptr;
   const uint32_t* joints = nullptr;
   uint32_t joint_bits = 8;  // 8 (J <= 256) or 16
   const uint32_t* weights = nullptr;
@@ -93,6 +100,7 @@ struct Args {
   const uint32_t* delta_start = nullptr;  // block count + 1
   const uint32_t* delta_basis = nullptr;  // per entry
   bool delta_normals = false;             // entries hold normal deltas after positions
+  bool delta_tangents = false;            // ... and tangent deltas after the normals
   const float* activations = nullptr;     // per basis function, this frame's a_f
   bool ffd_active = false;                // some a_f != 0 (else no entry is visited)
   // Skin tables (see above): the one the kernel reads is set.
@@ -104,6 +112,8 @@ struct Args {
   size_t position_stride = 3;
   float* out_normals = nullptr;
   size_t normal_stride = 3;
+  float* out_tangents = nullptr;  // x, y, z, w per vertex
+  size_t tangent_stride = 4;
   bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
   bool stream_normals = false;
 
@@ -112,7 +122,7 @@ struct Args {
   uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
   uint32_t weight_rows() const { return (influences + 1) / 2; }
   // Floats per entry of the delta array.
-  size_t DeltaEntryFloats() const { return size_t(delta_normals ? 6 : 3) * kBlock; }
+  size_t DeltaEntryFloats() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
   // Block b's entries [*begin, *end): empty when no basis function is active.
   void DeltaEntries(uint32_t b, uint32_t* begin, uint32_t* end) const {
     *begin = ffd_active ? delta_start[b] : 0;

@@ -94,7 +94,57 @@ inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, 
   StoreStrided(bx, by, bz, count, out, stride);
 }
 
-template <int kMode, bool kNormals, uint32_t kK>
+// x, y, z, w (16 lanes each) -> 16 packed xyzw vertices: a 4x4 transpose per
+// 128-bit lane (unpack, shuffle), then the lanes put in vertex order (two
+// rounds of 128-bit shuffles); 4 full-line stores, or a strided scalar store
+// for other strides and the last partial block.
+inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count) {
+  if (stride == 4 && count == kBlock) {
+    const __m512 t0 = _mm512_unpacklo_ps(x, y), t1 = _mm512_unpackhi_ps(x, y);
+    const __m512 t2 = _mm512_unpacklo_ps(z, w), t3 = _mm512_unpackhi_ps(z, w);
+    // u0 holds vertices 0, 4, 8, 12 (one per lane), u1 1, 5, 9, 13, ...
+    const __m512 u0 = _mm512_shuffle_ps(t0, t2, 0x44), u1 = _mm512_shuffle_ps(t0, t2, 0xee);
+    const __m512 u2 = _mm512_shuffle_ps(t1, t3, 0x44), u3 = _mm512_shuffle_ps(t1, t3, 0xee);
+    const __m512 a = _mm512_shuffle_f32x4(u0, u1, 0x88), b = _mm512_shuffle_f32x4(u2, u3, 0x88);  // 0 8 1 9 | 2 10 3 11
+    const __m512 c = _mm512_shuffle_f32x4(u0, u1, 0xdd), d = _mm512_shuffle_f32x4(u2, u3, 0xdd);  // 4 12 5 13 | 6 14 7 15
+    _mm512_storeu_ps(out, _mm512_shuffle_f32x4(a, b, 0x88));
+    _mm512_storeu_ps(out + 16, _mm512_shuffle_f32x4(c, d, 0x88));
+    _mm512_storeu_ps(out + 32, _mm512_shuffle_f32x4(a, b, 0xdd));
+    _mm512_storeu_ps(out + 48, _mm512_shuffle_f32x4(c, d, 0xdd));
+    return;
+  }
+  alignas(64) float bx[kBlock], by[kBlock], bz[kBlock], bw[kBlock];
+  _mm512_store_ps(bx, x);
+  _mm512_store_ps(by, y);
+  _mm512_store_ps(bz, z);
+  _mm512_store_ps(bw, w);
+  for (uint32_t i = 0; i < count; ++i) {
+    out[stride * i + 0] = bx[i];
+    out[stride * i + 1] = by[i];
+    out[stride * i + 2] = bz[i];
+    out[stride * i + 3] = bw[i];
+  }
+}
+
+// snorm16 x | y pairs split by shifts (sign-extending), z widened.
+inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, __m512* x, __m512* y, __m512* z) {
+  const __m512i xy = _mm512_load_si512(xy_row);
+  *x = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
+  *y = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
+  *z = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(z_row))));
+}
+
+// 1/|v| for 16 vectors: 14-bit estimate and one Newton step (~23 bits); 0
+// for a zero vector.
+inline __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
+  const __m512 len2 = _mm512_fmadd_ps(z, z, _mm512_fmadd_ps(y, y, _mm512_mul_ps(x, x)));
+  const __mmask16 nonzero = _mm512_cmp_ps_mask(len2, _mm512_setzero_ps(), _CMP_GT_OQ);
+  const __m512 y0 = _mm512_maskz_rsqrt14_ps(nonzero, len2);
+  const __m512 half_len2_y0 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), len2), y0);
+  return _mm512_mul_ps(y0, _mm512_fnmadd_ps(half_len2_y0, y0, _mm512_set1_ps(1.5f)));
+}
+
+template <int kMode, bool kNormals, bool kTangents, uint32_t kK>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kJointBits = 8, kPerRow = 32 / kJointBits;  // J <= 64: u8 indices
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
@@ -128,14 +178,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     __m512 px = _mm512_load_ps(pb), py = _mm512_load_ps(pb + kBlock), pz = _mm512_load_ps(pb + 2 * kBlock);
     __m512 nx = _mm512_setzero_ps(), ny = _mm512_setzero_ps(), nz = _mm512_setzero_ps();
-    if constexpr (kNormals) {
-      // snorm16 x | y pairs split by shifts (sign-extending), z widened.
-      const __m512i xy = _mm512_load_si512(a.normals_xy + size_t(b) * kBlock);
-      nx = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
-      ny = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
-      nz = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(
-          _mm256_load_si256(reinterpret_cast<const __m256i*>(a.normals_z + size_t(b) * kBlock))));
-    }
+    __m512 tx = _mm512_setzero_ps(), ty = _mm512_setzero_ps(), tz = _mm512_setzero_ps();
+    if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, &nx, &ny, &nz);
+    if constexpr (kTangents)
+      DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, &tx, &ty, &tz);
     uint32_t entry_begin, entry_end;
     a.DeltaEntries(b, &entry_begin, &entry_end);
     for (uint32_t e = entry_begin; e < entry_end; ++e) {
@@ -151,6 +197,11 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         ny = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 4 * kBlock), ny);
         nz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 5 * kBlock), nz);
       }
+      if constexpr (kTangents) {
+        tx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 6 * kBlock), tx);
+        ty = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 7 * kBlock), ty);
+        tz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 8 * kBlock), tz);
+      }
     }
     const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));
     const __m512 oy = _mm512_fmadd_ps(m[6], pz, _mm512_fmadd_ps(m[5], py, _mm512_fmadd_ps(m[4], px, m[7])));
@@ -164,14 +215,18 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       const __m512 rx = _mm512_fmadd_ps(m[2], nz, _mm512_fmadd_ps(m[1], ny, _mm512_mul_ps(m[0], nx)));
       const __m512 ry = _mm512_fmadd_ps(m[6], nz, _mm512_fmadd_ps(m[5], ny, _mm512_mul_ps(m[4], nx)));
       const __m512 rz = _mm512_fmadd_ps(m[10], nz, _mm512_fmadd_ps(m[9], ny, _mm512_mul_ps(m[8], nx)));
-      const __m512 len2 = _mm512_fmadd_ps(rz, rz, _mm512_fmadd_ps(ry, ry, _mm512_mul_ps(rx, rx)));
-      // 1/sqrt: 14-bit estimate and one Newton step (~23 bits); 0 for a zero normal.
-      const __mmask16 nonzero = _mm512_cmp_ps_mask(len2, _mm512_setzero_ps(), _CMP_GT_OQ);
-      const __m512 y0 = _mm512_maskz_rsqrt14_ps(nonzero, len2);
-      const __m512 half_len2_y0 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), len2), y0);
-      const __m512 inv = _mm512_mul_ps(y0, _mm512_fnmadd_ps(half_len2_y0, y0, _mm512_set1_ps(1.5f)));
+      const __m512 inv = InverseLength(rx, ry, rz);
       StoreBlock(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv),
                  a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
+    }
+    if constexpr (kTangents) {
+      const __m512 rx = _mm512_fmadd_ps(m[2], tz, _mm512_fmadd_ps(m[1], ty, _mm512_mul_ps(m[0], tx)));
+      const __m512 ry = _mm512_fmadd_ps(m[6], tz, _mm512_fmadd_ps(m[5], ty, _mm512_mul_ps(m[4], tx)));
+      const __m512 rz = _mm512_fmadd_ps(m[10], tz, _mm512_fmadd_ps(m[9], ty, _mm512_mul_ps(m[8], tx)));
+      const __m512 inv = InverseLength(rx, ry, rz);
+      const __m512 w = _mm512_mask_blend_ps(__mmask16(a.tangent_signs[b]), _mm512_set1_ps(1.0f), _mm512_set1_ps(-1.0f));
+      StoreBlock4(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w,
+                  a.out_tangents + a.tangent_stride * first, a.tangent_stride, count);
     }
   }
 }
@@ -179,8 +234,9 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
 template <int kMode>
 void RunMode(const Args& a, uint32_t block_begin, uint32_t block_end) {
   DispatchInfluences(a.influences, [&](auto k) {
-    if (a.normals_xy != nullptr) Run<kMode, true, decltype(k)::value>(a, block_begin, block_end);
-    else Run<kMode, false, decltype(k)::value>(a, block_begin, block_end);
+    if (a.tangents_xy != nullptr) Run<kMode, true, true, decltype(k)::value>(a, block_begin, block_end);
+    else if (a.normals_xy != nullptr) Run<kMode, true, false, decltype(k)::value>(a, block_begin, block_end);
+    else Run<kMode, false, false, decltype(k)::value>(a, block_begin, block_end);
   });
 }
 

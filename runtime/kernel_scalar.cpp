@@ -14,6 +14,23 @@ namespace skinffd::runtime::kernel {
 using runtime::Float4;
 using runtime::LoadFloat4;
 
+namespace {
+
+// Unit length in place, 0 for a zero vector. In a loop of its own, which the
+// compiler vectorises (this file has -fno-math-errno): a sqrt and a divide
+// per vertex inside the vertex loop were half the kernel's time.
+void Normalise(float* x, float* y, float* z) {
+  for (uint32_t i = 0; i < kBlock; ++i) {
+    const float len2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
+    const float inv = len2 > 0 ? 1.0f / std::sqrt(len2) : 0.0f;
+    x[i] *= inv;
+    y[i] *= inv;
+    z[i] *= inv;
+  }
+}
+
+}  // namespace
+
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
   const size_t delta_entry = a.DeltaEntryFloats();
   const float* columns = a.skin_columns;
@@ -24,7 +41,7 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     uint32_t entry_begin, entry_end;
     a.DeltaEntries(b, &entry_begin, &entry_end);
-    float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock];
+    float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock], tx[kBlock], ty[kBlock], tz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
       Float4 column[4] = {};  // the blended matrix's columns (m0c, m1c, m2c, 0)
       for (uint32_t s = 0; s < a.influences; ++s) {
@@ -58,23 +75,37 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         ny[i] = r[1];
         nz[i] = r[2];
       }
-    }
-    // Normalised in a loop of its own, which the compiler vectorises (this
-    // file has -fno-math-errno): a sqrt and a divide per vertex inside the
-    // loop above were half the kernel's time.
-    if (a.normals_xy != nullptr)
-      for (uint32_t i = 0; i < kBlock; ++i) {
-        const float len2 = nx[i] * nx[i] + ny[i] * ny[i] + nz[i] * nz[i];
-        const float inv = len2 > 0 ? 1.0f / std::sqrt(len2) : 0.0f;
-        nx[i] *= inv;
-        ny[i] *= inv;
-        nz[i] *= inv;
+      if (a.tangents_xy != nullptr) {  // as the normal, from the entries' rows 6..8
+        const uint32_t xy = a.tangents_xy[size_t(b) * kBlock + i];
+        float t[3] = {float(int16_t(xy & 0xffffu)), float(int16_t(xy >> 16)), float(a.tangents_z[size_t(b) * kBlock + i])};
+        for (uint32_t e = entry_begin; e < entry_end; ++e) {
+          const float angle = a.activations[a.delta_basis[e]];
+          if (angle == 0.0f) continue;
+          const float* dd = a.deltas + e * delta_entry + 6 * kBlock;
+          for (int c = 0; c < 3; ++c) t[c] += angle * dd[c * kBlock + i];
+        }
+        const Float4 r = column[0] * t[0] + column[1] * t[1] + column[2] * t[2];
+        tx[i] = r[0];
+        ty[i] = r[1];
+        tz[i] = r[2];
       }
+    }
+    if (a.normals_xy != nullptr) Normalise(nx, ny, nz);
+    if (a.tangents_xy != nullptr) Normalise(tx, ty, tz);
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     StoreStrided(ox, oy, oz, count, a.out_positions + a.position_stride * first, a.position_stride);
     if (a.normals_xy != nullptr)
       StoreStrided(nx, ny, nz, count, a.out_normals + a.normal_stride * first, a.normal_stride);
+    if (a.tangents_xy != nullptr) {
+      float* out = a.out_tangents + a.tangent_stride * first;
+      for (uint32_t i = 0; i < count; ++i) {
+        out[a.tangent_stride * i + 0] = tx[i];
+        out[a.tangent_stride * i + 1] = ty[i];
+        out[a.tangent_stride * i + 2] = tz[i];
+        out[a.tangent_stride * i + 3] = (a.tangent_signs[b] >> i & 1u) != 0 ? -1.0f : 1.0f;
+      }
+    }
   }
 }
 

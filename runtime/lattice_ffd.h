@@ -153,8 +153,10 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
 // F = I + a * G, normals map by F^-T, which is I - a * G^T to first order.
 // Both are pose-independent, so evaluating the FFD per frame costs 3
 // multiply-adds per vertex and active basis function. delta_normals may be
-// empty (rig without normals). Cost O(V * control points).
+// empty (rig without normals). delta_tangents (3V, may be empty) is the
+// first-order change of the rest tangent, a direction in the surface, which
+// maps by F itself: G t. Cost O(V * control points).
 void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, std::span<float> delta_positions,
-                             std::span<float> delta_normals);
+                             std::span<float> delta_normals, std::span<float> delta_tangents = {});
 
 }  // namespace skinffd::runtime

@@ -163,7 +163,14 @@ Status ValidateRig(const Rig& rig) {
   SKINFFD_RETURN_IF_ERROR(CheckSize("rest positions", rig.rest_positions.size(), 3 * size_t(V)));
   if (!rig.rest_normals.empty())
     SKINFFD_RETURN_IF_ERROR(CheckSize("rest normals", rig.rest_normals.size(), 3 * size_t(V)));
-  if (!AllFinite(rig.rest_positions) || !AllFinite(rig.rest_normals))
+  if (!rig.rest_tangents.empty()) {
+    if (rig.rest_normals.empty()) return Status::Error("rig has tangents but no normals");
+    SKINFFD_RETURN_IF_ERROR(CheckSize("rest tangents", rig.rest_tangents.size(), 4 * size_t(V)));
+    for (size_t v = 0; v < V; ++v)
+      if (rig.rest_tangents[4 * v + 3] != 1.0f && rig.rest_tangents[4 * v + 3] != -1.0f)
+        return Status::Error("tangent " + std::to_string(v) + "'s handedness is not +1 or -1");
+  }
+  if (!AllFinite(rig.rest_positions) || !AllFinite(rig.rest_normals) || !AllFinite(rig.rest_tangents))
     return Status::Error("rest geometry holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
   SKINFFD_RETURN_IF_ERROR(ValidateWeights(rig.weights, V, rig.skeleton.joint_count));
   return ValidateFfd(rig);

@@ -207,6 +207,9 @@ struct Rig {
   Skeleton skeleton;
   std::span<const float> rest_positions;  // 3V, bind space
   std::span<const float> rest_normals;    // 3V, bind space, or empty
+  // 4V, or empty (only with normals): bind-space tangent x, y, z and its
+  // handedness w = +1 or -1 (glTF TANGENT: bitangent = w * cross(n, t)).
+  std::span<const float> rest_tangents;
   SkinWeights weights;
   std::span<const Lattice> lattices;
   std::span<const Driver> drivers;

@@ -19,6 +19,7 @@ Rig RigArrays::view() const {
   rig.skeleton.inverse_bind = inverse_bind;
   rig.rest_positions = rest_positions;
   rig.rest_normals = rest_normals;
+  rig.rest_tangents = rest_tangents;
   rig.weights.influences = influences;
   rig.weights.joints = joints;
   rig.weights.joints8 = joints8;

@@ -18,6 +18,7 @@ struct RigArrays {
   std::vector<float> rest_translations, rest_rotations, rest_scales;
   std::vector<Affine3f> parent_offsets, inverse_bind;
   std::vector<float> rest_positions, rest_normals;
+  std::vector<float> rest_tangents;  // 4V (xyz, handedness), or empty
   uint32_t influences = 0;
   // Joint indices: u8 (joints8) when the skeleton has at most 256 joints,
   // else u16 (joints); exactly one is non-empty once weights are set. Read

@@ -126,15 +126,19 @@ struct Reference {
   }
 
   void Evaluate(const std::vector<float>& euler, const std::vector<float>& translations, std::vector<double>* pos,
-                std::vector<double>* nrm) const {
+                std::vector<double>* nrm, std::vector<double>* tan = nullptr) const {
     const std::vector<Mat4> skin = SkinMatrices(euler, translations);
     const uint32_t V = rig.vertex_count, K = rig.influences;
     pos->resize(3 * size_t(V));
     nrm->resize(3 * size_t(V));
+    if (tan != nullptr) tan->resize(4 * size_t(V));
     for (uint32_t v = 0; v < V; ++v) {
       const Eigen::Vector3d p(rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]);
       Eigen::Vector3d n(rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1], rig.rest_normals[3 * v + 2]);
       Eigen::Vector3d moved = p;
+      Eigen::Vector3d t = Eigen::Vector3d::Zero(), t0 = Eigen::Vector3d::Zero();
+      if (tan != nullptr) t0 = t = Eigen::Vector3d(rig.rest_tangents[4 * v], rig.rest_tangents[4 * v + 1],
+                                                   rig.rest_tangents[4 * v + 2]);
       for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
         const std::vector<double> a = Activations(d, euler[3 * rig.drivers[d].joint + rig.drivers[d].axis]);
         for (uint32_t f = 0; f < a.size(); ++f) {
@@ -148,6 +152,7 @@ struct Reference {
           }
           n -= a[f] * grad.transpose() *
                Eigen::Vector3d(rig.rest_normals[3 * v], rig.rest_normals[3 * v + 1], rig.rest_normals[3 * v + 2]);
+          t += a[f] * grad * t0;  // a surface direction maps by F = I + a G
         }
       }
       Mat4 m = Mat4::Zero();
@@ -157,6 +162,11 @@ struct Reference {
       for (int c = 0; c < 3; ++c) {
         (*pos)[3 * v + c] = x[c];
         (*nrm)[3 * v + c] = y[c];
+      }
+      if (tan != nullptr) {
+        const Eigen::Vector3d u = (m.topLeftCorner<3, 3>() * t).normalized();
+        for (int c = 0; c < 3; ++c) (*tan)[4 * v + c] = u[c];
+        (*tan)[4 * v + 3] = rig.rest_tangents[4 * v + 3];
       }
     }
   }
@@ -293,6 +303,96 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find("instance 4"), std::string::npos) << s.message();
   EXPECT_FALSE(crowd.Validate(std::span(poses).first(3), outputs).ok());
+}
+
+// Tangents (glTF TANGENT: xyz and handedness w) against the double
+// reference at every level: linear and table drivers, Bernstein and B-spline
+// lattices, non-uniform scale, packed (stride 4) and interleaved (stride 12,
+// after position and normal) outputs, a partial last block. Requesting them
+// changes no position or normal bit.
+TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
+  std::vector<testing::SyntheticRigOptions> cases(3);
+  cases[0].drivers = 2;
+  cases[1].drivers = 2;
+  cases[1].table_keys = {-0.5f, 0.0f, 0.4f, 0.9f};
+  cases[1].non_uniform_scale = true;
+  cases[2].bspline = true;
+  cases[2].divisions = {3, 2, 2};
+  cases[2].vertices = 333;
+  for (size_t n = 0; n < cases.size(); ++n) {
+    testing::SyntheticRigOptions& o = cases[n];
+    o.tangents = true;
+    const testing::TestRig rig = testing::MakeSyntheticRig(o);
+    std::unique_ptr<Deformer> deformer;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+    ASSERT_TRUE(deformer->has_tangents());
+    const Reference reference{rig};
+    const size_t V = rig.vertex_count;
+    for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+      if (!SimdLevelSupported(level)) continue;
+      SCOPED_TRACE("case " + std::to_string(n) + ", " + SimdLevelName(level));
+      EvaluatorOptions options;
+      options.simd_level = level;
+      Evaluator evaluator(*deformer, options);
+      for (uint32_t seed = 1; seed <= 2; ++seed) {
+        std::vector<float> euler, translations;
+        testing::MakeRandomPose(rig, seed, &euler, &translations);
+        std::vector<double> ref_pos, ref_nrm, ref_tan;
+        reference.Evaluate(euler, translations, &ref_pos, &ref_nrm, &ref_tan);
+        const EulerPose pose{euler, translations};
+        // Packed.
+        std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V, 7.0f);
+        const MeshOutput packed{pos, 3, nrm, 3, tan, 4};
+        ASSERT_TRUE(evaluator.Validate(pose, packed).ok());
+        evaluator.Run(pose, packed);
+        for (size_t v = 0; v < V; ++v) {
+          for (int c = 0; c < 3; ++c) ASSERT_NEAR(tan[4 * v + c], ref_tan[4 * v + c], 2e-3) << "tangent " << v;
+          ASSERT_EQ(tan[4 * v + 3], float(ref_tan[4 * v + 3])) << "handedness " << v;
+        }
+        // Without tangents: the same positions and normals, bit for bit.
+        std::vector<float> pos2(3 * V), nrm2(3 * V);
+        evaluator.Run(pose, MeshOutput{pos2, 3, nrm2, 3});
+        ASSERT_EQ(pos, pos2);
+        ASSERT_EQ(nrm, nrm2);
+        // Interleaved: position at 0, normal at 3, tangent at 6..9 of 12.
+        std::vector<float> vb(12 * V, 9.0f);
+        const MeshOutput interleaved{std::span(vb), 12, std::span(vb).subspan(3), 12, std::span(vb).subspan(6), 12};
+        ASSERT_TRUE(evaluator.Validate(pose, interleaved).ok());
+        evaluator.Run(pose, interleaved);
+        for (size_t v = 0; v < V; ++v) {
+          for (int c = 0; c < 4; ++c) ASSERT_EQ(vb[12 * v + 6 + c], tan[4 * v + c]) << "interleaved " << v;
+          for (int c = 0; c < 3; ++c) ASSERT_EQ(vb[12 * v + c], pos[3 * v + c]);
+          for (int c = 10; c < 12; ++c) ASSERT_EQ(vb[12 * v + c], 9.0f) << "wrote past the tangent";
+        }
+      }
+    }
+  }
+}
+
+TEST(Deformer, ValidateRejectsBadTangentOutput) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 40;
+  const testing::TestRig plain = testing::MakeSyntheticRig(o);
+  o.tangents = true;
+  const testing::TestRig with = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> a, b;
+  ASSERT_TRUE(Deformer::Create(plain.view(), &a).ok());
+  ASSERT_TRUE(Deformer::Create(with.view(), &b).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(plain, 1, &euler, &translations);
+  std::vector<float> pos(120), nrm(120), tan(160);
+  const EulerPose pose{euler, translations};
+  EXPECT_NE(Evaluator(*a).Validate(pose, {pos, 3, nrm, 3, tan, 4}).message().find("rig has none"), std::string::npos);
+  EXPECT_NE(Evaluator(*b).Validate(pose, {pos, 3, {}, 3, tan, 4}).message().find("without normals"), std::string::npos);
+  EXPECT_NE(Evaluator(*b).Validate(pose, {pos, 3, nrm, 3, tan, 3}).message().find("stride"), std::string::npos);
+  EXPECT_NE(Evaluator(*b).Validate(pose, {pos, 3, nrm, 3, std::span(tan).first(159), 4}).message().find("159"),
+            std::string::npos);
+  // A rig whose handedness is not +-1 is refused.
+  testing::TestRig bad = with;
+  bad.rest_tangents[4 * 7 + 3] = 0.5f;
+  std::unique_ptr<Deformer> c;
+  const Status s = Deformer::Create(bad.view(), &c);
+  EXPECT_NE(s.message().find("handedness"), std::string::npos) << s.message();
 }
 
 TEST(Deformer, NormalsAreUnitAtEveryLevel) {

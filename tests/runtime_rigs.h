@@ -36,6 +36,7 @@ struct SyntheticRigOptions {
   std::array<uint32_t, 3> divisions{2, 3, 2};
   std::vector<float> table_keys;  // empty: linear drivers; else every driver a table over these keys
   bool bspline = false;           // lattice basis: cubic B-spline instead of Bernstein
+  bool tangents = false;          // unit tangents orthogonal to the normals, random handedness
   uint32_t seed = 1;
 };
 
@@ -76,6 +77,25 @@ inline void SetRestGeometry(const std::vector<double>& positions, const std::vec
   rig->vertex_count = uint32_t(positions.size() / 3);
   rig->rest_positions.assign(positions.begin(), positions.end());
   rig->rest_normals.assign(normals.begin(), normals.end());
+}
+
+// Unit tangents perpendicular to the rig's normals (n x a random direction,
+// normalised) with handedness +1 or -1 at random: glTF TANGENT's layout.
+inline void AddRandomTangents(uint32_t seed, TestRig* rig) {
+  std::mt19937 rng(seed * 7919u + 13u);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  rig->rest_tangents.resize(4 * size_t(rig->vertex_count));
+  for (size_t v = 0; v < rig->vertex_count; ++v) {
+    const double n[3] = {rig->rest_normals[3 * v], rig->rest_normals[3 * v + 1], rig->rest_normals[3 * v + 2]};
+    double t[3] = {0, 0, 0}, len = 0;
+    while (len < 1e-3) {
+      const double r[3] = {unit(rng), unit(rng), unit(rng)};
+      t[0] = n[1] * r[2] - n[2] * r[1], t[1] = n[2] * r[0] - n[0] * r[2], t[2] = n[0] * r[1] - n[1] * r[0];
+      len = std::sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
+    }
+    for (int c = 0; c < 3; ++c) rig->rest_tangents[4 * v + c] = float(t[c] / len);
+    rig->rest_tangents[4 * v + 3] = rng() % 2 ? 1.0f : -1.0f;
+  }
 }
 
 // An axis-aligned lattice around `positions`, padded by `padding` x the
@@ -129,6 +149,7 @@ inline TestRig MakeSyntheticRig(const SyntheticRigOptions& o) {
     normals.insert(normals.end(), {n[0] / len, n[1] / len, n[2] / len});
   }
   SetRestGeometry(positions, normals, &rig);
+  if (o.tangents) AddRandomTangents(o.seed, &rig);
   std::vector<uint32_t> joints(size_t(o.vertices) * o.influences);
   std::vector<double> weights(joints.size());
   for (uint32_t v = 0; v < o.vertices; ++v) {
