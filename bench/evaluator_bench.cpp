@@ -59,7 +59,7 @@ struct Fixture {
   testing::TestRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<float> euler, translations;
-  AlignedFloats positions, normals;  // 64-byte aligned, as a vertex buffer would be
+  AlignedFloats positions, normals, tangents;  // 64-byte aligned, as a vertex buffer would be
 };
 
 // One fixture per (vertices, K, drivers, joints); benchmarks are registered
@@ -110,8 +110,11 @@ void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, c
     benchmark::DoNotOptimize(out.positions.data());
     benchmark::ClobberMemory();
   }
-  const double written = 24, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
-                                              (evaluator.streamed_normals() ? 0 : 12);
+  // Tangents (xyzw) are never streamed. kernel_bytes_per_vertex counts a
+  // rig's tangents as read whether or not they are requested.
+  const double tangents = out.tangents.empty() ? 0 : 16;
+  const double written = 24 + tangents, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
+                                                         (evaluator.streamed_normals() ? 0 : 12) + tangents;
   SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate);
 }
 
@@ -177,6 +180,46 @@ void RunCharacter(benchmark::State& state, uint32_t drivers, int threads, runtim
     for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
     state.counters["moved/driver"] = double(moved) / drivers / V;
   }
+}
+
+// Rigs with tangents (J = 32, K = 4), one per (vertices, drivers), kept
+// apart from GetFixture's so the Tangents rows compare one rig with and
+// without tangent output.
+Fixture& GetTangentFixture(uint32_t vertices, uint32_t drivers) {
+  static std::map<std::pair<uint32_t, uint32_t>, std::unique_ptr<Fixture>> cache;
+  for (auto it = cache.begin(); it != cache.end();)
+    it = it->first.first != vertices ? cache.erase(it) : std::next(it);
+  auto& slot = cache[{vertices, drivers}];
+  if (!slot) {
+    slot = std::make_unique<Fixture>();
+    testing::SyntheticRigOptions o;
+    o.vertices = vertices;
+    o.influences = 4;
+    o.drivers = drivers;
+    o.joints = 32;
+    o.sparse_weights = false;
+    o.tangents = true;
+    slot->rig = testing::MakeSyntheticRig(o);
+    if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer).ok()) std::abort();
+    testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
+    slot->positions.assign(3 * size_t(vertices), 0.0f);
+    slot->normals.assign(3 * size_t(vertices), 0.0f);
+    slot->tangents.assign(4 * size_t(vertices), 0.0f);
+  }
+  return *slot;
+}
+
+// Positions + normals (+ tangents) of one rig that has tangents: the
+// tangents' cost is the ratio of the two rows.
+void RunTangents(benchmark::State& state, uint32_t vertices, uint32_t drivers, bool tangents, int threads,
+                 runtime::SimdLevel level) {
+  Fixture& f = GetTangentFixture(vertices, drivers);
+  runtime::EvaluatorOptions options;
+  options.max_threads = threads;
+  options.simd_level = level;
+  runtime::MeshOutput out{f.positions, 3, f.normals, 3};
+  if (tangents) out.tangents = f.tangents;
+  TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations}, out);
 }
 
 // The reference: the plain C++ loop a game would write first (single thread,
@@ -311,15 +354,17 @@ struct CrowdFixture {
   testing::TestRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<std::vector<float>> euler, translations;
-  std::vector<AlignedFloats> positions, normals;
+  std::vector<AlignedFloats> positions, normals, tangents;
   std::vector<runtime::EulerPose> poses;
   std::vector<runtime::MeshOutput> outputs;
 };
 
 constexpr uint32_t kCrowdInstances = 500, kCrowdVertices = 5000;
 
-CrowdFixture& GetCrowdFixture() {
-  static std::unique_ptr<CrowdFixture> f;
+CrowdFixture& GetCrowdFixture(bool tangents) {
+  static std::unique_ptr<CrowdFixture> cache[2];
+  std::unique_ptr<CrowdFixture>& f = cache[tangents];
+  cache[!tangents].reset();  // one crowd's outputs at a time (60-100 MB)
   if (!f) {
     f = std::make_unique<CrowdFixture>();
     testing::SyntheticRigOptions o;
@@ -328,6 +373,7 @@ CrowdFixture& GetCrowdFixture() {
     o.drivers = 0;
     o.joints = 32;
     o.sparse_weights = false;
+    o.tangents = tangents;
     f->rig = testing::MakeSyntheticRig(o);
     if (!runtime::Deformer::Create(f->rig.view(), &f->deformer).ok()) std::abort();
     f->euler.resize(16);
@@ -335,18 +381,20 @@ CrowdFixture& GetCrowdFixture() {
     for (uint32_t p = 0; p < 16; ++p) testing::MakeRandomPose(f->rig, 1 + p, &f->euler[p], &f->translations[p]);
     f->positions.resize(kCrowdInstances);
     f->normals.resize(kCrowdInstances);
+    f->tangents.resize(kCrowdInstances);
     for (uint32_t i = 0; i < kCrowdInstances; ++i) {
       f->positions[i].assign(3 * size_t(kCrowdVertices), 0.0f);
       f->normals[i].assign(3 * size_t(kCrowdVertices), 0.0f);
+      f->tangents[i].assign(tangents ? 4 * size_t(kCrowdVertices) : 0, 0.0f);
       f->poses.push_back({f->euler[i % 16], f->translations[i % 16]});
-      f->outputs.push_back({f->positions[i], 3, f->normals[i], 3});
+      f->outputs.push_back({f->positions[i], 3, f->normals[i], 3, f->tangents[i], 4});
     }
   }
   return *f;
 }
 
-void RunCrowd(benchmark::State& state, int threads, runtime::SimdLevel level) {
-  CrowdFixture& f = GetCrowdFixture();
+void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::SimdLevel level) {
+  CrowdFixture& f = GetCrowdFixture(tangents);
   const std::vector<const runtime::Deformer*> instances(kCrowdInstances, f.deformer.get());
   runtime::CrowdOptions options;
   options.max_threads = threads;
@@ -362,7 +410,7 @@ void RunCrowd(benchmark::State& state, int threads, runtime::SimdLevel level) {
     benchmark::DoNotOptimize(f.outputs.data());
     benchmark::ClobberMemory();
   }
-  SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + 48);
+  SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + (tangents ? 80 : 48));
 }
 
 // Eight independent 4-wide sums per 128 bytes, so the loop is bound by
@@ -420,18 +468,31 @@ void RegisterAll() {
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
   // The crowd and the single job of the same vertex count, each level with
   // SIMD (the scalar level's ratios are the AVX2 ones' story again).
-  for (int T : {1, 2})
-    for (SimdLevel L : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
-      const std::string suffix = "/K:4/threads:" + std::to_string(T) + "/" + runtime::SimdLevelName(L);
-      benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
-                                   [=](benchmark::State& s) { RunCrowd(s, T, L); })
-          ->UseRealTime();
-      benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),
-                                   [=](benchmark::State& s) {
-                                     RunEvaluator(s, 2500000, 4, 0, T, L, 32, StreamingStores::kAuto);
-                                   })
-          ->UseRealTime();
-    }
+  for (bool tangents : {false, true})
+    for (int T : {1, 2})
+      for (SimdLevel L : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+        const std::string suffix = "/K:4/tangents:" + std::to_string(int(tangents)) + "/threads:" +
+                                   std::to_string(T) + "/" + runtime::SimdLevelName(L);
+        benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
+                                     [=](benchmark::State& s) { RunCrowd(s, tangents, T, L); })
+            ->UseRealTime();
+        benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),
+                                     [=](benchmark::State& s) {
+                                       if (tangents) RunTangents(s, 2500000, 0, true, T, L);
+                                       else RunEvaluator(s, 2500000, 4, 0, T, L, 32, StreamingStores::kAuto);
+                                     })
+            ->UseRealTime();
+      }
+  // Tangents' cost: one rig with tangents, positions + normals with and
+  // without tangent output, at each level, LBS alone and with one driver.
+  for (uint32_t D : {0u, 1u})
+    for (bool tangents : {false, true})
+      for (SimdLevel L : levels)
+        benchmark::RegisterBenchmark(("Tangents/V:100000/K:4/ffd:" + std::to_string(D) + "/tangents:" +
+                                      std::to_string(int(tangents)) + "/threads:1/" + runtime::SimdLevelName(L))
+                                         .c_str(),
+                                     [=](benchmark::State& s) { RunTangents(s, 100000, D, tangents, 1, L); })
+            ->UseRealTime();
   for (uint32_t D : {0u, 60u})
     for (int T : {1, 2})
       for (SimdLevel L : levels)

@@ -30,6 +30,7 @@ BakedRig BakeRestModel(const formats::RestModel& rest) {
   }
   rig.rest_positions.assign(rest.positions.begin(), rest.positions.end());
   rig.rest_normals.assign(rest.normals.begin(), rest.normals.end());
+  rig.rest_tangents.assign(rest.tangents.begin(), rest.tangents.end());
   rig.extras.triangles.assign(rest.triangles.begin(), rest.triangles.end());
   return rig;
 }

@@ -36,6 +36,7 @@ struct RestModel {
   std::vector<RestJoint> joints;
   std::vector<double> positions;  // 3V, bind space
   std::vector<double> normals;    // 3V, or empty when the file has none
+  std::vector<double> tangents;   // 4V (xyz, handedness w = +-1), or empty (then, or without normals)
   std::vector<uint32_t> triangles;  // 3T vertex indices (for export, smoothing)
   // Initial weights from JOINTS_0/WEIGHTS_0 (normalised; joint indices into
   // `joints`), `initial_influences` slots per vertex. Empty if absent.

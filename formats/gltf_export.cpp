@@ -355,6 +355,17 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     }
     primitive.attributes["NORMAL"] = b.AddFloats(n, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
   }
+  const bool tangents = !rig.rest_tangents.empty();
+  if (tangents) {  // xyz unit length and w = +-1, as the validator checks them
+    std::vector<float> t(rig.rest_tangents.begin(), rig.rest_tangents.end());
+    for (size_t v = 0; v < V; ++v) {
+      const double len = std::sqrt(double(t[4 * v]) * t[4 * v] + double(t[4 * v + 1]) * t[4 * v + 1] +
+                                   double(t[4 * v + 2]) * t[4 * v + 2]);
+      if (len > 0)
+        for (int c = 0; c < 3; ++c) t[4 * v + c] = static_cast<float>(t[4 * v + c] / len);
+    }
+    primitive.attributes["TANGENT"] = b.AddFloats(t, TINYGLTF_TYPE_VEC4, 4, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+  }
   if (!o.error_values.empty()) {  // the error map: colours any viewer shows, and the values
     primitive.attributes["COLOR_0"] =
         b.AddFloats(o.error_colors, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
@@ -441,6 +452,11 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       const auto dn = deformer.delta_normals().subspan(basis * per_basis, per_basis);
       for (size_t i = 0; i < dn.size(); ++i) scaled[i] = static_cast<float>(scale * double(dn[i]));
       target["NORMAL"] = b.AddMorphDeltas(scaled, false, V);
+    }
+    if (tangents) {
+      const auto dt = deformer.delta_tangents().subspan(basis * per_basis, per_basis);
+      for (size_t i = 0; i < dt.size(); ++i) scaled[i] = static_cast<float>(scale * double(dt[i]));
+      target["TANGENT"] = b.AddMorphDeltas(scaled, false, V);
     }
     primitive.targets.push_back(target);
     char degrees[32];

@@ -2,7 +2,8 @@
 // glTF 2.0 export of a rig: what `skinffd export` writes. Any glTF engine
 // evaluating the file gives the runtime's result (runtime::Evaluator):
 //
-// - mesh: one primitive, POSITION (+ NORMAL if the rig has normals),
+// - mesh: one primitive, POSITION (+ NORMAL if the rig has normals, + TANGENT
+//   if it has tangents),
 //   JOINTS_0/WEIGHTS_0 (and JOINTS_1/WEIGHTS_1 when K > 4) from the rig's K
 //   slots, unused slots padded with joint 0, weight 0. Joints are unsigned
 //   byte (J <= 256) or short; weights are normalised unsigned short, i.e. the
@@ -19,7 +20,8 @@
 //   morph weight in [0, 1] over the range the rig is used in (engines such
 //   as Blender and three.js clamp weights to that). A table driver has one
 //   target per key (weight: the key's hat function of the driver value). A
-//   linear driver has two: delta_positions()/delta_normals() times +s and
+//   linear driver has two: delta_positions()/delta_normals() (and
+//   delta_tangents() as the targets' TANGENT) times +s and
 //   times -s, weighted max(v, 0)/s and max(-v, 0)/s, where s is the largest
 //   |value| of the driver's range (driver_ranges; pi without one, the end of
 //   every coordinate's range); past s a weight exceeds 1. glTF applies

@@ -49,6 +49,8 @@ constexpr AccessorRule kPositionRule{"POSITION", TINYGLTF_TYPE_VEC3, kFloatOnly,
                                      runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kNormalRule{"NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
                                    runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kTangentRule{"TANGENT", TINYGLTF_TYPE_VEC4, kFloatOnly, false,
+                                    runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kJointsRule{"JOINTS", TINYGLTF_TYPE_VEC4, kJointComponents, false,
                                    runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kWeightsRule{"WEIGHTS", TINYGLTF_TYPE_VEC4, kWeightComponents, true,
@@ -319,12 +321,13 @@ Status ReadSkeleton(const tinygltf::Model& gltf, const tinygltf::Skin& skin,
 struct MeshData {
   std::vector<double> positions;
   std::vector<double> normals;
+  std::vector<double> tangents;  // 4V (xyz, handedness w)
   std::vector<uint32_t> triangles;
   uint32_t influences = 0;      // 4 per JOINTS_n/WEIGHTS_n pair
   std::vector<double> joints;   // V*influences, skin joint indices
   std::vector<double> weights;  // V*influences
   double weight_quantum = 0;    // coarsest quantisation step among the weight accessors
-  size_t primitives_without_normals = 0;
+  size_t primitives_without_normals = 0, primitives_without_tangents = 0;
   std::vector<std::string> warnings;
 };
 
@@ -431,6 +434,23 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
   } else {
     ++mesh->primitives_without_normals;
   }
+  const int tangent_accessor = FindAttribute(primitive, "TANGENT");
+  if (tangent_accessor >= 0) {
+    std::vector<double> tangents;
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, tangent_accessor, kTangentRule, &tangents));
+    SKINFFD_RETURN_IF_ERROR(CheckCount(tangents, 4, vertex_count, "TANGENT"));
+    // glTF: w is +1 or -1; a writer's float noise (0.9999999) is snapped,
+    // anything else is an error.
+    for (size_t v = 0; v < vertex_count; ++v) {
+      double& w = tangents[4 * v + 3];
+      if (std::abs(std::abs(w) - 1) > 1e-3)
+        return Status::Error("TANGENT " + Num(v) + " has handedness " + std::to_string(w) + ", not +1 or -1");
+      w = w < 0 ? -1.0 : 1.0;
+    }
+    mesh->tangents.insert(mesh->tangents.end(), tangents.begin(), tangents.end());
+  } else {
+    ++mesh->primitives_without_tangents;
+  }
   if (mesh->positions.empty())
     mesh->positions = std::move(positions);
   else
@@ -469,6 +489,13 @@ Status ReadMesh(const tinygltf::Model& gltf, const tinygltf::Mesh& gltf_mesh, Me
     mesh->normals.clear();
     mesh->warnings.push_back(Num(mesh->primitives_without_normals) +
                              " primitives have no NORMAL; normals dropped for the whole mesh");
+  }
+  if ((mesh->primitives_without_tangents > 0 || mesh->normals.empty()) && !mesh->tangents.empty()) {
+    mesh->tangents.clear();
+    mesh->warnings.push_back(mesh->normals.empty()
+                                 ? std::string("the mesh has TANGENT but no normals; tangents dropped")
+                                 : Num(mesh->primitives_without_tangents) +
+                                       " primitives have no TANGENT; tangents dropped for the whole mesh");
   }
   return Status::Ok();
 }
@@ -549,6 +576,7 @@ Status BuildRestModel(const tinygltf::Model& gltf, RestModel* model) {
   SKINFFD_RETURN_IF_ERROR(NormaliseWeights(mesh, new_of_skin, model));
   model->positions = std::move(mesh.positions);
   model->normals = std::move(mesh.normals);
+  model->tangents = std::move(mesh.tangents);
   model->triangles = std::move(mesh.triangles);
   return Status::Ok();
 }

@@ -46,6 +46,7 @@ constexpr uint32_t kTagFfd = Tag("FFDL");
 constexpr uint32_t kTagNames = Tag("NAME");
 constexpr uint32_t kTagReport = Tag("RPRT");
 constexpr uint32_t kTagTriangles = Tag("TRIS");
+constexpr uint32_t kTagTangents = Tag("TANG");
 // Triangles a rig may carry: 2^27 (twice the vertex limit, as a closed mesh has).
 constexpr uint32_t kMaxTriangles = 1u << 27;
 
@@ -120,6 +121,12 @@ struct NamesLayout {
   NamesLayout(size_t J, size_t text) : skin_indices(l.Add(4 * J)), offsets(l.Add(4 * (J + 1))), text(l.Add(text)) {}
   SectionLayout l;
   ArrayRef skin_indices, offsets, text;
+};
+
+struct TangentsLayout {
+  explicit TangentsLayout(size_t V) : tangents(l.Add(16 * V)) {}
+  SectionLayout l;
+  ArrayRef tangents;
 };
 
 struct TrianglesLayout {
@@ -220,6 +227,14 @@ Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::s
     w.SetCount(1, rig.rest_normals.empty() ? 0 : 1);
     w.Put(lay.positions, rig.rest_positions);
     w.Put(lay.normals, rig.rest_normals);
+    sections.push_back(std::move(w));
+  }
+  if (!rig.rest_tangents.empty()) {
+    // Optional, so a reader that predates it loads the rig without tangents.
+    TangentsLayout lay(V);
+    SectionWriter w(kTagTangents, false, lay.l.total());
+    w.SetCount(0, uint32_t(V));
+    w.Put(lay.tangents, rig.rest_tangents);
     sections.push_back(std::move(w));
   }
   {
@@ -465,7 +480,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
   if (GetU32(base + 28) != Crc32(base + kHeaderBytes, table_end - kHeaderBytes))
     return Status::Error("rig file section table checksum mismatch (corrupted)");
 
-  SectionBytes skel, geom, wght, ffd, names, report, triangles;
+  SectionBytes skel, geom, wght, ffd, names, report, triangles, tangents;
   sections_.clear();
   for (uint32_t i = 0; i < section_count; ++i) {
     const std::byte* e = base + kHeaderBytes + kSectionEntryBytes * i;
@@ -487,6 +502,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     else if (tag == kTagNames) slot = &names;
     else if (tag == kTagReport) slot = &report;
     else if (tag == kTagTriangles) slot = &triangles;
+    else if (tag == kTagTangents) slot = &tangents;
     sections_.push_back({TagText(tag), required, offset, length, slot != nullptr});
     if (slot == nullptr) {
       // A newer writer's addition: skip it if optional, refuse if required.
@@ -497,7 +513,7 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
     *slot = SectionBytes{base + offset, size_t(length)};
     // The count header's unused words are zero (docs/rig-file.md).
-    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport || tag == kTagTriangles ? 1 : 2;
+    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport || tag == kTagTriangles || tag == kTagTangents ? 1 : 2;
     for (int k = used; k < int(kSectionHeaderBytes / 4); ++k)
       if (slot->Count(k) != 0) return Status::Error(name + " count header has a non-zero reserved word");
   }
@@ -529,6 +545,12 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
     rig.vertex_count = V;
     rig.rest_positions = geom.Array<float>(lay.positions);
     rig.rest_normals = geom.Array<float>(lay.normals);
+  }
+  if (tangents.data != nullptr) {
+    if (tangents.Count(0) != rig.vertex_count) return Status::Error("TANG section vertex count differs from GEOM's");
+    TangentsLayout lay(rig.vertex_count);
+    SKINFFD_RETURN_IF_ERROR(CheckFits("TANG", lay.l, tangents));
+    rig.rest_tangents = tangents.Array<float>(lay.tangents);
   }
   {
     const uint32_t V = wght.Count(0), K = wght.Count(1);

@@ -400,7 +400,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.normal_stride = out.normal_stride;
 
   const size_t V = df.vertex_count();
-  const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2);
+  const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2) + (out.tangents.empty() ? 0 : 16 * V);
   const bool want_stream = options_.streaming_stores == StreamingStores::kAlways ||
                            (options_.streaming_stores == StreamingStores::kAuto &&
                             out_bytes >= options_.streaming_threshold_bytes);
@@ -411,6 +411,8 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   const bool can_stream = want_stream && level_ == SimdLevel::kAvx512 && !per_vertex_kernel_;
   a.stream_positions = can_stream && streamable(a.out_positions, a.position_stride);
   a.stream_normals = can_stream && streamable(a.out_normals, a.normal_stride);
+  a.stream_tangents = can_stream && a.out_tangents != nullptr && a.tangent_stride == 4 &&
+                      reinterpret_cast<uintptr_t>(a.out_tangents) % 64 == 0;
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
 

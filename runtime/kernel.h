@@ -116,6 +116,7 @@ struct Args {
   size_t tangent_stride = 4;
   bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
   bool stream_normals = false;
+  bool stream_tangents = false;   // (stride 4, 64-byte aligned)
 
   // Joint indices per u32 lane, and u32 rows of joints / weights per block.
   uint32_t joints_per_row() const { return 32 / joint_bits; }

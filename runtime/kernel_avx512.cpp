@@ -98,7 +98,8 @@ inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, 
 // 128-bit lane (unpack, shuffle), then the lanes put in vertex order (two
 // rounds of 128-bit shuffles); 4 full-line stores, or a strided scalar store
 // for other strides and the last partial block.
-inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count) {
+inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count,
+                        bool stream) {
   if (stride == 4 && count == kBlock) {
     const __m512 t0 = _mm512_unpacklo_ps(x, y), t1 = _mm512_unpackhi_ps(x, y);
     const __m512 t2 = _mm512_unpacklo_ps(z, w), t3 = _mm512_unpackhi_ps(z, w);
@@ -107,10 +108,12 @@ inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size
     const __m512 u2 = _mm512_shuffle_ps(t1, t3, 0x44), u3 = _mm512_shuffle_ps(t1, t3, 0xee);
     const __m512 a = _mm512_shuffle_f32x4(u0, u1, 0x88), b = _mm512_shuffle_f32x4(u2, u3, 0x88);  // 0 8 1 9 | 2 10 3 11
     const __m512 c = _mm512_shuffle_f32x4(u0, u1, 0xdd), d = _mm512_shuffle_f32x4(u2, u3, 0xdd);  // 4 12 5 13 | 6 14 7 15
-    _mm512_storeu_ps(out, _mm512_shuffle_f32x4(a, b, 0x88));
-    _mm512_storeu_ps(out + 16, _mm512_shuffle_f32x4(c, d, 0x88));
-    _mm512_storeu_ps(out + 32, _mm512_shuffle_f32x4(a, b, 0xdd));
-    _mm512_storeu_ps(out + 48, _mm512_shuffle_f32x4(c, d, 0xdd));
+    const __m512 v[4] = {_mm512_shuffle_f32x4(a, b, 0x88), _mm512_shuffle_f32x4(c, d, 0x88),
+                         _mm512_shuffle_f32x4(a, b, 0xdd), _mm512_shuffle_f32x4(c, d, 0xdd)};
+    for (int k = 0; k < 4; ++k) {
+      if (stream) _mm512_stream_ps(out + 16 * k, v[k]);
+      else _mm512_storeu_ps(out + 16 * k, v[k]);
+    }
     return;
   }
   alignas(64) float bx[kBlock], by[kBlock], bz[kBlock], bw[kBlock];
@@ -226,7 +229,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       const __m512 inv = InverseLength(rx, ry, rz);
       const __m512 w = _mm512_mask_blend_ps(__mmask16(a.tangent_signs[b]), _mm512_set1_ps(1.0f), _mm512_set1_ps(-1.0f));
       StoreBlock4(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w,
-                  a.out_tangents + a.tangent_stride * first, a.tangent_stride, count);
+                  a.out_tangents + a.tangent_stride * first, a.tangent_stride, count, a.stream_tangents);
     }
   }
 }
@@ -266,7 +269,7 @@ void RunAvx512(const Args& a, uint32_t block_begin, uint32_t block_end) {
   if (a.joint_count <= 16) RunMode<kPermute16>(a, block_begin, block_end);
   else if (a.joint_count <= 32) RunMode<kPermute32>(a, block_begin, block_end);
   else RunMode<kPermute64>(a, block_begin, block_end);
-  if (a.stream_positions || a.stream_normals) _mm_sfence();
+  if (a.stream_positions || a.stream_normals || a.stream_tangents) _mm_sfence();
   ClearUpperState();
 }
 

@@ -354,6 +354,16 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
         evaluator.Run(pose, MeshOutput{pos2, 3, nrm2, 3});
         ASSERT_EQ(pos, pos2);
         ASSERT_EQ(nrm, nrm2);
+        // Streaming stores (64-byte aligned packed outputs): the same bits.
+        {
+          EvaluatorOptions streamed = options;
+          streamed.streaming_stores = StreamingStores::kAlways;
+          Evaluator streaming(*deformer, streamed);
+          std::vector<float, kernel::AlignedAllocator<float>> sp(3 * V), sn(3 * V), st(4 * V);
+          streaming.Run(pose, MeshOutput{sp, 3, sn, 3, st, 4});
+          ASSERT_EQ(std::vector<float>(st.begin(), st.end()), tan);
+          ASSERT_EQ(std::vector<float>(sp.begin(), sp.end()), pos);
+        }
         // Interleaved: position at 0, normal at 3, tangent at 6..9 of 12.
         std::vector<float> vb(12 * V, 9.0f);
         const MeshOutput interleaved{std::span(vb), 12, std::span(vb).subspan(3), 12, std::span(vb).subspan(6), 12};

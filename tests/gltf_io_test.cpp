@@ -514,7 +514,7 @@ std::vector<double> Decode(const tinygltf::Model& m, int index) {
 // A glTF engine in miniature: node TRS from animation `anim` at key `key`,
 // node hierarchy, morph targets (weights from the animation), then skinning.
 struct Reimported {
-  std::vector<double> positions, normals, morph_weights;
+  std::vector<double> positions, normals, tangents, morph_weights;  // tangents: xyzw
 };
 
 Reimported EvaluateGltf(const tinygltf::Model& m, int anim, size_t key) {
@@ -572,14 +572,20 @@ Reimported EvaluateGltf(const tinygltf::Model& m, int anim, size_t key) {
   }
   const tinygltf::Primitive& prim = mesh.primitives[0];
   std::vector<double> p = Decode(m, prim.attributes.at("POSITION"));
-  std::vector<double> nrm;
+  std::vector<double> nrm, tan;
   if (prim.attributes.count("NORMAL")) nrm = Decode(m, prim.attributes.at("NORMAL"));
+  if (prim.attributes.count("TANGENT")) tan = Decode(m, prim.attributes.at("TANGENT"));
   for (size_t k = 0; k < prim.targets.size(); ++k) {
     const std::vector<double> dp = Decode(m, prim.targets[k].at("POSITION"));
     for (size_t i = 0; i < p.size(); ++i) p[i] += out.morph_weights[k] * dp[i];
     if (!nrm.empty()) {
       const std::vector<double> dn = Decode(m, prim.targets[k].at("NORMAL"));
       for (size_t i = 0; i < nrm.size(); ++i) nrm[i] += out.morph_weights[k] * dn[i];
+    }
+    if (!tan.empty()) {  // a target's TANGENT is xyz deltas; w stays
+      const std::vector<double> dt = Decode(m, prim.targets[k].at("TANGENT"));
+      for (size_t v = 0; v < tan.size() / 4; ++v)
+        for (int c = 0; c < 3; ++c) tan[4 * v + c] += out.morph_weights[k] * dt[3 * v + c];
     }
   }
   const size_t V = p.size() / 3;
@@ -599,6 +605,7 @@ Reimported EvaluateGltf(const tinygltf::Model& m, int anim, size_t key) {
   }
   out.positions.assign(3 * V, 0.0);
   if (!nrm.empty()) out.normals.assign(3 * V, 0.0);
+  if (!tan.empty()) out.tangents.assign(4 * V, 0.0);
   for (size_t v = 0; v < V; ++v) {
     double blend[12] = {};
     for (size_t k = 0; k < K; ++k)
@@ -610,24 +617,33 @@ Reimported EvaluateGltf(const tinygltf::Model& m, int anim, size_t key) {
       const double len = std::hypot(n[0], n[1], n[2]);
       for (int c = 0; c < 3; ++c) out.normals[3 * v + c] = n[c] / len;
     }
+    if (!tan.empty()) {
+      double t[3];
+      rigmath::AffineTransformVector(blend, &tan[4 * v], t);
+      const double len = std::hypot(t[0], t[1], t[2]);
+      for (int c = 0; c < 3; ++c) out.tangents[4 * v + c] = t[c] / len;
+      out.tangents[4 * v + 3] = tan[4 * v + 3];
+    }
   }
   return out;
 }
 
 struct RuntimeResult {
-  std::vector<double> positions, normals;
+  std::vector<double> positions, normals, tangents;
 };
 
 RuntimeResult EvaluateRuntime(const runtime::Deformer& deformer, const std::vector<double>& euler,
                               const std::vector<double>& translations) {
   const std::vector<float> e(euler.begin(), euler.end()), tr(translations.begin(), translations.end());
-  std::vector<float> p(3 * size_t(deformer.vertex_count())), n(deformer.has_normals() ? p.size() : 0);
+  std::vector<float> p(3 * size_t(deformer.vertex_count())), n(deformer.has_normals() ? p.size() : 0),
+      t(deformer.has_tangents() ? 4 * size_t(deformer.vertex_count()) : 0);
   runtime::Evaluator evaluator(deformer);
   const runtime::EulerPose pose{e, tr};
-  const runtime::MeshOutput out{.positions = p, .normals = n};
+  const runtime::MeshOutput out{.positions = p, .normals = n, .tangents = t};
   EXPECT_TRUE(evaluator.Validate(pose, out).ok());
   evaluator.Run(pose, out);
-  return {std::vector<double>(p.begin(), p.end()), std::vector<double>(n.begin(), n.end())};
+  return {std::vector<double>(p.begin(), p.end()), std::vector<double>(n.begin(), n.end()),
+          std::vector<double>(t.begin(), t.end())};
 }
 
 tinygltf::Model LoadExported(const std::string& bytes, bool binary) {
@@ -650,6 +666,11 @@ void ExpectMatchesRuntime(const Reimported& got, const RuntimeResult& want, cons
   if (!want.normals.empty()) {
     EXPECT_LE(MaxDistance(got.normals, want.normals), 1e-4) << what;
   }
+  ASSERT_EQ(got.tangents.size(), want.tangents.size()) << what;
+  for (size_t v = 0; v < want.tangents.size() / 4; ++v) {
+    for (int c = 0; c < 3; ++c) ASSERT_NEAR(got.tangents[4 * v + c], want.tangents[4 * v + c], 2e-4) << what << " tangent " << v;
+    ASSERT_EQ(got.tangents[4 * v + 3], want.tangents[4 * v + 3]) << what << " handedness " << v;
+  }
 }
 
 struct ExportCase {
@@ -657,6 +678,7 @@ struct ExportCase {
   bool triangles;
   bool swing_twist = false;  // drivers read twist, swing A, swing B in turn (else Euler angles)
   bool local = false;        // B-spline lattice, coefficients on a corner only: sparse morph targets
+  bool tangents = false;     // the rig has tangents: TANGENT and its morph deltas
 };
 
 // The Euler angle a driver's coordinate moves with alone (a twist's own
@@ -674,6 +696,7 @@ void CheckExport(const ExportCase& c) {
   o.joints = c.joints;
   o.influences = c.influences;
   o.drivers = c.drivers;
+  o.tangents = c.tangents;
   if (c.local) {
     o.bspline = true;
     o.divisions = {4, 6, 4};
@@ -769,6 +792,9 @@ TEST(GltfExport, FourInfluencesValidatesAndReimportsAsTheRuntime) { CheckExport(
 TEST(GltfExport, EightInfluencesUseTwoSets) { CheckExport({6, 7, 2, true}); }
 TEST(GltfExport, ManyJointsAndNoTrianglesGivePoints) { CheckExport({300, 3, 1, false}); }
 TEST(GltfExport, WeightsOnly) { CheckExport({3, 2, 0, true}); }
+// Tangents: TANGENT (unit xyz, w = +-1) and each target's TANGENT deltas,
+// played by the independent evaluator as the runtime's tangents.
+TEST(GltfExport, TangentsPlayAsTheRuntime) { CheckExport({5, 4, 3, true, false, false, true}); }
 // Swing-twist drivers: the morph weights are the coordinates the runtime
 // reads, so the imported mesh is the runtime's in every pose.
 TEST(GltfExport, SwingTwistDriversPlayAsTheRuntime) { CheckExport({5, 4, 3, true, true}); }

@@ -416,6 +416,46 @@ TEST_F(GltfSkinTest, NormalsDroppedWhenSomePrimitiveLacksThem) {
   EXPECT_TRUE(AnyWarningContains(model, "normals dropped"));
 }
 
+// Appends `values` as a buffer of its own (data URI), a view and an
+// accessor of `type`; returns the accessor's index.
+int AddFloatAccessor(json& document, const std::vector<float>& values, const char* type, size_t count) {
+  const std::string bytes(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(float));
+  document["buffers"].push_back(
+      {{"byteLength", bytes.size()}, {"uri", "data:application/octet-stream;base64," + testing::Base64(bytes)}});
+  document["bufferViews"].push_back(
+      {{"buffer", document["buffers"].size() - 1}, {"byteOffset", 0}, {"byteLength", bytes.size()}});
+  document["accessors"].push_back(
+      {{"bufferView", document["bufferViews"].size() - 1}, {"componentType", 5126}, {"count", count}, {"type", type}});
+  return int(document["accessors"].size() - 1);
+}
+
+// TANGENT: read per primitive in order (xyz and handedness), a writer's float
+// noise in w snapped to +-1; a handedness that is neither is an error naming
+// the attribute; a primitive without TANGENT drops them with a warning.
+TEST_F(GltfSkinTest, TangentsAreReadWithTheirHandedness) {
+  json document = gltf_.document;
+  const std::vector<float> t0 = {1, 0, 0, 1, 0, 0, 1, -1, 0, 1, 0, 0.9999999f};
+  const std::vector<float> t1 = {0, 0, 1, -1, 1, 0, 0, 1, 0, 1, 0, -1.0000001f};
+  document["meshes"][0]["primitives"][0]["attributes"]["TANGENT"] = AddFloatAccessor(document, t0, "VEC4", 3);
+  document["meshes"][0]["primitives"][1]["attributes"]["TANGENT"] = AddFloatAccessor(document, t1, "VEC4", 3);
+  RestModel model;
+  const Status s = ReadSkinnedGltf(WriteGltf(document), &model);
+  ASSERT_TRUE(s.ok()) << s.message();
+  const std::vector<double> want = {1, 0, 0, 1, 0, 0, 1, -1, 0, 1, 0, 1, 0, 0, 1, -1, 1, 0, 0, 1, 0, 1, 0, -1};
+  EXPECT_EQ(model.tangents, want);
+
+  json bad = document;
+  const std::vector<float> half = {1, 0, 0, 1, 0, 0, 1, 0.5f, 0, 1, 0, 1};
+  bad["meshes"][0]["primitives"][0]["attributes"]["TANGENT"] = AddFloatAccessor(bad, half, "VEC4", 3);
+  ExpectError(bad, "TANGENT 1 has handedness");
+
+  json partial = document;
+  partial["meshes"][0]["primitives"][1]["attributes"].erase("TANGENT");
+  ASSERT_TRUE(ReadSkinnedGltf(WriteGltf(partial), &model).ok());
+  EXPECT_TRUE(model.tangents.empty());
+  EXPECT_TRUE(AnyWarningContains(model, "tangents dropped"));
+}
+
 TEST_F(GltfSkinTest, SecondInfluenceSetAddsSlots) {
   json document = gltf_.document;
   document["meshes"][0]["primitives"][0]["attributes"]["JOINTS_1"] = 2;

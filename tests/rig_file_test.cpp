@@ -47,6 +47,7 @@ TEST(Crc32, KnownVector) {
 TEST(RigFile, RoundTripIsBitExact) {
   testing::SyntheticRigOptions o;
   o.drivers = 2;
+  o.tangents = true;
   fitter::BakedRig rig = testing::MakeSyntheticBakedRig(o);
   rig.extras.report_json = "{\"note\": \"test\"}";
   const std::string bytes = Serialize(rig);
@@ -64,6 +65,8 @@ TEST(RigFile, RoundTripIsBitExact) {
   ExpectSpansEqual(a.skeleton.inverse_bind, b.skeleton.inverse_bind);
   ExpectSpansEqual(a.rest_positions, b.rest_positions);
   ExpectSpansEqual(a.rest_normals, b.rest_normals);
+  ASSERT_EQ(b.rest_tangents.size(), 4u * a.vertex_count);
+  ExpectSpansEqual(a.rest_tangents, b.rest_tangents);
   ExpectSpansEqual(a.weights.joints, b.weights.joints);
   ExpectSpansEqual(a.weights.joints8, b.weights.joints8);
   ExpectSpansEqual(a.weights.weights, b.weights.weights);
@@ -80,6 +83,31 @@ TEST(RigFile, RoundTripIsBitExact) {
   std::string again;
   ASSERT_TRUE(SerializeRig(file.rig(), file.extras(), &again).ok());
   EXPECT_EQ(again, bytes);
+}
+
+// TANG is optional: a rig without tangents has no such section; one whose
+// vertex count differs from GEOM's, or whose handedness is not +-1, is
+// refused with the section named.
+TEST(RigFile, TangentsSectionIsOptionalAndChecked) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 50;
+  fitter::BakedRig plain = testing::MakeSyntheticBakedRig(o);
+  RigFile file;
+  ASSERT_TRUE(Load(Serialize(plain), &file).ok());
+  EXPECT_TRUE(file.rig().rest_tangents.empty());
+  for (const auto& section : file.sections()) EXPECT_NE(section.tag, "TANG");
+  o.tangents = true;
+  fitter::BakedRig with = testing::MakeSyntheticBakedRig(o);
+  std::string bytes = Serialize(with);
+  ASSERT_TRUE(Load(bytes, &file).ok());
+  bool found = false;
+  for (const auto& section : file.sections()) found |= section.tag == "TANG" && !section.required;
+  EXPECT_TRUE(found);
+  with.rest_tangents[4 * 3 + 3] = 0.0f;  // handedness 0: ValidateRig refuses it before writing
+  std::string refused;
+  const Status s = SerializeRig(with.view(), with.extras, &refused);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("handedness"), std::string::npos) << s.message();
 }
 
 TEST(RigFile, WriteAndLoadFromPath) {
