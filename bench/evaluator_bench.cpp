@@ -222,6 +222,29 @@ void RunTangents(benchmark::State& state, uint32_t vertices, uint32_t drivers, b
   TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations}, out);
 }
 
+// Normals and tangents packed by the kernel (snorm16 x 4 or 10:10:10:2, the
+// GPU's vertex formats) against floats, positions float, one rig with
+// tangents: what the packed stores cost or save.
+void RunPacked(benchmark::State& state, runtime::DirectionEncoding encoding, runtime::SimdLevel level) {
+  Fixture& f = GetTangentFixture(100000, 0);
+  runtime::EvaluatorOptions options;
+  options.max_threads = 1;
+  options.simd_level = level;
+  const size_t V = f.rig.vertex_count, size = encoding == runtime::DirectionEncoding::kSnorm16 ? 8 : 4;
+  static std::vector<std::byte> packed_n, packed_t;
+  packed_n.assign(size * V, std::byte{0});
+  packed_t.assign(size * V, std::byte{0});
+  runtime::MeshOutput out{f.positions, 3};
+  if (encoding == runtime::DirectionEncoding::kFloat) {
+    out.normals = f.normals;
+    out.tangents = f.tangents;
+  } else {
+    out.packed_normals = {packed_n, size, encoding};
+    out.packed_tangents = {packed_t, size, encoding};
+  }
+  TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations}, out);
+}
+
 // The reference: the plain C++ loop a game would write first (single thread,
 // float weights precomputed, LBS of positions and normals, no FFD, normals
 // not renormalised).
@@ -483,6 +506,18 @@ void RegisterAll() {
                                      })
             ->UseRealTime();
       }
+  for (SimdLevel L : levels)
+    for (runtime::DirectionEncoding E : {runtime::DirectionEncoding::kFloat, runtime::DirectionEncoding::kSnorm16,
+                                         runtime::DirectionEncoding::kSnorm10}) {
+      const char* name = E == runtime::DirectionEncoding::kFloat     ? "float"
+                         : E == runtime::DirectionEncoding::kSnorm16 ? "snorm16"
+                                                                     : "snorm10";
+      benchmark::RegisterBenchmark(("Packed/V:100000/K:4/ffd:0/" + std::string(name) + "/threads:1/" +
+                                    runtime::SimdLevelName(L))
+                                       .c_str(),
+                                   [=](benchmark::State& s) { RunPacked(s, E, L); })
+          ->UseRealTime();
+    }
   // Tangents' cost: one rig with tangents, positions + normals with and
   // without tangent output, at each level, LBS alone and with one driver.
   for (uint32_t D : {0u, 1u})

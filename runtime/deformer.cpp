@@ -242,19 +242,37 @@ Status Evaluator::ValidateOutput(const MeshOutput& out) const {
                            std::to_string(needed) + " needed");
     return Status::Ok();
   };
+  auto check_packed = [V](const char* what, const std::span<float>& floats, const PackedOutput& p) -> Status {
+    if (p.encoding == DirectionEncoding::kFloat) return Status::Ok();
+    if (uint32_t(p.encoding) > uint32_t(DirectionEncoding::kSnorm10))
+      return Status::Error(std::string(what) + " encoding " + std::to_string(uint32_t(p.encoding)) + " is unknown");
+    if (!floats.empty()) return Status::Error(std::string(what) + "s requested both as floats and packed");
+    const size_t size = p.encoding == DirectionEncoding::kSnorm16 ? 8 : 4;
+    if (p.stride < size)
+      return Status::Error(std::string(what) + " packed stride " + std::to_string(p.stride) + " is below " +
+                           std::to_string(size) + " bytes");
+    if (p.bytes.size() < p.stride * (V - 1) + size)
+      return Status::Error(std::string(what) + " packed output holds " + std::to_string(p.bytes.size()) + " bytes, " +
+                           std::to_string(p.stride * (V - 1) + size) + " needed");
+    return Status::Ok();
+  };
   SKINFFD_RETURN_IF_ERROR(check("position", out.positions, out.position_stride));
-  if (!out.normals.empty()) {
+  if (out.wants_normals()) {
     if (!deformer_.has_normals()) return Status::Error("normals requested but the rig has none");
-    SKINFFD_RETURN_IF_ERROR(check("normal", out.normals, out.normal_stride));
+    if (!out.normals.empty()) SKINFFD_RETURN_IF_ERROR(check("normal", out.normals, out.normal_stride));
+    SKINFFD_RETURN_IF_ERROR(check_packed("normal", out.normals, out.packed_normals));
   }
-  if (!out.tangents.empty()) {
+  if (out.wants_tangents()) {
     if (!deformer_.has_tangents()) return Status::Error("tangents requested but the rig has none");
-    if (out.normals.empty()) return Status::Error("tangents are requested without normals");
-    if (out.tangent_stride < 4) return Status::Error("tangent stride is below 4 floats");
-    const size_t needed = out.tangent_stride * (V - 1) + 4;
-    if (out.tangents.size() < needed)
-      return Status::Error("tangent output holds " + std::to_string(out.tangents.size()) + " floats, " +
-                           std::to_string(needed) + " needed");
+    if (!out.wants_normals()) return Status::Error("tangents are requested without normals");
+    SKINFFD_RETURN_IF_ERROR(check_packed("tangent", out.tangents, out.packed_tangents));
+    if (!out.tangents.empty()) {
+      if (out.tangent_stride < 4) return Status::Error("tangent stride is below 4 floats");
+      const size_t needed = out.tangent_stride * (V - 1) + 4;
+      if (out.tangents.size() < needed)
+        return Status::Error("tangent output holds " + std::to_string(out.tangents.size()) + " floats, " +
+                             std::to_string(needed) + " needed");
+    }
   }
   return Status::Ok();
 }
@@ -370,7 +388,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.vertex_count = df.vertex_count();
   a.influences = rig.weights.influences;
   a.positions = df.block_positions_.data();
-  if (!out.normals.empty()) {
+  if (out.wants_normals()) {
     a.normals_xy = df.block_normals_xy_.data();
     a.normals_z = df.block_normals_z_.data();
   }
@@ -382,7 +400,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.delta_basis = df.block_basis_.data();
   a.delta_normals = df.has_normals();
   a.delta_tangents = df.has_tangents();
-  if (!out.tangents.empty()) {
+  if (out.wants_tangents()) {
     a.tangents_xy = df.block_tangents_xy_.data();
     a.tangents_z = df.block_tangents_z_.data();
     a.tangent_signs = df.block_tangent_signs_.data();
@@ -398,6 +416,12 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.position_stride = out.position_stride;
   a.out_normals = out.normals.empty() ? nullptr : out.normals.data();
   a.normal_stride = out.normal_stride;
+  a.normal_encoding = uint32_t(out.packed_normals.encoding);
+  a.out_normals_packed = reinterpret_cast<uint8_t*>(out.packed_normals.bytes.data());
+  a.normal_packed_stride = out.packed_normals.stride;
+  a.tangent_encoding = uint32_t(out.packed_tangents.encoding);
+  a.out_tangents_packed = reinterpret_cast<uint8_t*>(out.packed_tangents.bytes.data());
+  a.tangent_packed_stride = out.packed_tangents.stride;
 
   const size_t V = df.vertex_count();
   const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2) + (out.tangents.empty() ? 0 : 16 * V);

@@ -49,6 +49,23 @@ bool SimdLevelSupported(SimdLevel level);
 SimdLevel BestSimdLevel();
 const char* SimdLevelName(SimdLevel level);  // "auto", "scalar", "avx2", "avx512"
 
+// A packed encoding of a unit direction (normal or tangent), as engines'
+// GPU vertex formats take them. Components are rounded to nearest.
+enum class DirectionEncoding : uint32_t {
+  kFloat = 0,    // floats: the MeshOutput's `normals` / `tangents` spans
+  kSnorm16 = 1,  // 8 bytes: x, y, z, w as int16, c * 32767 (normals' w = 0; tangents' +-32767)
+  kSnorm10 = 2,  // 4 bytes: signed 10:10:10:2, x in bits 0-9, y 10-19, z 20-29 (c * 511), w in 30-31 (0, +-1)
+};
+
+// Decoding, as Vulkan, D3D and OpenGL do for snorm: max(q / 32767, -1) or
+// max(q / 511, -1); a component is within 0.5 / 32767 (0.5 / 511) of the
+// float output, plus float rounding.
+struct PackedOutput {
+  std::span<std::byte> bytes;  // element v at [stride * v, stride * v + 8 or 4)
+  size_t stride = 0;           // bytes, at least the encoding's size
+  DirectionEncoding encoding = DirectionEncoding::kFloat;  // kFloat: not used
+};
+
 // Output arrays, caller-owned. Element v is written at [stride * v + 0..2],
 // stride in floats (3 for packed xyz). Normals are optional (empty span).
 // Tangents are optional too (they need normals): x, y, z and the handedness
@@ -56,10 +73,17 @@ const char* SimdLevelName(SimdLevel level);  // "auto", "scalar", "avx2", "avx51
 struct MeshOutput {
   std::span<float> positions;
   size_t position_stride = 3;
-  std::span<float> normals;
+  std::span<float> normals = {};
   size_t normal_stride = 3;
   std::span<float> tangents = {};
   size_t tangent_stride = 4;
+  // Normals / tangents packed instead of as floats (leave the float span
+  // empty): written by the vertex kernel directly, in the same pass.
+  PackedOutput packed_normals = {};
+  PackedOutput packed_tangents = {};
+
+  bool wants_normals() const { return !normals.empty() || packed_normals.encoding != DirectionEncoding::kFloat; }
+  bool wants_tangents() const { return !tangents.empty() || packed_tangents.encoding != DirectionEncoding::kFloat; }
 };
 
 class Deformer {

@@ -114,6 +114,14 @@ struct Args {
   size_t normal_stride = 3;
   float* out_tangents = nullptr;  // x, y, z, w per vertex
   size_t tangent_stride = 4;
+  // Packed outputs (DirectionEncoding of deformer.h, 1 or 2), instead of
+  // out_normals / out_tangents when the encoding is not 0: element v at
+  // bytes [stride * v, stride * v + 8 or 4).
+  uint32_t normal_encoding = 0, tangent_encoding = 0;
+  uint8_t* out_normals_packed = nullptr;
+  size_t normal_packed_stride = 0;
+  uint8_t* out_tangents_packed = nullptr;
+  size_t tangent_packed_stride = 0;
   bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
   bool stream_normals = false;
   bool stream_tangents = false;   // (stride 4, 64-byte aligned)
@@ -144,7 +152,7 @@ void RunAvx512(const Args& args, uint32_t block_begin, uint32_t block_end);
 // straight-line code the scheduler sees whole (about 10% faster at K = 4
 // with AVX-512 than a run-time loop, measured).
 template <typename Fn>
-inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
+static inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
   switch (influences) {
     case 1: return fn(std::integral_constant<uint32_t, 1>{});
     case 2: return fn(std::integral_constant<uint32_t, 2>{});
@@ -157,13 +165,40 @@ inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
   }
 }
 
+// The helpers below are `static`: each kernel file compiles them with its
+// own instruction set, and an `inline` function's copies would be merged
+// at link time, so the AVX-512 file's copy could run on a CPU without it.
+
 // Writes lanes [0, count) of a block's SoA x/y/z to a strided output.
-inline void StoreStrided(const float* x, const float* y, const float* z, uint32_t count, float* out,
+static inline void StoreStrided(const float* x, const float* y, const float* z, uint32_t count, float* out,
                          size_t stride) {
   for (uint32_t i = 0; i < count; ++i) {
     out[stride * i + 0] = x[i];
     out[stride * i + 1] = y[i];
     out[stride * i + 2] = z[i];
+  }
+}
+
+// Packed directions (DirectionEncoding, deformer.h): each kernel quantises
+// its unit vectors in its own registers, c clamped to [-1, 1] and rounded
+// to nearest (ties to even), c * 32767 (snorm16) or c * 511 (10:10:10:2),
+// and packs them per lane into 32-bit words:
+//   snorm16:    word0 = x | y << 16, word1 = z | w << 16 (w: 0 for normals,
+//               +-32767 for tangents)
+//   10:10:10:2: word0 = x | y << 10 | z << 20 | w << 30 (w: 0 or +-1)
+// then writes lanes [0, count) here: 8 or 4 bytes per vertex, `stride`
+// bytes apart (one copy of the 16 words when they are contiguous).
+static inline void StorePackedWords(const uint32_t* word0, const uint32_t* word1, uint32_t count, uint32_t encoding,
+                                    uint8_t* out, size_t stride) {
+  if (encoding == 1) {
+    for (uint32_t i = 0; i < count; ++i) {
+      __builtin_memcpy(out + stride * i, &word0[i], 4);
+      __builtin_memcpy(out + stride * i + 4, &word1[i], 4);
+    }
+  } else if (stride == 4) {
+    __builtin_memcpy(out, word0, 4 * size_t(count));
+  } else {
+    for (uint32_t i = 0; i < count; ++i) __builtin_memcpy(out + stride * i, &word0[i], 4);
   }
 }
 

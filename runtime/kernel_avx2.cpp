@@ -104,12 +104,46 @@ inline void UnitSoa(const float (*rows)[4], __m256* xo, __m256* yo, __m256* zo) 
 // Normalises 8 tangents held as (x, y, z, 0) rows and writes `count` of them
 // with their handedness (bit i of `signs`: -1) as x, y, z, w: for packed
 // xyzw the 4x8 transpose back, else a strided scalar store.
-inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out, size_t stride, uint32_t count) {
+// Quantises 8 SoA unit vectors (w: null for normals) in a packed encoding
+// and stores `count` (kernel.h, StorePackedWords).
+inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t encoding, uint8_t* out,
+                         size_t stride, uint32_t count) {
+  const __m256 one = _mm256_set1_ps(1.0f), minus_one = _mm256_set1_ps(-1.0f);
+  const __m256 scale = _mm256_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
+  auto q = [&](__m256 v, __m256 s) {
+    return _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_max_ps(_mm256_min_ps(v, one), minus_one), s));
+  };
+  const __m256i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
+  const __m256i qw = w != nullptr ? q(*w, encoding == 1 ? scale : one) : _mm256_setzero_si256();
+  alignas(32) uint32_t word0[8], word1[8];
+  if (encoding == 1) {
+    const __m256i low16 = _mm256_set1_epi32(0xffff);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(word0),
+                       _mm256_or_si256(_mm256_and_si256(qx, low16), _mm256_slli_epi32(qy, 16)));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(word1),
+                       _mm256_or_si256(_mm256_and_si256(qz, low16), _mm256_slli_epi32(qw, 16)));
+  } else {
+    const __m256i low10 = _mm256_set1_epi32(0x3ff);
+    const __m256i xy =
+        _mm256_or_si256(_mm256_and_si256(qx, low10), _mm256_slli_epi32(_mm256_and_si256(qy, low10), 10));
+    const __m256i zw =
+        _mm256_or_si256(_mm256_slli_epi32(_mm256_and_si256(qz, low10), 20), _mm256_slli_epi32(qw, 30));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(word0), _mm256_or_si256(xy, zw));
+  }
+  StorePackedWords(word0, word1, count, encoding, out, stride);
+}
+
+inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out, size_t stride, uint32_t count,
+                              uint32_t encoding, uint8_t* packed, size_t packed_stride) {
   __m256 x, y, z;
   UnitSoa(rows, &x, &y, &z);
   const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
   const __m256i set = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(int(signs)), bit), bit);
   const __m256 w = _mm256_blendv_ps(_mm256_set1_ps(1.0f), _mm256_set1_ps(-1.0f), _mm256_castsi256_ps(set));
+  if (encoding != 0) {
+    StorePacked8(x, y, z, &w, encoding, packed, packed_stride, count);
+    return;
+  }
   if (stride == 4 && count == 8) {
     const __m256 t0 = _mm256_unpacklo_ps(x, y), t1 = _mm256_unpackhi_ps(x, y);
     const __m256 t2 = _mm256_unpacklo_ps(z, w), t3 = _mm256_unpackhi_ps(z, w);
@@ -135,9 +169,14 @@ inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out
   }
 }
 
-inline void StoreUnitNormals(const float (*rows)[4], float* out, size_t stride, uint32_t count) {
+inline void StoreUnitNormals(const float (*rows)[4], float* out, size_t stride, uint32_t count, uint32_t encoding,
+                             uint8_t* packed, size_t packed_stride) {
   __m256 x, y, z;
   UnitSoa(rows, &x, &y, &z);
+  if (encoding != 0) {
+    StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
+    return;
+  }
   if (stride == 3 && count == 8) {
     const __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
@@ -197,7 +236,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     float* out_p = a.out_positions + a.position_stride * first;
-    float* out_n = kNormals ? a.out_normals + a.normal_stride * first : nullptr;
+    float* out_n = kNormals && a.out_normals != nullptr ? a.out_normals + a.normal_stride * first : nullptr;
     for (uint32_t i = 0; i < count; ++i) {
       __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
 #pragma GCC unroll 8
@@ -229,11 +268,17 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     }
     if constexpr (kNormals)
       for (uint32_t h = 0; h < count; h += 8)
-        StoreUnitNormals(normals + h, out_n + a.normal_stride * h, a.normal_stride, count - h < 8 ? count - h : 8);
+        StoreUnitNormals(normals + h, out_n != nullptr ? out_n + a.normal_stride * h : nullptr, a.normal_stride,
+                         count - h < 8 ? count - h : 8, a.normal_encoding,
+                         a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
+                         a.normal_packed_stride);
     if constexpr (kTangents)
       for (uint32_t h = 0; h < count; h += 8)
-        StoreUnitTangents(tangents + h, uint32_t(a.tangent_signs[b]) >> h, a.out_tangents + a.tangent_stride * (first + h),
-                          a.tangent_stride, count - h < 8 ? count - h : 8);
+        StoreUnitTangents(tangents + h, uint32_t(a.tangent_signs[b]) >> h,
+                          a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
+                          a.tangent_stride, count - h < 8 ? count - h : 8, a.tangent_encoding,
+                          a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h) : nullptr,
+                          a.tangent_packed_stride);
   }
 }
 

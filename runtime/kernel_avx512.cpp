@@ -21,9 +21,11 @@
 //    3 full-line stores (non-temporal when requested), or a strided scalar
 //    store for other strides and the last partial block.
 // GCC 12's own AVX-512 headers trip -Wmaybe-uninitialized through
-// _mm512_undefined_* (GCC PR 105593), a false positive: silenced here only.
+// _mm512_undefined_* (GCC PR 105593), a false positive: silenced here only
+// (-Wuninitialized too, for the masked min/max intrinsics).
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #endif
 #include <immintrin.h>
 
@@ -129,6 +131,31 @@ inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size
   }
 }
 
+// Quantises 16 unit vectors (w: 0 for normals) in a packed encoding and
+// stores `count` (kernel.h, StorePackedWords).
+inline void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
+                          uint32_t count) {
+  const __m512 one = _mm512_set1_ps(1.0f), minus_one = _mm512_set1_ps(-1.0f);
+  const __m512 scale = _mm512_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
+  auto q = [&](__m512 v, __m512 s) {
+    return _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_max_ps(_mm512_min_ps(v, one), minus_one), s));
+  };
+  const __m512i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
+  const __m512i qw = q(w, encoding == 1 ? scale : one);
+  alignas(64) uint32_t word0[kBlock], word1[kBlock];
+  if (encoding == 1) {
+    const __m512i low16 = _mm512_set1_epi32(0xffff);
+    _mm512_store_si512(word0, _mm512_or_si512(_mm512_and_si512(qx, low16), _mm512_slli_epi32(qy, 16)));
+    _mm512_store_si512(word1, _mm512_or_si512(_mm512_and_si512(qz, low16), _mm512_slli_epi32(qw, 16)));
+  } else {
+    const __m512i low10 = _mm512_set1_epi32(0x3ff);
+    const __m512i xy = _mm512_or_si512(_mm512_and_si512(qx, low10), _mm512_slli_epi32(_mm512_and_si512(qy, low10), 10));
+    const __m512i zw = _mm512_or_si512(_mm512_slli_epi32(_mm512_and_si512(qz, low10), 20), _mm512_slli_epi32(qw, 30));
+    _mm512_store_si512(word0, _mm512_or_si512(xy, zw));
+  }
+  StorePackedWords(word0, word1, count, encoding, out, stride);
+}
+
 // snorm16 x | y pairs split by shifts (sign-extending), z widened.
 inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, __m512* x, __m512* y, __m512* z) {
   const __m512i xy = _mm512_load_si512(xy_row);
@@ -219,8 +246,14 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       const __m512 ry = _mm512_fmadd_ps(m[6], nz, _mm512_fmadd_ps(m[5], ny, _mm512_mul_ps(m[4], nx)));
       const __m512 rz = _mm512_fmadd_ps(m[10], nz, _mm512_fmadd_ps(m[9], ny, _mm512_mul_ps(m[8], nx)));
       const __m512 inv = InverseLength(rx, ry, rz);
-      StoreBlock(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv),
-                 a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
+      if (a.normal_encoding != 0) {
+        StorePacked16(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), _mm512_setzero_ps(),
+                      a.normal_encoding, a.out_normals_packed + a.normal_packed_stride * first, a.normal_packed_stride,
+                      count);
+      } else {
+        StoreBlock(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv),
+                   a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
+      }
     }
     if constexpr (kTangents) {
       const __m512 rx = _mm512_fmadd_ps(m[2], tz, _mm512_fmadd_ps(m[1], ty, _mm512_mul_ps(m[0], tx)));
@@ -228,8 +261,13 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       const __m512 rz = _mm512_fmadd_ps(m[10], tz, _mm512_fmadd_ps(m[9], ty, _mm512_mul_ps(m[8], tx)));
       const __m512 inv = InverseLength(rx, ry, rz);
       const __m512 w = _mm512_mask_blend_ps(__mmask16(a.tangent_signs[b]), _mm512_set1_ps(1.0f), _mm512_set1_ps(-1.0f));
-      StoreBlock4(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w,
-                  a.out_tangents + a.tangent_stride * first, a.tangent_stride, count, a.stream_tangents);
+      if (a.tangent_encoding != 0) {
+        StorePacked16(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w, a.tangent_encoding,
+                      a.out_tangents_packed + a.tangent_packed_stride * first, a.tangent_packed_stride, count);
+      } else {
+        StoreBlock4(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w,
+                    a.out_tangents + a.tangent_stride * first, a.tangent_stride, count, a.stream_tangents);
+      }
     }
   }
 }

@@ -29,6 +29,30 @@ void Normalise(float* x, float* y, float* z) {
   }
 }
 
+// Quantises and packs lanes [0, kBlock) (kernel.h, StorePackedWords), w
+// null for normals, then stores `count` of them.
+void StorePacked(const float* x, const float* y, const float* z, const float* w, uint32_t count, uint32_t encoding,
+                 uint8_t* out, size_t stride) {
+  const float scale = encoding == 1 ? 32767.0f : 511.0f, w_scale = encoding == 1 ? 32767.0f : 1.0f;
+  uint32_t word0[kBlock], word1[kBlock];
+  auto q = [](float v, float s) {
+    v = v > 1.0f ? 1.0f : v;
+    v = v < -1.0f ? -1.0f : v;
+    return uint32_t(int32_t(__builtin_lrintf(v * s)));  // to nearest, ties to even, as cvtps2dq
+  };
+  for (uint32_t i = 0; i < kBlock; ++i) {
+    const uint32_t qx = q(x[i], scale), qy = q(y[i], scale), qz = q(z[i], scale);
+    const uint32_t qw = w != nullptr ? q(w[i], w_scale) : 0u;
+    if (encoding == 1) {
+      word0[i] = (qx & 0xffffu) | qy << 16;
+      word1[i] = (qz & 0xffffu) | qw << 16;
+    } else {
+      word0[i] = (qx & 0x3ffu) | (qy & 0x3ffu) << 10 | (qz & 0x3ffu) << 20 | qw << 30;
+    }
+  }
+  StorePackedWords(word0, word1, count, encoding, out, stride);
+}
+
 }  // namespace
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
@@ -95,15 +119,27 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     StoreStrided(ox, oy, oz, count, a.out_positions + a.position_stride * first, a.position_stride);
-    if (a.normals_xy != nullptr)
-      StoreStrided(nx, ny, nz, count, a.out_normals + a.normal_stride * first, a.normal_stride);
+    if (a.normals_xy != nullptr) {
+      if (a.normal_encoding != 0)
+        StorePacked(nx, ny, nz, nullptr, count, a.normal_encoding, a.out_normals_packed + a.normal_packed_stride * first,
+                    a.normal_packed_stride);
+      else
+        StoreStrided(nx, ny, nz, count, a.out_normals + a.normal_stride * first, a.normal_stride);
+    }
     if (a.tangents_xy != nullptr) {
-      float* out = a.out_tangents + a.tangent_stride * first;
-      for (uint32_t i = 0; i < count; ++i) {
-        out[a.tangent_stride * i + 0] = tx[i];
-        out[a.tangent_stride * i + 1] = ty[i];
-        out[a.tangent_stride * i + 2] = tz[i];
-        out[a.tangent_stride * i + 3] = (a.tangent_signs[b] >> i & 1u) != 0 ? -1.0f : 1.0f;
+      float tw[kBlock];
+      for (uint32_t i = 0; i < kBlock; ++i) tw[i] = (a.tangent_signs[b] >> i & 1u) != 0 ? -1.0f : 1.0f;
+      if (a.tangent_encoding != 0) {
+        StorePacked(tx, ty, tz, tw, count, a.tangent_encoding, a.out_tangents_packed + a.tangent_packed_stride * first,
+                    a.tangent_packed_stride);
+      } else {
+        float* out = a.out_tangents + a.tangent_stride * first;
+        for (uint32_t i = 0; i < count; ++i) {
+          out[a.tangent_stride * i + 0] = tx[i];
+          out[a.tangent_stride * i + 1] = ty[i];
+          out[a.tangent_stride * i + 2] = tz[i];
+          out[a.tangent_stride * i + 3] = tw[i];
+        }
       }
     }
   }

@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <memory>
 
@@ -377,6 +378,83 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
       }
     }
   }
+}
+
+// Packed normals and tangents (snorm16 x 4, 10:10:10:2) written by every
+// kernel level decode, as a GPU decodes them (max(q / 32767, -1)), to the
+// level's own float output within half a quantisation step; the packing is
+// checked by hand here (bit fields, w), and interleaved strides leave the
+// bytes around each element alone.
+TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 333;
+  o.drivers = 2;
+  o.tangents = true;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  const size_t V = rig.vertex_count;
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  const EulerPose pose{euler, translations};
+  auto sign_extend = [](uint32_t v, int bits) { return int32_t(v << (32 - bits)) >> (32 - bits); };
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    EvaluatorOptions options;
+    options.simd_level = level;
+    Evaluator evaluator(*deformer, options);
+    std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V);
+    evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3, tan, 4});
+    for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10}) {
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + (encoding == DirectionEncoding::kSnorm16 ? " snorm16" : " 10:10:10:2"));
+      const size_t size = encoding == DirectionEncoding::kSnorm16 ? 8 : 4, stride = size + 4;  // 4 guard bytes
+      const double scale = encoding == DirectionEncoding::kSnorm16 ? 32767 : 511;
+      std::vector<std::byte> packed_n(stride * V, std::byte{0xab}), packed_t(stride * V, std::byte{0xab});
+      std::vector<float> pos2(3 * V);
+      MeshOutput out{pos2, 3};
+      out.packed_normals = {packed_n, stride, encoding};
+      out.packed_tangents = {packed_t, stride, encoding};
+      ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+      evaluator.Run(pose, out);
+      ASSERT_EQ(pos2, pos);
+      for (size_t v = 0; v < V; ++v) {
+        for (const bool is_tangent : {false, true}) {
+          const std::byte* e = (is_tangent ? packed_t : packed_n).data() + stride * v;
+          int32_t q[4];
+          if (size == 8) {
+            int16_t s16[4];
+            std::memcpy(s16, e, 8);
+            for (int c = 0; c < 4; ++c) q[c] = s16[c];
+          } else {
+            uint32_t u;
+            std::memcpy(&u, e, 4);
+            for (int c = 0; c < 3; ++c) q[c] = sign_extend(u >> (10 * c) & 0x3ffu, 10);
+            q[3] = sign_extend(u >> 30, 2);
+          }
+          const float* want = is_tangent ? &tan[4 * v] : &nrm[3 * v];
+          for (int c = 0; c < 3; ++c)
+            ASSERT_LE(std::abs(std::max(q[c] / scale, -1.0) - want[c]), 0.5 / scale + 1e-6)
+                << (is_tangent ? "tangent " : "normal ") << v << " component " << c;
+          const int32_t w = is_tangent ? int32_t(tan[4 * v + 3]) * (size == 8 ? 32767 : 1) : 0;
+          ASSERT_EQ(q[3], w) << (is_tangent ? "tangent " : "normal ") << v << " w";
+          for (size_t g = size; g < stride; ++g)
+            ASSERT_EQ(e[g], std::byte{0xab}) << "wrote past element " << v;
+        }
+      }
+    }
+  }
+  // Validation: floats and packed at once, a short buffer, a small stride.
+  Evaluator evaluator(*deformer);
+  std::vector<float> pos(3 * V), nrm(3 * V);
+  std::vector<std::byte> bytes(8 * V);
+  MeshOutput both{pos, 3, nrm, 3};
+  both.packed_normals = {bytes, 8, DirectionEncoding::kSnorm16};
+  EXPECT_NE(evaluator.Validate(pose, both).message().find("both"), std::string::npos);
+  MeshOutput small{pos, 3};
+  small.packed_normals = {std::span(bytes).first(8 * V - 1), 8, DirectionEncoding::kSnorm16};
+  EXPECT_NE(evaluator.Validate(pose, small).message().find("needed"), std::string::npos);
+  small.packed_normals = {bytes, 6, DirectionEncoding::kSnorm16};
+  EXPECT_NE(evaluator.Validate(pose, small).message().find("stride"), std::string::npos);
 }
 
 TEST(Deformer, ValidateRejectsBadTangentOutput) {
