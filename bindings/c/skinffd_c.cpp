@@ -66,10 +66,13 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
   if (output == nullptr) return *why = "output is null", false;
   if (output->positions == nullptr) return *why = "output positions are null", false;
   if (output->normals == nullptr && output->normal_floats != 0) return *why = "output normals are null", false;
+  if (output->tangents == nullptr && output->tangent_floats != 0) return *why = "output tangents are null", false;
   out->positions = {output->positions, output->position_floats};
   out->position_stride = output->position_stride;
   if (output->normals != nullptr) out->normals = {output->normals, output->normal_floats};
   out->normal_stride = output->normal_stride;
+  if (output->tangents != nullptr) out->tangents = {output->tangents, output->tangent_floats};
+  out->tangent_stride = output->tangent_stride;
   return true;
 }
 
@@ -140,6 +143,7 @@ uint32_t skinffd_rig_driver_count(const skinffd_rig* rig) {
   return rig ? uint32_t(rig->file.rig().drivers.size()) : 0;
 }
 int skinffd_rig_has_normals(const skinffd_rig* rig) { return rig && rig->deformer->has_normals() ? 1 : 0; }
+int skinffd_rig_has_tangents(const skinffd_rig* rig) { return rig && rig->deformer->has_tangents() ? 1 : 0; }
 
 const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint) {
   if (rig == nullptr || joint >= rig->file.rig().skeleton.joint_count) return nullptr;

@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   vertices = skinffd_rig_vertex_count(rig);
   expect(skinffd_rig_joint_name(rig, joints) == NULL, "joint name out of range");
   expect(skinffd_rig_joint_parent(rig, 0) == -1, "joint 0 is a root");
+  expect(skinffd_rig_has_tangents(rig) == 0, "twist-arm's rest model has no TANGENT");
   for (joint = 0; joint < joints; ++joint)
     if (strcmp(skinffd_rig_joint_name(rig, joint), argv[2]) == 0) break;
   if (joint == joints) {

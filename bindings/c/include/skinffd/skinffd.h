@@ -55,6 +55,7 @@ SKINFFD_API uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_joint_count(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_driver_count(const skinffd_rig* rig);
 SKINFFD_API int skinffd_rig_has_normals(const skinffd_rig* rig); /* 1 or 0 */
+SKINFFD_API int skinffd_rig_has_tangents(const skinffd_rig* rig); /* 1 or 0 */
 /* The joint's name as the rig file stores it (UTF-8), "" if the file has no
  * names; NULL if `joint` is out of range. Owned by the rig. */
 SKINFFD_API const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint);
@@ -74,7 +75,9 @@ SKINFFD_API void skinffd_evaluator_free(skinffd_evaluator* evaluator); /* null i
 /* Caller-owned outputs. Vertex v is written at [stride * v + 0..2]; stride in
  * floats, at least 3 (3: packed xyz; 8: an interleaved vertex with the
  * normal at +4, say). `*_floats` is the array's length in floats, checked
- * against stride * (V - 1) + 3. Normals are optional (null, 0). */
+ * against stride * (V - 1) + 3. Normals are optional (null, 0). Tangents
+ * too (null, 0; they need normals): x, y, z and the handedness w, stride at
+ * least 4, checked against stride * (V - 1) + 4. */
 typedef struct skinffd_output {
   float* positions;
   size_t position_floats;
@@ -82,6 +85,9 @@ typedef struct skinffd_output {
   float* normals;
   size_t normal_floats;
   size_t normal_stride;
+  float* tangents;
+  size_t tangent_floats;
+  size_t tangent_stride;
 } skinffd_output;
 
 /* A pose as Euler angles relative to rest, radians, 3 per joint (posed local
