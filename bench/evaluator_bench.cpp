@@ -44,6 +44,8 @@
 #include "runtime/crowd.h"
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
+#include "runtime/rig_math.h"
+#include "runtime/skeleton_pose.h"
 #include "runtime_rigs.h"
 
 namespace {
@@ -436,6 +438,42 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
   SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + (tangents ? 80 : 48));
 }
 
+// Forward kinematics of an Euler pose, J joints: the runtime's
+// ComputeSkinMatrices (half-angle sines and cosines of all joints in one
+// vectorised pass) against the per-joint libm path it replaced
+// (rigmath::QuatFromEulerXyz, 6 libm calls per joint, then the same
+// composition), kept here as the reference.
+void RunForwardKinematics(benchmark::State& state, uint32_t joints, bool reference) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 16;
+  o.joints = joints;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  const runtime::Skeleton& s = rig.view().skeleton;
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 1, &euler, &translations);
+  std::vector<runtime::Affine3f> globals(joints), skin(joints);
+  for (auto _ : state) {
+    if (!reference) {
+      runtime::ComputeSkinMatrices(s, runtime::EulerPose{euler, translations}, globals, skin);
+    } else {
+      for (uint32_t j = 0; j < joints; ++j) {
+        float relative[4], rotation[4];
+        rigmath::QuatFromEulerXyz(&euler[3 * j], relative);
+        rigmath::QuatMultiply(&s.rest_rotations[4 * j], relative, rotation);
+        runtime::Affine3f local, parent_frame;
+        rigmath::AffineFromTrs(&translations[3 * j], rotation, &s.rest_scales[3 * j], &local.m[0][0]);
+        if (s.parents[j] < 0) parent_frame = s.parent_offsets[j];
+        else rigmath::AffineMultiply(&globals[s.parents[j]].m[0][0], &s.parent_offsets[j].m[0][0], &parent_frame.m[0][0]);
+        rigmath::AffineMultiply(&parent_frame.m[0][0], &local.m[0][0], &globals[j].m[0][0]);
+        rigmath::AffineMultiply(&globals[j].m[0][0], &s.inverse_bind[j].m[0][0], &skin[j].m[0][0]);
+      }
+    }
+    benchmark::DoNotOptimize(skin.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["joints/s"] = benchmark::Counter(joints, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 // Eight independent 4-wide sums per 128 bytes, so the loop is bound by
 // memory, not by add latency (one accumulator reached 2/3 of the rate).
 float Sum(const float* p, size_t n) {
@@ -489,6 +527,11 @@ void RegisterAll() {
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
   benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  for (uint32_t J : {32u, 60u})
+    for (bool reference : {true, false})
+      benchmark::RegisterBenchmark(("FK/J:" + std::to_string(J) + (reference ? "/libm-reference" : "/runtime")).c_str(),
+                                   [=](benchmark::State& s) { RunForwardKinematics(s, J, reference); })
+          ->UseRealTime();
   // The crowd and the single job of the same vertex count, each level with
   // SIMD (the scalar level's ratios are the AVX2 ones' story again).
   for (bool tangents : {false, true})

@@ -15,9 +15,6 @@ CrowdEvaluator::CrowdEvaluator(std::span<const Deformer* const> instances, Crowd
   EvaluatorOptions evaluator_options;
   evaluator_options.max_threads = 1;  // the crowd's own loops are the parallel ones
   evaluator_options.simd_level = options.simd_level;
-  // Streaming stores pay off for outputs far past the L2 cache; one
-  // instance's output is small, and a crowd's is written chunk by chunk.
-  evaluator_options.streaming_stores = StreamingStores::kNever;
   const uint32_t chunk_blocks = std::max<uint32_t>(1, options.chunk_vertices / kernel::kBlock);
   evaluators_.reserve(instances.size());
   for (uint32_t i = 0; i < instances.size(); ++i) {
@@ -46,10 +43,20 @@ Status CrowdEvaluator::ValidateAll(std::span<const PoseT> poses, std::span<const
 template <typename PoseT>
 void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) {
   const int64_t instances = int64_t(evaluators_.size()), chunks = int64_t(chunks_.size());
+  // One streaming decision for the frame, on all instances' output bytes.
+  StreamingStores stream = options_.streaming_stores;
+  if (stream == StreamingStores::kAuto) {
+    size_t bytes = 0;
+    for (size_t i = 0; i < outputs.size(); ++i) {
+      const size_t V = evaluators_[i]->deformer_.vertex_count();
+      bytes += 12 * V * (outputs[i].wants_normals() ? 2 : 1) + (outputs[i].wants_tangents() ? 16 * V : 0);
+    }
+    stream = bytes >= options_.streaming_threshold_bytes ? StreamingStores::kAlways : StreamingStores::kNever;
+  }
   auto prepare = [&](int64_t i) {
     Evaluator& e = *evaluators_[size_t(i)];
     e.Pose(poses[size_t(i)]);
-    e.PrepareKernel(outputs[size_t(i)], &prepared_[size_t(i)].args, &prepared_[size_t(i)].run);
+    e.PrepareKernel(outputs[size_t(i)], &prepared_[size_t(i)].args, &prepared_[size_t(i)].run, &stream);
   };
   auto deform = [&](int64_t c) {
     const Chunk& chunk = chunks_[size_t(c)];

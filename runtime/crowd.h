@@ -35,6 +35,14 @@ struct CrowdOptions {
   // threads balance over a few large instances, large enough that the
   // per-chunk overhead (one kernel call, about 0.1 us) stays under 1%.
   uint32_t chunk_vertices = 4096;
+  // Streaming stores (see EvaluatorOptions), decided once per frame: kAuto
+  // streams when the whole crowd's outputs exceed
+  // `streaming_threshold_bytes`, as one large mesh's would. The default is
+  // kNever: on the AMD EPYC guest of the README's figures, the 500-instance
+  // crowd streamed ran at 0.88x the vertices/s of one 2.5M-vertex mesh in
+  // the same run, cached at 1.05x (one thread, AVX-512, no tangents).
+  StreamingStores streaming_stores = StreamingStores::kNever;
+  size_t streaming_threshold_bytes = size_t(2) << 20;
 };
 
 class CrowdEvaluator {

@@ -358,7 +358,7 @@ void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations,
 }
 
 void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
-                              void (**run)(const kernel::Args&, uint32_t, uint32_t)) {
+                              void (**run)(const kernel::Args&, uint32_t, uint32_t), const StreamingStores* stream) {
   const Deformer& df = deformer_;
   const Rig& rig = df.rig();
   const uint32_t J = df.joint_count();
@@ -425,9 +425,9 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
 
   const size_t V = df.vertex_count();
   const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2) + (out.tangents.empty() ? 0 : 16 * V);
-  const bool want_stream = options_.streaming_stores == StreamingStores::kAlways ||
-                           (options_.streaming_stores == StreamingStores::kAuto &&
-                            out_bytes >= options_.streaming_threshold_bytes);
+  const StreamingStores mode = stream != nullptr ? *stream : options_.streaming_stores;
+  const bool want_stream = mode == StreamingStores::kAlways ||
+                           (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes);
   auto streamable = [](const float* p, size_t stride) {
     return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
   };

@@ -227,7 +227,10 @@ class Evaluator {
   // The per-frame skin table and the kernel's arguments for `out`, and the
   // kernel to run them with over any range of blocks (Deform runs all;
   // CrowdEvaluator splits them among threads).
-  void PrepareKernel(const MeshOutput& out, kernel::Args* args, void (**run)(const kernel::Args&, uint32_t, uint32_t));
+  // `stream` overrides options.streaming_stores (CrowdEvaluator decides on
+  // the whole crowd's outputs).
+  void PrepareKernel(const MeshOutput& out, kernel::Args* args, void (**run)(const kernel::Args&, uint32_t, uint32_t),
+                     const StreamingStores* stream = nullptr);
   // The pose entries' first half: skin matrices and activations, no vertex.
   void Pose(const EulerPose& pose);
   void Pose(const QuaternionPose& pose);

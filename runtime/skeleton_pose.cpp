@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: MIT
 #include "runtime/skeleton_pose.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -50,6 +51,38 @@ inline void ComposeJoint(const Skeleton& s, uint32_t j, const float* local_rotat
   Multiply(globals[j], s.inverse_bind[j], &skin[j]);
 }
 
+// sin and cos of n angles at once, in a loop the compiler vectorises (no
+// libm call, no branch): x = k pi/2 + r with k = round(2x / pi) and r in
+// [-pi/4, pi/4] by a three-part Cody-Waite pi/2, then the minimax
+// polynomials of Cephes' sinf/cosf on r (about 1 ulp) and the quadrant's
+// swap and signs. Accurate to ~2 ulp for |x| < 8192; beyond, the reduction
+// loses bits, and those angles are redone with std::sin/std::cos. The Euler
+// pose's 3J half-angle sines and cosines were most of forward kinematics'
+// time through 6J libm calls.
+void SinCos(const float* x, size_t n, float* s, float* c) {
+  constexpr float kTwoOverPi = 0.636619772367581343f;
+  constexpr float kPiOver2A = 1.5703125f, kPiOver2B = 4.837512969970703125e-4f, kPiOver2C = 7.54978995489188e-8f;
+  bool large = false;
+#pragma omp simd reduction(|| : large)
+  for (size_t i = 0; i < n; ++i) {
+    const bool in_range = std::abs(x[i]) < 8192.0f;
+    large = large || !in_range;
+    const float v = in_range ? x[i] : 0.0f;  // the others are redone below (and int(k) stays defined)
+    const float k = __builtin_roundf(v * kTwoOverPi);
+    const float r = ((v - k * kPiOver2A) - k * kPiOver2B) - k * kPiOver2C;
+    const float r2 = r * r;
+    const float sin_r = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));
+    const float cos_r = 1.0f - 0.5f * r2 + r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f));
+    const int q = int(k) & 3;  // x = r + q pi/2: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s)
+    const float sv = (q & 1) ? cos_r : sin_r, cv = (q & 1) ? sin_r : cos_r;
+    s[i] = (q & 2) ? -sv : sv;
+    c[i] = ((q + 1) & 2) ? -cv : cv;
+  }
+  if (large)
+    for (size_t i = 0; i < n; ++i)
+      if (!(std::abs(x[i]) < 8192.0f)) s[i] = std::sin(x[i]), c[i] = std::cos(x[i]);
+}
+
 const float* TranslationOf(const Skeleton& s, std::span<const float> translations, uint32_t j) {
   return translations.empty() ? &s.rest_translations[3 * j] : &translations[3 * j];
 }
@@ -80,11 +113,25 @@ Status ValidatePose(const Skeleton& s, const QuaternionPose& pose) {
 
 void ComputeSkinMatrices(const Skeleton& s, const EulerPose& pose, std::span<Affine3f> globals,
                          std::span<Affine3f> skin) {
-  for (uint32_t j = 0; j < s.joint_count; ++j) {
-    float relative[4], rotation[4];
-    rigmath::QuatFromEulerXyz(&pose.euler_rad[3 * j], relative);
-    rigmath::QuatMultiply(&s.rest_rotations[4 * j], relative, rotation);
-    ComposeJoint(s, j, rotation, TranslationOf(s, pose.translations, j), globals, skin);
+  // The half angles' sines and cosines of every joint first, in blocks (on
+  // the stack: no allocation), then the joints in order.
+  constexpr uint32_t kJoints = 64;
+  float half[3 * kJoints], sines[3 * kJoints], cosines[3 * kJoints];
+  for (uint32_t first = 0; first < s.joint_count; first += kJoints) {
+    const uint32_t count = std::min(kJoints, s.joint_count - first);
+    for (uint32_t i = 0; i < 3 * count; ++i) half[i] = pose.euler_rad[3 * first + i] * 0.5f;
+    SinCos(half, 3 * count, sines, cosines);
+    for (uint32_t j = first; j < first + count; ++j) {
+      // rigmath::QuatFromEulerXyz's product qz * qy * qx, from the table.
+      const float* sn = &sines[3 * (j - first)];
+      const float* cs = &cosines[3 * (j - first)];
+      const float sx = sn[0], sy = sn[1], sz = sn[2], cx = cs[0], cy = cs[1], cz = cs[2];
+      const float relative[4] = {sx * cy * cz - cx * sy * sz, cx * sy * cz + sx * cy * sz, cx * cy * sz - sx * sy * cz,
+                                 cx * cy * cz + sx * sy * sz};
+      float rotation[4];
+      rigmath::QuatMultiply(&s.rest_rotations[4 * j], relative, rotation);
+      ComposeJoint(s, j, rotation, TranslationOf(s, pose.translations, j), globals, skin);
+    }
   }
 }
 

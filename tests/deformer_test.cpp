@@ -5,6 +5,7 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <random>
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
@@ -765,6 +766,33 @@ TEST(Deformer, ThreadCountDoesNotChangeResults) {
     results.push_back(pos);
   }
   EXPECT_EQ(results[0], results[1]);
+}
+
+// Forward kinematics from Euler angles (its own vectorised sin/cos) against
+// the double reference's elementary rotations, over angles of every size:
+// small, many turns, just inside and beyond the range its argument
+// reduction handles (8192 rad), where it falls back to std::sin/std::cos.
+TEST(Deformer, ForwardKinematicsMatchesTheReferenceOverWideAngles) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 20;
+  o.joints = 70;  // more than one block of 64 joints
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  const Reference reference{rig};
+  std::mt19937 rng(5);
+  const float scales[] = {0.01f, 3.0f, 40.0f, 3000.0f, 8191.0f, 8193.0f, 1e5f};
+  for (float scale : scales) {
+    std::uniform_real_distribution<float> angle(-scale, scale);
+    std::vector<float> euler(3 * rig.parents.size()), translations(rig.rest_translations);
+    for (float& e : euler) e = angle(rng);
+    std::vector<Affine3f> globals(rig.parents.size()), skin(rig.parents.size());
+    ComputeSkinMatrices(rig.view().skeleton, EulerPose{euler, translations}, globals, skin);
+    const std::vector<Mat4> want = reference.SkinMatrices(euler, translations);
+    for (size_t j = 0; j < skin.size(); ++j)
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c)
+          ASSERT_NEAR(skin[j].m[r][c], want[j](r, c), 2e-5 * (1 + std::abs(want[j](r, c))))
+              << "scale " << scale << ", joint " << j << " (" << r << ", " << c << ")";
+  }
 }
 
 TEST(Deformer, QuaternionPoseEqualsEulerPose) {
