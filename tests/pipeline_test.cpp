@@ -6,7 +6,6 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
-#include <regex>
 #include <sstream>
 
 #include <gtest/gtest.h>
@@ -433,7 +432,15 @@ TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {
 TEST_F(Cli, VersionLateOptionsEarlyOutputChecksAndSmallNumbers) {
   const CliRun version = RunCli("--version");
   EXPECT_EQ(version.exit_code, 0);
-  EXPECT_TRUE(std::regex_match(version.output, std::regex("skinffd [0-9]+\\.[0-9]+\\.[0-9]+\n"))) << version.output;
+  {  // "skinffd MAJOR.MINOR.PATCH\n" (no <regex>: GCC 12 warns inside it under the sanitizers)
+    unsigned major = 0, minor = 0, patch = 0;
+    char end = 0;
+    EXPECT_EQ(std::sscanf(version.output.c_str(), "skinffd %u.%u.%u%c", &major, &minor, &patch, &end), 4)
+        << version.output;
+    EXPECT_EQ(end, '\n') << version.output;
+    EXPECT_EQ(version.output, "skinffd " + std::to_string(major) + "." + std::to_string(minor) + "." +
+                                  std::to_string(patch) + "\n");
+  }
 
   const std::string quick = " --ffd-model table --lattice 1x3x1 --lattice-basis bspline --ffd-smoothness 0 --refine 0";
   const std::string before = (dir_ / "before.rig").string(), after = (dir_ / "after.rig").string();
