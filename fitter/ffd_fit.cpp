@@ -2,12 +2,14 @@
 #include "fitter/ffd_fit.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 
 #include <mutex>
+#include <tuple>
 
 #include <omp.h>
 #include <sys/resource.h>
@@ -15,6 +17,8 @@
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <Eigen/QR>
 #include <Eigen/SparseCholesky>
 
 #include "fitter/golden_section.h"
@@ -468,6 +472,40 @@ double FfdProblem::Objective(std::span<const double> c, std::span<const uint8_t>
   return sum;
 }
 
+void FfdProblem::ExactDisplacements(uint32_t e, std::vector<double>* out) const {
+  const Geometry& g = *g_;
+  out->assign(3 * size_t(g.V), 0.0);
+  for (uint32_t v = 0; v < g.V; ++v) {
+    const size_t ev = size_t(e) * g.V + v;
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> A(&g.linear[9 * ev]);
+    const Eigen::Map<const Eigen::Vector3d> r0(&g.residual0[3 * ev]);
+    // A blended skin matrix is singular only where opposite rotations blend
+    // (the candy wrapper): least squares there.
+    Eigen::Vector3d d = A.fullPivLu().isInvertible() ? Eigen::Vector3d(A.lu().solve(-r0))
+                                                     : Eigen::Vector3d(A.completeOrthogonalDecomposition().solve(-r0));
+    for (int a = 0; a < 3; ++a) (*out)[3 * size_t(v) + a] = d[a];
+  }
+}
+
+double FfdProblem::ObjectiveAgainst(uint32_t e, std::span<const double> c, std::span<const double> target,
+                                    bool inside_only) const {
+  const Geometry& g = *g_;
+  std::vector<double> d(3 * size_t(g.V));
+  Displacements(e, c, d.data());
+  double sum = 0;
+  for (uint32_t v = 0; v < g.V; ++v) {
+    if (inside_only && !g.inside[v]) continue;
+    const double* A = &g.linear[9 * (size_t(e) * g.V + v)];
+    const double x = d[3 * size_t(v)] - target[3 * size_t(v)], y = d[3 * size_t(v) + 1] - target[3 * size_t(v) + 1],
+                 z = d[3 * size_t(v) + 2] - target[3 * size_t(v) + 2];
+    for (int r = 0; r < 3; ++r) {
+      const double q = A[3 * r] * x + A[3 * r + 1] * y + A[3 * r + 2] * z;
+      sum += q * q;
+    }
+  }
+  return sum;
+}
+
 void FfdProblem::SmoothnessTriplets(const std::vector<int64_t>& slot, std::vector<Eigen::Triplet<double>>* lattice,
                                     std::vector<Eigen::Triplet<double>>* keys) const {
   const Geometry& g = *g_;
@@ -642,6 +680,28 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     FfdNormalEquations::Block& block = out->blocks_[size_t(block_of_root[r])];
     local[i] = uint32_t(block.unknowns.size());
     block.unknowns.push_back(uint32_t(i));
+  }
+  // Each block's band order (Block::band_order): by control point along the
+  // lattice's longest axis first, then the next, so that a control point
+  // couples only with the few slabs its basis overlaps (a cubic B-spline:
+  // three either side). On a 4x16x4 B-spline table AMD's factor was 89%
+  // dense; the factorisation takes whichever of the two orders fills less.
+  {
+    std::array<uint32_t, 3> axes = {0, 1, 2};  // slowest first
+    std::stable_sort(axes.begin(), axes.end(), [&](uint32_t a, uint32_t b) { return g.grid[a] > g.grid[b]; });
+    auto band_key = [&](uint32_t i) {
+      const uint32_t c = free_index_[i], a = c % 3, k = (c / 3) % P, f = c / (3 * P);
+      const uint32_t xyz[3] = {k % g.grid[0], (k / g.grid[0]) % g.grid[1], k / (g.grid[0] * g.grid[1])};
+      return std::tuple(xyz[axes[0]], xyz[axes[1]], xyz[axes[2]], f, a);
+    };
+    for (FfdNormalEquations::Block& block : out->blocks_) {
+      std::vector<int>& order = block.band_order;
+      order.resize(block.unknowns.size());
+      for (size_t x = 0; x < order.size(); ++x) order[x] = int(x);
+      std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
+        return band_key(block.unknowns[size_t(x)]) < band_key(block.unknowns[size_t(y)]);
+      });
+    }
   }
   auto block_of = [&](uint32_t f) { return block_of_root[root(f)]; };
 
@@ -858,15 +918,30 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     // Sparse sums keep the union of their operands' structure (no value is
     // dropped), so each term's values land on the same pattern.
     block.matrix = d + identity + s + k;
+    // Each term's values on the sum's pattern: both list a column's rows
+    // ascending, so one merge walk per column places them.
     bool aligned = true;
-    auto values_on_pattern = [&](const Eigen::SparseMatrix<double>& sum) {
-      aligned = aligned && sum.nonZeros() == block.matrix.nonZeros();
-      return std::vector<double>(sum.valuePtr(), sum.valuePtr() + sum.nonZeros());
+    auto values_on_pattern = [&](const Eigen::SparseMatrix<double>& term) {
+      const Eigen::SparseMatrix<double>& m = block.matrix;
+      std::vector<double> values(size_t(m.nonZeros()), 0.0);
+      for (Eigen::Index c = 0; c < m.outerSize(); ++c) {
+        int at = m.outerIndexPtr()[c];
+        const int end = m.outerIndexPtr()[c + 1];
+        for (int x = term.outerIndexPtr()[c]; x < term.outerIndexPtr()[c + 1]; ++x) {
+          while (at < end && m.innerIndexPtr()[at] < term.innerIndexPtr()[x]) ++at;
+          if (at == end || m.innerIndexPtr()[at] != term.innerIndexPtr()[x]) {
+            aligned = false;
+            return values;
+          }
+          values[size_t(at)] = term.valuePtr()[x];
+        }
+      }
+      return values;
     };
-    block.data = values_on_pattern(d + 0.0 * identity + 0.0 * s + 0.0 * k);
-    block.identity = values_on_pattern(0.0 * d + identity + 0.0 * s + 0.0 * k);
-    block.smooth = values_on_pattern(0.0 * d + 0.0 * identity + s + 0.0 * k);
-    block.key = values_on_pattern(0.0 * d + 0.0 * identity + 0.0 * s + k);
+    block.data = values_on_pattern(d);
+    block.identity = values_on_pattern(identity);
+    block.smooth = values_on_pattern(s);
+    block.key = values_on_pattern(k);
     if (!aligned) return Status::Error("FFD normal equations: a term's values do not align with the pattern");
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
     for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
@@ -927,7 +1002,8 @@ bool BlasHasRoom() {
 }
 
 // CHOLMOD's supernodal Cholesky (dense BLAS-3 kernels on the supernodes: the
-// blocks of small lattices are nearly dense), AMD ordering only, quiet; the
+// blocks of small lattices are nearly dense), the better of AMD's order and
+// the block's band order (Assemble), quiet; the
 // symbolic factor's size is visible after analyzePattern. Simplicial under
 // an address-space limit that leaves BLAS no room (BlasHasRoom).
 struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> {
@@ -935,9 +1011,24 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
     if (BlasHasRoom()) SingleThreadedBlas();
     else cholmod().supernodal = CHOLMOD_SIMPLICIAL;
     cholmod().print = 0;
-    cholmod().nmethods = 1;
-    cholmod().method[0].ordering = CHOLMOD_AMD;
+    cholmod().nmethods = 2;
+    cholmod().method[0].ordering = CHOLMOD_GIVEN;
+    cholmod().method[1].ordering = CHOLMOD_AMD;
     cholmod().postorder = 1;
+  }
+  // analyzePattern with a fill-reducing order of our own to try beside AMD
+  // (CHOLMOD keeps the one whose factor has fewer non-zeros).
+  void AnalyzePattern(const Eigen::SparseMatrix<double>& matrix, std::vector<int>& order) {
+    if (m_cholmodFactor != nullptr) {
+      cholmod_free_factor(&m_cholmodFactor, &cholmod());
+      m_cholmodFactor = nullptr;
+    }
+    cholmod_sparse A = Eigen::viewAsCholmod(matrix.selfadjointView<Eigen::Lower>());
+    m_cholmodFactor = cholmod_analyze_p(&A, order.empty() ? nullptr : order.data(), nullptr, 0, &cholmod());
+    m_isInitialized = true;
+    m_info = m_cholmodFactor != nullptr ? Eigen::Success : Eigen::NumericalIssue;
+    m_analysisIsOk = m_cholmodFactor != nullptr;
+    m_factorizationIsOk = false;
   }
   size_t symbolic_nonzeros() const {
     if (m_cholmodFactor == nullptr) return 0;
@@ -967,7 +1058,7 @@ Status FfdNormalEquations::Analyze() {
   for (Block& b : blocks_) {
     if (b.cached || b.factor) continue;
     b.factor = std::make_unique<Factor>();
-    WithCholmodSerial([&] { b.factor->analyzePattern(b.matrix); });
+    WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix, b.band_order); });
     if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
   }
   return Status::Ok();
@@ -1035,7 +1126,7 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
     }
     if (!b.factor) {
       b.factor = std::make_unique<Factor>();
-      WithCholmodSerial([&] { b.factor->analyzePattern(b.matrix); });
+      WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix, b.band_order); });
     }
     double* values = b.matrix.valuePtr();
     for (size_t x = 0; x < b.data.size(); ++x)

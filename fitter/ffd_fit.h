@@ -114,7 +114,7 @@ class FfdNormalEquations {
   size_t blocks() const { return blocks_.size(); }
   // Stored non-zeros of the regularised normal matrix (lower triangle).
   size_t nonzeros() const;
-  // The symbolic factorisation of every block (AMD ordering, elimination
+  // The symbolic factorisation of every block (fill-reducing order, elimination
   // tree, column counts): after it, factor_nonzeros() and bytes() are known.
   Status Analyze();
   size_t factor_nonzeros() const;
@@ -150,6 +150,7 @@ class FfdNormalEquations {
     std::vector<double> data, identity, smooth, key;
     Eigen::VectorXd rhs;
     std::unique_ptr<Factor> factor;
+    std::vector<int> band_order;  // a fill-reducing order tried beside AMD (Assemble)
   };
   // The absolute weights of the regularisation terms.
   struct Weights {
@@ -220,6 +221,15 @@ class FfdProblem {
                    bool inside_only = false) const;
   // Vertices inside the lattice.
   uint32_t inside_count() const;
+  // The bind-space displacement of every vertex (3V) that would make example
+  // e exact: -A_ev^-1 r0_ev (least squares where A_ev is singular). Cost O(V).
+  void ExactDisplacements(uint32_t e, std::vector<double>* out) const;
+  // Example e's squared error against a bind-space target displacement
+  // (3V) instead of its mesh: sum_v |A_ev (d_ev(c) - target_v)|^2. Against
+  // ExactDisplacements(e) it is Objective(c) over e alone. Cost as Objective
+  // for one example.
+  double ObjectiveAgainst(uint32_t e, std::span<const double> coefficients, std::span<const double> target,
+                          bool inside_only = false) const;
 
   // The normal equations on the examples in `use` (empty: all), with key
   // smoothness terms when `couple_keys`; regularisation scaled by `scales`

@@ -8,6 +8,8 @@
 #include <limits>
 #include <tuple>
 
+#include <Eigen/QR>
+
 #include <omp.h>
 
 #include "fitter/ffd_fit.h"
@@ -103,7 +105,104 @@ double SecondsSince(Clock::time_point start) { return std::chrono::duration<doub
 // One cross-validation fold: the examples fitted, and those it is measured on.
 struct Fold {
   std::vector<uint8_t> train, eval;  // per example
+  // Per example measured: the bind-space displacement it is scored against
+  // (GapCorrectedTargets); empty: its own mesh.
+  std::vector<std::vector<double>> targets;
 };
+
+// Leaving an example out doubles the gap between keys around it, and a
+// table interpolates linearly across a gap, with an error that grows with
+// the gap: scored against its own mesh, a fold measures the error at twice
+// the shipped rig's key spacing, where smoother (coarser) lattices win
+// (measured: on twist-wide-arm plain leave-one-out fell until 2x6x2 while
+// the holdout poses kept falling to 3x12x3). So each left-out example is
+// scored against the target it would have at the shipped spacing: the best
+// any lattice could predict from the fold's examples, plus
+// the example's deviation from that prediction times 1/4, the factor by
+// which a smooth shape's deviation shrinks when the gap halves (measured on
+// twist-wide-arm's and flex-bulge-arm's examples, left out alone and with
+// their two neighbours: 0.18 and 0.22, so 1/4 leans towards coarser
+// lattices). A shape that changes faster than the examples sample it shrinks
+// less, and the estimate then favours fine lattices too much. The target is the
+// same for every model and lattice and uses no pose outside the fold.
+// An example beyond the fold's key range (an end of leave-one-out) is not
+// scored: the shipped rig is asked for poses inside its examples' range,
+// and beyond the keys the fold holds its end key whatever the lattice, so
+// that error measures the missing example and swamps the comparison
+// (measured on twist-wide-arm: held-out RMSE of the chosen 1.17x the
+// hindsight best without them, 1.21x with them scored at their own mesh).
+// A linear model's extrapolation is therefore not credited.
+
+// What GapCorrectedTargets reads.
+struct GapModel {
+  const std::vector<formats::Example>* examples = nullptr;
+  std::span<const DriverSpec> specs;
+  std::vector<std::vector<double>> exact;  // per example, 3V: ExactDisplacements
+};
+
+// Linear interpolation's error at a gap's middle is h^2/8 times the shape's
+// second derivative: halving the gap quarters it.
+constexpr double kGapErrorScale = 0.25;
+
+// Sets the fold's targets (Fold::targets): for each example it measures,
+// the prediction from the fold's examples by a per-vertex table on their
+// keys (no lattice: any displacement field), fitted to their exact
+// displacements by least squares, which for examples on the keys is their
+// linear interpolation across the gap, or the end key's value beyond it
+// (what the runtime holds); plus kGapErrorScale times the example's
+// deviation from it. Cost O(E F^2 + measured x neighbours x V).
+void GapCorrectedTargets(const GapModel& g, Fold* fold) {
+  const std::vector<formats::Example>& examples = *g.examples;
+  const uint32_t E = uint32_t(examples.size());
+  std::vector<runtime::Driver> drivers;
+  std::vector<float> keys;
+  MakeDrivers(examples, g.specs, runtime::DriverModel::kTable, 1, &drivers, &keys, fold->train);
+  auto row = [&](uint32_t e, std::vector<double>* r) {
+    r->clear();
+    for (const runtime::Driver& d : drivers) {
+      std::vector<double> a(runtime::DriverBasisCount(d));
+      runtime::DriverBasisActivations<double>(d, keys.data(), double(DriverValue(examples[e].pose, d)), a.data());
+      for (size_t i = 0; i < a.size(); ++i)  // a table's rest key stays zero
+        if (d.model != runtime::DriverModel::kTable || keys[d.key_offset + i] != 0.0f) r->push_back(a[i]);
+    }
+  };
+  std::vector<uint32_t> train;
+  for (uint32_t e = 0; e < E; ++e)
+    if (fold->train[e]) train.push_back(e);
+  std::vector<double> r;
+  row(0, &r);
+  const Eigen::Index F = Eigen::Index(r.size());
+  Eigen::MatrixXd H(Eigen::Index(train.size()), F);
+  for (size_t t = 0; t < train.size(); ++t) {
+    row(train[t], &r);
+    H.row(Eigen::Index(t)) = Eigen::Map<const Eigen::RowVectorXd>(r.data(), F);
+  }
+  const Eigen::MatrixXd pinv = H.completeOrthogonalDecomposition().pseudoInverse();  // F x train
+  fold->targets.assign(E, {});
+  for (uint32_t m = 0; m < E; ++m) {
+    if (!fold->eval[m]) continue;
+    bool beyond = false;
+    for (const runtime::Driver& d : drivers) {
+      const float value = DriverValue(examples[m].pose, d);
+      if (d.model == runtime::DriverModel::kTable &&
+          (value < keys[d.key_offset] || value > keys[d.key_offset + d.key_count - 1]))
+        beyond = true;
+    }
+    if (beyond) {  // not scored (see kGapErrorScale)
+      fold->eval[m] = 0;
+      continue;
+    }
+    row(m, &r);
+    const Eigen::VectorXd w = pinv.transpose() * Eigen::Map<const Eigen::VectorXd>(r.data(), F);
+    std::vector<double>& target = fold->targets[m];
+    target.assign(g.exact[m].size(), 0.0);
+    for (size_t t = 0; t < train.size(); ++t) {
+      if (std::abs(w[Eigen::Index(t)]) < 1e-12) continue;  // a table's prediction uses its two neighbours
+      for (size_t x = 0; x < target.size(); ++x) target[x] += w[Eigen::Index(t)] * g.exact[train[t]][x];
+    }
+    for (size_t x = 0; x < target.size(); ++x) target[x] += kGapErrorScale * (g.exact[m][x] - target[x]);
+  }
+}
 
 // Held-out squared error of one (lattice, model) per smoothness value,
 // summed over the folds, and the hindsight column.
@@ -200,7 +299,13 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     for (size_t i = 0; i < S; ++i) {
       // Left INFINITY when it cannot be solved: the configuration loses.
       if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c).ok()) break;
-      error[r][i] = problem.Objective(c, fold.eval, options.measure_inside_lattice);
+      if (fold.targets.empty()) {
+        error[r][i] = problem.Objective(c, fold.eval, options.measure_inside_lattice);
+        continue;
+      }
+      error[r][i] = 0;
+      for (uint32_t e = 0; e < uint32_t(fold.eval.size()); ++e)
+        if (fold.eval[e]) error[r][i] += problem.ObjectiveAgainst(e, c, fold.targets[e], options.measure_inside_lattice);
     }
   }
   for (size_t r = 0; r < folds.size(); ++r) {
@@ -270,7 +375,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   } else {
     const uint32_t k = kind == ValidationKind::kLeaveOneOut ? E : std::clamp(options.folds, 2u, E);
     for (uint32_t f = 0; f < k; ++f) {
-      Fold fold{std::vector<uint8_t>(E, 1), std::vector<uint8_t>(E, 0)};
+      Fold fold{std::vector<uint8_t>(E, 1), std::vector<uint8_t>(E, 0), {}};
       for (uint32_t e = f; e < E; e += k) fold.train[e] = 0, fold.eval[e] = 1;  // strided: folds span the range
       folds.push_back(std::move(fold));
     }
@@ -280,6 +385,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     selection->validation += ", table keys rebuilt from each fold's examples";
   }
   const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
+  const bool gap_corrected = !folds.empty() && options.gap_corrected_folds;
 
   // The lattice levels: n divisions along the longest side (see
   // DivisionsForLevel), rising until the curve flattens. Bernstein lattices
@@ -319,6 +425,14 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
       // The holdout poses are only measured (Objective): no Gram matrices.
       if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
+      if (!folds.empty() && folds[0].targets.empty() && gap_corrected)
+      {
+        GapModel g{&set.examples, specs, std::vector<std::vector<double>>(E)};
+        for (uint32_t e = 0; e < E; ++e) train.ExactDisplacements(e, &g.exact[e]);
+        for (Fold& fold : folds) GapCorrectedTargets(g, &fold);
+        selection->validation += "; each left-out example scored at the shipped key spacing (its deviation from "
+                                 "its neighbours' interpolation quartered)";
+      }
       const uint32_t P = runtime::ControlPointCount(lattice);
       double level_best = INFINITY;
       for (runtime::DriverModel model : models) {
@@ -434,19 +548,23 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
                          std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
                          Seconds(options.time_limit_seconds) + ")");
+  // Errors closer than a millionth of the mesh's size are ties: below what
+  // the rig's float coefficients resolve (two models that both reproduce
+  // the examples differ by rounding only).
+  const double tie = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
   const FfdCandidate* chosen = nullptr;
   auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
     return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
            std::tuple(b.active_per_frame, b.basis_functions, b.control_points, b.validation_rmse);
   };
   for (const FfdCandidate& c : selection->curve)
-    if (c.validation_rmse <= best * (1 + options.tolerance) && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
+    if (c.validation_rmse <= best * (1 + options.tolerance) + tie && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
   selection->chosen = *chosen;
   selection->seconds = SecondsSince(start);
-  char rule[200];
+  char rule[240];
   std::snprintf(rule, sizeof rule,
                 "cheapest configuration (basis functions per frame, delta arrays, control points) within %s of the "
-                "lowest held-out RMSE",
+                "lowest held-out RMSE (or 1e-6 of the diagonal)",
                 tolerance_text);
   selection->rule = rule;
   return Status::Ok();

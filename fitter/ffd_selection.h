@@ -6,6 +6,9 @@
 // not fitted to: each fold rebuilds the table drivers' keys from the fold's
 // own examples, so a left-out pose is predicted by interpolating across the
 // gap (or, beyond the end keys, by the end key's value, as the runtime does).
+// A fold doubles the gap around what it leaves out, so it scores each
+// left-out example at the shipped rig's spacing (ffd_selection.cpp,
+// GapCorrectedTargets), and not beyond the fold's range.
 // The folds are the manifest's holdout poses where asked, else leave one
 // example out (up to `FfdSelectionOptions::max_leave_one_out` examples), else
 // k strided folds. Every fold is a sparse exact solve (ffd_fit.h) on the same
@@ -74,6 +77,11 @@ struct FfdSelectionOptions {
   ValidationKind validation = ValidationKind::kAuto;
   uint32_t max_leave_one_out = 12;  // kAuto: more examples than this use k-fold
   uint32_t folds = 8;               // k of k-fold
+  // Folds score each left-out example against the target it would have at
+  // the shipped rig's key spacing (ffd_selection.cpp, GapCorrectedTargets),
+  // not its own mesh: a fold doubles the gap around the example it leaves
+  // out, and plain leave-one-out then favours lattices too coarse.
+  bool gap_corrected_folds = true;
   // The cost rule: the cheapest configuration within this fraction of the
   // lowest held-out RMSE.
   double tolerance = 0.01;

@@ -61,6 +61,41 @@ TEST(FfdFit, TableAtExampleAnglesIsRecoveredExactly) {
   for (uint32_t i = 0; i < 3 * P; ++i) EXPECT_EQ(c[3 * P + i], 0.0);  // the rest key is not free
 }
 
+// The displacement that makes an example exact, found by undoing its skin
+// matrices on its mesh, is the generating rig's corrective (its lattice at
+// the truth's coefficients, a forward route); scored against it, an example's
+// error is its ordinary objective.
+TEST(FfdFit, ExactDisplacementsAreTheTruthsCorrective) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 600;
+  o.divisions = {1, 2, 1};
+  o.drivers = 2;
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
+  const auto examples = ExamplesFromRig(truth, 5);
+  FfdProblem problem;
+  ASSERT_TRUE(FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
+  const std::vector<double> c(truth.coefficients.begin(), truth.coefficients.end());
+  std::vector<double> forward, exact;
+  problem.RestOffsets(c, &forward);
+  double largest = 0;
+  for (uint32_t e = 0; e < 5; ++e) {
+    problem.ExactDisplacements(e, &exact);
+    ASSERT_EQ(exact.size(), 3 * size_t(truth.vertex_count));
+    for (size_t x = 0; x < exact.size(); ++x) {
+      EXPECT_NEAR(exact[x], forward[e * exact.size() + x], 2e-5) << "example " << e << ", entry " << x;
+      largest = std::max(largest, std::abs(forward[e * exact.size() + x]));
+    }
+    std::vector<uint8_t> only(5, 0);
+    only[e] = 1;
+    const std::vector<double> zero(c.size(), 0.0);
+    for (const std::vector<double>* coefficients : {&zero, &c}) {
+      const double objective = problem.Objective(*coefficients, only);
+      EXPECT_NEAR(problem.ObjectiveAgainst(e, *coefficients, exact), objective, 1e-9 + 1e-6 * objective);
+    }
+  }
+  EXPECT_GT(largest, 1e-2);  // the truth's corrective is not negligible
+}
+
 TEST(FfdFit, ExactIsNoWorseThanEveryGoldenSchedule) {
   testing::SyntheticRigOptions o;
   o.vertices = 600;

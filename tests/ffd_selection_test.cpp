@@ -69,6 +69,41 @@ TEST(FfdSelection, LeaveOneOutSelectsTheTableOnATableGeneratedSet) {
   EXPECT_NE(selection.validation.find("leave-one-example-out"), std::string::npos);
 }
 
+// A fold leaves a gap twice the shipped rig's around the example it leaves
+// out; scored at the shipped spacing, the example's deviation from its
+// neighbours' interpolation counts a quarter (linear interpolation's error
+// grows with the gap squared). On a lattice that represents every example
+// exactly, the fold's prediction is that interpolation, so by hand: the
+// gap-corrected error is exactly a quarter of the plain leave-one-out error.
+// The end angles appear twice (other joints posed differently), so no fold
+// extrapolates: an extrapolating example is not scored by the corrected folds.
+TEST(FfdSelection, GapCorrectedFoldsCountAQuarterOfTheDeviation) {
+  const testing::SyntheticRigOptions o = TableOptions(300);
+  const BakedRig truth = TableTruth(o);
+  std::vector<float> angles = kSweep;
+  angles.push_back(kSweep.front());
+  angles.push_back(kSweep.back());
+  const formats::ExampleSet set = SetFromRig(truth, angles);
+  const std::vector<DriverSpec> drivers = {{0, 0}};
+  FfdSelectionOptions options = OnTheTruthsLattice(o);
+  options.model = runtime::DriverModel::kTable;
+  options.smoothness = -1;  // searched: the validation runs, one curve entry per value
+  options.ridge = 1e-12;
+  auto rmse = [&](bool corrected) {
+    options.gap_corrected_folds = corrected;
+    FfdSelection selection;
+    EXPECT_TRUE(ChooseFfd(set, truth, drivers, options, {}, &selection).ok());
+    EXPECT_EQ(selection.validation.find("quartered") != std::string::npos, corrected) << selection.validation;
+    for (const FfdCandidate& c : selection.curve)
+      if (c.smoothness == 0) return c.validation_rmse;
+    ADD_FAILURE() << "no unsmoothed configuration in the curve";
+    return 0.0;
+  };
+  const double plain = rmse(false), corrected = rmse(true);
+  EXPECT_GT(plain, 1e-3);  // the kinks at +-0.4 and the ends are not interpolated
+  EXPECT_NEAR(corrected, 0.25 * plain, 1e-4 * plain) << "plain " << plain << ", corrected " << corrected;
+}
+
 // A correction linear in the angle: both models fit it, and the cost rule
 // takes the linear one (one basis function per frame, not two).
 TEST(FfdSelection, CostRuleKeepsTheLinearModelOnALinearGeneratedSet) {

@@ -75,6 +75,7 @@ struct FitArgs {
   uint32_t candidates = 0;
   std::string initial = "file";
   std::string validation = "auto";
+  std::string fold_targets = "gap-corrected";
   double key_smoothness = 0;
   uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
   size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
@@ -116,6 +117,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
                                  : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
                                                                       : skinffd::fitter::ValidationKind::kAuto;
   options.selection.folds = args.folds;
+  options.selection.gap_corrected_folds = args.fold_targets == "gap-corrected";
   options.selection.memory_limit_bytes = args.memory_limit_mib << 20;
   options.selection.time_limit_seconds = args.time_limit;
   options.detection.coordinates = args.coordinates == "euler"         ? skinffd::fitter::DriverCoordinates::kEuler
@@ -214,6 +216,10 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, or auto (holdout when "
                       "the set has them); refinement chooses its round by the holdout poses only when they validate")
       ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold"}))->capture_default_str();
+  fit_cmd->add_option("--fold-targets", fit->fold_targets,
+                      "What a leave-one-out or k-fold fold scores a left-out example against: gap-corrected (the "
+                      "target at the shipped rig's key spacing) or own-mesh (plain cross-validation)")
+      ->check(CLI::IsMember({"gap-corrected", "own-mesh"}))->capture_default_str();
   fit_cmd->add_option("--folds", fit->folds, "k of --validation k-fold")
       ->check(CLI::Range(2u, 1000u))->capture_default_str();
   fit_cmd->add_option("--memory-limit", fit->memory_limit_mib,
