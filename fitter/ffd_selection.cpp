@@ -172,6 +172,7 @@ void GapCorrectedTargets(const GapModel& g, Fold* fold) {
   std::vector<double> r;
   row(0, &r);
   const Eigen::Index F = Eigen::Index(r.size());
+  if (F == 0 || train.empty()) return;  // nothing predicts: each example is scored at its own mesh
   Eigen::MatrixXd H(Eigen::Index(train.size()), F);
   for (size_t t = 0; t < train.size(); ++t) {
     row(train[t], &r);
