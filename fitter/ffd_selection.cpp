@@ -209,6 +209,7 @@ void GapCorrectedTargets(const GapModel& g, Fold* fold) {
 // summed over the folds, and the hindsight column.
 struct Evaluation {
   std::vector<double> validation_sq, holdout_sq;
+  std::vector<std::vector<double>> solutions;  // per smoothness value: the fit on all examples
   double validation_count = 0, holdout_count = 0;  // vertex-poses measured
   uint64_t coefficients = 0, factor_nonzeros = 0;
   std::string skipped;
@@ -259,9 +260,13 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
       return Status::Ok();
     }
     scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};
-    std::vector<double> c;
+    out->solutions.assign(S, {});
     for (size_t i = 0; i < S; ++i) {
-      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) continue;
+      std::vector<double>& c = out->solutions[i];
+      if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c, &cache).ok()) {
+        c.clear();
+        continue;
+      }
       if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c, {}, options.measure_inside_lattice);
     }
     const double measured = options.measure_inside_lattice ? double(train.inside_count()) : double(V);
@@ -398,6 +403,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       " MiB, " + Seconds(options.time_limit_seconds));
   size_t tried = 0;
   double best_rmse = INFINITY;
+  // Errors closer than a millionth of the mesh's size are ties: below what
+  // the rig's float coefficients resolve (two models that both reproduce
+  // the examples differ by rounding only).
+  const double tie = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
+  std::vector<std::vector<double>> solutions;  // per curve entry, kept while it may be chosen
   std::string best_text;
   char tolerance_text[32];
   std::snprintf(tolerance_text, sizeof tolerance_text, "%g%%", options.tolerance * 100);
@@ -473,12 +483,14 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
           c.skipped = ev.skipped;
           c.validation_rmse = c.holdout_rmse = INFINITY;
           selection->curve.push_back(c);
+          solutions.emplace_back();
           say("  " + std::string(runtime::DriverModelName(model)) + " " + runtime::LatticeBasisName(basis) + " " + DivisionsText(d) + ": skipped, " +
               ev.skipped);
           continue;
         }
         size_t best_i = 0;
         for (size_t i = 0; i < smoothness.size(); ++i) {
+          solutions.push_back(std::move(ev.solutions[i]));
           c.smoothness = smoothness[i];
           c.validation_rmse = std::sqrt(ev.validation_sq[i] / ev.validation_count);
           c.holdout_rmse = hindsight ? std::sqrt(ev.holdout_sq[i] / ev.holdout_count)
@@ -493,6 +505,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         model_best[m] = best_here.validation_rmse;
         if (best_here.validation_rmse < best_rmse) {
           best_rmse = best_here.validation_rmse;
+          // Only near-ties of the best can be chosen: the others' solutions go.
+          for (size_t x = 0; x < selection->curve.size(); ++x)
+            if (!(selection->curve[x].validation_rmse <= best_rmse * (1 + options.tolerance) + tie))
+              std::vector<double>().swap(solutions[x]);
           std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", runtime::DriverModelName(model), runtime::LatticeBasisName(basis),
                         DivisionsText(d).c_str(), best_here.smoothness, best_rmse);
           best_text = line;
@@ -549,10 +565,6 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
                          std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
                          Seconds(options.time_limit_seconds) + ")");
-  // Errors closer than a millionth of the mesh's size are ties: below what
-  // the rig's float coefficients resolve (two models that both reproduce
-  // the examples differ by rounding only).
-  const double tie = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
   const FfdCandidate* chosen = nullptr;
   auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
     return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
@@ -561,6 +573,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   for (const FfdCandidate& c : selection->curve)
     if (c.validation_rmse <= best * (1 + options.tolerance) + tie && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
   selection->chosen = *chosen;
+  selection->chosen_coefficients = std::move(solutions[size_t(chosen - selection->curve.data())]);
   selection->seconds = SecondsSince(start);
   char rule[240];
   std::snprintf(rule, sizeof rule,

@@ -128,6 +128,10 @@ struct FfdSelection {
   std::string rule;
   std::string stopped;  // why the search stopped
   double seconds = 0;
+  // The chosen configuration solved on all examples (what the exact FFD
+  // stage would solve again), in the runtime's layout; empty when the
+  // configuration was fixed by the options (nothing was solved).
+  std::vector<double> chosen_coefficients;
 };
 
 // The value `driver` reads from an example's pose, as the runtime reads it

@@ -472,7 +472,14 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
 
   say("FFD exact least squares: " + free_note);
   start = Clock::now();
-  SKINFFD_RETURN_IF_ERROR(stage->problem.SolveExact(selection.regularization, &stage->coefficients));
+  // The selection solved this configuration on all examples already (the
+  // same problem: its lattice around the rest mesh, drivers, weights and
+  // regularisation), so its solution is taken as it is.
+  const std::vector<double>& solved = selection.selection.chosen_coefficients;
+  if (selection.options.lattice_around.empty() && solved.size() == stage->problem.coefficient_count())
+    stage->coefficients = solved;
+  else
+    SKINFFD_RETURN_IF_ERROR(stage->problem.SolveExact(selection.regularization, &stage->coefficients));
   stage->solved_exact = true;
   // The exact row's time includes the selection, which solves the same problem per configuration and fold.
   return add_stage("FFD exact", stage->coefficients, SecondsSince(start) + build_seconds + selection.seconds,

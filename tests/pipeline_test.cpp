@@ -303,6 +303,35 @@ TEST(BendArm, StagesRunAloneGiveTheWholeFitsTable) {
   EXPECT_EQ(refinement.chosen_stage.empty() ? "FFD exact" : refinement.chosen_stage, whole.chosen_stage);
 }
 
+// The selection solved its chosen configuration on all examples; the exact
+// stage takes that solution instead of solving again, and it must be what a
+// fresh assembly and factorisation of the stage's own problem gives.
+TEST(BendArm, TheExactStageTakesTheSelectionsSolution) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
+  FitOptions options = FixedBendOptions();
+  options.selection.smoothness = -1;  // searched: the selection solves
+  InitialWeightsStage initial;
+  WeightStage weights;
+  SelectionStage selection;
+  FfdStage ffd;
+  ASSERT_TRUE(FitInitialWeights(set, options.initial, {}, &initial).ok());
+  ASSERT_TRUE(FitWeights(set, initial, options.weights, {}, &weights).ok());
+  ASSERT_TRUE(SelectFfd(set, weights, options.drivers, options.detection, options.selection, {}, &selection).ok());
+  ASSERT_EQ(selection.selection.curve.size(), 5u);
+  ASSERT_FALSE(selection.selection.chosen_coefficients.empty());
+  ASSERT_TRUE(FitFfd(set, weights, selection, options.ffd, {}, &ffd).ok());
+  std::vector<double> fresh;
+  ASSERT_TRUE(ffd.problem.SolveExact(selection.regularization, &fresh).ok());
+  ASSERT_EQ(ffd.coefficients.size(), fresh.size());
+  double largest = 0;
+  for (size_t i = 0; i < fresh.size(); ++i) {
+    EXPECT_NEAR(ffd.coefficients[i], fresh[i], 1e-9 * (1 + std::abs(fresh[i]))) << i;
+    largest = std::max(largest, std::abs(fresh[i]));
+  }
+  EXPECT_GT(largest, 0.0);
+}
+
 // Unless the holdout poses are the validation set, they are a test set only:
 // refinement then keeps the round by example RMSE, whatever the holdout says.
 TEST(BendArm, RefinementChoosesByExampleErrorUnlessTheHoldoutValidates) {
