@@ -391,7 +391,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     selection->validation += ", table keys rebuilt from each fold's examples";
   }
   const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
-  const bool gap_corrected = !folds.empty() && options.gap_corrected_folds;
+  bool fold_targets_ready = folds.empty() || !options.gap_corrected_folds;
 
   // The lattice levels: n divisions along the longest side (see
   // DivisionsForLevel), rising until the curve flattens. Bernstein lattices
@@ -436,13 +436,34 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
       // The holdout poses are only measured (Objective): no Gram matrices.
       if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
-      if (!folds.empty() && folds[0].targets.empty() && gap_corrected)
-      {
+      if (!fold_targets_ready) {  // once: the targets do not depend on the lattice
+        fold_targets_ready = true;
         GapModel g{&set.examples, specs, std::vector<std::vector<double>>(E)};
         for (uint32_t e = 0; e < E; ++e) train.ExactDisplacements(e, &g.exact[e]);
-        for (Fold& fold : folds) GapCorrectedTargets(g, &fold);
-        selection->validation += "; each left-out example scored at the shipped key spacing (its deviation from "
-                                 "its neighbours' interpolation quartered)";
+        const std::vector<Fold> plain = folds;
+        size_t scored = 0, left_out = 0;
+        for (Fold& fold : folds) {
+          left_out += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
+          GapCorrectedTargets(g, &fold);
+          scored += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
+        }
+        if (scored == 0) {
+          // Many drivers: every example is an end of some driver's range.
+          folds = plain;
+          selection->validation += "; every left-out example lies beyond its fold's range: each scored at its own mesh";
+        } else {
+          selection->validation += "; each left-out example scored at the shipped key spacing (its deviation from "
+                                   "its neighbours' interpolation quartered)";
+          if (scored < left_out)
+            selection->validation += ", " + std::to_string(left_out - scored) + " of " + std::to_string(left_out) +
+                                     " beyond their fold's range not scored";
+          // A fold left with nothing to score is not solved.
+          folds.erase(std::remove_if(folds.begin(), folds.end(),
+                                     [](const Fold& f) {
+                                       return std::find(f.eval.begin(), f.eval.end(), uint8_t(1)) == f.eval.end();
+                                     }),
+                      folds.end());
+        }
       }
       const uint32_t P = runtime::ControlPointCount(lattice);
       double level_best = INFINITY;
