@@ -110,28 +110,30 @@ struct Fold {
   std::vector<std::vector<double>> targets;
 };
 
-// Leaving an example out doubles the gap between keys around it, and a
-// table interpolates linearly across a gap, with an error that grows with
-// the gap: scored against its own mesh, a fold measures the error at twice
-// the shipped rig's key spacing, where smoother (coarser) lattices win
-// (measured: on twist-wide-arm plain leave-one-out fell until 2x6x2 while
-// the holdout poses kept falling to 3x12x3). So each left-out example is
-// scored against the target it would have at the shipped spacing: the best
-// any lattice could predict from the fold's examples, plus
-// the example's deviation from that prediction times 1/4, the factor by
-// which a smooth shape's deviation shrinks when the gap halves (measured on
-// twist-wide-arm's and flex-bulge-arm's examples, left out alone and with
-// their two neighbours: 0.18 and 0.22, so 1/4 leans towards coarser
-// lattices). A shape that changes faster than the examples sample it shrinks
-// less, and the estimate then favours fine lattices too much. The target is the
-// same for every model and lattice and uses no pose outside the fold.
+// Gap-corrected folds. Leaving an example out doubles the gap between keys
+// around it, and a table interpolates linearly across a gap, with an error
+// that grows with the gap: scored against its own mesh, a fold measures the
+// error at twice the shipped rig's key spacing, where smoother (coarser)
+// lattices win (measured: on twist-wide-arm plain leave-one-out fell until
+// 2x6x2 while the holdout poses kept falling to 3x12x3). So each left-out
+// example is scored against the target it would have at the shipped
+// spacing: the best any lattice could predict from the fold's examples,
+// plus the example's deviation from that prediction times 1/4, the factor by
+// which a smooth shape's deviation shrinks when the gap halves. Measured on
+// twist-wide-arm's and flex-bulge-arm's examples (each left out alone, and
+// with its two neighbours) the deviation shrank by 0.18 and 0.22 per halving,
+// so 1/4 leans towards coarser lattices; a shape that changes faster than
+// the examples sample it shrinks less, and the estimate then favours fine
+// lattices too much. The target is the same for every model and lattice and
+// uses no pose outside the fold.
+//
 // An example beyond the fold's key range (an end of leave-one-out) is not
-// scored: the shipped rig is asked for poses inside its examples' range,
-// and beyond the keys the fold holds its end key whatever the lattice, so
-// that error measures the missing example and swamps the comparison
-// (measured on twist-wide-arm: held-out RMSE of the chosen 1.17x the
-// hindsight best without them, 1.21x with them scored at their own mesh).
-// A linear model's extrapolation is therefore not credited.
+// scored: the shipped rig is asked for poses inside its examples' range, and
+// beyond the keys the fold holds its end key whatever the lattice, so that
+// error measures the missing example and swamps the comparison (measured on
+// twist-wide-arm: the chosen configuration's holdout RMSE 1.17x the hindsight
+// best without them, 1.21x with them scored at their own mesh). A linear
+// model's extrapolation is therefore not credited.
 
 // What GapCorrectedTargets reads.
 struct GapModel {
@@ -189,7 +191,7 @@ void GapCorrectedTargets(const GapModel& g, Fold* fold) {
           (value < keys[d.key_offset] || value > keys[d.key_offset + d.key_count - 1]))
         beyond = true;
     }
-    if (beyond) {  // not scored (see kGapErrorScale)
+    if (beyond) {  // not scored (see "Gap-corrected folds" above)
       fold->eval[m] = 0;
       continue;
     }
