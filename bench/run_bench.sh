@@ -1,8 +1,8 @@
 #!/bin/sh
 # SPDX-License-Identifier: MIT
 # Runs the evaluator benchmark with repetitions and prints a table of medians
-# with ratios to the plain scalar reference loop and to ozz-animation 0.16's
-# figures from issue 3. Assumes ./build is configured and built
+# with ratios to the plain scalar reference loop and to the ozz-style AoS
+# reference (AosReference), both in the same run. Assumes ./build is configured and built
 # (cmake --build build --target skinffd_bench).
 #   bench/run_bench.sh [REPETITIONS] [extra benchmark args, e.g. --benchmark_filter=V:100000]
 # MIN_TIME (seconds per repetition, default 0.1) trades time for noise; the

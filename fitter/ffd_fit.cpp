@@ -481,8 +481,9 @@ void FfdProblem::ExactDisplacements(uint32_t e, std::vector<double>* out) const 
     const Eigen::Map<const Eigen::Vector3d> r0(&g.residual0[3 * ev]);
     // A blended skin matrix is singular only where opposite rotations blend
     // (the candy wrapper): least squares there.
-    Eigen::Vector3d d = A.fullPivLu().isInvertible() ? Eigen::Vector3d(A.lu().solve(-r0))
-                                                     : Eigen::Vector3d(A.completeOrthogonalDecomposition().solve(-r0));
+    const Eigen::FullPivLU<Eigen::Matrix3d> lu(A);
+    const Eigen::Vector3d d = lu.isInvertible() ? Eigen::Vector3d(lu.solve(-r0))
+                                                : Eigen::Vector3d(A.completeOrthogonalDecomposition().solve(-r0));
     for (int a = 0; a < 3; ++a) (*out)[3 * size_t(v) + a] = d[a];
   }
 }
@@ -680,28 +681,6 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     FfdNormalEquations::Block& block = out->blocks_[size_t(block_of_root[r])];
     local[i] = uint32_t(block.unknowns.size());
     block.unknowns.push_back(uint32_t(i));
-  }
-  // Each block's band order (Block::band_order): by control point along the
-  // lattice's longest axis first, then the next, so that a control point
-  // couples only with the few slabs its basis overlaps (a cubic B-spline:
-  // three either side). On a 4x16x4 B-spline table AMD's factor was 89%
-  // dense; the factorisation takes whichever of the two orders fills less.
-  {
-    std::array<uint32_t, 3> axes = {0, 1, 2};  // slowest first
-    std::stable_sort(axes.begin(), axes.end(), [&](uint32_t a, uint32_t b) { return g.grid[a] > g.grid[b]; });
-    auto band_key = [&](uint32_t i) {
-      const uint32_t c = free_index_[i], a = c % 3, k = (c / 3) % P, f = c / (3 * P);
-      const uint32_t xyz[3] = {k % g.grid[0], (k / g.grid[0]) % g.grid[1], k / (g.grid[0] * g.grid[1])};
-      return std::tuple(xyz[axes[0]], xyz[axes[1]], xyz[axes[2]], f, a);
-    };
-    for (FfdNormalEquations::Block& block : out->blocks_) {
-      std::vector<int>& order = block.band_order;
-      order.resize(block.unknowns.size());
-      for (size_t x = 0; x < order.size(); ++x) order[x] = int(x);
-      std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
-        return band_key(block.unknowns[size_t(x)]) < band_key(block.unknowns[size_t(y)]);
-      });
-    }
   }
   auto block_of = [&](uint32_t f) { return block_of_root[root(f)]; };
 
@@ -910,8 +889,27 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     sub.outerIndexPtr()[size] = fill;
     return sub;
   };
+  // Each built block's band order (Block::band_order): by control point
+  // along the lattice's longest axis first, then the next, so that a control
+  // point couples only with the few slabs its basis overlaps (a cubic
+  // B-spline: three either side). On a 4x16x4 B-spline table AMD's factor
+  // was 89% dense; the factorisation takes whichever of the two orders fills
+  // less.
+  std::array<uint32_t, 3> axes = {0, 1, 2};  // slowest first
+  std::stable_sort(axes.begin(), axes.end(), [&](uint32_t x, uint32_t y) { return g.grid[x] > g.grid[y]; });
+  auto band_key = [&](uint32_t i) {
+    const uint32_t c = free_index_[i], a = c % 3, k = (c / 3) % P, f = c / (3 * P);
+    const uint32_t xyz[3] = {k % g.grid[0], (k / g.grid[0]) % g.grid[1], k / (g.grid[0] * g.grid[1])};
+    return std::tuple(xyz[axes[0]], xyz[axes[1]], xyz[axes[2]], f, a);
+  };
   for (FfdNormalEquations::Block& block : out->blocks_) {
     if (block.cached) continue;
+    std::vector<int>& order = block.band_order;
+    order.resize(block.unknowns.size());
+    for (size_t x = 0; x < order.size(); ++x) order[x] = int(x);
+    std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
+      return band_key(block.unknowns[size_t(x)]) < band_key(block.unknowns[size_t(y)]);
+    });
     const Eigen::SparseMatrix<double> d = extract(data, block), s = extract(smooth, block), k = extract(key, block);
     Eigen::SparseMatrix<double> identity{d.rows(), d.cols()};
     identity.setIdentity();

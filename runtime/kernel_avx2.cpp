@@ -101,9 +101,6 @@ inline void UnitSoa(const float (*rows)[4], __m256* xo, __m256* yo, __m256* zo) 
   *zo = _mm256_mul_ps(z, inv);
 }
 
-// Normalises 8 tangents held as (x, y, z, 0) rows and writes `count` of them
-// with their handedness (bit i of `signs`: -1) as x, y, z, w: for packed
-// xyzw the 4x8 transpose back, else a strided scalar store.
 // Quantises 8 SoA unit vectors (w: null for normals) in a packed encoding
 // and stores `count` (kernel.h, StorePackedWords).
 inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t encoding, uint8_t* out,
@@ -133,6 +130,10 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 
+// Normalises 8 tangents held as (x, y, z, 0) rows and writes `count` of them
+// with their handedness (bit i of `signs`: -1) as x, y, z, w: packed when
+// `encoding` is not 0, for contiguous xyzw the 4x8 transpose back, else a
+// strided scalar store.
 inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out, size_t stride, uint32_t count,
                               uint32_t encoding, uint8_t* packed, size_t packed_stride) {
   __m256 x, y, z;

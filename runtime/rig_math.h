@@ -35,15 +35,24 @@ void QuatConjugate(const T* q, T* out) {
 
 // q = qz * qy * qx, the quaternion of Rz(z) * Ry(y) * Rx(x).
 template <typename T>
-void QuatFromEulerXyz(const T* euler, T* out) {
-  const T hx = euler[0] * T(0.5), hy = euler[1] * T(0.5), hz = euler[2] * T(0.5);
-  const T cx = std::cos(hx), sx = std::sin(hx);
-  const T cy = std::cos(hy), sy = std::sin(hy);
-  const T cz = std::cos(hz), sz = std::sin(hz);
+void QuatFromEulerXyz(const T* euler, T* out);
+
+// The same quaternion from the half angles' sines (s) and cosines (c), for
+// callers that compute them in bulk (ComputeSkinMatrices).
+template <typename T>
+void QuatFromHalfAngles(const T* s, const T* c, T* out) {
+  const T sx = s[0], sy = s[1], sz = s[2], cx = c[0], cy = c[1], cz = c[2];
   out[0] = sx * cy * cz - cx * sy * sz;
   out[1] = cx * sy * cz + sx * cy * sz;
   out[2] = cx * cy * sz - sx * sy * cz;
   out[3] = cx * cy * cz + sx * sy * sz;
+}
+
+template <typename T>
+void QuatFromEulerXyz(const T* euler, T* out) {
+  const T s[3] = {std::sin(euler[0] * T(0.5)), std::sin(euler[1] * T(0.5)), std::sin(euler[2] * T(0.5))};
+  const T c[3] = {std::cos(euler[0] * T(0.5)), std::cos(euler[1] * T(0.5)), std::cos(euler[2] * T(0.5))};
+  QuatFromHalfAngles(s, c, out);
 }
 
 // Row-major 3x3 rotation matrix of a unit quaternion.

@@ -122,13 +122,8 @@ void ComputeSkinMatrices(const Skeleton& s, const EulerPose& pose, std::span<Aff
     for (uint32_t i = 0; i < 3 * count; ++i) half[i] = pose.euler_rad[3 * first + i] * 0.5f;
     SinCos(half, 3 * count, sines, cosines);
     for (uint32_t j = first; j < first + count; ++j) {
-      // rigmath::QuatFromEulerXyz's product qz * qy * qx, from the table.
-      const float* sn = &sines[3 * (j - first)];
-      const float* cs = &cosines[3 * (j - first)];
-      const float sx = sn[0], sy = sn[1], sz = sn[2], cx = cs[0], cy = cs[1], cz = cs[2];
-      const float relative[4] = {sx * cy * cz - cx * sy * sz, cx * sy * cz + sx * cy * sz, cx * cy * sz - sx * sy * cz,
-                                 cx * cy * cz + sx * sy * sz};
-      float rotation[4];
+      float relative[4], rotation[4];
+      rigmath::QuatFromHalfAngles(&sines[3 * (j - first)], &cosines[3 * (j - first)], relative);
       rigmath::QuatMultiply(&s.rest_rotations[4 * j], relative, rotation);
       ComposeJoint(s, j, rotation, TranslationOf(s, pose.translations, j), globals, skin);
     }
