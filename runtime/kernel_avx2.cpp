@@ -9,25 +9,32 @@
 //  - the skin table is per joint: 16 floats, columns c0 | c1 and c2 | c3 of
 //    the 3x4 matrix (each (m0c, m1c, m2c, 0)) in two 8-float halves;
 //  - per influence: A += w * [c0 | c1], B += w * [c2 | c3] (2 FMAs, the
-//    table as memory operand, the weight a broadcast load);
-//  - position: A * [x x x x | y y y y] + B * [z z z z | 1 1 1 1], then the
-//    two 128-bit halves added: (x', y', z', 0). The normal likewise, with 0
-//    for the translation column; normals are then normalised 8 at a time in
-//    SoA (transpose, rsqrt and one Newton step, interleave);
+//    table as memory operand, the weight a broadcast load); A and B go to a
+//    block buffer;
+//  - the matrices are then applied 8 vertices at a time in SoA: each column
+//    transposed out of the buffer (ColumnSoa: 4 two-lane loads, 7 in-lane
+//    shuffles) and multiplied into the position, normal and tangent at
+//    once. Applying them per vertex instead (broadcasts, blends and a
+//    horizontal add per vector, then a transpose to SoA to normalise) took
+//    429 us for 100k vertices at J = 32, K = 4 against 378 now, and 596
+//    against 469 with tangents (one run, shared AMD EPYC guest);
 //  - per block, weights are converted to floats and the FFD deltas of the
 //    block's entries added in SoA first, 16 lanes (two halves) at a time in
 //    registers, into small stack buffers.
-// Output: positions by one 16-byte store per vertex for packed xyz (the 4th
-// float is overwritten by the next vertex) and a 3-float masked store for the
-// last vertex of a block and other strides, so nothing outside a vertex's own
-// 3 floats is ever written; normals as 8-vertex lines. No streaming stores at
-// this level.
+// Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
+// transpose for xyzw tangents, packed words), or one float at a time for
+// other strides and the last partial lines, so nothing outside a vertex's
+// own floats is ever written. No streaming stores at this level.
 #include <immintrin.h>
 
 #include "runtime/kernel.h"
 
 namespace skinffd::runtime::kernel {
 namespace {
+
+// The per-block helpers are forced inline: GCC kept some out of line, and
+// each call then paid a vzeroupper and lost the block's registers.
+#define SKINFFD_HOT inline __attribute__((always_inline))
 
 // Joint index of slot s of lane i: a byte load (u8 indices; bytes may alias
 // anything), or a shift of the u32 (u16 indices).
@@ -39,8 +46,6 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
   else return (*word >> (16 * (s % kPerRow))) & 0xffffu;
 }
 
-inline __m128 SumHalves(__m256 v) { return _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1)); }
-
 // The block's FFD: moved[r] = src_r + sum_e a_e * delta_e row r over entries
 // [entry_begin, entry_end) with a_e != 0, for rows [kFirst, kFirst + kRows);
 // rows 0..2 (positions) from `positions`, rows 3..5 (normals) and 6..8
@@ -49,7 +54,7 @@ inline __m128 SumHalves(__m256 v) { return _mm_add_ps(_mm256_castps256_ps128(v),
 // and tested once per call; tangents take a second call, since 9 rows would
 // not fit the 16 registers.
 template <uint32_t kFirst, uint32_t kRows>
-inline void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
+SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
                       float (*moved)[kBlock]) {
   const size_t delta_entry = a.DeltaEntryFloats();
   __m256 v[kRows][2];
@@ -70,7 +75,7 @@ inline void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, c
 
 // snorm16 x | y pairs split by shifts (sign-extending), z widened: rows
 // x, y, z of a block's normals or tangents as floats.
-inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, float (*rows)[kBlock]) {
+SKINFFD_HOT void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, float (*rows)[kBlock]) {
   for (uint32_t h = 0; h < kBlock; h += 8) {
     const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row + h));
     _mm256_store_ps(&rows[0][h], _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(xy, 16), 16)));
@@ -80,25 +85,39 @@ inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, float (*
   }
 }
 
-// Normalises 8 normals held as (x, y, z, 0) rows and writes `count` of them
-// to a strided output: a transpose to SoA, rsqrt and one Newton step (~22
-// bits; 0 for a zero normal), and for packed xyz the 9-shuffle interleave.
-// 8 vectors held as (x, y, z, 0) rows, transposed to SoA and normalised:
-// rsqrt and one Newton step (~22 bits; 0 for a zero vector).
-inline void UnitSoa(const float (*rows)[4], __m256* xo, __m256* yo, __m256* zo) {
-  const __m256 r0 = _mm256_loadu2_m128(rows[4], rows[0]), r1 = _mm256_loadu2_m128(rows[5], rows[1]);
-  const __m256 r2 = _mm256_loadu2_m128(rows[6], rows[2]), r3 = _mm256_loadu2_m128(rows[7], rows[3]);
-  const __m256 t0 = _mm256_unpacklo_ps(r0, r1), t1 = _mm256_unpackhi_ps(r0, r1);
-  const __m256 t2 = _mm256_unpacklo_ps(r2, r3), t3 = _mm256_unpackhi_ps(r2, r3);
-  const __m256 x = _mm256_shuffle_ps(t0, t2, 0x44), y = _mm256_shuffle_ps(t0, t2, 0xee),
-               z = _mm256_shuffle_ps(t1, t3, 0x44);
-  const __m256 len2 = _mm256_fmadd_ps(z, z, _mm256_fmadd_ps(y, y, _mm256_mul_ps(x, x)));
+// Normalises 8 vectors in SoA: rsqrt and one Newton step (~22 bits; 0 for
+// a zero vector).
+SKINFFD_HOT void Normalise(__m256* x, __m256* y, __m256* z) {
+  const __m256 len2 = _mm256_fmadd_ps(*z, *z, _mm256_fmadd_ps(*y, *y, _mm256_mul_ps(*x, *x)));
   const __m256 y0 = _mm256_and_ps(_mm256_rsqrt_ps(len2), _mm256_cmp_ps(len2, _mm256_setzero_ps(), _CMP_GT_OQ));
   const __m256 half_len2_y0 = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f), len2), y0);
   const __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(half_len2_y0, y0, _mm256_set1_ps(1.5f)));
-  *xo = _mm256_mul_ps(x, inv);
-  *yo = _mm256_mul_ps(y, inv);
-  *zo = _mm256_mul_ps(z, inv);
+  *x = _mm256_mul_ps(*x, inv);
+  *y = _mm256_mul_ps(*y, inv);
+  *z = _mm256_mul_ps(*z, inv);
+}
+
+// Writes lanes [0, count) of 8 SoA 3-vectors to a strided output: for packed
+// xyz and 8 lanes the 9-shuffle interleave and three 32-byte stores, else one
+// float at a time. Nothing outside the lanes' own 3 floats is written.
+SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count) {
+  if (stride == 3 && count == 8) {
+    const __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
+    const __m256 rzx = _mm256_shuffle_ps(z, x, _MM_SHUFFLE(3, 1, 2, 0));
+    const __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
+    const __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(r03, r14, 0x20));
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(r25, r03, 0x30));
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(r14, r25, 0x31));
+    return;
+  }
+  alignas(32) float bx[8], by[8], bz[8];
+  _mm256_store_ps(bx, x);
+  _mm256_store_ps(by, y);
+  _mm256_store_ps(bz, z);
+  StoreStrided(bx, by, bz, count, out, stride);
 }
 
 // Quantises 8 SoA unit vectors (w: null for normals) in a packed encoding
@@ -130,14 +149,12 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 
-// Normalises 8 tangents held as (x, y, z, 0) rows and writes `count` of them
-// with their handedness (bit i of `signs`: -1) as x, y, z, w: packed when
-// `encoding` is not 0, for contiguous xyzw the 4x8 transpose back, else a
-// strided scalar store.
-inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out, size_t stride, uint32_t count,
+// Normalises 8 SoA tangents and writes `count` of them with their
+// handedness (bit i of `signs`: -1) as x, y, z, w: packed when `encoding` is
+// not 0, for contiguous xyzw the 4x8 transpose, else a strided scalar store.
+SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs, float* out, size_t stride, uint32_t count,
                               uint32_t encoding, uint8_t* packed, size_t packed_stride) {
-  __m256 x, y, z;
-  UnitSoa(rows, &x, &y, &z);
+  Normalise(&x, &y, &z);
   const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
   const __m256i set = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(int(signs)), bit), bit);
   const __m256 w = _mm256_blendv_ps(_mm256_set1_ps(1.0f), _mm256_set1_ps(-1.0f), _mm256_castsi256_ps(set));
@@ -170,31 +187,26 @@ inline void StoreUnitTangents(const float (*rows)[4], uint32_t signs, float* out
   }
 }
 
-inline void StoreUnitNormals(const float (*rows)[4], float* out, size_t stride, uint32_t count, uint32_t encoding,
-                             uint8_t* packed, size_t packed_stride) {
-  __m256 x, y, z;
-  UnitSoa(rows, &x, &y, &z);
-  if (encoding != 0) {
-    StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
-    return;
-  }
-  if (stride == 3 && count == 8) {
-    const __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0));
-    const __m256 ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
-    const __m256 rzx = _mm256_shuffle_ps(z, x, _MM_SHUFFLE(3, 1, 2, 0));
-    const __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0));
-    const __m256 r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
-    const __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
-    _mm256_storeu_ps(out, _mm256_permute2f128_ps(r03, r14, 0x20));
-    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(r25, r03, 0x30));
-    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(r14, r25, 0x31));
-    return;
-  }
-  alignas(32) float bx[8], by[8], bz[8];
-  _mm256_store_ps(bx, x);
-  _mm256_store_ps(by, y);
-  _mm256_store_ps(bz, z);
-  StoreStrided(bx, by, bz, count, out, stride);
+SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count,
+                             uint32_t encoding, uint8_t* packed, size_t packed_stride) {
+  Normalise(&x, &y, &z);
+  if (encoding != 0) StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
+  else StoreXyz(x, y, z, out, stride, count);
+}
+
+// Row r (m0c, m1c, m2c) of column c of 8 vertices' blended matrices as SoA:
+// the loads put vertices j and j + 4 in the two 128-bit lanes, so the
+// transpose needs no lane crossing (7 in-lane shuffles).
+SKINFFD_HOT void ColumnSoa(const float (*blended)[16], uint32_t c, __m256* m0, __m256* m1, __m256* m2) {
+  const __m256 r0 = _mm256_loadu2_m128(blended[4] + 4 * c, blended[0] + 4 * c);
+  const __m256 r1 = _mm256_loadu2_m128(blended[5] + 4 * c, blended[1] + 4 * c);
+  const __m256 r2 = _mm256_loadu2_m128(blended[6] + 4 * c, blended[2] + 4 * c);
+  const __m256 r3 = _mm256_loadu2_m128(blended[7] + 4 * c, blended[3] + 4 * c);
+  const __m256 t0 = _mm256_unpacklo_ps(r0, r1), t1 = _mm256_unpackhi_ps(r0, r1);
+  const __m256 t2 = _mm256_unpacklo_ps(r2, r3), t3 = _mm256_unpackhi_ps(r2, r3);
+  *m0 = _mm256_shuffle_ps(t0, t2, 0x44);
+  *m1 = _mm256_shuffle_ps(t0, t2, 0xee);
+  *m2 = _mm256_shuffle_ps(t1, t3, 0x44);
 }
 
 template <bool kNormals, bool kTangents, uint32_t kK, uint32_t kJointBits>
@@ -202,14 +214,11 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const __m256i low16 = _mm256_set1_epi32(0xffff);
-  const __m256 one_high = _mm256_setr_ps(0, 0, 0, 0, 1, 1, 1, 1);
-  const __m128i xyz_mask = _mm_setr_epi32(-1, -1, -1, 0);
   alignas(32) float weights[kK][kBlock];
   alignas(32) float moved[9][kBlock];  // positions, normals, tangents after the FFD (SoA)
-  // Skinned normals (x, y, z, 0) per vertex, normalised 8 at a time in SoA:
-  // a dot product per vertex would sit on a long latency chain.
-  alignas(32) float normals[kBlock][4] = {};
-  alignas(32) float tangents[kBlock][4] = {};
+  // Per vertex, its blended matrix's columns c0 | c1 | c2 | c3, each
+  // (m0c, m1c, m2c, 0): blended one vertex at a time, applied 8 at a time.
+  alignas(32) float blended[kBlock][16];
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
@@ -223,9 +232,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     uint32_t entry_begin, entry_end;
     a.DeltaEntries(b, &entry_begin, &entry_end);
     // A block no basis function moves reads its positions in place.
-    const float* px = entry_begin < entry_end ? moved[0] : pb;
-    const float* py = px + kBlock;
-    const float* pz = px + 2 * kBlock;
+    const float* p_soa = entry_begin < entry_end ? moved[0] : pb;  // rows x, y, z, kBlock apart
     if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
     if constexpr (kTangents)
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
@@ -234,11 +241,9 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       if constexpr (kTangents) AddDeltas<6, 3>(a, entry_begin, entry_end, pb, moved);
     }
 
-    const uint32_t first = b * kBlock;
-    const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
-    float* out_p = a.out_positions + a.position_stride * first;
-    float* out_n = kNormals && a.out_normals != nullptr ? a.out_normals + a.normal_stride * first : nullptr;
-    for (uint32_t i = 0; i < count; ++i) {
+    // The padded lanes of the last block have weight 0: blending all 16
+    // keeps the loop's trip count a constant.
+    for (uint32_t i = 0; i < kBlock; ++i) {
       __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
 #pragma GCC unroll 8
       for (uint32_t s = 0; s < kK; ++s) {
@@ -247,39 +252,52 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         m01 = _mm256_fmadd_ps(w, _mm256_load_ps(column), m01);
         m23 = _mm256_fmadd_ps(w, _mm256_load_ps(column + 8), m23);
       }
-      const __m256 xy = _mm256_blend_ps(_mm256_broadcast_ss(px + i), _mm256_broadcast_ss(py + i), 0xf0);
-      const __m256 z1 = _mm256_blend_ps(_mm256_broadcast_ss(pz + i), one_high, 0xf0);
-      const __m128 p = SumHalves(_mm256_fmadd_ps(m23, z1, _mm256_mul_ps(m01, xy)));
-      // Packed output: the 4th float lands on the next vertex's x, which that
-      // vertex then writes; the block's last vertex writes exactly 3.
-      const bool whole = a.position_stride == 3 && i + 1 < count;
-      if (whole) _mm_storeu_ps(out_p + 3 * i, p);
-      else _mm_maskstore_ps(out_p + a.position_stride * i, xyz_mask, p);
-
-      if constexpr (kNormals) {
-        const __m256 nxy = _mm256_blend_ps(_mm256_broadcast_ss(&moved[3][i]), _mm256_broadcast_ss(&moved[4][i]), 0xf0);
-        const __m256 nz0 = _mm256_blend_ps(_mm256_broadcast_ss(&moved[5][i]), _mm256_setzero_ps(), 0xf0);
-        _mm_store_ps(normals[i], SumHalves(_mm256_fmadd_ps(m23, nz0, _mm256_mul_ps(m01, nxy))));
-      }
-      if constexpr (kTangents) {
-        const __m256 txy = _mm256_blend_ps(_mm256_broadcast_ss(&moved[6][i]), _mm256_broadcast_ss(&moved[7][i]), 0xf0);
-        const __m256 tz0 = _mm256_blend_ps(_mm256_broadcast_ss(&moved[8][i]), _mm256_setzero_ps(), 0xf0);
-        _mm_store_ps(tangents[i], SumHalves(_mm256_fmadd_ps(m23, tz0, _mm256_mul_ps(m01, txy))));
-      }
+      _mm256_store_ps(blended[i], m01);
+      _mm256_store_ps(blended[i] + 8, m23);
     }
-    if constexpr (kNormals)
-      for (uint32_t h = 0; h < count; h += 8)
-        StoreUnitNormals(normals + h, out_n != nullptr ? out_n + a.normal_stride * h : nullptr, a.normal_stride,
-                         count - h < 8 ? count - h : 8, a.normal_encoding,
+
+    const uint32_t first = b * kBlock;
+    const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
+    for (uint32_t h = 0; h < count; h += 8) {
+      const uint32_t lanes = count - h < 8 ? count - h : 8;
+      // Column by column, each applied to the position, normal and tangent
+      // at once, so only one column's three rows are live.
+      __m256 m0, m1, m2;
+      ColumnSoa(blended + h, 3, &m0, &m1, &m2);  // the translation
+      __m256 x = m0, y = m1, z = m2;
+      __m256 nx = _mm256_setzero_ps(), ny = nx, nz = nx, tx = nx, ty = nx, tz = nx;
+      for (uint32_t c = 0; c < 3; ++c) {
+        ColumnSoa(blended + h, c, &m0, &m1, &m2);
+        const __m256 p = _mm256_load_ps(p_soa + c * kBlock + h);
+        x = _mm256_fmadd_ps(m0, p, x);
+        y = _mm256_fmadd_ps(m1, p, y);
+        z = _mm256_fmadd_ps(m2, p, z);
+        if constexpr (kNormals) {
+          const __m256 n = _mm256_load_ps(moved[3 + c] + h);
+          nx = _mm256_fmadd_ps(m0, n, nx);
+          ny = _mm256_fmadd_ps(m1, n, ny);
+          nz = _mm256_fmadd_ps(m2, n, nz);
+        }
+        if constexpr (kTangents) {
+          const __m256 t = _mm256_load_ps(moved[6 + c] + h);
+          tx = _mm256_fmadd_ps(m0, t, tx);
+          ty = _mm256_fmadd_ps(m1, t, ty);
+          tz = _mm256_fmadd_ps(m2, t, tz);
+        }
+      }
+      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes);
+      if constexpr (kNormals)
+        StoreUnitNormals(nx, ny, nz, a.out_normals != nullptr ? a.out_normals + a.normal_stride * (first + h) : nullptr,
+                         a.normal_stride, lanes, a.normal_encoding,
                          a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
                          a.normal_packed_stride);
-    if constexpr (kTangents)
-      for (uint32_t h = 0; h < count; h += 8)
-        StoreUnitTangents(tangents + h, uint32_t(a.tangent_signs[b]) >> h,
+      if constexpr (kTangents)
+        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h,
                           a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
-                          a.tangent_stride, count - h < 8 ? count - h : 8, a.tangent_encoding,
+                          a.tangent_stride, lanes, a.tangent_encoding,
                           a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h) : nullptr,
                           a.tangent_packed_stride);
+    }
   }
 }
 

@@ -36,6 +36,11 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
+// The per-block helpers are forced inline: GCC kept the stores out of line,
+// and every call then spilled and reloaded the block's live zmm registers
+// (all are caller-saved).
+#define SKINFFD_HOT inline __attribute__((always_inline))
+
 enum FetchMode { kPermute16, kPermute32, kPermute64 };
 
 template <int kMode>
@@ -78,7 +83,7 @@ constexpr InterleaveIndices MakeInterleave() {
 }
 constexpr InterleaveIndices kInterleave = MakeInterleave();
 
-inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, uint32_t count, bool stream) {
+SKINFFD_HOT void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, uint32_t count, bool stream) {
   if (stride == 3 && count == kBlock) {
     for (int k = 0; k < 3; ++k) {
       const __m512i ixy = _mm512_loadu_si512(kInterleave.xy[k].data());
@@ -100,7 +105,7 @@ inline void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t stride, 
 // 128-bit lane (unpack, shuffle), then the lanes put in vertex order (two
 // rounds of 128-bit shuffles); 4 full-line stores, or a strided scalar store
 // for other strides and the last partial block.
-inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count,
+SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count,
                         bool stream) {
   if (stride == 4 && count == kBlock) {
     const __m512 t0 = _mm512_unpacklo_ps(x, y), t1 = _mm512_unpackhi_ps(x, y);
@@ -133,7 +138,7 @@ inline void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size
 
 // Quantises 16 unit vectors (w: 0 for normals) in a packed encoding and
 // stores `count` (kernel.h, StorePackedWords).
-inline void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
+SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
                           uint32_t count) {
   const __m512 one = _mm512_set1_ps(1.0f), minus_one = _mm512_set1_ps(-1.0f);
   const __m512 scale = _mm512_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
@@ -157,7 +162,7 @@ inline void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encod
 }
 
 // snorm16 x | y pairs split by shifts (sign-extending), z widened.
-inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, __m512* x, __m512* y, __m512* z) {
+SKINFFD_HOT void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, __m512* x, __m512* y, __m512* z) {
   const __m512i xy = _mm512_load_si512(xy_row);
   *x = _mm512_cvtepi32_ps(_mm512_srai_epi32(_mm512_slli_epi32(xy, 16), 16));
   *y = _mm512_cvtepi32_ps(_mm512_srai_epi32(xy, 16));
@@ -166,7 +171,7 @@ inline void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, __m512* 
 
 // 1/|v| for 16 vectors: 14-bit estimate and one Newton step (~23 bits); 0
 // for a zero vector.
-inline __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
+SKINFFD_HOT __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
   const __m512 len2 = _mm512_fmadd_ps(z, z, _mm512_fmadd_ps(y, y, _mm512_mul_ps(x, x)));
   const __mmask16 nonzero = _mm512_cmp_ps_mask(len2, _mm512_setzero_ps(), _CMP_GT_OQ);
   const __m512 y0 = _mm512_maskz_rsqrt14_ps(nonzero, len2);
