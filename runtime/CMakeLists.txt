@@ -17,7 +17,7 @@ set_source_files_properties(kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-fno-m
 # (runtime/kernel.h, SKINFFD_X86_KERNELS).
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   target_sources(skinffd_runtime PRIVATE kernel_avx2.cpp kernel_avx512.cpp)
-  set_source_files_properties(kernel_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+  set_source_files_properties(kernel_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma;-mf16c")
   set_source_files_properties(kernel_avx512.cpp PROPERTIES COMPILE_OPTIONS
     "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mavx2;-mfma;-mprefer-vector-width=512")
 endif()

@@ -13,7 +13,23 @@
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 
+#if SKINFFD_X86_KERNELS
+#include <cpuid.h>
+#endif
+
 namespace skinffd::runtime {
+
+#if SKINFFD_X86_KERNELS
+namespace {
+// F16C (the AVX2 kernel's half-to-float convert of the FFD deltas), from
+// CPUID: Clang's __builtin_cpu_supports does not know the name. Every CPU
+// with AVX2 shipped so far has it.
+bool HasF16c() {
+  unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
+  return __get_cpuid(1, &eax, &ebx, &ecx, &edx) != 0 && (ecx & bit_F16C) != 0;
+}
+}  // namespace
+#endif
 
 bool SimdLevelSupported(SimdLevel level) {
   switch (level) {
@@ -22,7 +38,7 @@ bool SimdLevelSupported(SimdLevel level) {
       return true;
 #if SKINFFD_X86_KERNELS
     case SimdLevel::kAvx2:
-      return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+      return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && HasF16c();
     case SimdLevel::kAvx512:
       return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
              __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl");
@@ -156,11 +172,27 @@ void Deformer::Repack() {
   // (as stored: normal deltas scaled) delta at one of its vertices, so a
   // driver costs nothing per frame in the blocks it does not move. Entries
   // are appended block by block, basis functions ascending.
-  const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_floats = rows * kBlock;
+  // Stored as halves (kernel.h): each group's largest magnitude, as stored,
+  // sets its power-of-two scale.
+  const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_values = rows * kBlock;
+  float largest[3] = {0, 0, 0};
+  for (size_t d = 0; d < D; ++d)
+    for (uint32_t v = 0; v < V; ++v)
+      for (int c = 0; c < 3; ++c) {
+        const size_t x = d * 3 * size_t(V) + 3 * v + c;
+        largest[0] = std::max(largest[0], std::fabs(delta_positions_[x]));
+        if (normals) largest[1] = std::max(largest[1], std::fabs(normal_scales[v] * delta_normals_[x]));
+        if (tangents) largest[2] = std::max(largest[2], std::fabs(tangent_scales[v] * delta_tangents_[x]));
+      }
+  for (int g = 0; g < 3; ++g) {
+    int e = 0;
+    if (largest[g] > 0) std::frexp(largest[g], &e);  // largest in [2^(e-1), 2^e)
+    delta_scales_[g] = std::ldexp(1.0f, e - 15);     // largest / scale in [2^14, 2^15)
+  }
   block_basis_start_.assign(size_t(block_count_) + 1, 0u);
   block_basis_.clear();
   block_deltas_.clear();
-  std::vector<float> entry(entry_floats);
+  std::vector<float> entry(entry_values);
   for (uint32_t b = 0; b < block_count_; ++b) {
     block_basis_start_[b] = uint32_t(block_basis_.size());
     const uint32_t first = b * kBlock, count = std::min(kBlock, V - first);
@@ -187,7 +219,8 @@ void Deformer::Repack() {
       }
       if (!nonzero) continue;
       block_basis_.push_back(uint32_t(d));
-      block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
+      for (size_t x = 0; x < entry_values; ++x)
+        block_deltas_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
     }
   }
   block_basis_start_[block_count_] = uint32_t(block_basis_.size());
@@ -204,7 +237,7 @@ double Deformer::kernel_bytes_per_vertex() const {
                          (has_tangents() ? padded * 6.0 + 2.0 * block_count_ / double(vertex_count()) : 0.0);
   // Every entry's deltas and basis id, and each block's start index.
   const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
-  const double ffd = double(block_deltas_.size() * sizeof(float) + block_basis_.size() * sizeof(uint32_t) +
+  const double ffd = double(block_deltas_.size() * sizeof(uint16_t) + block_basis_.size() * sizeof(uint32_t) +
                             starts * sizeof(uint32_t)) /
                      double(vertex_count());
   return blocked + ffd;
@@ -396,6 +429,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
   a.deltas = df.block_deltas_.data();
+  for (int g = 0; g < 3; ++g) a.delta_scale[g] = df.delta_scales_[g];
   a.delta_start = df.block_basis_start_.data();
   a.delta_basis = df.block_basis_.data();
   a.delta_normals = df.has_normals();

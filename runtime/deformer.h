@@ -145,10 +145,12 @@ class Deformer {
   AlignedVector<uint32_t> block_weights_;
   // Sparse FFD deltas (CSR): block b's entries [block_basis_start_[b],
   // block_basis_start_[b + 1]), basis ids in block_basis_, deltas in the same
-  // order (runtime/kernel.h).
+  // order (runtime/kernel.h), as halves times delta_scales_ (positions,
+  // normals, tangents).
   std::vector<uint32_t> block_basis_start_;
   std::vector<uint32_t> block_basis_;
-  AlignedVector<float> block_deltas_;
+  AlignedVector<uint16_t> block_deltas_;
+  float delta_scales_[3] = {1, 1, 1};
 };
 
 // Non-temporal (streaming) stores bypass the cache for outputs that are not

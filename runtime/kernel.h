@@ -19,19 +19,26 @@
 //   is non-zero (exactly) at some vertex of the block, positions or normals,
 //   in ascending basis order; entry e is basis function delta_basis[e] and
 //   its deltas are
-//   deltas      [e][c][16] floats, c = x, y, z of positions, then (if the rig
-//               has normals) of normals, then (if it has tangents) of tangents
+//   deltas      [e][c][16] IEEE binary16 (half) values, c = x, y, z of
+//               positions, then (if the rig has normals) of normals, then (if
+//               it has tangents) of tangents; group g (positions, normals,
+//               tangents) stored divided by delta_scale[g], a power of two
+//               (exact) that puts the group's largest magnitude in
+//               [2^14, 2^15), so none overflows and each keeps 11
+//               significant bits: relative error at most 2^-11 per delta
 //   so a block reads only the basis functions that move it: a driver over a
 //   local part of the mesh costs nothing in the blocks it does not touch.
 //   A vertex whose deltas are all zero in a block that has entries gets
 //   p + a * 0 = p: the same bits as without the FFD.
 // Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
-// and u16 joints. The FFD adds 24 (12 without normals) per entry per vertex
+// and u16 joints. The FFD adds 12 (6 without normals) per entry per vertex
 // of its block, and 4 bytes per entry and per block of indices (the starts
 // are not read when no basis function is active). The 100k-vertex benchmark
 // is bound by the last-level cache's bandwidth on the development machine,
 // so bytes are time there; so is the FFD of the Character benchmark's 60
-// local drivers (9 entries per block, 219 bytes per vertex).
+// local drivers (9 entries per block): with float deltas (216 bytes per
+// vertex) reading half of them cut the FFD's time by 45% (measured), which
+// is why they are halves.
 // Joints and weights are split in registers by shifts and an AND (no
 // shuffle: the vector permute port is the AVX-512 kernel's bottleneck).
 // Permute indices ignore the bits above the joint, so they are not masked.
@@ -49,6 +56,7 @@
 //                 4 columns (m0c, m1c, m2c, 0)
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <new>
@@ -96,7 +104,8 @@ struct Args {
   const uint32_t* weights = nullptr;
   // FFD (see above): per block, its entries; an entry whose basis function's
   // activation is exactly 0 this frame is skipped (its deltas not read).
-  const float* deltas = nullptr;
+  const uint16_t* deltas = nullptr;       // binary16
+  float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents: what the stored halves are multiplied by
   const uint32_t* delta_start = nullptr;  // block count + 1
   const uint32_t* delta_basis = nullptr;  // per entry
   bool delta_normals = false;             // entries hold normal deltas after positions
@@ -130,8 +139,8 @@ struct Args {
   uint32_t joints_per_row() const { return 32 / joint_bits; }
   uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
   uint32_t weight_rows() const { return (influences + 1) / 2; }
-  // Floats per entry of the delta array.
-  size_t DeltaEntryFloats() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
+  // Values (halves) per entry of the delta array.
+  size_t DeltaEntryValues() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
   // Block b's entries [*begin, *end): empty when no basis function is active.
   void DeltaEntries(uint32_t b, uint32_t* begin, uint32_t* end) const {
     *begin = ffd_active ? delta_start[b] : 0;
@@ -168,6 +177,38 @@ static inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
 // The helpers below are `static`: each kernel file compiles them with its
 // own instruction set, and an `inline` function's copies would be merged
 // at link time, so the AVX-512 file's copy could run on a CPU without it.
+
+// binary16 (IEEE half) from a double, rounded to nearest, ties to even, for
+// |x| below 65520 (larger magnitudes give the largest finite half); no NaN.
+// The Deformer stores the FFD deltas with it (offline: speed is no concern).
+static inline uint16_t HalfFromDouble(double x) {
+  const uint16_t sign = std::signbit(x) ? 0x8000u : 0u;
+  double m = std::fabs(x);
+  if (!(m < 65520.0)) return uint16_t(sign | 0x7bffu);
+  if (m < 0x1p-14) return uint16_t(sign | uint16_t(std::nearbyint(m * 0x1p24)));  // subnormal (0x400: the smallest normal)
+  int e = 0;
+  m = std::frexp(m, &e);  // m in [0.5, 1), x = m 2^e
+  uint32_t q = uint32_t(std::nearbyint((2 * m - 1) * 1024));
+  if (q == 1024) q = 0, ++e;  // rounded up to the next power of two
+  return uint16_t(sign | uint32_t(e - 1 + 15) << 10 | q);
+}
+
+// The float a binary16 holds (finite: what HalfFromDouble writes): the
+// portable kernel's decode. On ARM64 the hardware's convert; elsewhere the
+// half's bits moved into a float's, then the exponent bias fixed by 2^112
+// (exact, subnormals included).
+static inline float FloatFromHalf(uint16_t h) {
+#if defined(__aarch64__)
+  __fp16 v;
+  __builtin_memcpy(&v, &h, 2);
+  return float(v);
+#else
+  const uint32_t bits = uint32_t(h & 0x7fffu) << 13 | uint32_t(h & 0x8000u) << 16;
+  float f;
+  __builtin_memcpy(&f, &bits, 4);
+  return f * 0x1p112f;
+#endif
+}
 
 // Writes lanes [0, count) of a block's SoA x/y/z to a strided output.
 static inline void StoreStrided(const float* x, const float* y, const float* z, uint32_t count, float* out,

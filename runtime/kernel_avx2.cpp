@@ -56,7 +56,7 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
 template <uint32_t kFirst, uint32_t kRows>
 SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
                       float (*moved)[kBlock]) {
-  const size_t delta_entry = a.DeltaEntryFloats();
+  const size_t delta_entry = a.DeltaEntryValues();
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h)
@@ -64,10 +64,14 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_e
   for (uint32_t e = entry_begin; e < entry_end; ++e) {
     const float angle = a.activations[a.delta_basis[e]];
     if (angle == 0.0f) continue;
-    const __m256 w = _mm256_set1_ps(angle);
-    const float* dd = a.deltas + e * delta_entry + kFirst * kBlock;
+    __m256 w[3];  // per group of 3 rows: the activation times the group's scale
+    for (uint32_t g = kFirst / 3; g < (kFirst + kRows) / 3; ++g) w[g - kFirst / 3] = _mm256_set1_ps(angle * a.delta_scale[g]);
+    const uint16_t* dd = a.deltas + e * delta_entry + kFirst * kBlock;
     for (uint32_t r = 0; r < kRows; ++r)
-      for (uint32_t h = 0; h < 2; ++h) v[r][h] = _mm256_fmadd_ps(w, _mm256_load_ps(dd + r * kBlock + 8 * h), v[r][h]);
+      for (uint32_t h = 0; h < 2; ++h) {
+        const __m128i halves = _mm_load_si128(reinterpret_cast<const __m128i*>(dd + r * kBlock + 8 * h));
+        v[r][h] = _mm256_fmadd_ps(w[r / 3], _mm256_cvtph_ps(halves), v[r][h]);
+      }
   }
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[kFirst + r] + 8 * h, v[r][h]);

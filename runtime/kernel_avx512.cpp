@@ -184,7 +184,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kJointBits = 8, kPerRow = 32 / kJointBits;  // J <= 64: u8 indices
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const Fetch<kMode> fetch{a.skin};
-  const size_t delta_entry = a.DeltaEntryFloats();
+  const size_t delta_entry = a.DeltaEntryValues();
   const __m512i low16 = _mm512_set1_epi32(0xffff);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
@@ -222,20 +222,24 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     for (uint32_t e = entry_begin; e < entry_end; ++e) {
       const float activation = a.activations[a.delta_basis[e]];
       if (activation == 0.0f) continue;
-      const float* dd = a.deltas + e * delta_entry;
-      const __m512 angle = _mm512_set1_ps(activation);
-      px = _mm512_fmadd_ps(angle, _mm512_load_ps(dd), px);
-      py = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + kBlock), py);
-      pz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 2 * kBlock), pz);
+      const uint16_t* dd = a.deltas + e * delta_entry;
+      // Row r's 16 halves as floats (vcvtph2ps).
+      auto row = [&](int r) { return _mm512_cvtph_ps(_mm256_load_si256(reinterpret_cast<const __m256i*>(dd + r * kBlock))); };
+      const __m512 ap = _mm512_set1_ps(activation * a.delta_scale[0]);
+      px = _mm512_fmadd_ps(ap, row(0), px);
+      py = _mm512_fmadd_ps(ap, row(1), py);
+      pz = _mm512_fmadd_ps(ap, row(2), pz);
       if constexpr (kNormals) {
-        nx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 3 * kBlock), nx);
-        ny = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 4 * kBlock), ny);
-        nz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 5 * kBlock), nz);
+        const __m512 an = _mm512_set1_ps(activation * a.delta_scale[1]);
+        nx = _mm512_fmadd_ps(an, row(3), nx);
+        ny = _mm512_fmadd_ps(an, row(4), ny);
+        nz = _mm512_fmadd_ps(an, row(5), nz);
       }
       if constexpr (kTangents) {
-        tx = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 6 * kBlock), tx);
-        ty = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 7 * kBlock), ty);
-        tz = _mm512_fmadd_ps(angle, _mm512_load_ps(dd + 8 * kBlock), tz);
+        const __m512 at = _mm512_set1_ps(activation * a.delta_scale[2]);
+        tx = _mm512_fmadd_ps(at, row(6), tx);
+        ty = _mm512_fmadd_ps(at, row(7), ty);
+        tz = _mm512_fmadd_ps(at, row(8), tz);
       }
     }
     const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));

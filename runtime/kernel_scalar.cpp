@@ -56,7 +56,7 @@ void StorePacked(const float* x, const float* y, const float* z, const float* w,
 }  // namespace
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  const size_t delta_entry = a.DeltaEntryFloats();
+  const size_t delta_entry = a.DeltaEntryValues();
   const float* columns = a.skin_columns;
   const uint32_t per_row = a.joints_per_row(), joint_mask = (1u << a.joint_bits) - 1;
   for (uint32_t b = block_begin; b < block_end; ++b) {
@@ -78,8 +78,9 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       for (uint32_t e = entry_begin; e < entry_end; ++e) {
         const float angle = a.activations[a.delta_basis[e]];
         if (angle == 0.0f) continue;
-        const float* dd = a.deltas + e * delta_entry;
-        for (int c = 0; c < 3; ++c) q[c] += angle * dd[c * kBlock + i];
+        const float weight = angle * a.delta_scale[0];
+        const uint16_t* dd = a.deltas + e * delta_entry;
+        for (int c = 0; c < 3; ++c) q[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
       }
       const Float4 p = column[0] * q[0] + column[1] * q[1] + column[2] * q[2] + column[3];
       ox[i] = p[0];
@@ -91,8 +92,9 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         for (uint32_t e = entry_begin; e < entry_end; ++e) {
           const float angle = a.activations[a.delta_basis[e]];
           if (angle == 0.0f) continue;
-          const float* dd = a.deltas + e * delta_entry + 3 * kBlock;
-          for (int c = 0; c < 3; ++c) n[c] += angle * dd[c * kBlock + i];
+          const float weight = angle * a.delta_scale[1];
+          const uint16_t* dd = a.deltas + e * delta_entry + 3 * kBlock;
+          for (int c = 0; c < 3; ++c) n[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
         }
         const Float4 r = column[0] * n[0] + column[1] * n[1] + column[2] * n[2];
         nx[i] = r[0];
@@ -105,8 +107,9 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         for (uint32_t e = entry_begin; e < entry_end; ++e) {
           const float angle = a.activations[a.delta_basis[e]];
           if (angle == 0.0f) continue;
-          const float* dd = a.deltas + e * delta_entry + 6 * kBlock;
-          for (int c = 0; c < 3; ++c) t[c] += angle * dd[c * kBlock + i];
+          const float weight = angle * a.delta_scale[2];
+          const uint16_t* dd = a.deltas + e * delta_entry + 6 * kBlock;
+          for (int c = 0; c < 3; ++c) t[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
         }
         const Float4 r = column[0] * t[0] + column[1] * t[1] + column[2] * t[2];
         tx[i] = r[0];

@@ -4,14 +4,17 @@
 // scale, joint counts on every fetch path, vertex counts around the block
 // size), with and without FFD and normals, packed and strided, cached and
 // streaming stores; and thread-count independence, bitwise.
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <memory>
+#include <random>
 #include <vector>
 
 #include <gtest/gtest.h>
 
 #include "runtime/deformer.h"
+#include "runtime/kernel.h"
 #include "runtime_rigs.h"
 
 namespace skinffd::runtime {
@@ -197,4 +200,50 @@ TEST(KernelLevels, ThreadCountDoesNotChangeResultsAtAnyLevel) {
 }
 
 }  // namespace
+}  // namespace skinffd::runtime
+
+namespace skinffd::runtime {
+// The FFD deltas are stored as binary16 (kernel.h). The conversions against
+// the definition: every finite half decodes to its value (sign, exponent,
+// mantissa read off the bits by hand) and encodes back to itself; and a
+// double encodes to the nearest half, ties to the even mantissa, found by
+// searching the ordered positive halves (brute force).
+namespace {
+double HalfValue(uint16_t h) {  // by the definition of binary16
+  const int exponent = (h >> 10) & 0x1f, mantissa = h & 0x3ff;
+  const double magnitude = exponent == 0 ? std::ldexp(mantissa, -24) : std::ldexp(1024 + mantissa, exponent - 25);
+  return (h & 0x8000) ? -magnitude : magnitude;
+}
+}  // namespace
+
+TEST(KernelLevels, HalfConversionsMatchTheDefinition) {
+  for (uint32_t h = 0; h < 0x10000; ++h) {
+    if (((h >> 10) & 0x1f) == 0x1f) continue;  // inf and NaN are never stored
+    const float f = kernel::FloatFromHalf(uint16_t(h));
+    ASSERT_EQ(double(f), HalfValue(uint16_t(h))) << "half " << h;
+    ASSERT_EQ(kernel::HalfFromDouble(double(f)), uint16_t(h)) << "half " << h;
+  }
+  std::vector<double> positive;  // values of halves 0 .. 0x7bff, ascending
+  for (uint16_t h = 0; h <= 0x7bff; ++h) positive.push_back(HalfValue(h));
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> exponent(-26.0, 16.0);
+  for (int i = 0; i < 200000; ++i) {
+    double x = std::exp2(exponent(rng));
+    if (x >= 65504.0) continue;
+    if (i % 4 == 0) {  // exactly between two halves: ties
+      const size_t k = size_t(std::upper_bound(positive.begin(), positive.end(), x) - positive.begin());
+      if (k >= positive.size()) continue;
+      x = 0.5 * (positive[k - 1] + positive[k]);
+    }
+    const size_t above = size_t(std::lower_bound(positive.begin(), positive.end(), x) - positive.begin());
+    size_t nearest = above;
+    if (above > 0) {
+      const double below_gap = x - positive[above - 1], above_gap = positive[above] - x;
+      if (below_gap < above_gap || (below_gap == above_gap && (above - 1) % 2 == 0)) nearest = above - 1;
+    }
+    const double sign = i % 2 ? -1.0 : 1.0;
+    ASSERT_EQ(kernel::HalfFromDouble(sign * x), uint16_t(nearest | (sign < 0 ? 0x8000u : 0u))) << "x = " << x;
+  }
+}
+
 }  // namespace skinffd::runtime
