@@ -563,14 +563,17 @@ void RegisterAll() {
     }
   // Tangents' cost: one rig with tangents, positions + normals with and
   // without tangent output, at each level, LBS alone and with one driver.
-  for (uint32_t D : {0u, 1u})
-    for (bool tangents : {false, true})
-      for (SimdLevel L : levels)
-        benchmark::RegisterBenchmark(("Tangents/V:100000/K:4/ffd:" + std::to_string(D) + "/tangents:" +
-                                      std::to_string(int(tangents)) + "/threads:1/" + runtime::SimdLevelName(L))
-                                         .c_str(),
-                                     [=](benchmark::State& s) { RunTangents(s, 100000, D, tangents, 1, L); })
-            ->UseRealTime();
+  // At 16k vertices the data stays in L2, at 100k it streams from L3.
+  for (uint32_t V : {16384u, 100000u})
+    for (uint32_t D : {0u, 1u})
+      for (bool tangents : {false, true})
+        for (SimdLevel L : levels)
+          benchmark::RegisterBenchmark(("Tangents/V:" + std::to_string(V) + "/K:4/ffd:" + std::to_string(D) +
+                                        "/tangents:" + std::to_string(int(tangents)) + "/threads:1/" +
+                                        runtime::SimdLevelName(L))
+                                           .c_str(),
+                                       [=](benchmark::State& s) { RunTangents(s, V, D, tangents, 1, L); })
+              ->UseRealTime();
   for (uint32_t D : {0u, 60u})
     for (int T : {1, 2})
       for (SimdLevel L : levels)
