@@ -55,7 +55,7 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
 // not fit the 16 registers.
 template <uint32_t kFirst, uint32_t kRows>
 SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
-                      float (*moved)[kBlock]) {
+                           float (*moved)[kBlock]) {
   const size_t delta_entry = a.DeltaEntryFloats();
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
@@ -152,8 +152,8 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
 // Normalises 8 SoA tangents and writes `count` of them with their
 // handedness (bit i of `signs`: -1) as x, y, z, w: packed when `encoding` is
 // not 0, for contiguous xyzw the 4x8 transpose, else a strided scalar store.
-SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs, float* out, size_t stride, uint32_t count,
-                              uint32_t encoding, uint8_t* packed, size_t packed_stride) {
+SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs, float* out, size_t stride,
+                                   uint32_t count, uint32_t encoding, uint8_t* packed, size_t packed_stride) {
   Normalise(&x, &y, &z);
   const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
   const __m256i set = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(int(signs)), bit), bit);
@@ -188,7 +188,7 @@ SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs,
 }
 
 SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count,
-                             uint32_t encoding, uint8_t* packed, size_t packed_stride) {
+                                  uint32_t encoding, uint8_t* packed, size_t packed_stride) {
   Normalise(&x, &y, &z);
   if (encoding != 0) StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
   else StoreXyz(x, y, z, out, stride, count);

@@ -106,7 +106,7 @@ SKINFFD_HOT void StoreBlock(__m512 x, __m512 y, __m512 z, float* out, size_t str
 // rounds of 128-bit shuffles); 4 full-line stores, or a strided scalar store
 // for other strides and the last partial block.
 SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out, size_t stride, uint32_t count,
-                        bool stream) {
+                             bool stream) {
   if (stride == 4 && count == kBlock) {
     const __m512 t0 = _mm512_unpacklo_ps(x, y), t1 = _mm512_unpackhi_ps(x, y);
     const __m512 t2 = _mm512_unpacklo_ps(z, w), t3 = _mm512_unpackhi_ps(z, w);
@@ -139,7 +139,7 @@ SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out,
 // Quantises 16 unit vectors (w: 0 for normals) in a packed encoding and
 // stores `count` (kernel.h, StorePackedWords).
 SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
-                          uint32_t count) {
+                               uint32_t count) {
   const __m512 one = _mm512_set1_ps(1.0f), minus_one = _mm512_set1_ps(-1.0f);
   const __m512 scale = _mm512_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
   auto q = [&](__m512 v, __m512 s) {
