@@ -147,15 +147,15 @@ struct CharacterFixture {
   AlignedFloats positions, normals;
 };
 
-CharacterFixture& GetCharacterFixture(uint32_t drivers) {
-  static std::map<uint32_t, std::unique_ptr<CharacterFixture>> cache;
-  auto& slot = cache[drivers];
+CharacterFixture& GetCharacterFixture(uint32_t drivers, runtime::DeltaPrecision precision) {
+  static std::map<std::pair<uint32_t, runtime::DeltaPrecision>, std::unique_ptr<CharacterFixture>> cache;
+  auto& slot = cache[{drivers, precision}];
   if (!slot) {
     slot = std::make_unique<CharacterFixture>();
     testing::RegionRigOptions o;
     o.drivers = drivers;
     slot->rig = testing::MakeRegionRig(o);
-    if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer).ok()) std::abort();
+    if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer, {precision}).ok()) std::abort();
     testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
     for (const runtime::Driver& d : slot->rig.drivers)
       if (slot->euler[3 * d.joint + d.axis] == 0.0f) std::abort();  // all active
@@ -165,8 +165,9 @@ CharacterFixture& GetCharacterFixture(uint32_t drivers) {
   return *slot;
 }
 
-void RunCharacter(benchmark::State& state, uint32_t drivers, int threads, runtime::SimdLevel level) {
-  CharacterFixture& f = GetCharacterFixture(drivers);
+void RunCharacter(benchmark::State& state, uint32_t drivers, runtime::DeltaPrecision precision, int threads,
+                  runtime::SimdLevel level) {
+  CharacterFixture& f = GetCharacterFixture(drivers, precision);
   runtime::EvaluatorOptions options;
   options.max_threads = threads;
   options.simd_level = level;
@@ -574,14 +575,19 @@ void RegisterAll() {
                                            .c_str(),
                                        [=](benchmark::State& s) { RunTangents(s, V, D, tangents, 1, L); })
               ->UseRealTime();
+  // The correctives' deltas as floats and as halves (DeltaPrecision).
   for (uint32_t D : {0u, 60u})
-    for (int T : {1, 2})
-      for (SimdLevel L : levels)
-        benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + "/threads:" +
-                                      std::to_string(T) + "/" + runtime::SimdLevelName(L))
-                                         .c_str(),
-                                     [=](benchmark::State& s) { RunCharacter(s, D, T, L); })
-            ->UseRealTime();
+    for (runtime::DeltaPrecision P : {runtime::DeltaPrecision::kFloat, runtime::DeltaPrecision::kHalf})
+      for (int T : {1, 2})
+        for (SimdLevel L : levels) {
+          if (D == 0 && P == runtime::DeltaPrecision::kHalf) continue;  // no deltas
+          const std::string deltas = D == 0 ? "" : P == runtime::DeltaPrecision::kHalf ? "/half" : "/float";
+          benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + deltas + "/threads:" +
+                                        std::to_string(T) + "/" + runtime::SimdLevelName(L))
+                                           .c_str(),
+                                       [=](benchmark::State& s) { RunCharacter(s, D, P, T, L); })
+              ->UseRealTime();
+        }
   // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
   // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
   for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {

@@ -81,9 +81,10 @@ SimdLevel ResolveLevel(SimdLevel requested) {
 
 }  // namespace
 
-Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out) {
+Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out, const DeformerOptions& options) {
   SKINFFD_RETURN_IF_ERROR(ValidateRig(rig));
   std::unique_ptr<Deformer> deformer(new Deformer(rig));
+  deformer->delta_precision_ = options.deltas;
   uint32_t basis_count = 0;
   for (const Driver& d : rig.drivers) basis_count += DriverBasisCount(d);
   deformer->basis_count_ = basis_count;
@@ -172,11 +173,12 @@ void Deformer::Repack() {
   // (as stored: normal deltas scaled) delta at one of its vertices, so a
   // driver costs nothing per frame in the blocks it does not move. Entries
   // are appended block by block, basis functions ascending.
-  // Stored as halves (kernel.h): each group's largest magnitude, as stored,
-  // sets its power-of-two scale.
+  // As halves (kernel.h), each group's largest magnitude, as stored, sets
+  // its power-of-two scale.
+  const bool half = delta_precision_ == DeltaPrecision::kHalf;
   const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_values = rows * kBlock;
   float largest[3] = {0, 0, 0};
-  for (size_t d = 0; d < D; ++d)
+  for (size_t d = 0; half && d < D; ++d)
     for (uint32_t v = 0; v < V; ++v)
       for (int c = 0; c < 3; ++c) {
         const size_t x = d * 3 * size_t(V) + 3 * v + c;
@@ -192,6 +194,7 @@ void Deformer::Repack() {
   block_basis_start_.assign(size_t(block_count_) + 1, 0u);
   block_basis_.clear();
   block_deltas_.clear();
+  block_deltas_half_.clear();
   std::vector<float> entry(entry_values);
   for (uint32_t b = 0; b < block_count_; ++b) {
     block_basis_start_[b] = uint32_t(block_basis_.size());
@@ -219,12 +222,17 @@ void Deformer::Repack() {
       }
       if (!nonzero) continue;
       block_basis_.push_back(uint32_t(d));
-      for (size_t x = 0; x < entry_values; ++x)
-        block_deltas_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
+      if (half) {
+        for (size_t x = 0; x < entry_values; ++x)
+          block_deltas_half_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
+      } else {
+        block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
+      }
     }
   }
   block_basis_start_[block_count_] = uint32_t(block_basis_.size());
   block_deltas_.shrink_to_fit();
+  block_deltas_half_.shrink_to_fit();
 }
 
 double Deformer::kernel_bytes_per_vertex() const {
@@ -237,7 +245,8 @@ double Deformer::kernel_bytes_per_vertex() const {
                          (has_tangents() ? padded * 6.0 + 2.0 * block_count_ / double(vertex_count()) : 0.0);
   // Every entry's deltas and basis id, and each block's start index.
   const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
-  const double ffd = double(block_deltas_.size() * sizeof(uint16_t) + block_basis_.size() * sizeof(uint32_t) +
+  const double ffd = double(block_deltas_.size() * sizeof(float) + block_deltas_half_.size() * sizeof(uint16_t) +
+                            block_basis_.size() * sizeof(uint32_t) +
                             starts * sizeof(uint32_t)) /
                      double(vertex_count());
   return blocked + ffd;
@@ -428,8 +437,12 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.joints = df.block_joints_.data();
   a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
-  a.deltas = df.block_deltas_.data();
-  for (int g = 0; g < 3; ++g) a.delta_scale[g] = df.delta_scales_[g];
+  if (df.delta_precision_ == DeltaPrecision::kHalf) {
+    a.deltas_half = df.block_deltas_half_.data();
+    for (int g = 0; g < 3; ++g) a.delta_scale[g] = df.delta_scales_[g];
+  } else {
+    a.deltas = df.block_deltas_.data();
+  }
   a.delta_start = df.block_basis_start_.data();
   a.delta_basis = df.block_basis_.data();
   a.delta_normals = df.has_normals();

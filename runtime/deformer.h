@@ -86,13 +86,28 @@ struct MeshOutput {
   bool wants_tangents() const { return !tangents.empty() || packed_tangents.encoding != DirectionEncoding::kFloat; }
 };
 
+// How the precomputed corrective deltas are stored for the vertex kernel.
+enum class DeltaPrecision : uint8_t {
+  kFloat,  // the rig's float deltas: the same result as the exporter and the fitter
+  // IEEE binary16 with a power-of-two scale per group (positions, normals,
+  // tangents): half the bytes, so a frame with many local drivers reads
+  // half the memory; each delta within 2^-11 of its float (relative), so a
+  // vertex's correction within 2^-11 of the sum of its deltas' magnitudes.
+  kHalf,
+};
+
+struct DeformerOptions {
+  DeltaPrecision deltas = DeltaPrecision::kFloat;
+};
+
 class Deformer {
  public:
   // Validates the rig (ValidateRig) and precomputes the corrective deltas.
   // The rig's arrays must outlive the Deformer.
-  static Status Create(const Rig& rig, std::unique_ptr<Deformer>* out);
+  static Status Create(const Rig& rig, std::unique_ptr<Deformer>* out, const DeformerOptions& options = {});
 
   const Rig& rig() const { return rig_; }
+  DeltaPrecision delta_precision() const { return delta_precision_; }
   uint32_t vertex_count() const { return rig_.vertex_count; }
   uint32_t joint_count() const { return rig_.skeleton.joint_count; }
   bool has_normals() const { return !rig_.rest_normals.empty(); }
@@ -149,7 +164,9 @@ class Deformer {
   // normals, tangents).
   std::vector<uint32_t> block_basis_start_;
   std::vector<uint32_t> block_basis_;
-  AlignedVector<uint16_t> block_deltas_;
+  DeltaPrecision delta_precision_ = DeltaPrecision::kFloat;
+  AlignedVector<float> block_deltas_;           // DeltaPrecision::kFloat
+  AlignedVector<uint16_t> block_deltas_half_;   // kHalf: times delta_scales_
   float delta_scales_[3] = {1, 1, 1};
 };
 

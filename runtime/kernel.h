@@ -19,9 +19,10 @@
 //   is non-zero (exactly) at some vertex of the block, positions or normals,
 //   in ascending basis order; entry e is basis function delta_basis[e] and
 //   its deltas are
-//   deltas      [e][c][16] IEEE binary16 (half) values, c = x, y, z of
-//               positions, then (if the rig has normals) of normals, then (if
-//               it has tangents) of tangents; group g (positions, normals,
+//   deltas      [e][c][16] floats, c = x, y, z of positions, then (if the
+//               rig has normals) of normals, then (if it has tangents) of
+//               tangents; or, with DeltaPrecision::kHalf, the same as IEEE
+//               binary16 values (deltas_half), group g (positions, normals,
 //               tangents) stored divided by delta_scale[g], a power of two
 //               (exact) that puts the group's largest magnitude in
 //               [2^14, 2^15), so none overflows and each keeps 11
@@ -31,14 +32,14 @@
 //   A vertex whose deltas are all zero in a block that has entries gets
 //   p + a * 0 = p: the same bits as without the FFD.
 // Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
-// and u16 joints. The FFD adds 12 (6 without normals) per entry per vertex
-// of its block, and 4 bytes per entry and per block of indices (the starts
-// are not read when no basis function is active). The 100k-vertex benchmark
-// is bound by the last-level cache's bandwidth on the development machine,
-// so bytes are time there; so is the FFD of the Character benchmark's 60
-// local drivers (9 entries per block): with float deltas (216 bytes per
-// vertex) reading half of them cut the FFD's time by 45% (measured), which
-// is why they are halves.
+// and u16 joints. The FFD adds 24 (12 without normals; half that as halves)
+// per entry per vertex of its block, and 4 bytes per entry and per block of
+// indices (the starts are not read when no basis function is active). The
+// 100k-vertex benchmark is bound by the last-level cache's bandwidth on the
+// development machine, so bytes are time there; so is the FFD of the
+// Character benchmark's 60 local drivers (9 entries per block, 216 bytes of
+// float deltas per vertex): reading half of them cut the FFD's time by 45%
+// (measured), which is what the half-precision layout is for.
 // Joints and weights are split in registers by shifts and an AND (no
 // shuffle: the vector permute port is the AVX-512 kernel's bottleneck).
 // Permute indices ignore the bits above the joint, so they are not masked.
@@ -104,8 +105,9 @@ struct Args {
   const uint32_t* weights = nullptr;
   // FFD (see above): per block, its entries; an entry whose basis function's
   // activation is exactly 0 this frame is skipped (its deltas not read).
-  const uint16_t* deltas = nullptr;       // binary16
-  float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents: what the stored halves are multiplied by
+  const float* deltas = nullptr;  // float layout; or
+  const uint16_t* deltas_half = nullptr;  // binary16, each group times delta_scale[g]
+  float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents (halves only)
   const uint32_t* delta_start = nullptr;  // block count + 1
   const uint32_t* delta_basis = nullptr;  // per entry
   bool delta_normals = false;             // entries hold normal deltas after positions
@@ -139,7 +141,7 @@ struct Args {
   uint32_t joints_per_row() const { return 32 / joint_bits; }
   uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
   uint32_t weight_rows() const { return (influences + 1) / 2; }
-  // Values (halves) per entry of the delta array.
+  // Values (floats or halves) per entry of the delta array.
   size_t DeltaEntryValues() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
   // Block b's entries [*begin, *end): empty when no basis function is active.
   void DeltaEntries(uint32_t b, uint32_t* begin, uint32_t* end) const {

@@ -53,7 +53,7 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
 // once (12 registers at kRows = 6), so an entry's activation is looked up
 // and tested once per call; tangents take a second call, since 9 rows would
 // not fit the 16 registers.
-template <uint32_t kFirst, uint32_t kRows>
+template <uint32_t kFirst, uint32_t kRows, bool kHalf>
 SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
                            float (*moved)[kBlock]) {
   const size_t delta_entry = a.DeltaEntryValues();
@@ -64,14 +64,22 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_e
   for (uint32_t e = entry_begin; e < entry_end; ++e) {
     const float angle = a.activations[a.delta_basis[e]];
     if (angle == 0.0f) continue;
-    __m256 w[3];  // per group of 3 rows: the activation times the group's scale
-    for (uint32_t g = kFirst / 3; g < (kFirst + kRows) / 3; ++g) w[g - kFirst / 3] = _mm256_set1_ps(angle * a.delta_scale[g]);
-    const uint16_t* dd = a.deltas + e * delta_entry + kFirst * kBlock;
-    for (uint32_t r = 0; r < kRows; ++r)
-      for (uint32_t h = 0; h < 2; ++h) {
-        const __m128i halves = _mm_load_si128(reinterpret_cast<const __m128i*>(dd + r * kBlock + 8 * h));
-        v[r][h] = _mm256_fmadd_ps(w[r / 3], _mm256_cvtph_ps(halves), v[r][h]);
-      }
+    const size_t first = e * delta_entry + kFirst * kBlock;
+    if constexpr (kHalf) {
+      __m256 w[kRows / 3];  // per group of 3 rows: the activation times the group's scale
+      for (uint32_t g = 0; g < kRows / 3; ++g) w[g] = _mm256_set1_ps(angle * a.delta_scale[kFirst / 3 + g]);
+      for (uint32_t r = 0; r < kRows; ++r)
+        for (uint32_t h = 0; h < 2; ++h) {
+          const __m128i halves =
+              _mm_load_si128(reinterpret_cast<const __m128i*>(a.deltas_half + first + r * kBlock + 8 * h));
+          v[r][h] = _mm256_fmadd_ps(w[r / 3], _mm256_cvtph_ps(halves), v[r][h]);
+        }
+    } else {
+      const __m256 w = _mm256_set1_ps(angle);
+      for (uint32_t r = 0; r < kRows; ++r)
+        for (uint32_t h = 0; h < 2; ++h)
+          v[r][h] = _mm256_fmadd_ps(w, _mm256_load_ps(a.deltas + first + r * kBlock + 8 * h), v[r][h]);
+    }
   }
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[kFirst + r] + 8 * h, v[r][h]);
@@ -241,8 +249,13 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     if constexpr (kTangents)
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
     if (entry_begin < entry_end) {
-      AddDeltas<0, kNormals ? 6 : 3>(a, entry_begin, entry_end, pb, moved);
-      if constexpr (kTangents) AddDeltas<6, 3>(a, entry_begin, entry_end, pb, moved);
+      if (a.deltas_half != nullptr) {
+        AddDeltas<0, kNormals ? 6 : 3, true>(a, entry_begin, entry_end, pb, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, true>(a, entry_begin, entry_end, pb, moved);
+      } else {
+        AddDeltas<0, kNormals ? 6 : 3, false>(a, entry_begin, entry_end, pb, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, false>(a, entry_begin, entry_end, pb, moved);
+      }
     }
 
     // The padded lanes of the last block have weight 0: blending all 16

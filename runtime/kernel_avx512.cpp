@@ -179,12 +179,48 @@ SKINFFD_HOT __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
   return _mm512_mul_ps(y0, _mm512_fnmadd_ps(half_len2_y0, y0, _mm512_set1_ps(1.5f)));
 }
 
+// A block's FFD entries [begin, end) with non-zero activation, added to its
+// positions, normals and tangents: float deltas, or halves (vcvtph2ps) times
+// their group's scale (kernel.h).
+template <bool kHalf, bool kNormals, bool kTangents>
+SKINFFD_HOT void AddEntries(const Args& a, uint32_t begin, uint32_t end, __m512& px, __m512& py, __m512& pz,
+                            __m512& nx, __m512& ny, __m512& nz, __m512& tx, __m512& ty, __m512& tz) {
+  const size_t delta_entry = a.DeltaEntryValues();
+  for (uint32_t e = begin; e < end; ++e) {
+    const float activation = a.activations[a.delta_basis[e]];
+    if (activation == 0.0f) continue;
+    const size_t first = e * delta_entry;
+    auto row = [&](int r) {
+      if constexpr (kHalf)
+        return _mm512_cvtph_ps(_mm256_load_si256(reinterpret_cast<const __m256i*>(a.deltas_half + first + r * kBlock)));
+      else
+        return _mm512_load_ps(a.deltas + first + r * kBlock);
+    };
+    auto weight = [&](int group) { return _mm512_set1_ps(kHalf ? activation * a.delta_scale[group] : activation); };
+    const __m512 ap = weight(0);
+    px = _mm512_fmadd_ps(ap, row(0), px);
+    py = _mm512_fmadd_ps(ap, row(1), py);
+    pz = _mm512_fmadd_ps(ap, row(2), pz);
+    if constexpr (kNormals) {
+      const __m512 an = weight(1);
+      nx = _mm512_fmadd_ps(an, row(3), nx);
+      ny = _mm512_fmadd_ps(an, row(4), ny);
+      nz = _mm512_fmadd_ps(an, row(5), nz);
+    }
+    if constexpr (kTangents) {
+      const __m512 at = weight(2);
+      tx = _mm512_fmadd_ps(at, row(6), tx);
+      ty = _mm512_fmadd_ps(at, row(7), ty);
+      tz = _mm512_fmadd_ps(at, row(8), tz);
+    }
+  }
+}
+
 template <int kMode, bool kNormals, bool kTangents, uint32_t kK>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kJointBits = 8, kPerRow = 32 / kJointBits;  // J <= 64: u8 indices
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const Fetch<kMode> fetch{a.skin};
-  const size_t delta_entry = a.DeltaEntryValues();
   const __m512i low16 = _mm512_set1_epi32(0xffff);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
@@ -219,28 +255,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, &tx, &ty, &tz);
     uint32_t entry_begin, entry_end;
     a.DeltaEntries(b, &entry_begin, &entry_end);
-    for (uint32_t e = entry_begin; e < entry_end; ++e) {
-      const float activation = a.activations[a.delta_basis[e]];
-      if (activation == 0.0f) continue;
-      const uint16_t* dd = a.deltas + e * delta_entry;
-      // Row r's 16 halves as floats (vcvtph2ps).
-      auto row = [&](int r) { return _mm512_cvtph_ps(_mm256_load_si256(reinterpret_cast<const __m256i*>(dd + r * kBlock))); };
-      const __m512 ap = _mm512_set1_ps(activation * a.delta_scale[0]);
-      px = _mm512_fmadd_ps(ap, row(0), px);
-      py = _mm512_fmadd_ps(ap, row(1), py);
-      pz = _mm512_fmadd_ps(ap, row(2), pz);
-      if constexpr (kNormals) {
-        const __m512 an = _mm512_set1_ps(activation * a.delta_scale[1]);
-        nx = _mm512_fmadd_ps(an, row(3), nx);
-        ny = _mm512_fmadd_ps(an, row(4), ny);
-        nz = _mm512_fmadd_ps(an, row(5), nz);
-      }
-      if constexpr (kTangents) {
-        const __m512 at = _mm512_set1_ps(activation * a.delta_scale[2]);
-        tx = _mm512_fmadd_ps(at, row(6), tx);
-        ty = _mm512_fmadd_ps(at, row(7), ty);
-        tz = _mm512_fmadd_ps(at, row(8), tz);
-      }
+    if (a.deltas_half != nullptr) {
+      AddEntries<true, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);
+    } else {
+      AddEntries<false, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);
     }
     const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));
     const __m512 oy = _mm512_fmadd_ps(m[6], pz, _mm512_fmadd_ps(m[5], py, _mm512_fmadd_ps(m[4], px, m[7])));

@@ -53,6 +53,13 @@ void StorePacked(const float* x, const float* y, const float* z, const float* w,
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 
+// Delta value x of the entry array as a float (kernel.h): a float, or a
+// half times its group's scale.
+inline float Delta(const Args& a, size_t x, int group) {
+  if (a.deltas != nullptr) return a.deltas[x];
+  return a.delta_scale[group] * FloatFromHalf(a.deltas_half[x]);
+}
+
 }  // namespace
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
@@ -78,9 +85,7 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       for (uint32_t e = entry_begin; e < entry_end; ++e) {
         const float angle = a.activations[a.delta_basis[e]];
         if (angle == 0.0f) continue;
-        const float weight = angle * a.delta_scale[0];
-        const uint16_t* dd = a.deltas + e * delta_entry;
-        for (int c = 0; c < 3; ++c) q[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
+        for (int c = 0; c < 3; ++c) q[c] += angle * Delta(a, e * delta_entry + c * kBlock + i, 0);
       }
       const Float4 p = column[0] * q[0] + column[1] * q[1] + column[2] * q[2] + column[3];
       ox[i] = p[0];
@@ -92,9 +97,7 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         for (uint32_t e = entry_begin; e < entry_end; ++e) {
           const float angle = a.activations[a.delta_basis[e]];
           if (angle == 0.0f) continue;
-          const float weight = angle * a.delta_scale[1];
-          const uint16_t* dd = a.deltas + e * delta_entry + 3 * kBlock;
-          for (int c = 0; c < 3; ++c) n[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
+          for (int c = 0; c < 3; ++c) n[c] += angle * Delta(a, e * delta_entry + 3 * kBlock + c * kBlock + i, 1);
         }
         const Float4 r = column[0] * n[0] + column[1] * n[1] + column[2] * n[2];
         nx[i] = r[0];
@@ -107,9 +110,7 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         for (uint32_t e = entry_begin; e < entry_end; ++e) {
           const float angle = a.activations[a.delta_basis[e]];
           if (angle == 0.0f) continue;
-          const float weight = angle * a.delta_scale[2];
-          const uint16_t* dd = a.deltas + e * delta_entry + 6 * kBlock;
-          for (int c = 0; c < 3; ++c) t[c] += weight * FloatFromHalf(dd[c * kBlock + i]);
+          for (int c = 0; c < 3; ++c) t[c] += angle * Delta(a, e * delta_entry + 6 * kBlock + c * kBlock + i, 2);
         }
         const Float4 r = column[0] * t[0] + column[1] * t[1] + column[2] * t[2];
         tx[i] = r[0];

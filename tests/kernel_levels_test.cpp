@@ -15,6 +15,7 @@
 
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
+#include "runtime/skeleton_pose.h"
 #include "runtime_rigs.h"
 
 namespace skinffd::runtime {
@@ -73,11 +74,10 @@ TEST(KernelLevels, ReportsLevels) {
     EXPECT_EQ(Evaluator(*deformer, EvaluatorOptions{.simd_level = l}).simd_level(), l);
 }
 
-// Every supported SIMD level against the scalar kernel on `rig` at `pose`:
-// with and without normals, packed and strided, cached and streaming stores.
-void ExpectLevelsMatchScalar(const testing::TestRig& rig, const EulerPose& pose) {
-  std::unique_ptr<Deformer> deformer;
-  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+// Every supported SIMD level against the scalar kernel on `deformer` at
+// `pose`: with and without normals, packed and strided, cached and streaming
+// stores.
+void ExpectLevelsMatchScalar(const std::unique_ptr<Deformer>& deformer, const EulerPose& pose) {
   for (bool normals : {true, false}) {
     for (size_t stride : {size_t(3), size_t(4)}) {
       std::vector<float> ref_p, ref_n;
@@ -100,6 +100,16 @@ void ExpectLevelsMatchScalar(const testing::TestRig& rig, const EulerPose& pose)
         }
       }
     }
+  }
+}
+
+// The same with the deltas stored as floats and as halves.
+void ExpectLevelsMatchScalar(const testing::TestRig& rig, const EulerPose& pose) {
+  for (DeltaPrecision precision : {DeltaPrecision::kFloat, DeltaPrecision::kHalf}) {
+    SCOPED_TRACE(precision == DeltaPrecision::kHalf ? "half deltas" : "float deltas");
+    std::unique_ptr<Deformer> deformer;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer, {precision}).ok());
+    ExpectLevelsMatchScalar(deformer, pose);
   }
 }
 
@@ -165,6 +175,61 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
                                       << " keys=" << c.table_keys.size());
     ExpectLevelsMatchScalar(rig, EulerPose{euler, translations});
   }
+}
+
+// Half-precision deltas against float ones, at every level, on a rig of
+// local drivers: each stored delta is within 2^-11 of its float (relative),
+// so a vertex's correction moves by at most 2^-11 sum_f |a_f| |delta_f| per
+// component in bind space, and by at most sqrt(3) times that once skinned
+// (the blended matrix is a convex combination of rotations: no scale in
+// this rig). Plus float rounding.
+TEST(KernelLevels, HalfDeltasStayWithinTheirBound) {
+  testing::RegionRigOptions o;
+  o.cells = {3, 3, 2};
+  o.cell_vertices = 5;
+  o.drivers = 12;
+  o.seed = 5;
+  const testing::TestRig rig = testing::MakeRegionRig(o);
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 9, &euler, &translations);
+  std::unique_ptr<Deformer> exact, half;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &exact).ok());
+  ASSERT_TRUE(Deformer::Create(rig.view(), &half, {DeltaPrecision::kHalf}).ok());
+  const uint32_t V = exact->vertex_count();
+  // sum_f |a_f| max_c |delta_f(v, c)| per vertex, from the float deltas.
+  std::vector<double> spread(V, 0.0);
+  uint32_t f = 0;
+  for (const Driver& d : rig.drivers) {
+    std::vector<float> a(DriverBasisCount(d));
+    DriverBasisActivations<float>(d, rig.view().driver_keys.data(), DriverValueFromEuler(d, &euler[3 * d.joint]),
+                                  a.data());
+    for (float activation : a) {
+      for (uint32_t v = 0; v < V; ++v) {
+        double largest = 0;
+        for (int c = 0; c < 3; ++c)
+          largest = std::max(largest, double(std::abs(exact->delta_positions()[size_t(f) * 3 * V + 3 * v + c])));
+        spread[v] += std::abs(activation) * largest;
+      }
+      ++f;
+    }
+  }
+  double worst = 0;
+  for (SimdLevel level : SupportedLevels()) {
+    EvaluatorOptions options;
+    options.simd_level = level;
+    std::vector<float> p_exact, n_exact, p_half, n_half;
+    Evaluate(*exact, options, EulerPose{euler, translations}, true, 3, &p_exact, &n_exact);
+    Evaluate(*half, options, EulerPose{euler, translations}, true, 3, &p_half, &n_half);
+    for (uint32_t v = 0; v < V; ++v)
+      for (int c = 0; c < 3; ++c) {
+        const double got = std::abs(double(p_half[3 * v + c]) - p_exact[3 * v + c]);
+        const double bound = std::sqrt(3.0) * std::ldexp(spread[v], -11) + 1e-6 * (1 + std::abs(p_exact[3 * v + c]));
+        ASSERT_LE(got, bound) << "vertex " << v << " at " << SimdLevelName(level);
+        if (spread[v] > 0) worst = std::max(worst, got / (std::sqrt(3.0) * std::ldexp(spread[v], -11)));
+      }
+  }
+  // Not vacuous: the halves do move vertices, by a fair part of the bound.
+  EXPECT_GT(worst, 0.01);
 }
 
 TEST(KernelLevels, ThreadCountDoesNotChangeResultsAtAnyLevel) {
