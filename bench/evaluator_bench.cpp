@@ -20,6 +20,7 @@
 //                         rig, beside Single/V:2500000/..., one Evaluator over
 //                         as many vertices
 //        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
+//        Memory/copy/threads:2      the copy split over 2 threads
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
 // (kernel reads, output writes, and the write-allocate read of the output
 // unless streaming stores are used); DRAM, the achieved fraction of
@@ -506,17 +507,29 @@ void StreamCopy(const float* src, float* dst, size_t n) {
 #endif
 }
 
-// This machine's memory bandwidth, one thread, over buffers far larger than
-// any cache: the reference for the DRAM-bound case. Memory/copy writes as
-// many bytes as it reads, near the kernel's mix (30 B read, 24 written per
-// vertex at K = 4); bench_table.py divides each large case's bytes per
-// second by its rate.
-void RunMemory(benchmark::State& state, bool copy) {
+// This machine's memory bandwidth over buffers far larger than any cache:
+// the reference for the DRAM-bound case. Memory/copy writes as many bytes as
+// it reads, near the kernel's mix (30 B read, 24 written per vertex at
+// K = 4); bench_table.py divides each large case's bytes per second by its
+// one-thread rate. Memory/copy/threads:2 splits the same copy over two
+// threads: its ratio to the one-thread row is as far as any DRAM-bound job
+// (a crowd whose outputs leave the cache) can scale on this machine.
+void RunMemory(benchmark::State& state, bool copy, int threads = 1) {
   const size_t bytes = size_t(1) << 30;  // moved per iteration
   AlignedFloats src((copy ? bytes / 2 : bytes) / sizeof(float), 1.0f), dst(copy ? src.size() : 0, 0.0f);
+  const size_t n = src.size(), share = (n / size_t(threads) + 15) / 16 * 16;
   for (auto _ : state) {
-    if (copy) StreamCopy(src.data(), dst.data(), src.size());
-    else benchmark::DoNotOptimize(Sum(src.data(), src.size()));
+    if (copy && threads > 1) {
+#pragma omp parallel for num_threads(threads) schedule(static, 1)
+      for (int t = 0; t < threads; ++t) {
+        const size_t first = std::min(n, share * size_t(t)), last = std::min(n, first + share);
+        StreamCopy(src.data() + first, dst.data() + first, last - first);
+      }
+    } else if (copy) {
+      StreamCopy(src.data(), dst.data(), n);
+    } else {
+      benchmark::DoNotOptimize(Sum(src.data(), n));
+    }
     benchmark::ClobberMemory();
   }
   state.counters["bytes/s"] = benchmark::Counter(double(bytes), benchmark::Counter::kIsIterationInvariantRate);
@@ -528,6 +541,8 @@ void RegisterAll() {
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
   benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  benchmark::RegisterBenchmark("Memory/copy/threads:2", [](benchmark::State& s) { RunMemory(s, true, 2); })
+      ->UseRealTime();
   for (uint32_t J : {32u, 60u})
     for (bool reference : {true, false})
       benchmark::RegisterBenchmark(("FK/J:" + std::to_string(J) + (reference ? "/libm-reference" : "/runtime")).c_str(),
