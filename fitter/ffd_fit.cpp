@@ -562,6 +562,57 @@ void FfdProblem::SmoothnessTriplets(const std::vector<int64_t>& slot, std::vecto
   }
 }
 
+// The block's regularised matrix: the union of the data term's pattern, the
+// diagonal (the ridge) and the smoothness terms' patterns (all lower
+// triangles, rows ascending per column), by one merge walk per column. The
+// data values stay dense on the pattern (the ridge and the smoothness terms
+// only add to it: the data term fills nearly all of it); the diagonal and the
+// smoothness terms are kept as positions on the pattern with their values,
+// so a solve fills the matrix for any weights without a pass over
+// zeros. Cost: O(non-zeros).
+void FfdNormalEquations::MergeTerms(const Eigen::SparseMatrix<double>& d, const Eigen::SparseMatrix<double>& s,
+                                    const Eigen::SparseMatrix<double>& k, Block* block) {
+  const Eigen::Index n = d.cols();
+  Eigen::SparseMatrix<double>& m = block->matrix;
+  m = Eigen::SparseMatrix<double>(n, n);
+  const Eigen::Index bound = d.nonZeros() + n + s.nonZeros() + k.nonZeros();  // trimmed below
+  m.resizeNonZeros(bound);
+  block->data.assign(size_t(bound), 0.0);
+  block->diagonal.assign(size_t(n), 0);
+  block->smooth = {};
+  block->key = {};
+  int* outer = m.outerIndexPtr();
+  int* inner = m.innerIndexPtr();
+  int fill = 0;
+  for (Eigen::Index c = 0; c < n; ++c) {
+    outer[c] = fill;
+    int xd = d.outerIndexPtr()[c], xs = s.outerIndexPtr()[c], xk = k.outerIndexPtr()[c];
+    const int ed = d.outerIndexPtr()[c + 1], es = s.outerIndexPtr()[c + 1], ek = k.outerIndexPtr()[c + 1];
+    bool diagonal_done = false;
+    for (;;) {
+      // The next row of any term (the diagonal is row c, the column's first).
+      int row = diagonal_done ? INT32_MAX : int(c);
+      if (xd < ed) row = std::min(row, d.innerIndexPtr()[xd]);
+      if (xs < es) row = std::min(row, s.innerIndexPtr()[xs]);
+      if (xk < ek) row = std::min(row, k.innerIndexPtr()[xk]);
+      if (row == INT32_MAX) break;
+      inner[fill] = row;
+      if (row == int(c)) {
+        block->diagonal[size_t(c)] = fill;
+        diagonal_done = true;
+      }
+      if (xd < ed && d.innerIndexPtr()[xd] == row) block->data[size_t(fill)] = d.valuePtr()[xd++];
+      if (xs < es && s.innerIndexPtr()[xs] == row) block->smooth.push_back({fill, s.valuePtr()[xs++]});
+      if (xk < ek && k.innerIndexPtr()[xk] == row) block->key.push_back({fill, k.valuePtr()[xk++]});
+      ++fill;
+    }
+  }
+  outer[n] = fill;
+  m.data().resize(fill);
+  block->data.resize(size_t(fill));
+  block->data.shrink_to_fit();
+}
+
 Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
                             const FfdScales* scales, const FfdSolutionCache* reuse, size_t byte_limit) const {
   if (!g_) return Status::Error("FFD fit: the problem was not built");
@@ -733,7 +784,7 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
 
   // The memory estimate, before anything large is allocated: per shared
   // pattern entry 6 moment values, and up to 9 matrix entries (index and
-  // value, then the four terms' values on the pattern, and the largest
+  // value, then the data term's values on the pattern, and the largest
   // block's copy while it factorises).
   {
     size_t entries = 0;
@@ -741,7 +792,7 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       if (built(f))
         for (const auto& [f2, size] : partners[f]) entries += size;
     const size_t nonzeros = 9 * entries;
-    out->estimated_bytes_ = entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + 4 * sizeof(double));
+    out->estimated_bytes_ = entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + sizeof(double));
     if (out->estimated_bytes_ > byte_limit) {
       out->over_limit_ = true;
       return Status::Ok();
@@ -911,36 +962,7 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
       return band_key(block.unknowns[size_t(x)]) < band_key(block.unknowns[size_t(y)]);
     });
     const Eigen::SparseMatrix<double> d = extract(data, block), s = extract(smooth, block), k = extract(key, block);
-    Eigen::SparseMatrix<double> identity{d.rows(), d.cols()};
-    identity.setIdentity();
-    // Sparse sums keep the union of their operands' structure (no value is
-    // dropped), so each term's values land on the same pattern.
-    block.matrix = d + identity + s + k;
-    // Each term's values on the sum's pattern: both list a column's rows
-    // ascending, so one merge walk per column places them.
-    bool aligned = true;
-    auto values_on_pattern = [&](const Eigen::SparseMatrix<double>& term) {
-      const Eigen::SparseMatrix<double>& m = block.matrix;
-      std::vector<double> values(size_t(m.nonZeros()), 0.0);
-      for (Eigen::Index c = 0; c < m.outerSize(); ++c) {
-        int at = m.outerIndexPtr()[c];
-        const int end = m.outerIndexPtr()[c + 1];
-        for (int x = term.outerIndexPtr()[c]; x < term.outerIndexPtr()[c + 1]; ++x) {
-          while (at < end && m.innerIndexPtr()[at] < term.innerIndexPtr()[x]) ++at;
-          if (at == end || m.innerIndexPtr()[at] != term.innerIndexPtr()[x]) {
-            aligned = false;
-            return values;
-          }
-          values[size_t(at)] = term.valuePtr()[x];
-        }
-      }
-      return values;
-    };
-    block.data = values_on_pattern(d);
-    block.identity = values_on_pattern(identity);
-    block.smooth = values_on_pattern(s);
-    block.key = values_on_pattern(k);
-    if (!aligned) return Status::Error("FFD normal equations: a term's values do not align with the pattern");
+    FfdNormalEquations::MergeTerms(d, s, k, &block);
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
     for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
   }
@@ -1065,12 +1087,14 @@ Status FfdNormalEquations::Analyze() {
 size_t FfdNormalEquations::bytes() const {
   if (over_limit_) return estimated_bytes_;
   const size_t per_nonzero = sizeof(double) + sizeof(int);
-  // Per block: the matrix, its four terms' values and the factor; while a
-  // block factorises, the factoriser's permuted copy of the matrix.
+  // Per block: the matrix, the data term's values, the regularisation's
+  // positions and values, and the factor; while a block factorises, the
+  // factoriser's permuted copy of the matrix.
   size_t total = 0, largest = 0;
   for (const Block& b : blocks_) {
     const size_t nnz = size_t(b.matrix.nonZeros());
-    total += nnz * per_nonzero + 4 * nnz * sizeof(double) +
+    total += nnz * per_nonzero + b.data.size() * sizeof(double) + b.diagonal.size() * sizeof(int) +
+             (b.smooth.size() + b.key.size()) * sizeof(std::pair<int, double>) +
              (b.factor ? b.factor->symbolic_nonzeros() * sizeof(double) : 0);
     largest = std::max(largest, nnz * per_nonzero);
   }
@@ -1127,8 +1151,10 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
       WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix, b.band_order); });
     }
     double* values = b.matrix.valuePtr();
-    for (size_t x = 0; x < b.data.size(); ++x)
-      values[x] = b.data[x] + w.ridge * b.identity[x] + w.smooth * b.smooth[x] + w.key * b.key[x];
+    std::copy(b.data.begin(), b.data.end(), values);
+    for (const int at : b.diagonal) values[at] += w.ridge;
+    for (const auto& [at, value] : b.smooth) values[at] += w.smooth * value;
+    for (const auto& [at, value] : b.key) values[at] += w.key * value;
     WithCholmodSerial([&] { b.factor->factorize(b.matrix); });
     if (b.factor->info() == Eigen::Success) {
       WithCholmodSerial([&] { solution = b.factor->solve(b.rhs); });
@@ -1164,10 +1190,12 @@ Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
   Eigen::VectorXd rhs(n);
   for (const Block& b : blocks_) {
     if (b.cached) return Status::Error("FFD normal equations: the dense reference needs every block assembled");
+    std::vector<double> values = b.data;
+    for (const auto& [at, value] : b.smooth) values[size_t(at)] += w.smooth * value;
+    for (const auto& [at, value] : b.key) values[size_t(at)] += w.key * value;
     for (Eigen::Index col = 0; col < b.matrix.outerSize(); ++col)
       for (Eigen::Index x = b.matrix.outerIndexPtr()[col]; x < b.matrix.outerIndexPtr()[col + 1]; ++x)
-        N(b.unknowns[size_t(b.matrix.innerIndexPtr()[x])], b.unknowns[size_t(col)]) =
-            b.data[size_t(x)] + w.smooth * b.smooth[size_t(x)] + w.key * b.key[size_t(x)];
+        N(b.unknowns[size_t(b.matrix.innerIndexPtr()[x])], b.unknowns[size_t(col)]) = values[size_t(x)];
     for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[b.unknowns[i]] = b.rhs[Eigen::Index(i)];
   }
   N.diagonal().array() += w.ridge;

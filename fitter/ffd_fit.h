@@ -144,14 +144,20 @@ class FfdNormalEquations {
     std::string signature;
     bool cached = false;  // solutions come from reuse_; nothing below is built
     // The regularised matrix's pattern (lower triangle; data, identity,
-    // smoothness and key smoothness together) and each term's values on it,
-    // so a solve fills `matrix` in place for any weights.
+    // smoothness and key smoothness together) and each term on it, so a
+    // solve fills `matrix` in place for any weights: the data term's values
+    // on the whole pattern, the diagonal's positions (the ridge), and the
+    // smoothness terms' (position, value) pairs (MergeTerms).
     Eigen::SparseMatrix<double> matrix;
-    std::vector<double> data, identity, smooth, key;
+    std::vector<double> data;
+    std::vector<int> diagonal;
+    std::vector<std::pair<int, double>> smooth, key;
     Eigen::VectorXd rhs;
     std::unique_ptr<Factor> factor;
     std::vector<int> band_order;  // a fill-reducing order tried beside AMD (Assemble)
   };
+  static void MergeTerms(const Eigen::SparseMatrix<double>& data, const Eigen::SparseMatrix<double>& smooth,
+                         const Eigen::SparseMatrix<double>& key, Block* block);
   // The absolute weights of the regularisation terms.
   struct Weights {
     double ridge = 0, smooth = 0, key = 0;

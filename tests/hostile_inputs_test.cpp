@@ -1067,8 +1067,12 @@ TEST_F(Hostile, ArgumentErrorsAreOneLine) {
 // memory ends in the error line and exit code 1, and leaves no rig. Issue 16:
 // OpenBLAS's worker retried its buffer allocation forever under 150 MB and
 // the exit hung joining it; under 300 MB the supernodal factorisation's BLAS
-// call did the same (timeout's exit code 124 here). Not under the sanitizers,
-// whose shadow memory needs terabytes of address space.
+// call did the same (timeout's exit code 124 here). Under 300 MB the fit now
+// fits (simplicial, no BLAS), since the normal equations keep only the data
+// term's values on their pattern; a machine with more threads holds more
+// folds at once, so there either outcome is clean: the rig written, or the
+// error line and no rig. Not under the sanitizers, whose shadow memory needs
+// terabytes of address space.
 TEST_F(Hostile, FitUnderAnAddressSpaceLimitEndsInTheErrorLine) {
 #if defined(__SANITIZE_ADDRESS__)
   GTEST_SKIP() << "AddressSanitizer cannot run under ulimit -v";
@@ -1086,6 +1090,13 @@ TEST_F(Hostile, FitUnderAnAddressSpaceLimitEndsInTheErrorLine) {
     while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
     const int status = pclose(pipe);
     ASSERT_TRUE(WIFEXITED(status)) << output;
+    if (kib > 150000 && WEXITSTATUS(status) == 0) {
+      EXPECT_NE(output.find("wrote " + rig), std::string::npos) << output;
+      RigFile file;
+      EXPECT_TRUE(RigFile::Load(rig, &file).ok()) << output;
+      fs::remove(rig);
+      continue;
+    }
     EXPECT_EQ(WEXITSTATUS(status), 1) << output;
     const size_t last = output.rfind("skinffd: error: ");
     ASSERT_NE(last, std::string::npos) << output;
