@@ -19,6 +19,9 @@
 //                         CrowdEvaluator over 500 instances of one 5,000-vertex
 //                         rig, beside Single/V:2500000/..., one Evaluator over
 //                         as many vertices
+//        Deltas/V:20000/drivers:4/bspline:<l>^3/<box|whole-lattice-reference>
+//                         a rig's corrective deltas at load (Deformer::Create),
+//                         against the previous whole-lattice sum
 //        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
 //        Memory/copy/threads:2      the copy split over 2 threads
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
@@ -38,6 +41,9 @@
 #include <vector>
 
 #include <benchmark/benchmark.h>
+#if defined(_OPENMP)
+#include <omp.h>
+#endif
 #if defined(__SSE2__)
 #include <immintrin.h>
 #endif
@@ -45,6 +51,7 @@
 #include "runtime/crowd.h"
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
+#include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
 #include "runtime_rigs.h"
@@ -507,6 +514,61 @@ void StreamCopy(const float* src, float* dst, size_t n) {
 #endif
 }
 
+// Loading a rig: the corrective deltas of every driver basis function
+// (pose-independent, computed once by Deformer::Create). The runtime sums
+// over each vertex's box of control points (ComputeCorrectiveDeltas: 64 for
+// a cubic B-spline); the reference is the previous path, every control point
+// of the lattice per vertex through LatticeBasisWeights (weights and
+// gradients of all of them). Rows per lattice size: the cost of the
+// reference grows with it, the box's does not.
+void RunDeltas(benchmark::State& state, uint32_t divisions, bool reference) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 20000;
+  o.drivers = 4;
+  o.divisions = {divisions, divisions, divisions};
+  o.bspline = true;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  const runtime::Rig view = rig.view();
+  const size_t V = rig.vertex_count;
+  std::vector<float> dp(3 * V), dn(3 * V);
+  const runtime::Lattice& lattice = rig.lattices[0];
+  const uint32_t P = runtime::ControlPointCount(lattice);
+  double frame[12], to_lattice[12];
+  for (int x = 0; x < 12; ++x) frame[x] = (&lattice.frame.m[0][0])[x];
+  if (!rigmath::AffineInverse(frame, to_lattice)) std::abort();
+  std::vector<double> w(P), grad(3 * size_t(P));
+  for (auto _ : state) {
+    for (uint32_t d = 0; d < o.drivers; ++d) {
+      if (!reference) {
+        runtime::ComputeCorrectiveDeltas(view, d, 0, dp, dn);
+        continue;
+      }
+      const float* coefficients = &rig.coefficients[rig.drivers[d].coefficient_offset];
+      for (size_t v = 0; v < V; ++v) {
+        const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
+        double delta[3] = {0, 0, 0}, g[3][3] = {};
+        if (runtime::LatticeBasisWeights<double>(lattice, to_lattice, p, w, grad))
+          for (uint32_t k = 0; k < P; ++k)
+            for (int r = 0; r < 3; ++r) {
+              const double c = coefficients[3 * k + r];
+              delta[r] += w[k] * c;
+              for (int col = 0; col < 3; ++col) g[r][col] += c * grad[3 * k + col];
+            }
+        const float* n = &rig.rest_normals[3 * v];
+        for (int r = 0; r < 3; ++r) {
+          dp[3 * v + r] = float(delta[r]);
+          dn[3 * v + r] = float(-(g[0][r] * n[0] + g[1][r] * n[1] + g[2][r] * n[2]));
+        }
+      }
+    }
+    benchmark::DoNotOptimize(dp.data());
+    benchmark::DoNotOptimize(dn.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["vertices/s"] =
+      benchmark::Counter(double(V) * o.drivers, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 // This machine's memory bandwidth over buffers far larger than any cache:
 // the reference for the DRAM-bound case. Memory/copy writes as many bytes as
 // it reads, near the kernel's mix (30 B read, 24 written per vertex at
@@ -543,6 +605,23 @@ void RegisterAll() {
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy/threads:2", [](benchmark::State& s) { RunMemory(s, true, 2); })
       ->UseRealTime();
+  // One thread for both (the reference has no OpenMP loop).
+  for (uint32_t divisions : {2u, 8u, 16u})
+    for (bool reference : {true, false})
+      benchmark::RegisterBenchmark(("Deltas/V:20000/drivers:4/bspline:" + std::to_string(divisions) + "^3/" +
+                                    (reference ? "whole-lattice-reference" : "box"))
+                                       .c_str(),
+                                   [=](benchmark::State& s) {
+#if defined(_OPENMP)
+                                     const int threads = omp_get_max_threads();
+                                     omp_set_num_threads(1);
+#endif
+                                     RunDeltas(s, divisions, reference);
+#if defined(_OPENMP)
+                                     omp_set_num_threads(threads);
+#endif
+                                   })
+          ->UseRealTime();
   for (uint32_t J : {32u, 60u})
     for (bool reference : {true, false})
       benchmark::RegisterBenchmark(("FK/J:" + std::to_string(J) + (reference ? "/libm-reference" : "/runtime")).c_str(),

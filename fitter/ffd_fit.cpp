@@ -168,21 +168,9 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
     runtime::LatticeCoordinates(to_lattice, rest, stu);
     if (!runtime::InsideLattice(stu)) continue;
     g.inside[v] = 1;
-    constexpr uint32_t kMax = runtime::kMaxLatticeDivisions + 3;
-    double basis[3][kMax];
-    uint32_t first[3];
-    for (int a = 0; a < 3; ++a) {
-      if (bspline) {
-        runtime::CubicBSplineBasis<double>(lattice.divisions[a], stu[a], basis[a], nullptr);
-        // The four non-zero entries start at the span index (as the basis
-        // function computes it).
-        const double u = stu[a] * double(lattice.divisions[a]);
-        first[a] = uint32_t(std::clamp(int(u), 0, int(lattice.divisions[a]) - 1));
-      } else {
-        runtime::BernsteinBasis<double>(lattice.divisions[a], stu[a], basis[a], nullptr);
-        first[a] = 0;
-      }
-    }
+    double basis[3][runtime::kMaxLatticeDivisions + 3];
+    uint32_t first[3], count[3];
+    runtime::LatticeAxisBases<double>(lattice, stu, basis, nullptr, first, count);
     g.origin[v] = first[0] + g.grid[0] * (first[1] + g.grid[1] * first[2]);
     double* w = &g.weight[size_t(v) * g.box_size];
     for (uint32_t z = 0, x = 0; z < g.box[2]; ++z)

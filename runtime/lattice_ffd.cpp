@@ -21,21 +21,41 @@ void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, st
   const bool want_normals = !delta_normals.empty() && !rig.rest_normals.empty();
   const bool want_tangents = !delta_tangents.empty() && !rig.rest_tangents.empty();
   const bool want_gradient = want_normals || want_tangents;
-  std::vector<double> weights(cp_count), gradients(want_gradient ? 3 * cp_count : 0);
+  const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1);
 
-#pragma omp parallel for schedule(static) firstprivate(weights, gradients)
+#pragma omp parallel for schedule(static)
   for (int64_t v = 0; v < int64_t(rig.vertex_count); ++v) {
     const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
     double d[3] = {0, 0, 0}, g[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
-    if (LatticeBasisWeights<double>(lattice, to_lattice, p, weights, gradients)) {
-      for (uint32_t k = 0; k < cp_count; ++k) {
-        for (int r = 0; r < 3; ++r) {
-          const double c = coefficients[3 * k + r];
-          d[r] += weights[k] * c;
-          if (want_gradient)
-            for (int col = 0; col < 3; ++col) g[r][col] += c * gradients[3 * k + col];
-        }
-      }
+    double stu[3];
+    LatticeCoordinates(to_lattice, p, stu);
+    if (InsideLattice(stu)) {
+      // Only the vertex's box: every other control point's weight and
+      // gradient are exactly zero, so the sums (in ascending control-point
+      // order, as over the whole lattice) are the same.
+      double basis[3][kMaxLatticeDivisions + 3], derivative[3][kMaxLatticeDivisions + 3];
+      uint32_t first[3], count[3];
+      LatticeAxisBases<double>(lattice, stu, basis, want_gradient ? derivative : nullptr, first, count);
+      const double *bs = basis[0], *bt = basis[1], *bu = basis[2];
+      const double *ds = derivative[0], *dt = derivative[1], *du = derivative[2];
+      for (uint32_t k = first[2]; k < first[2] + count[2]; ++k)
+        for (uint32_t j = first[1]; j < first[1] + count[1]; ++j)
+          for (uint32_t i = first[0]; i < first[0] + count[0]; ++i) {
+            const float* c = &coefficients[3 * (i + nx * (j + ny * size_t(k)))];
+            const double w = bs[i] * bt[j] * bu[k];
+            double grad[3] = {0, 0, 0};
+            if (want_gradient) {
+              // d/dstu, then the chain rule through the linear part of to_lattice.
+              const double g_stu[3] = {ds[i] * bt[j] * bu[k], bs[i] * dt[j] * bu[k], bs[i] * bt[j] * du[k]};
+              for (int col = 0; col < 3; ++col)
+                grad[col] = g_stu[0] * to_lattice[col] + g_stu[1] * to_lattice[4 + col] + g_stu[2] * to_lattice[8 + col];
+            }
+            for (int r = 0; r < 3; ++r) {
+              d[r] += w * double(c[r]);
+              if (want_gradient)
+                for (int col = 0; col < 3; ++col) g[r][col] += double(c[r]) * grad[col];
+            }
+          }
     }
     for (int r = 0; r < 3; ++r) delta_positions[3 * v + r] = float(d[r]);
     if (want_normals) {

@@ -99,6 +99,33 @@ bool InsideLattice(const T* stu) {
          stu[2] <= 1 + eps;
 }
 
+// The basis along each axis at lattice coordinates stu (inside the
+// lattice), with the range of control points where it can be non-zero:
+// first[a] .. first[a] + count[a] - 1 (4 for a cubic B-spline, from the span
+// index; every control point for Bernstein, whose support is global).
+// basis[a] and derivative[a] (if not null) hold ControlPointsAlong(a)
+// entries, zero outside the range. The basis of p's box is the tensor
+// product over the three ranges: O(64) terms for a B-spline lattice of any
+// size. Cost O(l + m + n) (Bernstein O(l^2 + m^2 + n^2)).
+template <typename T>
+void LatticeAxisBases(const Lattice& lattice, const T* stu, T (*basis)[kMaxLatticeDivisions + 3],
+                      T (*derivative)[kMaxLatticeDivisions + 3], uint32_t first[3], uint32_t count[3]) {
+  for (int a = 0; a < 3; ++a) {
+    const uint32_t l = lattice.divisions[a];
+    if (lattice.basis == LatticeBasis::kCubicBSpline) {
+      CubicBSplineBasis(l, stu[a], basis[a], derivative != nullptr ? derivative[a] : nullptr);
+      // The span index, as CubicBSplineBasis computes it.
+      const int j = static_cast<int>(stu[a] * T(l));
+      first[a] = uint32_t(j < 0 ? 0 : (j > int(l) - 1 ? int(l) - 1 : j));
+      count[a] = 4;
+    } else {
+      BernsteinBasis(l, stu[a], basis[a], derivative != nullptr ? derivative[a] : nullptr);
+      first[a] = 0;
+      count[a] = l + 1;
+    }
+  }
+}
+
 // Basis weight of every control point at p (ControlPointCount entries, index
 // i + nx*(j + ny*k), ControlPointsAlong) and, if `gradients` is not null, each weight's
 // gradient with respect to bind-space p (3 per control point). Returns false,
@@ -155,7 +182,8 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
 // multiply-adds per vertex and active basis function. delta_normals may be
 // empty (rig without normals). delta_tangents (3V, may be empty) is the
 // first-order change of the rest tangent, a direction in the surface, which
-// maps by F itself: G t. Cost O(V * control points).
+// maps by F itself: G t. Cost O(V * control points of a vertex's box): 64
+// per vertex for a B-spline lattice of any size, all for Bernstein.
 void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, std::span<float> delta_positions,
                              std::span<float> delta_normals, std::span<float> delta_tangents = {});
 

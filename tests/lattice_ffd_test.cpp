@@ -1,4 +1,5 @@
 // SPDX-License-Identifier: MIT
+#include <array>
 #include <cmath>
 #include <random>
 
@@ -138,6 +139,63 @@ TEST(LatticeFfd, ZeroCoefficientsAreTheIdentity) {
         }
     for (int c = 0; c < 3; ++c) EXPECT_NEAR(sum[c], p[c], 1e-9);
   }
+}
+
+// ComputeCorrectiveDeltas sums over each vertex's box only; the reference
+// sums over every control point of the lattice with LatticeBasisWeights
+// (weights and gradients of all of them, the definition of the FFD). The
+// terms it skips are exact zeros, so the deltas must be the same floats.
+void ExpectDeltasMatchTheWholeLatticeSum(bool bspline, std::array<uint32_t, 3> divisions) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 400;
+  o.divisions = divisions;
+  o.bspline = bspline;
+  o.tangents = true;
+  testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> unit(-0.2f, 0.2f);
+  for (float& c : rig.coefficients) c = unit(rng);
+  for (int c = 0; c < 3; ++c) rig.rest_positions[3 * 5 + c] = 100.0f;  // one vertex outside
+  const Rig view = rig.view();
+  const size_t V = rig.vertex_count;
+  std::vector<float> dp(3 * V), dn(3 * V), dt(3 * V);
+  ComputeCorrectiveDeltas(view, 0, 0, dp, dn, dt);
+
+  const Lattice& lattice = rig.lattices[0];
+  const uint32_t P = ControlPointCount(lattice);
+  double frame[12], to_lattice[12];
+  for (int x = 0; x < 12; ++x) frame[x] = (&lattice.frame.m[0][0])[x];
+  ASSERT_TRUE(rigmath::AffineInverse(frame, to_lattice));
+  std::vector<double> w(P), grad(3 * size_t(P));
+  size_t inside = 0;
+  for (size_t v = 0; v < V; ++v) {
+    const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
+    double d[3] = {0, 0, 0}, g[3][3] = {};
+    if (LatticeBasisWeights<double>(lattice, to_lattice, p, w, grad)) {
+      ++inside;
+      for (uint32_t k = 0; k < P; ++k)
+        for (int r = 0; r < 3; ++r) {
+          const double c = rig.coefficients[3 * k + r];
+          d[r] += w[k] * c;
+          for (int col = 0; col < 3; ++col) g[r][col] += c * grad[3 * k + col];
+        }
+    }
+    const float* n = &rig.rest_normals[3 * v];
+    const float* t = &rig.rest_tangents[4 * v];
+    for (int r = 0; r < 3; ++r) {
+      EXPECT_EQ(dp[3 * v + r], float(d[r])) << "vertex " << v;
+      EXPECT_EQ(dn[3 * v + r], float(-(g[0][r] * n[0] + g[1][r] * n[1] + g[2][r] * n[2]))) << "vertex " << v;
+      EXPECT_EQ(dt[3 * v + r], float(g[r][0] * t[0] + g[r][1] * t[1] + g[r][2] * t[2])) << "vertex " << v;
+    }
+  }
+  EXPECT_GT(inside, V / 2);  // the boxes were exercised, not only the outside branch
+  EXPECT_LT(inside, V);
+}
+
+TEST(LatticeFfd, BoxDeltasMatchTheWholeLatticeSum) {
+  ExpectDeltasMatchTheWholeLatticeSum(true, {5, 7, 4});
+  ExpectDeltasMatchTheWholeLatticeSum(true, {1, 1, 1});
+  ExpectDeltasMatchTheWholeLatticeSum(false, {2, 3, 4});
 }
 
 TEST(LatticeFfd, PointsOutsideTheLatticeDoNotMove) {
