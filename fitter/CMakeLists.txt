@@ -17,10 +17,12 @@ target_compile_definitions(skinffd_fitter PUBLIC EIGEN_DONT_PARALLELIZE)
 # its supernodal kernels call BLAS (OpenBLAS where installed).
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+# BLAS itself (the library CHOLMOD calls) for the Gram matrices' products.
+find_library(BLAS_LIBRARY blas REQUIRED)
 target_include_directories(skinffd_fitter PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(skinffd_fitter
   PUBLIC skinffd::runtime skinffd::formats Eigen3::Eigen OpenMP::OpenMP_CXX
-  PRIVATE ${CHOLMOD_LIBRARY})
+  PRIVATE ${CHOLMOD_LIBRARY} ${BLAS_LIBRARY})
 
 # Installed for the tools component (headers as "fitter/bake.h" under include/skinffd).
 target_include_directories(skinffd_fitter INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/skinffd>)

@@ -36,6 +36,47 @@ constexpr int kPairs[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
 constexpr int kPairIndex[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};
 }  // namespace
 
+// OpenBLAS's own threads are off: the fitter runs folds and blocks on its
+// OpenMP threads, and one BLAS thread per call keeps every result the same
+// whatever the thread count. A weak reference, so another BLAS links too.
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+
+namespace {
+void SingleThreadedBlas() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    if (openblas_set_num_threads != nullptr) openblas_set_num_threads(1);
+  });
+}
+}  // namespace
+
+// Whether BLAS may run: the address space left under RLIMIT_AS (ulimit -v)
+// holds OpenBLAS's buffers, 128 MiB per calling thread, with room to spare.
+// Short of that OpenBLAS retries its buffer allocation forever instead of
+// failing (measured: a default twist-arm fit under a 300 MB limit hung in
+// blas_memory_alloc), so the factorisation goes simplicial: no BLAS at all,
+// and an allocation failure ends in the error line like any other. Only then:
+// simplicial is about 6x slower on these nearly dense blocks (a default
+// twist-arm fit 32 s against 5.5 s, measured). Cost: one read of
+// /proc/self/statm when a limit is set.
+bool BlasHasRoom() {
+  rlimit limit{};
+  if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return true;
+  size_t pages = 0;
+  if (FILE* f = std::fopen("/proc/self/statm", "r")) {
+    if (std::fscanf(f, "%zu", &pages) != 1) pages = 0;
+    std::fclose(f);
+  }
+  const size_t used = pages * size_t(sysconf(_SC_PAGESIZE));
+  const size_t needed = (size_t(omp_get_num_procs()) + 1) * (size_t(128) << 20) + (size_t(256) << 20);
+  return used < limit.rlim_cur && limit.rlim_cur - used >= needed;
+}
+
+// The Fortran BLAS interface (the same library CHOLMOD calls).
+extern "C" void dgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k,
+                       const double* alpha, const double* a, const int* lda, const double* b, const int* ldb,
+                       const double* beta, double* c, const int* ldc);
+
 // Everything about the fit that does not depend on the drivers.
 struct FfdProblem::Geometry {
   uint32_t E = 0, V = 0, P = 0, J = 0;
@@ -49,6 +90,8 @@ struct FfdProblem::Geometry {
   std::vector<uint32_t> origin;  // V: control-point index of the box's first corner
   std::vector<uint32_t> cells;    // the distinct origins, ascending
   std::vector<uint32_t> cell_of;  // V: index into cells
+  std::vector<uint32_t> cell_start, cell_vertices;  // each cell's inside vertices, ascending
+  bool blas_gram = true;  // ComputeGram by BLAS products per cell (FfdBuildOptions::gram_by_blas)
   std::vector<uint8_t> inside;   // V: the vertex lies in the lattice (else no support)
   std::vector<double> weight;    // V * box_size
   std::vector<uint32_t> box_offset;  // box_size: control-point index offset of box entry x
@@ -77,6 +120,8 @@ struct FfdProblem::Geometry {
 
   // Gram values of example e into `out` (6 * slots).
   void ComputeGram(uint32_t e, const std::vector<uint32_t>& pair_slots, std::vector<double>* out) const;
+  // The same, vertex by vertex, straight from the definition (no BLAS).
+  void ComputeGramPerVertex(uint32_t e, const std::vector<uint32_t>& pair_slots, std::vector<double>* out) const;
   // The slot of every box pair (x, y >= x) of every cell, row-major over the
   // upper triangle, so the Gram accumulation needs no search.
   void PairSlots(std::vector<uint32_t>* out) const;
@@ -87,7 +132,7 @@ struct FfdProblem::Geometry {
     return nb_slot[nb_start[k] + uint32_t(it - begin)];
   }
   size_t Bytes() const {
-    size_t b = weight.size() * 8 + origin.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 +
+    size_t b = weight.size() * 8 + origin.size() * 4 + cell_vertices.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 +
                (linear.size() + residual0.size() + projected.size()) * 8;
     for (const auto& g : gram) b += g.size() * 8;
     return b;
@@ -105,8 +150,54 @@ void FfdProblem::Geometry::PairSlots(std::vector<uint32_t>* out) const {
   }
 }
 
+// Per cell (the vertices sharing one box of control points), the box's
+// Gram matrices of all six pairs (a, b) at once, as one product:
+//   C = W^T [S_0 W | ... | S_5 W],  W: the cell's vertices x box weights,
+// S_p the diagonal of the pair's entry of A_ev^T A_ev per vertex; then the
+// upper triangle of each box x box block added to its slots. BLAS does the
+// products (about 2x the triangle's multiply-adds, at its speed), vertices
+// in chunks so the operands stay small.
 void FfdProblem::Geometry::ComputeGram(uint32_t e, const std::vector<uint32_t>& pair_slots,
                                        std::vector<double>* out) const {
+  if (!blas_gram || !BlasHasRoom()) return ComputeGramPerVertex(e, pair_slots, out);
+  SingleThreadedBlas();
+  out->assign(size_t(6) * slots, 0.0);
+  double* g = out->data();
+  const uint32_t B = box_size;
+  const size_t pairs = size_t(B) * (B + 1) / 2;
+  constexpr uint32_t kChunk = 128;
+  std::vector<double> w_chunk(size_t(kChunk) * B), u_chunk(size_t(kChunk) * 6 * B), c(size_t(6) * B * B);
+  for (size_t cell = 0; cell + 1 < cell_start.size(); ++cell) {
+    for (uint32_t begin = cell_start[cell]; begin < cell_start[cell + 1]; begin += kChunk) {
+      const int n = int(std::min(kChunk, cell_start[cell + 1] - begin));
+      for (int i = 0; i < n; ++i) {
+        const uint32_t v = cell_vertices[begin + uint32_t(i)];
+        const double* A = &linear[9 * (size_t(e) * V + v)];
+        const double* w = &weight[size_t(v) * B];
+        for (uint32_t x = 0; x < B; ++x) w_chunk[size_t(i) + size_t(n) * x] = w[x];
+        for (int p = 0; p < 6; ++p) {
+          const int a = kPairs[p][0], b = kPairs[p][1];
+          const double S = A[a] * A[b] + A[3 + a] * A[3 + b] + A[6 + a] * A[6 + b];
+          double* u = &u_chunk[size_t(n) * B * p];
+          for (uint32_t y = 0; y < B; ++y) u[size_t(i) + size_t(n) * y] = S * w[y];
+        }
+      }
+      const int m = int(B), cols = int(6 * B);
+      const double one = 1.0, beta = begin == cell_start[cell] ? 0.0 : 1.0;
+      dgemm_("T", "N", &m, &cols, &n, &one, w_chunk.data(), &n, u_chunk.data(), &n, &beta, c.data(), &m);
+    }
+    // c[x + B * (p * B + y)] = sum_v w_vx S_vp w_vy.
+    const uint32_t* s = &pair_slots[cell * pairs];
+    for (uint32_t x = 0; x < B; ++x)
+      for (uint32_t y = x; y < B; ++y, ++s) {
+        double* gs = g + size_t(6) * *s;
+        for (int p = 0; p < 6; ++p) gs[p] += c[x + size_t(B) * (size_t(p) * B + y)];
+      }
+  }
+}
+
+void FfdProblem::Geometry::ComputeGramPerVertex(uint32_t e, const std::vector<uint32_t>& pair_slots,
+                                                std::vector<double>* out) const {
   out->assign(size_t(6) * slots, 0.0);
   double* g = out->data();
   const size_t pairs = size_t(box_size) * (box_size + 1) / 2;
@@ -145,6 +236,7 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
   auto geometry = std::make_shared<Geometry>();
   Geometry& g = *geometry;
   g.E = E, g.V = V, g.P = P, g.J = J;
+  g.blas_gram = options.gram_by_blas;
   g.grid = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
             runtime::ControlPointsAlong(lattice, 2)};
   const bool bspline = lattice.basis == runtime::LatticeBasis::kCubicBSpline;
@@ -214,6 +306,14 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
     for (uint32_t v = 0; v < V; ++v)
       if (g.inside[v])
         g.cell_of[v] = uint32_t(std::lower_bound(origins.begin(), origins.end(), g.origin[v]) - origins.begin());
+    g.cell_start.assign(origins.size() + 1, 0);
+    for (uint32_t v = 0; v < V; ++v)
+      if (g.inside[v]) ++g.cell_start[g.cell_of[v] + 1];
+    for (size_t c = 0; c < origins.size(); ++c) g.cell_start[c + 1] += g.cell_start[c];
+    g.cell_vertices.resize(g.cell_start.back());
+    std::vector<uint32_t> fill(g.cell_start.begin(), g.cell_start.end() - 1);
+    for (uint32_t v = 0; v < V; ++v)
+      if (g.inside[v]) g.cell_vertices[fill[g.cell_of[v]]++] = v;
     std::vector<std::vector<uint32_t>> neighbours(P);
     for (uint32_t o : origins)
       for (uint32_t x = 0; x < g.box_size; ++x)
@@ -957,20 +1057,6 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   return Status::Ok();
 }
 
-// OpenBLAS's own threads are off: the fitter runs folds and blocks on its
-// OpenMP threads, and one BLAS thread per call keeps every result the same
-// whatever the thread count. A weak reference, so another BLAS links too.
-extern "C" void openblas_set_num_threads(int) __attribute__((weak));
-
-namespace {
-void SingleThreadedBlas() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    if (openblas_set_num_threads != nullptr) openblas_set_num_threads(1);
-  });
-}
-}  // namespace
-
 // CHOLMOD's supernodal factorisation opens OpenMP regions of its own (4
 // threads, compiled into Debian's library). Inside an active region of ours
 // they run serially (one active level); with no active region around them
@@ -985,28 +1071,6 @@ void WithCholmodSerial(Body&& body) {
   omp_set_max_active_levels(0);
   body();
   omp_set_max_active_levels(levels);
-}
-
-// Whether BLAS may run: the address space left under RLIMIT_AS (ulimit -v)
-// holds OpenBLAS's buffers, 128 MiB per calling thread, with room to spare.
-// Short of that OpenBLAS retries its buffer allocation forever instead of
-// failing (measured: a default twist-arm fit under a 300 MB limit hung in
-// blas_memory_alloc), so the factorisation goes simplicial: no BLAS at all,
-// and an allocation failure ends in the error line like any other. Only then:
-// simplicial is about 6x slower on these nearly dense blocks (a default
-// twist-arm fit 32 s against 5.5 s, measured). Cost: one read of
-// /proc/self/statm when a limit is set.
-bool BlasHasRoom() {
-  rlimit limit{};
-  if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return true;
-  size_t pages = 0;
-  if (FILE* f = std::fopen("/proc/self/statm", "r")) {
-    if (std::fscanf(f, "%zu", &pages) != 1) pages = 0;
-    std::fclose(f);
-  }
-  const size_t used = pages * size_t(sysconf(_SC_PAGESIZE));
-  const size_t needed = (size_t(omp_get_num_procs()) + 1) * (size_t(128) << 20) + (size_t(256) << 20);
-  return used < limit.rlim_cur && limit.rlim_cur - used >= needed;
 }
 
 // CHOLMOD's supernodal Cholesky (dense BLAS-3 kernels on the supernodes: the

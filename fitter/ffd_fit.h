@@ -83,6 +83,10 @@ struct FfdBuildOptions {
   // Per-example Gram matrices are kept while all of them fit in this many
   // bytes; beyond it each assembly recomputes them (O(V*s^2) per example).
   size_t gram_cache_bytes = size_t(512) << 20;
+  // The Gram matrices by BLAS products per cell of vertices sharing a box;
+  // false: vertex by vertex, the definition (also what runs when an
+  // address-space limit leaves BLAS no room).
+  bool gram_by_blas = true;
 };
 
 // Solutions of independent blocks of the normal equations, keyed by what

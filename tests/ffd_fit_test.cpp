@@ -1,8 +1,10 @@
 // SPDX-License-Identifier: MIT
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <memory>
 #include <random>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -180,6 +182,49 @@ TEST(FfdFit, SparseBlockSolveRecoversBSplineTables) {
 // A cross-validation fold reuses the blocks its left-out example does not
 // touch (here every key but the left-out one's): the result must be what a
 // fresh solve of the fold gives, and the reused blocks are not assembled.
+// The Gram matrices by BLAS products per cell of vertices (chunked when a
+// cell holds many) and by the per-vertex definition: each solve must be the
+// minimiser, judged by the objective computed from the residuals directly
+// (no Gram), at or below the generating coefficients' error; and the two
+// must agree. One cell of 1,500 vertices (a 1x1x1 B-spline: the chunked
+// product), and 2x3x2 (many small cells).
+TEST(FfdFit, GramProductsGiveTheMinimiserAtAnyCellSize) {
+  for (const std::array<uint32_t, 3> divisions : {std::array<uint32_t, 3>{1, 1, 1}, std::array<uint32_t, 3>{2, 3, 2}}) {
+    SCOPED_TRACE(std::to_string(divisions[0]) + "x" + std::to_string(divisions[1]) + "x" + std::to_string(divisions[2]));
+    testing::SyntheticRigOptions o;
+    o.vertices = 1500;
+    o.divisions = divisions;
+    o.bspline = true;
+    o.drivers = 2;
+    const BakedRig truth = testing::MakeSyntheticBakedRig(o);
+    const auto examples = ExamplesFromRig(truth, 10);
+    const std::vector<double> truth_c(truth.coefficients.begin(), truth.coefficients.end());
+    std::vector<double> solutions[2];
+    for (const bool blas : {true, false}) {
+      SCOPED_TRACE(blas ? "BLAS" : "per vertex");
+      FfdBuildOptions options;
+      options.gram_by_blas = blas;
+      FfdProblem problem;
+      ASSERT_TRUE(FfdProblem::Build(truth, truth.lattices[0], examples, &problem, options).ok());
+      ASSERT_TRUE(problem.SetDrivers(truth.drivers, truth.driver_keys, 7).ok());
+      std::vector<double>& c = solutions[blas];
+      ASSERT_TRUE(problem.SolveExact({1e-12, 0}, &c).ok());
+      const double zero_error = problem.Objective(std::vector<double>(c.size(), 0.0));
+      const double truth_error = problem.Objective(truth_c);
+      EXPECT_LT(truth_error, 1e-6 * zero_error);
+      EXPECT_LE(problem.Objective(c), truth_error * (1 + 1e-6) + 1e-10 * zero_error);
+    }
+    double largest = 0, apart = 0;
+    for (size_t i = 0; i < solutions[0].size(); ++i) {
+      largest = std::max(largest, std::abs(solutions[0][i]));
+      apart = std::max(apart, std::abs(solutions[0][i] - solutions[1][i]));
+    }
+    // Weakly determined coefficients (control points few vertices feel)
+    // carry the rounding of either order of summation.
+    EXPECT_LE(apart, 1e-4 * largest);
+  }
+}
+
 TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
   testing::SyntheticRigOptions o;
   o.vertices = 500;
