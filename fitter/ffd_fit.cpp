@@ -701,6 +701,46 @@ void FfdNormalEquations::MergeTerms(const Eigen::SparseMatrix<double>& d, const 
   block->data.shrink_to_fit();
 }
 
+// The symmetric permutation of the block's lower triangle into
+// Block::order: entry (r, c) moves to (max, min) of their new indices. Two
+// counting passes, by new row and then stably by new column, leave each
+// column's rows ascending; the data term's values and the diagonal's and
+// smoothness terms' positions follow their entries. O(non-zeros), once per
+// assembly.
+void FfdNormalEquations::PermuteToOrder(Block* block) {
+  Eigen::SparseMatrix<double>& m = block->matrix;
+  const int n = int(m.cols());
+  const size_t nnz = size_t(m.nonZeros());
+  std::vector<int> rank(static_cast<size_t>(n));
+  for (int x = 0; x < n; ++x) rank[block->order[size_t(x)]] = x;
+  std::vector<int> row(nnz), col(nnz);
+  for (int c = 0; c < n; ++c)
+    for (int x = m.outerIndexPtr()[c]; x < m.outerIndexPtr()[c + 1]; ++x) {
+      const int a = rank[size_t(m.innerIndexPtr()[x])], b = rank[size_t(c)];
+      row[size_t(x)] = std::max(a, b);
+      col[size_t(x)] = std::min(a, b);
+    }
+  std::vector<int> start(size_t(n) + 1, 0), by_row(nnz);
+  for (size_t x = 0; x < nnz; ++x) ++start[size_t(row[x]) + 1];
+  for (int r = 0; r < n; ++r) start[size_t(r) + 1] += start[size_t(r)];
+  for (size_t x = 0; x < nnz; ++x) by_row[size_t(start[size_t(row[x])]++)] = int(x);
+  std::fill(start.begin(), start.end(), 0);
+  for (size_t x = 0; x < nnz; ++x) ++start[size_t(col[x]) + 1];
+  for (int c = 0; c < n; ++c) start[size_t(c) + 1] += start[size_t(c)];
+  std::copy(start.begin(), start.end(), m.outerIndexPtr());
+  std::vector<int> moved(nnz);
+  for (const int x : by_row) moved[size_t(x)] = start[size_t(col[size_t(x)])]++;
+  std::vector<double> data(nnz);
+  for (size_t x = 0; x < nnz; ++x) {
+    m.innerIndexPtr()[moved[x]] = row[x];
+    data[size_t(moved[x])] = block->data[x];
+  }
+  block->data = std::move(data);
+  for (int& at : block->diagonal) at = moved[size_t(at)];
+  for (auto& term : {&block->smooth, &block->key})
+    for (auto& [at, value] : *term) at = moved[size_t(at)];
+}
+
 Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
                             const FfdScales* scales, const FfdSolutionCache* reuse, size_t byte_limit) const {
   if (!g_) return Status::Error("FFD fit: the problem was not built");
@@ -1028,12 +1068,14 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     sub.outerIndexPtr()[size] = fill;
     return sub;
   };
-  // Each built block's band order (Block::band_order): by control point
-  // along the lattice's longest axis first, then the next, so that a control
-  // point couples only with the few slabs its basis overlaps (a cubic
-  // B-spline: three either side). On a 4x16x4 B-spline table AMD's factor
-  // was 89% dense; the factorisation takes whichever of the two orders fills
-  // less.
+  // Each built block's matrix is stored in its band order (Block::order):
+  // by control point along the lattice's longest axis first, then the next,
+  // so that a control point couples only with the few slabs its basis
+  // overlaps (a cubic B-spline: three either side), and factorised in that
+  // order as it stands. On a 4x16x4 B-spline table AMD's factor held 13.8M
+  // non-zeros (89% dense) against the band's 6.5M; and a matrix already in
+  // its factorisation order is factorised with no permuted copy (CHOLMOD
+  // transposes a lower triangle twice per factorisation to permute it).
   std::array<uint32_t, 3> axes = {0, 1, 2};  // slowest first
   std::stable_sort(axes.begin(), axes.end(), [&](uint32_t x, uint32_t y) { return g.grid[x] > g.grid[y]; });
   auto band_key = [&](uint32_t i) {
@@ -1043,16 +1085,17 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   };
   for (FfdNormalEquations::Block& block : out->blocks_) {
     if (block.cached) continue;
-    std::vector<int>& order = block.band_order;
+    std::vector<uint32_t>& order = block.order;
     order.resize(block.unknowns.size());
-    for (size_t x = 0; x < order.size(); ++x) order[x] = int(x);
-    std::stable_sort(order.begin(), order.end(), [&](int x, int y) {
-      return band_key(block.unknowns[size_t(x)]) < band_key(block.unknowns[size_t(y)]);
+    for (size_t x = 0; x < order.size(); ++x) order[x] = uint32_t(x);
+    std::stable_sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) {
+      return band_key(block.unknowns[x]) < band_key(block.unknowns[y]);
     });
     const Eigen::SparseMatrix<double> d = extract(data, block), s = extract(smooth, block), k = extract(key, block);
     FfdNormalEquations::MergeTerms(d, s, k, &block);
+    FfdNormalEquations::PermuteToOrder(&block);
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
-    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[i]];
+    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[order[i]]];
   }
   return Status::Ok();
 }
@@ -1083,24 +1126,45 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
     if (BlasHasRoom()) SingleThreadedBlas();
     else cholmod().supernodal = CHOLMOD_SIMPLICIAL;
     cholmod().print = 0;
-    cholmod().nmethods = 2;
-    cholmod().method[0].ordering = CHOLMOD_GIVEN;
-    cholmod().method[1].ordering = CHOLMOD_AMD;
-    cholmod().postorder = 1;
+    cholmod().nmethods = 1;
   }
-  // analyzePattern with a fill-reducing order of our own to try beside AMD
-  // (CHOLMOD keeps the one whose factor has fewer non-zeros).
-  void AnalyzePattern(const Eigen::SparseMatrix<double>& matrix, std::vector<int>& order) {
+  // The matrix is in its band order already (Assemble): that order as it
+  // stands (natural, not postordered, which would permute it again: no
+  // permuted copy per factorisation), or AMD's (postordered) where it fills
+  // less, as on the whole character's regions (a band-only analysis held
+  // 746 MB against 386 MB on the Cesium Man walk, measured). AMD is not
+  // tried when the band's factor holds under kBandFill times the matrix's
+  // non-zeros: a B-spline lattice's band (2.2 on twist-arm's 4x16x4 table
+  // blocks, where AMD's was 4.7) or a dense block, which no order thins.
+  static constexpr double kBandFill = 3;
+  void AnalyzePattern(const Eigen::SparseMatrix<double>& matrix) {
     if (m_cholmodFactor != nullptr) {
       cholmod_free_factor(&m_cholmodFactor, &cholmod());
       m_cholmodFactor = nullptr;
     }
     cholmod_sparse A = Eigen::viewAsCholmod(matrix.selfadjointView<Eigen::Lower>());
-    m_cholmodFactor = cholmod_analyze_p(&A, order.empty() ? nullptr : order.data(), nullptr, 0, &cholmod());
+    cholmod().method[0].ordering = CHOLMOD_NATURAL;
+    cholmod().postorder = 0;
+    cholmod_factor* band = cholmod_analyze(&A, &cholmod());
+    const double band_fill = band != nullptr ? cholmod().lnz : INFINITY;
+    if (band_fill < kBandFill * double(matrix.nonZeros())) {
+      m_cholmodFactor = band;
+    } else {
+      AnalyzeAmd(A, band, band_fill);
+    }
     m_isInitialized = true;
     m_info = m_cholmodFactor != nullptr ? Eigen::Success : Eigen::NumericalIssue;
     m_analysisIsOk = m_cholmodFactor != nullptr;
     m_factorizationIsOk = false;
+  }
+  void AnalyzeAmd(cholmod_sparse& A, cholmod_factor* band, double band_fill) {
+    cholmod().method[0].ordering = CHOLMOD_AMD;
+    cholmod().postorder = 1;
+    cholmod_factor* amd = cholmod_analyze(&A, &cholmod());
+    const double amd_fill = amd != nullptr ? cholmod().lnz : INFINITY;
+    if (amd_fill < band_fill) std::swap(band, amd);
+    if (amd != nullptr) cholmod_free_factor(&amd, &cholmod());
+    m_cholmodFactor = band;
   }
   size_t symbolic_nonzeros() const {
     if (m_cholmodFactor == nullptr) return 0;
@@ -1130,7 +1194,7 @@ Status FfdNormalEquations::Analyze() {
   for (Block& b : blocks_) {
     if (b.cached || b.factor) continue;
     b.factor = std::make_unique<Factor>();
-    WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix, b.band_order); });
+    WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix); });
     if (b.factor->info() != Eigen::Success) return Status::Error("FFD normal equations: symbolic factorisation failed");
   }
   return Status::Ok();
@@ -1200,7 +1264,7 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
     }
     if (!b.factor) {
       b.factor = std::make_unique<Factor>();
-      WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix, b.band_order); });
+      WithCholmodSerial([&] { b.factor->AnalyzePattern(b.matrix); });
     }
     double* values = b.matrix.valuePtr();
     std::copy(b.data.begin(), b.data.end(), values);
@@ -1220,6 +1284,10 @@ Status FfdNormalEquations::Solve(const FfdRegularization& regularization, std::v
       solution = ldlt.solve(b.rhs);
     }
     if (!solution.allFinite()) status[size_t(i)] = Status::Error("FFD solve produced non-finite coefficients");
+    // Back from the matrix's order to the unknowns' (the cache's).
+    Eigen::VectorXd ascending(solution.size());
+    for (Eigen::Index x = 0; x < solution.size(); ++x) ascending[Eigen::Index(b.order[size_t(x)])] = solution[x];
+    solution = std::move(ascending);
   }
   for (size_t i = 0; i < blocks_.size(); ++i) {
     SKINFFD_RETURN_IF_ERROR(status[i]);
@@ -1245,10 +1313,15 @@ Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
     std::vector<double> values = b.data;
     for (const auto& [at, value] : b.smooth) values[size_t(at)] += w.smooth * value;
     for (const auto& [at, value] : b.key) values[size_t(at)] += w.key * value;
+    // The matrix's index x is unknown b.unknowns[b.order[x]]; both triangles
+    // (the order need not keep the lower one lower).
+    auto unknown = [&](Eigen::Index x) { return b.unknowns[b.order[size_t(x)]]; };
     for (Eigen::Index col = 0; col < b.matrix.outerSize(); ++col)
-      for (Eigen::Index x = b.matrix.outerIndexPtr()[col]; x < b.matrix.outerIndexPtr()[col + 1]; ++x)
-        N(b.unknowns[size_t(b.matrix.innerIndexPtr()[x])], b.unknowns[size_t(col)]) = values[size_t(x)];
-    for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[b.unknowns[i]] = b.rhs[Eigen::Index(i)];
+      for (Eigen::Index x = b.matrix.outerIndexPtr()[col]; x < b.matrix.outerIndexPtr()[col + 1]; ++x) {
+        const uint32_t r = unknown(b.matrix.innerIndexPtr()[x]), c = unknown(col);
+        N(r, c) = N(c, r) = values[size_t(x)];
+      }
+    for (size_t i = 0; i < b.unknowns.size(); ++i) rhs[unknown(Eigen::Index(i))] = b.rhs[Eigen::Index(i)];
   }
   N.diagonal().array() += w.ridge;
   const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(N);

@@ -158,8 +158,11 @@ class FfdNormalEquations {
     std::vector<std::pair<int, double>> smooth, key;
     Eigen::VectorXd rhs;
     std::unique_ptr<Factor> factor;
-    std::vector<int> band_order;  // a fill-reducing order tried beside AMD (Assemble)
+    // The matrix's, right-hand side's and solve's order: index x is unknown
+    // unknowns[order[x]] (the band order, Assemble).
+    std::vector<uint32_t> order;
   };
+  static void PermuteToOrder(Block* block);
   static void MergeTerms(const Eigen::SparseMatrix<double>& data, const Eigen::SparseMatrix<double>& smooth,
                          const Eigen::SparseMatrix<double>& key, Block* block);
   // The absolute weights of the regularisation terms.

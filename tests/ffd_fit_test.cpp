@@ -225,6 +225,44 @@ TEST(FfdFit, GramProductsGiveTheMinimiserAtAnyCellSize) {
   }
 }
 
+// The sparse blocks (stored and factorised in their band order, the ridge
+// and smoothness terms placed by position) against the dense reference:
+// one dense matrix over all unknowns in their own order, the ridge added to
+// its diagonal directly. With a ridge and both smoothness terms large
+// enough to move the solution, so a term on the wrong entries shows.
+TEST(FfdFit, BandOrderedBlocksSolveAsTheDenseReference) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 900;
+  o.divisions = {2, 3, 2};
+  o.bspline = true;
+  o.drivers = 2;
+  o.table_keys = {-0.5f, 0.0f, 0.5f, 0.9f};
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
+  const auto examples = ExamplesFromRig(truth, 8);
+  FfdProblem problem;
+  ASSERT_TRUE(
+      FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
+  for (const bool couple_keys : {false, true}) {
+    SCOPED_TRACE(couple_keys ? "keys coupled" : "keys apart");
+    FfdNormalEquations normal;
+    ASSERT_TRUE(problem.Assemble({}, couple_keys, &normal).ok());
+    EXPECT_GT(normal.blocks(), 0u);
+    const FfdRegularization r{1e-2, 1e-1, couple_keys ? 1e-1 : 0.0};
+    std::vector<double> sparse, dense, unregularised;
+    ASSERT_TRUE(normal.Solve(r, &sparse).ok());
+    ASSERT_TRUE(normal.SolveDense(r, &dense).ok());
+    ASSERT_TRUE(normal.Solve({1e-12, 0, 0}, &unregularised).ok());
+    double largest = 0, apart = 0, moved = 0;
+    for (size_t i = 0; i < dense.size(); ++i) {
+      largest = std::max(largest, std::abs(dense[i]));
+      apart = std::max(apart, std::abs(sparse[i] - dense[i]));
+      moved = std::max(moved, std::abs(unregularised[i] - dense[i]));
+    }
+    EXPECT_LE(apart, 1e-9 * largest);
+    EXPECT_GT(moved, 1e-3 * largest);  // the regularisation mattered
+  }
+}
+
 TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
   testing::SyntheticRigOptions o;
   o.vertices = 500;
