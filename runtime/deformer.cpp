@@ -437,7 +437,8 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.joints = df.block_joints_.data();
   a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
-  if (df.delta_precision_ == DeltaPrecision::kHalf) {
+  a.half_deltas = df.delta_precision_ == DeltaPrecision::kHalf;
+  if (a.half_deltas) {
     a.deltas_half = df.block_deltas_half_.data();
     for (int g = 0; g < 3; ++g) a.delta_scale[g] = df.delta_scales_[g];
   } else {

@@ -105,8 +105,12 @@ struct Args {
   const uint32_t* weights = nullptr;
   // FFD (see above): per block, its entries; an entry whose basis function's
   // activation is exactly 0 this frame is skipped (its deltas not read).
-  const float* deltas = nullptr;  // float layout; or
-  const uint16_t* deltas_half = nullptr;  // binary16, each group times delta_scale[g]
+  // The layout, stated (not inferred from which pointer is set): floats in
+  // `deltas`, or binary16 halves in `deltas_half`, each group times
+  // delta_scale[g].
+  bool half_deltas = false;
+  const float* deltas = nullptr;
+  const uint16_t* deltas_half = nullptr;
   float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents (halves only)
   const uint32_t* delta_start = nullptr;  // block count + 1
   const uint32_t* delta_basis = nullptr;  // per entry

@@ -249,7 +249,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     if constexpr (kTangents)
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
     if (entry_begin < entry_end) {
-      if (a.deltas_half != nullptr) {
+      if (a.half_deltas) {
         AddDeltas<0, kNormals ? 6 : 3, true>(a, entry_begin, entry_end, pb, moved);
         if constexpr (kTangents) AddDeltas<6, 3, true>(a, entry_begin, entry_end, pb, moved);
       } else {

@@ -255,7 +255,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, &tx, &ty, &tz);
     uint32_t entry_begin, entry_end;
     a.DeltaEntries(b, &entry_begin, &entry_end);
-    if (a.deltas_half != nullptr) {
+    if (a.half_deltas) {
       AddEntries<true, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);
     } else {
       AddEntries<false, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);

@@ -56,7 +56,7 @@ void StorePacked(const float* x, const float* y, const float* z, const float* w,
 // Delta value x of the entry array as a float (kernel.h): a float, or a
 // half times its group's scale.
 inline float Delta(const Args& a, size_t x, int group) {
-  if (a.deltas != nullptr) return a.deltas[x];
+  if (!a.half_deltas) return a.deltas[x];
   return a.delta_scale[group] * FloatFromHalf(a.deltas_half[x]);
 }
 
