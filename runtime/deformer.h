@@ -2,7 +2,8 @@
 // Deformer and Evaluator: LBS + FFD evaluation of a Rig, in the shape of an
 // ozz-animation job.
 //
-// - Deformer: built once per Rig (O(V * control points)); immutable after, so
+// - Deformer: built once per Rig (O(V * basis functions * a vertex's box of
+//   control points), 64 for a B-spline); immutable after, so
 //   any number of Evaluators on any threads may share it. It holds what does
 //   not depend on the pose: the per-vertex corrective deltas of each driver
 //   (see ComputeCorrectiveDeltas), so the FFD costs 3 multiply-adds per vertex
