@@ -77,9 +77,10 @@ extern "C" void dgemm_(const char* transa, const char* transb, const int* m, con
                        const double* alpha, const double* a, const int* lda, const double* b, const int* ldb,
                        const double* beta, double* c, const int* ldc);
 
-// Everything about the fit that does not depend on the drivers.
-struct FfdProblem::Geometry {
-  uint32_t E = 0, V = 0, P = 0, J = 0;
+// The part of the geometry that depends on the rest mesh and the lattice
+// only: what a refinement round, which changes the weights, keeps.
+struct FfdLatticeSupport {
+  uint32_t V = 0, P = 0;
   std::array<uint32_t, 3> grid{};  // control points per axis
   // Every vertex's basis support is a box of box[0] x box[1] x box[2]
   // control points (4x4x4 for cubic B-splines, the whole grid for
@@ -91,7 +92,6 @@ struct FfdProblem::Geometry {
   std::vector<uint32_t> cells;    // the distinct origins, ascending
   std::vector<uint32_t> cell_of;  // V: index into cells
   std::vector<uint32_t> cell_start, cell_vertices;  // each cell's inside vertices, ascending
-  bool blas_gram = true;  // ComputeGram by BLAS products per cell (FfdBuildOptions::gram_by_blas)
   std::vector<uint8_t> inside;   // V: the vertex lies in the lattice (else no support)
   std::vector<double> weight;    // V * box_size
   std::vector<uint32_t> box_offset;  // box_size: control-point index offset of box entry x
@@ -103,6 +103,21 @@ struct FfdProblem::Geometry {
   // slots; for each k its neighbours (both sides, ascending) with the slot.
   uint32_t slots = 0;
   std::vector<uint32_t> nb_start, nb_cp, nb_slot;
+  double diagonal = 1;  // of the rest mesh's bounding box
+  std::vector<float> rest;  // 3V: the rest positions it was built on
+
+  uint32_t SlotOf(uint32_t k, uint32_t k2) const {
+    const uint32_t* begin = &nb_cp[nb_start[k]];
+    const uint32_t* end = &nb_cp[nb_start[k + 1]];
+    const uint32_t* it = std::lower_bound(begin, end, k2);
+    return nb_slot[nb_start[k] + uint32_t(it - begin)];
+  }
+};
+
+// Everything about the fit that does not depend on the drivers.
+struct FfdProblem::Geometry : FfdLatticeSupport {
+  uint32_t E = 0, J = 0;
+  bool blas_gram = true;  // ComputeGram by BLAS products per cell (FfdBuildOptions::gram_by_blas)
   std::vector<float> euler;       // E*3J: the examples' angles, as the runtime reads them
   // The baked weights (K per vertex, dequantised) and the joints' parents,
   // for the drivers' supports.
@@ -116,7 +131,6 @@ struct FfdProblem::Geometry {
   // Per example: 6 values per slot (pair order kPairs) of U^T diag(S_e,ab) U,
   // S_e,ab[v] = (A_ev^T A_ev)[a, b]; empty when not cached.
   std::vector<std::vector<double>> gram;
-  double diagonal = 1;
 
   // Gram values of example e into `out` (6 * slots).
   void ComputeGram(uint32_t e, const std::vector<uint32_t>& pair_slots, std::vector<double>* out) const;
@@ -125,12 +139,6 @@ struct FfdProblem::Geometry {
   // The slot of every box pair (x, y >= x) of every cell, row-major over the
   // upper triangle, so the Gram accumulation needs no search.
   void PairSlots(std::vector<uint32_t>* out) const;
-  uint32_t SlotOf(uint32_t k, uint32_t k2) const {
-    const uint32_t* begin = &nb_cp[nb_start[k]];
-    const uint32_t* end = &nb_cp[nb_start[k + 1]];
-    const uint32_t* it = std::lower_bound(begin, end, k2);
-    return nb_slot[nb_start[k] + uint32_t(it - begin)];
-  }
   size_t Bytes() const {
     size_t b = weight.size() * 8 + origin.size() * 4 + cell_vertices.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 +
                (linear.size() + residual0.size() + projected.size()) * 8;
@@ -226,17 +234,15 @@ void FfdProblem::Geometry::ComputeGramPerVertex(uint32_t e, const std::vector<ui
   }
 }
 
-Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
-                         const std::vector<formats::Example>& examples, FfdProblem* out,
-                         const FfdBuildOptions& options) {
-  const runtime::Rig view = rig.view();
-  const uint32_t V = rig.vertex_count, J = view.skeleton.joint_count, K = rig.influences;
-  const uint32_t E = uint32_t(examples.size()), P = runtime::ControlPointCount(lattice);
-  if (E == 0) return Status::Error("FFD fit needs at least one example");
-  auto geometry = std::make_shared<Geometry>();
-  Geometry& g = *geometry;
-  g.E = E, g.V = V, g.P = P, g.J = J;
-  g.blas_gram = options.gram_by_blas;
+namespace {
+
+// The basis at every rest vertex, its transpose, the cells and the pattern.
+// Cost O(V * s + cells * s^2 log s).
+Status BuildLatticeSupport(const runtime::Rig& view, const runtime::Lattice& lattice, FfdLatticeSupport* out) {
+  FfdLatticeSupport& g = *out;
+  const uint32_t V = view.vertex_count, P = runtime::ControlPointCount(lattice);
+  g.V = V, g.P = P;
+  g.rest.assign(view.rest_positions.begin(), view.rest_positions.end());
   g.grid = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
             runtime::ControlPointsAlong(lattice, 2)};
   const bool bspline = lattice.basis == runtime::LatticeBasis::kCubicBSpline;
@@ -314,17 +320,37 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
     std::vector<uint32_t> fill(g.cell_start.begin(), g.cell_start.end() - 1);
     for (uint32_t v = 0; v < V; ++v)
       if (g.inside[v]) g.cell_vertices[fill[g.cell_of[v]]++] = v;
-    std::vector<std::vector<uint32_t>> neighbours(P);
+    // Per control point the cells whose box holds it, then the union of
+    // their boxes, each neighbour taken once (a stamp per thread: a control
+    // point lies in up to 64 boxes, which overlap).
+    std::vector<uint32_t> holding_start(P + 1, 0), holding(origins.size() * g.box_size);
     for (uint32_t o : origins)
-      for (uint32_t x = 0; x < g.box_size; ++x)
-        for (uint32_t y = 0; y < g.box_size; ++y) neighbours[o + g.box_offset[x]].push_back(o + g.box_offset[y]);
-    g.nb_start.assign(P + 1, 0);
-    for (uint32_t k = 0; k < P; ++k) {
-      auto& n = neighbours[k];
-      std::sort(n.begin(), n.end());
-      n.erase(std::unique(n.begin(), n.end()), n.end());
-      g.nb_start[k + 1] = g.nb_start[k] + uint32_t(n.size());
+      for (uint32_t x = 0; x < g.box_size; ++x) ++holding_start[o + g.box_offset[x] + 1];
+    for (uint32_t k = 0; k < P; ++k) holding_start[k + 1] += holding_start[k];
+    {
+      std::vector<uint32_t> fill_at(holding_start.begin(), holding_start.end() - 1);
+      for (uint32_t o : origins)
+        for (uint32_t x = 0; x < g.box_size; ++x) holding[fill_at[o + g.box_offset[x]]++] = o;
     }
+    std::vector<std::vector<uint32_t>> neighbours(P);
+#pragma omp parallel
+    {
+      std::vector<uint32_t> stamp(P, UINT32_MAX);
+#pragma omp for schedule(static)
+      for (int64_t k = 0; k < int64_t(P); ++k) {
+        std::vector<uint32_t>& n = neighbours[size_t(k)];
+        for (uint32_t h = holding_start[size_t(k)]; h < holding_start[size_t(k) + 1]; ++h)
+          for (uint32_t y = 0; y < g.box_size; ++y) {
+            const uint32_t k2 = holding[h] + g.box_offset[y];
+            if (stamp[k2] == uint32_t(k)) continue;
+            stamp[k2] = uint32_t(k);
+            n.push_back(k2);
+          }
+        std::sort(n.begin(), n.end());
+      }
+    }
+    g.nb_start.assign(P + 1, 0);
+    for (uint32_t k = 0; k < P; ++k) g.nb_start[k + 1] = g.nb_start[k] + uint32_t(neighbours[k].size());
     g.nb_cp.reserve(g.nb_start[P]);
     for (uint32_t k = 0; k < P; ++k) g.nb_cp.insert(g.nb_cp.end(), neighbours[k].begin(), neighbours[k].end());
     // Slots for k <= k' in order; the lower side reuses its mirror's slot.
@@ -336,6 +362,46 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
       for (uint32_t x = g.nb_start[k]; x < g.nb_start[k + 1]; ++x)
         if (g.nb_cp[x] < k) g.nb_slot[x] = g.SlotOf(g.nb_cp[x], k);
   }
+
+  g.diagonal = BoundingBoxDiagonal(std::vector<double>(view.rest_positions.begin(), view.rest_positions.end()));
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
+                         const std::vector<formats::Example>& examples, FfdProblem* out,
+                         const FfdBuildOptions& options) {
+  auto support = std::make_shared<FfdLatticeSupport>();
+  SKINFFD_RETURN_IF_ERROR(BuildLatticeSupport(rig.view(), lattice, support.get()));
+  return BuildOnSupport(rig, std::move(support), examples, out, options);
+}
+
+Status FfdProblem::Build(const BakedRig& rig, const FfdProblem& same_lattice,
+                         const std::vector<formats::Example>& examples, FfdProblem* out,
+                         const FfdBuildOptions& options) {
+  if (!same_lattice.g_) return Status::Error("FFD fit: the problem whose lattice is reused was not built");
+  const FfdLatticeSupport& support = *same_lattice.g_;
+  const runtime::Rig view = rig.view();
+  if (view.vertex_count != support.V ||
+      !std::equal(view.rest_positions.begin(), view.rest_positions.end(), support.rest.begin(), support.rest.end()))
+    return Status::Error("FFD fit: the lattice's basis was built on another rest mesh");
+  return BuildOnSupport(rig, std::make_shared<FfdLatticeSupport>(support), examples, out, options);
+}
+
+Status FfdProblem::BuildOnSupport(const BakedRig& rig, std::shared_ptr<FfdLatticeSupport> support,
+                                  const std::vector<formats::Example>& examples, FfdProblem* out,
+                                  const FfdBuildOptions& options) {
+  const runtime::Rig view = rig.view();
+  const uint32_t V = rig.vertex_count, J = view.skeleton.joint_count, K = rig.influences;
+  const uint32_t E = uint32_t(examples.size()), P = support->P;
+  if (E == 0) return Status::Error("FFD fit needs at least one example");
+  auto geometry = std::make_shared<Geometry>();
+  Geometry& g = *geometry;
+  static_cast<FfdLatticeSupport&>(g) = std::move(*support);
+  support.reset();
+  g.E = E, g.J = J;
+  g.blas_gram = options.gram_by_blas;
 
   // Blended skin matrix of every vertex in every example, from the runtime's
   // own forward kinematics and the baked weights.
@@ -400,7 +466,6 @@ Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
 #pragma omp parallel for schedule(dynamic, 1)
     for (int64_t e = 0; e < int64_t(E); ++e) g.ComputeGram(uint32_t(e), pair_slots, &g.gram[e]);
   }
-  g.diagonal = BoundingBoxDiagonal(std::vector<double>(view.rest_positions.begin(), view.rest_positions.end()));
   *out = FfdProblem{};
   out->g_ = std::move(geometry);
   return Status::Ok();
@@ -667,6 +732,7 @@ void FfdNormalEquations::MergeTerms(const Eigen::SparseMatrix<double>& d, const 
   m.resizeNonZeros(bound);
   block->data.assign(size_t(bound), 0.0);
   block->diagonal.assign(size_t(n), 0);
+  block->data_target.assign(size_t(d.nonZeros()), 0);
   block->smooth = {};
   block->key = {};
   int* outer = m.outerIndexPtr();
@@ -689,7 +755,10 @@ void FfdNormalEquations::MergeTerms(const Eigen::SparseMatrix<double>& d, const 
         block->diagonal[size_t(c)] = fill;
         diagonal_done = true;
       }
-      if (xd < ed && d.innerIndexPtr()[xd] == row) block->data[size_t(fill)] = d.valuePtr()[xd++];
+      if (xd < ed && d.innerIndexPtr()[xd] == row) {
+        block->data_target[size_t(xd)] = fill;
+        block->data[size_t(fill)] = d.valuePtr()[xd++];
+      }
       if (xs < es && s.innerIndexPtr()[xs] == row) block->smooth.push_back({fill, s.valuePtr()[xs++]});
       if (xk < ek && k.innerIndexPtr()[xk] == row) block->key.push_back({fill, k.valuePtr()[xk++]});
       ++fill;
@@ -737,6 +806,7 @@ void FfdNormalEquations::PermuteToOrder(Block* block) {
   }
   block->data = std::move(data);
   for (int& at : block->diagonal) at = moved[size_t(at)];
+  for (int& at : block->data_target) at = moved[size_t(at)];
   for (auto& term : {&block->smooth, &block->key})
     for (auto& [at, value] : *term) at = moved[size_t(at)];
 }
@@ -749,7 +819,11 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   const Geometry& g = *g_;
   const uint32_t P = g.P, F = F_;
   const size_t n = free_index_.size();
+  FfdNormalEquations previous = std::move(*out);  // refilled below if its structure is this one's
   *out = FfdNormalEquations{};
+  // Only its structure is needed: its values go before the new ones are summed.
+  previous.ReleaseFactorValues();
+  for (FfdNormalEquations::Block& block : previous.blocks_) std::vector<double>().swap(block.data);
   out->free_index_ = free_index_;
   out->coefficient_count_ = free_.size();
   out->couple_keys_ = couple_keys;
@@ -910,6 +984,35 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     return b >= 0 && !out->blocks_[size_t(b)].cached;
   };
 
+  // The structure: what the patterns, orders and block splits follow from
+  // (the lattice's pattern, the free coefficients, the coupled pairs and
+  // their shared patterns' sizes). Equal to `previous`'s: refilled.
+  {
+    uint64_t h = 14695981039346656037ull;  // FNV-1a over the words
+    auto mix = [&](uint64_t word) { h = (h ^ word) * 1099511628211ull; };
+    auto mix_all = [&](const auto& values) {
+      mix(values.size());
+      for (const auto v : values) mix(uint64_t(v));
+    };
+    mix(P), mix(couple_keys), mix(reuse != nullptr);
+    mix_all(free_index_), mix_all(g.nb_start), mix_all(g.nb_cp);
+    for (uint32_t f = 0; f < F; ++f) {
+      mix(partners[f].size());
+      for (const auto& [f2, size] : partners[f]) mix(f2), mix(size);
+    }
+    for (const FfdNormalEquations::Block& block : out->blocks_) mix_all(block.unknowns);
+    out->structure_ = h;
+  }
+  bool refill = reuse == nullptr && previous.structure_ == out->structure_ &&
+                previous.blocks_.size() == out->blocks_.size();
+  for (size_t b = 0; refill && b < out->blocks_.size(); ++b)
+    refill = previous.blocks_[b].unknowns == out->blocks_[b].unknowns && !previous.blocks_[b].cached &&
+             !previous.blocks_[b].order.empty();
+  if (refill && scales == nullptr) {
+    out->smooth_scale_ = previous.smooth_scale_;  // the regularisation's own: structural
+    out->key_scale_ = previous.key_scale_;
+  }
+
   // The memory estimate, before anything large is allocated: per shared
   // pattern entry 6 moment values, and up to 9 matrix entries (index and
   // value, then the data term's values on the pattern, and the largest
@@ -983,25 +1086,24 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
         }
   }
 
-  // The lower triangle in compressed columns, rows ascending: for column
-  // (f', k', b), rows (f >= f', k neighbour of k', a), row >= column. A
-  // cached block's columns stay empty. Each pair's moment is read in its
-  // visiting order: `cursor` is where the current k' starts in it.
-  std::vector<int> outer(n + 1, 0), inner;
-  std::vector<double> values;
-  double diagonal_sum = 0;
-  {
-    size_t bound = 0;
-    for (const auto& m : moments) bound += m.size() / 6 * 9;
-    inner.reserve(bound);
-    values.reserve(bound);
-  }
+  // Each block's data term, the lower triangle in compressed columns over
+  // its own unknowns (rows ascending): for column (f', k', b), rows (f >= f',
+  // k neighbour of k', a), row >= column; no entry couples two blocks, and
+  // each pair's moment belongs to one block, so blocks build in parallel.
+  // Each pair's moment is read in its visiting order: `cursor` is where the
+  // current k' starts in it. A refill writes the values where the last
+  // assembly put them (Block::data_target); the regularisation's positions
+  // and the symbolic factor stay.
+  std::vector<double> column_diagonal(n, 0.0);  // summed in column order below: as one sum
   std::vector<size_t> cursor(moments.size(), 0), next(moments.size(), 0);
   std::vector<int64_t> cursor_cp(moments.size(), -1);
-  for (size_t col = 0; col < n; ++col) {
-    const uint32_t ci = free_index_[col];
-    const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
-    if (built(f2)) {
+  auto block_data = [&](const FfdNormalEquations::Block& block, std::vector<int>* outer, std::vector<int>* inner,
+                        std::vector<double>* values) {
+    outer->assign(block.unknowns.size() + 1, 0);
+    for (size_t c = 0; c < block.unknowns.size(); ++c) {
+      const size_t col = block.unknowns[c];
+      const uint32_t ci = free_index_[col];
+      const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
       for (size_t p = 0; p < partners[f2].size(); ++p) {
         const uint32_t f = partners[f2][p].first, m = moment_of[f2][p];
         if (cursor_cp[m] != int64_t(k2)) {
@@ -1017,39 +1119,68 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
           for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
             const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
             if (row < 0) continue;
-            if (size_t(row) == col) diagonal_sum += sv[kPairIndex[a][b]];
-            inner.push_back(int(row));
-            values.push_back(sv[kPairIndex[a][b]]);
+            if (size_t(row) == col) column_diagonal[col] = sv[kPairIndex[a][b]];
+            if (inner != nullptr) inner->push_back(int(local[size_t(row)]));
+            values->push_back(sv[kPairIndex[a][b]]);
           }
         }
         next[m] = at;
       }
+      (*outer)[c + 1] = int(values->size());
     }
-    outer[col + 1] = int(inner.size());
-  }
-  std::vector<std::vector<double>>().swap(moments);
-  std::vector<Eigen::Triplet<double>> lattice_terms, key_terms;
-  SmoothnessTriplets(slot, &lattice_terms, couple_keys ? &key_terms : nullptr);
-  Eigen::SparseMatrix<double> data{Eigen::Index(n), Eigen::Index(n)}, smooth{Eigen::Index(n), Eigen::Index(n)},
-      key{Eigen::Index(n), Eigen::Index(n)};
-  data.resizeNonZeros(Eigen::Index(inner.size()));
-  std::copy(outer.begin(), outer.end(), data.outerIndexPtr());
-  std::copy(inner.begin(), inner.end(), data.innerIndexPtr());
-  std::copy(values.begin(), values.end(), data.valuePtr());
-  std::vector<int>().swap(inner);
-  std::vector<double>().swap(values);
-  smooth.setFromTriplets(lattice_terms.begin(), lattice_terms.end());
-  key.setFromTriplets(key_terms.begin(), key_terms.end());
-  if (scales == nullptr && n > 0) {
+  };
+  // A block's moments, once read (each pair's belongs to one block).
+  auto free_moments = [&](const FfdNormalEquations::Block& block) {
+    for (uint32_t i : block.unknowns)
+      for (const uint32_t m : moment_of[free_index_[i] / (3 * P)])
+        if (m != UINT32_MAX) std::vector<double>().swap(moments[m]);
+  };
+  auto set_scales = [&](const Eigen::SparseMatrix<double>* smooth, const Eigen::SparseMatrix<double>* key) {
+    if (scales != nullptr || n == 0) return;
+    double diagonal_sum = 0;
+    for (const double d : column_diagonal) diagonal_sum += d;
     out->data_scale_ = diagonal_sum / double(n);
-    out->smooth_scale_ = smooth.diagonal().sum() / double(n);
-    out->key_scale_ = key.diagonal().sum() / double(n);
+    if (smooth != nullptr) out->smooth_scale_ = smooth->diagonal().sum() / double(n);
+    if (key != nullptr) out->key_scale_ = key->diagonal().sum() / double(n);
     const std::string text = scale_text(out->data_scale_, out->smooth_scale_, out->key_scale_);
     for (FfdNormalEquations::Block& block : out->blocks_) block.signature += text;
+  };
+  if (refill) {
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int64_t b = 0; b < int64_t(out->blocks_.size()); ++b) {
+      FfdNormalEquations::Block& block = previous.blocks_[size_t(b)];
+      std::vector<int> outer;
+      std::vector<double> values;
+      block_data(out->blocks_[size_t(b)], &outer, nullptr, &values);
+      free_moments(block);
+      block.data.assign(size_t(block.matrix.nonZeros()), 0.0);
+      for (size_t y = 0; y < values.size(); ++y) block.data[size_t(block.data_target[y])] = values[y];
+      for (size_t i = 0; i < block.unknowns.size(); ++i)
+        block.rhs[Eigen::Index(i)] = rhs[block.unknowns[block.order[i]]];
+    }
+    set_scales(nullptr, nullptr);
+    for (size_t b = 0; b < out->blocks_.size(); ++b) {
+      previous.blocks_[b].signature = std::move(out->blocks_[b].signature);
+      out->blocks_[b] = std::move(previous.blocks_[b]);
+    }
+    out->refilled_ = true;
+    return Status::Ok();
   }
+  // Every block taken from the cache (a fold that leaves out no block's
+  // example): nothing to build. Only with `scales` given, so none to set.
+  if (std::all_of(out->blocks_.begin(), out->blocks_.end(),
+                  [](const FfdNormalEquations::Block& block) { return block.cached; }))
+    return Status::Ok();
+  std::vector<Eigen::Triplet<double>> lattice_terms, key_terms;
+  SmoothnessTriplets(slot, &lattice_terms, couple_keys ? &key_terms : nullptr);
+  Eigen::SparseMatrix<double> smooth{Eigen::Index(n), Eigen::Index(n)}, key{Eigen::Index(n), Eigen::Index(n)};
+  smooth.setFromTriplets(lattice_terms.begin(), lattice_terms.end());
+  key.setFromTriplets(key_terms.begin(), key_terms.end());
+  std::vector<Eigen::Triplet<double>>().swap(lattice_terms);
+  std::vector<Eigen::Triplet<double>>().swap(key_terms);
 
-  // Each built block's matrices: its unknowns keep their order and no entry
-  // couples two blocks, so its columns copy over as they are.
+  // A regularisation term's columns of one block: its unknowns keep their
+  // order and no entry couples two blocks, so the columns copy over.
   auto extract = [&](const Eigen::SparseMatrix<double>& m, const FfdNormalEquations::Block& block) {
     const Eigen::Index size = Eigen::Index(block.unknowns.size());
     Eigen::SparseMatrix<double> sub(size, size);
@@ -1083,7 +1214,9 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     const uint32_t xyz[3] = {k % g.grid[0], (k / g.grid[0]) % g.grid[1], k / (g.grid[0] * g.grid[1])};
     return std::tuple(xyz[axes[0]], xyz[axes[1]], xyz[axes[2]], f, a);
   };
-  for (FfdNormalEquations::Block& block : out->blocks_) {
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int64_t b = 0; b < int64_t(out->blocks_.size()); ++b) {
+    FfdNormalEquations::Block& block = out->blocks_[size_t(b)];
     if (block.cached) continue;
     std::vector<uint32_t>& order = block.order;
     order.resize(block.unknowns.size());
@@ -1091,12 +1224,23 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     std::stable_sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) {
       return band_key(block.unknowns[x]) < band_key(block.unknowns[y]);
     });
-    const Eigen::SparseMatrix<double> d = extract(data, block), s = extract(smooth, block), k = extract(key, block);
-    FfdNormalEquations::MergeTerms(d, s, k, &block);
+    Eigen::SparseMatrix<double> d(Eigen::Index(block.unknowns.size()), Eigen::Index(block.unknowns.size()));
+    {
+      std::vector<int> outer, inner;
+      std::vector<double> values;
+      block_data(block, &outer, &inner, &values);
+      d.resizeNonZeros(Eigen::Index(values.size()));
+      std::copy(outer.begin(), outer.end(), d.outerIndexPtr());
+      std::copy(inner.begin(), inner.end(), d.innerIndexPtr());
+      std::copy(values.begin(), values.end(), d.valuePtr());
+    }
+    free_moments(block);
+    FfdNormalEquations::MergeTerms(d, extract(smooth, block), extract(key, block), &block);
     FfdNormalEquations::PermuteToOrder(&block);
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
     for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[order[i]]];
   }
+  set_scales(&smooth, &key);
   return Status::Ok();
 }
 
@@ -1166,11 +1310,25 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
     if (amd != nullptr) cholmod_free_factor(&amd, &cholmod());
     m_cholmodFactor = band;
   }
+  // Frees the numeric factor, keeping the symbolic one (the next factorize
+  // needs no analysis).
+  void ReleaseValues() {
+    if (m_cholmodFactor != nullptr && m_factorizationIsOk) {
+      cholmod_change_factor(CHOLMOD_PATTERN, m_cholmodFactor->is_ll, m_cholmodFactor->is_super, true, true,
+                            m_cholmodFactor, &cholmod());
+      m_factorizationIsOk = false;
+    }
+  }
   size_t symbolic_nonzeros() const {
     if (m_cholmodFactor == nullptr) return 0;
     return size_t(m_cholmodFactor->is_super ? m_cholmodFactor->xsize : m_cholmodFactor->nzmax);
   }
 };
+
+void FfdNormalEquations::ReleaseFactorValues() {
+  for (Block& block : blocks_)
+    if (block.factor) block.factor->ReleaseValues();
+}
 
 FfdNormalEquations::FfdNormalEquations() = default;
 FfdNormalEquations::~FfdNormalEquations() = default;
@@ -1332,10 +1490,11 @@ Status FfdNormalEquations::SolveDense(const FfdRegularization& regularization,
 }
 
 Status FfdProblem::SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,
-                              std::span<const uint8_t> use) const {
-  FfdNormalEquations normal;
-  SKINFFD_RETURN_IF_ERROR(Assemble(use, regularization.key_smoothness > 0, &normal));
-  return normal.Solve(regularization, coefficients);
+                              std::span<const uint8_t> use, FfdNormalEquations* normal) const {
+  FfdNormalEquations local;
+  if (normal == nullptr) normal = &local;
+  SKINFFD_RETURN_IF_ERROR(Assemble(use, regularization.key_smoothness > 0, normal));
+  return normal->Solve(regularization, coefficients);
 }
 
 std::vector<GoldenStage> FfdProblem::SolveGolden(uint32_t sweeps, double relative_tolerance) const {

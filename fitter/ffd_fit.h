@@ -116,6 +116,8 @@ class FfdNormalEquations {
   // exceeded the byte limit; bytes() is then that estimate.
   bool over_limit() const { return over_limit_; }
   size_t blocks() const { return blocks_.size(); }
+  // Whether the last Assemble refilled equations of the same structure.
+  bool refilled() const { return refilled_; }
   // Stored non-zeros of the regularised normal matrix (lower triangle).
   size_t nonzeros() const;
   // The symbolic factorisation of every block (fill-reducing order, elimination
@@ -161,6 +163,10 @@ class FfdNormalEquations {
     // The matrix's, right-hand side's and solve's order: index x is unknown
     // unknowns[order[x]] (the band order, Assemble).
     std::vector<uint32_t> order;
+    // Per entry of the block's data term as the assembly produces it
+    // (column by column, in the unknowns' order), its position in `data`:
+    // where a refill of the same structure writes the new values.
+    std::vector<int> data_target;
   };
   static void PermuteToOrder(Block* block);
   static void MergeTerms(const Eigen::SparseMatrix<double>& data, const Eigen::SparseMatrix<double>& smooth,
@@ -170,6 +176,8 @@ class FfdNormalEquations {
     double ridge = 0, smooth = 0, key = 0;
   };
   Weights WeightsOf(const FfdRegularization& regularization) const;
+  // Frees the blocks' numeric factors, keeping their symbolic ones.
+  void ReleaseFactorValues();
   std::vector<Block> blocks_;
   std::vector<uint32_t> free_index_;
   size_t coefficient_count_ = 0;
@@ -178,6 +186,11 @@ class FfdNormalEquations {
   const FfdSolutionCache* reuse_ = nullptr;
   bool over_limit_ = false;
   size_t estimated_bytes_ = 0;
+  // A fingerprint of what determines the blocks' patterns (Assemble): an
+  // assembly into equations of the same structure refills their values and
+  // keeps their orders and symbolic factors.
+  uint64_t structure_ = 0;
+  bool refilled_ = false;
 };
 
 // Scales to measure the regularisation against, when several assemblies
@@ -185,6 +198,8 @@ class FfdNormalEquations {
 struct FfdScales {
   double data = 0, smooth = 0, key = 0;
 };
+
+struct FfdLatticeSupport;  // ffd_fit.cpp: the basis and pattern of a lattice on a rest mesh
 
 class FfdProblem {
  public:
@@ -195,6 +210,14 @@ class FfdProblem {
   // the problem share the geometry (immutable), so a copy with other drivers
   // is cheap.
   static Status Build(const BakedRig& rig, const runtime::Lattice& lattice,
+                      const std::vector<formats::Example>& examples, FfdProblem* out,
+                      const FfdBuildOptions& options = {});
+
+  // The same on `same_lattice`'s lattice and rest mesh, its basis and
+  // pattern copied rather than computed: for another weighting of one rest
+  // mesh (a refinement round), where only the skinning parts change. Cost
+  // O(E*V*(K + s^2)) with no pattern construction.
+  static Status Build(const BakedRig& rig, const FfdProblem& same_lattice,
                       const std::vector<formats::Example>& examples, FfdProblem* out,
                       const FfdBuildOptions& options = {});
 
@@ -253,13 +276,20 @@ class FfdProblem {
   // estimate (matrices and the moments they are summed from, before the
   // factor) exceeds `byte_limit`, nothing is built and out->over_limit() is
   // set. Cost O(E * co-active pairs * their shared pattern) plus O(nonzeros).
+  // When `out` holds an assembly of the same structure (the same lattice
+  // support, free coefficients, co-active basis functions and examples, no
+  // reuse), as in a refinement round where only the weights changed, its
+  // blocks keep their patterns, orders and symbolic factors and only the
+  // values are written.
   Status Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
                   const FfdScales* scales = nullptr, const FfdSolutionCache* reuse = nullptr,
                   size_t byte_limit = SIZE_MAX) const;
 
   // Assemble, then Solve: the minimum of Objective(c, use) + regularisation.
+  // `normal`, when given, holds the equations (and can be refilled by the
+  // next call on a problem of the same structure, see Assemble).
   Status SolveExact(const FfdRegularization& regularization, std::vector<double>* coefficients,
-                    std::span<const uint8_t> use = {}) const;
+                    std::span<const uint8_t> use = {}, FfdNormalEquations* normal = nullptr) const;
 
   // The paper's schedules, each coefficient searched by golden section on
   // [-bracket, bracket] (bracket: a displacement of one bounding-box diagonal
@@ -286,6 +316,9 @@ class FfdProblem {
   void SmoothnessTriplets(const std::vector<int64_t>& slot, std::vector<Eigen::Triplet<double>>* lattice,
                           std::vector<Eigen::Triplet<double>>* keys) const;
 
+  static Status BuildOnSupport(const BakedRig& rig, std::shared_ptr<FfdLatticeSupport> support,
+                               const std::vector<formats::Example>& examples, FfdProblem* out,
+                               const FfdBuildOptions& options);
   std::shared_ptr<const Geometry> g_;
   // Set by SetDrivers.
   uint32_t F_ = 0;  // basis functions, all drivers

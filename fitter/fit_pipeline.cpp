@@ -511,6 +511,7 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   std::vector<double> coefficients = ffd.coefficients, offsets;
   WeightSolution refined;
   RegionFfd regions = ffd.regions;
+  FfdNormalEquations normal;
   for (uint32_t round = 1; round <= options.rounds; ++round) {
     const auto start = Clock::now();
     if (selection.regional) SKINFFD_RETURN_IF_ERROR(RegionRestOffsets(set, weights.rig, regions, &offsets));
@@ -531,10 +532,13 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
       SKINFFD_RETURN_IF_ERROR(FitRegionFfd(set, reweighted, {}, selection.options, one_round, {}, &next_regions));
       BakeRegionFfd(next_regions, &candidate);
     } else {
-      SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, selection.lattice, selection.runtime_drivers,
-                                                selection.keys, set.examples, selection.axes_mask, &next,
-                                                selection.support));
-      SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients));
+      // Same lattice and rest mesh: only the skinning parts are rebuilt.
+      SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(reweighted, *current, set.examples, &next));
+      SKINFFD_RETURN_IF_ERROR(
+          next.SetDrivers(selection.runtime_drivers, selection.keys, selection.axes_mask, selection.support));
+      // From the second round on, the last round's equations are refilled
+      // (the same structure): no pattern, order or symbolic factor rebuilt.
+      SKINFFD_RETURN_IF_ERROR(next.SolveExact(selection.regularization, &next_coefficients, {}, &normal));
       BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, next_coefficients, &candidate);
     }
     StageReport report{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};

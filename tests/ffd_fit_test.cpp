@@ -225,19 +225,42 @@ TEST(FfdFit, GramProductsGiveTheMinimiserAtAnyCellSize) {
   }
 }
 
-// The sparse blocks (stored and factorised in their band order, the ridge
-// and smoothness terms placed by position) against the dense reference:
-// one dense matrix over all unknowns in their own order, the ridge added to
-// its diagonal directly. With a ridge and both smoothness terms large
-// enough to move the solution, so a term on the wrong entries shows.
-TEST(FfdFit, BandOrderedBlocksSolveAsTheDenseReference) {
+// Two table drivers (four keys, one the rest key) on a 2x3x2 B-spline
+// lattice around 900 vertices: several blocks, each large enough to band.
+testing::SyntheticRigOptions TwoTablesOnABSplineLattice() {
   testing::SyntheticRigOptions o;
   o.vertices = 900;
   o.divisions = {2, 3, 2};
   o.bspline = true;
   o.drivers = 2;
   o.table_keys = {-0.5f, 0.0f, 0.5f, 0.9f};
-  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
+  return o;
+}
+
+// `solved` equals the dense reference to 1e-9 of its largest coefficient,
+// and `other` (the solution without what the test varies) differs from it
+// by over 1e-3: what was varied mattered.
+void ExpectTheReferenceAndMoved(const std::vector<double>& solved, const std::vector<double>& reference,
+                                const std::vector<double>& other) {
+  ASSERT_EQ(solved.size(), reference.size());
+  ASSERT_EQ(other.size(), reference.size());
+  double largest = 0, apart = 0, moved = 0;
+  for (size_t i = 0; i < reference.size(); ++i) {
+    largest = std::max(largest, std::abs(reference[i]));
+    apart = std::max(apart, std::abs(solved[i] - reference[i]));
+    moved = std::max(moved, std::abs(other[i] - reference[i]));
+  }
+  EXPECT_LE(apart, 1e-9 * largest);
+  EXPECT_GT(moved, 1e-3 * largest);
+}
+
+// The sparse blocks (stored and factorised in their band order, the ridge
+// and smoothness terms placed by position) against the dense reference:
+// one dense matrix over all unknowns in their own order, the ridge added to
+// its diagonal directly. With a ridge and both smoothness terms large
+// enough to move the solution, so a term on the wrong entries shows.
+TEST(FfdFit, BandOrderedBlocksSolveAsTheDenseReference) {
+  const BakedRig truth = testing::MakeSyntheticBakedRig(TwoTablesOnABSplineLattice());
   const auto examples = ExamplesFromRig(truth, 8);
   FfdProblem problem;
   ASSERT_TRUE(
@@ -252,15 +275,59 @@ TEST(FfdFit, BandOrderedBlocksSolveAsTheDenseReference) {
     ASSERT_TRUE(normal.Solve(r, &sparse).ok());
     ASSERT_TRUE(normal.SolveDense(r, &dense).ok());
     ASSERT_TRUE(normal.Solve({1e-12, 0, 0}, &unregularised).ok());
-    double largest = 0, apart = 0, moved = 0;
-    for (size_t i = 0; i < dense.size(); ++i) {
-      largest = std::max(largest, std::abs(dense[i]));
-      apart = std::max(apart, std::abs(sparse[i] - dense[i]));
-      moved = std::max(moved, std::abs(unregularised[i] - dense[i]));
-    }
-    EXPECT_LE(apart, 1e-9 * largest);
-    EXPECT_GT(moved, 1e-3 * largest);  // the regularisation mattered
+    ExpectTheReferenceAndMoved(sparse, dense, unregularised);  // the regularisation mattered
   }
+}
+
+// A refinement round's path: the problem rebuilt for new weights on the
+// last one's lattice support (Build from `same_lattice`) and assembled into
+// the last one's equations, which keeps their patterns, orders and symbolic
+// factors and writes only the values. Against the dense reference on a
+// fresh build and a fresh assembly for the new weights.
+TEST(FfdFit, RefilledEquationsSolveAsAFreshAssemblyForNewWeights) {
+  const BakedRig truth = testing::MakeSyntheticBakedRig(TwoTablesOnABSplineLattice());
+  const auto examples = ExamplesFromRig(truth, 8);
+  // Other weights: each vertex's pulled toward its first joint.
+  std::vector<uint32_t> joints;
+  std::vector<double> weights;
+  DequantisedWeights(truth, &joints, &weights);
+  const uint32_t K = truth.influences;
+  for (uint32_t v = 0; v < truth.vertex_count; ++v) {
+    double* w = &weights[size_t(v) * K];
+    for (uint32_t k = 0; k < K; ++k) w[k] = 0.7 * w[k] + (k == 0 ? 0.3 : 0.0);
+  }
+  BakedRig reweighted = truth;
+  BakeWeights(K, joints, weights, &reweighted);
+  const FfdRegularization r{1e-2, 1e-1, 0};
+
+  FfdProblem first, next, fresh;
+  ASSERT_TRUE(
+      FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &first).ok());
+  FfdNormalEquations normal;
+  std::vector<double> c;
+  ASSERT_TRUE(first.SolveExact(r, &c, {}, &normal).ok());
+  EXPECT_FALSE(normal.refilled());
+  ASSERT_TRUE(FfdProblem::Build(reweighted, first, examples, &next).ok());
+  ASSERT_TRUE(next.SetDrivers(truth.drivers, truth.driver_keys, 7).ok());
+  std::vector<double> refilled;
+  ASSERT_TRUE(next.SolveExact(r, &refilled, {}, &normal).ok());
+  EXPECT_TRUE(normal.refilled());
+
+  ASSERT_TRUE(
+      FfdProblem::Build(reweighted, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &fresh).ok());
+  FfdNormalEquations reference;
+  ASSERT_TRUE(fresh.Assemble({}, false, &reference).ok());
+  std::vector<double> dense;
+  ASSERT_TRUE(reference.SolveDense(r, &dense).ok());
+  ExpectTheReferenceAndMoved(refilled, dense, c);  // the new weights mattered
+  EXPECT_NEAR(next.Objective(refilled, {}), fresh.Objective(dense, {}), 1e-9 * fresh.Objective(dense, {}));
+
+  // Another structure (one driver fewer) is assembled afresh.
+  FfdProblem other;
+  ASSERT_TRUE(FfdProblem::Build(reweighted, first, examples, &other).ok());
+  ASSERT_TRUE(other.SetDrivers(std::span(truth.drivers).first(1), truth.driver_keys, 7).ok());
+  ASSERT_TRUE(other.SolveExact(r, &c, {}, &normal).ok());
+  EXPECT_FALSE(normal.refilled());
 }
 
 TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
