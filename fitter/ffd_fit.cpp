@@ -1097,9 +1097,10 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   std::vector<double> column_diagonal(n, 0.0);  // summed in column order below: as one sum
   std::vector<size_t> cursor(moments.size(), 0), next(moments.size(), 0);
   std::vector<int64_t> cursor_cp(moments.size(), -1);
-  auto block_data = [&](const FfdNormalEquations::Block& block, std::vector<int>* outer, std::vector<int>* inner,
-                        std::vector<double>* values) {
-    outer->assign(block.unknowns.size() + 1, 0);
+  // Visits the block's data-term entries column by column: emit(local row,
+  // value), then end_column(column, entries so far).
+  auto block_data = [&](const FfdNormalEquations::Block& block, auto&& emit, auto&& end_column) {
+    size_t count = 0;
     for (size_t c = 0; c < block.unknowns.size(); ++c) {
       const size_t col = block.unknowns[c];
       const uint32_t ci = free_index_[col];
@@ -1120,14 +1121,25 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
             const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
             if (row < 0) continue;
             if (size_t(row) == col) column_diagonal[col] = sv[kPairIndex[a][b]];
-            if (inner != nullptr) inner->push_back(int(local[size_t(row)]));
-            values->push_back(sv[kPairIndex[a][b]]);
+            emit(local[size_t(row)], sv[kPairIndex[a][b]]);
+            ++count;
           }
         }
         next[m] = at;
       }
-      (*outer)[c + 1] = int(values->size());
+      end_column(c, count);
     }
+  };
+  // At most 9 entries per shared control-point pair of the block's basis
+  // functions (its partners' shared patterns).
+  auto block_bound = [&](const FfdNormalEquations::Block& block) {
+    std::vector<uint32_t> functions;
+    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
+    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
+    size_t bound = 0;
+    for (uint32_t f : functions)
+      for (const auto& [f2, size] : partners[f]) bound += 9 * size;
+    return bound;
   };
   // A block's moments, once read (each pair's belongs to one block).
   auto free_moments = [&](const FfdNormalEquations::Block& block) {
@@ -1149,12 +1161,12 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
 #pragma omp parallel for schedule(dynamic, 1)
     for (int64_t b = 0; b < int64_t(out->blocks_.size()); ++b) {
       FfdNormalEquations::Block& block = previous.blocks_[size_t(b)];
-      std::vector<int> outer;
-      std::vector<double> values;
-      block_data(out->blocks_[size_t(b)], &outer, nullptr, &values);
-      free_moments(block);
       block.data.assign(size_t(block.matrix.nonZeros()), 0.0);
-      for (size_t y = 0; y < values.size(); ++y) block.data[size_t(block.data_target[y])] = values[y];
+      size_t y = 0;
+      block_data(
+          out->blocks_[size_t(b)], [&](uint32_t, double value) { block.data[size_t(block.data_target[y++])] = value; },
+          [](size_t, size_t) {});
+      free_moments(block);
       for (size_t i = 0; i < block.unknowns.size(); ++i)
         block.rhs[Eigen::Index(i)] = rhs[block.unknowns[block.order[i]]];
     }
@@ -1224,16 +1236,22 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     std::stable_sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) {
       return band_key(block.unknowns[x]) < band_key(block.unknowns[y]);
     });
+    // Straight into the matrix's arrays, sized by the bound and trimmed.
     Eigen::SparseMatrix<double> d(Eigen::Index(block.unknowns.size()), Eigen::Index(block.unknowns.size()));
-    {
-      std::vector<int> outer, inner;
-      std::vector<double> values;
-      block_data(block, &outer, &inner, &values);
-      d.resizeNonZeros(Eigen::Index(values.size()));
-      std::copy(outer.begin(), outer.end(), d.outerIndexPtr());
-      std::copy(inner.begin(), inner.end(), d.innerIndexPtr());
-      std::copy(values.begin(), values.end(), d.valuePtr());
-    }
+    d.resizeNonZeros(Eigen::Index(block_bound(block)));
+    int* d_outer = d.outerIndexPtr();
+    int* d_inner = d.innerIndexPtr();
+    double* d_values = d.valuePtr();
+    size_t fill = 0;
+    d_outer[0] = 0;
+    block_data(
+        block,
+        [&](uint32_t row, double value) {
+          d_inner[fill] = int(row);
+          d_values[fill++] = value;
+        },
+        [&](size_t c, size_t count) { d_outer[c + 1] = int(count); });
+    d.data().resize(Eigen::Index(fill));
     free_moments(block);
     FfdNormalEquations::MergeTerms(d, extract(smooth, block), extract(key, block), &block);
     FfdNormalEquations::PermuteToOrder(&block);
