@@ -986,7 +986,8 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
 
   // The structure: what the patterns, orders and block splits follow from
   // (the lattice's pattern, the free coefficients, the coupled pairs and
-  // their shared patterns' sizes). Equal to `previous`'s: refilled.
+  // their shared patterns' sizes) and the regularisation's values (the
+  // keys). Equal to `previous`'s: refilled.
   {
     uint64_t h = 14695981039346656037ull;  // FNV-1a over the words
     auto mix = [&](uint64_t word) { h = (h ^ word) * 1099511628211ull; };
@@ -996,6 +997,12 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     };
     mix(P), mix(couple_keys), mix(reuse != nullptr);
     mix_all(free_index_), mix_all(g.nb_start), mix_all(g.nb_cp);
+    // The keys set the key smoothness's values (their spacing).
+    for (const float key : keys_) {
+      uint32_t bits;
+      std::memcpy(&bits, &key, 4);
+      mix(bits);
+    }
     for (uint32_t f = 0; f < F; ++f) {
       mix(partners[f].size());
       for (const auto& [f2, size] : partners[f]) mix(f2), mix(size);

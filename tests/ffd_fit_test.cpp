@@ -328,6 +328,22 @@ TEST(FfdFit, RefilledEquationsSolveAsAFreshAssemblyForNewWeights) {
   ASSERT_TRUE(other.SetDrivers(std::span(truth.drivers).first(1), truth.driver_keys, 7).ok());
   ASSERT_TRUE(other.SolveExact(r, &c, {}, &normal).ok());
   EXPECT_FALSE(normal.refilled());
+
+  // The same pattern with other keys (they set the key smoothness's values)
+  // is assembled afresh too: the examples' angles scaled with the keys keep
+  // every activation, hence every coupled pair.
+  const FfdRegularization keyed{1e-2, 1e-1, 1e-1};
+  std::vector<float> keys(truth.driver_keys.begin(), truth.driver_keys.end());
+  ASSERT_TRUE(next.SolveExact(keyed, &c, {}, &normal).ok());
+  for (float& k : keys) k *= 1.25f;
+  std::vector<formats::Example> scaled = examples;
+  for (formats::Example& e : scaled)
+    for (double& angle : e.pose.euler_rad) angle *= 1.25;
+  FfdProblem rekeyed;
+  ASSERT_TRUE(FfdProblem::Build(reweighted, first, scaled, &rekeyed).ok());
+  ASSERT_TRUE(rekeyed.SetDrivers(truth.drivers, keys, 7).ok());
+  ASSERT_TRUE(rekeyed.SolveExact(keyed, &c, {}, &normal).ok());
+  EXPECT_FALSE(normal.refilled());
 }
 
 TEST(FfdFit, FoldsReuseUntouchedBlocksExactly) {
