@@ -140,7 +140,7 @@ struct FfdProblem::Geometry : FfdLatticeSupport {
   // upper triangle, so the Gram accumulation needs no search.
   void PairSlots(std::vector<uint32_t>* out) const;
   size_t Bytes() const {
-    size_t b = weight.size() * 8 + origin.size() * 4 + cell_vertices.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 +
+    size_t b = weight.size() * 8 + origin.size() * 4 + cell_vertices.size() * 4 + cp_vertex.size() * 12 + nb_cp.size() * 8 + euler.size() * 4 + rest.size() * 4 +
                (linear.size() + residual0.size() + projected.size()) * 8;
     for (const auto& g : gram) b += g.size() * 8;
     return b;
@@ -1022,15 +1022,16 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
 
   // The memory estimate, before anything large is allocated: per shared
   // pattern entry 6 moment values, and up to 9 matrix entries (index and
-  // value, then the data term's values on the pattern, and the largest
-  // block's copy while it factorises).
+  // value, then the data term's values on the pattern and their refill
+  // positions, and the largest block's copy while it factorises).
   {
     size_t entries = 0;
     for (uint32_t f = 0; f < F; ++f)
       if (built(f))
         for (const auto& [f2, size] : partners[f]) entries += size;
     const size_t nonzeros = 9 * entries;
-    out->estimated_bytes_ = entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + sizeof(double));
+    out->estimated_bytes_ =
+        entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + sizeof(double) + sizeof(int));
     if (out->estimated_bytes_ > byte_limit) {
       out->over_limit_ = true;
       return Status::Ok();
@@ -1386,13 +1387,14 @@ Status FfdNormalEquations::Analyze() {
 size_t FfdNormalEquations::bytes() const {
   if (over_limit_) return estimated_bytes_;
   const size_t per_nonzero = sizeof(double) + sizeof(int);
-  // Per block: the matrix, the data term's values, the regularisation's
-  // positions and values, and the factor; while a block factorises, the
-  // factoriser's permuted copy of the matrix.
+  // Per block: the matrix, the data term's values and where a refill writes
+  // them, the regularisation's positions and values, and the factor; while
+  // a block factorises, the factoriser's permuted copy of the matrix.
   size_t total = 0, largest = 0;
   for (const Block& b : blocks_) {
     const size_t nnz = size_t(b.matrix.nonZeros());
-    total += nnz * per_nonzero + b.data.size() * sizeof(double) + b.diagonal.size() * sizeof(int) +
+    total += nnz * per_nonzero + b.data.size() * sizeof(double) +
+             (b.diagonal.size() + b.data_target.size()) * sizeof(int) +
              (b.smooth.size() + b.key.size()) * sizeof(std::pair<int, double>) +
              (b.factor ? b.factor->symbolic_nonzeros() * sizeof(double) : 0);
     largest = std::max(largest, nnz * per_nonzero);
