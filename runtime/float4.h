@@ -5,11 +5,19 @@
 // portable. Lanes are combined with the usual + - * and indexed with [].
 #pragma once
 
+#include <cstdint>
 #include <cstring>
 
 namespace skinffd::runtime {
 
 using Float4 = float __attribute__((vector_size(16)));
+using Int4 = int32_t __attribute__((vector_size(16)));
+
+// Lane i of v in every lane.
+template <int i>
+inline Float4 Splat(Float4 v) {
+  return __builtin_shufflevector(v, v, i, i, i, i);
+}
 
 // Unaligned load / store of 4 floats.
 inline Float4 LoadFloat4(const float* p) {

@@ -13,8 +13,12 @@
 
 namespace skinffd::rigmath {
 
+// The helpers forward kinematics calls per joint are forced inline
+// ([[gnu::always_inline]], GCC and Clang): GCC kept QuatToMatrix and
+// QuatMultiply out of line, and the calls, with the results stored and
+// reloaded, were 30% of a 32-joint pose's time.
 template <typename T>
-void QuatMultiply(const T* a, const T* b, T* out) {
+[[gnu::always_inline]] inline void QuatMultiply(const T* a, const T* b, T* out) {
   const T x = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
   const T y = a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0];
   const T z = a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3];
@@ -40,7 +44,7 @@ void QuatFromEulerXyz(const T* euler, T* out);
 // The same quaternion from the half angles' sines (s) and cosines (c), for
 // callers that compute them in bulk (ComputeSkinMatrices).
 template <typename T>
-void QuatFromHalfAngles(const T* s, const T* c, T* out) {
+[[gnu::always_inline]] inline void QuatFromHalfAngles(const T* s, const T* c, T* out) {
   const T sx = s[0], sy = s[1], sz = s[2], cx = c[0], cy = c[1], cz = c[2];
   out[0] = sx * cy * cz - cx * sy * sz;
   out[1] = cx * sy * cz + sx * cy * sz;
@@ -57,7 +61,7 @@ void QuatFromEulerXyz(const T* euler, T* out) {
 
 // Row-major 3x3 rotation matrix of a unit quaternion.
 template <typename T>
-void QuatToMatrix(const T* q, T* r) {
+[[gnu::always_inline]] inline void QuatToMatrix(const T* q, T* r) {
   const T x = q[0], y = q[1], z = q[2], w = q[3];
   r[0] = 1 - 2 * (y * y + z * z);
   r[1] = 2 * (x * y - z * w);
@@ -105,7 +109,7 @@ void EulerXyzFromQuat(const T* q, T* euler) {
 
 // Affine of translation * rotation * scale (glTF's TRS order).
 template <typename T>
-void AffineFromTrs(const T* t, const T* q, const T* s, T* m) {
+[[gnu::always_inline]] inline void AffineFromTrs(const T* t, const T* q, const T* s, T* m) {
   T r[9];
   QuatToMatrix(q, r);
   for (int i = 0; i < 3; ++i) {

@@ -2,6 +2,7 @@
 #include "runtime/skeleton_pose.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <string>
 
@@ -26,12 +27,17 @@ bool AllFinite(std::span<const float> values) {
 
 // out = a * b for row-major 3x4 affines, a row at a time as 4-float vectors:
 // row r = a_r0 b_0 + a_r1 b_1 + a_r2 b_2 + (0, 0, 0, a_r3). The same sums in
-// the same order as rigmath::AffineMultiply (so the same bits), 3x faster.
+// the same order as rigmath::AffineMultiply (so the same bits, but for a
+// -0 that the + 0 in lanes 0..2 makes +0), 3x faster; a_r3 is masked in,
+// not inserted into lane 3 (an extract, add and insert per row were a
+// quarter of forward kinematics' time).
 inline void Multiply(const Affine3f& a, const Affine3f& b, Affine3f* out) {
   const Float4 b0 = LoadFloat4(b.m[0]), b1 = LoadFloat4(b.m[1]), b2 = LoadFloat4(b.m[2]);
+  const Int4 last = {0, 0, 0, -1};
   for (int r = 0; r < 3; ++r) {
-    Float4 row = a.m[r][0] * b0 + a.m[r][1] * b1 + a.m[r][2] * b2;
-    row[3] += a.m[r][3];
+    const Float4 ar = LoadFloat4(a.m[r]);
+    const Float4 row = Splat<0>(ar) * b0 + Splat<1>(ar) * b1 + Splat<2>(ar) * b2 +
+                       std::bit_cast<Float4>(std::bit_cast<Int4>(ar) & last);
     StoreFloat4(out->m[r], row);
   }
 }
@@ -51,34 +57,44 @@ inline void ComposeJoint(const Skeleton& s, uint32_t j, const float* local_rotat
   Multiply(globals[j], s.inverse_bind[j], &skin[j]);
 }
 
-// sin and cos of n angles at once, in a loop the compiler vectorises (no
-// libm call, no branch): x = k pi/2 + r with k = round(2x / pi) and r in
-// [-pi/4, pi/4] by a three-part Cody-Waite pi/2, then the minimax
-// polynomials of Cephes' sinf/cosf on r (about 1 ulp) and the quadrant's
-// swap and signs. Accurate to ~2 ulp for |x| < 8192; beyond, the reduction
-// loses bits, and those angles are redone with std::sin/std::cos. The Euler
-// pose's 3J half-angle sines and cosines were most of forward kinematics'
-// time through 6J libm calls.
+// sin and cos of n angles at once, 4 at a time in generic vectors (SSE2 on
+// x86-64, NEON on ARM64; no libm call, no branch): x = k pi/2 + r with
+// k = round(2x / pi) and r in [-pi/4, pi/4] by a three-part Cody-Waite
+// pi/2, then the minimax polynomials of Cephes' sinf/cosf on r (about 1 ulp)
+// and the quadrant's swap and signs. Accurate to ~2 ulp for |x| < 8192;
+// beyond, the reduction loses bits, and those angles are redone with
+// std::sin/std::cos. The arrays hold n rounded up to 4 values (the lanes
+// past n are computed and ignored). The Euler pose's 3J half-angle sines
+// and cosines were most of forward kinematics' time through 6J libm calls;
+// written as a scalar loop for the compiler to vectorise, it stayed scalar
+// on baseline x86-64 (round() is a libm call there without SSE4.1).
 void SinCos(const float* x, size_t n, float* s, float* c) {
   constexpr float kTwoOverPi = 0.636619772367581343f;
   constexpr float kPiOver2A = 1.5703125f, kPiOver2B = 4.837512969970703125e-4f, kPiOver2C = 7.54978995489188e-8f;
-  bool large = false;
-#pragma omp simd reduction(|| : large)
-  for (size_t i = 0; i < n; ++i) {
-    const bool in_range = std::abs(x[i]) < 8192.0f;
-    large = large || !in_range;
-    const float v = in_range ? x[i] : 0.0f;  // the others are redone below (and int(k) stays defined)
-    const float k = __builtin_roundf(v * kTwoOverPi);
-    const float r = ((v - k * kPiOver2A) - k * kPiOver2B) - k * kPiOver2C;
-    const float r2 = r * r;
-    const float sin_r = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));
-    const float cos_r = 1.0f - 0.5f * r2 + r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f));
-    const int q = int(k) & 3;  // x = r + q pi/2: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s)
-    const float sv = (q & 1) ? cos_r : sin_r, cv = (q & 1) ? sin_r : cos_r;
-    s[i] = (q & 2) ? -sv : sv;
-    c[i] = ((q + 1) & 2) ? -cv : cv;
+  auto bits = [](Float4 v) { return std::bit_cast<Int4>(v); };
+  auto floats = [](Int4 v) { return std::bit_cast<Float4>(v); };
+  auto select = [&](Int4 mask, Float4 a, Float4 b) { return floats((mask & bits(a)) | (~mask & bits(b))); };
+  Int4 large = {0, 0, 0, 0};
+  for (size_t i = 0; i < n; i += 4) {
+    const Float4 xv = LoadFloat4(x + i);
+    const Int4 in_range = floats(bits(xv) & 0x7fffffff) < 8192.0f;  // |x| < 8192 (false for NaN)
+    large |= ~in_range;
+    const Float4 v = floats(bits(xv) & in_range);  // the others are redone below (and the convert stays defined)
+    // k rounded half away from zero by a truncating convert.
+    const Float4 t = v * kTwoOverPi;
+    const Int4 ki = __builtin_convertvector(t + floats((bits(t) & int32_t(0x80000000u)) | bits(Float4{} + 0.5f)), Int4);
+    const Float4 k = __builtin_convertvector(ki, Float4);
+    const Float4 r = ((v - k * kPiOver2A) - k * kPiOver2B) - k * kPiOver2C;
+    const Float4 r2 = r * r;
+    const Float4 sin_r = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));
+    const Float4 cos_r = 1.0f - 0.5f * r2 + r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f));
+    const Int4 q = ki & 3;  // x = r + q pi/2: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s)
+    const Int4 odd = (q & 1) != 0;
+    const Float4 sv = select(odd, cos_r, sin_r), cv = select(odd, sin_r, cos_r);
+    StoreFloat4(s + i, sv * __builtin_convertvector(1 - (q & 2), Float4));  // products with +-1: exact
+    StoreFloat4(c + i, cv * __builtin_convertvector(1 - ((q + 1) & 2), Float4));
   }
-  if (large)
+  if ((large[0] | large[1] | large[2] | large[3]) != 0)
     for (size_t i = 0; i < n; ++i)
       if (!(std::abs(x[i]) < 8192.0f)) s[i] = std::sin(x[i]), c[i] = std::cos(x[i]);
 }
@@ -116,10 +132,11 @@ void ComputeSkinMatrices(const Skeleton& s, const EulerPose& pose, std::span<Aff
   // The half angles' sines and cosines of every joint first, in blocks (on
   // the stack: no allocation), then the joints in order.
   constexpr uint32_t kJoints = 64;
-  float half[3 * kJoints], sines[3 * kJoints], cosines[3 * kJoints];
+  float half[3 * kJoints], sines[3 * kJoints], cosines[3 * kJoints];  // 3 * kJoints: a multiple of 4
   for (uint32_t first = 0; first < s.joint_count; first += kJoints) {
     const uint32_t count = std::min(kJoints, s.joint_count - first);
     for (uint32_t i = 0; i < 3 * count; ++i) half[i] = pose.euler_rad[3 * first + i] * 0.5f;
+    for (uint32_t i = 3 * count; i % 4 != 0; ++i) half[i] = 0.0f;  // SinCos's last vector
     SinCos(half, 3 * count, sines, cosines);
     for (uint32_t j = first; j < first + count; ++j) {
       float relative[4], rotation[4];
