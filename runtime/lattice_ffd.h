@@ -56,11 +56,18 @@ void BernsteinBasis(uint32_t n, T s, T* b, T* db) {
 // values b[i], at most four non-zero, and d/ds in db if not null. Control
 // point i sits at lattice coordinate (i - 1) / spans (its Greville abscissa),
 // so the basis reproduces linear functions, as Bernstein's does.
+// The span of s in [0, 1] over `spans` spans, clamped to [0, spans - 1]:
+// the basis is non-zero at control points span .. span + 3.
+template <typename T>
+int CubicBSplineSpan(uint32_t spans, T s) {
+  const int j = static_cast<int>(s * T(spans));
+  return j < 0 ? 0 : (j > int(spans) - 1 ? int(spans) - 1 : j);
+}
+
 template <typename T>
 void CubicBSplineBasis(uint32_t spans, T s, T* b, T* db) {
   const T u = s * T(spans);
-  int j = static_cast<int>(u);
-  j = j < 0 ? 0 : (j > int(spans) - 1 ? int(spans) - 1 : j);
+  const int j = CubicBSplineSpan(spans, s);
   const T t = u - T(j), t2 = t * t, t3 = t2 * t, r = T(1) - t;
   for (uint32_t i = 0; i < spans + 3; ++i) b[i] = T(0);
   b[j] = r * r * r / T(6);
@@ -114,9 +121,7 @@ void LatticeAxisBases(const Lattice& lattice, const T* stu, T (*basis)[kMaxLatti
     const uint32_t l = lattice.divisions[a];
     if (lattice.basis == LatticeBasis::kCubicBSpline) {
       CubicBSplineBasis(l, stu[a], basis[a], derivative != nullptr ? derivative[a] : nullptr);
-      // The span index, as CubicBSplineBasis computes it.
-      const int j = static_cast<int>(stu[a] * T(l));
-      first[a] = uint32_t(j < 0 ? 0 : (j > int(l) - 1 ? int(l) - 1 : j));
+      first[a] = uint32_t(CubicBSplineSpan(l, stu[a]));
       count[a] = 4;
     } else {
       BernsteinBasis(l, stu[a], basis[a], derivative != nullptr ? derivative[a] : nullptr);
