@@ -52,10 +52,6 @@ void BernsteinBasis(uint32_t n, T s, T* b, T* db) {
   }
 }
 
-// Uniform cubic B-spline basis over `spans` spans at s in [0, 1]: spans+3
-// values b[i], at most four non-zero, and d/ds in db if not null. Control
-// point i sits at lattice coordinate (i - 1) / spans (its Greville abscissa),
-// so the basis reproduces linear functions, as Bernstein's does.
 // The span of s in [0, 1] over `spans` spans, clamped to [0, spans - 1]:
 // the basis is non-zero at control points span .. span + 3.
 template <typename T>
@@ -64,6 +60,10 @@ int CubicBSplineSpan(uint32_t spans, T s) {
   return j < 0 ? 0 : (j > int(spans) - 1 ? int(spans) - 1 : j);
 }
 
+// Uniform cubic B-spline basis over `spans` spans at s in [0, 1]: spans+3
+// values b[i], at most four non-zero, and d/ds in db if not null. Control
+// point i sits at lattice coordinate (i - 1) / spans (its Greville abscissa),
+// so the basis reproduces linear functions, as Bernstein's does.
 template <typename T>
 void CubicBSplineBasis(uint32_t spans, T s, T* b, T* db) {
   const T u = s * T(spans);
