@@ -12,12 +12,9 @@
 #include <cmath>
 #include <string>
 
-#if defined(__GLIBC__)
-#include <malloc.h>
-#endif
-
 #include <benchmark/benchmark.h>
 
+#include "fitter/cli/cli_common.h"
 #include "fitter/ffd_selection.h"
 #include "fitter/fit_pipeline.h"
 #include "formats/example_manifest.h"
@@ -156,12 +153,9 @@ BENCHMARK(SelectionMemory)->Arg(10)->Arg(100)->Arg(1000)->Unit(benchmark::kMilli
 }  // namespace
 
 int main(int argc, char** argv) {
-  // As the skinffd program runs (cli::KeepFreedMemoryForReuse): freed
-  // matrices stay in the heap for the next one.
-#if defined(__GLIBC__)
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-#endif
+  // As the skinffd program runs: the heap kept and backed by huge pages
+  // (this may re-execute the benchmark with GLIBC_TUNABLES set).
+  skinffd::cli::SetUpProcessForFitting(argv);
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

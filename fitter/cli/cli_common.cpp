@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <exception>
 #include <cstdio>
 #include <filesystem>
@@ -37,12 +38,29 @@ int Fail(const Status& status) {
 
 const std::string& LastFailure() { return last_failure; }
 
-void SingleThreadedBlasUnderMemoryLimit(char** argv) {
+void SetUpProcessForFitting(char** argv) {
   rlimit limit{};
-  if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return;
-  if (std::getenv("OPENBLAS_NUM_THREADS") != nullptr) return;
-  if (setenv("OPENBLAS_NUM_THREADS", "1", 1) != 0) return;
-  execv("/proc/self/exe", argv);  // returns only on failure: carry on as we are
+  const bool address_space_limited = getrlimit(RLIMIT_AS, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY;
+  bool changed = false;
+  if (address_space_limited) {
+    if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) changed = setenv("OPENBLAS_NUM_THREADS", "1", 1) == 0;
+  } else {
+#if defined(__GLIBC__)
+    // Added to the caller's tunables; a hugetlb setting of theirs stands.
+    const char* tunables = std::getenv("GLIBC_TUNABLES");
+    if (tunables == nullptr || std::strstr(tunables, "glibc.malloc.hugetlb") == nullptr) {
+      const std::string wanted =
+          (tunables != nullptr && *tunables != '\0' ? std::string(tunables) + ":" : std::string()) + "glibc.malloc.hugetlb=1";
+      changed = setenv("GLIBC_TUNABLES", wanted.c_str(), 1) == 0;
+    }
+#endif
+  }
+  if (changed) execv("/proc/self/exe", argv);  // returns only on failure: carry on as we are
+#if defined(__GLIBC__)
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  if (!address_space_limited) mallopt(M_TOP_PAD, 64 << 20);
+#endif
 }
 
 std::vector<std::string> InputsOf(const formats::ExampleSet& set) {
@@ -245,13 +263,6 @@ Status CheckOverwrite(const std::string& output, const std::string& kind, bool f
   else if (kind == "obj") same_kind = first == n || std::string("#vofgsmul").find(c) != std::string::npos;
   if (same_kind) return Status::Ok();
   return Status::Error(output + ": exists and is not a " + kind + " file; not overwriting it (--force to replace it)");
-}
-
-void KeepFreedMemoryForReuse() {
-#if defined(__GLIBC__)
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-#endif
 }
 
 }  // namespace skinffd::cli

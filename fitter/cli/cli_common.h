@@ -28,20 +28,30 @@ void Progress(const std::string& text);
 // clean line (Fail and Warn call it; call it before printing results).
 void EndProgress();
 
-// Keeps freed memory in the process's heap instead of returning it to the
-// system: the fitter allocates and frees many matrices of megabytes, and
-// glibc's default maps each afresh, so every one pays its page faults again
-// (measured: the default twist-arm fit takes half the time with this).
-// A process-wide choice, so the program's, not the libraries'.
-void KeepFreedMemoryForReuse();
-// Under a limit on the address space (ulimit -v), re-executes the program
-// with OPENBLAS_NUM_THREADS=1 unless it is set: OpenBLAS starts its worker
-// threads when it is loaded, before main, and each retries its 128 MiB
-// buffer allocation forever when the limit leaves no room (measured: under
-// 150 MB the worker spun from the start and the exit hung joining it). The
-// fitter never uses OpenBLAS's threads (one BLAS thread per caller), so
-// nothing is lost. Returns only if no re-execution was needed or it failed.
-void SingleThreadedBlasUnderMemoryLimit(char** argv);
+// Sets the process up for fitting; call first in main (it may re-execute
+// the program, so before anything else runs). Process-wide choices, so the
+// program's, not the libraries'.
+//  - Freed memory stays in the heap instead of going back to the system: the
+//    fitter allocates and frees many matrices of megabytes, and glibc's
+//    default maps each afresh, so every one pays its page faults again
+//    (measured: the default twist-arm fit took half the time with this).
+//  - The heap is backed by transparent huge pages where the kernel gives
+//    them on request (its `madvise` mode): glibc's tunable
+//    glibc.malloc.hugetlb=1, read only at start-up, hence a re-execution
+//    with it added to GLIBC_TUNABLES (unless the caller's tunables set it),
+//    and the heap grown 64 MiB at a time so that whole huge pages fit. The
+//    twist-arm fit touches about 300 MB of fresh memory; in 4 KiB pages
+//    that was 80,000 page faults, a sixth of the fit's time on a KVM guest
+//    (README, "Fitting speed").
+//  - Under a limit on the address space (ulimit -v) neither the padding nor
+//    the huge pages (they reserve address space), and OPENBLAS_NUM_THREADS=1
+//    unless it is set: OpenBLAS starts its worker threads when it is loaded,
+//    before main, and each retries its 128 MiB buffer allocation forever when
+//    the limit leaves no room (measured: under 150 MB the worker spun from
+//    the start and the exit hung joining it). The fitter never uses
+//    OpenBLAS's threads (one BLAS thread per caller), so nothing is lost.
+// Returns once the environment is as wanted (or re-execution failed).
+void SetUpProcessForFitting(char** argv);
 // "skinffd: warning: <text>" on stderr.
 void Warn(const std::string& text);
 

@@ -221,8 +221,7 @@ int RunInspect(const std::string& path) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  skinffd::cli::SingleThreadedBlasUnderMemoryLimit(argv);
-  skinffd::cli::KeepFreedMemoryForReuse();
+  skinffd::cli::SetUpProcessForFitting(argv);
   skinffd::cli::ReportOutOfMemoryOnTerminate();
   CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
   app.require_subcommand(1);
