@@ -3,8 +3,8 @@
 // - Solve/*: one exact solve of a configuration on twist-arm (assembly
 //   included), the supernodal sparse block Cholesky (default) against the
 //   dense Cholesky of the same normal equations (the previous path);
-// - Selection: the default configuration search on twist-arm (leave-one-out
-//   over 5 examples);
+// - Selection: the default configuration search on twist-arm (validated by
+//   4 poses interpolated between its 5 examples);
 // - DefaultFit/*: `skinffd fit` with no flags, every stage, on twist-arm
 //   (2,440 vertices) and tests/data/twist-arm-4k (4,000 vertices, holdout);
 // - SelectionMemory/E: a 20-vertex mesh with E examples: the bytes the

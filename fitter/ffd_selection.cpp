@@ -207,6 +207,98 @@ void GapCorrectedTargets(const GapModel& g, Fold* fold) {
   }
 }
 
+}  // namespace
+
+// On the generated arm sets (tests/data) the cubic predicted each holdout
+// pose's residual with 0.05-0.3 of the error of the linear prediction from
+// its two neighbours (measured per pose, README "Selection that
+// generalises").
+Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                         std::vector<formats::Example>* poses, std::string* reason) {
+  poses->clear();
+  if (specs.size() != 1) {
+    *reason = std::to_string(specs.size()) + " drivers (interpolated poses need one)";
+    return Status::Ok();
+  }
+  runtime::Driver d;
+  d.joint = specs[0].joint, d.axis = specs[0].axis, d.coordinate = specs[0].coordinate;
+  const uint32_t E = uint32_t(set.examples.size());
+  if (E < 3) {
+    *reason = "fewer than 3 examples";
+    return Status::Ok();
+  }
+  // Along one driver: every other angle and every translation the same in
+  // all examples (a tenth of a degree; a millionth of the mesh's size), so
+  // the residuals vary with the driver alone.
+  const formats::Pose& first_pose = set.examples[0].pose;
+  const double translation_tolerance = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
+  auto joint_name = [&](size_t j) {
+    if (j < set.rest.joints.size()) return set.rest.joints[j].name;
+    std::string name = "#";
+    name += std::to_string(j);
+    return name;
+  };
+  for (const formats::Example& ex : set.examples) {
+    for (size_t i = 0; i < ex.pose.euler_rad.size(); ++i)
+      if (i != 3 * size_t(d.joint) + d.axis && std::abs(ex.pose.euler_rad[i] - first_pose.euler_rad[i]) > 1.75e-3) {
+        *reason = "joint " + joint_name(i / 3) + " also moves";
+        return Status::Ok();
+      }
+    for (size_t i = 0; i < ex.pose.translations.size(); ++i)
+      if (std::abs(ex.pose.translations[i] - first_pose.translations[i]) > translation_tolerance) {
+        *reason = "joint " + joint_name(i / 3) + " also moves";
+        return Status::Ok();
+      }
+  }
+  std::vector<std::pair<double, uint32_t>> order;
+  for (uint32_t e = 0; e < E; ++e) order.push_back({double(DriverValue(set.examples[e].pose, d)), e});
+  std::sort(order.begin(), order.end());
+  for (size_t i = 1; i < order.size(); ++i)
+    if (order[i].first == order[i - 1].first) {
+      *reason = "two examples at one driver value";
+      return Status::Ok();
+    }
+  std::unique_ptr<runtime::Deformer> deformer;
+  SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(weighted.view(), &deformer));
+  RigErrorReport unused;
+  std::vector<std::vector<float>> skinned;  // at the examples' poses
+  SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, set.examples, &unused, &skinned));
+  for (size_t k = 0; k + 1 < order.size(); ++k) {
+    const formats::Example& a = set.examples[order[k].second];
+    const formats::Example& b = set.examples[order[k + 1].second];
+    formats::Example mid;
+    mid.name = "between " + a.name + " and " + b.name;
+    mid.pose = a.pose;
+    for (size_t i = 0; i < mid.pose.euler_rad.size(); ++i)
+      mid.pose.euler_rad[i] = 0.5 * (a.pose.euler_rad[i] + b.pose.euler_rad[i]);
+    for (size_t i = 0; i < mid.pose.translations.size(); ++i)
+      mid.pose.translations[i] = 0.5 * (a.pose.translations[i] + b.pose.translations[i]);
+    mid.positions.assign(a.positions.size(), 0.0);
+    poses->push_back(std::move(mid));
+  }
+  std::vector<std::vector<float>> skinned_mid;
+  SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, *poses, &unused, &skinned_mid));
+  const size_t window = std::min<size_t>(4, order.size());
+  for (size_t k = 0; k + 1 < order.size(); ++k) {
+    formats::Example& mid = (*poses)[k];
+    const double t = double(DriverValue(mid.pose, d));
+    // The window of nearest examples around the gap, inside the range.
+    const size_t first = std::min(k > 0 ? k - 1 : 0, order.size() - window);
+    for (size_t x = 0; x < mid.positions.size(); ++x) mid.positions[x] = skinned_mid[k][x];
+    for (size_t i = first; i < first + window; ++i) {
+      double lagrange = 1;
+      for (size_t j = first; j < first + window; ++j)
+        if (j != i) lagrange *= (t - order[j].first) / (order[i].first - order[j].first);
+      const uint32_t e = order[i].second;
+      const std::vector<double>& target = set.examples[e].positions;
+      for (size_t x = 0; x < mid.positions.size(); ++x) mid.positions[x] += lagrange * (target[x] - skinned[e][x]);
+    }
+  }
+  return Status::Ok();
+}
+
+namespace {
+
 // Held-out squared error of one (lattice, model) per smoothness value,
 // summed over the folds, and the hindsight column.
 struct Evaluation {
@@ -226,9 +318,9 @@ struct Evaluation {
 // examples; sums are taken in fold order, so the result does not depend on
 // the thread count.
 Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const FfdProblem* holdout,
-                std::span<const DriverSpec> specs, runtime::DriverModel model, const FfdSelectionOptions& options,
-                const std::vector<Fold>& folds, bool by_holdout, const std::vector<double>& smoothness,
-                Evaluation* out) {
+                const FfdProblem* interpolated, std::span<const DriverSpec> specs, runtime::DriverModel model,
+                const FfdSelectionOptions& options, const std::vector<Fold>& folds, bool by_holdout,
+                const std::vector<double>& smoothness, Evaluation* out) {
   const uint32_t P = train.control_point_count(), V = set.rest.vertex_count();
   const size_t S = smoothness.size();
   const bool couple_keys = options.key_smoothness > 0;
@@ -247,10 +339,15 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
     FfdProblem problem = train;
     SKINFFD_RETURN_IF_ERROR(problem.SetDrivers(drivers, keys, options.axes_mask, options.support));
-    FfdProblem measure;
+    FfdProblem measure, between;
     if (holdout != nullptr) {
       measure = *holdout;
       SKINFFD_RETURN_IF_ERROR(measure.SetDrivers(drivers, keys, options.axes_mask, options.support));
+    }
+    if (interpolated != nullptr) {
+      between = *interpolated;
+      SKINFFD_RETURN_IF_ERROR(between.SetDrivers(drivers, keys, options.axes_mask, options.support));
+      out->validation_sq.assign(S, INFINITY);
     }
     FfdNormalEquations normal;
     SKINFFD_RETURN_IF_ERROR(problem.Assemble({}, couple_keys, &normal, nullptr, nullptr, budget));
@@ -270,9 +367,14 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
         continue;
       }
       if (holdout != nullptr) out->holdout_sq[i] = measure.Objective(c, {}, options.measure_inside_lattice);
+      if (interpolated != nullptr) out->validation_sq[i] = between.Objective(c, {}, options.measure_inside_lattice);
     }
     const double measured = options.measure_inside_lattice ? double(train.inside_count()) : double(V);
     out->holdout_count = holdout != nullptr ? measured * set.holdout.size() : 0;
+    if (interpolated != nullptr) {
+      out->validation_count = measured * interpolated->example_count();
+      return Status::Ok();
+    }
   }
   if (by_holdout) {
     out->validation_sq = out->holdout_sq;
@@ -358,7 +460,19 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
 
   const uint32_t E = uint32_t(set.examples.size());
   const bool has_holdout = !set.holdout.empty();
+  // The rule (kAuto): the holdout poses where the set has some; else poses
+  // interpolated between the examples where they lie along one driver; else
+  // leave-one-out up to max_leave_one_out examples, k-fold beyond.
   ValidationKind kind = options.validation;
+  std::vector<formats::Example> between;  // kInterpolated's poses
+  std::string not_interpolated;
+  if (kind == ValidationKind::kInterpolated || (kind == ValidationKind::kAuto && !has_holdout)) {
+    SKINFFD_RETURN_IF_ERROR(InterpolatedPoses(set, weighted, specs, &between, &not_interpolated));
+    if (kind == ValidationKind::kInterpolated && between.empty())
+      return Status::Error(set.manifest_path + ": validation by interpolated poses was asked for, but " +
+                           not_interpolated);
+    if (!between.empty()) kind = ValidationKind::kInterpolated;
+  }
   if (kind == ValidationKind::kAuto)
     kind = has_holdout ? ValidationKind::kHoldout
                        : (E <= options.max_leave_one_out ? ValidationKind::kLeaveOneOut : ValidationKind::kKFold);
@@ -380,6 +494,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   std::vector<Fold> folds;
   if (kind == ValidationKind::kHoldout) {
     selection->validation = "holdout poses (" + std::to_string(set.holdout.size()) + ")";
+  } else if (kind == ValidationKind::kInterpolated) {
+    selection->validation = "poses interpolated between the examples (" + std::to_string(between.size()) +
+                            ", one in each gap; targets: the examples' residuals after skinning, interpolated "
+                            "by cubics through the nearest four)";
   } else {
     const uint32_t k = kind == ValidationKind::kLeaveOneOut ? E : std::clamp(options.folds, 2u, E);
     for (uint32_t f = 0; f < k; ++f) {
@@ -391,6 +509,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
                                 ? "leave-one-example-out (" + std::to_string(E) + " folds)"
                                 : std::to_string(k) + "-fold (every " + std::to_string(k) + "th example)";
     selection->validation += ", table keys rebuilt from each fold's examples";
+    if (!not_interpolated.empty()) selection->validation += " (not by interpolated poses: " + not_interpolated + ")";
   }
   const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
   bool fold_targets_ready = folds.empty() || !options.gap_corrected_folds;
@@ -434,10 +553,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       }
       const runtime::Lattice lattice = LatticeAroundMesh(around, d, options.lattice_padding, basis);
       const auto lattice_start = Clock::now();
-      FfdProblem train, holdout;
+      FfdProblem train, holdout, interpolated;
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
       // The holdout poses are only measured (Objective): no Gram matrices.
       if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
+      if (!between.empty()) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, between, &interpolated, {0}));
       if (!fold_targets_ready) {  // once: the targets do not depend on the lattice
         fold_targets_ready = true;
         GapModel g{&set.examples, specs, std::vector<std::vector<double>>(E)};
@@ -486,7 +606,8 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
           active += std::min(2u, runtime::DriverBasisCount(drv));
         }
         Evaluation ev;
-        SKINFFD_RETURN_IF_ERROR(Evaluate(set, train, has_holdout ? &holdout : nullptr, specs, model, options, folds,
+        SKINFFD_RETURN_IF_ERROR(Evaluate(set, train, has_holdout ? &holdout : nullptr,
+                                         between.empty() ? nullptr : &interpolated, specs, model, options, folds,
                                          kind == ValidationKind::kHoldout, smoothness, &ev));
         // The lattice's build counts to its first model.
         const double seconds = SecondsSince(model == models[0] ? lattice_start : config_start);

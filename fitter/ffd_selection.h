@@ -9,10 +9,14 @@
 // A fold doubles the gap around what it leaves out, so it scores each
 // left-out example at the shipped rig's spacing (ffd_selection.cpp,
 // GapCorrectedTargets), and not beyond the fold's range.
-// The folds are the manifest's holdout poses where asked, else leave one
-// example out (up to `FfdSelectionOptions::max_leave_one_out` examples), else
-// k strided folds. Every fold is a sparse exact solve (ffd_fit.h) on the same
-// assembled problem less the fold's examples.
+// The validation (kAuto) is the manifest's holdout poses where it has some;
+// else, where the examples vary along one driver only, poses interpolated
+// between them (InterpolatedPoses: one in each gap, its target the examples'
+// residuals interpolated by a cubic), so every gap is scored at the shipped
+// spacing, the two at the ends too; else leave one example out (up to
+// `FfdSelectionOptions::max_leave_one_out` examples), else k strided folds.
+// Every fold is a sparse exact solve (ffd_fit.h) on the same assembled
+// problem less the fold's examples.
 #pragma once
 
 #include <array>
@@ -33,8 +37,9 @@ namespace skinffd::fitter {
 using ProgressFn = std::function<void(const std::string&)>;
 
 // How the held-out error is measured. kAuto: the holdout poses when the set
-// has them, else leave-one-example-out, else k-fold.
-enum class ValidationKind { kAuto, kHoldout, kLeaveOneOut, kKFold };
+// has them, else interpolated poses when the examples lie along one driver,
+// else leave-one-example-out, else k-fold.
+enum class ValidationKind { kAuto, kHoldout, kLeaveOneOut, kKFold, kInterpolated };
 
 std::string DivisionsText(const std::array<uint32_t, 3>& divisions);  // "LxMxN"
 
@@ -154,6 +159,21 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
 // Divisions of "level" n for a box: n along its longest side, the others in
 // proportion (at least 1).
 std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, uint32_t level);
+
+// Poses between the examples for validation, where the examples vary along
+// the one driver of `specs` only (every other angle within a tenth of a
+// degree, translations within a millionth of the mesh): one at the middle of
+// each gap between examples adjacent in the driver's value, its joint angles
+// the mean of theirs. Its target is its linear blend skinning by `weighted`
+// plus the examples' residuals (target minus their skinning) interpolated in
+// the driver's value by the polynomial through the nearest four examples
+// (a cubic; through three, a quadratic). A table interpolates linearly
+// between its keys, so these score the chord it cuts where holdout poses
+// would; leave-one-out cannot score the gaps next to the end examples (the
+// fold extrapolates). Otherwise empty, with `reason`. Cost: two runtime
+// evaluations per example, O(E V).
+Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                         std::vector<formats::Example>* poses, std::string* reason);
 
 // Chooses the configuration by held-out error (see the top of this file);
 // the rule among near-ties: fewest basis functions evaluated per frame, then

@@ -13,6 +13,7 @@
 #include <omp.h>
 
 #include "fitter/cli/fit_report.h"
+#include "fitter/ffd_selection.h"
 #include "fitter/fit_pipeline.h"
 #include "fitter/rig_error.h"
 #include "formats/example_manifest.h"
@@ -107,7 +108,8 @@ TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
 TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
   const FitResult* defaults = &Defaults();
   const FfdSelection& sel = defaults->selection;
-  EXPECT_EQ(sel.validation.rfind("leave-one-example-out", 0), 0u) << sel.validation;  // no holdout poses
+  // No holdout poses, one driver: poses interpolated between the examples.
+  EXPECT_EQ(sel.validation.rfind("poses interpolated between the examples (4", 0), 0u) << sel.validation;
   EXPECT_GE(sel.curve.size(), 20u);
   const StageReport* exact = FindStage(*defaults, "FFD exact");
   ASSERT_NE(exact, nullptr);
@@ -158,6 +160,34 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
   ASSERT_TRUE(weights && chosen);
   for (const StageReport& s : result.stages) EXPECT_TRUE(std::isfinite(s.holdout_rmse)) << s.name;
   EXPECT_LT(chosen->holdout_rmse, 0.5 * weights->holdout_rmse) << FormatStageTable(result);
+}
+
+// Issue 11's target: with the holdout poses withheld from the choice, the
+// default validation on a set without them (poses interpolated between the
+// examples) picks a configuration whose holdout error is within 5% of the
+// best the search tried, measured on the holdout poses in hindsight. On
+// twist-wide-arm leave-one-out picked 4x16x4 at 1.17x: the gap from 110 to
+// 150 degrees, where that choice lost, has no fold that does not extrapolate.
+TEST(TwistWideArm, InterpolatedPosesChooseWithinFivePercentOfHindsight) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/twist-wide-arm/examples.json", &set).ok());
+  ASSERT_FALSE(set.holdout.empty());
+  FitOptions options;
+  options.refinement.rounds = 0;
+  for (const ValidationKind kind : {ValidationKind::kInterpolated, ValidationKind::kLeaveOneOut}) {
+    options.selection.validation = kind;
+    FitResult result;
+    ASSERT_TRUE(FitExampleSet(set, options, &result).ok());
+    const FfdSelection& sel = result.selection;
+    double hindsight = INFINITY;
+    for (const FfdCandidate& c : sel.curve) hindsight = std::min(hindsight, c.holdout_rmse);
+    ASSERT_TRUE(std::isfinite(hindsight) && std::isfinite(sel.chosen.holdout_rmse)) << sel.validation;
+    if (kind == ValidationKind::kInterpolated) {
+      EXPECT_LE(sel.chosen.holdout_rmse, 1.05 * hindsight) << sel.validation;
+    } else {
+      EXPECT_GT(sel.chosen.holdout_rmse, 1.1 * hindsight) << "leave-one-out now generalises too: " << sel.validation;
+    }
+  }
 }
 
 // A driver's corrective stays in its joint's region: on the bend arm, a

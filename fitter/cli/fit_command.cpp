@@ -115,6 +115,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
                                  : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
                                  : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
+                                 : args.validation == "interpolated"  ? skinffd::fitter::ValidationKind::kInterpolated
                                                                       : skinffd::fitter::ValidationKind::kAuto;
   options.selection.folds = args.folds;
   options.selection.gap_corrected_folds = args.fold_targets == "gap-corrected";
@@ -213,9 +214,10 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "Smoothness across a table's keys (dimensionless; 0: each key solved alone)")
       ->check(FiniteNonNegative())->capture_default_str();
   fit_cmd->add_option("--validation", fit->validation,
-                      "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, or auto (holdout when "
-                      "the set has them); refinement chooses its round by the holdout poses only when they validate")
-      ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold"}))->capture_default_str();
+                      "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, interpolated (poses "
+                      "between the examples, targets interpolated; one driver), or auto (holdout when the set has "
+                      "them); refinement chooses its round by the holdout poses only when they validate")
+      ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold", "interpolated"}))->capture_default_str();
   fit_cmd->add_option("--fold-targets", fit->fold_targets,
                       "What a leave-one-out or k-fold fold scores a left-out example against: gap-corrected (the "
                       "target at the shipped rig's key spacing) or own-mesh (plain cross-validation)")
