@@ -258,8 +258,11 @@ Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighte
       *reason = "two examples at one driver value";
       return Status::Ok();
     }
+  // The skinning alone (a correction the rig may hold is what is fitted).
+  runtime::Rig skinning = weighted.view();
+  skinning.lattices = {}, skinning.drivers = {}, skinning.driver_keys = {}, skinning.coefficients = {};
   std::unique_ptr<runtime::Deformer> deformer;
-  SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(weighted.view(), &deformer));
+  SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(skinning, &deformer));
   RigErrorReport unused;
   std::vector<std::vector<float>> skinned;  // at the examples' poses
   SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, set.examples, &unused, &skinned));
