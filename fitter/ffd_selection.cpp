@@ -721,6 +721,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     if (c.validation_rmse <= best * (1 + options.tolerance) + tie && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
   selection->chosen = *chosen;
   selection->chosen_coefficients = std::move(solutions[size_t(chosen - selection->curve.data())]);
+  selection->interpolated_poses = std::move(between);
   selection->seconds = SecondsSince(start);
   char rule[240];
   std::snprintf(rule, sizeof rule,

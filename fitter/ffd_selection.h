@@ -137,6 +137,9 @@ struct FfdSelection {
   // stage would solve again), in the runtime's layout; empty when the
   // configuration was fixed by the options (nothing was solved).
   std::vector<double> chosen_coefficients;
+  // The validation's poses when they were interpolated (InterpolatedPoses),
+  // targets included, for the stages after it to be measured on; else empty.
+  std::vector<formats::Example> interpolated_poses;
 };
 
 // The value `driver` reads from an example's pose, as the runtime reads it

@@ -501,9 +501,25 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   // overfit, so the round kept is the lowest held-out RMSE when the holdout
   // poses are the validation set; when they are only a test set, choosing by
   // them would leak it into the fit, so the lowest example RMSE then.
+  // Without holdout poses, the selection's interpolated poses (when it had
+  // them) stand in for them: on twist-wide-arm, refinement chosen by the
+  // example RMSE raised the holdout error by a third.
   stage->by_holdout = selection.selection.by_holdout && !set.holdout.empty();
-  auto score = [&](const StageReport& report) { return stage->by_holdout ? report.holdout_rmse : report.example_rmse; };
-  const StageReport& exact = ffd.reports.back();
+  const std::vector<formats::Example>& between = selection.selection.interpolated_poses;
+  stage->by_interpolated = !stage->by_holdout && !between.empty();
+  auto interpolated_rmse = [&](const BakedRig& rig, double* rmse) {
+    std::unique_ptr<runtime::Deformer> deformer;
+    SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(rig.view(), &deformer));
+    RigErrorReport report;
+    SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, between, &report));
+    *rmse = report.rmse;
+    return Status::Ok();
+  };
+  auto score = [&](const StageReport& report) {
+    return stage->by_holdout ? report.holdout_rmse : stage->by_interpolated ? report.interpolated_rmse : report.example_rmse;
+  };
+  StageReport exact = ffd.reports.back();
+  if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(interpolated_rmse(ffd.rig, &exact.interpolated_rmse));
   double example_rmse = exact.example_rmse, best_score = score(exact);
   const BakedRig base = BakeRestModel(set.rest);
   const FfdProblem* current = &ffd.problem;
@@ -543,12 +559,17 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     }
     StageReport report{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
     SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &report));
+    if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(interpolated_rmse(candidate, &report.interpolated_rmse));
     const bool lower = report.example_rmse < example_rmse;
     const bool converging = report.example_rmse < example_rmse * (1 - options.tolerance);
     if (!lower) report.note += "; not kept (example RMSE did not fall)";
     stage->rounds.push_back(report);
-    char line[160];
-    if (std::isfinite(report.holdout_rmse))
+    char line[200];
+    if (stage->by_interpolated)
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, at the interpolated poses %.6f (exact FFD: %.6f), %.3f s%s",
+                    report.name.c_str(), report.example_rmse, report.interpolated_rmse, exact.interpolated_rmse,
+                    report.seconds, lower ? "" : " (not kept)");
+    else if (std::isfinite(report.holdout_rmse))
       std::snprintf(line, sizeof line, "%s: example RMSE %.6f, holdout RMSE %.6f, %.3f s%s", report.name.c_str(),
                     report.example_rmse, report.holdout_rmse, report.seconds, lower ? "" : " (not kept)");
     else
@@ -557,8 +578,8 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     say(line);
     if (!lower) break;
     example_rmse = report.example_rmse;
-    const bool holdout_converging =
-        !stage->by_holdout || score(report) < best_score * (1 - options.holdout_tolerance);
+    const bool holdout_converging = !(stage->by_holdout || stage->by_interpolated) ||
+                                    score(report) < best_score * (1 - options.holdout_tolerance);
     if (score(report) < best_score) {
       best_score = score(report);
       stage->rig = std::move(candidate);

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <vector>
@@ -48,9 +49,9 @@ struct FfdSolveOptions {
 struct RefinementOptions {
   uint32_t rounds = 8;
   double tolerance = 1e-3;
-  // Validated by the holdout poses, the rounds also stop at the first that
-  // lowers their error by less than this (relative): later ones only fit
-  // the examples closer.
+  // Validated by the holdout poses (or the selection's interpolated poses),
+  // the rounds also stop at the first that lowers their error by less than
+  // this (relative): later ones only fit the examples closer.
   double holdout_tolerance = 0.005;
 };
 
@@ -106,6 +107,9 @@ struct StageReport {
   double holdout_rmse = 0;  // NaN when the set has no holdout poses
   double seconds = 0;       // time of the stage's solve
   std::string note;
+  // At the poses interpolated between the examples (FfdSelection::
+  // interpolated_poses) when refinement is chosen by them; NaN otherwise.
+  double interpolated_rmse = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct InitialWeightsStage {
@@ -170,8 +174,10 @@ struct FfdStage {
 
 struct RefinementStage {
   std::vector<StageReport> rounds;  // every round run, the last possibly "not kept"
-  // Whether the round kept is the lowest holdout RMSE (else example RMSE).
+  // Whether the round kept is the lowest holdout RMSE, or the lowest RMSE at
+  // the selection's interpolated poses (else the lowest example RMSE).
   bool by_holdout = false;
+  bool by_interpolated = false;
   // The round kept, when one beat the exact FFD solve: its name (empty when
   // none did), rig and weights.
   std::string chosen_stage;

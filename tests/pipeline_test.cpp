@@ -174,12 +174,12 @@ TEST(TwistWideArm, InterpolatedPosesChooseWithinFivePercentOfHindsight) {
   ASSERT_FALSE(set.holdout.empty());
   FitOptions options;
   options.refinement.rounds = 0;
+  double hindsight = INFINITY;
   for (const ValidationKind kind : {ValidationKind::kInterpolated, ValidationKind::kLeaveOneOut}) {
     options.selection.validation = kind;
     FitResult result;
     ASSERT_TRUE(FitExampleSet(set, options, &result).ok());
     const FfdSelection& sel = result.selection;
-    double hindsight = INFINITY;
     for (const FfdCandidate& c : sel.curve) hindsight = std::min(hindsight, c.holdout_rmse);
     ASSERT_TRUE(std::isfinite(hindsight) && std::isfinite(sel.chosen.holdout_rmse)) << sel.validation;
     if (kind == ValidationKind::kInterpolated) {
@@ -188,6 +188,20 @@ TEST(TwistWideArm, InterpolatedPosesChooseWithinFivePercentOfHindsight) {
       EXPECT_GT(sel.chosen.holdout_rmse, 1.1 * hindsight) << "leave-one-out now generalises too: " << sel.validation;
     }
   }
+  // The whole default fit, refinement included, on the set without its
+  // holdout poses (as a user's set without them), scored on them afterwards:
+  // refinement is kept only while it lowers the interpolated poses' error
+  // (chosen by the example error, its rounds raised the holdout error to
+  // 1.33x here).
+  const std::vector<formats::Example> holdout = std::move(set.holdout);
+  set.holdout.clear();
+  FitResult result;
+  ASSERT_TRUE(FitExampleSet(set, FitOptions{}, &result).ok());
+  std::unique_ptr<runtime::Deformer> deformer;
+  ASSERT_TRUE(runtime::Deformer::Create(result.rig.view(), &deformer).ok());
+  RigErrorReport scored;
+  ASSERT_TRUE(MeasureRigError(*deformer, holdout, &scored).ok());
+  EXPECT_LE(scored.rmse, 1.05 * hindsight) << "kept " << result.chosen_stage << FormatStageTable(result);
 }
 
 // A driver's corrective stays in its joint's region: on the bend arm, a

@@ -100,6 +100,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                       {"example_rmse_relative", number(s.example_rmse / result.bbox_diagonal)},
                       {"holdout_rmse", number(s.holdout_rmse)},
                       {"holdout_rmse_relative", number(s.holdout_rmse / result.bbox_diagonal)},
+                      {"interpolated_poses_rmse", number(s.interpolated_rmse)},
                       {"note", s.note}});
     if (timings == ReportTimings::kInclude) stages.back()["seconds"] = s.seconds;
   }
