@@ -155,7 +155,7 @@ BENCHMARK(SelectionMemory)->Arg(10)->Arg(100)->Arg(1000)->Unit(benchmark::kMilli
 int main(int argc, char** argv) {
   // As the skinffd program runs: the heap kept and backed by huge pages
   // (this may re-execute the benchmark with GLIBC_TUNABLES set).
-  skinffd::cli::SetUpProcessForFitting(argv);
+  skinffd::cli::SetUpProcessForFitting(argv, true);
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

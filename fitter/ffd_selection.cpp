@@ -227,20 +227,42 @@ Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighte
     *reason = "fewer than 3 examples";
     return Status::Ok();
   }
-  // Along one driver: every other angle and every translation the same in
-  // all examples (a tenth of a degree; a millionth of the mesh's size), so
-  // the residuals vary with the driver alone.
+  // Along one driver: the driver joint's other two coordinates (of the
+  // driver's kind: Euler angles, or twist and swing), every other joint's
+  // angles and every translation the same in all examples (a tenth of a
+  // degree; a millionth of the mesh's size), so the residuals vary with the
+  // driver alone.
   const formats::Pose& first_pose = set.examples[0].pose;
   const double translation_tolerance = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
+  constexpr double kAngleTolerance = 1.75e-3;
   auto joint_name = [&](size_t j) {
     if (j < set.rest.joints.size()) return set.rest.joints[j].name;
     std::string name = "#";
     name += std::to_string(j);
     return name;
   };
+  std::vector<runtime::Driver> siblings;  // the driver joint's other coordinates
+  for (uint32_t c = 0; c < 3; ++c) {
+    runtime::Driver other = d;
+    if (d.coordinate == runtime::DriverCoordinate::kEuler) {
+      if (c == d.axis) continue;
+      other.axis = c;
+    } else {
+      const runtime::DriverCoordinate kinds[3] = {runtime::DriverCoordinate::kTwist, runtime::DriverCoordinate::kSwingA,
+                                                  runtime::DriverCoordinate::kSwingB};
+      if (kinds[c] == d.coordinate) continue;
+      other.coordinate = kinds[c];
+    }
+    siblings.push_back(other);
+  }
   for (const formats::Example& ex : set.examples) {
+    for (const runtime::Driver& other : siblings)
+      if (std::abs(DriverValue(ex.pose, other) - DriverValue(first_pose, other)) > kAngleTolerance) {
+        *reason = "joint " + joint_name(d.joint) + " also turns about another axis";
+        return Status::Ok();
+      }
     for (size_t i = 0; i < ex.pose.euler_rad.size(); ++i)
-      if (i != 3 * size_t(d.joint) + d.axis && std::abs(ex.pose.euler_rad[i] - first_pose.euler_rad[i]) > 1.75e-3) {
+      if (i / 3 != d.joint && std::abs(ex.pose.euler_rad[i] - first_pose.euler_rad[i]) > kAngleTolerance) {
         *reason = "joint " + joint_name(i / 3) + " also moves";
         return Status::Ok();
       }
@@ -253,9 +275,11 @@ Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighte
   std::vector<std::pair<double, uint32_t>> order;
   for (uint32_t e = 0; e < E; ++e) order.push_back({double(DriverValue(set.examples[e].pose, d)), e});
   std::sort(order.begin(), order.end());
+  // Examples (nearly) at one value would make the polynomial's weights huge.
+  const double span = order.back().first - order.front().first;
   for (size_t i = 1; i < order.size(); ++i)
-    if (order[i].first == order[i - 1].first) {
-      *reason = "two examples at one driver value";
+    if (!(order[i].first - order[i - 1].first > 1e-3 * span)) {
+      *reason = "two examples at (nearly) one driver value";
       return Status::Ok();
     }
   // The skinning alone (a correction the rig may hold is what is fitted).
@@ -278,6 +302,17 @@ Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighte
       mid.pose.translations[i] = 0.5 * (a.pose.translations[i] + b.pose.translations[i]);
     mid.positions.assign(a.positions.size(), 0.0);
     poses->push_back(std::move(mid));
+  }
+  // The mean of two poses that differ in one coordinate is the middle of
+  // its gap (up to a wrap at half a turn, or a swing that moves two Euler
+  // angles at once: then not used).
+  for (size_t k = 0; k + 1 < order.size(); ++k) {
+    const double t = double(DriverValue((*poses)[k].pose, d)), gap = order[k + 1].first - order[k].first;
+    if (!(std::abs(t - 0.5 * (order[k].first + order[k + 1].first)) < 0.05 * gap)) {
+      *reason = "the mean of two neighbouring examples' poses is not the middle of their gap";
+      poses->clear();
+      return Status::Ok();
+    }
   }
   std::vector<std::vector<float>> skinned_mid;
   SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, *poses, &unused, &skinned_mid));
@@ -485,7 +520,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   selection->by_holdout = kind == ValidationKind::kHoldout;
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
+    selection->interpolated_poses = std::move(between);  // refinement is still validated by them
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
+    if (!selection->interpolated_poses.empty())
+      selection->validation += "; refinement validated by " + std::to_string(selection->interpolated_poses.size()) +
+                               " poses interpolated between the examples";
     selection->chosen.model = models[0];
     selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(around, 3);
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];

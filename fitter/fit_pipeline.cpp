@@ -515,11 +515,15 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     *rmse = report.rmse;
     return Status::Ok();
   };
+  // A non-finite score never wins (nor stops the rounds as converged).
   auto score = [&](const StageReport& report) {
-    return stage->by_holdout ? report.holdout_rmse : stage->by_interpolated ? report.interpolated_rmse : report.example_rmse;
+    const double x =
+        stage->by_holdout ? report.holdout_rmse : stage->by_interpolated ? report.interpolated_rmse : report.example_rmse;
+    return std::isfinite(x) ? x : INFINITY;
   };
   StageReport exact = ffd.reports.back();
   if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(interpolated_rmse(ffd.rig, &exact.interpolated_rmse));
+  stage->exact_interpolated_rmse = exact.interpolated_rmse;
   double example_rmse = exact.example_rmse, best_score = score(exact);
   const BakedRig base = BakeRestModel(set.rest);
   const FfdProblem* current = &ffd.problem;
@@ -580,6 +584,10 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     example_rmse = report.example_rmse;
     const bool holdout_converging = !(stage->by_holdout || stage->by_interpolated) ||
                                     score(report) < best_score * (1 - options.holdout_tolerance);
+    if (stage->by_interpolated && !(score(report) < best_score))
+      stage->rounds.back().note += "; the interpolated poses' error did not fall";
+    else if (stage->by_holdout && !(score(report) < best_score))
+      stage->rounds.back().note += "; the holdout error did not fall";
     if (score(report) < best_score) {
       best_score = score(report);
       stage->rig = std::move(candidate);
@@ -644,6 +652,10 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   SKINFFD_RETURN_IF_ERROR(
       RefineJointly(set, initial, weights, selection, ffd, options.refinement, progress, &refinement));
   add(refinement.rounds);
+  // The exact solve's error at the interpolated poses, which the rounds were
+  // measured against, in its own row.
+  for (StageReport& s : result->stages)
+    if (s.name == ffd.reports.back().name) s.interpolated_rmse = refinement.exact_interpolated_rmse;
   if (!refinement.chosen_stage.empty()) {
     result->rig = std::move(refinement.rig);
     result->chosen_stage = refinement.chosen_stage;

@@ -178,6 +178,7 @@ struct RefinementStage {
   // the selection's interpolated poses (else the lowest example RMSE).
   bool by_holdout = false;
   bool by_interpolated = false;
+  double exact_interpolated_rmse = std::numeric_limits<double>::quiet_NaN();  // the exact FFD's, by_interpolated
   // The round kept, when one beat the exact FFD solve: its name (empty when
   // none did), rig and weights.
   std::string chosen_stage;
@@ -246,9 +247,10 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
               const FfdSolveOptions& options, const ProgressFn& progress, FfdStage* stage);
 
 // Stage 5: joint refinement from the exact FFD solve (an error without it).
-// Keeps the round with the lowest holdout RMSE when the selection validated
-// on the holdout poses (more rounds can overfit), else the lowest example
-// RMSE. Cost per round: one weight stage plus one exact FFD solve.
+// Keeps the round with the lowest RMSE at the poses the selection validated
+// on (the holdout poses, or its interpolated poses; more rounds can
+// overfit), else the lowest example RMSE. Cost per round: one weight stage,
+// one exact FFD solve and a runtime evaluation of those poses.
 Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& initial, const WeightStage& weights,
                      const SelectionStage& selection, const FfdStage& ffd, const RefinementOptions& options,
                      const ProgressFn& progress, RefinementStage* stage);

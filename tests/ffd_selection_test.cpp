@@ -168,38 +168,54 @@ BakedRig WeightsOnly(const testing::SyntheticRigOptions& o) {
   return rig;
 }
 
-// A residual that is a cubic in the angle: the polynomial through the four
-// nearest examples is that cubic, so each interpolated pose's target is the
-// skinning at the middle of its gap plus the cubic's value there times the
-// field, computed here by hand; gaps of unequal width, the end gaps included.
-TEST(FfdSelection, InterpolatedPosesFollowACubicResidual) {
+// Residuals a polynomial in the angle times a fixed field; the examples
+// given out of order, gaps of unequal width. The polynomial through the
+// nearest four examples (the gap's ends and one on each side, shifted
+// inward at the ends) reproduces a cubic exactly, and misses a quartic
+// a4 t^4 + ... by a4 times the product of (t - t_i) over those four: so each
+// interpolated pose's target is the skinning at the middle of its gap plus
+// that value times the field, computed here by hand.
+TEST(FfdSelection, InterpolatedPosesFollowAPolynomialResidual) {
   testing::SyntheticRigOptions o;
   o.vertices = 200;
   const BakedRig rig = WeightsOnly(o);
-  const std::vector<double> angles = {-0.9, -0.5, 0.0, 0.3, 0.8, 1.0};
+  const std::vector<double> sorted = {-0.9, -0.5, 0.0, 0.3, 0.8, 1.0};
+  const std::vector<double> given = {0.3, -0.9, 1.0, 0.0, -0.5, 0.8};
   auto cubic = [](double t) { return 0.4 * t * t * t - 0.3 * t * t + 0.2 * t + 0.05; };
-  std::vector<double> field;
-  const formats::ExampleSet set = SetAlongOneDriver(rig, angles, cubic, &field);
-  const std::vector<DriverSpec> drivers = {{0, 0}};
-  std::vector<formats::Example> poses;
-  std::string reason;
-  ASSERT_TRUE(InterpolatedPoses(set, rig, drivers, &poses, &reason).ok());
-  ASSERT_EQ(poses.size(), angles.size() - 1) << reason;
+  const double a4 = 0.7;
+  auto quartic = [&](double t) { return a4 * t * t * t * t + cubic(t); };
   std::unique_ptr<runtime::Deformer> deformer;
   ASSERT_TRUE(runtime::Deformer::Create(rig.view(), &deformer).ok());
   runtime::Evaluator evaluator(*deformer);
   const uint32_t V = rig.vertex_count, J = rig.view().skeleton.joint_count;
-  for (size_t k = 0; k < poses.size(); ++k) {
-    const double middle = 0.5 * (angles[k] + angles[k + 1]);
-    EXPECT_NEAR(poses[k].pose.euler_rad[0], middle, 1e-12);
-    std::vector<float> euler(3 * size_t(J), 0.0f), out(3 * size_t(V));
-    const std::vector<float> translations(rig.rest_translations.begin(), rig.rest_translations.end());
-    euler[0] = float(middle);
-    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
-    double worst = 0;
-    for (size_t x = 0; x < out.size(); ++x)
-      worst = std::max(worst, std::abs(poses[k].positions[x] - (out[x] + cubic(middle) * field[x])));
-    EXPECT_LT(worst, 2e-6) << "gap " << k;
+  for (const bool fourth_degree : {false, true}) {
+    std::vector<double> field;
+    const formats::ExampleSet set = SetAlongOneDriver(
+        rig, given, [&](double t) { return fourth_degree ? quartic(t) : cubic(t); }, &field);
+    const std::vector<DriverSpec> drivers = {{0, 0}};
+    std::vector<formats::Example> poses;
+    std::string reason;
+    ASSERT_TRUE(InterpolatedPoses(set, rig, drivers, &poses, &reason).ok());
+    ASSERT_EQ(poses.size(), sorted.size() - 1) << reason;
+    for (size_t k = 0; k < poses.size(); ++k) {
+      const double middle = 0.5 * (sorted[k] + sorted[k + 1]);
+      EXPECT_NEAR(poses[k].pose.euler_rad[0], middle, 1e-12);
+      double expected = cubic(middle);
+      if (fourth_degree) {
+        const size_t first = std::min<size_t>(k == 0 ? 0 : k - 1, sorted.size() - 4);
+        double product = a4;
+        for (size_t i = first; i < first + 4; ++i) product *= middle - sorted[i];
+        expected = quartic(middle) - product;
+      }
+      std::vector<float> euler(3 * size_t(J), 0.0f), out(3 * size_t(V));
+      const std::vector<float> translations(rig.rest_translations.begin(), rig.rest_translations.end());
+      euler[0] = float(middle);
+      evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+      double worst = 0;
+      for (size_t x = 0; x < out.size(); ++x)
+        worst = std::max(worst, std::abs(poses[k].positions[x] - (out[x] + expected * field[x])));
+      EXPECT_LT(worst, 2e-6) << "gap " << k << (fourth_degree ? ", quartic" : ", cubic");
+    }
   }
 }
 
@@ -228,6 +244,21 @@ TEST(FfdSelection, AutoValidationInterpolatesAlongOneDriverOnly) {
   const Status s = ChooseFfd(set, rig, drivers, options, {}, &selection);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find("joint #1 also moves"), std::string::npos) << s.message();
+  // The driver's own joint about another axis, and a translation.
+  std::vector<formats::Example> poses;
+  std::string reason;
+  set.examples[2].pose.euler_rad[4] = 0.0;
+  ASSERT_TRUE(InterpolatedPoses(set, rig, drivers, &poses, &reason).ok());
+  EXPECT_EQ(poses.size(), 4u) << reason;
+  set.examples[3].pose.euler_rad[1] = 0.1;
+  ASSERT_TRUE(InterpolatedPoses(set, rig, drivers, &poses, &reason).ok());
+  EXPECT_TRUE(poses.empty());
+  EXPECT_NE(reason.find("joint #0 also turns about another axis"), std::string::npos) << reason;
+  set.examples[3].pose.euler_rad[1] = 0.0;
+  set.examples[1].pose.translations[5] += 0.01;
+  ASSERT_TRUE(InterpolatedPoses(set, rig, drivers, &poses, &reason).ok());
+  EXPECT_TRUE(poses.empty());
+  EXPECT_NE(reason.find("joint #1 also moves"), std::string::npos) << reason;
 }
 
 // The check for the default without holdout poses: on a set a table

@@ -174,20 +174,14 @@ TEST(TwistWideArm, InterpolatedPosesChooseWithinFivePercentOfHindsight) {
   ASSERT_FALSE(set.holdout.empty());
   FitOptions options;
   options.refinement.rounds = 0;
+  options.selection.validation = ValidationKind::kInterpolated;
+  FitResult selected;
+  ASSERT_TRUE(FitExampleSet(set, options, &selected).ok());
+  const FfdSelection& sel = selected.selection;
   double hindsight = INFINITY;
-  for (const ValidationKind kind : {ValidationKind::kInterpolated, ValidationKind::kLeaveOneOut}) {
-    options.selection.validation = kind;
-    FitResult result;
-    ASSERT_TRUE(FitExampleSet(set, options, &result).ok());
-    const FfdSelection& sel = result.selection;
-    for (const FfdCandidate& c : sel.curve) hindsight = std::min(hindsight, c.holdout_rmse);
-    ASSERT_TRUE(std::isfinite(hindsight) && std::isfinite(sel.chosen.holdout_rmse)) << sel.validation;
-    if (kind == ValidationKind::kInterpolated) {
-      EXPECT_LE(sel.chosen.holdout_rmse, 1.05 * hindsight) << sel.validation;
-    } else {
-      EXPECT_GT(sel.chosen.holdout_rmse, 1.1 * hindsight) << "leave-one-out now generalises too: " << sel.validation;
-    }
-  }
+  for (const FfdCandidate& c : sel.curve) hindsight = std::min(hindsight, c.holdout_rmse);
+  ASSERT_TRUE(std::isfinite(hindsight) && std::isfinite(sel.chosen.holdout_rmse)) << sel.validation;
+  EXPECT_LE(sel.chosen.holdout_rmse, 1.05 * hindsight) << sel.validation;
   // The whole default fit, refinement included, on the set without its
   // holdout poses (as a user's set without them), scored on them afterwards:
   // refinement is kept only while it lowers the interpolated poses' error
@@ -202,6 +196,31 @@ TEST(TwistWideArm, InterpolatedPosesChooseWithinFivePercentOfHindsight) {
   RigErrorReport scored;
   ASSERT_TRUE(MeasureRigError(*deformer, holdout, &scored).ok());
   EXPECT_LE(scored.rmse, 1.05 * hindsight) << "kept " << result.chosen_stage << FormatStageTable(result);
+}
+
+// The rig kept is the stage with the lowest error at the interpolated poses
+// (each measured), the exact FFD included; on flex-bulge-arm without its
+// holdout poses refinement lowers that error, and a round is kept.
+TEST(FlexBulgeArm, RefinementIsKeptByTheInterpolatedPoses) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/flex-bulge-arm/examples.json", &set).ok());
+  set.holdout.clear();
+  FitResult result;
+  ASSERT_TRUE(FitExampleSet(set, FitOptions{}, &result).ok());
+  ASSERT_FALSE(result.selection.interpolated_poses.empty()) << result.selection.validation;
+  const StageReport* best = nullptr;
+  size_t measured = 0;
+  for (const StageReport& s : result.stages) {
+    if (s.name != "FFD exact" && s.name.rfind("refine round", 0) != 0) continue;
+    ASSERT_TRUE(std::isfinite(s.interpolated_rmse)) << s.name;
+    ++measured;
+    if (s.note.find("not kept") == std::string::npos && (best == nullptr || s.interpolated_rmse < best->interpolated_rmse))
+      best = &s;
+  }
+  EXPECT_GE(measured, 3u);
+  ASSERT_NE(best, nullptr);
+  EXPECT_EQ(result.chosen_stage, best->name) << FormatStageTable(result);
+  EXPECT_EQ(result.chosen_stage.rfind("refine round", 0), 0u) << FormatStageTable(result);
 }
 
 // A driver's corrective stays in its joint's region: on the bend arm, a

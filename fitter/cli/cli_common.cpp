@@ -2,6 +2,7 @@
 #include "fitter/cli/cli_common.h"
 
 #include <pthread.h>
+#include <sys/auxv.h>
 #include <sys/ioctl.h>
 #include <sys/resource.h>
 #include <unistd.h>
@@ -38,28 +39,35 @@ int Fail(const Status& status) {
 
 const std::string& LastFailure() { return last_failure; }
 
-void SetUpProcessForFitting(char** argv) {
+void SetUpProcessForFitting(char** argv, bool fitting) {
   rlimit limit{};
   const bool address_space_limited = getrlimit(RLIMIT_AS, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY;
+  // Once only, and never for a program run with privileges (glibc drops
+  // such a process's tunables, so it would re-execute without end).
+  static constexpr char kSentinel[] = "SKINFFD_PROCESS_SET_UP";
+  const bool again = std::getenv(kSentinel) != nullptr;
   bool changed = false;
-  if (address_space_limited) {
-    if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) changed = setenv("OPENBLAS_NUM_THREADS", "1", 1) == 0;
-  } else {
+  if (!again && getauxval(AT_SECURE) == 0) {
+    if (address_space_limited) {
+      if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) changed = setenv("OPENBLAS_NUM_THREADS", "1", 1) == 0;
+    } else if (fitting) {
 #if defined(__GLIBC__)
-    // Added to the caller's tunables; a hugetlb setting of theirs stands.
-    const char* tunables = std::getenv("GLIBC_TUNABLES");
-    if (tunables == nullptr || std::strstr(tunables, "glibc.malloc.hugetlb") == nullptr) {
-      const std::string wanted =
-          (tunables != nullptr && *tunables != '\0' ? std::string(tunables) + ":" : std::string()) + "glibc.malloc.hugetlb=1";
-      changed = setenv("GLIBC_TUNABLES", wanted.c_str(), 1) == 0;
-    }
+      // Added to the caller's tunables; a hugetlb setting of theirs stands.
+      const char* tunables = std::getenv("GLIBC_TUNABLES");
+      if (tunables == nullptr || std::strstr(tunables, "glibc.malloc.hugetlb") == nullptr) {
+        const std::string wanted = (tunables != nullptr && *tunables != '\0' ? std::string(tunables) + ":" : std::string()) +
+                                   "glibc.malloc.hugetlb=1";
+        changed = setenv("GLIBC_TUNABLES", wanted.c_str(), 1) == 0;
+      }
 #endif
+    }
   }
-  if (changed) execv("/proc/self/exe", argv);  // returns only on failure: carry on as we are
+  if (changed && setenv(kSentinel, "1", 1) == 0) execv("/proc/self/exe", argv);  // returns only on failure
+  unsetenv(kSentinel);  // not passed on to what this process starts
 #if defined(__GLIBC__)
   mallopt(M_MMAP_THRESHOLD, 1 << 30);
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
-  if (!address_space_limited) mallopt(M_TOP_PAD, 64 << 20);
+  if (fitting && !address_space_limited) mallopt(M_TOP_PAD, 64 << 20);
 #endif
 }
 

@@ -28,9 +28,10 @@ void Progress(const std::string& text);
 // clean line (Fail and Warn call it; call it before printing results).
 void EndProgress();
 
-// Sets the process up for fitting; call first in main (it may re-execute
-// the program, so before anything else runs). Process-wide choices, so the
-// program's, not the libraries'.
+// Sets the process up; call first in main (it may re-execute the program
+// once, so before anything else runs). Process-wide choices, so the
+// program's, not the libraries'. `fitting`: the command fits (the heap's
+// huge pages and padding are for it).
 //  - Freed memory stays in the heap instead of going back to the system: the
 //    fitter allocates and frees many matrices of megabytes, and glibc's
 //    default maps each afresh, so every one pays its page faults again
@@ -42,7 +43,8 @@ void EndProgress();
 //    and the heap grown 64 MiB at a time so that whole huge pages fit. The
 //    twist-arm fit touches about 300 MB of fresh memory; in 4 KiB pages
 //    that was 80,000 page faults, a sixth of the fit's time on a KVM guest
-//    (README, "Fitting speed").
+//    (README, "Fitting speed"). Not under a privileged (AT_SECURE) start,
+//    and once: SKINFFD_PROCESS_SET_UP marks the re-executed process.
 //  - Under a limit on the address space (ulimit -v) neither the padding nor
 //    the huge pages (they reserve address space), and OPENBLAS_NUM_THREADS=1
 //    unless it is set: OpenBLAS starts its worker threads when it is loaded,
@@ -51,7 +53,7 @@ void EndProgress();
 //    the start and the exit hung joining it). The fitter never uses
 //    OpenBLAS's threads (one BLAS thread per caller), so nothing is lost.
 // Returns once the environment is as wanted (or re-execution failed).
-void SetUpProcessForFitting(char** argv);
+void SetUpProcessForFitting(char** argv, bool fitting);
 // "skinffd: warning: <text>" on stderr.
 void Warn(const std::string& text);
 

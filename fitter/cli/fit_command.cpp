@@ -216,7 +216,9 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--validation", fit->validation,
                       "Held-out error choosing the FFD: holdout poses, leave-one-out, k-fold, interpolated (poses "
                       "between the examples, targets interpolated; one driver), or auto (holdout when the set has "
-                      "them); refinement chooses its round by the poses that validate (holdout or interpolated)")
+                      "them, else interpolated where the examples move one driver, else leave-one-out up to 12 "
+                      "examples, else k-fold); refinement chooses its round by the poses that validate (holdout or "
+                      "interpolated)")
       ->check(CLI::IsMember({"auto", "holdout", "leave-one-out", "k-fold", "interpolated"}))->capture_default_str();
   fit_cmd->add_option("--fold-targets", fit->fold_targets,
                       "What a leave-one-out or k-fold fold scores a left-out example against: gap-corrected (the "

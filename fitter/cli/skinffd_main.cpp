@@ -10,6 +10,7 @@
 #include <memory>
 #include <numbers>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -218,10 +219,25 @@ int RunInspect(const std::string& path) {
   return 0;
 }
 
+// Whether the command is `fit`: the first argument that is neither an
+// option nor --threads' value.
+bool IsFitCommand(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string_view a = argv[i];
+    if (a == "--threads") {
+      ++i;
+      continue;
+    }
+    if (!a.empty() && a[0] == '-') continue;
+    return a == "fit";
+  }
+  return false;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  skinffd::cli::SetUpProcessForFitting(argv);
+  skinffd::cli::SetUpProcessForFitting(argv, IsFitCommand(argc, argv));
   skinffd::cli::ReportOutOfMemoryOnTerminate();
   CLI::App app{"skinffd: example-based skinning weights and FFD correctives, fitted offline, evaluated fast"};
   app.require_subcommand(1);
