@@ -56,8 +56,10 @@ Status ExampleSkinMatrices(const BakedRig& rig, const std::vector<formats::Examp
   return Status::Ok();
 }
 
-// Runtime error of a baked rig on the examples and the holdout poses.
-Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageReport* stage) {
+// Runtime error of a baked rig on the examples and the holdout poses, and
+// on `interpolated` poses when given (one Deformer for all).
+Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageReport* stage,
+                    const std::vector<formats::Example>& interpolated = {}) {
   std::unique_ptr<runtime::Deformer> deformer;
   SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(rig.view(), &deformer));
   RigErrorReport report;
@@ -67,6 +69,10 @@ Status MeasureStage(const BakedRig& rig, const formats::ExampleSet& set, StageRe
   if (!set.holdout.empty()) {
     SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, set.holdout, &report));
     stage->holdout_rmse = report.rmse;
+  }
+  if (!interpolated.empty()) {
+    SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, interpolated, &report));
+    stage->interpolated_rmse = report.rmse;
   }
   return Status::Ok();
 }
@@ -507,14 +513,8 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   stage->by_holdout = selection.selection.by_holdout && !set.holdout.empty();
   const std::vector<formats::Example>& between = selection.selection.interpolated_poses;
   stage->by_interpolated = !stage->by_holdout && !between.empty();
-  auto interpolated_rmse = [&](const BakedRig& rig, double* rmse) {
-    std::unique_ptr<runtime::Deformer> deformer;
-    SKINFFD_RETURN_IF_ERROR(runtime::Deformer::Create(rig.view(), &deformer));
-    RigErrorReport report;
-    SKINFFD_RETURN_IF_ERROR(MeasureRigError(*deformer, between, &report));
-    *rmse = report.rmse;
-    return Status::Ok();
-  };
+  const std::vector<formats::Example> none;
+  const std::vector<formats::Example>& measured = stage->by_interpolated ? between : none;
   // A non-finite score never wins (nor stops the rounds as converged).
   auto score = [&](const StageReport& report) {
     const double x =
@@ -522,7 +522,7 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     return std::isfinite(x) ? x : INFINITY;
   };
   StageReport exact = ffd.reports.back();
-  if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(interpolated_rmse(ffd.rig, &exact.interpolated_rmse));
+  if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(MeasureStage(ffd.rig, set, &exact, between));
   stage->exact_interpolated_rmse = exact.interpolated_rmse;
   double example_rmse = exact.example_rmse, best_score = score(exact);
   const BakedRig base = BakeRestModel(set.rest);
@@ -562,8 +562,7 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
       BakeFfd(selection.lattice, selection.runtime_drivers, selection.keys, next_coefficients, &candidate);
     }
     StageReport report{"refine round " + std::to_string(round), 0, 0, SecondsSince(start), WeightNote(refined)};
-    SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &report));
-    if (stage->by_interpolated) SKINFFD_RETURN_IF_ERROR(interpolated_rmse(candidate, &report.interpolated_rmse));
+    SKINFFD_RETURN_IF_ERROR(MeasureStage(candidate, set, &report, measured));
     const bool lower = report.example_rmse < example_rmse;
     const bool converging = report.example_rmse < example_rmse * (1 - options.tolerance);
     if (!lower) report.note += "; not kept (example RMSE did not fall)";
