@@ -23,6 +23,8 @@
 //                         a rig's corrective deltas at load (Deformer::Create),
 //                         against the previous whole-lattice sum
 //        Memory/read, Memory/copy   this machine's bandwidth, 1 thread
+//        Memory/copy/cached         the copy with cached stores (their
+//                                   write-allocate reads counted)
 //        Memory/copy/threads:2      the copy split over 2 threads
 // Counters: vertices/s; B/vertex, the bytes a vertex moves to or from memory
 // (kernel reads, output writes, and the write-allocate read of the output
@@ -514,6 +516,19 @@ void StreamCopy(const float* src, float* dst, size_t n) {
 #endif
 }
 
+// The same copy with ordinary (cached) stores: each line written is first
+// read for ownership, so it moves 1.5x the streaming copy's bytes; its
+// bytes/s counts them, as the kernel's B/vertex counts its outputs'
+// write-allocate reads when it does not stream.
+void CachedCopy(const float* src, float* dst, size_t n) {
+#if defined(__SSE2__)
+  for (size_t i = 0; i + 16 <= n; i += 16)
+    for (int k = 0; k < 4; ++k) _mm_store_ps(dst + i + 4 * k, _mm_load_ps(src + i + 4 * k));
+#else
+  std::copy(src, src + n, dst);
+#endif
+}
+
 // Loading a rig: the corrective deltas of every driver basis function
 // (pose-independent, computed once by Deformer::Create). The runtime sums
 // over each vertex's box of control points (ComputeCorrectiveDeltas: 64 for
@@ -576,7 +591,7 @@ void RunDeltas(benchmark::State& state, uint32_t divisions, bool reference) {
 // one-thread rate. Memory/copy/threads:2 splits the same copy over two
 // threads: its ratio to the one-thread row is as far as any DRAM-bound job
 // (a crowd whose outputs leave the cache) can scale on this machine.
-void RunMemory(benchmark::State& state, bool copy, int threads = 1) {
+void RunMemory(benchmark::State& state, bool copy, int threads = 1, bool cached = false) {
   const size_t bytes = size_t(1) << 30;  // moved per iteration
   AlignedFloats src((copy ? bytes / 2 : bytes) / sizeof(float), 1.0f), dst(copy ? src.size() : 0, 0.0f);
   const size_t n = src.size(), share = (n / size_t(threads) + 15) / 16 * 16;
@@ -587,6 +602,8 @@ void RunMemory(benchmark::State& state, bool copy, int threads = 1) {
         const size_t first = std::min(n, share * size_t(t)), last = std::min(n, first + share);
         StreamCopy(src.data() + first, dst.data() + first, last - first);
       }
+    } else if (copy && cached) {
+      CachedCopy(src.data(), dst.data(), n);
     } else if (copy) {
       StreamCopy(src.data(), dst.data(), n);
     } else {
@@ -594,7 +611,8 @@ void RunMemory(benchmark::State& state, bool copy, int threads = 1) {
     }
     benchmark::ClobberMemory();
   }
-  state.counters["bytes/s"] = benchmark::Counter(double(bytes), benchmark::Counter::kIsIterationInvariantRate);
+  const double moved = cached ? 1.5 * double(bytes) : double(bytes);
+  state.counters["bytes/s"] = benchmark::Counter(moved, benchmark::Counter::kIsIterationInvariantRate);
 }
 
 void RegisterAll() {
@@ -603,6 +621,8 @@ void RegisterAll() {
   const SimdLevel levels[] = {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512};
   benchmark::RegisterBenchmark("Memory/read", [](benchmark::State& s) { RunMemory(s, false); })->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy", [](benchmark::State& s) { RunMemory(s, true); })->UseRealTime();
+  benchmark::RegisterBenchmark("Memory/copy/cached", [](benchmark::State& s) { RunMemory(s, true, 1, true); })
+      ->UseRealTime();
   benchmark::RegisterBenchmark("Memory/copy/threads:2", [](benchmark::State& s) { RunMemory(s, true, 2); })
       ->UseRealTime();
   // One thread for both (the reference has no OpenMP loop).

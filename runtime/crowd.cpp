@@ -51,7 +51,8 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
       const size_t V = evaluators_[i]->deformer_.vertex_count();
       bytes += 12 * V * (outputs[i].wants_normals() ? 2 : 1) + (outputs[i].wants_tangents() ? 16 * V : 0);
     }
-    stream = bytes >= options_.streaming_threshold_bytes ? StreamingStores::kAlways : StreamingStores::kNever;
+    stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes) ? StreamingStores::kAlways
+                                                                                    : StreamingStores::kNever;
   }
   auto prepare = [&](int64_t i) {
     Evaluator& e = *evaluators_[size_t(i)];

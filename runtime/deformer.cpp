@@ -52,6 +52,16 @@ bool SimdLevelSupported(SimdLevel level) {
   return false;
 }
 
+bool StreamingStoresPayOff(size_t output_bytes) {
+#if SKINFFD_X86_KERNELS
+  static const bool amd = __builtin_cpu_is("amd");
+  return !amd || output_bytes < (size_t(16) << 20);
+#else
+  (void)output_bytes;
+  return true;  // no streaming stores are used off x86-64 (AVX-512 only)
+#endif
+}
+
 SimdLevel BestSimdLevel() {
   static const SimdLevel best = SimdLevelSupported(SimdLevel::kAvx512) ? SimdLevel::kAvx512
                                 : SimdLevelSupported(SimdLevel::kAvx2) ? SimdLevel::kAvx2
@@ -475,7 +485,8 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2) + (out.tangents.empty() ? 0 : 16 * V);
   const StreamingStores mode = stream != nullptr ? *stream : options_.streaming_stores;
   const bool want_stream = mode == StreamingStores::kAlways ||
-                           (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes);
+                           (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes &&
+                            StreamingStoresPayOff(out_bytes));
   auto streamable = [](const float* p, size_t stride) {
     return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
   };

@@ -175,10 +175,22 @@ class Deformer {
 // read back soon; they need packed xyz (stride 3) 64-byte aligned output and
 // are used only where the output allows it.
 enum class StreamingStores : uint32_t {
-  kAuto = 0,    // when the outputs exceed `streaming_threshold_bytes`
+  kAuto = 0,    // when the outputs exceed `streaming_threshold_bytes`, where
+                // streaming pays on this CPU (StreamingStoresPayOff)
   kAlways = 1,
   kNever = 2,
 };
+
+// Whether kAuto streams `output_bytes` of output (at or above the options'
+// threshold) on this CPU: yes on Intel's (the Intel guest: 25-31% faster at
+// 12M vertices); on AMD's only below 16 MiB, where the outputs and inputs
+// still fit a 32 MiB last-level cache. Past it (DRAM), one thread's
+// streaming stores measured slower than cached ones on the AMD EPYC guest
+// (AVX-512, K = 4, medians, alternated: 12M vertices 511 against 555 M/s;
+// 1M 687 against 706; 2.5M with tangents 484-496 against 508-510), and
+// faster below it (100k with tangents, 4 MB of output: 166-167 us against
+// 175). Cost: one CPUID check, cached.
+bool StreamingStoresPayOff(size_t output_bytes);
 
 struct EvaluatorOptions {
   // OpenMP threads for the vertex loop (0: OpenMP's default). Below

@@ -136,28 +136,45 @@ SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t strid
 // and stores `count` (kernel.h, StorePackedWords).
 inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t encoding, uint8_t* out,
                          size_t stride, uint32_t count) {
-  const __m256 one = _mm256_set1_ps(1.0f), minus_one = _mm256_set1_ps(-1.0f);
+  // No clamp to [-1, 1]: the kernel's unit vectors are within 2^-22 of
+  // length 1, so |v| * 32767 rounds to at most 32767 (511 for 10 bits); w is
+  // +-1 exactly; a NaN converts to 0x80000000, whose field bits are 0.
+  const __m256 one = _mm256_set1_ps(1.0f);
   const __m256 scale = _mm256_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
   auto q = [&](__m256 v, __m256 s) {
-    return _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_max_ps(_mm256_min_ps(v, one), minus_one), s));
+    return _mm256_cvtps_epi32(_mm256_mul_ps(v, s));
   };
   const __m256i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
   const __m256i qw = w != nullptr ? q(*w, encoding == 1 ? scale : one) : _mm256_setzero_si256();
-  alignas(32) uint32_t word0[8], word1[8];
+  __m256i w0, w1 = _mm256_setzero_si256();
   if (encoding == 1) {
     const __m256i low16 = _mm256_set1_epi32(0xffff);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(word0),
-                       _mm256_or_si256(_mm256_and_si256(qx, low16), _mm256_slli_epi32(qy, 16)));
-    _mm256_store_si256(reinterpret_cast<__m256i*>(word1),
-                       _mm256_or_si256(_mm256_and_si256(qz, low16), _mm256_slli_epi32(qw, 16)));
+    w0 = _mm256_or_si256(_mm256_and_si256(qx, low16), _mm256_slli_epi32(qy, 16));
+    w1 = _mm256_or_si256(_mm256_and_si256(qz, low16), _mm256_slli_epi32(qw, 16));
   } else {
     const __m256i low10 = _mm256_set1_epi32(0x3ff);
     const __m256i xy =
         _mm256_or_si256(_mm256_and_si256(qx, low10), _mm256_slli_epi32(_mm256_and_si256(qy, low10), 10));
     const __m256i zw =
         _mm256_or_si256(_mm256_slli_epi32(_mm256_and_si256(qz, low10), 20), _mm256_slli_epi32(qw, 30));
-    _mm256_store_si256(reinterpret_cast<__m256i*>(word0), _mm256_or_si256(xy, zw));
+    w0 = _mm256_or_si256(xy, zw);
   }
+  // 8 vertices into a stream of their own (8 or 4 bytes a vertex): whole
+  // vectors, snorm16 x 4's words interleaved in lanes (unpack), then the
+  // 128-bit halves put in vertex order.
+  if (count == 8 && encoding == 1 && stride == 8) {
+    const __m256i a = _mm256_unpacklo_epi32(w0, w1), b = _mm256_unpackhi_epi32(w0, w1);  // 0 1 | 4 5, 2 3 | 6 7
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_permute2x128_si256(a, b, 0x20));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + 32), _mm256_permute2x128_si256(a, b, 0x31));
+    return;
+  }
+  if (count == 8 && encoding == 2 && stride == 4) {
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), w0);
+    return;
+  }
+  alignas(32) uint32_t word0[8], word1[8];
+  _mm256_store_si256(reinterpret_cast<__m256i*>(word0), w0);
+  _mm256_store_si256(reinterpret_cast<__m256i*>(word1), w1);
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 

@@ -140,24 +140,43 @@ SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out,
 // stores `count` (kernel.h, StorePackedWords).
 SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
                                uint32_t count) {
-  const __m512 one = _mm512_set1_ps(1.0f), minus_one = _mm512_set1_ps(-1.0f);
+  // No clamp to [-1, 1]: the kernel's unit vectors are within 2^-22 of
+  // length 1, so |v| * 32767 rounds to at most 32767 (511 for 10 bits); w is
+  // +-1 exactly; a NaN converts to 0x80000000, whose field bits are 0.
+  const __m512 one = _mm512_set1_ps(1.0f);
   const __m512 scale = _mm512_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
   auto q = [&](__m512 v, __m512 s) {
-    return _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_max_ps(_mm512_min_ps(v, one), minus_one), s));
+    return _mm512_cvtps_epi32(_mm512_mul_ps(v, s));
   };
   const __m512i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
   const __m512i qw = q(w, encoding == 1 ? scale : one);
-  alignas(64) uint32_t word0[kBlock], word1[kBlock];
+  __m512i w0, w1 = _mm512_setzero_si512();
   if (encoding == 1) {
     const __m512i low16 = _mm512_set1_epi32(0xffff);
-    _mm512_store_si512(word0, _mm512_or_si512(_mm512_and_si512(qx, low16), _mm512_slli_epi32(qy, 16)));
-    _mm512_store_si512(word1, _mm512_or_si512(_mm512_and_si512(qz, low16), _mm512_slli_epi32(qw, 16)));
+    w0 = _mm512_or_si512(_mm512_and_si512(qx, low16), _mm512_slli_epi32(qy, 16));
+    w1 = _mm512_or_si512(_mm512_and_si512(qz, low16), _mm512_slli_epi32(qw, 16));
   } else {
     const __m512i low10 = _mm512_set1_epi32(0x3ff);
     const __m512i xy = _mm512_or_si512(_mm512_and_si512(qx, low10), _mm512_slli_epi32(_mm512_and_si512(qy, low10), 10));
     const __m512i zw = _mm512_or_si512(_mm512_slli_epi32(_mm512_and_si512(qz, low10), 20), _mm512_slli_epi32(qw, 30));
-    _mm512_store_si512(word0, _mm512_or_si512(xy, zw));
+    w0 = _mm512_or_si512(xy, zw);
   }
+  // A whole block into a stream of its own (8 or 4 bytes a vertex): whole
+  // lines, the words interleaved in registers (2 permutes for snorm16 x 4).
+  if (count == kBlock && encoding == 1 && stride == 8) {
+    const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+    const __m512i hi = _mm512_add_epi32(lo, _mm512_set1_epi32(8));
+    _mm512_storeu_si512(out, _mm512_permutex2var_epi32(w0, lo, w1));
+    _mm512_storeu_si512(out + 64, _mm512_permutex2var_epi32(w0, hi, w1));
+    return;
+  }
+  if (count == kBlock && encoding == 2 && stride == 4) {
+    _mm512_storeu_si512(out, w0);
+    return;
+  }
+  alignas(64) uint32_t word0[kBlock], word1[kBlock];
+  _mm512_store_si512(word0, w0);
+  _mm512_store_si512(word1, w1);
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 

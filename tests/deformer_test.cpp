@@ -384,8 +384,9 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
 // Packed normals and tangents (snorm16 x 4, 10:10:10:2) written by every
 // kernel level decode, as a GPU decodes them (max(q / 32767, -1)), to the
 // level's own float output within half a quantisation step; the packing is
-// checked by hand here (bit fields, w), and interleaved strides leave the
-// bytes around each element alone.
+// checked by hand here (bit fields, w), in streams of their own (the
+// kernels' whole-line stores) and at interleaved strides, which must leave
+// the bytes around each element alone.
 TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
   testing::SyntheticRigOptions o;
   o.vertices = 333;
@@ -406,9 +407,11 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
     Evaluator evaluator(*deformer, options);
     std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V);
     evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3, tan, 4});
-    for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10}) {
-      SCOPED_TRACE(std::string(SimdLevelName(level)) + (encoding == DirectionEncoding::kSnorm16 ? " snorm16" : " 10:10:10:2"));
-      const size_t size = encoding == DirectionEncoding::kSnorm16 ? 8 : 4, stride = size + 4;  // 4 guard bytes
+    for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10})
+    for (size_t guard : {0, 4}) {  // a stream of its own (whole-line stores), or 4 guard bytes after each
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + (encoding == DirectionEncoding::kSnorm16 ? " snorm16" : " 10:10:10:2") +
+                   " stride +" + std::to_string(guard));
+      const size_t size = encoding == DirectionEncoding::kSnorm16 ? 8 : 4, stride = size + guard;
       const double scale = encoding == DirectionEncoding::kSnorm16 ? 32767 : 511;
       std::vector<std::byte> packed_n(stride * V, std::byte{0xab}), packed_t(stride * V, std::byte{0xab});
       std::vector<float> pos2(3 * V);
