@@ -2,6 +2,13 @@
 # The C API (skinffd.h) as a shared library, libskinffd.so: what C, C#
 # (P/Invoke), Rust and Lua (FFI) load. It exports the skinffd_* functions
 # only; the C++ runtime inside is hidden.
+# Before 1.0 every minor version may change the ABI (0.2.0 grew
+# skinffd_output), so the soname carries it: libskinffd.so.0.2.
+if(PROJECT_VERSION_MAJOR EQUAL 0)
+  set(SKINFFD_C_SOVERSION "0.${PROJECT_VERSION_MINOR}")
+else()
+  set(SKINFFD_C_SOVERSION "${PROJECT_VERSION_MAJOR}")
+endif()
 add_library(skinffd_c SHARED skinffd_c.cpp)
 add_library(skinffd::c ALIAS skinffd_c)
 target_link_libraries(skinffd_c PRIVATE skinffd::rig_file skinffd::runtime)
@@ -10,7 +17,7 @@ target_include_directories(skinffd_c PUBLIC
 target_compile_definitions(skinffd_c PRIVATE SKINFFD_BUILDING_C_API)
 set_target_properties(skinffd_c PROPERTIES
   OUTPUT_NAME skinffd EXPORT_NAME c
-  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  VERSION ${PROJECT_VERSION} SOVERSION ${SKINFFD_C_SOVERSION}
   CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 # Nothing of the static libraries' C++ symbols leaks out of the .so.
 target_link_options(skinffd_c PRIVATE -Wl,--exclude-libs,ALL)

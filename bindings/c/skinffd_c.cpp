@@ -73,8 +73,25 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
   out->normal_stride = output->normal_stride;
   if (output->tangents != nullptr) out->tangents = {output->tangents, output->tangent_floats};
   out->tangent_stride = output->tangent_stride;
-  return true;
+  // Packed streams; the encoding's range is checked by Evaluator::Validate.
+  auto packed = [why](void* bytes, size_t size, size_t stride, skinffd_direction_encoding encoding, const char* what,
+                      skinffd::runtime::PackedOutput* p) {
+    if (encoding == SKINFFD_DIRECTION_FLOAT) return true;
+    if (bytes == nullptr) return *why = std::string("packed ") + what + " are null", false;
+    p->bytes = {static_cast<std::byte*>(bytes), size};
+    p->stride = stride;
+    p->encoding = skinffd::runtime::DirectionEncoding(uint32_t(encoding));
+    return true;
+  };
+  return packed(output->packed_normals, output->packed_normal_bytes, output->packed_normal_stride,
+                output->normal_encoding, "normals", &out->packed_normals) &&
+         packed(output->packed_tangents, output->packed_tangent_bytes, output->packed_tangent_stride,
+                output->tangent_encoding, "tangents", &out->packed_tangents);
 }
+
+// The C enum's values are the runtime's.
+static_assert(uint32_t(SKINFFD_DIRECTION_SNORM16) == uint32_t(skinffd::runtime::DirectionEncoding::kSnorm16));
+static_assert(uint32_t(SKINFFD_DIRECTION_SNORM10) == uint32_t(skinffd::runtime::DirectionEncoding::kSnorm10));
 
 std::span<const float> Span(const float* data, size_t count) {
   return data == nullptr ? std::span<const float>() : std::span<const float>(data, count);

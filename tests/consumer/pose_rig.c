@@ -20,6 +20,80 @@ static void expect(int condition, const char* what) {
   }
 }
 
+/* Packed normals (snorm16 x 4 in a stream of its own, 10:10:10:2 inside a
+ * 12-byte vertex struct) decode, by hand here, to the float normals within
+ * half a quantisation step; bytes around an element stay; an unknown
+ * encoding and a normal asked both ways are refused. */
+static void check_packed_normals(skinffd_evaluator* evaluator, const float* euler, uint32_t joints,
+                                 uint32_t vertices) {
+  float* positions = calloc(3 * (size_t)vertices, sizeof(float));
+  float* normals = calloc(3 * (size_t)vertices, sizeof(float));
+  unsigned char* snorm16 = malloc(8 * (size_t)vertices);
+  unsigned char* snorm10 = malloc(12 * (size_t)vertices);
+  skinffd_output output;
+  uint32_t v;
+  int c, bad16 = 0, bad10 = 0, guard = 0;
+  if (positions == NULL || normals == NULL || snorm16 == NULL || snorm10 == NULL) exit(1);
+  memset(snorm10, 0xab, 12 * (size_t)vertices);
+  memset(&output, 0, sizeof output);
+  output.positions = positions;
+  output.position_floats = 3 * (size_t)vertices;
+  output.position_stride = 3;
+  output.normals = normals;
+  output.normal_floats = 3 * (size_t)vertices;
+  output.normal_stride = 3;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK, "float normals");
+  output.normals = NULL;
+  output.normal_floats = 0;
+  output.packed_normals = snorm16;
+  output.packed_normal_bytes = 8 * (size_t)vertices;
+  output.packed_normal_stride = 8;
+  output.normal_encoding = SKINFFD_DIRECTION_SNORM16;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK, "snorm16 normals");
+  output.packed_normals = snorm10;
+  output.packed_normal_bytes = 12 * (size_t)vertices - 8;
+  output.packed_normal_stride = 12;
+  output.normal_encoding = SKINFFD_DIRECTION_SNORM10;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
+         "10:10:10:2 normals");
+  for (v = 0; v < vertices; ++v) {
+    const unsigned char* e16 = snorm16 + 8 * (size_t)v;
+    const unsigned char* e10 = snorm10 + 12 * (size_t)v;
+    const uint32_t word = (uint32_t)e10[0] | (uint32_t)e10[1] << 8 | (uint32_t)e10[2] << 16 | (uint32_t)e10[3] << 24;
+    for (c = 0; c < 4; ++c) {
+      int q16 = (int)((uint32_t)e16[2 * c] | (uint32_t)e16[2 * c + 1] << 8);
+      int q10 = (int)(word >> (10 * c) & (c < 3 ? 0x3ffu : 0x3u));
+      if (q16 >= 32768) q16 -= 65536;
+      if (c < 3 && q10 >= 512) q10 -= 1024;
+      if (c == 3 && q10 >= 2) q10 -= 4;
+      if (c == 3) {
+        bad16 += q16 != 0;
+        bad10 += q10 != 0;
+        continue;
+      }
+      bad16 += fabs(fmax(q16 / 32767.0, -1.0) - normals[3 * v + c]) > 0.5 / 32767 + 1e-6;
+      bad10 += fabs(fmax(q10 / 511.0, -1.0) - normals[3 * v + c]) > 0.5 / 511 + 1e-6;
+    }
+    for (c = 4; c < 12 && v + 1 < vertices; ++c) guard += e10[c] != 0xab;
+  }
+  expect(bad16 == 0, "snorm16 normals decode to the float ones");
+  expect(bad10 == 0, "10:10:10:2 normals decode to the float ones");
+  expect(guard == 0, "an interleaved stride leaves the bytes between elements alone");
+  output.normal_encoding = (skinffd_direction_encoding)7;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "unknown encoding");
+  expect(strstr(skinffd_last_error(), "encoding 7 is unknown") != NULL, "the message names the encoding");
+  output.normal_encoding = SKINFFD_DIRECTION_SNORM16;
+  output.normals = normals;
+  output.normal_floats = 3 * (size_t)vertices;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "normals both as floats and packed");
+  free(positions);
+  free(normals);
+  free(snorm16);
+  free(snorm10);
+}
+
 int main(int argc, char** argv) {
   skinffd_rig* rig = NULL;
   skinffd_evaluator* evaluator = NULL;
@@ -91,6 +165,7 @@ int main(int argc, char** argv) {
     fprintf(stderr, "pose_rig_c: %s\n", skinffd_last_error());
     return 1;
   }
+  if (skinffd_rig_has_normals(rig)) check_packed_normals(evaluator, euler, joints, vertices);
   out = fopen(argv[6], "w");
   if (out == NULL) return 1;
   for (v = 0; v < vertices; ++v)

@@ -72,12 +72,28 @@ typedef struct skinffd_evaluator skinffd_evaluator;
 SKINFFD_API skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator);
 SKINFFD_API void skinffd_evaluator_free(skinffd_evaluator* evaluator); /* null is allowed */
 
-/* Caller-owned outputs. Vertex v is written at [stride * v + 0..2]; stride in
+/* Normals and tangents packed as GPU vertex formats take them (decoded as
+ * max(q / 32767, -1), or / 511: each component within half a step of the
+ * float result). */
+typedef enum skinffd_direction_encoding {
+  SKINFFD_DIRECTION_FLOAT = 0,   /* not packed: the float arrays */
+  SKINFFD_DIRECTION_SNORM16 = 1, /* 8 bytes: x, y, z, w as int16 (c * 32767; a normal's w 0, a tangent's +-32767) */
+  SKINFFD_DIRECTION_SNORM10 = 2  /* 4 bytes: signed 10:10:10:2, x in bits 0-9 ... (c * 511), w in bits 30-31 */
+} skinffd_direction_encoding;
+
+/* Caller-owned outputs; zero the struct first (memset, or = {0}), then set
+ * what you want. Vertex v is written at [stride * v + 0..2]; stride in
  * floats, at least 3 (3: packed xyz; 8: an interleaved vertex with the
  * normal at +4, say). `*_floats` is the array's length in floats, checked
  * against stride * (V - 1) + 3. Normals are optional (null, 0). Tangents
  * too (null, 0; they need normals): x, y, z and the handedness w, stride at
- * least 4, checked against stride * (V - 1) + 4. */
+ * least 4, checked against stride * (V - 1) + 4.
+ * Normals or tangents may instead be packed (leave their float array null):
+ * element v at bytes [stride * v, + 8 or 4), `*_bytes` the array's length in
+ * bytes. A stream of its own (stride 8 for snorm16, 4 for 10:10:10:2) is
+ * written in whole vectors, faster than float output; interleaved strides
+ * (the element inside a vertex struct) one element at a time. The packed
+ * fields were added in 0.2.0, after the float ones. */
 typedef struct skinffd_output {
   float* positions;
   size_t position_floats;
@@ -88,6 +104,14 @@ typedef struct skinffd_output {
   float* tangents;
   size_t tangent_floats;
   size_t tangent_stride;
+  void* packed_normals;
+  size_t packed_normal_bytes;
+  size_t packed_normal_stride;
+  skinffd_direction_encoding normal_encoding; /* SKINFFD_DIRECTION_FLOAT (0): not packed */
+  void* packed_tangents;
+  size_t packed_tangent_bytes;
+  size_t packed_tangent_stride;
+  skinffd_direction_encoding tangent_encoding;
 } skinffd_output;
 
 /* A pose as Euler angles relative to rest, radians, 3 per joint (posed local
