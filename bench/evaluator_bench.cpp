@@ -429,12 +429,14 @@ CrowdFixture& GetCrowdFixture(bool tangents) {
   return *f;
 }
 
-void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::SimdLevel level) {
+void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::SimdLevel level,
+              runtime::StreamingStores stream = runtime::CrowdOptions{}.streaming_stores) {
   CrowdFixture& f = GetCrowdFixture(tangents);
   const std::vector<const runtime::Deformer*> instances(kCrowdInstances, f.deformer.get());
   runtime::CrowdOptions options;
   options.max_threads = threads;
   options.simd_level = level;
+  options.streaming_stores = stream;
   runtime::CrowdEvaluator crowd(instances, options);
   if (crowd.simd_level() != level) {
     state.SkipWithError("SIMD level not supported on this CPU");
@@ -446,7 +448,9 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
     benchmark::DoNotOptimize(f.outputs.data());
     benchmark::ClobberMemory();
   }
-  SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + (tangents ? 80 : 48));
+  const bool streamed = stream == runtime::StreamingStores::kAlways && level == runtime::SimdLevel::kAvx512;
+  SetCounters(state, double(crowd.vertex_count()),
+              f.deformer->kernel_bytes_per_vertex() + (tangents ? 40 : 24) * (streamed ? 1 : 2));
 }
 
 // Forward kinematics of an Euler pose, J joints: the runtime's
@@ -657,6 +661,12 @@ void RegisterAll() {
         benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
                                      [=](benchmark::State& s) { RunCrowd(s, tangents, T, L); })
             ->UseRealTime();
+        if (L == SimdLevel::kAvx512)
+          benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix + "/stream").c_str(),
+                                       [=](benchmark::State& s) {
+                                         RunCrowd(s, tangents, T, L, StreamingStores::kAlways);
+                                       })
+              ->UseRealTime();
         benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),
                                      [=](benchmark::State& s) {
                                        if (tangents) RunTangents(s, 2500000, 0, true, T, L);

@@ -45,13 +45,18 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
   const int64_t instances = int64_t(evaluators_.size()), chunks = int64_t(chunks_.size());
   // One streaming decision for the frame, on all instances' output bytes.
   StreamingStores stream = options_.streaming_stores;
+#ifdef _OPENMP
+  const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
+#else
+  const int threads = 1;
+#endif
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
     for (size_t i = 0; i < outputs.size(); ++i) {
       const size_t V = evaluators_[i]->deformer_.vertex_count();
       bytes += 12 * V * (outputs[i].wants_normals() ? 2 : 1) + (outputs[i].wants_tangents() ? 16 * V : 0);
     }
-    stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes) ? StreamingStores::kAlways
+    stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes, threads) ? StreamingStores::kAlways
                                                                                     : StreamingStores::kNever;
   }
   auto prepare = [&](int64_t i) {
@@ -65,7 +70,6 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
     p.run(p.args, chunk.block_begin, chunk.block_end);
   };
 #ifdef _OPENMP
-  const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
   if (threads > 1) {
     // One region, two work-shared loops; the implicit barrier between them
     // makes every instance's tables ready before any of its chunks runs.

@@ -37,11 +37,13 @@ struct CrowdOptions {
   uint32_t chunk_vertices = 4096;
   // Streaming stores (see EvaluatorOptions), decided once per frame: kAuto
   // streams when the whole crowd's outputs exceed
-  // `streaming_threshold_bytes`, as one large mesh's would. The default is
-  // kNever: on the AMD EPYC guest of the README's figures, the 500-instance
-  // crowd streamed ran at 0.88x the vertices/s of one 2.5M-vertex mesh in
-  // the same run, cached at 1.05x (one thread, AVX-512, no tangents).
-  StreamingStores streaming_stores = StreamingStores::kNever;
+  // `streaming_threshold_bytes` and streaming pays on this CPU at the
+  // crowd's thread count (StreamingStoresPayOff), as one large mesh's
+  // would. On the AMD EPYC guest of the README's figures the 500-instance
+  // crowd with tangents ran, one thread, at 494 M/s streamed against 517
+  // cached, and two threads at 913 against 878 (AVX-512, one run, medians
+  // of 3); kAuto picks the faster of each there.
+  StreamingStores streaming_stores = StreamingStores::kAuto;
   size_t streaming_threshold_bytes = size_t(2) << 20;
 };
 

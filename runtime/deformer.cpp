@@ -52,12 +52,12 @@ bool SimdLevelSupported(SimdLevel level) {
   return false;
 }
 
-bool StreamingStoresPayOff(size_t output_bytes) {
+bool StreamingStoresPayOff(size_t output_bytes, int threads) {
 #if SKINFFD_X86_KERNELS
   static const bool amd = __builtin_cpu_is("amd");
-  return !amd || output_bytes < (size_t(16) << 20);
+  return !amd || output_bytes < (size_t(16) << 20) || threads >= 2;
 #else
-  (void)output_bytes;
+  (void)output_bytes, (void)threads;
   return true;  // no streaming stores are used off x86-64 (AVX-512 only)
 #endif
 }
@@ -486,12 +486,13 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   const StreamingStores mode = stream != nullptr ? *stream : options_.streaming_stores;
   const bool want_stream = mode == StreamingStores::kAlways ||
                            (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes &&
-                            StreamingStoresPayOff(out_bytes));
+                            StreamingStoresPayOff(out_bytes, DeformThreads()));
   auto streamable = [](const float* p, size_t stride) {
     return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
   };
-  // Only the AVX-512 kernel has streaming stores (it writes whole lines).
-  const bool can_stream = want_stream && level_ == SimdLevel::kAvx512 && !per_vertex_kernel_;
+  // The SIMD kernels have streaming stores (they write whole lines); the
+  // scalar one has none.
+  const bool can_stream = want_stream && (level_ == SimdLevel::kAvx512 || per_vertex_kernel_);
   a.stream_positions = can_stream && streamable(a.out_positions, a.position_stride);
   a.stream_normals = can_stream && streamable(a.out_normals, a.normal_stride);
   a.stream_tangents = can_stream && a.out_tangents != nullptr && a.tangent_stride == 4 &&
@@ -506,16 +507,23 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
 #endif
 }
 
+int Evaluator::DeformThreads() const {
+#ifdef _OPENMP
+  if (deformer_.vertex_count() < options_.parallel_threshold || deformer_.block_count_ <= 1) return 1;
+  return options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
+#else
+  return 1;
+#endif
+}
+
 void Evaluator::Deform(const MeshOutput& out) {
   kernel::Args a;
   void (*run)(const kernel::Args&, uint32_t, uint32_t) = nullptr;
   PrepareKernel(out, &a, &run);
   const uint32_t blocks = deformer_.block_count_;
-  [[maybe_unused]] const size_t V = deformer_.vertex_count();
 #ifdef _OPENMP
-  const bool parallel = V >= options_.parallel_threshold && blocks > 1;
-  const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
-  if (!parallel || threads <= 1) {
+  const int threads = DeformThreads();
+  if (threads <= 1) {
     run(a, 0, blocks);
     return;
   }

@@ -182,15 +182,17 @@ enum class StreamingStores : uint32_t {
 };
 
 // Whether kAuto streams `output_bytes` of output (at or above the options'
-// threshold) on this CPU: yes on Intel's (the Intel guest: 25-31% faster at
-// 12M vertices); on AMD's only below 16 MiB, where the outputs and inputs
-// still fit a 32 MiB last-level cache. Past it (DRAM), one thread's
-// streaming stores measured slower than cached ones on the AMD EPYC guest
-// (AVX-512, K = 4, medians, alternated: 12M vertices 511 against 555 M/s;
+// threshold) written by `threads` threads on this CPU: yes on Intel's (the
+// Intel guest: 25-31% faster at 12M vertices); on AMD's below 16 MiB, where
+// the outputs and inputs still fit a 32 MiB last-level cache, or with two
+// threads or more. Past the cache one thread's streaming stores measured
+// slower than cached ones on the AMD EPYC guest, and two threads' faster
+// (AVX-512, K = 4, medians, `Stream/` rows and alternated binaries: 12M
+// vertices, one thread, 511 against 555 M/s, two threads 1408 against 1228;
 // 1M 687 against 706; 2.5M with tangents 484-496 against 508-510), and
-// faster below it (100k with tangents, 4 MB of output: 166-167 us against
-// 175). Cost: one CPUID check, cached.
-bool StreamingStoresPayOff(size_t output_bytes);
+// below 16 MiB streaming pays (100k vertices with tangents, 4 MB of output:
+// 166-167 us against 175). Cost: one CPUID check, cached.
+bool StreamingStoresPayOff(size_t output_bytes, int threads);
 
 struct EvaluatorOptions {
   // OpenMP threads for the vertex loop (0: OpenMP's default). Below
@@ -256,6 +258,8 @@ class Evaluator {
   // The drivers' basis activations from one value per driver.
   void SetActivations(std::span<const float> driver_values);
   void Deform(const MeshOutput& out);
+  // Threads Deform runs the vertex loop on (1 below parallel_threshold).
+  int DeformThreads() const;
   // The per-frame skin table and the kernel's arguments for `out`, and the
   // kernel to run them with over any range of blocks (Deform runs all;
   // CrowdEvaluator splits them among threads).

@@ -24,7 +24,10 @@
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
-// own floats is ever written. No streaming stores at this level.
+// own floats is ever written. The 8-vertex lines are streamed
+// (non-temporal 32-byte stores) when the Evaluator asks, as the AVX-512
+// kernel's are: with a 64-byte aligned output, a block's stores fill whole
+// lines.
 #include <immintrin.h>
 
 #include "runtime/kernel.h"
@@ -109,10 +112,18 @@ SKINFFD_HOT void Normalise(__m256* x, __m256* y, __m256* z) {
   *z = _mm256_mul_ps(*z, inv);
 }
 
+// A 32-byte store, non-temporal when `stream` (the output is then 64-byte
+// aligned at each block, so every such store is 32-byte aligned and a
+// block's stores fill whole lines).
+SKINFFD_HOT void Store8(float* out, __m256 v, bool stream) {
+  if (stream) _mm256_stream_ps(out, v);
+  else _mm256_storeu_ps(out, v);
+}
+
 // Writes lanes [0, count) of 8 SoA 3-vectors to a strided output: for packed
 // xyz and 8 lanes the 9-shuffle interleave and three 32-byte stores, else one
 // float at a time. Nothing outside the lanes' own 3 floats is written.
-SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count) {
+SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count, bool stream) {
   if (stride == 3 && count == 8) {
     const __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
@@ -120,9 +131,9 @@ SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t strid
     const __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
     const __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
-    _mm256_storeu_ps(out, _mm256_permute2f128_ps(r03, r14, 0x20));
-    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(r25, r03, 0x30));
-    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(r14, r25, 0x31));
+    Store8(out, _mm256_permute2f128_ps(r03, r14, 0x20), stream);
+    Store8(out + 8, _mm256_permute2f128_ps(r25, r03, 0x30), stream);
+    Store8(out + 16, _mm256_permute2f128_ps(r14, r25, 0x31), stream);
     return;
   }
   alignas(32) float bx[8], by[8], bz[8];
@@ -182,7 +193,8 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
 // handedness (bit i of `signs`: -1) as x, y, z, w: packed when `encoding` is
 // not 0, for contiguous xyzw the 4x8 transpose, else a strided scalar store.
 SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs, float* out, size_t stride,
-                                   uint32_t count, uint32_t encoding, uint8_t* packed, size_t packed_stride) {
+                                   uint32_t count, uint32_t encoding, uint8_t* packed, size_t packed_stride,
+                                   bool stream) {
   Normalise(&x, &y, &z);
   const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
   const __m256i set = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(int(signs)), bit), bit);
@@ -197,10 +209,10 @@ SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs,
     const __m256 v0 = _mm256_shuffle_ps(t0, t2, 0x44), v1 = _mm256_shuffle_ps(t0, t2, 0xee);
     const __m256 v2 = _mm256_shuffle_ps(t1, t3, 0x44), v3 = _mm256_shuffle_ps(t1, t3, 0xee);
     // v0 = vertices 0 | 4, v1 = 1 | 5, v2 = 2 | 6, v3 = 3 | 7.
-    _mm256_storeu_ps(out, _mm256_permute2f128_ps(v0, v1, 0x20));
-    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(v2, v3, 0x20));
-    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(v0, v1, 0x31));
-    _mm256_storeu_ps(out + 24, _mm256_permute2f128_ps(v2, v3, 0x31));
+    Store8(out, _mm256_permute2f128_ps(v0, v1, 0x20), stream);
+    Store8(out + 8, _mm256_permute2f128_ps(v2, v3, 0x20), stream);
+    Store8(out + 16, _mm256_permute2f128_ps(v0, v1, 0x31), stream);
+    Store8(out + 24, _mm256_permute2f128_ps(v2, v3, 0x31), stream);
     return;
   }
   alignas(32) float bx[8], by[8], bz[8], bw[8];
@@ -217,10 +229,10 @@ SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs,
 }
 
 SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count,
-                                  uint32_t encoding, uint8_t* packed, size_t packed_stride) {
+                                  uint32_t encoding, uint8_t* packed, size_t packed_stride, bool stream) {
   Normalise(&x, &y, &z);
   if (encoding != 0) StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
-  else StoreXyz(x, y, z, out, stride, count);
+  else StoreXyz(x, y, z, out, stride, count, stream);
 }
 
 // Row r (m0c, m1c, m2c) of column c of 8 vertices' blended matrices as SoA:
@@ -319,18 +331,19 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
           tz = _mm256_fmadd_ps(m2, t, tz);
         }
       }
-      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes);
+      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,
+               a.stream_positions);
       if constexpr (kNormals)
         StoreUnitNormals(nx, ny, nz, a.out_normals != nullptr ? a.out_normals + a.normal_stride * (first + h) : nullptr,
                          a.normal_stride, lanes, a.normal_encoding,
                          a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
-                         a.normal_packed_stride);
+                         a.normal_packed_stride, a.stream_normals);
       if constexpr (kTangents)
         StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h,
                           a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
                           a.tangent_stride, lanes, a.tangent_encoding,
                           a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h) : nullptr,
-                          a.tangent_packed_stride);
+                          a.tangent_packed_stride, a.stream_tangents);
     }
   }
 }
@@ -351,6 +364,7 @@ void RunAvx2(const Args& a, uint32_t block_begin, uint32_t block_end) {
       else Run<false, false, kK, 16>(a, block_begin, block_end);
     }
   });
+  if (a.stream_positions || a.stream_normals || a.stream_tangents) _mm_sfence();
 }
 
 }  // namespace skinffd::runtime::kernel

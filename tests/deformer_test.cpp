@@ -363,7 +363,9 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
           Evaluator streaming(*deformer, streamed);
           std::vector<float, kernel::AlignedAllocator<float>> sp(3 * V), sn(3 * V), st(4 * V);
           streaming.Run(pose, MeshOutput{sp, 3, sn, 3, st, 4});
+          ASSERT_EQ(streaming.streamed_positions(), level != SimdLevel::kScalar);  // both SIMD levels stream
           ASSERT_EQ(std::vector<float>(st.begin(), st.end()), tan);
+          ASSERT_EQ(std::vector<float>(sn.begin(), sn.end()), nrm);
           ASSERT_EQ(std::vector<float>(sp.begin(), sp.end()), pos);
         }
         // Interleaved: position at 0, normal at 3, tangent at 6..9 of 12.
