@@ -52,10 +52,12 @@ skinffd_status Guarded(Body body) {
   }
 }
 
-skinffd_status MakeRig(skinffd::formats::RigFile file, skinffd_rig** out_rig) {
+skinffd_status MakeRig(skinffd::formats::RigFile file, const skinffd_rig_options* options, skinffd_rig** out_rig) {
   auto rig = std::make_unique<skinffd_rig>();
   rig->file = std::move(file);
-  const skinffd::Status created = skinffd::runtime::Deformer::Create(rig->file.rig(), &rig->deformer);
+  skinffd::runtime::DeformerOptions deformer_options;
+  if (options != nullptr && options->half_deltas != 0) deformer_options.deltas = skinffd::runtime::DeltaPrecision::kHalf;
+  const skinffd::Status created = skinffd::runtime::Deformer::Create(rig->file.rig(), &rig->deformer, deformer_options);
   if (!created.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, created.message());
   *out_rig = rig.release();
   return SKINFFD_OK;
@@ -128,6 +130,15 @@ extern "C" {
 const char* skinffd_last_error(void) { return last_error.c_str(); }
 
 skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig) {
+  return skinffd_rig_load_with_options(path, nullptr, out_rig);
+}
+
+skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_rig** out_rig) {
+  return skinffd_rig_load_memory_with_options(bytes, size, nullptr, out_rig);
+}
+
+skinffd_status skinffd_rig_load_with_options(const char* path, const skinffd_rig_options* options,
+                                             skinffd_rig** out_rig) {
   if (out_rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_rig is null");
   *out_rig = nullptr;
   if (path == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "path is null");
@@ -135,11 +146,12 @@ skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig) {
     skinffd::formats::RigFile file;
     const skinffd::Status loaded = skinffd::formats::RigFile::Load(path, &file);
     if (!loaded.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, loaded.message());
-    return MakeRig(std::move(file), out_rig);
+    return MakeRig(std::move(file), options, out_rig);
   });
 }
 
-skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_rig** out_rig) {
+skinffd_status skinffd_rig_load_memory_with_options(const void* bytes, size_t size, const skinffd_rig_options* options,
+                                                    skinffd_rig** out_rig) {
   if (out_rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_rig is null");
   *out_rig = nullptr;
   if (bytes == nullptr && size != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "bytes are null");
@@ -148,11 +160,15 @@ skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_r
     const skinffd::Status loaded = skinffd::formats::RigFile::LoadFromMemory(
         std::span<const std::byte>(static_cast<const std::byte*>(bytes), size), &file);
     if (!loaded.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, loaded.message());
-    return MakeRig(std::move(file), out_rig);
+    return MakeRig(std::move(file), options, out_rig);
   });
 }
 
 void skinffd_rig_free(skinffd_rig* rig) { delete rig; }
+
+int skinffd_rig_half_deltas(const skinffd_rig* rig) {
+  return rig != nullptr && rig->deformer->delta_precision() == skinffd::runtime::DeltaPrecision::kHalf ? 1 : 0;
+}
 
 uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->file.rig().vertex_count : 0; }
 uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->file.rig().skeleton.joint_count : 0; }

@@ -32,26 +32,30 @@ py::object JsonToPython(const std::string& json) {
 // batch at a time; the GIL is released while it runs).
 class PyRig {
  public:
-  explicit PyRig(skinffd::formats::RigFile file) : file_(std::move(file)) {
-    if (skinffd::Status s = sr::Deformer::Create(file_.rig(), &deformer_); !s.ok()) throw py::value_error(s.message());
+  PyRig(skinffd::formats::RigFile file, bool half_deltas) : file_(std::move(file)) {
+    const sr::DeformerOptions options{half_deltas ? sr::DeltaPrecision::kHalf : sr::DeltaPrecision::kFloat};
+    if (skinffd::Status s = sr::Deformer::Create(file_.rig(), &deformer_, options); !s.ok())
+      throw py::value_error(s.message());
     evaluator_ = std::make_unique<sr::Evaluator>(*deformer_);
   }
 
-  static std::unique_ptr<PyRig> Load(const std::string& path) {
+  static std::unique_ptr<PyRig> Load(const std::string& path, bool half_deltas) {
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::Load(path, &file); !s.ok()) throw py::value_error(s.message());
-    return std::make_unique<PyRig>(std::move(file));
+    return std::make_unique<PyRig>(std::move(file), half_deltas);
   }
 
-  static std::unique_ptr<PyRig> FromBytes(const py::bytes& bytes) {
+  static std::unique_ptr<PyRig> FromBytes(const py::bytes& bytes, bool half_deltas) {
     const std::string_view view = bytes;
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::LoadFromMemory(
             std::span<const std::byte>(reinterpret_cast<const std::byte*>(view.data()), view.size()), &file);
         !s.ok())
       throw py::value_error(s.message());
-    return std::make_unique<PyRig>(std::move(file));
+    return std::make_unique<PyRig>(std::move(file), half_deltas);
   }
+
+  bool half_deltas() const { return deformer_->delta_precision() == sr::DeltaPrecision::kHalf; }
 
   const sr::Rig& rig() const { return file_.rig(); }
   const skinffd::formats::RigFile& file() const { return file_; }
@@ -168,8 +172,12 @@ PYBIND11_MODULE(skinffd, m) {
   m.doc() = "skinffd: example-based skinning with FFD correctives; load and evaluate rigs, fit example sets";
 
   py::class_<PyRig>(m, "Rig", "A rig file loaded for evaluation (immutable)")
-      .def(py::init(&PyRig::Load), py::arg("path"), "Load and validate a rig file")
-      .def_static("from_bytes", &PyRig::FromBytes, py::arg("data"), "Load a rig file's bytes")
+      .def(py::init(&PyRig::Load), py::arg("path"), py::arg("half_deltas") = false,
+           "Load and validate a rig file; half_deltas stores the corrective deltas as binary16 halves (half the "
+           "FFD's bytes a frame, each delta within 2^-11 of its float)")
+      .def_static("from_bytes", &PyRig::FromBytes, py::arg("data"), py::arg("half_deltas") = false,
+                  "Load a rig file's bytes")
+      .def_property_readonly("half_deltas", &PyRig::half_deltas)
       .def_property_readonly("vertex_count", [](const PyRig& r) { return r.rig().vertex_count; })
       .def_property_readonly("joint_count", [](const PyRig& r) { return r.rig().skeleton.joint_count; })
       .def_property_readonly("joint_names", [](const PyRig& r) { return r.file().extras().joint_names; })

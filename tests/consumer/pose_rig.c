@@ -94,6 +94,41 @@ static void check_packed_normals(skinffd_evaluator* evaluator, const float* eule
   free(snorm10);
 }
 
+/* The same rig loaded with half deltas: the option is applied, and the
+ * positions stay within 1e-4 of the float ones. The bound: each delta is
+ * within 2^-11 of its float (relative), and twist-arm's corrections are
+ * below 0.1 units (the arm is 2 long), so a vertex moves by less than
+ * 2^-11 x 0.1 x 2 (two table entries) = 1e-4. */
+static void check_half_deltas(const char* path, const float* euler, uint32_t joints, uint32_t vertices,
+                              const float* float_positions) {
+  skinffd_rig* rig = NULL;
+  skinffd_evaluator* evaluator = NULL;
+  skinffd_rig_options options;
+  skinffd_output output;
+  float* positions = calloc(3 * (size_t)vertices, sizeof(float));
+  double worst = 0;
+  size_t i;
+  if (positions == NULL) exit(1);
+  memset(&options, 0, sizeof options);
+  options.half_deltas = 1;
+  expect(skinffd_rig_load_with_options(path, &options, &rig) == SKINFFD_OK, "load with half deltas");
+  if (rig == NULL) return;
+  expect(skinffd_rig_half_deltas(rig) == 1, "the option is applied");
+  expect(skinffd_evaluator_create(rig, 0, &evaluator) == SKINFFD_OK, "evaluator on half deltas");
+  memset(&output, 0, sizeof output);
+  output.positions = positions;
+  output.position_floats = 3 * (size_t)vertices;
+  output.position_stride = 3;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
+         "evaluate with half deltas");
+  for (i = 0; i < 3 * (size_t)vertices; ++i) worst = fmax(worst, fabs((double)positions[i] - float_positions[i]));
+  expect(worst <= 1e-4, "half deltas stay within 1e-4 of the float ones");
+  fprintf(stderr, "pose_rig_c: half deltas move a vertex by at most %.3g\n", worst);
+  skinffd_evaluator_free(evaluator);
+  skinffd_rig_free(rig);
+  free(positions);
+}
+
 int main(int argc, char** argv) {
   skinffd_rig* rig = NULL;
   skinffd_evaluator* evaluator = NULL;
@@ -166,6 +201,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   if (skinffd_rig_has_normals(rig)) check_packed_normals(evaluator, euler, joints, vertices);
+  check_half_deltas(argv[1], euler, joints, vertices, positions);
+  expect(skinffd_rig_half_deltas(rig) == 0, "deltas are floats by default");
   out = fopen(argv[6], "w");
   if (out == NULL) return 1;
   for (v = 0; v < vertices; ++v)

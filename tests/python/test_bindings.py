@@ -72,6 +72,20 @@ class TwistArm(unittest.TestCase):
             worst = np.linalg.norm(positions[i] - reference, axis=1).max()
             self.assertLess(worst, 1e-6 * diagonal, "pose %d degrees" % angle)
 
+    def test_half_deltas_stay_within_their_bound(self):
+        # Each delta within 2^-11 of its float; twist-arm's corrections are
+        # below 0.1 units, two table entries a vertex: 2^-11 x 0.1 x 2 = 1e-4.
+        half = skinffd.Rig(self.rig_path, half_deltas=True)
+        self.assertTrue(half.half_deltas)
+        self.assertFalse(self.rig.half_deltas)
+        positions = half.evaluate(self.euler_poses())
+        worst = 0.0
+        for i, angle in enumerate(ANGLES):
+            reference = read_obj(os.path.join(self.tmp.name, "eval", "twist_%03d.obj" % angle))
+            worst = max(worst, np.abs(positions[i] - reference).max())
+        self.assertLess(worst, 1e-4)
+        self.assertGreater(worst, 1e-6)  # the halves are really used: the float rig is within 1e-6 x diagonal
+
     def test_the_report_rmse_is_numpys(self):
         positions = self.rig.evaluate(self.euler_poses()).astype(np.float64)
         targets = np.stack([read_obj(os.path.join(DATA, "twist-arm", "twist_%03d.obj" % a)) for a in ANGLES])

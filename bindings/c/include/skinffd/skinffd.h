@@ -51,6 +51,26 @@ SKINFFD_API skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_
 SKINFFD_API skinffd_status skinffd_rig_load_memory(const void* bytes, size_t size, skinffd_rig** out_rig);
 SKINFFD_API void skinffd_rig_free(skinffd_rig* rig); /* null is allowed */
 
+/* How a rig is prepared at load; zero it (= {0}) for the defaults. */
+typedef struct skinffd_rig_options {
+  /* 1: the corrective deltas stored as binary16 halves, half the FFD's
+   * bytes a frame (1.86x LBS alone instead of 2.52x for 60 local drivers on
+   * a 20k-vertex character, AVX-512; README), each delta within 2^-11 of
+   * its float, relative. 0: floats, the results the fitter and `skinffd
+   * eval` give. */
+  int half_deltas;
+} skinffd_rig_options;
+
+/* skinffd_rig_load and skinffd_rig_load_memory with options (null: the
+ * defaults). Added in 0.2.0. */
+SKINFFD_API skinffd_status skinffd_rig_load_with_options(const char* path, const skinffd_rig_options* options,
+                                                         skinffd_rig** out_rig);
+SKINFFD_API skinffd_status skinffd_rig_load_memory_with_options(const void* bytes, size_t size,
+                                                                const skinffd_rig_options* options,
+                                                                skinffd_rig** out_rig);
+/* 1 if the rig's deltas are halves (skinffd_rig_options.half_deltas), else 0. */
+SKINFFD_API int skinffd_rig_half_deltas(const skinffd_rig* rig);
+
 SKINFFD_API uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_joint_count(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_driver_count(const skinffd_rig* rig);
