@@ -122,11 +122,12 @@ void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, c
     benchmark::DoNotOptimize(out.positions.data());
     benchmark::ClobberMemory();
   }
-  // Tangents (xyzw) are never streamed. kernel_bytes_per_vertex counts a
-  // rig's tangents as read whether or not they are requested.
+  // kernel_bytes_per_vertex counts a rig's tangents as read whether or not
+  // they are requested.
   const double tangents = out.tangents.empty() ? 0 : 16;
   const double written = 24 + tangents, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
-                                                         (evaluator.streamed_normals() ? 0 : 12) + tangents;
+                                                         (evaluator.streamed_normals() ? 0 : 12) +
+                                                         (evaluator.streamed_tangents() ? 0 : tangents);
   SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate);
 }
 
@@ -448,9 +449,8 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
     benchmark::DoNotOptimize(f.outputs.data());
     benchmark::ClobberMemory();
   }
-  const bool streamed = stream == runtime::StreamingStores::kAlways && level == runtime::SimdLevel::kAvx512;
   SetCounters(state, double(crowd.vertex_count()),
-              f.deformer->kernel_bytes_per_vertex() + (tangents ? 40 : 24) * (streamed ? 1 : 2));
+              f.deformer->kernel_bytes_per_vertex() + (tangents ? 40 : 24) * (crowd.streamed_positions() ? 1 : 2));
 }
 
 // Forward kinematics of an Euler pose, J joints: the runtime's

@@ -46,16 +46,16 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
   // One streaming decision for the frame, on all instances' output bytes.
   StreamingStores stream = options_.streaming_stores;
 #ifdef _OPENMP
-  const int threads = options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
+  const int threads = omp_get_active_level() >= omp_get_max_active_levels() ? 1  // nested: one thread
+                      : options_.max_threads > 0                              ? options_.max_threads
+                                                                              : omp_get_max_threads();
 #else
   const int threads = 1;
 #endif
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
-    for (size_t i = 0; i < outputs.size(); ++i) {
-      const size_t V = evaluators_[i]->deformer_.vertex_count();
-      bytes += 12 * V * (outputs[i].wants_normals() ? 2 : 1) + (outputs[i].wants_tangents() ? 16 * V : 0);
-    }
+    for (size_t i = 0; i < outputs.size(); ++i)
+      bytes += Evaluator::StreamableOutputBytes(outputs[i], evaluators_[i]->deformer_.vertex_count());
     stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes, threads) ? StreamingStores::kAlways
                                                                                     : StreamingStores::kNever;
   }
@@ -85,6 +85,13 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
 #endif
   for (int64_t i = 0; i < instances; ++i) prepare(i);
   for (int64_t c = 0; c < chunks; ++c) deform(c);
+}
+
+bool CrowdEvaluator::streamed_positions() const {
+  if (prepared_.empty()) return false;
+  for (const Prepared& p : prepared_)
+    if (!p.args.stream_positions) return false;
+  return true;
 }
 
 Status CrowdEvaluator::Validate(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs) const {

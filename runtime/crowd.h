@@ -58,6 +58,9 @@ class CrowdEvaluator {
   SimdLevel simd_level() const;
   // Vertices over all instances.
   uint64_t vertex_count() const { return vertex_count_; }
+  // Whether the last Run streamed every instance's positions (and so its
+  // float normals and tangents: one decision per frame).
+  bool streamed_positions() const;
 
   // One pose and one output per instance, in instance order; each checked as
   // Evaluator::Validate checks it. Errors name the instance.

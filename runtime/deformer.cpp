@@ -55,10 +55,10 @@ bool SimdLevelSupported(SimdLevel level) {
 bool StreamingStoresPayOff(size_t output_bytes, int threads) {
 #if SKINFFD_X86_KERNELS
   static const bool amd = __builtin_cpu_is("amd");
-  return !amd || output_bytes < (size_t(16) << 20) || threads >= 2;
+  return kernel::StreamingPaysOn(amd, output_bytes, threads);
 #else
   (void)output_bytes, (void)threads;
-  return true;  // no streaming stores are used off x86-64 (AVX-512 only)
+  return true;  // no streaming stores are used off x86-64 (the x86 SIMD kernels only)
 #endif
 }
 
@@ -482,7 +482,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.tangent_packed_stride = out.packed_tangents.stride;
 
   const size_t V = df.vertex_count();
-  const size_t out_bytes = 12 * V * (out.normals.empty() ? 1 : 2) + (out.tangents.empty() ? 0 : 16 * V);
+  const size_t out_bytes = StreamableOutputBytes(out, V);
   const StreamingStores mode = stream != nullptr ? *stream : options_.streaming_stores;
   const bool want_stream = mode == StreamingStores::kAlways ||
                            (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes &&
@@ -499,6 +499,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
                       reinterpret_cast<uintptr_t>(a.out_tangents) % 64 == 0;
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
+  streamed_tangents_ = a.stream_tangents;
 
   *run = kernel::RunScalar;
 #if SKINFFD_X86_KERNELS
@@ -507,9 +508,14 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
 #endif
 }
 
+size_t Evaluator::StreamableOutputBytes(const MeshOutput& out, size_t vertex_count) {
+  return vertex_count * (12 + (out.normals.empty() ? 0 : 12) + (out.tangents.empty() ? 0 : 16));
+}
+
 int Evaluator::DeformThreads() const {
 #ifdef _OPENMP
   if (deformer_.vertex_count() < options_.parallel_threshold || deformer_.block_count_ <= 1) return 1;
+  if (omp_get_active_level() >= omp_get_max_active_levels()) return 1;  // a nested region gets one thread
   return options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
 #else
   return 1;

@@ -249,17 +249,23 @@ class Evaluator {
 
   // The kernel level Run uses (options.simd_level resolved on this CPU).
   SimdLevel simd_level() const { return level_; }
-  // Whether the last Run used streaming stores for positions / normals.
+  // Whether the last Run used streaming stores for positions / normals /
+  // tangents.
   bool streamed_positions() const { return streamed_positions_; }
   bool streamed_normals() const { return streamed_normals_; }
+  bool streamed_tangents() const { return streamed_tangents_; }
 
  private:
   Status ValidateOutput(const MeshOutput& out) const;
   // The drivers' basis activations from one value per driver.
   void SetActivations(std::span<const float> driver_values);
   void Deform(const MeshOutput& out);
-  // Threads Deform runs the vertex loop on (1 below parallel_threshold).
+  // Threads Deform runs the vertex loop on (1 below parallel_threshold, or
+  // inside an OpenMP region that cannot nest another).
   int DeformThreads() const;
+  // Bytes of `out`'s float outputs (packed ones are never streamed), the
+  // quantity the streaming decision weighs.
+  static size_t StreamableOutputBytes(const MeshOutput& out, size_t vertex_count);
   // The per-frame skin table and the kernel's arguments for `out`, and the
   // kernel to run them with over any range of blocks (Deform runs all;
   // CrowdEvaluator splits them among threads).
@@ -278,6 +284,7 @@ class Evaluator {
   SimdLevel level_;
   bool streamed_positions_ = false;
   bool streamed_normals_ = false;
+  bool streamed_tangents_ = false;
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
   std::vector<float> driver_values_;  // per driver (the FK entries' workspace)

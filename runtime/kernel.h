@@ -184,6 +184,13 @@ static inline void DispatchInfluences(uint32_t influences, Fn&& fn) {
 // own instruction set, and an `inline` function's copies would be merged
 // at link time, so the AVX-512 file's copy could run on a CPU without it.
 
+// The rule of StreamingStoresPayOff (deformer.h, where it is measured), for a
+// CPU that is AMD's or not: streaming pays except on AMD past 16 MiB of
+// output written by one thread.
+static inline bool StreamingPaysOn(bool amd, size_t output_bytes, int threads) {
+  return !amd || output_bytes < (size_t(16) << 20) || threads >= 2;
+}
+
 // binary16 (IEEE half) from a double, rounded to nearest, ties to even, for
 // |x| below 65520 (larger magnitudes give the largest finite half); no NaN.
 // The Deformer stores the FFD deltas with it (offline: speed is no concern).

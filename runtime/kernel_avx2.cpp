@@ -147,13 +147,15 @@ SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t strid
 // and stores `count` (kernel.h, StorePackedWords).
 inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t encoding, uint8_t* out,
                          size_t stride, uint32_t count) {
-  // No clamp to [-1, 1]: the kernel's unit vectors are within 2^-22 of
-  // length 1, so |v| * 32767 rounds to at most 32767 (511 for 10 bits); w is
-  // +-1 exactly; a NaN converts to 0x80000000, whose field bits are 0.
+  // Only the top is clamped (one min): the kernel's unit vectors are within
+  // 2^-22 of length 1, so |v| * 32767 rounds to nearest at most 32767 (511
+  // for 10 bits), but under a caller's round-up MXCSR mode 32767.01 would
+  // become 32768 and wrap to -32768; the bottom needs nothing (-32768 decodes
+  // as -1); a NaN converts to 0x80000000, whose field bits are 0.
   const __m256 one = _mm256_set1_ps(1.0f);
   const __m256 scale = _mm256_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
   auto q = [&](__m256 v, __m256 s) {
-    return _mm256_cvtps_epi32(_mm256_mul_ps(v, s));
+    return _mm256_cvtps_epi32(_mm256_min_ps(_mm256_mul_ps(v, s), s));
   };
   const __m256i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
   const __m256i qw = w != nullptr ? q(*w, encoding == 1 ? scale : one) : _mm256_setzero_si256();

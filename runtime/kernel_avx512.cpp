@@ -141,12 +141,14 @@ SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out,
 SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
                                uint32_t count) {
   // No clamp to [-1, 1]: the kernel's unit vectors are within 2^-22 of
-  // length 1, so |v| * 32767 rounds to at most 32767 (511 for 10 bits); w is
-  // +-1 exactly; a NaN converts to 0x80000000, whose field bits are 0.
+  // length 1, so |v| * 32767 rounds to nearest at most 32767 (511 for 10
+  // bits), whatever the caller's MXCSR rounding mode (rounding is fixed in
+  // the instruction; rounded up, 32767.01 would wrap to -32768); w is +-1
+  // exactly; a NaN converts to 0x80000000, whose field bits are 0.
   const __m512 one = _mm512_set1_ps(1.0f);
   const __m512 scale = _mm512_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
   auto q = [&](__m512 v, __m512 s) {
-    return _mm512_cvtps_epi32(_mm512_mul_ps(v, s));
+    return _mm512_cvt_roundps_epi32(_mm512_mul_ps(v, s), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
   };
   const __m512i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
   const __m512i qw = q(w, encoding == 1 ? scale : one);

@@ -889,6 +889,46 @@ TEST(Deformer, ValidateRejectsBadEngineInput) {
   EXPECT_EQ(evaluator.Validate(SkinnedPose{matrices, values}, out).message(), "value of driver 0 is not finite");
 }
 
+// StreamingStores::kAuto: the CPU rule by hand (AMD: not past 16 MiB with
+// one thread), and the Evaluator applying the threshold: a small rig's
+// outputs stream at every SIMD level once the threshold is below them, and
+// not while it is above.
+TEST(Deformer, AutoStreamingFollowsTheThresholdAndTheCpuRule) {
+  const size_t MiB = size_t(1) << 20;
+  EXPECT_TRUE(kernel::StreamingPaysOn(true, 4 * MiB, 1));
+  EXPECT_FALSE(kernel::StreamingPaysOn(true, 16 * MiB, 1));
+  EXPECT_FALSE(kernel::StreamingPaysOn(true, 300 * MiB, 1));
+  EXPECT_TRUE(kernel::StreamingPaysOn(true, 300 * MiB, 2));
+  EXPECT_TRUE(kernel::StreamingPaysOn(false, 300 * MiB, 1));
+  testing::SyntheticRigOptions o;
+  o.vertices = 1000;
+  o.tangents = true;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 1, &euler, &translations);
+  const size_t V = rig.vertex_count, bytes = V * (12 + 12 + 16);
+  ASSERT_TRUE(StreamingStoresPayOff(bytes, 1));  // below 16 MiB: on any CPU
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    for (size_t threshold : {bytes, bytes + 1}) {
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + " threshold " + std::to_string(threshold));
+      EvaluatorOptions options;
+      options.simd_level = level;
+      options.max_threads = 1;
+      options.streaming_threshold_bytes = threshold;
+      Evaluator evaluator(*deformer, options);
+      std::vector<float, kernel::AlignedAllocator<float>> p(3 * V), n(3 * V), t(4 * V);
+      evaluator.Run(EulerPose{euler, translations}, MeshOutput{p, 3, n, 3, t, 4});
+      const bool want = threshold <= bytes && level != SimdLevel::kScalar;
+      EXPECT_EQ(evaluator.streamed_positions(), want);
+      EXPECT_EQ(evaluator.streamed_normals(), want);
+      EXPECT_EQ(evaluator.streamed_tangents(), want);
+    }
+  }
+}
+
 TEST(Deformer, StridedOutputMatchesPacked) {
   const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;

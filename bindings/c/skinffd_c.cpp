@@ -76,13 +76,13 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
   if (output->tangents != nullptr) out->tangents = {output->tangents, output->tangent_floats};
   out->tangent_stride = output->tangent_stride;
   // Packed streams; the encoding's range is checked by Evaluator::Validate.
-  auto packed = [why](void* bytes, size_t size, size_t stride, skinffd_direction_encoding encoding, const char* what,
+  auto packed = [why](void* bytes, size_t size, size_t stride, uint32_t encoding, const char* what,
                       skinffd::runtime::PackedOutput* p) {
     if (encoding == SKINFFD_DIRECTION_FLOAT) return true;
     if (bytes == nullptr) return *why = std::string("packed ") + what + " are null", false;
     p->bytes = {static_cast<std::byte*>(bytes), size};
     p->stride = stride;
-    p->encoding = skinffd::runtime::DirectionEncoding(uint32_t(encoding));
+    p->encoding = skinffd::runtime::DirectionEncoding(encoding);  // its range checked by Validate
     return true;
   };
   return packed(output->packed_normals, output->packed_normal_bytes, output->packed_normal_stride,

@@ -79,7 +79,7 @@ static void check_packed_normals(skinffd_evaluator* evaluator, const float* eule
   expect(bad16 == 0, "snorm16 normals decode to the float ones");
   expect(bad10 == 0, "10:10:10:2 normals decode to the float ones");
   expect(guard == 0, "an interleaved stride leaves the bytes between elements alone");
-  output.normal_encoding = (skinffd_direction_encoding)7;
+  output.normal_encoding = 7;
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
              SKINFFD_ERROR_INVALID_ARGUMENT, "unknown encoding");
   expect(strstr(skinffd_last_error(), "encoding 7 is unknown") != NULL, "the message names the encoding");
@@ -200,6 +200,7 @@ int main(int argc, char** argv) {
     fprintf(stderr, "pose_rig_c: %s\n", skinffd_last_error());
     return 1;
   }
+  expect(skinffd_rig_has_normals(rig) == 1, "twist-arm's rest model has normals");
   if (skinffd_rig_has_normals(rig)) check_packed_normals(evaluator, euler, joints, vertices);
   check_half_deltas(argv[1], euler, joints, vertices, positions);
   expect(skinffd_rig_half_deltas(rig) == 0, "deltas are floats by default");

@@ -84,7 +84,8 @@ class TwistArm(unittest.TestCase):
             reference = read_obj(os.path.join(self.tmp.name, "eval", "twist_%03d.obj" % angle))
             worst = max(worst, np.abs(positions[i] - reference).max())
         self.assertLess(worst, 1e-4)
-        self.assertGreater(worst, 1e-6)  # the halves are really used: the float rig is within 1e-6 x diagonal
+        # The halves are really used: some vertex differs from the float rig's.
+        self.assertGreater(np.abs(positions - self.rig.evaluate(self.euler_poses())).max(), 0)
 
     def test_the_report_rmse_is_numpys(self):
         positions = self.rig.evaluate(self.euler_poses()).astype(np.float64)

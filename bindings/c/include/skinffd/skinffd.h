@@ -127,11 +127,11 @@ typedef struct skinffd_output {
   void* packed_normals;
   size_t packed_normal_bytes;
   size_t packed_normal_stride;
-  skinffd_direction_encoding normal_encoding; /* SKINFFD_DIRECTION_FLOAT (0): not packed */
+  uint32_t normal_encoding; /* a skinffd_direction_encoding; SKINFFD_DIRECTION_FLOAT (0): not packed */
   void* packed_tangents;
   size_t packed_tangent_bytes;
   size_t packed_tangent_stride;
-  skinffd_direction_encoding tangent_encoding;
+  uint32_t tangent_encoding; /* (uint32_t, not the enum: a fixed size for FFI) */
 } skinffd_output;
 
 /* A pose as Euler angles relative to rest, radians, 3 per joint (posed local
