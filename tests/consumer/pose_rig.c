@@ -121,7 +121,12 @@ static void check_half_deltas(const char* path, const float* euler, uint32_t joi
   output.position_stride = 3;
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
          "evaluate with half deltas");
-  for (i = 0; i < 3 * (size_t)vertices; ++i) worst = fmax(worst, fabs((double)positions[i] - float_positions[i]));
+  /* A plain comparison, not fmax: GCC 12 for aarch64 at -O3 fails on an
+   * fmax reduction (internal compiler error in vect_transform_reduction). */
+  for (i = 0; i < 3 * (size_t)vertices; ++i) {
+    const double d = fabs((double)positions[i] - float_positions[i]);
+    if (d > worst) worst = d;
+  }
   expect(worst <= 1e-4, "half deltas stay within 1e-4 of the float ones");
   fprintf(stderr, "pose_rig_c: half deltas move a vertex by at most %.3g\n", worst);
   skinffd_evaluator_free(evaluator);

@@ -111,8 +111,8 @@ typedef enum skinffd_direction_encoding {
  * Normals or tangents may instead be packed (leave their float array null):
  * element v at bytes [stride * v, + 8 or 4), `*_bytes` the array's length in
  * bytes. A stream of its own (stride 8 for snorm16, 4 for 10:10:10:2) is
- * written in whole vectors, faster than float output; interleaved strides
- * (the element inside a vertex struct) one element at a time. The packed
+ * written in whole vectors, about as fast as float output; interleaved
+ * strides (the element inside a vertex struct) one element at a time. The packed
  * fields were added in 0.2.0, after the float ones. */
 typedef struct skinffd_output {
   float* positions;
