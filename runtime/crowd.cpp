@@ -4,10 +4,6 @@
 #include <algorithm>
 #include <string>
 
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
 namespace skinffd::runtime {
 
 CrowdEvaluator::CrowdEvaluator(std::span<const Deformer* const> instances, CrowdOptions options)
@@ -45,13 +41,7 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
   const int64_t instances = int64_t(evaluators_.size()), chunks = int64_t(chunks_.size());
   // One streaming decision for the frame, on all instances' output bytes.
   StreamingStores stream = options_.streaming_stores;
-#ifdef _OPENMP
-  const int threads = omp_get_active_level() >= omp_get_max_active_levels() ? 1  // nested: one thread
-                      : options_.max_threads > 0                              ? options_.max_threads
-                                                                              : omp_get_max_threads();
-#else
-  const int threads = 1;
-#endif
+  const int threads = Evaluator::RegionThreads(options_.max_threads);
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
     for (size_t i = 0; i < outputs.size(); ++i)

@@ -512,14 +512,19 @@ size_t Evaluator::StreamableOutputBytes(const MeshOutput& out, size_t vertex_cou
   return vertex_count * (12 + (out.normals.empty() ? 0 : 12) + (out.tangents.empty() ? 0 : 16));
 }
 
-int Evaluator::DeformThreads() const {
+int Evaluator::RegionThreads(int max_threads) {
 #ifdef _OPENMP
-  if (deformer_.vertex_count() < options_.parallel_threshold || deformer_.block_count_ <= 1) return 1;
   if (omp_get_active_level() >= omp_get_max_active_levels()) return 1;  // a nested region gets one thread
-  return options_.max_threads > 0 ? options_.max_threads : omp_get_max_threads();
+  return max_threads > 0 ? max_threads : omp_get_max_threads();
 #else
+  (void)max_threads;
   return 1;
 #endif
+}
+
+int Evaluator::DeformThreads() const {
+  if (deformer_.vertex_count() < options_.parallel_threshold || deformer_.block_count_ <= 1) return 1;
+  return RegionThreads(options_.max_threads);
 }
 
 void Evaluator::Deform(const MeshOutput& out) {

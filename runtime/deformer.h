@@ -260,9 +260,12 @@ class Evaluator {
   // The drivers' basis activations from one value per driver.
   void SetActivations(std::span<const float> driver_values);
   void Deform(const MeshOutput& out);
-  // Threads Deform runs the vertex loop on (1 below parallel_threshold, or
-  // inside an OpenMP region that cannot nest another).
+  // Threads Deform runs the vertex loop on (1 below parallel_threshold).
   int DeformThreads() const;
+  // Threads a parallel region opened here gets for `max_threads` (0:
+  // OpenMP's default): 1 inside an OpenMP region that cannot nest another,
+  // and without OpenMP. The Evaluator and the crowd both ask it.
+  static int RegionThreads(int max_threads);
   // Bytes of `out`'s float outputs (packed ones are never streamed), the
   // quantity the streaming decision weighs.
   static size_t StreamableOutputBytes(const MeshOutput& out, size_t vertex_count);
