@@ -9,7 +9,8 @@
 //        Stream/...       streaming stores forced on or off
 //        Character/V:20580/K:4/drivers:<0|60>/threads:<n>/<level>
 //                         a character-sized rig, 60 joints, 60 local linear
-//                         drivers (or none: LBS alone, the ratio's base)
+//                         drivers (or none: LBS alone, the ratio's base);
+//                         .../tables:17/...: each driver a table of 17 keys
 //        AosReference/V:<vertices>/K:<influences>
 //                         the field's standard layout, written as ozz's
 //                         SkinningJob is: AoS float3 in and out, u16 joints,
@@ -158,13 +159,16 @@ struct CharacterFixture {
   AlignedFloats positions, normals;
 };
 
-CharacterFixture& GetCharacterFixture(uint32_t drivers, runtime::DeltaPrecision precision) {
-  static std::map<std::pair<uint32_t, runtime::DeltaPrecision>, std::unique_ptr<CharacterFixture>> cache;
-  auto& slot = cache[{drivers, precision}];
+CharacterFixture& GetCharacterFixture(uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision) {
+  static std::map<std::tuple<uint32_t, uint32_t, runtime::DeltaPrecision>, std::unique_ptr<CharacterFixture>> cache;
+  auto& slot = cache[{drivers, table_keys, precision}];
   if (!slot) {
     slot = std::make_unique<CharacterFixture>();
     testing::RegionRigOptions o;
     o.drivers = drivers;
+    // Keys evenly over [-0.8, 0.8] rad, the random pose's range: two active
+    // per driver, the rest skipped.
+    for (uint32_t k = 0; k < table_keys; ++k) o.table_keys.push_back(-0.8f + 1.6f * float(k) / float(table_keys - 1));
     slot->rig = testing::MakeRegionRig(o);
     if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer, {precision}).ok()) std::abort();
     testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
@@ -176,23 +180,23 @@ CharacterFixture& GetCharacterFixture(uint32_t drivers, runtime::DeltaPrecision 
   return *slot;
 }
 
-void RunCharacter(benchmark::State& state, uint32_t drivers, runtime::DeltaPrecision precision, int threads,
-                  runtime::SimdLevel level) {
-  CharacterFixture& f = GetCharacterFixture(drivers, precision);
+void RunCharacter(benchmark::State& state, uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision,
+                  int threads, runtime::SimdLevel level) {
+  CharacterFixture& f = GetCharacterFixture(drivers, table_keys, precision);
   runtime::EvaluatorOptions options;
   options.max_threads = threads;
   options.simd_level = level;
   TimeEvaluator(state, *f.deformer, options, runtime::EulerPose{f.euler, f.translations},
                 runtime::MeshOutput{f.positions, 3, f.normals, 3});
   const uint32_t V = f.rig.vertex_count, blocks = (V + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock;
-  // Basis functions read per block (of 60), and the vertices a driver moves
-  // on average, as a fraction of the mesh.
-  state.counters["entries/block"] = double(f.deformer->ffd_entry_count()) / blocks;
+  // Drivers per block (of 60), and the vertices a basis function moves on
+  // average, as a fraction of the mesh.
+  state.counters["groups/block"] = double(f.deformer->ffd_group_count()) / blocks;
   if (drivers > 0) {
     const auto dp = f.deformer->delta_positions();
     size_t moved = 0;
     for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
-    state.counters["moved/driver"] = double(moved) / drivers / V;
+    state.counters["moved/driver"] = double(moved) / f.deformer->basis_count() / V;  // per basis function
   }
 }
 
@@ -709,9 +713,19 @@ void RegisterAll() {
           benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + deltas + "/threads:" +
                                         std::to_string(T) + "/" + runtime::SimdLevelName(L))
                                            .c_str(),
-                                       [=](benchmark::State& s) { RunCharacter(s, D, P, T, L); })
+                                       [=](benchmark::State& s) { RunCharacter(s, D, 0, P, T, L); })
               ->UseRealTime();
         }
+  // The same drivers as tables of 17 keys (what the fitter chose for Cesium
+  // Man's walk: tables of 14 to 17 keys), one thread.
+  for (runtime::DeltaPrecision P : {runtime::DeltaPrecision::kFloat, runtime::DeltaPrecision::kHalf})
+    for (SimdLevel L : levels)
+      benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:60/tables:17" +
+                                    std::string(P == runtime::DeltaPrecision::kHalf ? "/half" : "/float") +
+                                    "/threads:1/" + runtime::SimdLevelName(L))
+                                       .c_str(),
+                                   [=](benchmark::State& s) { RunCharacter(s, 60, 17, P, 1, L); })
+          ->UseRealTime();
   // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
   // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
   for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {

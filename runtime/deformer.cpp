@@ -179,10 +179,12 @@ void Deformer::Repack() {
       block_weights_[weight_slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << (16 * (k % 2));
     }
   }
-  // FFD deltas, sparse: per block only the basis functions with a non-zero
+  // FFD deltas, sparse: per block a group for each driver with a non-zero
   // (as stored: normal deltas scaled) delta at one of its vertices, so a
-  // driver costs nothing per frame in the blocks it does not move. Entries
-  // are appended block by block, basis functions ascending.
+  // driver costs nothing per frame in the blocks it does not move. A table
+  // group has an entry for every key, zero ones included, so the frame's
+  // window indexes it (kernel.h). Groups are appended block by block, the
+  // linear drivers' first, then the tables', drivers ascending in each.
   // As halves (kernel.h), each group's largest magnitude, as stored, sets
   // its power-of-two scale.
   const bool half = delta_precision_ == DeltaPrecision::kHalf;
@@ -201,46 +203,100 @@ void Deformer::Repack() {
     if (largest[g] > 0) std::frexp(largest[g], &e);  // largest in [2^(e-1), 2^e)
     delta_scales_[g] = std::ldexp(1.0f, e - 15);     // largest / scale in [2^14, 2^15)
   }
-  block_basis_start_.assign(size_t(block_count_) + 1, 0u);
-  block_basis_.clear();
+  block_group_start_.assign(size_t(block_count_) + 1, 0u);
+  block_table_start_.assign(block_count_, 0u);
+  group_driver_.clear();
+  group_entry_.clear();
   block_deltas_.clear();
   block_deltas_half_.clear();
-  std::vector<float> entry(entry_values);
-  for (uint32_t b = 0; b < block_count_; ++b) {
-    block_basis_start_[b] = uint32_t(block_basis_.size());
+  ffd_entry_count_ = ffd_read_entry_count_ = 0;
+  std::vector<size_t> first_basis(rig_.drivers.size(), 0);
+  for (size_t d = 1; d < rig_.drivers.size(); ++d)
+    first_basis[d] = first_basis[d - 1] + DriverBasisCount(rig_.drivers[d - 1]);
+  // Block b's entry of basis function f (positions, then the scaled normals
+  // and tangents, SoA; padded lanes 0) into `entry`; whether it is non-zero.
+  auto fill_entry = [&](uint32_t b, size_t f, float* entry) {
     const uint32_t first = b * kBlock, count = std::min(kBlock, V - first);
-    for (size_t d = 0; d < D; ++d) {
-      std::fill(entry.begin(), entry.end(), 0.0f);  // padded lanes stay 0
-      bool nonzero = false;
-      for (uint32_t i = 0; i < count; ++i) {
-        const size_t v = first + i;
-        for (int c = 0; c < 3; ++c) {
-          float& p = entry[c * kBlock + i];
-          p = delta_positions_[d * 3 * size_t(V) + 3 * v + c];
-          nonzero |= p != 0.0f;
-          if (normals) {
-            float& n = entry[(3 + c) * kBlock + i];
-            n = normal_scales[v] * delta_normals_[d * 3 * size_t(V) + 3 * v + c];
-            nonzero |= n != 0.0f;
-          }
-          if (tangents) {
-            float& t = entry[(6 + c) * kBlock + i];
-            t = tangent_scales[v] * delta_tangents_[d * 3 * size_t(V) + 3 * v + c];
-            nonzero |= t != 0.0f;
-          }
+    std::fill_n(entry, entry_values, 0.0f);
+    bool nonzero = false;
+    for (uint32_t i = 0; i < count; ++i) {
+      const size_t v = first + i, x = f * 3 * size_t(V) + 3 * v;
+      for (int c = 0; c < 3; ++c) {
+        float& p = entry[c * kBlock + i];
+        p = delta_positions_[x + c];
+        nonzero |= p != 0.0f;
+        if (normals) {
+          float& nv = entry[(3 + c) * kBlock + i];
+          nv = normal_scales[v] * delta_normals_[x + c];
+          nonzero |= nv != 0.0f;
+        }
+        if (tangents) {
+          float& t = entry[(6 + c) * kBlock + i];
+          t = tangent_scales[v] * delta_tangents_[x + c];
+          nonzero |= t != 0.0f;
         }
       }
-      if (!nonzero) continue;
-      block_basis_.push_back(uint32_t(d));
-      if (half) {
-        for (size_t x = 0; x < entry_values; ++x)
-          block_deltas_half_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
-      } else {
-        block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
-      }
+    }
+    return nonzero;
+  };
+  std::vector<float> entry(entry_values);
+  auto append_entry = [&] {
+    if (half) {
+      for (size_t x = 0; x < entry_values; ++x)
+        block_deltas_half_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
+    } else {
+      block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
+    }
+    ++ffd_entry_count_;
+  };
+  // Whether `driver` moves block b: some basis function non-zero there.
+  auto moves = [&](uint32_t b, uint32_t driver) {
+    for (uint32_t k = 0; k < DriverBasisCount(rig_.drivers[driver]); ++k)
+      if (fill_entry(b, first_basis[driver] + k, entry.data())) return true;
+    return false;
+  };
+  // Linear drivers' entries block by block, inline; a table driver's
+  // groups hold for now their rank among the driver's blocks.
+  table_key_stride_.assign(rig_.drivers.size(), 0u);
+  std::vector<std::vector<uint32_t>> table_blocks(rig_.drivers.size());
+  for (uint32_t b = 0; b < block_count_; ++b) {
+    block_group_start_[b] = uint32_t(group_driver_.size());
+    for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
+      if (rig_.drivers[driver].model == DriverModel::kTable) continue;
+      if (!fill_entry(b, first_basis[driver], entry.data())) continue;
+      group_driver_.push_back(driver);
+      group_entry_.push_back(uint32_t(ffd_entry_count_));
+      append_entry();
+      ++ffd_read_entry_count_;
+    }
+    block_table_start_[b] = uint32_t(group_driver_.size());
+    for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
+      if (rig_.drivers[driver].model != DriverModel::kTable || !moves(b, driver)) continue;
+      group_driver_.push_back(driver);
+      group_entry_.push_back(uint32_t(table_blocks[driver].size()));
+      table_blocks[driver].push_back(b);
+      ffd_read_entry_count_ += 2;
     }
   }
-  block_basis_start_[block_count_] = uint32_t(block_basis_.size());
+  // Then each table driver's entries key by key (all its blocks' entries of
+  // key 0, then of key 1, ...), so the two keys a frame reads lie in two
+  // contiguous runs, whatever the key count: entry = the driver's base +
+  // key * its block count (table_key_stride_) + the block's rank.
+  std::vector<uint32_t> table_base(rig_.drivers.size(), 0u);
+  for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
+    if (rig_.drivers[driver].model != DriverModel::kTable) continue;
+    table_base[driver] = uint32_t(ffd_entry_count_);
+    table_key_stride_[driver] = uint32_t(table_blocks[driver].size());
+    for (uint32_t k = 0; k < DriverBasisCount(rig_.drivers[driver]); ++k)
+      for (uint32_t b : table_blocks[driver]) {
+        fill_entry(b, first_basis[driver] + k, entry.data());
+        append_entry();
+      }
+  }
+  block_group_start_[block_count_] = uint32_t(group_driver_.size());
+  for (uint32_t b = 0; b < block_count_; ++b)
+    for (uint32_t g = block_table_start_[b]; g < block_group_start_[b + 1]; ++g)
+      group_entry_[g] += table_base[group_driver_[g]];
   block_deltas_.shrink_to_fit();
   block_deltas_half_.shrink_to_fit();
 }
@@ -253,11 +309,13 @@ double Deformer::kernel_bytes_per_vertex() const {
   const double padded = double(block_count_) * kernel::kBlock / double(vertex_count());
   const double blocked = padded * double(12 + (has_normals() ? 6 : 0) + joints + weights) +
                          (has_tangents() ? padded * 6.0 + 2.0 * block_count_ / double(vertex_count()) : 0.0);
-  // Every entry's deltas and basis id, and each block's start index.
+  // The deltas of the entries a frame reads, each group's driver and first
+  // entry, and each block's start index.
   const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
-  const double ffd = double(block_deltas_.size() * sizeof(float) + block_deltas_half_.size() * sizeof(uint16_t) +
-                            block_basis_.size() * sizeof(uint32_t) +
-                            starts * sizeof(uint32_t)) /
+  const size_t entry_values = (3 + (has_normals() ? 3 : 0) + (has_tangents() ? 3 : 0)) * size_t(kernel::kBlock);
+  const size_t value_bytes = delta_precision_ == DeltaPrecision::kHalf ? sizeof(uint16_t) : sizeof(float);
+  const double ffd = double(ffd_read_entry_count_ * entry_values * value_bytes +
+                            group_driver_.size() * 2 * sizeof(uint32_t) + starts * sizeof(uint32_t)) /
                      double(vertex_count());
   return blocked + ffd;
 }
@@ -268,7 +326,8 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
       globals_(deformer.joint_count()),
       skin_(deformer.joint_count()),
       driver_values_(deformer.rig().drivers.size()),
-      activations_(deformer.basis_count()) {
+      activations_(deformer.basis_count()),
+      windows_(deformer.rig().drivers.size()) {
   level_ = ResolveLevel(options.simd_level);
   const uint32_t J = deformer.joint_count();
   // The per-vertex (AVX2) kernel needs no permute or gather, so it also
@@ -343,8 +402,26 @@ void Evaluator::SetActivations(std::span<const float> driver_values) {
   const Rig& rig = deformer_.rig();
   float* activation = activations_.data();
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    const uint32_t n = DriverBasisCount(rig.drivers[d]);
     DriverBasisActivations(rig.drivers[d], rig.driver_keys.data(), driver_values[d], activation);
-    activation += DriverBasisCount(rig.drivers[d]);
+    // The window (kernel.h): a table's two keys around the value (at most
+    // two adjacent activations are non-zero, DriverBasisActivations), moved
+    // one key down when only the last key is active, so both entries are
+    // the driver's, as entry offsets (keys are block-count entries apart);
+    // a linear driver's value.
+    kernel::DriverWindow& w = windows_[d];
+    w = kernel::DriverWindow{};
+    if (rig.drivers[d].model == DriverModel::kTable) {
+      uint32_t f = 0;
+      while (f + 2 < n && activation[f] == 0.0f) ++f;
+      w.step = deformer_.table_key_stride_[d];
+      w.offset = f * w.step;
+      w.activation[0] = activation[f];
+      w.activation[1] = activation[f + 1];
+    } else {
+      w.activation[0] = activation[0];
+    }
+    activation += n;
   }
 }
 
@@ -428,12 +505,11 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
       for (int e = 0; e < 12; ++e) skin_table_[size_t(e) * skin_stride_ + j] = m[e] * kUnorm;
     }
   }
-  // The kernels look each block's entries up in the dense activations and
-  // skip those at exactly zero (their deltas are not read; a table driver
-  // activates at most two basis functions per frame). With none active, no
-  // entry is visited at all.
-  const bool ffd_active =
-      std::any_of(activations_.begin(), activations_.end(), [](float a) { return a != 0.0f; });
+  // The kernels read, of each block's group, the entries of its driver's
+  // window (kernel.h). With no window open, no group is visited at all.
+  const bool ffd_active = std::any_of(windows_.begin(), windows_.end(), [](const kernel::DriverWindow& w) {
+    return w.activation[0] != 0.0f || w.activation[1] != 0.0f;
+  });
 
   kernel::Args& a = *args;
   a = kernel::Args{};
@@ -454,8 +530,10 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   } else {
     a.deltas = df.block_deltas_.data();
   }
-  a.delta_start = df.block_basis_start_.data();
-  a.delta_basis = df.block_basis_.data();
+  a.group_start = df.block_group_start_.data();
+  a.table_start = df.block_table_start_.data();
+  a.group_driver = df.group_driver_.data();
+  a.group_entry = df.group_entry_.data();
   a.delta_normals = df.has_normals();
   a.delta_tangents = df.has_tangents();
   if (out.wants_tangents()) {
@@ -465,7 +543,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
     a.out_tangents = out.tangents.data();
     a.tangent_stride = out.tangent_stride;
   }
-  a.activations = activations_.data();
+  a.windows = windows_.data();
   a.ffd_active = ffd_active;
   a.skin = skin_table_.data();
   a.skin_columns = skin_columns_.data();

@@ -7,9 +7,10 @@
 //   any number of Evaluators on any threads may share it. It holds what does
 //   not depend on the pose: the per-vertex corrective deltas of each driver
 //   (see ComputeCorrectiveDeltas), so the FFD costs 3 multiply-adds per vertex
-//   and driver per frame instead of a lattice evaluation; the kernel's copy
-//   holds, per block of 16 vertices, only the basis functions that move one
-//   of them (runtime/kernel.h), so a driver costs nothing where it is zero.
+//   and active basis function per frame instead of a lattice evaluation; the
+//   kernel's copy holds, per block of 16 vertices, only the drivers that
+//   move one of them (runtime/kernel.h), so a driver costs nothing where it
+//   is zero, and a table driver reads only its two active keys.
 // - Evaluator: one per character instance; owns the joint-matrix workspace
 //   (allocated at construction, never per frame). Validate() checks the spans,
 //   Run() evaluates without checks, exceptions or allocation.
@@ -124,15 +125,17 @@ class Deformer {
 
   // Bytes the Evaluator's kernel reads per vertex per frame, averaged over
   // the vertices: positions, normals, joints, weights, and each block's
-  // sparse FFD entries (deltas and indices, runtime/kernel.h). Assumes every
-  // basis function is active (a frame reads less: an entry whose activation
-  // is 0, e.g. all but two keys of a table driver, is skipped) and normals
-  // and tangents if the rig has them; the per-frame activation array (4 bytes per basis
-  // function, cached) is not counted.
+  // sparse FFD groups (indices, and the deltas of the entries a frame reads:
+  // one of a linear driver, two of a table driver's keys, runtime/kernel.h).
+  // Assumes every driver is active, and normals and tangents if the rig has
+  // them; the per-frame driver windows (16 bytes per driver, cached) are not
+  // counted.
   double kernel_bytes_per_vertex() const;
-  // FFD entries of the blocked layout: (block, basis function) pairs with a
-  // non-zero delta at some vertex of the block.
-  size_t ffd_entry_count() const { return block_basis_.size(); }
+  // FFD groups of the blocked layout: (block, driver) pairs with a non-zero
+  // delta at some vertex of the block; and their entries, one per basis
+  // function of the group's driver.
+  size_t ffd_group_count() const { return group_driver_.size(); }
+  size_t ffd_entry_count() const { return ffd_entry_count_; }
 
  private:
   friend class Evaluator;
@@ -159,12 +162,17 @@ class Deformer {
   std::vector<uint16_t> block_tangent_signs_;  // per block: bit i set = lane i's w is -1
   AlignedVector<uint32_t> block_joints_;
   AlignedVector<uint32_t> block_weights_;
-  // Sparse FFD deltas (CSR): block b's entries [block_basis_start_[b],
-  // block_basis_start_[b + 1]), basis ids in block_basis_, deltas in the same
-  // order (runtime/kernel.h), as halves times delta_scales_ (positions,
-  // normals, tangents).
-  std::vector<uint32_t> block_basis_start_;
-  std::vector<uint32_t> block_basis_;
+  // Sparse FFD deltas (CSR, runtime/kernel.h): block b's groups
+  // [block_group_start_[b], block_group_start_[b + 1]), each a driver and its
+  // first entry, the entries' deltas in block_deltas_ (or as halves times
+  // delta_scales_: positions, normals, tangents).
+  std::vector<uint32_t> block_group_start_;
+  std::vector<uint32_t> block_table_start_;  // per block: its first table driver's group
+  std::vector<uint32_t> table_key_stride_;   // per driver: entries between a table's keys (its block count)
+  std::vector<uint32_t> group_driver_;
+  std::vector<uint32_t> group_entry_;
+  size_t ffd_entry_count_ = 0;
+  size_t ffd_read_entry_count_ = 0;  // per frame at most: 1 per linear group, 2 per table group
   DeltaPrecision delta_precision_ = DeltaPrecision::kFloat;
   AlignedVector<float> block_deltas_;           // DeltaPrecision::kFloat
   AlignedVector<uint16_t> block_deltas_half_;   // kHalf: times delta_scales_
@@ -292,6 +300,7 @@ class Evaluator {
   std::vector<Affine3f> skin_;
   std::vector<float> driver_values_;  // per driver (the FK entries' workspace)
   std::vector<float> activations_;    // per basis function, drivers in order
+  std::vector<kernel::DriverWindow> windows_;  // per driver: its active basis functions
   // Per frame: the pre-scaled skin table the kernel reads (runtime/kernel.h).
   bool per_vertex_kernel_ = false;  // the AVX2 kernel runs (AVX2, or AVX-512 above 64 joints)
   bool column_table_ = false;       // the kernel reads skin_columns_ (else skin_table_)

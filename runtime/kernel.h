@@ -14,11 +14,17 @@
 //               in bits 16s..16s+15
 //   weights     [b][pair][16] u32: slot 2*pair in the low 16 bits, 2*pair+1
 //               in the high 16 bits (0 if K is odd), unorm16
-//   FFD, sparse per block (CSR): block b's entries are
-//   [delta_start[b], delta_start[b + 1]), one per basis function whose delta
-//   is non-zero (exactly) at some vertex of the block, positions or normals,
-//   in ascending basis order; entry e is basis function delta_basis[e] and
-//   its deltas are
+//   FFD, sparse per block (CSR): block b's groups are
+//   [group_start[b], group_start[b + 1]), one per driver with a non-zero
+//   (exactly) delta at some vertex of the block, positions or normals: the
+//   linear drivers' [group_start[b], table_start[b]), then the table
+//   drivers', each part in ascending driver order. Group g is driver
+//   group_driver[g]. A linear group's entry is group_entry[g], stored block
+//   by block. A table driver's entries are stored key by key: all its
+//   groups' entries of key 0 (in block order), then of key 1, ... (a key
+//   zero in a block as zeros), so key k of group g is entry group_entry[g] +
+//   k * the driver's group count, and the two keys a frame reads lie in two
+//   contiguous runs whatever the key count. Entry e's deltas are
 //   deltas      [e][c][16] floats, c = x, y, z of positions, then (if the
 //               rig has normals) of normals, then (if it has tangents) of
 //               tangents; or, with DeltaPrecision::kHalf, the same as IEEE
@@ -27,14 +33,18 @@
 //               (exact) that puts the group's largest magnitude in
 //               [2^14, 2^15), so none overflows and each keeps 11
 //               significant bits: relative error at most 2^-11 per delta
-//   so a block reads only the basis functions that move it: a driver over a
-//   local part of the mesh costs nothing in the blocks it does not touch.
+//   so a block reads only the drivers that move it: a driver over a local
+//   part of the mesh costs nothing in the blocks it does not touch. Per
+//   frame, each driver's window (DriverWindow) picks the group's entries to
+//   read (ForEachActiveEntry): a linear group's one, a table group's two,
+//   whatever its key count, with no test per key.
 //   A vertex whose deltas are all zero in a block that has entries gets
 //   p + a * 0 = p: the same bits as without the FFD.
 // Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
 // and u16 joints. The FFD adds 24 (12 without normals; half that as halves)
-// per entry per vertex of its block, and 4 bytes per entry and per block of
-// indices (the starts are not read when no basis function is active). The
+// per entry read per vertex of its block, and 8 bytes per group and 4 per
+// block of indices (the starts are not read when no basis function is
+// active). The
 // 100k-vertex benchmark is bound by the last-level cache's bandwidth on the
 // development machine, so bytes are time there; so is the FFD of the
 // Character benchmark's 60 local drivers (9 entries per block, 216 bytes of
@@ -71,6 +81,14 @@
 #define SKINFFD_X86_KERNELS 0
 #endif
 
+// Forces a helper inline into its kernel, where the block's values stay in
+// registers across the call.
+#if defined(__GNUC__)
+#define SKINFFD_ALWAYS_INLINE __attribute__((always_inline)) inline
+#else
+#define SKINFFD_ALWAYS_INLINE inline
+#endif
+
 namespace skinffd::runtime::kernel {
 
 inline constexpr uint32_t kBlock = 16;
@@ -89,6 +107,17 @@ struct AlignedAllocator {
   bool operator==(const AlignedAllocator<U>&) const { return true; }
 };
 
+// A driver's window this frame. Table driver: the entries of the two keys
+// around its value, group_entry + offset and group_entry + offset + step,
+// activations 1 - t and t (at an end of its range or exactly on a key, one
+// of them 0). Linear driver: offset 0, activation[0] its value (step and
+// activation[1] unused). Set per driver by the Evaluator each frame.
+struct DriverWindow {
+  uint32_t offset = 0;
+  uint32_t step = 0;
+  float activation[2] = {0, 0};
+};
+
 struct Args {
   uint32_t vertex_count = 0;
   uint32_t influences = 0;  // K, 1..8
@@ -103,8 +132,8 @@ struct Args {
   const uint32_t* joints = nullptr;
   uint32_t joint_bits = 8;  // 8 (J <= 256) or 16
   const uint32_t* weights = nullptr;
-  // FFD (see above): per block, its entries; an entry whose basis function's
-  // activation is exactly 0 this frame is skipped (its deltas not read).
+  // FFD (see above): per block, its groups; of a group, only the entries of
+  // its driver's window are read (ForEachActiveEntry).
   // The layout, stated (not inferred from which pointer is set): floats in
   // `deltas`, or binary16 halves in `deltas_half`, each group times
   // delta_scale[g].
@@ -112,12 +141,14 @@ struct Args {
   const float* deltas = nullptr;
   const uint16_t* deltas_half = nullptr;
   float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents (halves only)
-  const uint32_t* delta_start = nullptr;  // block count + 1
-  const uint32_t* delta_basis = nullptr;  // per entry
-  bool delta_normals = false;             // entries hold normal deltas after positions
-  bool delta_tangents = false;            // ... and tangent deltas after the normals
-  const float* activations = nullptr;     // per basis function, this frame's a_f
-  bool ffd_active = false;                // some a_f != 0 (else no entry is visited)
+  const uint32_t* group_start = nullptr;   // block count + 1
+  const uint32_t* table_start = nullptr;   // block count: its first table group
+  const uint32_t* group_driver = nullptr;  // per group
+  const uint32_t* group_entry = nullptr;   // per group: its first entry
+  bool delta_normals = false;              // entries hold normal deltas after positions
+  bool delta_tangents = false;             // ... and tangent deltas after the normals
+  const DriverWindow* windows = nullptr;   // per driver, this frame
+  bool ffd_active = false;                 // some activation is not 0 (else no group is visited)
   // Skin tables (see above): the one the kernel reads is set.
   const float* skin = nullptr;
   const float* skin_columns = nullptr;
@@ -147,12 +178,30 @@ struct Args {
   uint32_t weight_rows() const { return (influences + 1) / 2; }
   // Values (floats or halves) per entry of the delta array.
   size_t DeltaEntryValues() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
-  // Block b's entries [*begin, *end): empty when no basis function is active.
-  void DeltaEntries(uint32_t b, uint32_t* begin, uint32_t* end) const {
-    *begin = ffd_active ? delta_start[b] : 0;
-    *end = ffd_active ? delta_start[b + 1] : 0;
-  }
+  // Whether block b has FFD groups to visit this frame.
+  bool BlockMoves(uint32_t b) const { return ffd_active && group_start[b] < group_start[b + 1]; }
 };
+
+// Calls add(entry, activation) for the entries of block b that this frame's
+// windows select (kernel.h layout): each linear group's entry, unless its
+// activation is 0; each table group's two, branch-free (one may have
+// activation 0: p + 0 * delta = p). Cost O(groups of the block), with no
+// test per key: a table of 17 keys reads 2 entries, not 17.
+template <typename Add>
+static SKINFFD_ALWAYS_INLINE void ForEachActiveEntry(const Args& a, uint32_t b, Add&& add) {
+  if (!a.ffd_active) return;
+  const uint32_t begin = a.group_start[b], tables = a.table_start[b], end = a.group_start[b + 1];
+  for (uint32_t g = begin; g < tables; ++g) {
+    const float activation = a.windows[a.group_driver[g]].activation[0];
+    if (activation != 0.0f) add(a.group_entry[g], activation);
+  }
+  for (uint32_t g = tables; g < end; ++g) {
+    const DriverWindow& w = a.windows[a.group_driver[g]];
+    const uint32_t e = a.group_entry[g] + w.offset;
+    add(e, w.activation[0]);
+    add(e + w.step, w.activation[1]);
+  }
+}
 
 // Evaluate blocks [block_begin, block_end). Each vertex's result depends on
 // nothing but its own data, so any partition of blocks gives the same bits.

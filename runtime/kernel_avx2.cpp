@@ -38,6 +38,7 @@ namespace {
 // The per-block helpers are forced inline: GCC kept some out of line, and
 // each call then paid a vzeroupper and lost the block's registers.
 #define SKINFFD_HOT inline __attribute__((always_inline))
+#define SKINFFD_LAMBDA_HOT __attribute__((always_inline))
 
 // Joint index of slot s of lane i: a byte load (u8 indices; bytes may alias
 // anything), or a shift of the u32 (u16 indices).
@@ -49,24 +50,20 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
   else return (*word >> (16 * (s % kPerRow))) & 0xffffu;
 }
 
-// The block's FFD: moved[r] = src_r + sum_e a_e * delta_e row r over entries
-// [entry_begin, entry_end) with a_e != 0, for rows [kFirst, kFirst + kRows);
+// Block b's FFD: moved[r] = src_r + sum_e a_e * delta_e row r over its
+// active entries (ForEachActiveEntry), for rows [kFirst, kFirst + kRows);
 // rows 0..2 (positions) from `positions`, rows 3..5 (normals) and 6..8
 // (tangents) from moved itself. All rows of both halves are accumulated at
-// once (12 registers at kRows = 6), so an entry's activation is looked up
-// and tested once per call; tangents take a second call, since 9 rows would
-// not fit the 16 registers.
+// once (12 registers at kRows = 6); tangents take a second call, since 9
+// rows would not fit the 16 registers.
 template <uint32_t kFirst, uint32_t kRows, bool kHalf>
-SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_end, const float* positions,
-                           float (*moved)[kBlock]) {
+SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, const float* positions, float (*moved)[kBlock]) {
   const size_t delta_entry = a.DeltaEntryValues();
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h)
       v[r][h] = _mm256_load_ps((kFirst + r < 3 ? positions + (kFirst + r) * kBlock : moved[kFirst + r]) + 8 * h);
-  for (uint32_t e = entry_begin; e < entry_end; ++e) {
-    const float angle = a.activations[a.delta_basis[e]];
-    if (angle == 0.0f) continue;
+  ForEachActiveEntry(a, b, [&](uint32_t e, float angle) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry + kFirst * kBlock;
     if constexpr (kHalf) {
       __m256 w[kRows / 3];  // per group of 3 rows: the activation times the group's scale
@@ -83,7 +80,7 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t entry_begin, uint32_t entry_e
         for (uint32_t h = 0; h < 2; ++h)
           v[r][h] = _mm256_fmadd_ps(w, _mm256_load_ps(a.deltas + first + r * kBlock + 8 * h), v[r][h]);
     }
-  }
+  });
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[kFirst + r] + 8 * h, v[r][h]);
 }
@@ -272,20 +269,19 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         if (s + 1 < kK) _mm256_store_ps(&weights[s + 1][h], _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16)));
       }
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    uint32_t entry_begin, entry_end;
-    a.DeltaEntries(b, &entry_begin, &entry_end);
-    // A block no basis function moves reads its positions in place.
-    const float* p_soa = entry_begin < entry_end ? moved[0] : pb;  // rows x, y, z, kBlock apart
+    // A block no driver moves reads its positions in place.
+    const bool moves = a.BlockMoves(b);
+    const float* p_soa = moves ? moved[0] : pb;  // rows x, y, z, kBlock apart
     if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
     if constexpr (kTangents)
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
-    if (entry_begin < entry_end) {
+    if (moves) {
       if (a.half_deltas) {
-        AddDeltas<0, kNormals ? 6 : 3, true>(a, entry_begin, entry_end, pb, moved);
-        if constexpr (kTangents) AddDeltas<6, 3, true>(a, entry_begin, entry_end, pb, moved);
+        AddDeltas<0, kNormals ? 6 : 3, true>(a, b, pb, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, true>(a, b, pb, moved);
       } else {
-        AddDeltas<0, kNormals ? 6 : 3, false>(a, entry_begin, entry_end, pb, moved);
-        if constexpr (kTangents) AddDeltas<6, 3, false>(a, entry_begin, entry_end, pb, moved);
+        AddDeltas<0, kNormals ? 6 : 3, false>(a, b, pb, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, false>(a, b, pb, moved);
       }
     }
 

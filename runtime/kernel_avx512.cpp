@@ -13,8 +13,8 @@
 //    and a fetch is a register permute (vpermps / vpermt2ps). The permute port
 //    is the bottleneck: 48 permutes and about as many FMAs per block at K = 4;
 //  - FFD: p += a_e * delta_p, n += a_e * delta_n over the block's entries
-//    whose activation is non-zero, positions and normals in one pass (one
-//    lookup and test of the activation per entry);
+//    whose activation is non-zero (each group's driver window, kernel.h),
+//    positions and normals in one pass;
 //  - normal: snorm16 decoded by shifts, linear part of the blended matrix,
 //    rsqrt14 + one Newton step;
 //  - output: SoA -> packed xyz with 6 two-source permutes per attribute, then
@@ -40,6 +40,7 @@ namespace {
 // and every call then spilled and reloaded the block's live zmm registers
 // (all are caller-saved).
 #define SKINFFD_HOT inline __attribute__((always_inline))
+#define SKINFFD_LAMBDA_HOT __attribute__((always_inline))
 
 enum FetchMode { kPermute16, kPermute32, kPermute64 };
 
@@ -200,16 +201,14 @@ SKINFFD_HOT __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
   return _mm512_mul_ps(y0, _mm512_fnmadd_ps(half_len2_y0, y0, _mm512_set1_ps(1.5f)));
 }
 
-// A block's FFD entries [begin, end) with non-zero activation, added to its
-// positions, normals and tangents: float deltas, or halves (vcvtph2ps) times
-// their group's scale (kernel.h).
+// Block b's active FFD entries (ForEachActiveEntry) added to its positions,
+// normals and tangents: float deltas, or halves (vcvtph2ps) times their
+// group's scale (kernel.h).
 template <bool kHalf, bool kNormals, bool kTangents>
-SKINFFD_HOT void AddEntries(const Args& a, uint32_t begin, uint32_t end, __m512& px, __m512& py, __m512& pz,
-                            __m512& nx, __m512& ny, __m512& nz, __m512& tx, __m512& ty, __m512& tz) {
+SKINFFD_HOT void AddEntries(const Args& a, uint32_t b, __m512& px, __m512& py, __m512& pz, __m512& nx, __m512& ny,
+                            __m512& nz, __m512& tx, __m512& ty, __m512& tz) {
   const size_t delta_entry = a.DeltaEntryValues();
-  for (uint32_t e = begin; e < end; ++e) {
-    const float activation = a.activations[a.delta_basis[e]];
-    if (activation == 0.0f) continue;
+  ForEachActiveEntry(a, b, [&](uint32_t e, float activation) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry;
     auto row = [&](int r) {
       if constexpr (kHalf)
@@ -234,7 +233,7 @@ SKINFFD_HOT void AddEntries(const Args& a, uint32_t begin, uint32_t end, __m512&
       ty = _mm512_fmadd_ps(at, row(7), ty);
       tz = _mm512_fmadd_ps(at, row(8), tz);
     }
-  }
+  });
 }
 
 template <int kMode, bool kNormals, bool kTangents, uint32_t kK>
@@ -274,13 +273,8 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, &nx, &ny, &nz);
     if constexpr (kTangents)
       DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, &tx, &ty, &tz);
-    uint32_t entry_begin, entry_end;
-    a.DeltaEntries(b, &entry_begin, &entry_end);
-    if (a.half_deltas) {
-      AddEntries<true, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);
-    } else {
-      AddEntries<false, kNormals, kTangents>(a, entry_begin, entry_end, px, py, pz, nx, ny, nz, tx, ty, tz);
-    }
+    if (a.half_deltas) AddEntries<true, kNormals, kTangents>(a, b, px, py, pz, nx, ny, nz, tx, ty, tz);
+    else AddEntries<false, kNormals, kTangents>(a, b, px, py, pz, nx, ny, nz, tx, ty, tz);
     const __m512 ox = _mm512_fmadd_ps(m[2], pz, _mm512_fmadd_ps(m[1], py, _mm512_fmadd_ps(m[0], px, m[3])));
     const __m512 oy = _mm512_fmadd_ps(m[6], pz, _mm512_fmadd_ps(m[5], py, _mm512_fmadd_ps(m[4], px, m[7])));
     const __m512 oz = _mm512_fmadd_ps(m[10], pz, _mm512_fmadd_ps(m[9], py, _mm512_fmadd_ps(m[8], px, m[11])));

@@ -70,8 +70,31 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t* jb = a.joints + size_t(b) * a.joint_rows() * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * a.weight_rows() * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    uint32_t entry_begin, entry_end;
-    a.DeltaEntries(b, &entry_begin, &entry_end);
+    // The block's FFD first, row by row (positions, normals, tangents, each
+    // x, y, z): the rest values plus each active entry's deltas, in the
+    // SIMD kernels' order.
+    float moved[9][kBlock];
+    for (uint32_t i = 0; i < kBlock; ++i) {
+      for (int c = 0; c < 3; ++c) moved[c][i] = pb[c * kBlock + i];
+      if (a.normals_xy != nullptr) {
+        const uint32_t xy = a.normals_xy[size_t(b) * kBlock + i];
+        moved[3][i] = float(int16_t(xy & 0xffffu));
+        moved[4][i] = float(int16_t(xy >> 16));
+        moved[5][i] = float(a.normals_z[size_t(b) * kBlock + i]);
+      }
+      if (a.tangents_xy != nullptr) {
+        const uint32_t xy = a.tangents_xy[size_t(b) * kBlock + i];
+        moved[6][i] = float(int16_t(xy & 0xffffu));
+        moved[7][i] = float(int16_t(xy >> 16));
+        moved[8][i] = float(a.tangents_z[size_t(b) * kBlock + i]);
+      }
+    }
+    const uint32_t rows = a.tangents_xy != nullptr ? 9 : a.normals_xy != nullptr ? 6 : 3;
+    ForEachActiveEntry(a, b, [&](uint32_t e, float activation) {
+      for (uint32_t r = 0; r < rows; ++r)
+        for (uint32_t i = 0; i < kBlock; ++i)
+          moved[r][i] += activation * Delta(a, e * delta_entry + r * kBlock + i, int(r / 3));
+    });
     float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock], tx[kBlock], ty[kBlock], tz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
       Float4 column[4] = {};  // the blended matrix's columns (m0c, m1c, m2c, 0)
@@ -81,38 +104,18 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
         const float w = float((wb[s / 2 * kBlock + i] >> (16 * (s % 2))) & 0xffffu);
         for (int c = 0; c < 4; ++c) column[c] += w * LoadFloat4(joint + 4 * c);
       }
-      float q[3] = {pb[i], pb[kBlock + i], pb[2 * kBlock + i]};
-      for (uint32_t e = entry_begin; e < entry_end; ++e) {
-        const float angle = a.activations[a.delta_basis[e]];
-        if (angle == 0.0f) continue;
-        for (int c = 0; c < 3; ++c) q[c] += angle * Delta(a, e * delta_entry + c * kBlock + i, 0);
-      }
-      const Float4 p = column[0] * q[0] + column[1] * q[1] + column[2] * q[2] + column[3];
+      const Float4 p = column[0] * moved[0][i] + column[1] * moved[1][i] + column[2] * moved[2][i] + column[3];
       ox[i] = p[0];
       oy[i] = p[1];
       oz[i] = p[2];
       if (a.normals_xy != nullptr) {
-        const uint32_t xy = a.normals_xy[size_t(b) * kBlock + i];
-        float n[3] = {float(int16_t(xy & 0xffffu)), float(int16_t(xy >> 16)), float(a.normals_z[size_t(b) * kBlock + i])};
-        for (uint32_t e = entry_begin; e < entry_end; ++e) {
-          const float angle = a.activations[a.delta_basis[e]];
-          if (angle == 0.0f) continue;
-          for (int c = 0; c < 3; ++c) n[c] += angle * Delta(a, e * delta_entry + 3 * kBlock + c * kBlock + i, 1);
-        }
-        const Float4 r = column[0] * n[0] + column[1] * n[1] + column[2] * n[2];
+        const Float4 r = column[0] * moved[3][i] + column[1] * moved[4][i] + column[2] * moved[5][i];
         nx[i] = r[0];
         ny[i] = r[1];
         nz[i] = r[2];
       }
-      if (a.tangents_xy != nullptr) {  // as the normal, from the entries' rows 6..8
-        const uint32_t xy = a.tangents_xy[size_t(b) * kBlock + i];
-        float t[3] = {float(int16_t(xy & 0xffffu)), float(int16_t(xy >> 16)), float(a.tangents_z[size_t(b) * kBlock + i])};
-        for (uint32_t e = entry_begin; e < entry_end; ++e) {
-          const float angle = a.activations[a.delta_basis[e]];
-          if (angle == 0.0f) continue;
-          for (int c = 0; c < 3; ++c) t[c] += angle * Delta(a, e * delta_entry + 6 * kBlock + c * kBlock + i, 2);
-        }
-        const Float4 r = column[0] * t[0] + column[1] * t[1] + column[2] * t[2];
+      if (a.tangents_xy != nullptr) {
+        const Float4 r = column[0] * moved[6][i] + column[1] * moved[7][i] + column[2] * moved[8][i];
         tx[i] = r[0];
         ty[i] = r[1];
         tz[i] = r[2];

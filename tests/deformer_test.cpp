@@ -536,6 +536,18 @@ TEST(Deformer, MatchesDoubleReferenceWithTableDrivers) {
   ExpectMatchesReference(o);
 }
 
+// 40 table drivers over the whole mesh: 40 groups and 80 entries read per
+// block.
+TEST(Deformer, MatchesDoubleReferenceWithManyTableDrivers) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 300;
+  o.drivers = 40;
+  o.joints = 40;
+  o.table_keys = {-0.9f, -0.2f, 0.3f, 0.9f};
+  o.seed = 12;
+  ExpectMatchesReference(o);
+}
+
 TEST(Deformer, MatchesDoubleReferenceWithBSplineLattices) {
   testing::SyntheticRigOptions o;
   o.bspline = true;
@@ -594,7 +606,8 @@ TEST(Deformer, NormalQuantisationErrorIsBounded) {
 // skinned in double; the vertices no basis function moves must equal, bit
 // for bit, the same rig's plain LBS (its drivers removed), including those
 // in blocks other vertices of which are moved. Also checks the layout holds
-// exactly the (block, basis function) pairs with a non-zero delta.
+// exactly the (block, driver) pairs with a non-zero delta, each with an
+// entry for every basis function of its driver.
 void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<float> euler,
                                       const std::vector<float>& translations) {
   std::unique_ptr<Deformer> deformer;
@@ -612,6 +625,7 @@ void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<f
   const size_t per_basis = 3 * size_t(V);
   std::vector<std::vector<float>> dp, dn;
   std::vector<double> activation;
+  std::vector<uint32_t> driver_of;  // per basis function
   for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
     const Driver& drv = rig.drivers[d];
     std::vector<float> a(DriverBasisCount(drv));
@@ -621,6 +635,7 @@ void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<f
       dn.emplace_back(per_basis);
       ComputeCorrectiveDeltas(view, d, f, dp.back(), dn.back());
       activation.push_back(a[f]);
+      driver_of.push_back(d);
     }
   }
   const size_t F = dp.size();
@@ -631,17 +646,20 @@ void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<f
     return false;
   };
   std::vector<bool> moved(V, false);
-  size_t entries = 0;
+  size_t groups = 0, entries = 0;
   const uint32_t blocks = (V + kernel::kBlock - 1) / kernel::kBlock;
   for (uint32_t b = 0; b < blocks; ++b)
-    for (size_t f = 0; f < F; ++f) {
+    for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
       bool any = false;
-      for (uint32_t v = b * kernel::kBlock; v < std::min(V, (b + 1) * kernel::kBlock); ++v)
-        if (moves(f, v)) any = moved[v] = true;
-      entries += any;
+      for (size_t f = 0; f < F; ++f)
+        for (uint32_t v = b * kernel::kBlock; v < std::min(V, (b + 1) * kernel::kBlock); ++v)
+          if (driver_of[f] == d && moves(f, v)) any = moved[v] = true;
+      groups += any;
+      entries += any ? DriverBasisCount(rig.drivers[d]) : 0;
     }
+  EXPECT_EQ(deformer->ffd_group_count(), groups);
   EXPECT_EQ(deformer->ffd_entry_count(), entries);
-  EXPECT_LT(entries, size_t(blocks) * F) << "no block without some basis function: the rig is not local";
+  EXPECT_LT(groups, size_t(blocks) * rig.drivers.size()) << "no block without some driver: the rig is not local";
   // The rig must exercise all three cases: moved vertices, unmoved vertices
   // in blocks with entries, blocks without entries.
   uint32_t moved_count = 0, still_in_moved_block = 0, still_blocks = 0;
@@ -725,6 +743,37 @@ TEST(Deformer, LocalTableDriversMatchReference) {
   const testing::TestRig rig = testing::MakeRegionRig(o);
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 5, &euler, &translations);
+  ExpectLocalDriversMatchReference(rig, euler, translations);
+}
+
+// Table drivers, with linear ones between them (a block's linear groups
+// come first, kernel.h), whose rest key (0 rad) has no corrective, as a fit
+// pins it: the key's entries are zeros in every group, read when the window
+// lands on it. The tables' values put windows on every case: between a zero
+// key and a non-zero one, exactly on the zero key (one key active), past
+// the last key and before the first (one end key), and between two non-zero
+// keys; one linear driver is at 0 (its entries skipped).
+TEST(Deformer, LocalTableDriversWindowsMatchReference) {
+  testing::RegionRigOptions o;
+  o.cells = {4, 2, 2};
+  o.cell_vertices = 5;
+  o.drivers = 10;
+  o.table_keys = {-0.6f, 0.0f, 0.5f, 0.9f};
+  o.mixed = true;
+  o.seed = 7;
+  testing::TestRig rig = testing::MakeRegionRig(o);
+  for (const Driver& d : rig.drivers) {
+    if (d.model != DriverModel::kTable) continue;
+    const size_t per_key = 3 * size_t(ControlPointCount(rig.lattices[d.lattice]));
+    std::fill_n(rig.coefficients.begin() + d.coefficient_offset + per_key, per_key, 0.0f);  // key 1
+  }
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 9, &euler, &translations);
+  const float values[10] = {-0.3f, 0.4f, 0.0f, 0.0f, 1.4f, -0.5f, -1.0f, 0.3f, 0.7f, -0.2f};
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    ASSERT_EQ(rig.drivers[d].model == DriverModel::kTable, d % 2 == 0);
+    euler[3 * rig.drivers[d].joint + rig.drivers[d].axis] = values[d];
+  }
   ExpectLocalDriversMatchReference(rig, euler, translations);
 }
 

@@ -184,53 +184,59 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
 // (the blended matrix is a convex combination of rotations: no scale in
 // this rig). Plus float rounding.
 TEST(KernelLevels, HalfDeltasStayWithinTheirBound) {
-  testing::RegionRigOptions o;
-  o.cells = {3, 3, 2};
-  o.cell_vertices = 5;
-  o.drivers = 12;
-  o.seed = 5;
-  const testing::TestRig rig = testing::MakeRegionRig(o);
-  std::vector<float> euler, translations;
-  testing::MakeRandomPose(rig, 9, &euler, &translations);
-  std::unique_ptr<Deformer> exact, half;
-  ASSERT_TRUE(Deformer::Create(rig.view(), &exact).ok());
-  ASSERT_TRUE(Deformer::Create(rig.view(), &half, {DeltaPrecision::kHalf}).ok());
-  const uint32_t V = exact->vertex_count();
-  // sum_f |a_f| max_c |delta_f(v, c)| per vertex, from the float deltas.
-  std::vector<double> spread(V, 0.0);
-  uint32_t f = 0;
-  for (const Driver& d : rig.drivers) {
-    std::vector<float> a(DriverBasisCount(d));
-    DriverBasisActivations<float>(d, rig.view().driver_keys.data(), DriverValueFromEuler(d, &euler[3 * d.joint]),
-                                  a.data());
-    for (float activation : a) {
-      for (uint32_t v = 0; v < V; ++v) {
-        double largest = 0;
-        for (int c = 0; c < 3; ++c)
-          largest = std::max(largest, double(std::abs(exact->delta_positions()[size_t(f) * 3 * V + 3 * v + c])));
-        spread[v] += std::abs(activation) * largest;
+  // Linear drivers, and tables of 4 keys (two of them active, at every
+  // window position the pose gives).
+  for (bool table : {false, true}) {
+    SCOPED_TRACE(table ? "table drivers" : "linear drivers");
+    testing::RegionRigOptions o;
+    o.cells = {3, 3, 2};
+    o.cell_vertices = 5;
+    o.drivers = 12;
+    o.seed = 5;
+    if (table) o.table_keys = {-0.8f, -0.3f, 0.2f, 0.8f};
+    const testing::TestRig rig = testing::MakeRegionRig(o);
+    std::vector<float> euler, translations;
+    testing::MakeRandomPose(rig, 9, &euler, &translations);
+    std::unique_ptr<Deformer> exact, half;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &exact).ok());
+    ASSERT_TRUE(Deformer::Create(rig.view(), &half, {DeltaPrecision::kHalf}).ok());
+    const uint32_t V = exact->vertex_count();
+    // sum_f |a_f| max_c |delta_f(v, c)| per vertex, from the float deltas.
+    std::vector<double> spread(V, 0.0);
+    uint32_t f = 0;
+    for (const Driver& d : rig.drivers) {
+      std::vector<float> a(DriverBasisCount(d));
+      DriverBasisActivations<float>(d, rig.view().driver_keys.data(), DriverValueFromEuler(d, &euler[3 * d.joint]),
+                                    a.data());
+      for (float activation : a) {
+        for (uint32_t v = 0; v < V; ++v) {
+          double largest = 0;
+          for (int c = 0; c < 3; ++c)
+            largest = std::max(largest, double(std::abs(exact->delta_positions()[size_t(f) * 3 * V + 3 * v + c])));
+          spread[v] += std::abs(activation) * largest;
+        }
+        ++f;
       }
-      ++f;
     }
+    bool moved = false;
+    std::vector<SimdLevel> levels = SupportedLevels();
+    levels.push_back(SimdLevel::kScalar);  // the only level on ARM64
+    for (SimdLevel level : levels) {
+      EvaluatorOptions options;
+      options.simd_level = level;
+      std::vector<float> p_exact, n_exact, p_half, n_half;
+      Evaluate(*exact, options, EulerPose{euler, translations}, true, 3, &p_exact, &n_exact);
+      Evaluate(*half, options, EulerPose{euler, translations}, true, 3, &p_half, &n_half);
+      for (uint32_t v = 0; v < V; ++v)
+        for (int c = 0; c < 3; ++c) {
+          const double got = std::abs(double(p_half[3 * v + c]) - p_exact[3 * v + c]);
+          const double bound = std::sqrt(3.0) * std::ldexp(spread[v], -11) + 1e-6 * (1 + std::abs(p_exact[3 * v + c]));
+          ASSERT_LE(got, bound) << "vertex " << v << " at " << SimdLevelName(level);
+          moved = moved || got > 0;
+        }
+    }
+    EXPECT_TRUE(moved) << "half and float deltas gave the same bits: the test compared nothing";
   }
-  bool moved = false;
-  std::vector<SimdLevel> levels = SupportedLevels();
-  levels.push_back(SimdLevel::kScalar);  // the only level on ARM64
-  for (SimdLevel level : levels) {
-    EvaluatorOptions options;
-    options.simd_level = level;
-    std::vector<float> p_exact, n_exact, p_half, n_half;
-    Evaluate(*exact, options, EulerPose{euler, translations}, true, 3, &p_exact, &n_exact);
-    Evaluate(*half, options, EulerPose{euler, translations}, true, 3, &p_half, &n_half);
-    for (uint32_t v = 0; v < V; ++v)
-      for (int c = 0; c < 3; ++c) {
-        const double got = std::abs(double(p_half[3 * v + c]) - p_exact[3 * v + c]);
-        const double bound = std::sqrt(3.0) * std::ldexp(spread[v], -11) + 1e-6 * (1 + std::abs(p_exact[3 * v + c]));
-        ASSERT_LE(got, bound) << "vertex " << v << " at " << SimdLevelName(level);
-        moved = moved || got > 0;
-      }
-  }
-  EXPECT_TRUE(moved) << "half and float deltas gave the same bits: the test compared nothing";
 }
 
 TEST(KernelLevels, ThreadCountDoesNotChangeResultsAtAnyLevel) {

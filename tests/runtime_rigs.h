@@ -197,6 +197,7 @@ struct RegionRigOptions {
   uint32_t drivers = 60;  // at most the cell count
   double overlap = 0.5;
   std::vector<float> table_keys;  // empty: linear drivers; else every driver a table over these keys
+  bool mixed = false;             // with table_keys: the odd drivers linear
   uint32_t seed = 1;
 };
 
@@ -256,7 +257,7 @@ inline TestRig MakeRegionRig(const RegionRigOptions& o) {
       lattice.divisions[r] = 3;
     }
     lattice.basis = runtime::LatticeBasis::kBernstein;
-    const runtime::Driver drv = NextDriver(d, d % 3, d, o.table_keys, &rig);
+    const runtime::Driver drv = NextDriver(d, d % 3, d, o.mixed && d % 2 ? std::vector<float>{} : o.table_keys, &rig);
     for (uint32_t f = 0; f < runtime::DriverBasisCount(drv); ++f)
       for (uint32_t k = 0; k < 4; ++k)
         for (uint32_t j = 0; j < 4; ++j)
