@@ -148,7 +148,7 @@ void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influence
 // 7^3 vertices (20,580), one joint per cell (60), K = 4, and 60 linear
 // drivers, one per joint, each with a lattice over its cell grown by half a
 // cell on each side, so it moves 1/11.4 of the vertices on average (the
-// moved/driver counter; 1/18 at the box's corners, 1/7.5 inside). Every
+// moved/basis counter; 1/18 at the box's corners, 1/7.5 inside). Every
 // driver is active (the pose's angles are all non-zero). drivers:0 is the
 // same rig without drivers (LBS alone), so the two rows give the ratio
 // LBS + correctives / LBS.
@@ -196,7 +196,7 @@ void RunCharacter(benchmark::State& state, uint32_t drivers, uint32_t table_keys
     const auto dp = f.deformer->delta_positions();
     size_t moved = 0;
     for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
-    state.counters["moved/driver"] = double(moved) / f.deformer->basis_count() / V;  // per basis function
+    state.counters["moved/basis"] = double(moved) / f.deformer->basis_count() / V;
   }
 }
 

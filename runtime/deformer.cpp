@@ -310,12 +310,12 @@ double Deformer::kernel_bytes_per_vertex() const {
   const double blocked = padded * double(12 + (has_normals() ? 6 : 0) + joints + weights) +
                          (has_tangents() ? padded * 6.0 + 2.0 * block_count_ / double(vertex_count()) : 0.0);
   // The deltas of the entries a frame reads, each group's driver and first
-  // entry, and each block's start index.
+  // entry, and each block's two starts (its groups, its first table group).
   const size_t starts = basis_count_ > 0 ? block_count_ : 0;  // not read without drivers
   const size_t entry_values = (3 + (has_normals() ? 3 : 0) + (has_tangents() ? 3 : 0)) * size_t(kernel::kBlock);
   const size_t value_bytes = delta_precision_ == DeltaPrecision::kHalf ? sizeof(uint16_t) : sizeof(float);
   const double ffd = double(ffd_read_entry_count_ * entry_values * value_bytes +
-                            group_driver_.size() * 2 * sizeof(uint32_t) + starts * sizeof(uint32_t)) /
+                            group_driver_.size() * 2 * sizeof(uint32_t) + starts * 2 * sizeof(uint32_t)) /
                      double(vertex_count());
   return blocked + ffd;
 }

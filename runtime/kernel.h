@@ -42,7 +42,7 @@
 //   p + a * 0 = p: the same bits as without the FFD.
 // Bytes per vertex at K = 4: 12 + 6 + 4 + 8 = 30, against 40 with float normals
 // and u16 joints. The FFD adds 24 (12 without normals; half that as halves)
-// per entry read per vertex of its block, and 8 bytes per group and 4 per
+// per entry read per vertex of its block, and 8 bytes per group and 8 per
 // block of indices (the starts are not read when no basis function is
 // active). The
 // 100k-vertex benchmark is bound by the last-level cache's bandwidth on the

@@ -705,6 +705,10 @@ void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<f
     std::vector<float> pos(3 * size_t(V)), nrm(pos.size()), lbs_pos(pos.size()), lbs_nrm(pos.size());
     const EulerPose pose{euler, translations};
     ASSERT_TRUE(evaluator.Validate(pose, MeshOutput{pos, 3, nrm, 3}).ok());
+    // A frame of another pose first (every angle 0.3): nothing of it may
+    // leak into the next.
+    const std::vector<float> previous(euler.size(), 0.3f);
+    evaluator.Run(EulerPose{previous, translations}, MeshOutput{pos, 3, nrm, 3});
     evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3});
     plain.Run(pose, MeshOutput{lbs_pos, 3, lbs_nrm, 3});
     for (uint32_t v = 0; v < V; ++v)
@@ -747,34 +751,47 @@ TEST(Deformer, LocalTableDriversMatchReference) {
 }
 
 // Table drivers, with linear ones between them (a block's linear groups
-// come first, kernel.h), whose rest key (0 rad) has no corrective, as a fit
-// pins it: the key's entries are zeros in every group, read when the window
-// lands on it. The tables' values put windows on every case: between a zero
-// key and a non-zero one, exactly on the zero key (one key active), past
-// the last key and before the first (one end key), and between two non-zero
-// keys; one linear driver is at 0 (its entries skipped).
+// come first, kernel.h). Keys: 4 with the rest key (0 rad) without a
+// corrective, as a fit pins it (its entries are zeros in every group, read
+// when the window lands on it); 2 (the window never moves); 17 (as the
+// fitter chooses). The tables' values put windows on every case: between a
+// zero key and a non-zero one, exactly on a key (one key active), past the
+// last key and before the first (one end key), and between two non-zero
+// keys; one linear driver is at 0 (its entries skipped), and one table has
+// no corrective at all (no group).
 TEST(Deformer, LocalTableDriversWindowsMatchReference) {
-  testing::RegionRigOptions o;
-  o.cells = {4, 2, 2};
-  o.cell_vertices = 5;
-  o.drivers = 10;
-  o.table_keys = {-0.6f, 0.0f, 0.5f, 0.9f};
-  o.mixed = true;
-  o.seed = 7;
-  testing::TestRig rig = testing::MakeRegionRig(o);
-  for (const Driver& d : rig.drivers) {
-    if (d.model != DriverModel::kTable) continue;
-    const size_t per_key = 3 * size_t(ControlPointCount(rig.lattices[d.lattice]));
-    std::fill_n(rig.coefficients.begin() + d.coefficient_offset + per_key, per_key, 0.0f);  // key 1
+  std::vector<float> seventeen;
+  for (int k = 0; k < 17; ++k) seventeen.push_back(-0.8f + 0.1f * float(k));
+  const std::vector<float> key_sets[3] = {{-0.6f, 0.0f, 0.5f, 0.9f}, {-0.5f, 0.5f}, seventeen};
+  for (const std::vector<float>& keys : key_sets) {
+    SCOPED_TRACE(::testing::Message() << keys.size() << " keys");
+    testing::RegionRigOptions o;
+    o.cells = {5, 2, 2};
+    o.cell_vertices = 5;
+    o.drivers = 12;
+    o.table_keys = keys;
+    o.mixed = true;
+    o.seed = 7;
+    testing::TestRig rig = testing::MakeRegionRig(o);
+    for (const Driver& d : rig.drivers) {
+      if (d.model != DriverModel::kTable || keys.size() != 4) continue;
+      const size_t per_key = 3 * size_t(ControlPointCount(rig.lattices[d.lattice]));
+      std::fill_n(rig.coefficients.begin() + d.coefficient_offset + per_key, per_key, 0.0f);  // key 1
+    }
+    const Driver& silent = rig.drivers[10];  // a table without corrective
+    std::fill_n(rig.coefficients.begin() + silent.coefficient_offset,
+                3 * size_t(ControlPointCount(rig.lattices[silent.lattice])) * keys.size(), 0.0f);
+    std::vector<float> euler, translations;
+    testing::MakeRandomPose(rig, 9, &euler, &translations);
+    // Even drivers are tables: between keys, exactly on keys (0.5 is a key
+    // of every set, 0 of two), past the last, before the first.
+    const float values[12] = {-0.3f, 0.4f, 0.0f, 0.0f, 1.4f, -0.5f, -1.0f, 0.3f, 0.5f, -0.2f, 0.7f, 0.6f};
+    for (size_t d = 0; d < rig.drivers.size(); ++d) {
+      ASSERT_EQ(rig.drivers[d].model == DriverModel::kTable, d % 2 == 0);
+      euler[3 * rig.drivers[d].joint + rig.drivers[d].axis] = values[d];
+    }
+    ExpectLocalDriversMatchReference(rig, euler, translations);
   }
-  std::vector<float> euler, translations;
-  testing::MakeRandomPose(rig, 9, &euler, &translations);
-  const float values[10] = {-0.3f, 0.4f, 0.0f, 0.0f, 1.4f, -0.5f, -1.0f, 0.3f, 0.7f, -0.2f};
-  for (size_t d = 0; d < rig.drivers.size(); ++d) {
-    ASSERT_EQ(rig.drivers[d].model == DriverModel::kTable, d % 2 == 0);
-    euler[3 * rig.drivers[d].joint + rig.drivers[d].axis] = values[d];
-  }
-  ExpectLocalDriversMatchReference(rig, euler, translations);
 }
 
 // One B-spline lattice over the whole mesh, drivers' coefficients only on

@@ -151,11 +151,15 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
     std::array<uint32_t, 3> cells;
     uint32_t cell_vertices, influences, drivers;
     std::vector<float> table_keys;
+    bool mixed = false;
   };
   const std::vector<LocalCase> cases = {
       {{3, 2, 2}, 5, 4, 6, {}},
       {{2, 3, 2}, 4, 2, 12, {-0.5f, 0.1f, 0.7f}},
       {{5, 4, 4}, 3, 8, 40, {}},  // 80 joints
+      // Tables and linear drivers alternating, windows at the ends, on keys
+      // and between them (the values set below).
+      {{4, 2, 2}, 4, 4, 12, {-0.6f, 0.0f, 0.5f, 0.9f}, true},
   };
   uint32_t seed = 21;
   for (const LocalCase& c : cases) {
@@ -165,11 +169,16 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
     o.influences = c.influences;
     o.drivers = c.drivers;
     o.table_keys = c.table_keys;
+    o.mixed = c.mixed;
     o.seed = seed++;
     const testing::TestRig rig = testing::MakeRegionRig(o);
     std::vector<float> euler, translations;
     testing::MakeRandomPose(rig, seed, &euler, &translations);
-    euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // an inactive driver
+    euler[3 * rig.drivers[1].joint + rig.drivers[1].axis] = 0.0f;  // a zero angle (inactive if linear)
+    if (c.mixed) {
+      const float values[12] = {-0.3f, 0.4f, 0.0f, 0.0f, 1.4f, -0.5f, -1.0f, 0.3f, 0.5f, -0.2f, 0.7f, 0.6f};
+      for (size_t d = 0; d < rig.drivers.size(); ++d) euler[3 * rig.drivers[d].joint + rig.drivers[d].axis] = values[d];
+    }
     SCOPED_TRACE(::testing::Message() << "cells=" << c.cells[0] << "x" << c.cells[1] << "x" << c.cells[2]
                                       << " K=" << c.influences << " D=" << c.drivers
                                       << " keys=" << c.table_keys.size());
@@ -184,8 +193,7 @@ TEST(KernelLevels, SimdMatchesScalarWithLocalDrivers) {
 // (the blended matrix is a convex combination of rotations: no scale in
 // this rig). Plus float rounding.
 TEST(KernelLevels, HalfDeltasStayWithinTheirBound) {
-  // Linear drivers, and tables of 4 keys (two of them active, at every
-  // window position the pose gives).
+  // Linear drivers, and tables of 4 keys (the random pose's windows).
   for (bool table : {false, true}) {
     SCOPED_TRACE(table ? "table drivers" : "linear drivers");
     testing::RegionRigOptions o;
