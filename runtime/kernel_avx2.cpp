@@ -9,8 +9,13 @@
 //  - the skin table is per joint: 16 floats, columns c0 | c1 and c2 | c3 of
 //    the 3x4 matrix (each (m0c, m1c, m2c, 0)) in two 8-float halves;
 //  - per influence: A += w * [c0 | c1], B += w * [c2 | c3] (2 FMAs, the
-//    table as memory operand, the weight a broadcast load); A and B go to a
-//    block buffer;
+//    table as memory operand); A and B go to a block buffer. The weight is
+//    broadcast from the 8 vertices' weights in a register by two in-lane
+//    shuffles, not loaded: the blend is bound by loads (16 a vertex at K =
+//    4 with broadcast loads), and this took 100k vertices at J = 32, K = 4
+//    from 292-298 to 333-339 M/s (alternated with the previous binary,
+//    shared AMD EPYC guest). Each joint index read as a u32 word and split
+//    by shifts instead of a byte load each measured the same;
 //  - the matrices are then applied 8 vertices at a time in SoA: each column
 //    transposed out of the buffer (ColumnSoa: 4 two-lane loads, 7 in-lane
 //    shuffles) and multiplied into the position, normal and tangent at
@@ -29,6 +34,8 @@
 // kernel's are: with a 64-byte aligned output, a block's stores fill whole
 // lines.
 #include <immintrin.h>
+
+#include <utility>
 
 #include "runtime/kernel.h"
 
@@ -234,6 +241,31 @@ SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size
   else StoreXyz(x, y, z, out, stride, count, stream);
 }
 
+// Lane kLane of v in every lane: two in-lane shuffles (the compiler shares
+// the first among the 4 lanes of a 128-bit half).
+template <int kLane>
+SKINFFD_HOT __m256 BroadcastLane(__m256 v) {
+  const __m256 half = _mm256_permute2f128_ps(v, v, kLane < 4 ? 0x00 : 0x11);
+  return _mm256_permute_ps(half, (kLane % 4) * 0x55);
+}
+
+// Vertex h + kLane's blended matrix, columns c0 | c1 and c2 | c3, from its
+// K joints' table rows and its weights (lane kLane of ws).
+template <int kLane, uint32_t kK, uint32_t kJointBits>
+SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws,
+                             float (*blended)[16]) {
+  __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
+#pragma GCC unroll 8
+  for (uint32_t s = 0; s < kK; ++s) {
+    const float* column = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, h + kLane));
+    const __m256 w = BroadcastLane<kLane>(ws[s]);
+    m01 = _mm256_fmadd_ps(w, _mm256_load_ps(column), m01);
+    m23 = _mm256_fmadd_ps(w, _mm256_load_ps(column + 8), m23);
+  }
+  _mm256_store_ps(blended[h + kLane], m01);
+  _mm256_store_ps(blended[h + kLane] + 8, m23);
+}
+
 // Row r (m0c, m1c, m2c) of column c of 8 vertices' blended matrices as SoA:
 // the loads put vertices j and j + 4 in the two 128-bit lanes, so the
 // transpose needs no lane crossing (7 in-lane shuffles).
@@ -254,7 +286,6 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const __m256i low16 = _mm256_set1_epi32(0xffff);
-  alignas(32) float weights[kK][kBlock];
   alignas(32) float moved[9][kBlock];  // positions, normals, tangents after the FFD (SoA)
   // Per vertex, its blended matrix's columns c0 | c1 | c2 | c3, each
   // (m0c, m1c, m2c, 0): blended one vertex at a time, applied 8 at a time.
@@ -262,12 +293,6 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
-    for (uint32_t s = 0; s < kK; s += 2)
-      for (uint32_t h = 0; h < kBlock; h += 8) {
-        const __m256i pair = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + s / 2 * kBlock + h));
-        _mm256_store_ps(&weights[s][h], _mm256_cvtepi32_ps(_mm256_and_si256(pair, low16)));
-        if (s + 1 < kK) _mm256_store_ps(&weights[s + 1][h], _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16)));
-      }
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     // A block no driver moves reads its positions in place.
     const bool moves = a.BlockMoves(b);
@@ -287,17 +312,21 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
 
     // The padded lanes of the last block have weight 0: blending all 16
     // keeps the loop's trip count a constant.
-    for (uint32_t i = 0; i < kBlock; ++i) {
-      __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
+    // Per 8 vertices, the weights in registers; each vertex's weight is
+    // broadcast from them by two in-lane shuffles (the 128-bit half
+    // duplicated, shared by 4 vertices, then the lane), not loaded: the
+    // blend is bound by loads, and the shuffle port has room.
+    for (uint32_t h = 0; h < kBlock; h += 8) {
+      __m256 ws[kK];
 #pragma GCC unroll 8
-      for (uint32_t s = 0; s < kK; ++s) {
-        const float* column = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, i));
-        const __m256 w = _mm256_broadcast_ss(&weights[s][i]);
-        m01 = _mm256_fmadd_ps(w, _mm256_load_ps(column), m01);
-        m23 = _mm256_fmadd_ps(w, _mm256_load_ps(column + 8), m23);
+      for (uint32_t s = 0; s < kK; s += 2) {
+        const __m256i pair = _mm256_load_si256(reinterpret_cast<const __m256i*>(wb + s / 2 * kBlock + h));
+        ws[s] = _mm256_cvtepi32_ps(_mm256_and_si256(pair, low16));
+        if (s + 1 < kK) ws[s + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16));
       }
-      _mm256_store_ps(blended[i], m01);
-      _mm256_store_ps(blended[i] + 8, m23);
+      [&]<int... kLane>(std::integer_sequence<int, kLane...>) SKINFFD_LAMBDA_HOT {
+        (BlendVertex<kLane, kK, kJointBits>(a, jb, h, ws, blended), ...);
+      }(std::make_integer_sequence<int, 8>{});
     }
 
     const uint32_t first = b * kBlock;
