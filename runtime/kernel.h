@@ -81,12 +81,15 @@
 #define SKINFFD_X86_KERNELS 0
 #endif
 
-// Forces a helper inline into its kernel, where the block's values stay in
-// registers across the call.
+// Forces a per-block helper (SKINFFD_HOT) or lambda (SKINFFD_LAMBDA_HOT)
+// inline into its kernel, so the block's values stay in registers across
+// the call (the kernel files say what GCC did otherwise).
 #if defined(__GNUC__)
-#define SKINFFD_ALWAYS_INLINE __attribute__((always_inline)) inline
+#define SKINFFD_HOT inline __attribute__((always_inline))
+#define SKINFFD_LAMBDA_HOT __attribute__((always_inline))
 #else
-#define SKINFFD_ALWAYS_INLINE inline
+#define SKINFFD_HOT inline
+#define SKINFFD_LAMBDA_HOT
 #endif
 
 namespace skinffd::runtime::kernel {
@@ -188,7 +191,7 @@ struct Args {
 // activation 0: p + 0 * delta = p). Cost O(groups of the block), with no
 // test per key: a table of 17 keys reads 2 entries, not 17.
 template <typename Add>
-static SKINFFD_ALWAYS_INLINE void ForEachActiveEntry(const Args& a, uint32_t b, Add&& add) {
+static SKINFFD_HOT void ForEachActiveEntry(const Args& a, uint32_t b, Add&& add) {
   if (!a.ffd_active) return;
   const uint32_t begin = a.group_start[b], tables = a.table_start[b], end = a.group_start[b + 1];
   for (uint32_t g = begin; g < tables; ++g) {

@@ -10,8 +10,8 @@
 //    the 3x4 matrix (each (m0c, m1c, m2c, 0)) in two 8-float halves;
 //  - per influence: A += w * [c0 | c1], B += w * [c2 | c3] (2 FMAs, the
 //    table as memory operand); A and B go to a block buffer. The weight is
-//    broadcast from the 8 vertices' weights in a register by two in-lane
-//    shuffles, not loaded: the blend is bound by loads (16 a vertex at K =
+//    broadcast from the 8 vertices' weights in a register by two shuffles
+//    (BroadcastLane), not loaded: the blend is bound by loads (16 a vertex at K =
 //    4 with broadcast loads), and this took 100k vertices at J = 32, K = 4
 //    from 292-298 to 333-339 M/s (alternated with the previous binary,
 //    shared AMD EPYC guest). Each joint index read as a u32 word and split
@@ -42,10 +42,9 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-// The per-block helpers are forced inline: GCC kept some out of line, and
-// each call then paid a vzeroupper and lost the block's registers.
-#define SKINFFD_HOT inline __attribute__((always_inline))
-#define SKINFFD_LAMBDA_HOT __attribute__((always_inline))
+// The per-block helpers are forced inline (SKINFFD_HOT, kernel.h): GCC kept
+// some out of line, and each call then paid a vzeroupper and lost the
+// block's registers.
 
 // Joint index of slot s of lane i: a byte load (u8 indices; bytes may alias
 // anything), or a shift of the u32 (u16 indices).
@@ -241,8 +240,9 @@ SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size
   else StoreXyz(x, y, z, out, stride, count, stream);
 }
 
-// Lane kLane of v in every lane: two in-lane shuffles (the compiler shares
-// the first among the 4 lanes of a 128-bit half).
+// Lane kLane of v in every lane: its 128-bit half duplicated (vperm2f128,
+// which the compiler shares among that half's 4 lanes), then the lane
+// (vpermilps).
 template <int kLane>
 SKINFFD_HOT __m256 BroadcastLane(__m256 v) {
   const __m256 half = _mm256_permute2f128_ps(v, v, kLane < 4 ? 0x00 : 0x11);
@@ -313,8 +313,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     // The padded lanes of the last block have weight 0: blending all 16
     // keeps the loop's trip count a constant.
     // Per 8 vertices, the weights in registers; each vertex's weight is
-    // broadcast from them by two in-lane shuffles (the 128-bit half
-    // duplicated, shared by 4 vertices, then the lane), not loaded: the
+    // broadcast from them by two shuffles (BroadcastLane), not loaded: the
     // blend is bound by loads, and the shuffle port has room.
     for (uint32_t h = 0; h < kBlock; h += 8) {
       __m256 ws[kK];

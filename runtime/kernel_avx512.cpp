@@ -36,11 +36,9 @@
 namespace skinffd::runtime::kernel {
 namespace {
 
-// The per-block helpers are forced inline: GCC kept the stores out of line,
-// and every call then spilled and reloaded the block's live zmm registers
-// (all are caller-saved).
-#define SKINFFD_HOT inline __attribute__((always_inline))
-#define SKINFFD_LAMBDA_HOT __attribute__((always_inline))
+// The per-block helpers are forced inline (SKINFFD_HOT, kernel.h): GCC kept
+// the stores out of line, and every call then spilled and reloaded the
+// block's live zmm registers (all are caller-saved).
 
 enum FetchMode { kPermute16, kPermute32, kPermute64 };
 
