@@ -10,7 +10,9 @@ B/vertex. Both references run in the same binary on the same machine, so no
 ratio mixes machines. For V >= 1M: "x36GB" is the fraction of the
 issue's machine's 36 GB/s, and "x mem" the bytes per second moved as a
 fraction of Memory/copy's, a one-thread streaming copy on this machine (above
-1 with 2 threads, or where the data sits in cache). Standard library only.
+1 with 2 threads, or where the data sits in cache). "x LBS", on rows with
+correctives (Character, FittedRig): the time per frame over the same rig's
+LBS alone (its drivers:0 row) in the same run. Standard library only.
 """
 import json
 import re
@@ -37,8 +39,8 @@ def main(path):
           f"{data['benchmarks'][0].get('repetitions', '?')} repetitions, medians")
     for name, bw in mem.items():
         print(f"# {name}: {bw / 1e9:.1f} GB/s")
-    head = (f"{'benchmark':58} {'Mvert/s':>9} {'x ref':>7} {'x AoS':>6} {'B/vert':>7} "
-            f"{'x36GB':>6} {'x mem':>6}")
+    head = (f"{'benchmark':68} {'Mvert/s':>9} {'x ref':>7} {'x AoS':>6} {'B/vert':>7} "
+            f"{'x36GB':>6} {'x mem':>6} {'x LBS':>6}")
     print(head)
     print("-" * len(head))
     for name, b in med.items():
@@ -56,7 +58,13 @@ def main(path):
         own = f"{'':6}"
         if big and copy_bw:
             own = f"{vps * b['B/vertex'] / copy_bw:6.2f}"
-        print(f"{name:58} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram} {own}")
+        # Rows with correctives: time over the same rig's LBS alone (the
+        # drivers:0 row of the same group, level and threads).
+        lbs = f"{'':6}"
+        base = med.get(re.sub(r"/drivers:\d+(/tables:\d+)?(/float|/half)?/", "/drivers:0/", name))
+        if "/drivers:" in name and "/drivers:0/" not in name and base:
+            lbs = f"{base['vertices/s'] / vps:6.2f}"
+        print(f"{name:68} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram} {own} {lbs}")
 
 
 if __name__ == "__main__":

@@ -36,9 +36,13 @@
 // bench/run_bench.sh runs this with repetitions and prints a table.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <memory>
+#include <random>
+#include <span>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -57,6 +61,7 @@
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
+#include "formats/rig_file.h"
 #include "runtime_rigs.h"
 
 namespace {
@@ -110,16 +115,21 @@ void SetCounters(benchmark::State& state, double vertices, double bytes_per_vert
 // Times Evaluator::Run at `options.simd_level` (skipped where the CPU lacks
 // it) and sets the throughput counters: the kernel's bytes read per vertex,
 // the outputs written and, where not streamed, their write-allocate reads.
+// Each iteration evaluates the next of `poses` (an animation's frames; one
+// pose for a still frame).
 void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, const runtime::EvaluatorOptions& options,
-                   const runtime::EulerPose& pose, const runtime::MeshOutput& out) {
+                   std::span<const runtime::EulerPose> poses, const runtime::MeshOutput& out) {
   runtime::Evaluator evaluator(deformer, options);
   if (evaluator.simd_level() != options.simd_level) {
     state.SkipWithError("SIMD level not supported on this CPU");
     return;
   }
-  if (!evaluator.Validate(pose, out).ok()) std::abort();
+  for (const runtime::EulerPose& pose : poses)
+    if (!evaluator.Validate(pose, out).ok()) std::abort();
+  size_t frame = 0;
   for (auto _ : state) {
-    evaluator.Run(pose, out);
+    evaluator.Run(poses[frame], out);
+    frame = frame + 1 == poses.size() ? 0 : frame + 1;
     benchmark::DoNotOptimize(out.positions.data());
     benchmark::ClobberMemory();
   }
@@ -130,6 +140,11 @@ void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, c
                                                          (evaluator.streamed_normals() ? 0 : 12) +
                                                          (evaluator.streamed_tangents() ? 0 : tangents);
   SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate);
+}
+
+void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, const runtime::EvaluatorOptions& options,
+                   const runtime::EulerPose& pose, const runtime::MeshOutput& out) {
+  TimeEvaluator(state, deformer, options, std::span<const runtime::EulerPose>(&pose, 1), out);
 }
 
 // Evaluator::Run: FK + FFD + LBS, positions and normals.
@@ -198,6 +213,84 @@ void RunCharacter(benchmark::State& state, uint32_t drivers, uint32_t table_keys
     for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
     state.counters["moved/basis"] = double(moved) / f.deformer->basis_count() / V;
   }
+}
+
+// A fitted rig read from the file SKINFFD_BENCH_RIG names (bench/run_bench.sh
+// fits Cesium Man's sculpted walk, tests/data/make_cesium_walk.sh, with the
+// default `skinffd fit`): what the synthetic Character rows stand in for,
+// with the regions, lattices and tables the fitter chose. drivers:0 is the
+// same rig with its correctives taken out (LBS alone, the ratio's base).
+// Each iteration evaluates the next of 120 frames of an animation at 60
+// frames a second: every joint's three angles relative to rest are
+// sinusoids of random amplitude up to 0.6 rad, 0.5 to 1.5 Hz, so table
+// drivers move between their keys, and the deltas a frame reads with them.
+struct FittedRigFixture {
+  formats::RigFile file;
+  std::string stem;
+  runtime::Rig lbs;                                     // the file's rig without correctives
+  std::unique_ptr<runtime::Deformer> deformers[3];      // LBS alone, float deltas, half deltas
+  std::vector<std::vector<float>> angles;               // 3J per frame
+  std::vector<runtime::EulerPose> frames;
+  AlignedFloats positions, normals;
+};
+
+// Loads the rig once; nullptr when SKINFFD_BENCH_RIG is unset. A rig that
+// cannot be read or built stops the benchmark (the caller asked for it).
+FittedRigFixture* GetFittedRigFixture() {
+  static const std::unique_ptr<FittedRigFixture> fixture = []() -> std::unique_ptr<FittedRigFixture> {
+    const char* path = std::getenv("SKINFFD_BENCH_RIG");
+    if (path == nullptr || *path == '\0') return nullptr;
+    auto f = std::make_unique<FittedRigFixture>();
+    Status status = formats::RigFile::Load(path, &f->file);
+    const runtime::Rig& rig = f->file.rig();
+    if (status.ok()) {
+      f->lbs = rig;
+      f->lbs.lattices = {};
+      f->lbs.drivers = {};
+      f->lbs.driver_keys = {};
+      f->lbs.coefficients = {};
+      status = runtime::Deformer::Create(f->lbs, &f->deformers[0]);
+    }
+    if (status.ok()) status = runtime::Deformer::Create(rig, &f->deformers[1], {runtime::DeltaPrecision::kFloat});
+    if (status.ok()) status = runtime::Deformer::Create(rig, &f->deformers[2], {runtime::DeltaPrecision::kHalf});
+    if (!status.ok()) {
+      std::fprintf(stderr, "SKINFFD_BENCH_RIG: %s\n", status.message().c_str());
+      std::exit(1);
+    }
+    f->stem = std::filesystem::path(path).stem().string();
+    const size_t J = rig.skeleton.joint_count;
+    std::mt19937 rng(1);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    std::vector<double> amplitude(3 * J), hertz(3 * J), phase(3 * J);
+    for (size_t i = 0; i < 3 * J; ++i) {
+      amplitude[i] = 0.6 * unit(rng);
+      hertz[i] = 0.5 + unit(rng);
+      phase[i] = 2 * M_PI * unit(rng);
+    }
+    constexpr int kFrames = 120;
+    f->angles.resize(kFrames);
+    for (int t = 0; t < kFrames; ++t)
+      for (size_t i = 0; i < 3 * J; ++i)
+        f->angles[t].push_back(float(amplitude[i] * std::sin(2 * M_PI * hertz[i] * t / 60.0 + phase[i])));
+    for (const std::vector<float>& a : f->angles) f->frames.push_back(runtime::EulerPose{a, {}});
+    f->positions.assign(3 * size_t(rig.vertex_count), 0.0f);
+    f->normals.assign(3 * size_t(rig.vertex_count), 0.0f);
+    return f;
+  }();
+  return fixture.get();
+}
+
+// variant 0: LBS alone, 1: float deltas, 2: half deltas; one thread.
+void RunFittedRig(benchmark::State& state, FittedRigFixture& f, int variant, runtime::SimdLevel level) {
+  runtime::EvaluatorOptions options;
+  options.max_threads = 1;
+  options.simd_level = level;
+  const runtime::MeshOutput out{f.positions, 3, f.deformers[variant]->has_normals() ? std::span<float>(f.normals)
+                                                                                      : std::span<float>(), 3};
+  TimeEvaluator(state, *f.deformers[variant], options, f.frames, out);
+  const runtime::Deformer& d = *f.deformers[variant];
+  state.counters["groups/block"] =
+      double(d.ffd_group_count()) / double((d.vertex_count() + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock);
 }
 
 // Rigs with tangents (J = 32, K = 4), one per (vertices, drivers), kept
@@ -726,6 +819,21 @@ void RegisterAll() {
                                        .c_str(),
                                    [=](benchmark::State& s) { RunCharacter(s, 60, 17, P, 1, L); })
           ->UseRealTime();
+  // A fitted rig from a file, when SKINFFD_BENCH_RIG names one: LBS alone,
+  // then the correctives with float and with half deltas, one thread.
+  if (FittedRigFixture* f = GetFittedRigFixture()) {
+    const runtime::Rig& rig = f->file.rig();
+    const std::string base = "FittedRig/" + f->stem + "/V:" + std::to_string(rig.vertex_count) +
+                             "/K:" + std::to_string(rig.weights.influences) + "/drivers:";
+    const std::string drivers = std::to_string(rig.drivers.size());
+    for (int variant : {0, 1, 2})
+      for (SimdLevel L : levels)
+        benchmark::RegisterBenchmark((base + (variant == 0 ? "0" : drivers + (variant == 1 ? "/float" : "/half")) +
+                                      "/threads:1/" + runtime::SimdLevelName(L))
+                                         .c_str(),
+                                     [=](benchmark::State& s) { RunFittedRig(s, *f, variant, L); })
+            ->UseRealTime();
+  }
   // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
   // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
   for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {

@@ -12,8 +12,25 @@ set -eu
 cd "$(dirname "$0")/.."
 reps="${1:-5}"
 [ $# -gt 0 ] && shift
-json="${TMPDIR:-/tmp}/skinffd_bench.$$.json"
-trap 'rm -f "$json"' EXIT
+work="${TMPDIR:-/tmp}/skinffd_bench.$$"
+json="$work/bench.json"
+mkdir -p "$work"
+trap 'rm -rf "$work"' EXIT
+# The FittedRig rows time a fitted rig file: the one SKINFFD_BENCH_RIG names,
+# or else, when skinffd and skinffd_sculpt_walk are built, Cesium Man's
+# sculpted walk (tests/data/make_cesium_walk.sh) fitted with the default
+# `skinffd fit`, about 30 s (cmake --build build --target skinffd
+# skinffd_sculpt_walk). Without either the rows are left out.
+if [ -z "${SKINFFD_BENCH_RIG:-}" ] && [ -x build/fitter/cli/skinffd ] && [ -x build/tests/skinffd_sculpt_walk ]; then
+  if ! { bash tests/data/make_cesium_walk.sh "$work/walk" &&
+         ./build/fitter/cli/skinffd fit "$work/walk/examples.json" -o "$work/cesium_walk.rig"; } >"$work/fit.log" 2>&1; then
+    cat "$work/fit.log" >&2
+    echo "$0: fitting the Cesium Man walk for the FittedRig rows failed (log above)" >&2
+    exit 1
+  fi
+  SKINFFD_BENCH_RIG="$work/cesium_walk.rig"
+  export SKINFFD_BENCH_RIG
+fi
 ./build/bench/skinffd_bench \
   --benchmark_min_time="${MIN_TIME:-0.1}" --benchmark_repetitions="$reps" \
   --benchmark_report_aggregates_only=true \
