@@ -99,6 +99,15 @@ add_test(NAME CApi.PoseTheTwistArmFromC COMMAND bash -c
        '${SKINFFD_C_API_WORK}/c_'$n.obj 1e-6 || exit 1; done")
 set_tests_properties(CApi.PoseTheTwistArmFromC PROPERTIES FIXTURES_REQUIRED c_api_rig)
 
+# The runtime benchmark's FittedRig rows on the twist-arm rig above
+# (tests/bench/fitted_rig_rows.sh): they run, and bench_table.py rates them.
+if(SKINFFD_BUILD_BENCH)
+  add_test(NAME Bench.FittedRigRowsRunOnARigFile COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/bench/fitted_rig_rows.sh"
+    "$<TARGET_FILE:skinffd_bench>" "${PROJECT_SOURCE_DIR}/bench/bench_table.py" "${SKINFFD_C_API_WORK}/arm.rig"
+    "${CMAKE_CURRENT_BINARY_DIR}/bench")
+  set_tests_properties(Bench.FittedRigRowsRunOnARigFile PROPERTIES FIXTURES_REQUIRED c_api_rig)
+endif()
+
 # The installed package, consumed by projects outside the tree
 # (tests/consumer/run.sh). Not under the sanitizers: the consumers are built
 # without them.
