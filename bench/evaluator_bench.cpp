@@ -55,13 +55,13 @@
 #include <immintrin.h>
 #endif
 
+#include "formats/rig_file.h"
 #include "runtime/crowd.h"
 #include "runtime/deformer.h"
 #include "runtime/kernel.h"
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
-#include "formats/rig_file.h"
 #include "runtime_rigs.h"
 
 namespace {
@@ -285,10 +285,9 @@ void RunFittedRig(benchmark::State& state, FittedRigFixture& f, int variant, run
   runtime::EvaluatorOptions options;
   options.max_threads = 1;
   options.simd_level = level;
-  const runtime::MeshOutput out{f.positions, 3, f.deformers[variant]->has_normals() ? std::span<float>(f.normals)
-                                                                                      : std::span<float>(), 3};
-  TimeEvaluator(state, *f.deformers[variant], options, f.frames, out);
   const runtime::Deformer& d = *f.deformers[variant];
+  const runtime::MeshOutput out{f.positions, 3, d.has_normals() ? std::span<float>(f.normals) : std::span<float>(), 3};
+  TimeEvaluator(state, d, options, f.frames, out);
   state.counters["groups/block"] =
       double(d.ffd_group_count()) / double((d.vertex_count() + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock);
 }
