@@ -626,10 +626,18 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   if (options.ffd.solver == FfdSolverKind::kNone) return Status::Ok();
 
   SelectionStage selection;
-  // The golden-section search fits one lattice.
+  // The golden-section search fits one lattice (and --compare runs it beside
+  // the exact solve on the same lattice): asked for regions, that is an
+  // error; left to choose, the layout is one lattice, and the progress says so.
   FfdSelectionOptions selection_options = options.selection;
-  if (options.ffd.solver != FfdSolverKind::kExact || options.ffd.compare)
+  if (options.ffd.solver != FfdSolverKind::kExact || options.ffd.compare) {
+    if (selection_options.layout == FfdLayout::kRegions)
+      return Status::Error("--ffd-layout regions: the golden-section search (--ffd-solver golden, or --compare) fits "
+                           "one lattice; use --ffd-layout one, or the exact solver without --compare");
+    if (selection_options.layout == FfdLayout::kAuto && progress)
+      progress("FFD layout: one lattice around the mesh (the golden-section search fits one)");
     selection_options.layout = FfdLayout::kOneLattice;
+  }
   SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.detection, selection_options, progress,
                                     &selection, options.regions));
   result->drivers = selection.drivers;

@@ -33,6 +33,9 @@ struct RestJoint {
 // in order) and its skeleton.
 struct RestModel {
   std::string source;  // file it came from
+  // The files `source` refers to (a .gltf's external buffers and images), as
+  // paths (its folder joined with each URI).
+  std::vector<std::string> resources;
   std::vector<RestJoint> joints;
   std::vector<double> positions;  // 3V, bind space
   std::vector<double> normals;    // 3V, or empty when the file has none

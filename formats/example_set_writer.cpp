@@ -65,6 +65,14 @@ bool IsContainedRelative(const std::string& uri) {
   return true;
 }
 
+// Whether `path`, once links are resolved, is `folder` or lies inside it.
+bool IsWithin(const fs::path& folder, const fs::path& path) {
+  std::error_code ec;
+  const fs::path base = fs::weakly_canonical(folder, ec), resolved = fs::weakly_canonical(path, ec);
+  const auto [end, _] = std::mismatch(base.begin(), base.end(), resolved.begin(), resolved.end());
+  return end == base.end();
+}
+
 Status CopyFileAtomically(const std::string& from, const std::string& to) {
   std::vector<char> bytes;
   SKINFFD_RETURN_IF_ERROR(ReadWholeFile(from, &bytes));
@@ -234,6 +242,15 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
   fs::path target = fs::absolute(options.out_dir, ec).lexically_normal();
   if (target.filename().empty()) target = target.parent_path();  // "set/"
   SKINFFD_RETURN_IF_ERROR(CheckReplaceableSet(target));
+  // The new set replaces the folder whole: a source file inside it would be
+  // deleted with the old set (and a referenced rest left dangling).
+  const fs::path source_dir = fs::path(options.gltf_path).parent_path();
+  std::vector<fs::path> sources = {options.gltf_path};
+  for (const std::string& uri : animation.external_uris()) sources.push_back(source_dir / uri);
+  for (const fs::path& source : sources)
+    if (IsWithin(target, source))
+      return Status::Error(source.string() + ": is inside the output folder " + options.out_dir +
+                           ", which the new example set replaces whole: write the set to another folder");
   if (!target.parent_path().empty()) fs::create_directories(target.parent_path(), ec);
   if (ec) return Status::Error(options.out_dir + ": cannot create directory: " + ec.message());
   StagingFolder staging(target);
@@ -248,14 +265,10 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
     out.rest = fs::absolute(options.gltf_path).lexically_normal().string();
   } else {
     out.rest = glb ? "rest.glb" : "rest.gltf";
-    const fs::path source_dir = fs::path(options.gltf_path).parent_path();
     for (const std::string& uri : animation.external_uris()) {
       // Contained by name and, once links are resolved, by place: a link
       // inside the folder to a file outside it is not copied either.
-      const fs::path base = fs::weakly_canonical(source_dir.empty() ? fs::path(".") : source_dir, ec);
-      const fs::path resolved = fs::weakly_canonical(source_dir / uri, ec);
-      const auto [end, _] = std::mismatch(base.begin(), base.end(), resolved.begin(), resolved.end());
-      if (!IsContainedRelative(uri) || end != base.end())
+      if (!IsContainedRelative(uri) || !IsWithin(source_dir.empty() ? fs::path(".") : source_dir, source_dir / uri))
         return Status::Error(options.gltf_path + ": refers to \"" + uri +
                              "\" outside its folder; cannot copy it beside the rest file "
                              "(use --reference-rest to refer to the source instead)");
@@ -309,7 +322,6 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
     SKINFFD_RETURN_IF_ERROR(write_list(out.holdout_times, "holdout", &manifest["holdout"]));
 
   if (!options.reference_rest) {
-    const fs::path source_dir = fs::path(options.gltf_path).parent_path();
     for (const std::string& uri : animation.external_uris())
       SKINFFD_RETURN_IF_ERROR(CopyFileAtomically((source_dir / uri).string(), (dir / uri).string()));
     SKINFFD_RETURN_IF_ERROR(CopyFileAtomically(options.gltf_path, (dir / out.rest).string()));

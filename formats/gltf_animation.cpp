@@ -55,21 +55,6 @@ LocalTrs NodeRestTrs(const tinygltf::Node& node) {
   return trs;
 }
 
-std::string PercentDecode(const std::string& uri) {
-  std::string out;
-  for (size_t i = 0; i < uri.size(); ++i) {
-    if (uri[i] == '%' && i + 2 < uri.size() && std::isxdigit(static_cast<unsigned char>(uri[i + 1])) &&
-        std::isxdigit(static_cast<unsigned char>(uri[i + 2]))) {
-      out += static_cast<char>(std::stoi(uri.substr(i + 1, 2), nullptr, 16));
-      i += 2;
-    } else {
-      out += uri[i];
-    }
-  }
-  return out;
-}
-
-
 void Normalise4(double* q) {
   const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
   if (n > 0)
@@ -226,18 +211,7 @@ Status SkinAnimation::Load(const std::string& path, int animation_index, SkinAni
     return Status::Error(prefix + "has no animation " + std::to_string(animation_index) +
                          " (it has " + std::to_string(result.animation_count_) + ")");
 
-  for (const tinygltf::Buffer& buffer : gltf.buffers)
-    if (!buffer.uri.empty() && buffer.uri.rfind("data:", 0) != 0)
-      result.external_uris_.push_back(PercentDecode(buffer.uri));
-  for (const tinygltf::Image& image : gltf.images)
-    if (!image.uri.empty() && image.uri.rfind("data:", 0) != 0)
-      result.external_uris_.push_back(PercentDecode(image.uri));
-  {
-    std::vector<std::string> unique;
-    for (const std::string& uri : result.external_uris_)
-      if (std::find(unique.begin(), unique.end(), uri) == unique.end()) unique.push_back(uri);
-    result.external_uris_ = std::move(unique);
-  }
+  result.external_uris_ = ExternalUris(gltf);
 
   // The skinned node, as ReadSkinnedGltf chose it.
   const auto skinned = std::find_if(gltf.nodes.begin(), gltf.nodes.end(), [](const tinygltf::Node& n) {

@@ -281,6 +281,36 @@ Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf) {
   return Status::Ok();
 }
 
+namespace {
+
+std::string PercentDecode(const std::string& uri) {
+  std::string out;
+  for (size_t i = 0; i < uri.size(); ++i) {
+    if (uri[i] == '%' && i + 2 < uri.size() && std::isxdigit(static_cast<unsigned char>(uri[i + 1])) &&
+        std::isxdigit(static_cast<unsigned char>(uri[i + 2]))) {
+      out += static_cast<char>(std::stoi(uri.substr(i + 1, 2), nullptr, 16));
+      i += 2;
+    } else {
+      out += uri[i];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<std::string> ExternalUris(const tinygltf::Model& gltf) {
+  std::vector<std::string> uris;
+  auto add = [&](const std::string& uri) {
+    if (uri.empty() || uri.rfind("data:", 0) == 0) return;
+    std::string decoded = PercentDecode(uri);
+    if (std::find(uris.begin(), uris.end(), decoded) == uris.end()) uris.push_back(std::move(decoded));
+  };
+  for (const tinygltf::Buffer& buffer : gltf.buffers) add(buffer.uri);
+  for (const tinygltf::Image& image : gltf.images) add(image.uri);
+  return uris;
+}
+
 Status DecodeAccessor(const tinygltf::Model& gltf, int index, const AccessorRule& rule,
                       std::vector<double>* values) {
   const std::string context =

@@ -23,6 +23,11 @@ namespace skinffd::formats {
 
 Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf);
 
+// The files a loaded document refers to (buffers and images that are not
+// data: URIs), as paths relative to its folder, percent-decoded, each once,
+// in the order the document lists them.
+std::vector<std::string> ExternalUris(const tinygltf::Model& gltf);
+
 // Whether `path` ends in .glb (any case): binary output.
 bool HasGlbExtension(const std::string& path);
 

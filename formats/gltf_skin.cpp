@@ -589,6 +589,8 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model) {
   RestModel result;
   SKINFFD_RETURN_IF_ERROR(BuildRestModel(gltf, &result).WithContext(path));
   result.source = path;
+  for (const std::string& uri : ExternalUris(gltf))
+    result.resources.push_back((std::filesystem::path(path).parent_path() / uri).string());
   for (std::string& warning : result.warnings) warning = path + ": " + warning;
   *model = std::move(result);
   return Status::Ok();

@@ -161,9 +161,25 @@ class Hostile : public ::testing::Test {
     std::ifstream in(path, std::ios::binary);
     return std::string(std::istreambuf_iterator<char>(in), {});
   }
-  std::vector<std::string> DirectoryEntries() const {
+  // Every file of `folder` (under the test's folder), by name, with its bytes.
+  std::map<std::string, std::string> FolderFiles(const std::string& folder) const {
+    std::map<std::string, std::string> files;
+    for (const auto& e : fs::directory_iterator(dir_ / folder)) files[e.path().filename().string()] = ReadBack(e.path().string());
+    return files;
+  }
+  // `skinffd examples` of one frame of `gltf` into `out` (under the test's folder).
+  Status SampleOneFrame(const std::string& gltf, const std::string& out, bool reference_rest = false) const {
+    ExamplesFromGltfOptions options;
+    options.gltf_path = Path(gltf);
+    options.frames = 1;
+    options.out_dir = Path(out);
+    options.reference_rest = reference_rest;
+    ExamplesFromGltfResult result;
+    return WriteExamplesFromGltf(options, &result);
+  }
+  std::vector<std::string> DirectoryEntries(const std::string& sub = "") const {
     std::vector<std::string> names;
-    for (const auto& e : fs::directory_iterator(dir_)) names.push_back(e.path().filename().string());
+    for (const auto& e : fs::directory_iterator(dir_ / sub)) names.push_back(e.path().filename().string());
     std::sort(names.begin(), names.end());
     return names;
   }
@@ -1013,6 +1029,37 @@ TEST_F(Hostile, OutputsNeverReplaceInputs) {
   EXPECT_TRUE(RigFile::Load(notes, &replaced).ok());
   // Replacing a rig with a rig is what -o is for.
   EXPECT_EQ(RunCli("fit " + set.manifest + " -o " + set.rig + " --ffd-solver none").exit_code, 0);
+  // A file is told by its content, not its first byte: a shell script where
+  // eval's OBJ goes, an SVG where the HTML report goes, are not replaced;
+  // and a refused eval leaves no folder behind.
+  fs::create_directories(dir_ / "out");
+  const std::string script = Write("out/twist_000.obj", "#!/bin/sh\necho keep me\n");
+  ExpectCliError(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + Path("out")),
+                 "twist_000.obj", "is not an OBJ file");
+  EXPECT_EQ(ReadBack(script), "#!/bin/sh\necho keep me\n");
+  EXPECT_EQ(DirectoryEntries("out"), std::vector<std::string>{"twist_000.obj"});
+  const std::string svg = Write("chart.html", "<svg xmlns=\"http://www.w3.org/2000/svg\"></svg>\n");
+  ExpectCliError(RunCli("fit " + set.manifest + " -o " + Path("new.rig") + " --ffd-solver none --report-html " + svg),
+                 "chart.html", "is not an HTML file");
+  EXPECT_FALSE(fs::exists(Path("new.rig")));
+  {
+    std::ifstream in(set.manifest);
+    json manifest = json::parse(in);
+    manifest["examples"][0]["name"] = "sub/twist";
+    std::ofstream(set.folder + "/named.json") << manifest.dump();
+  }
+  ExpectCliError(RunCli("eval " + set.rig + " --examples " + set.folder + "/named.json --out-dir " + Path("never")),
+                 "named.json", "cannot be used as a file name");
+  EXPECT_FALSE(fs::exists(Path("never")));
+  // An eval output from before is replaced by the next eval.
+  ASSERT_EQ(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + Path("again")).exit_code, 0);
+  EXPECT_EQ(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + Path("again")).exit_code, 0);
+  // Every output's folder is checked before the fit runs: a report into a
+  // folder that does not exist refuses the command, the rig untouched.
+  ExpectCliError(RunCli("fit " + set.manifest + " -o " + Path("fresh.rig") + " --ffd-solver none --report " +
+                        Path("no/such/folder/report.json")),
+                 "report.json", "does not exist");
+  EXPECT_FALSE(fs::exists(Path("fresh.rig")));
   // A glTF output must say which glTF it is.
   ExpectCliError(RunCli("export " + set.rig + " -o " + Path("out.txt")), "out.txt", "must end in .gltf");
 }
@@ -1197,11 +1244,7 @@ TEST_F(Hostile, ExampleSetIsReplacedWholeOrNotAtAll) {
   options.out_dir = Path("set");
   ExamplesFromGltfResult result;
   ASSERT_TRUE(WriteExamplesFromGltf(options, &result).ok());
-  auto snapshot = [&] {
-    std::map<std::string, std::string> files;
-    for (const auto& e : fs::directory_iterator(Path("set"))) files[e.path().filename().string()] = ReadBack(e.path().string());
-    return files;
-  };
+  auto snapshot = [&] { return FolderFiles("set"); };
   const auto before = snapshot();
   ASSERT_EQ(before.count("example_003.obj"), 1u);
   // A write that fails midway (the file-size limit stops the first mesh):
@@ -1250,24 +1293,59 @@ TEST_F(Hostile, ExampleSetDoesNotCopyALinkOutOfTheSourceFolder) {
   fs::create_directories(dir_ / "plain");
   Write("plain/data.bin", gltf.buffer);
   Write("plain/model.gltf", doc.dump());
-  {
-    ExamplesFromGltfOptions plain;
-    plain.gltf_path = Path("plain/model.gltf");
-    plain.frames = 1;
-    plain.out_dir = Path("plain_set");
-    ExamplesFromGltfResult r;
-    const Status s = WriteExamplesFromGltf(plain, &r);
-    ASSERT_TRUE(s.ok()) << s.message();
-    EXPECT_TRUE(fs::exists(dir_ / "plain_set" / "data.bin"));
-  }
-  ExamplesFromGltfOptions options;
-  options.gltf_path = Path("src/model.gltf");
-  options.frames = 1;
-  options.out_dir = Path("set");
-  ExamplesFromGltfResult result;
-  const Status status = WriteExamplesFromGltf(options, &result);
-  ExpectError(status, {"data.bin", "outside its folder"});
+  const Status plain = SampleOneFrame("plain/model.gltf", "plain_set");
+  ASSERT_TRUE(plain.ok()) << plain.message();
+  EXPECT_TRUE(fs::exists(dir_ / "plain_set" / "data.bin"));
+  ExpectError(SampleOneFrame("src/model.gltf", "set"), {"data.bin", "outside its folder"});
   EXPECT_FALSE(fs::exists(dir_ / "set" / "data.bin"));
+}
+
+// An example set replaces its folder whole, so it is never written over the
+// folder its own source (or a file that source refers to) is in: that
+// source would be deleted with the old set. And no command writes over the
+// rest file's external buffer, --force or not.
+TEST_F(Hostile, OutputsNeverReplaceASourceOrItsBuffers) {
+  fs::create_directories(dir_ / "src");
+  TinyGltf gltf;
+  gltf.AddRotationKey(1);
+  json doc = gltf.doc;
+  doc["buffers"] = {{{"byteLength", gltf.buffer.size()}, {"uri", "data.bin"}}};
+  Write("src/data.bin", gltf.buffer);
+  Write("src/model.gltf", doc.dump());
+  const Status made = SampleOneFrame("src/model.gltf", "set");
+  ASSERT_TRUE(made.ok()) << made.message();
+  ASSERT_TRUE(fs::exists(dir_ / "set" / "data.bin"));
+  const auto before = FolderFiles("set");
+  ExpectCliError(RunCli("--force fit " + Path("set/examples.json") + " -o " + Path("set/data.bin") + " --ffd-solver none"),
+                 "data.bin", "is an input");
+  EXPECT_TRUE(FolderFiles("set") == before) << "the rest file's buffer changed";
+  // The set's own rest file as the source, copied or referred to.
+  for (bool reference : {false, true}) {
+    ExpectError(SampleOneFrame("set/rest.gltf", "set", reference), {"rest.gltf", "is inside the output folder"});
+    EXPECT_TRUE(FolderFiles("set") == before) << "reference_rest " << reference;
+  }
+  // A source outside whose buffer is inside.
+  fs::create_directories(dir_ / "ref");
+  doc["buffers"][0]["uri"] = "../set/data.bin";
+  Write("ref/model.gltf", doc.dump());
+  ExpectError(SampleOneFrame("ref/model.gltf", "set", true), {"data.bin", "is inside the output folder"});
+  EXPECT_TRUE(FolderFiles("set") == before);
+  // Into another folder, the same source makes a set.
+  const Status elsewhere = SampleOneFrame("ref/model.gltf", "elsewhere", true);
+  EXPECT_TRUE(elsewhere.ok()) << elsewhere.message();
+}
+
+// A repeatable --driver takes one value each time: what follows it is the
+// next argument (it had taken the manifest as a second driver).
+TEST_F(Hostile, DriverTakesOneValueEachTime) {
+  const std::string set = kTwistArm + "/examples.json", rig = Path("x.rig");
+  const CliRun run = RunCli("fit --driver forearm:x " + set + " -o " + rig +
+                            " --driver forearm:y --ffd-model linear --lattice 1x3x1 --lattice-basis bspline "
+                            "--ffd-smoothness 0 --refine 0");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  RigFile file;
+  ASSERT_TRUE(RigFile::Load(rig, &file).ok());
+  EXPECT_EQ(file.rig().drivers.size(), 2u);
 }
 
 TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {

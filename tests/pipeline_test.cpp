@@ -105,6 +105,28 @@ TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
   EXPECT_EQ(paper->drivers[0].axis, 1u);  // the twist is about the forearm's Y
 }
 
+// The golden-section search fits one lattice: asked for a lattice per region
+// it is an error (it had silently fitted one lattice), and left to choose
+// (--ffd-layout auto) the progress says one lattice is fitted.
+TEST_F(TwistArm, GoldenSectionSearchIsOneLatticeOrRefused) {
+  FitOptions options = PaperOptions();
+  options.selection.layout = FfdLayout::kRegions;
+  FitResult result;
+  const Status refused = FitExampleSet(Set(), options, &result);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.message().find("--ffd-layout regions"), std::string::npos) << refused.message();
+  EXPECT_NE(refused.message().find("one lattice"), std::string::npos) << refused.message();
+  options.selection.layout = FfdLayout::kAuto;
+  options.ffd.compare = false;
+  options.ffd.solver = FfdSolverKind::kGolden;
+  std::vector<std::string> progress;
+  const Status fitted = FitExampleSet(Set(), options, &result, [&](const std::string& line) { progress.push_back(line); });
+  ASSERT_TRUE(fitted.ok()) << fitted.message();
+  EXPECT_NE(std::find(progress.begin(), progress.end(),
+                      "FFD layout: one lattice around the mesh (the golden-section search fits one)"),
+            progress.end());
+}
+
 TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
   const FitResult* defaults = &Defaults();
   const FfdSelection& sel = defaults->selection;

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -73,6 +74,7 @@ void SetUpProcessForFitting(char** argv, bool fitting) {
 
 std::vector<std::string> InputsOf(const formats::ExampleSet& set) {
   std::vector<std::string> inputs = {set.manifest_path, set.rest.source};
+  inputs.insert(inputs.end(), set.rest.resources.begin(), set.rest.resources.end());
   for (const auto* list : {&set.examples, &set.holdout})
     for (const formats::Example& ex : *list) inputs.push_back(ex.mesh_path);
   return inputs;
@@ -248,6 +250,15 @@ bool SameFile(const std::string& a, const std::string& b) {
   return fs::weakly_canonical(a, ec) == fs::weakly_canonical(b, ec);
 }
 
+Status CheckOutputFolder(const std::string& output) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path folder = fs::absolute(output, ec).parent_path();
+  if (!fs::is_directory(folder, ec))
+    return Status::Error(output + ": cannot be written: the folder " + folder.string() + " does not exist");
+  return Status::Ok();
+}
+
 Status CheckOverwrite(const std::string& output, const std::string& kind, bool force) {
   namespace fs = std::filesystem;
   std::error_code ec;
@@ -255,22 +266,47 @@ Status CheckOverwrite(const std::string& output, const std::string& kind, bool f
   if (!fs::exists(status)) return Status::Ok();
   if (fs::is_directory(status)) return Status::Error(output + ": is a directory, not a file to write");
   if (force) return Status::Ok();
-  char head[16] = {};
+  // What the file is, from its first 4 KiB: a rig's magic, glTF's binary
+  // magic or a JSON object, an HTML document's doctype or root tag, or OBJ
+  // text (every whole line blank, a comment, or an OBJ statement). A file of
+  // another kind is replaced only with --force.
+  std::string head(4096, '\0');
   std::ifstream in(output, std::ios::binary);
-  in.read(head, sizeof head);
-  const size_t n = size_t(in.gcount());
-  if (n == 0) return Status::Ok();
-  size_t first = 0;  // the first non-space byte, for the text formats
-  while (first < n && (head[first] == ' ' || head[first] == '\n' || head[first] == '\r' || head[first] == '\t')) ++first;
-  const char c = first < n ? head[first] : '\0';
+  in.read(head.data(), std::streamsize(head.size()));
+  head.resize(size_t(in.gcount()));
+  if (head.empty()) return Status::Ok();
+  const size_t first = std::min(head.find_first_not_of(" \t\r\n"), head.size());
+  const std::string_view text = std::string_view(head).substr(first);
+  auto starts_with_nocase = [&](std::string_view prefix) {
+    return text.size() >= prefix.size() && std::equal(prefix.begin(), prefix.end(), text.begin(), [](char a, char b) {
+             return a == std::tolower(static_cast<unsigned char>(b));
+           });
+  };
+  const bool whole_file = head.size() < 4096;
+  auto obj_text = [&] {
+    static const std::set<std::string_view> statements = {"v", "vt", "vn", "vp", "f", "l", "p", "o", "g", "s",
+                                                          "mtllib", "usemtl"};
+    for (size_t begin = 0; begin < head.size();) {
+      const size_t end = std::min(head.find('\n', begin), head.size());
+      if (end == head.size() && !whole_file) break;  // a line cut by the 4 KiB read
+      std::string_view line = std::string_view(head).substr(begin, end - begin);
+      begin = end + 1;
+      const size_t start = line.find_first_not_of(" \t\r");
+      if (start == std::string_view::npos || line[start] == '#') continue;
+      line = line.substr(start);
+      if (!statements.count(line.substr(0, line.find_first_of(" \t\r")))) return false;
+    }
+    return true;
+  };
   bool same_kind = false;
-  if (kind == "rig") same_kind = n >= 8 && std::string(head, 7) == "SKFDRIG";
-  else if (kind == "gltf") same_kind = (n >= 4 && std::string(head, 4) == "glTF") || c == '{';
-  else if (kind == "json") same_kind = c == '{';
-  else if (kind == "html") same_kind = c == '<';
-  else if (kind == "obj") same_kind = first == n || std::string("#vofgsmul").find(c) != std::string::npos;
+  if (kind == "rig") same_kind = head.size() >= 8 && head.compare(0, 7, "SKFDRIG") == 0;
+  else if (kind == "gltf") same_kind = head.compare(0, 4, "glTF") == 0 || text.starts_with('{');
+  else if (kind == "json") same_kind = text.starts_with('{');
+  else if (kind == "html") same_kind = starts_with_nocase("<!doctype html") || starts_with_nocase("<html");
+  else if (kind == "obj") same_kind = obj_text();
   if (same_kind) return Status::Ok();
-  return Status::Error(output + ": exists and is not a " + kind + " file; not overwriting it (--force to replace it)");
+  const char* what = kind == "rig" ? "a rig" : kind == "gltf" ? "a glTF" : kind == "json" ? "a JSON" : kind == "html" ? "an HTML" : "an OBJ";
+  return Status::Error(output + ": exists and is not " + what + " file; not overwriting it (--force to replace it)");
 }
 
 }  // namespace skinffd::cli

@@ -88,9 +88,12 @@ void ReportOutOfMemoryOnTerminate();
 Status CheckOutputIsNotAnInput(const std::string& output, const std::vector<std::string>& inputs);
 // Whether two paths name the same file (or would, once written).
 bool SameFile(const std::string& a, const std::string& b);
+// The folder `output` goes into exists (checked before a long command runs,
+// so it does not fail at the end).
+Status CheckOutputFolder(const std::string& output);
 // An existing file at `output` that does not look like `kind` (its first
-// bytes: "rig", "gltf", "obj", "json") is refused unless `force`: a mistyped
-// -o must not replace an unrelated file.
+// 4 KiB: "rig", "gltf", "obj", "json", "html") is refused unless `force`: a
+// mistyped -o must not replace an unrelated file.
 Status CheckOverwrite(const std::string& output, const std::string& kind, bool force);
 
 // Every file an example set was read from: what no output may replace.

@@ -91,6 +91,7 @@ int RunExport(const ExportArgs& args) {
     }
   }
   if (Status s = CheckOutputIsNotAnInput(args.output, inputs); !s) return Fail(s);
+  if (Status s = CheckOutputFolder(args.output); !s) return Fail(s);
   if (Status s = CheckOverwrite(args.output, "gltf", ForceOverwrite()); !s) return Fail(s);
   if (Status s = formats::WriteRigAsGltf(args.output, rig, options); !s) return Fail(s);
   // One target per table key, two per linear driver (formats/gltf_export.h).

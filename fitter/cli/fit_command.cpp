@@ -151,6 +151,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   for (const auto& [out, kind] : outputs) {
     if (out->empty()) continue;
     if (Status s = CheckOutputIsNotAnInput(*out, InputsOf(set)); !s) return Fail(s);
+    if (Status s = CheckOutputFolder(*out); !s) return Fail(s);
     if (Status s = CheckOverwrite(*out, kind, ForceOverwrite()); !s) return Fail(s);
     for (const auto& [other, other_kind] : outputs)
       if (other != out && !other->empty() && SameFile(*out, *other))
@@ -163,10 +164,9 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   const std::string report = FitReportJson(set, options, result, ReportTimings::kInclude);
   result.rig.extras.report_json =
       FitReportJson(set, options, result, ReportTimings::kOmit);
-  if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
-    return Fail(s);
-  if (!args.report.empty())
-    if (Status s = skinffd::formats::WriteFileAtomically(args.report, report + "\n"); !s) return Fail(s);
+  // Everything the outputs hold is made before the first is written, so a
+  // failure leaves every existing output as it was.
+  std::string html;
   if (!args.report_html.empty()) {
     // The per-pose bars are the rig as written, evaluated by the runtime.
     std::unique_ptr<skinffd::runtime::Deformer> deformer;
@@ -174,10 +174,14 @@ int RunFit(const FitArgs& args, std::string* report_out) {
     skinffd::fitter::RigErrorReport examples, holdout;
     if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.examples, &examples); !s) return Fail(s);
     if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.holdout, &holdout); !s) return Fail(s);
-    if (Status s = skinffd::formats::WriteFileAtomically(args.report_html, FitReportHtml(set, result, examples, holdout));
-        !s)
-      return Fail(s);
+    html = FitReportHtml(set, result, examples, holdout);
   }
+  if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
+    return Fail(s);
+  if (!args.report.empty())
+    if (Status s = skinffd::formats::WriteFileAtomically(args.report, report + "\n"); !s) return Fail(s);
+  if (!args.report_html.empty())
+    if (Status s = skinffd::formats::WriteFileAtomically(args.report_html, html); !s) return Fail(s);
   if (report_out != nullptr) *report_out = report;
 
   std::printf("%s: %u vertices, %u joints, %zu examples, %zu holdout; bounding-box diagonal %.6g\n",
@@ -250,7 +254,8 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--sweeps", fit->sweeps, "Golden-section sweeps after 'each alone'")
       ->check(CLI::Range(1u, 1000u))->capture_default_str();
   fit_cmd->add_option("--driver", fit->drivers, "FFD driver JOINT:COORDINATE, COORDINATE x, y, z (Euler) or twist-A, swing-A.B (A the "
-                      "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)");
+                      "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)")
+      ->allow_extra_args(false);  // one value per --driver: what follows is the next argument
   fit_cmd->add_option("--ffd-axes", fit->axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
   fit_cmd->add_option("--ffd-ridge", fit->regularization, "Exact solve's ridge, relative to the normal matrix")
       ->check(FiniteNonNegative())->capture_default_str();

@@ -62,9 +62,6 @@ int RunEval(const EvalArgs& args) {
   std::unique_ptr<skinffd::runtime::Deformer> deformer;
   if (Status s = skinffd::runtime::Deformer::Create(file.rig(), &deformer); !s)
     return Fail(std::move(s).WithContext(args.rig));
-  std::error_code ec;
-  fs::create_directories(args.out_dir, ec);
-  if (ec) return Fail(Status::Error(args.out_dir + ": cannot create directory: " + ec.message()));
 
   std::vector<double> rest(file.rig().rest_positions.begin(), file.rig().rest_positions.end());
   const double diagonal = skinffd::fitter::BoundingBoxDiagonal(rest);
@@ -103,19 +100,25 @@ int RunEval(const EvalArgs& args) {
       for (double d : distances_of[g].back()) high = std::max(high, d);
     }
   }
-  if (!(high > 0)) high = 1;  // no error anywhere (or non-finite: reported below)
+  // A rig whose every stored value is finite can still overflow when
+  // evaluated (the reader bounds what it can, docs/rig-file.md); a
+  // non-finite result is an error, never an RMSE of NaN and exit 0, and
+  // found before any file is written.
+  for (int g = 0; g < 2; ++g)
+    if (!groups[g].poses->empty() && !std::isfinite(reports[g].rmse))
+      return Fail(Status::Error(args.rig + ": evaluates to non-finite positions at the " + groups[g].label +
+                                " poses of " + args.examples + " (values too large for float arithmetic)"));
+  // The folder only now, once nothing can refuse the command.
+  std::error_code ec;
+  fs::create_directories(args.out_dir, ec);
+  if (ec) return Fail(Status::Error(args.out_dir + ": cannot create directory: " + ec.message()));
+  if (!(high > 0)) high = 1;  // no error anywhere
   std::printf("%-16s %-8s %12s %10s\n", "pose", "set", "RMSE", "rel.diag");
   for (int g = 0; g < 2; ++g) {
     const Group& group = groups[g];
     if (group.poses->empty()) continue;
     const skinffd::fitter::RigErrorReport& report = reports[g];
     const std::vector<std::vector<float>>& positions = positions_of[g];
-    // A rig whose every stored value is finite can still overflow when
-    // evaluated (the reader bounds what it can, docs/rig-file.md); a
-    // non-finite result is an error, never an RMSE of NaN and exit 0.
-    if (!std::isfinite(report.rmse))
-      return Fail(Status::Error(args.rig + ": evaluates to non-finite positions at the " + group.label +
-                                " poses of " + args.examples + " (values too large for float arithmetic)"));
     for (size_t i = 0; i < group.poses->size(); ++i) {
       const skinffd::formats::Example& ex = (*group.poses)[i];
       const std::vector<double> mesh(positions[i].begin(), positions[i].end());
