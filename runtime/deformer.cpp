@@ -345,15 +345,24 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
 
 Status Evaluator::ValidateOutput(const MeshOutput& out) const {
   const size_t V = deformer_.vertex_count();
-  auto check = [V](const char* what, std::span<float> s, size_t stride) -> Status {
-    if (stride < 3) return Status::Error(std::string(what) + " stride is below 3 floats");
-    const size_t needed = stride * (V - 1) + 3;
-    if (s.size() < needed)
-      return Status::Error(std::string(what) + " output holds " + std::to_string(s.size()) + " floats, " +
+  // A strided output of V items of `item` elements, `stride` apart, holds
+  // stride * (V - 1) + item; a stride so large that this overflows is
+  // refused (wrapped, the product would pass the size check).
+  auto fits = [V](const char* what, size_t size, size_t stride, size_t item, const char* unit) -> Status {
+    if (V > 1 && stride > (SIZE_MAX - item) / (V - 1))
+      return Status::Error(std::string(what) + " stride " + std::to_string(stride) + " is too large for " +
+                           std::to_string(V) + " vertices");
+    const size_t needed = V == 0 ? 0 : stride * (V - 1) + item;
+    if (size < needed)
+      return Status::Error(std::string(what) + " output holds " + std::to_string(size) + " " + unit + ", " +
                            std::to_string(needed) + " needed");
     return Status::Ok();
   };
-  auto check_packed = [V](const char* what, const std::span<float>& floats, const PackedOutput& p) -> Status {
+  auto check = [&](const char* what, std::span<float> s, size_t stride) -> Status {
+    if (stride < 3) return Status::Error(std::string(what) + " stride is below 3 floats");
+    return fits(what, s.size(), stride, 3, "floats");
+  };
+  auto check_packed = [&](const char* what, const std::span<float>& floats, const PackedOutput& p) -> Status {
     if (p.encoding == DirectionEncoding::kFloat) return Status::Ok();
     if (uint32_t(p.encoding) > uint32_t(DirectionEncoding::kSnorm10))
       return Status::Error(std::string(what) + " encoding " + std::to_string(uint32_t(p.encoding)) + " is unknown");
@@ -362,10 +371,7 @@ Status Evaluator::ValidateOutput(const MeshOutput& out) const {
     if (p.stride < size)
       return Status::Error(std::string(what) + " packed stride " + std::to_string(p.stride) + " is below " +
                            std::to_string(size) + " bytes");
-    if (p.bytes.size() < p.stride * (V - 1) + size)
-      return Status::Error(std::string(what) + " packed output holds " + std::to_string(p.bytes.size()) + " bytes, " +
-                           std::to_string(p.stride * (V - 1) + size) + " needed");
-    return Status::Ok();
+    return fits((std::string(what) + " packed").c_str(), p.bytes.size(), p.stride, size, "bytes");
   };
   SKINFFD_RETURN_IF_ERROR(check("position", out.positions, out.position_stride));
   if (out.wants_normals()) {
@@ -379,10 +385,7 @@ Status Evaluator::ValidateOutput(const MeshOutput& out) const {
     SKINFFD_RETURN_IF_ERROR(check_packed("tangent", out.tangents, out.packed_tangents));
     if (!out.tangents.empty()) {
       if (out.tangent_stride < 4) return Status::Error("tangent stride is below 4 floats");
-      const size_t needed = out.tangent_stride * (V - 1) + 4;
-      if (out.tangents.size() < needed)
-        return Status::Error("tangent output holds " + std::to_string(out.tangents.size()) + " floats, " +
-                             std::to_string(needed) + " needed");
+      SKINFFD_RETURN_IF_ERROR(fits("tangent", out.tangents.size(), out.tangent_stride, 4, "floats"));
     }
   }
   return Status::Ok();

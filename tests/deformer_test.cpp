@@ -1027,6 +1027,19 @@ TEST(Deformer, ValidateRejectsBadSpans) {
   EXPECT_NE(evaluator.Validate(EulerPose{euler, short_angles}, MeshOutput{pos, 3, {}, 3}).message().find("pose translations: 2 values, expected"), std::string::npos);
   EXPECT_NE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{short_out, 3, {}, 3}).message().find("position output holds 10 floats"), std::string::npos);
   EXPECT_NE(evaluator.Validate(EulerPose{euler, {}}, MeshOutput{pos, 2, {}, 3}).message().find("position stride is below 3 floats"), std::string::npos);
+  // A stride whose product with V - 1 wraps around: the wrapped size
+  // (below V + 2) fits the spans, and the kernel would write past them.
+  const size_t V = rig.vertex_count, wraps = SIZE_MAX / (V - 1) + 1;
+  ASSERT_LT(wraps * (V - 1) + 3, pos.size());  // what the unchecked product gives
+  std::vector<float> normals(3 * V), tangents(4 * V);
+  std::vector<std::byte> packed(8 * V);
+  for (const MeshOutput& out :
+       {MeshOutput{pos, wraps, {}, 3}, MeshOutput{pos, 3, normals, wraps},
+        MeshOutput{pos, 3, {}, 3, {}, 4, {packed, wraps, DirectionEncoding::kSnorm16}}}) {
+    const Status wrapped = evaluator.Validate(EulerPose{euler, {}}, out);
+    EXPECT_NE(wrapped.message().find("is too large for " + std::to_string(V) + " vertices"), std::string::npos)
+        << wrapped.message();
+  }
   euler[0] = NAN;
   const Status s = evaluator.Validate(EulerPose{euler, {}}, MeshOutput{pos, 3, {}, 3});
   EXPECT_FALSE(s.ok());

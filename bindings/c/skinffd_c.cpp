@@ -69,6 +69,9 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
   if (output->positions == nullptr) return *why = "output positions are null", false;
   if (output->normals == nullptr && output->normal_floats != 0) return *why = "output normals are null", false;
   if (output->tangents == nullptr && output->tangent_floats != 0) return *why = "output tangents are null", false;
+  // An array given with no room is an error, not a request left out.
+  if (output->normals != nullptr && output->normal_floats == 0) return *why = "output normals hold 0 floats", false;
+  if (output->tangents != nullptr && output->tangent_floats == 0) return *why = "output tangents hold 0 floats", false;
   out->positions = {output->positions, output->position_floats};
   out->position_stride = output->position_stride;
   if (output->normals != nullptr) out->normals = {output->normals, output->normal_floats};
@@ -101,13 +104,15 @@ std::span<const float> Span(const float* data, size_t count) {
 
 template <typename Pose>
 skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const skinffd_output* output) {
-  skinffd::runtime::MeshOutput out;
-  std::string why;
-  if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
-  const skinffd::Status valid = evaluator->evaluator.Validate(pose, out);
-  if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
-  evaluator->evaluator.Run(pose, out);
-  return SKINFFD_OK;
+  return Guarded([&] {  // the messages allocate
+    skinffd::runtime::MeshOutput out;
+    std::string why;
+    if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
+    const skinffd::Status valid = evaluator->evaluator.Validate(pose, out);
+    if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
+    evaluator->evaluator.Run(pose, out);
+    return SKINFFD_OK;
+  });
 }
 
 // The two FK entries: rotations (Euler angles or quaternions) and optional
@@ -116,11 +121,13 @@ template <typename Pose>
 skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, size_t rotation_floats,
                           const char* rotations_name, const float* translations, size_t translation_floats,
                           const skinffd_output* output) {
-  if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
-  if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " is null");
-  if (translations == nullptr && translation_floats != 0)
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are null");
-  return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
+  return Guarded([&] {
+    if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
+    if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " is null");
+    if (translations == nullptr && translation_floats != 0)
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are null");
+    return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
+  });
 }
 
 }  // namespace
@@ -228,38 +235,44 @@ skinffd_status skinffd_evaluate_quaternion(skinffd_evaluator* evaluator, const f
 skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator, const float* skin_matrices,
                                         size_t skin_matrix_floats, const float* driver_values,
                                         size_t driver_value_count, const skinffd_output* output) {
-  if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
-  if (skin_matrices == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "skin_matrices are null");
-  if (driver_values == nullptr && driver_value_count != 0)
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "driver_values are null");
-  if (skin_matrix_floats % 12 != 0)
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT,
-                "skin_matrix_floats is " + std::to_string(skin_matrix_floats) + ", not 12 per joint");
-  // Affine3f is 12 floats with float alignment, so the caller's array is
-  // read in place.
-  const skinffd::runtime::SkinnedPose pose{
-      std::span<const skinffd::runtime::Affine3f>(reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices),
-                                                  skin_matrix_floats / 12),
-      Span(driver_values, driver_value_count)};
-  return Evaluate(evaluator, pose, output);
+  return Guarded([&] {
+    if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
+    if (skin_matrices == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "skin_matrices are null");
+    if (driver_values == nullptr && driver_value_count != 0)
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "driver_values are null");
+    if (skin_matrix_floats % 12 != 0)
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT,
+                  "skin_matrix_floats is " + std::to_string(skin_matrix_floats) + ", not 12 per joint");
+    // Affine3f is 12 floats with float alignment, so the caller's array is
+    // read in place.
+    const skinffd::runtime::SkinnedPose pose{
+        std::span<const skinffd::runtime::Affine3f>(reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices),
+                                                    skin_matrix_floats / 12),
+        Span(driver_values, driver_value_count)};
+    return Evaluate(evaluator, pose, output);
+  });
 }
 
 skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float* rotations, size_t rotation_floats,
                                              float* values, size_t value_count) {
-  if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
-  if (rotations == nullptr || values == nullptr)
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations or values are null");
-  const skinffd::runtime::Rig& r = rig->file.rig();
-  if (rotation_floats != 4 * size_t(r.skeleton.joint_count))
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations hold " + std::to_string(rotation_floats) + " floats, " +
-                                                    std::to_string(4 * size_t(r.skeleton.joint_count)) + " needed");
-  if (value_count != r.drivers.size())
-    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values hold " + std::to_string(value_count) + " floats, the rig has " +
-                                                    std::to_string(r.drivers.size()) + " drivers");
-  for (size_t i = 0; i < rotation_floats; ++i)
-    if (!std::isfinite(rotations[i])) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations are not finite");
-  skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
-  return SKINFFD_OK;
+  return Guarded([&] {
+    if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
+    if (rotations == nullptr || values == nullptr)
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations or values are null");
+    const skinffd::runtime::Rig& r = rig->file.rig();
+    if (rotation_floats != 4 * size_t(r.skeleton.joint_count))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations hold " + std::to_string(rotation_floats) + " floats, " +
+                                                      std::to_string(4 * size_t(r.skeleton.joint_count)) + " needed");
+    if (value_count != r.drivers.size())
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values hold " + std::to_string(value_count) + " floats, the rig has " +
+                                                      std::to_string(r.drivers.size()) + " drivers");
+    // As skinffd_evaluate_quaternion takes them: finite unit quaternions.
+    const skinffd::Status valid =
+        skinffd::runtime::ValidatePose(r.skeleton, skinffd::runtime::QuaternionPose{{rotations, rotation_floats}, {}});
+    if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
+    skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
+    return SKINFFD_OK;
+  });
 }
 
 }  // extern "C"

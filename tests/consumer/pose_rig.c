@@ -5,6 +5,7 @@
  * it checks the API's error contract: a missing file, null and mis-sized
  * arguments each return their code and a message, and change no output. */
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -134,6 +135,75 @@ static void check_half_deltas(const char* path, const float* euler, uint32_t joi
   free(positions);
 }
 
+/* The rest of the entry points, on the same rig and pose as main's
+ * `positions`: loading from memory gives the same mesh; the driver's joint is
+ * the one the rig names; driver values take unit quaternions only; an
+ * output array given with no room, and a stride whose size wraps around,
+ * are refused without a write. */
+static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_evaluator* evaluator, const float* euler,
+                                uint32_t joints, uint32_t vertices, uint32_t twist_joint,
+                                const float* file_positions) {
+  FILE* in = fopen(path, "rb");
+  long size;
+  unsigned char* bytes;
+  skinffd_rig* from_memory = NULL;
+  skinffd_evaluator* memory_evaluator = NULL;
+  skinffd_output output;
+  float* positions = calloc(3 * (size_t)vertices, sizeof(float));
+  float* rotations = calloc(4 * (size_t)joints, sizeof(float));
+  float value = 12345.0f, normals[3] = {7.0f, 7.0f, 7.0f};
+  size_t i;
+  int same = 1;
+  if (in == NULL || positions == NULL || rotations == NULL || fseek(in, 0, SEEK_END) != 0 || (size = ftell(in)) <= 0)
+    exit(1);
+  bytes = malloc((size_t)size);
+  if (bytes == NULL || fseek(in, 0, SEEK_SET) != 0 || fread(bytes, 1, (size_t)size, in) != (size_t)size) exit(1);
+  fclose(in);
+  expect(skinffd_rig_load_memory(bytes, (size_t)size, &from_memory) == SKINFFD_OK, "load from memory");
+  free(bytes); /* the rig keeps its own copy */
+  if (from_memory != NULL && skinffd_evaluator_create(from_memory, 0, &memory_evaluator) == SKINFFD_OK) {
+    memset(&output, 0, sizeof output);
+    output.positions = positions;
+    output.position_floats = 3 * (size_t)vertices;
+    output.position_stride = 3;
+    expect(skinffd_evaluate_euler(memory_evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
+           "evaluate the rig loaded from memory");
+    for (i = 0; i < 3 * (size_t)vertices; ++i) same &= positions[i] == file_positions[i];
+    expect(same, "the rig loaded from memory gives the file's mesh");
+  }
+  skinffd_evaluator_free(memory_evaluator);
+  skinffd_rig_free(from_memory);
+
+  expect(skinffd_rig_driver_count(rig) == 1 && skinffd_rig_driver_joint(rig, 0) == twist_joint,
+         "twist-arm's one driver is on the forearm");
+  expect(skinffd_rig_driver_joint(rig, 1) == UINT32_MAX, "driver out of range");
+  expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, &value, 1) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "zero quaternions are not rotations");
+  expect(value == 12345.0f, "a refused call writes no value");
+  for (i = 0; i < joints; ++i) rotations[4 * i + 3] = 1.0f; /* identity: each joint's own rest differs */
+  expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, &value, 1) == SKINFFD_OK &&
+             isfinite(value), "unit quaternions give a driver value");
+
+  memset(&output, 0, sizeof output);
+  output.positions = positions;
+  output.position_floats = 3 * (size_t)vertices;
+  output.position_stride = 3;
+  output.normals = normals;
+  output.normal_floats = 0;
+  output.normal_stride = 3;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "normals given with 0 floats");
+  expect(strstr(skinffd_last_error(), "normals hold 0 floats") != NULL, "the message says why");
+  output.normals = NULL;
+  output.position_stride = SIZE_MAX / (vertices - 1) + 1; /* stride * (V - 1) + 3 wraps to below V + 2 */
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "a stride whose extent wraps around");
+  expect(strstr(skinffd_last_error(), "too large") != NULL, "the message says why");
+  expect(normals[0] == 7.0f, "refused calls write nothing");
+  free(positions);
+  free(rotations);
+}
+
 int main(int argc, char** argv) {
   skinffd_rig* rig = NULL;
   skinffd_evaluator* evaluator = NULL;
@@ -208,6 +278,7 @@ int main(int argc, char** argv) {
   expect(skinffd_rig_has_normals(rig) == 1, "twist-arm's rest model has normals");
   if (skinffd_rig_has_normals(rig)) check_packed_normals(evaluator, euler, joints, vertices);
   check_half_deltas(argv[1], euler, joints, vertices, positions);
+  check_other_entries(argv[1], rig, evaluator, euler, joints, vertices, joint, positions);
   expect(skinffd_rig_half_deltas(rig) == 0, "deltas are floats by default");
   out = fopen(argv[6], "w");
   if (out == NULL) return 1;
