@@ -4,8 +4,13 @@
 // line's options and read the report as a dict. See bindings/README.md.
 #include <cstring>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
+
+#if defined(_OPENMP)
+#include <omp.h>
+#endif
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -28,15 +33,15 @@ py::object JsonToPython(const std::string& json) {
   return py::module_::import("json").attr("loads")(json);
 }
 
-// A rig file, its Deformer and one Evaluator (the binding evaluates one
-// batch at a time; the GIL is released while it runs).
+// A rig file and its Deformer (immutable, shared). Each evaluate call runs
+// its own Evaluator (the per-frame workspace) with the GIL released, so
+// threads may evaluate one Rig at once.
 class PyRig {
  public:
   PyRig(skinffd::formats::RigFile file, bool half_deltas) : file_(std::move(file)) {
     const sr::DeformerOptions options{half_deltas ? sr::DeltaPrecision::kHalf : sr::DeltaPrecision::kFloat};
     if (skinffd::Status s = sr::Deformer::Create(file_.rig(), &deformer_, options); !s.ok())
       throw py::value_error(s.message());
-    evaluator_ = std::make_unique<sr::Evaluator>(*deformer_);
   }
 
   static std::unique_ptr<PyRig> Load(const std::string& path, bool half_deltas) {
@@ -91,6 +96,7 @@ class PyRig {
     std::string error;
     {
       py::gil_scoped_release release;
+      sr::Evaluator evaluator(*deformer_);
       for (py::ssize_t p = 0; p < poses && error.empty(); ++p) {
         sr::MeshOutput out;
         out.positions = {pos + p * 3 * size_t(V), 3 * size_t(V)};
@@ -100,10 +106,10 @@ class PyRig {
         skinffd::Status s;
         if (quaternions) {
           const sr::QuaternionPose pose{r, t};
-          if ((s = evaluator_->Validate(pose, out)).ok()) evaluator_->Run(pose, out);
+          if ((s = evaluator.Validate(pose, out)).ok()) evaluator.Run(pose, out);
         } else {
           const sr::EulerPose pose{r, t};
-          if ((s = evaluator_->Validate(pose, out)).ok()) evaluator_->Run(pose, out);
+          if ((s = evaluator.Validate(pose, out)).ok()) evaluator.Run(pose, out);
         }
         if (!s.ok()) error = "pose " + std::to_string(p) + ": " + s.message();
       }
@@ -116,7 +122,6 @@ class PyRig {
  private:
   skinffd::formats::RigFile file_;
   std::unique_ptr<sr::Deformer> deformer_;
-  std::unique_ptr<sr::Evaluator> evaluator_;
 };
 
 FloatArray CopyRows(std::span<const float> data, py::ssize_t width) {
@@ -130,9 +135,32 @@ FloatArray CopyRows(std::span<const float> data, py::ssize_t width) {
 std::string FlagValue(const py::handle& value) { return py::str(value).cast<std::string>(); }
 
 py::object Fit(const std::string& examples, const std::string& output, const py::kwargs& options) {
+  // The command line's state (--force, the last error) is the process's:
+  // one fit at a time.
+  static std::mutex fitting;
+  py::gil_scoped_release wait;
+  std::lock_guard<std::mutex> lock(fitting);
+  py::gil_scoped_acquire hold;
   std::vector<std::string> args = {"skinffd", "fit", examples, "-o", output};
+  // The program's own options, which the command line takes after the
+  // command too: threads=N (OpenMP threads for this fit), force=True.
+  int threads = 0;
+  bool force = false;
   for (const auto& [key, value] : options) {
-    std::string flag = "--" + key.cast<std::string>();
+    const std::string name = key.cast<std::string>();
+    if (name == "threads") {
+      threads = value.cast<int>();
+      if (threads < 1 || threads > skinffd::cli::kMaxThreads)
+        throw py::value_error("threads=" + std::to_string(threads) + ": not in [1, " +
+                              std::to_string(skinffd::cli::kMaxThreads) + "]");
+      continue;
+    }
+    if (name == "force") {
+      force = value.cast<bool>();
+      continue;
+    }
+    if (name == "help") throw py::value_error("help: not a fit option; see help(skinffd.fit) or `skinffd fit --help`");
+    std::string flag = "--" + name;
     for (char& c : flag)
       if (c == '_') c = '-';
     if (py::isinstance<py::bool_>(value)) {
@@ -160,6 +188,23 @@ py::object Fit(const std::string& examples, const std::string& output, const py:
   int code = 0;
   {
     py::gil_scoped_release release;
+    // Set for this fit, put back however it ends.
+    struct Settings {
+      bool force = skinffd::cli::ForceOverwrite();
+#if defined(_OPENMP)
+      int threads = omp_get_max_threads();
+#endif
+      ~Settings() {
+        skinffd::cli::ForceOverwrite() = force;
+#if defined(_OPENMP)
+        omp_set_num_threads(threads);
+#endif
+      }
+    } previous;
+    skinffd::cli::ForceOverwrite() = force;
+#if defined(_OPENMP)
+    if (threads > 0) omp_set_num_threads(threads);
+#endif
     code = run();
   }
   if (code != 0) throw std::runtime_error(skinffd::cli::LastFailure());

@@ -133,8 +133,58 @@ class TwistArm(unittest.TestCase):
             self.rig.evaluate(euler)
         with self.assertRaisesRegex(ValueError, "did you mean --lattice"):
             skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), latice="1x3x1")
-        with self.assertRaisesRegex(RuntimeError, "output .* is an input|is one of the inputs|input"):
+        with open(TWIST_ARM, "rb") as f:
+            manifest = f.read()
+        with self.assertRaisesRegex(RuntimeError, "examples.json: is an input of this command"):
             skinffd.fit(TWIST_ARM, TWIST_ARM, refine=0)
+        with open(TWIST_ARM, "rb") as f:
+            self.assertEqual(f.read(), manifest)
+        with self.assertRaisesRegex(ValueError, "threads=0"):
+            skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), threads=0)
+        with self.assertRaisesRegex(ValueError, "help: not a fit option"):
+            skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), help=True)
+
+    def test_program_options_threads_and_force(self):
+        # A text file where the rig goes is replaced only with force=True;
+        # threads=1 is taken as the command line takes --threads 1.
+        notes = os.path.join(self.tmp.name, "notes.rig")
+        with open(notes, "w") as f:
+            f.write("my notes\n")
+        with self.assertRaisesRegex(RuntimeError, "notes.rig: exists and is not a rig file"):
+            skinffd.fit(TWIST_ARM, notes, ffd_solver="none")
+        skinffd.fit(TWIST_ARM, notes, ffd_solver="none", threads=1, force=True)
+        self.assertEqual(skinffd.Rig(notes).vertex_count, 2440)
+        # force applied to that call only.
+        with open(notes, "w") as f:
+            f.write("my notes\n")
+        with self.assertRaises(RuntimeError):
+            skinffd.fit(TWIST_ARM, notes, ffd_solver="none")
+
+    def test_threads_evaluate_one_rig_at_once(self):
+        # Each thread's meshes are the ones its poses give alone: the
+        # evaluations share the rig, not a workspace (they had shared one
+        # Evaluator with the GIL released).
+        import threading
+        euler = self.euler_poses()
+        poses = [np.repeat(euler[i:i + 1], 40, axis=0) for i in (1, 4)]
+        expected = [self.rig.evaluate(p) for p in poses]
+        results, errors = {}, []
+
+        def work(i):
+            try:
+                for _ in range(10):
+                    results.setdefault(i, []).append(self.rig.evaluate(poses[i]))
+            except Exception as e:  # noqa: BLE001, reported below
+                errors.append(e)
+        threads = [threading.Thread(target=work, args=(i,)) for i in (0, 1)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        self.assertEqual(errors, [])
+        for i in (0, 1):
+            for got in results[i]:
+                np.testing.assert_array_equal(got, expected[i])
 
 
 if __name__ == "__main__":
