@@ -25,6 +25,27 @@ bool AllFinite(std::span<const Affine3f> values) {
   return true;
 }
 
+// The largest factor by which the linear part of `a` stretches a vector
+// (its spectral norm): 1 for a rotation. Power iteration on A^T A from a
+// start no rotation or axis scale is orthogonal to the top direction of;
+// converges from below, so the result is padded by 1e-6 relative.
+double SpectralNorm(const Affine3f& a) {
+  double ata[3][3] = {};
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c)
+      for (int k = 0; k < 3; ++k) ata[r][c] += double(a.m[k][r]) * double(a.m[k][c]);
+  double v[3] = {1.0, 0.7548776662, 0.5698402910}, lambda = 0;
+  for (int iteration = 0; iteration < 64; ++iteration) {
+    double w[3] = {};
+    for (int r = 0; r < 3; ++r) w[r] = ata[r][0] * v[0] + ata[r][1] * v[1] + ata[r][2] * v[2];
+    const double n = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    if (!(n > 0)) return 0;
+    lambda = n / std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    for (int r = 0; r < 3; ++r) v[r] = w[r] / n;
+  }
+  return std::sqrt(lambda) * (1 + 1e-6);
+}
+
 Status CheckSize(const char* what, size_t actual, size_t expected) {
   if (actual == expected) return Status::Ok();
   return Status::Error(std::string(what) + ": " + std::to_string(actual) +
@@ -51,17 +72,19 @@ Status ValidateSkeleton(const Skeleton& s) {
   if (!AllFinite(s.rest_translations) || !AllFinite(s.rest_rotations) || !AllFinite(s.rest_scales) ||
       !AllFinite(s.parent_offsets) || !AllFinite(s.inverse_bind))
     return Status::Error("skeleton holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
-  // The largest scale a joint's chain can compose: bounded, so that no
-  // product of rest transforms overflows.
+  // The largest stretch a joint's chain can compose (G_j = G_parent *
+  // parent_offset_j * L_j: each offset's linear part and each rest scale):
+  // bounded, so that no product of rest transforms overflows.
   std::vector<double> chain(J, 1.0);
   for (size_t j = 0; j < J; ++j) {
     double largest = 0;
     for (int c = 0; c < 3; ++c) largest = std::max(largest, double(std::abs(s.rest_scales[3 * j + c])));
     if (largest > kMaxRestScale)
       return Status::Error("joint " + std::to_string(j) + " rest scale is beyond " + std::to_string(int(kMaxRestScale)));
-    chain[j] = largest * (s.parents[j] < 0 ? 1.0 : chain[size_t(s.parents[j])]);
+    chain[j] = largest * SpectralNorm(s.parent_offsets[j]) * (s.parents[j] < 0 ? 1.0 : chain[size_t(s.parents[j])]);
     if (chain[j] > kMaxChainScale)
-      return Status::Error("joint " + std::to_string(j) + ": its chain's rest scales multiply to beyond 1e6");
+      return Status::Error("joint " + std::to_string(j) +
+                           ": its chain's rest scales and parent offsets multiply to beyond 1e6");
   }
   for (size_t j = 0; j < J; ++j) {
     const float* q = &s.rest_rotations[4 * j];
@@ -116,6 +139,8 @@ Status ValidateFfd(const Rig& rig) {
         !AllFinite(std::span<const float>(&inverse.m[0][0], 12)))
       return Status::Error("lattice " + std::to_string(l) + " frame is singular (or its inverse beyond 1e8)");
   }
+  // Every key, a driver's or not (a file's unused key is still a value in it).
+  if (!AllFinite(rig.driver_keys)) return Status::Error("table keys hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
   size_t expected_coefficients = 0;
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const Driver& drv = rig.drivers[d];
@@ -133,7 +158,6 @@ Status ValidateFfd(const Rig& rig) {
         return Status::Error(name + " table keys lie outside the key array");
       for (uint32_t i = 0; i < drv.key_count; ++i) {
         const float key = rig.driver_keys[drv.key_offset + i];
-        if (!std::isfinite(key)) return Status::Error(name + " has a NaN or infinite table key");
         if (i > 0 && !(key > rig.driver_keys[drv.key_offset + i - 1]))
           return Status::Error(name + " table keys are not strictly increasing");
       }

@@ -391,7 +391,11 @@ TEST_F(Hostile, RigNonFiniteValuesAnywhere) {
   table.table_keys = {-1.0f, 0.0f, 1.0f};
   const std::string tabled = SerializeSynthetic(table);
   const size_t key = ArrayOffset(tabled, [](const runtime::Rig& r) { return r.driver_keys.data() + 1; });
-  ExpectError(LoadRig(PatchValue(tabled, key, kBad[0])), {"NaN or infinite table key"});
+  ExpectError(LoadRig(PatchValue(tabled, key, kBad[0])), {"table keys hold a NaN or infinite value"});
+  // A key no driver reads is a value of the file all the same.
+  testing::TestRig spare = testing::MakeSyntheticRig(table);
+  spare.driver_keys.push_back(kBad[0]);
+  ExpectError(runtime::ValidateRig(spare.view()), {"table keys hold a NaN or infinite value"});
 }
 
 TEST_F(Hostile, RigJointIndicesOutOfRange) {
@@ -1181,7 +1185,22 @@ TEST_F(Hostile, RigsThatWouldEvaluateToNaNAreRefused) {
   const size_t scale0 = ArrayOffset(bytes, [](const runtime::Rig& r) { return r.skeleton.rest_scales.data(); });
   for (size_t j : {grandchild, size_t(parents[grandchild]), size_t(parents[size_t(parents[grandchild])])})
     chained = PatchValue(chained, scale0 + 12 * j, 999.0f);
-  ExpectError(LoadRig(chained), {"rest scales multiply to beyond 1e6"});
+  ExpectError(LoadRig(chained), {"rest scales and parent offsets multiply to beyond 1e6"});
+  // So are parent offsets that stretch by 200 each along the same chain
+  // (200^3 > 1e6; every entry far below 1e8), while offsets that rotate by
+  // 90 degrees, on every joint, stretch nothing.
+  const size_t offset0 = ArrayOffset(bytes, [](const runtime::Rig& r) { return &r.skeleton.parent_offsets.data()->m[0][0]; });
+  std::string stretched = bytes, rotated = bytes;
+  for (size_t j : {grandchild, size_t(parents[grandchild]), size_t(parents[size_t(parents[grandchild])])})
+    for (int d = 0; d < 3; ++d) stretched = PatchValue(stretched, offset0 + 48 * j + 4 * (5 * d), 200.0f);
+  ExpectError(LoadRig(stretched), {"rest scales and parent offsets multiply to beyond 1e6"});
+  for (size_t j = 0; j < parents.size(); ++j) {  // about z: rows (0 -1 0), (1 0 0), (0 0 1)
+    rotated = PatchValue(rotated, offset0 + 48 * j + 4 * 0, 0.0f);
+    rotated = PatchValue(rotated, offset0 + 48 * j + 4 * 1, -1.0f);
+    rotated = PatchValue(rotated, offset0 + 48 * j + 4 * 4, 1.0f);
+    rotated = PatchValue(rotated, offset0 + 48 * j + 4 * 5, 0.0f);
+  }
+  EXPECT_TRUE(LoadRig(rotated, &file).ok());
 }
 
 TEST_F(Hostile, RigReservedFieldsAreChecked) {
@@ -1350,14 +1369,47 @@ TEST_F(Hostile, DriverTakesOneValueEachTime) {
 
 TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {
   fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
-  rig.extras.joint_names = {"root", "\x1b[2Jclear", "bell\x07", "ok", "tab\there"};
+  // C1 controls too (CSI, U+009B, which some terminals act on, as UTF-8 and
+  // as a raw byte), and bytes that are not UTF-8; valid UTF-8 stays.
+  rig.extras.joint_names = {"root", "\x1b[2Jclear", "bell\x07", "csi\xc2\x9b" "2J\x9b", "t\xc3\xa9te\xff"};
   std::string bytes;
   ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
   const CliRun run = RunCli("inspect " + Write("names.rig", bytes));
   ASSERT_EQ(run.exit_code, 0) << run.output;
-  for (char c : run.output) EXPECT_TRUE(c == '\n' || (c >= 0x20 && c != 0x7f)) << "byte " << int(c);
+  for (size_t i = 0; i < run.output.size(); ++i) {
+    const unsigned char c = static_cast<unsigned char>(run.output[i]);
+    EXPECT_TRUE(c == '\n' || (c >= 0x20 && c != 0x7f && c != 0x9b && c != 0xff)) << "byte " << int(c);
+    if (c == 0xc2 && i + 1 < run.output.size()) {
+      EXPECT_GE(static_cast<unsigned char>(run.output[i + 1]), 0xa0);  // no C1 control
+    }
+  }
   EXPECT_NE(run.output.find("\\x1b[2Jclear"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("bell\\x07"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("csi\\xc2\\x9b2J\\x9b"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("t\xc3\xa9te\\xff"), std::string::npos) << run.output;
+}
+
+// inspect says what the file holds: tangents and their bytes, and a
+// lattice's edge lengths (its frame's columns) whatever its orientation.
+TEST_F(Hostile, InspectReportsTangentsAndRotatedLattices) {
+  testing::SyntheticRigOptions options;
+  options.tangents = true;
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig(options);
+  ASSERT_FALSE(rig.lattices.empty());
+  runtime::Affine3f& frame = rig.lattices[0].frame;
+  const double edge[3] = {frame.m[0][0], frame.m[1][1], frame.m[2][2]};
+  // A quarter turn about z: edge 0 along +y, edge 1 along -x.
+  frame.m[1][0] = frame.m[0][0], frame.m[0][0] = 0;
+  frame.m[0][1] = -frame.m[1][1], frame.m[1][1] = 0;
+  std::string bytes;
+  ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &bytes).ok());
+  const CliRun run = RunCli("inspect " + Write("rotated.rig", bytes));
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("tangents: yes"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("per vertex: 40 bytes of geometry"), std::string::npos) << run.output;
+  char edges[96];
+  std::snprintf(edges, sizeof edges, "edges (%g, %g, %g), rotated", edge[0], edge[1], edge[2]);
+  EXPECT_NE(run.output.find(edges), std::string::npos) << edges << " in\n" << run.output;
 }
 
 TEST_F(Hostile, InspectRefusesANonRigWithoutReadingIt) {

@@ -149,21 +149,45 @@ int RunInspect(const std::string& path) {
   // sequences) are printed as \xNN, never sent to the terminal.
   auto joint_name = [&](uint32_t j) {
     if (j >= names.size()) return "#" + std::to_string(j);
+    // Printed as UTF-8, with every control character (C0, DEL, and C1,
+    // which some terminals act on) and every byte that is not part of a
+    // valid UTF-8 sequence escaped as \xNN.
+    const std::string& name = names[j];
     std::string printable;
-    for (unsigned char c : names[j]) {
-      if (c < 0x20 || c == 0x7f) {
+    auto escape = [&](size_t from, size_t to) {
+      for (size_t i = from; i < to; ++i) {
         char escaped[8];
-        std::snprintf(escaped, sizeof escaped, "\\x%02x", c);
+        std::snprintf(escaped, sizeof escaped, "\\x%02x", static_cast<unsigned char>(name[i]));
         printable += escaped;
+      }
+    };
+    for (size_t i = 0; i < name.size();) {
+      const unsigned char c = static_cast<unsigned char>(name[i]);
+      const size_t length = c < 0x80 ? 1 : (c & 0xe0) == 0xc0 ? 2 : (c & 0xf0) == 0xe0 ? 3 : (c & 0xf8) == 0xf0 ? 4 : 0;
+      uint32_t code = length == 1 ? c : length == 2 ? c & 0x1f : length == 3 ? c & 0x0f : c & 0x07;
+      bool valid = length > 0 && i + length <= name.size();
+      for (size_t k = 1; valid && k < length; ++k) {
+        const unsigned char next = static_cast<unsigned char>(name[i + k]);
+        valid = (next & 0xc0) == 0x80;
+        code = code << 6 | (next & 0x3f);
+      }
+      static constexpr uint32_t kShortest[5] = {0, 0, 0x80, 0x800, 0x10000};
+      valid = valid && code >= kShortest[length] && code <= 0x10ffff && !(code >= 0xd800 && code <= 0xdfff);
+      if (!valid) {
+        escape(i, i + 1);
+        i += 1;
       } else {
-        printable += char(c);
+        if (code < 0x20 || (code >= 0x7f && code <= 0x9f)) escape(i, i + length);
+        else printable.append(name, i, length);
+        i += length;
       }
     }
     return printable;
   };
   std::printf("%s: rig file v%u.%u, %llu bytes\n", path.c_str(), skinffd::formats::kRigFileVersionMajor,
               file.version_minor(), static_cast<unsigned long long>(file.file_size()));
-  std::printf("vertices: %u (normals: %s), triangles: %zu\n", rig.vertex_count, rig.rest_normals.empty() ? "no" : "yes",
+  std::printf("vertices: %u (normals: %s, tangents: %s), triangles: %zu\n", rig.vertex_count,
+              rig.rest_normals.empty() ? "no" : "yes", rig.rest_tangents.empty() ? "no" : "yes",
               file.extras().triangles.size() / 3);
   std::printf("joints: %u\n", rig.skeleton.joint_count);
   for (uint32_t j = 0; j < rig.skeleton.joint_count; ++j) {
@@ -175,19 +199,26 @@ int RunInspect(const std::string& path) {
     std::printf("influences per vertex: %u (weights unorm16, joint indices u%u): %u bytes per vertex (%u index + %u "
                 "weight)\n",
                 K, 8 * index_bytes, K * (index_bytes + 2), K * index_bytes, 2 * K);
-    const uint32_t geometry_bytes = rig.rest_normals.empty() ? 12 : 24;
+    // Positions, normals and tangents (xyz and the handedness), floats.
+    const uint32_t geometry_bytes = 12 + (rig.rest_normals.empty() ? 0 : 12) + (rig.rest_tangents.empty() ? 0 : 16);
     std::printf("per vertex: %u bytes of geometry + %u of skinning = %u; whole file %.1f bytes per vertex\n",
                 geometry_bytes, K * (index_bytes + 2), geometry_bytes + K * (index_bytes + 2),
                 double(file.file_size()) / rig.vertex_count);
   }
   for (size_t l = 0; l < rig.lattices.size(); ++l) {
     const auto& lat = rig.lattices[l];
-    std::printf("lattice %zu: %s, %ux%ux%u divisions, %u control points, origin (%g, %g, %g), extent (%g, %g, %g)\n", l,
-                lat.basis == skinffd::runtime::LatticeBasis::kCubicBSpline ? "cubic B-spline" : "Bernstein",
-                lat.divisions[0], lat.divisions[1], lat.divisions[2],
-                skinffd::runtime::ControlPointCount(lat),
-                lat.frame.m[0][3], lat.frame.m[1][3], lat.frame.m[2][3], lat.frame.m[0][0], lat.frame.m[1][1],
-                lat.frame.m[2][2]);
+    // The frame's columns are the lattice's edge vectors (docs/rig-file.md):
+    // their lengths, whatever the lattice's orientation.
+    double edge[3];
+    for (int c = 0; c < 3; ++c)
+      edge[c] = std::hypot(double(lat.frame.m[0][c]), double(lat.frame.m[1][c]), double(lat.frame.m[2][c]));
+    const bool aligned = lat.frame.m[0][1] == 0 && lat.frame.m[0][2] == 0 && lat.frame.m[1][0] == 0 &&
+                         lat.frame.m[1][2] == 0 && lat.frame.m[2][0] == 0 && lat.frame.m[2][1] == 0;
+    std::printf("lattice %zu: %s, %ux%ux%u divisions, %u control points, origin (%g, %g, %g), edges (%g, %g, %g)%s\n",
+                l, lat.basis == skinffd::runtime::LatticeBasis::kCubicBSpline ? "cubic B-spline" : "Bernstein",
+                lat.divisions[0], lat.divisions[1], lat.divisions[2], skinffd::runtime::ControlPointCount(lat),
+                lat.frame.m[0][3], lat.frame.m[1][3], lat.frame.m[2][3], edge[0], edge[1], edge[2],
+                aligned ? "" : ", rotated");
   }
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const auto& drv = rig.drivers[d];
