@@ -442,19 +442,18 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   // driver value at which its weight is 1.
   const std::vector<double> linear_scales = LinearTargetScales(rig, o);
   std::vector<tinygltf::Value> target_values;
+  std::vector<float> dp(per_basis), dn(normals ? per_basis : 0), dt(tangents ? per_basis : 0);
   auto add_target = [&](size_t basis, double scale, const std::string& name, double value) {
     std::map<std::string, int> target;
-    const auto dp = deformer.delta_positions().subspan(basis * per_basis, per_basis);
+    deformer.ComputeBasisDeltas(uint32_t(basis), dp, dn, dt);
     std::vector<float> scaled(dp.size());
     for (size_t i = 0; i < dp.size(); ++i) scaled[i] = static_cast<float>(scale * double(dp[i]));
     target["POSITION"] = b.AddMorphDeltas(scaled, true, V);
     if (normals) {
-      const auto dn = deformer.delta_normals().subspan(basis * per_basis, per_basis);
       for (size_t i = 0; i < dn.size(); ++i) scaled[i] = static_cast<float>(scale * double(dn[i]));
       target["NORMAL"] = b.AddMorphDeltas(scaled, false, V);
     }
     if (tangents) {
-      const auto dt = deformer.delta_tangents().subspan(basis * per_basis, per_basis);
       for (size_t i = 0; i < dt.size(); ++i) scaled[i] = static_cast<float>(scale * double(dt[i]));
       target["TANGENT"] = b.AddMorphDeltas(scaled, false, V);
     }

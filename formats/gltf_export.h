@@ -20,8 +20,8 @@
 //   morph weight in [0, 1] over the range the rig is used in (engines such
 //   as Blender and three.js clamp weights to that). A table driver has one
 //   target per key (weight: the key's hat function of the driver value). A
-//   linear driver has two: delta_positions()/delta_normals() (and
-//   delta_tangents() as the targets' TANGENT) times +s and
+//   linear driver has two: Deformer::ComputeBasisDeltas (positions,
+//   normals, and tangents as the targets' TANGENT) times +s and
 //   times -s, weighted max(v, 0)/s and max(-v, 0)/s, where s is the largest
 //   |value| of the driver's range (driver_ranges; pi without one, the end of
 //   every coordinate's range); past s a weight exceeds 1. glTF applies

@@ -98,34 +98,20 @@ Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out, const De
   uint32_t basis_count = 0;
   for (const Driver& d : rig.drivers) basis_count += DriverBasisCount(d);
   deformer->basis_count_ = basis_count;
-  const size_t per_basis = 3 * size_t(rig.vertex_count);
-  deformer->delta_positions_.resize(per_basis * basis_count);
-  if (!rig.rest_normals.empty()) deformer->delta_normals_.resize(per_basis * basis_count);
-  if (!rig.rest_tangents.empty()) deformer->delta_tangents_.resize(per_basis * basis_count);
-  size_t f = 0;
-  for (uint32_t d = 0; d < rig.drivers.size(); ++d) {
-    for (uint32_t b = 0; b < DriverBasisCount(rig.drivers[d]); ++b, ++f) {
-      std::span<float> normals, tangents;
-      if (!deformer->delta_normals_.empty())
-        normals = std::span<float>(deformer->delta_normals_).subspan(f * per_basis, per_basis);
-      if (!deformer->delta_tangents_.empty())
-        tangents = std::span<float>(deformer->delta_tangents_).subspan(f * per_basis, per_basis);
-      ComputeCorrectiveDeltas(rig, d, b, std::span<float>(deformer->delta_positions_).subspan(f * per_basis, per_basis),
-                              normals, tangents);
-    }
-  }
-  // The bounds ValidateRig enforces keep these finite; a rig that still
-  // overflows is refused here rather than evaluated to NaN every frame.
-  for (const std::vector<float>* deltas :
-       {&deformer->delta_positions_, &deformer->delta_normals_, &deformer->delta_tangents_})
-    for (float x : *deltas)
-      if (!std::isfinite(x)) return Status::Error("rig's corrections are not finite in float arithmetic");
-  deformer->Repack();
+  SKINFFD_RETURN_IF_ERROR(deformer->Repack());
   *out = std::move(deformer);
   return Status::Ok();
 }
 
-void Deformer::Repack() {
+void Deformer::ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals,
+                                  std::span<float> tangents) const {
+  uint32_t driver = 0;
+  while (f >= DriverBasisCount(rig_.drivers[driver])) f -= DriverBasisCount(rig_.drivers[driver++]);
+  ComputeCorrectiveDeltas(rig_, driver, f, positions, has_normals() ? normals : std::span<float>(),
+                          has_tangents() ? tangents : std::span<float>());
+}
+
+Status Deformer::Repack() {
   using kernel::kBlock;
   const uint32_t V = rig_.vertex_count, K = rig_.weights.influences;
   const size_t D = basis_count_;
@@ -189,15 +175,42 @@ void Deformer::Repack() {
   // its power-of-two scale.
   const bool half = delta_precision_ == DeltaPrecision::kHalf;
   const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_values = rows * kBlock;
+  // Each basis function's deltas, one at a time (3V floats, not kept), cut
+  // into the entries of the blocks it moves: memory O(non-zero entries).
+  std::vector<float> dp(3 * size_t(V)), dn(normals ? 3 * size_t(V) : 0), dt(tangents ? 3 * size_t(V) : 0);
+  std::vector<float> staged;                                          // entry_values per staged entry
+  std::vector<std::vector<std::pair<uint32_t, size_t>>> moved(D);  // per basis: (block, staged entry), blocks ascending
   float largest[3] = {0, 0, 0};
-  for (size_t d = 0; half && d < D; ++d)
-    for (uint32_t v = 0; v < V; ++v)
-      for (int c = 0; c < 3; ++c) {
-        const size_t x = d * 3 * size_t(V) + 3 * v + c;
-        largest[0] = std::max(largest[0], std::fabs(delta_positions_[x]));
-        if (normals) largest[1] = std::max(largest[1], std::fabs(normal_scales[v] * delta_normals_[x]));
-        if (tangents) largest[2] = std::max(largest[2], std::fabs(tangent_scales[v] * delta_tangents_[x]));
+  for (size_t f = 0; f < D; ++f) {
+    ComputeBasisDeltas(uint32_t(f), dp, dn, dt);
+    // The bounds ValidateRig enforces keep these finite; a rig that still
+    // overflows is refused here rather than evaluated to NaN every frame.
+    for (const std::vector<float>* deltas : {&dp, &dn, &dt})
+      for (float x : *deltas)
+        if (!std::isfinite(x)) return Status::Error("rig's corrections are not finite in float arithmetic");
+    for (uint32_t b = 0; b < block_count_; ++b) {
+      const uint32_t first = b * kBlock, count = std::min(kBlock, V - first);
+      const size_t at = staged.size();
+      staged.resize(at + entry_values, 0.0f);
+      float* entry = staged.data() + at;
+      bool nonzero = false;
+      for (uint32_t i = 0; i < count; ++i) {
+        const size_t v = first + i;
+        for (int c = 0; c < 3; ++c) {
+          const float values[3] = {dp[3 * v + c], normals ? normal_scales[v] * dn[3 * v + c] : 0.0f,
+                                   tangents ? tangent_scales[v] * dt[3 * v + c] : 0.0f};
+          for (int g = 0; g < 3; ++g) {
+            if (g * 3 + 3 > int(rows)) break;
+            entry[(3 * g + c) * kBlock + i] = values[g];
+            nonzero |= values[g] != 0.0f;
+            largest[g] = std::max(largest[g], std::fabs(values[g]));
+          }
+        }
       }
+      if (nonzero) moved[f].push_back({b, at / entry_values});
+      else staged.resize(at);
+    }
+  }
   for (int g = 0; g < 3; ++g) {
     int e = 0;
     if (largest[g] > 0) std::frexp(largest[g], &e);  // largest in [2^(e-1), 2^e)
@@ -213,47 +226,25 @@ void Deformer::Repack() {
   std::vector<size_t> first_basis(rig_.drivers.size(), 0);
   for (size_t d = 1; d < rig_.drivers.size(); ++d)
     first_basis[d] = first_basis[d - 1] + DriverBasisCount(rig_.drivers[d - 1]);
-  // Block b's entry of basis function f (positions, then the scaled normals
-  // and tangents, SoA; padded lanes 0) into `entry`; whether it is non-zero.
-  auto fill_entry = [&](uint32_t b, size_t f, float* entry) {
-    const uint32_t first = b * kBlock, count = std::min(kBlock, V - first);
-    std::fill_n(entry, entry_values, 0.0f);
-    bool nonzero = false;
-    for (uint32_t i = 0; i < count; ++i) {
-      const size_t v = first + i, x = f * 3 * size_t(V) + 3 * v;
-      for (int c = 0; c < 3; ++c) {
-        float& p = entry[c * kBlock + i];
-        p = delta_positions_[x + c];
-        nonzero |= p != 0.0f;
-        if (normals) {
-          float& nv = entry[(3 + c) * kBlock + i];
-          nv = normal_scales[v] * delta_normals_[x + c];
-          nonzero |= nv != 0.0f;
-        }
-        if (tangents) {
-          float& t = entry[(6 + c) * kBlock + i];
-          t = tangent_scales[v] * delta_tangents_[x + c];
-          nonzero |= t != 0.0f;
-        }
-      }
-    }
-    return nonzero;
+  // Basis f's staged entry at block b, or null (zero there). Each basis is
+  // asked with b ascending within a pass; `next` starts each pass at 0.
+  std::vector<size_t> next(D, 0);
+  auto staged_at = [&](size_t f, uint32_t b) -> const float* {
+    const auto& list = moved[f];
+    size_t& i = next[f];
+    while (i < list.size() && list[i].first < b) ++i;
+    return i < list.size() && list[i].first == b ? staged.data() + list[i].second * entry_values : nullptr;
   };
-  std::vector<float> entry(entry_values);
-  auto append_entry = [&] {
+  const std::vector<float> zeros(entry_values, 0.0f);
+  auto append_entry = [&](const float* entry) {
+    if (entry == nullptr) entry = zeros.data();
     if (half) {
       for (size_t x = 0; x < entry_values; ++x)
         block_deltas_half_.push_back(kernel::HalfFromDouble(double(entry[x]) / delta_scales_[x / (3 * kBlock)]));
     } else {
-      block_deltas_.insert(block_deltas_.end(), entry.begin(), entry.end());
+      block_deltas_.insert(block_deltas_.end(), entry, entry + entry_values);
     }
     ++ffd_entry_count_;
-  };
-  // Whether `driver` moves block b: some basis function non-zero there.
-  auto moves = [&](uint32_t b, uint32_t driver) {
-    for (uint32_t k = 0; k < DriverBasisCount(rig_.drivers[driver]); ++k)
-      if (fill_entry(b, first_basis[driver] + k, entry.data())) return true;
-    return false;
   };
   // Linear drivers' entries block by block, inline; a table driver's
   // groups hold for now their rank among the driver's blocks.
@@ -263,15 +254,20 @@ void Deformer::Repack() {
     block_group_start_[b] = uint32_t(group_driver_.size());
     for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
       if (rig_.drivers[driver].model == DriverModel::kTable) continue;
-      if (!fill_entry(b, first_basis[driver], entry.data())) continue;
+      const float* entry = staged_at(first_basis[driver], b);
+      if (entry == nullptr) continue;
       group_driver_.push_back(driver);
       group_entry_.push_back(uint32_t(ffd_entry_count_));
-      append_entry();
+      append_entry(entry);
       ++ffd_read_entry_count_;
     }
     block_table_start_[b] = uint32_t(group_driver_.size());
     for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
-      if (rig_.drivers[driver].model != DriverModel::kTable || !moves(b, driver)) continue;
+      if (rig_.drivers[driver].model != DriverModel::kTable) continue;
+      bool moves = false;  // some key non-zero in the block (every key asked, for the cursors)
+      for (uint32_t k = 0; k < DriverBasisCount(rig_.drivers[driver]); ++k)
+        moves |= staged_at(first_basis[driver] + k, b) != nullptr;
+      if (!moves) continue;
       group_driver_.push_back(driver);
       group_entry_.push_back(uint32_t(table_blocks[driver].size()));
       table_blocks[driver].push_back(b);
@@ -282,16 +278,14 @@ void Deformer::Repack() {
   // key 0, then of key 1, ...), so the two keys a frame reads lie in two
   // contiguous runs, whatever the key count: entry = the driver's base +
   // key * its block count (table_key_stride_) + the block's rank.
+  next.assign(D, 0);
   std::vector<uint32_t> table_base(rig_.drivers.size(), 0u);
   for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
     if (rig_.drivers[driver].model != DriverModel::kTable) continue;
     table_base[driver] = uint32_t(ffd_entry_count_);
     table_key_stride_[driver] = uint32_t(table_blocks[driver].size());
     for (uint32_t k = 0; k < DriverBasisCount(rig_.drivers[driver]); ++k)
-      for (uint32_t b : table_blocks[driver]) {
-        fill_entry(b, first_basis[driver] + k, entry.data());
-        append_entry();
-      }
+      for (uint32_t b : table_blocks[driver]) append_entry(staged_at(first_basis[driver] + k, b));
   }
   block_group_start_[block_count_] = uint32_t(group_driver_.size());
   for (uint32_t b = 0; b < block_count_; ++b)
@@ -299,6 +293,7 @@ void Deformer::Repack() {
       group_entry_[g] += table_base[group_driver_[g]];
   block_deltas_.shrink_to_fit();
   block_deltas_half_.shrink_to_fit();
+  return Status::Ok();
 }
 
 double Deformer::kernel_bytes_per_vertex() const {

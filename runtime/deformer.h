@@ -118,10 +118,15 @@ class Deformer {
   // Basis functions over all drivers, in driver order (a linear driver has
   // one, a table driver one per key).
   uint32_t basis_count() const { return basis_count_; }
-  // Per basis function f: delta_positions()[f * 3V + 3v + c]; likewise normals.
-  std::span<const float> delta_positions() const { return delta_positions_; }
-  std::span<const float> delta_normals() const { return delta_normals_; }
-  std::span<const float> delta_tangents() const { return delta_tangents_; }
+  // Basis function f's corrective deltas (f < basis_count(), over the
+  // drivers' basis functions in order) into caller arrays: 3V positions
+  // (element 3v + c), and 3V normals and tangents when the rig has them
+  // (an empty span skips one). Computed on demand from the lattice
+  // (ComputeCorrectiveDeltas), for the exporter and tests: the Deformer
+  // keeps only the kernel's sparse blocks. Cost O(V * control points per
+  // vertex).
+  void ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals = {},
+                          std::span<float> tangents = {}) const;
 
   // Bytes the Evaluator's kernel reads per vertex per frame, averaged over
   // the vertices: positions, normals, joints, weights, and each block's
@@ -144,13 +149,10 @@ class Deformer {
   using AlignedVector = std::vector<T, kernel::AlignedAllocator<T>>;
 
   explicit Deformer(const Rig& rig) : rig_(rig) {}
-  void Repack();
+  Status Repack();
 
   Rig rig_;
   uint32_t basis_count_ = 0;
-  std::vector<float> delta_positions_;
-  std::vector<float> delta_normals_;
-  std::vector<float> delta_tangents_;
   // The kernel's blocked copy of the rig (see runtime/kernel.h).
   uint32_t block_count_ = 0;
   uint32_t joint_bits_ = 8;

@@ -1100,7 +1100,11 @@ TEST(Deformer, ARotationPlusFullTurnsGivesTheSameShape) {
       EXPECT_NEAR(shapes[2][i], shapes[0][i], 2e-5) << "table " << table << " at " << i;
     }
     // The drivers are active: the corrections are not zero.
-    for (float a : deformer->delta_positions()) largest_correction = std::max(largest_correction, double(std::abs(a)));
+    std::vector<float> dp(3 * size_t(rig.vertex_count));
+    for (uint32_t f = 0; f < deformer->basis_count(); ++f) {
+      deformer->ComputeBasisDeltas(f, dp);
+      for (float a : dp) largest_correction = std::max(largest_correction, double(std::abs(a)));
+    }
     EXPECT_GT(largest_correction, 1e-3);
   }
 }

@@ -217,10 +217,11 @@ TEST(KernelLevels, HalfDeltasStayWithinTheirBound) {
       DriverBasisActivations<float>(d, rig.view().driver_keys.data(), DriverValueFromEuler(d, &euler[3 * d.joint]),
                                     a.data());
       for (float activation : a) {
+        std::vector<float> dp(3 * size_t(V));
+        exact->ComputeBasisDeltas(f, dp);
         for (uint32_t v = 0; v < V; ++v) {
           double largest = 0;
-          for (int c = 0; c < 3; ++c)
-            largest = std::max(largest, double(std::abs(exact->delta_positions()[size_t(f) * 3 * V + 3 * v + c])));
+          for (int c = 0; c < 3; ++c) largest = std::max(largest, double(std::abs(dp[3 * v + c])));
           spread[v] += std::abs(activation) * largest;
         }
         ++f;

@@ -316,6 +316,8 @@ TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
   std::vector<float> with(3 * size_t(V)), without(3 * size_t(V));
   runtime::Evaluator(*deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{with, 3, {}, 3});
   runtime::Evaluator(*lbs_deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{without, 3, {}, 3});
+  std::vector<float> deltas(3 * size_t(V));
+  deformer->ComputeBasisDeltas(0, deltas);
   uint32_t outside = 0, moved_inside = 0;
   for (uint32_t v = 0; v < V; ++v) {
     bool touched = false;
@@ -328,7 +330,7 @@ TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
     }
     ++outside;
     for (int c = 0; c < 3; ++c) {
-      EXPECT_EQ(deformer->delta_positions()[3 * size_t(v) + c], 0.0f) << "vertex " << v;
+      EXPECT_EQ(deltas[3 * size_t(v) + c], 0.0f) << "vertex " << v;
       EXPECT_EQ(with[3 * v + c], without[3 * v + c]) << "vertex " << v;
     }
   }
