@@ -98,7 +98,7 @@ Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out, const De
   uint32_t basis_count = 0;
   for (const Driver& d : rig.drivers) basis_count += DriverBasisCount(d);
   deformer->basis_count_ = basis_count;
-  SKINFFD_RETURN_IF_ERROR(deformer->Repack());
+  SKINFFD_RETURN_IF_ERROR(deformer->Repack(options.max_delta_bytes));
   *out = std::move(deformer);
   return Status::Ok();
 }
@@ -111,7 +111,7 @@ void Deformer::ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::s
                           has_tangents() ? tangents : std::span<float>());
 }
 
-Status Deformer::Repack() {
+Status Deformer::Repack(size_t max_delta_bytes) {
   using kernel::kBlock;
   const uint32_t V = rig_.vertex_count, K = rig_.weights.influences;
   const size_t D = basis_count_;
@@ -181,6 +181,12 @@ Status Deformer::Repack() {
   std::vector<float> staged;                                          // entry_values per staged entry
   std::vector<std::vector<std::pair<uint32_t, size_t>>> moved(D);  // per basis: (block, staged entry), blocks ascending
   float largest[3] = {0, 0, 0};
+  const size_t value_bytes = half ? sizeof(uint16_t) : sizeof(float);
+  auto too_large = [&](size_t entries) {
+    return Status::Error("the rig's corrective deltas need more than " + std::to_string(entries) + " entries of " +
+                         std::to_string(entry_values) + " floats, beyond the Deformer's limit of " +
+                         std::to_string(max_delta_bytes >> 20) + " MiB (DeformerOptions::max_delta_bytes)");
+  };
   for (size_t f = 0; f < D; ++f) {
     ComputeBasisDeltas(uint32_t(f), dp, dn, dt);
     // The bounds ValidateRig enforces keep these finite; a rig that still
@@ -209,6 +215,8 @@ Status Deformer::Repack() {
       }
       if (nonzero) moved[f].push_back({b, at / entry_values});
       else staged.resize(at);
+      // (as stored: floats or halves; staged entries are a subset of those stored)
+      if (staged.size() * value_bytes > max_delta_bytes) return too_large(staged.size() / entry_values);
     }
   }
   for (int g = 0; g < 3; ++g) {
@@ -246,6 +254,24 @@ Status Deformer::Repack() {
     }
     ++ffd_entry_count_;
   };
+  // The stored entries (a table group's every key, zero ones included)
+  // within the limit too, before any is stored.
+  {
+    size_t entries = 0;
+    for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
+      const Driver& drv = rig_.drivers[driver];
+      if (drv.model != DriverModel::kTable) {
+        entries += moved[first_basis[driver]].size();
+        continue;
+      }
+      std::vector<uint8_t> touched(block_count_, 0);
+      size_t blocks = 0;
+      for (uint32_t k = 0; k < DriverBasisCount(drv); ++k)
+        for (const auto& [b, _] : moved[first_basis[driver] + k]) blocks += touched[b] == 0, touched[b] = 1;
+      entries += blocks * DriverBasisCount(drv);
+    }
+    if (entries > max_delta_bytes / (entry_values * value_bytes)) return too_large(entries);
+  }
   // Linear drivers' entries block by block, inline; a table driver's
   // groups hold for now their rank among the driver's blocks.
   table_key_stride_.assign(rig_.drivers.size(), 0u);

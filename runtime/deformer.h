@@ -100,6 +100,10 @@ enum class DeltaPrecision : uint8_t {
 
 struct DeformerOptions {
   DeltaPrecision deltas = DeltaPrecision::kFloat;
+  // Create refuses a rig whose sparse corrective deltas would take more
+  // (a small file can ask for terabytes: a million vertices under 1,024
+  // table drivers of 64 keys), rather than run out of memory.
+  size_t max_delta_bytes = size_t(4) << 30;
 };
 
 class Deformer {
@@ -149,7 +153,7 @@ class Deformer {
   using AlignedVector = std::vector<T, kernel::AlignedAllocator<T>>;
 
   explicit Deformer(const Rig& rig) : rig_(rig) {}
-  Status Repack();
+  Status Repack(size_t max_delta_bytes);
 
   Rig rig_;
   uint32_t basis_count_ = 0;

@@ -1016,6 +1016,42 @@ TEST(Deformer, StridedOutputMatchesPacked) {
     }
 }
 
+// Create refuses a rig whose sparse deltas would pass DeformerOptions::
+// max_delta_bytes, counted as stored (a table group's every key, zero ones
+// included), and takes one that fits exactly.
+TEST(Deformer, DeltaMemoryLimitIsEnforced) {
+  testing::RegionRigOptions o;
+  o.cells = {2, 2, 2};
+  o.cell_vertices = 4;
+  o.drivers = 8;
+  o.table_keys = {-0.5f, 0.0f, 0.5f};
+  o.mixed = true;  // linear and table drivers
+  testing::TestRig rig = testing::MakeRegionRig(o);
+  // Each table's key 1 without corrective: stored as zeros, so the stored
+  // entries outnumber the non-zero ones.
+  for (const Driver& d : rig.drivers) {
+    if (d.model != DriverModel::kTable) continue;
+    const size_t per_key = 3 * size_t(ControlPointCount(rig.lattices[d.lattice]));
+    std::fill_n(rig.coefficients.begin() + d.coefficient_offset + per_key, per_key, 0.0f);
+  }
+  for (DeltaPrecision precision : {DeltaPrecision::kFloat, DeltaPrecision::kHalf}) {
+    std::unique_ptr<Deformer> deformer;
+    ASSERT_TRUE(Deformer::Create(rig.view(), &deformer, {precision}).ok());
+    const size_t value_bytes = precision == DeltaPrecision::kHalf ? 2 : 4;
+    const size_t bytes = deformer->ffd_entry_count() * 6 * kernel::kBlock * value_bytes;  // positions + normals
+    ASSERT_GT(bytes, 0u);
+    std::unique_ptr<Deformer> exact, over;
+    EXPECT_TRUE(Deformer::Create(rig.view(), &exact, {precision, bytes}).ok());
+    const Status refused = Deformer::Create(rig.view(), &over, {precision, bytes - 1});
+    EXPECT_NE(refused.message().find("beyond the Deformer's limit"), std::string::npos) << refused.message();
+    EXPECT_EQ(over, nullptr);
+    // Refused while the deltas are computed, not after: at a limit of one
+    // entry, the second non-zero entry stops it.
+    const Status early = Deformer::Create(rig.view(), &over, {precision, 6 * kernel::kBlock * value_bytes});
+    EXPECT_NE(early.message().find("more than 2 entries"), std::string::npos) << early.message();
+  }
+}
+
 TEST(Deformer, ValidateRejectsBadSpans) {
   const testing::TestRig rig = testing::MakeSyntheticRig({});
   std::unique_ptr<Deformer> deformer;
