@@ -71,16 +71,21 @@ struct ArrayRef {
 
 class SectionLayout {
  public:
+  // An empty array takes no room: it is placed where it would start, and
+  // the section's end stays the previous array's (a section ends with the
+  // last bytes it holds).
   ArrayRef Add(size_t bytes) {
-    cursor_ = AlignUp(cursor_);
-    ArrayRef ref{cursor_, bytes};
-    cursor_ += bytes;
+    const ArrayRef ref{AlignUp(cursor_), bytes};
+    if (bytes > 0) cursor_ = ref.offset + bytes;
+    arrays_.push_back(ref);
     return ref;
   }
   size_t total() const { return cursor_; }
+  const std::vector<ArrayRef>& arrays() const { return arrays_; }
 
  private:
   size_t cursor_ = kSectionHeaderBytes;
+  std::vector<ArrayRef> arrays_;
 };
 
 struct SkeletonLayout {
@@ -352,10 +357,29 @@ struct SectionBytes {
   }
 };
 
+// A section holds its arrays and nothing else: its size runs from the end
+// of its last array to the next multiple of 64 (padded or not), and every
+// byte no array holds, between the arrays and after the last, is zero.
 Status CheckFits(const char* what, const SectionLayout& layout, const SectionBytes& s) {
-  if (layout.total() <= s.size) return Status::Ok();
-  return Status::Error(std::string(what) + " section is " + std::to_string(s.size) + " bytes, its counts need " +
-                       std::to_string(layout.total()));
+  if (s.size < layout.total())
+    return Status::Error(std::string(what) + " section is " + std::to_string(s.size) + " bytes, its counts need " +
+                         std::to_string(layout.total()));
+  if (s.size > AlignUp(layout.total()))
+    return Status::Error(std::string(what) + " section is " + std::to_string(s.size) + " bytes, its counts fill " +
+                         std::to_string(layout.total()) + ": bytes after its arrays");
+  auto zero = [&](size_t begin, size_t end) {
+    return std::all_of(s.data + begin, s.data + end, [](std::byte b) { return b == std::byte{0}; });
+  };
+  size_t cursor = kSectionHeaderBytes;  // the count header is checked on its own
+  bool padding_zero = true;
+  for (const ArrayRef& array : layout.arrays()) {
+    if (array.bytes == 0) continue;
+    padding_zero = padding_zero && zero(cursor, array.offset);
+    cursor = array.offset + array.bytes;
+  }
+  if (!padding_zero || !zero(cursor, s.size))
+    return Status::Error(std::string(what) + " section's padding is not zero (corrupted)");
+  return Status::Ok();
 }
 
 Status CheckCount(const char* what, uint64_t value, uint64_t limit) {

@@ -398,6 +398,42 @@ TEST_F(Hostile, RigNonFiniteValuesAnywhere) {
   ExpectError(runtime::ValidateRig(spare.view()), {"table keys hold a NaN or infinite value"});
 }
 
+// A section holds its arrays and zeros: a non-zero padding byte, or bytes
+// after its last array beyond the next multiple of 64, are refused (behind
+// valid checksums); the last array padded to 64 or not is accepted (the
+// earlier writer padded a last empty array's place, this one does not).
+TEST_F(Hostile, RigSectionsHoldTheirArraysAndZeroPaddingOnly) {
+  const std::string bytes = SerializeSynthetic();  // 5 joints: parents take 20 bytes of a 64-byte slot
+  RigFile file;
+  ASSERT_TRUE(LoadRig(bytes, &file).ok());
+  ExpectError(LoadRig(PatchValue(bytes, SectionOffset(bytes, "SKEL") + 64 + 36, uint8_t(0xab))),
+              {"SKEL section's padding is not zero"});
+  // The file's last section, grown by `extra` bytes of `fill`.
+  const std::vector<RigFileSection> sections = RawSections(bytes);
+  size_t last = 0;
+  for (size_t i = 0; i < sections.size(); ++i)
+    if (sections[i].offset > sections[last].offset) last = i;
+  auto grown = [&](size_t extra, char fill) {
+    // Into the file's own padding after the section, the file grown if need be.
+    const size_t end = sections[last].offset + sections[last].size;
+    std::string out = bytes;
+    if (end + extra > out.size()) out.resize((end + extra + 63) / 64 * 64, '\0');
+    std::fill_n(out.begin() + long(end), extra, fill);
+    const uint64_t file_size = out.size(), size = sections[last].size + extra;
+    std::memcpy(&out[16], &file_size, 8);
+    std::memcpy(&out[64 + 32 * last + 16], &size, 8);
+    const uint32_t crc = Crc32(&out[sections[last].offset], size);
+    std::memcpy(&out[64 + 32 * last + 24], &crc, 4);
+    FixHeaderChecksums(out);
+    return out;
+  };
+  const size_t to_64 = (64 - sections[last].size % 64) % 64;
+  ASSERT_GT(to_64, 0u) << sections[last].tag << " ends on a multiple of 64: pick a rig whose last array does not";
+  EXPECT_TRUE(LoadRig(grown(to_64, '\0'), &file).ok()) << "padded to 64, as the writer before did";
+  ExpectError(LoadRig(grown(to_64, 'J')), {sections[last].tag + " section's padding is not zero"});
+  ExpectError(LoadRig(grown(to_64 + 64, '\0')), {sections[last].tag + " section is", "bytes after its arrays"});
+}
+
 TEST_F(Hostile, RigJointIndicesOutOfRange) {
   const std::string bytes = SerializeSynthetic();  // 5 joints
   RigFile file;
