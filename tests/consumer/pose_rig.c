@@ -21,6 +21,16 @@ static void expect(int condition, const char* what) {
   }
 }
 
+/* An output of packed xyz positions only, the rest zero. */
+static skinffd_output PositionsOutput(float* positions, uint32_t vertices) {
+  skinffd_output output;
+  memset(&output, 0, sizeof output);
+  output.positions = positions;
+  output.position_floats = 3 * (size_t)vertices;
+  output.position_stride = 3;
+  return output;
+}
+
 /* Packed normals (snorm16 x 4 in a stream of its own, 10:10:10:2 inside a
  * 12-byte vertex struct) decode, by hand here, to the float normals within
  * half a quantisation step; bytes around an element stay; an unknown
@@ -36,10 +46,7 @@ static void check_packed_normals(skinffd_evaluator* evaluator, const float* eule
   int c, bad16 = 0, bad10 = 0, guard = 0;
   if (positions == NULL || normals == NULL || snorm16 == NULL || snorm10 == NULL) exit(1);
   memset(snorm10, 0xab, 12 * (size_t)vertices);
-  memset(&output, 0, sizeof output);
-  output.positions = positions;
-  output.position_floats = 3 * (size_t)vertices;
-  output.position_stride = 3;
+  output = PositionsOutput(positions, vertices);
   output.normals = normals;
   output.normal_floats = 3 * (size_t)vertices;
   output.normal_stride = 3;
@@ -116,10 +123,7 @@ static void check_half_deltas(const char* path, const float* euler, uint32_t joi
   if (rig == NULL) return;
   expect(skinffd_rig_half_deltas(rig) == 1, "the option is applied");
   expect(skinffd_evaluator_create(rig, 0, &evaluator) == SKINFFD_OK, "evaluator on half deltas");
-  memset(&output, 0, sizeof output);
-  output.positions = positions;
-  output.position_floats = 3 * (size_t)vertices;
-  output.position_stride = 3;
+  output = PositionsOutput(positions, vertices);
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
          "evaluate with half deltas");
   /* A plain comparison, not fmax: GCC 12 for aarch64 at -O3 fails on an
@@ -162,10 +166,7 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
   expect(skinffd_rig_load_memory(bytes, (size_t)size, &from_memory) == SKINFFD_OK, "load from memory");
   free(bytes); /* the rig keeps its own copy */
   if (from_memory != NULL && skinffd_evaluator_create(from_memory, 0, &memory_evaluator) == SKINFFD_OK) {
-    memset(&output, 0, sizeof output);
-    output.positions = positions;
-    output.position_floats = 3 * (size_t)vertices;
-    output.position_stride = 3;
+    output = PositionsOutput(positions, vertices);
     expect(skinffd_evaluate_euler(memory_evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) == SKINFFD_OK,
            "evaluate the rig loaded from memory");
     for (i = 0; i < 3 * (size_t)vertices; ++i) same &= positions[i] == file_positions[i];
@@ -184,10 +185,7 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
   expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, &value, 1) == SKINFFD_OK &&
              isfinite(value), "unit quaternions give a driver value");
 
-  memset(&output, 0, sizeof output);
-  output.positions = positions;
-  output.position_floats = 3 * (size_t)vertices;
-  output.position_stride = 3;
+  output = PositionsOutput(positions, vertices);
   output.normals = normals;
   output.normal_floats = 0;
   output.normal_stride = 3;
@@ -262,10 +260,7 @@ int main(int argc, char** argv) {
              SKINFFD_ERROR_INVALID_ARGUMENT, "too small an output");
   expect(strstr(skinffd_last_error(), "position output holds 3 floats") != NULL, "the message says why");
   expect(sentinel[0] == 7.0f, "a refused call writes nothing");
-  memset(&output, 0, sizeof output);
-  output.positions = positions;
-  output.position_floats = 3 * (size_t)vertices;
-  output.position_stride = 3;
+  output = PositionsOutput(positions, vertices);
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints - 1, NULL, 0, &output) ==
              SKINFFD_ERROR_INVALID_ARGUMENT, "short angles");
   expect(skinffd_evaluate_skinned(evaluator, thirteen, 13, NULL, 0, &output) == SKINFFD_ERROR_INVALID_ARGUMENT,
