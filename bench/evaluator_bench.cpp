@@ -211,7 +211,7 @@ void RunCharacter(benchmark::State& state, uint32_t drivers, uint32_t table_keys
     std::vector<float> dp(3 * size_t(V));
     size_t moved = 0;
     for (uint32_t basis = 0; basis < f.deformer->basis_count(); ++basis) {
-      f.deformer->ComputeBasisDeltas(basis, dp);
+      if (!f.deformer->ComputeBasisDeltas(basis, dp).ok()) std::abort();
       for (size_t i = 0; i < dp.size(); i += 3) moved += dp[i] != 0.0f || dp[i + 1] != 0.0f || dp[i + 2] != 0.0f;
     }
     state.counters["moved/basis"] = double(moved) / f.deformer->basis_count() / V;

@@ -443,9 +443,9 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   const std::vector<double> linear_scales = LinearTargetScales(rig, o);
   std::vector<tinygltf::Value> target_values;
   std::vector<float> dp(per_basis), dn(normals ? per_basis : 0), dt(tangents ? per_basis : 0);
-  auto add_target = [&](size_t basis, double scale, const std::string& name, double value) {
+  auto add_target = [&](size_t basis, double scale, const std::string& name, double value) -> Status {
     std::map<std::string, int> target;
-    deformer.ComputeBasisDeltas(uint32_t(basis), dp, dn, dt);
+    SKINFFD_RETURN_IF_ERROR(deformer.ComputeBasisDeltas(uint32_t(basis), dp, dn, dt));
     std::vector<float> scaled(dp.size());
     for (size_t i = 0; i < dp.size(); ++i) scaled[i] = static_cast<float>(scale * double(dp[i]));
     target["POSITION"] = b.AddMorphDeltas(scaled, true, V);
@@ -463,6 +463,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     target_names.emplace_back(name + degrees);
     target_values.emplace_back(value);
     mesh.weights.push_back(0.0);
+    return Status::Ok();
   };
   size_t basis = 0;
   for (size_t d = 0; d < D; ++d) {
@@ -470,10 +471,10 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     const std::string name = joint_name(drv.joint) + ':' + runtime::DriverCoordinateName(drv.coordinate, drv.axis);
     if (drv.model == runtime::DriverModel::kTable) {
       for (uint32_t i = 0; i < drv.key_count; ++i, ++basis)
-        add_target(basis, 1.0, name, double(rig.driver_keys[drv.key_offset + i]));
+        SKINFFD_RETURN_IF_ERROR(add_target(basis, 1.0, name, double(rig.driver_keys[drv.key_offset + i])));
     } else {
-      add_target(basis, linear_scales[d], name, linear_scales[d]);
-      add_target(basis, -linear_scales[d], name, -linear_scales[d]);
+      SKINFFD_RETURN_IF_ERROR(add_target(basis, linear_scales[d], name, linear_scales[d]));
+      SKINFFD_RETURN_IF_ERROR(add_target(basis, -linear_scales[d], name, -linear_scales[d]));
       ++basis;
     }
   }

@@ -71,20 +71,23 @@ struct ArrayRef {
 
 class SectionLayout {
  public:
-  // An empty array takes no room: it is placed where it would start, and
-  // the section's end stays the previous array's (a section ends with the
-  // last bytes it holds).
   ArrayRef Add(size_t bytes) {
     const ArrayRef ref{AlignUp(cursor_), bytes};
-    if (bytes > 0) cursor_ = ref.offset + bytes;
+    cursor_ = ref.offset + bytes;
+    if (bytes > 0) data_end_ = cursor_;
     arrays_.push_back(ref);
     return ref;
   }
+  // The size the writer gives the section: every array at its place, an
+  // empty last one's too (as 1.0 readers require).
   size_t total() const { return cursor_; }
+  // Where its last bytes end: a reader also takes a section cut there.
+  size_t data_end() const { return data_end_; }
   const std::vector<ArrayRef>& arrays() const { return arrays_; }
 
  private:
   size_t cursor_ = kSectionHeaderBytes;
+  size_t data_end_ = kSectionHeaderBytes;
   std::vector<ArrayRef> arrays_;
 };
 
@@ -351,22 +354,25 @@ struct SectionBytes {
   uint32_t Count(int index) const { return GetU32(data + 4 * index); }
   template <typename T>
   std::span<const T> Array(const ArrayRef& ref) const {
-    // In bounds (checked against the layout's total) and aligned (64-byte
-    // section starts and array offsets; the buffer itself is 64-aligned).
+    // In bounds (checked against the layout's data end) and aligned (64-byte
+    // section starts and array offsets; the buffer itself is 64-aligned). An
+    // empty array's place may lie past a section cut at its last bytes.
+    if (ref.bytes == 0) return {};
     return std::span<const T>(reinterpret_cast<const T*>(data + ref.offset), ref.bytes / sizeof(T));
   }
 };
 
 // A section holds its arrays and nothing else: its size runs from the end
-// of its last array to the next multiple of 64 (padded or not), and every
-// byte no array holds, between the arrays and after the last, is zero.
+// of its last bytes to the next multiple of 64 (the writer's size, an empty
+// last array's place included, or less), and every byte no array holds,
+// between the arrays and after the last, is zero.
 Status CheckFits(const char* what, const SectionLayout& layout, const SectionBytes& s) {
-  if (s.size < layout.total())
+  if (s.size < layout.data_end())
     return Status::Error(std::string(what) + " section is " + std::to_string(s.size) + " bytes, its counts need " +
-                         std::to_string(layout.total()));
-  if (s.size > AlignUp(layout.total()))
+                         std::to_string(layout.data_end()));
+  if (s.size > AlignUp(layout.data_end()))
     return Status::Error(std::string(what) + " section is " + std::to_string(s.size) + " bytes, its counts fill " +
-                         std::to_string(layout.total()) + ": bytes after its arrays");
+                         std::to_string(layout.data_end()) + ": bytes after its arrays");
   auto zero = [&](size_t begin, size_t end) {
     return std::all_of(s.data + begin, s.data + end, [](std::byte b) { return b == std::byte{0}; });
   };

@@ -103,12 +103,19 @@ Status Deformer::Create(const Rig& rig, std::unique_ptr<Deformer>* out, const De
   return Status::Ok();
 }
 
-void Deformer::ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals,
-                                  std::span<float> tangents) const {
+Status Deformer::ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals,
+                                    std::span<float> tangents) const {
+  const size_t per_basis = 3 * size_t(vertex_count());
+  if (f >= basis_count_)
+    return Status::Error("basis function " + std::to_string(f) + " of " + std::to_string(basis_count_));
+  if (positions.size() != per_basis || (!normals.empty() && normals.size() != per_basis) ||
+      (!tangents.empty() && tangents.size() != per_basis))
+    return Status::Error("basis deltas need arrays of 3V = " + std::to_string(per_basis) + " floats (or empty)");
   uint32_t driver = 0;
   while (f >= DriverBasisCount(rig_.drivers[driver])) f -= DriverBasisCount(rig_.drivers[driver++]);
   ComputeCorrectiveDeltas(rig_, driver, f, positions, has_normals() ? normals : std::span<float>(),
                           has_tangents() ? tangents : std::span<float>());
+  return Status::Ok();
 }
 
 Status Deformer::Repack(size_t max_delta_bytes) {
@@ -183,12 +190,12 @@ Status Deformer::Repack(size_t max_delta_bytes) {
   float largest[3] = {0, 0, 0};
   const size_t value_bytes = half ? sizeof(uint16_t) : sizeof(float);
   auto too_large = [&](size_t entries) {
-    return Status::Error("the rig's corrective deltas need more than " + std::to_string(entries) + " entries of " +
+    return Status::Error("the rig's corrective deltas need at least " + std::to_string(entries) + " entries of " +
                          std::to_string(entry_values) + " floats, beyond the Deformer's limit of " +
                          std::to_string(max_delta_bytes >> 20) + " MiB (DeformerOptions::max_delta_bytes)");
   };
   for (size_t f = 0; f < D; ++f) {
-    ComputeBasisDeltas(uint32_t(f), dp, dn, dt);
+    SKINFFD_RETURN_IF_ERROR(ComputeBasisDeltas(uint32_t(f), dp, dn, dt));
     // The bounds ValidateRig enforces keep these finite; a rig that still
     // overflows is refused here rather than evaluated to NaN every frame.
     for (const std::vector<float>* deltas : {&dp, &dn, &dt})
@@ -271,6 +278,8 @@ Status Deformer::Repack(size_t max_delta_bytes) {
       entries += blocks * DriverBasisCount(drv);
     }
     if (entries > max_delta_bytes / (entry_values * value_bytes)) return too_large(entries);
+    if (half) block_deltas_half_.reserve(entries * entry_values);
+    else block_deltas_.reserve(entries * entry_values);
   }
   // Linear drivers' entries block by block, inline; a table driver's
   // groups hold for now their rank among the driver's blocks.

@@ -100,9 +100,11 @@ enum class DeltaPrecision : uint8_t {
 
 struct DeformerOptions {
   DeltaPrecision deltas = DeltaPrecision::kFloat;
-  // Create refuses a rig whose sparse corrective deltas would take more
-  // (a small file can ask for terabytes: a million vertices under 1,024
-  // table drivers of 64 keys), rather than run out of memory.
+  // Create refuses a rig whose sparse corrective deltas, as kept, would
+  // take more (a small file can ask for terabytes: a million vertices under
+  // 1,024 table drivers of 64 keys), rather than run out of memory. While
+  // it builds them it holds up to about three times that (their floats,
+  // staged, beside the copy it keeps).
   size_t max_delta_bytes = size_t(4) << 30;
 };
 
@@ -127,10 +129,10 @@ class Deformer {
   // (element 3v + c), and 3V normals and tangents when the rig has them
   // (an empty span skips one). Computed on demand from the lattice
   // (ComputeCorrectiveDeltas), for the exporter and tests: the Deformer
-  // keeps only the kernel's sparse blocks. Cost O(V * control points per
-  // vertex).
-  void ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals = {},
-                          std::span<float> tangents = {}) const;
+  // keeps only the kernel's sparse blocks. An f out of range or an array of
+  // another size is an error. Cost O(V * control points per vertex).
+  Status ComputeBasisDeltas(uint32_t f, std::span<float> positions, std::span<float> normals = {},
+                            std::span<float> tangents = {}) const;
 
   // Bytes the Evaluator's kernel reads per vertex per frame, averaged over
   // the vertices: positions, normals, joints, weights, and each block's

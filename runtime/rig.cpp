@@ -25,25 +25,22 @@ bool AllFinite(std::span<const Affine3f> values) {
   return true;
 }
 
-// The largest factor by which the linear part of `a` stretches a vector
-// (its spectral norm): 1 for a rotation. Power iteration on A^T A from a
-// start no rotation or axis scale is orthogonal to the top direction of;
-// converges from below, so the result is padded by 1e-6 relative.
-double SpectralNorm(const Affine3f& a) {
-  double ata[3][3] = {};
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c)
-      for (int k = 0; k < 3; ++k) ata[r][c] += double(a.m[k][r]) * double(a.m[k][c]);
-  double v[3] = {1.0, 0.7548776662, 0.5698402910}, lambda = 0;
-  for (int iteration = 0; iteration < 64; ++iteration) {
-    double w[3] = {};
-    for (int r = 0; r < 3; ++r) w[r] = ata[r][0] * v[0] + ata[r][1] * v[1] + ata[r][2] * v[2];
-    const double n = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-    if (!(n > 0)) return 0;
-    lambda = n / std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    for (int r = 0; r < 3; ++r) v[r] = w[r] / n;
+// A bound on the largest factor by which the linear part A of `a`
+// stretches a vector (its spectral norm): ||A||_2^2 = rho(A^T A) <=
+// ||A^T A||_inf, the largest row sum of |A^T A|. Exact for a rotation (1)
+// or a rotation times a uniform scale.
+double StretchBound(const Affine3f& a) {
+  double largest = 0;
+  for (int r = 0; r < 3; ++r) {
+    double row = 0;
+    for (int c = 0; c < 3; ++c) {
+      double ata = 0;
+      for (int k = 0; k < 3; ++k) ata += double(a.m[k][r]) * double(a.m[k][c]);
+      row += std::abs(ata);
+    }
+    largest = std::max(largest, row);
   }
-  return std::sqrt(lambda) * (1 + 1e-6);
+  return std::sqrt(largest);
 }
 
 Status CheckSize(const char* what, size_t actual, size_t expected) {
@@ -81,7 +78,7 @@ Status ValidateSkeleton(const Skeleton& s) {
     for (int c = 0; c < 3; ++c) largest = std::max(largest, double(std::abs(s.rest_scales[3 * j + c])));
     if (largest > kMaxRestScale)
       return Status::Error("joint " + std::to_string(j) + " rest scale is beyond " + std::to_string(int(kMaxRestScale)));
-    chain[j] = largest * SpectralNorm(s.parent_offsets[j]) * (s.parents[j] < 0 ? 1.0 : chain[size_t(s.parents[j])]);
+    chain[j] = largest * StretchBound(s.parent_offsets[j]) * (s.parents[j] < 0 ? 1.0 : chain[size_t(s.parents[j])]);
     if (chain[j] > kMaxChainScale)
       return Status::Error("joint " + std::to_string(j) +
                            ": its chain's rest scales and parent offsets multiply to beyond 1e6");

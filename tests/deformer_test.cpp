@@ -1016,6 +1016,22 @@ TEST(Deformer, StridedOutputMatchesPacked) {
     }
 }
 
+// ComputeBasisDeltas checks what it is given: a basis function past the
+// last, arrays of another size than 3V (an empty one skips its attribute).
+TEST(Deformer, BasisDeltasCheckTheirArguments) {
+  const testing::TestRig rig = testing::MakeSyntheticRig({});
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  const size_t per_basis = 3 * size_t(rig.vertex_count);
+  std::vector<float> dp(per_basis), dn(per_basis), short_array(per_basis - 1);
+  EXPECT_TRUE(deformer->ComputeBasisDeltas(deformer->basis_count() - 1, dp, dn).ok());
+  EXPECT_TRUE(deformer->ComputeBasisDeltas(0, dp).ok());
+  EXPECT_NE(deformer->ComputeBasisDeltas(deformer->basis_count(), dp).message().find("basis function"),
+            std::string::npos);
+  EXPECT_NE(deformer->ComputeBasisDeltas(0, short_array).message().find("3V"), std::string::npos);
+  EXPECT_NE(deformer->ComputeBasisDeltas(0, dp, short_array).message().find("3V"), std::string::npos);
+}
+
 // Create refuses a rig whose sparse deltas would pass DeformerOptions::
 // max_delta_bytes, counted as stored (a table group's every key, zero ones
 // included), and takes one that fits exactly.
@@ -1048,7 +1064,7 @@ TEST(Deformer, DeltaMemoryLimitIsEnforced) {
     // Refused while the deltas are computed, not after: at a limit of one
     // entry, the second non-zero entry stops it.
     const Status early = Deformer::Create(rig.view(), &over, {precision, 6 * kernel::kBlock * value_bytes});
-    EXPECT_NE(early.message().find("more than 2 entries"), std::string::npos) << early.message();
+    EXPECT_NE(early.message().find("at least 2 entries"), std::string::npos) << early.message();
   }
 }
 
@@ -1138,7 +1154,7 @@ TEST(Deformer, ARotationPlusFullTurnsGivesTheSameShape) {
     // The drivers are active: the corrections are not zero.
     std::vector<float> dp(3 * size_t(rig.vertex_count));
     for (uint32_t f = 0; f < deformer->basis_count(); ++f) {
-      deformer->ComputeBasisDeltas(f, dp);
+      ASSERT_TRUE(deformer->ComputeBasisDeltas(f, dp).ok());
       for (float a : dp) largest_correction = std::max(largest_correction, double(std::abs(a)));
     }
     EXPECT_GT(largest_correction, 1e-3);

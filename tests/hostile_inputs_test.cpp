@@ -400,8 +400,9 @@ TEST_F(Hostile, RigNonFiniteValuesAnywhere) {
 
 // A section holds its arrays and zeros: a non-zero padding byte, or bytes
 // after its last array beyond the next multiple of 64, are refused (behind
-// valid checksums); the last array padded to 64 or not is accepted (the
-// earlier writer padded a last empty array's place, this one does not).
+// valid checksums); a section cut at its last bytes, before the place of an
+// empty last array (which the writer keeps, as 1.0 readers require), or
+// padded to 64, is accepted.
 TEST_F(Hostile, RigSectionsHoldTheirArraysAndZeroPaddingOnly) {
   const std::string bytes = SerializeSynthetic();  // 5 joints: parents take 20 bytes of a 64-byte slot
   RigFile file;
@@ -432,6 +433,31 @@ TEST_F(Hostile, RigSectionsHoldTheirArraysAndZeroPaddingOnly) {
   EXPECT_TRUE(LoadRig(grown(to_64, '\0'), &file).ok()) << "padded to 64, as the writer before did";
   ExpectError(LoadRig(grown(to_64, 'J')), {sections[last].tag + " section's padding is not zero"});
   ExpectError(LoadRig(grown(to_64 + 64, '\0')), {sections[last].tag + " section is", "bytes after its arrays"});
+  // GEOM without normals: the writer gives it the empty normals' place (a
+  // multiple of 64); cut to its positions' end it loads the same.
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
+  rig.rest_normals.clear();
+  std::string plain;
+  ASSERT_TRUE(SerializeRig(rig.view(), rig.extras, &plain).ok());
+  size_t geom = 0;
+  const size_t geom_offset = SectionOffset(plain, "GEOM", &geom);
+  uint64_t geom_size = 0;
+  std::memcpy(&geom_size, &plain[64 + 32 * geom + 16], 8);
+  const uint64_t positions_end = 64 + 12 * uint64_t(rig.vertex_count);
+  ASSERT_EQ(geom_size, (positions_end + 63) / 64 * 64) << "the writer pads to the empty normals' place";
+  ASSERT_LT(positions_end, geom_size);
+  std::string cut = plain;
+  std::memcpy(&cut[64 + 32 * geom + 16], &positions_end, 8);
+  const uint32_t crc = Crc32(&cut[geom_offset], positions_end);
+  std::memcpy(&cut[64 + 32 * geom + 24], &crc, 4);
+  FixHeaderChecksums(cut);
+  RigFile padded_file, cut_file;
+  ASSERT_TRUE(LoadRig(plain, &padded_file).ok());
+  const Status cut_status = LoadRig(cut, &cut_file);
+  ASSERT_TRUE(cut_status.ok()) << cut_status.message();
+  EXPECT_TRUE(cut_file.rig().rest_normals.empty());
+  EXPECT_TRUE(std::equal(cut_file.rig().rest_positions.begin(), cut_file.rig().rest_positions.end(),
+                         padded_file.rig().rest_positions.begin(), padded_file.rig().rest_positions.end()));
 }
 
 TEST_F(Hostile, RigJointIndicesOutOfRange) {
@@ -1077,6 +1103,14 @@ TEST_F(Hostile, OutputsNeverReplaceInputs) {
   ExpectCliError(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + Path("out")),
                  "twist_000.obj", "is not an OBJ file");
   EXPECT_EQ(ReadBack(script), "#!/bin/sh\necho keep me\n");
+  // A file whose first 4 KiB hold no whole line is no OBJ either.
+  fs::remove(script);
+  const std::string one_line = Write("out/twist_015.obj", std::string(10000, 'a') + "\n");
+  ExpectCliError(RunCli("eval " + set.rig + " --examples " + set.manifest + " --out-dir " + Path("out")),
+                 "twist_015.obj", "is not an OBJ file");
+  EXPECT_EQ(ReadBack(one_line), std::string(10000, 'a') + "\n");
+  fs::remove(one_line);
+  Write("out/twist_000.obj", "#!/bin/sh\necho keep me\n");
   EXPECT_EQ(DirectoryEntries("out"), std::vector<std::string>{"twist_000.obj"});
   const std::string svg = Write("chart.html", "<svg xmlns=\"http://www.w3.org/2000/svg\"></svg>\n");
   ExpectCliError(RunCli("fit " + set.manifest + " -o " + Path("new.rig") + " --ffd-solver none --report-html " + svg),

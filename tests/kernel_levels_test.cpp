@@ -218,7 +218,7 @@ TEST(KernelLevels, HalfDeltasStayWithinTheirBound) {
                                     a.data());
       for (float activation : a) {
         std::vector<float> dp(3 * size_t(V));
-        exact->ComputeBasisDeltas(f, dp);
+        ASSERT_TRUE(exact->ComputeBasisDeltas(f, dp).ok());
         for (uint32_t v = 0; v < V; ++v) {
           double largest = 0;
           for (int c = 0; c < 3; ++c) largest = std::max(largest, double(std::abs(dp[3 * v + c])));

@@ -317,7 +317,7 @@ TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
   runtime::Evaluator(*deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{with, 3, {}, 3});
   runtime::Evaluator(*lbs_deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{without, 3, {}, 3});
   std::vector<float> deltas(3 * size_t(V));
-  deformer->ComputeBasisDeltas(0, deltas);
+  ASSERT_TRUE(deformer->ComputeBasisDeltas(0, deltas).ok());
   uint32_t outside = 0, moved_inside = 0;
   for (uint32_t v = 0; v < V; ++v) {
     bool touched = false;

@@ -288,7 +288,7 @@ Status CheckOverwrite(const std::string& output, const std::string& kind, bool f
                                                           "mtllib", "usemtl"};
     for (size_t begin = 0; begin < head.size();) {
       const size_t end = std::min(head.find('\n', begin), head.size());
-      if (end == head.size() && !whole_file) break;  // a line cut by the 4 KiB read
+      if (end == head.size() && !whole_file) return begin > 0;  // a line cut by the read: judged by those before
       std::string_view line = std::string_view(head).substr(begin, end - begin);
       begin = end + 1;
       const size_t start = line.find_first_not_of(" \t\r");

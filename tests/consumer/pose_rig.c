@@ -156,6 +156,7 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
   float* positions = calloc(3 * (size_t)vertices, sizeof(float));
   float* rotations = calloc(4 * (size_t)joints, sizeof(float));
   float value = 12345.0f, normals[3] = {7.0f, 7.0f, 7.0f};
+  float first[3];
   size_t i;
   int same = 1;
   if (in == NULL || positions == NULL || rotations == NULL || fseek(in, 0, SEEK_END) != 0 || (size = ftell(in)) <= 0)
@@ -186,6 +187,7 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
              isfinite(value), "unit quaternions give a driver value");
 
   output = PositionsOutput(positions, vertices);
+  memcpy(first, positions, sizeof first); /* the memory rig's mesh, or zeros */
   output.normals = normals;
   output.normal_floats = 0;
   output.normal_stride = 3;
@@ -197,7 +199,7 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
              SKINFFD_ERROR_INVALID_ARGUMENT, "a stride whose extent wraps around");
   expect(strstr(skinffd_last_error(), "too large") != NULL, "the message says why");
-  expect(normals[0] == 7.0f, "refused calls write nothing");
+  expect(normals[0] == 7.0f && memcmp(first, positions, sizeof first) == 0, "refused calls write nothing");
   free(positions);
   free(rotations);
 }

@@ -166,12 +166,14 @@ class TwistArm(unittest.TestCase):
         # Evaluator with the GIL released).
         import threading
         euler = self.euler_poses()
-        poses = [np.repeat(euler[i:i + 1], 40, axis=0) for i in (1, 4)]
+        poses = [np.repeat(euler[i:i + 1], 200, axis=0) for i in (1, 4)]
         expected = [self.rig.evaluate(p) for p in poses]
         results, errors = {}, []
+        start = threading.Barrier(2)
 
         def work(i):
             try:
+                start.wait()  # both begin together, so their evaluations overlap
                 for _ in range(10):
                     results.setdefault(i, []).append(self.rig.evaluate(poses[i]))
             except Exception as e:  # noqa: BLE001, reported below
