@@ -165,7 +165,8 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   result.rig.extras.report_json =
       FitReportJson(set, options, result, ReportTimings::kOmit);
   // Everything the outputs hold is made before the first is written, so a
-  // failure leaves every existing output as it was.
+  // failure while making them leaves every existing output as it was (a
+  // write that then fails, disk full, leaves those before it written).
   std::string html;
   if (!args.report_html.empty()) {
     // The per-pose bars are the rig as written, evaluated by the runtime.
