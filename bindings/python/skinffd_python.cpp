@@ -28,6 +28,21 @@ namespace {
 
 using FloatArray = py::array_t<float, py::array::c_style | py::array::forcecast>;
 
+// A pose array as float32: any real dtype (floats, integers) converts; a
+// complex, bool or object array is refused rather than silently cast.
+FloatArray AsFloats(const py::array& a, const char* what) {
+  const char kind = a.dtype().kind();
+  if (kind != 'f' && kind != 'i' && kind != 'u')
+    throw py::value_error(std::string(what) + ": dtype " + py::str(a.dtype()).cast<std::string>() +
+                          " is not a real number type (float or integer)");
+  return FloatArray::ensure(a);
+}
+
+std::optional<FloatArray> AsFloats(const std::optional<py::array>& a, const char* what) {
+  if (!a) return std::nullopt;
+  return AsFloats(*a, what);
+}
+
 py::object JsonToPython(const std::string& json) {
   if (json.empty()) return py::none();
   return py::module_::import("json").attr("loads")(json);
@@ -50,7 +65,10 @@ class PyRig {
     return std::make_unique<PyRig>(std::move(file), half_deltas);
   }
 
-  static std::unique_ptr<PyRig> FromBytes(const py::bytes& bytes, bool half_deltas) {
+  // `data`: bytes, or anything bytes() takes (bytearray, memoryview).
+  static std::unique_ptr<PyRig> FromBytes(const py::object& data, bool half_deltas) {
+    const py::bytes bytes = py::isinstance<py::bytes>(data) ? data.cast<py::bytes>()
+                                                             : py::module_::import("builtins").attr("bytes")(data).cast<py::bytes>();
     const std::string_view view = bytes;
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::LoadFromMemory(
@@ -221,7 +239,7 @@ PYBIND11_MODULE(skinffd, m) {
            "Load and validate a rig file; half_deltas stores the corrective deltas as binary16 halves (half the "
            "FFD's bytes a frame, each delta within 2^-11 of its float)")
       .def_static("from_bytes", &PyRig::FromBytes, py::arg("data"), py::arg("half_deltas") = false,
-                  "Load a rig file's bytes")
+                  "Load a rig file's bytes (bytes, bytearray or memoryview)")
       .def_property_readonly("half_deltas", &PyRig::half_deltas)
       .def_property_readonly("vertex_count", [](const PyRig& r) { return r.rig().vertex_count; })
       .def_property_readonly("joint_count", [](const PyRig& r) { return r.rig().skeleton.joint_count; })
@@ -268,16 +286,16 @@ PYBIND11_MODULE(skinffd, m) {
                              "The fit report embedded in the file, as a dict (None if absent)")
       .def(
           "evaluate",
-          [](PyRig& r, const FloatArray& euler, const std::optional<FloatArray>& translations, bool normals) {
-            return r.Evaluate(euler, translations, normals, false);
+          [](PyRig& r, const py::array& euler, const std::optional<py::array>& translations, bool normals) {
+            return r.Evaluate(AsFloats(euler, "euler"), AsFloats(translations, "translations"), normals, false);
           },
           py::arg("euler"), py::arg("translations") = py::none(), py::arg("normals") = false,
           "Positions (..., V, 3) for poses (..., J, 3) of Euler angles in radians relative to rest (XYZ: R_rest "
           "Rz Ry Rx); optional local translations (..., J, 3); with normals=True, (positions, normals)")
       .def(
           "evaluate_quaternion",
-          [](PyRig& r, const FloatArray& rotations, const std::optional<FloatArray>& translations, bool normals) {
-            return r.Evaluate(rotations, translations, normals, true);
+          [](PyRig& r, const py::array& rotations, const std::optional<py::array>& translations, bool normals) {
+            return r.Evaluate(AsFloats(rotations, "rotations"), AsFloats(translations, "translations"), normals, true);
           },
           py::arg("rotations"), py::arg("translations") = py::none(), py::arg("normals") = false,
           "As evaluate, for absolute local rotations (..., J, 4), unit quaternions x, y, z, w");

@@ -144,6 +144,27 @@ class TwistArm(unittest.TestCase):
         with self.assertRaisesRegex(ValueError, "help: not a fit option"):
             skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), help=True)
 
+    def test_arrays_of_real_numbers_only(self):
+        # Floats of any width and integers convert; complex, bool and object
+        # arrays are refused (they had been cast silently, complex losing its
+        # imaginary part). Rig files load from bytes, bytearray and memoryview.
+        euler = self.euler_poses()
+        expected = self.rig.evaluate(euler)
+        np.testing.assert_array_equal(self.rig.evaluate(euler.astype(np.float64)), expected)
+        np.testing.assert_array_equal(self.rig.evaluate(np.zeros(euler.shape, np.int32)),
+                                      self.rig.evaluate(np.zeros(euler.shape, np.float32)))
+        for bad in (euler.astype(np.complex64), np.zeros(euler.shape, bool), euler.astype(object)):
+            with self.assertRaisesRegex(ValueError, "euler: dtype .* is not a real number type"):
+                self.rig.evaluate(bad)
+        with self.assertRaisesRegex(ValueError, "translations: dtype"):
+            self.rig.evaluate(euler, translations=np.zeros(euler.shape, np.complex128))
+        with open(self.rig_path, "rb") as f:
+            data = f.read()
+        for source in (data, bytearray(data), memoryview(data)):
+            np.testing.assert_array_equal(skinffd.Rig.from_bytes(source).evaluate(euler), expected)
+        with self.assertRaises(TypeError):
+            skinffd.Rig.from_bytes(3.5)
+
     def test_program_options_threads_and_force(self):
         # A text file where the rig goes is replaced only with force=True;
         # threads=1 is taken as the command line takes --threads 1.
