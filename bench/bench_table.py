@@ -10,9 +10,11 @@ B/vertex. Both references run in the same binary on the same machine, so no
 ratio mixes machines. For V >= 1M: "x36GB" is the fraction of the
 issue's machine's 36 GB/s, and "x mem" the bytes per second moved as a
 fraction of Memory/copy's, a one-thread streaming copy on this machine (above
-1 with 2 threads, or where the data sits in cache). "x LBS", on rows with
-correctives (Character, FittedRig): the time per frame over the same rig's
-LBS alone (its drivers:0 row) in the same run. Standard library only.
+1 with 2 threads, or where the data sits in cache). "x base": on rows with
+correctives (Character, FittedRig), the time per frame over the same rig's
+LBS alone (its drivers:0 row); on Tangents rows with tangents, the time over
+the same rig's positions + normals (its tangents:0 row); both in the same
+run. Standard library only.
 """
 import json
 import re
@@ -40,7 +42,7 @@ def main(path):
     for name, bw in mem.items():
         print(f"# {name}: {bw / 1e9:.1f} GB/s")
     head = (f"{'benchmark':68} {'Mvert/s':>9} {'x ref':>7} {'x AoS':>6} {'B/vert':>7} "
-            f"{'x36GB':>6} {'x mem':>6} {'x LBS':>6}")
+            f"{'x36GB':>6} {'x mem':>6} {'x base':>6}")
     print(head)
     print("-" * len(head))
     for name, b in med.items():
@@ -58,13 +60,18 @@ def main(path):
         own = f"{'':6}"
         if big and copy_bw:
             own = f"{vps * b['B/vertex'] / copy_bw:6.2f}"
-        # Rows with correctives: time over the same rig's LBS alone (the
-        # drivers:0 row of the same group, level and threads).
-        lbs = f"{'':6}"
-        base = med.get(re.sub(r"/drivers:\d+(/tables:\d+)?(/float|/half)?/", "/drivers:0/", name))
-        if "/drivers:" in name and "/drivers:0/" not in name and base:
-            lbs = f"{base['vertices/s'] / vps:6.2f}"
-        print(f"{name:68} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram} {own} {lbs}")
+        # Time over the row's base in the same group, level and threads:
+        # with correctives, LBS alone (drivers:0); with tangents, positions
+        # + normals (tangents:0).
+        over = f"{'':6}"
+        base = None
+        if "/drivers:" in name and "/drivers:0/" not in name:
+            base = med.get(re.sub(r"/drivers:\d+(/tables:\d+)?(/float|/half)?/", "/drivers:0/", name))
+        elif "/tangents:1/" in name:
+            base = med.get(name.replace("/tangents:1/", "/tangents:0/"))
+        if base:
+            over = f"{base['vertices/s'] / vps:6.2f}"
+        print(f"{name:68} {vps / 1e6:9.1f} {ratio} {ozz} {b['B/vertex']:7.0f} {dram} {own} {over}")
 
 
 if __name__ == "__main__":

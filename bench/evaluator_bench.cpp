@@ -787,8 +787,11 @@ void RegisterAll() {
     }
   // Tangents' cost: one rig with tangents, positions + normals with and
   // without tangent output, at each level, LBS alone and with one driver.
-  // At 16k vertices the data stays in L2, at 100k it streams from L3.
-  for (uint32_t V : {16384u, 100000u})
+  // The tangent rows read and write 76 B a vertex (36 without tangents),
+  // plus the write-allocate reads of cached stores: at 8k vertices (0.6
+  // MB) every row's data stays in a 1 MiB L2, at 16k (1.2 MB) the tangent
+  // rows' does not, at 100k everything streams from L3.
+  for (uint32_t V : {8192u, 16384u, 100000u})
     for (uint32_t D : {0u, 1u})
       for (bool tangents : {false, true})
         for (SimdLevel L : levels)

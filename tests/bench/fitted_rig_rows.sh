@@ -53,7 +53,7 @@ for name in medians:
         continue
     line = next((l for l in table if l.split() and l.split()[0] == name), None)
     if line is None or not re.search(r"\s\d+\.\d\d$", line):
-        failed.append(f"bench_table.py gives no x LBS ratio for {name}: {line!r}")
+        failed.append(f"bench_table.py gives no x base ratio for {name}: {line!r}")
 if failed:
     sys.exit("\n".join(failed))
 print(f"FittedRig rows of {stem}: {len(medians)} ran, {len(errors)} skipped (levels this CPU lacks)")
