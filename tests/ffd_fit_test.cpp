@@ -279,6 +279,105 @@ TEST(FfdFit, BandOrderedBlocksSolveAsTheDenseReference) {
   }
 }
 
+// The regularised objective written out from FfdRegularization's
+// definitions (ffd_fit.h), not from the assembly: the squared error
+// (Objective), plus ridge * |c|^2, smoothness * the first differences along
+// every lattice edge, per basis function and axis, and key smoothness * the
+// second divided differences across each table's consecutive keys (times the
+// mean key spacing squared), each weight scaled by the data term's mean
+// diagonal over its own term's (data_scale, smooth_scale, key_scale). The
+// solve must be its minimum: J is a quadratic, so along any direction d the
+// central differences give the slope g.d and curvature d'Hd exactly (up to
+// rounding), and the most J could fall along d, (g.d)^2 / 2d'Hd, must be
+// rounding noise. A term assembled on the wrong entries minimises another
+// quadratic, and some direction shows it.
+TEST(FfdFit, SolveMinimisesTheRegularisedObjectiveWrittenOut) {
+  testing::SyntheticRigOptions o = TwoTablesOnABSplineLattice();
+  o.table_keys = {-0.5f, 0.0f, 0.3f, 0.9f};  // uneven spacing: the divided differences' weights matter
+  const BakedRig truth = testing::MakeSyntheticBakedRig(o);
+  const auto examples = ExamplesFromRig(truth, 8);
+  FfdProblem problem;
+  ASSERT_TRUE(
+      FfdProblem::Build(truth, truth.lattices[0], truth.drivers, truth.driver_keys, examples, 7, &problem).ok());
+  FfdNormalEquations normal;
+  ASSERT_TRUE(problem.Assemble({}, true, &normal).ok());
+  const FfdRegularization r{1e-2, 1e-1, 1e-1};
+  std::vector<double> c;
+  ASSERT_TRUE(normal.Solve(r, &c).ok());
+  ASSERT_GT(normal.smooth_scale(), 0.0);
+  ASSERT_GT(normal.key_scale(), 0.0);
+
+  const runtime::Lattice& lattice = truth.lattices[0];
+  const uint32_t n[3] = {runtime::ControlPointsAlong(lattice, 0), runtime::ControlPointsAlong(lattice, 1),
+                         runtime::ControlPointsAlong(lattice, 2)};
+  const uint32_t P = n[0] * n[1] * n[2];
+  const double ridge = r.ridge * normal.data_scale();
+  const double smooth = r.smoothness * normal.data_scale() / normal.smooth_scale();
+  const double key = r.key_smoothness * normal.data_scale() / normal.key_scale();
+  auto J = [&](const std::vector<double>& x) {
+    double sum_sq = 0, edges = 0, keys = 0;
+    for (double v : x) sum_sq += v * v;
+    const size_t F = x.size() / (3 * size_t(P));
+    for (size_t f = 0; f < F; ++f)
+      for (uint32_t k = 0; k < n[2]; ++k)
+        for (uint32_t j = 0; j < n[1]; ++j)
+          for (uint32_t i = 0; i < n[0]; ++i) {
+            const size_t p = f * P + i + n[0] * (j + n[1] * k);
+            const size_t next[3] = {i + 1 < n[0] ? p + 1 : p, j + 1 < n[1] ? p + n[0] : p,
+                                    k + 1 < n[2] ? p + size_t(n[0]) * n[1] : p};
+            for (size_t q : next)
+              for (int a = 0; a < 3; ++a) edges += std::pow(x[3 * p + a] - x[3 * q + a], 2);
+          }
+    size_t first = 0;
+    for (const runtime::Driver& d : truth.drivers) {
+      const uint32_t count = runtime::DriverBasisCount(d);
+      const float* t = &truth.driver_keys[d.key_offset];
+      const double h = (double(t[count - 1]) - t[0]) / (count - 1);
+      for (uint32_t b = 1; b + 1 < count; ++b) {
+        const double h1 = double(t[b]) - t[b - 1], h2 = double(t[b + 1]) - t[b];
+        for (uint32_t k = 0; k < 3 * P; ++k) {
+          const double before = x[(first + b - 1) * 3 * P + k], here = x[(first + b) * 3 * P + k],
+                       after = x[(first + b + 1) * 3 * P + k];
+          // The second divided difference, 2 [(after - here)/h2 - (here - before)/h1] / (h1 + h2).
+          const double second = 2 * ((after - here) / h2 - (here - before) / h1) / (h1 + h2);
+          keys += std::pow(h * h * second, 2);
+        }
+      }
+      first += count;
+    }
+    EXPECT_EQ(first, F);
+    return problem.Objective(x) + ridge * sum_sq + smooth * edges + key * keys;
+  };
+
+  const std::vector<uint32_t>& free = problem.free_coefficients();
+  ASSERT_GT(free.size(), 100u);
+  const double at_minimum = J(c);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> gauss;
+  double largest_c = 0;
+  for (double v : c) largest_c = std::max(largest_c, std::abs(v));
+  double worst = 0;
+  for (int trial = 0; trial < 80; ++trial) {
+    // Random directions over the free coefficients, then single ones.
+    std::vector<double> d(c.size(), 0.0);
+    if (trial < 40) {
+      for (uint32_t i : free) d[i] = gauss(rng);
+    } else {
+      d[free[std::uniform_int_distribution<size_t>(0, free.size() - 1)(rng)]] = 1;
+    }
+    double norm = 0;
+    for (double v : d) norm += v * v;
+    for (double& v : d) v *= largest_c / std::sqrt(norm);
+    std::vector<double> plus = c, minus = c;
+    for (size_t i = 0; i < c.size(); ++i) plus[i] += d[i], minus[i] -= d[i];
+    const double jp = J(plus), jm = J(minus);
+    const double slope = (jp - jm) / 2, curvature = jp + jm - 2 * at_minimum;
+    ASSERT_GT(curvature, 0);  // the ridge makes J strictly convex
+    worst = std::max(worst, slope * slope / (2 * curvature) / at_minimum);
+  }
+  EXPECT_LT(worst, 1e-10) << "J at the solve can fall by this fraction along some direction";
+}
+
 // A refinement round's path: the problem rebuilt for new weights on the
 // last one's lattice support (Build from `same_lattice`) and assembled into
 // the last one's equations, which keeps their patterns, orders and symbolic

@@ -931,6 +931,7 @@ TEST(GltfExport, ErrorMapIsTheFitsPerVertexError) {
   EXPECT_LT(color[3 * bottom + 1], 0.05);
 
   // eval's colours: sRGB, one range over all poses, #fde725 at the largest distance.
+  int largest_seen = 0;
   for (const formats::Example& ex : set.examples) {
     std::ifstream obj(dir / ("map/" + ex.name + ".obj"));
     std::string line;
@@ -948,12 +949,14 @@ TEST(GltfExport, ErrorMapIsTheFitsPerVertexError) {
           EXPECT_NEAR(rgb[0], 0xfd / 255.0, 1e-4);
           EXPECT_NEAR(rgb[1], 0xe7 / 255.0, 1e-4);
           EXPECT_NEAR(rgb[2], 0x25 / 255.0, 1e-4);
+          ++largest_seen;
         }
       }
       ++v;
     }
     EXPECT_EQ(v, V) << ex.name;
   }
+  EXPECT_EQ(largest_seen, 1);  // the largest distance is one pose's, and its colour was checked
   r = RunCli("export " + (dir / "arm.rig") + " -o " + (dir / "nomap.glb") + " --error-map");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("--examples"), std::string::npos) << r.output;

@@ -1501,7 +1501,7 @@ TEST_F(Hostile, InspectRefusesANonRigWithoutReadingIt) {
 
 TEST_F(Hostile, FuzzRegressions) {
   size_t inputs = 0;
-  if (!fs::exists(kHostileData)) GTEST_SKIP() << "no " << kHostileData;
+  ASSERT_TRUE(fs::is_directory(kHostileData)) << kHostileData << " is committed with the tests";
   for (const auto& target : fs::directory_iterator(kHostileData)) {
     if (!target.is_directory()) continue;
     const std::string name = target.path().filename().string();
@@ -1544,6 +1544,7 @@ TEST_F(Hostile, FuzzRegressions) {
       }
     }
   }
+  EXPECT_GT(inputs, 0u);
   std::printf("%zu fuzzing regression inputs\n", inputs);
 }
 

@@ -136,13 +136,16 @@ TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
   const StageReport* exact = FindStage(*defaults, "FFD exact");
   ASSERT_NE(exact, nullptr);
   double previous = exact->example_rmse;
+  int kept = 0;
   for (const StageReport& s : defaults->stages) {
     if (s.name.rfind("refine round", 0) != 0) continue;
     if (s.note.find("not kept") == std::string::npos) {
       EXPECT_LT(s.example_rmse, previous) << s.name;
       previous = s.example_rmse;
+      ++kept;
     }
   }
+  EXPECT_GE(kept, 1);  // else the loop above checked nothing
   // The rig written is the best stage's, never worse than the exact solve.
   const StageReport* chosen = FindStage(*defaults, defaults->chosen_stage);
   ASSERT_NE(chosen, nullptr);
@@ -434,6 +437,7 @@ TEST(BendArm, RefinementChoosesByExampleErrorUnlessTheHoldoutValidates) {
   std::string last_kept;
   for (const StageReport& r : refinement.rounds)
     if (r.note.find("not kept") == std::string::npos) last_kept = r.name;
+  ASSERT_FALSE(last_kept.empty());  // a round kept, so the rule had a choice to make
   EXPECT_EQ(refinement.chosen_stage, last_kept);
 }
 
@@ -580,6 +584,7 @@ TEST_F(Cli, VersionLateOptionsEarlyOutputChecksAndSmallNumbers) {
   ASSERT_EQ(eval.exit_code, 0) << eval.output;
   EXPECT_EQ(eval.output.find("0.000000"), std::string::npos) << eval.output;
   std::istringstream lines(eval.output);
+  int rest_lines = 0;
   for (std::string line; std::getline(lines, line);) {
     std::istringstream fields(line);
     std::string pose, group;
@@ -587,8 +592,10 @@ TEST_F(Cli, VersionLateOptionsEarlyOutputChecksAndSmallNumbers) {
     if (fields >> pose >> group >> rmse && pose == "twist_000") {
       EXPECT_GT(rmse, 0);
       EXPECT_LT(rmse, 1e-5);  // the rest pose: float noise only, now legible
+      ++rest_lines;
     }
   }
+  EXPECT_EQ(rest_lines, 1) << eval.output;
 }
 
 }  // namespace
