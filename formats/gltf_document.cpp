@@ -217,6 +217,38 @@ bool ReadExternalFile(std::vector<unsigned char>* out, std::string* error, const
   return true;
 }
 
+// A GLB's header and chunk headers against the file's size (glTF 2.0, "GLB
+// File Format Specification"), before tinygltf sees it: tinygltf 2.7's own
+// check of the binary chunk leaves out the chunk's 8-byte header, so a chunk
+// cut short by up to 8 bytes was read past the end of the file's bytes.
+Status CheckGlbLayout(const std::vector<char>& bytes, const std::string& path) {
+  auto u32 = [&](size_t offset) {
+    uint32_t v = 0;
+    std::memcpy(&v, bytes.data() + offset, 4);
+    return v;
+  };
+  const size_t size = bytes.size();
+  if (size < 12) return Status::Error(path + ": GLB header cut short (" + std::to_string(size) + " bytes, 12 needed)");
+  if (u32(4) != 2) return Status::Error(path + ": GLB version " + std::to_string(u32(4)) + ", only 2 is read");
+  if (u32(8) != size)
+    return Status::Error(path + ": the GLB header gives a length of " + std::to_string(u32(8)) + " bytes, the file has " +
+                         std::to_string(size));
+  size_t offset = 12;
+  for (uint32_t index = 0; offset < size; ++index) {
+    const std::string chunk = "GLB chunk " + std::to_string(index);
+    if (size - offset < 8) return Status::Error(path + ": " + chunk + "'s header is cut short at byte " + std::to_string(offset));
+    const uint32_t length = u32(offset), type = u32(offset + 4);
+    if (length > size - offset - 8)
+      return Status::Error(path + ": " + chunk + " says " + std::to_string(length) + " bytes, the file has " +
+                           std::to_string(size - offset - 8) + " bytes after its header");
+    constexpr uint32_t kJson = 0x4E4F534A;
+    if (index == 0 && type != kJson) return Status::Error(path + ": GLB chunk 0 is not the JSON chunk");
+    offset += 8 + size_t(length);
+  }
+  if (offset == 12) return Status::Error(path + ": GLB file without its JSON chunk");
+  return Status::Ok();
+}
+
 }  // namespace
 
 bool HasGlbExtension(const std::string& path) {
@@ -233,6 +265,7 @@ Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf) {
   const bool binary = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
   if (!binary && HasGlbExtension(path))
     return Status::Error(path + ": not a GLB file (no \"glTF\" magic)");
+  if (binary) SKINFFD_RETURN_IF_ERROR(CheckGlbLayout(bytes, path));
 
   // The JSON's depth is bounded before tinygltf parses it (json_text.h): a
   // GLB's JSON chunk, or the whole .gltf.

@@ -138,6 +138,17 @@ struct TinyGltf {
                      {"uri", "data:application/octet-stream;base64," + Base64(buffer)}}};
     return d.dump();
   }
+  // The same as a GLB: header, JSON chunk (space-padded), BIN chunk (zero-padded).
+  std::string Glb() const {
+    json d = doc;
+    d["buffers"] = {{{"byteLength", buffer.size()}}};
+    std::string text = d.dump(), bin = buffer;
+    text.resize((text.size() + 3) / 4 * 4, ' ');
+    bin.resize((bin.size() + 3) / 4 * 4, '\0');
+    auto u32 = [](uint32_t v) { return std::string(reinterpret_cast<const char*>(&v), 4); };
+    return "glTF" + u32(2) + u32(uint32_t(12 + 8 + text.size() + 8 + bin.size())) + u32(uint32_t(text.size())) +
+           "JSON" + text + u32(uint32_t(bin.size())) + std::string("BIN\0", 4) + bin;
+  }
 };
 
 class Hostile : public ::testing::Test {
@@ -534,6 +545,36 @@ TEST_F(Hostile, GltfTinyModelIsValid) {  // the base of the glTF tests below
   ASSERT_TRUE(s.ok()) << s.message();
   EXPECT_EQ(model.vertex_count(), 3u);
   EXPECT_EQ(model.joint_count(), 2u);
+}
+
+// A GLB's header and chunk lengths must fit the file: a BIN chunk cut short
+// by up to its 8-byte header had passed tinygltf's check, which then read
+// past the end of the file's bytes into the buffer (vertex data from the
+// heap, and a heap overflow under AddressSanitizer).
+TEST_F(Hostile, GlbChunksMustFitTheFile) {
+  const std::string glb = TinyGltf().Glb();
+  RestModel model;
+  const Status whole = ReadSkinnedGltf(Write("whole.glb", glb), &model);
+  ASSERT_TRUE(whole.ok()) << whole.message();
+  EXPECT_EQ(model.vertex_count(), 3u);
+  auto patch = [](std::string bytes, size_t at, uint32_t value) {
+    std::memcpy(&bytes[at], &value, 4);
+    return bytes;
+  };
+  // The BIN chunk's last 4 and 8 bytes cut, the header's total length kept true.
+  for (const size_t cut : {4u, 8u}) {
+    const std::string shorter = patch(glb.substr(0, glb.size() - cut), 8, uint32_t(glb.size() - cut));
+    const std::string path = Write("cut" + std::to_string(cut) + ".glb", shorter);
+    ExpectError(ReadSkinnedGltf(path, &model), {path, "GLB chunk 1 says", "bytes after its header"});
+  }
+  const std::string longer = Write("longer.glb", patch(glb, 8, uint32_t(glb.size() + 4)));
+  ExpectError(ReadSkinnedGltf(longer, &model), {longer, "the GLB header gives a length of", "the file has"});
+  const std::string json_over = Write("json.glb", patch(glb, 12, uint32_t(glb.size())));
+  ExpectError(ReadSkinnedGltf(json_over, &model), {json_over, "GLB chunk 0 says"});
+  const std::string version = Write("version.glb", patch(glb, 4, 1));
+  ExpectError(ReadSkinnedGltf(version, &model), {version, "GLB version 1"});
+  const std::string header = Write("header.glb", glb.substr(0, 10));
+  ExpectError(ReadSkinnedGltf(header, &model), {header, "GLB header cut short"});
 }
 
 TEST_F(Hostile, GltfAccessorCountTimesStrideOverflows) {
@@ -1083,6 +1124,20 @@ TEST_F(Hostile, OutputsNeverReplaceInputs) {
   ExpectCliError(RunCli("export " + set.rig + " -o " + set.rig), "arm.rig", "is an input");
   fs::create_symlink(set.rig, dir_ / "link.gltf");
   ExpectCliError(RunCli("export " + set.rig + " -o " + Path("link.gltf")), "link.gltf", "is an input");
+  // export --examples over one of the set's meshes, here a glTF (the rest
+  // pose's mesh given as the rest file's copy): it had been replaced.
+  fs::copy_file(set.folder + "/rest.gltf", set.folder + "/mesh_000.gltf");
+  {
+    std::ifstream in(set.manifest);
+    json manifest = json::parse(in);
+    ASSERT_EQ(manifest["examples"][0]["name"], "twist_000");
+    manifest["examples"][0]["mesh"] = "mesh_000.gltf";
+    std::ofstream(set.folder + "/gltf_mesh.json") << manifest.dump();
+  }
+  before[set.folder + "/mesh_000.gltf"] = ReadBack(set.folder + "/mesh_000.gltf");
+  ExpectCliError(RunCli("export " + set.rig + " -o " + set.folder + "/mesh_000.gltf --examples " + set.folder +
+                        "/gltf_mesh.json"),
+                 "mesh_000.gltf", "is an input");
   for (const auto& [path, bytes] : before) EXPECT_EQ(ReadBack(path), bytes) << path;
   EXPECT_EQ(ReadBack(set.rig), rig_bytes);
   // A file of another kind is not replaced unless asked.

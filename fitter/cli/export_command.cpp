@@ -45,7 +45,8 @@ int RunExport(const ExportArgs& args) {
     formats::ExampleSet set;
     if (Status s = formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
     if (Status s = CheckRigMatchesSet(file, set); !s) return Fail(std::move(s).WithContext(args.examples));
-    inputs.insert(inputs.end(), {set.manifest_path, set.rest.source});
+    const std::vector<std::string> set_inputs = InputsOf(set);  // the manifest, rest (and buffers), every mesh
+    inputs.insert(inputs.end(), set_inputs.begin(), set_inputs.end());
     options.triangles = set.rest.triangles;
     for (const auto* list : {&set.examples, &set.holdout})
       for (const formats::Example& ex : *list)
