@@ -123,6 +123,12 @@ Status ReadJointPose(const json& spec, const RestJoint& joint, double radians_pe
       if (!(std::abs(euler[i]) <= kMaxPoseRadians))
         return Status::Error("\"euler\" angle " + Number(euler[i] / radians_per_unit) +
                              " is beyond +-1e6 degrees");
+      // Each factor Rz(z) Ry(y) Rx(x) is periodic in its own angle, so 410
+      // and 50 degrees are one pose: kept in (-180, 180], as the runtime's
+      // driver values are, so whatever compares or averages poses' angles
+      // (validation poses between examples, "one pose" checks) sees one.
+      euler[i] = std::remainder(euler[i], 2 * std::numbers::pi);
+      if (euler[i] <= -std::numbers::pi) euler[i] += 2 * std::numbers::pi;
     }
   } else if (spec.contains("rotation")) {
     double q[4], rest_inverse[4], relative[4];

@@ -55,6 +55,7 @@ struct RestModel {
 // A pose: every joint's local rotation relative to rest, as Euler angles in
 // radians (posed local rotation = R_rest * Rz(z) * Ry(y) * Rx(x)), and its
 // local translation (the rest translation where the manifest gives none).
+// Each angle is in (-pi, pi] (the manifest's 410 degrees reads as 50).
 struct Pose {
   std::vector<double> euler_rad;     // 3J
   std::vector<double> translations;  // 3J

@@ -414,12 +414,27 @@ Status AppendTriangles(const tinygltf::Model& gltf, const tinygltf::Primitive& p
   return Status::Ok();
 }
 
+// Positions beyond the rig file's magnitude limit (runtime::kMaxMagnitude)
+// are refused where they are read: the fit would run to its end and then
+// fail on them with no file named.
+Status CheckPositionMagnitudes(std::span<const double> positions) {
+  for (size_t i = 0; i < positions.size(); ++i)
+    if (!(std::abs(positions[i]) <= runtime::kMaxMagnitude)) {
+      char value[32];
+      std::snprintf(value, sizeof value, "%g", positions[i]);
+      return Status::Error("POSITION element " + Num(i / 3) + " has a coordinate of " + value +
+                           ", beyond +-1e8 (the rig file's limit)");
+    }
+  return Status::Ok();
+}
+
 Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& primitive,
                        size_t primitive_index, MeshData* mesh) {
   const int position_accessor = FindAttribute(primitive, "POSITION");
   if (position_accessor < 0) return Status::Error("has no POSITION");
   std::vector<double> positions;
   SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, position_accessor, kPositionRule, &positions));
+  SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(positions));
   const size_t vertex_count = positions.size() / 3;
   const size_t vertex_base = mesh->positions.size() / 3;
   if (vertex_base + vertex_count > runtime::kMaxVertices)
@@ -605,6 +620,7 @@ Status ReadGltfPositions(const std::string& path, std::vector<double>* positions
   if (accessor < 0) return Status::Error(path + ": first primitive has no POSITION");
   std::vector<double> result;
   SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, &result).WithContext(path));
+  SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(result).WithContext(path));
   *positions = std::move(result);
   return Status::Ok();
 }

@@ -46,6 +46,13 @@ Status ParseVertexLine(std::string_view rest, std::vector<double>* positions) {
       case Parsed::kMalformed: return Status::Error("malformed vertex line: expected 3 numbers");
     }
     if (!std::isfinite(value)) return Status::Error("vertex coordinate is not finite");
+    // The rig file's limit (runtime::kMaxMagnitude): refused here, naming
+    // the line, rather than by the rig at the end of a fit.
+    if (!(std::abs(value) <= runtime::kMaxMagnitude)) {
+      char text[32];
+      std::snprintf(text, sizeof text, "%g", value);
+      return Status::Error(std::string("vertex coordinate ") + text + " is beyond +-1e8 (the rig file's limit)");
+    }
   }
   positions->insert(positions->end(), xyz, xyz + 3);
   return Status::Ok();

@@ -97,6 +97,21 @@ TEST_F(ExampleManifestTest, RotationFormEqualsEulerForm) {
   EXPECT_DOUBLE_EQ(set.examples[0].pose.translations[4], 1.0);  // rest translation kept
 }
 
+// 410 and -310 degrees are 50: each Euler factor is periodic in its own
+// angle, and poses are kept in (-180, 180] so that whatever compares or
+// averages them sees one pose (by hand: 410 - 360, -310 + 360, 540 - 360,
+// -180 -> 180, 179.5 kept).
+TEST_F(ExampleManifestTest, EulerAnglesAreReadModulo360) {
+  const ExampleSet set = ReadOk(TwistManifest({ExampleJson("a", {{"forearm", {{"euler", {410, -310, 540}}}}}),
+                                               ExampleJson("b", {{"forearm", {{"euler", {-180, 179.5, -0.25}}}}})}));
+  ASSERT_EQ(set.examples.size(), 2u);
+  const double a[3] = {50, 50, 180}, b[3] = {180, 179.5, -0.25};
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_NEAR(set.examples[0].pose.euler_rad[3 + i], a[i] * kDegree, 1e-12) << i;
+    EXPECT_NEAR(set.examples[1].pose.euler_rad[3 + i], b[i] * kDegree, 1e-12) << i;
+  }
+}
+
 TEST_F(ExampleManifestTest, RotationIsRelativeToANonTrivialRest) {
   // cesium_man's joints are unnamed ("#k") and have non-identity rest rotations.
   RestModel rest;

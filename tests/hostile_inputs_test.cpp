@@ -623,6 +623,13 @@ TEST_F(Hostile, GltfNonFiniteValues) {
     gltf.SetFloat(48 + 4, bad);  // a weight
     ExpectError(ReadGltf(gltf), {"accessor 2 (WEIGHTS)", "not finite"});
   }
+  {  // finite, but beyond the rig file's 1e8
+    TinyGltf huge;
+    huge.SetFloat(4 * 4, 2e8f);
+    ExpectError(ReadGltf(huge), {"POSITION element 1 has a coordinate of 2e+08", "beyond +-1e8"});
+    std::vector<double> positions;
+    ExpectError(ReadGltfPositions(Write("huge.gltf", huge.Text()), &positions), {"huge.gltf", "POSITION element 1"});
+  }
   // JSON has no NaN; 1e999 would be infinity, which tinygltf's JSON parser
   // refuses ("number overflow"). A NaN or infinite matrix in the buffer:
   TinyGltf gltf;

@@ -68,6 +68,19 @@ TEST_F(ObjMeshTest, NonFiniteCoordinateIsAnError) {
   }
 }
 
+// Beyond the rig file's limit of 1e8 a coordinate is refused where it is
+// read (the fit had run to its end first); the limit itself is accepted.
+TEST_F(ObjMeshTest, CoordinateBeyondTheRigLimitIsAnError) {
+  std::vector<double> positions;
+  ASSERT_TRUE(ReadObjPositions(Write("edge.obj", "v 1e8 -1e8 0\n"), &positions).ok());
+  for (const char* text : {"v 0 0 0\nv 1e30 0 0\n", "v 0 0 0\nv 0 -100000001 0\n"}) {
+    const Status status = ReadObjPositions(Write("huge.obj", text), &positions);
+    ASSERT_FALSE(status.ok()) << text;
+    EXPECT_NE(status.message().find("huge.obj:2:"), std::string::npos) << status.message();
+    EXPECT_NE(status.message().find("beyond +-1e8"), std::string::npos) << status.message();
+  }
+}
+
 TEST_F(ObjMeshTest, MissingFileNamesIt) {
   std::vector<double> positions;
   const Status status = ReadObjPositions((dir_ / "absent.obj").string(), &positions);
