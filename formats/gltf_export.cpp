@@ -297,12 +297,25 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   m.scenes.emplace_back();
   m.defaultScene = 0;
 
-  // Skeleton nodes.
+  // Skeleton nodes. A skin's joints must have a common root (glTF 2.0,
+  // skins): with several root joints (several root bones under an
+  // armature's node, say) their chains hang under one identity node, the
+  // skin's skeleton root.
   auto joint_name = [&](uint32_t j) { return o.joint_names.empty() ? "#" + Num(j) : o.joint_names[j]; };
+  const auto root_joints = std::count_if(rig.skeleton.parents.begin(), rig.skeleton.parents.end(),
+                                         [](int32_t parent) { return parent < 0; });
+  int skeleton_root = -1;
+  if (root_joints > 1) {
+    tinygltf::Node root;
+    root.name = "skeleton";
+    m.nodes.push_back(root);
+    skeleton_root = static_cast<int>(m.nodes.size() - 1);
+    m.scenes[0].nodes.push_back(skeleton_root);
+  }
   std::vector<int> joint_nodes(J);
   for (uint32_t j = 0; j < J; ++j) {
     const int32_t parent = rig.skeleton.parents[j];
-    int attach = parent < 0 ? -1 : joint_nodes[static_cast<size_t>(parent)];  // node to hang under
+    int attach = parent < 0 ? skeleton_root : joint_nodes[static_cast<size_t>(parent)];  // node to hang under
     if (!IsIdentity(rig.skeleton.parent_offsets[j])) {
       tinygltf::Node offset;
       offset.name = joint_name(j) + ".parent_offset";
@@ -336,6 +349,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   tinygltf::Skin skin;
   skin.name = "skin";
   skin.joints = joint_nodes;
+  skin.skeleton = skeleton_root;
   skin.inverseBindMatrices = b.AddFloats(inverse_bind, TINYGLTF_TYPE_MAT4, 16, 0, false);
   m.skins.push_back(skin);
 

@@ -679,6 +679,7 @@ struct ExportCase {
   bool swing_twist = false;  // drivers read twist, swing A, swing B in turn (else Euler angles)
   bool local = false;        // B-spline lattice, coefficients on a corner only: sparse morph targets
   bool tangents = false;     // the rig has tangents: TANGENT and its morph deltas
+  bool two_roots = false;    // joint 3 a second root (with a parent offset): one skeleton root node above both
 };
 
 // The Euler angle a driver's coordinate moves with alone (a twist's own
@@ -716,6 +717,11 @@ void CheckExport(const ExportCase& c) {
   rigmath::AffineFromTrs(t, q, one, m);
   for (uint32_t j : {0u, std::min(2u, c.joints - 1)})
     for (int i = 0; i < 12; ++i) baked.parent_offsets[j].m[i / 4][i % 4] = float(m[i]);
+  if (c.two_roots) {
+    ASSERT_GT(c.joints, 3u);
+    baked.parents[3] = -1;
+    baked.parent_offsets[3] = baked.parent_offsets[0];
+  }
   if (c.swing_twist) {
     const runtime::DriverCoordinate coordinates[3] = {runtime::DriverCoordinate::kTwist,
                                                       runtime::DriverCoordinate::kSwingA,
@@ -751,6 +757,18 @@ void CheckExport(const ExportCase& c) {
     const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     const tinygltf::Model model = LoadExported(bytes, binary);
     ASSERT_EQ(model.animations.size(), c.drivers > 0 ? 2u : 1u);
+    ASSERT_EQ(model.skins.size(), 1u);
+    if (c.two_roots) {  // the validator's SKIN_NO_COMMON_ROOT, checked here too: one root above every joint
+      ASSERT_GE(model.skins[0].skeleton, 0);
+      std::vector<int> parent(model.nodes.size(), -1);
+      for (size_t n = 0; n < model.nodes.size(); ++n)
+        for (int child : model.nodes[n].children) parent[size_t(child)] = int(n);
+      for (int joint : model.skins[0].joints) {
+        int n = joint;
+        while (n >= 0 && n != model.skins[0].skeleton) n = parent[size_t(n)];
+        EXPECT_EQ(n, model.skins[0].skeleton) << "joint node " << joint;
+      }
+    }
     EXPECT_EQ(model.meshes[0].primitives[0].mode, c.triangles ? TINYGLTF_MODE_TRIANGLES : TINYGLTF_MODE_POINTS);
     // Two targets per linear driver, weight 1 at +-pi (no driver_ranges).
     EXPECT_EQ(model.meshes[0].primitives[0].targets.size(), 2 * c.drivers);
@@ -792,6 +810,13 @@ TEST(GltfExport, FourInfluencesValidatesAndReimportsAsTheRuntime) { CheckExport(
 TEST(GltfExport, EightInfluencesUseTwoSets) { CheckExport({6, 7, 2, true}); }
 TEST(GltfExport, ManyJointsAndNoTrianglesGivePoints) { CheckExport({300, 3, 1, false}); }
 TEST(GltfExport, WeightsOnly) { CheckExport({3, 2, 0, true}); }
+// Two root joints (root bones side by side under an armature node): one
+// skeleton root node above both, as a skin needs (glTF 2.0, skins).
+TEST(GltfExport, TwoRootJointsShareOneSkeletonRoot) {
+  ExportCase c{5, 4, 2, true};
+  c.two_roots = true;
+  CheckExport(c);
+}
 // Tangents: TANGENT (unit xyz, w = +-1) and each target's TANGENT deltas,
 // played by the independent evaluator as the runtime's tangents.
 TEST(GltfExport, TangentsPlayAsTheRuntime) { CheckExport({5, 4, 3, true, false, false, true}); }
