@@ -519,6 +519,14 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
 
   selection->by_holdout = kind == ValidationKind::kHoldout;
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
+  // Asked for by name, cross-validation that cannot run is an error (it had
+  // silently become a fixed configuration, said only in the report).
+  if (!fixed && E < 3 &&
+      (options.validation == ValidationKind::kLeaveOneOut || options.validation == ValidationKind::kKFold))
+    return Status::Error(set.manifest_path + ": validation by " +
+                         (options.validation == ValidationKind::kKFold ? "k-fold" : "leave-one-out") +
+                         " was asked for, but the set has " + std::to_string(E) +
+                         (E == 1 ? " example" : " examples") + " (it needs 3)");
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->interpolated_poses = std::move(between);  // refinement is still validated by them
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";

@@ -370,6 +370,27 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     stage->dropped_drivers = std::move(detected.dropped);
     for (const std::string& line : stage->dropped_drivers) say("FFD driver dropped: " + line);
   } else {
+    // A driver asked for by name whose coordinate is the same in every
+    // example has nothing to fit: its corrective would be whatever the
+    // regularisation leaves (zero), and its validation meaningless.
+    for (const DriverSpec& spec : drivers) {
+      runtime::Driver d;
+      d.joint = spec.joint;
+      d.axis = spec.axis;
+      d.coordinate = spec.coordinate;
+      float lo = INFINITY, hi = -INFINITY;
+      for (const formats::Example& ex : set.examples) {
+        lo = std::min(lo, DriverValue(ex.pose, d));
+        hi = std::max(hi, DriverValue(ex.pose, d));
+      }
+      if (!(hi - lo > 1e-5f)) {
+        char value[48];
+        std::snprintf(value, sizeof value, "%.4g degrees", double(lo) * 180 / M_PI);
+        return Status::Error(set.manifest_path + ": driver " + DriverName(rest, spec) +
+                             " does not move across the examples (every example gives it " + value +
+                             "): there is nothing to fit it to");
+      }
+    }
     stage->drivers.assign(drivers.begin(), drivers.end());
   }
   if (stage->drivers.empty()) {
@@ -393,6 +414,30 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     SKINFFD_RETURN_IF_ERROR(
         FitRegionFfd(set, weights.rig, stage->drivers, options, region_options, progress, &stage->regions));
     stage->seconds = SecondsSince(start);
+    // A driver whose joint and parent weight no vertex has no region, so no
+    // corrective: it is dropped (and said so), not listed as if baked.
+    std::vector<DriverSpec> baked;
+    for (const FfdRegion& region : stage->regions.regions) baked.insert(baked.end(), region.specs.begin(), region.specs.end());
+    std::vector<DriverSpec> kept;  // in the order given
+    for (const DriverSpec& d : stage->drivers) {
+      if (std::any_of(baked.begin(), baked.end(), [&](const DriverSpec& b) {
+            return b.joint == d.joint && b.axis == d.axis && b.coordinate == d.coordinate;
+          })) {
+        kept.push_back(d);
+        continue;
+      }
+      char text[128];
+      std::snprintf(text, sizeof text, ": no vertex is weighted %g or more by its joint or the joint's parent, so no region",
+                    options.support.min_weight);
+      stage->dropped_drivers.push_back(DriverName(rest, d) + text);
+      say("FFD driver dropped: " + stage->dropped_drivers.back());
+    }
+    stage->drivers = std::move(kept);
+    if (stage->regions.regions.empty()) {
+      say("no FFD driver's joint weights any vertex: weights only");
+      stage->regional = false;
+      return Status::Ok();
+    }
     // Every region's search validated alike.
     const FfdSelection& first = stage->regions.regions.front().selection;
     stage->selection.validation = first.validation;

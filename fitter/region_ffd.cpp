@@ -108,7 +108,10 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
   std::vector<std::vector<double>> positions;
   if (choose) fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, &positions);
   std::vector<FfdRegion>& regions = fit->regions;
-  if (regions.empty()) return Status::Error("FFD regions: no driver's joint weights any vertex");
+  if (regions.empty()) {
+    if (choose) return Status::Ok();  // no driver's joint weights any vertex: the caller says so
+    return Status::Error("FFD regions: no regions to continue from");
+  }
   const size_t R = regions.size();
   std::vector<RegionEffect> effects(R);
   formats::ExampleSet residual;

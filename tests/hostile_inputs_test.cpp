@@ -1490,13 +1490,46 @@ TEST_F(Hostile, OutputsNeverReplaceASourceOrItsBuffers) {
 // next argument (it had taken the manifest as a second driver).
 TEST_F(Hostile, DriverTakesOneValueEachTime) {
   const std::string set = kTwistArm + "/examples.json", rig = Path("x.rig");
-  const CliRun run = RunCli("fit --driver forearm:x " + set + " -o " + rig +
+  const CliRun run = RunCli("fit --driver forearm:twist-y " + set + " -o " + rig +
                             " --driver forearm:y --ffd-model linear --lattice 1x3x1 --lattice-basis bspline "
                             "--ffd-smoothness 0 --refine 0");
   ASSERT_EQ(run.exit_code, 0) << run.output;
   RigFile file;
   ASSERT_TRUE(RigFile::Load(rig, &file).ok());
   EXPECT_EQ(file.rig().drivers.size(), 2u);
+}
+
+// Options that cannot give what they ask for are refused before the fit,
+// and no rig is written: a driver given twice (it had been baked twice), an
+// empty -o (it failed at the end of the fit), a time limit of 0 (no
+// configuration could ever be solved), cross-validation asked for by name
+// on 2 examples (it had silently become a fixed configuration), a driver
+// whose coordinate never moves (its corrective had nothing to fit).
+TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
+  const std::string set = kTwistArm + "/examples.json", rig = Path("x.rig");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver forearm:y --driver forearm:y"), "--driver forearm:y",
+                 "is given twice");
+  ExpectCliError(RunCli("fit " + set + " -o ''"), "-o", "the rig file's name is empty");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --time-limit 0"), "--time-limit", "is not a finite number > 0");
+  const std::string two = Write("two.json", Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj"),
+                                                      Example("b", TwistPose(50), kTwistArm + "/twist_050.obj")})
+                                                .dump());
+  for (const char* kind : {"leave-one-out", "k-fold"}) {
+    const CliRun run = RunCli("fit " + two + " -o " + rig + " --validation " + kind);
+    EXPECT_EQ(run.exit_code, 1) << run.output;
+    EXPECT_NE(run.output.find(std::string("two.json: validation by ") + kind +
+                              " was asked for, but the set has 2 examples (it needs 3)"),
+              std::string::npos)
+        << run.output;
+  }
+  EXPECT_EQ(RunCli("fit " + two + " -o " + rig + " --validation auto").exit_code, 0);  // auto: a fixed configuration
+  fs::remove(rig);
+  const CliRun still = RunCli("fit " + set + " -o " + rig + " --driver hand:y");
+  EXPECT_EQ(still.exit_code, 1) << still.output;
+  EXPECT_NE(still.output.find("driver hand:y does not move across the examples (every example gives it 0 degrees)"),
+            std::string::npos)
+      << still.output;
+  EXPECT_FALSE(fs::exists(rig));
 }
 
 TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <numbers>
 #include <sstream>
 
 #include <gtest/gtest.h>
@@ -32,6 +33,7 @@ using testing::CliRun;
 using testing::RunCli;
 
 namespace fs = std::filesystem;
+constexpr double kDegree = std::numbers::pi / 180;
 
 const std::string kTwistArm = std::string(SKINFFD_SHARED_DATA) + "/twist-arm/examples.json";
 
@@ -155,6 +157,76 @@ TEST_F(TwistArm, DefaultsChooseByHeldOutErrorAndRefinementNeverRaisesTheError) {
   EXPECT_EQ(again.selection.chosen.divisions, sel.chosen.divisions);
   EXPECT_EQ(again.selection.chosen.model, sel.chosen.model);
   EXPECT_EQ(again.selection.chosen.smoothness, sel.chosen.smoothness);
+}
+
+// Driver detection's three drop rules on twist-arm's poses with other
+// joints' angles set by hand (the meshes are not consulted): upperarm z
+// moves 40 degrees and x 12 (under half of z's: dropped as minor), hand z
+// 0.4 (under 2 degrees: dropped), hand x is 0.9 x forearm y (r = 1, and
+// forearm y moves more: dropped as following it). Kept: forearm y, upperarm z.
+TEST(DriverDetection, DropsBarelyMovingMinorAndFollowingCoordinates) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, &set).ok());
+  ASSERT_EQ(set.examples.size(), 5u);
+  const double upper_x[5] = {0, 5, 12, 2, 8}, upper_z[5] = {0, 40, 10, 30, 20};
+  for (size_t e = 0; e < 5; ++e) {
+    std::vector<double>& euler = set.examples[e].pose.euler_rad;
+    const double forearm_y = euler[3 * 1 + 1];
+    euler[0] = upper_x[e] * kDegree;
+    euler[2] = upper_z[e] * kDegree;
+    euler[3 * 2 + 0] = 0.9 * forearm_y;
+    euler[3 * 2 + 2] = 0.1 * double(e) * kDegree;
+  }
+  DriverDetectionOptions options;
+  options.coordinates = DriverCoordinates::kEuler;
+  const DetectedDrivers detected = DetectDrivers(set, options);
+  std::vector<std::string> kept;
+  for (const DriverSpec& d : detected.drivers) kept.push_back(DriverName(set.rest, d));
+  std::sort(kept.begin(), kept.end());
+  EXPECT_EQ(kept, (std::vector<std::string>{"forearm:y", "upperarm:z"}));
+  auto dropped = [&](const std::string& start) {
+    return std::count_if(detected.dropped.begin(), detected.dropped.end(),
+                         [&](const std::string& line) { return line.rfind(start, 0) == 0; });
+  };
+  ASSERT_EQ(detected.dropped.size(), 3u) << ::testing::PrintToString(detected.dropped);
+  EXPECT_EQ(dropped("upperarm:x: moves 12.00 degrees, under 0.5 of the joint's largest (40.00 degrees)"), 1);
+  EXPECT_EQ(dropped("hand:z: moves 0.40 degrees over the examples, under 2.00 degrees"), 1);
+  EXPECT_EQ(dropped("hand:x: follows forearm:y (r = 1.0000)"), 1);
+}
+
+// A driver whose joint (and the joint's parent) weights no vertex has no
+// region: it is dropped and said so, not reported as a driver of the rig.
+// Twist-arm with a prop joint, a second root far from the mesh, its x angle
+// moving out of step with the twist.
+TEST(DriverDetection, ADriverWithoutARegionIsDroppedNotReported) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, &set).ok());
+  formats::RestJoint prop;
+  prop.name = "prop";
+  prop.skin_index = 3;
+  prop.parent = -1;
+  prop.translation = {5, 0, 0};
+  prop.inverse_bind = {1, 0, 0, -5, 0, 1, 0, -1, 0, 0, 1, 0};
+  set.rest.joints.push_back(prop);
+  const double prop_x[5] = {0, 60, 20, 90, 40};
+  for (size_t e = 0; e < set.examples.size(); ++e) {
+    formats::Pose& pose = set.examples[e].pose;
+    pose.euler_rad.insert(pose.euler_rad.end(), {prop_x[e] * kDegree, 0, 0});
+    pose.translations.insert(pose.translations.end(), prop.translation.begin(), prop.translation.end());
+  }
+  FitOptions options;
+  options.refinement.rounds = 0;
+  FitResult result;
+  const Status s = FitExampleSet(set, options, &result);
+  ASSERT_TRUE(s.ok()) << s.message();
+  std::vector<std::string> drivers;
+  for (const DriverSpec& d : result.drivers) drivers.push_back(DriverName(set.rest, d));
+  EXPECT_EQ(drivers, std::vector<std::string>{"forearm:y"});
+  EXPECT_EQ(result.dropped_drivers,
+            std::vector<std::string>{
+                "prop:x: no vertex is weighted 0.05 or more by its joint or the joint's parent, so no region"});
+  ASSERT_FALSE(result.rig.drivers.empty());
+  for (const runtime::Driver& d : result.rig.drivers) EXPECT_NE(d.joint, 3u);
 }
 
 TEST_F(TwistArm, RigFileReproducesTheFittersError) {

@@ -187,16 +187,28 @@ int ParseFailure(const CLI::App& app, const CLI::ParseError& error) {
   return 1;
 }
 
-const CLI::Validator& FiniteNonNegative() {
-  static const CLI::Validator validator(
-      [](std::string& text) -> std::string {
+namespace {
+// A finite number >= 0 (zero_allowed) or > 0.
+CLI::Validator FiniteValidator(bool zero_allowed) {
+  return CLI::Validator(
+      [zero_allowed](std::string& text) -> std::string {
         char* end = nullptr;
         const double value = std::strtod(text.c_str(), &end);
-        if (end == text.c_str() || *end != '\0' || !std::isfinite(value) || value < 0)
-          return "'" + text + "' is not a finite number >= 0";
+        if (end == text.c_str() || *end != '\0' || !std::isfinite(value) || value < 0 || (value == 0 && !zero_allowed))
+          return "'" + text + "' is not a finite number " + (zero_allowed ? ">= 0" : "> 0");
         return "";
       },
-      "FINITE>=0");
+      zero_allowed ? "FINITE>=0" : "FINITE>0");
+}
+}  // namespace
+
+const CLI::Validator& FiniteNonNegative() {
+  static const CLI::Validator validator = FiniteValidator(true);
+  return validator;
+}
+
+const CLI::Validator& FinitePositive() {
+  static const CLI::Validator validator = FiniteValidator(false);
   return validator;
 }
 

@@ -66,6 +66,8 @@ int ParseFailure(const CLI::App& app, const CLI::ParseError& error);
 // A number >= 0 that is finite: CLI11's NonNegativeNumber lets "nan" and
 // "inf" through.
 const CLI::Validator& FiniteNonNegative();
+// The same, > 0.
+const CLI::Validator& FinitePositive();
 
 // The most threads `--threads` accepts: beyond it each thread's stack alone
 // is gigabytes, and no machine this runs on has more cores.

@@ -142,10 +142,14 @@ int RunFit(const FitArgs& args, std::string* report_out) {
     if (!skinffd::runtime::ParseDriverCoordinate(text.substr(colon + 1), &spec.coordinate, &spec.axis))
       return Fail(Status::Error("--driver " + text + ": '" + text.substr(colon + 1) +
                                 "' is not a coordinate: x, y, z (Euler), twist-A, swing-A.B (A the twist axis)"));
+    for (const skinffd::fitter::DriverSpec& other : options.drivers)
+      if (other.joint == spec.joint && other.coordinate == spec.coordinate && other.axis == spec.axis)
+        return Fail(Status::Error("--driver " + text + " is given twice"));
     options.drivers.push_back(spec);
   }
 
   // Every output is checked before the fit starts (it can take minutes).
+  if (args.output.empty()) return Fail(Status::Error("-o: the rig file's name is empty"));
   const std::pair<const std::string*, const char*> outputs[] = {
       {&args.output, "rig"}, {&args.report, "json"}, {&args.report_html, "html"}};
   for (const auto& [out, kind] : outputs) {
@@ -235,7 +239,7 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
   fit_cmd->add_option("--time-limit", fit->time_limit, "Seconds after which the FFD search starts no new configuration")
-      ->check(FiniteNonNegative())->capture_default_str();
+      ->check(FinitePositive())->capture_default_str();
   fit_cmd->add_option("--driver-coordinates", fit->coordinates,
                       "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
                       "joint, swing-twist where it moves fewer coordinates)")

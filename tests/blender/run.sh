@@ -38,8 +38,8 @@ for e in m["examples"] + m.get("holdout", []): print(e["name"])' "$examples")
 
 check linear "$shared/twist-arm/examples.json" --ffd-model linear
 check table "$shared/twist-arm/examples.json"
-check many-driver "$tests_data/twist-bend-arm/examples.json" --ffd-model linear --driver-coordinates euler \
-  --driver forearm:x --driver forearm:y --driver forearm:z --driver upperarm:z --lattice 4x4x4 --refine 1
+check many-driver "$tests_data/twist-bend-arm/examples.json" --ffd-model linear \
+  --driver forearm:y --driver forearm:z --driver forearm:twist-y --driver forearm:swing-y.z --lattice 4x4x4 --refine 1
 
 # The error map: the table rig's export with --error-map, rendered by
 # Blender (Cycles on the CPU, unlit) at the twist_100 key; the picture must
