@@ -51,6 +51,13 @@ constexpr AccessorRule kNormalRule{"NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, fal
                                    runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kTangentRule{"TANGENT", TINYGLTF_TYPE_VEC4, kFloatOnly, false,
                                     runtime::kMaxVertices, kVertexLimit};
+// A morph target's attributes are displacements, VEC3 each (TANGENT too).
+constexpr AccessorRule kTargetPositionRule{"target POSITION", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
+                                           runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kTargetNormalRule{"target NORMAL", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
+                                         runtime::kMaxVertices, kVertexLimit};
+constexpr AccessorRule kTargetTangentRule{"target TANGENT", TINYGLTF_TYPE_VEC3, kFloatOnly, false,
+                                          runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kJointsRule{"JOINTS", TINYGLTF_TYPE_VEC4, kJointComponents, false,
                                    runtime::kMaxVertices, kVertexLimit};
 constexpr AccessorRule kWeightsRule{"WEIGHTS", TINYGLTF_TYPE_VEC4, kWeightComponents, true,
@@ -328,8 +335,46 @@ struct MeshData {
   std::vector<double> weights;  // V*influences
   double weight_quantum = 0;    // coarsest quantisation step among the weight accessors
   size_t primitives_without_normals = 0, primitives_without_tangents = 0;
+  // The mesh as the file shows it: its default morph weights (the node's,
+  // else the mesh's), applied to every primitive's attributes.
+  std::vector<double> morph_weights;
   std::vector<std::string> warnings;
 };
+
+// Adds sum_i w_i * target_i's `attribute` (3 per vertex) to `values`
+// (`stride` per vertex: 3, or 4 for TANGENT, whose w the targets leave).
+Status AddMorphTargets(const tinygltf::Model& gltf, const tinygltf::Primitive& primitive,
+                       std::span<const double> weights, const std::string& attribute, const AccessorRule& rule,
+                       size_t stride, std::vector<double>* values) {
+  if (weights.empty()) return Status::Ok();
+  if (!primitive.targets.empty() && primitive.targets.size() != weights.size())
+    return Status::Error("has " + Num(primitive.targets.size()) + " morph targets for " + Num(weights.size()) +
+                         " default morph weights");
+  const size_t vertex_count = values->size() / stride;
+  for (size_t t = 0; t < primitive.targets.size(); ++t) {
+    const auto it = primitive.targets[t].find(attribute);
+    if (weights[t] == 0 || it == primitive.targets[t].end()) continue;
+    std::vector<double> delta;
+    SKINFFD_RETURN_IF_ERROR(
+        DecodeAccessor(gltf, it->second, rule, &delta).WithContext("morph target " + Num(t)));
+    if (delta.size() != 3 * vertex_count)
+      return Status::Error("morph target " + Num(t) + ": " + attribute + " has " + Num(delta.size() / 3) +
+                           " elements, the primitive " + Num(vertex_count));
+    for (size_t v = 0; v < vertex_count; ++v)
+      for (size_t c = 0; c < 3; ++c) (*values)[stride * v + c] += weights[t] * delta[3 * v + c];
+  }
+  return Status::Ok();
+}
+
+// Unit length again after morphing (xyz of `stride` per vertex).
+void Renormalise(size_t stride, std::vector<double>* values) {
+  for (size_t v = 0; v + stride <= values->size(); v += stride) {
+    double* d = values->data() + v;
+    const double length = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    if (length > 0)
+      for (int c = 0; c < 3; ++c) d[c] /= length;
+  }
+}
 
 int FindAttribute(const tinygltf::Primitive& primitive, const std::string& name) {
   const auto it = primitive.attributes.find(name);
@@ -434,6 +479,8 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
   if (position_accessor < 0) return Status::Error("has no POSITION");
   std::vector<double> positions;
   SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, position_accessor, kPositionRule, &positions));
+  SKINFFD_RETURN_IF_ERROR(
+      AddMorphTargets(gltf, primitive, mesh->morph_weights, "POSITION", kTargetPositionRule, 3, &positions));
   SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(positions));
   const size_t vertex_count = positions.size() / 3;
   const size_t vertex_base = mesh->positions.size() / 3;
@@ -445,6 +492,11 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
     std::vector<double> normals;
     SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, normal_accessor, kNormalRule, &normals));
     SKINFFD_RETURN_IF_ERROR(CheckCount(normals, 3, vertex_count, "NORMAL"));
+    if (!mesh->morph_weights.empty()) {
+      SKINFFD_RETURN_IF_ERROR(
+          AddMorphTargets(gltf, primitive, mesh->morph_weights, "NORMAL", kTargetNormalRule, 3, &normals));
+      Renormalise(3, &normals);
+    }
     mesh->normals.insert(mesh->normals.end(), normals.begin(), normals.end());
   } else {
     ++mesh->primitives_without_normals;
@@ -454,6 +506,11 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
     std::vector<double> tangents;
     SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, tangent_accessor, kTangentRule, &tangents));
     SKINFFD_RETURN_IF_ERROR(CheckCount(tangents, 4, vertex_count, "TANGENT"));
+    if (!mesh->morph_weights.empty()) {
+      SKINFFD_RETURN_IF_ERROR(
+          AddMorphTargets(gltf, primitive, mesh->morph_weights, "TANGENT", kTargetTangentRule, 4, &tangents));
+      Renormalise(4, &tangents);
+    }
     // glTF: w is +1 or -1; a writer's float noise (0.9999999) is snapped,
     // anything else is an error.
     for (size_t v = 0; v < vertex_count; ++v) {
@@ -571,23 +628,73 @@ Status NormaliseWeights(const MeshData& mesh, const std::vector<uint32_t>& new_o
 
 // ------------------------------------------------------------------ driver
 
+// The node whose mesh is read: the first node with a mesh (and a skin, when
+// `skinned`) that the default scene shows (scene 0 when none is named), else
+// the first in the file; -1 when there is none. What is left out is said.
+Status FindMeshNode(const tinygltf::Model& gltf, bool skinned, int* found, std::vector<std::string>* warnings) {
+  auto candidate = [&](const tinygltf::Node& n) { return n.mesh >= 0 && (!skinned || n.skin >= 0); };
+  std::vector<int> parents;
+  SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &parents));
+  std::vector<uint8_t> shown(gltf.nodes.size(), 0);
+  const int scene = gltf.defaultScene >= 0 ? gltf.defaultScene : 0;
+  if (static_cast<size_t>(scene) < gltf.scenes.size())
+    for (int root : gltf.scenes[static_cast<size_t>(scene)].nodes)
+      if (root >= 0 && static_cast<size_t>(root) < shown.size()) shown[static_cast<size_t>(root)] = 1;
+  for (size_t n = 0; n < gltf.nodes.size(); ++n) {  // shown if its root is (parents form a forest)
+    int root = static_cast<int>(n);
+    while (parents[static_cast<size_t>(root)] >= 0) root = parents[static_cast<size_t>(root)];
+    shown[n] = shown[static_cast<size_t>(root)];
+  }
+  *found = -1;
+  for (int pass = 0; pass < 2 && *found < 0; ++pass)
+    for (size_t n = 0; n < gltf.nodes.size() && *found < 0; ++n)
+      if (candidate(gltf.nodes[n]) && (pass == 1 || shown[n])) *found = static_cast<int>(n);
+  if (*found < 0) return Status::Ok();
+  auto name = [&](size_t n) {
+    return "node " + Num(n) + (gltf.nodes[n].name.empty() ? "" : " \"" + gltf.nodes[n].name + "\"");
+  };
+  const size_t chosen = static_cast<size_t>(*found);
+  if (!shown[chosen]) warnings->push_back(name(chosen) + " is read, though no scene shows it");
+  for (size_t n = 0; n < gltf.nodes.size(); ++n)
+    if (n != chosen && candidate(gltf.nodes[n]))
+      warnings->push_back(name(n) + " also has a " + (skinned ? "skinned " : "") + "mesh; only " + name(chosen) +
+                          " is read");
+  const tinygltf::Node& node = gltf.nodes[chosen];
+  if (static_cast<size_t>(node.mesh) >= gltf.meshes.size() ||
+      (skinned && static_cast<size_t>(node.skin) >= gltf.skins.size()))
+    return Status::Error(name(chosen) + " refers to a missing mesh or skin");
+  return Status::Ok();
+}
+
+// The node's default morph weights (its own, else its mesh's), or none when
+// every weight is 0; said in `warnings` when applied.
+std::vector<double> DefaultMorphWeights(const tinygltf::Model& gltf, const tinygltf::Node& node,
+                                        std::vector<std::string>* warnings) {
+  const std::vector<double>& weights =
+      !node.weights.empty() ? node.weights : gltf.meshes[static_cast<size_t>(node.mesh)].weights;
+  if (std::all_of(weights.begin(), weights.end(), [](double w) { return w == 0; })) return {};
+  warnings->push_back("the mesh's default morph weights (" + Num(weights.size()) +
+                      " targets) are applied to it, as the file shows it");
+  return weights;
+}
+
 Status BuildRestModel(const tinygltf::Model& gltf, RestModel* model) {
-  const auto node = std::find_if(gltf.nodes.begin(), gltf.nodes.end(), [](const tinygltf::Node& n) {
-    return n.mesh >= 0 && n.skin >= 0;
-  });
-  if (node == gltf.nodes.end()) return Status::Error("no node has both a mesh and a skin");
-  if (static_cast<size_t>(node->mesh) >= gltf.meshes.size() ||
-      static_cast<size_t>(node->skin) >= gltf.skins.size())
-    return Status::Error("skinned node refers to a missing mesh or skin");
+  std::vector<std::string> warnings;
+  int found = -1;
+  SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, true, &found, &warnings));
+  if (found < 0) return Status::Error("no node has both a mesh and a skin");
+  const tinygltf::Node* node = &gltf.nodes[static_cast<size_t>(found)];
 
   std::vector<uint32_t> new_of_skin;
   SKINFFD_RETURN_IF_ERROR(
       ReadSkeleton(gltf, gltf.skins[static_cast<size_t>(node->skin)], &model->joints, &new_of_skin)
           .WithContext("skin " + std::to_string(node->skin)));
   MeshData mesh;
+  mesh.morph_weights = DefaultMorphWeights(gltf, *node, &warnings);
   SKINFFD_RETURN_IF_ERROR(ReadMesh(gltf, gltf.meshes[static_cast<size_t>(node->mesh)], &mesh)
                               .WithContext("mesh " + std::to_string(node->mesh)));
-  model->warnings = mesh.warnings;
+  model->warnings = warnings;
+  model->warnings.insert(model->warnings.end(), mesh.warnings.begin(), mesh.warnings.end());
   SKINFFD_RETURN_IF_ERROR(NormaliseWeights(mesh, new_of_skin, model));
   model->positions = std::move(mesh.positions);
   model->normals = std::move(mesh.normals);
@@ -614,12 +721,31 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model) {
 Status ReadGltfPositions(const std::string& path, std::vector<double>* positions) {
   tinygltf::Model gltf;
   SKINFFD_RETURN_IF_ERROR(LoadGltfDocument(path, &gltf));
-  if (gltf.meshes.empty() || gltf.meshes[0].primitives.empty())
-    return Status::Error(path + ": has no mesh primitive");
-  const int accessor = FindAttribute(gltf.meshes[0].primitives[0], "POSITION");
-  if (accessor < 0) return Status::Error(path + ": first primitive has no POSITION");
+  // The mesh read as a rest file's is: the skinned node's (else the first
+  // node with a mesh), every primitive in order, as the file shows it.
+  std::vector<std::string> warnings;
+  int found = -1;
+  SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, true, &found, &warnings).WithContext(path));
+  if (found < 0) SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, false, &found, &warnings).WithContext(path));
+  if (found < 0) return Status::Error(path + ": no node has a mesh");
+  const tinygltf::Node& node = gltf.nodes[static_cast<size_t>(found)];
+  const std::vector<double> morph_weights = DefaultMorphWeights(gltf, node, &warnings);
+  const tinygltf::Mesh& mesh = gltf.meshes[static_cast<size_t>(node.mesh)];
+  if (mesh.primitives.empty()) return Status::Error(path + ": mesh " + Num(size_t(node.mesh)) + " has no primitives");
   std::vector<double> result;
-  SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, &result).WithContext(path));
+  for (size_t p = 0; p < mesh.primitives.size(); ++p) {
+    const std::string where = path + ": mesh " + Num(size_t(node.mesh)) + ": primitive " + Num(p);
+    const int accessor = FindAttribute(mesh.primitives[p], "POSITION");
+    if (accessor < 0) return Status::Error(where + ": has no POSITION");
+    std::vector<double> primitive;
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, &primitive).WithContext(where));
+    SKINFFD_RETURN_IF_ERROR(
+        AddMorphTargets(gltf, mesh.primitives[p], morph_weights, "POSITION", kTargetPositionRule, 3, &primitive)
+            .WithContext(where));
+    if (primitive.size() > 3 * size_t(runtime::kMaxVertices) - result.size())
+      return Status::Error(path + ": more than " + Num(runtime::kMaxVertices) + " vertices (the vertex limit)");
+    result.insert(result.end(), primitive.begin(), primitive.end());
+  }
   SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(result).WithContext(path));
   *positions = std::move(result);
   return Status::Ok();

@@ -12,14 +12,20 @@
 
 namespace skinffd::formats {
 
-// Reads the first node that has both a mesh and a skin: all primitives of its
-// mesh concatenated in order, its skeleton ordered parents first, inverse bind
-// matrices and normalised initial weights. Repaired defects (weights not
-// summing to 1, dropped normals, skipped non-triangle primitives) are listed
-// in model->warnings. Errors are prefixed by `path`.
+// Reads the first node that has both a mesh and a skin and that the default
+// scene shows (else the first in the file): all primitives of its mesh
+// concatenated in order, as the file shows them (its default morph weights
+// applied), its skeleton ordered parents first, inverse bind matrices and
+// normalised initial weights. Repaired defects (weights not summing to 1,
+// dropped normals, skipped non-triangle primitives) and what was left out
+// (other skinned meshes, applied morph weights) are listed in
+// model->warnings. Errors are prefixed by `path`.
 Status ReadSkinnedGltf(const std::string& path, RestModel* model);
 
-// POSITION of the first primitive of the first mesh (3 per vertex).
+// The positions (3 per vertex) of the mesh ReadSkinnedGltf would read (or,
+// in a file without a skin, of the first node with a mesh): every primitive
+// in order, default morph weights applied. For a one-primitive mesh this is
+// the example-set format's "POSITION of the first primitive".
 Status ReadGltfPositions(const std::string& path, std::vector<double>* positions);
 
 }  // namespace skinffd::formats

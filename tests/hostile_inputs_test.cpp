@@ -120,6 +120,17 @@ struct TinyGltf {
     };
   }
   void SetFloat(size_t at, float value) { std::memcpy(&buffer[at], &value, 4); }
+  // A new VEC3 float accessor over `values` (its own buffer view); its index.
+  int AddVec3(const std::vector<float>& values) {
+    const size_t at = buffer.size();
+    buffer += std::string(reinterpret_cast<const char*>(values.data()), 4 * values.size());
+    doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 4 * values.size()}});
+    doc["accessors"].push_back({{"bufferView", doc["bufferViews"].size() - 1},
+                                {"componentType", 5126},
+                                {"count", values.size() / 3},
+                                {"type", "VEC3"}});
+    return int(doc["accessors"].size() - 1);
+  }
   // Animation 0: one rotation key (identity at t = 0) on node 1, its input
   // accessor (4) claiming `input_count` keys; accessors 4 and 5 on views 4, 5.
   void AddRotationKey(int64_t input_count) {
@@ -575,6 +586,70 @@ TEST_F(Hostile, GlbChunksMustFitTheFile) {
   ExpectError(ReadSkinnedGltf(version, &model), {version, "GLB version 1"});
   const std::string header = Write("header.glb", glb.substr(0, 10));
   ExpectError(ReadSkinnedGltf(header, &model), {header, "GLB header cut short"});
+}
+
+// The mesh is read as the file shows it: its default morph weights (the
+// node's over the mesh's) applied, for the rest model and an example mesh
+// alike. One target moves every vertex by (0, 0, 0.5): weight 0.5 gives z =
+// 0.25, the node's weight 1 gives 0.5.
+TEST_F(Hostile, GltfDefaultMorphWeightsAreApplied) {
+  TinyGltf gltf;
+  const int delta = gltf.AddVec3({0, 0, 0.5f, 0, 0, 0.5f, 0, 0, 0.5f});
+  gltf.doc["meshes"][0]["primitives"][0]["targets"] = {{{"POSITION", delta}}};
+  for (const bool node_weight : {false, true}) {
+    gltf.doc["meshes"][0]["weights"] = {0.5};
+    if (node_weight) gltf.doc["nodes"][2]["weights"] = {1.0};
+    const double z = node_weight ? 0.5 : 0.25;
+    RestModel model;
+    const Status s = ReadGltf(gltf, &model);
+    ASSERT_TRUE(s.ok()) << s.message();
+    ASSERT_EQ(model.vertex_count(), 3u);
+    for (uint32_t v = 0; v < 3; ++v) EXPECT_DOUBLE_EQ(model.positions[3 * v + 2], z) << v;
+    EXPECT_EQ(std::count_if(model.warnings.begin(), model.warnings.end(),
+                            [](const std::string& w) { return w.find("default morph weights") != std::string::npos; }),
+              1);
+    std::vector<double> positions;
+    ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions).ok());
+    EXPECT_EQ(positions, model.positions);
+  }
+  gltf.doc["meshes"][0]["weights"] = {0.5, 0.5};
+  gltf.doc["nodes"][2].erase("weights");
+  ExpectError(ReadGltf(gltf), {"has 1 morph targets for 2 default morph weights"});
+}
+
+// Which mesh is read: the skinned node the scene shows, not an earlier one
+// no scene shows (said, with every other skinned mesh, in a warning); and an
+// example glTF's positions come from the same node, all primitives.
+TEST_F(Hostile, GltfMeshIsTheShownSkinnedNodesWithAllPrimitives) {
+  TinyGltf gltf;
+  const int shifted = gltf.AddVec3({1, 0, 0, 2, 0, 0, 1, 1, 0});  // the triangle moved 1 along x
+  json second = gltf.doc["meshes"][0];
+  second["primitives"][0]["attributes"]["POSITION"] = shifted;
+  second["primitives"].push_back(second["primitives"][0]);  // two primitives: 6 vertices
+  gltf.doc["meshes"].push_back(second);
+  gltf.doc["nodes"].push_back({{"name", "shown"}, {"mesh", 1}, {"skin", 0}});
+  gltf.doc["scenes"][0]["nodes"] = {0, 3};  // node 2 "body" is in no scene
+  RestModel model;
+  const Status s = ReadGltf(gltf, &model);
+  ASSERT_TRUE(s.ok()) << s.message();
+  ASSERT_EQ(model.vertex_count(), 6u);
+  EXPECT_EQ(model.positions[0], 1.0);
+  EXPECT_EQ(model.positions[9], 1.0);  // the second primitive's first vertex
+  EXPECT_NE(std::find(model.warnings.begin(), model.warnings.end(),
+                      Path("model.gltf") + ": node 2 \"body\" also has a skinned mesh; only node 3 \"shown\" is read"),
+            model.warnings.end())
+      << ::testing::PrintToString(model.warnings);
+  std::vector<double> positions;
+  ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions).ok());
+  EXPECT_EQ(positions, model.positions);
+  // No scene shows a skinned node: the first is read, and that is said.
+  gltf.doc["scenes"][0]["nodes"] = {0};
+  ASSERT_TRUE(ReadGltf(gltf, &model).ok());
+  EXPECT_EQ(model.vertex_count(), 3u);
+  EXPECT_NE(std::find(model.warnings.begin(), model.warnings.end(),
+                      Path("model.gltf") + ": node 2 \"body\" is read, though no scene shows it"),
+            model.warnings.end())
+      << ::testing::PrintToString(model.warnings);
 }
 
 TEST_F(Hostile, GltfAccessorCountTimesStrideOverflows) {
