@@ -23,7 +23,14 @@ std::string ErrnoText() { return std::strerror(errno); }
 
 Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
   std::random_device rd;
-  const std::string tmp = path + ".tmp-" + std::to_string(rd()) + std::to_string(::getpid());
+  // Beside the target (rename within one file system), named from it while
+  // that stays within NAME_MAX (255 bytes); a longer name gets a short one.
+  const std::string suffix = ".tmp-" + std::to_string(rd()) + std::to_string(::getpid());
+  const std::filesystem::path target(path);
+  const std::string name = target.filename().string();
+  const std::string tmp = name.size() + suffix.size() <= 255
+                              ? path + suffix
+                              : (target.parent_path() / (".skinffd" + suffix)).string();
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
   if (fd < 0) return Status::Error(path + ": cannot create temporary file: " + ErrnoText());
   size_t written = 0;

@@ -15,7 +15,8 @@
 
 namespace skinffd::formats {
 
-// Writes `bytes` to `path` via `path.tmp-<random>` and rename(2).
+// Writes `bytes` to `path` via `path.tmp-<random>` (`.skinffd.tmp-<random>`
+// beside it when that name would pass 255 bytes) and rename(2).
 Status WriteFileAtomically(const std::string& path, std::string_view bytes);
 
 // Reads a regular file (a FIFO or device is refused, never waited on):

@@ -68,7 +68,10 @@ bool IsContainedRelative(const std::string& uri) {
 // Whether `path`, once links are resolved, is `folder` or lies inside it.
 bool IsWithin(const fs::path& folder, const fs::path& path) {
   std::error_code ec;
-  const fs::path base = fs::weakly_canonical(folder, ec), resolved = fs::weakly_canonical(path, ec);
+  // Absolute first: weakly_canonical leaves a relative path whose first part
+  // does not exist relative, and it would never match the folder's.
+  const fs::path base = fs::weakly_canonical(fs::absolute(folder, ec), ec),
+                 resolved = fs::weakly_canonical(fs::absolute(path, ec), ec);
   const auto [end, _] = std::mismatch(base.begin(), base.end(), resolved.begin(), resolved.end());
   return end == base.end();
 }
@@ -323,7 +326,8 @@ Status WriteExamplesFromGltf(const ExamplesFromGltfOptions& options, ExamplesFro
 
   if (!options.reference_rest) {
     for (const std::string& uri : animation.external_uris())
-      SKINFFD_RETURN_IF_ERROR(CopyFileAtomically((source_dir / uri).string(), (dir / uri).string()));
+      SKINFFD_RETURN_IF_ERROR(CopyFileAtomically((source_dir / uri).string(), (dir / uri).string())
+                                  .WithContext(options.gltf_path + ": refers to \"" + uri + "\""));
     SKINFFD_RETURN_IF_ERROR(CopyFileAtomically(options.gltf_path, (dir / out.rest).string()));
   }
   SKINFFD_RETURN_IF_ERROR(WriteFileAtomically((dir / "examples.json").string(), manifest.dump(2) + "\n"));

@@ -48,9 +48,11 @@ void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float sw
 // The value driver `driver` reads (runtime/rig.h, DriverCoordinate), from its
 // joint's Euler angles relative to rest (3 floats, as EulerPose holds them),
 // or from the joint's rotation relative to rest (R_rest^-1 * R, a unit
-// quaternion). The two agree on the same rotation whenever the given Euler
-// angles (wrapped) have |x| + |z| <= pi: the quaternion's decomposition is
-// the one nearest rest (rigmath::EulerXyzFromMatrix).
+// quaternion). The two agree on the same rotation however its Euler angles
+// are written (plus or minus full turns, either of its two XYZ triples):
+// both read the decomposition nearest rest (rigmath::EulerXyzFromMatrix),
+// except within gimbal lock (|y| = pi/2), where an Euler triple is read as
+// given.
 float DriverValueFromEuler(const Driver& driver, const float* euler_rad);
 float DriverValueFromRelativeRotation(const Driver& driver, const float* relative_rotation);
 

@@ -132,6 +132,14 @@ if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
   set_tests_properties(Report.HtmlRendersInChromium PROPERTIES TIMEOUT 600)
 endif()
 
+# The rig file against docs/rig-file.md: a reader and evaluator written from
+# the spec alone (standard-library Python) against `skinffd eval`.
+add_test(NAME RigSpec.IndependentReaderAgreesWithEval
+  COMMAND python3 "${CMAKE_CURRENT_SOURCE_DIR}/rig_spec/check_rig.py" "$<TARGET_FILE:skinffd>"
+    "${CMAKE_CURRENT_BINARY_DIR}/rig_spec_work")
+set_tests_properties(RigSpec.IndependentReaderAgreesWithEval PROPERTIES TIMEOUT 600
+  ENVIRONMENT "SKINFFD_SHARED_DATA=${SKINFFD_SHARED_DATA};PYTHONDONTWRITEBYTECODE=1")
+
 # The Python module (bindings/python) with Debian's python3 and numpy.
 if(SKINFFD_PYTHON)
   add_test(NAME Python.Bindings COMMAND ${SKINFFD_PYTHON_EXECUTABLE} -m unittest -v test_bindings

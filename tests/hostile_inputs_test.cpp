@@ -1530,6 +1530,28 @@ TEST_F(Hostile, ExampleSetDoesNotCopyALinkOutOfTheSourceFolder) {
 // folder its own source (or a file that source refers to) is in: that
 // source would be deleted with the old set. And no command writes over the
 // rest file's external buffer, --force or not.
+// A resource the source glTF names but that is missing is reported as
+// missing, naming the source, also for a source named relative to the
+// working folder (it had been called "outside its folder").
+TEST_F(Hostile, ExamplesNameAMissingResourceOfARelativeSource) {
+  TinyGltf gltf;
+  gltf.AddRotationKey(1);
+  gltf.doc["images"] = {{{"uri", "missing.png"}}};
+  Write("source.gltf", gltf.Text());
+  const fs::path before = fs::current_path();
+  fs::current_path(dir_);
+  ExamplesFromGltfOptions options;
+  options.gltf_path = "source.gltf";
+  options.frames = 1;
+  options.out_dir = "set";
+  ExamplesFromGltfResult result;
+  const Status s = WriteExamplesFromGltf(options, &result);
+  fs::current_path(before);
+  ExpectError(s, {"source.gltf: refers to \"missing.png\"", "cannot open"});
+  EXPECT_EQ(s.message().find("outside its folder"), std::string::npos) << s.message();
+  EXPECT_FALSE(fs::exists(dir_ / "set"));
+}
+
 TEST_F(Hostile, OutputsNeverReplaceASourceOrItsBuffers) {
   fs::create_directories(dir_ / "src");
   TinyGltf gltf;

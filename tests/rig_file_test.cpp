@@ -484,5 +484,28 @@ TEST(AtomicFile, FailedWriteLeavesExistingFileUntouched) {
   std::filesystem::remove_all(dir);
 }
 
+// A legal name of up to 255 bytes is written: its temporary name, the name
+// and a suffix of about 20 bytes, would pass the limit, so it gets a short
+// one beside it (this had failed with "File name too long"); none is left.
+TEST(AtomicFile, LongestFileNamesAreWritten) {
+  const auto dir = std::filesystem::temp_directory_path() / "skinffd_atomic_long";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  for (const size_t length : {size_t(230), size_t(255)}) {
+    const std::string path = (dir / std::string(length, 'a')).string();
+    for (const char* bytes : {"first", "second"}) {  // a new file, then one replaced
+      const Status s = WriteFileAtomically(path, bytes);
+      ASSERT_TRUE(s.ok()) << length << ": " << s.message();
+      std::vector<char> back;
+      ASSERT_TRUE(ReadWholeFile(path, &back).ok());
+      EXPECT_EQ(std::string(back.begin(), back.end()), bytes);
+    }
+  }
+  size_t entries = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) entries += e.is_regular_file();
+  EXPECT_EQ(entries, 2u);
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace skinffd::formats

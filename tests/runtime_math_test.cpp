@@ -88,6 +88,51 @@ TEST(RigMath, EulerFromQuatReturnsTheTripleNearestRest) {
   EXPECT_NEAR(back[2], 0, 1e-12);
 }
 
+// An Euler driver reads the rotation, not its encoding: a triple, the same
+// triple plus or minus full turns, and the rotation's other triple (x + pi,
+// pi - y, z + pi) read what the quaternion of that rotation reads. By hand:
+// [170, 20, 170] degrees is [-10, 160, -10], so y reads 160 (it had read 20
+// given as Euler angles and 160 as a quaternion).
+TEST(DriverValue, EulerAndQuaternionEncodingsOfOneRotationReadAlike) {
+  const double pi = std::acos(-1.0);
+  auto read = [](uint32_t axis, const double* e) {
+    runtime::Driver d;
+    d.axis = axis;
+    const float f[3] = {float(e[0]), float(e[1]), float(e[2])};
+    return double(runtime::DriverValueFromEuler(d, f));
+  };
+  auto read_quaternion = [](uint32_t axis, const double* e) {
+    runtime::Driver d;
+    d.axis = axis;
+    const float f[3] = {float(e[0]), float(e[1]), float(e[2])};
+    float q[4];
+    rigmath::QuatFromEulerXyz(f, q);
+    return double(runtime::DriverValueFromRelativeRotation(d, q));
+  };
+  const double by_hand[3] = {170 * pi / 180, 20 * pi / 180, 170 * pi / 180};
+  const double read_by_hand[3] = {-10 * pi / 180, 160 * pi / 180, -10 * pi / 180};
+  for (uint32_t a = 0; a < 3; ++a) EXPECT_NEAR(read(a, by_hand), read_by_hand[a], 1e-5) << a;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> angle(-3.1, 3.1);
+  std::uniform_int_distribution<int> turns(-2, 2);
+  int far = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    const double e[3] = {angle(rng), angle(rng), angle(rng)};
+    // Away from where the decomposition itself switches (rounding decides).
+    if (std::abs(std::abs(e[0]) + std::abs(e[2]) - pi) < 1e-3 || std::abs(std::abs(e[1]) - pi / 2) < 1e-2) continue;
+    far += std::abs(e[0]) + std::abs(e[2]) > pi;
+    const double other[3] = {e[0] + pi, pi - e[1], e[2] + pi};
+    for (const double* triple : {e, other})
+      for (int k = 0; k < 3; ++k) {
+        double shifted[3];
+        for (int c = 0; c < 3; ++c) shifted[c] = triple[c] + 2 * pi * turns(rng);
+        for (uint32_t a = 0; a < 3; ++a)
+          EXPECT_NEAR(read(a, shifted), read_quaternion(a, e), 2e-5) << "trial " << trial << " axis " << a;
+      }
+  }
+  EXPECT_GT(far, 100);
+}
+
 TEST(RigMath, AffineInverseTimesAffineIsIdentity) {
   const double t[3] = {1, -2, 3}, s[3] = {0.5, 2, 1.5}, e[3] = {0.3, -0.7, 1.1};
   double q[4], m[12], inv[12], prod[12], id[12];

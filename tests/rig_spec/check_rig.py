@@ -5,7 +5,7 @@ Checks `skinffd` rig files against spec_rig.py, a reader and evaluator
 written from docs/rig-file.md alone:
 
 1. fits the twist-arm set three ways (default; linear 1x3x1 Bernstein
-   without refinement; no FFD), as the brief for this check asks;
+   without refinement; no FFD);
 2. verifies each rig's structure independently (header fields, checksums,
    layout, weights) and against the rest glTF it was fitted from;
 3. runs `skinffd eval` at the set's poses and compares its OBJs with
@@ -14,9 +14,11 @@ written from docs/rig-file.md alone:
 It also runs probes, because the twist-arm poses move one Euler coordinate
 of one joint and never reach what the spec leaves open or states only in
 passing: quaternion (+ translation) poses, Euler angles beyond 90 and 180
-degrees, "#k" joint names, and a rig with swing/twist drivers on two joints
-and two lattices (fitted to a small example set this script writes). Every comparison,
-probes included, must agree within the tolerance for exit status 0.
+degrees, "#k" joint names, a rig with swing/twist drivers on two joints
+and two lattices (fitted to a small example set this script writes), and
+copies of the FFD rigs whose lattice covers only half the arm. Every
+comparison, probes included, must agree within the tolerance for exit
+status 0.
 
 Tolerance: 1e-5 of the diagonal. The runtime evaluates in float32 (unit
 roundoff 6e-8); the twist-arm is ~2 units long with coefficients below ~2
@@ -41,11 +43,15 @@ import zlib
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import spec_rig as S  # noqa: E402
 
-DATA = "/work/shared/data/twist-arm"
+# The shared data folder: SKINFFD_SHARED_DATA, else ../shared/data beside
+# the project (as CI lays it out).
+DATA = os.path.join(os.environ.get("SKINFFD_SHARED_DATA",
+                                   os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../../shared/data")),
+                    "twist-arm")
 MANIFEST = os.path.join(DATA, "examples.json")
 TOLERANCE = 1e-5
 
-# The three fits the brief prescribes (label, extra fit options).
+# Three fits: the default, a linear Bernstein lattice, no FFD (label, extra fit options).
 RIGS = [
     ("arm", []),
     ("arm_linear", ["--ffd-model", "linear", "--lattice", "1x3x1", "--lattice-basis", "bernstein",
@@ -357,6 +363,30 @@ def write_multi_driver_set(workdir):
     return path
 
 
+def write_half_lattice_rig(src, dst):
+    """Copy a fitted rig with its first lattice shrunk along t to bind-space
+    y in [0.5, 1.5]: half the arm lies outside it and two vertex rings lie
+    exactly on its faces (t = 0 and t = 1 exactly in float32), probing "a
+    point outside a lattice is not moved" and the boundary case the spec
+    leaves open. Checksums are recomputed as the spec defines them, so the
+    runtime must accept the file written by this independent writer."""
+    with open(src, "rb") as f:
+        data = bytearray(f.read())
+    rig = S.parse(bytes(data))
+    index = [i for i, sec in enumerate(rig.sections) if sec.tag == "FFDL"][0]
+    sec = rig.sections[index]
+    # The lattice records are FFDL's first array, right after its count
+    # header; frame row 1 (the y row of the row-major 3x4) is at byte 16.
+    struct.pack_into("<4f", data, sec.offset + 64 + 16, 0.0, 1.0, 0.0, 0.5)
+    entry = 64 + 32 * index
+    struct.pack_into("<I", data, entry + 24, zlib.crc32(bytes(data[sec.offset:sec.offset + sec.size])))
+    count = struct.unpack_from("<I", data, 24)[0]
+    struct.pack_into("<I", data, 28, zlib.crc32(bytes(data[64:64 + 32 * count])))
+    struct.pack_into("<I", data, 60, zlib.crc32(bytes(data[:60])))
+    with open(dst, "wb") as f:
+        f.write(data)
+
+
 # ---------------------------------------------------------------------------
 
 def main(argv):
@@ -394,6 +424,23 @@ def main(argv):
                 rep.check(False, "%s: eval on %s: %s" % (label, set_label, err))
                 continue
             summary.append((label, set_label, worst))
+
+    # Crafted rigs: the fitted FFD rigs with a lattice covering half the arm.
+    for label in ("arm", "arm_linear"):
+        src = os.path.join(workdir, label + ".rig")
+        dst = os.path.join(workdir, label + "_half_lattice.rig")
+        print("\n== %s_half_lattice: %s.rig with its lattice shrunk to y in [0.5, 1.5]" % (label, label))
+        try:
+            write_half_lattice_rig(src, dst)
+            rig = S.parse_file(dst)
+            outside = sum(1 for p in rig.positions if not S.inside(S.lattice_coords(rig.lattices[0], p)))
+            on_face = sum(1 for p in rig.positions if S.lattice_coords(rig.lattices[0], p)[1] in (0.0, 1.0))
+            rep.info("%d vertices outside the lattice, %d exactly on its t faces" % (outside, on_face))
+            out_dir = os.path.join(workdir, "eval_%s_half_lattice" % label)
+            worst = compare_eval(rep, binary, dst, rig, MANIFEST, out_dir, label + "_half")
+            summary.append((label + "_half", "twist-arm", worst))
+        except (OSError, IndexError, RuntimeError, S.RigError) as err:
+            rep.check(False, "%s_half_lattice: %s" % (label, err))
 
     print("\n== largest |x_spec - x_eval| relative to the rest bounding-box diagonal (tolerance %.0e)" % TOLERANCE)
     for label, set_label, worst in summary:

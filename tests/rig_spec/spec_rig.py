@@ -178,11 +178,8 @@ class _SectionReader:
 
     def finish(self):
         size = len(self.buf)
-        # A section ends with its last array's bytes or at the next multiple
-        # of 64 after them (older writers). SPEC GAP (Sections): "the next
-        # multiple of 64 after them" is read as "at or after"; the example
-        # "padded a last empty array's place" leaves open whether an already
-        # aligned end may be followed by a further 64 bytes; not accepted here.
+        # A section's size is its arrays' end, or that end rounded up to a
+        # multiple of 64 (docs/rig-file.md, Sections).
         if size not in (self.pos, align_up(self.pos)):
             raise RigError("%s: size %d, arrays end at %d" % (self.sec.tag, size, self.pos))
         # Every byte outside the arrays (after the count header) is zero.
@@ -421,8 +418,7 @@ def _read_ffdl(rig, sec):
         if coord > 3:
             raise RigError("FFDL: driver %d coordinate %d" % (i, coord))
         if model == MODEL_LINEAR:
-            # SPEC GAP (FFDL, model 0): "key count 0" is stated; whether the
-            # key offset of a linear driver must be 0 is not. Not checked.
+            # A linear driver's key offset is not read (FFDL).
             if k_cnt != 0:
                 raise RigError("FFDL: linear driver %d has %d keys" % (i, k_cnt))
             n_basis = 1
@@ -609,25 +605,22 @@ def trs_matrix(t, q, s):
 
 
 def euler_from_quat(q):
-    """(x, y, z) with R = Rz(z) Ry(y) Rx(x), for a rotation given as a
-    quaternion.
-
-    SPEC GAP (FFDL, coordinate 0): every rotation has two Euler triples,
-    (x, y, z) and (x + pi, pi - y, z + pi), and the spec does not say which
-    one the driver reads, nor what happens at gimbal lock (|y| = pi/2).
-    Probing `skinffd eval` with quaternion poses (check_rig.py's probe set)
-    shows it reads the triple with the smaller |x| + |z| (so a 100-degree
-    turn about y reads y = 100, not 80); this reader does the same. That
-    rule is observed, not specified; ties keep |y| <= pi/2."""
+    """(x, y, z) with R = Rz(z) Ry(y) Rx(x): the decomposition nearest rest,
+    as docs/rig-file.md (Evaluation, step 2) gives it: y = asin(-r20), x and
+    z by atan2 (x = 0 within gimbal lock, |r20| >= 1 - 1e-6), then the
+    rotation's other triple (x + pi, pi - y, z + pi) when |x| + |z| > pi."""
     r = quat_matrix(q)
-    cy = math.hypot(r[0][0], r[1][0])
-    y = math.atan2(-r[2][0], cy)
-    if cy < 1e-12:
-        # Gimbal lock: only x - z (or x + z) is defined; put it all in z.
-        return (0.0, y, math.atan2(-r[0][1], r[1][1]))
-    a = (math.atan2(r[2][1], r[2][2]), y, math.atan2(r[1][0], r[0][0]))
-    b = (wrap_pi(a[0] + math.pi), wrap_pi(math.pi - a[1]), wrap_pi(a[2] + math.pi))
-    return b if abs(b[0]) + abs(b[2]) < abs(a[0]) + abs(a[2]) - 1e-12 else a
+    s = max(-1.0, min(1.0, -r[2][0]))
+    y = math.asin(s)
+    if abs(s) < 1 - 1e-6:
+        x, z = math.atan2(r[2][1], r[2][2]), math.atan2(r[1][0], r[0][0])
+    else:
+        x, z = 0.0, math.atan2(-r[0][1], r[1][1])
+    if abs(x) + abs(z) > math.pi:
+        x -= math.copysign(math.pi, x)
+        y = math.copysign(math.pi, y) - y
+        z -= math.copysign(math.pi, z)
+    return (x, y, z)
 
 
 def wrap_pi(a):
@@ -677,10 +670,9 @@ def _local_and_relative(rig, j, jp):
         rel = quat_from_euler(*jp.euler)
         q = quat_mul(qr, rel)
     else:
-        # SPEC GAP (SKEL): the rig spec gives the posed local transform for
-        # Euler angles only. For an absolute rotation (+ translation) pose,
-        # the glTF reading is used: T(pose t, else rest t) * R(pose) * S(rest);
-        # the relative rotation drivers read is R_rest^-1 * R(pose).
+        # An absolute rotation (+ translation) pose (Evaluation, step 1):
+        # T(pose t, else rest t) * R(pose) * S(rest); the relative rotation
+        # drivers read is R_rest^-1 * R(pose).
         q = jp.rotation
         if jp.translation is not None:
             t = jp.translation
@@ -712,9 +704,8 @@ def skin_matrices(rig, globals_):
 
 def swing_twist(rel, axis):
     """rel = swing * twist, twist about `axis`: (twist angle, swing rotvec)."""
-    # SPEC GAP (FFDL, coordinate 1): the twist of a rotation whose swing is a
-    # half turn (quaternion component along axis and w both 0) is undefined;
-    # 0 is used here. The quaternion sign is fixed by w >= 0.
+    # Evaluation, step 2: w >= 0; a half turn of pure swing (the component
+    # along `axis` and w both 0) has no twist.
     x, y, z, w = rel
     if w < 0:
         x, y, z, w = -x, -y, -z, -w
@@ -739,21 +730,13 @@ def swing_twist(rel, axis):
     return wrap_pi(twist_angle), rotvec
 
 
-def driver_value(drv, rel, jp, euler_from_rotation=False):
-    """The angle (radians) a driver reads from its joint's relative rotation."""
+def driver_value(drv, rel):
+    """The angle (radians) a driver reads from its joint's relative rotation
+    (docs/rig-file.md, Evaluation, step 2): a function of the rotation only,
+    however the pose wrote it."""
     axis, coord = drv["axis"], drv["coordinate"]
     if coord == COORD_EULER:
-        # SPEC GAP / CONTRADICTION (FFDL, coordinate 0): the spec calls the
-        # value "a function of the rotation", wrapped to [-pi, pi]. The
-        # runtime instead reads the pose's own Euler angle when the pose is
-        # given as Euler angles (observed: euler [170, 20, 170] reads 20 deg,
-        # the same rotation as a quaternion reads 160 deg). This reader does
-        # the same; euler_from_rotation=True re-decomposes instead.
-        if jp is not None and jp.euler is not None and not euler_from_rotation:
-            ang = jp.euler[axis]
-        else:
-            ang = euler_from_quat(rel)[axis]
-        return wrap_pi(ang)
+        return euler_from_quat(rel)[axis]
     twist, rotvec = swing_twist(rel, axis)
     if coord == COORD_TWIST:
         return twist
@@ -820,10 +803,9 @@ def lattice_coords(lat, p):
 
 
 def inside(stu):
-    # SPEC GAP (FFDL): "a point outside a lattice is not moved by its
-    # drivers"; whether the boundary (a coordinate exactly 0 or 1) is inside,
-    # and whether "inside" is tested in float32 or exactly, is not stated.
-    return all(0.0 <= c <= 1.0 for c in stu)
+    # Evaluation, step 4: inside when every coordinate is in
+    # [-1e-6, 1 + 1e-6] (faces included).
+    return all(-1e-6 <= c <= 1.0 + 1e-6 for c in stu)
 
 
 def lattice_basis(lat, stu):
@@ -835,7 +817,7 @@ def lattice_basis(lat, stu):
 # Evaluation
 # ---------------------------------------------------------------------------
 
-def control_displacements(rig, rels, pose, euler_from_rotation=False):
+def control_displacements(rig, rels):
     """Per lattice, the displacement d_k of every control point:
     d_k = sum over the lattice's drivers of sum_i a_i(angle) c_ik."""
     out = []
@@ -843,7 +825,7 @@ def control_displacements(rig, rels, pose, euler_from_rotation=False):
         ps, pt, pu = control_counts(lat)
         out.append([[0.0, 0.0, 0.0] for _ in range(ps * pt * pu)])
     for drv in rig.drivers:
-        angle = driver_value(drv, rels[drv["joint"]], pose.get(drv["joint"]), euler_from_rotation)
+        angle = driver_value(drv, rels[drv["joint"]])
         acts = driver_activations(rig, drv, angle)
         disp = out[drv["lattice"]]
         n_cp = len(disp)
@@ -864,11 +846,8 @@ def control_displacements(rig, rels, pose, euler_from_rotation=False):
 
 
 def ffd(rig, disp, p, want_jacobian=False):
-    """D(p) summed over the lattices containing p, and optionally dD/dp.
-
-    SPEC GAP (FFDL): with several lattices the spec does not say explicitly
-    that their deformations add (each evaluated at the rest bind position p);
-    this reader sums them."""
+    """D(p) summed over the lattices containing p (Evaluation, step 4: each
+    evaluated at the rest bind position p), and optionally dD/dp."""
     total = [0.0, 0.0, 0.0]
     jac = [[0.0] * 3 for _ in range(3)]
     for lat, d in zip(rig.lattices, disp):
@@ -898,25 +877,22 @@ def ffd(rig, disp, p, want_jacobian=False):
     return total, jac
 
 
-def evaluate(rig, pose, with_normals=False, euler_from_rotation=False):
+def evaluate(rig, pose, with_normals=False):
     """Deformed positions (and normals, tangents) for a pose.
 
     pose: {rig joint index: JointPose}; joints left out keep rest.
     Position: x = sum_k w_k M_k p', p' = p + D(p), M_k = G_j IBM_j (the
     WGHT section's "FFD-corrected bind position p'").
 
-    SPEC GAP (whole document): there is no evaluation section; the order
-    "FFD in bind space, then linear blend skinning" is inferred from the
-    WGHT quantisation paragraph and the bind-space coefficients. How normals
-    are deformed is not specified at all (TANG defers to runtime/deformer.h
-    for tangents). The normals here are this reader's choice: the FFD's
-    exact normal transform cof(I + dD/dp) n, then the cofactor of the
-    blended linear part, normalised. Tangents: (I + dD/dp) t, then the
-    blended linear part, normalised, w kept. Neither is checked against
-    the runtime (skinffd eval writes positions only)."""
+    Normals and tangents as docs/rig-file.md's Evaluation (steps 5, 6)
+    gives them: to first order in the FFD's gradient G = dD/dp,
+    n' = n - G^T n and t' = t + G t, then the blended matrix's linear part,
+    normalised (tangent w kept). `skinffd eval` writes positions only, so
+    check_rig.py compares positions; the normals are here for callers that
+    compare them (the C API and Python bindings output them)."""
     g, rels = joint_globals(rig, pose)
     mats = skin_matrices(rig, g)
-    disp = control_displacements(rig, rels, pose, euler_from_rotation)
+    disp = control_displacements(rig, rels)
     want_j = with_normals and (rig.normals is not None)
     positions, normals, tangents = [], [], []
     for v in range(rig.vertex_count):
@@ -932,14 +908,15 @@ def evaluate(rig, pose, with_normals=False, euler_from_rotation=False):
         positions.append(tuple(blend[a][0] * pp[0] + blend[a][1] * pp[1] + blend[a][2] * pp[2] + blend[a][3]
                                for a in range(3)))
         if want_j:
-            f = [[(1.0 if a == b else 0.0) + jac[a][b] for b in range(3)] for a in range(3)]
             lin = [row[:3] for row in blend]
             n = rig.normals[v]
-            n1 = _apply3(_cofactor3(f), n)
-            normals.append(_normalise(_apply3(_cofactor3(lin), n1)))
+            gtn = tuple(sum(jac[c][r] * n[c] for c in range(3)) for r in range(3))  # G^T n
+            n1 = tuple(n[r] - gtn[r] for r in range(3))
+            normals.append(_normalise(_apply3(lin, n1)))
             if rig.tangents is not None:
                 t = rig.tangents[v]
-                t1 = _apply3(f, t[:3])
+                gt = _apply3(jac, t[:3])
+                t1 = tuple(t[r] + gt[r] for r in range(3))
                 tangents.append(_normalise(_apply3(lin, t1)) + (t[3],))
     if not with_normals:
         return positions
