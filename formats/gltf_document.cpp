@@ -249,6 +249,22 @@ Status CheckGlbLayout(const std::vector<char>& bytes, const std::string& path) {
   return Status::Ok();
 }
 
+// tinygltf's messages quote a data URI whole (a 300 KB line for a bad
+// buffer): each base64 payload is cut to a few characters and its length,
+// and the message to 500 characters.
+std::string ShortenLoaderMessage(std::string message) {
+  auto base64 = [](char c) { return std::isalnum(static_cast<unsigned char>(c)) || c == '+' || c == '/' || c == '='; };
+  for (size_t at = message.find("base64,"); at != std::string::npos; at = message.find("base64,", at + 1)) {
+    const size_t start = at + 7;
+    size_t end = start;
+    while (end < message.size() && base64(message[end])) ++end;
+    if (end - start > 16)
+      message.replace(start + 8, end - start - 8, "... (" + std::to_string(end - start) + " characters)");
+  }
+  if (message.size() > 500) message = message.substr(0, 500) + "... (" + std::to_string(message.size()) + " characters)";
+  return message;
+}
+
 }  // namespace
 
 bool HasGlbExtension(const std::string& path) {
@@ -297,8 +313,9 @@ Status LoadGltfDocument(const std::string& path, tinygltf::Model* gltf) {
     error = e.what();
   }
   if (!loaded) {
-    while (!error.empty() && error.back() == '\n') error.pop_back();
-    return Status::Error(path + ": cannot load glTF: " + (error.empty() ? warning : error));
+    std::string message = error.empty() ? warning : error;
+    while (!message.empty() && message.back() == '\n') message.pop_back();
+    return Status::Error(path + ": cannot load glTF: " + ShortenLoaderMessage(message));
   }
   // An extension the file requires changes what its data means; one that
   // compresses or quantises geometry read as plain accessors gives zeros

@@ -381,10 +381,13 @@ int FindAttribute(const tinygltf::Primitive& primitive, const std::string& name)
   return it == primitive.attributes.end() ? -1 : it->second;
 }
 
-// Number of JOINTS_n/WEIGHTS_n pairs: n = 0, 1, ... while JOINTS_n exists.
+// Number of JOINTS_n/WEIGHTS_n pairs: n = 0, 1, ... while either exists
+// (one without the other is an error where the sets are read, not a set
+// silently left out).
 uint32_t InfluenceSets(const tinygltf::Primitive& primitive) {
   uint32_t sets = 0;
-  while (sets <= kMaxInfluenceSets && FindAttribute(primitive, "JOINTS_" + std::to_string(sets)) >= 0)
+  while (sets <= kMaxInfluenceSets && (FindAttribute(primitive, "JOINTS_" + std::to_string(sets)) >= 0 ||
+                                       FindAttribute(primitive, "WEIGHTS_" + std::to_string(sets)) >= 0))
     ++sets;
   return sets;
 }

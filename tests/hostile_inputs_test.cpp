@@ -652,6 +652,31 @@ TEST_F(Hostile, GltfMeshIsTheShownSkinnedNodesWithAllPrimitives) {
       << ::testing::PrintToString(model.warnings);
 }
 
+// tinygltf quotes a bad data URI whole (cesium_man's, 338,000 characters, in
+// one error line): the payload is cut to its first characters and length.
+TEST_F(Hostile, GltfLoaderMessagesDoNotQuoteWholeBuffers) {
+  TinyGltf gltf;
+  gltf.buffer += std::string(3000, 'x');
+  json d = json::parse(gltf.Text());
+  d["buffers"][0]["byteLength"] = gltf.buffer.size() + 4;  // says more than the URI holds
+  RestModel model;
+  const Status s = ReadSkinnedGltf(Write("long.gltf", d.dump()), &model);
+  ASSERT_FALSE(s.ok());
+  EXPECT_LT(s.message().size(), 400u) << s.message();
+  EXPECT_NE(s.message().find("long.gltf: cannot load glTF:"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("... (4" ), std::string::npos) << s.message();  // 4,xxx base64 characters
+}
+
+// JOINTS_n and WEIGHTS_n come in pairs: a WEIGHTS_1 without JOINTS_1 had
+// been dropped silently (the mesh then skinned by JOINTS_0 alone).
+TEST_F(Hostile, GltfUnpairedInfluenceSetsAreRefused) {
+  for (const char* lone : {"WEIGHTS_1", "JOINTS_1"}) {
+    TinyGltf gltf;
+    gltf.doc["meshes"][0]["primitives"][0]["attributes"][lone] = std::string(lone) == "WEIGHTS_1" ? 2 : 1;
+    ExpectError(ReadGltf(gltf), {"model.gltf", "JOINTS_1 and WEIGHTS_1 must come together"});
+  }
+}
+
 TEST_F(Hostile, GltfAccessorCountTimesStrideOverflows) {
   TinyGltf gltf;
   // 0x40000001 u32 indices: count * 4 wraps to 4 in 32 bits; never allocated.
