@@ -597,7 +597,9 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
         seen.push_back(d);
       }
-      if (SecondsSince(start) > options.time_limit_seconds) {
+      // Past the limit no lattice starts, but the first always runs: any
+      // limit gives a rig (the coarsest lattice's, if nothing else).
+      if (!selection->curve.empty() && SecondsSince(start) > options.time_limit_seconds) {
         stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
         break;
       }

@@ -98,7 +98,8 @@ struct FfdSelectionOptions {
   double prune_factor = 5;
   // Enforced limits: a configuration whose normal matrix and factor would
   // exceed `memory_limit_bytes` is not solved (said in the curve), and no new
-  // configuration starts once the search has run `time_limit_seconds`.
+  // lattice starts once the search has run `time_limit_seconds` (the first
+  // always runs, so any limit gives a result).
   size_t memory_limit_bytes = size_t(2) << 30;
   double time_limit_seconds = 60;
 };

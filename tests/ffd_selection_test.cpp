@@ -305,5 +305,29 @@ TEST(FfdSelection, KFoldAndMemoryLimit) {
   EXPECT_NE(s.message().find("limits"), std::string::npos) << s.message();
 }
 
+// Past the time limit no lattice starts, but the first always runs: with a
+// limit of a nanosecond the search solves the coarsest lattice only, for
+// each model, says it stopped for the time, and still chooses (it had
+// failed with "no configuration could be solved").
+TEST(FfdSelection, TimeLimitStopsTheSearchAfterItsFirstLattice) {
+  const testing::SyntheticRigOptions o = TableOptions(300);
+  const BakedRig truth = TableTruth(o);
+  const formats::ExampleSet set = SetFromRig(truth, kSweep);
+  const std::vector<DriverSpec> drivers = {{0, 0}};
+  FfdSelectionOptions options = OnTheTruthsLattice(o);
+  options.divisions = {0, 0, 0};  // searched
+  FfdSelection full, limited;
+  ASSERT_TRUE(ChooseFfd(set, truth, drivers, options, {}, &full).ok());
+  options.time_limit_seconds = 1e-9;
+  const Status s = ChooseFfd(set, truth, drivers, options, {}, &limited);
+  ASSERT_TRUE(s.ok()) << s.message();
+  ASSERT_FALSE(limited.curve.empty());
+  EXPECT_LT(limited.curve.size(), full.curve.size());
+  EXPECT_EQ(limited.curve.size(), 2u);  // one lattice, linear and table
+  for (const FfdCandidate& c : limited.curve) EXPECT_EQ(c.divisions, limited.curve[0].divisions);
+  EXPECT_EQ(limited.curve[0].divisions, full.curve[0].divisions);  // the coarsest
+  EXPECT_NE(limited.stopped.find("time limit"), std::string::npos) << limited.stopped;
+}
+
 }  // namespace
 }  // namespace skinffd::fitter

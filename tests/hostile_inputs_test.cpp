@@ -1435,6 +1435,31 @@ TEST_F(Hostile, RigsThatWouldEvaluateToNaNAreRefused) {
   EXPECT_TRUE(LoadRig(rotated, &file).ok());
 }
 
+// A newer minor version is read (its additions are ones older readers may
+// ignore, docs/rig-file.md); a known section given twice is refused (the
+// last table entry retagged as GEOM, every checksum fixed).
+TEST_F(Hostile, RigMinorVersionsAreReadAndKnownSectionsAppearOnce) {
+  const std::string bytes = SerializeSynthetic();
+  std::string minor = bytes;
+  const uint16_t one = 1;
+  std::memcpy(&minor[10], &one, 2);
+  FixHeaderChecksums(minor);
+  RigFile file;
+  const Status read = LoadRig(minor, &file);
+  EXPECT_TRUE(read.ok()) << read.message();
+  std::string major = bytes;
+  const uint16_t two = 2;
+  std::memcpy(&major[8], &two, 2);
+  FixHeaderChecksums(major);
+  ExpectError(LoadRig(major), {"version 2"});
+  std::string twice = bytes;
+  const size_t last = SectionCount(twice) - 1;
+  ASSERT_NE(twice.substr(64 + 32 * last, 4), "GEOM");
+  twice.replace(64 + 32 * last, 4, "GEOM");
+  FixHeaderChecksums(twice);
+  ExpectError(LoadRig(twice), {"GEOM", "appears twice"});
+}
+
 TEST_F(Hostile, RigReservedFieldsAreChecked) {
   const std::string bytes = SerializeSynthetic();
   ASSERT_TRUE(LoadRig(bytes).ok());

@@ -238,7 +238,7 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--memory-limit", fit->memory_limit_mib,
                       "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
-  fit_cmd->add_option("--time-limit", fit->time_limit, "Seconds after which the FFD search starts no new configuration")
+  fit_cmd->add_option("--time-limit", fit->time_limit, "Seconds after which the FFD search starts no new lattice (the first always runs)")
       ->check(FinitePositive())->capture_default_str();
   fit_cmd->add_option("--driver-coordinates", fit->coordinates,
                       "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
