@@ -149,6 +149,74 @@ std::vector<double> ColumnMajor(const runtime::Affine3f& a) {
   return m;
 }
 
+// A node's matrix must decompose into translation, rotation and scale
+// (glTF 2.0, nodes), which a parent offset with shear does not (non-joint
+// nodes scaled unevenly above rotated ones multiply into one). Its linear
+// part A splits as (A V) V^T with V the eigenvectors of A^T A (cyclic
+// Jacobi, in double): A V has orthogonal columns (a rotation times a scale,
+// possibly mirrored) and V^T is a rotation (det V = +1 is kept), two
+// matrices glTF can hold. Returns false when A's columns are orthogonal
+// already, or A is singular: one node then.
+bool SplitSheared(const runtime::Affine3f& a, std::vector<double>* outer, std::vector<double>* inner) {
+  double col[3][3];
+  for (int c = 0; c < 3; ++c)
+    for (int r = 0; r < 3; ++r) col[c][r] = a.m[r][c];
+  auto dot = [](const double* x, const double* y) { return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]; };
+  bool sheared = false;
+  for (int i = 0; i < 3; ++i)
+    for (int j = i + 1; j < 3; ++j)
+      sheared |= std::abs(dot(col[i], col[j])) > 1e-6 * std::sqrt(dot(col[i], col[i]) * dot(col[j], col[j]));
+  if (!sheared) return false;
+  double b[3][3], v[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) b[i][j] = dot(col[i], col[j]);
+  for (int sweep = 0; sweep < 50; ++sweep) {
+    const double off = b[0][1] * b[0][1] + b[0][2] * b[0][2] + b[1][2] * b[1][2];
+    const double diagonal = b[0][0] * b[0][0] + b[1][1] * b[1][1] + b[2][2] * b[2][2];
+    if (off <= 1e-30 * diagonal) break;
+    for (const auto& [p, q] : {std::pair{0, 1}, std::pair{0, 2}, std::pair{1, 2}}) {
+      if (b[p][q] == 0) continue;
+      const double theta = (b[q][q] - b[p][p]) / (2 * b[p][q]);
+      const double t = (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1));
+      const double c = 1 / std::sqrt(t * t + 1), s = t * c;
+      for (int k = 0; k < 3; ++k) {  // B J, then J^T (B J); V J
+        const double bkp = b[k][p], bkq = b[k][q];
+        b[k][p] = c * bkp - s * bkq;
+        b[k][q] = s * bkp + c * bkq;
+      }
+      for (int k = 0; k < 3; ++k) {
+        const double bpk = b[p][k], bqk = b[q][k];
+        b[p][k] = c * bpk - s * bqk;
+        b[q][k] = s * bpk + c * bqk;
+      }
+      for (int k = 0; k < 3; ++k) {
+        const double vkp = v[k][p], vkq = v[k][q];
+        v[k][p] = c * vkp - s * vkq;
+        v[k][q] = s * vkp + c * vkq;
+      }
+    }
+  }
+  for (int i = 0; i < 3; ++i)
+    if (!(b[i][i] > 1e-24 * (b[0][0] + b[1][1] + b[2][2]))) return false;  // singular
+  const double det = v[0][0] * (v[1][1] * v[2][2] - v[1][2] * v[2][1]) -
+                     v[0][1] * (v[1][0] * v[2][2] - v[1][2] * v[2][0]) +
+                     v[0][2] * (v[1][0] * v[2][1] - v[1][1] * v[2][0]);
+  if (det < 0)
+    for (int k = 0; k < 3; ++k) v[k][2] = -v[k][2];
+  outer->assign(16, 0.0);
+  inner->assign(16, 0.0);
+  for (int c = 0; c < 3; ++c)
+    for (int r = 0; r < 3; ++r) {
+      double av = 0;
+      for (int k = 0; k < 3; ++k) av += a.m[r][k] * v[k][c];
+      (*outer)[size_t(4 * c + r)] = av;        // column-major: A V
+      (*inner)[size_t(4 * c + r)] = v[c][r];   // V^T
+    }
+  for (int r = 0; r < 3; ++r) (*outer)[size_t(12 + r)] = a.m[r][3];
+  (*outer)[15] = (*inner)[15] = 1;
+  return true;
+}
+
 void Normalise(double* q, int n) {
   double s = 0;
   for (int i = 0; i < n; ++i) s += q[i] * q[i];
@@ -317,14 +385,21 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     const int32_t parent = rig.skeleton.parents[j];
     int attach = parent < 0 ? skeleton_root : joint_nodes[static_cast<size_t>(parent)];  // node to hang under
     if (!IsIdentity(rig.skeleton.parent_offsets[j])) {
-      tinygltf::Node offset;
-      offset.name = joint_name(j) + ".parent_offset";
-      offset.matrix = ColumnMajor(rig.skeleton.parent_offsets[j]);
-      m.nodes.push_back(offset);
-      const int index = static_cast<int>(m.nodes.size() - 1);
-      if (attach < 0) m.scenes[0].nodes.push_back(index);
-      else m.nodes[static_cast<size_t>(attach)].children.push_back(index);
-      attach = index;
+      std::vector<double> outer, inner;
+      const bool split = SplitSheared(rig.skeleton.parent_offsets[j], &outer, &inner);
+      std::vector<std::pair<std::string, std::vector<double>>> nodes;
+      if (split) nodes = {{".parent_offset", outer}, {".parent_offset.rotation", inner}};
+      else nodes = {{".parent_offset", ColumnMajor(rig.skeleton.parent_offsets[j])}};
+      for (auto& [suffix, matrix] : nodes) {
+        tinygltf::Node offset;
+        offset.name = joint_name(j) + suffix;
+        offset.matrix = std::move(matrix);
+        m.nodes.push_back(offset);
+        const int index = static_cast<int>(m.nodes.size() - 1);
+        if (attach < 0) m.scenes[0].nodes.push_back(index);
+        else m.nodes[static_cast<size_t>(attach)].children.push_back(index);
+        attach = index;
+      }
     }
     tinygltf::Node node;
     node.name = joint_name(j);

@@ -680,6 +680,7 @@ struct ExportCase {
   bool local = false;        // B-spline lattice, coefficients on a corner only: sparse morph targets
   bool tangents = false;     // the rig has tangents: TANGENT and its morph deltas
   bool two_roots = false;    // joint 3 a second root (with a parent offset): one skeleton root node above both
+  bool sheared = false;      // joint 2's parent offset S(1, 2, 1) * Rz(45 deg): two node matrices, each TRS
 };
 
 // The Euler angle a driver's coordinate moves with alone (a twist's own
@@ -717,6 +718,13 @@ void CheckExport(const ExportCase& c) {
   rigmath::AffineFromTrs(t, q, one, m);
   for (uint32_t j : {0u, std::min(2u, c.joints - 1)})
     for (int i = 0; i < 12; ++i) baked.parent_offsets[j].m[i / 4][i % 4] = float(m[i]);
+  if (c.sheared) {  // non-joint nodes: a scale (1, 2, 1) above a 45-degree turn about z (columns not orthogonal)
+    ASSERT_GT(c.joints, 2u);
+    const float h = float(std::sqrt(0.5));
+    const float sheared[3][4] = {{h, -h, 0, 0.1f}, {2 * h, 2 * h, 0, 0.3f}, {0, 0, 1, -0.2f}};
+    for (int r = 0; r < 3; ++r)
+      for (int k = 0; k < 4; ++k) baked.parent_offsets[2].m[r][k] = sheared[r][k];
+  }
   if (c.two_roots) {
     ASSERT_GT(c.joints, 3u);
     baked.parents[3] = -1;
@@ -810,6 +818,15 @@ TEST(GltfExport, FourInfluencesValidatesAndReimportsAsTheRuntime) { CheckExport(
 TEST(GltfExport, EightInfluencesUseTwoSets) { CheckExport({6, 7, 2, true}); }
 TEST(GltfExport, ManyJointsAndNoTrianglesGivePoints) { CheckExport({300, 3, 1, false}); }
 TEST(GltfExport, WeightsOnly) { CheckExport({3, 2, 0, true}); }
+// A parent offset with shear (a non-joint node scaled unevenly above a
+// rotated one) cannot be one node matrix, which must decompose into TRS: two
+// nodes whose product is it; the validator's NODE_MATRIX_NON_TRS, and the
+// skinning re-evaluated from the file, check both.
+TEST(GltfExport, ShearedParentOffsetsBecomeTwoTrsNodes) {
+  ExportCase c{5, 4, 2, true};
+  c.sheared = true;
+  CheckExport(c);
+}
 // Two root joints (root bones side by side under an armature node): one
 // skeleton root node above both, as a skin needs (glTF 2.0, skins).
 TEST(GltfExport, TwoRootJointsShareOneSkeletonRoot) {
