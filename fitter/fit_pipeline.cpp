@@ -398,6 +398,32 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     return Status::Ok();
   }
   for (const DriverSpec& d : stage->drivers) say("FFD driver: " + DriverName(rest, d));
+  // A driver's value is an angle in [-pi, pi]: when the examples' angles
+  // cross the half turn (their largest gap on the circle is not the one
+  // through +-180 degrees), the examples on either side sit at the two ends
+  // of its table or line, and poses between them jump from one end to the
+  // other. Said, not changed.
+  for (const DriverSpec& spec : stage->drivers) {
+    runtime::Driver d;
+    d.joint = spec.joint;
+    d.axis = spec.axis;
+    d.coordinate = spec.coordinate;
+    std::vector<double> values;
+    for (const formats::Example& ex : set.examples) values.push_back(DriverValue(ex.pose, d));
+    std::sort(values.begin(), values.end());
+    if (values.size() < 2) continue;
+    double largest = 0;
+    for (size_t i = 1; i < values.size(); ++i) largest = std::max(largest, values[i] - values[i - 1]);
+    const double through_half_turn = values.front() + 2 * M_PI - values.back();
+    if (through_half_turn < largest) {
+      char text[200];
+      std::snprintf(text, sizeof text,
+                    ": the examples' angles cross +-180 degrees (from %.1f to %.1f the short way round); "
+                    "poses between those ends jump across the driver's range",
+                    values.back() * 180 / M_PI, values.front() * 180 / M_PI);
+      say("FFD driver " + DriverName(rest, spec) + text);
+    }
+  }
   const auto start = Clock::now();
   std::vector<uint32_t> joints;
   for (const DriverSpec& d : stage->drivers) joints.push_back(d.joint);

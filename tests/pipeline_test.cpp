@@ -229,6 +229,33 @@ TEST(DriverDetection, ADriverWithoutARegionIsDroppedNotReported) {
   for (const runtime::Driver& d : result.rig.drivers) EXPECT_NE(d.joint, 3u);
 }
 
+// A driver whose examples cross the half turn (twist-arm's twists set to 0,
+// 60, 120, 170 and 200 degrees: 200 reads -160) is said to: its examples
+// sit at both ends of its range. Twist-arm as it is (0 to 100) is not.
+TEST(DriverDetection, ExamplesAcrossTheHalfTurnAreSaid) {
+  for (const bool across : {false, true}) {
+    formats::ExampleSet set;
+    ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, &set).ok());
+    const double twists[5] = {0, 60, 120, 170, 200};
+    if (across)
+      for (size_t e = 0; e < 5; ++e) set.examples[e].pose.euler_rad[3 * 1 + 1] = twists[e] * kDegree;
+    FitOptions options;
+    options.selection.model = runtime::DriverModel::kLinear;
+    options.selection.divisions = {1, 1, 1};
+    options.selection.smoothness = 0;
+    options.refinement.rounds = 0;
+    std::vector<std::string> progress;
+    FitResult result;
+    ASSERT_TRUE(FitExampleSet(set, options, &result, [&](const std::string& line) { progress.push_back(line); }).ok());
+    const std::string said =
+        "FFD driver forearm:y: the examples' angles cross +-180 degrees (from 170.0 to -160.0 the short way round)";
+    EXPECT_EQ(std::count_if(progress.begin(), progress.end(),
+                            [&](const std::string& line) { return line.rfind(said, 0) == 0; }),
+              across ? 1 : 0)
+        << ::testing::PrintToString(progress);
+  }
+}
+
 TEST_F(TwistArm, RigFileReproducesTheFittersError) {
   for (const FitResult* result : {&Paper(), &Defaults()}) {
     std::string bytes;
