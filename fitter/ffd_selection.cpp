@@ -364,8 +364,13 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   const bool couple_keys = options.key_smoothness > 0;
   const size_t budget = options.memory_limit_bytes / size_t(std::max(omp_get_max_threads(), 1));
   auto over_budget = [&](const FfdNormalEquations& normal) {
-    return "normal equations and factors need " + std::to_string(normal.bytes() >> 20) + " MiB per thread, over " +
-           std::to_string(budget >> 20) + " MiB (memory limit / threads)";
+    auto mib = [](size_t bytes) {  // 0.01 MiB resolution: a small limit is not "0 MiB"
+      char text[32];
+      std::snprintf(text, sizeof text, "%.2f MiB", double(bytes) / double(1 << 20));
+      return std::string(text);
+    };
+    return "normal equations and factors need " + mib(normal.bytes()) + " per thread, over " + mib(budget) +
+           " (memory limit / threads)";
   };
 
   FfdSolutionCache cache;

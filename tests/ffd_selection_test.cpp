@@ -305,6 +305,43 @@ TEST(FfdSelection, KFoldAndMemoryLimit) {
   EXPECT_NE(s.message().find("limits"), std::string::npos) << s.message();
 }
 
+// A memory limit between the configurations' needs: those over it are
+// skipped and said so (in the curve), the choice is among those solved, and
+// the search still succeeds. The limit is found by halving from 256 MiB
+// until the first curve holding both kinds.
+TEST(FfdSelection, MemoryLimitSkipsOnlyTheConfigurationsOverIt) {
+  const testing::SyntheticRigOptions o = TableOptions(300);
+  const BakedRig truth = TableTruth(o);
+  const formats::ExampleSet set = SetFromRig(truth, kSweep);
+  const std::vector<DriverSpec> drivers = {{0, 0}};
+  FfdSelectionOptions options = OnTheTruthsLattice(o);
+  options.divisions = {0, 0, 0};  // searched: lattices of growing size
+  bool found = false;
+  for (size_t limit = size_t(256) << 20; limit >= 4096 && !found; limit /= 2) {
+    options.memory_limit_bytes = limit;
+    FfdSelection selection;
+    if (!ChooseFfd(set, truth, drivers, options, {}, &selection).ok()) break;  // nothing fits any more
+    size_t skipped = 0, solved = 0;
+    for (const FfdCandidate& c : selection.curve) (c.skipped.empty() ? solved : skipped) += 1;
+    if (skipped == 0 || solved == 0) continue;
+    found = true;
+    SCOPED_TRACE("limit " + std::to_string(limit) + " bytes");
+    EXPECT_TRUE(selection.chosen.skipped.empty());
+    bool chosen_was_solved = false;
+    for (const FfdCandidate& c : selection.curve) {
+      if (!c.skipped.empty()) {
+        EXPECT_NE(c.skipped.find("memory limit"), std::string::npos) << c.skipped;
+        continue;
+      }
+      EXPECT_TRUE(std::isfinite(c.validation_rmse));
+      chosen_was_solved |= c.model == selection.chosen.model && c.basis == selection.chosen.basis &&
+                           c.divisions == selection.chosen.divisions;
+    }
+    EXPECT_TRUE(chosen_was_solved);
+  }
+  EXPECT_TRUE(found) << "no limit left some configurations solved and others skipped";
+}
+
 // Past the time limit no lattice starts, but the first always runs: with a
 // limit of a nanosecond the search solves the coarsest lattice only, for
 // each model, says it stopped for the time, and still chooses (it had

@@ -19,6 +19,7 @@
 #include "formats/example_set_writer.h"
 #include "formats/gltf_animation.h"
 #include "formats/gltf_export.h"
+#include "formats/gltf_skin.h"
 #include "formats/obj_mesh.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
@@ -644,6 +645,30 @@ RuntimeResult EvaluateRuntime(const runtime::Deformer& deformer, const std::vect
   evaluator.Run(pose, out);
   return {std::vector<double>(p.begin(), p.end()), std::vector<double>(n.begin(), n.end()),
           std::vector<double>(t.begin(), t.end())};
+}
+
+// The count in cesium_man's weight warning, counted here from the file's
+// WEIGHTS_0 (float VEC4, tinygltf, Decode above): vertices whose four weights
+// sum more than 1e-3 away from 1, the reader's tolerance for float weights.
+TEST(GltfImport, CesiumManWeightWarningCountsTheFilesOffSums) {
+  tinygltf::Model m;
+  tinygltf::TinyGLTF loader;
+  std::string err, warn;
+  ASSERT_TRUE(loader.LoadASCIIFromFile(&m, &err, &warn, kCesium)) << err;
+  ASSERT_EQ(m.meshes.size(), 1u);
+  ASSERT_EQ(m.meshes[0].primitives.size(), 1u);
+  const int accessor = m.meshes[0].primitives[0].attributes.at("WEIGHTS_0");
+  ASSERT_EQ(m.accessors[size_t(accessor)].componentType, TINYGLTF_COMPONENT_TYPE_FLOAT);
+  const std::vector<double> w = Decode(m, accessor);
+  size_t off = 0;
+  for (size_t v = 0; v < w.size() / 4; ++v) off += std::abs(w[4 * v] + w[4 * v + 1] + w[4 * v + 2] + w[4 * v + 3] - 1) > 1e-3;
+  EXPECT_GT(off, 0u);
+  formats::RestModel model;
+  ASSERT_TRUE(formats::ReadSkinnedGltf(kCesium, &model).ok());
+  ASSERT_EQ(model.warnings.size(), 1u);
+  EXPECT_NE(model.warnings[0].find(": " + std::to_string(off) + " vertices had WEIGHTS_0 not summing to 1"),
+            std::string::npos)
+      << off << " vs " << model.warnings[0];
 }
 
 tinygltf::Model LoadExported(const std::string& bytes, bool binary) {

@@ -266,6 +266,7 @@ TEST_F(GltfSkinTest, CesiumManUnnamedJointsAndWeightRepair) {
   }
   EXPECT_EQ(model.joints[0].parent, -1);
   ASSERT_EQ(model.warnings.size(), 1u);
+  // 210: counted from the file by GltfImport.CesiumManWeightWarningCountsTheFilesOffSums.
   EXPECT_NE(model.warnings[0].find("cesium_man.gltf: 210 vertices had WEIGHTS_0 not summing to 1"),
             std::string::npos)
       << model.warnings[0];
@@ -287,7 +288,8 @@ TEST_F(GltfSkinTest, RiggedSimpleJointMatrixIsDecomposed) {
   EXPECT_EQ(model.joints[0].name, "Bone");
   EXPECT_EQ(model.joints[1].name, "Bone.001");
   EXPECT_EQ(model.joints[1].parent, 0);
-  // "Bone" has a pure-translation matrix.
+  // "Bone" has a pure-translation matrix: its elements 12-14 (column-major)
+  // are 0, -1.3597e-07, -4.1803297996521 in the file.
   EXPECT_NEAR(model.joints[0].translation[2], -4.1803297996521, 1e-12);
   EXPECT_NEAR(model.joints[0].rotation[3], 1.0, 1e-12);
   EXPECT_NEAR(model.joints[0].scale[0], 1.0, 1e-12);

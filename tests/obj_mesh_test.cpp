@@ -38,6 +38,8 @@ TEST_F(ObjMeshTest, ReadsTwistArmExample) {
       ReadObjPositions(std::string(SKINFFD_SHARED_DATA) + "/twist-arm/twist_015.obj", &positions);
   ASSERT_TRUE(status.ok()) << status.message();
   ASSERT_EQ(positions.size(), 3u * 2440);
+  // The file's first two lines: "v 0.2500000 0.0000000 0.0000000" and
+  // "v 0.2469221 0.0000000 0.0391086".
   EXPECT_DOUBLE_EQ(positions[0], 0.25);
   EXPECT_DOUBLE_EQ(positions[5], 0.0391086);
 }
