@@ -500,6 +500,14 @@ Status AppendPrimitive(const tinygltf::Model& gltf, const tinygltf::Primitive& p
           AddMorphTargets(gltf, primitive, mesh->morph_weights, "NORMAL", kTargetNormalRule, 3, &normals));
       Renormalise(3, &normals);
     }
+    // glTF's normals are unit vectors; a zero one has no direction to skin
+    // (it stays zero, and an exported copy fails validation): said.
+    size_t zero = 0;
+    for (size_t v = 0; v < vertex_count; ++v)
+      zero += normals[3 * v] == 0 && normals[3 * v + 1] == 0 && normals[3 * v + 2] == 0;
+    if (zero > 0)
+      mesh->warnings.push_back("primitive " + Num(primitive_index) + ": " + Num(zero) +
+                               " vertices have a zero NORMAL (kept: their skinned normals are zero)");
     mesh->normals.insert(mesh->normals.end(), normals.begin(), normals.end());
   } else {
     ++mesh->primitives_without_normals;

@@ -366,9 +366,11 @@ TEST_F(GltfSkinTest, HandMadeWeightsRemappedMergedNormalised) {
   EXPECT_DOUBLE_EQ(WeightOf(model, 4, 1), 1.0);  // all zero: bound to its first joint
   EXPECT_NEAR(WeightOf(model, 5, 2), 32768.0 / 65535, 1e-12);
   EXPECT_NEAR(WeightOf(model, 5, 1), 32767.0 / 65535, 1e-12);
-  ASSERT_EQ(model.warnings.size(), 2u);
+  ASSERT_EQ(model.warnings.size(), 3u);
   EXPECT_TRUE(AnyWarningContains(model, "model.gltf: 1 vertices had WEIGHTS_0 not summing to 1"));
   EXPECT_TRUE(AnyWarningContains(model, "1 vertices had all-zero weights"));
+  // Primitive 1's sparse normals leave its vertex 1 (mesh vertex 4) zero.
+  EXPECT_TRUE(AnyWarningContains(model, "primitive 1: 1 vertices have a zero NORMAL"));
 }
 
 TEST_F(GltfSkinTest, GlbAndExternalBufferGiveTheSameModel) {

@@ -669,6 +669,18 @@ TEST_F(Hostile, GltfLoaderMessagesDoNotQuoteWholeBuffers) {
 
 // JOINTS_n and WEIGHTS_n come in pairs: a WEIGHTS_1 without JOINTS_1 had
 // been dropped silently (the mesh then skinned by JOINTS_0 alone).
+// A zero NORMAL (glTF's are unit vectors) is said, with its count.
+TEST_F(Hostile, GltfZeroNormalsAreSaid) {
+  TinyGltf gltf;
+  const int normals = gltf.AddVec3({0, 0, 1, 0, 0, 0, 0, 0, 1});
+  gltf.doc["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = normals;
+  RestModel model;
+  ASSERT_TRUE(ReadGltf(gltf, &model).ok());
+  EXPECT_EQ(model.warnings, std::vector<std::string>{Path("model.gltf") +
+                                                     ": primitive 0: 1 vertices have a zero NORMAL (kept: their "
+                                                     "skinned normals are zero)"});
+}
+
 TEST_F(Hostile, GltfUnpairedInfluenceSetsAreRefused) {
   for (const char* lone : {"WEIGHTS_1", "JOINTS_1"}) {
     TinyGltf gltf;

@@ -1,8 +1,11 @@
 // SPDX-License-Identifier: MIT
 // skinffd_sculpt_walk (tests/data/sculpt_walk.cpp) on a small Cesium Man set
 // with two hand-made poses added: the rest pose, and one knee flexed with
-// every other joint at rest. Checked against the file's own skinning,
-// computed here: what a joint at rest, a flexed joint and flesh far from it
+// every other joint at rest. Checked against the file's own skinning (by
+// formats::SkinRestModel, which the sculpt also calls: this test checks what
+// the sculpt adds to it; SkinRestModel itself is checked against tinygltf's
+// node tree, evaluated independently, by gltf_io_test's ExampleSetWriter
+// round trips): what a joint at rest, a flexed joint and flesh far from it
 // give, and that the output is deterministic.
 #include <gtest/gtest.h>
 #include <unistd.h>
