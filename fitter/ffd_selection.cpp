@@ -485,6 +485,20 @@ std::string Seconds(double s) {
 
 }  // namespace
 
+Status CheckValidationCanRun(const formats::ExampleSet& set, const FfdSelectionOptions& options) {
+  // Asked for by name, cross-validation that cannot run is an error (it had
+  // silently become a fixed configuration, said only in the report).
+  const bool fixed = options.model && options.basis && options.divisions[0] != 0 && options.smoothness >= 0;
+  const size_t E = set.examples.size();
+  if (!fixed && E < 3 &&
+      (options.validation == ValidationKind::kLeaveOneOut || options.validation == ValidationKind::kKFold))
+    return Status::Error(set.manifest_path + ": validation by " +
+                         (options.validation == ValidationKind::kKFold ? "k-fold" : "leave-one-out") +
+                         " was asked for, but the set has " + std::to_string(E) +
+                         (E == 1 ? " example" : " examples") + " (it needs 3)");
+  return Status::Ok();
+}
+
 Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
                  const FfdSelectionOptions& options, const ProgressFn& progress, FfdSelection* selection) {
   auto say = [&](const std::string& text) {
@@ -524,14 +538,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
 
   selection->by_holdout = kind == ValidationKind::kHoldout;
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
-  // Asked for by name, cross-validation that cannot run is an error (it had
-  // silently become a fixed configuration, said only in the report).
-  if (!fixed && E < 3 &&
-      (options.validation == ValidationKind::kLeaveOneOut || options.validation == ValidationKind::kKFold))
-    return Status::Error(set.manifest_path + ": validation by " +
-                         (options.validation == ValidationKind::kKFold ? "k-fold" : "leave-one-out") +
-                         " was asked for, but the set has " + std::to_string(E) +
-                         (E == 1 ? " example" : " examples") + " (it needs 3)");
+  SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options));
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->interpolated_poses = std::move(between);  // refinement is still validated by them
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";

@@ -179,6 +179,11 @@ std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, 
 Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
                          std::vector<formats::Example>* poses, std::string* reason);
 
+// Whether the validation `options` ask for can run on `set`: leave-one-out
+// or k-fold asked for by name needs 3 examples (unless the configuration is
+// fixed, when nothing is chosen). Checked by ChooseFfd, and before a fit.
+Status CheckValidationCanRun(const formats::ExampleSet& set, const FfdSelectionOptions& options);
+
 // Chooses the configuration by held-out error (see the top of this file);
 // the rule among near-ties: fewest basis functions evaluated per frame, then
 // fewest delta arrays, then fewest control points, then the lowest error.

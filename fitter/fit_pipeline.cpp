@@ -356,6 +356,31 @@ Status FitWeights(const formats::ExampleSet& set, const InitialWeightsStage& ini
   return Status::Ok();
 }
 
+Status CheckDriversMove(const formats::ExampleSet& set, std::span<const DriverSpec> drivers) {
+  // A driver asked for by name whose coordinate is the same in every
+  // example has nothing to fit: its corrective would be whatever the
+  // regularisation leaves (zero), and its validation meaningless.
+  for (const DriverSpec& spec : drivers) {
+    runtime::Driver d;
+    d.joint = spec.joint;
+    d.axis = spec.axis;
+    d.coordinate = spec.coordinate;
+    float lo = INFINITY, hi = -INFINITY;
+    for (const formats::Example& ex : set.examples) {
+      lo = std::min(lo, DriverValue(ex.pose, d));
+      hi = std::max(hi, DriverValue(ex.pose, d));
+    }
+    if (!(hi - lo > 1e-5f)) {
+      char value[48];
+      std::snprintf(value, sizeof value, "%.4g degrees", double(lo) * 180 / M_PI);
+      return Status::Error(set.manifest_path + ": driver " + DriverName(set.rest, spec) +
+                           " does not move across the examples (every example gives it " + value +
+                           "): there is nothing to fit it to");
+    }
+  }
+  return Status::Ok();
+}
+
 Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std::span<const DriverSpec> drivers,
                  const DriverDetectionOptions& detection, const FfdSelectionOptions& options,
                  const ProgressFn& progress, SelectionStage* stage, const RegionFfdOptions& region_options) {
@@ -370,27 +395,7 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     stage->dropped_drivers = std::move(detected.dropped);
     for (const std::string& line : stage->dropped_drivers) say("FFD driver dropped: " + line);
   } else {
-    // A driver asked for by name whose coordinate is the same in every
-    // example has nothing to fit: its corrective would be whatever the
-    // regularisation leaves (zero), and its validation meaningless.
-    for (const DriverSpec& spec : drivers) {
-      runtime::Driver d;
-      d.joint = spec.joint;
-      d.axis = spec.axis;
-      d.coordinate = spec.coordinate;
-      float lo = INFINITY, hi = -INFINITY;
-      for (const formats::Example& ex : set.examples) {
-        lo = std::min(lo, DriverValue(ex.pose, d));
-        hi = std::max(hi, DriverValue(ex.pose, d));
-      }
-      if (!(hi - lo > 1e-5f)) {
-        char value[48];
-        std::snprintf(value, sizeof value, "%.4g degrees", double(lo) * 180 / M_PI);
-        return Status::Error(set.manifest_path + ": driver " + DriverName(rest, spec) +
-                             " does not move across the examples (every example gives it " + value +
-                             "): there is nothing to fit it to");
-      }
-    }
+    SKINFFD_RETURN_IF_ERROR(CheckDriversMove(set, drivers));
     stage->drivers.assign(drivers.begin(), drivers.end());
   }
   if (stage->drivers.empty()) {
@@ -408,7 +413,7 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     d.joint = spec.joint;
     d.axis = spec.axis;
     d.coordinate = spec.coordinate;
-    std::vector<double> values;
+    std::vector<double> values = {0.0};  // the rest angle: a table's keys hold it, so a range through 0 is no crossing
     for (const formats::Example& ex : set.examples) values.push_back(DriverValue(ex.pose, d));
     std::sort(values.begin(), values.end());
     if (values.size() < 2) continue;
@@ -676,6 +681,10 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
 Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
                      const ProgressFn& progress) {
   SKINFFD_RETURN_IF_ERROR(CheckExampleSet(set));
+  if (options.ffd.solver != FfdSolverKind::kNone) {  // before the weights: these need the poses only
+    SKINFFD_RETURN_IF_ERROR(CheckDriversMove(set, options.drivers));
+    SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options.selection));
+  }
   *result = FitResult{};
   result->bbox_diagonal = BoundingBoxDiagonal(set.rest.positions);
   auto add = [&](const std::vector<StageReport>& reports) {

@@ -218,6 +218,9 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
 // The set can be fitted: it has examples, and not all in one pose (which
 // could not tell the joints apart). Cost O(E*J).
 Status CheckExampleSet(const formats::ExampleSet& set);
+// Every driver in `drivers` moves across the examples (its coordinate is not
+// the same in all of them); an error naming the first that does not.
+Status CheckDriversMove(const formats::ExampleSet& set, std::span<const DriverSpec> drivers);
 
 // Stage 1: the rest file's weights, or nearest-joint ones, baked and measured.
 // Cost O(V*J) plus one runtime evaluation per pose.

@@ -178,7 +178,7 @@ Status ReadMeshPositions(const std::string& path, uint32_t vertex_count,
   if (ext == ".obj") {
     SKINFFD_RETURN_IF_ERROR(ReadObjPositions(path, positions));
   } else if (ext == ".gltf" || ext == ".glb") {
-    SKINFFD_RETURN_IF_ERROR(ReadGltfPositions(path, positions));
+    SKINFFD_RETURN_IF_ERROR(ReadGltfPositions(path, positions, vertex_count));
   } else {
     return Status::Error(path + ": unsupported mesh format (expected .obj, .gltf or .glb)");
   }

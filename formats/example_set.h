@@ -33,6 +33,7 @@ struct RestJoint {
 // in order) and its skeleton.
 struct RestModel {
   std::string source;  // file it came from
+  int32_t gltf_node = -1;  // the skinned node read (ReadSkinnedGltf); the animation sampler uses it too
   // The files `source` refers to (a .gltf's external buffers and images), as
   // paths (its folder joined with each URI).
   std::vector<std::string> resources;

@@ -213,16 +213,22 @@ Status SkinAnimation::Load(const std::string& path, int animation_index, SkinAni
 
   result.external_uris_ = ExternalUris(gltf);
 
-  // The skinned node, as ReadSkinnedGltf chose it.
-  const auto skinned = std::find_if(gltf.nodes.begin(), gltf.nodes.end(), [](const tinygltf::Node& n) {
-    return n.mesh >= 0 && n.skin >= 0;
-  });
-  const int skinned_node = static_cast<int>(skinned - gltf.nodes.begin());
+  // The skinned node ReadSkinnedGltf read (the first the scene shows, which
+  // need not be the first in the file): its skin maps the channels' nodes
+  // to the rest model's joints.
+  const int skinned_node = result.rest_.gltf_node;
+  if (skinned_node < 0 || static_cast<size_t>(skinned_node) >= gltf.nodes.size())
+    return Status::Error(prefix + "the skinned node read is missing");
+  const tinygltf::Node* skinned = &gltf.nodes[static_cast<size_t>(skinned_node)];
   const tinygltf::Skin& skin = gltf.skins[static_cast<size_t>(skinned->skin)];
   std::vector<int> joint_of_node(gltf.nodes.size(), -1);
-  for (size_t j = 0; j < result.rest_.joints.size(); ++j)
-    joint_of_node[static_cast<size_t>(skin.joints[result.rest_.joints[j].skin_index])] =
-        static_cast<int>(j);
+  for (size_t j = 0; j < result.rest_.joints.size(); ++j) {
+    const uint32_t index = result.rest_.joints[j].skin_index;
+    if (index >= skin.joints.size() || skin.joints[index] < 0 ||
+        static_cast<size_t>(skin.joints[index]) >= gltf.nodes.size())
+      return Status::Error(prefix + "joint " + std::to_string(j) + "'s skin index is out of range");
+    joint_of_node[static_cast<size_t>(skin.joints[index])] = static_cast<int>(j);
+  }
   std::vector<int> parents;
   SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &parents).WithContext(path));
   std::vector<bool> joint_ancestor(gltf.nodes.size(), false);  // non-joint ancestors of joints

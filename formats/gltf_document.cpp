@@ -230,17 +230,21 @@ Status CheckGlbLayout(const std::vector<char>& bytes, const std::string& path) {
   const size_t size = bytes.size();
   if (size < 12) return Status::Error(path + ": GLB header cut short (" + std::to_string(size) + " bytes, 12 needed)");
   if (u32(4) != 2) return Status::Error(path + ": GLB version " + std::to_string(u32(4)) + ", only 2 is read");
-  if (u32(8) != size)
+  // Bytes after the declared length are ignored, as tinygltf does (a
+  // writer's padding); the chunks must fit within it.
+  if (u32(8) > size || u32(8) < 12)
     return Status::Error(path + ": the GLB header gives a length of " + std::to_string(u32(8)) + " bytes, the file has " +
-                         std::to_string(size));
+                         std::to_string(bytes.size()));
+  const size_t size_declared = u32(8);
   size_t offset = 12;
-  for (uint32_t index = 0; offset < size; ++index) {
+  for (uint32_t index = 0; offset < size_declared; ++index) {
     const std::string chunk = "GLB chunk " + std::to_string(index);
-    if (size - offset < 8) return Status::Error(path + ": " + chunk + "'s header is cut short at byte " + std::to_string(offset));
+    if (size_declared - offset < 8)
+      return Status::Error(path + ": " + chunk + "'s header is cut short at byte " + std::to_string(offset));
     const uint32_t length = u32(offset), type = u32(offset + 4);
-    if (length > size - offset - 8)
+    if (length > size_declared - offset - 8)
       return Status::Error(path + ": " + chunk + " says " + std::to_string(length) + " bytes, the file has " +
-                           std::to_string(size - offset - 8) + " bytes after its header");
+                           std::to_string(size_declared - offset - 8) + " bytes after its header");
     constexpr uint32_t kJson = 0x4E4F534A;
     if (index == 0 && type != kJson) return Status::Error(path + ": GLB chunk 0 is not the JSON chunk");
     offset += 8 + size_t(length);

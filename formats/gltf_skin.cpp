@@ -648,7 +648,8 @@ Status FindMeshNode(const tinygltf::Model& gltf, bool skinned, int* found, std::
   SKINFFD_RETURN_IF_ERROR(NodeParents(gltf, &parents));
   std::vector<uint8_t> shown(gltf.nodes.size(), 0);
   const int scene = gltf.defaultScene >= 0 ? gltf.defaultScene : 0;
-  if (static_cast<size_t>(scene) < gltf.scenes.size())
+  if (gltf.scenes.empty()) std::fill(shown.begin(), shown.end(), 1);  // a file without scenes shows no preference
+  else if (static_cast<size_t>(scene) < gltf.scenes.size())
     for (int root : gltf.scenes[static_cast<size_t>(scene)].nodes)
       if (root >= 0 && static_cast<size_t>(root) < shown.size()) shown[static_cast<size_t>(root)] = 1;
   for (size_t n = 0; n < gltf.nodes.size(); ++n) {  // shown if its root is (parents form a forest)
@@ -695,6 +696,7 @@ Status BuildRestModel(const tinygltf::Model& gltf, RestModel* model) {
   SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, true, &found, &warnings));
   if (found < 0) return Status::Error("no node has both a mesh and a skin");
   const tinygltf::Node* node = &gltf.nodes[static_cast<size_t>(found)];
+  model->gltf_node = found;
 
   std::vector<uint32_t> new_of_skin;
   SKINFFD_RETURN_IF_ERROR(
@@ -729,34 +731,48 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model) {
   return Status::Ok();
 }
 
-Status ReadGltfPositions(const std::string& path, std::vector<double>* positions) {
+Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices) {
   tinygltf::Model gltf;
   SKINFFD_RETURN_IF_ERROR(LoadGltfDocument(path, &gltf));
-  // The mesh read as a rest file's is: the skinned node's (else the first
+  auto decode = [&](const tinygltf::Primitive& primitive, std::span<const double> morph_weights,
+                    const std::string& where, std::vector<double>* out) {
+    const int accessor = FindAttribute(primitive, "POSITION");
+    if (accessor < 0) return Status::Error(where + ": has no POSITION");
+    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, out).WithContext(where));
+    return AddMorphTargets(gltf, primitive, morph_weights, "POSITION", kTargetPositionRule, 3, out)
+        .WithContext(where);
+  };
+  // The mesh a rest file's is read as: the skinned node's (else the first
   // node with a mesh), every primitive in order, as the file shows it.
   std::vector<std::string> warnings;
   int found = -1;
   SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, true, &found, &warnings).WithContext(path));
   if (found < 0) SKINFFD_RETURN_IF_ERROR(FindMeshNode(gltf, false, &found, &warnings).WithContext(path));
-  if (found < 0) return Status::Error(path + ": no node has a mesh");
-  const tinygltf::Node& node = gltf.nodes[static_cast<size_t>(found)];
-  const std::vector<double> morph_weights = DefaultMorphWeights(gltf, node, &warnings);
-  const tinygltf::Mesh& mesh = gltf.meshes[static_cast<size_t>(node.mesh)];
-  if (mesh.primitives.empty()) return Status::Error(path + ": mesh " + Num(size_t(node.mesh)) + " has no primitives");
   std::vector<double> result;
-  for (size_t p = 0; p < mesh.primitives.size(); ++p) {
-    const std::string where = path + ": mesh " + Num(size_t(node.mesh)) + ": primitive " + Num(p);
-    const int accessor = FindAttribute(mesh.primitives[p], "POSITION");
-    if (accessor < 0) return Status::Error(where + ": has no POSITION");
-    std::vector<double> primitive;
-    SKINFFD_RETURN_IF_ERROR(DecodeAccessor(gltf, accessor, kPositionRule, &primitive).WithContext(where));
-    SKINFFD_RETURN_IF_ERROR(
-        AddMorphTargets(gltf, mesh.primitives[p], morph_weights, "POSITION", kTargetPositionRule, 3, &primitive)
-            .WithContext(where));
-    if (primitive.size() > 3 * size_t(runtime::kMaxVertices) - result.size())
-      return Status::Error(path + ": more than " + Num(runtime::kMaxVertices) + " vertices (the vertex limit)");
-    result.insert(result.end(), primitive.begin(), primitive.end());
+  if (found >= 0) {
+    const tinygltf::Node& node = gltf.nodes[static_cast<size_t>(found)];
+    const std::vector<double> morph_weights = DefaultMorphWeights(gltf, node, &warnings);
+    const tinygltf::Mesh& mesh = gltf.meshes[static_cast<size_t>(node.mesh)];
+    if (mesh.primitives.empty()) return Status::Error(path + ": mesh " + Num(size_t(node.mesh)) + " has no primitives");
+    for (size_t p = 0; p < mesh.primitives.size(); ++p) {
+      std::vector<double> primitive;
+      SKINFFD_RETURN_IF_ERROR(decode(mesh.primitives[p], morph_weights,
+                                     path + ": mesh " + Num(size_t(node.mesh)) + ": primitive " + Num(p), &primitive));
+      if (primitive.size() > 3 * size_t(runtime::kMaxVertices) - result.size())
+        return Status::Error(path + ": more than " + Num(runtime::kMaxVertices) + " vertices (the vertex limit)");
+      result.insert(result.end(), primitive.begin(), primitive.end());
+    }
   }
+  // The example-set format's own reading, POSITION of the first primitive
+  // of the first mesh: a file without nodes, or one whose node's mesh has
+  // other vertices than expected (a helper primitive beside the mesh).
+  if ((found < 0 || (expected_vertices > 0 && result.size() != 3 * expected_vertices)) && !gltf.meshes.empty() &&
+      !gltf.meshes[0].primitives.empty()) {
+    std::vector<double> first;
+    SKINFFD_RETURN_IF_ERROR(decode(gltf.meshes[0].primitives[0], {}, path + ": mesh 0: primitive 0", &first));
+    if (found < 0 || first.size() == 3 * expected_vertices) result = std::move(first);
+  }
+  if (found < 0 && gltf.meshes.empty()) return Status::Error(path + ": has no mesh");
   SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(result).WithContext(path));
   *positions = std::move(result);
   return Status::Ok();

@@ -24,8 +24,11 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model);
 
 // The positions (3 per vertex) of the mesh ReadSkinnedGltf would read (or,
 // in a file without a skin, of the first node with a mesh): every primitive
-// in order, default morph weights applied. For a one-primitive mesh this is
-// the example-set format's "POSITION of the first primitive".
-Status ReadGltfPositions(const std::string& path, std::vector<double>* positions);
+// in order, default morph weights applied. The example-set format's own
+// reading, POSITION of the first primitive of the first mesh, is taken in a
+// file without nodes, and when that mesh has `expected_vertices` (non-zero)
+// where the node's does not (a helper primitive beside the mesh). For a
+// one-primitive mesh the two are one.
+Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices = 0);
 
 }  // namespace skinffd::formats

@@ -93,10 +93,11 @@ void EulerXyzFromMatrix(const T* r, T* euler) {
     euler[2] = std::atan2(-r[1], r[4]);
   }
   const T pi = T(3.14159265358979323846);
-  if (std::abs(euler[0]) + std::abs(euler[2]) > pi) {
-    euler[0] -= std::copysign(pi, euler[0]);
-    euler[1] = std::copysign(pi, euler[1]) - euler[1];
-    euler[2] -= std::copysign(pi, euler[2]);
+  if (std::abs(euler[0]) + std::abs(euler[2]) > pi) {  // sign(v): -1 below 0, else +1 (-0 as +0)
+    auto half_turn = [pi](T v) { return v < T(0) ? -pi : pi; };
+    euler[0] -= half_turn(euler[0]);
+    euler[1] = half_turn(euler[1]) - euler[1];
+    euler[2] -= half_turn(euler[2]);
   }
 }
 

@@ -210,18 +210,19 @@ float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
     // read is the one EulerXyzFromMatrix gives a quaternion pose (the
     // branch |y| <= pi/2 unless its |x| + |z| passes pi, then the other), so
     // Euler [170, 20, 170] reads y = 160 degrees, as its quaternion does.
-    // Within gimbal lock (|y| = pi/2, where only x -+ z is the rotation's)
-    // the two encodings may still differ. A triple already in that branch
+    // Within gimbal lock (|sin y| >= 1 - 1e-6, where only x -+ z is the
+    // rotation's) the two encodings may still differ. A triple already in that branch
     // is returned as it is, bit for bit.
     constexpr float kPi = 3.14159265358979323846f;
     float e[3];
     for (int c = 0; c < 3; ++c) e[c] = std::remainder(euler_rad[c], 2 * kPi);
     const float sum = std::abs(e[0]) + std::abs(e[2]);
     const bool switch_branch = std::abs(e[1]) <= kPi / 2 ? sum > kPi : sum >= kPi;
-    if (switch_branch) {
-      e[0] -= std::copysign(kPi, e[0]);
-      e[1] = std::copysign(kPi, e[1]) - e[1];
-      e[2] -= std::copysign(kPi, e[2]);
+    if (switch_branch) {  // sign(v): -1 below 0, else +1 (so -0 reads as +0 does)
+      auto half_turn = [](float v) { return v < 0 ? -kPi : kPi; };
+      e[0] -= half_turn(e[0]);
+      e[1] = half_turn(e[1]) - e[1];
+      e[2] -= half_turn(e[2]);
     }
     return e[d.axis];
   }

@@ -51,8 +51,8 @@ void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float sw
 // quaternion). The two agree on the same rotation however its Euler angles
 // are written (plus or minus full turns, either of its two XYZ triples):
 // both read the decomposition nearest rest (rigmath::EulerXyzFromMatrix),
-// except within gimbal lock (|y| = pi/2), where an Euler triple is read as
-// given.
+// except within gimbal lock (|sin y| >= 1 - 1e-6), where an Euler triple is
+// read as given.
 float DriverValueFromEuler(const Driver& driver, const float* euler_rad);
 float DriverValueFromRelativeRotation(const Driver& driver, const float* relative_rotation);
 

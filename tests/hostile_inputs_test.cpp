@@ -578,6 +578,9 @@ TEST_F(Hostile, GlbChunksMustFitTheFile) {
     const std::string path = Write("cut" + std::to_string(cut) + ".glb", shorter);
     ExpectError(ReadSkinnedGltf(path, &model), {path, "GLB chunk 1 says", "bytes after its header"});
   }
+  // Bytes after the declared length are a writer's padding: ignored, as tinygltf does.
+  const Status padded = ReadSkinnedGltf(Write("padded.glb", glb + std::string(8, '\0')), &model);
+  EXPECT_TRUE(padded.ok()) << padded.message();
   const std::string longer = Write("longer.glb", patch(glb, 8, uint32_t(glb.size() + 4)));
   ExpectError(ReadSkinnedGltf(longer, &model), {longer, "the GLB header gives a length of", "the file has"});
   const std::string json_over = Write("json.glb", patch(glb, 12, uint32_t(glb.size())));
@@ -592,6 +595,63 @@ TEST_F(Hostile, GlbChunksMustFitTheFile) {
 // node's over the mesh's) applied, for the rest model and an example mesh
 // alike. One target moves every vertex by (0, 0, 0.5): weight 0.5 gives z =
 // 0.25, the node's weight 1 gives 0.5.
+// The animation is sampled onto the skin of the node the rest model was read
+// from: here node 2 (skin 0: root, tip) is in no scene and the shown node 3
+// uses skin 1, the same joints listed tip first. The channel turns node 1
+// ("tip") 90 degrees about z; it had been mapped through skin 0's order,
+// onto "root".
+TEST_F(Hostile, AnimationUsesTheSkinOfTheNodeRead) {
+  TinyGltf gltf;
+  gltf.AddRotationKey(1);
+  const float quarter[4] = {0, 0, float(std::sqrt(0.5)), float(std::sqrt(0.5))};
+  for (int c = 0; c < 4; ++c) gltf.SetFloat(gltf.buffer.size() - 16 + 4 * c, quarter[c]);
+  gltf.doc["skins"].push_back({{"joints", {1, 0}}});
+  gltf.doc["nodes"].push_back({{"name", "shown"}, {"mesh", 0}, {"skin", 1}});
+  gltf.doc["scenes"][0]["nodes"] = {0, 3};
+  Write("model.gltf", gltf.Text());
+  ASSERT_TRUE(SampleOneFrame("model.gltf", "set").ok());
+  ExampleSet set;
+  const Status read = ReadExampleSet(Path("set/examples.json"), &set);
+  ASSERT_TRUE(read.ok()) << read.message();
+  ASSERT_EQ(set.examples.size(), 1u);
+  for (uint32_t j = 0; j < set.rest.joint_count(); ++j) {
+    const double z = set.examples[0].pose.euler_rad[3 * j + 2];
+    if (set.rest.joints[j].name == "tip") EXPECT_NEAR(z, std::acos(-1.0) / 2, 1e-6);
+    else EXPECT_NEAR(z, 0, 1e-9) << set.rest.joints[j].name;
+  }
+}
+
+// The example-set format's own reading of a glTF mesh, POSITION of the first
+// primitive, still holds where the rest's reading does not fit: a file with
+// no nodes, and one whose node's mesh has a helper primitive beside it
+// (more vertices than the rest). A file without scenes shows every node.
+TEST_F(Hostile, GltfExampleMeshesKeepTheFormatsFirstPrimitiveReading) {
+  TinyGltf gltf;
+  json no_nodes = json::parse(gltf.Text());
+  no_nodes.erase("nodes");
+  no_nodes.erase("skins");
+  no_nodes.erase("scenes");
+  no_nodes.erase("scene");
+  std::vector<double> positions;
+  const Status bare = ReadGltfPositions(Write("bare.gltf", no_nodes.dump()), &positions, 3);
+  ASSERT_TRUE(bare.ok()) << bare.message();
+  EXPECT_EQ(positions, (std::vector<double>{0, 0, 0, 1, 0, 0, 0, 1, 0}));
+  TinyGltf helper;
+  json extra = helper.doc["meshes"][0]["primitives"][0];
+  extra["mode"] = 0;  // points
+  helper.doc["meshes"][0]["primitives"].push_back(extra);
+  ASSERT_TRUE(ReadGltfPositions(Write("helper.gltf", helper.Text()), &positions, 0).ok());
+  EXPECT_EQ(positions.size(), 18u);  // no count asked for: the node's mesh, both primitives
+  ASSERT_TRUE(ReadGltfPositions(Write("helper.gltf", helper.Text()), &positions, 3).ok());
+  EXPECT_EQ(positions, (std::vector<double>{0, 0, 0, 1, 0, 0, 0, 1, 0}));
+  TinyGltf unscened;
+  unscened.doc.erase("scenes");
+  unscened.doc.erase("scene");
+  RestModel model;
+  ASSERT_TRUE(ReadGltf(unscened, &model).ok());
+  EXPECT_TRUE(model.warnings.empty()) << ::testing::PrintToString(model.warnings);
+}
+
 TEST_F(Hostile, GltfDefaultMorphWeightsAreApplied) {
   TinyGltf gltf;
   const int delta = gltf.AddVec3({0, 0, 0.5f, 0, 0, 0.5f, 0, 0, 0.5f});
@@ -1673,21 +1733,13 @@ TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
   const std::string two = Write("two.json", Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj"),
                                                       Example("b", TwistPose(50), kTwistArm + "/twist_050.obj")})
                                                 .dump());
-  for (const char* kind : {"leave-one-out", "k-fold"}) {
-    const CliRun run = RunCli("fit " + two + " -o " + rig + " --validation " + kind);
-    EXPECT_EQ(run.exit_code, 1) << run.output;
-    EXPECT_NE(run.output.find(std::string("two.json: validation by ") + kind +
-                              " was asked for, but the set has 2 examples (it needs 3)"),
-              std::string::npos)
-        << run.output;
-  }
+  for (const char* kind : {"leave-one-out", "k-fold"})  // refused before the weights are fitted: one line
+    ExpectCliError(RunCli("fit " + two + " -o " + rig + " --validation " + kind), "two.json",
+                   std::string("validation by ") + kind + " was asked for, but the set has 2 examples (it needs 3)");
   EXPECT_EQ(RunCli("fit " + two + " -o " + rig + " --validation auto").exit_code, 0);  // auto: a fixed configuration
   fs::remove(rig);
-  const CliRun still = RunCli("fit " + set + " -o " + rig + " --driver hand:y");
-  EXPECT_EQ(still.exit_code, 1) << still.output;
-  EXPECT_NE(still.output.find("driver hand:y does not move across the examples (every example gives it 0 degrees)"),
-            std::string::npos)
-      << still.output;
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver hand:y"), "examples.json",
+                 "driver hand:y does not move across the examples (every example gives it 0 degrees)");
   EXPECT_FALSE(fs::exists(rig));
 }
 

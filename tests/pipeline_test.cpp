@@ -231,13 +231,16 @@ TEST(DriverDetection, ADriverWithoutARegionIsDroppedNotReported) {
 
 // A driver whose examples cross the half turn (twist-arm's twists set to 0,
 // 60, 120, 170 and 200 degrees: 200 reads -160) is said to: its examples
-// sit at both ends of its range. Twist-arm as it is (0 to 100) is not.
+// sit at both ends of its range. Twist-arm as it is (0 to 100) is not, nor
+// a set symmetric about rest (-100 to 100, its widest gap through 0, where
+// no example is).
 TEST(DriverDetection, ExamplesAcrossTheHalfTurnAreSaid) {
-  for (const bool across : {false, true}) {
+  const double across_twists[5] = {0, 60, 120, 170, 200}, symmetric[5] = {-100, -95, -85, 85, 100};
+  for (const double* twists : {(const double*)nullptr, across_twists, symmetric}) {
+    const bool across = twists == across_twists;
     formats::ExampleSet set;
     ASSERT_TRUE(formats::ReadExampleSet(kTwistArm, &set).ok());
-    const double twists[5] = {0, 60, 120, 170, 200};
-    if (across)
+    if (twists != nullptr)
       for (size_t e = 0; e < 5; ++e) set.examples[e].pose.euler_rad[3 * 1 + 1] = twists[e] * kDegree;
     FitOptions options;
     options.selection.model = runtime::DriverModel::kLinear;
@@ -250,9 +253,13 @@ TEST(DriverDetection, ExamplesAcrossTheHalfTurnAreSaid) {
     const std::string said =
         "FFD driver forearm:y: the examples' angles cross +-180 degrees (from 170.0 to -160.0 the short way round)";
     EXPECT_EQ(std::count_if(progress.begin(), progress.end(),
-                            [&](const std::string& line) { return line.rfind(said, 0) == 0; }),
+                            [&](const std::string& line) { return line.find("cross +-180 degrees") != std::string::npos; }),
               across ? 1 : 0)
         << ::testing::PrintToString(progress);
+    if (across)
+      EXPECT_EQ(std::count_if(progress.begin(), progress.end(),
+                              [&](const std::string& line) { return line.rfind(said, 0) == 0; }),
+                1);
   }
 }
 

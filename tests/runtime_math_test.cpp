@@ -112,6 +112,14 @@ TEST(DriverValue, EulerAndQuaternionEncodingsOfOneRotationReadAlike) {
   const double by_hand[3] = {170 * pi / 180, 20 * pi / 180, 170 * pi / 180};
   const double read_by_hand[3] = {-10 * pi / 180, 160 * pi / 180, -10 * pi / 180};
   for (uint32_t a = 0; a < 3; ++a) EXPECT_NEAR(read(a, by_hand), read_by_hand[a], 1e-5) << a;
+  // y = +0 and -0 are one rotation: [100, +-0, 100] is [-80, 180, -80] either
+  // way (the half turn's sign is + for a zero of either sign).
+  for (const double zero : {0.0, -0.0}) {
+    const double e[3] = {100 * pi / 180, zero, 100 * pi / 180};
+    EXPECT_NEAR(read(0, e), -80 * pi / 180, 1e-5);
+    EXPECT_NEAR(read(1, e), pi, 1e-5) << "y = " << (std::signbit(zero) ? "-0" : "+0");
+    EXPECT_NEAR(read(2, e), -80 * pi / 180, 1e-5);
+  }
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> angle(-3.1, 3.1);
   std::uniform_int_distribution<int> turns(-2, 2);

@@ -617,9 +617,11 @@ def euler_from_quat(q):
     else:
         x, z = 0.0, math.atan2(-r[0][1], r[1][1])
     if abs(x) + abs(z) > math.pi:
-        x -= math.copysign(math.pi, x)
-        y = math.copysign(math.pi, y) - y
-        z -= math.copysign(math.pi, z)
+        def half_turn(v):  # s(v) pi: -pi below 0, else +pi (-0 as +0)
+            return -math.pi if v < 0 else math.pi
+        x -= half_turn(x)
+        y = half_turn(y) - y
+        z -= half_turn(z)
     return (x, y, z)
 
 
