@@ -256,10 +256,11 @@ TEST(DriverDetection, ExamplesAcrossTheHalfTurnAreSaid) {
                             [&](const std::string& line) { return line.find("cross +-180 degrees") != std::string::npos; }),
               across ? 1 : 0)
         << ::testing::PrintToString(progress);
-    if (across)
+    if (across) {
       EXPECT_EQ(std::count_if(progress.begin(), progress.end(),
                               [&](const std::string& line) { return line.rfind(said, 0) == 0; }),
                 1);
+    }
   }
 }
 
