@@ -27,6 +27,14 @@ float DriverValue(const formats::Pose& pose, const runtime::Driver& driver) {
   return runtime::DriverValueFromEuler(driver, euler);
 }
 
+float DriverValue(const formats::Pose& pose, const DriverSpec& spec) {
+  runtime::Driver d;
+  d.joint = spec.joint;
+  d.axis = spec.axis;
+  d.coordinate = spec.coordinate;
+  return DriverValue(pose, d);
+}
+
 void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, runtime::DriverModel model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use) {

@@ -146,6 +146,8 @@ struct FfdSelection {
 // The value `driver` reads from an example's pose, as the runtime reads it
 // (float angles, runtime::DriverValueFromEuler).
 float DriverValue(const formats::Pose& pose, const runtime::Driver& driver);
+// The same for the coordinate a spec names (its model and keys do not enter).
+float DriverValue(const formats::Pose& pose, const DriverSpec& spec);
 
 // The runtime drivers for `specs` under `model`, every coefficient on lattice
 // 0 with `control_points` control points: a table's keys are the distinct

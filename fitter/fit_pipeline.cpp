@@ -361,14 +361,11 @@ Status CheckDriversMove(const formats::ExampleSet& set, std::span<const DriverSp
   // example has nothing to fit: its corrective would be whatever the
   // regularisation leaves (zero), and its validation meaningless.
   for (const DriverSpec& spec : drivers) {
-    runtime::Driver d;
-    d.joint = spec.joint;
-    d.axis = spec.axis;
-    d.coordinate = spec.coordinate;
     float lo = INFINITY, hi = -INFINITY;
     for (const formats::Example& ex : set.examples) {
-      lo = std::min(lo, DriverValue(ex.pose, d));
-      hi = std::max(hi, DriverValue(ex.pose, d));
+      const float value = DriverValue(ex.pose, spec);
+      lo = std::min(lo, value);
+      hi = std::max(hi, value);
     }
     if (!(hi - lo > 1e-5f)) {
       char value[48];
@@ -409,12 +406,8 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   // of its table or line, and poses between them jump from one end to the
   // other. Said, not changed.
   for (const DriverSpec& spec : stage->drivers) {
-    runtime::Driver d;
-    d.joint = spec.joint;
-    d.axis = spec.axis;
-    d.coordinate = spec.coordinate;
     std::vector<double> values = {0.0};  // the rest angle: a table's keys hold it, so a range through 0 is no crossing
-    for (const formats::Example& ex : set.examples) values.push_back(DriverValue(ex.pose, d));
+    for (const formats::Example& ex : set.examples) values.push_back(DriverValue(ex.pose, spec));
     std::sort(values.begin(), values.end());
     if (values.size() < 2) continue;
     double largest = 0;

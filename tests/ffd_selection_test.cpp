@@ -305,22 +305,32 @@ TEST(FfdSelection, KFoldAndMemoryLimit) {
   EXPECT_NE(s.message().find("limits"), std::string::npos) << s.message();
 }
 
+// The table-generated set with the lattice searched (lattices of growing
+// size), for the limits' tests.
+struct SearchedTableSet {
+  testing::SyntheticRigOptions o = TableOptions(300);
+  BakedRig truth = TableTruth(o);
+  formats::ExampleSet set = SetFromRig(truth, kSweep);
+  std::vector<DriverSpec> drivers = {{0, 0}};
+  FfdSelectionOptions options = [this] {
+    FfdSelectionOptions searched = OnTheTruthsLattice(o);
+    searched.divisions = {0, 0, 0};
+    return searched;
+  }();
+  Status Choose(FfdSelection* selection) const { return ChooseFfd(set, truth, drivers, options, {}, selection); }
+};
+
 // A memory limit between the configurations' needs: those over it are
 // skipped and said so (in the curve), the choice is among those solved, and
 // the search still succeeds. The limit is found by halving from 256 MiB
 // until the first curve holding both kinds.
 TEST(FfdSelection, MemoryLimitSkipsOnlyTheConfigurationsOverIt) {
-  const testing::SyntheticRigOptions o = TableOptions(300);
-  const BakedRig truth = TableTruth(o);
-  const formats::ExampleSet set = SetFromRig(truth, kSweep);
-  const std::vector<DriverSpec> drivers = {{0, 0}};
-  FfdSelectionOptions options = OnTheTruthsLattice(o);
-  options.divisions = {0, 0, 0};  // searched: lattices of growing size
+  SearchedTableSet t;
   bool found = false;
   for (size_t limit = size_t(256) << 20; limit >= 4096 && !found; limit /= 2) {
-    options.memory_limit_bytes = limit;
+    t.options.memory_limit_bytes = limit;
     FfdSelection selection;
-    if (!ChooseFfd(set, truth, drivers, options, {}, &selection).ok()) break;  // nothing fits any more
+    if (!t.Choose(&selection).ok()) break;  // nothing fits any more
     size_t skipped = 0, solved = 0;
     for (const FfdCandidate& c : selection.curve) (c.skipped.empty() ? solved : skipped) += 1;
     if (skipped == 0 || solved == 0) continue;
@@ -347,16 +357,11 @@ TEST(FfdSelection, MemoryLimitSkipsOnlyTheConfigurationsOverIt) {
 // each model, says it stopped for the time, and still chooses (it had
 // failed with "no configuration could be solved").
 TEST(FfdSelection, TimeLimitStopsTheSearchAfterItsFirstLattice) {
-  const testing::SyntheticRigOptions o = TableOptions(300);
-  const BakedRig truth = TableTruth(o);
-  const formats::ExampleSet set = SetFromRig(truth, kSweep);
-  const std::vector<DriverSpec> drivers = {{0, 0}};
-  FfdSelectionOptions options = OnTheTruthsLattice(o);
-  options.divisions = {0, 0, 0};  // searched
+  SearchedTableSet t;
   FfdSelection full, limited;
-  ASSERT_TRUE(ChooseFfd(set, truth, drivers, options, {}, &full).ok());
-  options.time_limit_seconds = 1e-9;
-  const Status s = ChooseFfd(set, truth, drivers, options, {}, &limited);
+  ASSERT_TRUE(t.Choose(&full).ok());
+  t.options.time_limit_seconds = 1e-9;
+  const Status s = t.Choose(&limited);
   ASSERT_TRUE(s.ok()) << s.message();
   ASSERT_FALSE(limited.curve.empty());
   EXPECT_LT(limited.curve.size(), full.curve.size());
