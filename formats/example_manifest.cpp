@@ -42,6 +42,7 @@ struct ManifestContext {
   std::filesystem::path folder;  // paths in the manifest are relative to it
   double radians_per_unit = 1;   // from "angle_unit"
   const RestModel* rest = nullptr;
+  std::vector<std::string>* warnings = nullptr;  // the example meshes' (ExampleSet::warnings)
 };
 
 std::string Quoted(const std::string& s) { return "\"" + s + "\""; }
@@ -173,12 +174,12 @@ Status ReadPose(const json& pose, const ManifestContext& context, Pose* out) {
 // ------------------------------------------------------------------ meshes
 
 Status ReadMeshPositions(const std::string& path, uint32_t vertex_count,
-                         std::vector<double>* positions) {
+                         std::vector<double>* positions, std::vector<std::string>* warnings) {
   const std::string ext = LowercaseExtension(path);
   if (ext == ".obj") {
     SKINFFD_RETURN_IF_ERROR(ReadObjPositions(path, positions));
   } else if (ext == ".gltf" || ext == ".glb") {
-    SKINFFD_RETURN_IF_ERROR(ReadGltfPositions(path, positions, vertex_count));
+    SKINFFD_RETURN_IF_ERROR(ReadGltfPositions(path, positions, vertex_count, warnings));
   } else {
     return Status::Error(path + ": unsupported mesh format (expected .obj, .gltf or .glb)");
   }
@@ -207,7 +208,7 @@ Status ReadExample(const json& entry, const ManifestContext& context, Example* o
   std::string mesh;
   SKINFFD_RETURN_IF_ERROR(ReadString(entry, "mesh", nullptr, &mesh).WithContext(where));
   out->mesh_path = (context.folder / mesh).string();
-  return ReadMeshPositions(out->mesh_path, context.rest->vertex_count(), &out->positions)
+  return ReadMeshPositions(out->mesh_path, context.rest->vertex_count(), &out->positions, context.warnings)
       .WithContext(where);
 }
 
@@ -277,6 +278,7 @@ Status ParseManifest(const json& manifest, const std::string& manifest_path, Exa
   SKINFFD_RETURN_IF_ERROR(ReadString(manifest, "rest", nullptr, &rest));
   SKINFFD_RETURN_IF_ERROR(ReadSkinnedGltf((context.folder / rest).string(), &set->rest));
   context.rest = &set->rest;
+  context.warnings = &set->warnings;
   SKINFFD_RETURN_IF_ERROR(ReadExampleList(manifest, "examples", true, context, &set->examples));
   SKINFFD_RETURN_IF_ERROR(ReadExampleList(manifest, "holdout", false, context, &set->holdout));
   return CheckUniqueNames(*set);

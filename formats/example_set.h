@@ -74,6 +74,10 @@ struct ExampleSet {
   RestModel rest;
   std::vector<Example> examples;  // fitted
   std::vector<Example> holdout;   // never fitted; measure generalisation
+  // What reading the example meshes repaired or chose (which node of a glTF
+  // was read, morph weights applied), each prefixed by its file; the rest's
+  // are in rest.warnings.
+  std::vector<std::string> warnings;
 };
 
 }  // namespace skinffd::formats

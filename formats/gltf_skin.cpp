@@ -731,7 +731,8 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model) {
   return Status::Ok();
 }
 
-Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices) {
+Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices,
+                         std::vector<std::string>* warnings_out) {
   tinygltf::Model gltf;
   SKINFFD_RETURN_IF_ERROR(LoadGltfDocument(path, &gltf));
   auto decode = [&](const tinygltf::Primitive& primitive, std::span<const double> morph_weights,
@@ -770,11 +771,19 @@ Status ReadGltfPositions(const std::string& path, std::vector<double>* positions
       !gltf.meshes[0].primitives.empty()) {
     std::vector<double> first;
     SKINFFD_RETURN_IF_ERROR(decode(gltf.meshes[0].primitives[0], {}, path + ": mesh 0: primitive 0", &first));
+    if (found >= 0 && first.size() == 3 * expected_vertices) {
+      warnings.clear();  // they were about the node's mesh, which is not read
+      warnings.push_back("node " + Num(size_t(found)) + "'s mesh has " + Num(result.size() / 3) + " vertices, not " +
+                         Num(expected_vertices) + "; POSITION of mesh 0, primitive 0 (" + Num(expected_vertices) +
+                         " vertices) is read instead");
+    }
     if (found < 0 || first.size() == 3 * expected_vertices) result = std::move(first);
   }
   if (found < 0 && gltf.meshes.empty()) return Status::Error(path + ": has no mesh");
   SKINFFD_RETURN_IF_ERROR(CheckPositionMagnitudes(result).WithContext(path));
   *positions = std::move(result);
+  if (warnings_out != nullptr)
+    for (const std::string& warning : warnings) warnings_out->push_back(path + ": " + warning);
   return Status::Ok();
 }
 

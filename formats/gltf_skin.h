@@ -28,7 +28,10 @@ Status ReadSkinnedGltf(const std::string& path, RestModel* model);
 // reading, POSITION of the first primitive of the first mesh, is taken in a
 // file without nodes, and when that mesh has `expected_vertices` (non-zero)
 // where the node's does not (a helper primitive beside the mesh). For a
-// one-primitive mesh the two are one.
-Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices = 0);
+// one-primitive mesh the two are one. What was chosen or applied (the node
+// read, other meshes left out, morph weights, that fallback) is appended to
+// `warnings` (when given), each prefixed by `path`.
+Status ReadGltfPositions(const std::string& path, std::vector<double>* positions, size_t expected_vertices = 0,
+                         std::vector<std::string>* warnings = nullptr);
 
 }  // namespace skinffd::formats

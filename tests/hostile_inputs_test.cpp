@@ -642,8 +642,20 @@ TEST_F(Hostile, GltfExampleMeshesKeepTheFormatsFirstPrimitiveReading) {
   helper.doc["meshes"][0]["primitives"].push_back(extra);
   ASSERT_TRUE(ReadGltfPositions(Write("helper.gltf", helper.Text()), &positions, 0).ok());
   EXPECT_EQ(positions.size(), 18u);  // no count asked for: the node's mesh, both primitives
-  ASSERT_TRUE(ReadGltfPositions(Write("helper.gltf", helper.Text()), &positions, 3).ok());
+  std::vector<std::string> warnings;
+  ASSERT_TRUE(ReadGltfPositions(Write("helper.gltf", helper.Text()), &positions, 3, &warnings).ok());
   EXPECT_EQ(positions, (std::vector<double>{0, 0, 0, 1, 0, 0, 0, 1, 0}));
+  const std::string fallback = Path("helper.gltf") +
+                               ": node 2's mesh has 6 vertices, not 3; POSITION of mesh 0, primitive 0 (3 vertices) "
+                               "is read instead";
+  EXPECT_EQ(warnings, std::vector<std::string>{fallback});
+  // The fit is told: an example set's mesh warnings reach ExampleSet::warnings.
+  ExampleSet set;
+  const Status read = ReadExampleSet(
+      Write("examples.json", Manifest({Example("a", json::object(), Path("helper.gltf"))}, Write("rest.gltf", TinyGltf().Text())).dump()),
+      &set);
+  ASSERT_TRUE(read.ok()) << read.message();
+  EXPECT_EQ(set.warnings, std::vector<std::string>{fallback});
   TinyGltf unscened;
   unscened.doc.erase("scenes");
   unscened.doc.erase("scene");
@@ -669,8 +681,16 @@ TEST_F(Hostile, GltfDefaultMorphWeightsAreApplied) {
                             [](const std::string& w) { return w.find("default morph weights") != std::string::npos; }),
               1);
     std::vector<double> positions;
-    ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions).ok());
+    std::vector<std::string> warnings;
+    ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions, 0, &warnings).ok());
     EXPECT_EQ(positions, model.positions);
+    EXPECT_EQ(std::count_if(warnings.begin(), warnings.end(),
+                            [&](const std::string& w) {
+                              return w.starts_with(Path("example.gltf") + ": ") &&
+                                     w.find("default morph weights") != std::string::npos;
+                            }),
+              1)
+        << ::testing::PrintToString(warnings);
   }
   gltf.doc["meshes"][0]["weights"] = {0.5, 0.5};
   gltf.doc["nodes"][2].erase("weights");
@@ -700,8 +720,11 @@ TEST_F(Hostile, GltfMeshIsTheShownSkinnedNodesWithAllPrimitives) {
             model.warnings.end())
       << ::testing::PrintToString(model.warnings);
   std::vector<double> positions;
-  ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions).ok());
+  std::vector<std::string> warnings;
+  ASSERT_TRUE(ReadGltfPositions(Write("example.gltf", gltf.Text()), &positions, 0, &warnings).ok());
   EXPECT_EQ(positions, model.positions);
+  EXPECT_EQ(warnings, std::vector<std::string>{Path("example.gltf") +
+                                               ": node 2 \"body\" also has a skinned mesh; only node 3 \"shown\" is read"});
   // No scene shows a skinned node: the first is read, and that is said.
   gltf.doc["scenes"][0]["nodes"] = {0};
   ASSERT_TRUE(ReadGltf(gltf, &model).ok());

@@ -87,6 +87,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   skinffd::formats::ExampleSet set;
   if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
   for (const std::string& w : set.rest.warnings) Warn(w);
+  for (const std::string& w : set.warnings) Warn(w);
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
