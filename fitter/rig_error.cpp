@@ -13,10 +13,12 @@ void ToRuntimePose(const formats::Pose& pose, std::vector<float>* euler_rad, std
 }
 
 Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<formats::Example>& examples,
-                       RigErrorReport* report, std::vector<std::vector<float>>* positions) {
+                       RigErrorReport* report, std::vector<std::vector<float>>* positions,
+                       std::vector<std::vector<float>>* normals) {
   const uint32_t V = deformer.vertex_count();
   runtime::Evaluator evaluator(deformer);
   std::vector<float> euler, translations, out(3 * size_t(V));
+  std::vector<float> out_normals(normals != nullptr && deformer.has_normals() ? 3 * size_t(V) : 0);
   report->examples.clear();
   double total = 0;
   for (const formats::Example& example : examples) {
@@ -25,7 +27,7 @@ Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<form
                            " vertices, the rig has " + std::to_string(V));
     ToRuntimePose(example.pose, &euler, &translations);
     const runtime::EulerPose pose{euler, translations};
-    const runtime::MeshOutput output{out, 3, {}, 3};
+    const runtime::MeshOutput output{out, 3, out_normals, 3};
     SKINFFD_RETURN_IF_ERROR(evaluator.Validate(pose, output).WithContext("example " + example.name));
     evaluator.Run(pose, output);
     double sum = 0;
@@ -36,6 +38,7 @@ Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<form
     total += sum;
     report->examples.push_back({example.name, std::sqrt(sum / V)});
     if (positions != nullptr) positions->push_back(out);
+    if (!out_normals.empty()) normals->push_back(out_normals);
   }
   report->rmse = examples.empty() ? std::numeric_limits<double>::quiet_NaN()
                                   : std::sqrt(total / (double(V) * double(examples.size())));

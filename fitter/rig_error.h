@@ -28,9 +28,11 @@ struct RigErrorReport {
 void ToRuntimePose(const formats::Pose& pose, std::vector<float>* euler_rad, std::vector<float>* translations);
 
 // Evaluates `deformer` at every example's pose. If `positions` is not null it
-// receives each example's evaluated positions (3V floats each).
+// receives each example's evaluated positions (3V floats each); if `normals`
+// is not null and the rig has normals, each example's unit normals (3V).
 Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<formats::Example>& examples,
-                       RigErrorReport* report, std::vector<std::vector<float>>* positions = nullptr);
+                       RigErrorReport* report, std::vector<std::vector<float>>* positions = nullptr,
+                       std::vector<std::vector<float>>* normals = nullptr);
 
 // Bounding-box diagonal of 3V positions: the scale relative errors use.
 double BoundingBoxDiagonal(const std::vector<double>& positions);

@@ -97,9 +97,11 @@ Status ReadObjPositions(const std::string& path, std::vector<double>* positions)
 }
 
 std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
-                      const std::string& comment, std::span<const float> colors) {
+                      const std::string& comment, std::span<const float> colors,
+                      std::span<const float> normals) {
   std::string out;
-  out.reserve(positions.size() * 14 + triangles.size() * 8 + comment.size() + 16);
+  out.reserve(positions.size() * 14 + normals.size() * 14 + triangles.size() * (normals.empty() ? 8 : 16) +
+              comment.size() + 16);
   for (size_t start = 0; start < comment.size();) {
     size_t end = comment.find('\n', start);
     if (end == std::string::npos) end = comment.size();
@@ -118,9 +120,15 @@ std::string FormatObj(std::span<const double> positions, std::span<const uint32_
                                       double(colors[i + 2]));
     out.append(line, static_cast<size_t>(n));
   }
+  for (size_t i = 0; i + 2 < normals.size(); i += 3) {
+    const int n = std::snprintf(line, sizeof line, "vn %.9g %.9g %.9g\n", double(normals[i]), double(normals[i + 1]),
+                                double(normals[i + 2]));
+    out.append(line, static_cast<size_t>(n));
+  }
   for (size_t i = 0; i + 2 < triangles.size(); i += 3) {
-    const int n = std::snprintf(line, sizeof line, "f %u %u %u\n", triangles[i] + 1,
-                                triangles[i + 1] + 1, triangles[i + 2] + 1);
+    const uint32_t a = triangles[i] + 1, b = triangles[i + 1] + 1, c = triangles[i + 2] + 1;
+    const int n = normals.empty() ? std::snprintf(line, sizeof line, "f %u %u %u\n", a, b, c)
+                                  : std::snprintf(line, sizeof line, "f %u//%u %u//%u %u//%u\n", a, a, b, b, c, c);
     out.append(line, static_cast<size_t>(n));
   }
   return out;
@@ -128,7 +136,7 @@ std::string FormatObj(std::span<const double> positions, std::span<const uint32_
 
 Status WriteObj(const std::string& path, std::span<const double> positions,
                 std::span<const uint32_t> triangles, const std::string& comment,
-                std::span<const float> colors) {
+                std::span<const float> colors, std::span<const float> normals) {
   if (positions.size() % 3 != 0)
     return Status::Error(path + ": position count " + std::to_string(positions.size()) +
                          " is not a multiple of 3");
@@ -144,7 +152,10 @@ Status WriteObj(const std::string& path, std::span<const double> positions,
   if (!colors.empty() && colors.size() != positions.size())
     return Status::Error(path + ": " + std::to_string(colors.size() / 3) + " vertex colours for " +
                          std::to_string(positions.size() / 3) + " vertices");
-  return WriteFileAtomically(path, FormatObj(positions, triangles, comment, colors));
+  if (!normals.empty() && normals.size() != positions.size())
+    return Status::Error(path + ": " + std::to_string(normals.size() / 3) + " normals for " +
+                         std::to_string(positions.size() / 3) + " vertices");
+  return WriteFileAtomically(path, FormatObj(positions, triangles, comment, colors, normals));
 }
 
 }  // namespace skinffd::formats

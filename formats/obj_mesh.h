@@ -32,12 +32,15 @@ Status ParseObjPositions(std::string_view text, const std::string& path, size_t 
 // triangles.size() to be multiples of 3 and indices < vertex count. With
 // `colors` (3 per vertex, in [0, 1]) each `v` line carries r g b after x y z,
 // the vertex-colour extension MeshLab, Blender and most OBJ readers read.
+// With `normals` (3 per vertex) one `vn` line follows per vertex (9
+// significant digits) and faces name vertex and normal alike (`f a//a ...`).
 std::string FormatObj(std::span<const double> positions, std::span<const uint32_t> triangles,
-                      const std::string& comment, std::span<const float> colors = {});
+                      const std::string& comment, std::span<const float> colors = {},
+                      std::span<const float> normals = {});
 
 // Checks the expectations of FormatObj, then writes its text atomically.
 Status WriteObj(const std::string& path, std::span<const double> positions,
                 std::span<const uint32_t> triangles, const std::string& comment,
-                std::span<const float> colors = {});
+                std::span<const float> colors = {}, std::span<const float> normals = {});
 
 }  // namespace skinffd::formats

@@ -98,6 +98,23 @@ TEST_F(ObjMeshTest, FormatsCommentVerticesAndOneBasedFaces) {
   EXPECT_EQ(FormatObj(positions, {}, ""), "v 0 0 0\nv 1 0 0\nv 0 1.5 0\n");
 }
 
+// Normals: one `vn` per vertex after the `v` lines, faces naming each
+// vertex's own normal (`f v//vn`, both 1-based).
+TEST_F(ObjMeshTest, FormatsNormalsAndFacesThatNameThem) {
+  const std::vector<double> positions{0, 0, 0, 1, 0, 0, 0, 1.5, 0};
+  const std::vector<float> normals{0, 0, 1, 0.6f, 0, 0.8f, 0, -1, 0};
+  EXPECT_EQ(FormatObj(positions, std::vector<uint32_t>{0, 1, 2}, "", {}, normals),
+            "v 0 0 0\nv 1 0 0\nv 0 1.5 0\nvn 0 0 1\nvn 0.600000024 0 0.800000012\nvn 0 -1 0\nf 1//1 2//2 3//3\n");
+  const std::string path = (dir_ / "normals.obj").string();
+  const Status short_normals = WriteObj(path, positions, {}, "", {}, std::span<const float>(normals).first(6));
+  ASSERT_FALSE(short_normals.ok());
+  EXPECT_NE(short_normals.message().find("2 normals for 3 vertices"), std::string::npos) << short_normals.message();
+  std::vector<double> back;  // the reader skips `vn`: positions only
+  ASSERT_TRUE(WriteObj(path, positions, std::vector<uint32_t>{0, 1, 2}, "", {}, normals).ok());
+  ASSERT_TRUE(ReadObjPositions(path, &back).ok());
+  EXPECT_EQ(back, positions);
+}
+
 TEST_F(ObjMeshTest, WriteThenReadRoundTripsFloatPrecision) {
   const std::vector<double> positions{0.1f, -1234.5678f, 3.0e-7f, 1.0 / 3.0, 2, 1e6};
   const std::string path = (dir_ / "out.obj").string();

@@ -87,12 +87,13 @@ int RunEval(const EvalArgs& args) {
   // all of them (the same colour is the same error in every OBJ).
   const Group groups[2] = {{"example", &set.examples}, {"holdout", &set.holdout}};
   skinffd::fitter::RigErrorReport reports[2];
-  std::vector<std::vector<float>> positions_of[2];
+  std::vector<std::vector<float>> positions_of[2], normals_of[2];  // normals: empty when the rig has none
   std::vector<std::vector<double>> distances_of[2];
   double high = 0;
   for (int g = 0; g < 2; ++g) {
     if (groups[g].poses->empty()) continue;
-    if (Status s = skinffd::fitter::MeasureRigError(*deformer, *groups[g].poses, &reports[g], &positions_of[g]); !s)
+    if (Status s = skinffd::fitter::MeasureRigError(*deformer, *groups[g].poses, &reports[g], &positions_of[g], &normals_of[g]);
+        !s)
       return Fail(s);
     if (!args.error_map) continue;
     for (size_t i = 0; i < groups[g].poses->size(); ++i) {
@@ -125,14 +126,19 @@ int RunEval(const EvalArgs& args) {
       const std::string& path = outputs[next_output++];
       std::vector<float> colors;
       if (args.error_map) colors = skinffd::cli::ErrorColors(distances_of[g][i], high, /*linear=*/false);
-      if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name, colors); !s)
+      const std::span<const float> normals =
+          normals_of[g].empty() ? std::span<const float>() : std::span<const float>(normals_of[g][i]);
+      if (Status s = skinffd::formats::WriteObj(path, mesh, set.rest.triangles, "skinffd eval " + ex.name, colors,
+                                                normals);
+          !s)
         return Fail(s);
       std::printf("%-16s %-8s %12.6g %10.4g\n", ex.name.c_str(), group.label, report.examples[i].rmse,
                   report.examples[i].rmse / diagonal);
     }
     std::printf("%-16s %-8s %12.6g %10.4g\n", "all", group.label, report.rmse, report.rmse / diagonal);
   }
-  std::printf("wrote %zu meshes to %s\n", set.examples.size() + set.holdout.size(), args.out_dir.c_str());
+  std::printf("wrote %zu meshes (%s) to %s\n", set.examples.size() + set.holdout.size(),
+              deformer->has_normals() ? "positions and normals" : "positions", args.out_dir.c_str());
   if (args.error_map)
     std::printf("error map: vertex colours (viridis) of |rig - example mesh|, 0 to %.6g (the largest distance)\n", high);
   return 0;
@@ -288,7 +294,7 @@ int main(int argc, char** argv) {
   CLI::App* fit_cmd = skinffd::cli::AddFitCommand(app, &run_fit);
 
   EvalArgs eval;
-  CLI::App* eval_cmd = app.add_subcommand("eval", "Evaluate a rig at an example set's poses; write OBJs; print RMSE");
+  CLI::App* eval_cmd = app.add_subcommand("eval", "Evaluate a rig at an example set's poses; write OBJs (with normals when the rig has them); print RMSE");
   eval_cmd->add_option("rig", eval.rig, "Rig file")->required()->check(CLI::ExistingFile);
   eval_cmd->add_option("--examples", eval.examples, "Example-set manifest")->required()->check(CLI::ExistingFile);
   eval_cmd->add_option("--out-dir", eval.out_dir, "Folder for <name>.obj per pose")->required();

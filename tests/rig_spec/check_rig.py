@@ -8,8 +8,9 @@ written from docs/rig-file.md alone:
    without refinement; no FFD);
 2. verifies each rig's structure independently (header fields, checksums,
    layout, weights) and against the rest glTF it was fitted from;
-3. runs `skinffd eval` at the set's poses and compares its OBJs with
-   spec_rig.evaluate, relative to the rest mesh's bounding-box diagonal.
+3. runs `skinffd eval` at the set's poses and compares its OBJs (positions
+   and normals) with spec_rig.evaluate, positions relative to the rest
+   mesh's bounding-box diagonal.
 
 It also runs probes, because the twist-arm poses move one Euler coordinate
 of one joint and never reach what the spec leaves open or states only in
@@ -27,6 +28,11 @@ two orders of margin while a wrong formula (a basis index off by one, a
 transposed matrix, the wrong Euler branch) shows up at 1e-3 or more.
 Both sides use the same quantised weights, so weight quantisation does not
 enter the difference.
+
+Normals (eval's `vn` lines against spec_rig's first-order FFD normals):
+2e-4 radians. The runtime keeps rest normals as 16-bit components (a
+rounding of 3e-5 each), and the largest angle measured was 1.9e-5 rad; the
+first-order correction's sign flipped (n + G^T n) gave 0.06 to 2.4 rad.
 """
 
 import base64
@@ -50,6 +56,7 @@ DATA = os.path.join(os.environ.get("SKINFFD_SHARED_DATA",
                     "twist-arm")
 MANIFEST = os.path.join(DATA, "examples.json")
 TOLERANCE = 1e-5
+NORMAL_TOLERANCE = 2e-4  # radians; see the module docstring
 
 # Three fits: the default, a linear Bernstein lattice, no FFD (label, extra fit options).
 RIGS = [
@@ -260,9 +267,16 @@ def check_against_gltf(rep, rig, gltf_path):
 ROW = re.compile(r"^(\S+)\s+(example|holdout)\s+(\S+)\s+(\S+)\s*$")
 
 
+def normal_angle(a, b):
+    """Angle in radians between two unit vectors (atan2: accurate near 0)."""
+    cross = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    return math.atan2(math.hypot(*cross), sum(x * y for x, y in zip(a, b)))
+
+
 def compare_eval(rep, binary, rig_path, rig, manifest_path, out_dir, label):
     """`skinffd eval` vs spec_rig.evaluate at every pose of a manifest.
-    Returns the largest vertex distance relative to the rest diagonal."""
+    Returns the largest vertex distance relative to the rest diagonal and
+    the largest angle between normals (radians; 0 for a rig without)."""
     if os.path.isdir(out_dir):
         shutil.rmtree(out_dir)
     stdout = run([binary, "eval", rig_path, "--examples", manifest_path, "--out-dir", out_dir])
@@ -271,7 +285,7 @@ def compare_eval(rep, binary, rig_path, rig, manifest_path, out_dir, label):
     manifest = S.load_manifest(manifest_path)
     base = os.path.dirname(manifest_path)
     diag = S.bbox_diagonal(rig.positions)
-    worst = 0.0
+    worst = worst_angle = 0.0
     for e in manifest["examples"] + manifest.get("holdout", []):
         pose = S.pose_from_manifest(rig, manifest, e["pose"])
         mine, normals, _ = S.evaluate(rig, pose, with_normals=True)
@@ -285,11 +299,20 @@ def compare_eval(rep, binary, rig_path, rig, manifest_path, out_dir, label):
         target = S.read_obj_positions(os.path.join(base, e["mesh"]))
         rmse = math.sqrt(sum(math.dist(a, b) ** 2 for a, b in zip(mine, target)) / len(target))
         rmse_ok = e["name"] in cli_rmse and abs(rmse - cli_rmse[e["name"]]) <= max(TOLERANCE * diag, 1e-5 * rmse)
-        normals_ok = normals is None or all(abs(math.hypot(*n) - 1) < 1e-9 for n in normals)
+        # Normals: eval writes the runtime's as `vn` lines exactly when the rig has them.
+        cli_normals = S.read_obj_normals(os.path.join(out_dir, e["name"] + ".obj"))
+        if normals is None:
+            normals_ok, angle = not cli_normals, 0.0
+        else:
+            normals_ok = len(cli_normals) == len(normals) and all(abs(math.hypot(*n) - 1) < 1e-9 for n in normals)
+            angle = max(normal_angle(a, b) for a, b in zip(normals, cli_normals)) if normals_ok else math.inf
+            normals_ok = normals_ok and angle <= NORMAL_TOLERANCE
+        worst_angle = max(worst_angle, angle)
         rep.check(d <= TOLERANCE and rmse_ok and normals_ok,
-                  "%s/%-16s max |x_spec - x_eval| = %.2e of diagonal; RMSE to its mesh %.6g (eval %.6g)"
-                  % (label, e["name"], d, rmse, cli_rmse.get(e["name"], float("nan"))))
-    return worst
+                  "%s/%-16s max |x_spec - x_eval| = %.2e of diagonal; RMSE to its mesh %.6g (eval %.6g); "
+                  "normals within %.2e rad (%d vn)"
+                  % (label, e["name"], d, rmse, cli_rmse.get(e["name"], float("nan")), angle, len(cli_normals)))
+    return worst, worst_angle
 
 
 # ---------------------------------------------------------------------------
@@ -419,11 +442,11 @@ def main(argv):
         for set_label, mpath in evals:
             out_dir = os.path.join(workdir, "eval_%s_%s" % (label, set_label.replace(" ", "_")))
             try:
-                worst = compare_eval(rep, binary, rig_path, rig, mpath, out_dir, label)
+                worst, angle = compare_eval(rep, binary, rig_path, rig, mpath, out_dir, label)
             except (RuntimeError, S.RigError) as err:
                 rep.check(False, "%s: eval on %s: %s" % (label, set_label, err))
                 continue
-            summary.append((label, set_label, worst))
+            summary.append((label, set_label, worst, angle))
 
     # Crafted rigs: the fitted FFD rigs with a lattice covering half the arm.
     for label in ("arm", "arm_linear"):
@@ -437,14 +460,16 @@ def main(argv):
             on_face = sum(1 for p in rig.positions if S.lattice_coords(rig.lattices[0], p)[1] in (0.0, 1.0))
             rep.info("%d vertices outside the lattice, %d exactly on its t faces" % (outside, on_face))
             out_dir = os.path.join(workdir, "eval_%s_half_lattice" % label)
-            worst = compare_eval(rep, binary, dst, rig, MANIFEST, out_dir, label + "_half")
-            summary.append((label + "_half", "twist-arm", worst))
+            worst, angle = compare_eval(rep, binary, dst, rig, MANIFEST, out_dir, label + "_half")
+            summary.append((label + "_half", "twist-arm", worst, angle))
         except (OSError, IndexError, RuntimeError, S.RigError) as err:
             rep.check(False, "%s_half_lattice: %s" % (label, err))
 
-    print("\n== largest |x_spec - x_eval| relative to the rest bounding-box diagonal (tolerance %.0e)" % TOLERANCE)
-    for label, set_label, worst in summary:
-        print("  %-18s %-12s %.3e  %s" % (label, set_label, worst, "ok" if worst <= TOLERANCE else "FAIL"))
+    print("\n== largest |x_spec - x_eval| relative to the rest bounding-box diagonal (tolerance %.0e),"
+          " largest angle between normals (tolerance %.0e rad)" % (TOLERANCE, NORMAL_TOLERANCE))
+    for label, set_label, worst, angle in summary:
+        ok = worst <= TOLERANCE and angle <= NORMAL_TOLERANCE
+        print("  %-18s %-12s %.3e  %.3e rad  %s" % (label, set_label, worst, angle, "ok" if ok else "FAIL"))
     if rep.failures:
         print("\n%d check(s) failed:" % len(rep.failures))
         for f in rep.failures:

@@ -889,9 +889,8 @@ def evaluate(rig, pose, with_normals=False):
     Normals and tangents as docs/rig-file.md's Evaluation (steps 5, 6)
     gives them: to first order in the FFD's gradient G = dD/dp,
     n' = n - G^T n and t' = t + G t, then the blended matrix's linear part,
-    normalised (tangent w kept). `skinffd eval` writes positions only, so
-    check_rig.py compares positions; the normals are here for callers that
-    compare them (the C API and Python bindings output them)."""
+    normalised (tangent w kept). check_rig.py compares positions and
+    normals with `skinffd eval`'s OBJs (`v` and `vn` lines)."""
     g, rels = joint_globals(rig, pose)
     mats = skin_matrices(rig, g)
     disp = control_displacements(rig, rels)
@@ -953,6 +952,17 @@ def read_obj_positions(path):
         for line in f:
             parts = line.split()
             if parts and parts[0] == "v":
+                out.append(tuple(float(x) for x in parts[1:4]))
+    return out
+
+
+def read_obj_normals(path):
+    """Vertex normals of an OBJ: its `vn` lines, in order."""
+    out = []
+    with open(path) as f:
+        for line in f:
+            parts = line.split()
+            if parts and parts[0] == "vn":
                 out.append(tuple(float(x) for x in parts[1:4]))
     return out
 
