@@ -504,6 +504,8 @@ Status CheckValidationCanRun(const formats::ExampleSet& set, const FfdSelectionO
                          (options.validation == ValidationKind::kKFold ? "k-fold" : "leave-one-out") +
                          " was asked for, but the set has " + std::to_string(E) +
                          (E == 1 ? " example" : " examples") + " (it needs 3)");
+  if (options.validation == ValidationKind::kHoldout && set.holdout.empty())
+    return Status::Error(set.manifest_path + ": validation by holdout poses was asked for, but the set has none");
   return Status::Ok();
 }
 

@@ -671,12 +671,21 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
   return Status::Ok();
 }
 
+Status CheckLayoutFitsSolver(const FitOptions& options) {
+  if (options.selection.layout == FfdLayout::kRegions &&
+      (options.ffd.solver == FfdSolverKind::kGolden || options.ffd.compare))
+    return Status::Error("--ffd-layout regions: the golden-section search (--ffd-solver golden, or --compare) fits "
+                         "one lattice; use --ffd-layout one, or the exact solver without --compare");
+  return Status::Ok();
+}
+
 Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
                      const ProgressFn& progress) {
   SKINFFD_RETURN_IF_ERROR(CheckExampleSet(set));
   if (options.ffd.solver != FfdSolverKind::kNone) {  // before the weights: these need the poses only
     SKINFFD_RETURN_IF_ERROR(CheckDriversMove(set, options.drivers));
     SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options.selection));
+    SKINFFD_RETURN_IF_ERROR(CheckLayoutFitsSolver(options));
   }
   *result = FitResult{};
   result->bbox_diagonal = BoundingBoxDiagonal(set.rest.positions);
@@ -704,9 +713,11 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   // error; left to choose, the layout is one lattice, and the progress says so.
   FfdSelectionOptions selection_options = options.selection;
   if (options.ffd.solver != FfdSolverKind::kExact || options.ffd.compare) {
-    if (selection_options.layout == FfdLayout::kRegions)
-      return Status::Error("--ffd-layout regions: the golden-section search (--ffd-solver golden, or --compare) fits "
-                           "one lattice; use --ffd-layout one, or the exact solver without --compare");
+    SKINFFD_RETURN_IF_ERROR(CheckLayoutFitsSolver(options));
+    // The golden-section search has no smoothness term: alone, the lattice
+    // is chosen without one (a smoothness searched for would be reported
+    // for coefficients that never used it).
+    if (!options.ffd.compare) selection_options.smoothness = 0;
     if (selection_options.layout == FfdLayout::kAuto && progress)
       progress("FFD layout: one lattice around the mesh (the golden-section search fits one)");
     selection_options.layout = FfdLayout::kOneLattice;

@@ -221,6 +221,9 @@ Status CheckExampleSet(const formats::ExampleSet& set);
 // Every driver in `drivers` moves across the examples (its coordinate is not
 // the same in all of them); an error naming the first that does not.
 Status CheckDriversMove(const formats::ExampleSet& set, std::span<const DriverSpec> drivers);
+// Regional correctives are asked for only with the exact solver alone (the
+// golden-section search, also run by --compare, fits one lattice). Cost O(1).
+Status CheckLayoutFitsSolver(const FitOptions& options);
 
 // Stage 1: the rest file's weights, or nearest-joint ones, baked and measured.
 // Cost O(V*J) plus one runtime evaluation per pose.

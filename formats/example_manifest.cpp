@@ -307,11 +307,43 @@ Status ResolveJointName(const RestModel& model, const std::string& name, uint32_
     if (model.joints[j].name != name) continue;
     if (matches++ == 0) *joint = j;
   }
-  if (matches == 0) return Status::Error("unknown joint " + Quoted(name));
+  if (matches == 0) {
+    std::vector<std::string> names;
+    for (const RestJoint& j : model.joints) names.push_back(j.name);
+    const std::string nearest = NearestName(name, names);
+    return Status::Error("unknown joint " + Quoted(name) +
+                         (nearest.empty() ? " (the rest skeleton has " + std::to_string(model.joint_count()) +
+                                                " joints; `skinffd inspect` of a rig, or the glTF, names them)"
+                                          : " (did you mean " + Quoted(nearest) + "?)"));
+  }
   if (matches > 1)
     return Status::Error("joint name " + Quoted(name) + " is ambiguous (" +
                          std::to_string(matches) + " joints); name it \"#k\" by its skin index");
   return Status::Ok();
+}
+
+std::string NearestName(const std::string& word, const std::vector<std::string>& names) {
+  std::vector<size_t> row;
+  auto distance = [&](const std::string& a, const std::string& b) {  // Levenshtein, one row
+    row.resize(b.size() + 1);
+    for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+    for (size_t i = 1; i <= a.size(); ++i) {
+      size_t diagonal = row[0];
+      row[0] = i;
+      for (size_t j = 1; j <= b.size(); ++j) {
+        const size_t up = row[j];
+        row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] != b[j - 1])});
+        diagonal = up;
+      }
+    }
+    return row[b.size()];
+  };
+  std::string best;
+  size_t best_distance = 3;  // at most 2 edits
+  for (const std::string& name : names)
+    if (const size_t d = distance(word, name); d < best_distance && d <= word.size() / 3 && name != word)
+      best_distance = d, best = name;
+  return best;
 }
 
 Status ReadExampleSet(const std::string& manifest_path, ExampleSet* set) {

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "formats/example_set.h"
 #include "runtime/status.h"
@@ -23,5 +24,11 @@ Status ReadExampleSet(const std::string& manifest_path, ExampleSet* set);
 // name, or "#k" for entry k of the skin's joints array. A name shared by
 // several joints is an error (use "#k").
 Status ResolveJointName(const RestModel& model, const std::string& name, uint32_t* joint);
+
+// The name in `names` nearest `word` by edit distance (insertions,
+// deletions, substitutions), when at most 2 edits and a third of `word`'s
+// length away: the "did you mean" of a misspelt joint, option or command;
+// empty when none is that close. Cost O(|word| * total length of names).
+std::string NearestName(const std::string& word, const std::vector<std::string>& names);
 
 }  // namespace skinffd::formats

@@ -1437,8 +1437,22 @@ TEST_F(Hostile, ArgumentErrorsAreOneLine) {
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-ridge nan"), "--ffd-ridge", "not a finite number");
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-smoothness inf"), "--ffd-smoothness", "number >= 0");
   ExpectCliError(RunCli("fit"), "examples", "required");
+  // A misspelt command or joint gets the nearest name; a misspelt option
+  // before a value no longer reads the value as the manifest.
+  ExpectCliError(RunCli("fitt " + set + " -o " + rig), "unknown command 'fitt' (did you mean fit?)",
+                 "the commands are fit, eval, inspect, examples, export");
+  ExpectCliError(RunCli("--threads 1 zzz"), "unknown command 'zzz'", "the commands are");
+  ExpectCliError(RunCli("fit --lattise 2x2x2 " + set + " -o " + rig), "unknown option --lattise for fit",
+                 "did you mean --lattice?");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver forarm:y"), "--driver forarm:y",
+                 "unknown joint \"forarm\" (did you mean \"forearm\"?)");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver spine:y"), "unknown joint \"spine\"",
+                 "the rest skeleton has 3 joints");
   EXPECT_FALSE(fs::exists(rig));
   EXPECT_EQ(RunCli("--help").exit_code, 0);
+  const CliRun help = RunCli("fit --help");
+  EXPECT_EQ(help.exit_code, 0);
+  EXPECT_NE(help.output.find("--threads N"), std::string::npos) << help.output;
 }
 
 // Under an address-space limit (ulimit -v) a default fit that runs out of
@@ -1763,7 +1777,55 @@ TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
   fs::remove(rig);
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver hand:y"), "examples.json",
                  "driver hand:y does not move across the examples (every example gives it 0 degrees)");
+  // Refused before the weights too: a layout the solver cannot fit, and
+  // holdout validation of a set without holdout poses.
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-layout regions --ffd-solver golden"),
+                 "--ffd-layout regions", "fits one lattice");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --validation holdout"), "examples.json",
+                 "validation by holdout poses was asked for, but the set has none");
+  // Values the command line can check are refused as it is read, naming the option.
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --lattice 2x8"), "--lattice", "'2x8' is not 'auto' or of the form LxMxN");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-axes xzx"), "--ffd-axes", "names axis x twice");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-smoothness -1"), "--ffd-smoothness", "is not 'auto' or a number");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver forearm"), "--driver", "'forearm' is not JOINT:COORDINATE");
   EXPECT_FALSE(fs::exists(rig));
+}
+
+// An option given that changes nothing in the fit is said to, with why
+// (they had been ignored without a word).
+TEST_F(Hostile, FitSaysWhichGivenOptionsHaveNoEffect) {
+  const std::string set = kTwistArm + "/examples.json", rig = Path("x.rig");
+  const std::string fixed = " --lattice 1x3x1 --ffd-model linear --lattice-basis bernstein --ffd-smoothness 0";
+  struct Case {
+    std::string options;
+    std::vector<std::string> said;
+  };
+  const Case cases[] = {
+      {fixed + " --ffd-solver golden --refine 2 --ffd-ridge 1e-3",
+       {"--ffd-smoothness has no effect: the golden-section search has no smoothness term",
+        "--ffd-ridge has no effect: the golden-section search has no ridge",
+        "--refine has no effect: refinement runs with the exact solver"}},
+      {fixed + " --refine 0 --sweeps 4 --folds 3 --validation interpolated --ffd-key-smoothness 1",
+       {"--sweeps has no effect: it counts golden-section sweeps", "--folds has no effect: validation is by interpolated",
+        "--fold-targets", "--ffd-key-smoothness has no effect: a linear model has no table keys"}},
+      {" --ffd-solver none --lattice 2x2x2", {"--lattice has no effect: no FFD is fitted (--ffd-solver none)"}},
+  };
+  for (const Case& c : cases) {
+    const CliRun run = RunCli("--force fit " + set + " -o " + rig + c.options);
+    ASSERT_EQ(run.exit_code, 0) << c.options << "\n" << run.output;
+    for (const std::string& said : c.said) {
+      if (said == "--fold-targets") {  // not given here: not said
+        EXPECT_EQ(run.output.find("--fold-targets has no effect"), std::string::npos) << run.output;
+        continue;
+      }
+      EXPECT_NE(run.output.find("warning: " + said), std::string::npos) << said << "\n" << run.output;
+    }
+  }
+  // The same options where they do act: nothing said.
+  const CliRun acting = RunCli("--force fit " + set + " -o " + rig +
+                               " --lattice 1x3x1 --ffd-model linear --refine 0 --validation k-fold --folds 3");
+  ASSERT_EQ(acting.exit_code, 0) << acting.output;
+  EXPECT_EQ(acting.output.find("has no effect"), std::string::npos) << acting.output;
 }
 
 TEST_F(Hostile, InspectDoesNotSendControlCharactersToTheTerminal) {

@@ -272,6 +272,10 @@ TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
   fs::remove_all(dir);
   ASSERT_TRUE(report.contains("regions"));
   EXPECT_GE(report["regions"]["regions"].size(), 10u);
+  // The choices are per region: the report gives no one configuration.
+  EXPECT_EQ(report["ffd"]["layout"], "regions");
+  EXPECT_TRUE(report["ffd"]["chosen"].is_null()) << report["ffd"]["chosen"].dump();
+  for (const auto& region : report["regions"]["regions"]) EXPECT_GT(region["chosen"]["coefficients"], 0) << region.dump();
   double weights = NAN, chosen = NAN;
   for (const auto& stage : report["stages"]) {
     if (stage["name"] == "weights only") weights = stage["holdout_rmse"];

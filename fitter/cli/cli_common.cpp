@@ -24,6 +24,8 @@
 #include <malloc.h>
 #endif
 
+#include "formats/example_manifest.h"
+
 namespace skinffd::cli {
 
 namespace {
@@ -131,20 +133,6 @@ Status CheckRigMatchesSet(const formats::RigFile& file, const formats::ExampleSe
 
 namespace {
 
-size_t EditDistance(const std::string& a, const std::string& b) {
-  std::vector<size_t> row(b.size() + 1);
-  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
-  for (size_t i = 1; i <= a.size(); ++i) {
-    size_t diagonal = row[0];
-    row[0] = i;
-    for (size_t j = 1; j <= b.size(); ++j) {
-      const size_t up = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] != b[j - 1])});
-      diagonal = up;
-    }
-  }
-  return row[b.size()];
-}
 
 // The long flags of `app` and its subcommands (the parsed ones only, when
 // one was parsed: a misspelled fit flag is matched against fit's).
@@ -176,9 +164,7 @@ int ParseFailure(const CLI::App& app, const CLI::ParseError& error) {
     const std::string word = message.substr(start, end - start);
     start = end;
     if (flags.count(word)) continue;
-    size_t best = 3;
-    for (const std::string& flag : flags)
-      if (const size_t d = EditDistance(word, flag); d < best && d <= word.size() / 3) best = d, suggestion = flag;
+    suggestion = formats::NearestName(word, std::vector<std::string>(flags.begin(), flags.end()));
     if (!suggestion.empty()) break;
   }
   if (!suggestion.empty()) message += " (did you mean " + suggestion + "?)";

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <set>
 #include <utility>
 #include <string>
 #include <vector>
@@ -33,9 +34,12 @@ Status ParseAxis(const std::string& text, uint32_t* axis) {
   return Status::Ok();
 }
 
+// The option parsers below give messages without the option's name: as
+// CLI11 validators (ParsedBy) the parser prefixes it ("--lattice: ...").
 Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions) {
+  if (text == "auto") return Status::Ok();
   // Digits only, each read in full: sscanf's %u wraps 4294967297 to 1.
-  const auto bad = [&] { return Status::Error("--lattice '" + text + "' is not of the form LxMxN (e.g. 1x3x1)"); };
+  const auto bad = [&] { return Status::Error("'" + text + "' is not 'auto' or of the form LxMxN (e.g. 1x3x1)"); };
   const char* p = text.c_str();
   for (int axis = 0; axis < 3; ++axis) {
     if (axis > 0 && *p++ != 'x') return bad();
@@ -44,7 +48,7 @@ Status ParseLattice(const std::string& text, std::array<uint32_t, 3>* divisions)
     for (; *p >= '0' && *p <= '9'; ++p) value = std::min<uint64_t>(value * 10 + uint64_t(*p - '0'), UINT32_MAX + 1ull);
     if (p == digits) return bad();
     if (value < 1 || value > skinffd::runtime::kMaxLatticeDivisions)
-      return Status::Error("--lattice '" + text + "': divisions must be 1.." +
+      return Status::Error("'" + text + "': divisions must be 1.." +
                            std::to_string(skinffd::runtime::kMaxLatticeDivisions));
     (*divisions)[axis] = uint32_t(value);
   }
@@ -56,11 +60,46 @@ Status ParseAxesMask(const std::string& text, uint32_t* mask) {
   *mask = 0;
   for (char c : text) {
     uint32_t axis = 0;
-    SKINFFD_RETURN_IF_ERROR(ParseAxis(std::string(1, c), &axis).WithContext("--ffd-axes"));
+    SKINFFD_RETURN_IF_ERROR(ParseAxis(std::string(1, c), &axis));
+    if (*mask & (1u << axis)) return Status::Error("'" + text + "' names axis " + std::string(1, c) + " twice");
     *mask |= 1u << axis;
   }
-  if (*mask == 0) return Status::Error("--ffd-axes is empty");
+  if (*mask == 0) return Status::Error("is empty (give axes, e.g. xz)");
   return Status::Ok();
+}
+
+// "auto" (< 0) or a finite number >= 0.
+Status ParseSmoothness(const std::string& text, double* smoothness) {
+  if (text == "auto") return *smoothness = -1, Status::Ok();
+  char* end = nullptr;
+  *smoothness = std::strtod(text.c_str(), &end);
+  if (end == text.c_str() || *end != '\0' || !(*smoothness >= 0) || !std::isfinite(*smoothness))
+    return Status::Error("'" + text + "' is not 'auto' or a number >= 0");
+  return Status::Ok();
+}
+
+// JOINT:COORDINATE, the coordinate read; the joint is resolved against the
+// set in RunFit.
+Status ParseDriverText(const std::string& text, std::string* joint, skinffd::fitter::DriverSpec* spec) {
+  const size_t colon = text.rfind(':');
+  if (colon == std::string::npos || colon == 0) return Status::Error("'" + text + "' is not JOINT:COORDINATE");
+  if (joint != nullptr) *joint = text.substr(0, colon);
+  if (!skinffd::runtime::ParseDriverCoordinate(text.substr(colon + 1), &spec->coordinate, &spec->axis))
+    return Status::Error("'" + text + "': '" + text.substr(colon + 1) +
+                         "' is not a coordinate: x, y, z (Euler), twist-A, swing-A.B (A the twist axis)");
+  return Status::Ok();
+}
+
+// A CLI11 check from one of the parsers above: a bad value is refused while
+// the command line is read, before any file is.
+template <typename Parse>
+CLI::Validator ParsedBy(Parse parse, const char* description) {
+  return CLI::Validator(
+      [parse](std::string& text) -> std::string {
+        const Status s = parse(text);
+        return s.ok() ? std::string() : s.message();
+      },
+      description);
 }
 
 struct FitArgs {
@@ -81,13 +120,46 @@ struct FitArgs {
   size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
   double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;
   std::string coordinates = "auto", support = "joint", layout = "auto";
+  std::set<std::string> given;  // the options named on the command line (their long names)
 };
+
+// Options given that change nothing in this fit, each with the reason: a
+// user who asked for --folds 3 under holdout validation should hear it was
+// not used. Cost O(options).
+std::vector<std::string> OptionsWithoutEffect(const FitArgs& args) {
+  std::vector<std::string> out;
+  auto given = [&](const char* name) { return args.given.count(name) > 0; };
+  auto note = [&](const char* name, const std::string& why) {
+    if (given(name)) out.push_back(std::string(name) + " has no effect: " + why);
+  };
+  if (args.solver == "none") {
+    for (const char* name : {"--lattice", "--lattice-basis", "--ffd-model", "--ffd-smoothness", "--ffd-key-smoothness",
+                             "--validation", "--folds", "--fold-targets", "--ffd-layout", "--ffd-support", "--refine",
+                             "--driver", "--driver-coordinates", "--ffd-axes", "--ffd-ridge", "--sweeps", "--compare"})
+      note(name, "no FFD is fitted (--ffd-solver none)");
+    return out;
+  }
+  const bool golden_only = args.solver == "golden" && !args.compare;
+  if (args.validation != "auto" && args.validation != "k-fold")
+    note("--folds", "validation is by " + args.validation + " (--validation k-fold uses it)");
+  if (args.validation == "holdout" || args.validation == "interpolated")
+    note("--fold-targets", "validation is by " + args.validation + " poses, not folds");
+  if (args.solver == "exact" && !args.compare) note("--sweeps", "it counts golden-section sweeps (--ffd-solver golden)");
+  if (args.model == "linear") note("--ffd-key-smoothness", "a linear model has no table keys");
+  if (golden_only) {
+    note("--ffd-smoothness", "the golden-section search has no smoothness term");
+    note("--ffd-ridge", "the golden-section search has no ridge");
+    if (args.refine > 0) note("--refine", "refinement runs with the exact solver");
+  }
+  return out;
+}
 
 int RunFit(const FitArgs& args, std::string* report_out) {
   skinffd::formats::ExampleSet set;
   if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
   for (const std::string& w : set.rest.warnings) Warn(w);
   for (const std::string& w : set.warnings) Warn(w);
+  for (const std::string& w : OptionsWithoutEffect(args)) Warn(w);
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
@@ -99,20 +171,16 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   options.ffd.sweeps = args.sweeps;
   options.ffd.compare = args.compare;
   options.selection.ridge = args.regularization;
-  if (args.lattice != "auto")
-    if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(s);
+  // The option values were checked as the command line was read (ParsedBy).
+  if (Status s = ParseLattice(args.lattice, &options.selection.divisions); !s) return Fail(std::move(s).WithContext("--lattice"));
   if (skinffd::runtime::DriverModel model; skinffd::runtime::ParseDriverModel(args.model, &model))
     options.selection.model = model;
-  if (args.smoothness != "auto") {
-    char* end = nullptr;
-    options.selection.smoothness = std::strtod(args.smoothness.c_str(), &end);
-    if (end == args.smoothness.c_str() || *end != '\0' || !(options.selection.smoothness >= 0) || !std::isfinite(options.selection.smoothness))
-      return Fail(Status::Error("--ffd-smoothness '" + args.smoothness + "' is not 'auto' or a number >= 0"));
-  }
+  if (Status s = ParseSmoothness(args.smoothness, &options.selection.smoothness); !s)
+    return Fail(std::move(s).WithContext("--ffd-smoothness"));
   options.refinement.rounds = args.refine;
   if (skinffd::runtime::LatticeBasis basis; skinffd::runtime::ParseLatticeBasis(args.basis, &basis))
     options.selection.basis = basis;
-  if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(s);
+  if (Status s = ParseAxesMask(args.axes, &options.selection.axes_mask); !s) return Fail(std::move(s).WithContext("--ffd-axes"));
   options.selection.validation = args.validation == "holdout"         ? skinffd::fitter::ValidationKind::kHoldout
                                  : args.validation == "leave-one-out" ? skinffd::fitter::ValidationKind::kLeaveOneOut
                                  : args.validation == "k-fold"        ? skinffd::fitter::ValidationKind::kKFold
@@ -135,14 +203,11 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   else if (args.solver == "golden") options.ffd.solver = skinffd::fitter::FfdSolverKind::kGolden;
   else options.ffd.solver = skinffd::fitter::FfdSolverKind::kNone;
   for (const std::string& text : args.drivers) {
-    const size_t colon = text.rfind(':');
-    if (colon == std::string::npos) return Fail(Status::Error("--driver '" + text + "' is not JOINT:AXIS"));
     skinffd::fitter::DriverSpec spec;
-    if (Status s = skinffd::formats::ResolveJointName(set.rest, text.substr(0, colon), &spec.joint); !s)
+    std::string joint;
+    if (Status s = ParseDriverText(text, &joint, &spec); !s) return Fail(std::move(s).WithContext("--driver"));
+    if (Status s = skinffd::formats::ResolveJointName(set.rest, joint, &spec.joint); !s)
       return Fail(std::move(s).WithContext("--driver " + text));
-    if (!skinffd::runtime::ParseDriverCoordinate(text.substr(colon + 1), &spec.coordinate, &spec.axis))
-      return Fail(Status::Error("--driver " + text + ": '" + text.substr(colon + 1) +
-                                "' is not a coordinate: x, y, z (Euler), twist-A, swing-A.B (A the twist axis)"));
     for (const skinffd::fitter::DriverSpec& other : options.drivers)
       if (other.joint == spec.joint && other.coordinate == spec.coordinate && other.axis == spec.axis)
         return Fail(Status::Error("--driver " + text + " is given twice"));
@@ -212,6 +277,7 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--influences", fit->influences, "At most K non-zero weights per vertex")
       ->check(CLI::Range(1u, skinffd::runtime::kMaxInfluences))->capture_default_str();
   fit_cmd->add_option("--lattice", fit->lattice, "Lattice divisions LxMxN, or auto (by held-out error)")
+      ->check(ParsedBy([](const std::string& t) { std::array<uint32_t, 3> d{}; return ParseLattice(t, &d); }, "LxMxN"))
       ->capture_default_str();
   fit_cmd->add_option("--lattice-basis", fit->basis, "Lattice basis: bernstein (the paper's), bspline, or auto")
       ->check(CLI::IsMember({"auto", "bernstein", "bspline"}))->capture_default_str();
@@ -219,6 +285,7 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
       ->check(CLI::IsMember({"auto", "linear", "table"}))->capture_default_str();
   fit_cmd->add_option("--ffd-smoothness", fit->smoothness,
                       "Smoothness across neighbouring control points (dimensionless), or auto")
+      ->check(ParsedBy([](const std::string& t) { double v = 0; return ParseSmoothness(t, &v); }, "NUMBER|auto"))
       ->capture_default_str();
   fit_cmd->add_option("--ffd-key-smoothness", fit->key_smoothness,
                       "Smoothness across a table's keys (dimensionless; 0: each key solved alone)")
@@ -261,8 +328,12 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
       ->check(CLI::Range(1u, 1000u))->capture_default_str();
   fit_cmd->add_option("--driver", fit->drivers, "FFD driver JOINT:COORDINATE, COORDINATE x, y, z (Euler) or twist-A, swing-A.B (A the "
                       "twist axis) (repeatable; default: the coordinates the examples move, see --driver-coordinates)")
+      ->check(ParsedBy([](const std::string& t) { skinffd::fitter::DriverSpec d; return ParseDriverText(t, nullptr, &d); },
+                       "JOINT:COORDINATE"))
       ->allow_extra_args(false);  // one value per --driver: what follows is the next argument
-  fit_cmd->add_option("--ffd-axes", fit->axes, "Displacement axes to fit, e.g. xz (the paper's)")->capture_default_str();
+  fit_cmd->add_option("--ffd-axes", fit->axes, "Displacement axes to fit, e.g. xz (the paper's)")
+      ->check(ParsedBy([](const std::string& t) { uint32_t m = 0; return ParseAxesMask(t, &m); }, "AXES"))
+      ->capture_default_str();
   fit_cmd->add_option("--ffd-ridge", fit->regularization, "Exact solve's ridge, relative to the normal matrix")
       ->check(FiniteNonNegative())->capture_default_str();
   fit_cmd->add_flag("--compare", fit->compare, "Also run the other FFD solver, for the result table");
@@ -279,7 +350,11 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "Write the fit report as one self-contained HTML page (stages, selection curve, per-pose errors, "
                       "drivers)");
 
-  *run = [fit, report] { return RunFit(*fit, report); };
+  *run = [fit, report, fit_cmd] {
+    for (const CLI::Option* option : fit_cmd->get_options())
+      if (option->count() > 0 && !option->get_lnames().empty()) fit->given.insert("--" + option->get_lnames()[0]);
+    return RunFit(*fit, report);
+  };
   return fit_cmd;
 }
 

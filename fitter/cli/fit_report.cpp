@@ -51,8 +51,12 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   };
   json curve = json::array();
   for (const FfdCandidate& c : sel.curve) curve.push_back(candidate_json(c));
+  // A regional fit chose per region (report["regions"]), and a fit without
+  // drivers chose nothing: then there is no one configuration (null).
+  const bool regional = !result.regions.regions.empty(), lattice = !regional && !result.drivers.empty();
   report["ffd"] = {{"ridge", options.selection.ridge},
-                   {"chosen", candidate_json(sel.chosen)},
+                   {"layout", regional ? "regions" : lattice ? "one" : "none"},
+                   {"chosen", lattice ? candidate_json(sel.chosen) : json(nullptr)},
                    {"validation", sel.validation},
                    {"rule", sel.rule},
                    {"validation_is_holdout", sel.by_holdout},
@@ -65,7 +69,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
     drivers.push_back(fitter::DriverName(set.rest, d));
   report["drivers"] = drivers;
   report["dropped_drivers"] = result.dropped_drivers;
-  if (!result.regions.regions.empty()) {
+  if (regional) {
     json regions = json::array();
     for (const fitter::FfdRegion& r : result.regions.regions) {
       json specs = json::array();

@@ -2,6 +2,7 @@
 // skinffd: the command-line program over the fitter, the formats and the
 // runtime. Libraries return Status; only this file turns it into text on
 // stderr and a non-zero exit code.
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstdio>
@@ -286,7 +287,7 @@ int main(int argc, char** argv) {
   // command name too: a subcommand passes what it does not know up.
   app.fallthrough();
   int threads = 0;
-  app.add_option("--threads", threads, "OpenMP threads (default: all cores)")
+  app.add_option("--threads", threads, "OpenMP threads (0 or left out: all cores)")
       ->check(CLI::Range(0, skinffd::cli::kMaxThreads));
   app.add_flag("--force", skinffd::cli::ForceOverwrite(), "Replace an existing output file that is not of the kind written");
 
@@ -309,6 +310,46 @@ int main(int argc, char** argv) {
   CLI::App* examples_cmd = skinffd::cli::AddExamplesCommand(app, &run_examples);
   CLI::App* export_cmd = skinffd::cli::AddExportCommand(app, &run_export);
 
+  // A command name misspelt ("fitt") is named as one, with the nearest:
+  // the parser would only say that a command is required.
+  // So is a misspelt long option ("--lattise 2x2x2"): the parser would pass
+  // it up to the program and read its value as the manifest's name.
+  std::vector<std::string> commands;
+  for (const CLI::App* sub : app.get_subcommands({})) commands.push_back(sub->get_name());
+  const CLI::App* command = nullptr;
+  for (int i = 1; i < argc && command == nullptr; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--threads") ++i;  // its value
+    if (arg.empty() || arg[0] == '-') continue;
+    if (std::find(commands.begin(), commands.end(), arg) != commands.end()) {
+      command = app.get_subcommand(arg);
+      break;
+    }
+    const std::string nearest = skinffd::formats::NearestName(arg, commands);
+    std::string all;
+    for (const std::string& c : commands) all += (all.empty() ? "" : ", ") + c;
+    return Fail(Status::Error("unknown command '" + arg + "'" +
+                              (nearest.empty() ? "" : " (did you mean " + nearest + "?)") + "; the commands are " + all));
+  }
+  std::vector<std::string> long_options;
+  for (const CLI::App* owner : {static_cast<const CLI::App*>(&app), command})
+    if (owner != nullptr)
+      for (const CLI::Option* option : owner->get_options())
+        for (const std::string& name : option->get_lnames()) long_options.push_back("--" + name);
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--") break;  // what follows is positional
+    if (arg.size() < 3 || arg.compare(0, 2, "--") != 0) continue;
+    const std::string name = arg.substr(0, arg.find('='));
+    if (std::find(long_options.begin(), long_options.end(), name) != long_options.end()) continue;
+    const std::string nearest = skinffd::formats::NearestName(name, long_options);
+    return Fail(Status::Error("unknown option " + name + (command ? " for " + command->get_name() : std::string()) +
+                              (nearest.empty() ? "" : " (did you mean " + nearest + "?)") + "; see --help"));
+  }
+  // The program's options work after a command too: each command's help says so.
+  for (CLI::App* sub : app.get_subcommands({}))
+    sub->footer("Program options, also accepted after the command: --threads N (OpenMP threads; 0 or left out: all "
+                "cores), --force (replace an existing output of another kind).");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
