@@ -81,7 +81,14 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
   // Packed streams; the encoding's range is checked by Evaluator::Validate.
   auto packed = [why](void* bytes, size_t size, size_t stride, uint32_t encoding, const char* what,
                       skinffd::runtime::PackedOutput* p) {
-    if (encoding == SKINFFD_DIRECTION_FLOAT) return true;
+    if (encoding == SKINFFD_DIRECTION_FLOAT) {
+      // A packed array given under the float encoding (a zeroed struct's)
+      // would be written to never: an error, as any array given for nothing.
+      if (bytes != nullptr || size != 0)
+        return *why = std::string("packed ") + what + " are given but the " + what +
+                      " encoding is SKINFFD_DIRECTION_FLOAT (set it to SNORM16 or SNORM10)", false;
+      return true;
+    }
     if (bytes == nullptr) return *why = std::string("packed ") + what + " are null", false;
     p->bytes = {static_cast<std::byte*>(bytes), size};
     p->stride = stride;
@@ -257,9 +264,10 @@ skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float
                                              float* values, size_t value_count) {
   return Guarded([&] {
     if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
-    if (rotations == nullptr || values == nullptr)
-      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations or values are null");
     const skinffd::runtime::Rig& r = rig->file.rig();
+    // A rig without drivers takes (NULL, 0) values, as skinffd_evaluate_skinned does.
+    if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations are null");
+    if (values == nullptr && value_count != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values are null");
     if (rotation_floats != 4 * size_t(r.skeleton.joint_count))
       return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations hold " + std::to_string(rotation_floats) + " floats, " +
                                                       std::to_string(4 * size_t(r.skeleton.joint_count)) + " needed");
@@ -270,7 +278,7 @@ skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float
     const skinffd::Status valid =
         skinffd::runtime::ValidatePose(r.skeleton, skinffd::runtime::QuaternionPose{{rotations, rotation_floats}, {}});
     if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
-    skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
+    if (value_count > 0) skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
     return SKINFFD_OK;
   });
 }

@@ -3,6 +3,7 @@
 // batches of poses into numpy arrays; fit an example set with the command
 // line's options and read the report as a dict. See bindings/README.md.
 #include <cstring>
+#include <filesystem>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -28,19 +29,41 @@ namespace {
 
 using FloatArray = py::array_t<float, py::array::c_style | py::array::forcecast>;
 
-// A pose array as float32: any real dtype (floats, integers) converts; a
-// complex, bool or object array is refused rather than silently cast.
-FloatArray AsFloats(const py::array& a, const char* what) {
+// A pose array as float32: an array or anything numpy.asarray takes (nested
+// lists); any real dtype (floats, integers) converts; a complex, bool or
+// object array is refused rather than silently cast. A copy that cannot be
+// made raises numpy's error (MemoryError), never a null array.
+FloatArray AsFloats(const py::object& value, const char* what) {
+  const py::array a = py::isinstance<py::array>(value)
+                          ? value.cast<py::array>()
+                          : py::module_::import("numpy").attr("asarray")(value).cast<py::array>();
   const char kind = a.dtype().kind();
   if (kind != 'f' && kind != 'i' && kind != 'u')
     throw py::value_error(std::string(what) + ": dtype " + py::str(a.dtype()).cast<std::string>() +
                           " is not a real number type (float or integer)");
-  return FloatArray::ensure(a);
+  return FloatArray(a);  // the converting constructor throws error_already_set on failure
 }
 
-std::optional<FloatArray> AsFloats(const std::optional<py::array>& a, const char* what) {
-  if (!a) return std::nullopt;
-  return AsFloats(*a, what);
+std::optional<FloatArray> AsFloats(const py::object& value, const char* what, bool optional) {
+  if (optional && value.is_none()) return std::nullopt;
+  return AsFloats(value, what);
+}
+
+std::string ShapeText(const FloatArray& a) {
+  std::string out = "(";
+  for (py::ssize_t i = 0; i < a.ndim(); ++i) out += (i ? ", " : "") + std::to_string(a.shape(i));
+  return out + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// A path as Python gives one: str, bytes or os.PathLike (os.fspath).
+std::string PathText(const py::object& path) {
+  const py::object text = py::module_::import("os").attr("fsdecode")(path);
+  return text.cast<std::string>();
+}
+
+[[noreturn]] void ThrowFileNotFound(const std::string& message) {
+  PyErr_SetString(PyExc_FileNotFoundError, message.c_str());
+  throw py::error_already_set();
 }
 
 py::object JsonToPython(const std::string& json) {
@@ -59,14 +82,22 @@ class PyRig {
       throw py::value_error(s.message());
   }
 
-  static std::unique_ptr<PyRig> Load(const std::string& path, bool half_deltas) {
+  static std::unique_ptr<PyRig> Load(const py::object& path_object, bool half_deltas) {
+    const std::string path = PathText(path_object);
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(path, ec))
+      ThrowFileNotFound(path + (std::filesystem::exists(path, ec) ? ": is not a file" : ": no such file"));
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::Load(path, &file); !s.ok()) throw py::value_error(s.message());
     return std::make_unique<PyRig>(std::move(file), half_deltas);
   }
 
-  // `data`: bytes, or anything bytes() takes (bytearray, memoryview).
+  // `data`: bytes, or an object with the buffer protocol (bytearray,
+  // memoryview, a numpy array); not an int (bytes(5) is five zero bytes).
   static std::unique_ptr<PyRig> FromBytes(const py::object& data, bool half_deltas) {
+    if (!py::isinstance<py::bytes>(data) && !PyObject_CheckBuffer(data.ptr()))
+      throw py::type_error("from_bytes: expected bytes, bytearray or memoryview, not " +
+                           py::str(py::type::of(data).attr("__name__")).cast<std::string>());
     const py::bytes bytes = py::isinstance<py::bytes>(data) ? data.cast<py::bytes>()
                                                              : py::module_::import("builtins").attr("bytes")(data).cast<py::bytes>();
     const std::string_view view = bytes;
@@ -90,9 +121,14 @@ class PyRig {
     const py::ssize_t width = quaternions ? 4 : 3;
     const char* what = quaternions ? "rotations" : "euler";
     if (rotations.ndim() < 2 || rotations.shape(rotations.ndim() - 1) != width ||
-        rotations.shape(rotations.ndim() - 2) != py::ssize_t(J))
-      throw py::value_error(std::string(what) + " must have shape (..., " + std::to_string(J) + ", " +
-                            std::to_string(width) + ") for this rig's " + std::to_string(J) + " joints");
+        rotations.shape(rotations.ndim() - 2) != py::ssize_t(J)) {
+      const bool other_width = rotations.ndim() >= 2 && rotations.shape(rotations.ndim() - 1) == (quaternions ? 3 : 4);
+      throw py::value_error(std::string(what) + " has shape " + ShapeText(rotations) + "; it must be (..., " +
+                            std::to_string(J) + ", " + std::to_string(width) + ") for this rig's " + std::to_string(J) +
+                            " joints" +
+                            (other_width ? (quaternions ? " (Euler angles: use evaluate)" : " (quaternions: use evaluate_quaternion)")
+                                         : ""));
+    }
     const py::ssize_t batch_dims = rotations.ndim() - 2;
     py::ssize_t poses = 1;
     std::vector<py::ssize_t> shape;
@@ -129,7 +165,15 @@ class PyRig {
           const sr::EulerPose pose{r, t};
           if ((s = evaluator.Validate(pose, out)).ok()) evaluator.Run(pose, out);
         }
-        if (!s.ok()) error = "pose " + std::to_string(p) + ": " + s.message();
+        if (!s.ok()) {
+          // The pose's index in the batch's own dimensions, e.g. [2, 5].
+          std::string index;
+          for (py::ssize_t i = batch_dims - 1, rest = p; i >= 0; --i) {
+            index = std::to_string(rest % shape[size_t(i)]) + (index.empty() ? "" : ", ") + index;
+            rest /= shape[size_t(i)];
+          }
+          error = "pose [" + index + "]: " + s.message();
+        }
       }
     }
     if (!error.empty()) throw py::value_error(error);
@@ -148,11 +192,20 @@ FloatArray CopyRows(std::span<const float> data, py::ssize_t width) {
   return a;
 }
 
-// A Python value as the command line's text: True -> a bare flag, numbers
-// as Python prints them.
-std::string FlagValue(const py::handle& value) { return py::str(value).cast<std::string>(); }
+// A Python value as the command line's text: numbers as Python prints them;
+// None is refused (leave the option out instead).
+std::string FlagValue(const std::string& name, const py::handle& value) {
+  if (value.is_none()) throw py::value_error(name + "=None: give a value, or leave the option out for its default");
+  return py::str(value).cast<std::string>();
+}
 
-py::object Fit(const std::string& examples, const std::string& output, const py::kwargs& options) {
+// Python's and numpy's booleans (numpy.bool_ is not a Python bool).
+bool IsBool(const py::handle& value) {
+  return py::isinstance<py::bool_>(value) || py::isinstance(value, py::module_::import("numpy").attr("bool_"));
+}
+
+py::object Fit(const py::object& examples_path, const py::object& output_path, const py::kwargs& options) {
+  const std::string examples = PathText(examples_path), output = PathText(output_path);
   // The command line's state (--force, the last error) is the process's:
   // one fit at a time.
   static std::mutex fitting;
@@ -166,28 +219,32 @@ py::object Fit(const std::string& examples, const std::string& output, const py:
   bool force = false;
   for (const auto& [key, value] : options) {
     const std::string name = key.cast<std::string>();
-    if (name == "threads") {
-      threads = value.cast<int>();
-      if (threads < 1 || threads > skinffd::cli::kMaxThreads)
-        throw py::value_error("threads=" + std::to_string(threads) + ": not in [1, " +
-                              std::to_string(skinffd::cli::kMaxThreads) + "]");
+    if (name == "threads") {  // as the command line's --threads: 0 is all cores
+      if (!py::isinstance<py::int_>(value) || IsBool(value))
+        throw py::value_error("threads=" + py::repr(value).cast<std::string>() + ": not an integer");
+      const long long n = value.cast<long long>();
+      if (n < 0 || n > skinffd::cli::kMaxThreads)
+        throw py::value_error("threads=" + std::to_string(n) + ": not in [0, " +
+                              std::to_string(skinffd::cli::kMaxThreads) + "] (0: all cores)");
+      threads = int(n);
       continue;
     }
     if (name == "force") {
-      force = value.cast<bool>();
+      if (!IsBool(value)) throw py::value_error("force=" + py::repr(value).cast<std::string>() + ": not True or False");
+      force = PyObject_IsTrue(value.ptr()) == 1;
       continue;
     }
-    if (name == "help") throw py::value_error("help: not a fit option; see help(skinffd.fit) or `skinffd fit --help`");
+    if (name == "help") throw py::value_error("help: not a fit option; help(skinffd.fit) lists them");
     std::string flag = "--" + name;
     for (char& c : flag)
       if (c == '_') c = '-';
-    if (py::isinstance<py::bool_>(value)) {
-      if (value.cast<bool>()) args.push_back(flag);
+    if (IsBool(value)) {
+      if (PyObject_IsTrue(value.ptr()) == 1) args.push_back(flag);
     } else if (py::isinstance<py::list>(value) || py::isinstance<py::tuple>(value)) {
-      for (const py::handle item : value) args.push_back(flag), args.push_back(FlagValue(item));
+      for (const py::handle item : value) args.push_back(flag), args.push_back(FlagValue(name, item));
     } else {
       args.push_back(flag);
-      args.push_back(FlagValue(value));
+      args.push_back(FlagValue(name, value));
     }
   }
   CLI::App app{"skinffd"};
@@ -221,7 +278,14 @@ py::object Fit(const std::string& examples, const std::string& output, const py:
     } previous;
     skinffd::cli::ForceOverwrite() = force;
 #if defined(_OPENMP)
-    if (threads > 0) omp_set_num_threads(threads);
+    // As the command line: only threads that start are asked for (libgomp
+    // ends the process when it cannot start one).
+    const int wanted = threads > 0 ? threads : omp_get_max_threads();
+    const int started = skinffd::cli::ThreadsThatStart(wanted);
+    if (started < wanted)
+      skinffd::cli::Warn("only " + std::to_string(started) + " of " + std::to_string(wanted) +
+                         " threads could be started (memory limit?); running on " + std::to_string(started));
+    omp_set_num_threads(started);
 #endif
     code = run();
   }
@@ -286,22 +350,34 @@ PYBIND11_MODULE(skinffd, m) {
                              "The fit report embedded in the file, as a dict (None if absent)")
       .def(
           "evaluate",
-          [](PyRig& r, const py::array& euler, const std::optional<py::array>& translations, bool normals) {
-            return r.Evaluate(AsFloats(euler, "euler"), AsFloats(translations, "translations"), normals, false);
+          [](PyRig& r, const py::object& euler, const py::object& translations, bool normals) {
+            return r.Evaluate(AsFloats(euler, "euler"), AsFloats(translations, "translations", true), normals, false);
           },
           py::arg("euler"), py::arg("translations") = py::none(), py::arg("normals") = false,
           "Positions (..., V, 3) for poses (..., J, 3) of Euler angles in radians relative to rest (XYZ: R_rest "
           "Rz Ry Rx); optional local translations (..., J, 3); with normals=True, (positions, normals)")
       .def(
           "evaluate_quaternion",
-          [](PyRig& r, const py::array& rotations, const std::optional<py::array>& translations, bool normals) {
-            return r.Evaluate(AsFloats(rotations, "rotations"), AsFloats(translations, "translations"), normals, true);
+          [](PyRig& r, const py::object& rotations, const py::object& translations, bool normals) {
+            return r.Evaluate(AsFloats(rotations, "rotations"), AsFloats(translations, "translations", true), normals,
+                              true);
           },
           py::arg("rotations"), py::arg("translations") = py::none(), py::arg("normals") = false,
           "As evaluate, for absolute local rotations (..., J, 4), unit quaternions x, y, z, w");
 
-  m.def("fit", &Fit, py::arg("examples"), py::arg("output"),
-        "Fit an example set and write the rig file, as `skinffd fit EXAMPLES -o OUTPUT`: each keyword is the "
-        "command's option with '-' as '_' (lattice='2x8x2', ffd_model='table', refine=0, driver=['forearm:y'], "
-        "compare=True). Returns the report as a dict. Bad options raise ValueError, a failed fit RuntimeError.");
+  // help(skinffd.fit) lists the options: the command's own help text.
+  static const std::string fit_doc = [] {
+    CLI::App app{"skinffd"};
+    std::function<int()> run;
+    const CLI::App* command = skinffd::cli::AddFitCommand(app, &run);
+    return std::string(
+               "Fit an example set and write the rig file, as `skinffd fit EXAMPLES -o OUTPUT`: each keyword is the "
+               "command's option with '-' as '_' (lattice='2x8x2', ffd_model='table', refine=0, "
+               "driver=['forearm:y'], compare=True), plus threads=N (0: all cores) and force=True. Paths may be str "
+               "or os.PathLike. Returns the report as a dict. Options the command line checks (unknown, misspelt, "
+               "malformed values) raise ValueError; what is found once the set is read (a --driver's joint, a "
+               "failed fit) raises RuntimeError with the error line's message.\n\nThe command's options:\n") +
+           command->help();
+  }();
+  m.def("fit", &Fit, py::arg("examples"), py::arg("output"), fit_doc.c_str());
 }

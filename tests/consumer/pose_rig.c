@@ -91,6 +91,12 @@ static void check_packed_normals(skinffd_evaluator* evaluator, const float* eule
   expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
              SKINFFD_ERROR_INVALID_ARGUMENT, "unknown encoding");
   expect(strstr(skinffd_last_error(), "encoding 7 is unknown") != NULL, "the message names the encoding");
+  /* A packed stream given under the float encoding (a zeroed struct's) would
+     never be written: refused, not skipped. */
+  output.normal_encoding = SKINFFD_DIRECTION_FLOAT;
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &output) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "packed normals under the float encoding");
+  expect(strstr(skinffd_last_error(), "encoding is SKINFFD_DIRECTION_FLOAT") != NULL, "the message says why");
   output.normal_encoding = SKINFFD_DIRECTION_SNORM16;
   output.normals = normals;
   output.normal_floats = 3 * (size_t)vertices;
@@ -182,6 +188,10 @@ static void check_other_entries(const char* path, skinffd_rig* rig, skinffd_eval
   expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, &value, 1) ==
              SKINFFD_ERROR_INVALID_ARGUMENT, "zero quaternions are not rotations");
   expect(value == 12345.0f, "a refused call writes no value");
+  expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, NULL, 0) ==
+             SKINFFD_ERROR_INVALID_ARGUMENT, "no room for the rig's driver");
+  expect(strstr(skinffd_last_error(), "values hold 0 floats, the rig has 1 drivers") != NULL,
+         "the message gives the count, not a null pointer");
   for (i = 0; i < joints; ++i) rotations[4 * i + 3] = 1.0f; /* identity: each joint's own rest differs */
   expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)joints, &value, 1) == SKINFFD_OK &&
              isfinite(value), "unit quaternions give a driver value");

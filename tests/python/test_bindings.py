@@ -123,14 +123,24 @@ class TwistArm(unittest.TestCase):
         np.testing.assert_allclose(moved - positions, np.broadcast_to([0.5, 0, 0], positions.shape), atol=1e-5)
 
     def test_errors_are_exceptions_with_the_reason(self):
-        with self.assertRaisesRegex(ValueError, "/nonexistent/arm.rig"):
+        with self.assertRaisesRegex(FileNotFoundError, "/nonexistent/arm.rig: no such file"):
             skinffd.Rig("/nonexistent/arm.rig")
-        with self.assertRaisesRegex(ValueError, "shape"):
+        with self.assertRaisesRegex(ValueError, r"euler has shape \(2, 3\); it must be \(\.\.\., 3, 3\)"):
             self.rig.evaluate(np.zeros((2, 3)))
-        with self.assertRaisesRegex(ValueError, "pose 1: pose holds a NaN"):
+        with self.assertRaisesRegex(ValueError, "quaternions: use evaluate_quaternion"):
+            self.rig.evaluate(np.zeros((3, 4)))
+        with self.assertRaisesRegex(ValueError, r"pose \[1\]: pose holds a NaN"):
             euler = self.euler_poses()
             euler[1, 0, 0] = np.nan
             self.rig.evaluate(euler)
+        with self.assertRaisesRegex(ValueError, r"pose \[1, 2\]: pose holds a NaN"):  # the batch's own index
+            euler = np.zeros((2, 3, self.rig.joint_count, 3), np.float32)
+            euler[1, 2, 0, 0] = np.inf
+            self.rig.evaluate(euler)
+        # A float32 copy that cannot be made is numpy's MemoryError (it had
+        # been a null array, and a crash).
+        with self.assertRaises(MemoryError):
+            self.rig.evaluate(np.broadcast_to(np.zeros((self.rig.joint_count, 3)), (2 ** 40, self.rig.joint_count, 3)))
         with self.assertRaisesRegex(ValueError, "did you mean --lattice"):
             skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), latice="1x3x1")
         with open(TWIST_ARM, "rb") as f:
@@ -139,10 +149,41 @@ class TwistArm(unittest.TestCase):
             skinffd.fit(TWIST_ARM, TWIST_ARM, refine=0)
         with open(TWIST_ARM, "rb") as f:
             self.assertEqual(f.read(), manifest)
-        with self.assertRaisesRegex(ValueError, "threads=0"):
-            skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), threads=0)
+        out = os.path.join(self.tmp.name, "x.rig")
+        for value, said in ((-1, r"threads=-1: not in \[0, 1024\]"), (2.5, "threads=2.5: not an integer"),
+                            ("4", "threads='4': not an integer"), (True, "threads=True: not an integer")):
+            with self.assertRaisesRegex(ValueError, said):
+                skinffd.fit(TWIST_ARM, out, threads=value)
+        with self.assertRaisesRegex(ValueError, "force='yes': not True or False"):
+            skinffd.fit(TWIST_ARM, out, force="yes")
+        with self.assertRaisesRegex(ValueError, "lattice=None: give a value"):
+            skinffd.fit(TWIST_ARM, out, lattice=None)
+        # Values the command line checks are ValueErrors, naming the option.
+        with self.assertRaisesRegex(ValueError, "--lattice: '2x8' is not"):
+            skinffd.fit(TWIST_ARM, out, lattice="2x8")
+        with self.assertRaisesRegex(ValueError, "--ffd-axes: 'q'|axis 'q' is not x, y or z"):
+            skinffd.fit(TWIST_ARM, out, ffd_axes="q")
+        with self.assertRaisesRegex(RuntimeError, r'unknown joint "forarm" \(did you mean "forearm"\?\)'):
+            skinffd.fit(TWIST_ARM, out, driver="forarm:y")
         with self.assertRaisesRegex(ValueError, "help: not a fit option"):
-            skinffd.fit(TWIST_ARM, os.path.join(self.tmp.name, "x.rig"), help=True)
+            skinffd.fit(TWIST_ARM, out, help=True)
+        self.assertIn("--lattice", skinffd.fit.__doc__)  # help(skinffd.fit) lists the options
+        with self.assertRaisesRegex(TypeError, "from_bytes: expected bytes, bytearray or memoryview, not int"):
+            skinffd.Rig.from_bytes(5)  # bytes(5) would be five zero bytes
+
+    def test_paths_lists_and_numpy_booleans(self):
+        # What Python code hands over: os.PathLike paths, nested lists for
+        # poses, numpy's booleans as flags (numpy.bool_ is not a bool).
+        import pathlib
+        euler = self.euler_poses()
+        rig = skinffd.Rig(pathlib.Path(self.rig_path))
+        np.testing.assert_array_equal(rig.evaluate(euler.tolist()), self.rig.evaluate(euler))
+        np.testing.assert_array_equal(rig.evaluate(euler[1].tolist(), translations=None), self.rig.evaluate(euler[1]))
+        out = pathlib.Path(self.tmp.name) / "flags.rig"
+        report = skinffd.fit(pathlib.Path(TWIST_ARM), out, ffd_solver="none", compare=np.False_, force=np.True_,
+                             threads=0)
+        self.assertEqual(report["ffd_solver"], "none")
+        self.assertTrue(out.exists())
 
     def test_arrays_of_real_numbers_only(self):
         # Floats of any width and integers convert; complex, bool and object

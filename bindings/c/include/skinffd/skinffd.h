@@ -127,7 +127,8 @@ typedef struct skinffd_output {
   void* packed_normals;
   size_t packed_normal_bytes;
   size_t packed_normal_stride;
-  uint32_t normal_encoding; /* a skinffd_direction_encoding; SKINFFD_DIRECTION_FLOAT (0): not packed */
+  uint32_t normal_encoding; /* a skinffd_direction_encoding; SKINFFD_DIRECTION_FLOAT (0): not packed (then
+                               packed_normals must be NULL and its bytes 0) */
   void* packed_tangents;
   size_t packed_tangent_bytes;
   size_t packed_tangent_stride;
@@ -156,7 +157,8 @@ SKINFFD_API skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator
                                         size_t driver_value_count, const skinffd_output* output);
 
 /* The drivers' values from absolute local rotations (4 floats per joint, as
- * skinffd_evaluate_quaternion takes them), one per driver into `values`. */
+ * skinffd_evaluate_quaternion takes them), one per driver into `values`
+ * (NULL and 0 for a rig without drivers). */
 SKINFFD_API skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float* rotations, size_t rotation_floats,
                                              float* values, size_t value_count);
 
