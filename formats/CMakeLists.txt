@@ -1,15 +1,16 @@
 # SPDX-License-Identifier: MIT
 # The rig file: runtime + standard library only, so a game links
-# skinffd::runtime and skinffd::rig_file and nothing else.
+# skinffd::runtime and skinffd::rig_file and nothing else (the atomic,
+# fsynced writer is POSIX: it is the tools', below).
 add_library(skinffd_rig_file STATIC
   rig_file.cpp
   crc32.cpp
-  atomic_file.cpp
+  file_read.cpp
 )
 add_library(skinffd::rig_file ALIAS skinffd_rig_file)
 target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
 set_target_properties(skinffd_rig_file PROPERTIES EXPORT_NAME rig_file)
-install(FILES rig_file.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT runtime)
+install(FILES rig_file.h file_read.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT runtime)
 
 if(SKINFFD_RUNTIME_ONLY)
   return()
@@ -17,6 +18,7 @@ endif()
 
 # Interchange formats for the tools: manifest, glTF, OBJ.
 add_library(skinffd_formats STATIC
+  atomic_file.cpp
   obj_mesh.cpp
   gltf_document.cpp
   json_text.cpp

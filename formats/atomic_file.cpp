@@ -7,8 +7,6 @@
 #include <cstring>
 #include <algorithm>
 #include <filesystem>
-#include <functional>
-#include <new>
 #include <random>
 
 #include <fcntl.h>
@@ -61,50 +59,10 @@ Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
   return Status::Ok();
 }
 
-Status ReadFile(const std::string& path, const std::function<Status(uint64_t size, char** buffer)>& buffer_for,
-                size_t max_bytes) {
-  // O_NONBLOCK: opening a FIFO must not wait for a writer; only regular files
-  // are read (a FIFO, a device or /dev/zero could block or never end).
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
-  if (fd < 0) {
-    if (errno == EISDIR) return Status::Error(path + ": is a directory");
-    return Status::Error(path + ": cannot open: " + ErrnoText());
-  }
-  struct FdCloser {
-    int fd;
-    ~FdCloser() { ::close(fd); }
-  } closer{fd};
-  struct stat info;
-  if (::fstat(fd, &info) != 0) return Status::Error(path + ": cannot read size: " + ErrnoText());
-  if (S_ISDIR(info.st_mode)) return Status::Error(path + ": is a directory");
-  if (!S_ISREG(info.st_mode)) return Status::Error(path + ": is not a regular file");
-  if (info.st_size < 0) return Status::Error(path + ": cannot read size");
-  const auto size = static_cast<uint64_t>(info.st_size);
-  char* buffer = nullptr;
-  SKINFFD_RETURN_IF_ERROR(buffer_for(size, &buffer));
-  const size_t wanted = size_t(std::min<uint64_t>(size, max_bytes));
-  size_t done = 0;
-  while (done < wanted) {
-    const ssize_t n = ::read(fd, buffer + done, wanted - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) return Status::Error(path + ": read failed: " + ErrnoText());
-    if (n == 0) return Status::Error(path + ": read failed: file shrank while being read");
-    done += static_cast<size_t>(n);
-  }
-  return Status::Ok();
-}
-
-Status ReadWholeFile(const std::string& path, std::vector<char>* bytes) {
-  return ReadFile(path, [&](uint64_t size, char** buffer) {
-    if (size > bytes->max_size()) return Status::Error(path + ": file too large (" + std::to_string(size) + " bytes)");
-    try {
-      bytes->resize(static_cast<size_t>(size));
-    } catch (const std::bad_alloc&) {
-      return Status::Error(path + ": file too large to read (" + std::to_string(size) + " bytes)");
-    }
-    *buffer = bytes->data();
-    return Status::Ok();
-  });
+Status WriteRigFile(const std::string& path, const runtime::Rig& rig, const RigFileExtras& extras) {
+  std::string bytes;
+  SKINFFD_RETURN_IF_ERROR(SerializeRig(rig, extras, &bytes).WithContext(path));
+  return WriteFileAtomically(path, bytes);
 }
 
 }  // namespace skinffd::formats

@@ -1,16 +1,16 @@
 // SPDX-License-Identifier: MIT
-// Whole-file reads and atomic writes (standard library only).
+// Atomic writes, for the tools (POSIX: open O_EXCL, fsync, rename(2)); the
+// reads, standard library only, are file_read.h's.
 //
-// An output is written to a temporary file beside the target, flushed, and
-// renamed over it: a failure midway leaves any existing file untouched.
+// An output is written to a temporary file beside the target, flushed to
+// disk, and renamed over it: a failure midway leaves any existing file
+// untouched, and a crash after the rename finds the new file whole.
 #pragma once
 
-#include <cstdint>
-#include <functional>
 #include <string>
 #include <string_view>
-#include <vector>
 
+#include "formats/rig_file.h"
 #include "runtime/status.h"
 
 namespace skinffd::formats {
@@ -19,13 +19,7 @@ namespace skinffd::formats {
 // beside it when that name would pass 255 bytes) and rename(2).
 Status WriteFileAtomically(const std::string& path, std::string_view bytes);
 
-// Reads a regular file (a FIFO or device is refused, never waited on):
-// `buffer_for` is told its size and returns where to put it (or an error,
-// before anything is read), then at most `max_bytes` of it are read there.
-Status ReadFile(const std::string& path, const std::function<Status(uint64_t size, char** buffer)>& buffer_for,
-                size_t max_bytes = SIZE_MAX);
-
-// Reads a whole file. Fails with "<path>: cannot open ..." etc.
-Status ReadWholeFile(const std::string& path, std::vector<char>* bytes);
+// A rig file: SerializeRig's bytes, written as above. Errors name `path`.
+Status WriteRigFile(const std::string& path, const runtime::Rig& rig, const RigFileExtras& extras);
 
 }  // namespace skinffd::formats

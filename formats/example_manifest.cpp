@@ -15,7 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "formats/gltf_skin.h"
 #include "formats/json_text.h"
 #include "formats/obj_mesh.h"

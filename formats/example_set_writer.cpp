@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "formats/obj_mesh.h"
 #include "runtime/rig_math.h"
 

@@ -13,7 +13,7 @@
 #include <filesystem>
 #include <vector>
 
-#include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "formats/json_text.h"
 
 namespace skinffd::formats {

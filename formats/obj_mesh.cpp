@@ -7,6 +7,7 @@
 #include <string_view>
 
 #include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "runtime/rig.h"
 
 namespace skinffd::formats {

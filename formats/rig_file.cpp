@@ -7,7 +7,7 @@
 #include <limits>
 #include <new>
 
-#include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "formats/crc32.h"
 
 static_assert(std::endian::native == std::endian::little,
@@ -325,12 +325,6 @@ Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::s
   }
   *bytes = Assemble(sections);
   return Status::Ok();
-}
-
-Status WriteRigFile(const std::string& path, const runtime::Rig& rig, const RigFileExtras& extras) {
-  std::string bytes;
-  SKINFFD_RETURN_IF_ERROR(SerializeRig(rig, extras, &bytes).WithContext(path));
-  return WriteFileAtomically(path, bytes);
 }
 
 // ---------------------------------------------------------------- reading

@@ -46,8 +46,8 @@ struct RigFileSection {
 // The bytes of a rig file. Cost O(file size). Fails only on an invalid rig.
 Status SerializeRig(const runtime::Rig& rig, const RigFileExtras& extras, std::string* bytes);
 
-// Serialises and writes atomically (temporary file, then rename).
-Status WriteRigFile(const std::string& path, const runtime::Rig& rig, const RigFileExtras& extras);
+// (WriteRigFile, SerializeRig's bytes written atomically, is the tools':
+// formats/atomic_file.h.)
 
 class RigFile {
  public:

@@ -132,6 +132,11 @@ if(NOT SKINFFD_SANITIZE AND NOT SKINFFD_FUZZ)
   set_tests_properties(Report.HtmlRendersInChromium PROPERTIES TIMEOUT 600)
 endif()
 
+# What an engine takes (runtime, rig-file reader, C API) includes the C++
+# standard library, OpenMP and intrinsics only, and none of the tools' headers.
+add_test(NAME Dependencies.EngineIncludesTheStandardLibraryOnly
+  COMMAND python3 "${CMAKE_CURRENT_SOURCE_DIR}/dependencies/check_engine_includes.py" "${PROJECT_SOURCE_DIR}")
+
 # The rig file against docs/rig-file.md: a reader and evaluator written from
 # the spec alone (standard-library Python) against `skinffd eval`.
 add_test(NAME RigSpec.IndependentReaderAgreesWithEval

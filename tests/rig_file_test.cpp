@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include "formats/atomic_file.h"
+#include "formats/file_read.h"
 #include "formats/crc32.h"
 #include "formats/example_manifest.h"
 #include "formats/rig_file.h"
