@@ -399,6 +399,10 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
     say("no joint angle varies across the examples: no FFD driver, weights only");
     return Status::Ok();
   }
+  // The rig file holds at most kMaxDrivers: said before any solve, not at the bake.
+  if (stage->drivers.size() > runtime::kMaxDrivers)
+    return Status::Error(std::to_string(stage->drivers.size()) + " FFD drivers, more than a rig holds (" +
+                         std::to_string(runtime::kMaxDrivers) + "); name the drivers wanted with --driver");
   for (const DriverSpec& d : stage->drivers) say("FFD driver: " + DriverName(rest, d));
   // A driver's value is an angle in [-pi, pi]: when the examples' angles
   // cross the half turn (their largest gap on the circle is not the one

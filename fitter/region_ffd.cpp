@@ -113,6 +113,10 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
     return Status::Error("FFD regions: no regions to continue from");
   }
   const size_t R = regions.size();
+  if (R > runtime::kMaxLattices)  // a lattice each: refused before any solve, not at the bake
+    return Status::Error("FFD regions: " + std::to_string(R) + " joint regions, more than a rig's " +
+                         std::to_string(runtime::kMaxLattices) +
+                         " lattices; name fewer drivers with --driver, or use --ffd-layout one");
   std::vector<RegionEffect> effects(R);
   formats::ExampleSet residual;
   residual.manifest_path = set.manifest_path;

@@ -26,8 +26,6 @@ constexpr size_t kHeaderBytes = 64;
 constexpr size_t kSectionEntryBytes = 32;
 constexpr size_t kSectionHeaderBytes = 64;  // each section starts with its counts
 constexpr uint32_t kMaxSections = 64;
-constexpr uint32_t kMaxLattices = 256;
-constexpr uint32_t kMaxDrivers = 1024;
 constexpr uint32_t kRequiredFlag = 1;
 constexpr uint32_t kWeightFormatUnorm16 = 1;
 constexpr uint32_t kIndexFormatU8 = 1;
@@ -597,8 +595,8 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
   }
   if (ffd.data != nullptr) {
     const uint32_t L = ffd.Count(0), D = ffd.Count(1), C = ffd.Count(2), N = ffd.Count(3);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("lattice count", L, kMaxLattices));
-    SKINFFD_RETURN_IF_ERROR(CheckCount("driver count", D, kMaxDrivers));
+    SKINFFD_RETURN_IF_ERROR(CheckCount("lattice count", L, runtime::kMaxLattices));
+    SKINFFD_RETURN_IF_ERROR(CheckCount("driver count", D, runtime::kMaxDrivers));
     // Coefficients and keys are checked exactly by ValidateRig; bound them
     // first so the layout arithmetic cannot overflow.
     SKINFFD_RETURN_IF_ERROR(CheckCount("coefficient count", C, uint64_t(ffd.size) / 4));

@@ -120,6 +120,14 @@ Status ValidateWeights(const SkinWeights& w, uint32_t V, uint32_t J) {
 }
 
 Status ValidateFfd(const Rig& rig) {
+  // The rig file's reader refuses more; so does this, so that no rig is
+  // fitted and written that its own file could not load.
+  if (rig.lattices.size() > kMaxLattices)
+    return Status::Error("rig has " + std::to_string(rig.lattices.size()) + " lattices, limit " +
+                         std::to_string(kMaxLattices));
+  if (rig.drivers.size() > kMaxDrivers)
+    return Status::Error("rig has " + std::to_string(rig.drivers.size()) + " drivers, limit " +
+                         std::to_string(kMaxDrivers));
   for (size_t l = 0; l < rig.lattices.size(); ++l) {
     const Lattice& lat = rig.lattices[l];
     for (uint32_t d : lat.divisions)

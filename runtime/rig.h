@@ -27,6 +27,8 @@ inline constexpr uint32_t kMaxJoints = 65535;
 inline constexpr uint32_t kMaxVertices = 1u << 26;  // 67M vertices
 inline constexpr uint32_t kMaxLatticeDivisions = 16;  // per axis
 inline constexpr uint32_t kMaxDriverKeys = 64;        // per table driver
+inline constexpr uint32_t kMaxLattices = 256;
+inline constexpr uint32_t kMaxDrivers = 1024;
 // Bounds on stored values that keep every evaluation finite in float (a
 // value of 3e38 is finite, but its products are not): positions,
 // translations, matrix entries and coefficients at most kMaxMagnitude in

@@ -362,6 +362,29 @@ TEST(ValidateRig, NeedsExactlyOneJointIndexArray) {
   EXPECT_NE(s.message().find("skin joint indices"), std::string::npos) << s.message();
 }
 
+// The reader's limits on lattices and drivers are ValidateRig's too, so the
+// writer refuses what the reader would (a fitted rig of 1,025 drivers had
+// been written, then refused on load).
+TEST(ValidateRig, HoldsTheReadersLatticeAndDriverLimits) {
+  fitter::BakedRig rig = testing::MakeSyntheticBakedRig({});
+  runtime::Rig view = rig.view();
+  ASSERT_FALSE(view.drivers.empty());
+  ASSERT_FALSE(view.lattices.empty());
+  const std::vector<runtime::Driver> drivers(runtime::kMaxDrivers + 1, view.drivers[0]);
+  const std::vector<runtime::Lattice> lattices(runtime::kMaxLattices + 1, view.lattices[0]);
+  runtime::Rig many = view;
+  many.drivers = drivers;
+  Status s = runtime::ValidateRig(many);
+  EXPECT_NE(s.message().find("rig has 1025 drivers, limit 1024"), std::string::npos) << s.message();
+  std::string bytes;
+  EXPECT_FALSE(SerializeRig(many, rig.extras, &bytes).ok());
+  many = view;
+  many.lattices = lattices;
+  s = runtime::ValidateRig(many);
+  EXPECT_NE(s.message().find("rig has 257 lattices, limit 256"), std::string::npos) << s.message();
+  EXPECT_FALSE(SerializeRig(many, rig.extras, &bytes).ok());
+}
+
 TEST(RigFile, SkipsUnknownOptionalSectionAndRejectsUnknownRequired) {
   const std::string bytes = Serialize(testing::MakeSyntheticBakedRig({}));
   RigFile file;
