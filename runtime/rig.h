@@ -126,7 +126,7 @@ enum class DriverModel : uint32_t {
 // rotation and the same rotation plus a full turn give the same value.
 enum class DriverCoordinate : uint32_t {
   // The Euler angle about `axis` (the rig's rotation order, posed local
-  // rotation = R_rest * Rz(z) * Ry(y) * Rx(x)), wrapped to [-pi, pi]. From a
+  // rotation = R_rest * Rz(z) * Ry(y) * Rx(x)), wrapped to (-pi, pi]. From a
   // quaternion pose: the decomposition nearest rest, |x| + |z| <= pi
   // (rigmath::EulerXyzFromMatrix), so a twist of 100 degrees about y reads
   // 100 either way.

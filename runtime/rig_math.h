@@ -99,6 +99,9 @@ void EulerXyzFromMatrix(const T* r, T* euler) {
     euler[1] = half_turn(euler[1]) - euler[1];
     euler[2] -= half_turn(euler[2]);
   }
+  // In (-pi, pi]: atan2(-0, -1) is -pi, the angle +pi is.
+  for (int c = 0; c < 3; ++c)
+    if (euler[c] <= -pi) euler[c] += 2 * pi;
 }
 
 template <typename T>

@@ -167,8 +167,12 @@ void EulerRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotatio
 
 void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]) {
   // q and -q are one rotation: take w >= 0, so the twist's half angle
-  // atan2(q_axis, w) is in [-pi/2, pi/2].
-  const float sign = rotation[3] < 0.0f ? -1.0f : 1.0f;
+  // atan2(q_axis, w) is in [-pi/2, pi/2]; at w = 0 (a half turn) the first
+  // non-zero of x, y, z positive, so the two encodings of a half turn give
+  // one twist and one swing, not +-pi.
+  float lead = rotation[3];
+  for (int c = 0; c < 3 && lead == 0.0f; ++c) lead = rotation[c];
+  const float sign = lead < 0.0f ? -1.0f : 1.0f;
   const float q[4] = {sign * rotation[0], sign * rotation[1], sign * rotation[2], sign * rotation[3]};
   const float norm = std::sqrt(q[axis] * q[axis] + q[3] * q[3]);
   float twist[4] = {0.0f, 0.0f, 0.0f, 1.0f};
@@ -215,7 +219,12 @@ float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
     // is returned as it is, bit for bit.
     constexpr float kPi = 3.14159265358979323846f;
     float e[3];
-    for (int c = 0; c < 3; ++c) e[c] = std::remainder(euler_rad[c], 2 * kPi);
+    for (int c = 0; c < 3; ++c) {
+      // In (-pi, pi]: remainder leaves -pi as -pi and pi as pi, and -180 and
+      // 180 degrees are one angle (a table would read its two ends).
+      e[c] = std::remainder(euler_rad[c], 2 * kPi);
+      if (e[c] <= -kPi) e[c] += 2 * kPi;
+    }
     const float sum = std::abs(e[0]) + std::abs(e[2]);
     const bool switch_branch = std::abs(e[1]) <= kPi / 2 ? sum > kPi : sum >= kPi;
     if (switch_branch) {  // sign(v): -1 below 0, else +1 (so -0 reads as +0 does)

@@ -141,6 +141,45 @@ TEST(DriverValue, EulerAndQuaternionEncodingsOfOneRotationReadAlike) {
   EXPECT_GT(far, 100);
 }
 
+// A half turn has two encodings that must read alike: -180 and +180
+// degrees (one Euler angle), q and -q at w = 0 (one quaternion rotation),
+// for every coordinate. They had read -pi and +pi: a table driver's two
+// ends. Each reads +pi, the (-pi, pi] the spec gives.
+TEST(DriverValue, HalfTurnsReadOneValueWhateverTheirEncoding) {
+  const float pi = 3.14159265358979323846f;
+  for (uint32_t axis = 0; axis < 3; ++axis) {
+    runtime::Driver euler;
+    euler.axis = axis;
+    float minus[3] = {0, 0, 0}, plus[3] = {0, 0, 0};
+    minus[axis] = -pi;
+    plus[axis] = pi;
+    EXPECT_EQ(runtime::DriverValueFromEuler(euler, minus), pi) << "Euler axis " << axis;
+    EXPECT_EQ(runtime::DriverValueFromEuler(euler, plus), pi) << "Euler axis " << axis;
+    float q[4] = {0, 0, 0, 0}, negated[4] = {0, 0, 0, -0.0f};
+    q[axis] = 1;
+    negated[axis] = -1;
+    for (uint32_t read_axis = 0; read_axis < 3; ++read_axis) {
+      runtime::Driver d;
+      d.axis = read_axis;
+      for (const auto coordinate : {runtime::DriverCoordinate::kEuler, runtime::DriverCoordinate::kTwist,
+                                    runtime::DriverCoordinate::kSwingA, runtime::DriverCoordinate::kSwingB}) {
+        d.coordinate = coordinate;
+        const float a = runtime::DriverValueFromRelativeRotation(d, q);
+        const float b = runtime::DriverValueFromRelativeRotation(d, negated);
+        EXPECT_EQ(a, b) << "half turn about " << axis << ", coordinate " << uint32_t(coordinate) << " about "
+                        << read_axis;
+        EXPECT_GT(a, -pi + 1e-3f) << "in (-pi, pi]";
+      }
+    }
+    // The turn's own coordinates read +pi: its Euler angle and its twist.
+    runtime::Driver d;
+    d.axis = axis;
+    EXPECT_FLOAT_EQ(runtime::DriverValueFromRelativeRotation(d, negated), pi) << axis;
+    d.coordinate = runtime::DriverCoordinate::kTwist;
+    EXPECT_FLOAT_EQ(runtime::DriverValueFromRelativeRotation(d, negated), pi) << axis;
+  }
+}
+
 TEST(RigMath, AffineInverseTimesAffineIsIdentity) {
   const double t[3] = {1, -2, 3}, s[3] = {0.5, 2, 1.5}, e[3] = {0.3, -0.7, 1.1};
   double q[4], m[12], inv[12], prod[12], id[12];

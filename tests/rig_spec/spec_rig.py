@@ -622,11 +622,14 @@ def euler_from_quat(q):
         x -= half_turn(x)
         y = half_turn(y) - y
         z -= half_turn(z)
-    return (x, y, z)
+    # Each in (-pi, pi]: -pi is taken as +pi.
+    return tuple(v + 2 * math.pi if v <= -math.pi else v for v in (x, y, z))
 
 
 def wrap_pi(a):
-    return a - 2 * math.pi * math.floor((a + math.pi) / (2 * math.pi))
+    """a modulo a full turn, in (-pi, pi]."""
+    r = math.remainder(a, 2 * math.pi)
+    return r + 2 * math.pi if r <= -math.pi else r
 
 
 # ---------------------------------------------------------------------------
@@ -709,14 +712,17 @@ def swing_twist(rel, axis):
     # Evaluation, step 2: w >= 0; a half turn of pure swing (the component
     # along `axis` and w both 0) has no twist.
     x, y, z, w = rel
-    if w < 0:
+    # w >= 0; at w = 0 the first non-zero of x, y, z positive (the spec's
+    # rule for a half turn's two encodings).
+    lead = next((c for c in (w, x, y, z) if c != 0), 0.0)
+    if lead < 0:
         x, y, z, w = -x, -y, -z, -w
     a = (x, y, z)[axis]
     n = math.hypot(a, w)
     if n < 1e-15:
         twist_angle, tq = 0.0, (0.0, 0.0, 0.0, 1.0)
     else:
-        twist_angle = 2 * math.atan2(a, w)       # w >= 0, so in [-pi, pi]
+        twist_angle = 2 * math.atan2(a, w)       # w >= 0, so in [-pi, pi]; wrap_pi below takes -pi to pi
         v = [0.0, 0.0, 0.0]
         v[axis] = a / n
         tq = (v[0], v[1], v[2], w / n)
