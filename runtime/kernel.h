@@ -174,16 +174,24 @@ struct Args {
   bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
   bool stream_normals = false;
   bool stream_tangents = false;   // (stride 4, 64-byte aligned)
-
-  // Joint indices per u32 lane, and u32 rows of joints / weights per block.
-  uint32_t joints_per_row() const { return 32 / joint_bits; }
-  uint32_t joint_rows() const { return (influences + joints_per_row() - 1) / joints_per_row(); }
-  uint32_t weight_rows() const { return (influences + 1) / 2; }
-  // Values (floats or halves) per entry of the delta array.
-  size_t DeltaEntryValues() const { return size_t(3 + (delta_normals ? 3 : 0) + (delta_tangents ? 3 : 0)) * kBlock; }
-  // Whether block b has FFD groups to visit this frame.
-  bool BlockMoves(uint32_t b) const { return ffd_active && group_start[b] < group_start[b + 1]; }
 };
+
+// What the kernels derive from Args. Free `static` functions, not members:
+// a member function defined in the class is inline with external linkage,
+// so the linker could keep one kernel file's copy, compiled for its
+// instruction set, for all (see below).
+// Joint indices per u32 lane, and u32 rows of joints / weights per block.
+static inline uint32_t JointsPerRow(const Args& a) { return 32 / a.joint_bits; }
+static inline uint32_t JointRows(const Args& a) { return (a.influences + JointsPerRow(a) - 1) / JointsPerRow(a); }
+static inline uint32_t WeightRows(const Args& a) { return (a.influences + 1) / 2; }
+// Values (floats or halves) per entry of the delta array.
+static inline size_t DeltaEntryValues(const Args& a) {
+  return size_t(3 + (a.delta_normals ? 3 : 0) + (a.delta_tangents ? 3 : 0)) * kBlock;
+}
+// Whether block b has FFD groups to visit this frame.
+static inline bool BlockMoves(const Args& a, uint32_t b) {
+  return a.ffd_active && a.group_start[b] < a.group_start[b + 1];
+}
 
 // Calls add(entry, activation) for the entries of block b that this frame's
 // windows select (kernel.h layout): each linear group's entry, unless its

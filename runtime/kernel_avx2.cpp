@@ -64,7 +64,7 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
 // rows would not fit the 16 registers.
 template <uint32_t kFirst, uint32_t kRows, bool kHalf>
 SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, const float* positions, float (*moved)[kBlock]) {
-  const size_t delta_entry = a.DeltaEntryValues();
+  const size_t delta_entry = DeltaEntryValues(a);
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h)
@@ -295,7 +295,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     // A block no driver moves reads its positions in place.
-    const bool moves = a.BlockMoves(b);
+    const bool moves = BlockMoves(a, b);
     const float* p_soa = moves ? moved[0] : pb;  // rows x, y, z, kBlock apart
     if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
     if constexpr (kTangents)

@@ -205,7 +205,7 @@ SKINFFD_HOT __m512 InverseLength(__m512 x, __m512 y, __m512 z) {
 template <bool kHalf, bool kNormals, bool kTangents>
 SKINFFD_HOT void AddEntries(const Args& a, uint32_t b, __m512& px, __m512& py, __m512& pz, __m512& nx, __m512& ny,
                             __m512& nz, __m512& tx, __m512& ty, __m512& tz) {
-  const size_t delta_entry = a.DeltaEntryValues();
+  const size_t delta_entry = DeltaEntryValues(a);
   ForEachActiveEntry(a, b, [&](uint32_t e, float activation) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry;
     auto row = [&](int r) {

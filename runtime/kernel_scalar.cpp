@@ -63,12 +63,12 @@ inline float Delta(const Args& a, size_t x, int group) {
 }  // namespace
 
 void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
-  const size_t delta_entry = a.DeltaEntryValues();
+  const size_t delta_entry = DeltaEntryValues(a);
   const float* columns = a.skin_columns;
-  const uint32_t per_row = a.joints_per_row(), joint_mask = (1u << a.joint_bits) - 1;
+  const uint32_t per_row = JointsPerRow(a), joint_mask = (1u << a.joint_bits) - 1;
   for (uint32_t b = block_begin; b < block_end; ++b) {
-    const uint32_t* jb = a.joints + size_t(b) * a.joint_rows() * kBlock;
-    const uint32_t* wb = a.weights + size_t(b) * a.weight_rows() * kBlock;
+    const uint32_t* jb = a.joints + size_t(b) * JointRows(a) * kBlock;
+    const uint32_t* wb = a.weights + size_t(b) * WeightRows(a) * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
     // The block's FFD first, row by row (positions, normals, tangents, each
     // x, y, z): the rest values plus each active entry's deltas, in the
