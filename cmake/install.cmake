@@ -1,19 +1,18 @@
 # SPDX-License-Identifier: MIT
 # `cmake --install`: the CMake package (find_package(skinffd)) and the
-# pkg-config files. Components:
-#   runtime  skinffd::runtime (runtime + rig-file reader, standard library and
-#            OpenMP only) and skinffd::c (the C API's libskinffd.so); always.
-#   formats  skinffd::formats (manifest, glTF, OBJ; needs TinyGLTF, nlohmann_json)
-#   fitter   skinffd::fitter (needs Eigen3 and CHOLMOD) and the `skinffd` program
-# A full build installs all three; SKINFFD_RUNTIME_ONLY installs the first.
+# pkg-config files. Components (cmake --install --component NAME):
+#   runtime  skinffd::runtime (skinffd::deformer + skinffd::rig_file, the
+#            standard library and OpenMP only) and skinffd::c (the C API's
+#            libskinffd.so), their headers; always.
+#   tools    skinffd::formats (manifest, glTF, OBJ, atomic writes; needs
+#            TinyGLTF, nlohmann_json), skinffd::fitter (needs Eigen3 and
+#            CHOLMOD), the `skinffd` program and the Python module.
+# A full build installs both; SKINFFD_RUNTIME_ONLY installs the first.
 include(CMakePackageConfigHelpers)
 set(SKINFFD_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/skinffd)
 
-# skinffd::runtime is what an engine links: the deformer and the reader.
-add_library(skinffd_runtime_package INTERFACE)
-target_link_libraries(skinffd_runtime_package INTERFACE skinffd_runtime skinffd_rig_file)
-set_target_properties(skinffd_runtime_package PROPERTIES EXPORT_NAME runtime)
-
+# skinffd::runtime (skinffd_runtime_package, formats/CMakeLists.txt) is what
+# an engine links: the deformer and the reader.
 install(TARGETS skinffd_runtime skinffd_rig_file skinffd_runtime_package skinffd_c
   EXPORT skinffdRuntimeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT runtime

@@ -8,8 +8,14 @@ add_library(skinffd_rig_file STATIC
   file_read.cpp
 )
 add_library(skinffd::rig_file ALIAS skinffd_rig_file)
-target_link_libraries(skinffd_rig_file PUBLIC skinffd::runtime)
+target_link_libraries(skinffd_rig_file PUBLIC skinffd::deformer)
 set_target_properties(skinffd_rig_file PROPERTIES EXPORT_NAME rig_file)
+# skinffd::runtime is what an engine links: the deformer and the reader, as
+# the installed package's skinffd::runtime (cmake/install.cmake exports it).
+add_library(skinffd_runtime_package INTERFACE)
+target_link_libraries(skinffd_runtime_package INTERFACE skinffd_runtime skinffd_rig_file)
+set_target_properties(skinffd_runtime_package PROPERTIES EXPORT_NAME runtime)
+add_library(skinffd::runtime ALIAS skinffd_runtime_package)
 install(FILES rig_file.h file_read.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/formats COMPONENT runtime)
 
 if(SKINFFD_RUNTIME_ONLY)

@@ -21,7 +21,9 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   set_source_files_properties(kernel_avx512.cpp PROPERTIES COMPILE_OPTIONS
     "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mavx2;-mfma;-mprefer-vector-width=512")
 endif()
-add_library(skinffd::runtime ALIAS skinffd_runtime)
+# The deformer alone (exported as skinffd::deformer); skinffd::runtime, what
+# an engine links, adds the rig-file reader (formats/CMakeLists.txt).
+add_library(skinffd::deformer ALIAS skinffd_runtime)
 # In the tree: #include "runtime/deformer.h". Installed: <skinffd/runtime/deformer.h>.
 target_include_directories(skinffd_runtime PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

@@ -362,8 +362,9 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
   const uint32_t J = deformer.joint_count();
   // The per-vertex (AVX2) kernel needs no permute or gather, so it also
   // serves the AVX-512 level above 64 joints, where the SoA kernel would
-  // gather: 177 vs 124 M vertices/s at J = 128, K = 4, 1M vertices, measured.
-  // It and the scalar kernel read the per-joint column table.
+  // gather (at J = 128 it ran 203 M/s against the gathers' 122:
+  // runtime/README.md). It and the scalar kernel read the per-joint column
+  // table.
   per_vertex_kernel_ = level_ == SimdLevel::kAvx2 || (level_ == SimdLevel::kAvx512 && J > 64);
   column_table_ = per_vertex_kernel_ || level_ == SimdLevel::kScalar;
   if (column_table_) skin_columns_.assign(16 * size_t(J), 0.0f);

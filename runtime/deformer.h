@@ -6,8 +6,9 @@
 //   control points), 64 for a B-spline); immutable after, so
 //   any number of Evaluators on any threads may share it. It holds what does
 //   not depend on the pose: the per-vertex corrective deltas of each driver
-//   (see ComputeCorrectiveDeltas), so the FFD costs 3 multiply-adds per vertex
-//   and active basis function per frame instead of a lattice evaluation; the
+//   (see ComputeCorrectiveDeltas), so the FFD costs 3 multiply-adds per
+//   output attribute (position, normal, tangent), vertex and active basis
+//   function per frame instead of a lattice evaluation; the
 //   kernel's copy holds, per block of 16 vertices, only the drivers that
 //   move one of them (runtime/kernel.h), so a driver costs nothing where it
 //   is zero, and a table driver reads only its two active keys.
@@ -220,10 +221,9 @@ struct EvaluatorOptions {
   SimdLevel simd_level = SimdLevel::kAuto;
   StreamingStores streaming_stores = StreamingStores::kAuto;
   // Outputs larger than the L2 cache are evicted before the caller reads
-  // them; streaming them skips the read-for-ownership. Measured on the dev VM
-  // (2 MiB L2, K = 4, medians): 16k vertices (384 KiB of output) 418 M/s
-  // cached vs 398 streamed; 100k (2.3 MiB) 425 vs 431 with 1 thread, 806 vs
-  // 855 with 2; 1M 382 vs 399, 737 vs 758.
+  // them; streaming them skips the read-for-ownership. Below about an L2's
+  // worth the two go either way (runtime/README.md, Streaming stores, has
+  // the measurements), so the default is 2 MiB.
   size_t streaming_threshold_bytes = size_t(2) << 20;
 };
 

@@ -184,7 +184,8 @@ bool LatticeBasisWeights(const Lattice& lattice, const T* to_lattice, const T* p
 // per unit activation, delta_normals: the deformation gradient is
 // F = I + a * G, normals map by F^-T, which is I - a * G^T to first order.
 // Both are pose-independent, so evaluating the FFD per frame costs 3
-// multiply-adds per vertex and active basis function. delta_normals may be
+// multiply-adds per output attribute (position, normal, tangent), vertex
+// and active basis function. delta_normals may be
 // empty (rig without normals). delta_tangents (3V, may be empty) is the
 // first-order change of the rest tangent, a direction in the surface, which
 // maps by F itself: G t. Cost O(V * control points of a vertex's box): 64

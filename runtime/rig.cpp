@@ -13,15 +13,15 @@ namespace skinffd::runtime {
 namespace {
 
 // Finite and at most kMaxMagnitude in magnitude (NaN fails the comparison).
-bool AllFinite(std::span<const float> values) {
+bool AllWithinMagnitude(std::span<const float> values) {
   for (float v : values)
     if (!(std::abs(v) <= kMaxMagnitude)) return false;
   return true;
 }
 
-bool AllFinite(std::span<const Affine3f> values) {
+bool AllWithinMagnitude(std::span<const Affine3f> values) {
   for (const Affine3f& a : values)
-    if (!AllFinite(std::span<const float>(&a.m[0][0], 12))) return false;
+    if (!AllWithinMagnitude(std::span<const float>(&a.m[0][0], 12))) return false;
   return true;
 }
 
@@ -66,8 +66,8 @@ Status ValidateSkeleton(const Skeleton& s) {
       return Status::Error("joint " + std::to_string(j) + " has parent " + std::to_string(p) +
                            ": joints must be ordered parents first (no cycles)");
   }
-  if (!AllFinite(s.rest_translations) || !AllFinite(s.rest_rotations) || !AllFinite(s.rest_scales) ||
-      !AllFinite(s.parent_offsets) || !AllFinite(s.inverse_bind))
+  if (!AllWithinMagnitude(s.rest_translations) || !AllWithinMagnitude(s.rest_rotations) || !AllWithinMagnitude(s.rest_scales) ||
+      !AllWithinMagnitude(s.parent_offsets) || !AllWithinMagnitude(s.inverse_bind))
     return Status::Error("skeleton holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
   // The largest stretch a joint's chain can compose (G_j = G_parent *
   // parent_offset_j * L_j: each offset's linear part and each rest scale):
@@ -137,15 +137,15 @@ Status ValidateFfd(const Rig& rig) {
     if (lat.basis != LatticeBasis::kBernstein && lat.basis != LatticeBasis::kCubicBSpline)
       return Status::Error("lattice " + std::to_string(l) + " has unknown basis " +
                            std::to_string(uint32_t(lat.basis)));
-    if (!AllFinite(std::span<const float>(&lat.frame.m[0][0], 12)))
+    if (!AllWithinMagnitude(std::span<const float>(&lat.frame.m[0][0], 12)))
       return Status::Error("lattice " + std::to_string(l) + " frame holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
     Affine3f inverse;
     if (!rigmath::AffineInverse(&lat.frame.m[0][0], &inverse.m[0][0]) ||
-        !AllFinite(std::span<const float>(&inverse.m[0][0], 12)))
+        !AllWithinMagnitude(std::span<const float>(&inverse.m[0][0], 12)))
       return Status::Error("lattice " + std::to_string(l) + " frame is singular (or its inverse beyond 1e8)");
   }
   // Every key, a driver's or not (a file's unused key is still a value in it).
-  if (!AllFinite(rig.driver_keys)) return Status::Error("table keys hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
+  if (!AllWithinMagnitude(rig.driver_keys)) return Status::Error("table keys hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
   size_t expected_coefficients = 0;
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const Driver& drv = rig.drivers[d];
@@ -177,7 +177,7 @@ Status ValidateFfd(const Rig& rig) {
     expected_coefficients += count;
   }
   SKINFFD_RETURN_IF_ERROR(CheckSize("FFD coefficients", rig.coefficients.size(), expected_coefficients));
-  if (!AllFinite(rig.coefficients)) return Status::Error("FFD coefficients hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
+  if (!AllWithinMagnitude(rig.coefficients)) return Status::Error("FFD coefficients hold a NaN or infinite value (or one beyond 1e8 in magnitude)");
   return Status::Ok();
 }
 
@@ -199,7 +199,7 @@ Status ValidateRig(const Rig& rig) {
       if (rig.rest_tangents[4 * v + 3] != 1.0f && rig.rest_tangents[4 * v + 3] != -1.0f)
         return Status::Error("tangent " + std::to_string(v) + "'s handedness is not +1 or -1");
   }
-  if (!AllFinite(rig.rest_positions) || !AllFinite(rig.rest_normals) || !AllFinite(rig.rest_tangents))
+  if (!AllWithinMagnitude(rig.rest_positions) || !AllWithinMagnitude(rig.rest_normals) || !AllWithinMagnitude(rig.rest_tangents))
     return Status::Error("rest geometry holds a NaN or infinite value (or one beyond 1e8 in magnitude)");
   SKINFFD_RETURN_IF_ERROR(ValidateWeights(rig.weights, V, rig.skeleton.joint_count));
   return ValidateFfd(rig);

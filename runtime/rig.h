@@ -151,7 +151,8 @@ struct Driver {
   DriverModel model = DriverModel::kLinear;
   // First of this driver's coefficients in Rig::coefficients: for each basis
   // function in turn, 3 floats (bind-space x, y, z) per control point of its
-  // lattice, control point index i + (l+1)*(j + (m+1)*k).
+  // lattice, control point index i + nx*(j + ny*k) (n the lattice's control
+  // points along each axis, ControlPointsAlong).
   uint32_t coefficient_offset = 0;
   uint32_t key_offset = 0;  // table: first key in Rig::driver_keys
   uint32_t key_count = 0;   // table: n >= 2; linear: 0

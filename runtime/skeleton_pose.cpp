@@ -159,12 +159,6 @@ void RotationRelativeToRest(const Skeleton& s, uint32_t joint, const float* rota
   rigmath::QuatMultiply(rest_inverse, rotation, relative);
 }
 
-void EulerRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* euler_rad) {
-  float relative[4];
-  RotationRelativeToRest(s, joint, rotation, relative);
-  rigmath::EulerXyzFromQuat(relative, euler_rad);
-}
-
 void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]) {
   // q and -q are one rotation: take w >= 0, so the twist's half angle
   // atan2(q_axis, w) is in [-pi/2, pi/2]; at w = 0 (a half turn) the first

@@ -34,11 +34,6 @@ void ComputeSkinMatrices(const Skeleton& skeleton, const EulerPose& pose,
 void ComputeSkinMatrices(const Skeleton& skeleton, const QuaternionPose& pose,
                          std::span<Affine3f> globals, std::span<Affine3f> skin);
 
-// The Euler angles (relative to rest) of one joint's absolute local rotation:
-// what a driver reads when the pose comes as quaternions.
-void EulerRelativeToRest(const Skeleton& skeleton, uint32_t joint, const float* rotation,
-                         float* euler_rad);
-
 // Swing-twist decomposition of a rotation (unit quaternion x, y, z, w) about
 // its own `axis`: q = swing * twist, twist about `axis` by `twist_rad` in
 // [-pi, pi], swing about an axis perpendicular to it, returned as its rotation

@@ -29,7 +29,7 @@ add_executable(runtime_tests
   deformer_test.cpp
   kernel_levels_test.cpp
 )
-target_link_libraries(runtime_tests PRIVATE skinffd::runtime Eigen3::Eigen GTest::gtest_main)
+target_link_libraries(runtime_tests PRIVATE skinffd::deformer Eigen3::Eigen GTest::gtest_main)
 gtest_discover_tests(runtime_tests DISCOVERY_TIMEOUT 60)
 
 # The C API from a C program (tests/consumer/pose_rig.c, compiled as C99),
