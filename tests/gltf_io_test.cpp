@@ -444,6 +444,11 @@ TEST(ExampleSetWriter, CliWritesASetAndFailsClearly) {
   EXPECT_TRUE(fs::exists(dir / "set/examples.json"));
   EXPECT_TRUE(fs::exists(dir / "set/rest.gltf"));
   EXPECT_TRUE(fs::exists(dir / "set/holdout_001.obj"));
+  EXPECT_EQ(ok.output.find("replaced the example set"), std::string::npos) << ok.output;
+  // Written again over it: said (rigs fitted from the old set no longer match).
+  CommandRun again = RunCli("examples --from-gltf " + kRiggedSimple + " --frames 3 -o " + (dir / "set"));
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_NE(again.output.find("; it replaced the example set that was there"), std::string::npos) << again.output;
 
   WriteHandMade(dir / "still.gltf", {.animations = false});
   CommandRun bad = RunCli("examples --from-gltf " + (dir / "still.gltf") + " --frames 4 -o " + (dir / "x"));

@@ -2,6 +2,7 @@
 #include "fitter/cli/examples_command.h"
 
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <string>
 
@@ -17,6 +18,10 @@ struct ExamplesArgs {
 };
 
 int RunExamples(const ExamplesArgs& args) {
+  // Replacing an existing set is allowed (the writer swaps the folder whole),
+  // and said: rigs fitted from the old set no longer match it.
+  std::error_code ec;
+  const bool replacing = std::filesystem::exists(std::filesystem::path(args.options.out_dir) / "examples.json", ec);
   formats::ExamplesFromGltfResult result;
   const Status status = formats::WriteExamplesFromGltf(args.options, &result);
   if (!status.ok()) return Fail(status);
@@ -32,7 +37,8 @@ int RunExamples(const ExamplesArgs& args) {
     for (double t : result.holdout_times) std::printf(" %.6g", t);
     std::printf("\n");
   }
-  std::printf("wrote %s (rest: %s)\n", result.manifest_path.c_str(), result.rest.c_str());
+  std::printf("wrote %s (rest: %s)%s\n", result.manifest_path.c_str(), result.rest.c_str(),
+              replacing ? "; it replaced the example set that was there" : "");
   return 0;
 }
 

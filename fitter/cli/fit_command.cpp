@@ -123,10 +123,10 @@ struct FitArgs {
   std::set<std::string> given;  // the options named on the command line (their long names)
 };
 
-// Options given that change nothing in this fit, each with the reason: a
+// Options given that change nothing in this fit, each with the reason (a
 // user who asked for --folds 3 under holdout validation should hear it was
-// not used. Cost O(options).
-std::vector<std::string> OptionsWithoutEffect(const FitArgs& args) {
+// not used), and a combination that works badly. Cost O(options).
+std::vector<std::string> OptionWarnings(const FitArgs& args) {
   std::vector<std::string> out;
   auto given = [&](const char* name) { return args.given.count(name) > 0; };
   auto note = [&](const char* name, const std::string& why) {
@@ -146,6 +146,9 @@ std::vector<std::string> OptionsWithoutEffect(const FitArgs& args) {
     note("--fold-targets", "validation is by " + args.validation + " poses, not folds");
   if (args.solver == "exact" && !args.compare) note("--sweeps", "it counts golden-section sweeps (--ffd-solver golden)");
   if (args.model == "linear") note("--ffd-key-smoothness", "a linear model has no table keys");
+  if (golden_only && args.lattice == "auto")
+    out.push_back("--ffd-solver golden on the lattice the exact solve chooses (thousands of coefficients, searched one "
+                  "at a time); the paper's experiment is --lattice 1x3x1 --ffd-model linear --lattice-basis bernstein");
   if (golden_only) {
     note("--ffd-smoothness", "the golden-section search has no smoothness term");
     note("--ffd-ridge", "the golden-section search has no ridge");
@@ -159,7 +162,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
   for (const std::string& w : set.rest.warnings) Warn(w);
   for (const std::string& w : set.warnings) Warn(w);
-  for (const std::string& w : OptionsWithoutEffect(args)) Warn(w);
+  for (const std::string& w : OptionWarnings(args)) Warn(w);
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
