@@ -280,12 +280,7 @@ py::object Fit(const py::object& examples_path, const py::object& output_path, c
 #if defined(_OPENMP)
     // As the command line: only threads that start are asked for (libgomp
     // ends the process when it cannot start one).
-    const int wanted = threads > 0 ? threads : omp_get_max_threads();
-    const int started = skinffd::cli::ThreadsThatStart(wanted);
-    if (started < wanted)
-      skinffd::cli::Warn("only " + std::to_string(started) + " of " + std::to_string(wanted) +
-                         " threads could be started (memory limit?); running on " + std::to_string(started));
-    omp_set_num_threads(started);
+    skinffd::cli::UseThreads(threads);
 #endif
     code = run();
   }

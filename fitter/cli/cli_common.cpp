@@ -24,6 +24,8 @@
 #include <malloc.h>
 #endif
 
+#include <omp.h>
+
 #include "formats/example_manifest.h"
 
 namespace skinffd::cli {
@@ -228,6 +230,15 @@ int ThreadsThatStart(int requested) {
   }
   for (pthread_t thread : started) pthread_join(thread, nullptr);
   return int(started.size()) + 1;
+}
+
+void UseThreads(int requested) {
+  const int wanted = requested > 0 ? requested : omp_get_max_threads();
+  const int started = ThreadsThatStart(wanted);
+  if (started < wanted)
+    Warn("only " + std::to_string(started) + " of " + std::to_string(wanted) +
+         " threads could be started (memory limit?); running on " + std::to_string(started));
+  omp_set_num_threads(started);
 }
 
 Status CheckOutputIsNotAnInput(const std::string& output, const std::vector<std::string>& inputs) {

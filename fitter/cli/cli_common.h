@@ -77,6 +77,9 @@ inline constexpr int kMaxThreads = 1024;
 // returns the count that started (at least 1). OpenMP itself aborts the
 // process when a thread cannot be created, with no error of ours.
 int ThreadsThatStart(int requested);
+// Sets OpenMP's thread count to `requested` (0: all cores), or to as many as
+// start (ThreadsThatStart), saying so in a warning when fewer.
+void UseThreads(int requested);
 
 // --force: replace an existing output that is not of the kind written.
 bool& ForceOverwrite();

@@ -355,12 +355,7 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return skinffd::cli::ParseFailure(app, e);
   }
-  const int wanted = threads > 0 ? threads : omp_get_max_threads();
-  const int started = skinffd::cli::ThreadsThatStart(wanted);
-  if (started < wanted)
-    skinffd::cli::Warn("only " + std::to_string(started) + " of " + std::to_string(wanted) +
-                       " threads could be started (memory limit?); running on " + std::to_string(started));
-  omp_set_num_threads(started);
+  skinffd::cli::UseThreads(threads);
   // Allocation failure anywhere (a limit on the process's memory) ends in
   // the one error line too, not in std::terminate.
   try {
