@@ -15,7 +15,9 @@ Status ReadFile(const std::string& path, const std::function<Status(uint64_t siz
                 size_t max_bytes) {
   namespace fs = std::filesystem;
   // The kind is asked first: opening a FIFO would wait for a writer, and a
-  // device (/dev/zero) could never end.
+  // device (/dev/zero) could never end. (A FIFO put in the file's place
+  // between the two steps would still block: the standard library cannot
+  // open without waiting, nor ask an open stream what it is.)
   std::error_code ec;
   const fs::file_status status = fs::status(path, ec);
   if (ec) return Status::Error(path + ": cannot open: " + ec.message());
@@ -24,6 +26,8 @@ Status ReadFile(const std::string& path, const std::function<Status(uint64_t siz
   const uintmax_t size = fs::file_size(path, ec);
   if (ec) return Status::Error(path + ": cannot read size: " + ec.message());
   std::ifstream in(path, std::ios::binary);
+  // errno is what the platform's open said (POSIX sets it; the standard
+  // does not promise it), so it is only a hint.
   if (!in) return Status::Error(path + ": cannot open: " + (errno != 0 ? std::strerror(errno) : "unreadable"));
   char* buffer = nullptr;
   SKINFFD_RETURN_IF_ERROR(buffer_for(uint64_t(size), &buffer));

@@ -1445,6 +1445,16 @@ TEST_F(Hostile, ArgumentErrorsAreOneLine) {
   ExpectCliError(RunCli("--threads 1 zzz"), "unknown command 'zzz'", "the commands are");
   ExpectCliError(RunCli("fit --lattise 2x2x2 " + set + " -o " + rig), "unknown option --lattise for fit",
                  "did you mean --lattice?");
+  ExpectCliError(RunCli("--thread 2 fit " + set + " -o " + rig), "unknown option --thread",
+                 "did you mean --threads?");
+  // What the parser takes stays taken: a value that starts with "--", the
+  // program's flags and options before the command, "--x=value".
+  const std::string odd = "--skinffd-test-" + std::to_string(::getpid()) + ".json";  // in the working folder
+  const CliRun odd_value = RunCli("--force --threads=1 fit " + set + " -o " + rig + " --ffd-solver none --report " + odd);
+  EXPECT_EQ(odd_value.exit_code, 0) << odd_value.output;
+  EXPECT_TRUE(fs::exists(odd)) << odd_value.output;
+  fs::remove(odd);
+  fs::remove(rig);
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver forarm:y"), "--driver forarm:y",
                  "unknown joint \"forarm\" (did you mean \"forearm\"?)");
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver spine:y"), "unknown joint \"spine\"",
@@ -1802,10 +1812,11 @@ TEST_F(Hostile, FitSaysWhichGivenOptionsHaveNoEffect) {
     std::vector<std::string> said;
   };
   const Case cases[] = {
-      {fixed + " --ffd-solver golden --refine 2 --ffd-ridge 1e-3",
+      {fixed + " --ffd-solver golden --refine 2",
        {"--ffd-smoothness has no effect: the golden-section search has no smoothness term",
-        "--ffd-ridge has no effect: the golden-section search has no ridge",
         "--refine has no effect: refinement runs with the exact solver"}},
+      {fixed + " --ffd-solver golden --compare --refine 2",
+       {"--refine has no effect: refinement runs with the exact solver"}},
       {fixed + " --refine 0 --sweeps 4 --folds 3 --validation interpolated --ffd-key-smoothness 1",
        {"--sweeps has no effect: it counts golden-section sweeps", "--folds has no effect: validation is by interpolated",
         "--fold-targets", "--ffd-key-smoothness has no effect: a linear model has no table keys"}},

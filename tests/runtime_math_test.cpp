@@ -177,7 +177,38 @@ TEST(DriverValue, HalfTurnsReadOneValueWhateverTheirEncoding) {
     EXPECT_FLOAT_EQ(runtime::DriverValueFromRelativeRotation(d, negated), pi) << axis;
     d.coordinate = runtime::DriverCoordinate::kTwist;
     EXPECT_FLOAT_EQ(runtime::DriverValueFromRelativeRotation(d, negated), pi) << axis;
+    // Swing-twist from Euler poses: +-180 degrees read as the quaternion
+    // does, every coordinate (float pi is not pi: they had straddled w = 0).
+    for (uint32_t read_axis = 0; read_axis < 3; ++read_axis)
+      for (const auto coordinate : {runtime::DriverCoordinate::kTwist, runtime::DriverCoordinate::kSwingA,
+                                    runtime::DriverCoordinate::kSwingB}) {
+        runtime::Driver st;
+        st.axis = read_axis;
+        st.coordinate = coordinate;
+        const float from_quaternion = runtime::DriverValueFromRelativeRotation(st, q);
+        EXPECT_EQ(runtime::DriverValueFromEuler(st, minus), from_quaternion)
+            << "-180 about " << axis << ", coordinate " << uint32_t(coordinate) << " about " << read_axis;
+        EXPECT_EQ(runtime::DriverValueFromEuler(st, plus), from_quaternion)
+            << "+180 about " << axis << ", coordinate " << uint32_t(coordinate) << " about " << read_axis;
+      }
   }
+  // A half turn whose twist axis is not its quaternion's first non-zero
+  // component: 2 atan2(-0.8, 0) is -pi, read as +pi.
+  runtime::Driver twist_y;
+  twist_y.axis = 1;
+  twist_y.coordinate = runtime::DriverCoordinate::kTwist;
+  const float q[4] = {0.6f, -0.8f, 0, 0}, negated[4] = {-0.6f, 0.8f, 0, 0};
+  EXPECT_EQ(runtime::DriverValueFromRelativeRotation(twist_y, q), pi);
+  EXPECT_EQ(runtime::DriverValueFromRelativeRotation(twist_y, negated), pi);
+  // The branch switch can make a 0 into -pi: Euler (180, 2 rad, 0) reads
+  // z = +pi, as its quaternion does.
+  runtime::Driver euler_z;
+  euler_z.axis = 2;
+  const float e[3] = {pi, 2, 0};
+  float from_e[4];
+  rigmath::QuatFromEulerXyz(e, from_e);
+  EXPECT_NEAR(runtime::DriverValueFromEuler(euler_z, e), pi, 1e-5f);
+  EXPECT_NEAR(runtime::DriverValueFromRelativeRotation(euler_z, from_e), pi, 1e-5f);
 }
 
 TEST(RigMath, AffineInverseTimesAffineIsIdentity) {

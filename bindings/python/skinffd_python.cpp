@@ -85,8 +85,11 @@ class PyRig {
   static std::unique_ptr<PyRig> Load(const py::object& path_object, bool half_deltas) {
     const std::string path = PathText(path_object);
     std::error_code ec;
-    if (!std::filesystem::is_regular_file(path, ec))
-      ThrowFileNotFound(path + (std::filesystem::exists(path, ec) ? ": is not a file" : ": no such file"));
+    if (!std::filesystem::exists(path, ec)) ThrowFileNotFound(path + ": no such file");
+    if (std::filesystem::is_directory(path, ec)) {
+      PyErr_SetString(PyExc_IsADirectoryError, (path + ": is a directory").c_str());
+      throw py::error_already_set();
+    }
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::Load(path, &file); !s.ok()) throw py::value_error(s.message());
     return std::make_unique<PyRig>(std::move(file), half_deltas);
@@ -172,7 +175,7 @@ class PyRig {
             index = std::to_string(rest % shape[size_t(i)]) + (index.empty() ? "" : ", ") + index;
             rest /= shape[size_t(i)];
           }
-          error = "pose [" + index + "]: " + s.message();
+          error = (batch_dims == 0 ? "the pose: " : "pose [" + index + "]: ") + s.message();
         }
       }
     }
@@ -220,9 +223,13 @@ py::object Fit(const py::object& examples_path, const py::object& output_path, c
   for (const auto& [key, value] : options) {
     const std::string name = key.cast<std::string>();
     if (name == "threads") {  // as the command line's --threads: 0 is all cores
-      if (!py::isinstance<py::int_>(value) || IsBool(value))
+      // Any integer type (numpy's too: operator.index), not a bool or float.
+      PyObject* index = IsBool(value) ? nullptr : PyNumber_Index(value.ptr());
+      if (index == nullptr) {
+        PyErr_Clear();
         throw py::value_error("threads=" + py::repr(value).cast<std::string>() + ": not an integer");
-      const long long n = value.cast<long long>();
+      }
+      const long long n = py::reinterpret_steal<py::int_>(index).cast<long long>();
       if (n < 0 || n > skinffd::cli::kMaxThreads)
         throw py::value_error("threads=" + std::to_string(n) + ": not in [0, " +
                               std::to_string(skinffd::cli::kMaxThreads) + "] (0: all cores)");

@@ -151,9 +151,9 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
                   "at a time); the paper's experiment is --lattice 1x3x1 --ffd-model linear --lattice-basis bernstein");
   if (golden_only) {
     note("--ffd-smoothness", "the golden-section search has no smoothness term");
-    note("--ffd-ridge", "the golden-section search has no ridge");
-    if (args.refine > 0) note("--refine", "refinement runs with the exact solver");
   }
+  // With --compare the golden search's result is the rig's too: no refinement either.
+  if (args.solver == "golden" && args.refine > 0) note("--refine", "refinement runs with the exact solver");
   return out;
 }
 
@@ -162,7 +162,6 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   if (Status s = skinffd::formats::ReadExampleSet(args.examples, &set); !s) return Fail(s);
   for (const std::string& w : set.rest.warnings) Warn(w);
   for (const std::string& w : set.warnings) Warn(w);
-  for (const std::string& w : OptionWarnings(args)) Warn(w);
 
   skinffd::fitter::FitOptions options;
   options.weights.max_influences = args.influences;
@@ -231,6 +230,10 @@ int RunFit(const FitArgs& args, std::string* report_out) {
         return Fail(Status::Error(*out + ": given as both the " + kind + " output and the " + other_kind + " output"));
   }
 
+  // Said once nothing on the command line can refuse the fit (an error is one line).
+  if (options.ffd.solver != skinffd::fitter::FfdSolverKind::kNone)
+    if (Status s = skinffd::fitter::CheckLayoutFitsSolver(options); !s) return Fail(s);
+  for (const std::string& w : OptionWarnings(args)) Warn(w);
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
   EndProgress();

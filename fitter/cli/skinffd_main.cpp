@@ -314,15 +314,41 @@ int main(int argc, char** argv) {
   // the parser would only say that a command is required.
   // So is a misspelt long option ("--lattise 2x2x2"): the parser would pass
   // it up to the program and read its value as the manifest's name.
+  // The options of `owner`: each name ("--x", "-o") and whether it takes a value.
+  auto options_of = [](const CLI::App* owner, std::map<std::string, bool>* out) {
+    for (const CLI::Option* option : owner->get_options()) {
+      const bool takes_value = option->get_items_expected_min() > 0;  // flags expect none
+      for (const std::string& name : option->get_lnames()) (*out)["--" + name] = takes_value;
+      for (const std::string& name : option->get_snames()) (*out)["-" + name] = takes_value;
+    }
+  };
+  auto unknown_option = [](const std::string& name, const std::map<std::string, bool>& known, const CLI::App* command) {
+    std::vector<std::string> names;
+    for (const auto& [n, takes_value] : known)
+      if (n.size() > 2) names.push_back(n);
+    const std::string nearest = skinffd::formats::NearestName(name, names);
+    return Fail(Status::Error("unknown option " + name + (command ? " for " + command->get_name() : std::string()) +
+                              (nearest.empty() ? "" : " (did you mean " + nearest + "?)") + "; see --help"));
+  };
+  std::map<std::string, bool> known;
+  options_of(&app, &known);
   std::vector<std::string> commands;
   for (const CLI::App* sub : app.get_subcommands({})) commands.push_back(sub->get_name());
   const CLI::App* command = nullptr;
+  int after_command = argc;
   for (int i = 1; i < argc && command == nullptr; ++i) {
     const std::string arg = argv[i];
-    if (arg == "--threads") ++i;  // its value
+    if (arg.size() > 2 && arg.compare(0, 2, "--") == 0) {  // the program's own, before the command
+      const std::string name = arg.substr(0, arg.find('='));
+      const auto it = known.find(name);
+      if (it == known.end()) return unknown_option(name, known, nullptr);
+      if (it->second && arg.find('=') == std::string::npos) ++i;  // its value
+      continue;
+    }
     if (arg.empty() || arg[0] == '-') continue;
     if (std::find(commands.begin(), commands.end(), arg) != commands.end()) {
       command = app.get_subcommand(arg);
+      after_command = i + 1;
       break;
     }
     const std::string nearest = skinffd::formats::NearestName(arg, commands);
@@ -331,20 +357,18 @@ int main(int argc, char** argv) {
     return Fail(Status::Error("unknown command '" + arg + "'" +
                               (nearest.empty() ? "" : " (did you mean " + nearest + "?)") + "; the commands are " + all));
   }
-  std::vector<std::string> long_options;
-  for (const CLI::App* owner : {static_cast<const CLI::App*>(&app), command})
-    if (owner != nullptr)
-      for (const CLI::Option* option : owner->get_options())
-        for (const std::string& name : option->get_lnames()) long_options.push_back("--" + name);
-  for (int i = 1; i < argc; ++i) {
+  if (command != nullptr) options_of(command, &known);
+  for (int i = after_command; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--") break;  // what follows is positional
-    if (arg.size() < 3 || arg.compare(0, 2, "--") != 0) continue;
+    if (arg.size() < 2 || arg[0] != '-') continue;
     const std::string name = arg.substr(0, arg.find('='));
-    if (std::find(long_options.begin(), long_options.end(), name) != long_options.end()) continue;
-    const std::string nearest = skinffd::formats::NearestName(name, long_options);
-    return Fail(Status::Error("unknown option " + name + (command ? " for " + command->get_name() : std::string()) +
-                              (nearest.empty() ? "" : " (did you mean " + nearest + "?)") + "; see --help"));
+    const auto it = known.find(name);
+    if (it != known.end()) {
+      if (it->second && arg.find('=') == std::string::npos) ++i;  // its value, even one starting with "--"
+      continue;
+    }
+    if (arg.size() > 2 && arg[1] == '-') return unknown_option(name, known, command);
   }
   // The program's options work after a command too: each command's help says so.
   for (CLI::App* sub : app.get_subcommands({}))

@@ -47,14 +47,18 @@ def engine_files(root):
     return sorted(out)
 
 
-def project_header_allowed(name):
-    name = os.path.normpath(name.lstrip("./")).replace(os.sep, "/")
-    name = re.sub(r"^(\.\./)+", "", name)
-    if name.startswith("skinffd/"):  # the installed spelling
-        name = name[len("skinffd/"):]
-    if name.startswith("runtime/") or name.startswith("bindings/c/") or "/" not in name:
-        return True
-    return any(name == "formats/%s.h" % n for n in ENGINE_FORMATS)
+def project_header_allowed(name, including, root, engine):
+    """A quoted include must be one of the engine's own files, found as the
+    compiler finds it: beside the including file, else from the project root
+    (the tree's spelling), else under include/ (the C API's installed
+    spelling, <skinffd/...>)."""
+    tree_spelling = name[len("skinffd/"):] if name.startswith("skinffd/") else name  # installed -> tree
+    for base, spelled in ((os.path.dirname(including), name), (root, name), (root, tree_spelling),
+                          (os.path.join(root, "bindings", "c", "include"), name)):
+        path = os.path.normpath(os.path.join(base, spelled))
+        if os.path.exists(path):
+            return path in engine
+    return False
 
 
 INCLUDE = re.compile(r'^\s*#\s*include\s*([<"])([^>"]+)[>"]')
@@ -66,6 +70,7 @@ def main(argv):
         return 2
     root = os.path.abspath(argv[1])
     failures, checked = [], 0
+    engine = set(engine_files(root))
     for path in engine_files(root):
         with open(path, encoding="utf-8") as f:
             for number, line in enumerate(f, 1):
@@ -77,11 +82,11 @@ def main(argv):
                 where = "%s:%d: #include %s%s%s" % (os.path.relpath(path, root), number, kind, name,
                                                     ">" if kind == "<" else '"')
                 if kind == "<" and name.startswith("skinffd/"):
-                    ok = project_header_allowed(name)
+                    ok = project_header_allowed(name, path, root, engine)
                 elif kind == "<":
                     ok = name in CXX_STANDARD or name in C_FOR_C99_HEADER or name in PLATFORM
                 else:
-                    ok = project_header_allowed(name)
+                    ok = project_header_allowed(name, path, root, engine)
                 if not ok:
                     failures.append(where)
     files = len(engine_files(root))

@@ -671,8 +671,9 @@ def _local_and_relative(rig, j, jp):
         rel = (0.0, 0.0, 0.0, 1.0)
         q = qr
     elif jp.euler is not None:
-        # T(t) * R_rest * Rz(z) * Ry(y) * Rx(x) * S(s)  (SKEL).
-        rel = quat_from_euler(*jp.euler)
+        # T(t) * R_rest * Rz(z) * Ry(y) * Rx(x) * S(s)  (SKEL). Drivers read
+        # Q from the angles in (-pi, pi] (Evaluation, step 2).
+        rel = quat_from_euler(*(wrap_pi(a) for a in jp.euler))
         q = quat_mul(qr, rel)
     else:
         # An absolute rotation (+ translation) pose (Evaluation, step 1):
