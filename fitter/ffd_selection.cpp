@@ -35,6 +35,29 @@ float DriverValue(const formats::Pose& pose, const DriverSpec& spec) {
   return DriverValue(pose, d);
 }
 
+std::vector<float> TableKeys(std::vector<float> angles) {
+  std::sort(angles.begin(), angles.end());
+  angles.erase(std::unique(angles.begin(), angles.end()), angles.end());
+  const size_t n = angles.size(), K = runtime::kMaxDriverKeys;
+  if (n <= K) return angles;
+  // Evenly by rank, the ends kept; the rest angle 0 kept too (it replaces
+  // the chosen rank nearest its own), so the table still reads 0 at rest.
+  std::vector<size_t> ranks(K);
+  for (size_t i = 0; i < K; ++i) ranks[i] = (i * (n - 1) + (K - 1) / 2) / (K - 1);
+  const size_t zero = size_t(std::lower_bound(angles.begin(), angles.end(), 0.0f) - angles.begin());
+  if (zero < n && angles[zero] == 0.0f && !std::binary_search(ranks.begin(), ranks.end(), zero)) {
+    size_t nearest = 1;  // never an end
+    for (size_t i = 1; i + 1 < K; ++i)
+      if (std::abs(double(ranks[i]) - double(zero)) < std::abs(double(ranks[nearest]) - double(zero))) nearest = i;
+    ranks[nearest] = zero;
+    std::sort(ranks.begin(), ranks.end());
+  }
+  std::vector<float> keys;
+  for (size_t r : ranks) keys.push_back(angles[r]);
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  return keys;
+}
+
 void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, runtime::DriverModel model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use) {
@@ -51,9 +74,8 @@ void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const 
       std::vector<float> angles{0.0f};
       for (size_t e = 0; e < examples.size(); ++e)
         if (use.empty() || use[e]) angles.push_back(DriverValue(examples[e].pose, d));
-      std::sort(angles.begin(), angles.end());
-      angles.erase(std::unique(angles.begin(), angles.end()), angles.end());
-      if (angles.size() >= 2 && angles.size() <= runtime::kMaxDriverKeys) {
+      angles = TableKeys(std::move(angles));
+      if (angles.size() >= 2) {
         d.model = runtime::DriverModel::kTable;
         d.key_offset = uint32_t(keys->size());
         d.key_count = uint32_t(angles.size());
@@ -81,7 +103,10 @@ runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::ar
                                    double padding, runtime::LatticeBasis basis) {
   double lo[3], hi[3];
   Bounds(positions, lo, hi);
-  const double pad = std::max(padding * BoundingBoxDiagonal(positions), 1e-6);
+  // Relative to the mesh (a 1e-6-unit model keeps its padding's share); the
+  // absolute floor only for a mesh of one point.
+  const double diagonal = BoundingBoxDiagonal(positions);
+  const double pad = diagonal > 0 ? padding * diagonal : 1e-6;
   runtime::Lattice lattice{};
   for (int r = 0; r < 3; ++r) {
     for (int c = 0; c < 3; ++c) lattice.frame.m[r][c] = 0;

@@ -149,11 +149,16 @@ float DriverValue(const formats::Pose& pose, const runtime::Driver& driver);
 // The same for the coordinate a spec names (its model and keys do not enter).
 float DriverValue(const formats::Pose& pose, const DriverSpec& spec);
 
+// A table's keys from the angles it is fitted at: the distinct ones, sorted;
+// past runtime::kMaxDriverKeys, that many of them evenly by rank, both ends
+// and 0 (the rest angle) among them. Cost O(n log n).
+std::vector<float> TableKeys(std::vector<float> angles);
+
 // The runtime drivers for `specs` under `model`, every coefficient on lattice
-// 0 with `control_points` control points: a table's keys are the distinct
-// angles of the examples marked in `use` (empty: all) as floats, what the
-// runtime reads, plus the rest angle 0. A driver with fewer than two keys, or
-// more than runtime::kMaxDriverKeys, stays linear.
+// 0 with `control_points` control points: a table's keys are TableKeys of
+// the angles of the examples marked in `use` (empty: all) as floats, what
+// the runtime reads, and the rest angle 0. A driver with fewer than two keys
+// stays linear.
 void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const DriverSpec> specs, runtime::DriverModel model,
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use = {});

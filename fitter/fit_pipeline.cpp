@@ -279,20 +279,73 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
   }
 }
 
+namespace {
+// One pose: every angle within 1e-9 rad, every translation within 1e-9 of
+// its size (the manifest's angles are already in (-pi, pi]).
+bool SamePose(const formats::Pose& a, const formats::Pose& b) {
+  for (size_t i = 0; i < a.euler_rad.size(); ++i)
+    if (std::abs(a.euler_rad[i] - b.euler_rad[i]) > 1e-9) return false;
+  for (size_t i = 0; i < a.translations.size(); ++i)
+    if (std::abs(a.translations[i] - b.translations[i]) > 1e-9 * (1 + std::abs(a.translations[i]))) return false;
+  return true;
+}
+
+double RmsDistance(const std::vector<double>& a, const std::vector<double>& b) {
+  double sum = 0;
+  for (size_t i = 0; i < a.size() && i < b.size(); ++i) sum += (a[i] - b[i]) * (a[i] - b[i]);
+  return a.empty() ? 0.0 : std::sqrt(sum / double(a.size() / 3));
+}
+}  // namespace
+
+std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set) {
+  std::vector<std::string> out;
+  const double diagonal = BoundingBoxDiagonal(set.rest.positions);
+  const double same_mesh = 1e-6 * diagonal;  // float rounding of an OBJ's digits is far below
+  char number[64];
+  auto quoted = [](const formats::Example& e) { return "\"" + e.name + "\""; };
+  const std::vector<formats::Example>& examples = set.examples;
+  for (size_t a = 0; a < examples.size(); ++a)
+    for (size_t b = a + 1; b < examples.size(); ++b) {
+      if (!SamePose(examples[a].pose, examples[b].pose)) continue;
+      const double d = RmsDistance(examples[a].positions, examples[b].positions);
+      std::snprintf(number, sizeof number, "%.3g", d);
+      out.push_back(d <= same_mesh
+                        ? "examples " + quoted(examples[a]) + " and " + quoted(examples[b]) +
+                              " are one pose and one mesh: the second adds nothing to the fit, and in validation "
+                              "it holds out what the other trains on"
+                        : "examples " + quoted(examples[a]) + " and " + quoted(examples[b]) +
+                              " are one pose with different meshes (RMS " + number + " apart): the fit can only "
+                              "average them");
+    }
+  for (const formats::Example& h : set.holdout)
+    for (const formats::Example& e : examples)
+      if (SamePose(h.pose, e.pose)) {
+        out.push_back("holdout pose " + quoted(h) + " is example " + quoted(e) +
+                      "'s pose: its error measures that example's fit, not how the rig generalises");
+        break;
+      }
+  // At rest the correctives are zero and the skinning is the rest mesh's.
+  formats::Pose rest;
+  rest.euler_rad.assign(3 * set.rest.joints.size(), 0.0);
+  for (const formats::RestJoint& j : set.rest.joints) rest.translations.insert(rest.translations.end(), j.translation.begin(), j.translation.end());
+  for (const formats::Example& e : examples) {
+    if (!SamePose(e.pose, rest)) continue;
+    const double d = RmsDistance(e.positions, set.rest.positions);
+    if (d <= 1e-4 * diagonal) continue;
+    std::snprintf(number, sizeof number, "%.3g (%.2g of the diagonal)", d, d / diagonal);
+    out.push_back("example " + quoted(e) + " is in the rest pose, but its mesh is RMS " + number +
+                  " from the rest mesh: at rest the rig gives the rest mesh, so that difference stays");
+  }
+  return out;
+}
+
 Status CheckExampleSet(const formats::ExampleSet& set) {
   const size_t E = set.examples.size();
   if (E == 0) return Status::Error(set.manifest_path + ": no examples to fit");
   // Examples that all share one pose cannot tell the joints apart: every
   // weight would come from the prior alone. That is an input error.
-  auto same_pose = [](const formats::Pose& a, const formats::Pose& b) {
-    for (size_t i = 0; i < a.euler_rad.size(); ++i)
-      if (std::abs(a.euler_rad[i] - b.euler_rad[i]) > 1e-9) return false;
-    for (size_t i = 0; i < a.translations.size(); ++i)
-      if (std::abs(a.translations[i] - b.translations[i]) > 1e-9) return false;
-    return true;
-  };
   if (E >= 2 && std::all_of(set.examples.begin(), set.examples.end(),
-                            [&](const formats::Example& ex) { return same_pose(ex.pose, set.examples[0].pose); }))
+                            [&](const formats::Example& ex) { return SamePose(ex.pose, set.examples[0].pose); }))
     return Status::Error(set.manifest_path + ": all " + std::to_string(E) +
                          " examples have the same pose; the fit needs examples in different poses");
   return Status::Ok();
@@ -642,14 +695,14 @@ Status RefineJointly(const formats::ExampleSet& set, const InitialWeightsStage& 
     stage->rounds.push_back(report);
     char line[200];
     if (stage->by_interpolated)
-      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, at the interpolated poses %.6f (exact FFD: %.6f), %.3f s%s",
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6g, at the interpolated poses %.6g (exact FFD: %.6g), %.3f s%s",
                     report.name.c_str(), report.example_rmse, report.interpolated_rmse, exact.interpolated_rmse,
                     report.seconds, lower ? "" : " (not kept)");
     else if (std::isfinite(report.holdout_rmse))
-      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, holdout RMSE %.6f, %.3f s%s", report.name.c_str(),
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6g, holdout RMSE %.6g, %.3f s%s", report.name.c_str(),
                     report.example_rmse, report.holdout_rmse, report.seconds, lower ? "" : " (not kept)");
     else
-      std::snprintf(line, sizeof line, "%s: example RMSE %.6f, %.3f s%s", report.name.c_str(), report.example_rmse,
+      std::snprintf(line, sizeof line, "%s: example RMSE %.6g, %.3f s%s", report.name.c_str(), report.example_rmse,
                     report.seconds, lower ? "" : " (not kept)");
     say(line);
     if (!lower) break;

@@ -218,6 +218,12 @@ void NearestJointWeights(const formats::RestModel& rest, std::vector<uint32_t>* 
 // The set can be fitted: it has examples, and not all in one pose (which
 // could not tell the joints apart). Cost O(E*J).
 Status CheckExampleSet(const formats::ExampleSet& set);
+// What in a set the fit can use but a user should hear of: two examples in
+// one pose (one mesh: the second adds nothing and leaks into validation;
+// two meshes: averaged), a holdout pose that is an example's, an example in
+// the rest pose whose mesh is not the rest mesh (correctives are zero at
+// rest). Cost O(E^2 J + V).
+std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set);
 // Every driver in `drivers` moves across the examples (its coordinate is not
 // the same in all of them); an error naming the first that does not.
 Status CheckDriversMove(const formats::ExampleSet& set, std::span<const DriverSpec> drivers);

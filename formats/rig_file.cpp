@@ -456,7 +456,11 @@ Status RigFile::Load(const std::string& path, RigFile* out) {
 Status RigFile::LoadFromMemory(std::span<const std::byte> bytes, RigFile* out) {
   RigFile file;
   const size_t capacity = std::max<size_t>(bytes.size(), 1);
-  file.storage_.reset(static_cast<std::byte*>(::operator new[](capacity, std::align_val_t(kRigFileAlignment))));
+  try {  // a Status, as Load gives, not an exception through the engine
+    file.storage_.reset(static_cast<std::byte*>(::operator new[](capacity, std::align_val_t(kRigFileAlignment))));
+  } catch (const std::bad_alloc&) {
+    return Status::Error("rig file bytes: out of memory copying " + std::to_string(bytes.size()) + " bytes");
+  }
   if (!bytes.empty()) std::memcpy(file.storage_.get(), bytes.data(), bytes.size());
   SKINFFD_RETURN_IF_ERROR(file.Parse(std::span<const std::byte>(file.storage_.get(), bytes.size())));
   *out = std::move(file);

@@ -35,6 +35,7 @@ else()
   target_compile_options(skinffd_runtime PRIVATE -Wno-unknown-pragmas)
 endif()
 
-# The headers an engine includes (kernel.h: the blocked layout deformer.h holds).
-set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h crowd.h kernel.h)
+# The headers an engine includes (kernel_args.h: the kernel arguments the
+# Evaluator holds; kernel.h, the kernels, stays internal).
+set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h crowd.h kernel_args.h)
 install(FILES ${SKINFFD_RUNTIME_HEADERS} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/runtime COMPONENT runtime)

@@ -10,6 +10,7 @@
 #include <omp.h>
 #endif
 
+#include "runtime/kernel.h"
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 
@@ -476,7 +477,12 @@ void Evaluator::Pose(const QuaternionPose& pose) {
 
 void Evaluator::Pose(const SkinnedPose& pose) {
   std::copy(pose.skin_matrices.begin(), pose.skin_matrices.end(), skin_.begin());
-  SetActivations(pose.driver_values);
+  // An engine's own angle may be unwrapped (an animation curve past 180
+  // degrees): taken modulo a full turn, as a pose's, so it gives one shape.
+  const Rig& rig = deformer_.rig();
+  for (size_t d = 0; d < rig.drivers.size(); ++d)
+    driver_values_[d] = WrapDriverValue(rig.drivers[d], pose.driver_values[d]);
+  SetActivations(driver_values_);
 }
 
 void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {

@@ -35,7 +35,7 @@
 #include <span>
 #include <vector>
 
-#include "kernel.h"
+#include "kernel_args.h"
 #include "rig.h"
 #include "skeleton_pose.h"
 
@@ -237,7 +237,8 @@ struct SkinnedPose {
   std::span<const Affine3f> skin_matrices;
   // One value per driver, in Rig::drivers order: the coordinate the driver
   // reads, in radians (DriverValueFromEuler / DriverValueFromRelativeRotation
-  // from the joint's local rotation, or ComputeDriverValues). Finite.
+  // from the joint's local rotation, or ComputeDriverValues). Finite; an
+  // Euler angle or a twist is taken modulo a full turn (WrapDriverValue).
   std::span<const float> driver_values;
 };
 
@@ -246,6 +247,13 @@ struct SkinnedPose {
 // Run(SkinnedPose). `values` holds rig.drivers.size() floats. Cost O(drivers).
 void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations, std::span<float> values);
 
+// One character instance's per-frame workspace. It refers to its Deformer,
+// which must outlive it. Run's vertex loop is an OpenMP region of
+// options.max_threads threads (0: OpenMP's default) above
+// parallel_threshold vertices: an engine that calls Run from its own job
+// threads, each with its own Evaluator, sets max_threads = 1 (else each
+// call starts a team of every core), or evaluates its instances with one
+// CrowdEvaluator.
 class Evaluator {
  public:
   explicit Evaluator(const Deformer& deformer, EvaluatorOptions options = {});

@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: MIT
 // Internal: the vertex kernels of the Evaluator and the blocked layout the
-// Deformer repacks the rig into. Not part of the public API.
+// Deformer repacks the rig into. Not part of the public API, nor installed:
+// the types the public headers hold (Args, DriverWindow) are kernel_args.h.
 //
 // Layout (built once by Deformer::Create): vertices in blocks of kBlock = 16,
 // the last block padded (position 0, weight 0, joint 0). Per block b:
@@ -67,6 +68,8 @@
 //                 4 columns (m0c, m1c, m2c, 0)
 #pragma once
 
+#include "kernel_args.h"
+
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -93,88 +96,6 @@
 #endif
 
 namespace skinffd::runtime::kernel {
-
-inline constexpr uint32_t kBlock = 16;
-
-// Minimal 64-byte aligned allocator, so blocks and skin rows start on cache
-// lines (aligned loads, streaming stores, no split lines).
-template <typename T>
-struct AlignedAllocator {
-  using value_type = T;
-  AlignedAllocator() = default;
-  template <typename U>
-  AlignedAllocator(const AlignedAllocator<U>&) {}
-  T* allocate(size_t n) { return static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t{64})); }
-  void deallocate(T* p, size_t) { ::operator delete(p, std::align_val_t{64}); }
-  template <typename U>
-  bool operator==(const AlignedAllocator<U>&) const { return true; }
-};
-
-// A driver's window this frame. Table driver: the entries of the two keys
-// around its value, group_entry + offset and group_entry + offset + step,
-// activations 1 - t and t (at an end of its range or exactly on a key, one
-// of them 0). Linear driver: offset 0, activation[0] its value (step and
-// activation[1] unused). Set per driver by the Evaluator each frame.
-struct DriverWindow {
-  uint32_t offset = 0;
-  uint32_t step = 0;
-  float activation[2] = {0, 0};
-};
-
-struct Args {
-  uint32_t vertex_count = 0;
-  uint32_t influences = 0;  // K, 1..8
-  const float* positions = nullptr;
-  const uint32_t* normals_xy = nullptr;  // null: no normal output
-  const int16_t* normals_z = nullptr;
-  // Tangents as the normals (null: no tangent output; needs normals), and
-  // per block a u16 of handedness signs (bit i: lane i's w is -1).
-  const uint32_t* tangents_xy = nullptr;
-  const int16_t* tangents_z = nullptr;
-  const uint16_t* tangent_signs = nullptr;
-  const uint32_t* joints = nullptr;
-  uint32_t joint_bits = 8;  // 8 (J <= 256) or 16
-  const uint32_t* weights = nullptr;
-  // FFD (see above): per block, its groups; of a group, only the entries of
-  // its driver's window are read (ForEachActiveEntry).
-  // The layout, stated (not inferred from which pointer is set): floats in
-  // `deltas`, or binary16 halves in `deltas_half`, each group times
-  // delta_scale[g].
-  bool half_deltas = false;
-  const float* deltas = nullptr;
-  const uint16_t* deltas_half = nullptr;
-  float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents (halves only)
-  const uint32_t* group_start = nullptr;   // block count + 1
-  const uint32_t* table_start = nullptr;   // block count: its first table group
-  const uint32_t* group_driver = nullptr;  // per group
-  const uint32_t* group_entry = nullptr;   // per group: its first entry
-  bool delta_normals = false;              // entries hold normal deltas after positions
-  bool delta_tangents = false;             // ... and tangent deltas after the normals
-  const DriverWindow* windows = nullptr;   // per driver, this frame
-  bool ffd_active = false;                 // some activation is not 0 (else no group is visited)
-  // Skin tables (see above): the one the kernel reads is set.
-  const float* skin = nullptr;
-  const float* skin_columns = nullptr;
-  uint32_t joint_count = 0;
-  // Output.
-  float* out_positions = nullptr;
-  size_t position_stride = 3;
-  float* out_normals = nullptr;
-  size_t normal_stride = 3;
-  float* out_tangents = nullptr;  // x, y, z, w per vertex
-  size_t tangent_stride = 4;
-  // Packed outputs (DirectionEncoding of deformer.h, 1 or 2), instead of
-  // out_normals / out_tangents when the encoding is not 0: element v at
-  // bytes [stride * v, stride * v + 8 or 4).
-  uint32_t normal_encoding = 0, tangent_encoding = 0;
-  uint8_t* out_normals_packed = nullptr;
-  size_t normal_packed_stride = 0;
-  uint8_t* out_tangents_packed = nullptr;
-  size_t tangent_packed_stride = 0;
-  bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
-  bool stream_normals = false;
-  bool stream_tangents = false;   // (stride 4, 64-byte aligned)
-};
 
 // What the kernels derive from Args. Free `static` functions, not members:
 // a member function defined in the class is inline with external linkage,

@@ -157,8 +157,10 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
   // as -1); a NaN converts to 0x80000000, whose field bits are 0.
   const __m256 one = _mm256_set1_ps(1.0f);
   const __m256 scale = _mm256_set1_ps(encoding == 1 ? 32767.0f : 511.0f);
+  // min(s, v s): minps returns its second operand when either is NaN, so a
+  // NaN stays NaN here (min(v s, s) had made it +1).
   auto q = [&](__m256 v, __m256 s) {
-    return _mm256_cvtps_epi32(_mm256_min_ps(_mm256_mul_ps(v, s), s));
+    return _mm256_cvtps_epi32(_mm256_min_ps(s, _mm256_mul_ps(v, s)));
   };
   const __m256i qx = q(x, scale), qy = q(y, scale), qz = q(z, scale);
   const __m256i qw = w != nullptr ? q(*w, encoding == 1 ? scale : one) : _mm256_setzero_si256();

@@ -206,6 +206,11 @@ float SwingTwistValue(const Driver& d, const float* relative) {
 }
 }  // namespace
 
+float WrapDriverValue(const Driver& d, float value) {
+  if (d.coordinate != DriverCoordinate::kEuler && d.coordinate != DriverCoordinate::kTwist) return value;
+  return HalfOpen(std::remainder(value, 2 * kPi));
+}
+
 float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
   if (d.coordinate == DriverCoordinate::kEuler) {
     // The rotation's angle, not its encoding's. Each angle is taken modulo a

@@ -40,6 +40,12 @@ void ComputeSkinMatrices(const Skeleton& skeleton, const QuaternionPose& pose,
 // vector (axis times angle, zero along `axis`). Cost O(1).
 void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]);
 
+// A driver value as given (an engine's, SkinnedPose) brought to the range
+// the runtime's own readings have: an Euler angle or a twist modulo a full
+// turn into (-pi, pi]; a swing component (a rotation vector's, within
+// [-pi, pi] already) as it is. Cost O(1).
+float WrapDriverValue(const Driver& driver, float value);
+
 // The value driver `driver` reads (runtime/rig.h, DriverCoordinate), from its
 // joint's Euler angles relative to rest (3 floats, as EulerPose holds them),
 // or from the joint's rotation relative to rest (R_rest^-1 * R, a unit

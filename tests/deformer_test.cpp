@@ -13,6 +13,7 @@
 
 #include "runtime/crowd.h"
 #include "runtime/deformer.h"
+#include "runtime/kernel.h"  // StreamingPaysOn, the rule StreamingStoresPayOff applies
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "runtime_rigs.h"
@@ -901,6 +902,39 @@ TEST(Deformer, EngineSkinMatricesAndDriverValuesMatchDoubleReference) {
   ExpectMatchesReference(o, PoseEntry::kEngine);
 }
 
+// An engine's driver value past a half turn (an unwrapped animation curve)
+// gives the shape of the same angle within (-pi, pi]: it had been used raw,
+// 0.13 units off on a twist-arm rig for y + 2 pi.
+TEST(Deformer, EngineDriverValuesAreTakenModuloAFullTurn) {
+  testing::SyntheticRigOptions o;
+  o.drivers = 2;
+  o.table_keys = {-0.6f, 0.0f, 0.2f, 0.8f};
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  Evaluator evaluator(*deformer);
+  const uint32_t J = deformer->joint_count(), V = deformer->vertex_count();
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  std::vector<Affine3f> globals(J), matrices(J);
+  ComputeSkinMatrices(rig.view().skeleton, EulerPose{euler, translations}, globals, matrices);
+  std::vector<float> values(rig.drivers.size());
+  for (size_t d = 0; d < values.size(); ++d) values[d] = DriverValueFromEuler(rig.drivers[d], &euler[3 * rig.drivers[d].joint]);
+  ASSERT_GT(std::abs(values[0]), 0.05f);
+  std::vector<float> wanted(3 * size_t(V)), turned(3 * size_t(V));
+  const float two_pi = 6.28318530717958647692f;
+  evaluator.Run(SkinnedPose{matrices, values}, MeshOutput{wanted});
+  for (const float turns : {1.0f, -1.0f, 3.0f}) {
+    std::vector<float> shifted = values;
+    for (float& v : shifted) v += turns * two_pi;
+    ASSERT_TRUE(evaluator.Validate(SkinnedPose{matrices, shifted}, MeshOutput{turned}).ok());
+    evaluator.Run(SkinnedPose{matrices, shifted}, MeshOutput{turned});
+    double worst = 0;
+    for (size_t i = 0; i < wanted.size(); ++i) worst = std::max(worst, double(std::abs(wanted[i] - turned[i])));
+    EXPECT_LT(worst, 1e-4) << turns << " turns";
+  }
+}
+
 // ComputeDriverValues reads the drivers' Euler coordinates back from local
 // quaternions built from known angles (inside (-pi/2, pi/2), where the
 // decomposition is unique).
@@ -993,6 +1027,49 @@ TEST(Deformer, AutoStreamingFollowsTheThresholdAndTheCpuRule) {
       EXPECT_EQ(evaluator.streamed_tangents(), want);
     }
   }
+}
+
+// Skin matrices finite but so large that a normal's length overflows (an
+// engine's 1e20 scale) give a NaN direction at the SIMD levels: packed, it
+// is 0 at every level, as the scalar kernel's zero normal is (AVX2 had
+// packed it as +1 in every component).
+TEST(Deformer, OverflowingDirectionsPackAsZeroAtEveryLevel) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 40;
+  o.drivers = 0;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  const size_t V = rig.vertex_count, J = deformer->joint_count();
+  std::vector<Affine3f> huge(J);
+  for (Affine3f& m : huge)
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) m.m[r][c] = r == c ? 1e20f : 0.0f;
+  int levels = 0;
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    ++levels;
+    EvaluatorOptions options;
+    options.simd_level = level;
+    Evaluator evaluator(*deformer, options);
+    for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10}) {
+      const size_t size = encoding == DirectionEncoding::kSnorm16 ? 8 : 4;
+      std::vector<float> pos(3 * V);
+      std::vector<std::byte> packed(size * V, std::byte{0xab});
+      MeshOutput out{pos, 3};
+      out.packed_normals = {packed, size, encoding};
+      const SkinnedPose pose{huge, {}};
+      ASSERT_TRUE(evaluator.Validate(pose, out).ok());
+      evaluator.Run(pose, out);
+      for (size_t v = 0; v < V; ++v) {
+        uint64_t bits = 0;
+        std::memcpy(&bits, packed.data() + size * v, size);
+        const uint64_t xyz = size == 8 ? (bits & 0xffffffffffffull) : (bits & 0x3fffffffull);
+        ASSERT_EQ(xyz, 0u) << SimdLevelName(level) << (size == 8 ? " snorm16" : " 10:10:10:2") << " vertex " << v;
+      }
+    }
+  }
+  EXPECT_GE(levels, 1);
 }
 
 TEST(Deformer, StridedOutputMatchesPacked) {

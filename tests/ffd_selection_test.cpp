@@ -60,6 +60,39 @@ const std::vector<float> kSweep = {-0.8f, -0.6f, -0.4f, -0.2f, 0.0f, 0.2f, 0.4f,
 // five keys: a linear model cannot follow it. Leave-one-out must predict a
 // left-out angle from the fold's own keys (interpolating across the gap), or
 // the table would lose every fold at the angle left out.
+// A table holds at most kMaxDriverKeys keys: past that many distinct
+// angles (a set of 100 examples) the keys are that many of them, evenly by
+// rank, with both ends and the rest angle 0 (a table had silently become a
+// linear driver, 15x worse on a 65-example twist set).
+TEST(TableKeys, PastTheKeyLimitKeepEndsRestAndEvenRanks) {
+  std::vector<float> angles;
+  for (int i = -30; i < 70; ++i) angles.push_back(0.01f * float(i));  // 100 distinct, 0 at rank 30
+  angles.push_back(0.2f);  // a repeat
+  std::vector<float> shuffled = angles;
+  std::reverse(shuffled.begin(), shuffled.end());
+  const std::vector<float> keys = TableKeys(shuffled);
+  ASSERT_EQ(keys.size(), runtime::kMaxDriverKeys);
+  EXPECT_TRUE(std::is_sorted(keys.begin(), keys.end()));
+  EXPECT_EQ(std::adjacent_find(keys.begin(), keys.end()), keys.end()) << "distinct";
+  EXPECT_EQ(keys.front(), *std::min_element(angles.begin(), angles.end()));
+  EXPECT_EQ(keys.back(), *std::max_element(angles.begin(), angles.end()));
+  EXPECT_NE(std::find(keys.begin(), keys.end(), 0.0f), keys.end()) << "the rest angle";
+  // Even by rank: 100 ranks over 63 gaps, no gap of more than 3 ranks
+  // (ceil(99 / 63) = 2, and one more where 0 replaced a neighbour).
+  std::vector<float> sorted(angles);
+  std::sort(sorted.begin(), sorted.end());
+  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
+  size_t previous = 0;
+  for (size_t k = 1; k < keys.size(); ++k) {
+    const size_t rank = size_t(std::find(sorted.begin(), sorted.end(), keys[k]) - sorted.begin());
+    ASSERT_LT(rank, sorted.size()) << "a key that is one of the angles";
+    EXPECT_LE(rank - previous, 3u) << "key " << k;
+    previous = rank;
+  }
+  // Within the limit: the distinct angles, sorted.
+  EXPECT_EQ(TableKeys({0.5f, 0.0f, 0.5f, -0.25f}), (std::vector<float>{-0.25f, 0.0f, 0.5f}));
+}
+
 TEST(FfdSelection, LeaveOneOutSelectsTheTableOnATableGeneratedSet) {
   const testing::SyntheticRigOptions o = TableOptions(400);
   const BakedRig truth = TableTruth(o);

@@ -45,6 +45,7 @@
 #include "formats/json_text.h"
 #include "formats/obj_mesh.h"
 #include "formats/rig_file.h"
+#include "fitter/fit_pipeline.h"
 #include "runtime/deformer.h"
 #include "runtime/rig.h"
 #include "test_rigs.h"
@@ -1800,6 +1801,39 @@ TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --ffd-smoothness -1"), "--ffd-smoothness", "is not 'auto' or a number");
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --driver forearm"), "--driver", "'forearm' is not JOINT:COORDINATE");
   EXPECT_FALSE(fs::exists(rig));
+}
+
+// What a set gives the fit that it cannot use well is said, by
+// ExampleSetWarnings (the fit had run on without a word): a duplicate
+// example, one pose with two meshes, a holdout pose that is an example's,
+// a rest-pose example whose mesh is not the rest mesh. Twist-arm itself
+// gives none.
+TEST_F(Hostile, ExampleSetWarningsNameWhatTheFitCannotUse) {
+  ExampleSet clean;
+  ASSERT_TRUE(ReadExampleSet(kTwistArm + "/examples.json", &clean).ok());
+  EXPECT_TRUE(fitter::ExampleSetWarnings(clean).empty()) << ::testing::PrintToString(fitter::ExampleSetWarnings(clean));
+  json manifest = Manifest({Example("rest", TwistPose(0), kTwistArm + "/twist_000.obj"),
+                            Example("a", TwistPose(50), kTwistArm + "/twist_050.obj"),
+                            Example("a_again", TwistPose(50), kTwistArm + "/twist_050.obj"),
+                            Example("b", TwistPose(85), kTwistArm + "/twist_085.obj"),
+                            Example("b_other", TwistPose(85), kTwistArm + "/twist_100.obj"),
+                            Example("wrong_rest", TwistPose(0), kTwistArm + "/twist_050.obj")});
+  manifest["holdout"] = {Example("h", TwistPose(50), kTwistArm + "/twist_050.obj")};
+  ExampleSet set;
+  const Status read = ReadExampleSet(Write("odd.json", manifest.dump()), &set);
+  ASSERT_TRUE(read.ok()) << read.message();
+  const std::vector<std::string> said = fitter::ExampleSetWarnings(set);
+  auto has = [&](const std::string& text) {
+    return std::any_of(said.begin(), said.end(), [&](const std::string& w) { return w.find(text) != std::string::npos; });
+  };
+  EXPECT_TRUE(has("examples \"a\" and \"a_again\" are one pose and one mesh")) << ::testing::PrintToString(said);
+  EXPECT_TRUE(has("examples \"b\" and \"b_other\" are one pose with different meshes")) << ::testing::PrintToString(said);
+  EXPECT_TRUE(has("holdout pose \"h\" is example \"a\"'s pose")) << ::testing::PrintToString(said);
+  EXPECT_TRUE(has("example \"wrong_rest\" is in the rest pose, but its mesh is RMS")) << ::testing::PrintToString(said);
+  EXPECT_FALSE(has("example \"rest\" is in the rest pose")) << "twist_000 is the rest mesh";
+  // rest and wrong_rest: one pose, two meshes, said once as a pair too.
+  EXPECT_TRUE(has("examples \"rest\" and \"wrong_rest\" are one pose with different meshes"));
+  EXPECT_EQ(said.size(), 5u) << ::testing::PrintToString(said);
 }
 
 // An option given that changes nothing in the fit is said to, with why

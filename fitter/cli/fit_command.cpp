@@ -234,6 +234,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   if (options.ffd.solver != skinffd::fitter::FfdSolverKind::kNone)
     if (Status s = skinffd::fitter::CheckLayoutFitsSolver(options); !s) return Fail(s);
   for (const std::string& w : OptionWarnings(args)) Warn(w);
+  for (const std::string& w : skinffd::fitter::ExampleSetWarnings(set)) Warn(args.examples + ": " + w);
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
   EndProgress();
