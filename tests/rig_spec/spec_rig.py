@@ -952,26 +952,25 @@ def load_manifest(path):
     return m
 
 
-def read_obj_positions(path):
-    """Vertex positions of an OBJ: only `v` lines count."""
+def _read_obj_triples(path, tag):
+    """The first three numbers of every OBJ line starting with `tag`, in order."""
     out = []
     with open(path) as f:
         for line in f:
             parts = line.split()
-            if parts and parts[0] == "v":
+            if parts and parts[0] == tag:
                 out.append(tuple(float(x) for x in parts[1:4]))
     return out
+
+
+def read_obj_positions(path):
+    """Vertex positions of an OBJ: only `v` lines count."""
+    return _read_obj_triples(path, "v")
 
 
 def read_obj_normals(path):
     """Vertex normals of an OBJ: its `vn` lines, in order."""
-    out = []
-    with open(path) as f:
-        for line in f:
-            parts = line.split()
-            if parts and parts[0] == "vn":
-                out.append(tuple(float(x) for x in parts[1:4]))
-    return out
+    return _read_obj_triples(path, "vn")
 
 
 def bbox_diagonal(points):
