@@ -128,8 +128,7 @@ Status ReadJointPose(const json& spec, const RestJoint& joint, double radians_pe
       // and 50 degrees are one pose: kept in (-180, 180], as the runtime's
       // driver values are, so whatever compares or averages poses' angles
       // (validation poses between examples, "one pose" checks) sees one.
-      euler[i] = std::remainder(euler[i], 2 * std::numbers::pi);
-      if (euler[i] <= -std::numbers::pi) euler[i] += 2 * std::numbers::pi;
+      euler[i] = rigmath::WrapAngle(euler[i]);
     }
   } else if (spec.contains("rotation")) {
     double q[4], rest_inverse[4], relative[4];

@@ -81,6 +81,28 @@ template <typename T>
 // (0, 100, 0), not as (180, 80, 180): a driver on the middle axis sees the
 // same value whether the pose came as Euler angles or as a quaternion.
 // At the singularity |y| = pi/2 the split between x and z is arbitrary; x = 0.
+// An angle modulo a full turn, in (-pi, pi]: -pi is the half turn +pi is,
+// so the two read alike (a table driver would read its two ends). Exact for
+// an angle already in [-pi, pi] (remainder is).
+template <typename T>
+T WrapAngle(T a) {
+  const T pi = T(3.14159265358979323846);
+  a = std::remainder(a, 2 * pi);
+  return a <= -pi ? a + 2 * pi : a;
+}
+
+// A rotation's other XYZ triple, (x - pi s(x), pi s(y) - y, z - pi s(z)),
+// with s(v) = -1 below 0 and +1 otherwise (-0 as +0, so the sign of a zero
+// does not choose the result).
+template <typename T>
+void OtherEulerTriple(T* e) {
+  const T pi = T(3.14159265358979323846);
+  auto half_turn = [pi](T v) { return v < T(0) ? -pi : pi; };
+  e[0] -= half_turn(e[0]);
+  e[1] = half_turn(e[1]) - e[1];
+  e[2] -= half_turn(e[2]);
+}
+
 template <typename T>
 void EulerXyzFromMatrix(const T* r, T* euler) {
   const T s = std::clamp(-r[6], T(-1), T(1));
@@ -92,16 +114,8 @@ void EulerXyzFromMatrix(const T* r, T* euler) {
     euler[0] = 0;
     euler[2] = std::atan2(-r[1], r[4]);
   }
-  const T pi = T(3.14159265358979323846);
-  if (std::abs(euler[0]) + std::abs(euler[2]) > pi) {  // sign(v): -1 below 0, else +1 (-0 as +0)
-    auto half_turn = [pi](T v) { return v < T(0) ? -pi : pi; };
-    euler[0] -= half_turn(euler[0]);
-    euler[1] = half_turn(euler[1]) - euler[1];
-    euler[2] -= half_turn(euler[2]);
-  }
-  // In (-pi, pi]: atan2(-0, -1) is -pi, the angle +pi is.
-  for (int c = 0; c < 3; ++c)
-    if (euler[c] <= -pi) euler[c] += 2 * pi;
+  if (std::abs(euler[0]) + std::abs(euler[2]) > T(3.14159265358979323846)) OtherEulerTriple(euler);
+  for (int c = 0; c < 3; ++c) euler[c] = WrapAngle(euler[c]);  // atan2(-0, -1) is -pi
 }
 
 template <typename T>

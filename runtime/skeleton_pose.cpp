@@ -12,12 +12,8 @@
 namespace skinffd::runtime {
 
 namespace {
-constexpr float kPi = 3.14159265358979323846f;
-// An angle in [-pi, pi] taken into (-pi, pi]: -pi is the half turn +pi is.
-float HalfOpen(float a) { return a <= -kPi ? a + 2 * kPi : a; }
-}  // namespace
 
-namespace {
+constexpr float kPi = 3.14159265358979323846f;
 
 Status CheckSpan(const char* what, size_t actual, size_t expected, bool optional) {
   if (actual == expected || (optional && actual == 0)) return Status::Ok();
@@ -180,7 +176,7 @@ void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float sw
   if (norm > 1e-12f) {  // else a half turn of pure swing: no twist
     twist[axis] = q[axis] / norm;
     twist[3] = q[3] / norm;
-    *twist_rad = HalfOpen(2.0f * std::atan2(q[axis], q[3]));  // at w = 0 it can be -pi
+    *twist_rad = rigmath::WrapAngle(2.0f * std::atan2(q[axis], q[3]));  // at w = 0 it can be -pi
   }
   float twist_inverse[4], s[4];
   rigmath::QuatConjugate(twist, twist_inverse);
@@ -208,7 +204,7 @@ float SwingTwistValue(const Driver& d, const float* relative) {
 
 float WrapDriverValue(const Driver& d, float value) {
   if (d.coordinate != DriverCoordinate::kEuler && d.coordinate != DriverCoordinate::kTwist) return value;
-  return HalfOpen(std::remainder(value, 2 * kPi));
+  return rigmath::WrapAngle(value);
 }
 
 float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
@@ -223,25 +219,19 @@ float DriverValueFromEuler(const Driver& d, const float* euler_rad) {
     // rotation's) the two encodings may still differ. A triple already in that branch
     // is returned as it is, bit for bit.
     float e[3];
-    for (int c = 0; c < 3; ++c) e[c] = std::remainder(euler_rad[c], 2 * kPi);
+    for (int c = 0; c < 3; ++c) e[c] = rigmath::WrapAngle(euler_rad[c]);
     const float sum = std::abs(e[0]) + std::abs(e[2]);
     const bool switch_branch = std::abs(e[1]) <= kPi / 2 ? sum > kPi : sum >= kPi;
-    if (switch_branch) {  // sign(v): -1 below 0, else +1 (so -0 reads as +0 does)
-      auto half_turn = [](float v) { return v < 0 ? -kPi : kPi; };
-      e[0] -= half_turn(e[0]);
-      e[1] = half_turn(e[1]) - e[1];
-      e[2] -= half_turn(e[2]);
-    }
-    // Last, into (-pi, pi]: -180 and 180 degrees are one angle (a table
-    // would read its two ends), and the switch can make a 0 into -pi.
-    return HalfOpen(e[d.axis]);
+    if (switch_branch) rigmath::OtherEulerTriple(e);
+    // Wrapped again: the switch can make a 0 into -pi.
+    return rigmath::WrapAngle(e[d.axis]);
   }
   // The angles modulo a full turn, and a half turn's quaternion exact: float
   // pi is not pi, so cos(pi / 2) would be -4e-8 and the two half turns +-pi
   // would give quaternions on either side of w = 0 (twists -pi and +pi).
   float half_sin[3], half_cos[3];
   for (int c = 0; c < 3; ++c) {
-    const float a = HalfOpen(std::remainder(euler_rad[c], 2 * kPi));
+    const float a = rigmath::WrapAngle(euler_rad[c]);
     if (a == kPi) {
       half_sin[c] = 1.0f, half_cos[c] = 0.0f;
     } else {
