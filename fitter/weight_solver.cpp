@@ -457,6 +457,7 @@ struct VertexWorkspace {
         b(3 * examples),
         residual(3 * examples),
         fit(3 * examples),
+        centre(3 * examples),
         rigid_error(joints),
         w0(joints),
         smooth_target(joints),
@@ -473,6 +474,7 @@ struct VertexWorkspace {
   MatrixXd A;  // column j: q_evj stacked over e
   VectorXd b;  // x*_ev stacked over e
   VectorXd residual, fit;
+  VectorXd centre;         // mean of A's columns, taken out of A and b
   VectorXd rigid_error;    // |A_j - b|^2
   VectorXd w0;             // prior weights (dense)
   VectorXd smooth_target;  // neighbours' mean weights (dense), when smoothing
@@ -505,6 +507,31 @@ void BuildLeastSquares(const WeightProblem& p, size_t v, VertexWorkspace& ws) {
     for (int c = 0; c < 3; ++c) ws.b(3 * e + c) = target[c];
   }
   for (Eigen::Index j = 0; j < ws.A.cols(); ++j) ws.rigid_error[j] = (ws.A.col(j) - ws.b).squaredNorm();
+  // Centre A and b on the joints' mean position. Since sum_j w_j = 1, A w - b
+  // is unchanged on the simplex, but H = A^T A no longer carries |x|^2: a
+  // character 1e4 units from the origin would otherwise lose ~8 of double's
+  // 16 digits of curvature to cancellation.
+  ws.centre = ws.A.rowwise().mean();
+  ws.A.colwise() -= ws.centre;
+  ws.b -= ws.centre;
+}
+
+// The prior's scale s: E times the rest mesh's mean squared distance from its
+// centroid, one value for the whole problem. It has the units of |A w - b|^2,
+// so prior_weight is dimensionless, and it does not change when the character
+// is moved or turned. 0 (a single point): each vertex falls back on its own
+// spread trace(A^T A) / J of the centred A.
+double PriorScale(const WeightProblem& p) {
+  const size_t V = p.vertex_count;
+  if (V == 0) return 0;
+  double centroid[3] = {0, 0, 0};
+  for (size_t v = 0; v < V; ++v)
+    for (int c = 0; c < 3; ++c) centroid[c] += p.rest_positions[3 * v + c];
+  for (double& c : centroid) c /= static_cast<double>(V);
+  double spread = 0;
+  for (size_t v = 0; v < V; ++v)
+    for (int c = 0; c < 3; ++c) spread += (p.rest_positions[3 * v + c] - centroid[c]) * (p.rest_positions[3 * v + c] - centroid[c]);
+  return static_cast<double>(p.example_count) * spread / static_cast<double>(V);
 }
 
 // The prior weights w0_v: the given ones, or the joint that alone fits best.
@@ -549,11 +576,14 @@ void ChooseCandidates(int count, bool smoothing, VertexWorkspace& ws) {
 // with lp, ls the prior and smoothing weights and m the smoothing target.
 // Returns the cardinality outcome; ws.w holds the dense solution.
 CardinalityOutcome SolveVertex(const WeightSolverOptions& options, int K, double smooth_weight,
-                               uint32_t* candidates_added, VertexWorkspace& ws) {
+                               double prior_scale, uint32_t* candidates_added, VertexWorkspace& ws) {
   const int J = static_cast<int>(ws.A.cols());
-  double s = 0;
-  for (int j = 0; j < J; ++j) s += ws.A.col(j).squaredNorm();
-  s /= J;
+  double s = prior_scale;
+  if (!(s > 0)) {
+    s = 0;
+    for (int j = 0; j < J; ++j) s += ws.A.col(j).squaredNorm();
+    s /= J;
+  }
   if (!(s > 0)) s = 1;
   const double ridge = s * (options.prior_weight + smooth_weight);
   auto g_full = [&](int j) {
@@ -697,6 +727,7 @@ Status WeightSolver::Solve(const WeightProblem& problem,
   const int candidate_count =
       std::min(J, options_.candidates > 0 ? static_cast<int>(options_.candidates) : AutomaticCandidates(J, K));
   const bool smoothing = options_.smooth_weight > 0;
+  const double prior_scale = PriorScale(problem);
   const int sweeps = smoothing ? 1 + static_cast<int>(options_.smooth_sweeps) : 1;
 
   WeightSolution& out = *solution;
@@ -736,7 +767,7 @@ Status WeightSolver::Solve(const WeightProblem& problem,
         }
         ChooseCandidates(candidate_count, sweep > 0, ws);
         uint32_t added = 0;
-        out.outcome[vi] = SolveVertex(options_, K, smooth_weight, &added, ws);
+        out.outcome[vi] = SolveVertex(options_, K, smooth_weight, prior_scale, &added, ws);
         vertex_added[vi] = added;
 
         // Slots by decreasing weight (ties: lower joint first); the solve left

@@ -7,11 +7,13 @@
 // correction, when weights are re-fitted under a fitted lattice). The skinned
 // position is x_ev(w) = sum_j w_j q_evj, and the solver minimises
 //
-//   sum_e |x_ev(w) - x*_ev|^2 + prior_weight * s_v * |w - w0_v|^2
+//   sum_e |x_ev(w) - x*_ev|^2 + prior_weight * s * |w - w0_v|^2
 //
 // subject to w >= 0, sum_j w_j = 1 and at most K non-zero w_j. w0_v are the
-// initial (prior) weights, s_v = trace(A^T A) / J the problem's own scale, so
-// prior_weight is dimensionless. A tiny prior_weight (the default) only picks
+// initial (prior) weights and s the problem's own scale: E times the rest
+// mesh's mean squared distance from its centroid, so prior_weight is
+// dimensionless and the weights do not change when the character is moved,
+// turned or given in other units. A tiny prior_weight (the default) only picks
 // a defined answer where the examples do not determine the weights (joints
 // that move identically, vertices no example moves); larger values keep the
 // user's painted weights where the examples say little.
@@ -33,7 +35,7 @@
 //    subset solved exactly by step 1); else the best K-subset of the support;
 //    else the K largest weights kept and the problem re-solved on them.
 // 3. Optional smoothness (smooth_weight > 0, Le and Deng 2014): a term
-//    smooth_weight * s_v * |w_v - mean of the neighbours' w|^2 per vertex,
+//    smooth_weight * s * |w_v - mean of the neighbours' w|^2 per vertex,
 //    solved by Jacobi sweeps (neighbours' weights from the previous sweep),
 //    so every sweep stays per-vertex, parallel and deterministic.
 #pragma once

@@ -569,6 +569,68 @@ TEST(WeightSolver, CardinalityLimitOnNoisyTargets) {
   EXPECT_LE(searched.objective, kept.objective * (1 + 1e-9));
 }
 
+// Moving, turning or rescaling the whole scene (rest mesh, skeleton and
+// examples by one similarity S x = a R x + t) changes nothing the examples
+// say, so the weights must not change. The independent answer is the solve
+// of the untransformed problem. A prior scaled by |x|^2, as the solver once
+// had, moves weights by ~0.1 at 1e4 units from the origin.
+TEST(WeightSolver, WeightsDoNotDependOnWhereTheCharacterStandsOrItsUnits) {
+  std::mt19937 rng(23);
+  Rig rig = RandomRig(rng, 300, 7, 6, 4, false);
+  std::normal_distribution<double> normal;
+  for (double& x : rig.targets) x += 0.05 * normal(rng);
+  struct Similarity {
+    double a;
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+  };
+  const Similarity moves[] = {
+      {1.0, Eigen::Matrix3d::Identity(), {1e4, -3e3, 5e3}},
+      {100.0, Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -1).normalized()).toRotationMatrix(), {-20, 7, 300}},
+  };
+  for (double prior : {1e-9, 1e-3}) {
+    WeightSolution reference;
+    ASSERT_TRUE(WeightSolver({.max_influences = 3, .prior_weight = prior}).Solve(rig.Problem(), &reference).ok());
+    for (const Similarity& S : moves) {
+      SCOPED_TRACE(testing::Message() << "prior " << prior << ", scale " << S.a);
+      Rig moved = rig;
+      auto apply = [&](std::vector<double>& xyz) {
+        for (size_t i = 0; i < xyz.size(); i += 3) {
+          const Eigen::Vector3d x = S.a * S.R * Eigen::Vector3d(xyz[i], xyz[i + 1], xyz[i + 2]) + S.t;
+          for (int c = 0; c < 3; ++c) xyz[i + c] = x[c];
+        }
+      };
+      apply(moved.rest);
+      apply(moved.targets);
+      // M' = S M S^-1: linear part R L R^T, translation a R m + t - R L R^T t.
+      for (Affine3d& M : moved.skin_matrices) {
+        Eigen::Matrix3d L;
+        Eigen::Vector3d m;
+        for (int r = 0; r < 3; ++r) {
+          for (int c = 0; c < 3; ++c) L(r, c) = M[4 * r + c];
+          m[r] = M[4 * r + 3];
+        }
+        const Eigen::Matrix3d L2 = S.R * L * S.R.transpose();
+        const Eigen::Vector3d m2 = S.a * S.R * m + S.t - L2 * S.t;
+        for (int r = 0; r < 3; ++r) {
+          for (int c = 0; c < 3; ++c) M[4 * r + c] = L2(r, c);
+          M[4 * r + 3] = m2[r];
+        }
+      }
+      WeightSolution solution;
+      ASSERT_TRUE(WeightSolver({.max_influences = 3, .prior_weight = prior}).Solve(moved.Problem(), &solution).ok());
+      double worst = 0;
+      for (uint32_t v = 0; v < rig.V; ++v) {
+        worst = std::max(worst, (Dense(solution.joints, solution.weights, 3, rig.J, v) -
+                                 Dense(reference.joints, reference.weights, 3, rig.J, v))
+                                    .cwiseAbs()
+                                    .maxCoeff());
+      }
+      EXPECT_LT(worst, 1e-6);
+    }
+  }
+}
+
 // Joints 1 and 2 move identically in every example: the data fix only their
 // sum, and the painted prior decides the split.
 TEST(WeightSolver, IdenticalJointsFollowPrior) {
@@ -775,9 +837,9 @@ TEST(WeightSolver, SmoothingSmoothsAndIsDeterministic) {
   ASSERT_TRUE(WeightSolver({.max_influences = 4}).Solve(problem, &plain).ok());
   const int saved = omp_get_max_threads();
   omp_set_num_threads(1);
-  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 0.5}).Solve(problem, &smooth_one).ok());
+  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 1.0}).Solve(problem, &smooth_one).ok());
   omp_set_num_threads(2);
-  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 0.5}).Solve(problem, &smooth_two).ok());
+  ASSERT_TRUE(WeightSolver({.max_influences = 4, .smooth_weight = 1.0}).Solve(problem, &smooth_two).ok());
   omp_set_num_threads(saved);
   ExpectWellFormed(smooth_one, V, 4);
   EXPECT_LT(roughness(smooth_one), 0.5 * roughness(plain));
