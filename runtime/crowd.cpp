@@ -31,8 +31,11 @@ Status CrowdEvaluator::ValidateAll(std::span<const PoseT> poses, std::span<const
   if (poses.size() != evaluators_.size() || outputs.size() != evaluators_.size())
     return Status::Error(std::to_string(poses.size()) + " poses and " + std::to_string(outputs.size()) +
                          " outputs for " + std::to_string(evaluators_.size()) + " instances");
-  for (size_t i = 0; i < evaluators_.size(); ++i)
-    SKINFFD_RETURN_IF_ERROR(evaluators_[i]->Validate(poses[i], outputs[i]).WithContext("instance " + std::to_string(i)));
+  for (size_t i = 0; i < evaluators_.size(); ++i) {
+    // The context is built only on failure: Validate runs every frame.
+    Status status = evaluators_[i]->Validate(poses[i], outputs[i]);
+    if (!status.ok()) return std::move(status).WithContext("instance " + std::to_string(i));
+  }
   return Status::Ok();
 }
 

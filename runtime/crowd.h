@@ -27,7 +27,8 @@
 namespace skinffd::runtime {
 
 struct CrowdOptions {
-  // OpenMP threads for the whole job (0: OpenMP's default).
+  // OpenMP threads for the whole job (0: OpenMP's default; the calling
+  // thread alone when called inside an OpenMP region, see Evaluator).
   int max_threads = 0;
   // The kernel level every instance uses (see EvaluatorOptions).
   SimdLevel simd_level = SimdLevel::kAuto;

@@ -632,7 +632,13 @@ size_t Evaluator::StreamableOutputBytes(const MeshOutput& out, size_t vertex_cou
 
 int Evaluator::RegionThreads(int max_threads) {
 #ifdef _OPENMP
-  if (omp_get_active_level() >= omp_get_max_active_levels()) return 1;  // a nested region gets one thread
+  // Called from inside a parallel region (an engine's own OpenMP jobs), the
+  // default asks for no team: a nested team is started and joined by
+  // libgomp on every call, which on a 2.4k-vertex rig made a frame 119 us
+  // instead of 3.5. A count asks for nesting deliberately, where OpenMP
+  // allows it.
+  if (omp_get_level() > 0 && max_threads == 0) return 1;
+  if (omp_get_active_level() >= omp_get_max_active_levels()) return 1;
   return max_threads > 0 ? max_threads : omp_get_max_threads();
 #else
   (void)max_threads;
@@ -652,6 +658,7 @@ void Evaluator::Deform(const MeshOutput& out) {
   const uint32_t blocks = deformer_.block_count_;
 #ifdef _OPENMP
   const int threads = DeformThreads();
+  last_run_threads_ = threads;
   if (threads <= 1) {
     run(a, 0, blocks);
     return;

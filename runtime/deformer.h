@@ -249,11 +249,14 @@ void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations,
 
 // One character instance's per-frame workspace. It refers to its Deformer,
 // which must outlive it. Run's vertex loop is an OpenMP region of
-// options.max_threads threads (0: OpenMP's default) above
-// parallel_threshold vertices: an engine that calls Run from its own job
-// threads, each with its own Evaluator, sets max_threads = 1 (else each
-// call starts a team of every core), or evaluates its instances with one
-// CrowdEvaluator.
+// options.max_threads threads above parallel_threshold vertices. 0 means
+// OpenMP's default team when called outside any OpenMP region, and the
+// calling thread alone inside one (a nested team would be started and joined
+// every frame). An engine that calls Run from its own (non-OpenMP) job
+// threads, each with its own Evaluator, sets max_threads = 1: libgomp keeps
+// a team of every core per calling thread, whose workers spin after each
+// region (OMP_WAIT_POLICY=passive stops that). Or it evaluates its instances
+// with one CrowdEvaluator.
 class Evaluator {
  public:
   explicit Evaluator(const Deformer& deformer, EvaluatorOptions options = {});
@@ -278,6 +281,8 @@ class Evaluator {
   bool streamed_positions() const { return streamed_positions_; }
   bool streamed_normals() const { return streamed_normals_; }
   bool streamed_tangents() const { return streamed_tangents_; }
+  // The threads the last Run's vertex loop ran on.
+  int last_run_threads() const { return last_run_threads_; }
 
  private:
   Status ValidateOutput(const MeshOutput& out) const;
@@ -287,8 +292,9 @@ class Evaluator {
   // Threads Deform runs the vertex loop on (1 below parallel_threshold).
   int DeformThreads() const;
   // Threads a parallel region opened here gets for `max_threads` (0:
-  // OpenMP's default): 1 inside an OpenMP region that cannot nest another,
-  // and without OpenMP. The Evaluator and the crowd both ask it.
+  // OpenMP's default): 1 without OpenMP, inside an OpenMP region that cannot
+  // nest another, and for 0 inside any OpenMP region. The Evaluator and the
+  // crowd both ask it.
   static int RegionThreads(int max_threads);
   // Bytes of `out`'s float outputs (packed ones are never streamed), the
   // quantity the streaming decision weighs.
@@ -312,6 +318,7 @@ class Evaluator {
   bool streamed_positions_ = false;
   bool streamed_normals_ = false;
   bool streamed_tangents_ = false;
+  int last_run_threads_ = 1;
   std::vector<Affine3f> globals_;
   std::vector<Affine3f> skin_;
   std::vector<float> driver_values_;  // per driver (the FK entries' workspace)

@@ -3,6 +3,10 @@
 
 #include <vector>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 #include "runtime/rig_math.h"
 
 namespace skinffd::runtime {
@@ -23,7 +27,9 @@ void ComputeCorrectiveDeltas(const Rig& rig, uint32_t driver, uint32_t basis, st
   const bool want_gradient = want_normals || want_tangents;
   const uint32_t nx = ControlPointsAlong(lattice, 0), ny = ControlPointsAlong(lattice, 1);
 
-#pragma omp parallel for schedule(static)
+  // Load time, once per basis function. Inside an engine's OpenMP region it
+  // stays on the calling thread, as Run does (Evaluator::RegionThreads).
+#pragma omp parallel for schedule(static) if (omp_get_level() == 0)
   for (int64_t v = 0; v < int64_t(rig.vertex_count); ++v) {
     const double p[3] = {rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]};
     double d[3] = {0, 0, 0}, g[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};

@@ -840,6 +840,53 @@ TEST(Deformer, ThreadCountDoesNotChangeResults) {
   EXPECT_EQ(results[0], results[1]);
 }
 
+#ifdef _OPENMP
+// The documented thread rule of Run: max_threads = 0 is OpenMP's default team
+// outside any OpenMP region and the calling thread alone inside one, even
+// where nesting is allowed (a nested team per call starts and joins OS
+// threads every frame); a count nests deliberately where OpenMP allows it.
+TEST(Deformer, DefaultThreadsInsideAnOpenMpRegionAreTheCallersAlone) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 20000;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 7, &euler, &translations);
+  auto threads_of_run = [&](int max_threads) {
+    Evaluator evaluator(*deformer, EvaluatorOptions{max_threads, 0});
+    std::vector<float> pos(3 * size_t(rig.vertex_count));
+    evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, {}, 3});
+    return evaluator.last_run_threads();
+  };
+  const int saved_levels = omp_get_max_active_levels(), saved_threads = omp_get_max_threads();
+  omp_set_num_threads(2);
+  EXPECT_EQ(threads_of_run(0), 2);
+  omp_set_max_active_levels(2);
+  int inside_default = -1, inside_two = -1;
+#pragma omp parallel num_threads(2)
+  {
+#pragma omp single
+    {
+      inside_default = threads_of_run(0);
+      inside_two = threads_of_run(2);
+    }
+  }
+  omp_set_max_active_levels(1);
+  int inside_unnestable = -1;
+#pragma omp parallel num_threads(2)
+  {
+#pragma omp single
+    inside_unnestable = threads_of_run(2);
+  }
+  omp_set_max_active_levels(saved_levels);
+  omp_set_num_threads(saved_threads);
+  EXPECT_EQ(inside_default, 1);
+  EXPECT_EQ(inside_two, 2);
+  EXPECT_EQ(inside_unnestable, 1);
+}
+#endif
+
 // Forward kinematics from Euler angles (its own vectorised sin/cos) against
 // the double reference's elementary rotations, over angles of every size:
 // small, many turns, just inside and beyond the range its argument

@@ -85,8 +85,10 @@ SKINFFD_API int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t jo
 SKINFFD_API uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver);
 
 /* One character instance's workspace. `max_threads`: OpenMP threads for the
- * vertex loop (0: OpenMP's default; small meshes run on the calling thread).
- * The rig must outlive the evaluator. */
+ * vertex loop (0: OpenMP's default, or the calling thread alone when called
+ * inside an OpenMP region; small meshes run on the calling thread). An engine
+ * calling from its own job threads passes 1: OpenMP keeps a team of every
+ * core per calling thread. The rig must outlive the evaluator. */
 typedef struct skinffd_evaluator skinffd_evaluator;
 
 SKINFFD_API skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator);
