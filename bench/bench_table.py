@@ -8,7 +8,9 @@ the same run ("x AoS": AosReference, the field's standard layout written as
 ozz-animation's SkinningJob is, AVX2+FMA, one thread, positions + normals),
 B/vertex. Both references run in the same binary on the same machine, so no
 ratio mixes machines. For V >= 1M: "x36GB" is the fraction of the
-issue's machine's 36 GB/s, and "x mem" the bytes per second moved as a
+issue's machine's 36 GB/s, and "x mem" the data bytes per second moved (the
+"data B/vertex" counter: reads and writes, without the outputs'
+write-allocate reads, which Memory/copy's streaming stores do not make) as a
 fraction of Memory/copy's, a one-thread streaming copy on this machine (above
 1 with 2 threads, or where the data sits in cache). "x base": on rows with
 correctives (Character, FittedRig), the time per frame over the same rig's
@@ -59,7 +61,7 @@ def main(path):
         dram = f"{b['DRAM']:6.2f}" if big else f"{'':6}"
         own = f"{'':6}"
         if big and copy_bw:
-            own = f"{vps * b['B/vertex'] / copy_bw:6.2f}"
+            own = f"{vps * b.get('data B/vertex', b['B/vertex']) / copy_bw:6.2f}"
         # Time over the row's base in the same group, level and threads:
         # with correctives, LBS alone (drivers:0); with tangents, positions
         # + normals (tangents:0).

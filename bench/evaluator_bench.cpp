@@ -15,7 +15,8 @@
 //                         the field's standard layout, written as ozz's
 //                         SkinningJob is: AoS float3 in and out, u16 joints,
 //                         K - 1 float weights (the last implied), 4x4 matrices
-//                         blended per vertex in 4-wide SIMD (SSE with FMA)
+//                         blended per vertex in 4-wide SIMD (AVX2 + FMA),
+//                         unrolled per influence count up to 4 as ozz's is
 //        Crowd/instances:500/V:5000/K:4/threads:<n>/<level>
 //                         CrowdEvaluator over 500 instances of one 5,000-vertex
 //                         rig, beside Single/V:2500000/..., one Evaluator over
@@ -105,9 +106,13 @@ Fixture& GetFixture(uint32_t vertices, uint32_t influences, uint32_t drivers, ui
   return *slot;
 }
 
-void SetCounters(benchmark::State& state, double vertices, double bytes_per_vertex) {
+// `write_allocate_bytes`: the part of bytes_per_vertex that is the outputs'
+// write-allocate reads; "data B/vertex" leaves it out, as Memory/copy (whose
+// stores stream) counts none.
+void SetCounters(benchmark::State& state, double vertices, double bytes_per_vertex, double write_allocate_bytes) {
   state.counters["vertices/s"] = benchmark::Counter(vertices, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["B/vertex"] = bytes_per_vertex;
+  state.counters["data B/vertex"] = bytes_per_vertex - write_allocate_bytes;
   state.counters["DRAM"] =
       benchmark::Counter(vertices * bytes_per_vertex / kDramBytesPerSecond, benchmark::Counter::kIsIterationInvariantRate);
 }
@@ -139,7 +144,8 @@ void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, c
   const double written = 24 + tangents, write_allocate = (evaluator.streamed_positions() ? 0 : 12) +
                                                          (evaluator.streamed_normals() ? 0 : 12) +
                                                          (evaluator.streamed_tangents() ? 0 : tangents);
-  SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate);
+  SetCounters(state, deformer.vertex_count(), deformer.kernel_bytes_per_vertex() + written + write_allocate,
+              write_allocate);
 }
 
 void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, const runtime::EvaluatorOptions& options,
@@ -390,47 +396,73 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
     benchmark::ClobberMemory();
   }
   // Reads: positions, normals, u16 joints, float weights; writes + write-allocate.
-  SetCounters(state, V, 24.0 + 6.0 * K + 48.0);
+  SetCounters(state, V, 24.0 + 6.0 * K + 48.0, 24.0);
 }
 
 #if defined(__x86_64__)
+// Stores a register's first three floats, as ozz's Store3PtrU does (no
+// round trip through the stack).
+__attribute__((target("avx2,fma"))) inline void Store3(__m128 v, float* out) {
+  _mm_storel_pi(reinterpret_cast<__m64*>(out), v);
+  _mm_store_ss(out + 2, _mm_movehl_ps(v, v));
+}
+
 // The AoS reference's vertex loop, compiled for AVX2 + FMA as the issue's
 // ozz build was (-mavx2 -mfma), still 4-wide: ozz's math is SSE-shaped.
 // Per vertex: the K joints' 4x4 column-major matrices blended column by
 // column (the last weight is 1 minus the others, as ozz stores K - 1), then
 // the point (c0 x + c1 y + c2 z + c3) and the normal (c0 x + c1 y + c2 z).
-__attribute__((target("avx2,fma"))) void AosSkin(uint32_t V, uint32_t K, const float* positions, const float* normals,
-                                                 const uint16_t* joints, const float* weights, const float* matrices,
-                                                 float* out_positions, float* out_normals) {
+// kK > 0: one loop per influence count with the influences unrolled, as
+// ozz writes its jobs for 1 to 4; kK = 0: the general loop over `K`, as
+// ozz's job for more.
+template <uint32_t kK>
+__attribute__((target("avx2,fma"))) void AosSkinLoop(uint32_t V, uint32_t K, const float* positions,
+                                                     const float* normals, const uint16_t* joints,
+                                                     const float* weights, const float* matrices, float* out_positions,
+                                                     float* out_normals) {
+  if constexpr (kK > 0) K = kK;
   for (uint32_t v = 0; v < V; ++v) {
     const uint16_t* j = joints + size_t(v) * K;
     const float* w = weights + size_t(v) * (K - 1);
-    __m128 c[4];
-    __m128 rest = _mm_set1_ps(1.0f);
-    for (int col = 0; col < 4; ++col) c[col] = _mm_setzero_ps();
-    for (uint32_t k = 0; k < K; ++k) {
-      __m128 wk;
-      if (k + 1 < K) {
-        wk = _mm_set1_ps(w[k]);
-        rest = _mm_sub_ps(rest, wk);
-      } else {
-        wk = rest;
-      }
-      const float* m = matrices + 16 * size_t(j[k]);
-      for (int col = 0; col < 4; ++col) c[col] = _mm_fmadd_ps(wk, _mm_load_ps(m + 4 * col), c[col]);
+    const float* m = matrices + 16 * size_t(j[0]);
+    __m128 wk = _mm_set1_ps(w[0]);
+    __m128 rest = _mm_sub_ps(_mm_set1_ps(1.0f), wk);
+    __m128 c0 = _mm_mul_ps(wk, _mm_load_ps(m)), c1 = _mm_mul_ps(wk, _mm_load_ps(m + 4));
+    __m128 c2 = _mm_mul_ps(wk, _mm_load_ps(m + 8)), c3 = _mm_mul_ps(wk, _mm_load_ps(m + 12));
+#pragma GCC unroll 4
+    for (uint32_t k = 1; k + 1 < K; ++k) {
+      wk = _mm_set1_ps(w[k]);
+      rest = _mm_sub_ps(rest, wk);
+      m = matrices + 16 * size_t(j[k]);
+      c0 = _mm_fmadd_ps(wk, _mm_load_ps(m), c0);
+      c1 = _mm_fmadd_ps(wk, _mm_load_ps(m + 4), c1);
+      c2 = _mm_fmadd_ps(wk, _mm_load_ps(m + 8), c2);
+      c3 = _mm_fmadd_ps(wk, _mm_load_ps(m + 12), c3);
     }
+    m = matrices + 16 * size_t(j[K - 1]);
+    c0 = _mm_fmadd_ps(rest, _mm_load_ps(m), c0);
+    c1 = _mm_fmadd_ps(rest, _mm_load_ps(m + 4), c1);
+    c2 = _mm_fmadd_ps(rest, _mm_load_ps(m + 8), c2);
+    c3 = _mm_fmadd_ps(rest, _mm_load_ps(m + 12), c3);
     const float* p = positions + 3 * size_t(v);
     const float* n = normals + 3 * size_t(v);
-    const __m128 op = _mm_fmadd_ps(c[0], _mm_set1_ps(p[0]),
-                                   _mm_fmadd_ps(c[1], _mm_set1_ps(p[1]), _mm_fmadd_ps(c[2], _mm_set1_ps(p[2]), c[3])));
-    const __m128 on = _mm_fmadd_ps(c[0], _mm_set1_ps(n[0]),
-                                   _mm_mul_ps(c[1], _mm_set1_ps(n[1])));
-    const __m128 on2 = _mm_fmadd_ps(c[2], _mm_set1_ps(n[2]), on);
-    alignas(16) float tp[4], tn[4];
-    _mm_store_ps(tp, op);
-    _mm_store_ps(tn, on2);
-    std::copy(tp, tp + 3, out_positions + 3 * size_t(v));
-    std::copy(tn, tn + 3, out_normals + 3 * size_t(v));
+    const __m128 op = _mm_fmadd_ps(c0, _mm_set1_ps(p[0]),
+                                   _mm_fmadd_ps(c1, _mm_set1_ps(p[1]), _mm_fmadd_ps(c2, _mm_set1_ps(p[2]), c3)));
+    const __m128 on = _mm_fmadd_ps(c0, _mm_set1_ps(n[0]),
+                                   _mm_fmadd_ps(c1, _mm_set1_ps(n[1]), _mm_mul_ps(c2, _mm_set1_ps(n[2]))));
+    Store3(op, out_positions + 3 * size_t(v));
+    Store3(on, out_normals + 3 * size_t(v));
+  }
+}
+
+// K >= 2 (K = 1 needs no blend, and the bench has no K = 1 AoS row).
+void AosSkin(uint32_t V, uint32_t K, const float* positions, const float* normals, const uint16_t* joints,
+             const float* weights, const float* matrices, float* out_positions, float* out_normals) {
+  switch (K) {
+    case 2: return AosSkinLoop<2>(V, K, positions, normals, joints, weights, matrices, out_positions, out_normals);
+    case 3: return AosSkinLoop<3>(V, K, positions, normals, joints, weights, matrices, out_positions, out_normals);
+    case 4: return AosSkinLoop<4>(V, K, positions, normals, joints, weights, matrices, out_positions, out_normals);
+    default: return AosSkinLoop<0>(V, K, positions, normals, joints, weights, matrices, out_positions, out_normals);
   }
 }
 
@@ -464,13 +496,23 @@ void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influe
   // compared with (float tolerance; it uses float weights, not unorm16).
   AosSkin(V, K, f.rig.rest_positions.data(), f.rig.rest_normals.data(), joints.data(), weights.data(), matrices.data(),
           f.positions.data(), f.normals.data());
-  std::vector<float> want(f.positions.size());
-  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{want, 3, {}, 3});
+  // Normals by direction: the Evaluator normalises them, ozz's job does not.
+  std::vector<float> want(f.positions.size()), want_normals(f.normals.size());
+  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{want, 3, want_normals, 3});
   for (size_t i = 0; i < want.size(); ++i)
     if (std::abs(want[i] - f.positions[i]) > 1e-3f * (1 + std::abs(want[i]))) {
-      state.SkipWithError("the AoS reference disagrees with the Evaluator");
+      state.SkipWithError("the AoS reference's positions disagree with the Evaluator");
       return;
     }
+  for (size_t i = 0; i < want.size(); i += 3) {
+    const float* n = &f.normals[i];
+    const float length = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (int c = 0; c < 3; ++c)
+      if (!(std::abs(n[c] / length - want_normals[i + c]) <= 1e-3f)) {
+        state.SkipWithError("the AoS reference's normals disagree with the Evaluator");
+        return;
+      }
+  }
   for (auto _ : state) {
     AosSkin(V, K, f.rig.rest_positions.data(), f.rig.rest_normals.data(), joints.data(), weights.data(),
             matrices.data(), f.positions.data(), f.normals.data());
@@ -479,7 +521,7 @@ void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influe
   }
   // Reads: float3 position and normal, u16 joints, K - 1 float weights;
   // writes + write-allocate of both outputs.
-  SetCounters(state, V, 24.0 + 2.0 * K + 4.0 * (K - 1) + 48.0);
+  SetCounters(state, V, 24.0 + 2.0 * K + 4.0 * (K - 1) + 48.0, 24.0);
 }
 #endif
 
@@ -548,8 +590,11 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
     benchmark::DoNotOptimize(f.outputs.data());
     benchmark::ClobberMemory();
   }
-  SetCounters(state, double(crowd.vertex_count()),
-              f.deformer->kernel_bytes_per_vertex() + (tangents ? 40 : 24) * (crowd.streamed_positions() ? 1 : 2));
+  // All instances share one rig, so its rest data is read from cache after
+  // the first; the counters still count it per vertex, as for one mesh.
+  const double written = tangents ? 40 : 24, write_allocate = crowd.streamed_positions() ? 0 : written;
+  SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + written + write_allocate,
+              write_allocate);
 }
 
 // Forward kinematics of an Euler pose, J joints: the runtime's
@@ -839,8 +884,9 @@ void RegisterAll() {
                                      [=](benchmark::State& s) { RunFittedRig(s, *f, variant, L); })
             ->UseRealTime();
   }
-  // 16k stays in L2 (the kernel's compute bound); 12M exceeds this VM's
-  // 480 MiB last-level cache (the DRAM-bound case; 1M does not).
+  // 16k stays in L2 (the kernel's compute bound); 12M (about 900 MB) exceeds
+  // the last-level cache of the guests measured (480 and 508 MiB), the
+  // DRAM-bound case; 1M (about 80 MB) does not.
   for (uint32_t V : {2440u, 16384u, 100000u, 1000000u, 12000000u}) {
     const bool full = V == 2440 || V == 100000 || V == 1000000;  // the sizes: the whole matrix
     const std::string v = "/V:" + std::to_string(V);

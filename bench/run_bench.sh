@@ -1,8 +1,9 @@
 #!/bin/sh
 # SPDX-License-Identifier: MIT
-# Runs the evaluator benchmark with repetitions and prints a table of medians
-# with ratios to the plain scalar reference loop and to the ozz-style AoS
-# reference (AosReference), both in the same run. Assumes ./build is configured and built
+# Runs the evaluator benchmark with repetitions, randomly interleaved (so a
+# ratio's two rows share the machine's slow and fast moments), and prints a
+# table of medians with ratios to the plain scalar reference loop and to the
+# ozz-style AoS reference (AosReference), both in the same run. Assumes ./build is configured and built
 # (cmake --build build --target skinffd_bench).
 #   bench/run_bench.sh [REPETITIONS] [extra benchmark args, e.g. --benchmark_filter=V:100000]
 # MIN_TIME (seconds per repetition, default 0.1) trades time for noise; the
@@ -33,6 +34,7 @@ if [ -z "${SKINFFD_BENCH_RIG:-}" ] && [ -x build/fitter/cli/skinffd ] && [ -x bu
 fi
 ./build/bench/skinffd_bench \
   --benchmark_min_time="${MIN_TIME:-0.1}" --benchmark_repetitions="$reps" \
+  --benchmark_enable_random_interleaving=true \
   --benchmark_report_aggregates_only=true \
   --benchmark_out="$json" --benchmark_out_format=json "$@" >/dev/null
 python3 bench/bench_table.py "$json"

@@ -3,12 +3,16 @@
 // (influences) and candidate count, on noise-free LBS examples of a
 // cesium_man-sized problem (3,273 vertices, 19 joints, 16 examples, true
 // weights with up to 4 influences). Reference in the same run: the solve
-// with every joint a candidate (the cardinality-free QP over all J).
+// with every joint a candidate (the cardinality-free QP over all J). One
+// thread: the solver's OpenMP loop over vertices is pinned to 1.
 #include <cmath>
 #include <random>
 #include <vector>
 
 #include <benchmark/benchmark.h>
+#if defined(_OPENMP)
+#include <omp.h>
+#endif
 
 #include "fitter/weight_solver.h"
 #include "runtime/rig_math.h"
@@ -81,6 +85,9 @@ void BM_WeightSolve(benchmark::State& state) {
   options.max_influences = uint32_t(state.range(0));
   options.candidates = uint32_t(state.range(1));
   fitter::WeightSolution solution;
+#if defined(_OPENMP)
+  omp_set_num_threads(1);
+#endif
   for (auto _ : state) {
     if (!fitter::WeightSolver(options).Solve(p.view(), &solution).ok()) state.SkipWithError("solve failed");
     benchmark::DoNotOptimize(solution.weights.data());
