@@ -590,7 +590,12 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
   const std::string free_note = std::to_string(stage->problem.free_coefficients().size()) + " coefficients, " +
                                 ConfigText(selection.selection.chosen);
   if (options.solver == FfdSolverKind::kGolden || options.compare) {
-    say("FFD golden-section search: " + free_note + ", each alone then " + std::to_string(options.sweeps) + " sweeps");
+    // The search has no smoothness term, whatever the exact solve beside it
+    // (--compare) was chosen with.
+    FfdCandidate searched = selection.selection.chosen;
+    searched.smoothness = 0;
+    say("FFD golden-section search: " + std::to_string(stage->problem.free_coefficients().size()) + " coefficients, " +
+        ConfigText(searched) + ", each alone then " + std::to_string(options.sweeps) + " sweeps");
     const std::vector<GoldenStage> golden = stage->problem.SolveGolden(options.sweeps);
     // Sweeps continue from the previous one: a sweep's time is its own searches.
     for (size_t s = 0; s < golden.size(); ++s) {

@@ -1855,6 +1855,11 @@ TEST_F(Hostile, FitSaysWhichGivenOptionsHaveNoEffect) {
        {"--sweeps has no effect: it counts golden-section sweeps", "--folds has no effect: validation is by interpolated",
         "--fold-targets", "--ffd-key-smoothness has no effect: a linear model has no table keys"}},
       {" --ffd-solver none --lattice 2x2x2", {"--lattice has no effect: no FFD is fitted (--ffd-solver none)"}},
+      // Not an option without effect, but a golden search whose model and
+      // basis were chosen by exact solves: said, naming them.
+      {" --lattice 1x1x1 --ffd-solver golden --refine 0",
+       {"--ffd-solver golden searches the configuration that exact solves choose for --ffd-model, --lattice-basis "
+        "(auto)"}},
   };
   for (const Case& c : cases) {
     const CliRun run = RunCli("--force fit " + set + " -o " + rig + c.options);

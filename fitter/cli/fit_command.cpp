@@ -146,9 +146,18 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
     note("--fold-targets", "validation is by " + args.validation + " poses, not folds");
   if (args.solver == "exact" && !args.compare) note("--sweeps", "it counts golden-section sweeps (--ffd-solver golden)");
   if (args.model == "linear") note("--ffd-key-smoothness", "a linear model has no table keys");
-  if (golden_only && args.lattice == "auto")
-    out.push_back("--ffd-solver golden on the lattice the exact solve chooses (thousands of coefficients, searched one "
-                  "at a time); the paper's experiment is --lattice 1x3x1 --ffd-model linear --lattice-basis bernstein");
+  if (golden_only) {
+    // Whatever is left on auto is chosen by exact solves of held-out error,
+    // not by the paper's method: say which.
+    std::string chosen;
+    for (const auto& [name, value] : {std::pair{"--lattice", &args.lattice}, std::pair{"--ffd-model", &args.model},
+                                      std::pair{"--lattice-basis", &args.basis}})
+      if (*value == "auto") chosen += std::string(chosen.empty() ? "" : ", ") + name;
+    if (!chosen.empty())
+      out.push_back("--ffd-solver golden searches the configuration that exact solves choose for " + chosen +
+                    " (auto), searched one coefficient at a time; the paper's experiment as this project reproduces "
+                    "it is --lattice 1x1x1 --ffd-axes xz --ffd-model linear --lattice-basis bernstein");
+  }
   if (golden_only) {
     note("--ffd-smoothness", "the golden-section search has no smoothness term");
   }
@@ -286,7 +295,8 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--lattice", fit->lattice, "Lattice divisions LxMxN, or auto (by held-out error)")
       ->check(ParsedBy([](const std::string& t) { std::array<uint32_t, 3> d{}; return ParseLattice(t, &d); }, "LxMxN"))
       ->capture_default_str();
-  fit_cmd->add_option("--lattice-basis", fit->basis, "Lattice basis: bernstein (the paper's), bspline, or auto")
+  fit_cmd->add_option("--lattice-basis", fit->basis, "Lattice basis: bernstein (Sederberg-Parry, our reading of the paper's cage), "
+                      "bspline, or auto")
       ->check(CLI::IsMember({"auto", "bernstein", "bspline"}))->capture_default_str();
   fit_cmd->add_option("--ffd-model", fit->model, "Coefficient model: linear (the paper's), table, or auto")
       ->check(CLI::IsMember({"auto", "linear", "table"}))->capture_default_str();
