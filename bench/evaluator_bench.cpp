@@ -133,7 +133,7 @@ void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, c
     if (!evaluator.Validate(pose, out).ok()) std::abort();
   size_t frame = 0;
   for (auto _ : state) {
-    evaluator.Run(poses[frame], out);
+    if (!evaluator.Run(poses[frame], out).ok()) std::abort();  // Run validates first, as an engine pays
     frame = frame + 1 == poses.size() ? 0 : frame + 1;
     benchmark::DoNotOptimize(out.positions.data());
     benchmark::ClobberMemory();
@@ -375,7 +375,8 @@ void RunReference(benchmark::State& state, uint32_t vertices, uint32_t influence
   std::vector<uint16_t> joints(f.rig.weights.size());
   for (size_t i = 0; i < joints.size(); ++i) joints[i] = uint16_t(f.rig.joint(i));
   runtime::Evaluator evaluator(*f.deformer);
-  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3});
+  if (!evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3}).ok())
+    std::abort();
   const auto skin = evaluator.skin_matrices();
   for (auto _ : state) {
     for (uint32_t v = 0; v < V; ++v) {
@@ -484,7 +485,8 @@ void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influe
       if (k + 1 < K) weights[size_t(v) * (K - 1) + k] = f.rig.weights[size_t(v) * K + k] / 65535.0f;
     }
   runtime::Evaluator evaluator(*f.deformer);
-  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3});
+  if (!evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{f.positions, 3, {}, 3}).ok())
+    std::abort();
   AlignedFloats matrices(16 * size_t(f.rig.parents.size()), 0.0f);  // column-major 4x4, as ozz's Float4x4
   for (size_t j = 0; j < f.rig.parents.size(); ++j) {
     const auto& m = evaluator.skin_matrices()[j].m;
@@ -498,7 +500,8 @@ void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influe
           f.positions.data(), f.normals.data());
   // Normals by direction: the Evaluator normalises them, ozz's job does not.
   std::vector<float> want(f.positions.size()), want_normals(f.normals.size());
-  evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{want, 3, want_normals, 3});
+  if (!evaluator.Run(runtime::EulerPose{f.euler, f.translations}, runtime::MeshOutput{want, 3, want_normals, 3}).ok())
+    std::abort();
   for (size_t i = 0; i < want.size(); ++i)
     if (std::abs(want[i] - f.positions[i]) > 1e-3f * (1 + std::abs(want[i]))) {
       state.SkipWithError("the AoS reference's positions disagree with the Evaluator");
@@ -586,7 +589,7 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
   }
   if (!crowd.Validate(f.poses, f.outputs).ok()) std::abort();
   for (auto _ : state) {
-    crowd.Run(f.poses, f.outputs);
+    if (!crowd.Run(f.poses, f.outputs).ok()) std::abort();
     benchmark::DoNotOptimize(f.outputs.data());
     benchmark::ClobberMemory();
   }

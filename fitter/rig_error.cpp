@@ -28,8 +28,7 @@ Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<form
     ToRuntimePose(example.pose, &euler, &translations);
     const runtime::EulerPose pose{euler, translations};
     const runtime::MeshOutput output{out, 3, out_normals, 3};
-    SKINFFD_RETURN_IF_ERROR(evaluator.Validate(pose, output).WithContext("example " + example.name));
-    evaluator.Run(pose, output);
+    SKINFFD_RETURN_IF_ERROR(evaluator.Run(pose, output).WithContext("example " + example.name));
     double sum = 0;
     for (size_t i = 0; i < out.size(); ++i) {
       const double d = double(out[i]) - example.positions[i];

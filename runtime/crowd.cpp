@@ -96,14 +96,20 @@ Status CrowdEvaluator::Validate(std::span<const QuaternionPose> poses, std::span
 Status CrowdEvaluator::Validate(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs) const {
   return ValidateAll(poses, outputs);
 }
-void CrowdEvaluator::Run(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs) {
+Status CrowdEvaluator::Run(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs) {
+  SKINFFD_RETURN_IF_ERROR(ValidateAll(poses, outputs));
   RunAll(poses, outputs);
+  return Status::Ok();
 }
-void CrowdEvaluator::Run(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs) {
+Status CrowdEvaluator::Run(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs) {
+  SKINFFD_RETURN_IF_ERROR(ValidateAll(poses, outputs));
   RunAll(poses, outputs);
+  return Status::Ok();
 }
-void CrowdEvaluator::Run(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs) {
+Status CrowdEvaluator::Run(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs) {
+  SKINFFD_RETURN_IF_ERROR(ValidateAll(poses, outputs));
   RunAll(poses, outputs);
+  return Status::Ok();
 }
 
 }  // namespace skinffd::runtime

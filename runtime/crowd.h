@@ -69,10 +69,11 @@ class CrowdEvaluator {
   Status Validate(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs) const;
   Status Validate(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs) const;
 
-  // Evaluate every instance; poses and outputs must have passed Validate().
-  void Run(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs);
-  void Run(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs);
-  void Run(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs);
+  // Validate(), then evaluate every instance; if any instance is refused,
+  // its error is returned and no instance is evaluated.
+  Status Run(std::span<const EulerPose> poses, std::span<const MeshOutput> outputs);
+  Status Run(std::span<const QuaternionPose> poses, std::span<const MeshOutput> outputs);
+  Status Run(std::span<const SkinnedPose> poses, std::span<const MeshOutput> outputs);
 
  private:
   struct Chunk {

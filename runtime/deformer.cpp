@@ -485,14 +485,18 @@ void Evaluator::Pose(const SkinnedPose& pose) {
   SetActivations(driver_values_);
 }
 
-void Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
+Status Evaluator::Run(const EulerPose& pose, const MeshOutput& out) {
+  SKINFFD_RETURN_IF_ERROR(Validate(pose, out));
   Pose(pose);
   Deform(out);
+  return Status::Ok();
 }
 
-void Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
+Status Evaluator::Run(const QuaternionPose& pose, const MeshOutput& out) {
+  SKINFFD_RETURN_IF_ERROR(Validate(pose, out));
   Pose(pose);
   Deform(out);
+  return Status::Ok();
 }
 
 Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const {
@@ -512,9 +516,11 @@ Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const
   return ValidateOutput(out);
 }
 
-void Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
+Status Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
+  SKINFFD_RETURN_IF_ERROR(Validate(pose, out));
   Pose(pose);
   Deform(out);
+  return Status::Ok();
 }
 
 void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations, std::span<float> values) {

@@ -13,8 +13,9 @@
 //   move one of them (runtime/kernel.h), so a driver costs nothing where it
 //   is zero, and a table driver reads only its two active keys.
 // - Evaluator: one per character instance; owns the joint-matrix workspace
-//   (allocated at construction, never per frame). Validate() checks the spans,
-//   Run() evaluates without checks, exceptions or allocation.
+//   (allocated at construction, never per frame). Validate() checks the pose
+//   and spans; Run() checks them the same way and evaluates, without
+//   exceptions or allocation.
 //
 // Per vertex v, with the activations a_f of the drivers' basis functions
 // (runtime/rig.h: the angle itself for a linear driver; at most two hat
@@ -265,11 +266,13 @@ class Evaluator {
   Status Validate(const QuaternionPose& pose, const MeshOutput& out) const;
   Status Validate(const SkinnedPose& pose, const MeshOutput& out) const;
 
-  // Evaluate; the pose and output must have passed Validate().
-  void Run(const EulerPose& pose, const MeshOutput& out);
-  void Run(const QuaternionPose& pose, const MeshOutput& out);
+  // Validate(), then evaluate: a pose or output Validate() refuses is
+  // returned as its error, and nothing is written (as ozz's jobs do; the
+  // check costs O(joints + drivers), about 25 ns on a 3-joint rig).
+  Status Run(const EulerPose& pose, const MeshOutput& out);
+  Status Run(const QuaternionPose& pose, const MeshOutput& out);
   // The engine's entry: no forward kinematics, the matrices are used as given.
-  void Run(const SkinnedPose& pose, const MeshOutput& out);
+  Status Run(const SkinnedPose& pose, const MeshOutput& out);
 
   // The skin matrices of the last Run (J entries).
   std::span<const Affine3f> skin_matrices() const { return skin_; }

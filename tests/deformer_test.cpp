@@ -204,7 +204,7 @@ void ExpectMatchesReference(const testing::SyntheticRigOptions& options, PoseEnt
       if (entry == PoseEntry::kEuler) {
         const EulerPose pose{euler, translations};
         ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-        evaluator.Run(pose, out);
+        ASSERT_TRUE(evaluator.Run(pose, out).ok());
       } else {
         const std::vector<Mat4> skin = reference.SkinMatrices(euler, translations);
         std::vector<Affine3f> matrices(skin.size());
@@ -215,7 +215,7 @@ void ExpectMatchesReference(const testing::SyntheticRigOptions& options, PoseEnt
         for (const Driver& d : rig.drivers) values.push_back(euler[3 * d.joint + d.axis]);
         const SkinnedPose pose{matrices, values};
         ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-        evaluator.Run(pose, out);
+        ASSERT_TRUE(evaluator.Run(pose, out).ok());
       }
       std::vector<double> ref_pos, ref_nrm;
       reference.Evaluate(euler, translations, &ref_pos, &ref_nrm);
@@ -280,7 +280,7 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
       CrowdEvaluator crowd(instances, options);
       EXPECT_EQ(crowd.vertex_count(), 6u * 700 + 3u * 333);
       ASSERT_TRUE(crowd.Validate(poses, outputs).ok());
-      crowd.Run(poses, outputs);
+      ASSERT_TRUE(crowd.Run(poses, outputs).ok());
       for (int i = 0; i < kInstances; ++i) {
         std::vector<double> ref_pos, ref_nrm;
         Reference{rigs[rig_of[i]]}.Evaluate(euler[i], translations[i], &ref_pos, &ref_nrm);
@@ -288,7 +288,7 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
         single.simd_level = level;
         Evaluator evaluator(*instances[i], single);
         std::vector<float> p(pos[i].size()), n(pos[i].size());
-        evaluator.Run(poses[i], MeshOutput{p, 3, n, 3});
+        ASSERT_TRUE(evaluator.Run(poses[i], MeshOutput{p, 3, n, 3}).ok());
         for (size_t k = 0; k < p.size(); ++k) {
           ASSERT_NEAR(pos[i][k], ref_pos[k], 1e-4 * (1 + std::abs(ref_pos[k]))) << "instance " << i << " position " << k;
           ASSERT_NEAR(nrm[i][k], ref_nrm[k], 2e-3) << "instance " << i << " normal " << k;
@@ -347,14 +347,14 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
         std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V, 7.0f);
         const MeshOutput packed{pos, 3, nrm, 3, tan, 4};
         ASSERT_TRUE(evaluator.Validate(pose, packed).ok());
-        evaluator.Run(pose, packed);
+        ASSERT_TRUE(evaluator.Run(pose, packed).ok());
         for (size_t v = 0; v < V; ++v) {
           for (int c = 0; c < 3; ++c) ASSERT_NEAR(tan[4 * v + c], ref_tan[4 * v + c], 2e-3) << "tangent " << v;
           ASSERT_EQ(tan[4 * v + 3], float(ref_tan[4 * v + 3])) << "handedness " << v;
         }
         // Without tangents: the same positions and normals, bit for bit.
         std::vector<float> pos2(3 * V), nrm2(3 * V);
-        evaluator.Run(pose, MeshOutput{pos2, 3, nrm2, 3});
+        ASSERT_TRUE(evaluator.Run(pose, MeshOutput{pos2, 3, nrm2, 3}).ok());
         ASSERT_EQ(pos, pos2);
         ASSERT_EQ(nrm, nrm2);
         // Streaming stores (64-byte aligned packed outputs): the same bits.
@@ -363,7 +363,7 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
           streamed.streaming_stores = StreamingStores::kAlways;
           Evaluator streaming(*deformer, streamed);
           std::vector<float, kernel::AlignedAllocator<float>> sp(3 * V), sn(3 * V), st(4 * V);
-          streaming.Run(pose, MeshOutput{sp, 3, sn, 3, st, 4});
+          ASSERT_TRUE(streaming.Run(pose, MeshOutput{sp, 3, sn, 3, st, 4}).ok());
           ASSERT_EQ(streaming.streamed_positions(), level != SimdLevel::kScalar);  // both SIMD levels stream
           ASSERT_EQ(std::vector<float>(st.begin(), st.end()), tan);
           ASSERT_EQ(std::vector<float>(sn.begin(), sn.end()), nrm);
@@ -373,7 +373,7 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
         std::vector<float> vb(12 * V, 9.0f);
         const MeshOutput interleaved{std::span(vb), 12, std::span(vb).subspan(3), 12, std::span(vb).subspan(6), 12};
         ASSERT_TRUE(evaluator.Validate(pose, interleaved).ok());
-        evaluator.Run(pose, interleaved);
+        ASSERT_TRUE(evaluator.Run(pose, interleaved).ok());
         for (size_t v = 0; v < V; ++v) {
           for (int c = 0; c < 4; ++c) ASSERT_EQ(vb[12 * v + 6 + c], tan[4 * v + c]) << "interleaved " << v;
           for (int c = 0; c < 3; ++c) ASSERT_EQ(vb[12 * v + c], pos[3 * v + c]);
@@ -409,7 +409,7 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
     options.simd_level = level;
     Evaluator evaluator(*deformer, options);
     std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V);
-    evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3, tan, 4});
+    ASSERT_TRUE(evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3, tan, 4}).ok());
     for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10})
     for (size_t guard : {0, 4}) {  // a stream of its own (whole-line stores), or 4 guard bytes after each
       SCOPED_TRACE(std::string(SimdLevelName(level)) + (encoding == DirectionEncoding::kSnorm16 ? " snorm16" : " 10:10:10:2") +
@@ -422,7 +422,7 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
       out.packed_normals = {packed_n, stride, encoding};
       out.packed_tangents = {packed_t, stride, encoding};
       ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-      evaluator.Run(pose, out);
+      ASSERT_TRUE(evaluator.Run(pose, out).ok());
       ASSERT_EQ(pos2, pos);
       for (size_t v = 0; v < V; ++v) {
         for (const bool is_tangent : {false, true}) {
@@ -509,7 +509,7 @@ TEST(Deformer, NormalsAreUnitAtEveryLevel) {
       std::vector<float> euler, translations;
       testing::MakeRandomPose(rig, seed, &euler, &translations);
       std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
-      evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3});
+      ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3}).ok());
       for (uint32_t v = 0; v < rig.vertex_count; ++v) {
         const double x = nrm[3 * v], y = nrm[3 * v + 1], z = nrm[3 * v + 2];
         worst = std::max(worst, std::abs(std::sqrt(x * x + y * y + z * z) - 1));
@@ -586,7 +586,7 @@ TEST(Deformer, NormalQuantisationErrorIsBounded) {
     options.simd_level = level;
     Evaluator evaluator(*deformer, options);
     std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
-    evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3});
+    ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3}).ok());
     std::vector<double> ref_pos, ref_nrm;
     Reference{rig}.Evaluate(euler, translations, &ref_pos, &ref_nrm);
     double worst = 0;
@@ -709,9 +709,9 @@ void ExpectLocalDriversMatchReference(const testing::TestRig& rig, std::vector<f
     // A frame of another pose first (every angle 0.3): nothing of it may
     // leak into the next.
     const std::vector<float> previous(euler.size(), 0.3f);
-    evaluator.Run(EulerPose{previous, translations}, MeshOutput{pos, 3, nrm, 3});
-    evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3});
-    plain.Run(pose, MeshOutput{lbs_pos, 3, lbs_nrm, 3});
+    ASSERT_TRUE(evaluator.Run(EulerPose{previous, translations}, MeshOutput{pos, 3, nrm, 3}).ok());
+    ASSERT_TRUE(evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3}).ok());
+    ASSERT_TRUE(plain.Run(pose, MeshOutput{lbs_pos, 3, lbs_nrm, 3}).ok());
     for (uint32_t v = 0; v < V; ++v)
       for (int c = 0; c < 3; ++c) {
         const size_t i = 3 * size_t(v) + c;
@@ -833,7 +833,7 @@ TEST(Deformer, ThreadCountDoesNotChangeResults) {
   for (int threads : {1, 2}) {
     Evaluator evaluator(*deformer, EvaluatorOptions{threads, 0});
     std::vector<float> pos(3 * size_t(rig.vertex_count)), nrm(pos.size());
-    evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3});
+    ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, nrm, 3}).ok());
     pos.insert(pos.end(), nrm.begin(), nrm.end());
     results.push_back(pos);
   }
@@ -856,7 +856,7 @@ TEST(Deformer, DefaultThreadsInsideAnOpenMpRegionAreTheCallersAlone) {
   auto threads_of_run = [&](int max_threads) {
     Evaluator evaluator(*deformer, EvaluatorOptions{max_threads, 0});
     std::vector<float> pos(3 * size_t(rig.vertex_count));
-    evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, {}, 3});
+    if (!evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, {}, 3}).ok()) return -1;
     return evaluator.last_run_threads();
   };
   const int saved_levels = omp_get_max_active_levels(), saved_threads = omp_get_max_threads();
@@ -928,10 +928,10 @@ TEST(Deformer, QuaternionPoseEqualsEulerPose) {
     rigmath::QuatMultiply(&rig.rest_rotations[4 * j], relative, &rotations[4 * j]);
   }
   std::vector<float> a(3 * size_t(rig.vertex_count)), b(a.size());
-  evaluator.Run(EulerPose{euler, translations}, MeshOutput{a, 3, {}, 3});
+  ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{a, 3, {}, 3}).ok());
   const QuaternionPose qpose{rotations, translations};
   ASSERT_TRUE(evaluator.Validate(qpose, MeshOutput{b, 3, {}, 3}).ok());
-  evaluator.Run(qpose, MeshOutput{b, 3, {}, 3});
+  ASSERT_TRUE(evaluator.Run(qpose, MeshOutput{b, 3, {}, 3}).ok());
   for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], b[i], 1e-5);
 }
 
@@ -970,12 +970,12 @@ TEST(Deformer, EngineDriverValuesAreTakenModuloAFullTurn) {
   ASSERT_GT(std::abs(values[0]), 0.05f);
   std::vector<float> wanted(3 * size_t(V)), turned(3 * size_t(V));
   const float two_pi = 6.28318530717958647692f;
-  evaluator.Run(SkinnedPose{matrices, values}, MeshOutput{wanted});
+  ASSERT_TRUE(evaluator.Run(SkinnedPose{matrices, values}, MeshOutput{wanted}).ok());
   for (const float turns : {1.0f, -1.0f, 3.0f}) {
     std::vector<float> shifted = values;
     for (float& v : shifted) v += turns * two_pi;
     ASSERT_TRUE(evaluator.Validate(SkinnedPose{matrices, shifted}, MeshOutput{turned}).ok());
-    evaluator.Run(SkinnedPose{matrices, shifted}, MeshOutput{turned});
+    ASSERT_TRUE(evaluator.Run(SkinnedPose{matrices, shifted}, MeshOutput{turned}).ok());
     double worst = 0;
     for (size_t i = 0; i < wanted.size(); ++i) worst = std::max(worst, double(std::abs(wanted[i] - turned[i])));
     EXPECT_LT(worst, 1e-4) << turns << " turns";
@@ -1067,7 +1067,7 @@ TEST(Deformer, AutoStreamingFollowsTheThresholdAndTheCpuRule) {
       options.streaming_threshold_bytes = threshold;
       Evaluator evaluator(*deformer, options);
       std::vector<float, kernel::AlignedAllocator<float>> p(3 * V), n(3 * V), t(4 * V);
-      evaluator.Run(EulerPose{euler, translations}, MeshOutput{p, 3, n, 3, t, 4});
+      ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{p, 3, n, 3, t, 4}).ok());
       const bool want = threshold <= bytes && level != SimdLevel::kScalar;
       EXPECT_EQ(evaluator.streamed_positions(), want);
       EXPECT_EQ(evaluator.streamed_normals(), want);
@@ -1107,7 +1107,7 @@ TEST(Deformer, OverflowingDirectionsPackAsZeroAtEveryLevel) {
       out.packed_normals = {packed, size, encoding};
       const SkinnedPose pose{huge, {}};
       ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-      evaluator.Run(pose, out);
+      ASSERT_TRUE(evaluator.Run(pose, out).ok());
       for (size_t v = 0; v < V; ++v) {
         uint64_t bits = 0;
         std::memcpy(&bits, packed.data() + size * v, size);
@@ -1128,11 +1128,11 @@ TEST(Deformer, StridedOutputMatchesPacked) {
   testing::MakeRandomPose(rig, 2, &euler, &translations);
   const size_t V = rig.vertex_count;
   std::vector<float> packed_p(3 * V), packed_n(3 * V), interleaved(8 * V);
-  evaluator.Run(EulerPose{euler, {}}, MeshOutput{packed_p, 3, packed_n, 3});
+  ASSERT_TRUE(evaluator.Run(EulerPose{euler, {}}, MeshOutput{packed_p, 3, packed_n, 3}).ok());
   // position at [8v], normal at [8v + 4]: one interleaved vertex buffer.
   const MeshOutput strided{interleaved, 8, std::span<float>(interleaved).subspan(4), 8};
   ASSERT_TRUE(evaluator.Validate(EulerPose{euler, {}}, strided).ok());
-  evaluator.Run(EulerPose{euler, {}}, strided);
+  ASSERT_TRUE(evaluator.Run(EulerPose{euler, {}}, strided).ok());
   for (size_t v = 0; v < V; ++v)
     for (int c = 0; c < 3; ++c) {
       EXPECT_EQ(interleaved[8 * v + c], packed_p[3 * v + c]);
@@ -1268,7 +1268,7 @@ TEST(Deformer, ARotationPlusFullTurnsGivesTheSameShape) {
         pose[3 * j + 2] += 360.0f * turns * kDegree;
       }
       shapes.emplace_back(3 * size_t(rig.vertex_count));
-      evaluator.Run(EulerPose{pose, translations}, MeshOutput{shapes.back(), 3, {}, 3});
+      ASSERT_TRUE(evaluator.Run(EulerPose{pose, translations}, MeshOutput{shapes.back(), 3, {}, 3}).ok());
     }
     double largest_correction = 0;
     for (size_t i = 0; i < shapes[0].size(); ++i) {

@@ -184,7 +184,7 @@ formats::ExampleSet SetAlongOneDriver(const BakedRig& rig, const std::vector<dou
     std::vector<float> euler(ex.pose.euler_rad.begin(), ex.pose.euler_rad.end());
     const std::vector<float> translations(rig.rest_translations.begin(), rig.rest_translations.end());
     std::vector<float> out(3 * size_t(V));
-    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+    EXPECT_TRUE(evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3}).ok());
     ex.positions.resize(out.size());
     for (size_t x = 0; x < out.size(); ++x) ex.positions[x] = out[x] + residual(angles[e]) * (*field)[x];
     set.examples.push_back(std::move(ex));
@@ -243,7 +243,7 @@ TEST(FfdSelection, InterpolatedPosesFollowAPolynomialResidual) {
       std::vector<float> euler(3 * size_t(J), 0.0f), out(3 * size_t(V));
       const std::vector<float> translations(rig.rest_translations.begin(), rig.rest_translations.end());
       euler[0] = float(middle);
-      evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+      ASSERT_TRUE(evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3}).ok());
       double worst = 0;
       for (size_t x = 0; x < out.size(); ++x)
         worst = std::max(worst, std::abs(poses[k].positions[x] - (out[x] + expected * field[x])));

@@ -646,8 +646,7 @@ RuntimeResult EvaluateRuntime(const runtime::Deformer& deformer, const std::vect
   runtime::Evaluator evaluator(deformer);
   const runtime::EulerPose pose{e, tr};
   const runtime::MeshOutput out{.positions = p, .normals = n, .tangents = t};
-  EXPECT_TRUE(evaluator.Validate(pose, out).ok());
-  evaluator.Run(pose, out);
+  EXPECT_TRUE(evaluator.Run(pose, out).ok());
   return {std::vector<double>(p.begin(), p.end()), std::vector<double>(n.begin(), n.end()),
           std::vector<double>(t.begin(), t.end())};
 }

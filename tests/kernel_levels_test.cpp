@@ -48,7 +48,7 @@ void Evaluate(const Deformer& deformer, EvaluatorOptions options, const EulerPos
   AlignedFloats p(stride * V), n(stride * V);
   MeshOutput out{p.span(), stride, normals ? n.span() : std::span<float>(), stride};
   ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-  evaluator.Run(pose, out);
+  ASSERT_TRUE(evaluator.Run(pose, out).ok());
   pos->assign(p.data.begin(), p.data.end());
   nrm->assign(n.data.begin(), n.data.end());
 }

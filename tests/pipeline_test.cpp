@@ -424,8 +424,8 @@ TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
   std::vector<float> bent(3 * size_t(rig.skeleton.joint_count), 0.0f);
   bent[3 * hand + 2] = bent[3 * forearm + 2] = 1.2f;
   std::vector<float> with(3 * size_t(V)), without(3 * size_t(V));
-  runtime::Evaluator(*deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{with, 3, {}, 3});
-  runtime::Evaluator(*lbs_deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{without, 3, {}, 3});
+  ASSERT_TRUE(runtime::Evaluator(*deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{with, 3, {}, 3}).ok());
+  ASSERT_TRUE(runtime::Evaluator(*lbs_deformer).Run(runtime::EulerPose{bent, {}}, runtime::MeshOutput{without, 3, {}, 3}).ok());
   std::vector<float> deltas(3 * size_t(V));
   ASSERT_TRUE(deformer->ComputeBasisDeltas(0, deltas).ok());
   uint32_t outside = 0, moved_inside = 0;

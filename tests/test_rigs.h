@@ -43,7 +43,7 @@ inline std::vector<formats::Example> ExamplesFromRig(
     MakeRandomPose(rig, seed + e, &euler, &translations);
     if (pose) pose(e, euler);
     std::vector<float> out(3 * size_t(rig.vertex_count));
-    evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3});
+    if (!evaluator.Run(runtime::EulerPose{euler, translations}, runtime::MeshOutput{out, 3, {}, 3}).ok()) return {};
     formats::Example ex;
     ex.name = "e";
     ex.name += std::to_string(e);

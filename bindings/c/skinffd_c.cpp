@@ -115,9 +115,8 @@ skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const sk
     skinffd::runtime::MeshOutput out;
     std::string why;
     if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
-    const skinffd::Status valid = evaluator->evaluator.Validate(pose, out);
-    if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
-    evaluator->evaluator.Run(pose, out);
+    const skinffd::Status ran = evaluator->evaluator.Run(pose, out);
+    if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
     return SKINFFD_OK;
   });
 }

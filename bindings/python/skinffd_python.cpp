@@ -163,10 +163,10 @@ class PyRig {
         skinffd::Status s;
         if (quaternions) {
           const sr::QuaternionPose pose{r, t};
-          if ((s = evaluator.Validate(pose, out)).ok()) evaluator.Run(pose, out);
+          s = evaluator.Run(pose, out);
         } else {
           const sr::EulerPose pose{r, t};
-          if ((s = evaluator.Validate(pose, out)).ok()) evaluator.Run(pose, out);
+          s = evaluator.Run(pose, out);
         }
         if (!s.ok()) {
           // The pose's index in the batch's own dimensions, e.g. [2, 5].

@@ -53,11 +53,10 @@ int main(int argc, char** argv) {
   out_a.positions = a;
   out_b.positions = b;
   const sr::EulerPose pose{euler, {}};
-  if (skinffd::Status s = evaluator.Validate(pose, out_a); !s.ok()) {
+  if (skinffd::Status s = evaluator.Run(pose, out_a); !s.ok()) {
     std::fprintf(stderr, "pose_rig: %s\n", s.message().c_str());
     return 1;
   }
-  evaluator.Run(pose, out_a);
 
   // The engine's way: local rotations as quaternions, its own FK (here the
   // runtime's helper standing in for it), driver values from the rotations.
@@ -72,11 +71,10 @@ int main(int argc, char** argv) {
   std::vector<float> values(rig.drivers.size());
   sr::ComputeDriverValues(rig, rotations, values);
   const sr::SkinnedPose engine_pose{skin, values};
-  if (skinffd::Status s = evaluator.Validate(engine_pose, out_b); !s.ok()) {
+  if (skinffd::Status s = evaluator.Run(engine_pose, out_b); !s.ok()) {
     std::fprintf(stderr, "pose_rig: %s\n", s.message().c_str());
     return 1;
   }
-  evaluator.Run(engine_pose, out_b);
   for (size_t i = 0; i < a.size(); ++i)
     if (std::abs(a[i] - b[i]) > 1e-5f * (1.0f + std::abs(a[i]))) {
       std::fprintf(stderr, "pose_rig: the engine entry differs at float %zu: %.9g vs %.9g\n", i, a[i], b[i]);

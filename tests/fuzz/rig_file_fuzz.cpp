@@ -20,7 +20,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (deformer->has_normals()) normals.resize(positions.size());
   const runtime::EulerPose pose{euler, {}};
   const runtime::MeshOutput out{positions, 3, normals, 3};
-  if (!evaluator.Validate(pose, out).ok()) std::abort();
-  evaluator.Run(pose, out);
+  if (!evaluator.Run(pose, out).ok()) std::abort();
   return 0;
 }
