@@ -675,6 +675,7 @@ void Evaluator::Deform(const MeshOutput& out) {
 #pragma omp parallel num_threads(threads)
   {
     const uint32_t t = uint32_t(omp_get_thread_num()), n = uint32_t(omp_get_num_threads());
+    if (t == 0) last_run_threads_ = int(n);  // what OpenMP gave, which may be fewer
     const uint32_t begin = uint32_t(uint64_t(blocks) * t / n), end = uint32_t(uint64_t(blocks) * (t + 1) / n);
     if (begin < end) run(a, begin, end);
   }

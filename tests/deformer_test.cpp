@@ -306,6 +306,56 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find("instance 4"), std::string::npos) << s.message();
   EXPECT_FALSE(crowd.Validate(std::span(poses).first(3), outputs).ok());
+  // Run checks as Validate does, and a refused frame writes no instance:
+  // instance 0, valid, keeps its sentinel too.
+  for (std::vector<float>& p : pos) std::fill(p.begin(), p.end(), -7.0f);
+  const Status ran = crowd.Run(poses, short_outputs);
+  ASSERT_FALSE(ran.ok());
+  EXPECT_NE(ran.message().find("instance 4"), std::string::npos) << ran.message();
+  for (int i = 0; i < kInstances; ++i)
+    EXPECT_EQ(std::count(pos[i].begin(), pos[i].end(), -7.0f), std::ptrdiff_t(pos[i].size())) << "instance " << i;
+}
+
+// Evaluator::Run validates before it writes (as ozz's jobs do): a pose or an
+// output that Validate refuses is returned as Run's error and nothing is
+// written, where an unchecked kernel would read past the pose or write past
+// the output. The sentinel after the short output is the out-of-bounds
+// write's witness.
+TEST(Deformer, RunRefusesWhatValidateRefusesAndWritesNothing) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 100;
+  o.drivers = 1;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  Evaluator evaluator(*deformer);
+  const size_t floats = 3 * size_t(rig.vertex_count);
+  std::vector<float> buffer(floats + 64, -7.0f);
+  auto untouched = [&] { return std::count(buffer.begin(), buffer.end(), -7.0f) == std::ptrdiff_t(buffer.size()); };
+  const std::span<float> whole(buffer.data(), floats), short_output(buffer.data(), floats - 3);
+  const std::vector<float> few(euler.begin(), euler.end() - 3);
+  std::vector<float> nan_pose = euler;
+  nan_pose[1] = std::nanf("");
+  const std::vector<float> quaternions(4 * rig.parents.size(), 0.5f), not_unit(4 * rig.parents.size(), 0.9f);
+  const std::vector<Affine3f> matrices(rig.parents.size() - 1);
+  const std::vector<float> values(rig.drivers.size(), 0.0f);
+  EXPECT_FALSE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{short_output, 3, {}, 3}).ok());
+  EXPECT_TRUE(untouched());
+  EXPECT_FALSE(evaluator.Run(EulerPose{few, translations}, MeshOutput{whole, 3, {}, 3}).ok());
+  EXPECT_TRUE(untouched());
+  EXPECT_FALSE(evaluator.Run(EulerPose{nan_pose, translations}, MeshOutput{whole, 3, {}, 3}).ok());
+  EXPECT_TRUE(untouched());
+  EXPECT_FALSE(evaluator.Run(QuaternionPose{not_unit, translations}, MeshOutput{whole, 3, {}, 3}).ok());
+  EXPECT_TRUE(untouched());
+  EXPECT_FALSE(evaluator.Run(SkinnedPose{matrices, values}, MeshOutput{whole, 3, {}, 3}).ok());
+  EXPECT_TRUE(untouched());
+  // The valid calls write exactly the output.
+  ASSERT_TRUE(evaluator.Run(QuaternionPose{quaternions, translations}, MeshOutput{whole, 3, {}, 3}).ok());
+  ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{whole, 3, {}, 3}).ok());
+  EXPECT_EQ(std::count(buffer.begin(), buffer.begin() + floats, -7.0f), 0);
+  EXPECT_EQ(std::count(buffer.begin() + floats, buffer.end(), -7.0f), 64);
 }
 
 // Tangents (glTF TANGENT: xyz and handedness w) against the double
@@ -859,6 +909,7 @@ TEST(Deformer, DefaultThreadsInsideAnOpenMpRegionAreTheCallersAlone) {
     if (!evaluator.Run(EulerPose{euler, translations}, MeshOutput{pos, 3, {}, 3}).ok()) return -1;
     return evaluator.last_run_threads();
   };
+  if (omp_get_thread_limit() < 4 || omp_get_dynamic()) GTEST_SKIP() << "OpenMP may give fewer threads than asked";
   const int saved_levels = omp_get_max_active_levels(), saved_threads = omp_get_max_threads();
   omp_set_num_threads(2);
   EXPECT_EQ(threads_of_run(0), 2);
