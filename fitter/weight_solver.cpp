@@ -516,11 +516,10 @@ void BuildLeastSquares(const WeightProblem& p, size_t v, VertexWorkspace& ws) {
   ws.b -= ws.centre;
 }
 
-// The prior's scale s: E times the rest mesh's mean squared distance from its
-// centroid, one value for the whole problem. It has the units of |A w - b|^2,
-// so prior_weight is dimensionless, and it does not change when the character
-// is moved or turned. 0 (a single point): each vertex falls back on its own
-// spread trace(A^T A) / J of the centred A.
+// The mesh's scale: E times the rest mesh's mean squared distance from its
+// centroid. It has the units of |A w - b|^2, so prior_weight is
+// dimensionless, and it does not change when the character is moved or
+// turned. Each vertex uses the larger of it and its own spread (SolveVertex).
 double PriorScale(const WeightProblem& p) {
   const size_t V = p.vertex_count;
   if (V == 0) return 0;
@@ -578,12 +577,14 @@ void ChooseCandidates(int count, bool smoothing, VertexWorkspace& ws) {
 CardinalityOutcome SolveVertex(const WeightSolverOptions& options, int K, double smooth_weight,
                                double prior_scale, uint32_t* candidates_added, VertexWorkspace& ws) {
   const int J = static_cast<int>(ws.A.cols());
-  double s = prior_scale;
-  if (!(s > 0)) {
-    s = 0;
-    for (int j = 0; j < J; ++j) s += ws.A.col(j).squaredNorm();
-    s /= J;
-  }
+  // The larger of the mesh's scale and the vertex's own spread trace(H) / J
+  // (of the centred A): the prior then stays at least prior_weight of the
+  // curvature, above the KKT tolerance (kRelativeKktTolerance), on a small
+  // mesh whose joints move it very differently too.
+  double spread = 0;
+  for (int j = 0; j < J; ++j) spread += ws.A.col(j).squaredNorm();
+  spread /= J;
+  double s = std::max(prior_scale, spread);
   if (!(s > 0)) s = 1;
   const double ridge = s * (options.prior_weight + smooth_weight);
   auto g_full = [&](int j) {

@@ -10,10 +10,11 @@
 //   sum_e |x_ev(w) - x*_ev|^2 + prior_weight * s * |w - w0_v|^2
 //
 // subject to w >= 0, sum_j w_j = 1 and at most K non-zero w_j. w0_v are the
-// initial (prior) weights and s the problem's own scale: E times the rest
-// mesh's mean squared distance from its centroid, so prior_weight is
-// dimensionless and the weights do not change when the character is moved,
-// turned or given in other units. A tiny prior_weight (the default) only picks
+// initial (prior) weights and s the problem's own scale: the larger of E
+// times the rest mesh's mean squared distance from its centroid and the
+// vertex's spread trace(A^T A) / J, with A's columns centred on their mean.
+// So prior_weight is dimensionless, and the weights do not change when the
+// character is moved, turned or given in other units. A tiny prior_weight (the default) only picks
 // a defined answer where the examples do not determine the weights (joints
 // that move identically, vertices no example moves); larger values keep the
 // user's painted weights where the examples say little.

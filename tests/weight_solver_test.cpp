@@ -573,7 +573,8 @@ TEST(WeightSolver, CardinalityLimitOnNoisyTargets) {
 // examples by one similarity S x = a R x + t) changes nothing the examples
 // say, so the weights must not change. The independent answer is the solve
 // of the untransformed problem. A prior scaled by |x|^2, as the solver once
-// had, moves weights by ~0.1 at 1e4 units from the origin.
+// had, moved weights by up to 1 at 1e4 units from the origin; normal
+// equations of uncentred A lose the curvature to cancellation at 1e7.
 TEST(WeightSolver, WeightsDoNotDependOnWhereTheCharacterStandsOrItsUnits) {
   std::mt19937 rng(23);
   Rig rig = RandomRig(rng, 300, 7, 6, 4, false);
@@ -586,6 +587,7 @@ TEST(WeightSolver, WeightsDoNotDependOnWhereTheCharacterStandsOrItsUnits) {
   };
   const Similarity moves[] = {
       {1.0, Eigen::Matrix3d::Identity(), {1e4, -3e3, 5e3}},
+      {1.0, Eigen::Matrix3d::Identity(), {-1e7, 2e7, 4e6}},
       {100.0, Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -1).normalized()).toRotationMatrix(), {-20, 7, 300}},
   };
   for (double prior : {1e-9, 1e-3}) {
@@ -629,6 +631,33 @@ TEST(WeightSolver, WeightsDoNotDependOnWhereTheCharacterStandsOrItsUnits) {
       EXPECT_LT(worst, 1e-6);
     }
   }
+}
+
+// One vertex that no example moves: the mesh has no spread and neither has
+// the vertex (A = 0 once centred), so only the unit scale guard keeps the
+// prior, and the answer is the painted weights.
+TEST(WeightSolver, OnePointMeshKeepsItsPrior) {
+  const std::vector<Affine3d> matrices(3 * 2, Identity());
+  const std::vector<double> rest = {4.0, -2.0, 7.0}, targets = {4, -2, 7, 4, -2, 7};
+  const std::vector<uint32_t> prior_joints = {2, 0};
+  const std::vector<double> prior_weights = {0.6, 0.4};
+  WeightProblem problem;
+  problem.vertex_count = 1;
+  problem.joint_count = 3;
+  problem.example_count = 2;
+  problem.skin_matrices = matrices;
+  problem.rest_positions = rest;
+  problem.targets = targets;
+  problem.prior_influences = 2;
+  problem.prior_joints = prior_joints;
+  problem.prior_weights = prior_weights;
+  WeightSolution solution;
+  ASSERT_TRUE(WeightSolver({.max_influences = 2}).Solve(problem, &solution).ok());
+  ASSERT_EQ(solution.joints.size(), 2u);
+  EXPECT_EQ(solution.joints[0], 2u);
+  EXPECT_EQ(solution.joints[1], 0u);
+  EXPECT_NEAR(solution.weights[0], 0.6, 1e-9);
+  EXPECT_NEAR(solution.weights[1], 0.4, 1e-9);
 }
 
 // Joints 1 and 2 move identically in every example: the data fix only their
@@ -711,7 +740,8 @@ TEST(WeightSolver, UnmovedVertexFollowsPrior) {
     EXPECT_NEAR(painted.weights[2 * v], 0.75, 1e-6);
     EXPECT_NEAR(painted.weights[2 * v + 1], 0.25, 1e-6);
   }
-  // The vertex at the origin with zero targets has A = 0: trace guard.
+  // The vertex at the origin with zero targets: A = 0 once centred, so the
+  // mesh's scale alone sets the prior.
   EXPECT_EQ(painted.outcome[0], CardinalityOutcome::kInactive);
 }
 
