@@ -29,13 +29,19 @@ Status MeasureRigError(const runtime::Deformer& deformer, const std::vector<form
     const runtime::EulerPose pose{euler, translations};
     const runtime::MeshOutput output{out, 3, out_normals, 3};
     SKINFFD_RETURN_IF_ERROR(evaluator.Run(pose, output).WithContext("example " + example.name));
-    double sum = 0;
-    for (size_t i = 0; i < out.size(); ++i) {
-      const double d = double(out[i]) - example.positions[i];
-      sum += d * d;
+    double sum = 0, worst = -1;
+    uint32_t worst_vertex = 0;
+    for (uint32_t v = 0; v < V; ++v) {
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) {
+        const double d = double(out[3 * size_t(v) + c]) - example.positions[3 * size_t(v) + c];
+        d2 += d * d;
+      }
+      sum += d2;
+      if (d2 > worst) worst = d2, worst_vertex = v;
     }
     total += sum;
-    report->examples.push_back({example.name, std::sqrt(sum / V)});
+    report->examples.push_back({example.name, std::sqrt(sum / V), std::sqrt(std::max(worst, 0.0)), worst_vertex});
     if (positions != nullptr) positions->push_back(out);
     if (!out_normals.empty()) normals->push_back(out_normals);
   }

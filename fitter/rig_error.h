@@ -5,6 +5,7 @@
 // fitter reports is the one `skinffd eval` reproduces from the rig file.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -15,7 +16,9 @@ namespace skinffd::fitter {
 
 struct ExampleError {
   std::string name;
-  double rmse = 0;  // model units
+  double rmse = 0;          // model units
+  double max_distance = 0;  // the farthest vertex's distance from its target, model units
+  uint32_t worst_vertex = 0;
 };
 
 struct RigErrorReport {

@@ -1314,6 +1314,65 @@ CopiedSet CopyTwistArm(const fs::path& dir) {
   return c;
 }
 
+// Whether `text` is well-formed UTF-8 (no cut or stray continuation bytes).
+bool IsUtf8(const std::string& text) {
+  for (size_t i = 0; i < text.size();) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    const size_t length = c < 0x80 ? 1 : (c >> 5) == 6 ? 2 : (c >> 4) == 14 ? 3 : (c >> 3) == 30 ? 4 : 0;
+    if (length == 0 || i + length > text.size()) return false;
+    for (size_t k = 1; k < length; ++k)
+      if ((static_cast<unsigned char>(text[i + k]) & 0xC0) != 0x80) return false;
+    i += length;
+  }
+  return true;
+}
+
+// Pose names of any length and content reach the HTML report whole: a 450-
+// byte name of markup characters once cut its element short (a fixed
+// printf buffer), and the rest of the chart was lost. Labels are shortened
+// on a character boundary, the full name kept in the tooltip.
+TEST_F(Hostile, ReportHtmlKeepsLongAndMarkupNamesWhole) {
+  const CopiedSet set = CopyTwistArm(dir_);
+  const std::string markup = std::string(300, 'L') + std::string(150, '&') + "<b>\"x\"</b>";
+  std::string accented = "a";
+  for (int i = 0; i < 60; ++i) accented += "\u00e9";
+  {
+    std::ifstream in(set.manifest);
+    json manifest = json::parse(in);
+    manifest["examples"][0]["name"] = markup;
+    manifest["examples"][1]["name"] = accented;
+    std::ofstream(set.folder + "/named.json") << manifest.dump();
+  }
+  const std::string html_path = Path("report.html");
+  ASSERT_EQ(RunCli("fit " + set.folder + "/named.json -o " + Path("named.rig") + " --ffd-solver none --report-html " +
+                   html_path)
+                .exit_code,
+            0);
+  const std::string html = ReadBack(html_path);
+  EXPECT_TRUE(IsUtf8(html));
+  auto count = [&](const std::string& what) {
+    size_t n = 0;
+    for (size_t at = html.find(what); at != std::string::npos; at = html.find(what, at + 1)) ++n;
+    return n;
+  };
+  // Every pose has its bar, the last one included, and every element closes.
+  EXPECT_EQ(count("fill=\"#3567a8\"><title>"), 5u);
+  EXPECT_NE(html.find(">twist_100<"), std::string::npos);
+  EXPECT_EQ(count("<title>"), count("</title>"));
+  EXPECT_EQ(count("<text"), count("</text>"));
+  std::string escaped_markup = std::string(300, 'L');
+  for (int i = 0; i < 150; ++i) escaped_markup += "&amp;";
+  escaped_markup += "&lt;b&gt;&quot;x&quot;&lt;/b&gt;";
+  EXPECT_NE(html.find("<title>" + escaped_markup + "</title>"), std::string::npos);
+  EXPECT_NE(html.find("<title>" + accented + "</title>"), std::string::npos);
+  EXPECT_NE(html.find(std::string(40, 'L') + "\u2026<"), std::string::npos);
+  // 'a' and 19 whole e-acutes fit in 40 bytes: the 20th is not cut in two.
+  std::string label = "a";
+  for (int i = 0; i < 19; ++i) label += "\u00e9";
+  EXPECT_NE(html.find("</title>" + label + "\u2026</text>"), std::string::npos);
+  EXPECT_EQ(html.find("<script"), std::string::npos);
+}
+
 TEST_F(Hostile, OutputsNeverReplaceInputs) {
   const CopiedSet set = CopyTwistArm(dir_);
   std::map<std::string, std::string> before;

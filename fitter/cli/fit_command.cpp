@@ -247,22 +247,19 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   skinffd::fitter::FitResult result;
   if (Status s = skinffd::fitter::FitExampleSet(set, options, &result, Progress); !s) return Fail(s);
   EndProgress();
-  const std::string report = FitReportJson(set, options, result, ReportTimings::kInclude);
-  result.rig.extras.report_json =
-      FitReportJson(set, options, result, ReportTimings::kOmit);
+  // Each pose's error is the rig as written, evaluated by the runtime.
+  std::unique_ptr<skinffd::runtime::Deformer> deformer;
+  if (Status s = skinffd::runtime::Deformer::Create(result.rig.view(), &deformer); !s) return Fail(s);
+  skinffd::fitter::RigErrorReport examples, holdout;
+  if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.examples, &examples); !s) return Fail(s);
+  if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.holdout, &holdout); !s) return Fail(s);
+  const std::string report = FitReportJson(set, options, result, examples, holdout, ReportTimings::kInclude);
+  result.rig.extras.report_json = FitReportJson(set, options, result, examples, holdout, ReportTimings::kOmit);
   // Everything the outputs hold is made before the first is written, so a
   // failure while making them leaves every existing output as it was (a
   // write that then fails, disk full, leaves those before it written).
   std::string html;
-  if (!args.report_html.empty()) {
-    // The per-pose bars are the rig as written, evaluated by the runtime.
-    std::unique_ptr<skinffd::runtime::Deformer> deformer;
-    if (Status s = skinffd::runtime::Deformer::Create(result.rig.view(), &deformer); !s) return Fail(s);
-    skinffd::fitter::RigErrorReport examples, holdout;
-    if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.examples, &examples); !s) return Fail(s);
-    if (Status s = skinffd::fitter::MeasureRigError(*deformer, set.holdout, &holdout); !s) return Fail(s);
-    html = FitReportHtml(set, result, examples, holdout);
-  }
+  if (!args.report_html.empty()) html = FitReportHtml(set, result, examples, holdout);
   if (Status s = skinffd::formats::WriteRigFile(args.output, result.rig.view(), result.rig.extras); !s)
     return Fail(s);
   if (!args.report.empty())

@@ -19,6 +19,7 @@ using fitter::StageReport;
 using fitter::WeightSolution;
 
 std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& options, const FitResult& result,
+                          const fitter::RigErrorReport& examples, const fitter::RigErrorReport& holdout,
                           ReportTimings timings) {
   using nlohmann::json;
   auto number = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
@@ -110,6 +111,17 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
   }
   report["stages"] = stages;
   report["chosen_stage"] = result.chosen_stage;
+  // The rig as written, pose by pose: where a pipeline looks for the pose to
+  // fix, and the vertex to look at.
+  json poses = json::array();
+  for (const auto& [list, is_holdout] : {std::pair{&examples, false}, std::pair{&holdout, true}})
+    for (const fitter::ExampleError& e : list->examples)
+      poses.push_back({{"name", e.name},
+                       {"holdout", is_holdout},
+                       {"rmse", number(e.rmse)},
+                       {"max_vertex_distance", number(e.max_distance)},
+                       {"worst_vertex", e.worst_vertex}});
+  report["poses"] = poses;
   return report.dump(2);
 }
 

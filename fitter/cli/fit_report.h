@@ -7,6 +7,7 @@
 #include <string>
 
 #include "fitter/fit_pipeline.h"
+#include "fitter/rig_error.h"
 #include "formats/example_set.h"
 
 namespace skinffd::cli {
@@ -16,9 +17,12 @@ namespace skinffd::cli {
 // run to run and whatever the thread count; the --report file does.
 enum class ReportTimings { kInclude, kOmit };
 
-// The report as JSON text (options, drivers, lattice, selection curve, stages).
+// The report as JSON text (options, drivers, lattice, selection curve,
+// stages, and each pose's error: `examples` and `holdout`, the chosen rig's
+// errors at the set's poses, fitter::MeasureRigError on result.rig).
 std::string FitReportJson(const formats::ExampleSet& set, const fitter::FitOptions& options,
-                          const fitter::FitResult& result, ReportTimings timings);
+                          const fitter::FitResult& result, const fitter::RigErrorReport& examples,
+                          const fitter::RigErrorReport& holdout, ReportTimings timings);
 
 // The stage table as aligned text, RMSE absolute and relative to the diagonal.
 std::string FormatStageTable(const fitter::FitResult& result);

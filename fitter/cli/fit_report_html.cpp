@@ -29,14 +29,30 @@ std::string Escape(const std::string& text) {
   return out;
 }
 
-// printf into a std::string (the page is built from many small pieces).
+// printf into a std::string (the page is built from many small pieces), of
+// any length: a long pose name or key list must not cut an element short.
 [[gnu::format(printf, 2, 3)]] void Append(std::string* out, const char* format, ...) {
-  char buffer[1024];
-  va_list args;
+  va_list args, again;
   va_start(args, format);
-  const int n = std::vsnprintf(buffer, sizeof buffer, format, args);
+  va_copy(again, args);
+  const int n = std::vsnprintf(nullptr, 0, format, args);
   va_end(args);
-  if (n > 0) out->append(buffer, std::min(size_t(n), sizeof buffer - 1));
+  if (n > 0) {
+    const size_t at = out->size();
+    out->resize(at + size_t(n) + 1);
+    std::vsnprintf(out->data() + at, size_t(n) + 1, format, again);
+    out->resize(at + size_t(n));
+  }
+  va_end(again);
+}
+
+// At most `limit` bytes of a UTF-8 name, cut before a whole character and
+// marked with an ellipsis; the full name goes in the element's title.
+std::string Shortened(const std::string& name, size_t limit) {
+  if (name.size() <= limit) return name;
+  size_t cut = limit;
+  while (cut > 0 && (static_cast<unsigned char>(name[cut]) & 0xC0) == 0x80) --cut;
+  return name.substr(0, cut) + "\u2026";
 }
 
 std::string Number(double v) {
@@ -47,7 +63,9 @@ std::string Number(double v) {
 }
 
 constexpr const char* kStyle = R"(
-body { font: 14px/1.45 system-ui, sans-serif; margin: 24px auto; max-width: 980px; color: #222; }
+body { font: 14px/1.45 system-ui, sans-serif; margin: 24px auto; padding: 0 12px; max-width: 980px; color: #222; }
+svg { max-width: 100%; height: auto; } .wide { overflow-x: auto; }
+.summary { background: #f4f7fb; border: 1px solid #c9d6e8; padding: 8px 14px; } .summary li { margin: 3px 0; }
 h1 { font-size: 22px; margin-bottom: 4px; } h2 { font-size: 17px; margin-top: 28px; }
 table { border-collapse: collapse; } th, td { padding: 3px 10px; text-align: right; }
 th { border-bottom: 1px solid #999; } td:first-child, th:first-child { text-align: left; }
@@ -119,13 +137,20 @@ void AppendSelectionSvg(const fitter::FfdSelection& sel, double diagonal, std::s
     const double x = sx(double(chosen.coefficients)), y = sy(chosen.validation_rmse);
     Append(out, "<circle id=\"chosen\" cx=\"%.1f\" cy=\"%.1f\" r=\"11\" fill=\"none\" stroke=\"#c0392b\" "
                 "stroke-width=\"2.5\"/>\n", x, y);
-    Append(out, "<text x=\"%.1f\" y=\"%.1f\" fill=\"#c0392b\" style=\"fill:#c0392b;font-weight:600\">chosen: %s %s "
-                "%s</text>\n", x + 14, y - 12, runtime::DriverModelName(chosen.model),
+    // Right of the ring, or left of it near the right edge (the text would
+    // run out of the plot).
+    const bool left_of = x > 0.65 * W;
+    Append(out, "<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"%s\" fill=\"#c0392b\" "
+                "style=\"fill:#c0392b;font-weight:600\">chosen: %s %s %s</text>\n",
+           left_of ? x - 14 : x + 14, y - 12, left_of ? "end" : "start", runtime::DriverModelName(chosen.model),
            runtime::LatticeBasisName(chosen.basis), fitter::DivisionsText(chosen.divisions).c_str());
   }
-  // Legend.
+  // Legend (the holdout entry only where holdout poses were scored).
+  bool any_holdout = false;
+  for (const FfdCandidate* c : points) any_holdout = any_holdout || std::isfinite(c->holdout_rmse);
   const double lx = W - right - 250, ly = top + 14;
-  Append(out, "<rect x=\"%g\" y=\"%g\" width=\"240\" height=\"78\" fill=\"#fff\" stroke=\"#ccc\"/>\n", lx - 8, ly - 12);
+  Append(out, "<rect x=\"%g\" y=\"%g\" width=\"240\" height=\"%g\" fill=\"#fff\" stroke=\"#ccc\"/>\n", lx - 8,
+         ly - 12, any_holdout ? 78.0 : 56.0);
   Append(out, "<circle cx=\"%g\" cy=\"%g\" r=\"5\" fill=\"#555\"/><text x=\"%g\" y=\"%g\">linear model</text>\n", lx,
          ly, lx + 12, ly + 4);
   Append(out, "<rect x=\"%g\" y=\"%g\" width=\"9\" height=\"9\" fill=\"#555\"/><text x=\"%g\" y=\"%g\">table "
@@ -134,8 +159,9 @@ void AppendSelectionSvg(const fitter::FfdSelection& sel, double diagonal, std::s
          ly + 20, lx + 12, ly + 24);
   Append(out, "<circle cx=\"%g\" cy=\"%g\" r=\"5\" fill=\"#d9822b\"/><text x=\"%g\" y=\"%g\">Bernstein</text>\n",
          lx + 110, ly + 20, lx + 124, ly + 24);
-  Append(out, "<circle cx=\"%g\" cy=\"%g\" r=\"4\" fill=\"none\" stroke=\"#555\" stroke-dasharray=\"2 2\"/>"
-              "<text x=\"%g\" y=\"%g\">holdout poses, scoring only</text>\n", lx, ly + 42, lx + 12, ly + 46);
+  if (any_holdout)
+    Append(out, "<circle cx=\"%g\" cy=\"%g\" r=\"4\" fill=\"none\" stroke=\"#555\" stroke-dasharray=\"2 2\"/>"
+                "<text x=\"%g\" y=\"%g\">holdout poses, scoring only</text>\n", lx, ly + 42, lx + 12, ly + 46);
   *out += "</svg>\n";
 }
 
@@ -152,24 +178,77 @@ void AppendPoseBarsSvg(const fitter::RigErrorReport& examples, const fitter::Rig
   double high = 0;
   for (const Bar& b : bars) high = std::max(high, std::isfinite(b.error->rmse) ? b.error->rmse : 0.0);
   if (!(high > 0)) high = 1;
-  const double row = 20, left = 150, right = 240, W = 900, top = 26, H = top + row * double(bars.size()) + 10;
+  // Labels of up to 40 bytes, about 7 px a character: the bars start after
+  // the longest.
+  constexpr size_t kLabelBytes = 40;
+  size_t longest = 8;
+  for (const Bar& b : bars) longest = std::max(longest, std::min(b.error->name.size(), kLabelBytes + 1));
+  const double row = 20, left = 16 + 7.0 * double(longest), right = 240, W = 900, top = 26,
+               H = top + row * double(bars.size()) + 10;
   Append(out, "<svg id=\"pose-errors\" xmlns=\"http://www.w3.org/2000/svg\" width=\"%g\" height=\"%g\" "
               "viewBox=\"0 0 %g %g\" role=\"img\" aria-label=\"RMSE per pose\">\n", W, H, W, H);
   Append(out, "<rect x=\"%g\" y=\"4\" width=\"12\" height=\"12\" fill=\"#3567a8\"/><text x=\"%g\" y=\"15\">example "
-              "(fitted)</text><rect x=\"%g\" y=\"4\" width=\"12\" height=\"12\" fill=\"#2e9e6b\"/><text x=\"%g\" "
-              "y=\"15\">holdout (never fitted)</text>\n", left, left + 16, left + 140, left + 156);
+              "(fitted)</text>", left, left + 16);
+  if (!holdout.examples.empty())
+    Append(out, "<rect x=\"%g\" y=\"4\" width=\"12\" height=\"12\" fill=\"#2e9e6b\"/><text x=\"%g\" "
+                "y=\"15\">holdout (never fitted)</text>", left + 140, left + 156);
+  *out += "\n";
   for (size_t i = 0; i < bars.size(); ++i) {
     const double y = top + row * double(i), rmse = bars[i].error->rmse;
     const double w = std::isfinite(rmse) ? rmse / high * (W - left - right) : 0;
-    Append(out, "<text x=\"%g\" y=\"%.1f\" text-anchor=\"end\">%s</text>", left - 8, y + 13,
-           Escape(bars[i].error->name).c_str());
+    Append(out, "<text x=\"%g\" y=\"%.1f\" text-anchor=\"end\"><title>%s</title>%s</text>", left - 8, y + 13,
+           Escape(bars[i].error->name).c_str(), Escape(Shortened(bars[i].error->name, kLabelBytes)).c_str());
     Append(out, "<rect x=\"%g\" y=\"%.1f\" width=\"%.1f\" height=\"%g\" fill=\"%s\"><title>%s</title></rect>", left,
            y + 2, std::max(w, 0.5), row - 5, bars[i].holdout ? "#2e9e6b" : "#3567a8",
-           Escape(bars[i].error->name + ": RMSE " + Number(rmse)).c_str());
+           Escape(bars[i].error->name + ": RMSE " + Number(rmse) + ", farthest vertex " +
+                  std::to_string(bars[i].error->worst_vertex) + " at " + Number(bars[i].error->max_distance))
+               .c_str());
     Append(out, "<text x=\"%.1f\" y=\"%.1f\">%s (%s of diag.)</text>\n", left + w + 6, y + 13, Number(rmse).c_str(),
            Number(rmse / diagonal).c_str());
   }
   *out += "</svg>\n";
+}
+
+// The first thing an artist reads: which pose is worst and where, whether
+// there was anything held out to judge the fit by, and where to look next.
+void AppendSummary(const formats::ExampleSet& set, const fitter::FitResult& result,
+                   const fitter::RigErrorReport& examples, const fitter::RigErrorReport& holdout, double diagonal,
+                   std::string* out) {
+  *out += "<div class=\"summary\" id=\"summary\"><ul>\n";
+  const fitter::ExampleError* worst = nullptr;
+  bool worst_is_holdout = false;
+  std::vector<double> all;
+  for (const auto& [list, is_holdout] : {std::pair{&examples, false}, std::pair{&holdout, true}})
+    for (const fitter::ExampleError& e : list->examples) {
+      all.push_back(e.rmse);
+      if (worst == nullptr || e.rmse > worst->rmse) worst = &e, worst_is_holdout = is_holdout;
+    }
+  if (worst != nullptr) {
+    std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
+    const double median = all[all.size() / 2];
+    Append(out, "<li>Worst pose: <b>%s</b> (%s), RMSE %s (%s of the diagonal)", Escape(worst->name).c_str(),
+           worst_is_holdout ? "holdout, never fitted" : "a fitted example", Number(worst->rmse).c_str(),
+           Number(worst->rmse / diagonal).c_str());
+    if (median > 0 && worst->rmse > 2 * median)
+      Append(out, ", %s times the median pose's", Number(worst->rmse / median).c_str());
+    Append(out, "; its farthest vertex, %u, is %s from its target.</li>\n", worst->worst_vertex,
+           Number(worst->max_distance).c_str());
+  }
+  const fitter::StageReport* chosen = nullptr;
+  for (const fitter::StageReport& s : result.stages)
+    if (s.name == result.chosen_stage) chosen = &s;
+  if (set.holdout.empty()) {
+    if (chosen != nullptr && std::isfinite(chosen->interpolated_rmse))
+      Append(out, "<li>No holdout poses: between the examples the error is known only at the interpolated poses, "
+                  "%s against %s at the examples themselves. Holdout poses (the manifest's <code>holdout</code>) "
+                  "measure it.</li>\n", Number(chosen->interpolated_rmse).c_str(),
+             Number(chosen->example_rmse).c_str());
+    else
+      *out += "<li>No holdout poses: the errors below are at the fitted examples only, which a fit always "
+              "matches best. Holdout poses (the manifest's <code>holdout</code>) measure the error between them.</li>\n";
+  }
+  *out += "<li>Where on the mesh: <code>skinffd export RIG --examples EXAMPLES.json --error-map -o map.glb</code> "
+          "colours each vertex by its error over these poses.</li>\n</ul></div>\n";
 }
 
 }  // namespace
@@ -178,7 +257,8 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
                           const fitter::RigErrorReport& examples, const fitter::RigErrorReport& holdout) {
   const double diagonal = result.bbox_diagonal > 0 ? result.bbox_diagonal : 1;
   std::string out;
-  out += "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>skinffd fit: ";
+  out += "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>skinffd fit: ";
   out += Escape(set.manifest_path);
   out += "</title>\n<style>";
   out += kStyle;
@@ -188,20 +268,31 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
          set.rest.joint_count(), set.examples.size(), set.holdout.size(), Number(result.bbox_diagonal).c_str(),
          Escape(result.chosen_stage).c_str());
   out += "</p>\n";
+  AppendSummary(set, result, examples, holdout, diagonal, &out);
 
-  out += "<h2>Stages</h2>\n<table id=\"stages\">\n<tr><th>stage</th><th>example RMSE</th><th>of diagonal</th>"
-         "<th>holdout RMSE</th><th>of diagonal</th><th>seconds</th></tr>\n";
-  for (const fitter::StageReport& s : result.stages)
-    Append(&out, "<tr%s><td>%s</td><td>%s</td><td>%s</td><td>%s</td><td>%s</td><td>%.3f</td></tr>\n",
+  // Without holdout poses the only error between the examples is the one at
+  // the interpolated poses (where refinement was chosen): shown when known.
+  bool interpolated = false;
+  for (const fitter::StageReport& s : result.stages) interpolated = interpolated || std::isfinite(s.interpolated_rmse);
+  out += "<h2>Stages</h2>\n<div class=\"wide\"><table id=\"stages\">\n<tr><th>stage</th><th>example RMSE</th>"
+         "<th>of diagonal</th><th>holdout RMSE</th><th>of diagonal</th>";
+  if (interpolated) out += "<th>interpolated poses RMSE</th>";
+  out += "<th>seconds</th></tr>\n";
+  for (const fitter::StageReport& s : result.stages) {
+    Append(&out, "<tr%s><td>%s</td><td>%s</td><td>%s</td><td>%s</td><td>%s</td>",
            s.name == result.chosen_stage ? " class=\"chosen\"" : "", Escape(s.name).c_str(),
            Number(s.example_rmse).c_str(), Number(s.example_rmse / diagonal).c_str(), Number(s.holdout_rmse).c_str(),
-           Number(s.holdout_rmse / diagonal).c_str(), s.seconds);
-  out += "</table>\n";
+           Number(s.holdout_rmse / diagonal).c_str());
+    if (interpolated) Append(&out, "<td>%s</td>", Number(s.interpolated_rmse).c_str());
+    Append(&out, "<td>%.3f</td></tr>\n", s.seconds);
+  }
+  out += "</table></div>\n<p class=\"note\">RMSE: root mean squared vertex distance over the poses, in model "
+         "units; \"of diagonal\" divides it by the rest mesh's bounding-box diagonal.</p>\n";
 
   out += "<h2>FFD selection</h2>\n";
   if (!result.regions.regions.empty()) {
     out += "<p class=\"note\">Regional correctives: each joint region chose its own configuration.</p>\n"
-           "<table id=\"regions\">\n<tr><th>region</th><th>vertices</th><th>model</th><th>basis</th><th>lattice</th>"
+           "<div class=\"wide\"><table id=\"regions\">\n<tr><th>region</th><th>vertices</th><th>model</th><th>basis</th><th>lattice</th>"
            "<th>held-out RMSE</th><th>coefficients</th></tr>\n";
     for (const fitter::FfdRegion& r : result.regions.regions) {
       const FfdCandidate& c = r.selection.chosen;
@@ -210,7 +301,7 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
              runtime::LatticeBasisName(c.basis), fitter::DivisionsText(c.divisions).c_str(),
              Number(c.validation_rmse).c_str(), r.coefficients.size());
     }
-    out += "</table>\n";
+    out += "</table></div>\n";
   } else {
     Append(&out, "<p class=\"note\">Held-out error by %s. Rule: %s. %s</p>\n",
            Escape(result.selection.validation).c_str(), Escape(result.selection.rule).c_str(),
@@ -226,7 +317,7 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
   if (rig.drivers.empty()) {
     out += "<p class=\"note\">No FFD drivers: the rig is linear blend skinning alone.</p>\n";
   } else {
-    out += "<table id=\"drivers\">\n<tr><th>driver</th><th>model</th><th>keys (degrees)</th><th>coefficients</th>"
+    out += "<div class=\"wide\"><table id=\"drivers\">\n<tr><th>driver</th><th>model</th><th>keys (degrees)</th><th>coefficients</th>"
            "<th>min</th><th>max</th><th>range</th></tr>\n";
     double largest = 0;
     for (double c : rig.coefficients) largest = std::max(largest, std::abs(c));
@@ -258,7 +349,7 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
              runtime::DriverCoordinateName(d.coordinate, d.axis).c_str(), runtime::DriverModelName(d.model),
              keys.c_str(), count, Number(lo).c_str(), Number(hi).c_str(), x0, std::max(x1 - x0, 1.0));
     }
-    out += "</table>\n<p class=\"note\">Coefficients are control-point displacements (model units";
+    out += "</table></div>\n<p class=\"note\">Coefficients are control-point displacements (model units";
     out += rig.drivers[0].model == runtime::DriverModel::kTable ? " at each key" : " per radian for a linear driver";
     out += "); the bar spans each driver's [min, max] on a scale of &plusmn; the rig's largest.</p>\n";
   }

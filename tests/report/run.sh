@@ -4,7 +4,8 @@
 # (twist-arm-4k) writing the report, checks the page is self-contained (no
 # script, nothing it would fetch), has Debian's Chromium (headless) load it
 # and dump the DOM it built (the three charts and the tables present, the
-# chosen configuration marked, one bar per pose), and takes a screenshot
+# chosen configuration marked, one bar per pose, the summary's worst pose
+# the one skinffd eval finds worst), and takes a screenshot
 # that must show the charts' colours (check_png.py).
 #
 #   run.sh SKINFFD TESTS_DATA WORK_DIR
@@ -31,9 +32,18 @@ chrome=("$browser" --headless --no-sandbox --disable-gpu --hide-scrollbars --no-
 "${chrome[@]}" --window-size=1000,1500 --screenshot="$work/report.png" "file://$html" >>"$work/chromium.log" 2>&1 ||
   { cat "$work/chromium.log" >&2; exit 1; }
 
-python3 - "$work/dom.html" "$examples" <<'PY'
+# The runtime's own per-pose errors of the rig file (skinffd eval), the
+# independent answer to which pose the report's summary must call worst.
+"$skinffd" eval "$work/arm.rig" --examples "$examples" --out-dir "$work/eval" >"$work/eval.txt" 2>&1 ||
+  { cat "$work/eval.txt" >&2; exit 1; }
+
+python3 - "$work/dom.html" "$examples" "$work/eval.txt" <<'PY'
 import json, re, sys
 dom, manifest = open(sys.argv[1]).read(), json.load(open(sys.argv[2]))
+rows = [line.split() for line in open(sys.argv[3]) if re.match(r"\S+\s+(example|holdout)\s", line)]
+worst = max((r for r in rows if r[0] != "all"), key=lambda r: float(r[2]))
+if f"Worst pose: <b>{worst[0]}</b>" not in dom:
+    raise SystemExit(f"report_html: the summary does not call {worst[0]} (RMSE {worst[2]} by skinffd eval) the worst pose")
 def need(pattern, what):
     if not re.search(pattern, dom):
         raise SystemExit(f"report_html: the rendered page has no {what}")
@@ -43,7 +53,7 @@ need(r'<svg id="pose-errors"', "per-pose error chart")
 need(r'<table id="stages"', "stage table")
 need(r'<table id="drivers"', "driver table")
 poses = manifest["examples"] + manifest.get("holdout", [])
-bars = len(re.findall(r'<rect x="150" y="[0-9.]+" width="[0-9.]+" height="15" fill="#(3567a8|2e9e6b)"', dom))
+bars = len(re.findall(r'<rect x="[0-9.]+" y="[0-9.]+" width="[0-9.]+" height="15" fill="#(3567a8|2e9e6b)"', dom))
 if bars != len(poses):
     raise SystemExit(f"report_html: {bars} pose bars for {len(poses)} poses")
 holdout = len(re.findall(r'height="15" fill="#2e9e6b"', dom))
@@ -52,7 +62,7 @@ if holdout != len(manifest.get("holdout", [])):
 for pose in poses:
     if f">{pose['name']}<" not in dom:
         raise SystemExit(f"report_html: pose {pose['name']} is not labelled")
-print(f"report_html: DOM has the charts and tables, {bars} pose bars")
+print(f"report_html: DOM has the charts and tables, {bars} pose bars, {worst[0]} called the worst pose")
 PY
 # The marker red, the examples' blue, the holdout's green, each on screen.
 python3 "$here/check_png.py" "$work/report.png" 0.04 c0392b=50 3567a8=2000 2e9e6b=500
