@@ -45,6 +45,8 @@ const StageReport* FindStage(const FitResult& r, const std::string& name) {
 
 // The paper's setting: the linear model on a fixed lattice, no smoothing or
 // refinement, every solver compared.
+// The paper's method on a finer lattice than the paper's (1x3x1, all axes),
+// beside the exact solve.
 FitOptions PaperOptions() {
   FitOptions options;
   options.selection.divisions = {1, 3, 1};
@@ -105,6 +107,33 @@ TEST_F(TwistArm, StagesImproveAsThePaperAndTheExactSolveSay) {
   ASSERT_EQ(paper->drivers.size(), 1u);
   EXPECT_EQ(set->rest.joints[paper->drivers[0].joint].name, "forearm");
   EXPECT_EQ(paper->drivers[0].axis, 1u);  // the twist is about the forearm's Y
+}
+
+// The paper's own setting as near as a lattice can express it (one Bernstein
+// cell moving X and Z): the paper's ordering of its schedules, its Tables
+// 1-3 (each alone 0.0708 beats sweep 1 0.0718, sweep 2 0.0699 beats both),
+// with the exact solve below every one; and 16 coefficients (8 points, X and
+// Z). The README's reproduction table is this fit.
+TEST_F(TwistArm, ThePapersSettingShowsThePapersOrdering) {
+  FitOptions options = PaperOptions();
+  options.selection.divisions = {1, 1, 1};
+  options.selection.axes_mask = 1 | 4;
+  FitResult result;
+  std::vector<std::string> progress;
+  ASSERT_TRUE(FitExampleSet(Set(), options, &result, [&](const std::string& line) { progress.push_back(line); }).ok());
+  const StageReport* weights = FindStage(result, "weights only");
+  const StageReport* alone = FindStage(result, "FFD golden each alone");
+  const StageReport* sweep1 = FindStage(result, "FFD golden sweep 1");
+  const StageReport* sweep2 = FindStage(result, "FFD golden sweep 2");
+  const StageReport* exact = FindStage(result, "FFD exact");
+  ASSERT_TRUE(weights && alone && sweep1 && sweep2 && exact) << FormatStageTable(result);
+  EXPECT_LT(alone->example_rmse, sweep1->example_rmse);
+  EXPECT_LT(sweep2->example_rmse, alone->example_rmse);
+  EXPECT_LT(exact->example_rmse, sweep2->example_rmse);
+  EXPECT_LT(alone->example_rmse, weights->example_rmse);
+  bool sixteen = false;
+  for (const std::string& line : progress) sixteen = sixteen || line.find("search: 16 coefficients") != std::string::npos;
+  EXPECT_TRUE(sixteen) << ::testing::PrintToString(progress);
 }
 
 // The golden-section search fits one lattice: asked for a lattice per region
