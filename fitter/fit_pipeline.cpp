@@ -535,9 +535,13 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   MakeDrivers(set.examples, stage->drivers, chosen.model, runtime::ControlPointCount(stage->lattice),
               &stage->runtime_drivers, &stage->keys);
   stage->regularization = {options.ridge, chosen.smoothness, options.key_smoothness};
-  if (!stage->selection.curve.empty())
-    say("chose " + ConfigText(chosen) + " (" + stage->selection.validation + ", " +
-        std::to_string(stage->selection.curve.size()) + " configurations)");
+  if (!stage->selection.curve.empty()) {
+    // The validation was described when the search began; here its result.
+    char held_out[48];
+    std::snprintf(held_out, sizeof held_out, "held-out RMSE %.6g", chosen.validation_rmse);
+    say("chose " + ConfigText(chosen) + " (" + held_out + ", of " + std::to_string(stage->selection.curve.size()) +
+        " configurations)");
+  }
   return Status::Ok();
 }
 

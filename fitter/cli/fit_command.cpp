@@ -274,7 +274,8 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   std::printf("%s", FormatSelection(set, result).c_str());
   std::printf("%s", FormatStageTable(result).c_str());
   if (std::isfinite(result.weights_l1_mean))
-    std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e\n",
+    std::printf("fitted weights vs the rest file's: per-vertex L1 distance mean %.3e, max %.3e (0: the same "
+                "weights, 2: no joint in common)\n",
                 result.weights_l1_mean, result.weights_l1_max);
   std::printf("wrote %s (%s)\n", args.output.c_str(), result.chosen_stage.c_str());
   return 0;

@@ -104,10 +104,15 @@ void AppendSelectionSvg(const fitter::FfdSelection& sel, double diagonal, std::s
     Append(out, "<line x1=\"%.1f\" y1=\"%g\" x2=\"%.1f\" y2=\"%g\" stroke=\"#ddd\"/>", x, top, x, H - bottom);
     Append(out, "<text x=\"%.1f\" y=\"%g\" text-anchor=\"middle\">1e%d</text>\n", x, H - bottom + 16, int(e));
   }
-  for (int i = 0; i <= 4; ++i) {
-    const double v = y_lo + (y_hi - y_lo) * i / 4, y = sy(v);
+  // Ticks at round values: a step of 1, 2 or 5 times a power of ten, about
+  // four to the axis.
+  const double raw = (y_hi - y_lo) / 4, decade = std::pow(10.0, std::floor(std::log10(raw)));
+  const double step = decade * (raw / decade < 1.5 ? 1 : raw / decade < 3.5 ? 2 : raw / decade < 7.5 ? 5 : 10);
+  for (double v = std::ceil(y_lo / step) * step; v <= y_hi + 1e-9 * step; v += step) {
+    const double y = sy(v);
     Append(out, "<line x1=\"%g\" y1=\"%.1f\" x2=\"%g\" y2=\"%.1f\" stroke=\"#ddd\"/>", left, y, W - right, y);
-    Append(out, "<text x=\"%g\" y=\"%.1f\" text-anchor=\"end\">%s</text>\n", left - 6, y + 4, Number(v).c_str());
+    Append(out, "<text x=\"%g\" y=\"%.1f\" text-anchor=\"end\">%s</text>\n", left - 6, y + 4,
+           Number(std::abs(v) < 1e-9 * step ? 0.0 : v).c_str());
   }
   Append(out, "<text x=\"%g\" y=\"%g\" text-anchor=\"middle\">coefficients stored (runtime memory and cost, log "
               "scale)</text>\n", (left + W - right) / 2, H - 12);
@@ -317,8 +322,8 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
   if (rig.drivers.empty()) {
     out += "<p class=\"note\">No FFD drivers: the rig is linear blend skinning alone.</p>\n";
   } else {
-    out += "<div class=\"wide\"><table id=\"drivers\">\n<tr><th>driver</th><th>model</th><th>keys (degrees)</th><th>coefficients</th>"
-           "<th>min</th><th>max</th><th>range</th></tr>\n";
+    out += "<div class=\"wide\"><table id=\"drivers\">\n<tr><th>driver</th><th>model</th><th>keys (degrees)</th>"
+           "<th>coefficients (non-zero)</th><th>min</th><th>max</th><th>range</th></tr>\n";
     double largest = 0;
     for (double c : rig.coefficients) largest = std::max(largest, std::abs(c));
     if (!(largest > 0)) largest = 1;
@@ -326,9 +331,11 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
       const uint32_t count =
           3 * runtime::ControlPointCount(rig.lattices[d.lattice]) * runtime::DriverBasisCount(d);
       double lo = 0, hi = 0;
+      uint32_t non_zero = 0;  // a table's rest key is zero by construction
       for (uint32_t i = 0; i < count; ++i) {
         const double c = rig.coefficients[d.coefficient_offset + i];
         lo = std::min(lo, c), hi = std::max(hi, c);
+        non_zero += c != 0;
       }
       std::string keys = "-";
       if (d.model == runtime::DriverModel::kTable) {
@@ -341,13 +348,13 @@ std::string FitReportHtml(const formats::ExampleSet& set, const fitter::FitResul
       // The coefficients' [min, max] on a scale of +-(largest |c| of the rig).
       const double x0 = 60 + lo / largest * 60, x1 = 60 + hi / largest * 60;
       Append(&out,
-             "<tr><td>%s:%s</td><td>%s</td><td>%s</td><td>%u</td><td>%s</td><td>%s</td><td><svg width=\"120\" "
+             "<tr><td>%s:%s</td><td>%s</td><td>%s</td><td>%u (%u)</td><td>%s</td><td>%s</td><td><svg width=\"120\" "
              "height=\"12\" xmlns=\"http://www.w3.org/2000/svg\"><rect x=\"0\" y=\"5\" width=\"120\" height=\"2\" "
              "fill=\"#ddd\"/><rect x=\"%.1f\" y=\"1\" width=\"%.1f\" height=\"10\" fill=\"#3567a8\"/><rect x=\"59.5\" "
              "y=\"0\" width=\"1\" height=\"12\" fill=\"#222\"/></svg></td></tr>\n",
              Escape(set.rest.joints[d.joint].name).c_str(),
              runtime::DriverCoordinateName(d.coordinate, d.axis).c_str(), runtime::DriverModelName(d.model),
-             keys.c_str(), count, Number(lo).c_str(), Number(hi).c_str(), x0, std::max(x1 - x0, 1.0));
+             keys.c_str(), count, non_zero, Number(lo).c_str(), Number(hi).c_str(), x0, std::max(x1 - x0, 1.0));
     }
     out += "</table></div>\n<p class=\"note\">Coefficients are control-point displacements (model units";
     out += rig.drivers[0].model == runtime::DriverModel::kTable ? " at each key" : " per radian for a linear driver";
