@@ -369,6 +369,23 @@ Status BuildLatticeSupport(const runtime::Rig& view, const runtime::Lattice& lat
 
 }  // namespace
 
+size_t FfdBuildBytesBound(const runtime::Lattice& lattice, uint32_t V, uint32_t E, const FfdBuildOptions& options) {
+  const bool bspline = lattice.basis == runtime::LatticeBasis::kCubicBSpline;
+  double P = 1, box = 1, reach = 1, cells = 1;
+  for (int a = 0; a < 3; ++a) {
+    const double n = runtime::ControlPointsAlong(lattice, a), b = bspline ? std::min(4.0, n) : n;
+    P *= n, box *= b, reach *= std::min(n, 2 * b - 1), cells *= n - b + 1;
+  }
+  cells = std::min(cells, double(V));
+  const double slots = P * (reach + 1) / 2;
+  const double gram = std::min(double(E) * 6 * slots * 8, double(options.gram_cache_bytes)) + 6 * slots * 8;
+  // Per vertex also its origin, cell, rest position and up to 8 weights
+  // with their joints; per example and control point the projected data.
+  const double bytes = double(V) * box * 20 + P * reach * 8 + cells * box * (box + 1) / 2 * 4 + gram +
+                       double(E) * double(V) * 12 * 8 + double(V) * 128 + double(E) * P * 24 + 65536;
+  return bytes >= 1.8e19 ? SIZE_MAX : size_t(bytes);
+}
+
 Status FfdProblem::Build(const BakedRig& rig, const runtime::Lattice& lattice,
                          const std::vector<formats::Example>& examples, FfdProblem* out,
                          const FfdBuildOptions& options) {

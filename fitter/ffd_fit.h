@@ -89,6 +89,14 @@ struct FfdBuildOptions {
   bool gram_by_blas = true;
 };
 
+// An upper bound on what FfdProblem::Build allocates for `lattice` on V
+// vertices and E examples: the basis and its transpose (V x box), the
+// control-point pattern, the per-example Gram matrices (as far as
+// `options` caches them) and the skinning parts. Checked against a memory
+// limit before building, since the support grows with V x box (a Bernstein
+// lattice's box is all of it). Cost O(1).
+size_t FfdBuildBytesBound(const runtime::Lattice& lattice, uint32_t V, uint32_t E, const FfdBuildOptions& options = {});
+
 // Solutions of independent blocks of the normal equations, keyed by what
 // determines them (the block's signature: its basis functions by driver and
 // key, the examples that touch them, the regularisation scales; then the

@@ -99,6 +99,19 @@ void Bounds(const std::vector<double>& positions, double lo[3], double hi[3]) {
 }
 }  // namespace
 
+std::vector<double> LatticeFramePositions(const formats::RestModel& rest, std::vector<uint8_t>* used) {
+  const uint32_t V = rest.vertex_count();
+  std::vector<uint8_t> in_triangle(V, rest.triangles.empty() ? 1 : 0);
+  for (uint32_t v : rest.triangles)
+    if (v < V) in_triangle[v] = 1;
+  std::vector<double> positions;
+  positions.reserve(rest.positions.size());
+  for (uint32_t v = 0; v < V; ++v)
+    if (in_triangle[v]) positions.insert(positions.end(), &rest.positions[3 * size_t(v)], &rest.positions[3 * size_t(v)] + 3);
+  if (used != nullptr) *used = std::move(in_triangle);
+  return positions;
+}
+
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
                                    double padding, runtime::LatticeBasis basis) {
   double lo[3], hi[3];
@@ -132,6 +145,13 @@ std::array<uint32_t, 3> DivisionsForLevel(const std::vector<double>& positions, 
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// Bytes in MiB to 0.01 (a small limit is not "0 MiB").
+std::string Mib(size_t bytes) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.2f MiB", double(bytes) / double(1 << 20));
+  return text;
+}
 
 double SecondsSince(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
 
@@ -397,12 +417,7 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   const bool couple_keys = options.key_smoothness > 0;
   const size_t budget = options.memory_limit_bytes / size_t(std::max(omp_get_max_threads(), 1));
   auto over_budget = [&](const FfdNormalEquations& normal) {
-    auto mib = [](size_t bytes) {  // 0.01 MiB resolution: a small limit is not "0 MiB"
-      char text[32];
-      std::snprintf(text, sizeof text, "%.2f MiB", double(bytes) / double(1 << 20));
-      return std::string(text);
-    };
-    return "normal equations and factors need " + mib(normal.bytes()) + " per thread, over " + mib(budget) +
+    return "normal equations and factors need " + Mib(normal.bytes()) + " per thread, over " + Mib(budget) +
            " (memory limit / threads)";
   };
 
@@ -541,7 +556,8 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   };
   *selection = FfdSelection{};
   const auto start = Clock::now();
-  const std::vector<double>& around = options.lattice_around.empty() ? set.rest.positions : options.lattice_around;
+  const std::vector<double> frame = options.lattice_around.empty() ? LatticeFramePositions(set.rest) : std::vector<double>();
+  const std::vector<double>& around = options.lattice_around.empty() ? frame : options.lattice_around;
   std::vector<runtime::DriverModel> models = {runtime::DriverModel::kLinear, runtime::DriverModel::kTable};
   if (options.model) models = {*options.model};
   std::vector<runtime::LatticeBasis> bases = {runtime::LatticeBasis::kCubicBSpline, runtime::LatticeBasis::kBernstein};
@@ -585,6 +601,14 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
     selection->chosen.basis = bases[0];
     selection->rule = "as given";
+    const runtime::Lattice lattice =
+        LatticeAroundMesh(around, selection->chosen.divisions, options.lattice_padding, selection->chosen.basis);
+    const size_t bound = FfdBuildBytesBound(lattice, set.rest.vertex_count(), E);
+    if (bound > options.memory_limit_bytes)
+      return Status::Error("FFD " + std::string(runtime::LatticeBasisName(selection->chosen.basis)) + " lattice " +
+                           DivisionsText(selection->chosen.divisions) + ": its problem needs up to " + Mib(bound) +
+                           " to build, over the memory limit of " + Mib(options.memory_limit_bytes) +
+                           " (--memory-limit; a B-spline lattice's support grows far less)");
     return Status::Ok();
   }
 
@@ -651,6 +675,30 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         break;
       }
       const runtime::Lattice lattice = LatticeAroundMesh(around, d, options.lattice_padding, basis);
+      // What building the lattice's problems takes, before anything is
+      // built: over the limit, its configurations are skipped as those whose
+      // normal equations would not fit are, and no finer lattice starts.
+      const size_t build_bytes =
+          FfdBuildBytesBound(lattice, set.rest.vertex_count(), E + uint32_t(set.holdout.size() + between.size()));
+      if (build_bytes > options.memory_limit_bytes) {
+        const std::string why = "its problem needs up to " + Mib(build_bytes) + " to build, over the memory limit of " +
+                                Mib(options.memory_limit_bytes);
+        for (runtime::DriverModel model : models) {
+          FfdCandidate c;
+          c.model = model;
+          c.basis = basis;
+          c.divisions = d;
+          c.control_points = runtime::ControlPointCount(lattice);
+          c.skipped = why;
+          c.validation_rmse = c.holdout_rmse = INFINITY;
+          selection->curve.push_back(c);
+          solutions.emplace_back();
+          say("  " + std::string(runtime::DriverModelName(model)) + " " + runtime::LatticeBasisName(basis) + " " +
+              DivisionsText(d) + ": skipped, " + why);
+        }
+        stopped = "memory limit reached (" + DivisionsText(d) + ")";
+        break;
+      }
       const auto lattice_start = Clock::now();
       FfdProblem train, holdout, interpolated;
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));

@@ -336,6 +336,18 @@ std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set) {
     out.push_back("example " + quoted(e) + " is in the rest pose, but its mesh is RMS " + number +
                   " from the rest mesh: at rest the rig gives the rest mesh, so that difference stays");
   }
+  // Points in no triangle (locators, leftovers) are not what the lattices
+  // are placed around (LatticeFramePositions): said, since one outside
+  // every lattice keeps its skinning alone.
+  std::vector<uint8_t> in_triangle;
+  LatticeFramePositions(set.rest, &in_triangle);
+  const size_t stray = size_t(std::count(in_triangle.begin(), in_triangle.end(), uint8_t{0}));
+  if (stray > 0) {
+    const size_t first = size_t(std::find(in_triangle.begin(), in_triangle.end(), uint8_t{0}) - in_triangle.begin());
+    out.push_back(std::to_string(stray) + " rest vertices are in no triangle (the first is vertex " +
+                  std::to_string(first) + "): the FFD lattices are placed around the triangles' vertices, so such a "
+                  "point outside them gets no corrective");
+  }
   return out;
 }
 
@@ -531,7 +543,8 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weights.rig, stage->drivers, options, progress, &stage->selection));
   stage->seconds = SecondsSince(start);
   const FfdCandidate& chosen = stage->selection.chosen;
-  stage->lattice = LatticeAroundMesh(rest.positions, chosen.divisions, options.lattice_padding, chosen.basis);
+  stage->lattice = LatticeAroundMesh(options.lattice_around.empty() ? LatticeFramePositions(rest) : options.lattice_around,
+                                     chosen.divisions, options.lattice_padding, chosen.basis);
   MakeDrivers(set.examples, stage->drivers, chosen.model, runtime::ControlPointCount(stage->lattice),
               &stage->runtime_drivers, &stage->keys);
   stage->regularization = {options.ridge, chosen.smoothness, options.key_smoothness};

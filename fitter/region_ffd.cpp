@@ -66,6 +66,7 @@ Status SolveRegion(const formats::ExampleSet& residual, const BakedRig& weighted
 }  // namespace
 
 std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const DriverSpec> specs, double min_weight,
+                                   std::span<const uint8_t> in_triangle,
                                    std::vector<std::vector<double>>* region_positions) {
   std::map<uint32_t, std::vector<DriverSpec>> by_joint;
   for (const DriverSpec& s : specs) by_joint[s.joint].push_back(s);
@@ -76,6 +77,7 @@ std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const Dri
     const int32_t parent = weighted.parents[joint];
     std::vector<double> positions;
     for (uint32_t v = 0; v < V; ++v) {
+      if (!in_triangle.empty() && !in_triangle[v]) continue;
       bool in_region = false;
       for (uint32_t k = 0; k < K; ++k) {
         const uint32_t j = weighted.joint(size_t(v) * K + k);
@@ -106,7 +108,11 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
   const auto start = Clock::now();
   const bool choose = !specs.empty();
   std::vector<std::vector<double>> positions;
-  if (choose) fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, &positions);
+  std::vector<uint8_t> in_triangle;
+  if (choose) {
+    LatticeFramePositions(set.rest, &in_triangle);
+    fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, in_triangle, &positions);
+  }
   std::vector<FfdRegion>& regions = fit->regions;
   if (regions.empty()) {
     if (choose) return Status::Ok();  // no driver's joint weights any vertex: the caller says so

@@ -61,9 +61,11 @@ struct RegionFfd {
   std::string stopped;  // why the rounds stopped
 };
 
-// The regions of `specs` (one per joint with drivers) with their vertices;
+// The regions of `specs` (one per joint with drivers) with their vertices
+// (of those flagged in `in_triangle`, LatticeFramePositions; empty: all);
 // a joint whose region is empty gets none. Cost O(V*K + D).
 std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const DriverSpec> specs, double min_weight,
+                                   std::span<const uint8_t> in_triangle,
                                    std::vector<std::vector<double>>* region_positions);
 
 // With `specs`: makes their regions (MakeRegions), chooses each region's

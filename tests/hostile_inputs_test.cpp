@@ -1373,6 +1373,29 @@ TEST_F(Hostile, ReportHtmlKeepsLongAndMarkupNamesWhole) {
   EXPECT_EQ(html.find("<script"), std::string::npos);
 }
 
+// --memory-limit bounds building a lattice's problem too, not only its
+// normal equations: a 16^3 Bernstein lattice (its support every control
+// point of every vertex, about 1 GB on twist-arm) is refused before any of
+// it is built, and a search skips the lattices over the limit, saying so.
+TEST_F(Hostile, MemoryLimitBoundsBuildingTheLattice) {
+  const std::string set = kTwistArm + "/examples.json";
+  // Refused once the weights are fitted (their progress comes first).
+  const CliRun big = RunCli("fit " + set + " -o " + Path("big.rig") +
+                            " --lattice 16x16x16 --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 "
+                            "--refine 0 --memory-limit 16");
+  EXPECT_EQ(big.exit_code, 1) << big.output;
+  EXPECT_NE(big.output.find("skinffd: error: FFD bernstein lattice 16x16x16: its problem needs up to "),
+            std::string::npos)
+      << big.output;
+  EXPECT_NE(big.output.find("to build, over the memory limit of 16.00 MiB (--memory-limit"), std::string::npos)
+      << big.output;
+  EXPECT_FALSE(fs::exists(Path("big.rig")));
+  const CliRun searched = RunCli("fit " + set + " -o " + Path("small.rig") + " --refine 0 --memory-limit 16");
+  ASSERT_EQ(searched.exit_code, 0) << searched.output;
+  EXPECT_NE(searched.output.find("to build, over the memory limit of 16.00 MiB"), std::string::npos) << searched.output;
+  EXPECT_NE(searched.output.find("memory limit reached"), std::string::npos) << searched.output;
+}
+
 TEST_F(Hostile, OutputsNeverReplaceInputs) {
   const CopiedSet set = CopyTwistArm(dir_);
   std::map<std::string, std::string> before;

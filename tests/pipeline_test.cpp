@@ -136,6 +136,43 @@ TEST_F(TwistArm, ThePapersSettingShowsThePapersOrdering) {
   EXPECT_TRUE(sixteen) << ::testing::PrintToString(progress);
 }
 
+// A point in no triangle far from the mesh (a locator left in it) must not
+// stretch the lattice: the fit with it matches the fit without it (the
+// independent answer), its sum of squared errors over V + 1 vertices equal
+// to the original's over V; the lattice around every vertex had made the
+// FFD 42 times worse. The point is said, by index.
+TEST_F(TwistArm, AStrayPointDoesNotStretchTheLattice) {
+  formats::ExampleSet stray = Set();
+  const uint32_t V = stray.rest.vertex_count();
+  const double point[3] = {5.0, 5.0, 5.0};  // the arm is about 2 units long
+  stray.rest.positions.insert(stray.rest.positions.end(), point, point + 3);
+  if (!stray.rest.normals.empty()) stray.rest.normals.insert(stray.rest.normals.end(), {0.0, 0.0, 1.0});
+  if (!stray.rest.tangents.empty()) stray.rest.tangents.insert(stray.rest.tangents.end(), {1.0, 0.0, 0.0, 1.0});
+  for (uint32_t k = 0; k < stray.rest.initial_influences; ++k) {
+    stray.rest.initial_joints.push_back(0);
+    stray.rest.initial_weights.push_back(k == 0 ? 1.0 : 0.0);
+  }
+  for (formats::Example& e : stray.examples) e.positions.insert(e.positions.end(), point, point + 3);  // the root stays
+  FitOptions options = PaperOptions();
+  options.ffd.compare = false;
+  options.selection.basis = runtime::LatticeBasis::kCubicBSpline;
+  options.selection.model = runtime::DriverModel::kTable;
+  FitResult with, without;
+  ASSERT_TRUE(FitExampleSet(Set(), options, &without).ok());
+  ASSERT_TRUE(FitExampleSet(stray, options, &with).ok());
+  const StageReport* a = FindStage(without, "FFD exact");
+  const StageReport* b = FindStage(with, "FFD exact");
+  ASSERT_TRUE(a && b);
+  EXPECT_NEAR(b->example_rmse * b->example_rmse * (V + 1), a->example_rmse * a->example_rmse * V,
+              0.01 * a->example_rmse * a->example_rmse * V);
+  bool said = false;
+  for (const std::string& w : ExampleSetWarnings(stray))
+    said = said || w.find("1 rest vertices are in no triangle (the first is vertex " + std::to_string(V) + ")") !=
+                       std::string::npos;
+  EXPECT_TRUE(said);
+  EXPECT_TRUE(ExampleSetWarnings(Set()).empty());
+}
+
 // The golden-section search fits one lattice: asked for a lattice per region
 // it is an error (it had silently fitted one lattice), and left to choose
 // (--ffd-layout auto) the progress says one lattice is fitted.
