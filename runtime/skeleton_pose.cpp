@@ -151,8 +151,15 @@ void ComputeSkinMatrices(const Skeleton& s, const EulerPose& pose, std::span<Aff
 
 void ComputeSkinMatrices(const Skeleton& s, const QuaternionPose& pose, std::span<Affine3f> globals,
                          std::span<Affine3f> skin) {
-  for (uint32_t j = 0; j < s.joint_count; ++j)
-    ComposeJoint(s, j, &pose.rotations[4 * j], TranslationOf(s, pose.translations, j), globals, skin);
+  for (uint32_t j = 0; j < s.joint_count; ++j) {
+    // Normalised: Validate accepts |q|^2 within 1e-3 of 1 (an engine's
+    // blended, nlerped rotations), and the matrix of q / |q| is a rotation,
+    // where that of q would scale the limb by up to 1e-3.
+    const float* q = &pose.rotations[4 * j];
+    const float inverse = 1.0f / std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    const float unit[4] = {q[0] * inverse, q[1] * inverse, q[2] * inverse, q[3] * inverse};
+    ComposeJoint(s, j, unit, TranslationOf(s, pose.translations, j), globals, skin);
+  }
 }
 
 void RotationRelativeToRest(const Skeleton& s, uint32_t joint, const float* rotation, float* relative) {

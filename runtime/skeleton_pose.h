@@ -18,7 +18,8 @@ struct EulerPose {
 };
 
 // A pose as engines usually hold it: every joint's absolute local rotation
-// (unit quaternion x, y, z, w) and optionally its local translation.
+// (unit quaternion x, y, z, w; a squared length within 1e-3 of 1 is
+// accepted and normalised) and optionally its local translation.
 struct QuaternionPose {
   std::span<const float> rotations;     // 4J
   std::span<const float> translations;  // 3J, or empty

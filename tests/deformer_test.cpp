@@ -984,6 +984,15 @@ TEST(Deformer, QuaternionPoseEqualsEulerPose) {
   ASSERT_TRUE(evaluator.Validate(qpose, MeshOutput{b, 3, {}, 3}).ok());
   ASSERT_TRUE(evaluator.Run(qpose, MeshOutput{b, 3, {}, 3}).ok());
   for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], b[i], 1e-5);
+  // Quaternions as far off unit length as Validate accepts (|q|^2 = 1 +-
+  // 9e-4, an engine's nlerped blend) are the rotations they stand for: the
+  // same mesh as the Euler pose, where q itself would scale each limb by
+  // up to 9e-4.
+  std::vector<float> scaled = rotations, c(a.size());
+  for (size_t j = 0; j < rig.parents.size(); ++j)
+    for (int k = 0; k < 4; ++k) scaled[4 * j + k] *= std::sqrt(j % 2 ? 1.0009f : 0.9991f);
+  ASSERT_TRUE(evaluator.Run(QuaternionPose{scaled, translations}, MeshOutput{c, 3, {}, 3}).ok());
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], c[i], 1e-5 * (1 + std::abs(a[i])));
 }
 
 // The engine's entry (SkinnedPose) gives the double reference's mesh, at
