@@ -378,10 +378,15 @@ size_t FfdBuildBytesBound(const runtime::Lattice& lattice, uint32_t V, uint32_t 
   }
   cells = std::min(cells, double(V));
   const double slots = P * (reach + 1) / 2;
-  const double gram = std::min(double(E) * 6 * slots * 8, double(options.gram_cache_bytes)) + 6 * slots * 8;
-  // Per vertex also its origin, cell, rest position and up to 8 weights
-  // with their joints; per example and control point the projected data.
-  const double bytes = double(V) * box * 20 + P * reach * 8 + cells * box * (box + 1) / 2 * 4 + gram +
+  // Every example's Gram matrices while they fit the cache (else none are
+  // kept), and the one being computed.
+  const double all_grams = double(E) * 6 * slots * 8;
+  const double gram = (all_grams <= double(options.gram_cache_bytes) ? all_grams : 0) + 6 * slots * 8;
+  // The pattern: neighbours and slots, and the per-control-point lists it
+  // is gathered in (16 bytes an entry with their growth). Per vertex also
+  // its origin, cell, rest position and up to 8 weights with their joints;
+  // per example and control point the projected data.
+  const double bytes = double(V) * box * 20 + P * reach * 16 + cells * box * (box + 1) / 2 * 4 + gram +
                        double(E) * double(V) * 12 * 8 + double(V) * 128 + double(E) * P * 24 + 65536;
   return bytes >= 1.8e19 ? SIZE_MAX : size_t(bytes);
 }

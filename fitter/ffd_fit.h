@@ -89,10 +89,10 @@ struct FfdBuildOptions {
   bool gram_by_blas = true;
 };
 
-// An upper bound on what FfdProblem::Build allocates for `lattice` on V
-// vertices and E examples: the basis and its transpose (V x box), the
-// control-point pattern, the per-example Gram matrices (as far as
-// `options` caches them) and the skinning parts. Checked against a memory
+// An upper bound on what one FfdProblem::Build allocates for `lattice` on V
+// vertices and E examples (`options` as Build gets them): the basis and its
+// transpose (V x box), the control-point pattern, the per-example Gram
+// matrices (as far as they are cached) and the skinning parts. Checked against a memory
 // limit before building, since the support grows with V x box (a Bernstein
 // lattice's box is all of it). Cost O(1).
 size_t FfdBuildBytesBound(const runtime::Lattice& lattice, uint32_t V, uint32_t E, const FfdBuildOptions& options = {});

@@ -607,8 +607,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     if (bound > options.memory_limit_bytes)
       return Status::Error("FFD " + std::string(runtime::LatticeBasisName(selection->chosen.basis)) + " lattice " +
                            DivisionsText(selection->chosen.divisions) + ": its problem needs up to " + Mib(bound) +
-                           " to build, over the memory limit of " + Mib(options.memory_limit_bytes) +
-                           " (--memory-limit; a B-spline lattice's support grows far less)");
+                           " to build, over the memory limit of " + Mib(options.memory_limit_bytes) + " (--memory-limit" +
+                           (selection->chosen.basis == runtime::LatticeBasis::kBernstein
+                                ? "; a B-spline lattice's support grows far less)"
+                                : "; or fewer divisions)"));
     return Status::Ok();
   }
 
@@ -678,12 +680,18 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       // What building the lattice's problems takes, before anything is
       // built: over the limit, its configurations are skipped as those whose
       // normal equations would not fit are, and no finer lattice starts.
+      // The three problems built below each hold their own support.
+      const uint32_t V = set.rest.vertex_count();
       const size_t build_bytes =
-          FfdBuildBytesBound(lattice, set.rest.vertex_count(), E + uint32_t(set.holdout.size() + between.size()));
+          FfdBuildBytesBound(lattice, V, E) +
+          (has_holdout ? FfdBuildBytesBound(lattice, V, uint32_t(set.holdout.size()), {0}) : 0) +
+          (between.empty() ? 0 : FfdBuildBytesBound(lattice, V, uint32_t(between.size()), {0}));
       if (build_bytes > options.memory_limit_bytes) {
         const std::string why = "its problem needs up to " + Mib(build_bytes) + " to build, over the memory limit of " +
                                 Mib(options.memory_limit_bytes);
-        for (runtime::DriverModel model : models) {
+        for (size_t m = 0; m < models.size(); ++m) {
+          if (dropped[m]) continue;
+          const runtime::DriverModel model = models[m];
           FfdCandidate c;
           c.model = model;
           c.basis = basis;

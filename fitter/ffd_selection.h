@@ -170,7 +170,8 @@ void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const 
 // if not null, receives a flag per vertex. Cost O(V + T).
 std::vector<double> LatticeFramePositions(const formats::RestModel& rest, std::vector<uint8_t>* used = nullptr);
 
-// An axis-aligned lattice around the rest mesh, padded on each side.
+// An axis-aligned lattice around `positions` (LatticeFramePositions: the
+// rest mesh's triangles), padded on each side.
 runtime::Lattice LatticeAroundMesh(const std::vector<double>& positions, std::array<uint32_t, 3> divisions,
                                    double padding, runtime::LatticeBasis basis = runtime::LatticeBasis::kBernstein);
 

@@ -344,7 +344,8 @@ std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set) {
   const size_t stray = size_t(std::count(in_triangle.begin(), in_triangle.end(), uint8_t{0}));
   if (stray > 0) {
     const size_t first = size_t(std::find(in_triangle.begin(), in_triangle.end(), uint8_t{0}) - in_triangle.begin());
-    out.push_back(std::to_string(stray) + " rest vertices are in no triangle (the first is vertex " +
+    out.push_back(std::to_string(stray) + (stray == 1 ? " rest vertex is" : " rest vertices are") +
+                  " in no triangle (the first is vertex " +
                   std::to_string(first) + "): the FFD lattices are placed around the triangles' vertices, so such a "
                   "point outside them gets no corrective");
   }
@@ -627,7 +628,7 @@ Status FitFfd(const formats::ExampleSet& set, const WeightStage& weights, const 
   say("FFD exact least squares: " + free_note);
   start = Clock::now();
   // The selection solved this configuration on all examples already (the
-  // same problem: its lattice around the rest mesh, drivers, weights and
+  // same problem: its lattice around the rest mesh's triangles, drivers, weights and
   // regularisation), so its solution is taken as it is.
   const std::vector<double>& solved = selection.selection.chosen_coefficients;
   if (selection.options.lattice_around.empty() && solved.size() == stage->problem.coefficient_count())

@@ -36,7 +36,8 @@
 //    subset solved exactly by step 1); else the best K-subset of the support;
 //    else the K largest weights kept and the problem re-solved on them.
 // 3. Optional smoothness (smooth_weight > 0, Le and Deng 2014): a term
-//    smooth_weight * s * |w_v - mean of the neighbours' w|^2 per vertex,
+//    smooth_weight * s * |w_v - mean of the neighbours' w|^2 per vertex (s
+//    the prior's scale above, so per vertex too),
 //    solved by Jacobi sweeps (neighbours' weights from the previous sweep),
 //    so every sweep stays per-vertex, parallel and deterministic.
 #pragma once

@@ -15,7 +15,7 @@
 // - Evaluator: one per character instance; owns the joint-matrix workspace
 //   (allocated at construction, never per frame). Validate() checks the pose
 //   and spans; Run() checks them the same way and evaluates, without
-//   exceptions or allocation.
+//   exceptions or allocation (a refused frame's error message allocates).
 //
 // Per vertex v, with the activations a_f of the drivers' basis functions
 // (runtime/rig.h: the angle itself for a linear driver; at most two hat

@@ -167,7 +167,7 @@ TEST_F(TwistArm, AStrayPointDoesNotStretchTheLattice) {
               0.01 * a->example_rmse * a->example_rmse * V);
   bool said = false;
   for (const std::string& w : ExampleSetWarnings(stray))
-    said = said || w.find("1 rest vertices are in no triangle (the first is vertex " + std::to_string(V) + ")") !=
+    said = said || w.find("1 rest vertex is in no triangle (the first is vertex " + std::to_string(V) + ")") !=
                        std::string::npos;
   EXPECT_TRUE(said);
   EXPECT_TRUE(ExampleSetWarnings(Set()).empty());

@@ -633,6 +633,58 @@ TEST(WeightSolver, WeightsDoNotDependOnWhereTheCharacterStandsOrItsUnits) {
   }
 }
 
+// A small mesh (1e-3 across) whose joints move it very differently (100
+// units apart): the mesh's spread is far below the vertex's curvature, yet
+// the prior must still split the weight of two joints that move alike as
+// painted, 0.2 : 0.3 (the independent answer: the closest point to the
+// prior among the exact fits). A prior scaled by the mesh alone falls
+// below the KKT tolerance there and the split is arbitrary.
+TEST(WeightSolver, SmallMeshFarMovingJointsStillFollowThePrior) {
+  const uint32_t V = 4, J = 3, E = 3;
+  std::vector<Affine3d> matrices;
+  for (uint32_t e = 0; e < E; ++e) {
+    const double t = 100.0 * (e + 1);
+    matrices.push_back({1, 0, 0, -t, 0, 1, 0, 0.5 * t, 0, 0, 1, 0});  // joint 0
+    matrices.push_back({1, 0, 0, t, 0, 1, 0, 0, 0, 0, 1, -0.3 * t});  // joints 1 and 2 alike
+    matrices.push_back(matrices.back());
+  }
+  std::vector<double> rest, targets;
+  for (uint32_t v = 0; v < V; ++v) rest.insert(rest.end(), {1e-3 * v, 2e-4 * v, -1e-4 * v});
+  for (uint32_t e = 0; e < E; ++e)
+    for (uint32_t v = 0; v < V; ++v)
+      for (int c = 0; c < 3; ++c) {
+        const Affine3d& a = matrices[e * J], & b = matrices[e * J + 1];
+        const double* p = &rest[3 * v];
+        const double xa = a[4 * c] * p[0] + a[4 * c + 1] * p[1] + a[4 * c + 2] * p[2] + a[4 * c + 3];
+        const double xb = b[4 * c] * p[0] + b[4 * c + 1] * p[1] + b[4 * c + 2] * p[2] + b[4 * c + 3];
+        targets.push_back(0.5 * xa + 0.5 * xb);
+      }
+  std::vector<uint32_t> prior_joints;
+  std::vector<double> prior_weights;
+  for (uint32_t v = 0; v < V; ++v) {
+    prior_joints.insert(prior_joints.end(), {0, 1, 2});
+    prior_weights.insert(prior_weights.end(), {0.5, 0.2, 0.3});
+  }
+  WeightProblem problem;
+  problem.vertex_count = V;
+  problem.joint_count = J;
+  problem.example_count = E;
+  problem.skin_matrices = matrices;
+  problem.rest_positions = rest;
+  problem.targets = targets;
+  problem.prior_influences = 3;
+  problem.prior_joints = prior_joints;
+  problem.prior_weights = prior_weights;
+  WeightSolution solution;
+  ASSERT_TRUE(WeightSolver({.max_influences = 3}).Solve(problem, &solution).ok());
+  for (uint32_t v = 0; v < V; ++v) {
+    const VectorXd w = Dense(solution.joints, solution.weights, 3, J, v);
+    EXPECT_NEAR(w[0], 0.5, 1e-6) << "vertex " << v;
+    EXPECT_NEAR(w[1], 0.2, 1e-4) << "vertex " << v;
+    EXPECT_NEAR(w[2], 0.3, 1e-4) << "vertex " << v;
+  }
+}
+
 // One vertex that no example moves: the mesh has no spread and neither has
 // the vertex (A = 0 once centred), so only the unit scale guard keeps the
 // prior, and the answer is the painted weights.

@@ -106,9 +106,16 @@ void AppendSelectionSvg(const fitter::FfdSelection& sel, double diagonal, std::s
   }
   // Ticks at round values: a step of 1, 2 or 5 times a power of ten, about
   // four to the axis.
+  // Ticks by index (a step below the values' ulp could not advance v);
+  // where rounding leaves no usable step, five evenly spaced ones.
   const double raw = (y_hi - y_lo) / 4, decade = std::pow(10.0, std::floor(std::log10(raw)));
   const double step = decade * (raw / decade < 1.5 ? 1 : raw / decade < 3.5 ? 2 : raw / decade < 7.5 ? 5 : 10);
-  for (double v = std::ceil(y_lo / step) * step; v <= y_hi + 1e-9 * step; v += step) {
+  double first = std::ceil(y_lo / step), last = std::floor(y_hi / step + 1e-9);
+  const bool round_ticks = std::isfinite(step) && step > 0 && last >= first && last - first <= 10 &&
+                           (first + 1) * step != first * step;
+  const int ticks = round_ticks ? int(last - first) : 4;
+  for (int i = 0; i <= ticks; ++i) {
+    const double v = round_ticks ? (first + i) * step : y_lo + (y_hi - y_lo) * i / 4;
     const double y = sy(v);
     Append(out, "<line x1=\"%g\" y1=\"%.1f\" x2=\"%g\" y2=\"%.1f\" stroke=\"#ddd\"/>", left, y, W - right, y);
     Append(out, "<text x=\"%g\" y=\"%.1f\" text-anchor=\"end\">%s</text>\n", left - 6, y + 4,

@@ -20,6 +20,7 @@ fi
 rm -rf "$work" && mkdir -p "$work"
 examples="$tests_data/twist-arm-4k/examples.json"
 "$skinffd" --threads 2 fit "$examples" -o "$work/arm.rig" --report-html "$work/report.html" --refine 1 \
+  --report "$work/report.json" \
   >"$work/fit.log" 2>&1 || { cat "$work/fit.log" >&2; exit 1; }
 
 fail() { echo "report_html: $*" >&2; exit 1; }
@@ -37,10 +38,23 @@ chrome=("$browser" --headless --no-sandbox --disable-gpu --hide-scrollbars --no-
 "$skinffd" eval "$work/arm.rig" --examples "$examples" --out-dir "$work/eval" >"$work/eval.txt" 2>&1 ||
   { cat "$work/eval.txt" >&2; exit 1; }
 
-python3 - "$work/dom.html" "$examples" "$work/eval.txt" <<'PY'
+python3 - "$work/dom.html" "$examples" "$work/eval.txt" "$work/report.json" <<'PY'
 import json, re, sys
 dom, manifest = open(sys.argv[1]).read(), json.load(open(sys.argv[2]))
 rows = [line.split() for line in open(sys.argv[3]) if re.match(r"\S+\s+(example|holdout)\s", line)]
+# The JSON report's per-pose errors are the rig file's, as skinffd eval
+# measures them (eval prints 6 digits).
+poses = {p["name"]: p for p in json.load(open(sys.argv[4]))["poses"]}
+for r in rows:
+    if r[0] == "all":
+        continue
+    p = poses.get(r[0])
+    if p is None or p["holdout"] != (r[1] == "holdout") or abs(p["rmse"] - float(r[2])) > 1e-5 * float(r[2]) + 1e-12:
+        raise SystemExit(f"report_html: the JSON report's pose {r[0]} is {p}, skinffd eval says {r[1]} RMSE {r[2]}")
+    if not p["max_vertex_distance"] >= p["rmse"]:
+        raise SystemExit(f"report_html: pose {r[0]}'s farthest vertex is nearer than its RMSE: {p}")
+if len(poses) != len([r for r in rows if r[0] != "all"]):
+    raise SystemExit(f"report_html: {len(poses)} poses in the JSON report, eval measured {len(rows) - 2}")
 worst = max((r for r in rows if r[0] != "all"), key=lambda r: float(r[2]))
 if f"Worst pose: <b>{worst[0]}</b>" not in dom:
     raise SystemExit(f"report_html: the summary does not call {worst[0]} (RMSE {worst[2]} by skinffd eval) the worst pose")
