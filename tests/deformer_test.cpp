@@ -871,14 +871,25 @@ TEST(Deformer, BSplineCornerDriversMatchReference) {
   ExpectLocalDriversMatchReference(rig, euler, translations);
 }
 
-TEST(Deformer, ThreadCountDoesNotChangeResults) {
-  testing::SyntheticRigOptions o;
-  o.vertices = 20000;
-  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+// A 20,000-vertex synthetic rig (above the parallel threshold) and a pose.
+struct PosedRig {
+  testing::TestRig rig;
   std::unique_ptr<Deformer> deformer;
-  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   std::vector<float> euler, translations;
-  testing::MakeRandomPose(rig, 7, &euler, &translations);
+  PosedRig() {
+    testing::SyntheticRigOptions o;
+    o.vertices = 20000;
+    rig = testing::MakeSyntheticRig(o);
+    if (!Deformer::Create(rig.view(), &deformer).ok()) std::abort();
+    testing::MakeRandomPose(rig, 7, &euler, &translations);
+  }
+};
+
+TEST(Deformer, ThreadCountDoesNotChangeResults) {
+  const PosedRig posed;
+  const testing::TestRig& rig = posed.rig;
+  const Deformer* deformer = posed.deformer.get();
+  const std::vector<float>&euler = posed.euler, &translations = posed.translations;
   std::vector<std::vector<float>> results;
   for (int threads : {1, 2}) {
     Evaluator evaluator(*deformer, EvaluatorOptions{threads, 0});
@@ -896,13 +907,10 @@ TEST(Deformer, ThreadCountDoesNotChangeResults) {
 // where nesting is allowed (a nested team per call starts and joins OS
 // threads every frame); a count nests deliberately where OpenMP allows it.
 TEST(Deformer, DefaultThreadsInsideAnOpenMpRegionAreTheCallersAlone) {
-  testing::SyntheticRigOptions o;
-  o.vertices = 20000;
-  const testing::TestRig rig = testing::MakeSyntheticRig(o);
-  std::unique_ptr<Deformer> deformer;
-  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
-  std::vector<float> euler, translations;
-  testing::MakeRandomPose(rig, 7, &euler, &translations);
+  const PosedRig posed;
+  const testing::TestRig& rig = posed.rig;
+  const Deformer* deformer = posed.deformer.get();
+  const std::vector<float>&euler = posed.euler, &translations = posed.translations;
   auto threads_of_run = [&](int max_threads) {
     Evaluator evaluator(*deformer, EvaluatorOptions{max_threads, 0});
     std::vector<float> pos(3 * size_t(rig.vertex_count));

@@ -401,6 +401,24 @@ Affine3d RandomSkinMatrix(std::mt19937& rng, double angle_scale = 1.0) {
 
 Affine3d Identity() { return {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}; }
 
+// A problem over the given arrays with prior weights (K0 a vertex; none:
+// K0 = 0 and empty arrays).
+WeightProblem PaintedProblem(uint32_t V, uint32_t J, uint32_t E, std::span<const Affine3d> matrices,
+                             std::span<const double> rest, std::span<const double> targets, uint32_t K0,
+                             std::span<const uint32_t> prior_joints, std::span<const double> prior_weights) {
+  WeightProblem problem;
+  problem.vertex_count = V;
+  problem.joint_count = J;
+  problem.example_count = E;
+  problem.skin_matrices = matrices;
+  problem.rest_positions = rest;
+  problem.targets = targets;
+  problem.prior_influences = K0;
+  problem.prior_joints = prior_joints;
+  problem.prior_weights = prior_weights;
+  return problem;
+}
+
 // A skinning problem with ground-truth weights; targets are exact LBS.
 struct Rig {
   uint32_t V = 0, J = 0, E = 0, K = 0;
@@ -411,17 +429,9 @@ struct Rig {
   uint32_t prior_influences = 0;
 
   WeightProblem Problem() const {
-    WeightProblem p;
-    p.vertex_count = V;
-    p.joint_count = J;
-    p.example_count = E;
-    p.skin_matrices = skin_matrices;
-    p.rest_positions = rest;
+    WeightProblem p =
+        PaintedProblem(V, J, E, skin_matrices, rest, targets, prior_influences, prior_joints, prior_weights);
     p.rest_offsets = offsets;
-    p.targets = targets;
-    p.prior_influences = prior_influences;
-    p.prior_joints = prior_joints;
-    p.prior_weights = prior_weights;
     return p;
   }
 
@@ -665,18 +675,10 @@ TEST(WeightSolver, SmallMeshFarMovingJointsStillFollowThePrior) {
     prior_joints.insert(prior_joints.end(), {0, 1, 2});
     prior_weights.insert(prior_weights.end(), {0.5, 0.2, 0.3});
   }
-  WeightProblem problem;
-  problem.vertex_count = V;
-  problem.joint_count = J;
-  problem.example_count = E;
-  problem.skin_matrices = matrices;
-  problem.rest_positions = rest;
-  problem.targets = targets;
-  problem.prior_influences = 3;
-  problem.prior_joints = prior_joints;
-  problem.prior_weights = prior_weights;
   WeightSolution solution;
-  ASSERT_TRUE(WeightSolver({.max_influences = 3}).Solve(problem, &solution).ok());
+  ASSERT_TRUE(WeightSolver({.max_influences = 3})
+                  .Solve(PaintedProblem(V, J, E, matrices, rest, targets, 3, prior_joints, prior_weights), &solution)
+                  .ok());
   for (uint32_t v = 0; v < V; ++v) {
     const VectorXd w = Dense(solution.joints, solution.weights, 3, J, v);
     EXPECT_NEAR(w[0], 0.5, 1e-6) << "vertex " << v;
@@ -693,18 +695,10 @@ TEST(WeightSolver, OnePointMeshKeepsItsPrior) {
   const std::vector<double> rest = {4.0, -2.0, 7.0}, targets = {4, -2, 7, 4, -2, 7};
   const std::vector<uint32_t> prior_joints = {2, 0};
   const std::vector<double> prior_weights = {0.6, 0.4};
-  WeightProblem problem;
-  problem.vertex_count = 1;
-  problem.joint_count = 3;
-  problem.example_count = 2;
-  problem.skin_matrices = matrices;
-  problem.rest_positions = rest;
-  problem.targets = targets;
-  problem.prior_influences = 2;
-  problem.prior_joints = prior_joints;
-  problem.prior_weights = prior_weights;
   WeightSolution solution;
-  ASSERT_TRUE(WeightSolver({.max_influences = 2}).Solve(problem, &solution).ok());
+  ASSERT_TRUE(WeightSolver({.max_influences = 2})
+                  .Solve(PaintedProblem(1, 3, 2, matrices, rest, targets, 2, prior_joints, prior_weights), &solution)
+                  .ok());
   ASSERT_EQ(solution.joints.size(), 2u);
   EXPECT_EQ(solution.joints[0], 2u);
   EXPECT_EQ(solution.joints[1], 0u);
@@ -754,13 +748,7 @@ TEST(WeightSolver, UnmovedVertexFollowsPrior) {
   std::vector<double> targets;
   for (uint32_t e = 0; e < E; ++e) targets.insert(targets.end(), rest.begin(), rest.end());
 
-  WeightProblem problem;
-  problem.vertex_count = V;
-  problem.joint_count = J;
-  problem.example_count = E;
-  problem.skin_matrices = matrices;
-  problem.rest_positions = rest;
-  problem.targets = targets;
+  WeightProblem problem = PaintedProblem(V, J, E, matrices, rest, targets, 0, {}, {});
 
   // Rigid prior: every joint fits equally well, the first one is taken.
   WeightSolution rigid;
