@@ -99,16 +99,21 @@ void Bounds(const std::vector<double>& positions, double lo[3], double hi[3]) {
 }
 }  // namespace
 
-std::vector<double> LatticeFramePositions(const formats::RestModel& rest, std::vector<uint8_t>* used) {
+std::vector<uint8_t> VerticesInTriangles(const formats::RestModel& rest) {
   const uint32_t V = rest.vertex_count();
   std::vector<uint8_t> in_triangle(V, rest.triangles.empty() ? 1 : 0);
   for (uint32_t v : rest.triangles)
     if (v < V) in_triangle[v] = 1;
+  return in_triangle;
+}
+
+std::vector<double> LatticeFramePositions(const formats::RestModel& rest, const FfdSelectionOptions& options) {
+  if (!options.lattice_around.empty()) return options.lattice_around;
+  const std::vector<uint8_t> in_triangle = VerticesInTriangles(rest);
   std::vector<double> positions;
   positions.reserve(rest.positions.size());
-  for (uint32_t v = 0; v < V; ++v)
+  for (uint32_t v = 0; v < rest.vertex_count(); ++v)
     if (in_triangle[v]) positions.insert(positions.end(), &rest.positions[3 * size_t(v)], &rest.positions[3 * size_t(v)] + 3);
-  if (used != nullptr) *used = std::move(in_triangle);
   return positions;
 }
 
@@ -556,8 +561,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   };
   *selection = FfdSelection{};
   const auto start = Clock::now();
-  const std::vector<double> frame = options.lattice_around.empty() ? LatticeFramePositions(set.rest) : std::vector<double>();
-  const std::vector<double>& around = options.lattice_around.empty() ? frame : options.lattice_around;
+  const std::vector<double> around = LatticeFramePositions(set.rest, options);
   std::vector<runtime::DriverModel> models = {runtime::DriverModel::kLinear, runtime::DriverModel::kTable};
   if (options.model) models = {*options.model};
   std::vector<runtime::LatticeBasis> bases = {runtime::LatticeBasis::kCubicBSpline, runtime::LatticeBasis::kBernstein};

@@ -68,7 +68,7 @@ struct FfdSelectionOptions {
   double key_smoothness = 0;      // FfdRegularization::key_smoothness (not searched)
   double lattice_padding = 0.01;  // of the bounding-box diagonal, each side
   // Bind-space points (3 per point) the lattice is placed around and sized
-  // for; empty: the rest mesh's (LatticeFramePositions).
+  // for; empty: the rest mesh's triangles' (LatticeFramePositions).
   std::vector<double> lattice_around;
   // Held-out error over the vertices inside the lattice only, so that the
   // cost rule's tolerance is relative to the error the lattice can reduce
@@ -163,12 +163,16 @@ void MakeDrivers(const std::vector<formats::Example>& examples, std::span<const 
                  uint32_t control_points, std::vector<runtime::Driver>* drivers, std::vector<float>* keys,
                  std::span<const uint8_t> use = {});
 
-// The rest mesh's vertices that some triangle uses (every vertex when the
-// mesh has no triangles): the lattices are placed around these, so that a
-// stray point (a locator left in the mesh, in no triangle) does not stretch
-// a lattice; such a point outside every lattice gets no corrective. `used`,
-// if not null, receives a flag per vertex. Cost O(V + T).
-std::vector<double> LatticeFramePositions(const formats::RestModel& rest, std::vector<uint8_t>* used = nullptr);
+// Per rest vertex, whether some triangle uses it (every vertex when the mesh
+// has no triangles). The lattices are placed around these, so that a stray
+// point (a locator left in the mesh, in no triangle) does not stretch a
+// lattice; such a point outside every lattice gets no corrective. Cost
+// O(V + T).
+std::vector<uint8_t> VerticesInTriangles(const formats::RestModel& rest);
+
+// The points a lattice is placed around: `options.lattice_around`, or else
+// the rest vertices some triangle uses (VerticesInTriangles).
+std::vector<double> LatticeFramePositions(const formats::RestModel& rest, const FfdSelectionOptions& options);
 
 // An axis-aligned lattice around `positions` (LatticeFramePositions: the
 // rest mesh's triangles), padded on each side.

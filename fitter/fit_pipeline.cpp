@@ -339,8 +339,7 @@ std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set) {
   // Points in no triangle (locators, leftovers) are not what the lattices
   // are placed around (LatticeFramePositions): said, since one outside
   // every lattice keeps its skinning alone.
-  std::vector<uint8_t> in_triangle;
-  LatticeFramePositions(set.rest, &in_triangle);
+  const std::vector<uint8_t> in_triangle = VerticesInTriangles(set.rest);
   const size_t stray = size_t(std::count(in_triangle.begin(), in_triangle.end(), uint8_t{0}));
   if (stray > 0) {
     const size_t first = size_t(std::find(in_triangle.begin(), in_triangle.end(), uint8_t{0}) - in_triangle.begin());
@@ -544,8 +543,8 @@ Status SelectFfd(const formats::ExampleSet& set, const WeightStage& weights, std
   SKINFFD_RETURN_IF_ERROR(ChooseFfd(set, weights.rig, stage->drivers, options, progress, &stage->selection));
   stage->seconds = SecondsSince(start);
   const FfdCandidate& chosen = stage->selection.chosen;
-  stage->lattice = LatticeAroundMesh(options.lattice_around.empty() ? LatticeFramePositions(rest) : options.lattice_around,
-                                     chosen.divisions, options.lattice_padding, chosen.basis);
+  stage->lattice =
+      LatticeAroundMesh(LatticeFramePositions(rest, options), chosen.divisions, options.lattice_padding, chosen.basis);
   MakeDrivers(set.examples, stage->drivers, chosen.model, runtime::ControlPointCount(stage->lattice),
               &stage->runtime_drivers, &stage->keys);
   stage->regularization = {options.ridge, chosen.smoothness, options.key_smoothness};

@@ -222,7 +222,8 @@ Status CheckExampleSet(const formats::ExampleSet& set);
 // one pose (one mesh: the second adds nothing and leaks into validation;
 // two meshes: averaged), a holdout pose that is an example's, an example in
 // the rest pose whose mesh is not the rest mesh (correctives are zero at
-// rest). Cost O(E^2 J + V).
+// rest), rest vertices in no triangle (no lattice is placed around them).
+// Cost O(E^2 J + V + T).
 std::vector<std::string> ExampleSetWarnings(const formats::ExampleSet& set);
 // Every driver in `drivers` moves across the examples (its coordinate is not
 // the same in all of them); an error naming the first that does not.

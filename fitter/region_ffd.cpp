@@ -108,11 +108,9 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
   const auto start = Clock::now();
   const bool choose = !specs.empty();
   std::vector<std::vector<double>> positions;
-  std::vector<uint8_t> in_triangle;
-  if (choose) {
-    LatticeFramePositions(set.rest, &in_triangle);
-    fit->regions = MakeRegions(weighted, specs, selection.support.min_weight, in_triangle, &positions);
-  }
+  if (choose)
+    fit->regions =
+        MakeRegions(weighted, specs, selection.support.min_weight, VerticesInTriangles(set.rest), &positions);
   std::vector<FfdRegion>& regions = fit->regions;
   if (regions.empty()) {
     if (choose) return Status::Ok();  // no driver's joint weights any vertex: the caller says so

@@ -62,7 +62,7 @@ struct RegionFfd {
 };
 
 // The regions of `specs` (one per joint with drivers) with their vertices
-// (of those flagged in `in_triangle`, LatticeFramePositions; empty: all);
+// (of those flagged in `in_triangle`, VerticesInTriangles; empty: all);
 // a joint whose region is empty gets none. Cost O(V*K + D).
 std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const DriverSpec> specs, double min_weight,
                                    std::span<const uint8_t> in_triangle,

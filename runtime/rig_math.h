@@ -74,13 +74,6 @@ template <typename T>
   r[8] = 1 - 2 * (x * x + y * y);
 }
 
-// Euler XYZ angles of a row-major rotation matrix R = Rz(z) Ry(y) Rx(x).
-// Every rotation has two triples, (x, y, z) and (x - pi sgn x, sgn(y) pi - y,
-// z - pi sgn z); this returns the one nearest rest, |x| + |z| <= pi, so y may
-// pass a quarter turn. A twist of 100 degrees about y then reads back as
-// (0, 100, 0), not as (180, 80, 180): a driver on the middle axis sees the
-// same value whether the pose came as Euler angles or as a quaternion.
-// At the singularity |y| = pi/2 the split between x and z is arbitrary; x = 0.
 // An angle modulo a full turn, in (-pi, pi]: -pi is the half turn +pi is,
 // so the two read alike (a table driver would read its two ends). Exact for
 // an angle already in [-pi, pi] (remainder is).
@@ -103,6 +96,13 @@ void OtherEulerTriple(T* e) {
   e[2] -= half_turn(e[2]);
 }
 
+// Euler XYZ angles of a row-major rotation matrix R = Rz(z) Ry(y) Rx(x).
+// Every rotation has two triples, (x, y, z) and (x - pi sgn x, sgn(y) pi - y,
+// z - pi sgn z); this returns the one nearest rest, |x| + |z| <= pi, so y may
+// pass a quarter turn. A twist of 100 degrees about y then reads back as
+// (0, 100, 0), not as (180, 80, 180): a driver on the middle axis sees the
+// same value whether the pose came as Euler angles or as a quaternion.
+// At the singularity |y| = pi/2 the split between x and z is arbitrary; x = 0.
 template <typename T>
 void EulerXyzFromMatrix(const T* r, T* euler) {
   const T s = std::clamp(-r[6], T(-1), T(1));

@@ -157,8 +157,6 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
       out.push_back("--ffd-solver golden searches the configuration that exact solves choose for " + chosen +
                     " (auto), searched one coefficient at a time; the paper's experiment as this project reproduces "
                     "it is --lattice 1x1x1 --ffd-axes xz --ffd-model linear --lattice-basis bernstein");
-  }
-  if (golden_only) {
     note("--ffd-smoothness", "the golden-section search has no smoothness term");
   }
   // With --compare the golden search's result is the rig's too: no refinement either.
