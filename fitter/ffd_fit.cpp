@@ -833,414 +833,475 @@ void FfdNormalEquations::PermuteToOrder(Block* block) {
     for (auto& [at, value] : *term) at = moved[size_t(at)];
 }
 
-Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
-                            const FfdScales* scales, const FfdSolutionCache* reuse, size_t byte_limit) const {
-  if (!g_) return Status::Error("FFD fit: the problem was not built");
-  if (reuse != nullptr && scales == nullptr)
-    return Status::Error("FFD fit: reusing solved blocks needs the scales they were solved with");
-  const Geometry& g = *g_;
-  const uint32_t P = g.P, F = F_;
-  const size_t n = free_index_.size();
-  FfdNormalEquations previous = std::move(*out);  // refilled below if its structure is this one's
-  *out = FfdNormalEquations{};
-  // Only its structure is needed: its values go before the new ones are summed.
-  previous.ReleaseFactorValues();
-  for (FfdNormalEquations::Block& block : previous.blocks_) std::vector<double>().swap(block.data);
-  out->free_index_ = free_index_;
-  out->coefficient_count_ = free_.size();
-  out->couple_keys_ = couple_keys;
-  out->reuse_ = reuse;
-  std::vector<int64_t> slot(free_.size(), -1);
-  for (size_t i = 0; i < n; ++i) slot[free_index_[i]] = int64_t(i);
+// FfdProblem::Assemble's steps (ffd_fit.h) and the working state they share:
+// one object per assembly. In order:
+//  1. FindPartners: the coupled pairs of basis functions (some used example
+//     activates both and some vertex feels control points of both) and the
+//     size of their shared pattern;
+//  2. SplitIntoBlocks: the independent blocks they form (union-find);
+//  3. SignBlocks and Structure: what each block's solution depends on (its
+//     cache key) and what its pattern does (whether a refill can keep it);
+//  4. EstimatedBytes: checked against the limit before anything large;
+//  5. SumMoments: per coupled pair, sum_e alpha_ef alpha_ef' G_e on the
+//     shared pattern, and the right-hand side;
+//  6. BuildBlocks (new patterns, orders and symbolic factors) or Refill (the
+//     values into the previous assembly's).
+// Internal to this file; a friend of FfdProblem and FfdNormalEquations.
+class FfdAssembly {
+ public:
+  using Block = FfdNormalEquations::Block;
 
-  // has(f, k): basis function f has a free coefficient at control point k.
-  auto has = [&](uint32_t f, uint32_t k) {
-    const size_t i = (size_t(f) * P + k) * 3;
-    return slot[i] >= 0 || slot[i + 1] >= 0 || slot[i + 2] >= 0;
-  };
+  // `out` is empty but for the free coefficients and options Assemble set.
+  FfdAssembly(const FfdProblem& problem, std::span<const uint8_t> use, bool couple_keys, const FfdScales* scales,
+              FfdNormalEquations* out)
+      : p_(problem),
+        g_(*problem.g_),
+        P_(g_.P),
+        F_(problem.F_),
+        n_(problem.free_index_.size()),
+        use_(use),
+        couple_keys_(couple_keys),
+        scales_(scales),
+        out_(*out),
+        slot_(problem.free_.size(), -1) {
+    for (size_t i = 0; i < n_; ++i) slot_[p_.free_index_[i]] = int64_t(i);
+  }
+
+  void FindPartners();
+  void SplitIntoBlocks();
+  // Each block's signature (and, with scales, whether `reuse` holds it).
+  void SignBlocks(const FfdSolutionCache* reuse);
+  // A fingerprint of what the patterns, orders and block splits follow from.
+  uint64_t Structure(bool reuse) const;
+  size_t EstimatedBytes() const;
+  void SumMoments();
+  // The values into `previous`'s blocks (same structure), then moved to out.
+  void Refill(FfdNormalEquations* previous);
+  void BuildBlocks();
+
+ private:
+  // Basis function f has a free coefficient at control point k.
+  bool Has(uint32_t f, uint32_t k) const {
+    const size_t i = (size_t(f) * P_ + k) * 3;
+    return slot_[i] >= 0 || slot_[i + 1] >= 0 || slot_[i + 2] >= 0;
+  }
   // The shared pattern of two basis functions: control-point pairs (k2 of
   // the first, k of the second) that some vertex feels together, visited in
   // the order the columns are assembled in (k2 ascending, then k); for one
   // function with itself only k >= k2. `visit(k2, x)` gets nb index x.
-  auto for_each_shared = [&](uint32_t fa, uint32_t fb, auto&& visit) {
-    for (uint32_t k2 = 0; k2 < P; ++k2) {
-      if (!has(fa, k2)) continue;
-      for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
-        const uint32_t k = g.nb_cp[x];
-        if ((fa == fb && k < k2) || !has(fb, k)) continue;
+  template <typename Visit>
+  void ForEachShared(uint32_t fa, uint32_t fb, Visit&& visit) const {
+    for (uint32_t k2 = 0; k2 < P_; ++k2) {
+      if (!Has(fa, k2)) continue;
+      for (uint32_t x = g_.nb_start[k2]; x < g_.nb_start[k2 + 1]; ++x) {
+        const uint32_t k = g_.nb_cp[x];
+        if ((fa == fb && k < k2) || !Has(fb, k)) continue;
         visit(k2, x);
       }
     }
-  };
-
-  // Co-active pairs (f <= f2) of basis functions: some used example
-  // activates both.
-  std::vector<std::vector<uint32_t>> active(g.E);   // per used example, f with alpha_ef != 0
-  std::vector<std::vector<uint32_t>> touching(F);  // per f, the used examples activating it
-  std::vector<std::vector<uint32_t>> coactive(F);  // per f, the f2 >= f co-active with it
-  for (uint32_t e = 0; e < g.E; ++e) {
-    if (!use.empty() && !use[e]) continue;
-    for (uint32_t f = 0; f < F; ++f)
-      if (activations_[size_t(e) * F + f] != 0) {
-        active[e].push_back(f);
-        touching[f].push_back(e);
-      }
-    for (size_t x = 0; x < active[e].size(); ++x)
-      for (size_t y = x; y < active[e].size(); ++y) coactive[active[e][x]].push_back(active[e][y]);
   }
-  // Their shared pattern's size, counted once per pair of drivers (basis
-  // functions of one driver share its support): zero means they never meet.
-  std::vector<uint8_t> any_free(F, 0);
-  for (size_t i = 0; i < n; ++i) any_free[free_index_[i] / (3 * P)] = 1;
-  std::map<std::pair<uint32_t, uint32_t>, std::array<size_t, 2>> shared_by_drivers;  // {f != f2, f == f2}
-  auto shared_size = [&](uint32_t f, uint32_t f2) -> size_t {
-    // The free basis functions of one driver have the same free control
-    // points, so one count stands for every pair of the two drivers.
-    if (!any_free[f] || !any_free[f2]) return 0;
-    const std::pair<uint32_t, uint32_t> key{driver_of_[f], driver_of_[f2]};
-    auto it = shared_by_drivers.find(key);
-    if (it == shared_by_drivers.end()) {
-      std::array<size_t, 2> count{0, 0};
-      if (key.first == key.second) {
-        for_each_shared(f, f, [&](uint32_t, uint32_t) { ++count[1]; });
-        // Distinct functions of one driver: both orders of every pair.
-        for (uint32_t k2 = 0; k2 < P; ++k2)
-          if (has(f, k2))
-            for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) count[0] += has(f, g.nb_cp[x]);
-      } else {
-        for_each_shared(f, f2, [&](uint32_t, uint32_t) { ++count[0]; });
-        count[1] = count[0];
-      }
-      it = shared_by_drivers.emplace(key, count).first;
+  // The size of f and f2's shared pattern (0: they never meet), counted
+  // once per pair of drivers: the free basis functions of one driver have
+  // the same free control points.
+  size_t SharedSize(uint32_t f, uint32_t f2);
+  // Whether f's block is built: it has free unknowns (a table's rest key
+  // alone has none) and the cache does not hold it.
+  bool Built(uint32_t f) const {
+    const int32_t b = block_of_function_[f];
+    return b >= 0 && !out_.blocks_[size_t(b)].cached;
+  }
+  // The distinct basis functions of a block's unknowns.
+  std::vector<uint32_t> FunctionsOf(const Block& block) const;
+  // Visits the block's data-term entries column by column: emit(local row,
+  // value), then end_column(column, entries so far).
+  template <typename Emit, typename EndColumn>
+  void ReadDataTerm(const Block& block, Emit&& emit, EndColumn&& end_column);
+  // At most 9 entries per shared control-point pair of the block's basis
+  // functions (its partners' shared patterns).
+  size_t BlockBound(const Block& block) const;
+  // A block's moments, once read (each pair's belongs to one block).
+  void FreeMoments(const Block& block);
+  // A regularisation term's columns of one block: its unknowns keep their
+  // order and no entry couples two blocks, so the columns copy over.
+  Eigen::SparseMatrix<double> Extract(const Eigen::SparseMatrix<double>& m, const Block& block) const;
+  std::string ScaleText(double data, double smooth, double key) const {
+    char text[96];
+    std::snprintf(text, sizeof text, "|%a|%a|%a|%d", data, smooth, key, int(couple_keys_));
+    return std::string(text);
+  }
+  // The assembly's own scales, when none were given: the mean diagonals of
+  // the data term and of the smoothness terms (when built).
+  void SetScales(const Eigen::SparseMatrix<double>* smooth, const Eigen::SparseMatrix<double>* key);
+
+  const FfdProblem& p_;
+  const FfdProblem::Geometry& g_;
+  const uint32_t P_, F_;
+  const size_t n_;  // free coefficients: the unknowns
+  const std::span<const uint8_t> use_;
+  const bool couple_keys_;
+  const FfdScales* const scales_;
+  FfdNormalEquations& out_;
+  std::vector<int64_t> slot_;  // per coefficient: its unknown, or -1 when fixed
+
+  // FindPartners.
+  std::vector<std::vector<uint32_t>> active_;    // per used example, f with alpha_ef != 0
+  std::vector<std::vector<uint32_t>> touching_;  // per f, the used examples activating it
+  std::vector<std::vector<std::pair<uint32_t, size_t>>> partners_;  // per f: (f2 >= f, shared size)
+  std::vector<uint8_t> any_free_;  // per f
+  std::map<std::pair<uint32_t, uint32_t>, std::array<size_t, 2>> shared_by_drivers_;  // {f != f2, f == f2}
+  // SplitIntoBlocks.
+  std::vector<int32_t> block_of_function_;  // per f: its block, or -1 (no free unknown)
+  std::vector<uint32_t> local_;             // per unknown: its index in its block
+  // SumMoments, and the data term's reading of them.
+  std::vector<std::vector<double>> moments_;
+  std::vector<std::vector<uint32_t>> moment_of_;  // parallel to partners_
+  Eigen::VectorXd rhs_;
+  std::vector<double> column_diagonal_;  // summed in column order (SetScales): as one sum
+  std::vector<size_t> cursor_, next_;
+  std::vector<int64_t> cursor_cp_;
+};
+
+size_t FfdAssembly::SharedSize(uint32_t f, uint32_t f2) {
+  if (!any_free_[f] || !any_free_[f2]) return 0;
+  const std::pair<uint32_t, uint32_t> key{p_.driver_of_[f], p_.driver_of_[f2]};
+  auto it = shared_by_drivers_.find(key);
+  if (it == shared_by_drivers_.end()) {
+    std::array<size_t, 2> count{0, 0};
+    if (key.first == key.second) {
+      ForEachShared(f, f, [&](uint32_t, uint32_t) { ++count[1]; });
+      // Distinct functions of one driver: both orders of every pair.
+      for (uint32_t k2 = 0; k2 < P_; ++k2)
+        if (Has(f, k2))
+          for (uint32_t x = g_.nb_start[k2]; x < g_.nb_start[k2 + 1]; ++x) count[0] += Has(f, g_.nb_cp[x]);
+    } else {
+      ForEachShared(f, f2, [&](uint32_t, uint32_t) { ++count[0]; });
+      count[1] = count[0];
     }
-    return it->second[f == f2 ? 1 : 0];
-  };
-  std::vector<std::vector<std::pair<uint32_t, size_t>>> partners(F);  // per f: (f2 >= f, shared size)
-  for (uint32_t f = 0; f < F; ++f) {
+    it = shared_by_drivers_.emplace(key, count).first;
+  }
+  return it->second[f == f2 ? 1 : 0];
+}
+
+void FfdAssembly::FindPartners() {
+  // Co-active pairs (f <= f2): some used example activates both.
+  active_.assign(g_.E, {});
+  touching_.assign(F_, {});
+  std::vector<std::vector<uint32_t>> coactive(F_);  // per f, the f2 >= f co-active with it
+  for (uint32_t e = 0; e < g_.E; ++e) {
+    if (!use_.empty() && !use_[e]) continue;
+    for (uint32_t f = 0; f < F_; ++f)
+      if (p_.activations_[size_t(e) * F_ + f] != 0) {
+        active_[e].push_back(f);
+        touching_[f].push_back(e);
+      }
+    for (size_t x = 0; x < active_[e].size(); ++x)
+      for (size_t y = x; y < active_[e].size(); ++y) coactive[active_[e][x]].push_back(active_[e][y]);
+  }
+  // Of those, the pairs whose shared pattern is not empty.
+  any_free_.assign(F_, 0);
+  for (size_t i = 0; i < n_; ++i) any_free_[p_.free_index_[i] / (3 * P_)] = 1;
+  partners_.assign(F_, {});
+  for (uint32_t f = 0; f < F_; ++f) {
     std::vector<uint32_t>& c = coactive[f];
     std::sort(c.begin(), c.end());
     c.erase(std::unique(c.begin(), c.end()), c.end());
     for (uint32_t f2 : c)
-      if (const size_t size = shared_size(f, f2); size > 0) partners[f].push_back({f2, size});
+      if (const size_t size = SharedSize(f, f2); size > 0) partners_[f].push_back({f2, size});
     std::vector<uint32_t>().swap(c);
   }
+}
 
-  // Blocks: basis functions that couple (co-active and sharing a vertex, or
-  // coupled by key smoothness) solve together; union-find over f.
-  std::vector<uint32_t> parent(F);
-  for (uint32_t f = 0; f < F; ++f) parent[f] = f;
+void FfdAssembly::SplitIntoBlocks() {
+  // Basis functions that couple (partners, or keys coupled by key
+  // smoothness) solve together: union-find over f.
+  std::vector<uint32_t> parent(F_);
+  for (uint32_t f = 0; f < F_; ++f) parent[f] = f;
   auto root = [&](uint32_t f) {
     while (parent[f] != f) f = parent[f] = parent[parent[f]];
     return f;
   };
   auto unite = [&](uint32_t a, uint32_t b) { parent[root(a)] = root(b); };
-  for (uint32_t f = 0; f < F; ++f)
-    for (const auto& [f2, size] : partners[f]) unite(f, f2);
-  if (couple_keys) {
+  for (uint32_t f = 0; f < F_; ++f)
+    for (const auto& [f2, size] : partners_[f]) unite(f, f2);
+  if (couple_keys_) {
     uint32_t first = 0;
-    for (const runtime::Driver& d : drivers_) {
+    for (const runtime::Driver& d : p_.drivers_) {
       const uint32_t count = runtime::DriverBasisCount(d);
       if (count >= 3)
         for (uint32_t b = first + 1; b < first + count; ++b) unite(b, first);
       first += count;
     }
   }
-  std::vector<int32_t> block_of_root(F, -1);
-  std::vector<uint32_t> local(n, 0);
-  for (size_t i = 0; i < n; ++i) {
-    const uint32_t r = root(free_index_[i] / (3 * P));
+  // A block per root with free unknowns, in the order of its first unknown.
+  std::vector<int32_t> block_of_root(F_, -1);
+  local_.assign(n_, 0);
+  for (size_t i = 0; i < n_; ++i) {
+    const uint32_t r = root(p_.free_index_[i] / (3 * P_));
     if (block_of_root[r] < 0) {
-      block_of_root[r] = int32_t(out->blocks_.size());
-      out->blocks_.emplace_back();
+      block_of_root[r] = int32_t(out_.blocks_.size());
+      out_.blocks_.emplace_back();
     }
-    FfdNormalEquations::Block& block = out->blocks_[size_t(block_of_root[r])];
-    local[i] = uint32_t(block.unknowns.size());
+    Block& block = out_.blocks_[size_t(block_of_root[r])];
+    local_[i] = uint32_t(block.unknowns.size());
     block.unknowns.push_back(uint32_t(i));
   }
-  auto block_of = [&](uint32_t f) { return block_of_root[root(f)]; };
+  block_of_function_.resize(F_);
+  for (uint32_t f = 0; f < F_; ++f) block_of_function_[f] = block_of_root[root(f)];
+}
 
-  // The signature: what a block's solution depends on, in terms that do not
-  // change between folds (driver position and key value, not basis index;
-  // example indices; the scales, appended once known).
-  for (FfdNormalEquations::Block& block : out->blocks_) {
-    std::vector<uint32_t> functions, examples;
-    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
-    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
-    for (uint32_t f : functions) {
+std::vector<uint32_t> FfdAssembly::FunctionsOf(const Block& block) const {
+  std::vector<uint32_t> functions;
+  for (uint32_t i : block.unknowns) functions.push_back(p_.free_index_[i] / (3 * P_));
+  functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
+  return functions;
+}
+
+void FfdAssembly::SignBlocks(const FfdSolutionCache* reuse) {
+  // What a block's solution depends on, in terms that do not change between
+  // folds (driver position and key value, not basis index; example indices;
+  // the scales, appended once known).
+  for (Block& block : out_.blocks_) {
+    std::vector<uint32_t> examples;
+    for (uint32_t f : FunctionsOf(block)) {
       uint32_t d = 0, first = 0;
-      while (first + runtime::DriverBasisCount(drivers_[d]) <= f) first += runtime::DriverBasisCount(drivers_[d++]);
+      while (first + runtime::DriverBasisCount(p_.drivers_[d]) <= f) first += runtime::DriverBasisCount(p_.drivers_[d++]);
       block.signature += std::to_string(d) + ":";
-      if (drivers_[d].model == runtime::DriverModel::kTable) {
+      if (p_.drivers_[d].model == runtime::DriverModel::kTable) {
         uint32_t bits;
-        std::memcpy(&bits, &keys_[drivers_[d].key_offset + (f - first)], 4);
+        std::memcpy(&bits, &p_.keys_[p_.drivers_[d].key_offset + (f - first)], 4);
         block.signature += std::to_string(bits) + ",";
       } else {
         block.signature += "linear,";
       }
-      examples.insert(examples.end(), touching[f].begin(), touching[f].end());
+      examples.insert(examples.end(), touching_[f].begin(), touching_[f].end());
     }
     std::sort(examples.begin(), examples.end());
     examples.erase(std::unique(examples.begin(), examples.end()), examples.end());
     block.signature += "|";
     for (uint32_t e : examples) block.signature += std::to_string(e) + ",";
   }
-  auto scale_text = [&](double data, double smooth, double key) {
-    char text[96];
-    std::snprintf(text, sizeof text, "|%a|%a|%a|%d", data, smooth, key, int(couple_keys));
-    return std::string(text);
+  if (scales_ == nullptr) return;  // SetScales appends the assembly's own
+  const std::string text = ScaleText(scales_->data, scales_->smooth, scales_->key);
+  for (Block& block : out_.blocks_) {
+    block.signature += text;
+    block.cached = reuse != nullptr && reuse->blocks.count(block.signature) > 0;
+  }
+}
+
+uint64_t FfdAssembly::Structure(bool reuse) const {
+  // The lattice's pattern, the free coefficients, the coupled pairs and
+  // their shared patterns' sizes, and the regularisation's values (the
+  // keys), by FNV-1a over the words.
+  uint64_t h = 14695981039346656037ull;
+  auto mix = [&](uint64_t word) { h = (h ^ word) * 1099511628211ull; };
+  auto mix_all = [&](const auto& values) {
+    mix(values.size());
+    for (const auto v : values) mix(uint64_t(v));
   };
-  if (scales != nullptr) {
-    out->data_scale_ = scales->data;
-    out->smooth_scale_ = scales->smooth;
-    out->key_scale_ = scales->key;
-    const std::string text = scale_text(scales->data, scales->smooth, scales->key);
-    for (FfdNormalEquations::Block& block : out->blocks_) {
-      block.signature += text;
-      block.cached = reuse != nullptr && reuse->blocks.count(block.signature) > 0;
-    }
+  mix(P_), mix(couple_keys_), mix(reuse);
+  mix_all(p_.free_index_), mix_all(g_.nb_start), mix_all(g_.nb_cp);
+  // The keys set the key smoothness's values (their spacing).
+  for (const float key : p_.keys_) {
+    uint32_t bits;
+    std::memcpy(&bits, &key, 4);
+    mix(bits);
   }
-  // Whether f's block is built: it has free unknowns (a table's rest key
-  // alone has none) and the cache does not hold it.
-  auto built = [&](uint32_t f) {
-    const int32_t b = block_of(f);
-    return b >= 0 && !out->blocks_[size_t(b)].cached;
-  };
+  for (uint32_t f = 0; f < F_; ++f) {
+    mix(partners_[f].size());
+    for (const auto& [f2, size] : partners_[f]) mix(f2), mix(size);
+  }
+  for (const Block& block : out_.blocks_) mix_all(block.unknowns);
+  return h;
+}
 
-  // The structure: what the patterns, orders and block splits follow from
-  // (the lattice's pattern, the free coefficients, the coupled pairs and
-  // their shared patterns' sizes) and the regularisation's values (the
-  // keys). Equal to `previous`'s: refilled.
-  {
-    uint64_t h = 14695981039346656037ull;  // FNV-1a over the words
-    auto mix = [&](uint64_t word) { h = (h ^ word) * 1099511628211ull; };
-    auto mix_all = [&](const auto& values) {
-      mix(values.size());
-      for (const auto v : values) mix(uint64_t(v));
-    };
-    mix(P), mix(couple_keys), mix(reuse != nullptr);
-    mix_all(free_index_), mix_all(g.nb_start), mix_all(g.nb_cp);
-    // The keys set the key smoothness's values (their spacing).
-    for (const float key : keys_) {
-      uint32_t bits;
-      std::memcpy(&bits, &key, 4);
-      mix(bits);
-    }
-    for (uint32_t f = 0; f < F; ++f) {
-      mix(partners[f].size());
-      for (const auto& [f2, size] : partners[f]) mix(f2), mix(size);
-    }
-    for (const FfdNormalEquations::Block& block : out->blocks_) mix_all(block.unknowns);
-    out->structure_ = h;
-  }
-  bool refill = reuse == nullptr && previous.structure_ == out->structure_ &&
-                previous.blocks_.size() == out->blocks_.size();
-  for (size_t b = 0; refill && b < out->blocks_.size(); ++b)
-    refill = previous.blocks_[b].unknowns == out->blocks_[b].unknowns && !previous.blocks_[b].cached &&
-             !previous.blocks_[b].order.empty();
-  if (refill && scales == nullptr) {
-    out->smooth_scale_ = previous.smooth_scale_;  // the regularisation's own: structural
-    out->key_scale_ = previous.key_scale_;
-  }
+size_t FfdAssembly::EstimatedBytes() const {
+  // Per shared pattern entry 6 moment values, and up to 9 matrix entries
+  // (index and value, then the data term's values on the pattern and their
+  // refill positions, and the largest block's copy while it factorises).
+  size_t entries = 0;
+  for (uint32_t f = 0; f < F_; ++f)
+    if (Built(f))
+      for (const auto& [f2, size] : partners_[f]) entries += size;
+  const size_t nonzeros = 9 * entries;
+  return entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + sizeof(double) + sizeof(int));
+}
 
-  // The memory estimate, before anything large is allocated: per shared
-  // pattern entry 6 moment values, and up to 9 matrix entries (index and
-  // value, then the data term's values on the pattern and their refill
-  // positions, and the largest block's copy while it factorises).
-  {
-    size_t entries = 0;
-    for (uint32_t f = 0; f < F; ++f)
-      if (built(f))
-        for (const auto& [f2, size] : partners[f]) entries += size;
-    const size_t nonzeros = 9 * entries;
-    out->estimated_bytes_ =
-        entries * 6 * sizeof(double) + nonzeros * (2 * (sizeof(double) + sizeof(int)) + sizeof(double) + sizeof(int));
-    if (out->estimated_bytes_ > byte_limit) {
-      out->over_limit_ = true;
-      return Status::Ok();
-    }
-  }
-
-  // Moments: for every coupled pair (f <= f2), sum_e alpha_ef alpha_ef' G_e
-  // on their shared pattern (6 values per entry, in visiting order).
-  std::vector<std::vector<double>> moments;
-  std::vector<std::vector<uint32_t>> moment_of(F);  // parallel to partners
-  for (uint32_t f = 0; f < F; ++f) {
-    moment_of[f].assign(partners[f].size(), UINT32_MAX);
-    if (!built(f)) continue;
-    for (size_t p = 0; p < partners[f].size(); ++p) {
-      moment_of[f][p] = uint32_t(moments.size());
-      moments.emplace_back(6 * partners[f][p].second, 0.0);
+void FfdAssembly::SumMoments() {
+  // For every coupled pair (f <= f2) of built blocks, 6 values per shared
+  // pattern entry, in visiting order.
+  moment_of_.assign(F_, {});
+  for (uint32_t f = 0; f < F_; ++f) {
+    moment_of_[f].assign(partners_[f].size(), UINT32_MAX);
+    if (!Built(f)) continue;
+    for (size_t p = 0; p < partners_[f].size(); ++p) {
+      moment_of_[f][p] = uint32_t(moments_.size());
+      moments_.emplace_back(6 * partners_[f][p].second, 0.0);
     }
   }
   std::vector<uint32_t> pair_slots;  // only when the Gram matrices are not cached
   std::vector<double> gram_scratch;
-  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(Eigen::Index(n));
-  std::vector<double> alpha_of(F, 0.0);
-  for (uint32_t e = 0; e < g.E; ++e) {
-    if (active[e].empty()) continue;
+  rhs_ = Eigen::VectorXd::Zero(Eigen::Index(n_));
+  for (uint32_t e = 0; e < g_.E; ++e) {
+    if (active_[e].empty()) continue;
     bool any_built = false;
-    for (uint32_t f : active[e]) any_built = any_built || built(f);
+    for (uint32_t f : active_[e]) any_built = any_built || Built(f);
     if (!any_built) continue;
-    const double* alpha = &activations_[size_t(e) * F];
+    const double* alpha = &p_.activations_[size_t(e) * F_];
     const double* gram = nullptr;
-    if (!g.gram.empty()) {
-      gram = g.gram[e].data();
+    if (!g_.gram.empty()) {
+      gram = g_.gram[e].data();
     } else {
-      if (pair_slots.empty()) g.PairSlots(&pair_slots);
-      g.ComputeGram(e, pair_slots, &gram_scratch);
+      if (pair_slots.empty()) g_.PairSlots(&pair_slots);
+      g_.ComputeGram(e, pair_slots, &gram_scratch);
       gram = gram_scratch.data();
     }
     // Pairs in parallel: each writes only its own moment.
     std::vector<std::pair<uint32_t, size_t>> work;  // (f, partner index)
-    for (uint32_t f : active[e]) {
-      if (!built(f)) continue;
-      for (size_t p = 0; p < partners[f].size(); ++p)
-        if (alpha[partners[f][p].first] != 0) work.push_back({f, p});
+    for (uint32_t f : active_[e]) {
+      if (!Built(f)) continue;
+      for (size_t p = 0; p < partners_[f].size(); ++p)
+        if (alpha[partners_[f][p].first] != 0) work.push_back({f, p});
     }
 #pragma omp parallel for schedule(dynamic, 4)
     for (int64_t w = 0; w < int64_t(work.size()); ++w) {
-      const uint32_t f = work[w].first, f2 = partners[f][work[w].second].first;
+      const uint32_t f = work[w].first, f2 = partners_[f][work[w].second].first;
       const double weight = alpha[f] * alpha[f2];
-      double* dst = moments[moment_of[f][work[w].second]].data();
-      for_each_shared(f, f2, [&](uint32_t, uint32_t x) {
-        const double* src = gram + size_t(6) * g.nb_slot[x];
+      double* dst = moments_[moment_of_[f][work[w].second]].data();
+      ForEachShared(f, f2, [&](uint32_t, uint32_t x) {
+        const double* src = gram + size_t(6) * g_.nb_slot[x];
         for (int q = 0; q < 6; ++q) dst[q] += weight * src[q];
         dst += 6;
       });
     }
-    for (uint32_t f : active[e])
-      for (uint32_t k = 0; k < P; ++k)
+    for (uint32_t f : active_[e])
+      for (uint32_t k = 0; k < P_; ++k)
         for (uint32_t a = 0; a < 3; ++a) {
-          const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
-          if (row >= 0) rhs[row] -= alpha[f] * g.projected[(size_t(e) * P + k) * 3 + a];
+          const int64_t row = slot_[(size_t(f) * P_ + k) * 3 + a];
+          if (row >= 0) rhs_[row] -= alpha[f] * g_.projected[(size_t(e) * P_ + k) * 3 + a];
         }
   }
+  column_diagonal_.assign(n_, 0.0);
+  cursor_.assign(moments_.size(), 0);
+  next_.assign(moments_.size(), 0);
+  cursor_cp_.assign(moments_.size(), -1);
+}
 
-  // Each block's data term, the lower triangle in compressed columns over
-  // its own unknowns (rows ascending): for column (f', k', b), rows (f >= f',
-  // k neighbour of k', a), row >= column; no entry couples two blocks, and
-  // each pair's moment belongs to one block, so blocks build in parallel.
-  // Each pair's moment is read in its visiting order: `cursor` is where the
-  // current k' starts in it. A refill writes the values where the last
-  // assembly put them (Block::data_target); the regularisation's positions
-  // and the symbolic factor stay.
-  std::vector<double> column_diagonal(n, 0.0);  // summed in column order below: as one sum
-  std::vector<size_t> cursor(moments.size(), 0), next(moments.size(), 0);
-  std::vector<int64_t> cursor_cp(moments.size(), -1);
-  // Visits the block's data-term entries column by column: emit(local row,
-  // value), then end_column(column, entries so far).
-  auto block_data = [&](const FfdNormalEquations::Block& block, auto&& emit, auto&& end_column) {
-    size_t count = 0;
-    for (size_t c = 0; c < block.unknowns.size(); ++c) {
-      const size_t col = block.unknowns[c];
-      const uint32_t ci = free_index_[col];
-      const uint32_t b = ci % 3, k2 = (ci / 3) % P, f2 = ci / (3 * P);
-      for (size_t p = 0; p < partners[f2].size(); ++p) {
-        const uint32_t f = partners[f2][p].first, m = moment_of[f2][p];
-        if (cursor_cp[m] != int64_t(k2)) {
-          cursor[m] = next[m];
-          cursor_cp[m] = k2;
-        }
-        size_t at = cursor[m];
-        const double* mv = moments[m].data();
-        for (uint32_t x = g.nb_start[k2]; x < g.nb_start[k2 + 1]; ++x) {
-          const uint32_t k = g.nb_cp[x];
-          if ((f == f2 && k < k2) || !has(f, k)) continue;
-          const double* sv = mv + 6 * at++;
-          for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
-            const int64_t row = slot[(size_t(f) * P + k) * 3 + a];
-            if (row < 0) continue;
-            if (size_t(row) == col) column_diagonal[col] = sv[kPairIndex[a][b]];
-            emit(local[size_t(row)], sv[kPairIndex[a][b]]);
-            ++count;
-          }
-        }
-        next[m] = at;
+// Each block's data term, the lower triangle in compressed columns over its
+// own unknowns (rows ascending): for column (f', k', b), rows (f >= f', k
+// neighbour of k', a), row >= column; no entry couples two blocks, and each
+// pair's moment belongs to one block, so blocks read in parallel. Each
+// pair's moment is read in its visiting order: `cursor_` is where the
+// current k' starts in it.
+template <typename Emit, typename EndColumn>
+void FfdAssembly::ReadDataTerm(const Block& block, Emit&& emit, EndColumn&& end_column) {
+  size_t count = 0;
+  for (size_t c = 0; c < block.unknowns.size(); ++c) {
+    const size_t col = block.unknowns[c];
+    const uint32_t ci = p_.free_index_[col];
+    const uint32_t b = ci % 3, k2 = (ci / 3) % P_, f2 = ci / (3 * P_);
+    for (size_t p = 0; p < partners_[f2].size(); ++p) {
+      const uint32_t f = partners_[f2][p].first, m = moment_of_[f2][p];
+      if (cursor_cp_[m] != int64_t(k2)) {
+        cursor_[m] = next_[m];
+        cursor_cp_[m] = k2;
       }
-      end_column(c, count);
+      size_t at = cursor_[m];
+      const double* mv = moments_[m].data();
+      for (uint32_t x = g_.nb_start[k2]; x < g_.nb_start[k2 + 1]; ++x) {
+        const uint32_t k = g_.nb_cp[x];
+        if ((f == f2 && k < k2) || !Has(f, k)) continue;
+        const double* sv = mv + 6 * at++;
+        for (uint32_t a = (f == f2 && k == k2) ? b : 0; a < 3; ++a) {
+          const int64_t row = slot_[(size_t(f) * P_ + k) * 3 + a];
+          if (row < 0) continue;
+          if (size_t(row) == col) column_diagonal_[col] = sv[kPairIndex[a][b]];
+          emit(local_[size_t(row)], sv[kPairIndex[a][b]]);
+          ++count;
+        }
+      }
+      next_[m] = at;
     }
-  };
-  // At most 9 entries per shared control-point pair of the block's basis
-  // functions (its partners' shared patterns).
-  auto block_bound = [&](const FfdNormalEquations::Block& block) {
-    std::vector<uint32_t> functions;
-    for (uint32_t i : block.unknowns) functions.push_back(free_index_[i] / (3 * P));
-    functions.erase(std::unique(functions.begin(), functions.end()), functions.end());
-    size_t bound = 0;
-    for (uint32_t f : functions)
-      for (const auto& [f2, size] : partners[f]) bound += 9 * size;
-    return bound;
-  };
-  // A block's moments, once read (each pair's belongs to one block).
-  auto free_moments = [&](const FfdNormalEquations::Block& block) {
-    for (uint32_t i : block.unknowns)
-      for (const uint32_t m : moment_of[free_index_[i] / (3 * P)])
-        if (m != UINT32_MAX) std::vector<double>().swap(moments[m]);
-  };
-  auto set_scales = [&](const Eigen::SparseMatrix<double>* smooth, const Eigen::SparseMatrix<double>* key) {
-    if (scales != nullptr || n == 0) return;
-    double diagonal_sum = 0;
-    for (const double d : column_diagonal) diagonal_sum += d;
-    out->data_scale_ = diagonal_sum / double(n);
-    if (smooth != nullptr) out->smooth_scale_ = smooth->diagonal().sum() / double(n);
-    if (key != nullptr) out->key_scale_ = key->diagonal().sum() / double(n);
-    const std::string text = scale_text(out->data_scale_, out->smooth_scale_, out->key_scale_);
-    for (FfdNormalEquations::Block& block : out->blocks_) block.signature += text;
-  };
-  if (refill) {
-#pragma omp parallel for schedule(dynamic, 1)
-    for (int64_t b = 0; b < int64_t(out->blocks_.size()); ++b) {
-      FfdNormalEquations::Block& block = previous.blocks_[size_t(b)];
-      block.data.assign(size_t(block.matrix.nonZeros()), 0.0);
-      size_t y = 0;
-      block_data(
-          out->blocks_[size_t(b)], [&](uint32_t, double value) { block.data[size_t(block.data_target[y++])] = value; },
-          [](size_t, size_t) {});
-      free_moments(block);
-      for (size_t i = 0; i < block.unknowns.size(); ++i)
-        block.rhs[Eigen::Index(i)] = rhs[block.unknowns[block.order[i]]];
-    }
-    set_scales(nullptr, nullptr);
-    for (size_t b = 0; b < out->blocks_.size(); ++b) {
-      previous.blocks_[b].signature = std::move(out->blocks_[b].signature);
-      out->blocks_[b] = std::move(previous.blocks_[b]);
-    }
-    out->refilled_ = true;
-    return Status::Ok();
+    end_column(c, count);
   }
+}
+
+size_t FfdAssembly::BlockBound(const Block& block) const {
+  size_t bound = 0;
+  for (uint32_t f : FunctionsOf(block))
+    for (const auto& [f2, size] : partners_[f]) bound += 9 * size;
+  return bound;
+}
+
+void FfdAssembly::FreeMoments(const Block& block) {
+  for (uint32_t i : block.unknowns)
+    for (const uint32_t m : moment_of_[p_.free_index_[i] / (3 * P_)])
+      if (m != UINT32_MAX) std::vector<double>().swap(moments_[m]);
+}
+
+Eigen::SparseMatrix<double> FfdAssembly::Extract(const Eigen::SparseMatrix<double>& m, const Block& block) const {
+  const Eigen::Index size = Eigen::Index(block.unknowns.size());
+  Eigen::SparseMatrix<double> sub(size, size);
+  size_t count = 0;
+  for (uint32_t i : block.unknowns) count += size_t(m.outerIndexPtr()[i + 1] - m.outerIndexPtr()[i]);
+  sub.resizeNonZeros(Eigen::Index(count));
+  int fill = 0;
+  for (Eigen::Index c = 0; c < size; ++c) {
+    sub.outerIndexPtr()[c] = fill;
+    const uint32_t i = block.unknowns[size_t(c)];
+    for (int x = m.outerIndexPtr()[i]; x < m.outerIndexPtr()[i + 1]; ++x) {
+      sub.innerIndexPtr()[fill] = int(local_[size_t(m.innerIndexPtr()[x])]);
+      sub.valuePtr()[fill++] = m.valuePtr()[x];
+    }
+  }
+  sub.outerIndexPtr()[size] = fill;
+  return sub;
+}
+
+void FfdAssembly::SetScales(const Eigen::SparseMatrix<double>* smooth, const Eigen::SparseMatrix<double>* key) {
+  if (scales_ != nullptr || n_ == 0) return;
+  double diagonal_sum = 0;
+  for (const double d : column_diagonal_) diagonal_sum += d;
+  out_.data_scale_ = diagonal_sum / double(n_);
+  if (smooth != nullptr) out_.smooth_scale_ = smooth->diagonal().sum() / double(n_);
+  if (key != nullptr) out_.key_scale_ = key->diagonal().sum() / double(n_);
+  const std::string text = ScaleText(out_.data_scale_, out_.smooth_scale_, out_.key_scale_);
+  for (Block& block : out_.blocks_) block.signature += text;
+}
+
+void FfdAssembly::Refill(FfdNormalEquations* previous) {
+  // The values go where the last assembly put them (Block::data_target);
+  // the regularisation's positions and the symbolic factor stay.
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int64_t b = 0; b < int64_t(out_.blocks_.size()); ++b) {
+    Block& block = previous->blocks_[size_t(b)];
+    block.data.assign(size_t(block.matrix.nonZeros()), 0.0);
+    size_t y = 0;
+    ReadDataTerm(
+        out_.blocks_[size_t(b)], [&](uint32_t, double value) { block.data[size_t(block.data_target[y++])] = value; },
+        [](size_t, size_t) {});
+    FreeMoments(block);
+    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs_[block.unknowns[block.order[i]]];
+  }
+  SetScales(nullptr, nullptr);
+  for (size_t b = 0; b < out_.blocks_.size(); ++b) {
+    previous->blocks_[b].signature = std::move(out_.blocks_[b].signature);
+    out_.blocks_[b] = std::move(previous->blocks_[b]);
+  }
+  out_.refilled_ = true;
+}
+
+void FfdAssembly::BuildBlocks() {
   // Every block taken from the cache (a fold that leaves out no block's
   // example): nothing to build. Only with `scales` given, so none to set.
-  if (std::all_of(out->blocks_.begin(), out->blocks_.end(),
-                  [](const FfdNormalEquations::Block& block) { return block.cached; }))
-    return Status::Ok();
+  if (std::all_of(out_.blocks_.begin(), out_.blocks_.end(), [](const Block& block) { return block.cached; })) return;
   std::vector<Eigen::Triplet<double>> lattice_terms, key_terms;
-  SmoothnessTriplets(slot, &lattice_terms, couple_keys ? &key_terms : nullptr);
-  Eigen::SparseMatrix<double> smooth{Eigen::Index(n), Eigen::Index(n)}, key{Eigen::Index(n), Eigen::Index(n)};
+  p_.SmoothnessTriplets(slot_, &lattice_terms, couple_keys_ ? &key_terms : nullptr);
+  Eigen::SparseMatrix<double> smooth{Eigen::Index(n_), Eigen::Index(n_)}, key{Eigen::Index(n_), Eigen::Index(n_)};
   smooth.setFromTriplets(lattice_terms.begin(), lattice_terms.end());
   key.setFromTriplets(key_terms.begin(), key_terms.end());
   std::vector<Eigen::Triplet<double>>().swap(lattice_terms);
   std::vector<Eigen::Triplet<double>>().swap(key_terms);
 
-  // A regularisation term's columns of one block: its unknowns keep their
-  // order and no entry couples two blocks, so the columns copy over.
-  auto extract = [&](const Eigen::SparseMatrix<double>& m, const FfdNormalEquations::Block& block) {
-    const Eigen::Index size = Eigen::Index(block.unknowns.size());
-    Eigen::SparseMatrix<double> sub(size, size);
-    size_t count = 0;
-    for (uint32_t i : block.unknowns) count += size_t(m.outerIndexPtr()[i + 1] - m.outerIndexPtr()[i]);
-    sub.resizeNonZeros(Eigen::Index(count));
-    int fill = 0;
-    for (Eigen::Index c = 0; c < size; ++c) {
-      sub.outerIndexPtr()[c] = fill;
-      const uint32_t i = block.unknowns[size_t(c)];
-      for (int x = m.outerIndexPtr()[i]; x < m.outerIndexPtr()[i + 1]; ++x) {
-        sub.innerIndexPtr()[fill] = int(local[size_t(m.innerIndexPtr()[x])]);
-        sub.valuePtr()[fill++] = m.valuePtr()[x];
-      }
-    }
-    sub.outerIndexPtr()[size] = fill;
-    return sub;
-  };
   // Each built block's matrix is stored in its band order (Block::order):
   // by control point along the lattice's longest axis first, then the next,
   // so that a control point couples only with the few slabs its basis
@@ -1250,15 +1311,15 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
   // its factorisation order is factorised with no permuted copy (CHOLMOD
   // transposes a lower triangle twice per factorisation to permute it).
   std::array<uint32_t, 3> axes = {0, 1, 2};  // slowest first
-  std::stable_sort(axes.begin(), axes.end(), [&](uint32_t x, uint32_t y) { return g.grid[x] > g.grid[y]; });
+  std::stable_sort(axes.begin(), axes.end(), [&](uint32_t x, uint32_t y) { return g_.grid[x] > g_.grid[y]; });
   auto band_key = [&](uint32_t i) {
-    const uint32_t c = free_index_[i], a = c % 3, k = (c / 3) % P, f = c / (3 * P);
-    const uint32_t xyz[3] = {k % g.grid[0], (k / g.grid[0]) % g.grid[1], k / (g.grid[0] * g.grid[1])};
+    const uint32_t c = p_.free_index_[i], a = c % 3, k = (c / 3) % P_, f = c / (3 * P_);
+    const uint32_t xyz[3] = {k % g_.grid[0], (k / g_.grid[0]) % g_.grid[1], k / (g_.grid[0] * g_.grid[1])};
     return std::tuple(xyz[axes[0]], xyz[axes[1]], xyz[axes[2]], f, a);
   };
 #pragma omp parallel for schedule(dynamic, 1)
-  for (int64_t b = 0; b < int64_t(out->blocks_.size()); ++b) {
-    FfdNormalEquations::Block& block = out->blocks_[size_t(b)];
+  for (int64_t b = 0; b < int64_t(out_.blocks_.size()); ++b) {
+    Block& block = out_.blocks_[size_t(b)];
     if (block.cached) continue;
     std::vector<uint32_t>& order = block.order;
     order.resize(block.unknowns.size());
@@ -1268,13 +1329,13 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
     });
     // Straight into the matrix's arrays, sized by the bound and trimmed.
     Eigen::SparseMatrix<double> d(Eigen::Index(block.unknowns.size()), Eigen::Index(block.unknowns.size()));
-    d.resizeNonZeros(Eigen::Index(block_bound(block)));
+    d.resizeNonZeros(Eigen::Index(BlockBound(block)));
     int* d_outer = d.outerIndexPtr();
     int* d_inner = d.innerIndexPtr();
     double* d_values = d.valuePtr();
     size_t fill = 0;
     d_outer[0] = 0;
-    block_data(
+    ReadDataTerm(
         block,
         [&](uint32_t row, double value) {
           d_inner[fill] = int(row);
@@ -1282,13 +1343,59 @@ Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdN
         },
         [&](size_t c, size_t count) { d_outer[c + 1] = int(count); });
     d.data().resize(Eigen::Index(fill));
-    free_moments(block);
-    FfdNormalEquations::MergeTerms(d, extract(smooth, block), extract(key, block), &block);
+    FreeMoments(block);
+    FfdNormalEquations::MergeTerms(d, Extract(smooth, block), Extract(key, block), &block);
     FfdNormalEquations::PermuteToOrder(&block);
     block.rhs.resize(Eigen::Index(block.unknowns.size()));
-    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs[block.unknowns[order[i]]];
+    for (size_t i = 0; i < block.unknowns.size(); ++i) block.rhs[Eigen::Index(i)] = rhs_[block.unknowns[order[i]]];
   }
-  set_scales(&smooth, &key);
+  SetScales(&smooth, &key);
+}
+
+Status FfdProblem::Assemble(std::span<const uint8_t> use, bool couple_keys, FfdNormalEquations* out,
+                            const FfdScales* scales, const FfdSolutionCache* reuse, size_t byte_limit) const {
+  if (!g_) return Status::Error("FFD fit: the problem was not built");
+  if (reuse != nullptr && scales == nullptr)
+    return Status::Error("FFD fit: reusing solved blocks needs the scales they were solved with");
+  FfdNormalEquations previous = std::move(*out);  // refilled below if its structure is this one's
+  *out = FfdNormalEquations{};
+  // Only its structure is needed: its values go before the new ones are summed.
+  previous.ReleaseFactorValues();
+  for (FfdNormalEquations::Block& block : previous.blocks_) std::vector<double>().swap(block.data);
+  out->free_index_ = free_index_;
+  out->coefficient_count_ = free_.size();
+  out->couple_keys_ = couple_keys;
+  out->reuse_ = reuse;
+  if (scales != nullptr) {
+    out->data_scale_ = scales->data;
+    out->smooth_scale_ = scales->smooth;
+    out->key_scale_ = scales->key;
+  }
+
+  FfdAssembly assembly(*this, use, couple_keys, scales, out);
+  assembly.FindPartners();
+  assembly.SplitIntoBlocks();
+  assembly.SignBlocks(reuse);
+  // Equal to `previous`'s structure, block for block: refilled.
+  out->structure_ = assembly.Structure(reuse != nullptr);
+  bool refill = reuse == nullptr && previous.structure_ == out->structure_ &&
+                previous.blocks_.size() == out->blocks_.size();
+  for (size_t b = 0; refill && b < out->blocks_.size(); ++b)
+    refill = previous.blocks_[b].unknowns == out->blocks_[b].unknowns && !previous.blocks_[b].cached &&
+             !previous.blocks_[b].order.empty();
+  if (refill && scales == nullptr) {
+    out->smooth_scale_ = previous.smooth_scale_;  // the regularisation's own: structural
+    out->key_scale_ = previous.key_scale_;
+  }
+  // The memory estimate, before anything large is allocated.
+  out->estimated_bytes_ = assembly.EstimatedBytes();
+  if (out->estimated_bytes_ > byte_limit) {
+    out->over_limit_ = true;
+    return Status::Ok();
+  }
+  assembly.SumMoments();
+  if (refill) assembly.Refill(&previous);
+  else assembly.BuildBlocks();
   return Status::Ok();
 }
 

@@ -152,6 +152,7 @@ class FfdNormalEquations {
 
  private:
   friend class FfdProblem;
+  friend class FfdAssembly;  // FfdProblem::Assemble's steps (ffd_fit.cpp)
   struct Factor;
   struct Block {
     std::vector<uint32_t> unknowns;  // indices into free_index_, ascending
@@ -315,6 +316,7 @@ class FfdProblem {
   void SkinnedOffsets(std::span<const double> coefficients, std::vector<double>* out) const;
 
  private:
+  friend class FfdAssembly;  // Assemble's steps (ffd_fit.cpp)
   struct Geometry;
   // col_i,ev = alpha_ef * b_vk * A_ev[:, a], applied as a scaled update.
   template <typename F>
