@@ -538,6 +538,126 @@ std::string Seconds(double s) {
 
 }  // namespace
 
+namespace {
+
+// The validation ChooseFfd scores by: options.validation, or for kAuto the
+// holdout poses where the set has some; else poses interpolated between the
+// examples where they lie along one driver; else leave-one-out up to
+// max_leave_one_out examples, k-fold beyond. `between` gets the interpolated
+// poses whenever they were made (refinement is validated by them too),
+// `not_interpolated` why none could be.
+Status ResolveValidation(const formats::ExampleSet& set, const BakedRig& weighted, std::span<const DriverSpec> specs,
+                         const FfdSelectionOptions& options, ValidationKind* kind,
+                         std::vector<formats::Example>* between, std::string* not_interpolated) {
+  const bool has_holdout = !set.holdout.empty();
+  *kind = options.validation;
+  if (*kind == ValidationKind::kInterpolated || (*kind == ValidationKind::kAuto && !has_holdout)) {
+    SKINFFD_RETURN_IF_ERROR(InterpolatedPoses(set, weighted, specs, between, not_interpolated));
+    if (*kind == ValidationKind::kInterpolated && between->empty())
+      return Status::Error(set.manifest_path + ": validation by interpolated poses was asked for, but " +
+                           *not_interpolated);
+    if (!between->empty()) *kind = ValidationKind::kInterpolated;
+  }
+  if (*kind == ValidationKind::kAuto)
+    *kind = has_holdout ? ValidationKind::kHoldout
+                        : (set.examples.size() <= options.max_leave_one_out ? ValidationKind::kLeaveOneOut
+                                                                            : ValidationKind::kKFold);
+  if (*kind == ValidationKind::kHoldout && !has_holdout)
+    return Status::Error(set.manifest_path + ": validation by holdout poses was asked for, but the set has none");
+  return Status::Ok();
+}
+
+// What building `lattice`'s problems would take, over the memory limit: an
+// error naming the lattice, else Ok. Cost O(1).
+Status CheckBuildBytes(const runtime::Lattice& lattice, const std::array<uint32_t, 3>& divisions, size_t bound,
+                       size_t limit) {
+  if (bound <= limit) return Status::Ok();
+  return Status::Error("FFD " + std::string(runtime::LatticeBasisName(lattice.basis)) + " lattice " +
+                       DivisionsText(divisions) + ": its problem needs up to " + Mib(bound) +
+                       " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
+                       (lattice.basis == runtime::LatticeBasis::kBernstein ? "; a B-spline lattice's support grows far less)"
+                                                                          : "; or fewer divisions)"));
+}
+
+// The cross-validation folds of leave-one-out (k = E) or k-fold: strided,
+// so each spans the examples' range.
+std::vector<Fold> StridedFolds(uint32_t E, uint32_t k) {
+  std::vector<Fold> folds;
+  for (uint32_t f = 0; f < k; ++f) {
+    Fold fold{std::vector<uint8_t>(E, 1), std::vector<uint8_t>(E, 0), {}};
+    for (uint32_t e = f; e < E; e += k) fold.train[e] = 0, fold.eval[e] = 1;
+    folds.push_back(std::move(fold));
+  }
+  return folds;
+}
+
+// Scores each fold's left-out examples at the shipped key spacing
+// (GapCorrectedTargets, on the exact displacements of `train`'s examples:
+// they do not depend on the lattice, so this runs once) and drops the folds
+// left with nothing to score; when no example can be so scored (many
+// drivers: every example is an end of some driver's range), keeps the plain
+// folds. Appends what it did to `validation`.
+void GapCorrectFolds(const FfdProblem& train, const formats::ExampleSet& set, std::span<const DriverSpec> specs,
+                     std::vector<Fold>* folds, std::string* validation) {
+  const uint32_t E = uint32_t(set.examples.size());
+  GapModel g{&set.examples, specs, std::vector<std::vector<double>>(E)};
+  for (uint32_t e = 0; e < E; ++e) train.ExactDisplacements(e, &g.exact[e]);
+  const std::vector<Fold> plain = *folds;
+  size_t scored = 0, left_out = 0;
+  for (Fold& fold : *folds) {
+    left_out += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
+    GapCorrectedTargets(g, &fold);
+    scored += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
+  }
+  if (scored == 0) {
+    *folds = plain;
+    *validation += "; every left-out example lies beyond its fold's range: each scored at its own mesh";
+    return;
+  }
+  *validation += "; each left-out example scored at the shipped key spacing (its deviation from its neighbours' "
+                 "interpolation quartered)";
+  if (scored < left_out)
+    *validation += ", " + std::to_string(left_out - scored) + " of " + std::to_string(left_out) +
+                   " beyond their fold's range not scored";
+  folds->erase(std::remove_if(folds->begin(), folds->end(),
+                              [](const Fold& f) { return std::find(f.eval.begin(), f.eval.end(), uint8_t(1)) == f.eval.end(); }),
+               folds->end());
+}
+
+// The lattice levels: n divisions along the longest side (see
+// DivisionsForLevel), rising until the curve flattens. Bernstein lattices
+// are global polynomials of degree n: beyond 6 they only ring.
+constexpr uint32_t kLevels[] = {1, 2, 3, 4, 6, 8, 12, 16, 24, 32};
+constexpr uint32_t kMaxBernsteinLevel = 6;
+
+// The divisions of the first level after level index `at` whose divisions
+// differ from `d`, or `d` when there is none (the last, or Bernstein's).
+std::array<uint32_t, 3> NextDivisions(const std::vector<double>& around, size_t at, const std::array<uint32_t, 3>& d,
+                                      runtime::LatticeBasis basis) {
+  for (size_t x = at + 1; x < std::size(kLevels); ++x) {
+    if (basis == runtime::LatticeBasis::kBernstein && kLevels[x] > kMaxBernsteinLevel) break;
+    const std::array<uint32_t, 3> next = DivisionsForLevel(around, std::min(kLevels[x], runtime::kMaxLatticeDivisions));
+    if (next != d) return next;
+  }
+  return d;
+}
+
+// The search's choice: the cheapest configuration (basis functions per
+// frame, basis functions, control points, then error) within the tolerance
+// of the lowest held-out RMSE `best` (or `tie`).
+const FfdCandidate* Cheapest(const std::vector<FfdCandidate>& curve, double best, double tolerance, double tie) {
+  const FfdCandidate* chosen = nullptr;
+  auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
+    return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
+           std::tuple(b.active_per_frame, b.basis_functions, b.control_points, b.validation_rmse);
+  };
+  for (const FfdCandidate& c : curve)
+    if (c.validation_rmse <= best * (1 + tolerance) + tie && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
+  return chosen;
+}
+
+}  // namespace
+
 Status CheckValidationCanRun(const formats::ExampleSet& set, const FfdSelectionOptions& options) {
   // Asked for by name, cross-validation that cannot run is an error (it had
   // silently become a fixed configuration, said only in the report).
@@ -570,52 +690,32 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   std::vector<double> smoothness = {options.smoothness};
   if (options.smoothness < 0) smoothness = {0.0, 1e-4, 1e-3, 1e-2, 1e-1};
 
-  const uint32_t E = uint32_t(set.examples.size());
+  const uint32_t E = uint32_t(set.examples.size()), V = set.rest.vertex_count();
   const bool has_holdout = !set.holdout.empty();
-  // The rule (kAuto): the holdout poses where the set has some; else poses
-  // interpolated between the examples where they lie along one driver; else
-  // leave-one-out up to max_leave_one_out examples, k-fold beyond.
-  ValidationKind kind = options.validation;
+  ValidationKind kind;
   std::vector<formats::Example> between;  // kInterpolated's poses
   std::string not_interpolated;
-  if (kind == ValidationKind::kInterpolated || (kind == ValidationKind::kAuto && !has_holdout)) {
-    SKINFFD_RETURN_IF_ERROR(InterpolatedPoses(set, weighted, specs, &between, &not_interpolated));
-    if (kind == ValidationKind::kInterpolated && between.empty())
-      return Status::Error(set.manifest_path + ": validation by interpolated poses was asked for, but " +
-                           not_interpolated);
-    if (!between.empty()) kind = ValidationKind::kInterpolated;
-  }
-  if (kind == ValidationKind::kAuto)
-    kind = has_holdout ? ValidationKind::kHoldout
-                       : (E <= options.max_leave_one_out ? ValidationKind::kLeaveOneOut : ValidationKind::kKFold);
-  if (kind == ValidationKind::kHoldout && !has_holdout)
-    return Status::Error(set.manifest_path + ": validation by holdout poses was asked for, but the set has none");
-
+  SKINFFD_RETURN_IF_ERROR(ResolveValidation(set, weighted, specs, options, &kind, &between, &not_interpolated));
   selection->by_holdout = kind == ValidationKind::kHoldout;
-  const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options));
+
+  // Nothing to choose (every option given), or nothing to choose by: the
+  // first of each list, once its problem is known to fit the memory limit.
+  const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
-    selection->interpolated_poses = std::move(between);  // refinement is still validated by them
+    selection->interpolated_poses = std::move(between);
     selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
     if (!selection->interpolated_poses.empty())
       selection->validation += "; refinement validated by " + std::to_string(selection->interpolated_poses.size()) +
                                " poses interpolated between the examples";
-    selection->chosen.model = models[0];
-    selection->chosen.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(around, 3);
-    selection->chosen.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
-    selection->chosen.basis = bases[0];
+    FfdCandidate& c = selection->chosen;
+    c.model = models[0];
+    c.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(around, 3);
+    c.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
+    c.basis = bases[0];
     selection->rule = "as given";
-    const runtime::Lattice lattice =
-        LatticeAroundMesh(around, selection->chosen.divisions, options.lattice_padding, selection->chosen.basis);
-    const size_t bound = FfdBuildBytesBound(lattice, set.rest.vertex_count(), E);
-    if (bound > options.memory_limit_bytes)
-      return Status::Error("FFD " + std::string(runtime::LatticeBasisName(selection->chosen.basis)) + " lattice " +
-                           DivisionsText(selection->chosen.divisions) + ": its problem needs up to " + Mib(bound) +
-                           " to build, over the memory limit of " + Mib(options.memory_limit_bytes) + " (--memory-limit" +
-                           (selection->chosen.basis == runtime::LatticeBasis::kBernstein
-                                ? "; a B-spline lattice's support grows far less)"
-                                : "; or fewer divisions)"));
-    return Status::Ok();
+    const runtime::Lattice lattice = LatticeAroundMesh(around, c.divisions, options.lattice_padding, c.basis);
+    return CheckBuildBytes(lattice, c.divisions, FfdBuildBytesBound(lattice, V, E), options.memory_limit_bytes);
   }
 
   std::vector<Fold> folds;
@@ -627,11 +727,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
                             "by cubics through the nearest four)";
   } else {
     const uint32_t k = kind == ValidationKind::kLeaveOneOut ? E : std::clamp(options.folds, 2u, E);
-    for (uint32_t f = 0; f < k; ++f) {
-      Fold fold{std::vector<uint8_t>(E, 1), std::vector<uint8_t>(E, 0), {}};
-      for (uint32_t e = f; e < E; e += k) fold.train[e] = 0, fold.eval[e] = 1;  // strided: folds span the range
-      folds.push_back(std::move(fold));
-    }
+    folds = StridedFolds(E, k);
     selection->validation = kind == ValidationKind::kLeaveOneOut
                                 ? "leave-one-example-out (" + std::to_string(E) + " folds)"
                                 : std::to_string(k) + "-fold (every " + std::to_string(k) + "th example)";
@@ -641,10 +737,6 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
   bool fold_targets_ready = folds.empty() || !options.gap_corrected_folds;
 
-  // The lattice levels: n divisions along the longest side (see
-  // DivisionsForLevel), rising until the curve flattens. Bernstein lattices
-  // are global polynomials of degree n: beyond 6 they only ring.
-  const std::vector<uint32_t> all_levels = {1, 2, 3, 4, 6, 8, 12, 16, 24, 32};
   say("choosing the FFD configuration by " + selection->validation + ": " + std::to_string(models.size()) +
       " models x " + std::to_string(bases.size()) + " lattice bases x lattice levels until the curve flattens x " +
       std::to_string(smoothness.size()) + " smoothness values; limits " + std::to_string(options.memory_limit_bytes >> 20) +
@@ -666,10 +758,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     std::vector<uint8_t> dropped(models.size(), 0);
     std::vector<double> model_best(models.size(), INFINITY);
     std::vector<std::array<uint32_t, 3>> seen;
-    for (uint32_t level : all_levels) {
+    for (size_t at = 0; at < std::size(kLevels); ++at) {
+      const uint32_t level = kLevels[at];
       std::array<uint32_t, 3> d = options.divisions;
       if (!divisions_fixed) {
-        if (basis == runtime::LatticeBasis::kBernstein && level > 6) break;
+        if (basis == runtime::LatticeBasis::kBernstein && level > kMaxBernsteinLevel) break;
         d = DivisionsForLevel(around, std::min(level, runtime::kMaxLatticeDivisions));
         if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
         seen.push_back(d);
@@ -681,11 +774,11 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         break;
       }
       const runtime::Lattice lattice = LatticeAroundMesh(around, d, options.lattice_padding, basis);
+      const uint32_t P = runtime::ControlPointCount(lattice);
       // What building the lattice's problems takes, before anything is
       // built: over the limit, its configurations are skipped as those whose
       // normal equations would not fit are, and no finer lattice starts.
       // The three problems built below each hold their own support.
-      const uint32_t V = set.rest.vertex_count();
       const size_t build_bytes =
           FfdBuildBytesBound(lattice, V, E) +
           (has_holdout ? FfdBuildBytesBound(lattice, V, uint32_t(set.holdout.size()), {0}) : 0) +
@@ -695,17 +788,16 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
                                 Mib(options.memory_limit_bytes);
         for (size_t m = 0; m < models.size(); ++m) {
           if (dropped[m]) continue;
-          const runtime::DriverModel model = models[m];
           FfdCandidate c;
-          c.model = model;
+          c.model = models[m];
           c.basis = basis;
           c.divisions = d;
-          c.control_points = runtime::ControlPointCount(lattice);
+          c.control_points = P;
           c.skipped = why;
           c.validation_rmse = c.holdout_rmse = INFINITY;
           selection->curve.push_back(c);
           solutions.emplace_back();
-          say("  " + std::string(runtime::DriverModelName(model)) + " " + runtime::LatticeBasisName(basis) + " " +
+          say("  " + std::string(runtime::DriverModelName(c.model)) + " " + runtime::LatticeBasisName(basis) + " " +
               DivisionsText(d) + ": skipped, " + why);
         }
         stopped = "memory limit reached (" + DivisionsText(d) + ")";
@@ -717,44 +809,18 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       // The holdout poses are only measured (Objective): no Gram matrices.
       if (has_holdout) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.holdout, &holdout, {0}));
       if (!between.empty()) SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, between, &interpolated, {0}));
-      if (!fold_targets_ready) {  // once: the targets do not depend on the lattice
+      if (!fold_targets_ready) {
         fold_targets_ready = true;
-        GapModel g{&set.examples, specs, std::vector<std::vector<double>>(E)};
-        for (uint32_t e = 0; e < E; ++e) train.ExactDisplacements(e, &g.exact[e]);
-        const std::vector<Fold> plain = folds;
-        size_t scored = 0, left_out = 0;
-        for (Fold& fold : folds) {
-          left_out += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
-          GapCorrectedTargets(g, &fold);
-          scored += size_t(std::count(fold.eval.begin(), fold.eval.end(), uint8_t(1)));
-        }
-        if (scored == 0) {
-          // Many drivers: every example is an end of some driver's range.
-          folds = plain;
-          selection->validation += "; every left-out example lies beyond its fold's range: each scored at its own mesh";
-        } else {
-          selection->validation += "; each left-out example scored at the shipped key spacing (its deviation from "
-                                   "its neighbours' interpolation quartered)";
-          if (scored < left_out)
-            selection->validation += ", " + std::to_string(left_out - scored) + " of " + std::to_string(left_out) +
-                                     " beyond their fold's range not scored";
-          // A fold left with nothing to score is not solved.
-          folds.erase(std::remove_if(folds.begin(), folds.end(),
-                                     [](const Fold& f) {
-                                       return std::find(f.eval.begin(), f.eval.end(), uint8_t(1)) == f.eval.end();
-                                     }),
-                      folds.end());
-        }
+        GapCorrectFolds(train, set, specs, &folds, &selection->validation);
       }
-      const uint32_t P = runtime::ControlPointCount(lattice);
       double level_best = INFINITY;
-      for (runtime::DriverModel model : models) {
+      for (size_t m = 0; m < models.size(); ++m) {
         // A model that trailed the best by more than `prune_factor` times the
         // tolerance at the last level stops rising: it cannot come within
         // the tolerance on a finer lattice unless its curve falls faster
         // than the leader's, which it has not done.
-        const size_t m = size_t(std::find(models.begin(), models.end(), model) - models.begin());
         if (dropped[m]) continue;
+        const runtime::DriverModel model = models[m];
         const auto config_start = Clock::now();
         std::vector<runtime::Driver> drivers;
         std::vector<float> keys;
@@ -769,7 +835,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
                                          between.empty() ? nullptr : &interpolated, specs, model, options, folds,
                                          kind == ValidationKind::kHoldout, smoothness, &ev));
         // The lattice's build counts to its first model.
-        const double seconds = SecondsSince(model == models[0] ? lattice_start : config_start);
+        const double seconds = SecondsSince(m == 0 ? lattice_start : config_start);
         ++tried;
         FfdCandidate c;
         c.model = model;
@@ -827,12 +893,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       // The time left: the next level's cost estimated from this one's,
       // grown with the control points to the power 1.5 (the solves' cost
       // grows faster than linearly: wider supernodes), and the limit.
-      size_t next_level = size_t(std::find(all_levels.begin(), all_levels.end(), level) - all_levels.begin()) + 1;
-      std::array<uint32_t, 3> next = d;
-      for (; next_level < all_levels.size() && next == d; ++next_level)
-        next = DivisionsForLevel(around, std::min(all_levels[next_level], runtime::kMaxLatticeDivisions));
-      const bool has_next = next != d && !(basis == runtime::LatticeBasis::kBernstein && all_levels[next_level - 1] > 6);
-      if (has_next) {
+      if (const std::array<uint32_t, 3> next = NextDivisions(around, at, d, basis); next != d) {
         const double next_p = double(runtime::ControlPointCount(
             LatticeAroundMesh(around, next, options.lattice_padding, basis)));
         char line[200];
@@ -868,13 +929,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
                          std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
                          Seconds(options.time_limit_seconds) + ")");
-  const FfdCandidate* chosen = nullptr;
-  auto cheaper = [](const FfdCandidate& a, const FfdCandidate& b) {
-    return std::tuple(a.active_per_frame, a.basis_functions, a.control_points, a.validation_rmse) <
-           std::tuple(b.active_per_frame, b.basis_functions, b.control_points, b.validation_rmse);
-  };
-  for (const FfdCandidate& c : selection->curve)
-    if (c.validation_rmse <= best * (1 + options.tolerance) + tie && (chosen == nullptr || cheaper(c, *chosen))) chosen = &c;
+  const FfdCandidate* chosen = Cheapest(selection->curve, best, options.tolerance, tie);
   selection->chosen = *chosen;
   selection->chosen_coefficients = std::move(solutions[size_t(chosen - selection->curve.data())]);
   selection->interpolated_poses = std::move(between);
