@@ -656,6 +656,69 @@ const FfdCandidate* Cheapest(const std::vector<FfdCandidate>& curve, double best
   return chosen;
 }
 
+// The search's curve as it grows: every configuration tried, the best
+// held-out RMSE so far, and the solutions of those that may still be chosen
+// (within the tolerance of the best; the others' are freed as the best
+// falls).
+struct Search {
+  Search(const FfdSelectionOptions& options, double tie, std::vector<FfdCandidate>* curve, ProgressFn say)
+      : options(options), tie(tie), curve(curve), say(std::move(say)) {}
+
+  const FfdSelectionOptions& options;
+  const double tie;  // errors closer than this are ties (ChooseFfd)
+  std::vector<FfdCandidate>* const curve;
+  const ProgressFn say;
+  size_t tried = 0;  // configurations evaluated (the progress's numbers)
+  double best_rmse = INFINITY;
+  std::string best_text;
+  std::vector<std::vector<double>> solutions;  // per curve entry
+
+  // A configuration that was not solved, and why.
+  void Skipped(FfdCandidate c, const std::string& why) {
+    c.skipped = why;
+    c.validation_rmse = c.holdout_rmse = INFINITY;
+    curve->push_back(c);
+    solutions.emplace_back();
+    say("  " + std::string(runtime::DriverModelName(c.model)) + " " + runtime::LatticeBasisName(c.basis) + " " +
+        DivisionsText(c.divisions) + ": skipped, " + why);
+  }
+  // A solved configuration, one entry per smoothness value (`hindsight`:
+  // with the holdout column); returns the lowest of their held-out RMSEs.
+  double Solved(FfdCandidate c, Evaluation* ev, const std::vector<double>& smoothness, bool hindsight) {
+    size_t best_i = 0;
+    for (size_t i = 0; i < smoothness.size(); ++i) {
+      solutions.push_back(std::move(ev->solutions[i]));
+      c.smoothness = smoothness[i];
+      c.validation_rmse = std::sqrt(ev->validation_sq[i] / ev->validation_count);
+      c.holdout_rmse =
+          hindsight ? std::sqrt(ev->holdout_sq[i] / ev->holdout_count) : std::numeric_limits<double>::quiet_NaN();
+      if (!std::isfinite(c.validation_rmse)) c.validation_rmse = INFINITY;
+      curve->push_back(c);
+      if (c.validation_rmse < (*curve)[curve->size() - 1 - i + best_i].validation_rmse) best_i = i;
+    }
+    const FfdCandidate& best_here = (*curve)[curve->size() - smoothness.size() + best_i];
+    char line[320];
+    if (best_here.validation_rmse < best_rmse) {
+      best_rmse = best_here.validation_rmse;
+      // Only near-ties of the best can be chosen: the others' solutions go.
+      for (size_t x = 0; x < curve->size(); ++x)
+        if (!((*curve)[x].validation_rmse <= best_rmse * (1 + options.tolerance) + tie))
+          std::vector<double>().swap(solutions[x]);
+      std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", runtime::DriverModelName(c.model),
+                    runtime::LatticeBasisName(c.basis), DivisionsText(c.divisions).c_str(), best_here.smoothness,
+                    best_rmse);
+      best_text = line;
+    }
+    std::snprintf(line, sizeof line,
+                  "  [%zu] %s %s %s: %llu coefficients, held-out RMSE %.6g (smoothness %g), %s; best so far %s", tried,
+                  runtime::DriverModelName(c.model), runtime::LatticeBasisName(c.basis),
+                  DivisionsText(c.divisions).c_str(), static_cast<unsigned long long>(c.coefficients),
+                  best_here.validation_rmse, best_here.smoothness, Seconds(c.seconds).c_str(), best_text.c_str());
+    say(line);
+    return best_here.validation_rmse;
+  }
+};
+
 }  // namespace
 
 Status CheckValidationCanRun(const formats::ExampleSet& set, const FfdSelectionOptions& options) {
@@ -741,14 +804,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
       " models x " + std::to_string(bases.size()) + " lattice bases x lattice levels until the curve flattens x " +
       std::to_string(smoothness.size()) + " smoothness values; limits " + std::to_string(options.memory_limit_bytes >> 20) +
       " MiB, " + Seconds(options.time_limit_seconds));
-  size_t tried = 0;
-  double best_rmse = INFINITY;
   // Errors closer than a millionth of the mesh's size are ties: below what
   // the rig's float coefficients resolve (two models that both reproduce
   // the examples differ by rounding only).
-  const double tie = 1e-6 * BoundingBoxDiagonal(set.rest.positions);
-  std::vector<std::vector<double>> solutions;  // per curve entry, kept while it may be chosen
-  std::string best_text;
+  Search search{options, 1e-6 * BoundingBoxDiagonal(set.rest.positions), &selection->curve, say};
   char tolerance_text[32];
   std::snprintf(tolerance_text, sizeof tolerance_text, "%g%%", options.tolerance * 100);
   for (runtime::LatticeBasis basis : bases) {
@@ -793,12 +852,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
           c.basis = basis;
           c.divisions = d;
           c.control_points = P;
-          c.skipped = why;
-          c.validation_rmse = c.holdout_rmse = INFINITY;
-          selection->curve.push_back(c);
-          solutions.emplace_back();
-          say("  " + std::string(runtime::DriverModelName(c.model)) + " " + runtime::LatticeBasisName(basis) + " " +
-              DivisionsText(d) + ": skipped, " + why);
+          search.Skipped(c, why);
         }
         stopped = "memory limit reached (" + DivisionsText(d) + ")";
         break;
@@ -834,9 +888,6 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         SKINFFD_RETURN_IF_ERROR(Evaluate(set, train, has_holdout ? &holdout : nullptr,
                                          between.empty() ? nullptr : &interpolated, specs, model, options, folds,
                                          kind == ValidationKind::kHoldout, smoothness, &ev));
-        // The lattice's build counts to its first model.
-        const double seconds = SecondsSince(m == 0 ? lattice_start : config_start);
-        ++tried;
         FfdCandidate c;
         c.model = model;
         c.basis = basis;
@@ -846,48 +897,15 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         c.active_per_frame = active;
         c.coefficients = ev.coefficients;
         c.factor_nonzeros = ev.factor_nonzeros;
-        c.seconds = seconds;
-        char line[320];
+        // The lattice's build counts to its first model.
+        c.seconds = SecondsSince(m == 0 ? lattice_start : config_start);
+        ++search.tried;  // numbered in the progress, skipped or not
         if (!ev.skipped.empty()) {
-          c.skipped = ev.skipped;
-          c.validation_rmse = c.holdout_rmse = INFINITY;
-          selection->curve.push_back(c);
-          solutions.emplace_back();
-          say("  " + std::string(runtime::DriverModelName(model)) + " " + runtime::LatticeBasisName(basis) + " " + DivisionsText(d) + ": skipped, " +
-              ev.skipped);
+          search.Skipped(c, ev.skipped);
           continue;
         }
-        size_t best_i = 0;
-        for (size_t i = 0; i < smoothness.size(); ++i) {
-          solutions.push_back(std::move(ev.solutions[i]));
-          c.smoothness = smoothness[i];
-          c.validation_rmse = std::sqrt(ev.validation_sq[i] / ev.validation_count);
-          c.holdout_rmse = hindsight ? std::sqrt(ev.holdout_sq[i] / ev.holdout_count)
-                                     : std::numeric_limits<double>::quiet_NaN();
-          if (!std::isfinite(c.validation_rmse)) c.validation_rmse = INFINITY;
-          selection->curve.push_back(c);
-          if (c.validation_rmse < selection->curve[selection->curve.size() - 1 - i + best_i].validation_rmse)
-            best_i = i;
-        }
-        const FfdCandidate& best_here = selection->curve[selection->curve.size() - smoothness.size() + best_i];
-        level_best = std::min(level_best, best_here.validation_rmse);
-        model_best[m] = best_here.validation_rmse;
-        if (best_here.validation_rmse < best_rmse) {
-          best_rmse = best_here.validation_rmse;
-          // Only near-ties of the best can be chosen: the others' solutions go.
-          for (size_t x = 0; x < selection->curve.size(); ++x)
-            if (!(selection->curve[x].validation_rmse <= best_rmse * (1 + options.tolerance) + tie))
-              std::vector<double>().swap(solutions[x]);
-          std::snprintf(line, sizeof line, "%s %s %s, smoothness %g: %.6g", runtime::DriverModelName(model), runtime::LatticeBasisName(basis),
-                        DivisionsText(d).c_str(), best_here.smoothness, best_rmse);
-          best_text = line;
-        }
-        std::snprintf(line, sizeof line,
-                      "  [%zu] %s %s %s: %llu coefficients, held-out RMSE %.6g (smoothness %g), %s; best so far %s",
-                      tried, runtime::DriverModelName(model), runtime::LatticeBasisName(basis), DivisionsText(d).c_str(),
-                      static_cast<unsigned long long>(c.coefficients), best_here.validation_rmse, best_here.smoothness,
-                      Seconds(seconds).c_str(), best_text.c_str());
-        say(line);
+        model_best[m] = search.Solved(c, &ev, smoothness, hindsight);
+        level_best = std::min(level_best, model_best[m]);
       }
       if (divisions_fixed) break;
       // The time left: the next level's cost estimated from this one's,
@@ -929,9 +947,9 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
                          std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
                          Seconds(options.time_limit_seconds) + ")");
-  const FfdCandidate* chosen = Cheapest(selection->curve, best, options.tolerance, tie);
+  const FfdCandidate* chosen = Cheapest(selection->curve, best, options.tolerance, search.tie);
   selection->chosen = *chosen;
-  selection->chosen_coefficients = std::move(solutions[size_t(chosen - selection->curve.data())]);
+  selection->chosen_coefficients = std::move(search.solutions[size_t(chosen - selection->curve.data())]);
   selection->interpolated_poses = std::move(between);
   selection->seconds = SecondsSince(start);
   char rule[240];
