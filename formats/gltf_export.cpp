@@ -354,36 +354,36 @@ Status CheckOptions(const runtime::Rig& rig, const GltfExportOptions& o) {
   return Status::Ok();
 }
 
-Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, const GltfExportOptions& o,
-                  tinygltf::Model* model) {
-  tinygltf::Model& m = *model;
-  ModelBuilder b(&m);
-  const uint32_t J = rig.skeleton.joint_count, V = rig.vertex_count, K = rig.weights.influences;
-  const size_t D = rig.drivers.size();
-  m.asset.version = "2.0";
-  m.asset.generator = o.generator;
-  m.scenes.emplace_back();
-  m.defaultScene = 0;
+std::string JointName(const GltfExportOptions& o, uint32_t j) {
+  return o.joint_names.empty() ? "#" + Num(j) : o.joint_names[j];
+}
 
-  // Skeleton nodes. A skin's joints must have a common root (glTF 2.0,
-  // skins): with several root joints (several root bones under an
-  // armature's node, say) their chains hang under one identity node, the
-  // skin's skeleton root.
-  auto joint_name = [&](uint32_t j) { return o.joint_names.empty() ? "#" + Num(j) : o.joint_names[j]; };
+// The joints' nodes, each under its parent's (through its parent offset's
+// nodes when that is not the identity), and the skin's skeleton root. A
+// skin's joints must have a common root (glTF 2.0, skins): with several root
+// joints (several root bones under an armature's node, say) their chains
+// hang under one identity node, the root; with one, the root is -1 (none).
+struct SkeletonNodes {
+  std::vector<int> joints;
+  int root = -1;
+};
+
+SkeletonNodes AddSkeleton(const runtime::Rig& rig, const GltfExportOptions& o, tinygltf::Model& m) {
+  const uint32_t J = rig.skeleton.joint_count;
+  SkeletonNodes out;
   const auto root_joints = std::count_if(rig.skeleton.parents.begin(), rig.skeleton.parents.end(),
                                          [](int32_t parent) { return parent < 0; });
-  int skeleton_root = -1;
   if (root_joints > 1) {
     tinygltf::Node root;
     root.name = "skeleton";
     m.nodes.push_back(root);
-    skeleton_root = static_cast<int>(m.nodes.size() - 1);
-    m.scenes[0].nodes.push_back(skeleton_root);
+    out.root = static_cast<int>(m.nodes.size() - 1);
+    m.scenes[0].nodes.push_back(out.root);
   }
-  std::vector<int> joint_nodes(J);
+  out.joints.resize(J);
   for (uint32_t j = 0; j < J; ++j) {
     const int32_t parent = rig.skeleton.parents[j];
-    int attach = parent < 0 ? skeleton_root : joint_nodes[static_cast<size_t>(parent)];  // node to hang under
+    int attach = parent < 0 ? out.root : out.joints[static_cast<size_t>(parent)];  // node to hang under
     if (!IsIdentity(rig.skeleton.parent_offsets[j])) {
       std::vector<double> outer, inner;
       const bool split = SplitSheared(rig.skeleton.parent_offsets[j], &outer, &inner);
@@ -392,7 +392,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       else nodes = {{".parent_offset", ColumnMajor(rig.skeleton.parent_offsets[j])}};
       for (auto& [suffix, matrix] : nodes) {
         tinygltf::Node offset;
-        offset.name = joint_name(j) + suffix;
+        offset.name = JointName(o, j) + suffix;
         offset.matrix = std::move(matrix);
         m.nodes.push_back(offset);
         const int index = static_cast<int>(m.nodes.size() - 1);
@@ -402,7 +402,7 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       }
     }
     tinygltf::Node node;
-    node.name = joint_name(j);
+    node.name = JointName(o, j);
     double q[4];
     for (int c = 0; c < 4; ++c) q[c] = rig.skeleton.rest_rotations[4 * j + c];
     Normalise(q, 4);
@@ -412,40 +412,45 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       node.scale.push_back(rig.skeleton.rest_scales[3 * j + c]);
     }
     m.nodes.push_back(node);
-    joint_nodes[j] = static_cast<int>(m.nodes.size() - 1);
-    if (attach < 0) m.scenes[0].nodes.push_back(joint_nodes[j]);
-    else m.nodes[static_cast<size_t>(attach)].children.push_back(joint_nodes[j]);
+    out.joints[j] = static_cast<int>(m.nodes.size() - 1);
+    if (attach < 0) m.scenes[0].nodes.push_back(out.joints[j]);
+    else m.nodes[static_cast<size_t>(attach)].children.push_back(out.joints[j]);
   }
+  return out;
+}
 
-  // Skin.
+void AddSkin(ModelBuilder& b, tinygltf::Model& m, const runtime::Rig& rig, const SkeletonNodes& nodes) {
   std::vector<float> inverse_bind;
-  for (uint32_t j = 0; j < J; ++j)
+  for (uint32_t j = 0; j < rig.skeleton.joint_count; ++j)
     for (double v : ColumnMajor(rig.skeleton.inverse_bind[j])) inverse_bind.push_back(static_cast<float>(v));
   tinygltf::Skin skin;
   skin.name = "skin";
-  skin.joints = joint_nodes;
-  skin.skeleton = skeleton_root;
+  skin.joints = nodes.joints;
+  skin.skeleton = nodes.root;
   skin.inverseBindMatrices = b.AddFloats(inverse_bind, TINYGLTF_TYPE_MAT4, 16, 0, false);
   m.skins.push_back(skin);
+}
 
-  // Mesh.
-  tinygltf::Primitive primitive;
+// POSITION, NORMAL and TANGENT (when the rig has them; directions unit length
+// and w = +-1, as the validator checks them), and the error map: COLOR_0,
+// which any viewer shows, its values (_ERROR) and what they measure (the
+// asset's extras).
+void AddVertexAttributes(ModelBuilder& b, tinygltf::Model& m, const runtime::Rig& rig, const GltfExportOptions& o,
+                         tinygltf::Primitive* primitive) {
+  const uint32_t V = rig.vertex_count;
   std::vector<float> positions(rig.rest_positions.begin(), rig.rest_positions.end());
-  primitive.attributes["POSITION"] =
-      b.AddFloats(positions, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, true);
-  const bool normals = !rig.rest_normals.empty();
-  if (normals) {
+  primitive->attributes["POSITION"] = b.AddFloats(positions, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, true);
+  if (!rig.rest_normals.empty()) {
     std::vector<float> n(rig.rest_normals.begin(), rig.rest_normals.end());
-    for (size_t v = 0; v < V; ++v) {  // unit length as the validator checks it
+    for (size_t v = 0; v < V; ++v) {
       double d[3] = {n[3 * v], n[3 * v + 1], n[3 * v + 2]};
       const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
       if (len > 0)
         for (int c = 0; c < 3; ++c) n[3 * v + c] = static_cast<float>(d[c] / len);
     }
-    primitive.attributes["NORMAL"] = b.AddFloats(n, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+    primitive->attributes["NORMAL"] = b.AddFloats(n, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
   }
-  const bool tangents = !rig.rest_tangents.empty();
-  if (tangents) {  // xyz unit length and w = +-1, as the validator checks them
+  if (!rig.rest_tangents.empty()) {
     std::vector<float> t(rig.rest_tangents.begin(), rig.rest_tangents.end());
     for (size_t v = 0; v < V; ++v) {
       const double len = std::sqrt(double(t[4 * v]) * t[4 * v] + double(t[4 * v + 1]) * t[4 * v + 1] +
@@ -453,26 +458,29 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       if (len > 0)
         for (int c = 0; c < 3; ++c) t[4 * v + c] = static_cast<float>(t[4 * v + c] / len);
     }
-    primitive.attributes["TANGENT"] = b.AddFloats(t, TINYGLTF_TYPE_VEC4, 4, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+    primitive->attributes["TANGENT"] = b.AddFloats(t, TINYGLTF_TYPE_VEC4, 4, TINYGLTF_TARGET_ARRAY_BUFFER, false);
   }
-  if (!o.error_values.empty()) {  // the error map: colours any viewer shows, and the values
-    primitive.attributes["COLOR_0"] =
-        b.AddFloats(o.error_colors, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
-    primitive.attributes["_ERROR"] =
-        b.AddFloats(o.error_values, TINYGLTF_TYPE_SCALAR, 1, TINYGLTF_TARGET_ARRAY_BUFFER, false);
-    tinygltf::Value::Object map;
-    map["quantity"] = tinygltf::Value(o.error_map_quantity);
-    map["scale"] = tinygltf::Value(o.error_map_scale);
-    map["attribute"] = tinygltf::Value(std::string("_ERROR"));
-    map["low"] = tinygltf::Value(0.0);
-    map["high"] = tinygltf::Value(o.error_map_high);
-    tinygltf::Value::Object extras;
-    extras["skinffdErrorMap"] = tinygltf::Value(std::move(map));
-    m.asset.extras = tinygltf::Value(std::move(extras));
-  }
-  // Slots padded to a multiple of 4; a joint named twice in one vertex is
-  // merged into its first slot (glTF forbids duplicates; the sum of unorm16
-  // weights is unchanged); unused slots are joint 0, weight 0.
+  if (o.error_values.empty()) return;
+  primitive->attributes["COLOR_0"] =
+      b.AddFloats(o.error_colors, TINYGLTF_TYPE_VEC3, 3, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+  primitive->attributes["_ERROR"] =
+      b.AddFloats(o.error_values, TINYGLTF_TYPE_SCALAR, 1, TINYGLTF_TARGET_ARRAY_BUFFER, false);
+  tinygltf::Value::Object map;
+  map["quantity"] = tinygltf::Value(o.error_map_quantity);
+  map["scale"] = tinygltf::Value(o.error_map_scale);
+  map["attribute"] = tinygltf::Value(std::string("_ERROR"));
+  map["low"] = tinygltf::Value(0.0);
+  map["high"] = tinygltf::Value(o.error_map_high);
+  tinygltf::Value::Object extras;
+  extras["skinffdErrorMap"] = tinygltf::Value(std::move(map));
+  m.asset.extras = tinygltf::Value(std::move(extras));
+}
+
+// JOINTS_n and WEIGHTS_n, sets of 4 slots: a joint named twice in one vertex
+// is merged into its first slot (glTF forbids duplicates; the sum of
+// unorm16 weights is unchanged); unused slots are joint 0, weight 0.
+void AddSkinAttributes(ModelBuilder& b, const runtime::Rig& rig, tinygltf::Primitive* primitive) {
+  const uint32_t J = rig.skeleton.joint_count, V = rig.vertex_count, K = rig.weights.influences;
   const uint32_t sets = (K + 3) / 4, slots = 4 * sets;
   std::vector<uint16_t> all_weights(size_t(V) * slots, 0), all_joints(size_t(V) * slots, 0);
   for (size_t v = 0; v < V; ++v) {
@@ -497,40 +505,46 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
     const std::string suffix = std::to_string(set);
     if (J <= 256) {
       std::vector<uint8_t> joints8(joints16.begin(), joints16.end());
-      primitive.attributes["JOINTS_" + suffix] =
-          b.AddIntegers(joints8, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE, TINYGLTF_TYPE_VEC4, 4, false,
-                        TINYGLTF_TARGET_ARRAY_BUFFER);
+      primitive->attributes["JOINTS_" + suffix] = b.AddIntegers(
+          joints8, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE, TINYGLTF_TYPE_VEC4, 4, false, TINYGLTF_TARGET_ARRAY_BUFFER);
     } else {
-      primitive.attributes["JOINTS_" + suffix] =
-          b.AddIntegers(joints16, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, false,
-                        TINYGLTF_TARGET_ARRAY_BUFFER);
+      primitive->attributes["JOINTS_" + suffix] = b.AddIntegers(
+          joints16, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, false, TINYGLTF_TARGET_ARRAY_BUFFER);
     }
-    primitive.attributes["WEIGHTS_" + suffix] =
-        b.AddIntegers(weights, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, true,
-                      TINYGLTF_TARGET_ARRAY_BUFFER);
+    primitive->attributes["WEIGHTS_" + suffix] = b.AddIntegers(
+        weights, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_VEC4, 4, true, TINYGLTF_TARGET_ARRAY_BUFFER);
   }
+}
+
+// Triangles (u16 indices up to 65,535 vertices), or points when the export
+// was given none.
+void AddIndices(ModelBuilder& b, const GltfExportOptions& o, uint32_t V, tinygltf::Primitive* primitive) {
   if (o.triangles.empty()) {
-    primitive.mode = TINYGLTF_MODE_POINTS;
-  } else {
-    primitive.mode = TINYGLTF_MODE_TRIANGLES;
-    if (V <= 65535) {
-      std::vector<uint16_t> indices(o.triangles.begin(), o.triangles.end());
-      primitive.indices = b.AddIntegers(indices, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_SCALAR,
-                                        1, false, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
-    } else {
-      primitive.indices = b.AddIntegers(o.triangles, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR,
-                                        1, false, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
-    }
+    primitive->mode = TINYGLTF_MODE_POINTS;
+    return;
   }
-  tinygltf::Mesh mesh;
-  mesh.name = "rig";
-  std::vector<tinygltf::Value> target_names;
+  primitive->mode = TINYGLTF_MODE_TRIANGLES;
+  if (V <= 65535) {
+    std::vector<uint16_t> indices(o.triangles.begin(), o.triangles.end());
+    primitive->indices = b.AddIntegers(indices, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, TINYGLTF_TYPE_SCALAR, 1, false,
+                                       TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
+  } else {
+    primitive->indices = b.AddIntegers(o.triangles, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR, 1,
+                                       false, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
+  }
+}
+
+// The correctives as morph targets: one per table key (weight: its hat
+// function), two per linear driver (the delta per radian times +s and -s),
+// each named after the driver value at which its weight is 1; the names and
+// values go in the mesh's extras.
+Status AddMorphTargets(ModelBuilder& b, const runtime::Rig& rig, const runtime::Deformer& deformer,
+                       const GltfExportOptions& o, const std::vector<double>& linear_scales,
+                       tinygltf::Primitive* primitive, tinygltf::Mesh* mesh) {
+  const uint32_t V = rig.vertex_count;
+  const bool normals = !rig.rest_normals.empty(), tangents = !rig.rest_tangents.empty();
   const size_t per_basis = 3 * size_t(V);
-  // One target per table key (weight: its hat function), two per linear
-  // driver (the delta per radian times +s and -s). Each is named after the
-  // driver value at which its weight is 1.
-  const std::vector<double> linear_scales = LinearTargetScales(rig, o);
-  std::vector<tinygltf::Value> target_values;
+  std::vector<tinygltf::Value> target_names, target_values;
   std::vector<float> dp(per_basis), dn(normals ? per_basis : 0), dt(tangents ? per_basis : 0);
   auto add_target = [&](size_t basis, double scale, const std::string& name, double value) -> Status {
     std::map<std::string, int> target;
@@ -546,18 +560,18 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       for (size_t i = 0; i < dt.size(); ++i) scaled[i] = static_cast<float>(scale * double(dt[i]));
       target["TANGENT"] = b.AddMorphDeltas(scaled, false, V);
     }
-    primitive.targets.push_back(target);
+    primitive->targets.push_back(target);
     char degrees[32];
     std::snprintf(degrees, sizeof degrees, "@%.6gdeg", value * 180.0 / kPi);
     target_names.emplace_back(name + degrees);
     target_values.emplace_back(value);
-    mesh.weights.push_back(0.0);
+    mesh->weights.push_back(0.0);
     return Status::Ok();
   };
   size_t basis = 0;
-  for (size_t d = 0; d < D; ++d) {
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const runtime::Driver& drv = rig.drivers[d];
-    const std::string name = joint_name(drv.joint) + ':' + runtime::DriverCoordinateName(drv.coordinate, drv.axis);
+    const std::string name = JointName(o, drv.joint) + ':' + runtime::DriverCoordinateName(drv.coordinate, drv.axis);
     if (drv.model == runtime::DriverModel::kTable) {
       for (uint32_t i = 0; i < drv.key_count; ++i, ++basis)
         SKINFFD_RETURN_IF_ERROR(add_target(basis, 1.0, name, double(rig.driver_keys[drv.key_offset + i])));
@@ -567,13 +581,74 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
       ++basis;
     }
   }
-  mesh.primitives.push_back(primitive);
-  if (D > 0) {
-    tinygltf::Value::Object extras;
-    extras["targetNames"] = tinygltf::Value(std::move(target_names));
-    extras["targetDriverValues"] = tinygltf::Value(std::move(target_values));  // radians at weight 1
-    mesh.extras = tinygltf::Value(std::move(extras));
+  if (rig.drivers.empty()) return Status::Ok();
+  tinygltf::Value::Object extras;
+  extras["targetNames"] = tinygltf::Value(std::move(target_names));
+  extras["targetDriverValues"] = tinygltf::Value(std::move(target_values));  // radians at weight 1
+  mesh->extras = tinygltf::Value(std::move(extras));
+  return Status::Ok();
+}
+
+// The "sweep" animation's keys: each driver in turn from rest to the low
+// end of its range, to the high end and back, the others at rest, keys at
+// most kSweepStep apart.
+PoseKeys SweepKeys(const runtime::Rig& rig, const GltfExportOptions& o, const std::vector<double>& linear_scales) {
+  PoseKeys keys;
+  std::vector<double> euler(3 * size_t(rig.skeleton.joint_count), 0.0);
+  double time = 0;
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default} : o.driver_ranges[d];
+    // Every coordinate is an angle of one rotation, read in [-pi, pi]
+    // (runtime::DriverValueFromEuler): a wider range repeats itself, and
+    // clamping bounds the sweep at 3 x 72 keys per driver whatever the
+    // input says.
+    low = std::max(low, -kPi), high = std::min(high, kPi);
+    // The Euler angle whose rotation alone moves this coordinate by as
+    // much: a twist's own axis, a swing component's axis.
+    const runtime::Driver& drv = rig.drivers[d];
+    const uint32_t offset = drv.coordinate == runtime::DriverCoordinate::kSwingA   ? 1
+                            : drv.coordinate == runtime::DriverCoordinate::kSwingB ? 2
+                                                                                   : 0;
+    const size_t slot = 3 * size_t(drv.joint) + (drv.axis + offset) % 3;
+    const double legs[4] = {0, low, high, 0};
+    if (d == 0) AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
+    for (int leg = 0; leg < 3; ++leg) {
+      const double from = legs[leg], to = legs[leg + 1];
+      const int steps = std::max(1, static_cast<int>(std::ceil(std::abs(to - from) / kSweepStep)));
+      for (int s = 1; s <= steps; ++s) {
+        euler[slot] = from + (to - from) * s / steps;
+        time += kSweepKeySeconds;
+        AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
+      }
+    }
+    euler[slot] = 0;
   }
+  return keys;
+}
+
+// The whole document: skeleton nodes, skin, mesh (attributes, indices, morph
+// targets) and its node, then the animations. Buffer views in that order.
+Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, const GltfExportOptions& o,
+                  tinygltf::Model* model) {
+  tinygltf::Model& m = *model;
+  ModelBuilder b(&m);
+  m.asset.version = "2.0";
+  m.asset.generator = o.generator;
+  m.scenes.emplace_back();
+  m.defaultScene = 0;
+
+  const SkeletonNodes skeleton = AddSkeleton(rig, o, m);
+  AddSkin(b, m, rig, skeleton);
+
+  tinygltf::Primitive primitive;
+  AddVertexAttributes(b, m, rig, o, &primitive);
+  AddSkinAttributes(b, rig, &primitive);
+  AddIndices(b, o, rig.vertex_count, &primitive);
+  tinygltf::Mesh mesh;
+  mesh.name = "rig";
+  const std::vector<double> linear_scales = LinearTargetScales(rig, o);
+  SKINFFD_RETURN_IF_ERROR(AddMorphTargets(b, rig, deformer, o, linear_scales, &primitive, &mesh));
+  mesh.primitives.push_back(primitive);
   m.meshes.push_back(mesh);
   tinygltf::Node mesh_node;
   mesh_node.name = "rig";
@@ -583,48 +658,15 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   const int mesh_node_index = static_cast<int>(m.nodes.size() - 1);
   m.scenes[0].nodes.insert(m.scenes[0].nodes.begin(), mesh_node_index);
 
-  // Animations.
   if (!o.poses.empty()) {
     PoseKeys keys;
     for (size_t i = 0; i < o.poses.size(); ++i)
       AddPoseKey(rig, linear_scales, double(i), o.poses[i].euler_rad.data(),
                  o.poses[i].translations.empty() ? nullptr : o.poses[i].translations.data(), &keys);
-    AddAnimation(b, m, rig, "examples", joint_nodes, mesh_node_index, keys);
+    AddAnimation(b, m, rig, "examples", skeleton.joints, mesh_node_index, keys);
   }
-  if (o.sweep && D > 0) {
-    PoseKeys keys;
-    std::vector<double> euler(3 * size_t(J), 0.0);
-    double time = 0;
-    for (size_t d = 0; d < D; ++d) {
-      auto [low, high] = o.driver_ranges.empty() ? std::pair{-o.sweep_default, o.sweep_default}
-                                                  : o.driver_ranges[d];
-      // Every coordinate is an angle of one rotation, read in [-pi, pi]
-      // (runtime::DriverValueFromEuler): a wider range repeats itself, and
-      // clamping bounds the sweep at 3 x 72 keys per driver whatever the
-      // input says.
-      low = std::max(low, -kPi), high = std::min(high, kPi);
-      // The Euler angle whose rotation alone moves this coordinate by as
-      // much: a twist's own axis, a swing component's axis.
-      const runtime::Driver& drv = rig.drivers[d];
-      const uint32_t offset = drv.coordinate == runtime::DriverCoordinate::kSwingA   ? 1
-                              : drv.coordinate == runtime::DriverCoordinate::kSwingB ? 2
-                                                                                     : 0;
-      const size_t slot = 3 * size_t(drv.joint) + (drv.axis + offset) % 3;
-      const double legs[4] = {0, low, high, 0};
-      if (d == 0) AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
-      for (int leg = 0; leg < 3; ++leg) {
-        const double from = legs[leg], to = legs[leg + 1];
-        const int steps = std::max(1, static_cast<int>(std::ceil(std::abs(to - from) / kSweepStep)));
-        for (int s = 1; s <= steps; ++s) {
-          euler[slot] = from + (to - from) * s / steps;
-          time += kSweepKeySeconds;
-          AddPoseKey(rig, linear_scales, time, euler.data(), nullptr, &keys);
-        }
-      }
-      euler[slot] = 0;
-    }
-    AddAnimation(b, m, rig, "sweep", joint_nodes, mesh_node_index, keys);
-  }
+  if (o.sweep && !rig.drivers.empty())
+    AddAnimation(b, m, rig, "sweep", skeleton.joints, mesh_node_index, SweepKeys(rig, o, linear_scales));
   return Status::Ok();
 }
 
