@@ -119,10 +119,43 @@ Status Deformer::ComputeBasisDeltas(uint32_t f, std::span<float> positions, std:
   return Status::Ok();
 }
 
+namespace {
+
+// snorm16, scaled so the largest component is +-32767; returns the scale,
+// which the direction's FFD deltas get too, so the direction of
+// x + sum a_d dx_d is kept.
+float QuantiseDirection(const float* x, uint32_t* xy, int16_t* z) {
+  const float largest = std::max({std::abs(x[0]), std::abs(x[1]), std::abs(x[2])});
+  const float scale = largest > 0.0f ? 32767.0f / largest : 32767.0f;
+  int16_t q[3];
+  for (int c = 0; c < 3; ++c) q[c] = int16_t(std::clamp(std::lround(x[c] * scale), -32767L, 32767L));
+  *xy = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
+  *z = q[2];
+  return scale;
+}
+
+}  // namespace
+
+// Every basis function's deltas cut into the entries of the blocks it moves
+// (RepackDeltas): what is stored follows from these.
+struct Deformer::StagedDeltas {
+  size_t entry_values = 0;  // rows (positions, normals, tangents x 3) x kBlock
+  std::vector<float> values;  // entry_values per staged entry
+  std::vector<std::vector<std::pair<uint32_t, size_t>>> moved;  // per basis: (block, staged entry), blocks ascending
+  float largest[3] = {0, 0, 0};  // magnitude, as stored: positions, normals, tangents
+};
+
 Status Deformer::Repack(size_t max_delta_bytes) {
+  std::vector<float> normal_scales, tangent_scales;
+  RepackVertices(&normal_scales, &tangent_scales);
+  StagedDeltas staged;
+  SKINFFD_RETURN_IF_ERROR(StageDeltas(normal_scales, tangent_scales, max_delta_bytes, &staged));
+  return StoreDeltas(staged, max_delta_bytes);
+}
+
+void Deformer::RepackVertices(std::vector<float>* normal_scales, std::vector<float>* tangent_scales) {
   using kernel::kBlock;
   const uint32_t V = rig_.vertex_count, K = rig_.weights.influences;
-  const size_t D = basis_count_;
   const bool normals = has_normals(), tangents = has_tangents();
   block_count_ = (V + kBlock - 1) / kBlock;
   joint_bits_ = joint_count() <= 256 ? 8 : 16;
@@ -141,29 +174,17 @@ Status Deformer::Repack(size_t max_delta_bytes) {
   }
   block_joints_.assign(joint_rows * padded, 0u);
   block_weights_.assign(weight_rows * padded, 0u);
-  std::vector<float> normal_scales(normals ? V : 0), tangent_scales(tangents ? V : 0);
-  // snorm16, scaled so the largest component is +-32767 (its FFD deltas get
-  // the same factor, so the direction of x + sum a_d dx_d is kept).
-  auto quantise = [](const float* x, uint32_t* xy, int16_t* z) {
-    const float largest = std::max({std::abs(x[0]), std::abs(x[1]), std::abs(x[2])});
-    const float scale = largest > 0.0f ? 32767.0f / largest : 32767.0f;
-    int16_t q[3];
-    for (int c = 0; c < 3; ++c) q[c] = int16_t(std::clamp(std::lround(x[c] * scale), -32767L, 32767L));
-    *xy = uint32_t(uint16_t(q[0])) | uint32_t(uint16_t(q[1])) << 16;
-    *z = q[2];
-    return scale;
-  };
+  normal_scales->assign(normals ? V : 0, 0.0f);
+  tangent_scales->assign(tangents ? V : 0, 0.0f);
   for (uint32_t v = 0; v < V; ++v) {
     const size_t b = v / kBlock, i = v % kBlock;
     for (int c = 0; c < 3; ++c) block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
-    // snorm16 normal, scaled so its largest component is +-32767; its FFD
-    // deltas get the same factor, so the direction of n + sum a_d dn_d is kept.
     if (normals)
-      normal_scales[v] = quantise(&rig_.rest_normals[3 * size_t(v)], &block_normals_xy_[b * kBlock + i],
-                                  &block_normals_z_[b * kBlock + i]);
+      (*normal_scales)[v] = QuantiseDirection(&rig_.rest_normals[3 * size_t(v)], &block_normals_xy_[b * kBlock + i],
+                                              &block_normals_z_[b * kBlock + i]);
     if (tangents) {
-      tangent_scales[v] = quantise(&rig_.rest_tangents[4 * size_t(v)], &block_tangents_xy_[b * kBlock + i],
-                                   &block_tangents_z_[b * kBlock + i]);
+      (*tangent_scales)[v] = QuantiseDirection(&rig_.rest_tangents[4 * size_t(v)],
+                                               &block_tangents_xy_[b * kBlock + i], &block_tangents_z_[b * kBlock + i]);
       if (rig_.rest_tangents[4 * size_t(v) + 3] < 0) block_tangent_signs_[b] |= uint16_t(1u << i);
     }
     for (uint32_t k = 0; k < K; ++k) {
@@ -173,29 +194,33 @@ Status Deformer::Repack(size_t max_delta_bytes) {
       block_weights_[weight_slot] |= uint32_t(rig_.weights.weights[size_t(v) * K + k]) << (16 * (k % 2));
     }
   }
-  // FFD deltas, sparse: per block a group for each driver with a non-zero
-  // (as stored: normal deltas scaled) delta at one of its vertices, so a
-  // driver costs nothing per frame in the blocks it does not move. A table
-  // group has an entry for every key, zero ones included, so the frame's
-  // window indexes it (kernel.h). Groups are appended block by block, the
-  // linear drivers' first, then the tables', drivers ascending in each.
-  // As halves (kernel.h), each group's largest magnitude, as stored, sets
-  // its power-of-two scale.
-  const bool half = delta_precision_ == DeltaPrecision::kHalf;
+}
+
+namespace {
+
+Status DeltasTooLarge(size_t entries, size_t entry_values, size_t max_delta_bytes) {
+  return Status::Error("the rig's corrective deltas need at least " + std::to_string(entries) + " entries of " +
+                       std::to_string(entry_values) + " floats, beyond the Deformer's limit of " +
+                       std::to_string(max_delta_bytes >> 20) + " MiB (DeformerOptions::max_delta_bytes)");
+}
+
+}  // namespace
+
+Status Deformer::StageDeltas(const std::vector<float>& normal_scales, const std::vector<float>& tangent_scales,
+                             size_t max_delta_bytes, StagedDeltas* out) const {
+  using kernel::kBlock;
+  const uint32_t V = rig_.vertex_count;
+  const bool normals = has_normals(), tangents = has_tangents();
   const size_t rows = 3 + (normals ? 3 : 0) + (tangents ? 3 : 0), entry_values = rows * kBlock;
+  const size_t value_bytes = delta_precision_ == DeltaPrecision::kHalf ? sizeof(uint16_t) : sizeof(float);
+  out->entry_values = entry_values;
+  out->moved.assign(basis_count_, {});
+  std::vector<float>& staged = out->values;
+  float* largest = out->largest;
   // Each basis function's deltas, one at a time (3V floats, not kept), cut
   // into the entries of the blocks it moves: memory O(non-zero entries).
   std::vector<float> dp(3 * size_t(V)), dn(normals ? 3 * size_t(V) : 0), dt(tangents ? 3 * size_t(V) : 0);
-  std::vector<float> staged;                                          // entry_values per staged entry
-  std::vector<std::vector<std::pair<uint32_t, size_t>>> moved(D);  // per basis: (block, staged entry), blocks ascending
-  float largest[3] = {0, 0, 0};
-  const size_t value_bytes = half ? sizeof(uint16_t) : sizeof(float);
-  auto too_large = [&](size_t entries) {
-    return Status::Error("the rig's corrective deltas need at least " + std::to_string(entries) + " entries of " +
-                         std::to_string(entry_values) + " floats, beyond the Deformer's limit of " +
-                         std::to_string(max_delta_bytes >> 20) + " MiB (DeformerOptions::max_delta_bytes)");
-  };
-  for (size_t f = 0; f < D; ++f) {
+  for (size_t f = 0; f < basis_count_; ++f) {
     SKINFFD_RETURN_IF_ERROR(ComputeBasisDeltas(uint32_t(f), dp, dn, dt));
     // The bounds ValidateRig enforces keep these finite; a rig that still
     // overflows is refused here rather than evaluated to NaN every frame.
@@ -221,16 +246,33 @@ Status Deformer::Repack(size_t max_delta_bytes) {
           }
         }
       }
-      if (nonzero) moved[f].push_back({b, at / entry_values});
+      if (nonzero) out->moved[f].push_back({b, at / entry_values});
       else staged.resize(at);
       // (as stored: floats or halves; staged entries are a subset of those stored)
-      if (staged.size() * value_bytes > max_delta_bytes) return too_large(staged.size() / entry_values);
+      if (staged.size() * value_bytes > max_delta_bytes)
+        return DeltasTooLarge(staged.size() / entry_values, entry_values, max_delta_bytes);
     }
   }
+  return Status::Ok();
+}
+
+Status Deformer::StoreDeltas(const StagedDeltas& staged, size_t max_delta_bytes) {
+  // FFD deltas, sparse: per block a group for each driver with a non-zero
+  // (as stored: normal deltas scaled) delta at one of its vertices, so a
+  // driver costs nothing per frame in the blocks it does not move. A table
+  // group has an entry for every key, zero ones included, so the frame's
+  // window indexes it (kernel.h). Groups are appended block by block, the
+  // linear drivers' first, then the tables', drivers ascending in each.
+  // As halves (kernel.h), each group's largest magnitude, as stored, sets
+  // its power-of-two scale.
+  using kernel::kBlock;
+  const bool half = delta_precision_ == DeltaPrecision::kHalf;
+  const size_t entry_values = staged.entry_values, D = basis_count_;
+  const size_t value_bytes = half ? sizeof(uint16_t) : sizeof(float);
   for (int g = 0; g < 3; ++g) {
     int e = 0;
-    if (largest[g] > 0) std::frexp(largest[g], &e);  // largest in [2^(e-1), 2^e)
-    delta_scales_[g] = std::ldexp(1.0f, e - 15);     // largest / scale in [2^14, 2^15)
+    if (staged.largest[g] > 0) std::frexp(staged.largest[g], &e);  // largest in [2^(e-1), 2^e)
+    delta_scales_[g] = std::ldexp(1.0f, e - 15);                     // largest / scale in [2^14, 2^15)
   }
   block_group_start_.assign(size_t(block_count_) + 1, 0u);
   block_table_start_.assign(block_count_, 0u);
@@ -246,10 +288,10 @@ Status Deformer::Repack(size_t max_delta_bytes) {
   // asked with b ascending within a pass; `next` starts each pass at 0.
   std::vector<size_t> next(D, 0);
   auto staged_at = [&](size_t f, uint32_t b) -> const float* {
-    const auto& list = moved[f];
+    const auto& list = staged.moved[f];
     size_t& i = next[f];
     while (i < list.size() && list[i].first < b) ++i;
-    return i < list.size() && list[i].first == b ? staged.data() + list[i].second * entry_values : nullptr;
+    return i < list.size() && list[i].first == b ? staged.values.data() + list[i].second * entry_values : nullptr;
   };
   const std::vector<float> zeros(entry_values, 0.0f);
   auto append_entry = [&](const float* entry) {
@@ -269,16 +311,17 @@ Status Deformer::Repack(size_t max_delta_bytes) {
     for (uint32_t driver = 0; driver < rig_.drivers.size(); ++driver) {
       const Driver& drv = rig_.drivers[driver];
       if (drv.model != DriverModel::kTable) {
-        entries += moved[first_basis[driver]].size();
+        entries += staged.moved[first_basis[driver]].size();
         continue;
       }
       std::vector<uint8_t> touched(block_count_, 0);
       size_t blocks = 0;
       for (uint32_t k = 0; k < DriverBasisCount(drv); ++k)
-        for (const auto& [b, _] : moved[first_basis[driver] + k]) blocks += touched[b] == 0, touched[b] = 1;
+        for (const auto& [b, _] : staged.moved[first_basis[driver] + k]) blocks += touched[b] == 0, touched[b] = 1;
       entries += blocks * DriverBasisCount(drv);
     }
-    if (entries > max_delta_bytes / (entry_values * value_bytes)) return too_large(entries);
+    if (entries > max_delta_bytes / (entry_values * value_bytes))
+      return DeltasTooLarge(entries, entry_values, max_delta_bytes);
     if (half) block_deltas_half_.reserve(entries * entry_values);
     else block_deltas_.reserve(entries * entry_values);
   }

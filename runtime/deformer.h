@@ -157,7 +157,15 @@ class Deformer {
   using AlignedVector = std::vector<T, kernel::AlignedAllocator<T>>;
 
   explicit Deformer(const Rig& rig) : rig_(rig) {}
+  // The rig into the kernel's blocked layout (runtime/kernel.h): the
+  // vertices, then the FFD deltas, staged per basis function and stored as
+  // groups per block. Load time only.
   Status Repack(size_t max_delta_bytes);
+  struct StagedDeltas;
+  void RepackVertices(std::vector<float>* normal_scales, std::vector<float>* tangent_scales);
+  Status StageDeltas(const std::vector<float>& normal_scales, const std::vector<float>& tangent_scales,
+                     size_t max_delta_bytes, StagedDeltas* out) const;
+  Status StoreDeltas(const StagedDeltas& staged, size_t max_delta_bytes);
 
   Rig rig_;
   uint32_t basis_count_ = 0;
