@@ -407,6 +407,183 @@ Status CheckSectionsTileTheFile(std::span<const std::byte> bytes, size_t table_e
   return Status::Ok();
 }
 
+
+// The sections this reader knows, by tag (null data: absent).
+struct KnownSections {
+  SectionBytes skel, geom, wght, ffd, names, report, triangles, tangents;
+
+  SectionBytes* Slot(uint32_t tag) {
+    if (tag == kTagSkeleton) return &skel;
+    if (tag == kTagGeometry) return &geom;
+    if (tag == kTagWeights) return &wght;
+    if (tag == kTagFfd) return &ffd;
+    if (tag == kTagNames) return &names;
+    if (tag == kTagReport) return &report;
+    if (tag == kTagTriangles) return &triangles;
+    if (tag == kTagTangents) return &tangents;
+    return nullptr;
+  }
+};
+
+// The section table after the header (`count` entries ending at
+// `table_end`): each entry's flags, place and checksum, the known sections'
+// bytes in `known`, every entry in `sections`. Unknown optional sections are
+// skipped; an unknown required one is refused.
+Status ReadSectionTable(std::span<const std::byte> bytes, uint32_t count, size_t table_end, KnownSections* known,
+                        std::vector<RigFileSection>* sections) {
+  const std::byte* base = bytes.data();
+  const size_t size = bytes.size();
+  sections->clear();
+  for (uint32_t i = 0; i < count; ++i) {
+    const std::byte* e = base + kHeaderBytes + kSectionEntryBytes * i;
+    const uint32_t tag = GetU32(e);
+    const bool required = (GetU32(e + 4) & kRequiredFlag) != 0;
+    if ((GetU32(e + 4) & ~kRequiredFlag) != 0 || GetU32(e + 28) != 0)
+      return Status::Error("rig file section " + TagText(tag) + " has unknown flag bits or a non-zero reserved field");
+    const uint64_t offset = GetU64(e + 8), length = GetU64(e + 16);
+    const std::string name = "rig file section " + TagText(tag);
+    if (offset % kRigFileAlignment != 0 || offset < table_end || offset > size || length > size - offset)
+      return Status::Error(name + " lies outside the file or is misaligned");
+    if (GetU32(e + 24) != Crc32(base + offset, length))
+      return Status::Error(name + " checksum mismatch (corrupted)");
+    SectionBytes* slot = known->Slot(tag);
+    sections->push_back({TagText(tag), required, offset, length, slot != nullptr});
+    if (slot == nullptr) {
+      // A newer writer's addition: skip it if optional, refuse if required.
+      if (required) return Status::Error(name + " is required but unknown to this reader (a newer rig file?)");
+      continue;
+    }
+    if (slot->data != nullptr) return Status::Error(name + " appears twice");
+    if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
+    *slot = SectionBytes{base + offset, size_t(length)};
+    // The count header's unused words are zero (docs/rig-file.md).
+    const int used = tag == kTagWeights || tag == kTagFfd                                    ? 4
+                     : tag == kTagReport || tag == kTagTriangles || tag == kTagTangents ? 1
+                                                                                         : 2;
+    for (int k = used; k < int(kSectionHeaderBytes / 4); ++k)
+      if (slot->Count(k) != 0) return Status::Error(name + " count header has a non-zero reserved word");
+  }
+  return Status::Ok();
+}
+
+Status ReadSkeleton(const SectionBytes& skel, runtime::Rig* rig) {
+  const uint32_t J = skel.Count(0);
+  SKINFFD_RETURN_IF_ERROR(CheckCount("joint count", J, runtime::kMaxJoints));
+  if (skel.Count(1) != kRotationOrderXyz) return Status::Error("rig file rotation order is not XYZ");
+  SkeletonLayout lay(J);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("SKEL", lay.l, skel));
+  rig->skeleton.joint_count = J;
+  rig->skeleton.parents = skel.Array<int32_t>(lay.parents);
+  rig->skeleton.rest_translations = skel.Array<float>(lay.translations);
+  rig->skeleton.rest_rotations = skel.Array<float>(lay.rotations);
+  rig->skeleton.rest_scales = skel.Array<float>(lay.scales);
+  rig->skeleton.parent_offsets = skel.Array<Affine3f>(lay.parent_offsets);
+  rig->skeleton.inverse_bind = skel.Array<Affine3f>(lay.inverse_bind);
+  return Status::Ok();
+}
+
+Status ReadGeometry(const SectionBytes& geom, runtime::Rig* rig) {
+  const uint32_t V = geom.Count(0);
+  SKINFFD_RETURN_IF_ERROR(CheckCount("vertex count", V, runtime::kMaxVertices));
+  if (geom.Count(1) > 1) return Status::Error("GEOM section normals flag is not 0 or 1");
+  GeometryLayout lay(V, geom.Count(1) == 1);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("GEOM", lay.l, geom));
+  rig->vertex_count = V;
+  rig->rest_positions = geom.Array<float>(lay.positions);
+  rig->rest_normals = geom.Array<float>(lay.normals);
+  return Status::Ok();
+}
+
+// After ReadGeometry (the vertex count).
+Status ReadTangents(const SectionBytes& tangents, runtime::Rig* rig) {
+  if (tangents.Count(0) != rig->vertex_count) return Status::Error("TANG section vertex count differs from GEOM's");
+  TangentsLayout lay(rig->vertex_count);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("TANG", lay.l, tangents));
+  rig->rest_tangents = tangents.Array<float>(lay.tangents);
+  return Status::Ok();
+}
+
+// After ReadGeometry (the vertex count).
+Status ReadWeights(const SectionBytes& wght, runtime::Rig* rig) {
+  const uint32_t V = wght.Count(0), K = wght.Count(1);
+  if (V != rig->vertex_count) return Status::Error("WGHT section vertex count differs from GEOM's");
+  SKINFFD_RETURN_IF_ERROR(CheckCount("influences per vertex", K, runtime::kMaxInfluences));
+  const uint32_t weight_format = wght.Count(2), index_format = wght.Count(3);
+  if (weight_format != kWeightFormatUnorm16)
+    return Status::Error("WGHT section uses unknown weight encoding " + std::to_string(weight_format) +
+                         " (1 = unorm16)");
+  if (index_format != kIndexFormatU8 && index_format != kIndexFormatU16)
+    return Status::Error("WGHT section uses unknown joint index encoding " + std::to_string(index_format) +
+                         " (1 = u8, 2 = u16)");
+  const bool u8 = index_format == kIndexFormatU8;
+  WeightsLayout lay(size_t(V) * K, u8 ? 1 : 2);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("WGHT", lay.l, wght));
+  rig->weights.influences = K;
+  if (u8) rig->weights.joints8 = wght.Array<uint8_t>(lay.joints);
+  else rig->weights.joints = wght.Array<uint16_t>(lay.joints);
+  rig->weights.weights = wght.Array<uint16_t>(lay.weights);
+  return Status::Ok();
+}
+
+Status ReadFfd(const SectionBytes& ffd, runtime::Rig* rig) {
+  const uint32_t L = ffd.Count(0), D = ffd.Count(1), C = ffd.Count(2), N = ffd.Count(3);
+  SKINFFD_RETURN_IF_ERROR(CheckCount("lattice count", L, runtime::kMaxLattices));
+  SKINFFD_RETURN_IF_ERROR(CheckCount("driver count", D, runtime::kMaxDrivers));
+  // Coefficients and keys are checked exactly by ValidateRig; bound them
+  // first so the layout arithmetic cannot overflow.
+  SKINFFD_RETURN_IF_ERROR(CheckCount("coefficient count", C, uint64_t(ffd.size) / 4));
+  SKINFFD_RETURN_IF_ERROR(CheckCount("driver key count", N, uint64_t(ffd.size) / 4));
+  FfdLayout lay(L, D, C, N);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("FFDL", lay.l, ffd));
+  rig->lattices = ffd.Array<Lattice>(lay.lattices);
+  rig->drivers = ffd.Array<Driver>(lay.drivers);
+  rig->coefficients = ffd.Array<float>(lay.coefficients);
+  rig->driver_keys = ffd.Array<float>(lay.keys);
+  return Status::Ok();
+}
+
+// The joint names and their skin indices, for a skeleton of J joints.
+Status ReadNames(const SectionBytes& names, uint32_t J, RigFileExtras* extras) {
+  const uint32_t text_bytes = names.Count(1);
+  if (names.Count(0) != J) return Status::Error("NAME section joint count differs from SKEL's");
+  SKINFFD_RETURN_IF_ERROR(CheckCount("NAME text size", text_bytes, names.size));
+  NamesLayout lay(J, text_bytes);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("NAME", lay.l, names));
+  const auto skin = names.Array<uint32_t>(lay.skin_indices);
+  const auto offsets = names.Array<uint32_t>(lay.offsets);
+  const auto text = names.Array<char>(lay.text);
+  for (uint32_t j = 0; j < J; ++j) {
+    if (offsets[j] > offsets[j + 1] || offsets[j + 1] > text_bytes)
+      return Status::Error("NAME section offsets are out of order or out of range");
+    extras->joint_names.emplace_back(text.data() + offsets[j], offsets[j + 1] - offsets[j]);
+    extras->skin_indices.push_back(skin[j]);
+  }
+  return Status::Ok();
+}
+
+Status ReadReport(const SectionBytes& report, RigFileExtras* extras) {
+  const uint32_t text_bytes = report.Count(0);
+  SKINFFD_RETURN_IF_ERROR(CheckCount("RPRT text size", text_bytes, report.size));
+  TextLayout lay(text_bytes);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("RPRT", lay.l, report));
+  extras->report_json.assign(report.Array<char>(lay.text).data(), text_bytes);
+  return Status::Ok();
+}
+
+// The triangles' indices, each a vertex of the V the rig has.
+Status ReadTriangles(const SectionBytes& triangles, uint32_t V, RigFileExtras* extras) {
+  const uint32_t T = triangles.Count(0);
+  SKINFFD_RETURN_IF_ERROR(CheckCount("triangle count", T, kMaxTriangles));
+  TrianglesLayout lay(T);
+  SKINFFD_RETURN_IF_ERROR(CheckFits("TRIS", lay.l, triangles));
+  const auto indices = triangles.Array<uint32_t>(lay.indices);
+  for (uint32_t i : indices)
+    if (i >= V)
+      return Status::Error("TRIS section index " + std::to_string(i) + " is not a vertex (the rig has " +
+                           std::to_string(V) + ")");
+  extras->triangles.assign(indices.begin(), indices.end());
+  return Status::Ok();
+}
 }  // namespace
 
 void RigFile::AlignedFree::operator()(std::byte* p) const {
@@ -506,150 +683,24 @@ Status RigFile::Parse(std::span<const std::byte> bytes) {
   if (GetU32(base + 28) != Crc32(base + kHeaderBytes, table_end - kHeaderBytes))
     return Status::Error("rig file section table checksum mismatch (corrupted)");
 
-  SectionBytes skel, geom, wght, ffd, names, report, triangles, tangents;
-  sections_.clear();
-  for (uint32_t i = 0; i < section_count; ++i) {
-    const std::byte* e = base + kHeaderBytes + kSectionEntryBytes * i;
-    const uint32_t tag = GetU32(e);
-    const bool required = (GetU32(e + 4) & kRequiredFlag) != 0;
-    if ((GetU32(e + 4) & ~kRequiredFlag) != 0 || GetU32(e + 28) != 0)
-      return Status::Error("rig file section " + TagText(tag) + " has unknown flag bits or a non-zero reserved field");
-    const uint64_t offset = GetU64(e + 8), length = GetU64(e + 16);
-    const std::string name = "rig file section " + TagText(tag);
-    if (offset % kRigFileAlignment != 0 || offset < table_end || offset > size || length > size - offset)
-      return Status::Error(name + " lies outside the file or is misaligned");
-    if (GetU32(e + 24) != Crc32(base + offset, length))
-      return Status::Error(name + " checksum mismatch (corrupted)");
-    SectionBytes* slot = nullptr;
-    if (tag == kTagSkeleton) slot = &skel;
-    else if (tag == kTagGeometry) slot = &geom;
-    else if (tag == kTagWeights) slot = &wght;
-    else if (tag == kTagFfd) slot = &ffd;
-    else if (tag == kTagNames) slot = &names;
-    else if (tag == kTagReport) slot = &report;
-    else if (tag == kTagTriangles) slot = &triangles;
-    else if (tag == kTagTangents) slot = &tangents;
-    sections_.push_back({TagText(tag), required, offset, length, slot != nullptr});
-    if (slot == nullptr) {
-      // A newer writer's addition: skip it if optional, refuse if required.
-      if (required) return Status::Error(name + " is required but unknown to this reader (a newer rig file?)");
-      continue;
-    }
-    if (slot->data != nullptr) return Status::Error(name + " appears twice");
-    if (length < kSectionHeaderBytes) return Status::Error(name + " is shorter than its header");
-    *slot = SectionBytes{base + offset, size_t(length)};
-    // The count header's unused words are zero (docs/rig-file.md).
-    const int used = tag == kTagWeights || tag == kTagFfd ? 4 : tag == kTagReport || tag == kTagTriangles || tag == kTagTangents ? 1 : 2;
-    for (int k = used; k < int(kSectionHeaderBytes / 4); ++k)
-      if (slot->Count(k) != 0) return Status::Error(name + " count header has a non-zero reserved word");
-  }
+  KnownSections s;
+  SKINFFD_RETURN_IF_ERROR(ReadSectionTable(bytes, section_count, table_end, &s, &sections_));
   SKINFFD_RETURN_IF_ERROR(CheckSectionsTileTheFile(bytes, table_end, sections_));
-  if (skel.data == nullptr || geom.data == nullptr || wght.data == nullptr)
+  if (s.skel.data == nullptr || s.geom.data == nullptr || s.wght.data == nullptr)
     return Status::Error("rig file lacks a required section (SKEL, GEOM and WGHT are required)");
 
   runtime::Rig rig;
-  {
-    const uint32_t J = skel.Count(0);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("joint count", J, runtime::kMaxJoints));
-    if (skel.Count(1) != kRotationOrderXyz) return Status::Error("rig file rotation order is not XYZ");
-    SkeletonLayout lay(J);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("SKEL", lay.l, skel));
-    rig.skeleton.joint_count = J;
-    rig.skeleton.parents = skel.Array<int32_t>(lay.parents);
-    rig.skeleton.rest_translations = skel.Array<float>(lay.translations);
-    rig.skeleton.rest_rotations = skel.Array<float>(lay.rotations);
-    rig.skeleton.rest_scales = skel.Array<float>(lay.scales);
-    rig.skeleton.parent_offsets = skel.Array<Affine3f>(lay.parent_offsets);
-    rig.skeleton.inverse_bind = skel.Array<Affine3f>(lay.inverse_bind);
-  }
-  {
-    const uint32_t V = geom.Count(0);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("vertex count", V, runtime::kMaxVertices));
-    if (geom.Count(1) > 1) return Status::Error("GEOM section normals flag is not 0 or 1");
-    GeometryLayout lay(V, geom.Count(1) == 1);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("GEOM", lay.l, geom));
-    rig.vertex_count = V;
-    rig.rest_positions = geom.Array<float>(lay.positions);
-    rig.rest_normals = geom.Array<float>(lay.normals);
-  }
-  if (tangents.data != nullptr) {
-    if (tangents.Count(0) != rig.vertex_count) return Status::Error("TANG section vertex count differs from GEOM's");
-    TangentsLayout lay(rig.vertex_count);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("TANG", lay.l, tangents));
-    rig.rest_tangents = tangents.Array<float>(lay.tangents);
-  }
-  {
-    const uint32_t V = wght.Count(0), K = wght.Count(1);
-    if (V != rig.vertex_count) return Status::Error("WGHT section vertex count differs from GEOM's");
-    SKINFFD_RETURN_IF_ERROR(CheckCount("influences per vertex", K, runtime::kMaxInfluences));
-    const uint32_t weight_format = wght.Count(2), index_format = wght.Count(3);
-    if (weight_format != kWeightFormatUnorm16)
-      return Status::Error("WGHT section uses unknown weight encoding " + std::to_string(weight_format) +
-                           " (1 = unorm16)");
-    if (index_format != kIndexFormatU8 && index_format != kIndexFormatU16)
-      return Status::Error("WGHT section uses unknown joint index encoding " + std::to_string(index_format) +
-                           " (1 = u8, 2 = u16)");
-    const bool u8 = index_format == kIndexFormatU8;
-    WeightsLayout lay(size_t(V) * K, u8 ? 1 : 2);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("WGHT", lay.l, wght));
-    rig.weights.influences = K;
-    if (u8) rig.weights.joints8 = wght.Array<uint8_t>(lay.joints);
-    else rig.weights.joints = wght.Array<uint16_t>(lay.joints);
-    rig.weights.weights = wght.Array<uint16_t>(lay.weights);
-  }
-  if (ffd.data != nullptr) {
-    const uint32_t L = ffd.Count(0), D = ffd.Count(1), C = ffd.Count(2), N = ffd.Count(3);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("lattice count", L, runtime::kMaxLattices));
-    SKINFFD_RETURN_IF_ERROR(CheckCount("driver count", D, runtime::kMaxDrivers));
-    // Coefficients and keys are checked exactly by ValidateRig; bound them
-    // first so the layout arithmetic cannot overflow.
-    SKINFFD_RETURN_IF_ERROR(CheckCount("coefficient count", C, uint64_t(ffd.size) / 4));
-    SKINFFD_RETURN_IF_ERROR(CheckCount("driver key count", N, uint64_t(ffd.size) / 4));
-    FfdLayout lay(L, D, C, N);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("FFDL", lay.l, ffd));
-    rig.lattices = ffd.Array<Lattice>(lay.lattices);
-    rig.drivers = ffd.Array<Driver>(lay.drivers);
-    rig.coefficients = ffd.Array<float>(lay.coefficients);
-    rig.driver_keys = ffd.Array<float>(lay.keys);
-  }
+  SKINFFD_RETURN_IF_ERROR(ReadSkeleton(s.skel, &rig));
+  SKINFFD_RETURN_IF_ERROR(ReadGeometry(s.geom, &rig));
+  if (s.tangents.data != nullptr) SKINFFD_RETURN_IF_ERROR(ReadTangents(s.tangents, &rig));
+  SKINFFD_RETURN_IF_ERROR(ReadWeights(s.wght, &rig));
+  if (s.ffd.data != nullptr) SKINFFD_RETURN_IF_ERROR(ReadFfd(s.ffd, &rig));
   SKINFFD_RETURN_IF_ERROR(runtime::ValidateRig(rig).WithContext("rig file content"));
 
   extras_ = RigFileExtras{};
-  if (names.data != nullptr) {
-    const uint32_t J = names.Count(0), text_bytes = names.Count(1);
-    if (J != rig.skeleton.joint_count) return Status::Error("NAME section joint count differs from SKEL's");
-    SKINFFD_RETURN_IF_ERROR(CheckCount("NAME text size", text_bytes, names.size));
-    NamesLayout lay(J, text_bytes);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("NAME", lay.l, names));
-    const auto skin = names.Array<uint32_t>(lay.skin_indices);
-    const auto offsets = names.Array<uint32_t>(lay.offsets);
-    const auto text = names.Array<char>(lay.text);
-    for (uint32_t j = 0; j < J; ++j) {
-      if (offsets[j] > offsets[j + 1] || offsets[j + 1] > text_bytes)
-        return Status::Error("NAME section offsets are out of order or out of range");
-      extras_.joint_names.emplace_back(text.data() + offsets[j], offsets[j + 1] - offsets[j]);
-      extras_.skin_indices.push_back(skin[j]);
-    }
-  }
-  if (report.data != nullptr) {
-    const uint32_t text_bytes = report.Count(0);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("RPRT text size", text_bytes, report.size));
-    TextLayout lay(text_bytes);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("RPRT", lay.l, report));
-    extras_.report_json.assign(report.Array<char>(lay.text).data(), text_bytes);
-  }
-  if (triangles.data != nullptr) {
-    const uint32_t T = triangles.Count(0);
-    SKINFFD_RETURN_IF_ERROR(CheckCount("triangle count", T, kMaxTriangles));
-    TrianglesLayout lay(T);
-    SKINFFD_RETURN_IF_ERROR(CheckFits("TRIS", lay.l, triangles));
-    const auto indices = triangles.Array<uint32_t>(lay.indices);
-    for (uint32_t i : indices)
-      if (i >= rig.vertex_count)
-        return Status::Error("TRIS section index " + std::to_string(i) + " is not a vertex (the rig has " +
-                             std::to_string(rig.vertex_count) + ")");
-    extras_.triangles.assign(indices.begin(), indices.end());
-  }
+  if (s.names.data != nullptr) SKINFFD_RETURN_IF_ERROR(ReadNames(s.names, rig.skeleton.joint_count, &extras_));
+  if (s.report.data != nullptr) SKINFFD_RETURN_IF_ERROR(ReadReport(s.report, &extras_));
+  if (s.triangles.data != nullptr) SKINFFD_RETURN_IF_ERROR(ReadTriangles(s.triangles, rig.vertex_count, &extras_));
   rig_ = rig;
   return Status::Ok();
 }
