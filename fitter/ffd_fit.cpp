@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cassert>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -844,8 +845,9 @@ void FfdNormalEquations::PermuteToOrder(Block* block) {
 //  4. EstimatedBytes: checked against the limit before anything large;
 //  5. SumMoments: per coupled pair, sum_e alpha_ef alpha_ef' G_e on the
 //     shared pattern, and the right-hand side;
-//  6. BuildBlocks (new patterns, orders and symbolic factors) or Refill (the
-//     values into the previous assembly's).
+//  6. BuildBlocks (new patterns and band orders; their symbolic factors come
+//     at Analyze) or Refill (the values into the previous assembly's, whose
+//     symbolic factors stay).
 // Internal to this file; a friend of FfdProblem and FfdNormalEquations.
 class FfdAssembly {
  public:
@@ -872,7 +874,7 @@ class FfdAssembly {
   // Each block's signature (and, with scales, whether `reuse` holds it).
   void SignBlocks(const FfdSolutionCache* reuse);
   // A fingerprint of what the patterns, orders and block splits follow from.
-  uint64_t Structure(bool reuse) const;
+  uint64_t Structure(bool reusing) const;
   size_t EstimatedBytes() const;
   void SumMoments();
   // The values into `previous`'s blocks (same structure), then moved to out.
@@ -913,7 +915,8 @@ class FfdAssembly {
   // The distinct basis functions of a block's unknowns.
   std::vector<uint32_t> FunctionsOf(const Block& block) const;
   // Visits the block's data-term entries column by column: emit(local row,
-  // value), then end_column(column, entries so far).
+  // value), then end_column(column, entries so far). After SumMoments, once
+  // per block: it advances each moment's read cursor (cursor_, next_).
   template <typename Emit, typename EndColumn>
   void ReadDataTerm(const Block& block, Emit&& emit, EndColumn&& end_column);
   // At most 9 entries per shared control-point pair of the block's basis
@@ -1088,7 +1091,7 @@ void FfdAssembly::SignBlocks(const FfdSolutionCache* reuse) {
   }
 }
 
-uint64_t FfdAssembly::Structure(bool reuse) const {
+uint64_t FfdAssembly::Structure(bool reusing) const {
   // The lattice's pattern, the free coefficients, the coupled pairs and
   // their shared patterns' sizes, and the regularisation's values (the
   // keys), by FNV-1a over the words.
@@ -1098,7 +1101,7 @@ uint64_t FfdAssembly::Structure(bool reuse) const {
     mix(values.size());
     for (const auto v : values) mix(uint64_t(v));
   };
-  mix(P_), mix(couple_keys_), mix(reuse);
+  mix(P_), mix(couple_keys_), mix(reusing);
   mix_all(p_.free_index_), mix_all(g_.nb_start), mix_all(g_.nb_cp);
   // The keys set the key smoothness's values (their spacing).
   for (const float key : p_.keys_) {
@@ -1194,6 +1197,7 @@ void FfdAssembly::SumMoments() {
 // current k' starts in it.
 template <typename Emit, typename EndColumn>
 void FfdAssembly::ReadDataTerm(const Block& block, Emit&& emit, EndColumn&& end_column) {
+  assert(cursor_.size() == moments_.size());
   size_t count = 0;
   for (size_t c = 0; c < block.unknowns.size(); ++c) {
     const size_t col = block.unknowns[c];

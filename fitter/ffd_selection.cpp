@@ -569,11 +569,10 @@ Status ResolveValidation(const formats::ExampleSet& set, const BakedRig& weighte
 
 // What building `lattice`'s problems would take, over the memory limit: an
 // error naming the lattice, else Ok. Cost O(1).
-Status CheckBuildBytes(const runtime::Lattice& lattice, const std::array<uint32_t, 3>& divisions, size_t bound,
-                       size_t limit) {
+Status CheckBuildBytes(const runtime::Lattice& lattice, size_t bound, size_t limit) {
   if (bound <= limit) return Status::Ok();
   return Status::Error("FFD " + std::string(runtime::LatticeBasisName(lattice.basis)) + " lattice " +
-                       DivisionsText(divisions) + ": its problem needs up to " + Mib(bound) +
+                       DivisionsText({lattice.divisions[0], lattice.divisions[1], lattice.divisions[2]}) + ": its problem needs up to " + Mib(bound) +
                        " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
                        (lattice.basis == runtime::LatticeBasis::kBernstein ? "; a B-spline lattice's support grows far less)"
                                                                           : "; or fewer divisions)"));
@@ -668,11 +667,15 @@ struct Search {
   const double tie;  // errors closer than this are ties (ChooseFfd)
   std::vector<FfdCandidate>* const curve;
   const ProgressFn say;
-  size_t tried = 0;  // configurations evaluated (the progress's numbers)
+  // Every configuration evaluated takes a number, shown in its progress line
+  // (a configuration Evaluate skipped shows none, leaving a gap; those the
+  // memory limit skips before building are not evaluated).
+  size_t tried = 0;
   double best_rmse = INFINITY;
   std::string best_text;
   std::vector<std::vector<double>> solutions;  // per curve entry
 
+  void Evaluated() { ++tried; }
   // A configuration that was not solved, and why.
   void Skipped(FfdCandidate c, const std::string& why) {
     c.skipped = why;
@@ -755,7 +758,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
 
   const uint32_t E = uint32_t(set.examples.size()), V = set.rest.vertex_count();
   const bool has_holdout = !set.holdout.empty();
-  ValidationKind kind;
+  ValidationKind kind = options.validation;
   std::vector<formats::Example> between;  // kInterpolated's poses
   std::string not_interpolated;
   SKINFFD_RETURN_IF_ERROR(ResolveValidation(set, weighted, specs, options, &kind, &between, &not_interpolated));
@@ -763,7 +766,8 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options));
 
   // Nothing to choose (every option given), or nothing to choose by: the
-  // first of each list, once its problem is known to fit the memory limit.
+  // first model, basis and smoothness value and the given divisions (else
+  // level 3's), once the problem is known to fit the memory limit.
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->interpolated_poses = std::move(between);
@@ -778,7 +782,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
     c.basis = bases[0];
     selection->rule = "as given";
     const runtime::Lattice lattice = LatticeAroundMesh(around, c.divisions, options.lattice_padding, c.basis);
-    return CheckBuildBytes(lattice, c.divisions, FfdBuildBytesBound(lattice, V, E), options.memory_limit_bytes);
+    return CheckBuildBytes(lattice, FfdBuildBytesBound(lattice, V, E), options.memory_limit_bytes);
   }
 
   std::vector<Fold> folds;
@@ -899,7 +903,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         c.factor_nonzeros = ev.factor_nonzeros;
         // The lattice's build counts to its first model.
         c.seconds = SecondsSince(m == 0 ? lattice_start : config_start);
-        ++search.tried;  // numbered in the progress, skipped or not
+        search.Evaluated();
         if (!ev.skipped.empty()) {
           search.Skipped(c, ev.skipped);
           continue;

@@ -354,21 +354,23 @@ Status CheckOptions(const runtime::Rig& rig, const GltfExportOptions& o) {
   return Status::Ok();
 }
 
+// Joint j's node name: its name in the rig file, or "#j" when it has none.
 std::string JointName(const GltfExportOptions& o, uint32_t j) {
   return o.joint_names.empty() ? "#" + Num(j) : o.joint_names[j];
 }
 
-// The joints' nodes, each under its parent's (through its parent offset's
-// nodes when that is not the identity), and the skin's skeleton root. A
-// skin's joints must have a common root (glTF 2.0, skins): with several root
-// joints (several root bones under an armature's node, say) their chains
-// hang under one identity node, the root; with one, the root is -1 (none).
+// The skeleton's nodes: each joint's, and the skin's skeleton root (-1: none).
 struct SkeletonNodes {
   std::vector<int> joints;
   int root = -1;
 };
 
-SkeletonNodes AddSkeleton(const runtime::Rig& rig, const GltfExportOptions& o, tinygltf::Model& m) {
+// Each joint's node under its parent's (through its parent offset's nodes
+// when that is not the identity). A skin's joints must have a common root
+// (glTF 2.0, skins): with several root joints (several root bones under an
+// armature's node, say) their chains hang under one identity node, the
+// skin's skeleton root; with one, there is none.
+SkeletonNodes AddSkeleton(tinygltf::Model& m, const runtime::Rig& rig, const GltfExportOptions& o) {
   const uint32_t J = rig.skeleton.joint_count;
   SkeletonNodes out;
   const auto root_joints = std::count_if(rig.skeleton.parents.begin(), rig.skeleton.parents.end(),
@@ -518,7 +520,8 @@ void AddSkinAttributes(ModelBuilder& b, const runtime::Rig& rig, tinygltf::Primi
 
 // Triangles (u16 indices up to 65,535 vertices), or points when the export
 // was given none.
-void AddIndices(ModelBuilder& b, const GltfExportOptions& o, uint32_t V, tinygltf::Primitive* primitive) {
+void AddIndices(ModelBuilder& b, const runtime::Rig& rig, const GltfExportOptions& o, tinygltf::Primitive* primitive) {
+  const uint32_t V = rig.vertex_count;
   if (o.triangles.empty()) {
     primitive->mode = TINYGLTF_MODE_POINTS;
     return;
@@ -637,13 +640,13 @@ Status BuildModel(const runtime::Rig& rig, const runtime::Deformer& deformer, co
   m.scenes.emplace_back();
   m.defaultScene = 0;
 
-  const SkeletonNodes skeleton = AddSkeleton(rig, o, m);
+  const SkeletonNodes skeleton = AddSkeleton(m, rig, o);
   AddSkin(b, m, rig, skeleton);
 
   tinygltf::Primitive primitive;
   AddVertexAttributes(b, m, rig, o, &primitive);
   AddSkinAttributes(b, rig, &primitive);
-  AddIndices(b, o, rig.vertex_count, &primitive);
+  AddIndices(b, rig, o, &primitive);
   tinygltf::Mesh mesh;
   mesh.name = "rig";
   const std::vector<double> linear_scales = LinearTargetScales(rig, o);

@@ -137,7 +137,7 @@ float QuantiseDirection(const float* x, uint32_t* xy, int16_t* z) {
 }  // namespace
 
 // Every basis function's deltas cut into the entries of the blocks it moves
-// (RepackDeltas): what is stored follows from these.
+// (StageDeltas): what StoreDeltas stores follows from these.
 struct Deformer::StagedDeltas {
   size_t entry_values = 0;  // rows (positions, normals, tangents x 3) x kBlock
   std::vector<float> values;  // entry_values per staged entry

@@ -162,9 +162,16 @@ class Deformer {
   // groups per block. Load time only.
   Status Repack(size_t max_delta_bytes);
   struct StagedDeltas;
+  // Positions, snorm16 normals and tangents, joints and weights into their
+  // blocks; per vertex, the factor its normal and tangent were scaled by
+  // (their deltas get the same).
   void RepackVertices(std::vector<float>* normal_scales, std::vector<float>* tangent_scales);
+  // Each basis function's deltas, as stored (directions scaled), in the
+  // entries of the blocks it moves; refused past `max_delta_bytes`.
   Status StageDeltas(const std::vector<float>& normal_scales, const std::vector<float>& tangent_scales,
                      size_t max_delta_bytes, StagedDeltas* out) const;
+  // The staged entries as the kernel reads them: groups per block, floats or
+  // halves (kernel.h).
   Status StoreDeltas(const StagedDeltas& staged, size_t max_delta_bytes);
 
   Rig rig_;

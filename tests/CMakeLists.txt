@@ -42,6 +42,10 @@ set_target_properties(c_api_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
 target_compile_options(c_api_test PRIVATE -pedantic)
 target_link_libraries(c_api_test PRIVATE skinffd::c m)
 set(SKINFFD_C_API_WORK "${CMAKE_CURRENT_BINARY_DIR}/c_api")
+add_executable(c_api_paths_test consumer/pose_paths.c)
+set_target_properties(c_api_paths_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_compile_options(c_api_paths_test PRIVATE -pedantic)
+target_link_libraries(c_api_paths_test PRIVATE skinffd::c m)
 if(SKINFFD_RUNTIME_ONLY)
   return()  # the runtime's tests alone (SKINFFD_RUNTIME_TESTS)
 endif()
@@ -98,6 +102,16 @@ add_test(NAME CApi.PoseTheTwistArmFromC COMMAND bash -c
      python3 '${CMAKE_CURRENT_SOURCE_DIR}/consumer/compare_obj.py' '${SKINFFD_C_API_WORK}/eval/'$n.obj \
        '${SKINFFD_C_API_WORK}/c_'$n.obj 1e-6 || exit 1; done")
 set_tests_properties(CApi.PoseTheTwistArmFromC PROPERTIES FIXTURES_REQUIRED c_api_rig)
+# The pose entries against each other and the header's conventions, on a rig
+# whose rest rotations are not the identity: Cesium Man's sculpted walk
+# (tests/data/make_cesium_walk.sh's steps) with one lattice of correctives.
+add_test(NAME CApi.PosePathsAgreeOnCesiumMan COMMAND bash -c
+  "w='${CMAKE_CURRENT_BINARY_DIR}/c_api_paths' && rm -rf \"$w\" && mkdir -p \"$w\" && \
+   '$<TARGET_FILE:skinffd>' examples --from-gltf '${SKINFFD_SHARED_DATA}/khronos/cesium_man.gltf' --frames 16 \
+     --holdout 8 -o \"$w/walk\" >/dev/null 2>&1 && '$<TARGET_FILE:skinffd_sculpt_walk>' \"$w/walk\" >/dev/null && \
+   '$<TARGET_FILE:skinffd>' fit \"$w/walk/examples.json\" -o \"$w/walk.rig\" --ffd-layout one --lattice 1x1x1 \
+     --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0 >/dev/null 2>&1 && \
+   '$<TARGET_FILE:c_api_paths_test>' \"$w/walk.rig\"")
 
 # The runtime benchmark's FittedRig rows on the twist-arm rig above
 # (tests/bench/fitted_rig_rows.sh): they run, and bench_table.py rates them.

@@ -3,7 +3,8 @@
 # (P/Invoke), Rust and Lua (FFI) load. It exports the skinffd_* functions
 # only; the C++ runtime inside is hidden.
 # Before 1.0 every minor version may change the ABI (0.2.0 grew
-# skinffd_output), so the soname carries it: libskinffd.so.0.2.
+# skinffd_output, 0.3.0 skinffd_rig_options), so the soname carries it:
+# libskinffd.so.0.3.
 if(PROJECT_VERSION_MAJOR EQUAL 0)
   set(SKINFFD_C_SOVERSION "0.${PROJECT_VERSION_MINOR}")
 else()
@@ -14,7 +15,10 @@ add_library(skinffd::c ALIAS skinffd_c)
 target_link_libraries(skinffd_c PRIVATE skinffd::rig_file skinffd::runtime)
 target_include_directories(skinffd_c PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_compile_definitions(skinffd_c PRIVATE SKINFFD_BUILDING_C_API)
+# The header's version macros are checked against the project's (skinffd_c.cpp).
+target_compile_definitions(skinffd_c PRIVATE SKINFFD_BUILDING_C_API
+  SKINFFD_PROJECT_VERSION_MAJOR=${PROJECT_VERSION_MAJOR} SKINFFD_PROJECT_VERSION_MINOR=${PROJECT_VERSION_MINOR}
+  SKINFFD_PROJECT_VERSION_PATCH=${PROJECT_VERSION_PATCH})
 set_target_properties(skinffd_c PROPERTIES
   OUTPUT_NAME skinffd EXPORT_NAME c
   VERSION ${PROJECT_VERSION} SOVERSION ${SKINFFD_C_SOVERSION}

@@ -12,16 +12,23 @@
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
 
-struct skinffd_rig {
+// A rig's data, shared by its handle and its evaluators: freeing the handle
+// first leaves the evaluators working (skinffd.h).
+struct RigData {
   skinffd::formats::RigFile file;
   std::unique_ptr<skinffd::runtime::Deformer> deformer;
 };
 
+struct skinffd_rig {
+  std::shared_ptr<const RigData> data;
+};
+
 struct skinffd_evaluator {
-  explicit skinffd_evaluator(const skinffd::runtime::Deformer& deformer, skinffd::runtime::EvaluatorOptions options)
-      : evaluator(deformer, options) {}
-  const skinffd_rig* rig = nullptr;
+  explicit skinffd_evaluator(std::shared_ptr<const RigData> rig, skinffd::runtime::EvaluatorOptions options)
+      : rig(std::move(rig)), evaluator(*this->rig->deformer, options) {}
+  std::shared_ptr<const RigData> rig;  // declared first: outlives `evaluator`
   skinffd::runtime::Evaluator evaluator;
+  bool evaluated = false;  // some evaluation succeeded (skin matrices exist)
 };
 
 namespace {
@@ -53,14 +60,23 @@ skinffd_status Guarded(Body body) {
 }
 
 skinffd_status MakeRig(skinffd::formats::RigFile file, const skinffd_rig_options* options, skinffd_rig** out_rig) {
-  auto rig = std::make_unique<skinffd_rig>();
-  rig->file = std::move(file);
+  auto data = std::make_shared<RigData>();
+  data->file = std::move(file);
   skinffd::runtime::DeformerOptions deformer_options;
   if (options != nullptr && options->half_deltas != 0) deformer_options.deltas = skinffd::runtime::DeltaPrecision::kHalf;
-  const skinffd::Status created = skinffd::runtime::Deformer::Create(rig->file.rig(), &rig->deformer, deformer_options);
+  if (options != nullptr && options->max_delta_bytes != 0) deformer_options.max_delta_bytes = options->max_delta_bytes;
+  const skinffd::Status created = skinffd::runtime::Deformer::Create(data->file.rig(), &data->deformer, deformer_options);
   if (!created.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, created.message());
+  auto rig = std::make_unique<skinffd_rig>();
+  rig->data = std::move(data);
   *out_rig = rig.release();
   return SKINFFD_OK;
+}
+
+// A span's first element, or null when it is empty.
+template <typename T>
+const T* DataOrNull(std::span<const T> span) {
+  return span.empty() ? nullptr : span.data();
 }
 
 // Null pointers with a non-zero count, and the output struct itself.
@@ -101,6 +117,12 @@ bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out
                 output->tangent_encoding, "tangents", &out->packed_tangents);
 }
 
+// The header describes this build.
+static_assert(SKINFFD_VERSION_MAJOR == SKINFFD_PROJECT_VERSION_MAJOR &&
+                  SKINFFD_VERSION_MINOR == SKINFFD_PROJECT_VERSION_MINOR &&
+                  SKINFFD_VERSION_PATCH == SKINFFD_PROJECT_VERSION_PATCH,
+              "skinffd.h's SKINFFD_VERSION_* differ from the project's version (CMakeLists.txt)");
+
 // The C enum's values are the runtime's.
 static_assert(uint32_t(SKINFFD_DIRECTION_SNORM16) == uint32_t(skinffd::runtime::DirectionEncoding::kSnorm16));
 static_assert(uint32_t(SKINFFD_DIRECTION_SNORM10) == uint32_t(skinffd::runtime::DirectionEncoding::kSnorm10));
@@ -117,6 +139,7 @@ skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const sk
     if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
     const skinffd::Status ran = evaluator->evaluator.Run(pose, out);
     if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
+    evaluator->evaluated = true;
     return SKINFFD_OK;
   });
 }
@@ -132,6 +155,10 @@ skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, 
     if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " is null");
     if (translations == nullptr && translation_floats != 0)
       return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are null");
+    // An array given with no count would be ignored (the rest translations
+    // used): an error, as for the outputs.
+    if (translations != nullptr && translation_floats == 0)
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are given but translation_floats is 0");
     return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
   });
 }
@@ -141,6 +168,8 @@ skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, 
 extern "C" {
 
 const char* skinffd_last_error(void) { return last_error.c_str(); }
+
+uint32_t skinffd_version(void) { return SKINFFD_VERSION; }
 
 skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig) {
   return skinffd_rig_load_with_options(path, nullptr, out_rig);
@@ -180,31 +209,62 @@ skinffd_status skinffd_rig_load_memory_with_options(const void* bytes, size_t si
 void skinffd_rig_free(skinffd_rig* rig) { delete rig; }
 
 int skinffd_rig_half_deltas(const skinffd_rig* rig) {
-  return rig != nullptr && rig->deformer->delta_precision() == skinffd::runtime::DeltaPrecision::kHalf ? 1 : 0;
+  return rig != nullptr && rig->data->deformer->delta_precision() == skinffd::runtime::DeltaPrecision::kHalf ? 1 : 0;
 }
 
-uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->file.rig().vertex_count : 0; }
-uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->file.rig().skeleton.joint_count : 0; }
+uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->data->file.rig().vertex_count : 0; }
+uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->data->file.rig().skeleton.joint_count : 0; }
 uint32_t skinffd_rig_driver_count(const skinffd_rig* rig) {
-  return rig ? uint32_t(rig->file.rig().drivers.size()) : 0;
+  return rig ? uint32_t(rig->data->file.rig().drivers.size()) : 0;
 }
-int skinffd_rig_has_normals(const skinffd_rig* rig) { return rig && rig->deformer->has_normals() ? 1 : 0; }
-int skinffd_rig_has_tangents(const skinffd_rig* rig) { return rig && rig->deformer->has_tangents() ? 1 : 0; }
+int skinffd_rig_has_normals(const skinffd_rig* rig) { return rig && rig->data->deformer->has_normals() ? 1 : 0; }
+int skinffd_rig_has_tangents(const skinffd_rig* rig) { return rig && rig->data->deformer->has_tangents() ? 1 : 0; }
 
 const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint) {
-  if (rig == nullptr || joint >= rig->file.rig().skeleton.joint_count) return nullptr;
-  const auto& names = rig->file.extras().joint_names;
+  if (rig == nullptr || joint >= rig->data->file.rig().skeleton.joint_count) return nullptr;
+  const auto& names = rig->data->file.extras().joint_names;
   return joint < names.size() ? names[joint].c_str() : "";
 }
 
 int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t joint) {
-  if (rig == nullptr || joint >= rig->file.rig().skeleton.joint_count) return -1;
-  return rig->file.rig().skeleton.parents[joint];
+  if (rig == nullptr || joint >= rig->data->file.rig().skeleton.joint_count) return -1;
+  return rig->data->file.rig().skeleton.parents[joint];
+}
+
+// Affine3f is 12 floats (row-major 3x4) with float alignment: its arrays are
+// the C API's float arrays.
+static_assert(sizeof(skinffd::runtime::Affine3f) == 12 * sizeof(float));
+
+const float* skinffd_rig_rest_positions(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().rest_positions) : nullptr;
+}
+const float* skinffd_rig_rest_normals(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().rest_normals) : nullptr;
+}
+const float* skinffd_rig_rest_tangents(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().rest_tangents) : nullptr;
+}
+const float* skinffd_rig_rest_rotations(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_rotations) : nullptr;
+}
+const float* skinffd_rig_rest_translations(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_translations) : nullptr;
+}
+const float* skinffd_rig_inverse_bind(const skinffd_rig* rig) {
+  if (rig == nullptr || rig->data->file.rig().skeleton.inverse_bind.empty()) return nullptr;
+  return &rig->data->file.rig().skeleton.inverse_bind.data()->m[0][0];
+}
+uint32_t skinffd_rig_triangle_count(const skinffd_rig* rig) {
+  return rig ? uint32_t(rig->data->file.extras().triangles.size() / 3) : 0;
+}
+const uint32_t* skinffd_rig_triangles(const skinffd_rig* rig) {
+  if (rig == nullptr || rig->data->file.extras().triangles.empty()) return nullptr;
+  return rig->data->file.extras().triangles.data();
 }
 
 uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver) {
-  if (rig == nullptr || driver >= rig->file.rig().drivers.size()) return UINT32_MAX;
-  return rig->file.rig().drivers[driver].joint;
+  if (rig == nullptr || driver >= rig->data->file.rig().drivers.size()) return UINT32_MAX;
+  return rig->data->file.rig().drivers[driver].joint;
 }
 
 skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator) {
@@ -215,14 +275,18 @@ skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads,
   return Guarded([&] {
     skinffd::runtime::EvaluatorOptions options;
     options.max_threads = max_threads;
-    auto evaluator = std::make_unique<skinffd_evaluator>(*rig->deformer, options);
-    evaluator->rig = rig;
+    auto evaluator = std::make_unique<skinffd_evaluator>(rig->data, options);
     *out_evaluator = evaluator.release();
     return SKINFFD_OK;
   });
 }
 
 void skinffd_evaluator_free(skinffd_evaluator* evaluator) { delete evaluator; }
+
+const float* skinffd_evaluator_skin_matrices(const skinffd_evaluator* evaluator) {
+  if (evaluator == nullptr || !evaluator->evaluated) return nullptr;
+  return &evaluator->evaluator.skin_matrices().data()->m[0][0];
+}
 
 skinffd_status skinffd_evaluate_euler(skinffd_evaluator* evaluator, const float* euler_rad, size_t euler_floats,
                                       const float* translations, size_t translation_floats,
@@ -263,7 +327,7 @@ skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float
                                              float* values, size_t value_count) {
   return Guarded([&] {
     if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
-    const skinffd::runtime::Rig& r = rig->file.rig();
+    const skinffd::runtime::Rig& r = rig->data->file.rig();
     // A rig without drivers takes (NULL, 0) values, as skinffd_evaluate_skinned does.
     if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations are null");
     if (values == nullptr && value_count != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values are null");

@@ -13,6 +13,16 @@
  *
  * Threads: a rig is immutable after loading; any number of evaluators on any
  * threads may share it. An evaluator is used by one thread at a time.
+ *
+ * A refused call writes nothing to its outputs; a refused load or create
+ * sets its handle to NULL.
+ *
+ * Conventions: lengths in the rig file's units (the glTF's: metres for
+ * glTF 2.0), angles in radians, right-handed. Rest data, outputs and skin
+ * matrices are in the rig's model space, the space of its rest mesh (the
+ * space the skeleton's root joints are given in). Matrices are row-major
+ * 3x4, 12 floats, the translation at indices 3, 7 and 11 (an engine with
+ * column-major 4x4 matrices transposes them).
  */
 #ifndef SKINFFD_H_
 #define SKINFFD_H_
@@ -20,12 +30,29 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* The shared library exports exactly the functions marked SKINFFD_API. */
-#if defined(SKINFFD_BUILDING_C_API) && defined(__GNUC__)
+/* The shared library exports exactly the functions marked SKINFFD_API.
+ * (The Windows branch follows the usual DLL convention; only the GCC/Clang
+ * build is tested.) */
+#if defined(_WIN32)
+#if defined(SKINFFD_BUILDING_C_API)
+#define SKINFFD_API __declspec(dllexport)
+#else
+#define SKINFFD_API __declspec(dllimport)
+#endif
+#elif defined(SKINFFD_BUILDING_C_API) && defined(__GNUC__)
 #define SKINFFD_API __attribute__((visibility("default")))
 #else
 #define SKINFFD_API
 #endif
+
+/* The version this header describes. Before 1.0 every minor version may
+ * change the ABI (the soname carries it: libskinffd.so.0.3); a binding that
+ * loads the library by another name (dlopen, P/Invoke, an FFI) compares
+ * skinffd_version() with SKINFFD_VERSION before its first call. */
+#define SKINFFD_VERSION_MAJOR 0
+#define SKINFFD_VERSION_MINOR 3
+#define SKINFFD_VERSION_PATCH 0
+#define SKINFFD_VERSION (SKINFFD_VERSION_MAJOR * 10000 + SKINFFD_VERSION_MINOR * 100 + SKINFFD_VERSION_PATCH)
 
 #ifdef __cplusplus
 extern "C" {
@@ -42,8 +69,14 @@ typedef enum skinffd_status {
  * until the next failing call on this thread. */
 SKINFFD_API const char* skinffd_last_error(void);
 
+/* The library's version, as SKINFFD_VERSION (major * 10000 + minor * 100 +
+ * patch). Added in 0.3.0. */
+SKINFFD_API uint32_t skinffd_version(void);
+
 /* A loaded rig: the rig file's data and the pose-independent precomputation
- * (the Deformer). Cost O(file size + V x control points), once. */
+ * (the Deformer). Cost O(file size + V x control points), once. Its
+ * evaluators share its data: skinffd_rig_free may come before theirs (the
+ * data goes with the last of them). */
 typedef struct skinffd_rig skinffd_rig;
 
 SKINFFD_API skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig);
@@ -59,6 +92,9 @@ typedef struct skinffd_rig_options {
    * its float, relative. 0: floats, the results the fitter and `skinffd
    * eval` give. */
   int half_deltas;
+  /* Refuse a rig whose stored corrective deltas need more bytes than this
+   * (0: the default, 4 GiB): a memory budget for loading. Added in 0.3.0. */
+  size_t max_delta_bytes;
 } skinffd_rig_options;
 
 /* skinffd_rig_load and skinffd_rig_load_memory with options (null: the
@@ -84,15 +120,43 @@ SKINFFD_API int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t jo
 /* The joint a driver reads (its index), UINT32_MAX if out of range. */
 SKINFFD_API uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver);
 
+/* The rig's rest data, owned by the rig (valid while it or one of its
+ * evaluators lives), NULL for a null rig or what it does not have. Added in
+ * 0.3.0.
+ *  rest positions: 3 floats per vertex; normals 3, tangents 4 (xyz, w the
+ *    handedness) per vertex.
+ *  rest local rotations: 4 floats per joint, unit quaternions x, y, z, w
+ *    (relative to the parent): skinffd_evaluate_quaternion at these is
+ *    skinffd_evaluate_euler at zero; rest local translations: 3 per joint.
+ *  inverse bind matrices: 12 floats per joint (row-major 3x4, model space
+ *    to joint space at bind): a skin matrix is the joint's model-space
+ *    matrix times this.
+ *  triangles: 3 vertex indices each, skinffd_rig_triangle_count of them
+ *    (0 and NULL when the file holds none). */
+SKINFFD_API const float* skinffd_rig_rest_positions(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_rest_normals(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_rest_tangents(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_rest_rotations(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_rest_translations(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_inverse_bind(const skinffd_rig* rig);
+SKINFFD_API uint32_t skinffd_rig_triangle_count(const skinffd_rig* rig);
+SKINFFD_API const uint32_t* skinffd_rig_triangles(const skinffd_rig* rig);
+
 /* One character instance's workspace. `max_threads`: OpenMP threads for the
  * vertex loop (0: OpenMP's default, or the calling thread alone when called
- * inside an OpenMP region; small meshes run on the calling thread). An engine
- * calling from its own job threads passes 1: OpenMP keeps a team of every
- * core per calling thread. The rig must outlive the evaluator. */
+ * inside an OpenMP region; small meshes run on the calling thread).
+ * An engine calling from its own job threads passes 1: with 0, OpenMP keeps
+ * a team of every core per calling thread. The evaluator keeps the rig's
+ * data alive (skinffd_rig). */
 typedef struct skinffd_evaluator skinffd_evaluator;
 
 SKINFFD_API skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator);
 SKINFFD_API void skinffd_evaluator_free(skinffd_evaluator* evaluator); /* null is allowed */
+/* The skin matrices of the evaluator's last successful evaluation (12 floats
+ * per joint, as skinffd_evaluate_skinned takes them: what a GPU skinning
+ * path would upload), NULL before the first. Owned by the evaluator, valid
+ * until its next evaluation. Added in 0.3.0. */
+SKINFFD_API const float* skinffd_evaluator_skin_matrices(const skinffd_evaluator* evaluator);
 
 /* Normals and tangents packed as GPU vertex formats take them (decoded as
  * max(q / 32767, -1), or / 511: each component within half a step of the
@@ -139,21 +203,25 @@ typedef struct skinffd_output {
 
 /* A pose as Euler angles relative to rest, radians, 3 per joint (posed local
  * rotation = R_rest * Rz * Ry * Rx), and optionally local translations, 3 per
- * joint (null and 0: the rest translations). Counts are in floats. */
+ * joint (null and 0: the rest translations; a non-null array needs its
+ * count). Counts are in floats. A driver reads its joint's rotation, not the
+ * angles' encoding: angles 2 pi apart give one shape. */
 SKINFFD_API skinffd_status skinffd_evaluate_euler(skinffd_evaluator* evaluator, const float* euler_rad, size_t euler_floats,
                                       const float* translations, size_t translation_floats,
                                       const skinffd_output* output);
 
 /* A pose as absolute local rotations, unit quaternions x, y, z, w, 4 per
- * joint, and optional local translations as above. */
+ * joint (each |q|^2 within 1e-3 of 1, normalised before use; else the frame
+ * is refused), and optional local translations as above. */
 SKINFFD_API skinffd_status skinffd_evaluate_quaternion(skinffd_evaluator* evaluator, const float* rotations,
                                            size_t rotation_floats, const float* translations,
                                            size_t translation_floats, const skinffd_output* output);
 
 /* For an engine that runs its own forward kinematics: the skin matrices it
  * would upload for GPU skinning (model-space joint matrix x inverse bind,
- * row-major 3x4, 12 floats per joint, any alignment), and one value per
- * driver (skinffd_compute_driver_values). No forward kinematics is done. */
+ * skinffd_rig_inverse_bind; row-major 3x4, 12 floats per joint, any
+ * alignment), and one value per driver (skinffd_compute_driver_values). No
+ * forward kinematics is done. */
 SKINFFD_API skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator, const float* skin_matrices,
                                         size_t skin_matrix_floats, const float* driver_values,
                                         size_t driver_value_count, const skinffd_output* output);

@@ -1,0 +1,257 @@
+/* SPDX-License-Identifier: MIT */
+/* `pose_paths_c RIG`: checks, through skinffd.h only, what the header says
+ * about poses, on a rig whose rest rotations are not the identity (Cesium
+ * Man's sculpted walk, with correctives):
+ *  1. skinffd_version() is the header's SKINFFD_VERSION;
+ *  2. skinffd_evaluate_quaternion at skinffd_rig_rest_rotations gives
+ *     skinffd_evaluate_euler at zero;
+ *  3. Euler angles give what quaternions built here by hand from them give,
+ *     q_rest * q_z * q_y * q_x (the header's R_rest * Rz * Ry * Rx);
+ *  4. skinffd_evaluate_skinned with skinffd_evaluator_skin_matrices and
+ *     skinffd_compute_driver_values of the same rotations gives the
+ *     quaternion path's mesh, and without the driver values a different one;
+ *  5. the rest data's getters;
+ *  6. an evaluator outlives its freed rig handle and evaluates as before;
+ *  7. translations given with a count of 0, and a delta budget the rig
+ *     exceeds, are refused with a message.
+ * Positions compare within 1e-5 of the rest mesh's bounding-box diagonal
+ * (float evaluation of two different paths; a wrong convention shows at
+ * 1e-2 or more). */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <skinffd/skinffd.h>
+
+static int failures = 0;
+
+static void expect(int condition, const char* what) {
+  if (!condition) {
+    fprintf(stderr, "pose_paths_c: FAILED: %s (last error: %s)\n", what, skinffd_last_error());
+    ++failures;
+  }
+}
+
+static float* floats(size_t n) {
+  float* p = calloc(n == 0 ? 1 : n, sizeof(float));
+  if (p == NULL) exit(1);
+  return p;
+}
+
+/* Positions and normals of one evaluation, packed xyz. */
+static skinffd_output Output(float* positions, float* normals, uint32_t vertices) {
+  skinffd_output output;
+  memset(&output, 0, sizeof output);
+  output.positions = positions;
+  output.position_floats = 3 * (size_t)vertices;
+  output.position_stride = 3;
+  if (normals != NULL) {
+    output.normals = normals;
+    output.normal_floats = 3 * (size_t)vertices;
+    output.normal_stride = 3;
+  }
+  return output;
+}
+
+static double max_difference(const float* a, const float* b, size_t n) {
+  double worst = 0;
+  size_t i;
+  for (i = 0; i < n; ++i) {
+    const double d = fabs((double)a[i] - (double)b[i]);
+    if (!(d <= worst)) worst = d; /* NaN counts as worst */
+  }
+  return worst;
+}
+
+/* Hamilton product a * b of quaternions x, y, z, w. */
+static void multiply(const double* a, const double* b, double* out) {
+  double r[4];
+  r[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
+  r[1] = a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0];
+  r[2] = a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3];
+  r[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
+  memcpy(out, r, sizeof r);
+}
+
+/* The rotation by `angle` about axis 0, 1 or 2. */
+static void axis_rotation(int axis, double angle, double* q) {
+  q[0] = q[1] = q[2] = 0;
+  q[axis] = sin(angle / 2);
+  q[3] = cos(angle / 2);
+}
+
+int main(int argc, char** argv) {
+  skinffd_rig* rig = NULL;
+  skinffd_evaluator* evaluator = NULL;
+  skinffd_rig_options options;
+  uint32_t V, J, D, j, v;
+  size_t i;
+  double lo[3], hi[3], diagonal, tolerance;
+  float *euler, *rest_rotations, *rotations, *values, *skin, *expected, *got, *normals, *got_normals;
+  const float* rest_positions;
+  unsigned seed = 12345u;
+
+  if (argc != 2) {
+    fprintf(stderr, "usage: pose_paths_c RIG\n");
+    return 2;
+  }
+  expect(skinffd_version() == SKINFFD_VERSION, "skinffd_version() is the header's SKINFFD_VERSION");
+  if (skinffd_rig_load(argv[1], &rig) != SKINFFD_OK) {
+    fprintf(stderr, "pose_paths_c: %s\n", skinffd_last_error());
+    return 1;
+  }
+  V = skinffd_rig_vertex_count(rig);
+  J = skinffd_rig_joint_count(rig);
+  D = skinffd_rig_driver_count(rig);
+  expect(D > 0, "the rig has drivers (the skinned path's driver values are checked)");
+  expect(skinffd_rig_has_normals(rig) == 1, "the rig has normals");
+
+  /* 5. Rest data: present, finite, in range; absent data is NULL. */
+  rest_positions = skinffd_rig_rest_positions(rig);
+  expect(rest_positions != NULL && skinffd_rig_rest_normals(rig) != NULL, "rest positions and normals");
+  expect(skinffd_rig_rest_tangents(rig) == NULL, "no rest tangents (the rig has none)");
+  expect(skinffd_rig_rest_rotations(rig) != NULL && skinffd_rig_rest_translations(rig) != NULL &&
+             skinffd_rig_inverse_bind(rig) != NULL,
+         "rest rotations, translations and inverse bind matrices");
+  expect(skinffd_rig_rest_positions(NULL) == NULL && skinffd_rig_inverse_bind(NULL) == NULL &&
+             skinffd_rig_triangle_count(NULL) == 0 && skinffd_evaluator_skin_matrices(NULL) == NULL,
+         "null handles give NULL and 0");
+  expect(skinffd_rig_triangle_count(rig) > 0 && skinffd_rig_triangles(rig) != NULL, "the rig's triangles");
+  for (i = 0; i < 3 * (size_t)skinffd_rig_triangle_count(rig); ++i)
+    if (skinffd_rig_triangles(rig)[i] >= V) {
+      expect(0, "triangle indices are vertices");
+      break;
+    }
+  for (i = 0; i < 3; ++i) lo[i] = hi[i] = rest_positions[i];
+  for (v = 0; v < V; ++v)
+    for (i = 0; i < 3; ++i) {
+      const double x = rest_positions[3 * (size_t)v + i];
+      if (x < lo[i]) lo[i] = x;
+      if (x > hi[i]) hi[i] = x;
+    }
+  diagonal = sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                  (hi[2] - lo[2]) * (hi[2] - lo[2]));
+  tolerance = 1e-5 * diagonal;
+  rest_rotations = floats(4 * (size_t)J);
+  memcpy(rest_rotations, skinffd_rig_rest_rotations(rig), 4 * (size_t)J * sizeof(float));
+  {
+    int identity = 1;
+    for (j = 0; j < J; ++j)
+      identity = identity && fabs(rest_rotations[4 * j + 3]) > 0.999999f;
+    expect(!identity, "some rest rotation is not the identity (else checks 2 and 3 prove little)");
+  }
+
+  expect(skinffd_evaluator_create(rig, 1, &evaluator) == SKINFFD_OK, "evaluator_create");
+  expect(skinffd_evaluator_skin_matrices(evaluator) == NULL, "no skin matrices before the first evaluation");
+  euler = floats(3 * (size_t)J);
+  rotations = floats(4 * (size_t)J);
+  values = floats(D);
+  skin = floats(12 * (size_t)J);
+  expected = floats(3 * (size_t)V);
+  got = floats(3 * (size_t)V);
+  normals = floats(3 * (size_t)V);
+  got_normals = floats(3 * (size_t)V);
+
+  /* 2. The rest rotations as quaternions are Euler zero. */
+  {
+    skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
+    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler at zero");
+    expect(skinffd_evaluate_quaternion(evaluator, rest_rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
+           "quaternion at rest");
+    expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance, "quaternions at rest = Euler zero (positions)");
+    expect(max_difference(normals, got_normals, 3 * (size_t)V) <= 1e-5, "quaternions at rest = Euler zero (normals)");
+  }
+
+  /* 3. Euler angles up to 0.6 rad on every joint against quaternions built
+   * by hand: q_rest * q_z(c) * q_y(b) * q_x(a). */
+  for (j = 0; j < J; ++j) {
+    double q[4], r[4];
+    for (i = 0; i < 3; ++i) {
+      seed = seed * 1103515245u + 12345u;
+      euler[3 * j + i] = (float)(((seed >> 8) & 0xffff) / 65535.0 * 1.2 - 0.6);
+    }
+    for (i = 0; i < 4; ++i) q[i] = rest_rotations[4 * j + i];
+    axis_rotation(2, euler[3 * j + 2], r);
+    multiply(q, r, q);
+    axis_rotation(1, euler[3 * j + 1], r);
+    multiply(q, r, q);
+    axis_rotation(0, euler[3 * j + 0], r);
+    multiply(q, r, q);
+    for (i = 0; i < 4; ++i) rotations[4 * j + i] = (float)q[i];
+  }
+  {
+    skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
+    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler pose");
+    expect(skinffd_evaluate_quaternion(evaluator, rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
+           "quaternion pose");
+    expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance,
+           "Euler angles = q_rest * q_z * q_y * q_x (positions)");
+    expect(max_difference(normals, got_normals, 3 * (size_t)V) <= 1e-4,
+           "Euler angles = q_rest * q_z * q_y * q_x (normals)");
+  }
+
+  /* 4. The engine's path: the quaternion pose's skin matrices (the last
+   * evaluation was it) and its driver values give its mesh. */
+  {
+    skinffd_output b = Output(got, got_normals, V);
+    const float* matrices = skinffd_evaluator_skin_matrices(evaluator);
+    expect(matrices != NULL, "skin matrices after an evaluation");
+    if (matrices != NULL) memcpy(skin, matrices, 12 * (size_t)J * sizeof(float));
+    expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)J, values, D) == SKINFFD_OK, "driver values");
+    memset(got, 0, 3 * (size_t)V * sizeof(float));
+    expect(skinffd_evaluate_skinned(evaluator, skin, 12 * (size_t)J, values, D, &b) == SKINFFD_OK, "skinned pose");
+    expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance, "skinned path = quaternion path (positions)");
+    /* Without the driver values the correctives are gone: they mattered. */
+    memset(values, 0, D * sizeof(float));
+    expect(skinffd_evaluate_skinned(evaluator, skin, 12 * (size_t)J, values, D, &b) == SKINFFD_OK,
+           "skinned pose, drivers at zero");
+    expect(max_difference(expected, got, 3 * (size_t)V) > 10 * tolerance,
+           "the correctives move the mesh (so check 4 saw the driver values)");
+  }
+
+  /* 6. The evaluator outlives its rig's handle. */
+  {
+    skinffd_output b = Output(got, got_normals, V);
+    skinffd_rig_free(rig);
+    rig = NULL;
+    memset(got, 0, 3 * (size_t)V * sizeof(float));
+    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
+           "evaluate after skinffd_rig_free");
+    expect(max_difference(expected, got, 3 * (size_t)V) == 0, "the same result after skinffd_rig_free");
+  }
+
+  /* 7. Refusals. */
+  {
+    skinffd_output b = Output(got, NULL, V);
+    float* translations = floats(3 * (size_t)J);
+    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, translations, 0, &b) ==
+                   SKINFFD_ERROR_INVALID_ARGUMENT &&
+               strstr(skinffd_last_error(), "translation_floats") != NULL,
+           "translations given with a count of 0 are refused");
+    free(translations);
+  }
+  memset(&options, 0, sizeof options);
+  options.max_delta_bytes = 1024;
+  expect(skinffd_rig_load_with_options(argv[1], &options, &rig) == SKINFFD_ERROR_INVALID_FILE && rig == NULL &&
+             strstr(skinffd_last_error(), "max_delta_bytes") != NULL,
+         "a delta budget the rig exceeds refuses the load");
+  options.max_delta_bytes = 0;
+  expect(skinffd_rig_load_with_options(argv[1], &options, &rig) == SKINFFD_OK, "max_delta_bytes 0: the default");
+
+  skinffd_rig_free(rig);
+  skinffd_evaluator_free(evaluator);
+  free(euler);
+  free(rest_rotations);
+  free(rotations);
+  free(values);
+  free(skin);
+  free(expected);
+  free(got);
+  free(normals);
+  free(got_normals);
+  if (failures > 0) return 1;
+  printf("pose_paths_c: %u vertices, %u joints, %u drivers: every check passed\n", V, J, D);
+  return 0;
+}
