@@ -201,7 +201,9 @@ namespace {
 Status DeltasTooLarge(size_t entries, size_t entry_values, size_t max_delta_bytes) {
   return Status::Error("the rig's corrective deltas need at least " + std::to_string(entries) + " entries of " +
                        std::to_string(entry_values) + " floats, beyond the Deformer's limit of " +
-                       std::to_string(max_delta_bytes >> 20) + " MiB (DeformerOptions::max_delta_bytes)");
+                       (max_delta_bytes >= (size_t(1) << 20) ? std::to_string(max_delta_bytes >> 20) + " MiB"
+                                                             : std::to_string(max_delta_bytes) + " bytes") +
+                       " (DeformerOptions::max_delta_bytes)");
 }
 
 }  // namespace

@@ -8,8 +8,10 @@
 #include <memory>
 #include <new>
 #include <string>
+#include <vector>
 
 #include "formats/rig_file.h"
+#include "runtime/crowd.h"
 #include "runtime/deformer.h"
 
 // A rig's data, shared by its handle and its evaluators: freeing the handle
@@ -29,6 +31,25 @@ struct skinffd_evaluator {
   std::shared_ptr<const RigData> rig;  // declared first: outlives `evaluator`
   skinffd::runtime::Evaluator evaluator;
   bool evaluated = false;  // some evaluation succeeded (skin matrices exist)
+};
+
+struct skinffd_crowd {
+  skinffd_crowd(std::vector<std::shared_ptr<const RigData>> rigs, std::span<const skinffd::runtime::Deformer* const> deformers,
+                skinffd::runtime::CrowdOptions options)
+      : rigs(std::move(rigs)),
+        crowd(deformers, options),
+        outputs(deformers.size()),
+        euler(deformers.size()),
+        quaternion(deformers.size()),
+        skinned(deformers.size()) {}
+  std::vector<std::shared_ptr<const RigData>> rigs;  // declared first: outlive `crowd`
+  skinffd::runtime::CrowdEvaluator crowd;
+  // Per-frame scratch, sized at creation: the poses and outputs as the C++
+  // crowd takes them (no allocation per frame).
+  std::vector<skinffd::runtime::MeshOutput> outputs;
+  std::vector<skinffd::runtime::EulerPose> euler;
+  std::vector<skinffd::runtime::QuaternionPose> quaternion;
+  std::vector<skinffd::runtime::SkinnedPose> skinned;
 };
 
 namespace {
@@ -160,6 +181,49 @@ skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, 
     if (translations != nullptr && translation_floats == 0)
       return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are given but translation_floats is 0");
     return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
+  });
+}
+
+// The crowd entries' per-instance arrays into the C++ crowd's poses (the
+// crowd's scratch, sized at creation) and outputs, then one Run.
+template <typename Pose, typename MakePose>
+skinffd_status EvaluateCrowd(skinffd_crowd* crowd, std::vector<Pose>* poses, const skinffd_output* outputs,
+                             MakePose&& make_pose) {
+  return Guarded([&] {
+    if (crowd == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "crowd is null");
+    const size_t n = crowd->outputs.size();
+    if (n > 0 && outputs == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "outputs are null");
+    std::string why;
+    for (size_t i = 0; i < n; ++i) {
+      if (!ValidOutput(&outputs[i], &crowd->outputs[i], &why))
+        return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
+      if (!make_pose(i, &(*poses)[i], &why))
+        return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
+    }
+    const skinffd::Status ran = crowd->crowd.Run(std::span<const Pose>(*poses), crowd->outputs);
+    if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
+    return SKINFFD_OK;
+  });
+}
+
+// Instance i's rotations and translations (the two FK crowd entries).
+template <typename Pose>
+skinffd_status EvaluateCrowdFk(skinffd_crowd* crowd, std::vector<Pose>* poses, const float* const* rotations,
+                               const size_t* rotation_floats, const char* rotations_name,
+                               const float* const* translations, const size_t* translation_floats,
+                               const skinffd_output* outputs) {
+  if (crowd != nullptr && !crowd->outputs.empty() && (rotations == nullptr || rotation_floats == nullptr))
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " or their counts are null");
+  if ((translations == nullptr) != (translation_floats == nullptr))
+    return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations and translation_floats must both be given or both NULL");
+  return EvaluateCrowd(crowd, poses, outputs, [&](size_t i, Pose* pose, std::string* why) {
+    if (rotations[i] == nullptr) return *why = std::string(rotations_name) + " are null", false;
+    const float* t = translations != nullptr ? translations[i] : nullptr;
+    const size_t t_floats = translation_floats != nullptr ? translation_floats[i] : 0;
+    if (t == nullptr && t_floats != 0) return *why = "translations are null", false;
+    if (t != nullptr && t_floats == 0) return *why = "translations are given but translation_floats is 0", false;
+    *pose = Pose{Span(rotations[i], rotation_floats[i]), Span(t, t_floats)};
+    return true;
   });
 }
 
@@ -343,6 +407,80 @@ skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float
     if (!valid.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, valid.message());
     if (value_count > 0) skinffd::runtime::ComputeDriverValues(r, {rotations, rotation_floats}, {values, value_count});
     return SKINFFD_OK;
+  });
+}
+
+skinffd_status skinffd_crowd_create(const skinffd_rig* const* rigs, uint32_t instance_count, int max_threads,
+                                    skinffd_crowd** out_crowd) {
+  if (out_crowd == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "out_crowd is null");
+  *out_crowd = nullptr;
+  if (rigs == nullptr && instance_count != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rigs are null");
+  if (max_threads < 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "max_threads is negative");
+  return Guarded([&] {
+    std::vector<std::shared_ptr<const RigData>> shared;
+    std::vector<const skinffd::runtime::Deformer*> deformers;
+    for (uint32_t i = 0; i < instance_count; ++i) {
+      if (rigs[i] == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig of instance " + std::to_string(i) + " is null");
+      shared.push_back(rigs[i]->data);
+      deformers.push_back(rigs[i]->data->deformer.get());
+    }
+    skinffd::runtime::CrowdOptions options;
+    options.max_threads = max_threads;
+    *out_crowd = new skinffd_crowd(std::move(shared), deformers, options);
+    return SKINFFD_OK;
+  });
+}
+
+void skinffd_crowd_free(skinffd_crowd* crowd) { delete crowd; }
+
+uint32_t skinffd_crowd_instance_count(const skinffd_crowd* crowd) {
+  return crowd ? crowd->crowd.instance_count() : 0;
+}
+
+skinffd_status skinffd_crowd_evaluate_euler(skinffd_crowd* crowd, const float* const* euler_rad,
+                                            const size_t* euler_floats, const float* const* translations,
+                                            const size_t* translation_floats, const skinffd_output* outputs) {
+  return Guarded([&] {
+    return EvaluateCrowdFk(crowd, crowd != nullptr ? &crowd->euler : nullptr, euler_rad, euler_floats, "euler_rad",
+                           translations, translation_floats, outputs);
+  });
+}
+
+skinffd_status skinffd_crowd_evaluate_quaternion(skinffd_crowd* crowd, const float* const* rotations,
+                                                 const size_t* rotation_floats, const float* const* translations,
+                                                 const size_t* translation_floats, const skinffd_output* outputs) {
+  return Guarded([&] {
+    return EvaluateCrowdFk(crowd, crowd != nullptr ? &crowd->quaternion : nullptr, rotations, rotation_floats,
+                           "rotations", translations, translation_floats, outputs);
+  });
+}
+
+skinffd_status skinffd_crowd_evaluate_skinned(skinffd_crowd* crowd, const float* const* skin_matrices,
+                                              const size_t* skin_matrix_floats, const float* const* driver_values,
+                                              const size_t* driver_value_counts, const skinffd_output* outputs) {
+  return Guarded([&] {
+    if (crowd != nullptr && !crowd->outputs.empty() && (skin_matrices == nullptr || skin_matrix_floats == nullptr))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "skin_matrices or their counts are null");
+    if ((driver_values == nullptr) != (driver_value_counts == nullptr))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT,
+                  "driver_values and driver_value_counts must both be given or both NULL");
+    return EvaluateCrowd(crowd, crowd != nullptr ? &crowd->skinned : nullptr, outputs,
+                         [&](size_t i, skinffd::runtime::SkinnedPose* pose, std::string* why) {
+                           if (skin_matrices[i] == nullptr) return *why = "skin_matrices are null", false;
+                           if (skin_matrix_floats[i] % 12 != 0)
+                             return *why = "skin_matrix_floats is " + std::to_string(skin_matrix_floats[i]) +
+                                           ", not 12 per joint",
+                                    false;
+                           const float* values = driver_values != nullptr ? driver_values[i] : nullptr;
+                           const size_t count = driver_value_counts != nullptr ? driver_value_counts[i] : 0;
+                           if (values == nullptr && count != 0) return *why = "driver_values are null", false;
+                           *pose = skinffd::runtime::SkinnedPose{
+                               std::span<const skinffd::runtime::Affine3f>(
+                                   reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices[i]),
+                                   skin_matrix_floats[i] / 12),
+                               Span(values, count)};
+                           return true;
+                         });
   });
 }
 

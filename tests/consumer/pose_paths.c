@@ -13,7 +13,11 @@
  *  5. the rest data's getters;
  *  6. an evaluator outlives its freed rig handle and evaluates as before;
  *  7. translations given with a count of 0, and a delta budget the rig
- *     exceeds, are refused with a message.
+ *     exceeds, are refused with a message;
+ *  8. a crowd of three instances of the rig gives each instance, bit for
+ *     bit, what an evaluator gives its pose (Euler, quaternion and skinned
+ *     entries), keeps working after the rig handle is freed, and refuses a
+ *     bad instance by its index without writing any instance.
  * Positions compare within 1e-5 of the rest mesh's bounding-box diagonal
  * (float evaluation of two different paths; a wrong convention shows at
  * 1e-2 or more). */
@@ -80,6 +84,24 @@ static void axis_rotation(int axis, double angle, double* q) {
   q[0] = q[1] = q[2] = 0;
   q[axis] = sin(angle / 2);
   q[3] = cos(angle / 2);
+}
+
+/* Absolute local rotations for Euler angles relative to rest, built by
+ * hand: q_rest * q_z(c) * q_y(b) * q_x(a) per joint. */
+static void quaternions_from_euler(const float* rest, const float* euler, uint32_t joints, float* out) {
+  uint32_t j;
+  int i;
+  for (j = 0; j < joints; ++j) {
+    double q[4], r[4];
+    for (i = 0; i < 4; ++i) q[i] = rest[4 * j + i];
+    axis_rotation(2, euler[3 * j + 2], r);
+    multiply(q, r, q);
+    axis_rotation(1, euler[3 * j + 1], r);
+    multiply(q, r, q);
+    axis_rotation(0, euler[3 * j + 0], r);
+    multiply(q, r, q);
+    for (i = 0; i < 4; ++i) out[4 * j + i] = (float)q[i];
+  }
 }
 
 int main(int argc, char** argv) {
@@ -166,21 +188,11 @@ int main(int argc, char** argv) {
 
   /* 3. Euler angles up to 0.6 rad on every joint against quaternions built
    * by hand: q_rest * q_z(c) * q_y(b) * q_x(a). */
-  for (j = 0; j < J; ++j) {
-    double q[4], r[4];
-    for (i = 0; i < 3; ++i) {
-      seed = seed * 1103515245u + 12345u;
-      euler[3 * j + i] = (float)(((seed >> 8) & 0xffff) / 65535.0 * 1.2 - 0.6);
-    }
-    for (i = 0; i < 4; ++i) q[i] = rest_rotations[4 * j + i];
-    axis_rotation(2, euler[3 * j + 2], r);
-    multiply(q, r, q);
-    axis_rotation(1, euler[3 * j + 1], r);
-    multiply(q, r, q);
-    axis_rotation(0, euler[3 * j + 0], r);
-    multiply(q, r, q);
-    for (i = 0; i < 4; ++i) rotations[4 * j + i] = (float)q[i];
+  for (i = 0; i < 3 * (size_t)J; ++i) {
+    seed = seed * 1103515245u + 12345u;
+    euler[i] = (float)(((seed >> 8) & 0xffff) / 65535.0 * 1.2 - 0.6);
   }
+  quaternions_from_euler(rest_rotations, euler, J, rotations);
   {
     skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
     expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler pose");
@@ -239,6 +251,94 @@ int main(int argc, char** argv) {
          "a delta budget the rig exceeds refuses the load");
   options.max_delta_bytes = 0;
   expect(skinffd_rig_load_with_options(argv[1], &options, &rig) == SKINFFD_OK, "max_delta_bytes 0: the default");
+
+  /* 8. A crowd: instance k posed by scale[k] x the Euler pose. */
+  {
+    enum { kInstances = 3 };
+    const float scale[kInstances] = {0.0f, 1.0f, -0.5f};
+    const skinffd_rig* rigs[kInstances];
+    const float *poses[kInstances], *quaternions[kInstances], *matrices[kInstances], *driver_values[kInstances];
+    size_t pose_floats[kInstances], quaternion_floats[kInstances], matrix_floats[kInstances],
+        value_counts[kInstances];
+    float *scaled[kInstances], *q[kInstances], *single[kInstances], *crowd_out[kInstances];
+    float *crowd_matrices[kInstances], *crowd_values[kInstances];
+    skinffd_output outputs[kInstances];
+    skinffd_crowd* crowd = NULL;
+    int k;
+    for (k = 0; k < kInstances; ++k) {
+      skinffd_output one;
+      rigs[k] = rig;
+      scaled[k] = floats(3 * (size_t)J);
+      q[k] = floats(4 * (size_t)J);
+      single[k] = floats(3 * (size_t)V);
+      crowd_out[k] = floats(3 * (size_t)V);
+      crowd_matrices[k] = floats(12 * (size_t)J);
+      crowd_values[k] = floats(D);
+      for (i = 0; i < 3 * (size_t)J; ++i) scaled[k][i] = scale[k] * euler[i];
+      quaternions_from_euler(rest_rotations, scaled[k], J, q[k]);
+      one = Output(single[k], NULL, V);
+      expect(skinffd_evaluate_euler(evaluator, scaled[k], 3 * (size_t)J, NULL, 0, &one) == SKINFFD_OK,
+             "an instance's pose alone");
+      memcpy(crowd_matrices[k], skinffd_evaluator_skin_matrices(evaluator), 12 * (size_t)J * sizeof(float));
+      expect(skinffd_compute_driver_values(rig, q[k], 4 * (size_t)J, crowd_values[k], D) == SKINFFD_OK,
+             "an instance's driver values");
+      poses[k] = scaled[k];
+      pose_floats[k] = 3 * (size_t)J;
+      quaternions[k] = q[k];
+      quaternion_floats[k] = 4 * (size_t)J;
+      matrices[k] = crowd_matrices[k];
+      matrix_floats[k] = 12 * (size_t)J;
+      driver_values[k] = crowd_values[k];
+      value_counts[k] = D;
+      outputs[k] = Output(crowd_out[k], NULL, V);
+    }
+    expect(skinffd_crowd_create(rigs, kInstances, 2, &crowd) == SKINFFD_OK, "crowd_create");
+    expect(skinffd_crowd_instance_count(crowd) == kInstances, "crowd_instance_count");
+    skinffd_rig_free(rig); /* the crowd (and the evaluator) keep its data */
+    rig = NULL;
+    expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
+           "crowd_evaluate_euler");
+    for (k = 0; k < kInstances; ++k)
+      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) == 0, "crowd instance = its evaluator (Euler)");
+    for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0, 3 * (size_t)V * sizeof(float));
+    expect(skinffd_crowd_evaluate_quaternion(crowd, quaternions, quaternion_floats, NULL, NULL, outputs) ==
+               SKINFFD_OK,
+           "crowd_evaluate_quaternion");
+    for (k = 0; k < kInstances; ++k)
+      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) <= tolerance,
+             "crowd quaternion instance = its Euler pose");
+    for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0, 3 * (size_t)V * sizeof(float));
+    expect(skinffd_crowd_evaluate_skinned(crowd, matrices, matrix_floats, driver_values, value_counts, outputs) ==
+               SKINFFD_OK,
+           "crowd_evaluate_skinned");
+    for (k = 0; k < kInstances; ++k)
+      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) <= tolerance,
+             "crowd skinned instance = its Euler pose");
+    /* A refused instance: named, and no instance written. */
+    for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0xff, 3 * (size_t)V * sizeof(float));
+    pose_floats[1] = 3;
+    expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) ==
+                   SKINFFD_ERROR_INVALID_ARGUMENT &&
+               strstr(skinffd_last_error(), "instance 1") != NULL,
+           "a bad instance is refused by its index");
+    for (k = 0; k < kInstances; ++k) {
+      const unsigned char* bytes = (const unsigned char*)crowd_out[k];
+      for (i = 0; i < 3 * (size_t)V * sizeof(float); ++i)
+        if (bytes[i] != 0xff) {
+          expect(0, "a refused crowd frame writes no instance");
+          break;
+        }
+    }
+    skinffd_crowd_free(crowd);
+    for (k = 0; k < kInstances; ++k) {
+      free(scaled[k]);
+      free(q[k]);
+      free(single[k]);
+      free(crowd_out[k]);
+      free(crowd_matrices[k]);
+      free(crowd_values[k]);
+    }
+  }
 
   skinffd_rig_free(rig);
   skinffd_evaluator_free(evaluator);

@@ -232,6 +232,48 @@ SKINFFD_API skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator
 SKINFFD_API skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float* rotations, size_t rotation_floats,
                                              float* values, size_t value_count);
 
+/* A crowd: many character instances of one or more rigs, evaluated per
+ * frame as one job (runtime/crowd.h): one OpenMP region, per instance its
+ * forward kinematics, then the vertices of all instances in chunks spread
+ * over the threads, so small and large instances balance. Each instance's
+ * result is bit for bit what its own evaluator gives. The crowd shares its
+ * rigs' data (they may be freed first). `max_threads` as for an evaluator
+ * (0: OpenMP's default; an engine's job thread passes 1 or its own count).
+ * Added in 0.3.0. */
+typedef struct skinffd_crowd skinffd_crowd;
+
+/* One instance per entry of `rigs` (a rig may appear any number of times).
+ * Cost: one evaluator's workspace per instance. */
+SKINFFD_API skinffd_status skinffd_crowd_create(const skinffd_rig* const* rigs, uint32_t instance_count,
+                                                int max_threads, skinffd_crowd** out_crowd);
+SKINFFD_API void skinffd_crowd_free(skinffd_crowd* crowd); /* null is allowed */
+SKINFFD_API uint32_t skinffd_crowd_instance_count(const skinffd_crowd* crowd);
+
+/* Every instance's pose and output, arrays of `instance_count` entries in
+ * instance order: instance i's pose is rotations[i] (rotation_floats[i]
+ * floats: Euler angles or quaternions as skinffd_evaluate_euler and
+ * skinffd_evaluate_quaternion take them) with translations[i]
+ * (translation_floats[i]; `translations` and `translation_floats` may be
+ * NULL for none at all), written to outputs[i]. If any instance is refused,
+ * the error names it and no instance is written. No allocation per frame. */
+SKINFFD_API skinffd_status skinffd_crowd_evaluate_euler(skinffd_crowd* crowd, const float* const* euler_rad,
+                                                        const size_t* euler_floats, const float* const* translations,
+                                                        const size_t* translation_floats,
+                                                        const skinffd_output* outputs);
+SKINFFD_API skinffd_status skinffd_crowd_evaluate_quaternion(skinffd_crowd* crowd, const float* const* rotations,
+                                                             const size_t* rotation_floats,
+                                                             const float* const* translations,
+                                                             const size_t* translation_floats,
+                                                             const skinffd_output* outputs);
+/* Instance i's skin matrices and driver values as skinffd_evaluate_skinned
+ * takes them (`driver_values` and `driver_value_counts` may be NULL when no
+ * rig has drivers). */
+SKINFFD_API skinffd_status skinffd_crowd_evaluate_skinned(skinffd_crowd* crowd, const float* const* skin_matrices,
+                                                          const size_t* skin_matrix_floats,
+                                                          const float* const* driver_values,
+                                                          const size_t* driver_value_counts,
+                                                          const skinffd_output* outputs);
+
 #ifdef __cplusplus
 } /* extern "C" */
 #endif
