@@ -102,6 +102,14 @@ add_test(NAME CApi.PoseTheTwistArmFromC COMMAND bash -c
      python3 '${CMAKE_CURRENT_SOURCE_DIR}/consumer/compare_obj.py' '${SKINFFD_C_API_WORK}/eval/'$n.obj \
        '${SKINFFD_C_API_WORK}/c_'$n.obj 1e-6 || exit 1; done")
 set_tests_properties(CApi.PoseTheTwistArmFromC PROPERTIES FIXTURES_REQUIRED c_api_rig)
+# The shared library exports the header's functions and nothing else: every
+# SKINFFD_API declaration, by name, and no other defined dynamic symbol.
+add_test(NAME CApi.ExportsTheHeadersFunctionsOnly COMMAND bash -c
+  "set -o pipefail; \
+   declared=$(sed -n 's/^SKINFFD_API[^(]*[ *]\\(skinffd_[a-z0-9_]*\\)(.*/\\1/p' \
+     '${PROJECT_SOURCE_DIR}/bindings/c/include/skinffd/skinffd.h' | sort) && \
+   exported=$(nm -D --defined-only '$<TARGET_FILE:skinffd_c>' | awk '{print $3}' | sort) && \
+   [ -n \"$declared\" ] && diff <(echo \"$declared\") <(echo \"$exported\")")
 # The pose entries against each other and the header's conventions, on a rig
 # whose rest rotations are not the identity: Cesium Man's sculpted walk
 # (tests/data/make_cesium_walk.sh's steps) with one lattice of correctives.

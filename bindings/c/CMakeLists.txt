@@ -23,6 +23,9 @@ set_target_properties(skinffd_c PROPERTIES
   OUTPUT_NAME skinffd EXPORT_NAME c
   VERSION ${PROJECT_VERSION} SOVERSION ${SKINFFD_C_SOVERSION}
   CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
-# Nothing of the static libraries' C++ symbols leaks out of the .so.
-target_link_options(skinffd_c PRIVATE -Wl,--exclude-libs,ALL)
+# Nothing of the static libraries' C++ symbols leaks out of the .so, nor
+# libstdc++'s template typeinfo (the version script keeps skinffd_* only).
+target_link_options(skinffd_c PRIVATE -Wl,--exclude-libs,ALL
+  -Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/skinffd_c.map)
+set_target_properties(skinffd_c PROPERTIES LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skinffd_c.map)
 install(FILES include/skinffd/skinffd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd COMPONENT runtime)

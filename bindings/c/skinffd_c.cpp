@@ -101,7 +101,10 @@ const T* DataOrNull(std::span<const T> span) {
 }
 
 // Null pointers with a non-zero count, and the output struct itself.
+// `out` is set from scratch: the crowd keeps its outputs between frames, and
+// a field left from the last frame would be written to.
 bool ValidOutput(const skinffd_output* output, skinffd::runtime::MeshOutput* out, std::string* why) {
+  *out = skinffd::runtime::MeshOutput{};
   if (output == nullptr) return *why = "output is null", false;
   if (output->positions == nullptr) return *why = "output positions are null", false;
   if (output->normals == nullptr && output->normal_floats != 0) return *why = "output normals are null", false;
@@ -313,6 +316,13 @@ const float* skinffd_rig_rest_rotations(const skinffd_rig* rig) {
 }
 const float* skinffd_rig_rest_translations(const skinffd_rig* rig) {
   return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_translations) : nullptr;
+}
+const float* skinffd_rig_rest_scales(const skinffd_rig* rig) {
+  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_scales) : nullptr;
+}
+const float* skinffd_rig_parent_offsets(const skinffd_rig* rig) {
+  if (rig == nullptr || rig->data->file.rig().skeleton.parent_offsets.empty()) return nullptr;
+  return &rig->data->file.rig().skeleton.parent_offsets.data()->m[0][0];
 }
 const float* skinffd_rig_inverse_bind(const skinffd_rig* rig) {
   if (rig == nullptr || rig->data->file.rig().skeleton.inverse_bind.empty()) return nullptr;

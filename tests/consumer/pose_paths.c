@@ -7,7 +7,9 @@
  *     skinffd_evaluate_euler at zero;
  *  3. Euler angles give what quaternions built here by hand from them give,
  *     q_rest * q_z * q_y * q_x (the header's R_rest * Rz * Ry * Rx);
- *  4. skinffd_evaluate_skinned with skinffd_evaluator_skin_matrices and
+ *  4. the evaluator's skin matrices are forward kinematics done here by
+ *     hand from the rest data (G_parent * offset * T * R * S, times the
+ *     inverse bind matrix); skinffd_evaluate_skinned with them and
  *     skinffd_compute_driver_values of the same rotations gives the
  *     quaternion path's mesh, and without the driver values a different one;
  *  5. the rest data's getters;
@@ -16,8 +18,11 @@
  *     exceeds, are refused with a message;
  *  8. a crowd of three instances of the rig gives each instance, bit for
  *     bit, what an evaluator gives its pose (Euler, quaternion and skinned
- *     entries), keeps working after the rig handle is freed, and refuses a
- *     bad instance by its index without writing any instance.
+ *     entries), writes no output a frame dropped (normals given one frame,
+ *     not the next), keeps working after the rig handle is freed, and
+ *     refuses a bad instance by its index without writing any instance.
+ * Outputs are filled with NaN before each evaluation, so one never written
+ * fails its comparison.
  * Positions compare within 1e-5 of the rest mesh's bounding-box diagonal
  * (float evaluation of two different paths; a wrong convention shows at
  * 1e-2 or more). */
@@ -59,14 +64,68 @@ static skinffd_output Output(float* positions, float* normals, uint32_t vertices
   return output;
 }
 
+/* The largest |a - b|; infinite if either holds a NaN (an output never
+ * written: the arrays are filled with NaN before each evaluation). */
 static double max_difference(const float* a, const float* b, size_t n) {
   double worst = 0;
   size_t i;
   for (i = 0; i < n; ++i) {
     const double d = fabs((double)a[i] - (double)b[i]);
-    if (!(d <= worst)) worst = d; /* NaN counts as worst */
+    if (d != d) return INFINITY;
+    if (d > worst) worst = d;
   }
   return worst;
+}
+
+static void fill_nan(float* a, size_t n) { memset(a, 0xff, n * sizeof(float)); }
+
+/* out = a * b for row-major 3x4 affines (double). */
+static void affine_multiply(const double* a, const double* b, double* out) {
+  double r[12];
+  int i, k;
+  for (i = 0; i < 3; ++i)
+    for (k = 0; k < 4; ++k)
+      r[4 * i + k] = a[4 * i] * b[k] + a[4 * i + 1] * b[4 + k] + a[4 * i + 2] * b[8 + k] + (k == 3 ? a[4 * i + 3] : 0);
+  memcpy(out, r, sizeof r);
+}
+
+/* Skin matrices by hand from the rig's rest data and local rotations (the
+ * header's G_j = G_parent * offset_j * T(t_j) * R(q_j) * S(s_j), skin_j =
+ * G_j * inverse_bind_j), in double. */
+static void hand_skin_matrices(const skinffd_rig* rig, const float* rotations, uint32_t joints, double* skin) {
+  const float* t = skinffd_rig_rest_translations(rig);
+  const float* s = skinffd_rig_rest_scales(rig);
+  const float* offsets = skinffd_rig_parent_offsets(rig);
+  const float* inverse_bind = skinffd_rig_inverse_bind(rig);
+  double* global = malloc(12 * (size_t)joints * sizeof(double));
+  uint32_t j;
+  int i, k;
+  if (global == NULL) exit(1);
+  for (j = 0; j < joints; ++j) {
+    const double* q;
+    double qq[4], local[12], offset[12], frame[12], bind[12], n;
+    const int32_t parent = skinffd_rig_joint_parent(rig, j);
+    for (i = 0; i < 4; ++i) qq[i] = rotations[4 * j + i];
+    n = sqrt(qq[0] * qq[0] + qq[1] * qq[1] + qq[2] * qq[2] + qq[3] * qq[3]);
+    for (i = 0; i < 4; ++i) qq[i] /= n;
+    q = qq;
+    {
+      const double x = q[0], y = q[1], z = q[2], w = q[3];
+      const double r[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                           2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                           2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)};
+      for (i = 0; i < 3; ++i) {
+        for (k = 0; k < 3; ++k) local[4 * i + k] = r[3 * i + k] * s[3 * j + k];
+        local[4 * i + 3] = t[3 * j + i];
+      }
+    }
+    for (i = 0; i < 12; ++i) offset[i] = offsets[12 * j + i], bind[i] = inverse_bind[12 * j + i];
+    if (parent < 0) memcpy(frame, offset, sizeof frame);
+    else affine_multiply(&global[12 * (size_t)parent], offset, frame);
+    affine_multiply(frame, local, &global[12 * (size_t)j]);
+    affine_multiply(&global[12 * (size_t)j], bind, &skin[12 * (size_t)j]);
+  }
+  free(global);
 }
 
 /* Hamilton product a * b of quaternions x, y, z, w. */
@@ -179,6 +238,8 @@ int main(int argc, char** argv) {
   /* 2. The rest rotations as quaternions are Euler zero. */
   {
     skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
+    fill_nan(expected, 3 * (size_t)V), fill_nan(got, 3 * (size_t)V);
+    fill_nan(normals, 3 * (size_t)V), fill_nan(got_normals, 3 * (size_t)V);
     expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler at zero");
     expect(skinffd_evaluate_quaternion(evaluator, rest_rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
            "quaternion at rest");
@@ -195,6 +256,8 @@ int main(int argc, char** argv) {
   quaternions_from_euler(rest_rotations, euler, J, rotations);
   {
     skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
+    fill_nan(expected, 3 * (size_t)V), fill_nan(got, 3 * (size_t)V);
+    fill_nan(normals, 3 * (size_t)V), fill_nan(got_normals, 3 * (size_t)V);
     expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler pose");
     expect(skinffd_evaluate_quaternion(evaluator, rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
            "quaternion pose");
@@ -204,15 +267,34 @@ int main(int argc, char** argv) {
            "Euler angles = q_rest * q_z * q_y * q_x (normals)");
   }
 
-  /* 4. The engine's path: the quaternion pose's skin matrices (the last
-   * evaluation was it) and its driver values give its mesh. */
+  /* 4a. The quaternion pose's skin matrices (the last evaluation was it)
+   * against forward kinematics by hand from the rest data. */
+  {
+    const float* matrices = skinffd_evaluator_skin_matrices(evaluator);
+    double* hand = malloc(12 * (size_t)J * sizeof(double));
+    double worst = 0, scale = 1 > diagonal ? 1 : diagonal;
+    if (hand == NULL) exit(1);
+    expect(skinffd_rig_rest_scales(rig) != NULL && skinffd_rig_parent_offsets(rig) != NULL,
+           "rest scales and parent offsets");
+    hand_skin_matrices(rig, rotations, J, hand);
+    for (i = 0; matrices != NULL && i < 12 * (size_t)J; ++i) {
+      const double d = fabs(hand[i] - matrices[i]);
+      if (!(d <= worst)) worst = d;
+    }
+    expect(matrices != NULL && worst <= 1e-5 * scale,
+           "skin matrices = G_parent * offset * T * R * S * inverse_bind, by hand from the rest data");
+    free(hand);
+  }
+
+  /* 4b. The engine's path: the quaternion pose's skin matrices and its
+   * driver values give its mesh. */
   {
     skinffd_output b = Output(got, got_normals, V);
     const float* matrices = skinffd_evaluator_skin_matrices(evaluator);
     expect(matrices != NULL, "skin matrices after an evaluation");
     if (matrices != NULL) memcpy(skin, matrices, 12 * (size_t)J * sizeof(float));
     expect(skinffd_compute_driver_values(rig, rotations, 4 * (size_t)J, values, D) == SKINFFD_OK, "driver values");
-    memset(got, 0, 3 * (size_t)V * sizeof(float));
+    fill_nan(got, 3 * (size_t)V);
     expect(skinffd_evaluate_skinned(evaluator, skin, 12 * (size_t)J, values, D, &b) == SKINFFD_OK, "skinned pose");
     expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance, "skinned path = quaternion path (positions)");
     /* Without the driver values the correctives are gone: they mattered. */
@@ -228,7 +310,7 @@ int main(int argc, char** argv) {
     skinffd_output b = Output(got, got_normals, V);
     skinffd_rig_free(rig);
     rig = NULL;
-    memset(got, 0, 3 * (size_t)V * sizeof(float));
+    fill_nan(got, 3 * (size_t)V);
     expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
            "evaluate after skinffd_rig_free");
     expect(max_difference(expected, got, 3 * (size_t)V) == 0, "the same result after skinffd_rig_free");
@@ -294,20 +376,42 @@ int main(int argc, char** argv) {
     }
     expect(skinffd_crowd_create(rigs, kInstances, 2, &crowd) == SKINFFD_OK, "crowd_create");
     expect(skinffd_crowd_instance_count(crowd) == kInstances, "crowd_instance_count");
+    /* A frame with instance 0's normals, then frames without: each frame's
+     * outputs are its own (the normals' buffer, kept here, stays as the
+     * first frame left it). */
+    {
+      float* crowd_normals = floats(3 * (size_t)V);
+      float* before = floats(3 * (size_t)V);
+      outputs[0].normals = crowd_normals;
+      outputs[0].normal_floats = 3 * (size_t)V;
+      outputs[0].normal_stride = 3;
+      expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
+             "crowd frame with normals");
+      memcpy(before, crowd_normals, 3 * (size_t)V * sizeof(float));
+      outputs[0] = Output(crowd_out[0], NULL, V);
+      poses[0] = scaled[1]; /* another pose: the normals would change if written */
+      expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
+             "crowd frame without normals");
+      expect(memcmp(before, crowd_normals, 3 * (size_t)V * sizeof(float)) == 0,
+             "a frame's outputs are its own: the last frame's normals are not written");
+      poses[0] = scaled[0];
+      free(crowd_normals);
+      free(before);
+    }
     skinffd_rig_free(rig); /* the crowd (and the evaluator) keep its data */
     rig = NULL;
     expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
            "crowd_evaluate_euler");
     for (k = 0; k < kInstances; ++k)
       expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) == 0, "crowd instance = its evaluator (Euler)");
-    for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0, 3 * (size_t)V * sizeof(float));
+    for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_quaternion(crowd, quaternions, quaternion_floats, NULL, NULL, outputs) ==
                SKINFFD_OK,
            "crowd_evaluate_quaternion");
     for (k = 0; k < kInstances; ++k)
       expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) <= tolerance,
              "crowd quaternion instance = its Euler pose");
-    for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0, 3 * (size_t)V * sizeof(float));
+    for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_skinned(crowd, matrices, matrix_floats, driver_values, value_counts, outputs) ==
                SKINFFD_OK,
            "crowd_evaluate_skinned");

@@ -18,11 +18,14 @@
  * sets its handle to NULL.
  *
  * Conventions: lengths in the rig file's units (the glTF's: metres for
- * glTF 2.0), angles in radians, right-handed. Rest data, outputs and skin
- * matrices are in the rig's model space, the space of its rest mesh (the
- * space the skeleton's root joints are given in). Matrices are row-major
- * 3x4, 12 floats, the translation at indices 3, 7 and 11 (an engine with
- * column-major 4x4 matrices transposes them).
+ * glTF 2.0), angles in radians, right-handed. The rest mesh (positions,
+ * normals, tangents) is in bind space, where the inverse bind matrices map
+ * from; the outputs are in the skeleton's model space, the space its root
+ * joints' parent offsets are given in (the glTF scene's). The two differ
+ * when the mesh was bound under a transform: Cesium Man's rest mesh is
+ * Z-up, its output Y-up. Matrices are row-major 3x4, 12 floats, the
+ * translation at indices 3, 7 and 11 (an engine with column-major 4x4
+ * matrices transposes them).
  */
 #ifndef SKINFFD_H_
 #define SKINFFD_H_
@@ -127,10 +130,15 @@ SKINFFD_API uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t d
  *    handedness) per vertex.
  *  rest local rotations: 4 floats per joint, unit quaternions x, y, z, w
  *    (relative to the parent): skinffd_evaluate_quaternion at these is
- *    skinffd_evaluate_euler at zero; rest local translations: 3 per joint.
- *  inverse bind matrices: 12 floats per joint (row-major 3x4, model space
- *    to joint space at bind): a skin matrix is the joint's model-space
- *    matrix times this.
+ *    skinffd_evaluate_euler at zero; rest local translations and scales: 3
+ *    per joint; parent offsets: 12 floats per joint (row-major 3x4), the
+ *    fixed transform between the parent's frame (model space for a root)
+ *    and the joint's local TRS. Forward kinematics is
+ *      G_j = G_parent(j) * offset_j * T(t_j) * R(q_j) * S(s_j)
+ *    (G_parent = identity for a root), and joint j's skin matrix is
+ *    G_j * inverse_bind_j.
+ *  inverse bind matrices: 12 floats per joint (row-major 3x4, bind space
+ *    to the joint's frame at bind).
  *  triangles: 3 vertex indices each, skinffd_rig_triangle_count of them
  *    (0 and NULL when the file holds none). */
 SKINFFD_API const float* skinffd_rig_rest_positions(const skinffd_rig* rig);
@@ -138,6 +146,8 @@ SKINFFD_API const float* skinffd_rig_rest_normals(const skinffd_rig* rig);
 SKINFFD_API const float* skinffd_rig_rest_tangents(const skinffd_rig* rig);
 SKINFFD_API const float* skinffd_rig_rest_rotations(const skinffd_rig* rig);
 SKINFFD_API const float* skinffd_rig_rest_translations(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_rest_scales(const skinffd_rig* rig);
+SKINFFD_API const float* skinffd_rig_parent_offsets(const skinffd_rig* rig);
 SKINFFD_API const float* skinffd_rig_inverse_bind(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_triangle_count(const skinffd_rig* rig);
 SKINFFD_API const uint32_t* skinffd_rig_triangles(const skinffd_rig* rig);
@@ -237,7 +247,9 @@ SKINFFD_API skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig,
  * forward kinematics, then the vertices of all instances in chunks spread
  * over the threads, so small and large instances balance. Each instance's
  * result is bit for bit what its own evaluator gives. The crowd shares its
- * rigs' data (they may be freed first). `max_threads` as for an evaluator
+ * rigs' data (they may be freed first); it is used by one thread at a time,
+ * and each evaluation takes its outputs afresh (a layout may change between
+ * frames). `max_threads` as for an evaluator
  * (0: OpenMP's default; an engine's job thread passes 1 or its own count).
  * Added in 0.3.0. */
 typedef struct skinffd_crowd skinffd_crowd;
