@@ -32,10 +32,12 @@ add_executable(runtime_tests
 target_link_libraries(runtime_tests PRIVATE skinffd::deformer Eigen3::Eigen GTest::gtest_main)
 gtest_discover_tests(runtime_tests DISCOVERY_TIMEOUT 60)
 
-# The C API from a C program (tests/consumer/pose_rig.c, compiled as C99),
-# in the tree so the sanitizer build checks it too: it poses a twist-arm rig
-# the fixture fits, and must give `skinffd eval`'s mesh (the tests CApi.*
-# below; on aarch64, .ci/portability runs it on a rig the host fitted).
+# The C API from C programs (compiled as C99), in the tree so the sanitizer
+# build checks them too: tests/consumer/pose_rig.c poses a twist-arm rig the
+# fixture fits and must give `skinffd eval`'s mesh; tests/consumer/
+# pose_paths.c checks the pose entries, the rest data and the crowd against
+# each other and against hand computations on Cesium Man (the tests CApi.*
+# below; on aarch64, .ci/portability runs both on rigs the host fitted).
 enable_language(C)
 add_executable(c_api_test consumer/pose_rig.c)
 set_target_properties(c_api_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
@@ -88,7 +90,7 @@ target_link_libraries(skinffd_sculpt_walk PRIVATE skinffd::formats skinffd::runt
 target_compile_definitions(gltf_io_tests PRIVATE SKINFFD_SCULPT_WALK="$<TARGET_FILE:skinffd_sculpt_walk>")
 add_dependencies(gltf_io_tests skinffd_sculpt_walk)
 
-# The C API's tests (c_api_test above).
+# The C API's tests (c_api_test and c_api_paths_test above).
 add_test(NAME CApi.FitAndEvalTheTwistArm COMMAND bash -c
   "rm -rf '${SKINFFD_C_API_WORK}' && mkdir -p '${SKINFFD_C_API_WORK}' && \
    '$<TARGET_FILE:skinffd>' fit '${SKINFFD_SHARED_DATA}/twist-arm/examples.json' -o '${SKINFFD_C_API_WORK}/arm.rig' \
@@ -113,12 +115,14 @@ add_test(NAME CApi.ExportsTheHeadersFunctionsOnly COMMAND bash -c
 # The pose entries against each other and the header's conventions, on a rig
 # whose rest rotations are not the identity: Cesium Man's sculpted walk
 # (tests/data/make_cesium_walk.sh's steps) with one lattice of correctives.
+# The set-up's output goes to a log, shown if a step fails.
 add_test(NAME CApi.PosePathsAgreeOnCesiumMan COMMAND bash -c
   "w='${CMAKE_CURRENT_BINARY_DIR}/c_api_paths' && rm -rf \"$w\" && mkdir -p \"$w\" && \
-   '$<TARGET_FILE:skinffd>' examples --from-gltf '${SKINFFD_SHARED_DATA}/khronos/cesium_man.gltf' --frames 16 \
-     --holdout 8 -o \"$w/walk\" >/dev/null 2>&1 && '$<TARGET_FILE:skinffd_sculpt_walk>' \"$w/walk\" >/dev/null && \
-   '$<TARGET_FILE:skinffd>' fit \"$w/walk/examples.json\" -o \"$w/walk.rig\" --ffd-layout one --lattice 1x1x1 \
-     --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0 >/dev/null 2>&1 && \
+   step() { \"$@\" >>\"$w/log\" 2>&1 || { cat \"$w/log\"; exit 1; }; } && \
+   step '$<TARGET_FILE:skinffd>' examples --from-gltf '${SKINFFD_SHARED_DATA}/khronos/cesium_man.gltf' --frames 16 \
+     --holdout 8 -o \"$w/walk\" && step '$<TARGET_FILE:skinffd_sculpt_walk>' \"$w/walk\" && \
+   step '$<TARGET_FILE:skinffd>' fit \"$w/walk/examples.json\" -o \"$w/walk.rig\" --ffd-layout one --lattice 1x1x1 \
+     --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0 && \
    '$<TARGET_FILE:c_api_paths_test>' \"$w/walk.rig\"")
 
 # The runtime benchmark's FittedRig rows on the twist-arm rig above

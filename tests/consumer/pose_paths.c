@@ -26,6 +26,7 @@
  * Positions compare within 1e-5 of the rest mesh's bounding-box diagonal
  * (float evaluation of two different paths; a wrong convention shows at
  * 1e-2 or more). */
+#include <inttypes.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -192,7 +193,8 @@ int main(int argc, char** argv) {
   /* 5. Rest data: present, finite, in range; absent data is NULL. */
   rest_positions = skinffd_rig_rest_positions(rig);
   expect(rest_positions != NULL && skinffd_rig_rest_normals(rig) != NULL, "rest positions and normals");
-  expect(skinffd_rig_rest_tangents(rig) == NULL, "no rest tangents (the rig has none)");
+  expect((skinffd_rig_rest_tangents(rig) != NULL) == (skinffd_rig_has_tangents(rig) == 1),
+         "rest tangents exactly when the rig has tangents");
   expect(skinffd_rig_rest_rotations(rig) != NULL && skinffd_rig_rest_translations(rig) != NULL &&
              skinffd_rig_inverse_bind(rig) != NULL,
          "rest rotations, translations and inverse bind matrices");
@@ -344,6 +346,7 @@ int main(int argc, char** argv) {
         value_counts[kInstances];
     float *scaled[kInstances], *q[kInstances], *single[kInstances], *crowd_out[kInstances];
     float *crowd_matrices[kInstances], *crowd_values[kInstances];
+    float *single_quaternion[kInstances], *single_skinned[kInstances], *single_normals;
     skinffd_output outputs[kInstances];
     skinffd_crowd* crowd = NULL;
     int k;
@@ -358,12 +361,23 @@ int main(int argc, char** argv) {
       crowd_values[k] = floats(D);
       for (i = 0; i < 3 * (size_t)J; ++i) scaled[k][i] = scale[k] * euler[i];
       quaternions_from_euler(rest_rotations, scaled[k], J, q[k]);
+      single_quaternion[k] = floats(3 * (size_t)V);
+      single_skinned[k] = floats(3 * (size_t)V);
       one = Output(single[k], NULL, V);
       expect(skinffd_evaluate_euler(evaluator, scaled[k], 3 * (size_t)J, NULL, 0, &one) == SKINFFD_OK,
              "an instance's pose alone");
       memcpy(crowd_matrices[k], skinffd_evaluator_skin_matrices(evaluator), 12 * (size_t)J * sizeof(float));
       expect(skinffd_compute_driver_values(rig, q[k], 4 * (size_t)J, crowd_values[k], D) == SKINFFD_OK,
              "an instance's driver values");
+      /* Its quaternion and skinned poses alone, what the crowd's must give
+       * bit for bit. */
+      one = Output(single_quaternion[k], NULL, V);
+      expect(skinffd_evaluate_quaternion(evaluator, q[k], 4 * (size_t)J, NULL, 0, &one) == SKINFFD_OK,
+             "an instance's quaternion pose alone");
+      one = Output(single_skinned[k], NULL, V);
+      expect(skinffd_evaluate_skinned(evaluator, crowd_matrices[k], 12 * (size_t)J, crowd_values[k], D, &one) ==
+                 SKINFFD_OK,
+             "an instance's skinned pose alone");
       poses[k] = scaled[k];
       pose_floats[k] = 3 * (size_t)J;
       quaternions[k] = q[k];
@@ -382,11 +396,20 @@ int main(int argc, char** argv) {
     {
       float* crowd_normals = floats(3 * (size_t)V);
       float* before = floats(3 * (size_t)V);
+      skinffd_output one;
+      single_normals = floats(3 * (size_t)V);
+      one = Output(single[0], single_normals, V);
+      expect(skinffd_evaluate_euler(evaluator, scaled[0], 3 * (size_t)J, NULL, 0, &one) == SKINFFD_OK,
+             "instance 0's normals alone");
       outputs[0].normals = crowd_normals;
       outputs[0].normal_floats = 3 * (size_t)V;
       outputs[0].normal_stride = 3;
+      fill_nan(crowd_normals, 3 * (size_t)V);
+      for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
       expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
              "crowd frame with normals");
+      expect(max_difference(single_normals, crowd_normals, 3 * (size_t)V) == 0,
+             "the crowd writes the normals it is given (instance 0's evaluator's bits)");
       memcpy(before, crowd_normals, 3 * (size_t)V * sizeof(float));
       outputs[0] = Output(crowd_out[0], NULL, V);
       poses[0] = scaled[1]; /* another pose: the normals would change if written */
@@ -397,9 +420,11 @@ int main(int argc, char** argv) {
       poses[0] = scaled[0];
       free(crowd_normals);
       free(before);
+      free(single_normals);
     }
     skinffd_rig_free(rig); /* the crowd (and the evaluator) keep its data */
     rig = NULL;
+    for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
            "crowd_evaluate_euler");
     for (k = 0; k < kInstances; ++k)
@@ -409,15 +434,15 @@ int main(int argc, char** argv) {
                SKINFFD_OK,
            "crowd_evaluate_quaternion");
     for (k = 0; k < kInstances; ++k)
-      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) <= tolerance,
-             "crowd quaternion instance = its Euler pose");
+      expect(max_difference(single_quaternion[k], crowd_out[k], 3 * (size_t)V) == 0,
+             "crowd instance = its evaluator (quaternions)");
     for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_skinned(crowd, matrices, matrix_floats, driver_values, value_counts, outputs) ==
                SKINFFD_OK,
            "crowd_evaluate_skinned");
     for (k = 0; k < kInstances; ++k)
-      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) <= tolerance,
-             "crowd skinned instance = its Euler pose");
+      expect(max_difference(single_skinned[k], crowd_out[k], 3 * (size_t)V) == 0,
+             "crowd instance = its evaluator (skinned)");
     /* A refused instance: named, and no instance written. */
     for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0xff, 3 * (size_t)V * sizeof(float));
     pose_floats[1] = 3;
@@ -441,6 +466,8 @@ int main(int argc, char** argv) {
       free(crowd_out[k]);
       free(crowd_matrices[k]);
       free(crowd_values[k]);
+      free(single_quaternion[k]);
+      free(single_skinned[k]);
     }
   }
 
@@ -456,6 +483,7 @@ int main(int argc, char** argv) {
   free(normals);
   free(got_normals);
   if (failures > 0) return 1;
-  printf("pose_paths_c: %u vertices, %u joints, %u drivers: every check passed\n", V, J, D);
+  printf("pose_paths_c: %" PRIu32 " vertices, %" PRIu32 " joints, %" PRIu32 " drivers: every check passed\n", V, J,
+         D);
   return 0;
 }

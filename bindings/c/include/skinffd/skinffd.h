@@ -1,8 +1,8 @@
 /* SPDX-License-Identifier: MIT */
 /* skinffd.h: the runtime's C API, for engines written in C, C#, Rust or Lua.
  *
- * Load a rig file, create one evaluator per character instance, and evaluate
- * LBS + FFD each frame into caller-owned float arrays. Opaque handles, plain
+ * Load a rig file, create one evaluator per character instance (or one crowd
+ * for many), and evaluate LBS + FFD each frame into caller-owned arrays. Opaque handles, plain
  * arrays, error codes; no C++ exception crosses this boundary. The C++ API it
  * wraps is runtime/deformer.h (the job contract is the same: create once,
  * evaluate per frame with no allocation).
@@ -78,8 +78,9 @@ SKINFFD_API uint32_t skinffd_version(void);
 
 /* A loaded rig: the rig file's data and the pose-independent precomputation
  * (the Deformer). Cost O(file size + V x control points), once. Its
- * evaluators share its data: skinffd_rig_free may come before theirs (the
- * data goes with the last of them). */
+ * evaluators and crowds share its data: skinffd_rig_free may come before
+ * theirs (the data goes with the last of them). Since 0.3.0; before, the rig
+ * had to outlive them. */
 typedef struct skinffd_rig skinffd_rig;
 
 SKINFFD_API skinffd_status skinffd_rig_load(const char* path, skinffd_rig** out_rig);
@@ -90,13 +91,14 @@ SKINFFD_API void skinffd_rig_free(skinffd_rig* rig); /* null is allowed */
 /* How a rig is prepared at load; zero it (= {0}) for the defaults. */
 typedef struct skinffd_rig_options {
   /* 1: the corrective deltas stored as binary16 halves, half the FFD's
-   * bytes a frame (1.86x LBS alone instead of 2.52x for 60 local drivers on
-   * a 20k-vertex character, AVX-512; README), each delta within 2^-11 of
-   * its float, relative. 0: floats, the results the fitter and `skinffd
-   * eval` give. */
+   * bytes a frame (on a character with many local drivers about a quarter
+   * less time a frame with AVX-512; README, Character rows), each delta
+   * within 2^-11 of its float, relative. 0: floats, the results the fitter
+   * and `skinffd eval` give. */
   int half_deltas;
   /* Refuse a rig whose stored corrective deltas need more bytes than this
-   * (0: the default, 4 GiB): a memory budget for loading. Added in 0.3.0. */
+   * (0: the default, 4 GiB, or SIZE_MAX where size_t is 32 bits): a memory
+   * budget for loading. Added in 0.3.0. */
   size_t max_delta_bytes;
 } skinffd_rig_options;
 
@@ -157,7 +159,7 @@ SKINFFD_API const uint32_t* skinffd_rig_triangles(const skinffd_rig* rig);
  * inside an OpenMP region; small meshes run on the calling thread).
  * An engine calling from its own job threads passes 1: with 0, OpenMP keeps
  * a team of every core per calling thread. The evaluator keeps the rig's
- * data alive (skinffd_rig). */
+ * data alive (skinffd_rig; since 0.3.0). */
 typedef struct skinffd_evaluator skinffd_evaluator;
 
 SKINFFD_API skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator);
@@ -262,12 +264,13 @@ SKINFFD_API void skinffd_crowd_free(skinffd_crowd* crowd); /* null is allowed */
 SKINFFD_API uint32_t skinffd_crowd_instance_count(const skinffd_crowd* crowd);
 
 /* Every instance's pose and output, arrays of `instance_count` entries in
- * instance order: instance i's pose is rotations[i] (rotation_floats[i]
- * floats: Euler angles or quaternions as skinffd_evaluate_euler and
- * skinffd_evaluate_quaternion take them) with translations[i]
- * (translation_floats[i]; `translations` and `translation_floats` may be
- * NULL for none at all), written to outputs[i]. If any instance is refused,
- * the error names it and no instance is written. No allocation per frame. */
+ * instance order: instance i's pose is euler_rad[i] or rotations[i]
+ * (euler_floats[i] or rotation_floats[i] floats, as skinffd_evaluate_euler
+ * and skinffd_evaluate_quaternion take them) with translations[i]
+ * (translation_floats[i]; `translations` and `translation_floats` both NULL
+ * for none at all, one alone is refused), written to outputs[i]. If any
+ * instance is refused, the error names it and no instance is written. No
+ * allocation per frame. */
 SKINFFD_API skinffd_status skinffd_crowd_evaluate_euler(skinffd_crowd* crowd, const float* const* euler_rad,
                                                         const size_t* euler_floats, const float* const* translations,
                                                         const size_t* translation_floats,
@@ -278,8 +281,8 @@ SKINFFD_API skinffd_status skinffd_crowd_evaluate_quaternion(skinffd_crowd* crow
                                                              const size_t* translation_floats,
                                                              const skinffd_output* outputs);
 /* Instance i's skin matrices and driver values as skinffd_evaluate_skinned
- * takes them (`driver_values` and `driver_value_counts` may be NULL when no
- * rig has drivers). */
+ * takes them (`driver_values` and `driver_value_counts` both NULL when no
+ * rig has drivers; one alone is refused). */
 SKINFFD_API skinffd_status skinffd_crowd_evaluate_skinned(skinffd_crowd* crowd, const float* const* skin_matrices,
                                                           const size_t* skin_matrix_floats,
                                                           const float* const* driver_values,
