@@ -80,6 +80,13 @@ static double max_difference(const float* a, const float* b, size_t n) {
 
 static void fill_nan(float* a, size_t n) { memset(a, 0xff, n * sizeof(float)); }
 
+/* Each of `count` instances' outputs (n floats) is its own evaluator's, bit
+ * for bit. */
+static void expect_instances(float* const* single, float* const* crowd, int count, size_t n, const char* what) {
+  int k;
+  for (k = 0; k < count; ++k) expect(max_difference(single[k], crowd[k], n) == 0, what);
+}
+
 /* out = a * b for row-major 3x4 affines (double). */
 static void affine_multiply(const double* a, const double* b, double* out) {
   double r[12];
@@ -164,6 +171,26 @@ static void quaternions_from_euler(const float* rest, const float* euler, uint32
   }
 }
 
+/* The Euler pose and the quaternion pose give one mesh: positions within
+ * `tolerance`, normals within `normal_tolerance`. The Euler pose's output
+ * stays in `positions` and `normals` (the quaternion pose's in the others). */
+static void expect_euler_is_quaternion(skinffd_evaluator* evaluator, const float* euler, const float* rotations,
+                                       uint32_t joints, uint32_t vertices, float* positions, float* normals,
+                                       float* q_positions, float* q_normals, double tolerance,
+                                       double normal_tolerance, const char* what) {
+  const size_t n = 3 * (size_t)vertices;
+  skinffd_output a = Output(positions, normals, vertices), b = Output(q_positions, q_normals, vertices);
+  char message[160];
+  fill_nan(positions, n), fill_nan(q_positions, n), fill_nan(normals, n), fill_nan(q_normals, n);
+  expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)joints, NULL, 0, &a) == SKINFFD_OK, "euler pose");
+  expect(skinffd_evaluate_quaternion(evaluator, rotations, 4 * (size_t)joints, NULL, 0, &b) == SKINFFD_OK,
+         "quaternion pose");
+  snprintf(message, sizeof message, "%s (positions)", what);
+  expect(max_difference(positions, q_positions, n) <= tolerance, message);
+  snprintf(message, sizeof message, "%s (normals)", what);
+  expect(max_difference(normals, q_normals, n) <= normal_tolerance, message);
+}
+
 int main(int argc, char** argv) {
   skinffd_rig* rig = NULL;
   skinffd_evaluator* evaluator = NULL;
@@ -238,16 +265,8 @@ int main(int argc, char** argv) {
   got_normals = floats(3 * (size_t)V);
 
   /* 2. The rest rotations as quaternions are Euler zero. */
-  {
-    skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
-    fill_nan(expected, 3 * (size_t)V), fill_nan(got, 3 * (size_t)V);
-    fill_nan(normals, 3 * (size_t)V), fill_nan(got_normals, 3 * (size_t)V);
-    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler at zero");
-    expect(skinffd_evaluate_quaternion(evaluator, rest_rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
-           "quaternion at rest");
-    expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance, "quaternions at rest = Euler zero (positions)");
-    expect(max_difference(normals, got_normals, 3 * (size_t)V) <= 1e-5, "quaternions at rest = Euler zero (normals)");
-  }
+  expect_euler_is_quaternion(evaluator, euler, rest_rotations, J, V, expected, normals, got, got_normals, tolerance,
+                             1e-5, "quaternions at rest = Euler zero");
 
   /* 3. Euler angles up to 0.6 rad on every joint against quaternions built
    * by hand: q_rest * q_z(c) * q_y(b) * q_x(a). */
@@ -256,18 +275,8 @@ int main(int argc, char** argv) {
     euler[i] = (float)(((seed >> 8) & 0xffff) / 65535.0 * 1.2 - 0.6);
   }
   quaternions_from_euler(rest_rotations, euler, J, rotations);
-  {
-    skinffd_output a = Output(expected, normals, V), b = Output(got, got_normals, V);
-    fill_nan(expected, 3 * (size_t)V), fill_nan(got, 3 * (size_t)V);
-    fill_nan(normals, 3 * (size_t)V), fill_nan(got_normals, 3 * (size_t)V);
-    expect(skinffd_evaluate_euler(evaluator, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK, "euler pose");
-    expect(skinffd_evaluate_quaternion(evaluator, rotations, 4 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
-           "quaternion pose");
-    expect(max_difference(expected, got, 3 * (size_t)V) <= tolerance,
-           "Euler angles = q_rest * q_z * q_y * q_x (positions)");
-    expect(max_difference(normals, got_normals, 3 * (size_t)V) <= 1e-4,
-           "Euler angles = q_rest * q_z * q_y * q_x (normals)");
-  }
+  expect_euler_is_quaternion(evaluator, euler, rotations, J, V, expected, normals, got, got_normals, tolerance, 1e-4,
+                             "Euler angles = q_rest * q_z * q_y * q_x");
 
   /* 4a. The quaternion pose's skin matrices (the last evaluation was it)
    * against forward kinematics by hand from the rest data. */
@@ -427,22 +436,18 @@ int main(int argc, char** argv) {
     for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_euler(crowd, poses, pose_floats, NULL, NULL, outputs) == SKINFFD_OK,
            "crowd_evaluate_euler");
-    for (k = 0; k < kInstances; ++k)
-      expect(max_difference(single[k], crowd_out[k], 3 * (size_t)V) == 0, "crowd instance = its evaluator (Euler)");
+    expect_instances(single, crowd_out, kInstances, 3 * (size_t)V, "crowd instance = its evaluator (Euler)");
     for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_quaternion(crowd, quaternions, quaternion_floats, NULL, NULL, outputs) ==
                SKINFFD_OK,
            "crowd_evaluate_quaternion");
-    for (k = 0; k < kInstances; ++k)
-      expect(max_difference(single_quaternion[k], crowd_out[k], 3 * (size_t)V) == 0,
-             "crowd instance = its evaluator (quaternions)");
+    expect_instances(single_quaternion, crowd_out, kInstances, 3 * (size_t)V,
+                     "crowd instance = its evaluator (quaternions)");
     for (k = 0; k < kInstances; ++k) fill_nan(crowd_out[k], 3 * (size_t)V);
     expect(skinffd_crowd_evaluate_skinned(crowd, matrices, matrix_floats, driver_values, value_counts, outputs) ==
                SKINFFD_OK,
            "crowd_evaluate_skinned");
-    for (k = 0; k < kInstances; ++k)
-      expect(max_difference(single_skinned[k], crowd_out[k], 3 * (size_t)V) == 0,
-             "crowd instance = its evaluator (skinned)");
+    expect_instances(single_skinned, crowd_out, kInstances, 3 * (size_t)V, "crowd instance = its evaluator (skinned)");
     /* A refused instance: named, and no instance written. */
     for (k = 0; k < kInstances; ++k) memset(crowd_out[k], 0xff, 3 * (size_t)V * sizeof(float));
     pose_floats[1] = 3;
