@@ -168,22 +168,50 @@ skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const sk
   });
 }
 
-// The two FK entries: rotations (Euler angles or quaternions) and optional
-// translations.
+// One FK pose (Euler angles or quaternions, and optional translations) from
+// the C arrays, or why not: what both the evaluator's and the crowd's
+// entries take. The counts themselves are checked by Validate.
+template <typename Pose>
+bool FkPose(const float* rotations, size_t rotation_floats, const char* rotations_name, const float* translations,
+            size_t translation_floats, Pose* pose, std::string* why) {
+  if (rotations == nullptr) return *why = std::string(rotations_name) + " is null", false;
+  if (translations == nullptr && translation_floats != 0) return *why = "translations are null", false;
+  // An array given with no count would be ignored (the rest translations
+  // used): an error, as for the outputs.
+  if (translations != nullptr && translation_floats == 0)
+    return *why = "translations are given but translation_floats is 0", false;
+  *pose = Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)};
+  return true;
+}
+
+// One skinned pose from the C arrays, or why not (both entries).
+bool SkinnedPoseFrom(const float* skin_matrices, size_t skin_matrix_floats, const float* driver_values,
+                     size_t driver_value_count, skinffd::runtime::SkinnedPose* pose, std::string* why) {
+  if (skin_matrices == nullptr) return *why = "skin_matrices are null", false;
+  if (driver_values == nullptr && driver_value_count != 0) return *why = "driver_values are null", false;
+  if (skin_matrix_floats % 12 != 0)
+    return *why = "skin_matrix_floats is " + std::to_string(skin_matrix_floats) + ", not 12 per joint", false;
+  // Affine3f is 12 floats with float alignment, so the caller's array is
+  // read in place.
+  *pose = skinffd::runtime::SkinnedPose{
+      std::span<const skinffd::runtime::Affine3f>(reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices),
+                                                  skin_matrix_floats / 12),
+      Span(driver_values, driver_value_count)};
+  return true;
+}
+
+// The two FK entries of an evaluator.
 template <typename Pose>
 skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, size_t rotation_floats,
                           const char* rotations_name, const float* translations, size_t translation_floats,
                           const skinffd_output* output) {
   return Guarded([&] {
     if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
-    if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, std::string(rotations_name) + " is null");
-    if (translations == nullptr && translation_floats != 0)
-      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are null");
-    // An array given with no count would be ignored (the rest translations
-    // used): an error, as for the outputs.
-    if (translations != nullptr && translation_floats == 0)
-      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations are given but translation_floats is 0");
-    return Evaluate(evaluator, Pose{Span(rotations, rotation_floats), Span(translations, translation_floats)}, output);
+    Pose pose;
+    std::string why;
+    if (!FkPose(rotations, rotation_floats, rotations_name, translations, translation_floats, &pose, &why))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
+    return Evaluate(evaluator, pose, output);
   });
 }
 
@@ -220,13 +248,8 @@ skinffd_status EvaluateCrowdFk(skinffd_crowd* crowd, std::vector<Pose>* poses, c
   if ((translations == nullptr) != (translation_floats == nullptr))
     return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "translations and translation_floats must both be given or both NULL");
   return EvaluateCrowd(crowd, poses, outputs, [&](size_t i, Pose* pose, std::string* why) {
-    if (rotations[i] == nullptr) return *why = std::string(rotations_name) + " are null", false;
-    const float* t = translations != nullptr ? translations[i] : nullptr;
-    const size_t t_floats = translation_floats != nullptr ? translation_floats[i] : 0;
-    if (t == nullptr && t_floats != 0) return *why = "translations are null", false;
-    if (t != nullptr && t_floats == 0) return *why = "translations are given but translation_floats is 0", false;
-    *pose = Pose{Span(rotations[i], rotation_floats[i]), Span(t, t_floats)};
-    return true;
+    return FkPose(rotations[i], rotation_floats[i], rotations_name, translations != nullptr ? translations[i] : nullptr,
+                  translation_floats != nullptr ? translation_floats[i] : 0, pose, why);
   });
 }
 
@@ -381,18 +404,10 @@ skinffd_status skinffd_evaluate_skinned(skinffd_evaluator* evaluator, const floa
                                         size_t driver_value_count, const skinffd_output* output) {
   return Guarded([&] {
     if (evaluator == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "evaluator is null");
-    if (skin_matrices == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "skin_matrices are null");
-    if (driver_values == nullptr && driver_value_count != 0)
-      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "driver_values are null");
-    if (skin_matrix_floats % 12 != 0)
-      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT,
-                  "skin_matrix_floats is " + std::to_string(skin_matrix_floats) + ", not 12 per joint");
-    // Affine3f is 12 floats with float alignment, so the caller's array is
-    // read in place.
-    const skinffd::runtime::SkinnedPose pose{
-        std::span<const skinffd::runtime::Affine3f>(reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices),
-                                                    skin_matrix_floats / 12),
-        Span(driver_values, driver_value_count)};
+    skinffd::runtime::SkinnedPose pose;
+    std::string why;
+    if (!SkinnedPoseFrom(skin_matrices, skin_matrix_floats, driver_values, driver_value_count, &pose, &why))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
     return Evaluate(evaluator, pose, output);
   });
 }
@@ -476,20 +491,10 @@ skinffd_status skinffd_crowd_evaluate_skinned(skinffd_crowd* crowd, const float*
                   "driver_values and driver_value_counts must both be given or both NULL");
     return EvaluateCrowd(crowd, crowd != nullptr ? &crowd->skinned : nullptr, outputs,
                          [&](size_t i, skinffd::runtime::SkinnedPose* pose, std::string* why) {
-                           if (skin_matrices[i] == nullptr) return *why = "skin_matrices are null", false;
-                           if (skin_matrix_floats[i] % 12 != 0)
-                             return *why = "skin_matrix_floats is " + std::to_string(skin_matrix_floats[i]) +
-                                           ", not 12 per joint",
-                                    false;
-                           const float* values = driver_values != nullptr ? driver_values[i] : nullptr;
-                           const size_t count = driver_value_counts != nullptr ? driver_value_counts[i] : 0;
-                           if (values == nullptr && count != 0) return *why = "driver_values are null", false;
-                           *pose = skinffd::runtime::SkinnedPose{
-                               std::span<const skinffd::runtime::Affine3f>(
-                                   reinterpret_cast<const skinffd::runtime::Affine3f*>(skin_matrices[i]),
-                                   skin_matrix_floats[i] / 12),
-                               Span(values, count)};
-                           return true;
+                           return SkinnedPoseFrom(skin_matrices[i], skin_matrix_floats[i],
+                                                  driver_values != nullptr ? driver_values[i] : nullptr,
+                                                  driver_value_counts != nullptr ? driver_value_counts[i] : 0, pose,
+                                                  why);
                          });
   });
 }
