@@ -1450,6 +1450,7 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
     cholmod().postorder = 0;
     cholmod_factor* band = cholmod_analyze(&A, &cholmod());
     const double band_fill = band != nullptr ? cholmod().lnz : INFINITY;
+    flops = band != nullptr ? cholmod().fl : 0;
     if (band_fill < kBandFill * double(matrix.nonZeros())) {
       m_cholmodFactor = band;
     } else {
@@ -1465,7 +1466,10 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
     cholmod().postorder = 1;
     cholmod_factor* amd = cholmod_analyze(&A, &cholmod());
     const double amd_fill = amd != nullptr ? cholmod().lnz : INFINITY;
-    if (amd_fill < band_fill) std::swap(band, amd);
+    if (amd_fill < band_fill) {
+      std::swap(band, amd);
+      flops = cholmod().fl;
+    }
     if (amd != nullptr) cholmod_free_factor(&amd, &cholmod());
     m_cholmodFactor = band;
   }
@@ -1478,6 +1482,9 @@ struct FfdNormalEquations::Factor : Eigen::CholmodSupernodalLLT<Eigen::SparseMat
       m_factorizationIsOk = false;
     }
   }
+  // CHOLMOD's count of the floating-point operations one numeric
+  // factorisation in the chosen order takes (from the analysis).
+  double flops = 0;
   size_t symbolic_nonzeros() const {
     if (m_cholmodFactor == nullptr) return 0;
     return size_t(m_cholmodFactor->is_super ? m_cholmodFactor->xsize : m_cholmodFactor->nzmax);
@@ -1504,6 +1511,13 @@ size_t FfdNormalEquations::factor_nonzeros() const {
   size_t count = 0;
   for (const Block& b : blocks_)
     if (b.factor) count += b.factor->symbolic_nonzeros();
+  return count;
+}
+
+double FfdNormalEquations::factor_flops() const {
+  double count = 0;
+  for (const Block& b : blocks_)
+    if (b.factor) count += b.factor->flops;
   return count;
 }
 

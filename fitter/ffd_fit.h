@@ -132,6 +132,10 @@ class FfdNormalEquations {
   // tree, column counts): after it, factor_nonzeros() and bytes() are known.
   Status Analyze();
   size_t factor_nonzeros() const;
+  // Floating-point operations one Solve's factorisations take (CHOLMOD's
+  // count; blocks left to the cache count none), after Analyze: what the
+  // selection's work budget counts (EstimatedSeconds, ffd_selection.cpp).
+  double factor_flops() const;
   // Memory the solve holds: the matrices and the factors (after Analyze).
   size_t bytes() const;
   // The scales the dimensionless regularisation is measured against.

@@ -395,6 +395,29 @@ Status InterpolatedPoses(const formats::ExampleSet& set, const BakedRig& weighte
 
 namespace {
 
+// The search's cost model, what its work budget counts: seconds of one core
+// of the machine it was fitted on (AMD EPYC, 2 vCPU KVM guest, 2026-12),
+// estimated from what a configuration's problems are, never from a clock.
+// Fitted by least squares on relative error to 351 configurations of the
+// Cesium Man walk's region searches (one thread, no budget): a
+// configuration within 13% (median) and 1.8x (90th percentile), the 153 s
+// they took in all within 7%. Three terms: each numeric factorisation
+// (CHOLMOD's flop count; one per smoothness value, and per fold), each
+// coefficient assembled (right-hand sides, solutions, the objective's
+// passes), and each byte of the lattice's problems built
+// (FfdBuildBytesBound: the support, the examples' basis values).
+constexpr double kSecondsPerFlop = 3.5e-11;
+constexpr double kSecondsPerCoefficient = 3.6e-6;
+constexpr double kSecondsPerBuildByte = 3.8e-10;
+
+double EstimatedSeconds(double factor_flops, size_t factorisations, uint64_t coefficients) {
+  return kSecondsPerFlop * factor_flops * double(factorisations) + kSecondsPerCoefficient * double(coefficients);
+}
+
+// The memory limit's share one configuration's solve may hold, the same on
+// every machine (Evaluate).
+constexpr size_t kSolvesAtOnce = 2;
+
 // Held-out squared error of one (lattice, model) per smoothness value,
 // summed over the folds, and the hindsight column.
 struct Evaluation {
@@ -402,6 +425,7 @@ struct Evaluation {
   std::vector<std::vector<double>> solutions;  // per smoothness value: the fit on all examples
   double validation_count = 0, holdout_count = 0;  // vertex-poses measured
   uint64_t coefficients = 0, factor_nonzeros = 0;
+  double work_seconds = 0;  // EstimatedSeconds of every fold and smoothness value
   std::string skipped;
 };
 
@@ -420,11 +444,15 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   const uint32_t P = train.control_point_count(), V = set.rest.vertex_count();
   const size_t S = smoothness.size();
   const bool couple_keys = options.key_smoothness > 0;
-  const size_t budget = options.memory_limit_bytes / size_t(std::max(omp_get_max_threads(), 1));
+  // Whether a configuration fits is decided against a fixed share of the
+  // memory limit, not the thread count's, so that it is the same on every
+  // machine; the folds then run as many at once as fit the whole limit.
+  const size_t budget = options.memory_limit_bytes / kSolvesAtOnce;
   auto over_budget = [&](const FfdNormalEquations& normal) {
-    return "normal equations and factors need " + Mib(normal.bytes()) + " per thread, over " + Mib(budget) +
-           " (memory limit / threads)";
+    return "normal equations and factors need " + Mib(normal.bytes()) + ", over " + Mib(budget) +
+           " (half the memory limit)";
   };
+  size_t largest_bytes = 1;  // the fit on all examples': no fold's is larger (a subset of its examples)
 
   FfdSolutionCache cache;
   FfdScales scales;
@@ -450,10 +478,13 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
     out->coefficients = normal.unknowns();
     if (!normal.over_limit()) SKINFFD_RETURN_IF_ERROR(normal.Analyze());
     out->factor_nonzeros = normal.factor_nonzeros();
+    out->work_seconds = EstimatedSeconds(0, 0, out->coefficients);
     if (normal.bytes() > budget) {
       out->skipped = over_budget(normal);
       return Status::Ok();
     }
+    out->work_seconds = EstimatedSeconds(normal.factor_flops(), S, out->coefficients);
+    largest_bytes = std::max<size_t>(normal.bytes(), 1);
     scales = {normal.data_scale(), normal.smooth_scale(), normal.key_scale()};
     out->solutions.assign(S, {});
     for (size_t i = 0; i < S; ++i) {
@@ -481,9 +512,12 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   }
 
   std::vector<std::vector<double>> error(folds.size(), std::vector<double>(S, INFINITY));
+  std::vector<double> work(folds.size(), 0.0);
   std::vector<Status> status(folds.size(), Status::Ok());
   std::vector<std::string> skipped(folds.size());
-#pragma omp parallel for schedule(dynamic, 1)
+  const int fold_threads =
+      int(std::clamp<size_t>(options.memory_limit_bytes / largest_bytes, 1, size_t(std::max(omp_get_max_threads(), 1))));
+#pragma omp parallel for schedule(dynamic, 1) num_threads(fold_threads)
   for (int64_t r = 0; r < int64_t(folds.size()); ++r) {
     const Fold& fold = folds[r];
     std::vector<runtime::Driver> drivers;
@@ -502,9 +536,11 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
       continue;
     }
     std::vector<double> c;
+    work[r] = EstimatedSeconds(0, 0, normal.unknowns());
     for (size_t i = 0; i < S; ++i) {
       // Left INFINITY when it cannot be solved: the configuration loses.
       if (!normal.Solve({options.ridge, smoothness[i], options.key_smoothness}, &c).ok()) break;
+      work[r] = EstimatedSeconds(normal.factor_flops(), i + 1, normal.unknowns());
       if (fold.targets.empty()) {
         error[r][i] = problem.Objective(c, fold.eval, options.measure_inside_lattice);
         continue;
@@ -516,6 +552,9 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   }
   for (size_t r = 0; r < folds.size(); ++r) {
     SKINFFD_RETURN_IF_ERROR(status[r]);
+    out->work_seconds += work[r];
+  }
+  for (size_t r = 0; r < folds.size(); ++r) {
     if (!skipped[r].empty()) {
       out->skipped = skipped[r];
       return Status::Ok();
@@ -533,6 +572,13 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
 std::string Seconds(double s) {
   char text[32];
   std::snprintf(text, sizeof text, s < 10 ? "%.1f s" : "%.0f s", s);
+  return text;
+}
+
+std::string LimitsText(const FfdSelectionOptions& options) {
+  std::string text = std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
+                     Seconds(options.work_limit_seconds) + " of estimated work";
+  if (std::isfinite(options.time_limit_seconds)) text += ", " + Seconds(options.time_limit_seconds) + " by the clock";
   return text;
 }
 
@@ -671,6 +717,7 @@ struct Search {
   // (a configuration Evaluate skipped shows none, leaving a gap; those the
   // memory limit skips before building are not evaluated).
   size_t tried = 0;
+  double work_seconds = 0;  // the budget spent: every configuration's work_seconds
   double best_rmse = INFINITY;
   std::string best_text;
   std::vector<std::vector<double>> solutions;  // per curve entry
@@ -806,8 +853,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
 
   say("choosing the FFD configuration by " + selection->validation + ": " + std::to_string(models.size()) +
       " models x " + std::to_string(bases.size()) + " lattice bases x lattice levels until the curve flattens x " +
-      std::to_string(smoothness.size()) + " smoothness values; limits " + std::to_string(options.memory_limit_bytes >> 20) +
-      " MiB, " + Seconds(options.time_limit_seconds));
+      std::to_string(smoothness.size()) + " smoothness values; limits " + LimitsText(options));
   // Errors closer than a millionth of the mesh's size are ties: below what
   // the rig's float coefficients resolve (two models that both reproduce
   // the examples differ by rounding only).
@@ -830,8 +876,12 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         if (std::find(seen.begin(), seen.end(), d) != seen.end()) continue;
         seen.push_back(d);
       }
-      // Past the limit no lattice starts, but the first always runs: any
+      // Past a limit no lattice starts, but the first always runs: any
       // limit gives a rig (the coarsest lattice's, if nothing else).
+      if (!selection->curve.empty() && search.work_seconds > options.work_limit_seconds) {
+        stopped = "work budget (" + Seconds(options.work_limit_seconds) + " estimated) spent";
+        break;
+      }
       if (!selection->curve.empty() && SecondsSince(start) > options.time_limit_seconds) {
         stopped = "time limit (" + Seconds(options.time_limit_seconds) + ") reached";
         break;
@@ -862,6 +912,9 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         break;
       }
       const auto lattice_start = Clock::now();
+      const double build_work = kSecondsPerBuildByte * double(build_bytes);
+      const double work_before = search.work_seconds;
+      search.work_seconds += build_work;
       FfdProblem train, holdout, interpolated;
       SKINFFD_RETURN_IF_ERROR(FfdProblem::Build(weighted, lattice, set.examples, &train));
       // The holdout poses are only measured (Objective): no Gram matrices.
@@ -872,6 +925,7 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         GapCorrectFolds(train, set, specs, &folds, &selection->validation);
       }
       double level_best = INFINITY;
+      bool first_model = true;  // the lattice's build counts to the first model evaluated on it
       for (size_t m = 0; m < models.size(); ++m) {
         // A model that trailed the best by more than `prune_factor` times the
         // tolerance at the last level stops rising: it cannot come within
@@ -901,8 +955,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         c.active_per_frame = active;
         c.coefficients = ev.coefficients;
         c.factor_nonzeros = ev.factor_nonzeros;
-        // The lattice's build counts to its first model.
-        c.seconds = SecondsSince(m == 0 ? lattice_start : config_start);
+        c.seconds = SecondsSince(first_model ? lattice_start : config_start);
+        c.work_seconds = ev.work_seconds + (first_model ? build_work : 0.0);
+        first_model = false;
+        search.work_seconds += ev.work_seconds;
         search.Evaluated();
         if (!ev.skipped.empty()) {
           search.Skipped(c, ev.skipped);
@@ -912,18 +968,20 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         level_best = std::min(level_best, model_best[m]);
       }
       if (divisions_fixed) break;
-      // The time left: the next level's cost estimated from this one's,
+      // The budget left: the next level's cost estimated from this one's,
       // grown with the control points to the power 1.5 (the solves' cost
       // grows faster than linearly: wider supernodes), and the limit.
       if (const std::array<uint32_t, 3> next = NextDivisions(around, at, d, basis); next != d) {
         const double next_p = double(runtime::ControlPointCount(
             LatticeAroundMesh(around, next, options.lattice_padding, basis)));
-        char line[200];
-        std::snprintf(line, sizeof line, "  lattice %s done in %s; the next (%s) about %s; at most %s left (limit)",
+        const double lattice_work = search.work_seconds - work_before;
+        char line[240];
+        std::snprintf(line, sizeof line,
+                      "  lattice %s done in %s (%s estimated); the next (%s) about %s; %s of the work budget left",
                       DivisionsText(d).c_str(), Seconds(SecondsSince(lattice_start)).c_str(),
-                      DivisionsText(next).c_str(),
-                      Seconds(SecondsSince(lattice_start) * std::pow(next_p / P, 1.5)).c_str(),
-                      Seconds(std::max(0.0, options.time_limit_seconds - SecondsSince(start))).c_str());
+                      Seconds(lattice_work).c_str(), DivisionsText(next).c_str(),
+                      Seconds(lattice_work * std::pow(next_p / P, 1.5)).c_str(),
+                      Seconds(std::max(0.0, options.work_limit_seconds - search.work_seconds)).c_str());
         say(line);
       }
       for (size_t m = 0; m < models.size(); ++m)
@@ -949,13 +1007,13 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   for (const FfdCandidate& c : selection->curve) best = std::min(best, c.validation_rmse);
   if (!std::isfinite(best))
     return Status::Error("FFD model selection: no configuration could be solved within the limits (" +
-                         std::to_string(options.memory_limit_bytes >> 20) + " MiB, " +
-                         Seconds(options.time_limit_seconds) + ")");
+                         LimitsText(options) + ")");
   const FfdCandidate* chosen = Cheapest(selection->curve, best, options.tolerance, search.tie);
   selection->chosen = *chosen;
   selection->chosen_coefficients = std::move(search.solutions[size_t(chosen - selection->curve.data())]);
   selection->interpolated_poses = std::move(between);
   selection->seconds = SecondsSince(start);
+  selection->work_seconds = search.work_seconds;
   char rule[240];
   std::snprintf(rule, sizeof rule,
                 "cheapest configuration (basis functions per frame, delta arrays, control points) within %s of the "

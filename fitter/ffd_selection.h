@@ -20,6 +20,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <optional>
@@ -97,11 +98,20 @@ struct FfdSelectionOptions {
   // is not tried on finer lattices.
   double prune_factor = 5;
   // Enforced limits: a configuration whose normal matrix and factor would
-  // exceed `memory_limit_bytes` is not solved (said in the curve), and no new
-  // lattice starts once the search has run `time_limit_seconds` (the first
-  // always runs, so any limit gives a result).
+  // exceed half of `memory_limit_bytes` is not solved (said in the curve;
+  // half whatever the thread count, two solves at once, so the decision is
+  // the same on every machine; the folds run as many at once as fit the
+  // whole limit), and no new lattice starts once the configurations tried
+  // pass `work_limit_seconds` of estimated work (FfdCandidate::work_seconds)
+  // or the search has run `time_limit_seconds` by the clock (the first
+  // lattice always runs, so any limit gives a result; the lattice that
+  // passes a limit runs to its end). The work is counted from the problems'
+  // sizes, not measured, so it stops the search at the same place on every
+  // machine, at every load and thread count. The clock's limit, off by
+  // default, does not.
   size_t memory_limit_bytes = size_t(2) << 30;
-  double time_limit_seconds = 60;
+  double work_limit_seconds = 120;
+  double time_limit_seconds = INFINITY;
 };
 
 // One configuration tried.
@@ -120,7 +130,14 @@ struct FfdCandidate {
   uint32_t active_per_frame = 0;  // basis functions a frame evaluates (cost per vertex)
   uint64_t coefficients = 0;      // free coefficients solved
   uint64_t factor_nonzeros = 0;   // of the sparse Cholesky factor
-  double seconds = 0;             // every fold and smoothness value of this lattice and model
+  // Every fold and smoothness value of this lattice and model (the same on
+  // each smoothness value's entry), and the lattice's build on the first
+  // model tried on it: by the clock, and as the search's budget counts it,
+  // in seconds of one core of the machine its cost model was fitted on
+  // (EstimatedSeconds in ffd_selection.cpp: the factorisations' flops, the
+  // coefficients, the lattice's build bytes).
+  double seconds = 0;
+  double work_seconds = 0;
   std::string skipped;            // why it was not solved (limits), empty when solved
 };
 
@@ -134,6 +151,7 @@ struct FfdSelection {
   std::string rule;
   std::string stopped;  // why the search stopped
   double seconds = 0;
+  double work_seconds = 0;  // the budget spent (FfdCandidate::work_seconds, summed)
   // The chosen configuration solved on all examples (what the exact FFD
   // stage would solve again), in the runtime's layout; empty when the
   // configuration was fixed by the options (nothing was solved).

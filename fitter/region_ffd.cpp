@@ -156,13 +156,16 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
     if (sweep == choose_round) {
       // The regions' searches are independent given round 1's corrections
       // (each region's residual takes the others' off): they run in
-      // parallel, each with its share of the memory and of what is left of
-      // the time limit.
-      const int threads = std::max(1, omp_get_max_threads());
-      const double budget = std::min(options.selection_seconds, selection.time_limit_seconds - SecondsSince(start));
-      const double share = std::max(0.0, budget) * threads / double(R);
+      // parallel, kRegionsAtOnce at most, each with an equal share of the
+      // work budget, of the memory limit (by kRegionsAtOnce, not by the
+      // thread count, so that what fits is the same on every machine) and
+      // of what is left of the clock's limit (off by default).
+      constexpr int kRegionsAtOnce = 2;
+      const int threads = std::clamp(omp_get_max_threads(), 1, kRegionsAtOnce);
+      const double clock = selection.time_limit_seconds - SecondsSince(start);
+      const double clock_share = std::max(0.0, clock) * threads / double(R);
       std::vector<Status> status(R, Status::Ok());
-#pragma omp parallel for schedule(dynamic, 1)
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
       for (int64_t r = 0; r < int64_t(R); ++r) {
         formats::ExampleSet own_residual;
         own_residual.manifest_path = set.manifest_path;
@@ -171,8 +174,9 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
         FfdSelectionOptions own = selection;
         own.lattice_around = positions[r];
         own.measure_inside_lattice = true;
-        own.time_limit_seconds = share;
-        own.memory_limit_bytes = selection.memory_limit_bytes / size_t(threads);
+        own.work_limit_seconds = options.work_limit_seconds / double(R);
+        own.time_limit_seconds = clock_share;
+        own.memory_limit_bytes = selection.memory_limit_bytes / size_t(kRegionsAtOnce);
         status[r] = ChooseFfd(own_residual, weighted, regions[r].specs, own, {}, &regions[r].selection);
       }
       for (const Status& st : status) SKINFFD_RETURN_IF_ERROR(st);
@@ -197,14 +201,14 @@ Status FitRegionFfd(const formats::ExampleSet& set, const BakedRig& weighted, st
       SKINFFD_RETURN_IF_ERROR(SolveRegion(residual, weighted, selection, &region, &effects[r], &objective));
       if (sweep == choose_round) {
         const FfdCandidate& c = region.selection.chosen;
-        char line[256];
+        char line[320];
         std::snprintf(line, sizeof line,
                       "  region %zu/%zu, joint %s (%zu drivers, %u vertices): %s %s %s, smoothness %g, held-out "
-                      "RMSE %.6g (%zu configurations)",
+                      "RMSE %.6g (%zu configurations, %.2f s of estimated work)",
                       r + 1, R, set.rest.joints[region.joint].name.c_str(), region.specs.size(), region.vertex_count,
                       runtime::DriverModelName(c.model), runtime::LatticeBasisName(c.basis),
                       DivisionsText(c.divisions).c_str(), c.smoothness, c.validation_rmse,
-                      region.selection.curve.size());
+                      region.selection.curve.size(), region.selection.work_seconds);
         say(line);
       }
     }

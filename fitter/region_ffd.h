@@ -49,10 +49,13 @@ struct FfdRegion {
 struct RegionFfdOptions {
   uint32_t sweeps = 3;      // Gauss-Seidel rounds over the regions (at least 2 when choosing)
   double tolerance = 1e-3;  // stop when a round lowers the example error by less (relative)
-  // Seconds the regions' searches may take together (at most the selection's
-  // own time limit): each region gets its share. Finer lattices than a share
-  // reaches were measured to gain nothing on the Cesium Man walk (README).
-  double selection_seconds = 10;
+  // The regions' searches' work budget together, in the selection's
+  // estimated seconds (FfdSelectionOptions::work_limit_seconds, which the
+  // CLI's --search-budget sets for both): each region gets an equal share.
+  // Counted, not timed, so the regions choose the same on every machine.
+  // Searching to the end (no budget) was measured to gain nothing on the
+  // Cesium Man walk's holdout (README, "The search's budget").
+  double work_limit_seconds = 20;
 };
 
 struct RegionFfd {

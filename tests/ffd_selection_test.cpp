@@ -9,6 +9,7 @@
 #include <string>
 
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include "fitter/ffd_selection.h"
 #include "runtime/deformer.h"
@@ -383,6 +384,59 @@ TEST(FfdSelection, MemoryLimitSkipsOnlyTheConfigurationsOverIt) {
     EXPECT_TRUE(chosen_was_solved);
   }
   EXPECT_TRUE(found) << "no limit left some configurations solved and others skipped";
+}
+
+// The work budget stops the search where the configurations' estimated
+// work first passes it, counted from the curve by hand: with the budget
+// just under the work of the first n lattices (n = 1, 2, 3) of a search
+// without a budget, the search runs exactly those n lattices (the check is
+// at a lattice's start, so the lattice that passes it runs to its end), the
+// curve a prefix of the whole one, and says it stopped for the budget. The
+// count is of sizes, not time: two runs give the same work to the bit.
+TEST(FfdSelection, WorkBudgetStopsTheSearchWhereTheCurvesWorkPassesIt) {
+  SearchedTableSet t;
+  FfdSelection full, again;
+  const int saved_threads = omp_get_max_threads();
+  omp_set_num_threads(2);
+  ASSERT_TRUE(t.Choose(&full).ok());
+  omp_set_num_threads(1);
+  ASSERT_TRUE(t.Choose(&again).ok());
+  omp_set_num_threads(saved_threads);
+  EXPECT_EQ(full.work_seconds, again.work_seconds);  // to the bit, on 2 threads and on 1
+  // The curve's lattices in order, and the work up to the end of each: a
+  // configuration's work once (its smoothness values' entries repeat it).
+  std::vector<size_t> lattice_end;  // curve index one past each lattice
+  std::vector<double> work_to;
+  double work = 0;
+  for (size_t i = 0; i < full.curve.size(); ++i) {
+    const FfdCandidate& c = full.curve[i];
+    EXPECT_GT(c.work_seconds, 0.0);
+    const auto same = [&](const FfdCandidate& other, bool model) {
+      return other.divisions == c.divisions && other.basis == c.basis && (!model || other.model == c.model);
+    };
+    if (i == 0 || !same(full.curve[i - 1], true)) work += c.work_seconds;
+    const bool last = i + 1 == full.curve.size() || !same(full.curve[i + 1], false);
+    if (last) {
+      lattice_end.push_back(i + 1);
+      work_to.push_back(work);
+    }
+  }
+  EXPECT_NEAR(work, full.work_seconds, 1e-12 * work);
+  ASSERT_GE(lattice_end.size(), 4u);
+  EXPECT_EQ(full.stopped.find("work budget"), std::string::npos) << full.stopped;
+  for (size_t n = 1; n <= 3; ++n) {
+    SCOPED_TRACE("budget under the first " + std::to_string(n) + " lattices' work");
+    t.options.work_limit_seconds = work_to[n - 1] * (1 - 1e-9);
+    FfdSelection limited;
+    const Status s = t.Choose(&limited);
+    ASSERT_TRUE(s.ok()) << s.message();
+    ASSERT_EQ(limited.curve.size(), lattice_end[n - 1]);
+    for (size_t i = 0; i < limited.curve.size(); ++i) {
+      EXPECT_EQ(limited.curve[i].divisions, full.curve[i].divisions);
+      EXPECT_EQ(limited.curve[i].validation_rmse, full.curve[i].validation_rmse);
+    }
+    EXPECT_NE(limited.stopped.find("work budget"), std::string::npos) << limited.stopped;
+  }
 }
 
 // Past the time limit no lattice starts, but the first always runs: with a

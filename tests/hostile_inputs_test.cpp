@@ -1851,8 +1851,8 @@ TEST_F(Hostile, DriverTakesOneValueEachTime) {
 
 // Options that cannot give what they ask for are refused before the fit,
 // and no rig is written: a driver given twice (it had been baked twice), an
-// empty -o (it failed at the end of the fit), a time limit of 0 (no
-// configuration could ever be solved), cross-validation asked for by name
+// empty -o (it failed at the end of the fit), a time limit or search budget
+// of 0 or less (no configuration could ever be solved), cross-validation asked for by name
 // on 2 examples (it had silently become a fixed configuration), a driver
 // whose coordinate never moves (its corrective had nothing to fit).
 TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
@@ -1861,6 +1861,8 @@ TEST_F(Hostile, FitRefusesOptionsThatCannotWork) {
                  "is given twice");
   ExpectCliError(RunCli("fit " + set + " -o ''"), "-o", "the rig file's name is empty");
   ExpectCliError(RunCli("fit " + set + " -o " + rig + " --time-limit 0"), "--time-limit", "is not a finite number > 0");
+  ExpectCliError(RunCli("fit " + set + " -o " + rig + " --search-budget 0"), "--search-budget",
+                 "is not a finite number > 0");
   const std::string two = Write("two.json", Manifest({Example("a", TwistPose(0), kTwistArm + "/twist_000.obj"),
                                                       Example("b", TwistPose(50), kTwistArm + "/twist_050.obj")})
                                                 .dump());

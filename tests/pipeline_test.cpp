@@ -694,6 +694,31 @@ TEST_F(Cli, FitWritesTheSameFileWhateverTheThreadCount) {
   EXPECT_NE(read(report).find("\"seconds\""), std::string::npos);
 }
 
+// The same on a lattice per region, whose searches run in parallel, each
+// with its share of the search budget, with a budget that stops the search
+// part way (its report says so). The budget is counted, not timed: a share
+// of the clock gave each search twice the time on 2 threads, so more
+// lattices and another rig.
+TEST_F(Cli, RegionFitWritesTheSameFileWhateverTheThreadCount) {
+  const std::string set = std::string(SKINFFD_TEST_DATA) + "/twist-bend-arm/examples.json";
+  const std::string flags = " --ffd-layout regions --search-budget 0.3 --refine 0";
+  const std::string one = (dir_ / "one.rig").string(), two = (dir_ / "two.rig").string();
+  const std::string report = (dir_ / "report.json").string();
+  const CliRun first = RunCli("--threads 1 fit " + set + " -o " + one + flags + " --report " + report);
+  ASSERT_EQ(first.exit_code, 0) << first.output;
+  const CliRun second = RunCli("--threads 2 fit " + set + " -o " + two + flags);
+  ASSERT_EQ(second.exit_code, 0) << second.output;
+  auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  EXPECT_TRUE(read(one) == read(two)) << "rig files differ between 1 and 2 threads";
+  const nlohmann::json j = nlohmann::json::parse(read(report));
+  ASSERT_EQ(j["regions"]["regions"].size(), 1u);
+  const std::string stopped = j["regions"]["regions"][0]["search_stopped"];
+  EXPECT_NE(stopped.find("work budget"), std::string::npos) << stopped;
+}
+
 TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {
   const CliRun missing = RunCli("fit " + (dir_ / "nope.json").string() + " -o " + (dir_ / "x.rig").string());
   EXPECT_NE(missing.exit_code, 0);

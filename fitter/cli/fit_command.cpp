@@ -118,7 +118,8 @@ struct FitArgs {
   double key_smoothness = 0;
   uint32_t folds = skinffd::fitter::FfdSelectionOptions{}.folds;
   size_t memory_limit_mib = skinffd::fitter::FfdSelectionOptions{}.memory_limit_bytes >> 20;
-  double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;
+  double search_budget = skinffd::fitter::FfdSelectionOptions{}.work_limit_seconds;
+  double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;  // off
   std::string coordinates = "auto", support = "joint", layout = "auto";
   std::set<std::string> given;  // the options named on the command line (their long names)
 };
@@ -135,7 +136,8 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
   if (args.solver == "none") {
     for (const char* name : {"--lattice", "--lattice-basis", "--ffd-model", "--ffd-smoothness", "--ffd-key-smoothness",
                              "--validation", "--folds", "--fold-targets", "--ffd-layout", "--ffd-support", "--refine",
-                             "--driver", "--driver-coordinates", "--ffd-axes", "--ffd-ridge", "--sweeps", "--compare"})
+                             "--driver", "--driver-coordinates", "--ffd-axes", "--ffd-ridge", "--sweeps", "--compare",
+                             "--search-budget", "--time-limit", "--memory-limit"})
       note(name, "no FFD is fitted (--ffd-solver none)");
     return out;
   }
@@ -199,6 +201,12 @@ int RunFit(const FitArgs& args, std::string* report_out) {
   options.selection.gap_corrected_folds = args.fold_targets == "gap-corrected";
   options.selection.memory_limit_bytes = args.memory_limit_mib << 20;
   options.selection.time_limit_seconds = args.time_limit;
+  // One budget for whichever layout the fit takes: the one lattice's
+  // search, or the regions' searches together (each its share).
+  if (args.given.count("--search-budget") > 0) {
+    options.selection.work_limit_seconds = args.search_budget;
+    options.regions.work_limit_seconds = args.search_budget;
+  }
   options.detection.coordinates = args.coordinates == "euler"         ? skinffd::fitter::DriverCoordinates::kEuler
                                   : args.coordinates == "swing-twist" ? skinffd::fitter::DriverCoordinates::kSwingTwist
                                                                       : skinffd::fitter::DriverCoordinates::kAuto;
@@ -317,10 +325,17 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--folds", fit->folds, "k of --validation k-fold")
       ->check(CLI::Range(2u, 1000u))->capture_default_str();
   fit_cmd->add_option("--memory-limit", fit->memory_limit_mib,
-                      "MiB of normal equations and factors the FFD search may hold (shared by its threads)")
+                      "MiB of normal equations and factors the FFD search may hold (a configuration may take half; the same on any thread count)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
-  fit_cmd->add_option("--time-limit", fit->time_limit, "Seconds after which the FFD search starts no new lattice (the first always runs)")
-      ->check(FinitePositive())->capture_default_str();
+  fit_cmd->add_option("--search-budget", fit->search_budget,
+                      "Work after which the FFD search starts no new lattice (the first always runs), in seconds of one "
+                      "core estimated from the problems' sizes, not timed: the same rig on any machine (default: 120 "
+                      "for one lattice, 20 shared by the regions)")
+      ->check(FinitePositive());
+  fit_cmd->add_option("--time-limit", fit->time_limit,
+                      "Seconds by the clock after which the FFD search starts no new lattice (the first always runs); "
+                      "the rig then depends on the machine's speed and load (default: none)")
+      ->check(FinitePositive());
   fit_cmd->add_option("--driver-coordinates", fit->coordinates,
                       "Coordinates of the detected drivers: euler, swing-twist (about the bone axis), or auto (per "
                       "joint, swing-twist where it moves fewer coordinates)")

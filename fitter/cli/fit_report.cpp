@@ -44,6 +44,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                 {"control_points", c.control_points},
                 {"coefficients", c.coefficients},
                 {"factor_nonzeros", c.factor_nonzeros},
+                {"work_seconds", c.work_seconds},
                 {"skipped", c.skipped},
                 {"basis_functions", c.basis_functions},
                 {"basis_functions_per_frame", c.active_per_frame}};
@@ -62,9 +63,14 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                    {"rule", sel.rule},
                    {"validation_is_holdout", sel.by_holdout},
                    {"stopped", sel.stopped},
+                   {"work_seconds", sel.work_seconds},
                    {"key_smoothness", options.selection.key_smoothness},
                    {"curve", curve}};
   if (timings == ReportTimings::kInclude) report["ffd"]["seconds"] = sel.seconds;
+  // The search's limits (the regions' budget is under "regions"); no clock
+  // limit is null.
+  if (lattice) report["ffd"]["work_limit_seconds"] = options.selection.work_limit_seconds;
+  report["ffd"]["time_limit_seconds"] = number(options.selection.time_limit_seconds);
   json drivers = json::array();
   for (const DriverSpec& d : result.drivers)
     drivers.push_back(fitter::DriverName(set.rest, d));
@@ -80,9 +86,12 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                          {"vertices", r.vertex_count},
                          {"chosen", candidate_json(r.selection.chosen)},
                          {"configurations_tried", r.selection.curve.size()},
+                         {"search_stopped", r.selection.stopped},
+                         {"search_work_seconds", r.selection.work_seconds},
                          {"coefficients", r.coefficients.size()}});
     }
     report["regions"] = {{"validation", result.selection.validation},
+                         {"work_limit_seconds", options.regions.work_limit_seconds},
                          {"rounds", result.regions.sweeps_run},
                          {"stopped", result.regions.stopped},
                          {"regions", regions}};
