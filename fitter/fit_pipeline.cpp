@@ -758,6 +758,68 @@ Status CheckLayoutFitsSolver(const FitOptions& options) {
   return Status::Ok();
 }
 
+namespace {
+
+// What FitCorrectives tells its caller about the rig it left in the result.
+struct Correctives {
+  bool regional = false;
+  bool by_holdout = false;    // the refinement's rounds were chosen by the holdout poses
+  double holdout_rmse = NAN;  // the rig's, at the holdout poses
+};
+
+// The corrective stages after the weights: selection, the FFD solve and
+// refinement, with `selection_options`; their reports (names prefixed by
+// `prefix`) appended to result->stages and the rig chosen among them, with
+// its drivers, selection and regions, put in `result`.
+Status FitCorrectives(const formats::ExampleSet& set, const FitOptions& options,
+                      const FfdSelectionOptions& selection_options, const InitialWeightsStage& initial,
+                      const WeightStage& weights, const ProgressFn& progress, const std::string& prefix,
+                      FitResult* result, Correctives* out) {
+  auto add = [&](std::vector<StageReport> reports) {
+    for (StageReport& r : reports) r.name = prefix + r.name;
+    result->stages.insert(result->stages.end(), reports.begin(), reports.end());
+  };
+  SelectionStage selection;
+  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.detection, selection_options, progress,
+                                    &selection, options.regions));
+  result->drivers = selection.drivers;
+  result->dropped_drivers = selection.dropped_drivers;
+  if (selection.drivers.empty()) return Status::Ok();
+  result->selection = selection.selection;
+  result->lattice = selection.lattice;
+  result->regions = selection.regions;
+  out->regional = selection.regional;
+
+  FfdStage ffd;
+  SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, progress, &ffd));
+  add(ffd.reports);
+  result->rig = ffd.rig;
+  result->chosen_stage = prefix + ffd.chosen_stage;
+  out->holdout_rmse = ffd.reports.back().holdout_rmse;
+  // Refinement continues the chosen solve, so only the exact one.
+  if (options.ffd.solver != FfdSolverKind::kExact || options.refinement.rounds == 0) return Status::Ok();
+
+  RefinementStage refinement;
+  SKINFFD_RETURN_IF_ERROR(
+      RefineJointly(set, initial, weights, selection, ffd, options.refinement, progress, &refinement));
+  out->by_holdout = refinement.by_holdout;
+  const size_t exact_row = result->stages.size() - 1;
+  add(refinement.rounds);
+  // The exact solve's error at the interpolated poses, which the rounds were
+  // measured against, in its own row.
+  result->stages[exact_row].interpolated_rmse = refinement.exact_interpolated_rmse;
+  if (!refinement.chosen_stage.empty()) {
+    result->rig = std::move(refinement.rig);
+    result->chosen_stage = prefix + refinement.chosen_stage;
+    result->weight_solution = std::move(refinement.weight_solution);
+    for (const StageReport& r : refinement.rounds)
+      if (r.name == refinement.chosen_stage) out->holdout_rmse = r.holdout_rmse;
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
 Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, FitResult* result,
                      const ProgressFn& progress) {
   SKINFFD_RETURN_IF_ERROR(CheckExampleSet(set));
@@ -786,7 +848,6 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   result->weights_l1_max = weights.weights_l1_max;
   if (options.ffd.solver == FfdSolverKind::kNone) return Status::Ok();
 
-  SelectionStage selection;
   // The golden-section search fits one lattice (and --compare runs it beside
   // the exact solve on the same lattice): asked for regions, that is an
   // error; left to choose, the layout is one lattice, and the progress says so.
@@ -801,35 +862,53 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
       progress("FFD layout: one lattice around the mesh (the golden-section search fits one)");
     selection_options.layout = FfdLayout::kOneLattice;
   }
-  SKINFFD_RETURN_IF_ERROR(SelectFfd(set, weights, options.drivers, options.detection, selection_options, progress,
-                                    &selection, options.regions));
-  result->drivers = selection.drivers;
-  result->dropped_drivers = selection.dropped_drivers;
-  if (selection.drivers.empty()) return Status::Ok();
-  result->selection = selection.selection;
-  result->lattice = selection.lattice;
-  result->regions = selection.regions;
-
-  FfdStage ffd;
-  SKINFFD_RETURN_IF_ERROR(FitFfd(set, weights, selection, options.ffd, progress, &ffd));
-  add(ffd.reports);
-  result->rig = ffd.rig;
-  result->chosen_stage = ffd.chosen_stage;
-  // Refinement continues the chosen solve, so only the exact one.
-  if (options.ffd.solver != FfdSolverKind::kExact || options.refinement.rounds == 0) return Status::Ok();
-
-  RefinementStage refinement;
+  Correctives chosen;
+  const size_t first_corrective_row = result->stages.size();
   SKINFFD_RETURN_IF_ERROR(
-      RefineJointly(set, initial, weights, selection, ffd, options.refinement, progress, &refinement));
-  add(refinement.rounds);
-  // The exact solve's error at the interpolated poses, which the rounds were
-  // measured against, in its own row.
-  for (StageReport& s : result->stages)
-    if (s.name == ffd.reports.back().name) s.interpolated_rmse = refinement.exact_interpolated_rmse;
-  if (!refinement.chosen_stage.empty()) {
-    result->rig = std::move(refinement.rig);
-    result->chosen_stage = refinement.chosen_stage;
-    result->weight_solution = std::move(refinement.weight_solution);
+      FitCorrectives(set, options, selection_options, initial, weights, progress, "", result, &chosen));
+  if (!chosen.regional || options.selection.model || !chosen.by_holdout) return Status::Ok();
+
+  // The regions chose each model by the holdout error of the FFD solve,
+  // before refinement. A table reproduces the examples so closely that
+  // refinement has little left to correct the weights by, and on the Cesium
+  // walk every region linear refined to a lower holdout error than the
+  // models chosen (0.30x weights only against 0.36x; README): so a regional
+  // fit whose models were left to choose, and whose rounds are chosen by
+  // holdout poses, also fits every region linear, and keeps the rig with
+  // the lower holdout error at the end.
+  FitResult linear;  // what FitCorrectives does not set, from the weight stage as *result had it
+  linear.bbox_diagonal = result->bbox_diagonal;
+  linear.weights_l1_mean = result->weights_l1_mean;
+  linear.weights_l1_max = result->weights_l1_max;
+  linear.rig = weights.rig;
+  linear.chosen_stage = weights.report.name;
+  linear.weight_solution = weights.solution;
+  FfdSelectionOptions linear_options = selection_options;
+  linear_options.model = runtime::DriverModel::kLinear;
+  if (progress) progress("FFD regions again, every region linear, to compare after refinement:");
+  Correctives alternative;
+  SKINFFD_RETURN_IF_ERROR(FitCorrectives(set, options, linear_options, initial, weights, progress, "linear: ",
+                                         &linear, &alternative));
+  auto score = [](double rmse) { return std::isfinite(rmse) ? rmse : INFINITY; };
+  const bool keep_linear = score(alternative.holdout_rmse) < score(chosen.holdout_rmse);
+  char line[240];
+  std::snprintf(line, sizeof line,
+                "FFD regions: holdout RMSE %.6g with the models chosen per region, %.6g with every region linear: "
+                "kept %s",
+                chosen.holdout_rmse, alternative.holdout_rmse, keep_linear ? "every region linear" : "the chosen models");
+  if (progress) progress(line);
+  for (StageReport& r : linear.stages)
+    if (!keep_linear) r.note += r.note.empty() ? "not kept (linear regions)" : "; not kept (linear regions)";
+  if (keep_linear) {
+    for (size_t i = first_corrective_row; i < result->stages.size(); ++i) {
+      std::string& note = result->stages[i].note;
+      note += note.empty() ? "not kept (models chosen per region)" : "; not kept (models chosen per region)";
+    }
+    linear.linear_regions_kept = true;
+    linear.stages.insert(linear.stages.begin(), result->stages.begin(), result->stages.end());
+    *result = std::move(linear);
+  } else {
+    result->stages.insert(result->stages.end(), linear.stages.begin(), linear.stages.end());
   }
   return Status::Ok();
 }

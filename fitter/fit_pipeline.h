@@ -197,6 +197,10 @@ struct FitResult {
   // When the correctives are regional (then `lattice` and `selection.curve`
   // are unset): each region's choice and coefficients as first solved.
   RegionFfd regions;
+  // Whether `regions` is the second regional fit, every region linear, kept
+  // over the models chosen per region for its lower holdout error after
+  // refinement (FitExampleSet).
+  bool linear_regions_kept = false;
   double bbox_diagonal = 0;
   WeightSolution weight_solution;  // the chosen stage's weights
   // WeightStage::weights_l1_* of the weight stage.

@@ -360,6 +360,50 @@ TEST(BendArm, HoldoutChoosesTheModelAndMeasuresGeneralisation) {
   EXPECT_LT(chosen->holdout_rmse, 0.5 * weights->holdout_rmse) << FormatStageTable(result);
 }
 
+// A regional fit whose models are left to choose also fits every region
+// linear and keeps, of the two rigs after refinement, the one with the lower
+// holdout error; each path's rig, found here by hand, is its lowest-holdout
+// row among the FFD solve and the refinement rounds it kept. With the model
+// given there is one path.
+TEST(TwistBendArm, RegionFitKeepsTheLowerHoldoutOfChosenAndLinearModels) {
+  formats::ExampleSet set;
+  ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/twist-bend-arm/examples.json", &set).ok());
+  ASSERT_FALSE(set.holdout.empty());
+  FitOptions options;
+  options.selection.layout = FfdLayout::kRegions;
+  options.regions.work_limit_seconds = 0.5;  // the search's and the rounds' cost, not what is tested
+  options.refinement.rounds = 2;
+  FitResult result;
+  ASSERT_TRUE(FitExampleSet(set, options, &result).ok());
+  double best[2] = {INFINITY, INFINITY};  // models chosen per region, every region linear
+  std::string best_name[2];
+  for (const StageReport& s : result.stages) {
+    const bool linear = s.name.rfind("linear: ", 0) == 0;
+    const std::string stage = linear ? s.name.substr(8) : s.name;
+    if (stage != "FFD exact" && stage.rfind("refine round", 0) != 0) continue;
+    if (s.note.find("example RMSE did not fall") != std::string::npos) continue;
+    if (s.holdout_rmse < best[linear]) {
+      best[linear] = s.holdout_rmse;
+      best_name[linear] = s.name;
+    }
+  }
+  ASSERT_TRUE(std::isfinite(best[0]) && std::isfinite(best[1])) << FormatStageTable(result);
+  ASSERT_NE(best[0], best[1]) << FormatStageTable(result);  // so the choice is seen
+  EXPECT_EQ(result.chosen_stage, best_name[best[1] < best[0]]) << FormatStageTable(result);
+  // The regions reported are the kept path's.
+  EXPECT_EQ(result.linear_regions_kept, best[1] < best[0]);
+  ASSERT_FALSE(result.regions.regions.empty());
+  if (result.linear_regions_kept) {
+    for (const FfdRegion& r : result.regions.regions)
+      for (const runtime::Driver& d : r.drivers) EXPECT_EQ(d.model, runtime::DriverModel::kLinear);
+  }
+
+  options.selection.model = runtime::DriverModel::kTable;
+  FitResult given;
+  ASSERT_TRUE(FitExampleSet(set, options, &given).ok());
+  for (const StageReport& s : given.stages) EXPECT_NE(s.name.rfind("linear: ", 0), 0u) << s.name;
+}
+
 // Issue 11's target: with the holdout poses withheld from the choice, the
 // default validation on a set without them (poses interpolated between the
 // examples) picks a configuration whose holdout error is within 5% of the

@@ -251,9 +251,9 @@ TEST_F(SculptWalk, RefusesAFolderWithoutASet) {
 // The whole-character target, as a user runs it: on the sculpted walk (16
 // examples, 8 holdout frames), `skinffd fit` with no options lays the
 // correctives out per joint region, and its holdout error is at most half
-// that of the weights alone (K = 4). The search is bounded in time, so under
-// the sanitizers (several times slower) it tries fewer configurations: there
-// the fit need only beat the weights.
+// that of the weights alone (K = 4). Under the sanitizers (several times
+// slower) the search gets a smaller budget and refinement fewer rounds:
+// there the fit need only beat the weights.
 TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
   const fs::path dir = fs::temp_directory_path() / ("skinffd_cesium_walk_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -266,6 +266,9 @@ TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
   ASSERT_EQ(RunSculpt(dir, &output), 0) << output;
   const std::string command = std::string(SKINFFD_CLI) + " fit " + (dir / "examples.json").string() + " -o " +
                               (dir / "walk.rig").string() + " --report " + (dir / "report.json").string() +
+#if defined(__SANITIZE_ADDRESS__)
+                              " --search-budget 4 --refine 2" +
+#endif
                               " > /dev/null 2>&1";
   ASSERT_EQ(std::system(command.c_str()), 0) << command;
   const nlohmann::json report = nlohmann::json::parse(ReadText(dir / "report.json"));

@@ -91,6 +91,7 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                          {"coefficients", r.coefficients.size()}});
     }
     report["regions"] = {{"validation", result.selection.validation},
+                         {"models", result.linear_regions_kept ? "every region linear" : "chosen per region"},
                          {"work_limit_seconds", options.regions.work_limit_seconds},
                          {"rounds", result.regions.sweeps_run},
                          {"stopped", result.regions.stopped},
@@ -137,8 +138,11 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
 namespace {
 // One line per region: its drivers and chosen configuration.
 std::string FormatRegions(const formats::ExampleSet& set, const FitResult& result) {
-  std::string out = "FFD regions (a lattice per joint; configuration chosen per region by " +
-                    result.selection.validation + " over the region's lattice; " +
+  std::string out = std::string("FFD regions (a lattice per joint; configuration chosen per region by ") +
+                    result.selection.validation + " over the region's lattice" +
+                    (result.linear_regions_kept ? ", every model linear: kept over the models chosen, by the holdout "
+                                                  "error after refinement; "
+                                                : "; ") +
                     std::to_string(result.regions.sweeps_run) + " Gauss-Seidel rounds, " + result.regions.stopped +
                     "):\n";
   char line[320];
