@@ -617,9 +617,9 @@ Status ResolveValidation(const formats::ExampleSet& set, const BakedRig& weighte
 // error naming the lattice, else Ok. Cost O(1).
 Status CheckBuildBytes(const runtime::Lattice& lattice, size_t bound, size_t limit) {
   if (bound <= limit) return Status::Ok();
+  const std::array<uint32_t, 3> divisions{lattice.divisions[0], lattice.divisions[1], lattice.divisions[2]};
   return Status::Error("FFD " + std::string(runtime::LatticeBasisName(lattice.basis)) + " lattice " +
-                       DivisionsText({lattice.divisions[0], lattice.divisions[1], lattice.divisions[2]}) + ": its problem needs up to " + Mib(bound) +
-                       " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
+                       DivisionsText(divisions) + ": its problem needs up to " + Mib(bound) + " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
                        (lattice.basis == runtime::LatticeBasis::kBernstein ? "; a B-spline lattice's support grows far less)"
                                                                           : "; or fewer divisions)"));
 }

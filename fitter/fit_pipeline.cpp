@@ -867,6 +867,10 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   SKINFFD_RETURN_IF_ERROR(
       FitCorrectives(set, options, selection_options, initial, weights, progress, "", result, &chosen));
   if (!chosen.regional || options.selection.model || !chosen.by_holdout) return Status::Ok();
+  bool all_linear = true;  // then there is nothing to compare
+  for (const FfdRegion& region : result->regions.regions)
+    for (const runtime::Driver& d : region.drivers) all_linear = all_linear && d.model == runtime::DriverModel::kLinear;
+  if (all_linear) return Status::Ok();
 
   // The regions chose each model by the holdout error of the FFD solve,
   // before refinement. A table reproduces the examples so closely that
@@ -897,17 +901,16 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
                 "kept %s",
                 chosen.holdout_rmse, alternative.holdout_rmse, keep_linear ? "every region linear" : "the chosen models");
   if (progress) progress(line);
-  for (StageReport& r : linear.stages)
-    if (!keep_linear) r.note += r.note.empty() ? "not kept (linear regions)" : "; not kept (linear regions)";
+  auto not_kept = [](std::span<StageReport> rows, const char* which) {
+    for (StageReport& r : rows) r.note += std::string(r.note.empty() ? "" : "; ") + "not kept (" + which + ")";
+  };
   if (keep_linear) {
-    for (size_t i = first_corrective_row; i < result->stages.size(); ++i) {
-      std::string& note = result->stages[i].note;
-      note += note.empty() ? "not kept (models chosen per region)" : "; not kept (models chosen per region)";
-    }
+    not_kept(std::span(result->stages).subspan(first_corrective_row), "models chosen per region");
     linear.linear_regions_kept = true;
     linear.stages.insert(linear.stages.begin(), result->stages.begin(), result->stages.end());
     *result = std::move(linear);
   } else {
+    not_kept(linear.stages, "linear regions");
     result->stages.insert(result->stages.end(), linear.stages.begin(), linear.stages.end());
   }
   return Status::Ok();

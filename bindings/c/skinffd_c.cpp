@@ -155,17 +155,17 @@ std::span<const float> Span(const float* data, size_t count) {
   return data == nullptr ? std::span<const float>() : std::span<const float>(data, count);
 }
 
+// Runs inside its entry's Guarded (the messages allocate), as the other
+// helpers below do: each extern "C" entry guards its whole body once.
 template <typename Pose>
 skinffd_status Evaluate(skinffd_evaluator* evaluator, const Pose& pose, const skinffd_output* output) {
-  return Guarded([&] {  // the messages allocate
-    skinffd::runtime::MeshOutput out;
-    std::string why;
-    if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
-    const skinffd::Status ran = evaluator->evaluator.Run(pose, out);
-    if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
-    evaluator->evaluated = true;
-    return SKINFFD_OK;
-  });
+  skinffd::runtime::MeshOutput out;
+  std::string why;
+  if (!ValidOutput(output, &out, &why)) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, why);
+  const skinffd::Status ran = evaluator->evaluator.Run(pose, out);
+  if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
+  evaluator->evaluated = true;
+  return SKINFFD_OK;
 }
 
 // One FK pose (Euler angles or quaternions, and optional translations) from
@@ -216,25 +216,24 @@ skinffd_status EvaluateFk(skinffd_evaluator* evaluator, const float* rotations, 
 }
 
 // The crowd entries' per-instance arrays into the C++ crowd's poses (the
-// crowd's scratch, sized at creation) and outputs, then one Run.
+// crowd's scratch, sized at creation) and outputs, then one Run (inside the
+// entry's Guarded).
 template <typename Pose, typename MakePose>
 skinffd_status EvaluateCrowd(skinffd_crowd* crowd, std::vector<Pose>* poses, const skinffd_output* outputs,
                              MakePose&& make_pose) {
-  return Guarded([&] {
-    if (crowd == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "crowd is null");
-    const size_t n = crowd->outputs.size();
-    if (n > 0 && outputs == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "outputs are null");
-    std::string why;
-    for (size_t i = 0; i < n; ++i) {
-      if (!ValidOutput(&outputs[i], &crowd->outputs[i], &why))
-        return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
-      if (!make_pose(i, &(*poses)[i], &why))
-        return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
-    }
-    const skinffd::Status ran = crowd->crowd.Run(std::span<const Pose>(*poses), crowd->outputs);
-    if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
-    return SKINFFD_OK;
-  });
+  if (crowd == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "crowd is null");
+  const size_t n = crowd->outputs.size();
+  if (n > 0 && outputs == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "outputs are null");
+  std::string why;
+  for (size_t i = 0; i < n; ++i) {
+    if (!ValidOutput(&outputs[i], &crowd->outputs[i], &why))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
+    if (!make_pose(i, &(*poses)[i], &why))
+      return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "instance " + std::to_string(i) + ": " + why);
+  }
+  const skinffd::Status ran = crowd->crowd.Run(std::span<const Pose>(*poses), crowd->outputs);
+  if (!ran.ok()) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, ran.message());
+  return SKINFFD_OK;
 }
 
 // Instance i's rotations and translations (the two FK crowd entries).

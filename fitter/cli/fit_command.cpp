@@ -325,7 +325,8 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
   fit_cmd->add_option("--folds", fit->folds, "k of --validation k-fold")
       ->check(CLI::Range(2u, 1000u))->capture_default_str();
   fit_cmd->add_option("--memory-limit", fit->memory_limit_mib,
-                      "MiB of normal equations and factors the FFD search may hold (a configuration may take half; the same on any thread count)")
+                      "MiB of normal equations and factors the FFD search may hold (a configuration may take half, "
+                      "whatever the thread count)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
   fit_cmd->add_option("--search-budget", fit->search_budget,
                       "Work after which the FFD search starts no new lattice (the first always runs), in seconds of one "
