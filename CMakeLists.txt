@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 cmake_minimum_required(VERSION 3.25)
-project(skinffd VERSION 0.3.0 LANGUAGES CXX)
+project(skinffd VERSION 0.4.0 LANGUAGES CXX)
 
 # Release by default: the runtime is a performance product and the fitter's
 # least-squares solves are slow without optimisation.

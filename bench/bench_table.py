@@ -14,7 +14,7 @@ write-allocate reads, which Memory/copy's streaming stores do not make) as a
 fraction of Memory/copy's, a one-thread streaming copy on this machine (above
 1 with 2 threads, or where the data sits in cache). "x base": on rows with
 correctives (Character, FittedRig), the time per frame over the same rig's
-LBS alone (its drivers:0 row); on Tangents rows with tangents, the time over
+LBS alone (its drivers:0 row; an ordered row's, drivers:0/ordered); on Tangents rows with tangents, the time over
 the same rig's positions + normals (its tangents:0 row); both in the same
 run. Standard library only.
 """
@@ -68,7 +68,8 @@ def main(path):
         over = f"{'':6}"
         base = None
         if "/drivers:" in name and "/drivers:0/" not in name:
-            base = med.get(re.sub(r"/drivers:\d+(/tables:\d+)?(/float|/half)?/", "/drivers:0/", name))
+            base = med.get(re.sub(r"/drivers:\d+(/tables:\d+)?(/float|/half)?(/ordered)?/",
+                                  lambda m: "/drivers:0" + (m[3] or "") + "/", name))
         elif "/tangents:1/" in name:
             base = med.get(name.replace("/tangents:1/", "/tangents:0/"))
         if base:

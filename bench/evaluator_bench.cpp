@@ -63,6 +63,7 @@
 #include "runtime/lattice_ffd.h"
 #include "runtime/rig_math.h"
 #include "runtime/skeleton_pose.h"
+#include "runtime/vertex_order.h"
 #include "runtime_rigs.h"
 
 namespace {
@@ -175,23 +176,44 @@ void RunEvaluator(benchmark::State& state, uint32_t vertices, uint32_t influence
 // LBS + correctives / LBS.
 struct CharacterFixture {
   testing::TestRig rig;
+  runtime::RigArrays ordered;  // `ordered` rows: rig's vertices by driver set (runtime/vertex_order.h)
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<float> euler, translations;
   AlignedFloats positions, normals;
 };
 
-CharacterFixture& GetCharacterFixture(uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision) {
-  static std::map<std::tuple<uint32_t, uint32_t, runtime::DeltaPrecision>, std::unique_ptr<CharacterFixture>> cache;
-  auto& slot = cache[{drivers, table_keys, precision}];
+// The rig's correctives taken out (lattices, drivers and their data).
+void StripCorrectives(runtime::RigArrays* rig) {
+  rig->lattices.clear();
+  rig->drivers.clear();
+  rig->driver_keys.clear();
+  rig->coefficients.clear();
+}
+
+// `ordered`: the vertices in OrderVerticesByDrivers' order, found on the
+// rig with its 60 drivers, also for drivers:0 (the same vertex order's LBS
+// alone, the ordered rows' base).
+CharacterFixture& GetCharacterFixture(uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision,
+                                      bool ordered) {
+  static std::map<std::tuple<uint32_t, uint32_t, runtime::DeltaPrecision, bool>, std::unique_ptr<CharacterFixture>>
+      cache;
+  auto& slot = cache[{drivers, table_keys, precision, ordered}];
   if (!slot) {
     slot = std::make_unique<CharacterFixture>();
     testing::RegionRigOptions o;
-    o.drivers = drivers;
+    o.drivers = ordered ? 60 : drivers;
     // Keys evenly over [-0.8, 0.8] rad, the random pose's range: two active
     // per driver, the rest skipped.
     for (uint32_t k = 0; k < table_keys; ++k) o.table_keys.push_back(-0.8f + 1.6f * float(k) / float(table_keys - 1));
     slot->rig = testing::MakeRegionRig(o);
-    if (!runtime::Deformer::Create(slot->rig.view(), &slot->deformer, {precision}).ok()) std::abort();
+    runtime::Rig view = slot->rig.view();
+    if (ordered) {
+      std::vector<uint32_t> order;
+      if (!runtime::ReorderVerticesByDrivers(view, &order, &slot->ordered).ok()) std::abort();
+      if (drivers == 0) StripCorrectives(&slot->ordered);
+      view = slot->ordered.view();
+    }
+    if (!runtime::Deformer::Create(view, &slot->deformer, {precision}).ok()) std::abort();
     testing::MakeRandomPose(slot->rig, 1, &slot->euler, &slot->translations);
     for (const runtime::Driver& d : slot->rig.drivers)
       if (slot->euler[3 * d.joint + d.axis] == 0.0f) std::abort();  // all active
@@ -202,8 +224,8 @@ CharacterFixture& GetCharacterFixture(uint32_t drivers, uint32_t table_keys, run
 }
 
 void RunCharacter(benchmark::State& state, uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision,
-                  int threads, runtime::SimdLevel level) {
-  CharacterFixture& f = GetCharacterFixture(drivers, table_keys, precision);
+                  bool ordered, int threads, runtime::SimdLevel level) {
+  CharacterFixture& f = GetCharacterFixture(drivers, table_keys, precision, ordered);
   runtime::EvaluatorOptions options;
   options.max_threads = threads;
   options.simd_level = level;
@@ -237,7 +259,12 @@ struct FittedRigFixture {
   formats::RigFile file;
   std::string stem;
   runtime::Rig lbs;                                     // the file's rig without correctives
-  std::unique_ptr<runtime::Deformer> deformers[3];      // LBS alone, float deltas, half deltas
+  // Its vertices ordered by driver set (runtime/vertex_order.h), and that
+  // without correctives.
+  runtime::RigArrays ordered, ordered_lbs;
+  // LBS alone, float deltas, half deltas; then the same, ordered.
+  static constexpr int kVariants = 6;
+  std::unique_ptr<runtime::Deformer> deformers[kVariants];
   std::vector<std::vector<float>> angles;               // 3J per frame
   std::vector<runtime::EulerPose> frames;
   AlignedFloats positions, normals;
@@ -262,6 +289,17 @@ FittedRigFixture* GetFittedRigFixture() {
     }
     if (status.ok()) status = runtime::Deformer::Create(rig, &f->deformers[1], {runtime::DeltaPrecision::kFloat});
     if (status.ok()) status = runtime::Deformer::Create(rig, &f->deformers[2], {runtime::DeltaPrecision::kHalf});
+    std::vector<uint32_t> order;
+    if (status.ok()) status = runtime::ReorderVerticesByDrivers(rig, &order, &f->ordered);
+    if (status.ok()) {
+      f->ordered_lbs = f->ordered;
+      StripCorrectives(&f->ordered_lbs);
+      status = runtime::Deformer::Create(f->ordered_lbs.view(), &f->deformers[3]);
+    }
+    for (int v : {4, 5})
+      if (status.ok())
+        status = runtime::Deformer::Create(f->ordered.view(), &f->deformers[v],
+                                           {v == 4 ? runtime::DeltaPrecision::kFloat : runtime::DeltaPrecision::kHalf});
     if (!status.ok()) {
       std::fprintf(stderr, "SKINFFD_BENCH_RIG: %s\n", status.message().c_str());
       std::exit(1);
@@ -289,7 +327,8 @@ FittedRigFixture* GetFittedRigFixture() {
   return fixture.get();
 }
 
-// variant 0: LBS alone, 1: float deltas, 2: half deltas; one thread.
+// variant 0: LBS alone, 1: float deltas, 2: half deltas; 3-5 the same with
+// the vertices ordered by driver set; one thread.
 void RunFittedRig(benchmark::State& state, FittedRigFixture& f, int variant, runtime::SimdLevel level) {
   runtime::EvaluatorOptions options;
   options.max_threads = 1;
@@ -859,7 +898,7 @@ void RegisterAll() {
           benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + deltas + "/threads:" +
                                         std::to_string(T) + "/" + runtime::SimdLevelName(L))
                                            .c_str(),
-                                       [=](benchmark::State& s) { RunCharacter(s, D, 0, P, T, L); })
+                                       [=](benchmark::State& s) { RunCharacter(s, D, 0, P, false, T, L); })
               ->UseRealTime();
         }
   // The same drivers as tables of 17 keys (what the fitter chose for Cesium
@@ -870,22 +909,40 @@ void RegisterAll() {
                                     std::string(P == runtime::DeltaPrecision::kHalf ? "/half" : "/float") +
                                     "/threads:1/" + runtime::SimdLevelName(L))
                                        .c_str(),
-                                   [=](benchmark::State& s) { RunCharacter(s, 60, 17, P, 1, L); })
+                                   [=](benchmark::State& s) { RunCharacter(s, 60, 17, P, false, 1, L); })
           ->UseRealTime();
+  // The same rigs with their vertices ordered by driver set (OrderVertices-
+  // ByDrivers), beside that order's LBS alone, one thread.
+  for (uint32_t keys : {0u, 17u})
+    for (uint32_t D : {0u, 60u})
+      for (runtime::DeltaPrecision P : {runtime::DeltaPrecision::kFloat, runtime::DeltaPrecision::kHalf})
+        for (SimdLevel L : levels) {
+          if (D == 0 && (P == runtime::DeltaPrecision::kHalf || keys > 0)) continue;  // one LBS row
+          const std::string deltas = D == 0 ? "" : P == runtime::DeltaPrecision::kHalf ? "/half" : "/float";
+          const std::string tables = keys > 0 ? "/tables:" + std::to_string(keys) : "";
+          benchmark::RegisterBenchmark(("Character/V:20580/K:4/drivers:" + std::to_string(D) + tables + deltas +
+                                        "/ordered/threads:1/" + runtime::SimdLevelName(L))
+                                           .c_str(),
+                                       [=](benchmark::State& s) { RunCharacter(s, D, keys, P, true, 1, L); })
+              ->UseRealTime();
+        }
   // A fitted rig from a file, when SKINFFD_BENCH_RIG names one: LBS alone,
-  // then the correctives with float and with half deltas, one thread.
+  // then the correctives with float and with half deltas, one thread; then
+  // the same with the vertices ordered by driver set.
   if (FittedRigFixture* f = GetFittedRigFixture()) {
     const runtime::Rig& rig = f->file.rig();
     const std::string base = "FittedRig/" + f->stem + "/V:" + std::to_string(rig.vertex_count) +
                              "/K:" + std::to_string(rig.weights.influences) + "/drivers:";
     const std::string drivers = std::to_string(rig.drivers.size());
-    for (int variant : {0, 1, 2})
-      for (SimdLevel L : levels)
-        benchmark::RegisterBenchmark((base + (variant == 0 ? "0" : drivers + (variant == 1 ? "/float" : "/half")) +
-                                      "/threads:1/" + runtime::SimdLevelName(L))
+    for (int variant = 0; variant < FittedRigFixture::kVariants; ++variant)
+      for (SimdLevel L : levels) {
+        const std::string deltas = variant % 3 == 0 ? "0" : drivers + (variant % 3 == 1 ? "/float" : "/half");
+        benchmark::RegisterBenchmark((base + deltas + (variant >= 3 ? "/ordered" : "") + "/threads:1/" +
+                                      runtime::SimdLevelName(L))
                                          .c_str(),
                                      [=](benchmark::State& s) { RunFittedRig(s, *f, variant, L); })
             ->UseRealTime();
+      }
   }
   // 16k stays in L2 (the kernel's compute bound); 12M (about 900 MB) exceeds
   // the last-level cache of the guests measured (480 and 508 MiB), the

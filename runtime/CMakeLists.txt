@@ -7,6 +7,7 @@ add_library(skinffd_runtime STATIC
   lattice_ffd.cpp
   deformer.cpp
   crowd.cpp
+  vertex_order.cpp
   kernel_scalar.cpp
 )
 # The scalar kernel's normalisation loop vectorises only without errno.
@@ -37,5 +38,6 @@ endif()
 
 # The headers an engine includes (kernel_args.h: the kernel arguments the
 # Evaluator holds; kernel.h, the kernels, stays internal).
-set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h crowd.h kernel_args.h)
+set(SKINFFD_RUNTIME_HEADERS status.h rig.h rig_arrays.h rig_math.h skeleton_pose.h lattice_ffd.h deformer.h crowd.h
+  vertex_order.h kernel_args.h)
 install(FILES ${SKINFFD_RUNTIME_HEADERS} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/skinffd/runtime COMPONENT runtime)

@@ -178,7 +178,11 @@ void Deformer::RepackVertices(std::vector<float>* normal_scales, std::vector<flo
   tangent_scales->assign(tangents ? V : 0, 0.0f);
   for (uint32_t v = 0; v < V; ++v) {
     const size_t b = v / kBlock, i = v % kBlock;
-    for (int c = 0; c < 3; ++c) block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c];
+    // -0.0 stored as +0.0: a lane's result then does not depend on which
+    // other lanes' groups its block holds (-0 + a * 0 would be +0), so a
+    // vertex order (vertex_order.h) changes no vertex's bits.
+    for (int c = 0; c < 3; ++c)
+      block_positions_[(3 * b + c) * kBlock + i] = rig_.rest_positions[3 * size_t(v) + c] + 0.0f;
     if (normals)
       (*normal_scales)[v] = QuantiseDirection(&rig_.rest_normals[3 * size_t(v)], &block_normals_xy_[b * kBlock + i],
                                               &block_normals_z_[b * kBlock + i]);

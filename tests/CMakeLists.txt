@@ -28,6 +28,7 @@ add_executable(runtime_tests
   lattice_ffd_test.cpp
   deformer_test.cpp
   kernel_levels_test.cpp
+  vertex_order_test.cpp
 )
 target_link_libraries(runtime_tests PRIVATE skinffd::deformer Eigen3::Eigen GTest::gtest_main)
 gtest_discover_tests(runtime_tests DISCOVERY_TIMEOUT 60)
@@ -114,14 +115,16 @@ add_test(NAME CApi.ExportsTheHeadersFunctionsOnly COMMAND bash -c
    [ -n \"$declared\" ] && diff <(echo \"$declared\") <(echo \"$exported\")")
 # The pose entries against each other and the header's conventions, on a rig
 # whose rest rotations are not the identity: Cesium Man's sculpted walk
-# (tests/data/make_cesium_walk.sh's steps) with one lattice of correctives.
+# (tests/data/make_cesium_walk.sh's steps) with a 1x1x1 lattice of
+# correctives per joint region (so ordering its vertices by driver set, check
+# 9, moves them).
 # The set-up's output goes to a log, shown if a step fails.
 add_test(NAME CApi.PosePathsAgreeOnCesiumMan COMMAND bash -c
   "w='${CMAKE_CURRENT_BINARY_DIR}/c_api_paths' && rm -rf \"$w\" && mkdir -p \"$w\" && \
    step() { \"$@\" >>\"$w/log\" 2>&1 || { cat \"$w/log\"; exit 1; }; } && \
    step '$<TARGET_FILE:skinffd>' examples --from-gltf '${SKINFFD_SHARED_DATA}/khronos/cesium_man.gltf' --frames 16 \
      --holdout 8 -o \"$w/walk\" && step '$<TARGET_FILE:skinffd_sculpt_walk>' \"$w/walk\" && \
-   step '$<TARGET_FILE:skinffd>' fit \"$w/walk/examples.json\" -o \"$w/walk.rig\" --ffd-layout one --lattice 1x1x1 \
+   step '$<TARGET_FILE:skinffd>' fit \"$w/walk/examples.json\" -o \"$w/walk.rig\" --ffd-layout regions --lattice 1x1x1 \
      --lattice-basis bernstein --ffd-model linear --ffd-smoothness 0 --refine 0 && \
    '$<TARGET_FILE:c_api_paths_test>' \"$w/walk.rig\"")
 

@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <sys/wait.h>
@@ -22,6 +23,8 @@
 #include "formats/example_manifest.h"
 #include "formats/example_set_writer.h"
 #include "formats/obj_mesh.h"
+#include "formats/rig_file.h"
+#include "runtime/deformer.h"
 #include "runtime/rig_math.h"
 
 namespace skinffd {
@@ -272,6 +275,31 @@ TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
                               " > /dev/null 2>&1";
   ASSERT_EQ(std::system(command.c_str()), 0) << command;
   const nlohmann::json report = nlohmann::json::parse(ReadText(dir / "report.json"));
+  // `skinffd inspect` says what the runtime reads of the correctives, as
+  // given and with the vertices ordered by driver set: the groups a block
+  // the Deformer builds, and on a whole character the order's saving
+  // (8.23 -> 4.33 on the default fit).
+  {
+    const std::string rig = (dir / "walk.rig").string(), text = (dir / "inspect.txt").string();
+    ASSERT_EQ(std::system((std::string(SKINFFD_CLI) + " inspect " + rig + " > " + text).c_str()), 0);
+    const std::string printed = ReadText(text);
+    double given = NAN, ordered = NAN;
+    const size_t at = printed.find("runtime: ");
+    ASSERT_NE(at, std::string::npos) << printed;
+    ASSERT_EQ(std::sscanf(printed.c_str() + at,
+                          "runtime: %lf corrective groups a 16-vertex block, %*f bytes read a vertex a frame (float "
+                          "deltas); ordered by driver set (OrderVerticesByDrivers) %lf",
+                          &given, &ordered),
+              2)
+        << printed.substr(at, 200);
+    formats::RigFile file;
+    ASSERT_TRUE(formats::RigFile::Load(rig, &file).ok());
+    std::unique_ptr<runtime::Deformer> deformer;
+    ASSERT_TRUE(runtime::Deformer::Create(file.rig(), &deformer).ok());
+    const double blocks = double((file.rig().vertex_count + 15) / 16);
+    EXPECT_NEAR(given, double(deformer->ffd_group_count()) / blocks, 0.005);
+    EXPECT_LT(ordered, 0.7 * given);
+  }
   fs::remove_all(dir);
   ASSERT_TRUE(report.contains("regions"));
   EXPECT_GE(report["regions"]["regions"].size(), 10u);

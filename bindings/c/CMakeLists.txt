@@ -3,8 +3,8 @@
 # (P/Invoke), Rust and Lua (FFI) load. It exports the skinffd_* functions
 # only; the C++ runtime inside is hidden.
 # Before 1.0 every minor version may change the ABI (0.2.0 grew
-# skinffd_output, 0.3.0 skinffd_rig_options), so the soname carries it:
-# libskinffd.so.0.3.
+# skinffd_output, 0.3.0 and 0.4.0 skinffd_rig_options), so the soname
+# carries it: libskinffd.so.0.4.
 if(PROJECT_VERSION_MAJOR EQUAL 0)
   set(SKINFFD_C_SOVERSION "0.${PROJECT_VERSION_MINOR}")
 else()

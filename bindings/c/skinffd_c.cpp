@@ -13,12 +13,23 @@
 #include "formats/rig_file.h"
 #include "runtime/crowd.h"
 #include "runtime/deformer.h"
+#include "runtime/vertex_order.h"
 
 // A rig's data, shared by its handle and its evaluators: freeing the handle
 // first leaves the evaluators working (skinffd.h).
 struct RigData {
   skinffd::formats::RigFile file;
+  // With skinffd_rig_options.order_vertices: the file's rig with its vertices
+  // in `order` (runtime/vertex_order.h) and its triangles remapped; what the
+  // deformer and every accessor use.
+  std::vector<uint32_t> order;
+  skinffd::runtime::RigArrays ordered;
+  std::vector<uint32_t> ordered_triangles;
   std::unique_ptr<skinffd::runtime::Deformer> deformer;
+
+  // The rig as loaded: the file's, or its vertices ordered.
+  const skinffd::runtime::Rig& rig() const { return deformer->rig(); }
+  const std::vector<uint32_t>& triangles() const { return order.empty() ? file.extras().triangles : ordered_triangles; }
 };
 
 struct skinffd_rig {
@@ -86,7 +97,16 @@ skinffd_status MakeRig(skinffd::formats::RigFile file, const skinffd_rig_options
   skinffd::runtime::DeformerOptions deformer_options;
   if (options != nullptr && options->half_deltas != 0) deformer_options.deltas = skinffd::runtime::DeltaPrecision::kHalf;
   if (options != nullptr && options->max_delta_bytes != 0) deformer_options.max_delta_bytes = options->max_delta_bytes;
-  const skinffd::Status created = skinffd::runtime::Deformer::Create(data->file.rig(), &data->deformer, deformer_options);
+  skinffd::runtime::Rig rig_view = data->file.rig();
+  if (options != nullptr && options->order_vertices != 0) {
+    data->ordered_triangles = data->file.extras().triangles;
+    skinffd::Status ordered = skinffd::runtime::ReorderVerticesByDrivers(rig_view, &data->order, &data->ordered,
+                                                                         deformer_options.max_delta_bytes);
+    if (ordered.ok()) ordered = skinffd::runtime::RemapIndices(data->order, data->ordered_triangles);
+    if (!ordered.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, ordered.message());
+    rig_view = data->ordered.view();
+  }
+  const skinffd::Status created = skinffd::runtime::Deformer::Create(rig_view, &data->deformer, deformer_options);
   if (!created.ok()) return Fail(SKINFFD_ERROR_INVALID_FILE, created.message());
   auto rig = std::make_unique<skinffd_rig>();
   rig->data = std::move(data);
@@ -301,23 +321,27 @@ int skinffd_rig_half_deltas(const skinffd_rig* rig) {
   return rig != nullptr && rig->data->deformer->delta_precision() == skinffd::runtime::DeltaPrecision::kHalf ? 1 : 0;
 }
 
-uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->data->file.rig().vertex_count : 0; }
-uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->data->file.rig().skeleton.joint_count : 0; }
+const uint32_t* skinffd_rig_vertex_order(const skinffd_rig* rig) {
+  return rig == nullptr || rig->data->order.empty() ? nullptr : rig->data->order.data();
+}
+
+uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig) { return rig ? rig->data->rig().vertex_count : 0; }
+uint32_t skinffd_rig_joint_count(const skinffd_rig* rig) { return rig ? rig->data->rig().skeleton.joint_count : 0; }
 uint32_t skinffd_rig_driver_count(const skinffd_rig* rig) {
-  return rig ? uint32_t(rig->data->file.rig().drivers.size()) : 0;
+  return rig ? uint32_t(rig->data->rig().drivers.size()) : 0;
 }
 int skinffd_rig_has_normals(const skinffd_rig* rig) { return rig && rig->data->deformer->has_normals() ? 1 : 0; }
 int skinffd_rig_has_tangents(const skinffd_rig* rig) { return rig && rig->data->deformer->has_tangents() ? 1 : 0; }
 
 const char* skinffd_rig_joint_name(const skinffd_rig* rig, uint32_t joint) {
-  if (rig == nullptr || joint >= rig->data->file.rig().skeleton.joint_count) return nullptr;
+  if (rig == nullptr || joint >= rig->data->rig().skeleton.joint_count) return nullptr;
   const auto& names = rig->data->file.extras().joint_names;
   return joint < names.size() ? names[joint].c_str() : "";
 }
 
 int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t joint) {
-  if (rig == nullptr || joint >= rig->data->file.rig().skeleton.joint_count) return -1;
-  return rig->data->file.rig().skeleton.parents[joint];
+  if (rig == nullptr || joint >= rig->data->rig().skeleton.joint_count) return -1;
+  return rig->data->rig().skeleton.parents[joint];
 }
 
 // Affine3f is 12 floats (row-major 3x4) with float alignment: its arrays are
@@ -325,42 +349,42 @@ int32_t skinffd_rig_joint_parent(const skinffd_rig* rig, uint32_t joint) {
 static_assert(sizeof(skinffd::runtime::Affine3f) == 12 * sizeof(float));
 
 const float* skinffd_rig_rest_positions(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().rest_positions) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().rest_positions) : nullptr;
 }
 const float* skinffd_rig_rest_normals(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().rest_normals) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().rest_normals) : nullptr;
 }
 const float* skinffd_rig_rest_tangents(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().rest_tangents) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().rest_tangents) : nullptr;
 }
 const float* skinffd_rig_rest_rotations(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_rotations) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().skeleton.rest_rotations) : nullptr;
 }
 const float* skinffd_rig_rest_translations(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_translations) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().skeleton.rest_translations) : nullptr;
 }
 const float* skinffd_rig_rest_scales(const skinffd_rig* rig) {
-  return rig ? DataOrNull(rig->data->file.rig().skeleton.rest_scales) : nullptr;
+  return rig ? DataOrNull(rig->data->rig().skeleton.rest_scales) : nullptr;
 }
 const float* skinffd_rig_parent_offsets(const skinffd_rig* rig) {
-  if (rig == nullptr || rig->data->file.rig().skeleton.parent_offsets.empty()) return nullptr;
-  return &rig->data->file.rig().skeleton.parent_offsets.data()->m[0][0];
+  if (rig == nullptr || rig->data->rig().skeleton.parent_offsets.empty()) return nullptr;
+  return &rig->data->rig().skeleton.parent_offsets.data()->m[0][0];
 }
 const float* skinffd_rig_inverse_bind(const skinffd_rig* rig) {
-  if (rig == nullptr || rig->data->file.rig().skeleton.inverse_bind.empty()) return nullptr;
-  return &rig->data->file.rig().skeleton.inverse_bind.data()->m[0][0];
+  if (rig == nullptr || rig->data->rig().skeleton.inverse_bind.empty()) return nullptr;
+  return &rig->data->rig().skeleton.inverse_bind.data()->m[0][0];
 }
 uint32_t skinffd_rig_triangle_count(const skinffd_rig* rig) {
-  return rig ? uint32_t(rig->data->file.extras().triangles.size() / 3) : 0;
+  return rig ? uint32_t(rig->data->triangles().size() / 3) : 0;
 }
 const uint32_t* skinffd_rig_triangles(const skinffd_rig* rig) {
-  if (rig == nullptr || rig->data->file.extras().triangles.empty()) return nullptr;
-  return rig->data->file.extras().triangles.data();
+  if (rig == nullptr || rig->data->triangles().empty()) return nullptr;
+  return rig->data->triangles().data();
 }
 
 uint32_t skinffd_rig_driver_joint(const skinffd_rig* rig, uint32_t driver) {
-  if (rig == nullptr || driver >= rig->data->file.rig().drivers.size()) return UINT32_MAX;
-  return rig->data->file.rig().drivers[driver].joint;
+  if (rig == nullptr || driver >= rig->data->rig().drivers.size()) return UINT32_MAX;
+  return rig->data->rig().drivers[driver].joint;
 }
 
 skinffd_status skinffd_evaluator_create(const skinffd_rig* rig, int max_threads, skinffd_evaluator** out_evaluator) {
@@ -415,7 +439,7 @@ skinffd_status skinffd_compute_driver_values(const skinffd_rig* rig, const float
                                              float* values, size_t value_count) {
   return Guarded([&] {
     if (rig == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rig is null");
-    const skinffd::runtime::Rig& r = rig->data->file.rig();
+    const skinffd::runtime::Rig& r = rig->data->rig();
     // A rig without drivers takes (NULL, 0) values, as skinffd_evaluate_skinned does.
     if (rotations == nullptr) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "rotations are null");
     if (values == nullptr && value_count != 0) return Fail(SKINFFD_ERROR_INVALID_ARGUMENT, "values are null");

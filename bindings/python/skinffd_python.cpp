@@ -21,6 +21,7 @@
 #include "fitter/cli/fit_command.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
+#include "runtime/vertex_order.h"
 
 namespace py = pybind11;
 namespace sr = skinffd::runtime;
@@ -76,13 +77,24 @@ py::object JsonToPython(const std::string& json) {
 // threads may evaluate one Rig at once.
 class PyRig {
  public:
-  PyRig(skinffd::formats::RigFile file, bool half_deltas) : file_(std::move(file)) {
+  // order_vertices: the vertices sorted by the drivers that move them
+  // (runtime/vertex_order.h); the rig's vertex arrays and outputs are then
+  // in that order, vertex_order() giving each one's index in the file.
+  PyRig(skinffd::formats::RigFile file, bool half_deltas, bool order_vertices) : file_(std::move(file)) {
     const sr::DeformerOptions options{half_deltas ? sr::DeltaPrecision::kHalf : sr::DeltaPrecision::kFloat};
-    if (skinffd::Status s = sr::Deformer::Create(file_.rig(), &deformer_, options); !s.ok())
+    sr::Rig rig = file_.rig();
+    if (order_vertices) {
+      ordered_triangles_ = file_.extras().triangles;
+      skinffd::Status s = sr::ReorderVerticesByDrivers(rig, &order_, &ordered_);
+      if (s.ok()) s = sr::RemapIndices(order_, ordered_triangles_);
+      if (!s.ok()) throw py::value_error(s.message());
+      rig = ordered_.view();
+    }
+    if (skinffd::Status s = sr::Deformer::Create(rig, &deformer_, options); !s.ok())
       throw py::value_error(s.message());
   }
 
-  static std::unique_ptr<PyRig> Load(const py::object& path_object, bool half_deltas) {
+  static std::unique_ptr<PyRig> Load(const py::object& path_object, bool half_deltas, bool order_vertices) {
     const std::string path = PathText(path_object);
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) ThrowFileNotFound(path + ": no such file");
@@ -92,12 +104,12 @@ class PyRig {
     }
     skinffd::formats::RigFile file;
     if (skinffd::Status s = skinffd::formats::RigFile::Load(path, &file); !s.ok()) throw py::value_error(s.message());
-    return std::make_unique<PyRig>(std::move(file), half_deltas);
+    return std::make_unique<PyRig>(std::move(file), half_deltas, order_vertices);
   }
 
   // `data`: bytes, or an object with the buffer protocol (bytearray,
   // memoryview, a numpy array); not an int (bytes(5) is five zero bytes).
-  static std::unique_ptr<PyRig> FromBytes(const py::object& data, bool half_deltas) {
+  static std::unique_ptr<PyRig> FromBytes(const py::object& data, bool half_deltas, bool order_vertices) {
     if (!py::isinstance<py::bytes>(data) && !PyObject_CheckBuffer(data.ptr()))
       throw py::type_error("from_bytes: expected bytes, bytearray or memoryview, not " +
                            py::str(py::type::of(data).attr("__name__")).cast<std::string>());
@@ -109,13 +121,18 @@ class PyRig {
             std::span<const std::byte>(reinterpret_cast<const std::byte*>(view.data()), view.size()), &file);
         !s.ok())
       throw py::value_error(s.message());
-    return std::make_unique<PyRig>(std::move(file), half_deltas);
+    return std::make_unique<PyRig>(std::move(file), half_deltas, order_vertices);
   }
 
   bool half_deltas() const { return deformer_->delta_precision() == sr::DeltaPrecision::kHalf; }
 
-  const sr::Rig& rig() const { return file_.rig(); }
+  // The rig as loaded: the file's, or its vertices ordered.
+  const sr::Rig& rig() const { return deformer_->rig(); }
   const skinffd::formats::RigFile& file() const { return file_; }
+  const std::vector<uint32_t>& triangles() const {
+    return order_.empty() ? file_.extras().triangles : ordered_triangles_;
+  }
+  const std::vector<uint32_t>& vertex_order() const { return order_; }  // empty: the file's order
 
   // Poses (..., J, width) -> positions (..., V, 3) [and normals].
   py::object Evaluate(const FloatArray& rotations, const std::optional<FloatArray>& translations, bool normals,
@@ -186,6 +203,9 @@ class PyRig {
 
  private:
   skinffd::formats::RigFile file_;
+  std::vector<uint32_t> order_;     // order_vertices: file index of each vertex
+  sr::RigArrays ordered_;           // order_vertices: the rig in that order
+  std::vector<uint32_t> ordered_triangles_;  // order_vertices: the file's triangles in that order
   std::unique_ptr<sr::Deformer> deformer_;
 };
 
@@ -301,12 +321,25 @@ PYBIND11_MODULE(skinffd, m) {
   m.doc() = "skinffd: example-based skinning with FFD correctives; load and evaluate rigs, fit example sets";
 
   py::class_<PyRig>(m, "Rig", "A rig file loaded for evaluation (immutable)")
-      .def(py::init(&PyRig::Load), py::arg("path"), py::arg("half_deltas") = false,
+      .def(py::init(&PyRig::Load), py::arg("path"), py::arg("half_deltas") = false, py::arg("order_vertices") = false,
            "Load and validate a rig file; half_deltas stores the corrective deltas as binary16 halves (half the "
-           "FFD's bytes a frame, each delta within 2^-11 of its float)")
+           "FFD's bytes a frame, each delta within 2^-11 of its float); order_vertices sorts the vertices by the "
+           "drivers that move them (fewer corrective bytes a frame; every vertex array and output is then in that "
+           "order, vertex_order giving each vertex's index in the file; the fit report's vertex indices stay the "
+           "file's)")
       .def_static("from_bytes", &PyRig::FromBytes, py::arg("data"), py::arg("half_deltas") = false,
-                  "Load a rig file's bytes (bytes, bytearray or memoryview)")
+                  py::arg("order_vertices") = false, "Load a rig file's bytes (bytes, bytearray or memoryview)")
       .def_property_readonly("half_deltas", &PyRig::half_deltas)
+      .def_property_readonly(
+          "vertex_order",
+          [](const PyRig& r) -> py::object {
+            const std::vector<uint32_t>& o = r.vertex_order();
+            if (o.empty()) return py::none();
+            py::array_t<uint32_t> a(py::ssize_t(o.size()));
+            std::memcpy(a.mutable_data(), o.data(), o.size() * sizeof(uint32_t));
+            return a;
+          },
+          "With order_vertices: (V,) the file's index of each vertex (remap[order[i]] = i); else None")
       .def_property_readonly("vertex_count", [](const PyRig& r) { return r.rig().vertex_count; })
       .def_property_readonly("joint_count", [](const PyRig& r) { return r.rig().skeleton.joint_count; })
       .def_property_readonly("joint_names", [](const PyRig& r) { return r.file().extras().joint_names; })
@@ -326,7 +359,7 @@ PYBIND11_MODULE(skinffd, m) {
                              "(J, 3) local rest translations")
       .def_property_readonly("triangles",
                              [](const PyRig& r) {
-                               const auto& t = r.file().extras().triangles;
+                               const auto& t = r.triangles();
                                py::array_t<uint32_t> a({py::ssize_t(t.size() / 3), py::ssize_t(3)});
                                std::memcpy(a.mutable_data(), t.data(), t.size() * sizeof(uint32_t));
                                return a;

@@ -30,6 +30,7 @@
 #include "formats/obj_mesh.h"
 #include "formats/rig_file.h"
 #include "runtime/deformer.h"
+#include "runtime/vertex_order.h"
 
 namespace {
 
@@ -250,6 +251,27 @@ int RunInspect(const std::string& path) {
                 joint_name(drv.joint).c_str(), skinffd::runtime::DriverCoordinateName(drv.coordinate, drv.axis).c_str(),
                 drv.lattice, model.c_str(), count, nonzero, largest,
                 drv.model == skinffd::runtime::DriverModel::kTable ? "" : " per radian");
+  }
+  if (!rig.drivers.empty()) {
+    // What the runtime's kernel reads of the correctives a frame, in the
+    // file's vertex order and ordered by driver set (runtime/vertex_order.h):
+    // whether an engine gains by the order. Costs two Deformer builds.
+    std::unique_ptr<skinffd::runtime::Deformer> given, ordered;
+    std::vector<uint32_t> order;
+    skinffd::runtime::RigArrays reordered;
+    Status built = skinffd::runtime::Deformer::Create(rig, &given);
+    if (built.ok()) built = skinffd::runtime::ReorderVerticesByDrivers(rig, &order, &reordered);
+    if (built.ok()) built = skinffd::runtime::Deformer::Create(reordered.view(), &ordered);
+    if (!built.ok()) {
+      std::printf("runtime: correctives not built (%s)\n", built.message().c_str());
+    } else {
+      constexpr uint32_t kBlock = skinffd::runtime::kernel::kBlock;
+      const double blocks = double((rig.vertex_count + kBlock - 1) / kBlock);
+      std::printf("runtime: %.2f corrective groups a %u-vertex block, %.0f bytes read a vertex a frame (float "
+                  "deltas); ordered by driver set (OrderVerticesByDrivers) %.2f, %.0f bytes\n",
+                  double(given->ffd_group_count()) / blocks, kBlock, given->kernel_bytes_per_vertex(),
+                  double(ordered->ffd_group_count()) / blocks, ordered->kernel_bytes_per_vertex());
+    }
   }
   std::printf("sections:\n");
   for (const auto& s : file.sections())

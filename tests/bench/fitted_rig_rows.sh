@@ -2,8 +2,9 @@
 # SPDX-License-Identifier: MIT
 # The runtime benchmark's FittedRig rows on a rig file (bench/run_bench.sh
 # fits Cesium Man's walk for them; here the C API test's twist-arm rig):
-# every row runs at each SIMD level the CPU has, bench_table.py gives each
-# row with correctives its ratio to the rig's LBS alone, and a rig file that
+# every row runs at each SIMD level the CPU has, as given and with the
+# vertices ordered by driver set, bench_table.py gives each row with
+# correctives its ratio to the same order's LBS alone, and a rig file that
 # cannot be read stops the benchmark with its path in the message. Timings
 # are not checked (tests never time; bench/ does).
 #   fitted_rig_rows.sh SKINFFD_BENCH BENCH_TABLE_PY RIG WORK_DIR
@@ -26,7 +27,8 @@ with open(rows_path) as f:
 medians = {r["run_name"].replace("/real_time", ""): r for r in rows if r.get("aggregate_name") == "median"}
 errors = {r["run_name"].replace("/real_time", ""): r.get("error_message", "") for r in rows if r.get("error_occurred")}
 names = set(medians) | set(errors)
-pattern = re.compile(rf"FittedRig/{re.escape(stem)}/V:(\d+)/K:(\d+)/drivers:(\d+)(/float|/half)?/threads:1/(scalar|avx2|avx512)$")
+pattern = re.compile(rf"FittedRig/{re.escape(stem)}/V:(\d+)/K:(\d+)/drivers:(\d+)(/float|/half)?(/ordered)?"
+                     r"/threads:1/(scalar|avx2|avx512)$")
 parsed = [pattern.match(n) for n in names]
 if not names or not all(parsed):
     sys.exit(f"unexpected FittedRig row names: {sorted(names)}")
@@ -36,7 +38,8 @@ if len(drivers) != 1 or 0 in drivers:
 D = drivers.pop()
 failed = []
 for level in ("scalar", "avx2", "avx512"):
-    for variant in ("drivers:0", f"drivers:{D}/float", f"drivers:{D}/half"):
+    for variant in ("drivers:0", f"drivers:{D}/float", f"drivers:{D}/half", "drivers:0/ordered",
+                    f"drivers:{D}/float/ordered", f"drivers:{D}/half/ordered"):
         name = next((n for n in names if f"/{variant}/threads:1/{level}" in n), None)
         if name is None:
             failed.append(f"missing: {variant} at {level}")
@@ -54,6 +57,13 @@ for name in medians:
     line = next((l for l in table if l.split() and l.split()[0] == name), None)
     if line is None or not re.search(r"\s\d+\.\d\d$", line):
         failed.append(f"bench_table.py gives no x base ratio for {name}: {line!r}")
+        continue
+    # The ratio is over the same order's LBS alone.
+    base = name.replace(f"/drivers:{D}/float", "/drivers:0").replace(f"/drivers:{D}/half", "/drivers:0")
+    if base in medians:
+        expect = medians[base]["vertices/s"] / medians[name]["vertices/s"]
+        if abs(float(line.split()[-1]) - expect) > 0.006:
+            failed.append(f"{name}: x base {line.split()[-1]}, over {base} {expect:.3f}")
 if failed:
     sys.exit("\n".join(failed))
 print(f"FittedRig rows of {stem}: {len(medians)} ran, {len(errors)} skipped (levels this CPU lacks)")

@@ -7,7 +7,7 @@ project(skinffd_consumer LANGUAGES C CXX)
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 
-find_package(skinffd 0.3 REQUIRED)
+find_package(skinffd 0.4 REQUIRED)
 
 add_executable(pose_rig pose_rig.cpp)
 target_compile_options(pose_rig PRIVATE -Wall -Wextra -Werror)
@@ -21,7 +21,7 @@ target_link_libraries(pose_rig_c PRIVATE skinffd::c m)
 # The tools' components, where the install has them (a full build's).
 option(SKINFFD_CONSUMER_FITTER "Also build against the fitter component" OFF)
 if(SKINFFD_CONSUMER_FITTER)
-  find_package(skinffd 0.3 REQUIRED COMPONENTS fitter)
+  find_package(skinffd 0.4 REQUIRED COMPONENTS fitter)
   add_executable(measure_rig measure_rig.cpp)
   target_compile_options(measure_rig PRIVATE -Wall -Wextra -Werror)
   target_link_libraries(measure_rig PRIVATE skinffd::fitter)

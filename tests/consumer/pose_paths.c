@@ -20,7 +20,12 @@
  *     bit, what an evaluator gives its pose (Euler, quaternion and skinned
  *     entries), writes no output a frame dropped (normals given one frame,
  *     not the next), keeps working after the rig handle is freed, and
- *     refuses a bad instance by its index without writing any instance.
+ *     refuses a bad instance by its index without writing any instance;
+ *  9. with skinffd_rig_options.order_vertices the rig's vertex order is a
+ *     permutation of the file's, its rest positions, normals and triangles
+ *     are the file's in that order, and a pose gives each vertex, bit for
+ *     bit, the position and normal the file's order gives it; without the
+ *     option skinffd_rig_vertex_order is NULL.
  * Outputs are filled with NaN before each evaluation, so one never written
  * fails its comparison.
  * Positions compare within 1e-5 of the rest mesh's bounding-box diagonal
@@ -474,6 +479,76 @@ int main(int argc, char** argv) {
       free(single_quaternion[k]);
       free(single_skinned[k]);
     }
+  }
+
+  /* 9. The vertex order (rig, freed by 8, loaded again in the file's order). */
+  expect(skinffd_rig_load(argv[1], &rig) == SKINFFD_OK, "load again");
+  expect(skinffd_rig_vertex_order(rig) == NULL && skinffd_rig_vertex_order(NULL) == NULL,
+         "no vertex order without order_vertices");
+  if (rig != NULL) {
+    skinffd_rig* ordered = NULL;
+    skinffd_evaluator* file_order = NULL;
+    skinffd_evaluator* new_order = NULL;
+    const uint32_t* order;
+    const float *positions, *rest_normals, *ordered_positions, *ordered_rest_normals;
+    float* got_positions = floats(3 * (size_t)V);
+    float* got_normals_ordered = floats(3 * (size_t)V);
+    unsigned char* seen = calloc(V, 1);
+    uint32_t moved = 0, rest_mismatches = 0, output_mismatches = 0, triangle_mismatches = 0;
+    skinffd_output a = Output(expected, normals, V), b = Output(got_positions, got_normals_ordered, V);
+    memset(&options, 0, sizeof options);
+    options.order_vertices = 1;
+    expect(skinffd_rig_load_with_options(argv[1], &options, &ordered) == SKINFFD_OK, "load with order_vertices");
+    order = skinffd_rig_vertex_order(ordered);
+    positions = skinffd_rig_rest_positions(rig);
+    rest_normals = skinffd_rig_rest_normals(rig);
+    ordered_positions = skinffd_rig_rest_positions(ordered);
+    ordered_rest_normals = skinffd_rig_rest_normals(ordered);
+    expect(order != NULL && seen != NULL && skinffd_rig_vertex_count(ordered) == V && positions != NULL &&
+               rest_normals != NULL && ordered_positions != NULL && ordered_rest_normals != NULL,
+           "the vertex order and the rest data");
+    if (order != NULL && seen != NULL && positions != NULL && rest_normals != NULL && ordered_positions != NULL &&
+        ordered_rest_normals != NULL) {
+      for (v = 0; v < V; ++v) {
+        if (order[v] >= V || seen[order[v]]) break;
+        seen[order[v]] = 1;
+        moved += order[v] != v;
+      }
+      expect(v == V, "the vertex order is a permutation");
+      expect(moved > 0, "the vertex order moves vertices (a lattice per joint region)");
+      /* Bit for bit (memcmp: -0.0 and +0.0 differ). */
+      for (v = 0; v < V; ++v) {
+        const size_t at = 3 * (size_t)v, from = 3 * (size_t)order[v];
+        rest_mismatches += memcmp(ordered_positions + at, positions + from, 3 * sizeof(float)) != 0 ||
+                           memcmp(ordered_rest_normals + at, rest_normals + from, 3 * sizeof(float)) != 0;
+      }
+      expect(rest_mismatches == 0, "rest positions and normals in the vertex order");
+      expect(skinffd_rig_triangle_count(ordered) == skinffd_rig_triangle_count(rig), "the triangle count");
+      for (i = 0; i < 3 * (size_t)skinffd_rig_triangle_count(rig); ++i)
+        triangle_mismatches += order[skinffd_rig_triangles(ordered)[i]] != skinffd_rig_triangles(rig)[i];
+      expect(triangle_mismatches == 0, "triangles name the same vertices in the vertex order");
+      for (j = 0; j < 3 * J; ++j) euler[j] = 0.5f * (float)sin(0.7 * j + 0.3);
+      expect(skinffd_evaluator_create(rig, 1, &file_order) == SKINFFD_OK &&
+                 skinffd_evaluate_euler(file_order, euler, 3 * (size_t)J, NULL, 0, &a) == SKINFFD_OK,
+             "evaluate in the file's order");
+      fill_nan(got_positions, 3 * (size_t)V);
+      fill_nan(got_normals_ordered, 3 * (size_t)V);
+      expect(skinffd_evaluator_create(ordered, 1, &new_order) == SKINFFD_OK &&
+                 skinffd_evaluate_euler(new_order, euler, 3 * (size_t)J, NULL, 0, &b) == SKINFFD_OK,
+             "evaluate in the vertex order");
+      for (v = 0; v < V; ++v) {
+        const size_t at = 3 * (size_t)v, from = 3 * (size_t)order[v];
+        output_mismatches += memcmp(got_positions + at, expected + from, 3 * sizeof(float)) != 0 ||
+                             memcmp(got_normals_ordered + at, normals + from, 3 * sizeof(float)) != 0;
+      }
+      expect(output_mismatches == 0, "each vertex's position and normal, bit for bit, in the vertex order");
+    }
+    skinffd_evaluator_free(file_order);
+    skinffd_evaluator_free(new_order);
+    skinffd_rig_free(ordered);
+    free(seen);
+    free(got_positions);
+    free(got_normals_ordered);
   }
 
   skinffd_rig_free(rig);

@@ -251,5 +251,60 @@ class TwistArm(unittest.TestCase):
                 np.testing.assert_array_equal(got, expected[i])
 
 
+def bits(a):
+    """A float32 array's bits: equal only if bit for bit (-0.0 is not 0.0)."""
+    a = np.ascontiguousarray(a)
+    assert a.dtype == np.float32, a.dtype
+    return a.view(np.uint32)
+
+
+class VertexOrder(unittest.TestCase):
+    """Rig(path, order_vertices=True) on Cesium Man's walk fitted with a
+    lattice per joint region: against the same file loaded in its own order."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.TemporaryDirectory()
+        walk = os.path.join(cls.tmp.name, "walk")
+        subprocess.run([CLI, "examples", "--from-gltf", os.path.join(DATA, "khronos", "cesium_man.gltf"),
+                        "--frames", "8", "-o", walk], check=True, capture_output=True)
+        cls.rig_path = os.path.join(cls.tmp.name, "walk.rig")
+        skinffd.fit(os.path.join(walk, "examples.json"), cls.rig_path, ffd_layout="regions", lattice="1x1x1",
+                    lattice_basis="bernstein", ffd_model="linear", ffd_smoothness=0, refine=0)
+        cls.plain = skinffd.Rig(cls.rig_path)
+        cls.ordered = skinffd.Rig(cls.rig_path, order_vertices=True)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.tmp.cleanup()
+
+    def test_the_order_is_a_permutation_that_moves_vertices(self):
+        self.assertIsNone(self.plain.vertex_order)
+        order = self.ordered.vertex_order
+        self.assertEqual(order.dtype, np.uint32)
+        np.testing.assert_array_equal(np.sort(order), np.arange(self.plain.vertex_count))
+        self.assertGreater(np.count_nonzero(order != np.arange(len(order))), len(order) // 2)
+
+    def test_vertex_arrays_follow_the_order(self):
+        order = self.ordered.vertex_order
+        np.testing.assert_array_equal(bits(self.ordered.rest_positions), bits(self.plain.rest_positions[order]))
+        # A triangle names the same vertices, by their new indices.
+        np.testing.assert_array_equal(order[self.ordered.triangles], self.plain.triangles)
+
+    def test_each_vertex_gets_the_same_bits(self):
+        rng = np.random.default_rng(5)
+        euler = rng.uniform(-0.6, 0.6, (3, self.plain.joint_count, 3)).astype(np.float32)
+        order = self.ordered.vertex_order
+        for half in (False, True):
+            plain = skinffd.Rig(self.rig_path, half_deltas=half)
+            with open(self.rig_path, "rb") as f:
+                ordered = skinffd.Rig.from_bytes(f.read(), half_deltas=half, order_vertices=True)
+            positions, normals = plain.evaluate(euler, normals=True)
+            got_positions, got_normals = ordered.evaluate(euler, normals=True)
+            np.testing.assert_array_equal(bits(got_positions), bits(positions[:, order]))
+            np.testing.assert_array_equal(bits(got_normals), bits(normals[:, order]))
+            self.assertGreater(np.abs(positions[:, order] - positions).max(), 0)  # the order is not the identity
+
+
 if __name__ == "__main__":
     unittest.main()

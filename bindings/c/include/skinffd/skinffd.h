@@ -49,11 +49,11 @@
 #endif
 
 /* The version this header describes. Before 1.0 every minor version may
- * change the ABI (the soname carries it: libskinffd.so.0.3); a binding that
+ * change the ABI (the soname carries it: libskinffd.so.0.4); a binding that
  * loads the library by another name (dlopen, P/Invoke, an FFI) compares
  * skinffd_version() with SKINFFD_VERSION before its first call. */
 #define SKINFFD_VERSION_MAJOR 0
-#define SKINFFD_VERSION_MINOR 3
+#define SKINFFD_VERSION_MINOR 4
 #define SKINFFD_VERSION_PATCH 0
 #define SKINFFD_VERSION (SKINFFD_VERSION_MAJOR * 10000 + SKINFFD_VERSION_MINOR * 100 + SKINFFD_VERSION_PATCH)
 
@@ -100,6 +100,18 @@ typedef struct skinffd_rig_options {
    * (0: the default, 4 GiB, or SIZE_MAX where size_t is 32 bits): a memory
    * budget for loading. Added in 0.3.0. */
   size_t max_delta_bytes;
+  /* 1: the vertices reordered at load so that each block of 16 shares the
+   * drivers that move it (runtime/vertex_order.h): a rig with many local
+   * correctives reads fewer corrective bytes a frame (README, Performance).
+   * The load computes the corrective deltas twice and keeps the file's
+   * vertex arrays beside the reordered copy; max_delta_bytes also bounds
+   * the order's working memory. Every
+   * vertex array the rig gives (rest positions, normals, tangents,
+   * triangles) and every evaluation's output is then in the new order;
+   * skinffd_rig_vertex_order gives each vertex's index in the file, to remap
+   * the engine's own index buffer and attributes once. Each vertex's result
+   * is the same bits as without. 0: the file's order. Added in 0.4.0. */
+  int order_vertices;
 } skinffd_rig_options;
 
 /* skinffd_rig_load and skinffd_rig_load_memory with options (null: the
@@ -111,6 +123,11 @@ SKINFFD_API skinffd_status skinffd_rig_load_memory_with_options(const void* byte
                                                                 skinffd_rig** out_rig);
 /* 1 if the rig's deltas are halves (skinffd_rig_options.half_deltas), else 0. */
 SKINFFD_API int skinffd_rig_half_deltas(const skinffd_rig* rig);
+/* With skinffd_rig_options.order_vertices: vertex_count entries, entry i the
+ * file's index of the rig's vertex i (the engine's vertex order[i] moves to
+ * i: remap[order[i]] = i). NULL when the rig keeps the file's order. Valid
+ * while the rig is. Added in 0.4.0. */
+SKINFFD_API const uint32_t* skinffd_rig_vertex_order(const skinffd_rig* rig);
 
 SKINFFD_API uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig);
 SKINFFD_API uint32_t skinffd_rig_joint_count(const skinffd_rig* rig);
