@@ -192,7 +192,9 @@ void StripCorrectives(runtime::RigArrays* rig) {
 
 // `ordered`: the vertices in OrderVerticesByDrivers' order, found on the
 // rig with its 60 drivers, also for drivers:0 (the same vertex order's LBS
-// alone, the ordered rows' base).
+// alone, the ordered rows' base; the tables' lattices and non-zero control
+// points are the linear drivers', so they move the same vertices and give
+// the same order).
 CharacterFixture& GetCharacterFixture(uint32_t drivers, uint32_t table_keys, runtime::DeltaPrecision precision,
                                       bool ordered) {
   static std::map<std::tuple<uint32_t, uint32_t, runtime::DeltaPrecision, bool>, std::unique_ptr<CharacterFixture>>

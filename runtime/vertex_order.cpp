@@ -121,6 +121,7 @@ Status ReorderVertices(const Rig& rig, std::span<const uint32_t> order, RigArray
 }
 
 Status ReorderVerticesByDrivers(const Rig& rig, std::vector<uint32_t>* order, RigArrays* out, size_t max_bytes) {
+  SKINFFD_RETURN_IF_ERROR(ValidateRig(rig));  // before V entries are allocated
   std::vector<uint32_t> o(rig.vertex_count);
   SKINFFD_RETURN_IF_ERROR(OrderVerticesByDrivers(rig, o, max_bytes));
   SKINFFD_RETURN_IF_ERROR(ReorderVertices(rig, o, out));

@@ -102,10 +102,10 @@ typedef struct skinffd_rig_options {
   size_t max_delta_bytes;
   /* 1: the vertices reordered at load so that each block of 16 shares the
    * drivers that move it (runtime/vertex_order.h): a rig with many local
-   * correctives reads fewer corrective bytes a frame (README, Performance).
-   * The load computes the corrective deltas twice and keeps the file's
-   * vertex arrays beside the reordered copy; max_delta_bytes also bounds
-   * the order's working memory. Every
+   * correctives reads fewer corrective bytes a frame (README, Runtime
+   * speed). The load computes the corrective deltas twice and keeps the
+   * file's vertex arrays beside the reordered copy; max_delta_bytes also
+   * bounds the (vertex, driver) pairs the order holds, 8 bytes each. Every
    * vertex array the rig gives (rest positions, normals, tangents,
    * triangles) and every evaluation's output is then in the new order;
    * skinffd_rig_vertex_order gives each vertex's index in the file, to remap
@@ -125,8 +125,10 @@ SKINFFD_API skinffd_status skinffd_rig_load_memory_with_options(const void* byte
 SKINFFD_API int skinffd_rig_half_deltas(const skinffd_rig* rig);
 /* With skinffd_rig_options.order_vertices: vertex_count entries, entry i the
  * file's index of the rig's vertex i (the engine's vertex order[i] moves to
- * i: remap[order[i]] = i). NULL when the rig keeps the file's order. Valid
- * while the rig is. Added in 0.4.0. */
+ * i: remap[order[i]] = i; a rig without drivers keeps its order, given as
+ * the identity). NULL for a null rig or one loaded without order_vertices.
+ * Valid while the rig or one of its evaluators lives, as the rest data.
+ * Added in 0.4.0. */
 SKINFFD_API const uint32_t* skinffd_rig_vertex_order(const skinffd_rig* rig);
 
 SKINFFD_API uint32_t skinffd_rig_vertex_count(const skinffd_rig* rig);
