@@ -515,8 +515,8 @@ Status Evaluate(const formats::ExampleSet& set, const FfdProblem& train, const F
   std::vector<double> work(folds.size(), 0.0);
   std::vector<Status> status(folds.size(), Status::Ok());
   std::vector<std::string> skipped(folds.size());
-  const int fold_threads =
-      int(std::clamp<size_t>(options.memory_limit_bytes / largest_bytes, 1, size_t(std::max(omp_get_max_threads(), 1))));
+  const size_t max_threads = size_t(std::max(omp_get_max_threads(), 1));
+  const int fold_threads = int(std::clamp<size_t>(options.memory_limit_bytes / largest_bytes, 1, max_threads));
 #pragma omp parallel for schedule(dynamic, 1) num_threads(fold_threads)
   for (int64_t r = 0; r < int64_t(folds.size()); ++r) {
     const Fold& fold = folds[r];
@@ -618,10 +618,11 @@ Status ResolveValidation(const formats::ExampleSet& set, const BakedRig& weighte
 Status CheckBuildBytes(const runtime::Lattice& lattice, size_t bound, size_t limit) {
   if (bound <= limit) return Status::Ok();
   const std::array<uint32_t, 3> divisions{lattice.divisions[0], lattice.divisions[1], lattice.divisions[2]};
+  const bool bernstein = lattice.basis == runtime::LatticeBasis::kBernstein;
   return Status::Error("FFD " + std::string(runtime::LatticeBasisName(lattice.basis)) + " lattice " +
-                       DivisionsText(divisions) + ": its problem needs up to " + Mib(bound) + " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
-                       (lattice.basis == runtime::LatticeBasis::kBernstein ? "; a B-spline lattice's support grows far less)"
-                                                                          : "; or fewer divisions)"));
+                       DivisionsText(divisions) + ": its problem needs up to " + Mib(bound) +
+                       " to build, over the memory limit of " + Mib(limit) + " (--memory-limit" +
+                       (bernstein ? "; a B-spline lattice's support grows far less)" : "; or fewer divisions)"));
 }
 
 // The cross-validation folds of leave-one-out (k = E) or k-fold: strided,

@@ -899,7 +899,8 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   std::snprintf(line, sizeof line,
                 "FFD regions: holdout RMSE %.6g with the models chosen per region, %.6g with every region linear: "
                 "kept %s",
-                chosen.holdout_rmse, alternative.holdout_rmse, keep_linear ? "every region linear" : "the chosen models");
+                chosen.holdout_rmse, alternative.holdout_rmse,
+                keep_linear ? "every region linear" : "the chosen models");
   if (progress) progress(line);
   auto not_kept = [](std::span<StageReport> rows, const char* which) {
     for (StageReport& r : rows) r.note += std::string(r.note.empty() ? "" : "; ") + "not kept (" + which + ")";

@@ -108,8 +108,7 @@ struct DeformerOptions {
   // 1,024 table drivers of 64 keys), rather than run out of memory. While
   // it builds them it holds up to about three times that (their floats,
   // staged, beside the copy it keeps).
-  // 4 GiB, or all a 32-bit address space holds.
-  size_t max_delta_bytes = size_t(std::min<uint64_t>(uint64_t(4) << 30, SIZE_MAX));
+  size_t max_delta_bytes = kDefaultLoadMemoryBytes;  // 4 GiB, or all a 32-bit address space holds
 };
 
 class Deformer {

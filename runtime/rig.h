@@ -39,6 +39,11 @@ inline constexpr uint32_t kMaxDrivers = 1024;
 inline constexpr float kMaxMagnitude = 1e8f;
 inline constexpr float kMaxRestScale = 1e3f;
 inline constexpr double kMaxChainScale = 1e6;
+// The default memory budget of what a rig's load builds (the Deformer's
+// corrective deltas, DeformerOptions; the vertex order's pairs,
+// vertex_order.h): 4 GiB, or all a 32-bit address space holds.
+inline constexpr size_t kDefaultLoadMemoryBytes =
+    size_t(uint64_t(4) << 30 < uint64_t(SIZE_MAX) ? uint64_t(4) << 30 : uint64_t(SIZE_MAX));
 
 // Row-major 3x4 affine transform: m[r][0..2] linear part, m[r][3] translation.
 struct Affine3f {

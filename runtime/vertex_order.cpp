@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: MIT
 #include "runtime/vertex_order.h"
 
+#include <algorithm>
 #include <numeric>
 #include <string>
 

@@ -13,7 +13,6 @@
 // vertex's result is the same bits as in the source order.
 #pragma once
 
-#include <algorithm>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -23,10 +22,6 @@
 #include "status.h"
 
 namespace skinffd::runtime {
-
-// The default memory budget of OrderVerticesByDrivers (DeformerOptions'):
-// 4 GiB, or all a 32-bit address space holds.
-inline constexpr size_t kDefaultOrderMaxBytes = size_t(std::min<uint64_t>(uint64_t(4) << 30, SIZE_MAX));
 
 // order[i] = the source vertex to place at position i (order.size() ==
 // V): vertices sorted by the set of drivers whose corrective moves them
@@ -38,7 +33,7 @@ inline constexpr size_t kDefaultOrderMaxBytes = size_t(std::min<uint64_t>(uint64
 // driver) pairs would take more than `max_bytes` (8 bytes a pair). Cost
 // O(basis functions * V * control points per vertex), what
 // Deformer::Create's deltas cost, plus O(V log V).
-Status OrderVerticesByDrivers(const Rig& rig, std::span<uint32_t> order, size_t max_bytes = kDefaultOrderMaxBytes);
+Status OrderVerticesByDrivers(const Rig& rig, std::span<uint32_t> order, size_t max_bytes = kDefaultLoadMemoryBytes);
 
 // `rig` (valid, checked) with its per-vertex arrays (rest positions,
 // normals, tangents, joints, weights) in `order` (a permutation of the V
@@ -50,7 +45,7 @@ Status ReorderVertices(const Rig& rig, std::span<const uint32_t> order, RigArray
 // Both: `rig` with its vertices ordered by driver set into `out`, and the
 // order (V entries) into `order`.
 Status ReorderVerticesByDrivers(const Rig& rig, std::vector<uint32_t>* order, RigArrays* out,
-                                size_t max_bytes = kDefaultOrderMaxBytes);
+                                size_t max_bytes = kDefaultLoadMemoryBytes);
 
 // An index buffer (triangles) of source vertex indices, each renamed to its
 // vertex's position in `order` (a permutation), in place. An index that is

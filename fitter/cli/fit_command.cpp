@@ -329,9 +329,9 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "whatever the thread count)")
       ->check(CLI::Range(size_t(16), size_t(1) << 24))->capture_default_str();
   fit_cmd->add_option("--search-budget", fit->search_budget,
-                      "Work after which the FFD search starts no new lattice (the first always runs), in seconds of one "
-                      "core estimated from the problems' sizes, not timed: the same rig on any machine (default: 120 "
-                      "for one lattice, 20 shared by the regions)")
+                      "Work after which the FFD search starts no new lattice (the first always runs), in seconds of "
+                      "one core estimated from the problems' sizes, not timed: the same rig on any machine "
+                      "(default: 120 for one lattice, 20 shared by the regions)")
       ->check(FinitePositive());
   fit_cmd->add_option("--time-limit", fit->time_limit,
                       "Seconds by the clock after which the FFD search starts no new lattice (the first always runs); "
