@@ -76,7 +76,13 @@ enum class DriverSupport {
 
 struct FfdSupport {
   DriverSupport kind = DriverSupport::kGlobal;
-  double min_weight = 0.05;
+  // Also what bounds a region's lattice (region_ffd.h). 0.2 rather than the
+  // faintest influence: on Cesium Man's sculpted walk it leaves 3.0 drivers
+  // on a vertex instead of 3.9, so the runtime reads 24% fewer corrective
+  // entries a frame, for a holdout RMSE of 0.000319 against 0.000296 at
+  // 0.05 (and a faster fit); the limb sets' fits are the same at both
+  // (README, "Cesium Man").
+  double min_weight = 0.2;
 };
 
 struct FfdBuildOptions {

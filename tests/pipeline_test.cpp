@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: MIT
 // The twist-arm experiment end to end: the library pipeline, the rig file,
 // and the command-line program.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -9,6 +10,7 @@
 #include <numbers>
 #include <sstream>
 
+#include <Eigen/Dense>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <omp.h>
@@ -290,7 +292,7 @@ TEST(DriverDetection, ADriverWithoutARegionIsDroppedNotReported) {
   EXPECT_EQ(drivers, std::vector<std::string>{"forearm:y"});
   EXPECT_EQ(result.dropped_drivers,
             std::vector<std::string>{
-                "prop:x: no vertex is weighted 0.05 or more by its joint or the joint's parent, so no region"});
+                "prop:x: no vertex is weighted 0.2 or more by its joint or the joint's parent, so no region"});
   ASSERT_FALSE(result.rig.drivers.empty());
   for (const runtime::Driver& d : result.rig.drivers) EXPECT_NE(d.joint, 3u);
 }
@@ -467,7 +469,7 @@ TEST(FlexBulgeArm, RefinementIsKeptByTheInterpolatedPoses) {
 
 // A driver's corrective stays in its joint's region: on the bend arm, a
 // driver on the hand (its region: the vertices the hand or the forearm
-// weights at >= 0.05) may move only vertices that feel a control point whose
+// weights at the default support weight or more) may move only vertices that feel a control point whose
 // B-spline basis meets that region, computed here from the lattice's
 // definition; every other vertex is exactly where plain LBS puts it.
 TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
@@ -516,7 +518,8 @@ TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
     bool in_region = false;
     for (uint32_t k = 0; k < K; ++k) {
       const uint32_t j = runtime::JointIndex(rig.weights, size_t(v) * K + k);
-      in_region = in_region || ((j == hand || j == forearm) && rig.weights.weights[size_t(v) * K + k] >= 0.05 * 65535);
+      in_region = in_region || ((j == hand || j == forearm) &&
+                                rig.weights.weights[size_t(v) * K + k] >= options.selection.support.min_weight * 65535);
     }
     if (!in_region) continue;
     ++region_vertices;
@@ -761,6 +764,74 @@ TEST_F(Cli, RegionFitWritesTheSameFileWhateverTheThreadCount) {
   ASSERT_EQ(j["regions"]["regions"].size(), 1u);
   const std::string stopped = j["regions"]["regions"][0]["search_stopped"];
   EXPECT_NE(stopped.find("work budget"), std::string::npos) << stopped;
+}
+
+// --ffd-support-weight reaches the regions: at each weight the report's
+// region holds the vertices (of the triangles) that its joint or the
+// joint's parent weights at that or more, counted here from the rig file's
+// own weights (--refine 0, so they are the weights the region was cut
+// from), and every one of them lies in the region's lattice box (the frame
+// inverted here with Eigen, not by the runtime's helper). A higher weight
+// gives a smaller region; the report records the weight; out-of-range
+// weights are refused naming the option.
+TEST_F(Cli, SupportWeightSetsTheRegions) {
+  const std::string set = std::string(SKINFFD_TEST_DATA) + "/twist-bend-arm/examples.json";
+  const std::string flags = " --ffd-layout regions --search-budget 0.3 --refine 0";
+  std::vector<uint64_t> sizes;
+  for (const double weight : {0.05, 0.9, 0.99}) {
+    SCOPED_TRACE(weight);
+    std::ostringstream text;
+    text << weight;
+    const std::string rig_path = (dir_ / ("w" + text.str() + ".rig")).string();
+    const CliRun run = RunCli("fit " + set + " -o " + rig_path + flags + " --ffd-support-weight " + text.str());
+    ASSERT_EQ(run.exit_code, 0) << run.output;
+    formats::RigFile file;
+    ASSERT_TRUE(formats::RigFile::Load(rig_path, &file).ok());
+    const nlohmann::json report = nlohmann::json::parse(file.extras().report_json);
+    EXPECT_DOUBLE_EQ(report["ffd"]["support_min_weight"].get<double>(), weight);
+    ASSERT_EQ(report["regions"]["regions"].size(), 1u);
+    const runtime::Rig& rig = file.rig();
+    ASSERT_EQ(rig.lattices.size(), 1u);
+    ASSERT_FALSE(rig.drivers.empty());
+    const uint32_t joint = rig.drivers[0].joint, K = rig.weights.influences;
+    const int32_t parent = rig.skeleton.parents[joint];
+    std::vector<uint8_t> in_triangle(rig.vertex_count, file.extras().triangles.empty() ? 1 : 0);
+    for (uint32_t v : file.extras().triangles) in_triangle[v] = 1;
+    Eigen::Matrix3d axes;
+    Eigen::Vector3d origin;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) axes(r, c) = rig.lattices[0].frame.m[r][c];
+      origin[r] = rig.lattices[0].frame.m[r][3];
+    }
+    const Eigen::Matrix3d to_lattice = axes.inverse();
+    uint64_t in_region = 0;
+    for (uint32_t v = 0; v < rig.vertex_count; ++v) {
+      bool region = false;
+      for (uint32_t k = 0; k < K; ++k) {
+        const uint32_t j = runtime::JointIndex(rig.weights, size_t(v) * K + k);
+        region |= (j == joint || int32_t(j) == parent) && rig.weights.weights[size_t(v) * K + k] >= weight * 65535.0;
+      }
+      if (!region || !in_triangle[v]) continue;
+      ++in_region;
+      const Eigen::Vector3d p(rig.rest_positions[3 * v], rig.rest_positions[3 * v + 1], rig.rest_positions[3 * v + 2]);
+      const Eigen::Vector3d stu = to_lattice * (p - origin);
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_GE(stu[c], -1e-5) << "vertex " << v;
+        EXPECT_LE(stu[c], 1 + 1e-5) << "vertex " << v;
+      }
+    }
+    EXPECT_EQ(report["regions"]["regions"][0]["vertices"].get<uint64_t>(), in_region);
+    sizes.push_back(in_region);
+  }
+  ASSERT_EQ(sizes.size(), 3u);
+  EXPECT_GT(sizes[0], sizes[1]);
+  EXPECT_GT(sizes[1], sizes[2]);
+  EXPECT_GT(sizes[2], 0u);
+  for (const char* weight : {"0", "1.5"}) {
+    const CliRun bad = RunCli("fit " + set + " -o " + (dir_ / "bad.rig").string() + " --ffd-support-weight " + weight);
+    EXPECT_NE(bad.exit_code, 0);
+    EXPECT_NE(bad.output.find("--ffd-support-weight"), std::string::npos) << bad.output;
+  }
 }
 
 TEST_F(Cli, ErrorsGiveOneLineAndNonZeroExit) {

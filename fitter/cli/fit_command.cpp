@@ -121,6 +121,7 @@ struct FitArgs {
   double search_budget = skinffd::fitter::FfdSelectionOptions{}.work_limit_seconds;
   double time_limit = skinffd::fitter::FfdSelectionOptions{}.time_limit_seconds;  // off
   std::string coordinates = "auto", support = "joint", layout = "auto";
+  double support_weight = skinffd::fitter::FfdSupport{}.min_weight;
   std::set<std::string> given;  // the options named on the command line (their long names)
 };
 
@@ -135,7 +136,8 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
   };
   if (args.solver == "none") {
     for (const char* name : {"--lattice", "--lattice-basis", "--ffd-model", "--ffd-smoothness", "--ffd-key-smoothness",
-                             "--validation", "--folds", "--fold-targets", "--ffd-layout", "--ffd-support", "--refine",
+                             "--validation", "--folds", "--fold-targets", "--ffd-layout", "--ffd-support",
+                             "--ffd-support-weight", "--refine",
                              "--driver", "--driver-coordinates", "--ffd-axes", "--ffd-ridge", "--sweeps", "--compare",
                              "--search-budget", "--time-limit", "--memory-limit"})
       note(name, "no FFD is fitted (--ffd-solver none)");
@@ -148,6 +150,8 @@ std::vector<std::string> OptionWarnings(const FitArgs& args) {
     note("--fold-targets", "validation is by " + args.validation + " poses, not folds");
   if (args.solver == "exact" && !args.compare) note("--sweeps", "it counts golden-section sweeps (--ffd-solver golden)");
   if (args.model == "linear") note("--ffd-key-smoothness", "a linear model has no table keys");
+  if (args.support == "global" && args.layout == "one")
+    note("--ffd-support-weight", "one lattice with --ffd-support global has no regions");
   if (golden_only) {
     // Whatever is left on auto is chosen by exact solves of held-out error,
     // not by the paper's method: say which.
@@ -215,6 +219,7 @@ int RunFit(const FitArgs& args, std::string* report_out) {
                                                         : skinffd::fitter::FfdLayout::kAuto;
   options.selection.support.kind = args.support == "global" ? skinffd::fitter::DriverSupport::kGlobal
                                                             : skinffd::fitter::DriverSupport::kJointRegion;
+  options.selection.support.min_weight = args.support_weight;
   options.selection.key_smoothness = args.key_smoothness;
   if (args.solver == "exact") options.ffd.solver = skinffd::fitter::FfdSolverKind::kExact;
   else if (args.solver == "golden") options.ffd.solver = skinffd::fitter::FfdSolverKind::kGolden;
@@ -349,6 +354,11 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "Where a driver's corrective may move the mesh: joint (the flesh its joint and the joint's parent "
                       "weight) or global (the whole lattice)")
       ->check(CLI::IsMember({"joint", "global"}))->capture_default_str();
+  fit_cmd->add_option("--ffd-support-weight", fit->support_weight,
+                      "A driver's region (its lattice, and with --ffd-support joint its support) is the vertices its "
+                      "joint or the joint's parent weights at this or more: higher, fewer drivers per vertex, so "
+                      "fewer bytes a frame, for some fit (README.md, Cesium Man, measures 0.05 to 0.3)")
+      ->check(CLI::Range(1e-6, 1.0))->capture_default_str();
   fit_cmd->add_option("--refine", fit->refine, "Rounds of joint weight/FFD refinement (0: off)")
       ->check(CLI::Range(0u, 100u))->capture_default_str();
   fit_cmd->add_option("--ffd-solver", fit->solver, "FFD coefficient solver")

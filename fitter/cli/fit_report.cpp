@@ -65,6 +65,8 @@ std::string FitReportJson(const formats::ExampleSet& set, const FitOptions& opti
                    {"stopped", sel.stopped},
                    {"work_seconds", sel.work_seconds},
                    {"key_smoothness", options.selection.key_smoothness},
+                   {"support", options.selection.support.kind == fitter::DriverSupport::kGlobal ? "global" : "joint"},
+                   {"support_min_weight", options.selection.support.min_weight},
                    {"curve", curve}};
   if (timings == ReportTimings::kInclude) report["ffd"]["seconds"] = sel.seconds;
   // The search's limits (the regions' budget is under "regions"); no clock
