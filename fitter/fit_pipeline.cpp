@@ -876,7 +876,7 @@ Status FitExampleSet(const formats::ExampleSet& set, const FitOptions& options, 
   // before refinement. A table reproduces the examples so closely that
   // refinement has little left to correct the weights by, and on the Cesium
   // walk every region linear refined to a lower holdout error than the
-  // models chosen (0.30x weights only against 0.36x; README): so a regional
+  // models chosen (0.32x weights only against 0.35x; README): so a regional
   // fit whose models were left to choose, and whose rounds are chosen by
   // holdout poses, also fits every region linear, and keeps the rig with
   // the lower holdout error at the end.

@@ -1939,6 +1939,8 @@ TEST_F(Hostile, FitSaysWhichGivenOptionsHaveNoEffect) {
        {"--sweeps has no effect: it counts golden-section sweeps", "--folds has no effect: validation is by interpolated",
         "--fold-targets", "--ffd-key-smoothness has no effect: a linear model has no table keys"}},
       {" --ffd-solver none --lattice 2x2x2", {"--lattice has no effect: no FFD is fitted (--ffd-solver none)"}},
+      {fixed + " --refine 0 --ffd-layout one --ffd-support global --ffd-support-weight 0.5",
+       {"--ffd-support-weight has no effect: one lattice with --ffd-support global has no regions"}},
       // Not an option without effect, but a golden search whose model and
       // basis were chosen by exact solves: said, naming them.
       {" --lattice 1x1x1 --ffd-solver golden --refine 0",
@@ -1958,7 +1960,8 @@ TEST_F(Hostile, FitSaysWhichGivenOptionsHaveNoEffect) {
   }
   // The same options where they do act: nothing said.
   const CliRun acting = RunCli("--force fit " + set + " -o " + rig +
-                               " --lattice 1x3x1 --ffd-model linear --refine 0 --validation k-fold --folds 3");
+                               " --lattice 1x3x1 --ffd-model linear --refine 0 --validation k-fold --folds 3"
+                               " --ffd-support-weight 0.5");
   ASSERT_EQ(acting.exit_code, 0) << acting.output;
   EXPECT_EQ(acting.output.find("has no effect"), std::string::npos) << acting.output;
 }

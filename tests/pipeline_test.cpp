@@ -773,7 +773,12 @@ TEST_F(Cli, RegionFitWritesTheSameFileWhateverTheThreadCount) {
 // from), and every one of them lies in the region's lattice box (the frame
 // inverted here with Eigen, not by the runtime's helper). A higher weight
 // gives a smaller region; the report records the weight; out-of-range
-// weights are refused naming the option.
+// weights and NaN (which every >= comparison fails: no region at all) are
+// refused naming the option. (The count repeats MakeRegions' rule: what
+// this checks is that the weight reaches it. What a region means, its
+// corrective leaving every vertex outside exactly unmoved, is
+// BendArm.ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved, at the
+// default weight.)
 TEST_F(Cli, SupportWeightSetsTheRegions) {
   const std::string set = std::string(SKINFFD_TEST_DATA) + "/twist-bend-arm/examples.json";
   const std::string flags = " --ffd-layout regions --search-budget 0.3 --refine 0";
@@ -827,7 +832,7 @@ TEST_F(Cli, SupportWeightSetsTheRegions) {
   EXPECT_GT(sizes[0], sizes[1]);
   EXPECT_GT(sizes[1], sizes[2]);
   EXPECT_GT(sizes[2], 0u);
-  for (const char* weight : {"0", "1.5"}) {
+  for (const char* weight : {"0", "1.5", "nan"}) {
     const CliRun bad = RunCli("fit " + set + " -o " + (dir_ / "bad.rig").string() + " --ffd-support-weight " + weight);
     EXPECT_NE(bad.exit_code, 0);
     EXPECT_NE(bad.output.find("--ffd-support-weight"), std::string::npos) << bad.output;

@@ -278,7 +278,7 @@ TEST(CesiumWalk, DefaultFitHalvesTheWeightsOnlyHoldoutError) {
   // `skinffd inspect` says what the runtime reads of the correctives, as
   // given and with the vertices ordered by driver set: the groups a block
   // the Deformer builds, and on a whole character the order's saving
-  // (8.23 -> 4.33 on the default fit).
+  // (6.38 -> 3.31 on the default fit).
   {
     const std::string rig = (dir / "walk.rig").string(), text = (dir / "inspect.txt").string();
     ASSERT_EQ(std::system((std::string(SKINFFD_CLI) + " inspect " + rig + " > " + text).c_str()), 0);

@@ -355,10 +355,11 @@ CLI::App* AddFitCommand(CLI::App& app, std::function<int()>* run, std::string* r
                       "weight) or global (the whole lattice)")
       ->check(CLI::IsMember({"joint", "global"}))->capture_default_str();
   fit_cmd->add_option("--ffd-support-weight", fit->support_weight,
-                      "A driver's region (its lattice, and with --ffd-support joint its support) is the vertices its "
-                      "joint or the joint's parent weights at this or more: higher, fewer drivers per vertex, so "
-                      "fewer bytes a frame, for some fit (README.md, Cesium Man, measures 0.05 to 0.3)")
-      ->check(CLI::Range(1e-6, 1.0))->capture_default_str();
+                      "A driver's region (with --ffd-layout regions its lattice's box, with --ffd-support joint its "
+                      "support) is the vertices its joint or the joint's parent weights at this or more: higher, "
+                      "fewer drivers per vertex, so fewer bytes a frame, for some fit (README.md, Cesium Man, "
+                      "measures 0.05 to 0.3)")
+      ->check(FinitePositive())->check(CLI::Range(1e-6, 1.0))->capture_default_str();
   fit_cmd->add_option("--refine", fit->refine, "Rounds of joint weight/FFD refinement (0: off)")
       ->check(CLI::Range(0u, 100u))->capture_default_str();
   fit_cmd->add_option("--ffd-solver", fit->solver, "FFD coefficient solver")
