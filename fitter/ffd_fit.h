@@ -81,7 +81,7 @@ struct FfdSupport {
   // on a vertex instead of 3.9, so the runtime reads 24% fewer corrective
   // entries a frame, for a holdout RMSE of 0.000319 against 0.000296 at
   // 0.05 (and a faster fit); the limb sets' fits are the same at both
-  // (README, "Cesium Man").
+  // (README, "A whole character").
   double min_weight = 0.2;
 };
 

@@ -469,9 +469,10 @@ TEST(FlexBulgeArm, RefinementIsKeptByTheInterpolatedPoses) {
 
 // A driver's corrective stays in its joint's region: on the bend arm, a
 // driver on the hand (its region: the vertices the hand or the forearm
-// weights at the default support weight or more) may move only vertices that feel a control point whose
-// B-spline basis meets that region, computed here from the lattice's
-// definition; every other vertex is exactly where plain LBS puts it.
+// weights at the default support weight or more) may move only vertices
+// that feel a control point whose B-spline basis meets that region,
+// computed here from the lattice's definition; every other vertex is
+// exactly where plain LBS puts it.
 TEST(BendArm, ADriversCorrectiveLeavesEveryVertexOutsideItsRegionUnmoved) {
   formats::ExampleSet set;
   ASSERT_TRUE(formats::ReadExampleSet(std::string(SKINFFD_TEST_DATA) + "/bend-arm/examples.json", &set).ok());
