@@ -587,12 +587,18 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   const Rig& rig = df.rig();
   const uint32_t J = df.joint_count();
 
-  // Skin table, per joint (columns) or transposed (entry-major), pre-scaled
-  // by 1/65535 so the kernels use the unorm16 weights as integers.
+  // Skin table, per joint (column by column: packed for the AVX2 kernel,
+  // a padded column each for the scalar one; kernel.h) or transposed
+  // (entry-major), pre-scaled by 1/65535 so the kernels use the unorm16
+  // weights as integers.
   constexpr float kUnorm = 1.0f / 65535.0f;
   for (uint32_t j = 0; j < J; ++j) {
     const float* m = &skin_[j].m[0][0];
-    if (column_table_) {
+    if (per_vertex_kernel_) {
+      float* entries = &skin_columns_[16 * size_t(j)];
+      for (int c = 0; c < 4; ++c)
+        for (int r = 0; r < 3; ++r) entries[3 * c + r] = m[4 * r + c] * kUnorm;
+    } else if (column_table_) {
       float* columns = &skin_columns_[16 * size_t(j)];
       for (int c = 0; c < 4; ++c)
         for (int r = 0; r < 3; ++r) columns[4 * c + r] = m[4 * r + c] * kUnorm;

@@ -64,8 +64,10 @@
 //   skin          AVX-512 kernel: the J skin matrices transposed, row e = 0..11
 //                 (row-major 3x4 entry) holding entry e of every joint, rows
 //                 of 16, 32 or 64 floats for J <= 16, 32, 64, 64-byte aligned
-//   skin_columns  AVX2 and scalar kernels: per joint 16 floats, the matrix's
-//                 4 columns (m0c, m1c, m2c, 0)
+//   skin_columns  AVX2 and scalar kernels: per joint 16 floats, the matrix
+//                 column by column: for the scalar kernel 4 columns (m0c,
+//                 m1c, m2c, 0), for the AVX2 kernel the 12 entries packed
+//                 (m00 m10 m20 m01 ... m23) and 4 zeros
 #pragma once
 
 #include "kernel_args.h"

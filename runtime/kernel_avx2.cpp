@@ -6,26 +6,36 @@
 // no two-source permute and its gathers are slow (the SoA kernel with
 // gathers ran at 115 M vertices/s at J = 32, K = 4 on the development
 // machine), while here every fetch is a plain load, for any J:
-//  - the skin table is per joint: 16 floats, columns c0 | c1 and c2 | c3 of
-//    the 3x4 matrix (each (m0c, m1c, m2c, 0)) in two 8-float halves;
-//  - per influence: A += w * [c0 | c1], B += w * [c2 | c3] (2 FMAs, the
-//    table as memory operand); A and B go to a block buffer. The weight is
-//    broadcast from the 8 vertices' weights in a register by two shuffles
-//    (BroadcastLane), not loaded: the blend is bound by loads (16 a vertex at K =
-//    4 with broadcast loads), and this took 100k vertices at J = 32, K = 4
-//    from 292-298 to 333-339 M/s (alternated with the previous binary,
-//    shared AMD EPYC guest). Each joint index read as a u32 word and split
-//    by shifts instead of a byte load each measured the same;
-//  - the matrices are then applied 8 vertices at a time in SoA: each column
-//    transposed out of the buffer (ColumnSoa: 4 two-lane loads, 7 in-lane
-//    shuffles) and multiplied into the position, normal and tangent at
-//    once. Applying them per vertex instead (broadcasts, blends and a
-//    horizontal add per vector, then a transpose to SoA to normalise) took
-//    429 us for 100k vertices at J = 32, K = 4 against 378 now, and 596
-//    against 469 with tangents (one run, shared AMD EPYC guest);
-//  - per block, weights are converted to floats and the FFD deltas of the
-//    block's entries added in SoA first, 16 lanes (two halves) at a time in
-//    registers, into small stack buffers.
+//  - the skin table is per joint: 16 floats, the 3x4 matrix's 12 entries
+//    column by column (m00 m10 m20 m01 | m11 m21 m02 m12 | m22 m03 m13 m23)
+//    and 4 of padding, so a joint is one cache line and no load carries a
+//    padding lane;
+//  - per influence: A += w * entries 0..7, B += w * entries 8..11 (2 FMAs,
+//    one of 8 lanes and one of 4, the table as memory operand), the
+//    influences summed as a tree. The weight is broadcast from the 8
+//    vertices' weights in a register by two shuffles (BroadcastLane), not
+//    loaded: the blend is bound by loads (16 a vertex at K = 4 with
+//    broadcast loads), and this took 100k vertices at J = 32, K = 4 from
+//    292-298 to 333-339 M/s (alternated with the previous binary, shared
+//    AMD EPYC guest). Each joint index read as a u32 word and split by
+//    shifts instead of a byte load each measured the same;
+//  - vertices j and j + 4 are blended together and stored as 3 pairs of
+//    4-entry chunks, so the matrices come out of the block buffer as whole
+//    vectors and 8 in-lane shuffles transpose a chunk for 8 vertices
+//    (ChunkSoa); each column is then multiplied into the position, normal
+//    and tangent at once, in SoA. Against (c0 | c1, c2 | c3) columns with a
+//    padding lane each, stored per vertex and read back by two-lane loads,
+//    this is 12 stores, 12 loads and 36 shuffles for 8 vertices instead of
+//    16, 32 and 44: 5-9% faster on every AVX2 row (runtime/README.md,
+//    Tried). Applying the matrices per vertex instead (broadcasts, blends
+//    and a horizontal add per vector, then a transpose to SoA to
+//    normalise) took 429 us for 100k vertices at J = 32, K = 4 against 378
+//    for the column layout, and 596 against 469 with tangents (one run,
+//    shared AMD EPYC guest);
+//  - a block no driver moves is applied straight from the rig (positions
+//    in place, normals and tangents decoded in registers, 3 stores fewer
+//    for 8 vertices); a moved one has its FFD deltas added in SoA first, 16
+//    lanes (two halves) at a time in registers, into small stack buffers.
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
@@ -251,36 +261,76 @@ SKINFFD_HOT __m256 BroadcastLane(__m256 v) {
   return _mm256_permute_ps(half, (kLane % 4) * 0x55);
 }
 
-// Vertex h + kLane's blended matrix, columns c0 | c1 and c2 | c3, from its
-// K joints' table rows and its weights (lane kLane of ws).
+// Vertex h + kLane's blended matrix, its 12 entries column by column
+// (m00 m10 m20 m01 | m11 m21 m02 m12 in m01, m22 m03 m13 m23 in m2), from
+// its K joints' table rows and its weights (lane kLane of ws). The
+// influences are summed as a tree (pairs first), so no chain is longer
+// than half of K multiply-adds plus the adds.
 template <int kLane, uint32_t kK, uint32_t kJointBits>
-SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws,
-                             float (*blended)[16]) {
-  __m256 m01 = _mm256_setzero_ps(), m23 = _mm256_setzero_ps();
+SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws, __m256* m01,
+                             __m128* m2) {
+  constexpr uint32_t kPairs = (kK + 1) / 2;
+  __m256 p01[kPairs];
+  __m128 p2[kPairs];
 #pragma GCC unroll 8
   for (uint32_t s = 0; s < kK; ++s) {
-    const float* column = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, h + kLane));
+    const float* row = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, h + kLane));
     const __m256 w = BroadcastLane<kLane>(ws[s]);
-    m01 = _mm256_fmadd_ps(w, _mm256_load_ps(column), m01);
-    m23 = _mm256_fmadd_ps(w, _mm256_load_ps(column + 8), m23);
+    if (s % 2 == 0) {
+      p01[s / 2] = _mm256_mul_ps(w, _mm256_load_ps(row));
+      p2[s / 2] = _mm_mul_ps(_mm256_castps256_ps128(w), _mm_load_ps(row + 8));
+    } else {
+      p01[s / 2] = _mm256_fmadd_ps(w, _mm256_load_ps(row), p01[s / 2]);
+      p2[s / 2] = _mm_fmadd_ps(_mm256_castps256_ps128(w), _mm_load_ps(row + 8), p2[s / 2]);
+    }
   }
-  _mm256_store_ps(blended[h + kLane], m01);
-  _mm256_store_ps(blended[h + kLane] + 8, m23);
+#pragma GCC unroll 8
+  for (uint32_t step = 1; step < kPairs; step *= 2)
+#pragma GCC unroll 8
+    for (uint32_t i = 0; i + step < kPairs; i += 2 * step) {
+      p01[i] = _mm256_add_ps(p01[i], p01[i + step]);
+      p2[i] = _mm_add_ps(p2[i], p2[i + step]);
+    }
+  *m01 = p01[0];
+  *m2 = p2[0];
 }
 
-// Row r (m0c, m1c, m2c) of column c of 8 vertices' blended matrices as SoA:
-// the loads put vertices j and j + 4 in the two 128-bit lanes, so the
-// transpose needs no lane crossing (7 in-lane shuffles).
-SKINFFD_HOT void ColumnSoa(const float (*blended)[16], uint32_t c, __m256* m0, __m256* m1, __m256* m2) {
-  const __m256 r0 = _mm256_loadu2_m128(blended[4] + 4 * c, blended[0] + 4 * c);
-  const __m256 r1 = _mm256_loadu2_m128(blended[5] + 4 * c, blended[1] + 4 * c);
-  const __m256 r2 = _mm256_loadu2_m128(blended[6] + 4 * c, blended[2] + 4 * c);
-  const __m256 r3 = _mm256_loadu2_m128(blended[7] + 4 * c, blended[3] + 4 * c);
+// Vertices h + kLane and h + kLane + 4 blended and stored as pairs:
+// chunks[k][kLane] = (entries 4k..4k + 3 of the first | of the second), so
+// that ChunkSoa reads whole vectors: 3 stores for two vertices.
+template <int kLane, uint32_t kK, uint32_t kJointBits>
+SKINFFD_HOT void BlendPair(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws, float (*chunks)[4][8]) {
+  __m256 a01, b01;
+  __m128 a2, b2;
+  BlendVertex<kLane, kK, kJointBits>(a, jb, h, ws, &a01, &a2);
+  BlendVertex<kLane + 4, kK, kJointBits>(a, jb, h, ws, &b01, &b2);
+  _mm256_store_ps(chunks[0][kLane], _mm256_permute2f128_ps(a01, b01, 0x20));
+  _mm256_store_ps(chunks[1][kLane], _mm256_permute2f128_ps(a01, b01, 0x31));
+  _mm256_store_ps(chunks[2][kLane], _mm256_set_m128(b2, a2));
+}
+
+// Entries 4k..4k + 3 of 8 vertices' blended matrices as SoA (e[i] = entry
+// 4k + i of vertices 0..7): the pairs put vertices j and j + 4 in the two
+// 128-bit lanes, so the 4x4 transposes need no lane crossing (8 in-lane
+// shuffles for 4 entries, none of them padding).
+SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
+  const __m256 r0 = _mm256_load_ps(chunks[k][0]), r1 = _mm256_load_ps(chunks[k][1]);
+  const __m256 r2 = _mm256_load_ps(chunks[k][2]), r3 = _mm256_load_ps(chunks[k][3]);
   const __m256 t0 = _mm256_unpacklo_ps(r0, r1), t1 = _mm256_unpackhi_ps(r0, r1);
   const __m256 t2 = _mm256_unpacklo_ps(r2, r3), t3 = _mm256_unpackhi_ps(r2, r3);
-  *m0 = _mm256_shuffle_ps(t0, t2, 0x44);
-  *m1 = _mm256_shuffle_ps(t0, t2, 0xee);
-  *m2 = _mm256_shuffle_ps(t1, t3, 0x44);
+  e[0] = _mm256_shuffle_ps(t0, t2, 0x44);
+  e[1] = _mm256_shuffle_ps(t0, t2, 0xee);
+  e[2] = _mm256_shuffle_ps(t1, t3, 0x44);
+  e[3] = _mm256_shuffle_ps(t1, t3, 0xee);
+}
+
+// Row c (x, y or z) of 8 vertices' snorm16 normals or tangents as floats,
+// straight from the rig (a block no driver moves is not staged).
+SKINFFD_HOT __m256 DecodedRow(const uint32_t* xy_row, const int16_t* z_row, uint32_t c) {
+  if (c == 2)
+    return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row))));
+  const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row));
+  return _mm256_cvtepi32_ps(_mm256_srai_epi32(c == 0 ? _mm256_slli_epi32(xy, 16) : xy, 16));
 }
 
 template <bool kNormals, bool kTangents, uint32_t kK, uint32_t kJointBits>
@@ -289,20 +339,24 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kJointRows = (kK + kPerRow - 1) / kPerRow, kWeightRows = (kK + 1) / 2;
   const __m256i low16 = _mm256_set1_epi32(0xffff);
   alignas(32) float moved[9][kBlock];  // positions, normals, tangents after the FFD (SoA)
-  // Per vertex, its blended matrix's columns c0 | c1 | c2 | c3, each
-  // (m0c, m1c, m2c, 0): blended one vertex at a time, applied 8 at a time.
-  alignas(32) float blended[kBlock][16];
+  // Per 8 vertices, their blended matrices as pairs of chunks (BlendPair):
+  // blended one vertex at a time, applied 8 at a time.
+  alignas(32) float blended[kBlock / 8][3][4][8];
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
     const float* pb = a.positions + size_t(b) * 3 * kBlock;
-    // A block no driver moves reads its positions in place.
+    // A block no driver moves reads its positions in place and decodes its
+    // normals and tangents as it applies the matrices: nothing is staged
+    // (stores are this kernel's dearest instructions: runtime/README.md,
+    // Tried).
     const bool moves = BlockMoves(a, b);
     const float* p_soa = moves ? moved[0] : pb;  // rows x, y, z, kBlock apart
-    if constexpr (kNormals) DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
-    if constexpr (kTangents)
-      DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
     if (moves) {
+      if constexpr (kNormals)
+        DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
+      if constexpr (kTangents)
+        DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
       if (a.half_deltas) {
         AddDeltas<0, kNormals ? 6 : 3, true>(a, b, pb, moved);
         if constexpr (kTangents) AddDeltas<6, 3, true>(a, b, pb, moved);
@@ -326,39 +380,60 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         if (s + 1 < kK) ws[s + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(pair, 16));
       }
       [&]<int... kLane>(std::integer_sequence<int, kLane...>) SKINFFD_LAMBDA_HOT {
-        (BlendVertex<kLane, kK, kJointBits>(a, jb, h, ws, blended), ...);
-      }(std::make_integer_sequence<int, 8>{});
+        (BlendPair<kLane, kK, kJointBits>(a, jb, h, ws, blended[h / 8]), ...);
+      }(std::make_integer_sequence<int, 4>{});
     }
 
     const uint32_t first = b * kBlock;
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     for (uint32_t h = 0; h < count; h += 8) {
       const uint32_t lanes = count - h < 8 ? count - h : 8;
-      // Column by column, each applied to the position, normal and tangent
-      // at once, so only one column's three rows are live.
-      __m256 m0, m1, m2;
-      ColumnSoa(blended + h, 3, &m0, &m1, &m2);  // the translation
-      __m256 x = m0, y = m1, z = m2;
-      __m256 nx = _mm256_setzero_ps(), ny = nx, nz = nx, tx = nx, ty = nx, tz = nx;
-      for (uint32_t c = 0; c < 3; ++c) {
-        ColumnSoa(blended + h, c, &m0, &m1, &m2);
+      // Row c of the 8 vertices' normals and tangents: staged, or decoded.
+      auto normal = [&](uint32_t c) SKINFFD_LAMBDA_HOT {
+        return moves ? _mm256_load_ps(moved[3 + c] + h)
+                     : DecodedRow(a.normals_xy + size_t(b) * kBlock + h, a.normals_z + size_t(b) * kBlock + h, c);
+      };
+      auto tangent = [&](uint32_t c) SKINFFD_LAMBDA_HOT {
+        return moves ? _mm256_load_ps(moved[6 + c] + h)
+                     : DecodedRow(a.tangents_xy + size_t(b) * kBlock + h, a.tangents_z + size_t(b) * kBlock + h, c);
+      };
+      // Matrix column c (entries mc0, mc1, mc2 in SoA) into the position,
+      // normal and tangent at once; x, y, z start from the first column's
+      // products.
+      __m256 x, y, z, nx, ny, nz, tx, ty, tz;
+      auto column = [&](uint32_t c, __m256 m0, __m256 m1, __m256 m2) SKINFFD_LAMBDA_HOT {
         const __m256 p = _mm256_load_ps(p_soa + c * kBlock + h);
-        x = _mm256_fmadd_ps(m0, p, x);
-        y = _mm256_fmadd_ps(m1, p, y);
-        z = _mm256_fmadd_ps(m2, p, z);
+        x = c == 0 ? _mm256_mul_ps(m0, p) : _mm256_fmadd_ps(m0, p, x);
+        y = c == 0 ? _mm256_mul_ps(m1, p) : _mm256_fmadd_ps(m1, p, y);
+        z = c == 0 ? _mm256_mul_ps(m2, p) : _mm256_fmadd_ps(m2, p, z);
         if constexpr (kNormals) {
-          const __m256 n = _mm256_load_ps(moved[3 + c] + h);
-          nx = _mm256_fmadd_ps(m0, n, nx);
-          ny = _mm256_fmadd_ps(m1, n, ny);
-          nz = _mm256_fmadd_ps(m2, n, nz);
+          const __m256 n = normal(c);
+          nx = c == 0 ? _mm256_mul_ps(m0, n) : _mm256_fmadd_ps(m0, n, nx);
+          ny = c == 0 ? _mm256_mul_ps(m1, n) : _mm256_fmadd_ps(m1, n, ny);
+          nz = c == 0 ? _mm256_mul_ps(m2, n) : _mm256_fmadd_ps(m2, n, nz);
         }
         if constexpr (kTangents) {
-          const __m256 t = _mm256_load_ps(moved[6 + c] + h);
-          tx = _mm256_fmadd_ps(m0, t, tx);
-          ty = _mm256_fmadd_ps(m1, t, ty);
-          tz = _mm256_fmadd_ps(m2, t, tz);
+          const __m256 t = tangent(c);
+          tx = c == 0 ? _mm256_mul_ps(m0, t) : _mm256_fmadd_ps(m0, t, tx);
+          ty = c == 0 ? _mm256_mul_ps(m1, t) : _mm256_fmadd_ps(m1, t, ty);
+          tz = c == 0 ? _mm256_mul_ps(m2, t) : _mm256_fmadd_ps(m2, t, tz);
         }
-      }
+      };
+      // Chunk by chunk, each column applied as soon as its three entries
+      // are out: chunk 0 is m00 m10 m20 m01, chunk 1 m11 m21 m02 m12,
+      // chunk 2 m22 and the translation.
+      __m256 e[4];
+      ChunkSoa(blended[h / 8], 0, e);
+      const __m256 m01 = e[3];
+      column(0, e[0], e[1], e[2]);
+      ChunkSoa(blended[h / 8], 1, e);
+      const __m256 m02 = e[2], m12 = e[3];
+      column(1, m01, e[0], e[1]);
+      ChunkSoa(blended[h / 8], 2, e);
+      column(2, m02, m12, e[0]);
+      x = _mm256_add_ps(x, e[1]);
+      y = _mm256_add_ps(y, e[2]);
+      z = _mm256_add_ps(z, e[3]);
       StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,
                a.stream_positions);
       if constexpr (kNormals)
