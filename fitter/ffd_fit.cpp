@@ -120,11 +120,13 @@ struct FfdProblem::Geometry : FfdLatticeSupport {
   uint32_t E = 0, J = 0;
   bool blas_gram = true;  // ComputeGram by BLAS products per cell (FfdBuildOptions::gram_by_blas)
   std::vector<float> euler;       // E*3J: the examples' angles, as the runtime reads them
-  // The baked weights (K per vertex, dequantised) and the joints' parents,
-  // for the drivers' supports.
+  // The baked weights (K per vertex: joints, dequantised values and the
+  // unorm16 values the regions are cut by) and the joints' parents, for the
+  // drivers' supports.
   uint32_t K = 0;
   std::vector<uint32_t> weight_joints;
   std::vector<double> weight_values;
+  std::vector<uint16_t> weight_unorm;
   std::vector<int32_t> parents;
   std::vector<double> linear;     // E*V*9: A_ev row-major
   std::vector<double> residual0;  // E*V*3: x0_ev - x*_ev
@@ -431,6 +433,7 @@ Status FfdProblem::BuildOnSupport(const BakedRig& rig, std::shared_ptr<FfdLattic
   std::vector<uint32_t>& joints = g.weight_joints;
   std::vector<double>& weights = g.weight_values;
   DequantisedWeights(rig, &joints, &weights);
+  g.weight_unorm.assign(rig.weights.begin(), rig.weights.end());
   g.K = K;
   g.parents.assign(view.skeleton.parents.begin(), view.skeleton.parents.end());
   g.linear.assign(size_t(E) * V * 9, 0.0);
@@ -542,13 +545,11 @@ Status FfdProblem::SetDrivers(std::span<const runtime::Driver> drivers, std::spa
         const int32_t parent = g.parents[joint];
         for (uint32_t v = 0; v < g.V; ++v) {
           if (!g.inside[v]) continue;
-          bool in_region = false;
-          for (uint32_t k = 0; k < g.K; ++k) {
-            const uint32_t j = g.weight_joints[size_t(v) * g.K + k];
-            if ((j == joint || int32_t(j) == parent) && g.weight_values[size_t(v) * g.K + k] >= support.min_weight)
-              in_region = true;
-          }
-          if (!in_region) continue;
+          const size_t slots = size_t(v) * g.K;
+          if (!InJointRegion(
+                  joint, parent, g.K, [&](uint32_t k) { return g.weight_joints[slots + k]; },
+                  &g.weight_unorm[slots], support.min_weight))
+            continue;
           const double* w = &g.weight[size_t(v) * g.box_size];
           for (uint32_t x = 0; x < g.box_size; ++x)
             if (w[x] != 0) mask[g.origin[v] + g.box_offset[x]] = 1;

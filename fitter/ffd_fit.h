@@ -85,6 +85,27 @@ struct FfdSupport {
   double min_weight = 0.2;
 };
 
+// Whether a baked unorm16 weight reaches `min_weight`: weight >= min_weight *
+// 65535, the threshold in unorm16 units rounded once, so a threshold typed as
+// a short decimal means that decimal (0.2 takes 13107 = 0.2 * 65535 in,
+// although the double 0.2 is a little above 13107 / 65535). O(1).
+inline bool WeightReaches(uint16_t weight, double min_weight) { return double(weight) >= min_weight * 65535.0; }
+
+// Whether a vertex lies in `joint`'s region: the joint or its parent
+// (`parent`, -1 for none) weights it at `min_weight` or more. `slot_joint(k)`
+// is the joint of the vertex's weight slot k, `weights` its K baked weights.
+// The one rule for a region's lattice box (region_ffd.cpp) and its drivers'
+// supports (FfdProblem::SetDrivers). O(K).
+template <class SlotJoint>
+bool InJointRegion(uint32_t joint, int32_t parent, uint32_t K, SlotJoint&& slot_joint, const uint16_t* weights,
+                   double min_weight) {
+  for (uint32_t k = 0; k < K; ++k) {
+    const uint32_t j = slot_joint(k);
+    if ((j == joint || int32_t(j) == parent) && WeightReaches(weights[k], min_weight)) return true;
+  }
+  return false;
+}
+
 struct FfdBuildOptions {
   // Per-example Gram matrices are kept while all of them fit in this many
   // bytes; beyond it each assembly recomputes them (O(V*s^2) per example).

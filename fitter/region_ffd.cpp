@@ -78,13 +78,10 @@ std::vector<FfdRegion> MakeRegions(const BakedRig& weighted, std::span<const Dri
     std::vector<double> positions;
     for (uint32_t v = 0; v < V; ++v) {
       if (!in_triangle.empty() && !in_triangle[v]) continue;
-      bool in_region = false;
-      for (uint32_t k = 0; k < K; ++k) {
-        const uint32_t j = weighted.joint(size_t(v) * K + k);
-        if ((j == joint || int32_t(j) == parent) && weighted.weights[size_t(v) * K + k] >= min_weight * 65535.0)
-          in_region = true;
-      }
-      if (in_region)
+      const size_t slots = size_t(v) * K;
+      if (InJointRegion(
+              joint, parent, K, [&](uint32_t k) { return weighted.joint(slots + k); }, &weighted.weights[slots],
+              min_weight))
         positions.insert(positions.end(), &weighted.rest_positions[3 * size_t(v)],
                          &weighted.rest_positions[3 * size_t(v)] + 3);
     }

@@ -10,9 +10,10 @@
 //    column by column (m00 m10 m20 m01 | m11 m21 m02 m12 | m22 m03 m13 m23)
 //    and 4 of padding, so a joint is one cache line and no load carries a
 //    padding lane;
-//  - per influence: A += w * entries 0..7, B += w * entries 8..11 (2 FMAs,
-//    one of 8 lanes and one of 4, the table as memory operand), the
-//    influences summed as a tree. The weight is broadcast from the 8
+//  - per influence: w * entries 0..7 and w * entries 8..11 (two
+//    multiply-adds, one of 8 lanes and one of 4, the table as memory
+//    operand; a multiply for the first of each pair of influences), the
+//    pairs then summed as a tree. The weight is broadcast from the 8
 //    vertices' weights in a register by two shuffles (BroadcastLane), not
 //    loaded: the blend is bound by loads (16 a vertex at K = 4 with
 //    broadcast loads), and this took 100k vertices at J = 32, K = 4 from
@@ -25,16 +26,18 @@
 //    (ChunkSoa); each column is then multiplied into the position, normal
 //    and tangent at once, in SoA. Against (c0 | c1, c2 | c3) columns with a
 //    padding lane each, stored per vertex and read back by two-lane loads,
-//    this is 12 stores, 12 loads and 36 shuffles for 8 vertices instead of
-//    16, 32 and 44: 5-9% faster on every AVX2 row (runtime/README.md,
-//    Tried). Applying the matrices per vertex instead (broadcasts, blends
+//    the block buffer's round trip is 12 stores, 12 loads and 36 shuffles
+//    for 8 vertices instead of 16, 32 (of 128 bits) and 44 (counting an
+//    insert from memory as a shuffle). With the next point, 4-9% faster on
+//    each AVX2 row measured against the padded columns, about half of it
+//    from the pairs and the tree (runtime/README.md, Tried). Applying the matrices per vertex instead (broadcasts, blends
 //    and a horizontal add per vector, then a transpose to SoA to
 //    normalise) took 429 us for 100k vertices at J = 32, K = 4 against 378
 //    for the column layout, and 596 against 469 with tangents (one run,
 //    shared AMD EPYC guest);
 //  - a block no driver moves is applied straight from the rig (positions
-//    in place, normals and tangents decoded in registers, 3 stores fewer
-//    for 8 vertices); a moved one has its FFD deltas added in SoA first, 16
+//    in place, normals and tangents decoded in registers: 3 stores fewer
+//    for 8 vertices, 6 with tangents); a moved one has its FFD deltas added in SoA first, 16
 //    lanes (two halves) at a time in registers, into small stack buffers.
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
@@ -262,13 +265,14 @@ SKINFFD_HOT __m256 BroadcastLane(__m256 v) {
 }
 
 // Vertex h + kLane's blended matrix, its 12 entries column by column
-// (m00 m10 m20 m01 | m11 m21 m02 m12 in m01, m22 m03 m13 m23 in m2), from
-// its K joints' table rows and its weights (lane kLane of ws). The
-// influences are summed as a tree (pairs first), so no chain is longer
-// than half of K multiply-adds plus the adds.
+// (m00 m10 m20 m01 | m11 m21 m02 m12 in chunk01, m22 m03 m13 m23 in
+// chunk2), from its K joints' table rows and its weights (lane kLane of
+// ws). Each pair of influences is a multiply and a multiply-add, and the
+// pairs are added as a tree: a chain of at most 2 + ceil(log2(ceil(K / 2)))
+// operations instead of K multiply-adds.
 template <int kLane, uint32_t kK, uint32_t kJointBits>
-SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws, __m256* m01,
-                             __m128* m2) {
+SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws, __m256* chunk01,
+                             __m128* chunk2) {
   constexpr uint32_t kPairs = (kK + 1) / 2;
   __m256 p01[kPairs];
   __m128 p2[kPairs];
@@ -291,8 +295,8 @@ SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, cons
       p01[i] = _mm256_add_ps(p01[i], p01[i + step]);
       p2[i] = _mm_add_ps(p2[i], p2[i + step]);
     }
-  *m01 = p01[0];
-  *m2 = p2[0];
+  *chunk01 = p01[0];
+  *chunk2 = p2[0];
 }
 
 // Vertices h + kLane and h + kLane + 4 blended and stored as pairs:
@@ -397,7 +401,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         return moves ? _mm256_load_ps(moved[6 + c] + h)
                      : DecodedRow(a.tangents_xy + size_t(b) * kBlock + h, a.tangents_z + size_t(b) * kBlock + h, c);
       };
-      // Matrix column c (entries mc0, mc1, mc2 in SoA) into the position,
+      // Matrix column c (entries m0c, m1c, m2c in SoA) into the position,
       // normal and tangent at once; x, y, z start from the first column's
       // products.
       __m256 x, y, z, nx, ny, nz, tx, ty, tz;

@@ -5,6 +5,7 @@
 #include <memory>
 #include <random>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -20,6 +21,42 @@ namespace skinffd::fitter {
 namespace {
 
 using testing::ExamplesFromRig;
+
+TEST(FfdSupport, WeightReachesTheDecimalThresholdATypedWeightMeans) {
+  // Every unorm16 weight q against every threshold of up to three decimals,
+  // d / 1000, as a user types it: q / 65535 >= d / 1000 exactly when
+  // 1000 q >= 65535 d, in integers. The ties (q / 65535 equal to a short
+  // decimal: 0.2, 0.4, ... as 13107, 26214, ...) are where a rounding would
+  // show.
+  uint32_t mismatches = 0, ties = 0;
+  for (uint32_t d = 1; d <= 1000; ++d) {
+    const std::string digits = std::to_string(d);  // "0.007", "0.25", ... parsed as the CLI parses them
+    const double typed = d == 1000 ? 1.0 : std::stod("0." + std::string(3 - digits.size(), '0') + digits);
+    for (uint32_t q = 0; q <= 65535; ++q) {
+      const bool expected = uint64_t(1000) * q >= uint64_t(65535) * d;
+      if (WeightReaches(uint16_t(q), typed) != expected) ++mismatches;
+      if (uint64_t(1000) * q == uint64_t(65535) * d) ++ties;
+    }
+  }
+  EXPECT_EQ(mismatches, 0u);
+  EXPECT_EQ(ties, 5u);  // 0.2, 0.4, 0.6, 0.8 and 1
+  EXPECT_TRUE(WeightReaches(13107, 0.2));
+  EXPECT_FALSE(WeightReaches(13106, 0.2));
+}
+
+TEST(FfdSupport, AVertexIsInItsJointsOrItsParentsRegion) {
+  // Slots: joint 2 at 60000 / 65535 (0.92), joint 5 at 5535 (0.084); joint
+  // 5's parent is 2, joint 4's is 3.
+  const std::array<uint32_t, 2> joints = {2, 5};
+  const std::array<uint16_t, 2> weights = {60000, 5535};
+  auto slot_joint = [&](uint32_t k) { return joints[k]; };
+  EXPECT_TRUE(InJointRegion(2, -1, 2, slot_joint, weights.data(), 0.2));   // its own weight
+  EXPECT_TRUE(InJointRegion(5, 2, 2, slot_joint, weights.data(), 0.2));    // through its parent
+  EXPECT_FALSE(InJointRegion(5, -1, 2, slot_joint, weights.data(), 0.2));  // 0.084 alone is too faint
+  EXPECT_TRUE(InJointRegion(5, -1, 2, slot_joint, weights.data(), 0.05));
+  EXPECT_FALSE(InJointRegion(4, 3, 2, slot_joint, weights.data(), 0.05));  // neither it nor its parent
+  EXPECT_FALSE(InJointRegion(2, -1, 2, slot_joint, weights.data(), 0.95));
+}
 
 TEST(FfdFit, ExactSolveRecoversALinearModel) {
   testing::SyntheticRigOptions o;
