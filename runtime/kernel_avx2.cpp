@@ -104,16 +104,20 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, const float* positions, fl
     for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[kFirst + r] + 8 * h, v[r][h]);
 }
 
-// snorm16 x | y pairs split by shifts (sign-extending), z widened: rows
-// x, y, z of a block's normals or tangents as floats.
+// Row c (x, y or z) of 8 vertices' snorm16 normals or tangents as floats:
+// x | y pairs split by shifts (sign-extending), z widened.
+SKINFFD_HOT __m256 DecodedRow(const uint32_t* xy_row, const int16_t* z_row, uint32_t c) {
+  if (c == 2)
+    return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row))));
+  const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row));
+  return _mm256_cvtepi32_ps(_mm256_srai_epi32(c == 0 ? _mm256_slli_epi32(xy, 16) : xy, 16));
+}
+
+// A block's normals or tangents decoded into rows x, y, z (staged for its
+// FFD deltas).
 SKINFFD_HOT void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, float (*rows)[kBlock]) {
-  for (uint32_t h = 0; h < kBlock; h += 8) {
-    const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row + h));
-    _mm256_store_ps(&rows[0][h], _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(xy, 16), 16)));
-    _mm256_store_ps(&rows[1][h], _mm256_cvtepi32_ps(_mm256_srai_epi32(xy, 16)));
-    _mm256_store_ps(&rows[2][h],
-                    _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row + h)))));
-  }
+  for (uint32_t h = 0; h < kBlock; h += 8)
+    for (uint32_t c = 0; c < 3; ++c) _mm256_store_ps(&rows[c][h], DecodedRow(xy_row + h, z_row + h, c));
 }
 
 // Normalises 8 vectors in SoA: rsqrt and one Newton step (~22 bits; 0 for
@@ -328,15 +332,6 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
   e[3] = _mm256_shuffle_ps(t1, t3, 0xee);
 }
 
-// Row c (x, y or z) of 8 vertices' snorm16 normals or tangents as floats,
-// straight from the rig (a block no driver moves is not staged).
-SKINFFD_HOT __m256 DecodedRow(const uint32_t* xy_row, const int16_t* z_row, uint32_t c) {
-  if (c == 2)
-    return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row))));
-  const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row));
-  return _mm256_cvtepi32_ps(_mm256_srai_epi32(c == 0 ? _mm256_slli_epi32(xy, 16) : xy, 16));
-}
-
 template <bool kNormals, bool kTangents, uint32_t kK, uint32_t kJointBits>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
@@ -392,14 +387,11 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
     for (uint32_t h = 0; h < count; h += 8) {
       const uint32_t lanes = count - h < 8 ? count - h : 8;
-      // Row c of the 8 vertices' normals and tangents: staged, or decoded.
-      auto normal = [&](uint32_t c) SKINFFD_LAMBDA_HOT {
-        return moves ? _mm256_load_ps(moved[3 + c] + h)
-                     : DecodedRow(a.normals_xy + size_t(b) * kBlock + h, a.normals_z + size_t(b) * kBlock + h, c);
-      };
-      auto tangent = [&](uint32_t c) SKINFFD_LAMBDA_HOT {
-        return moves ? _mm256_load_ps(moved[6 + c] + h)
-                     : DecodedRow(a.tangents_xy + size_t(b) * kBlock + h, a.tangents_z + size_t(b) * kBlock + h, c);
+      // Row c of the 8 vertices' normals or tangents (staged from row
+      // `first` of moved): staged, or decoded from the rig.
+      auto direction = [&](uint32_t first, const uint32_t* xy, const int16_t* z, uint32_t c) SKINFFD_LAMBDA_HOT {
+        return moves ? _mm256_load_ps(moved[first + c] + h)
+                     : DecodedRow(xy + size_t(b) * kBlock + h, z + size_t(b) * kBlock + h, c);
       };
       // Matrix column c (entries m0c, m1c, m2c in SoA) into the position,
       // normal and tangent at once; x, y, z start from the first column's
@@ -411,13 +403,13 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
         y = c == 0 ? _mm256_mul_ps(m1, p) : _mm256_fmadd_ps(m1, p, y);
         z = c == 0 ? _mm256_mul_ps(m2, p) : _mm256_fmadd_ps(m2, p, z);
         if constexpr (kNormals) {
-          const __m256 n = normal(c);
+          const __m256 n = direction(3, a.normals_xy, a.normals_z, c);
           nx = c == 0 ? _mm256_mul_ps(m0, n) : _mm256_fmadd_ps(m0, n, nx);
           ny = c == 0 ? _mm256_mul_ps(m1, n) : _mm256_fmadd_ps(m1, n, ny);
           nz = c == 0 ? _mm256_mul_ps(m2, n) : _mm256_fmadd_ps(m2, n, nz);
         }
         if constexpr (kTangents) {
-          const __m256 t = tangent(c);
+          const __m256 t = direction(6, a.tangents_xy, a.tangents_z, c);
           tx = c == 0 ? _mm256_mul_ps(m0, t) : _mm256_fmadd_ps(m0, t, tx);
           ty = c == 0 ? _mm256_mul_ps(m1, t) : _mm256_fmadd_ps(m1, t, ty);
           tz = c == 0 ? _mm256_mul_ps(m2, t) : _mm256_fmadd_ps(m2, t, tz);
