@@ -8,12 +8,11 @@
 // machine), while here every fetch is a plain load, for any J:
 //  - the skin table is per joint: 16 floats, the 3x4 matrix's 12 entries
 //    column by column (m00 m10 m20 m01 | m11 m21 m02 m12 | m22 m03 m13 m23)
-//    and 4 of padding, so a joint is one cache line and no load carries a
-//    padding lane;
-//  - per influence: w * entries 0..7 and w * entries 8..11 (two
-//    multiply-adds, one of 8 lanes and one of 4, the table as memory
-//    operand; a multiply for the first of each pair of influences), the
-//    pairs then summed as a tree. The weight is broadcast from the 8
+//    and 4 zeros, so a joint is one cache line;
+//  - per influence: w * entries 0..7 and w * entries 8..15 (two 8-lane
+//    multiply-adds with the table as memory operand, one register holding
+//    the weight for both; the zeros' lanes are dropped), a multiply for the first
+//    influence, chained (BlendVertex). The weight is broadcast from the 8
 //    vertices' weights in a register by two shuffles (BroadcastLane), not
 //    loaded: the blend is bound by loads (16 a vertex at K = 4 with
 //    broadcast loads), and this took 100k vertices at J = 32, K = 4 from
@@ -29,8 +28,8 @@
 //    the block buffer's round trip is 12 stores, 12 loads and 36 shuffles
 //    for 8 vertices instead of 16, 32 (of 128 bits) and 44 (counting an
 //    insert from memory as a shuffle). With the next point, 4-9% faster on
-//    each AVX2 row measured against the padded columns, about half of it
-//    from the pairs and the tree (runtime/README.md, Tried). Applying the matrices per vertex instead (broadcasts, blends
+//    each AVX2 row measured against the padded columns (runtime/README.md,
+//    Tried). Applying the matrices per vertex instead (broadcasts, blends
 //    and a horizontal add per vector, then a transpose to SoA to
 //    normalise) took 429 us for 100k vertices at J = 32, K = 4 against 378
 //    for the column layout, and 596 against 469 with tangents (one run,
@@ -42,7 +41,9 @@
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
-// own floats is ever written. The 8-vertex lines are streamed
+// own floats is ever written. Whole blocks into contiguous float buffers
+// are compiled apart from the rest (Lines, ApplyBlock), with nothing
+// tested per line. The 8-vertex lines are streamed
 // (non-temporal 32-byte stores) when the Evaluator asks, as the AVX-512
 // kernel's are: with a 64-byte aligned output, a block's stores fill whole
 // lines.
@@ -271,36 +272,26 @@ SKINFFD_HOT __m256 BroadcastLane(__m256 v) {
 // Vertex h + kLane's blended matrix, its 12 entries column by column
 // (m00 m10 m20 m01 | m11 m21 m02 m12 in chunk01, m22 m03 m13 m23 in
 // chunk2), from its K joints' table rows and its weights (lane kLane of
-// ws). Each pair of influences is a multiply and a multiply-add, and the
-// pairs are added as a tree: a chain of at most 2 + ceil(log2(ceil(K / 2)))
-// operations instead of K multiply-adds.
+// ws): a multiply, then K - 1 multiply-adds, for each half. Entries 8..11
+// are blended as 8 lanes too (with the table's 4 zeros, dropped at the
+// end), so the weight's register serves both halves: a 4-lane product of
+// its lower half made GCC copy the register first, one instruction more
+// per influence. A chain of multiply-adds instead of pairs summed as a
+// tree is one add fewer per pair of influences. Each was 2-3% of a frame
+// (runtime/README.md, Tried).
 template <int kLane, uint32_t kK, uint32_t kJointBits>
 SKINFFD_HOT void BlendVertex(const Args& a, const uint32_t* jb, uint32_t h, const __m256* ws, __m256* chunk01,
                              __m128* chunk2) {
-  constexpr uint32_t kPairs = (kK + 1) / 2;
-  __m256 p01[kPairs];
-  __m128 p2[kPairs];
+  __m256 p01, p2;
 #pragma GCC unroll 8
   for (uint32_t s = 0; s < kK; ++s) {
     const float* row = a.skin_columns + 16 * size_t(JointAt<kJointBits>(jb, s, h + kLane));
     const __m256 w = BroadcastLane<kLane>(ws[s]);
-    if (s % 2 == 0) {
-      p01[s / 2] = _mm256_mul_ps(w, _mm256_load_ps(row));
-      p2[s / 2] = _mm_mul_ps(_mm256_castps256_ps128(w), _mm_load_ps(row + 8));
-    } else {
-      p01[s / 2] = _mm256_fmadd_ps(w, _mm256_load_ps(row), p01[s / 2]);
-      p2[s / 2] = _mm_fmadd_ps(_mm256_castps256_ps128(w), _mm_load_ps(row + 8), p2[s / 2]);
-    }
+    p01 = s == 0 ? _mm256_mul_ps(w, _mm256_load_ps(row)) : _mm256_fmadd_ps(w, _mm256_load_ps(row), p01);
+    p2 = s == 0 ? _mm256_mul_ps(w, _mm256_load_ps(row + 8)) : _mm256_fmadd_ps(w, _mm256_load_ps(row + 8), p2);
   }
-#pragma GCC unroll 8
-  for (uint32_t step = 1; step < kPairs; step *= 2)
-#pragma GCC unroll 8
-    for (uint32_t i = 0; i + step < kPairs; i += 2 * step) {
-      p01[i] = _mm256_add_ps(p01[i], p01[i + step]);
-      p2[i] = _mm_add_ps(p2[i], p2[i + step]);
-    }
-  *chunk01 = p01[0];
-  *chunk2 = p2[0];
+  *chunk01 = p01;
+  *chunk2 = _mm256_castps256_ps128(p2);
 }
 
 // Vertices h + kLane and h + kLane + 4 blended and stored as pairs:
@@ -332,6 +323,122 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
   e[3] = _mm256_shuffle_ps(t1, t3, 0xee);
 }
 
+// How ApplyBlock writes a block's outputs. kAny tests at run time, per 8
+// vertices, each stream's stride, encoding and streaming (a partial block,
+// packed normals or tangents, vertex structs). kDense and kDenseStreamed are
+// the usual vertex buffers, whole 8-vertex lines of contiguous float xyz
+// (xyzw tangents), all cached or all streamed, with nothing tested per
+// line: those tests and branches (about 4 instructions a vertex, with the
+// staged-or-decoded test per column) were 5-6% of a frame at 100k vertices,
+// J = 32, K = 4, and the streaming flag as a constant another 0-3%
+// (runtime/README.md, Tried).
+enum class Lines { kAny, kDense, kDenseStreamed };
+
+template <bool kNormals, bool kTangents>
+Lines LinesOf(const Args& a) {
+  const bool dense = a.position_stride == 3 &&
+                     (!kNormals || (a.normal_encoding == 0 && a.out_normals != nullptr && a.normal_stride == 3)) &&
+                     (!kTangents || (a.tangent_encoding == 0 && a.out_tangents != nullptr && a.tangent_stride == 4));
+  if (!dense) return Lines::kAny;
+  const bool all = a.stream_positions && (!kNormals || a.stream_normals) && (!kTangents || a.stream_tangents);
+  const bool none = !a.stream_positions && (!kNormals || !a.stream_normals) && (!kTangents || !a.stream_tangents);
+  return all ? Lines::kDenseStreamed : none ? Lines::kDense : Lines::kAny;
+}
+
+// Block b's `count` vertices: their blended matrices (BlendPair) applied to
+// the positions, normals and tangents, staged in `moved` when kMoves (the
+// block's FFD), else read in place and decoded in registers; normalised and
+// written as `kLines` says.
+template <bool kNormals, bool kTangents, bool kMoves, Lines kLines>
+SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const float (*moved)[kBlock],
+                            const float (*blended)[3][4][8]) {
+  const uint32_t first = b * kBlock;
+  const float* p_soa = kMoves ? moved[0] : a.positions + size_t(b) * 3 * kBlock;  // rows x, y, z, kBlock apart
+  const uint32_t end = kLines == Lines::kAny ? count : kBlock;  // the dense lines: whole blocks only
+  for (uint32_t h = 0; h < end; h += 8) {
+    // Row c of the 8 vertices' normals or tangents (staged from row
+    // row0 of moved): staged, or decoded from the rig.
+    auto direction = [&](uint32_t row0, const uint32_t* xy, const int16_t* z, uint32_t c) SKINFFD_LAMBDA_HOT {
+      if constexpr (kMoves) return _mm256_load_ps(moved[row0 + c] + h);
+      else return DecodedRow(xy + size_t(b) * kBlock + h, z + size_t(b) * kBlock + h, c);
+    };
+    // Matrix column c (entries m0c, m1c, m2c in SoA) into the position,
+    // normal and tangent at once; x, y, z start from the first column's
+    // products.
+    __m256 x, y, z, nx, ny, nz, tx, ty, tz;
+    auto column = [&](uint32_t c, __m256 m0, __m256 m1, __m256 m2) SKINFFD_LAMBDA_HOT {
+      const __m256 p = _mm256_load_ps(p_soa + c * kBlock + h);
+      x = c == 0 ? _mm256_mul_ps(m0, p) : _mm256_fmadd_ps(m0, p, x);
+      y = c == 0 ? _mm256_mul_ps(m1, p) : _mm256_fmadd_ps(m1, p, y);
+      z = c == 0 ? _mm256_mul_ps(m2, p) : _mm256_fmadd_ps(m2, p, z);
+      if constexpr (kNormals) {
+        const __m256 n = direction(3, a.normals_xy, a.normals_z, c);
+        nx = c == 0 ? _mm256_mul_ps(m0, n) : _mm256_fmadd_ps(m0, n, nx);
+        ny = c == 0 ? _mm256_mul_ps(m1, n) : _mm256_fmadd_ps(m1, n, ny);
+        nz = c == 0 ? _mm256_mul_ps(m2, n) : _mm256_fmadd_ps(m2, n, nz);
+      }
+      if constexpr (kTangents) {
+        const __m256 t = direction(6, a.tangents_xy, a.tangents_z, c);
+        tx = c == 0 ? _mm256_mul_ps(m0, t) : _mm256_fmadd_ps(m0, t, tx);
+        ty = c == 0 ? _mm256_mul_ps(m1, t) : _mm256_fmadd_ps(m1, t, ty);
+        tz = c == 0 ? _mm256_mul_ps(m2, t) : _mm256_fmadd_ps(m2, t, tz);
+      }
+    };
+    // Chunk by chunk, each column applied as soon as its three entries
+    // are out: chunk 0 is m00 m10 m20 m01, chunk 1 m11 m21 m02 m12,
+    // chunk 2 m22 and the translation.
+    __m256 e[4];
+    ChunkSoa(blended[h / 8], 0, e);
+    const __m256 m01 = e[3];
+    column(0, e[0], e[1], e[2]);
+    ChunkSoa(blended[h / 8], 1, e);
+    const __m256 m02 = e[2], m12 = e[3];
+    column(1, m01, e[0], e[1]);
+    ChunkSoa(blended[h / 8], 2, e);
+    column(2, m02, m12, e[0]);
+    x = _mm256_add_ps(x, e[1]);
+    y = _mm256_add_ps(y, e[2]);
+    z = _mm256_add_ps(z, e[3]);
+    if constexpr (kLines != Lines::kAny) {
+      constexpr bool kStream = kLines == Lines::kDenseStreamed;
+      const size_t v = first + h;
+      StoreXyz(x, y, z, a.out_positions + 3 * v, 3, 8, kStream);
+      if constexpr (kNormals) StoreUnitNormals(nx, ny, nz, a.out_normals + 3 * v, 3, 8, 0, nullptr, 0, kStream);
+      if constexpr (kTangents)
+        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h, a.out_tangents + 4 * v, 4, 8, 0, nullptr, 0,
+                          kStream);
+    } else {
+      const uint32_t lanes = count - h < 8 ? count - h : 8;
+      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,
+               a.stream_positions);
+      if constexpr (kNormals)
+        StoreUnitNormals(nx, ny, nz, a.out_normals != nullptr ? a.out_normals + a.normal_stride * (first + h) : nullptr,
+                         a.normal_stride, lanes, a.normal_encoding,
+                         a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
+                         a.normal_packed_stride, a.stream_normals);
+      if constexpr (kTangents)
+        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h,
+                          a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
+                          a.tangent_stride, lanes, a.tangent_encoding,
+                          a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h)
+                                                  : nullptr,
+                          a.tangent_packed_stride, a.stream_tangents);
+    }
+  }
+}
+
+// ApplyBlock with `lines` as a constant.
+template <bool kNormals, bool kTangents, bool kMoves>
+SKINFFD_HOT void ApplyBlockAs(Lines lines, const Args& a, uint32_t b, uint32_t count, const float (*moved)[kBlock],
+                              const float (*blended)[3][4][8]) {
+  switch (lines) {
+    case Lines::kAny: return ApplyBlock<kNormals, kTangents, kMoves, Lines::kAny>(a, b, count, moved, blended);
+    case Lines::kDense: return ApplyBlock<kNormals, kTangents, kMoves, Lines::kDense>(a, b, count, moved, blended);
+    case Lines::kDenseStreamed:
+      return ApplyBlock<kNormals, kTangents, kMoves, Lines::kDenseStreamed>(a, b, count, moved, blended);
+  }
+}
+
 template <bool kNormals, bool kTangents, uint32_t kK, uint32_t kJointBits>
 void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   constexpr uint32_t kPerRow = 32 / kJointBits;
@@ -341,6 +448,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   // Per 8 vertices, their blended matrices as pairs of chunks (BlendPair):
   // blended one vertex at a time, applied 8 at a time.
   alignas(32) float blended[kBlock / 8][3][4][8];
+  const Lines lines = LinesOf<kNormals, kTangents>(a);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
@@ -350,7 +458,6 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     // (stores are this kernel's dearest instructions: runtime/README.md,
     // Tried).
     const bool moves = BlockMoves(a, b);
-    const float* p_soa = moves ? moved[0] : pb;  // rows x, y, z, kBlock apart
     if (moves) {
       if constexpr (kNormals)
         DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
@@ -383,67 +490,10 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       }(std::make_integer_sequence<int, 4>{});
     }
 
-    const uint32_t first = b * kBlock;
-    const uint32_t count = a.vertex_count - first < kBlock ? a.vertex_count - first : kBlock;
-    for (uint32_t h = 0; h < count; h += 8) {
-      const uint32_t lanes = count - h < 8 ? count - h : 8;
-      // Row c of the 8 vertices' normals or tangents (staged from row
-      // `first` of moved): staged, or decoded from the rig.
-      auto direction = [&](uint32_t first, const uint32_t* xy, const int16_t* z, uint32_t c) SKINFFD_LAMBDA_HOT {
-        return moves ? _mm256_load_ps(moved[first + c] + h)
-                     : DecodedRow(xy + size_t(b) * kBlock + h, z + size_t(b) * kBlock + h, c);
-      };
-      // Matrix column c (entries m0c, m1c, m2c in SoA) into the position,
-      // normal and tangent at once; x, y, z start from the first column's
-      // products.
-      __m256 x, y, z, nx, ny, nz, tx, ty, tz;
-      auto column = [&](uint32_t c, __m256 m0, __m256 m1, __m256 m2) SKINFFD_LAMBDA_HOT {
-        const __m256 p = _mm256_load_ps(p_soa + c * kBlock + h);
-        x = c == 0 ? _mm256_mul_ps(m0, p) : _mm256_fmadd_ps(m0, p, x);
-        y = c == 0 ? _mm256_mul_ps(m1, p) : _mm256_fmadd_ps(m1, p, y);
-        z = c == 0 ? _mm256_mul_ps(m2, p) : _mm256_fmadd_ps(m2, p, z);
-        if constexpr (kNormals) {
-          const __m256 n = direction(3, a.normals_xy, a.normals_z, c);
-          nx = c == 0 ? _mm256_mul_ps(m0, n) : _mm256_fmadd_ps(m0, n, nx);
-          ny = c == 0 ? _mm256_mul_ps(m1, n) : _mm256_fmadd_ps(m1, n, ny);
-          nz = c == 0 ? _mm256_mul_ps(m2, n) : _mm256_fmadd_ps(m2, n, nz);
-        }
-        if constexpr (kTangents) {
-          const __m256 t = direction(6, a.tangents_xy, a.tangents_z, c);
-          tx = c == 0 ? _mm256_mul_ps(m0, t) : _mm256_fmadd_ps(m0, t, tx);
-          ty = c == 0 ? _mm256_mul_ps(m1, t) : _mm256_fmadd_ps(m1, t, ty);
-          tz = c == 0 ? _mm256_mul_ps(m2, t) : _mm256_fmadd_ps(m2, t, tz);
-        }
-      };
-      // Chunk by chunk, each column applied as soon as its three entries
-      // are out: chunk 0 is m00 m10 m20 m01, chunk 1 m11 m21 m02 m12,
-      // chunk 2 m22 and the translation.
-      __m256 e[4];
-      ChunkSoa(blended[h / 8], 0, e);
-      const __m256 m01 = e[3];
-      column(0, e[0], e[1], e[2]);
-      ChunkSoa(blended[h / 8], 1, e);
-      const __m256 m02 = e[2], m12 = e[3];
-      column(1, m01, e[0], e[1]);
-      ChunkSoa(blended[h / 8], 2, e);
-      column(2, m02, m12, e[0]);
-      x = _mm256_add_ps(x, e[1]);
-      y = _mm256_add_ps(y, e[2]);
-      z = _mm256_add_ps(z, e[3]);
-      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,
-               a.stream_positions);
-      if constexpr (kNormals)
-        StoreUnitNormals(nx, ny, nz, a.out_normals != nullptr ? a.out_normals + a.normal_stride * (first + h) : nullptr,
-                         a.normal_stride, lanes, a.normal_encoding,
-                         a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
-                         a.normal_packed_stride, a.stream_normals);
-      if constexpr (kTangents)
-        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h,
-                          a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
-                          a.tangent_stride, lanes, a.tangent_encoding,
-                          a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h) : nullptr,
-                          a.tangent_packed_stride, a.stream_tangents);
-    }
+    const uint32_t count = a.vertex_count - b * kBlock < kBlock ? a.vertex_count - b * kBlock : kBlock;
+    const Lines block_lines = count == kBlock ? lines : Lines::kAny;
+    if (moves) ApplyBlockAs<kNormals, kTangents, true>(block_lines, a, b, count, moved, blended);
+    else ApplyBlockAs<kNormals, kTangents, false>(block_lines, a, b, count, moved, blended);
   }
 }
 
