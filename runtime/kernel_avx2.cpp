@@ -36,8 +36,10 @@
 //    shared AMD EPYC guest);
 //  - a block no driver moves is applied straight from the rig (positions
 //    in place, normals and tangents decoded in registers: 3 stores fewer
-//    for 8 vertices, 6 with tangents); a moved one has its FFD deltas added in SoA first, 16
-//    lanes (two halves) at a time in registers, into small stack buffers.
+//    for 8 vertices, 6 with tangents); a moved one has its FFD deltas
+//    added in SoA first, 16 lanes (two halves) at a time in registers, its
+//    normals and tangents decoded straight into them, then stored into a
+//    small stack buffer.
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
@@ -70,19 +72,32 @@ inline uint32_t JointAt(const uint32_t* jb, uint32_t s, uint32_t i) {
   else return (*word >> (16 * (s % kPerRow))) & 0xffffu;
 }
 
-// Block b's FFD: moved[r] = src_r + sum_e a_e * delta_e row r over its
-// active entries (ForEachActiveEntry), for rows [kFirst, kFirst + kRows);
-// rows 0..2 (positions) from `positions`, rows 3..5 (normals) and 6..8
-// (tangents) from moved itself. All rows of both halves are accumulated at
-// once (12 registers at kRows = 6); tangents take a second call, since 9
-// rows would not fit the 16 registers.
+// Row c (x, y or z) of 8 vertices' snorm16 normals or tangents as floats:
+// x | y pairs split by shifts (sign-extending), z widened.
+SKINFFD_HOT __m256 DecodedRow(const uint32_t* xy_row, const int16_t* z_row, uint32_t c) {
+  if (c == 2)
+    return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row))));
+  const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row));
+  return _mm256_cvtepi32_ps(_mm256_srai_epi32(c == 0 ? _mm256_slli_epi32(xy, 16) : xy, 16));
+}
+
+// Block b's FFD: moved[r] = rig row r + sum_e a_e * delta_e row r over its
+// active entries (ForEachActiveEntry), for rows [kFirst, kFirst + kRows):
+// positions (0..2), normals (3..5), tangents (6..8), the directions decoded
+// straight into the accumulators. All rows of both halves are accumulated
+// at once (12 registers at kRows = 6); tangents take a second call, since
+// 9 rows would not fit the 16 registers.
 template <uint32_t kFirst, uint32_t kRows, bool kHalf>
-SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, const float* positions, float (*moved)[kBlock]) {
+SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, float (*moved)[kBlock]) {
   const size_t delta_entry = DeltaEntryValues(a);
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
-    for (uint32_t h = 0; h < 2; ++h)
-      v[r][h] = _mm256_load_ps((kFirst + r < 3 ? positions + (kFirst + r) * kBlock : moved[kFirst + r]) + 8 * h);
+    for (uint32_t h = 0; h < 2; ++h) {
+      const uint32_t row = kFirst + r, lane = b * kBlock + 8 * h;
+      if (row < 3) v[r][h] = _mm256_load_ps(a.positions + size_t(b) * 3 * kBlock + row * kBlock + 8 * h);
+      else if (row < 6) v[r][h] = DecodedRow(a.normals_xy + lane, a.normals_z + lane, row - 3);
+      else v[r][h] = DecodedRow(a.tangents_xy + lane, a.tangents_z + lane, row - 6);
+    }
   ForEachActiveEntry(a, b, [&](uint32_t e, float angle) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry + kFirst * kBlock;
     if constexpr (kHalf) {
@@ -103,22 +118,6 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, const float* positions, fl
   });
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h) _mm256_store_ps(moved[kFirst + r] + 8 * h, v[r][h]);
-}
-
-// Row c (x, y or z) of 8 vertices' snorm16 normals or tangents as floats:
-// x | y pairs split by shifts (sign-extending), z widened.
-SKINFFD_HOT __m256 DecodedRow(const uint32_t* xy_row, const int16_t* z_row, uint32_t c) {
-  if (c == 2)
-    return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(z_row))));
-  const __m256i xy = _mm256_load_si256(reinterpret_cast<const __m256i*>(xy_row));
-  return _mm256_cvtepi32_ps(_mm256_srai_epi32(c == 0 ? _mm256_slli_epi32(xy, 16) : xy, 16));
-}
-
-// A block's normals or tangents decoded into rows x, y, z (staged for its
-// FFD deltas).
-SKINFFD_HOT void DecodeSnorm16(const uint32_t* xy_row, const int16_t* z_row, float (*rows)[kBlock]) {
-  for (uint32_t h = 0; h < kBlock; h += 8)
-    for (uint32_t c = 0; c < 3; ++c) _mm256_store_ps(&rows[c][h], DecodedRow(xy_row + h, z_row + h, c));
 }
 
 // Normalises 8 vectors in SoA: rsqrt and one Newton step (~22 bits; 0 for
@@ -452,23 +451,18 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
-    const float* pb = a.positions + size_t(b) * 3 * kBlock;
     // A block no driver moves reads its positions in place and decodes its
     // normals and tangents as it applies the matrices: nothing is staged
     // (stores are this kernel's dearest instructions: runtime/README.md,
     // Tried).
     const bool moves = BlockMoves(a, b);
     if (moves) {
-      if constexpr (kNormals)
-        DecodeSnorm16(a.normals_xy + size_t(b) * kBlock, a.normals_z + size_t(b) * kBlock, moved + 3);
-      if constexpr (kTangents)
-        DecodeSnorm16(a.tangents_xy + size_t(b) * kBlock, a.tangents_z + size_t(b) * kBlock, moved + 6);
       if (a.half_deltas) {
-        AddDeltas<0, kNormals ? 6 : 3, true>(a, b, pb, moved);
-        if constexpr (kTangents) AddDeltas<6, 3, true>(a, b, pb, moved);
+        AddDeltas<0, kNormals ? 6 : 3, true>(a, b, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, true>(a, b, moved);
       } else {
-        AddDeltas<0, kNormals ? 6 : 3, false>(a, b, pb, moved);
-        if constexpr (kTangents) AddDeltas<6, 3, false>(a, b, pb, moved);
+        AddDeltas<0, kNormals ? 6 : 3, false>(a, b, moved);
+        if constexpr (kTangents) AddDeltas<6, 3, false>(a, b, moved);
       }
     }
 
