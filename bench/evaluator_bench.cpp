@@ -391,7 +391,9 @@ void RunPacked(benchmark::State& state, runtime::DirectionEncoding encoding, run
   options.max_threads = 1;
   options.simd_level = level;
   const size_t V = f.rig.vertex_count, size = encoding == runtime::DirectionEncoding::kSnorm16 ? 8 : 4;
-  static std::vector<std::byte> packed_n, packed_t;
+  // 64-byte aligned, as the float outputs (and a GPU upload buffer) are: at
+  // malloc's 16-byte alignment every other 32-byte store split a cache line.
+  static std::vector<std::byte, runtime::kernel::AlignedAllocator<std::byte>> packed_n, packed_t;
   packed_n.assign(size * V, std::byte{0});
   packed_t.assign(size * V, std::byte{0});
   runtime::MeshOutput out{f.positions, 3};
