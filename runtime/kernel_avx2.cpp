@@ -11,8 +11,8 @@
 //    and 4 zeros, so a joint is one cache line;
 //  - per influence: w * entries 0..7 and w * entries 8..15 (two 8-lane
 //    multiply-adds with the table as memory operand, one register holding
-//    the weight for both; the zeros' lanes are dropped), a multiply for the first
-//    influence, chained (BlendVertex). The weight is broadcast from the 8
+//    the weight for both; the zeros' lanes are dropped), a multiply for
+//    the first influence, chained (BlendVertex). The weight is broadcast from the 8
 //    vertices' weights in a register by two shuffles (BroadcastLane), not
 //    loaded: the blend is bound by loads (16 a vertex at K = 4 with
 //    broadcast loads), and this took 100k vertices at J = 32, K = 4 from
@@ -355,8 +355,8 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
   const float* p_soa = kMoves ? moved[0] : a.positions + size_t(b) * 3 * kBlock;  // rows x, y, z, kBlock apart
   const uint32_t end = kLines == Lines::kAny ? count : kBlock;  // the dense lines: whole blocks only
   for (uint32_t h = 0; h < end; h += 8) {
-    // Row c of the 8 vertices' normals or tangents (staged from row
-    // row0 of moved): staged, or decoded from the rig.
+    // Row c of the 8 vertices' normals (row0 = 3) or tangents (row0 = 6):
+    // staged in moved, or decoded from the rig.
     auto direction = [&](uint32_t row0, const uint32_t* xy, const int16_t* z, uint32_t c) SKINFFD_LAMBDA_HOT {
       if constexpr (kMoves) return _mm256_load_ps(moved[row0 + c] + h);
       else return DecodedRow(xy + size_t(b) * kBlock + h, z + size_t(b) * kBlock + h, c);
