@@ -74,6 +74,7 @@ using namespace skinffd;
 constexpr double kDramBytesPerSecond = 36e9;
 
 using AlignedFloats = std::vector<float, runtime::kernel::AlignedAllocator<float>>;
+using AlignedBytes = std::vector<std::byte, runtime::kernel::AlignedAllocator<std::byte>>;
 
 struct Fixture {
   testing::TestRig rig;
@@ -393,7 +394,7 @@ void RunPacked(benchmark::State& state, runtime::DirectionEncoding encoding, run
   const size_t V = f.rig.vertex_count, size = encoding == runtime::DirectionEncoding::kSnorm16 ? 8 : 4;
   // 64-byte aligned, as the float outputs (and a GPU upload buffer) are: at
   // malloc's 16-byte alignment every other 32-byte store split a cache line.
-  static std::vector<std::byte, runtime::kernel::AlignedAllocator<std::byte>> packed_n, packed_t;
+  static AlignedBytes packed_n, packed_t;
   packed_n.assign(size * V, std::byte{0});
   packed_t.assign(size * V, std::byte{0});
   runtime::MeshOutput out{f.positions, 3};

@@ -417,6 +417,8 @@ Evaluator::Evaluator(const Deformer& deformer, EvaluatorOptions options)
   // table.
   per_vertex_kernel_ = level_ == SimdLevel::kAvx2 || (level_ == SimdLevel::kAvx512 && J > 64);
   column_table_ = per_vertex_kernel_ || level_ == SimdLevel::kScalar;
+  // Zeroed once: the per-frame fill writes 12 (AVX2) or 12 of 16 (scalar)
+  // entries a joint, and the AVX2 kernel loads entries 12..15 too.
   if (column_table_) skin_columns_.assign(16 * size_t(J), 0.0f);
   // The AVX-512 kernel's transposed table: rows of 16, 32 or 64 floats, as
   // many as its register permutes take.

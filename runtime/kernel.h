@@ -67,7 +67,9 @@
 //   skin_columns  AVX2 and scalar kernels: per joint 16 floats, the matrix
 //                 column by column: for the scalar kernel 4 columns (m0c,
 //                 m1c, m2c, 0), for the AVX2 kernel the 12 entries packed
-//                 (m00 m10 m20 m01 ... m23) and 4 zeros
+//                 (m00 m10 m20 m01 ... m23) and 4 zeros, which it loads
+//                 with entries 8..11 and drops (zeros: no NaN or denormal
+//                 in the lanes it computes and discards)
 #pragma once
 
 #include "kernel_args.h"

@@ -12,13 +12,14 @@
 //  - per influence: w * entries 0..7 and w * entries 8..15 (two 8-lane
 //    multiply-adds with the table as memory operand, one register holding
 //    the weight for both; the zeros' lanes are dropped), a multiply for
-//    the first influence, chained (BlendVertex). The weight is broadcast from the 8
-//    vertices' weights in a register by two shuffles (BroadcastLane), not
-//    loaded: the blend is bound by loads (16 a vertex at K = 4 with
-//    broadcast loads), and this took 100k vertices at J = 32, K = 4 from
-//    292-298 to 333-339 M/s (alternated with the previous binary, shared
-//    AMD EPYC guest). Each joint index read as a u32 word and split by
-//    shifts instead of a byte load each measured the same;
+//    the first influence, chained (BlendVertex). The weight is broadcast
+//    from the 8 vertices' weights in a register by two shuffles
+//    (BroadcastLane), not loaded: the blend is bound by loads (16 a vertex
+//    at K = 4 with broadcast loads), and this took 100k vertices at
+//    J = 32, K = 4 from 292-298 to 333-339 M/s (alternated with the
+//    previous binary, shared AMD EPYC guest). Each joint index read as a
+//    u32 word and split by shifts instead of a byte load each measured the
+//    same;
 //  - vertices j and j + 4 are blended together and stored as 3 pairs of
 //    4-entry chunks, so the matrices come out of the block buffer as whole
 //    vectors and 8 in-lane shuffles transpose a chunk for 8 vertices
@@ -27,9 +28,9 @@
 //    padding lane each, stored per vertex and read back by two-lane loads,
 //    the block buffer's round trip is 12 stores, 12 loads and 36 shuffles
 //    for 8 vertices instead of 16, 32 (of 128 bits) and 44 (counting an
-//    insert from memory as a shuffle). With the next point, 4-9% faster on
-//    each AVX2 row measured against the padded columns (runtime/README.md,
-//    Tried). Applying the matrices per vertex instead (broadcasts, blends
+//    insert from memory as a shuffle). With the next point, this was 4-9%
+//    faster on each AVX2 row measured against the padded columns
+//    (runtime/README.md, Tried). Applying the matrices per vertex instead (broadcasts, blends
 //    and a horizontal add per vector, then a transpose to SoA to
 //    normalise) took 429 us for 100k vertices at J = 32, K = 4 against 378
 //    for the column layout, and 596 against 469 with tangents (one run,
@@ -43,12 +44,12 @@
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
-// own floats is ever written. Whole blocks into contiguous float buffers
-// are compiled apart from the rest (Lines, ApplyBlock), with nothing
-// tested per line. The 8-vertex lines are streamed
-// (non-temporal 32-byte stores) when the Evaluator asks, as the AVX-512
-// kernel's are: with a 64-byte aligned output, a block's stores fill whole
-// lines.
+// own floats is ever written. Whole blocks into contiguous float buffers,
+// all streamed or all cached, are compiled apart from the rest
+// (OutputMode, ApplyBlock), with nothing tested per line. The 8-vertex
+// lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
+// as the AVX-512 kernel's are: with a 64-byte aligned output, a block's
+// stores fill whole lines.
 #include <immintrin.h>
 
 #include <utility>
@@ -93,10 +94,11 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, float (*moved)[kBlock]) {
   __m256 v[kRows][2];
   for (uint32_t r = 0; r < kRows; ++r)
     for (uint32_t h = 0; h < 2; ++h) {
-      const uint32_t row = kFirst + r, lane = b * kBlock + 8 * h;
+      const uint32_t row = kFirst + r;
+      const size_t vertex = size_t(b) * kBlock + 8 * h;  // the first of the 8
       if (row < 3) v[r][h] = _mm256_load_ps(a.positions + size_t(b) * 3 * kBlock + row * kBlock + 8 * h);
-      else if (row < 6) v[r][h] = DecodedRow(a.normals_xy + lane, a.normals_z + lane, row - 3);
-      else v[r][h] = DecodedRow(a.tangents_xy + lane, a.tangents_z + lane, row - 6);
+      else if (row < 6) v[r][h] = DecodedRow(a.normals_xy + vertex, a.normals_z + vertex, row - 3);
+      else v[r][h] = DecodedRow(a.tangents_xy + vertex, a.tangents_z + vertex, row - 6);
     }
   ForEachActiveEntry(a, b, [&](uint32_t e, float angle) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry + kFirst * kBlock;
@@ -324,42 +326,44 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
 
 // How ApplyBlock writes a block's outputs. kAny tests at run time, per 8
 // vertices, each stream's stride, encoding and streaming (a partial block,
-// packed normals or tangents, vertex structs). kDense and kDenseStreamed are
-// the usual vertex buffers, whole 8-vertex lines of contiguous float xyz
-// (xyzw tangents), all cached or all streamed, with nothing tested per
-// line: those tests and branches (about 4 instructions a vertex, with the
-// staged-or-decoded test per column) were 5-6% of a frame at 100k vertices,
+// packed normals or tangents, vertex structs, streams streamed differently).
+// kDense and kDenseStreamed are the usual vertex buffers, whole 8-vertex
+// lines of contiguous float xyz (xyzw tangents), all cached or all
+// streamed, with nothing tested per line. Those tests and branches (about
+// 4 instructions a vertex), with the staged-or-decoded test per column that
+// ApplyBlock's kMoves removes, were 5-6% of a frame at 100k vertices,
 // J = 32, K = 4, and the streaming flag as a constant another 0-3%
 // (runtime/README.md, Tried).
-enum class Lines { kAny, kDense, kDenseStreamed };
+enum class OutputMode { kAny, kDense, kDenseStreamed };
 
 template <bool kNormals, bool kTangents>
-Lines LinesOf(const Args& a) {
+OutputMode OutputModeOf(const Args& a) {
   const bool dense = a.position_stride == 3 &&
                      (!kNormals || (a.normal_encoding == 0 && a.out_normals != nullptr && a.normal_stride == 3)) &&
                      (!kTangents || (a.tangent_encoding == 0 && a.out_tangents != nullptr && a.tangent_stride == 4));
-  if (!dense) return Lines::kAny;
+  if (!dense) return OutputMode::kAny;
   const bool all = a.stream_positions && (!kNormals || a.stream_normals) && (!kTangents || a.stream_tangents);
   const bool none = !a.stream_positions && (!kNormals || !a.stream_normals) && (!kTangents || !a.stream_tangents);
-  return all ? Lines::kDenseStreamed : none ? Lines::kDense : Lines::kAny;
+  return all ? OutputMode::kDenseStreamed : none ? OutputMode::kDense : OutputMode::kAny;
 }
 
 // Block b's `count` vertices: their blended matrices (BlendPair) applied to
 // the positions, normals and tangents, staged in `moved` when kMoves (the
 // block's FFD), else read in place and decoded in registers; normalised and
-// written as `kLines` says.
-template <bool kNormals, bool kTangents, bool kMoves, Lines kLines>
+// written as `kMode` says.
+template <bool kNormals, bool kTangents, bool kMoves, OutputMode kMode>
 SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const float (*moved)[kBlock],
                             const float (*blended)[3][4][8]) {
   const uint32_t first = b * kBlock;
   const float* p_soa = kMoves ? moved[0] : a.positions + size_t(b) * 3 * kBlock;  // rows x, y, z, kBlock apart
-  const uint32_t end = kLines == Lines::kAny ? count : kBlock;  // the dense lines: whole blocks only
+  const uint32_t end = kMode == OutputMode::kAny ? count : kBlock;  // the dense lines: whole blocks only
   for (uint32_t h = 0; h < end; h += 8) {
     // Row c of the 8 vertices' normals (row0 = 3) or tangents (row0 = 6):
     // staged in moved, or decoded from the rig.
-    auto direction = [&](uint32_t row0, const uint32_t* xy, const int16_t* z, uint32_t c) SKINFFD_LAMBDA_HOT {
+    auto direction = [&](uint32_t row0, const uint32_t* xy_rows, const int16_t* z_rows, uint32_t c)
+                         SKINFFD_LAMBDA_HOT {
       if constexpr (kMoves) return _mm256_load_ps(moved[row0 + c] + h);
-      else return DecodedRow(xy + size_t(b) * kBlock + h, z + size_t(b) * kBlock + h, c);
+      else return DecodedRow(xy_rows + size_t(b) * kBlock + h, z_rows + size_t(b) * kBlock + h, c);
     };
     // Matrix column c (entries m0c, m1c, m2c in SoA) into the position,
     // normal and tangent at once; x, y, z start from the first column's
@@ -398,8 +402,8 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     x = _mm256_add_ps(x, e[1]);
     y = _mm256_add_ps(y, e[2]);
     z = _mm256_add_ps(z, e[3]);
-    if constexpr (kLines != Lines::kAny) {
-      constexpr bool kStream = kLines == Lines::kDenseStreamed;
+    if constexpr (kMode != OutputMode::kAny) {
+      constexpr bool kStream = kMode == OutputMode::kDenseStreamed;
       const size_t v = first + h;
       StoreXyz(x, y, z, a.out_positions + 3 * v, 3, 8, kStream);
       if constexpr (kNormals) StoreUnitNormals(nx, ny, nz, a.out_normals + 3 * v, 3, 8, 0, nullptr, 0, kStream);
@@ -426,15 +430,17 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
   }
 }
 
-// ApplyBlock with `lines` as a constant.
+// ApplyBlock with `mode` as a constant.
 template <bool kNormals, bool kTangents, bool kMoves>
-SKINFFD_HOT void ApplyBlockAs(Lines lines, const Args& a, uint32_t b, uint32_t count, const float (*moved)[kBlock],
+SKINFFD_HOT void ApplyBlockAs(OutputMode mode, const Args& a, uint32_t b, uint32_t count, const float (*moved)[kBlock],
                               const float (*blended)[3][4][8]) {
-  switch (lines) {
-    case Lines::kAny: return ApplyBlock<kNormals, kTangents, kMoves, Lines::kAny>(a, b, count, moved, blended);
-    case Lines::kDense: return ApplyBlock<kNormals, kTangents, kMoves, Lines::kDense>(a, b, count, moved, blended);
-    case Lines::kDenseStreamed:
-      return ApplyBlock<kNormals, kTangents, kMoves, Lines::kDenseStreamed>(a, b, count, moved, blended);
+  switch (mode) {
+    case OutputMode::kAny:
+      return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kAny>(a, b, count, moved, blended);
+    case OutputMode::kDense:
+      return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kDense>(a, b, count, moved, blended);
+    case OutputMode::kDenseStreamed:
+      return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kDenseStreamed>(a, b, count, moved, blended);
   }
 }
 
@@ -447,7 +453,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
   // Per 8 vertices, their blended matrices as pairs of chunks (BlendPair):
   // blended one vertex at a time, applied 8 at a time.
   alignas(32) float blended[kBlock / 8][3][4][8];
-  const Lines lines = LinesOf<kNormals, kTangents>(a);
+  const OutputMode mode = OutputModeOf<kNormals, kTangents>(a);
   for (uint32_t b = block_begin; b < block_end; ++b) {
     const uint32_t* jb = a.joints + size_t(b) * kJointRows * kBlock;
     const uint32_t* wb = a.weights + size_t(b) * kWeightRows * kBlock;
@@ -485,9 +491,9 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
     }
 
     const uint32_t count = a.vertex_count - b * kBlock < kBlock ? a.vertex_count - b * kBlock : kBlock;
-    const Lines block_lines = count == kBlock ? lines : Lines::kAny;
-    if (moves) ApplyBlockAs<kNormals, kTangents, true>(block_lines, a, b, count, moved, blended);
-    else ApplyBlockAs<kNormals, kTangents, false>(block_lines, a, b, count, moved, blended);
+    const OutputMode block_mode = count == kBlock ? mode : OutputMode::kAny;
+    if (moves) ApplyBlockAs<kNormals, kTangents, true>(block_mode, a, b, count, moved, blended);
+    else ApplyBlockAs<kNormals, kTangents, false>(block_mode, a, b, count, moved, blended);
   }
 }
 
