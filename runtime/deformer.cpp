@@ -668,16 +668,25 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   const bool want_stream = mode == StreamingStores::kAlways ||
                            (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes &&
                             StreamingStoresPayOff(out_bytes, DeformThreads()));
-  auto streamable = [](const float* p, size_t stride) {
-    return p != nullptr && stride == 3 && reinterpret_cast<uintptr_t>(p) % 64 == 0;
+  // A stream is streamed when it is contiguous and 64-byte aligned, so a
+  // block's elements fill whole lines: float xyz (stride 3), float xyzw
+  // tangents (stride 4), packed directions in a stream of their own (8
+  // bytes a vertex for snorm16 x 4, 4 for 10:10:10:2).
+  auto aligned = [](const void* p) { return p != nullptr && reinterpret_cast<uintptr_t>(p) % 64 == 0; };
+  auto packed_contiguous = [](uint32_t encoding, size_t stride) {
+    return stride == (encoding == uint32_t(DirectionEncoding::kSnorm16) ? 8u : 4u);
   };
   // The SIMD kernels have streaming stores (they write whole lines); the
   // scalar one has none.
   const bool can_stream = want_stream && (level_ == SimdLevel::kAvx512 || per_vertex_kernel_);
-  a.stream_positions = can_stream && streamable(a.out_positions, a.position_stride);
-  a.stream_normals = can_stream && streamable(a.out_normals, a.normal_stride);
-  a.stream_tangents = can_stream && a.out_tangents != nullptr && a.tangent_stride == 4 &&
-                      reinterpret_cast<uintptr_t>(a.out_tangents) % 64 == 0;
+  a.stream_positions = can_stream && aligned(a.out_positions) && a.position_stride == 3;
+  a.stream_normals = can_stream && (a.normal_encoding != 0 ? aligned(a.out_normals_packed) &&
+                                                                 packed_contiguous(a.normal_encoding, a.normal_packed_stride)
+                                                           : aligned(a.out_normals) && a.normal_stride == 3);
+  a.stream_tangents = can_stream && (a.tangent_encoding != 0
+                                         ? aligned(a.out_tangents_packed) &&
+                                               packed_contiguous(a.tangent_encoding, a.tangent_packed_stride)
+                                         : aligned(a.out_tangents) && a.tangent_stride == 4);
   streamed_positions_ = a.stream_positions;
   streamed_normals_ = a.stream_normals;
   streamed_tangents_ = a.stream_tangents;
@@ -690,7 +699,13 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
 }
 
 size_t Evaluator::StreamableOutputBytes(const MeshOutput& out, size_t vertex_count) {
-  return vertex_count * (12 + (out.normals.empty() ? 0 : 12) + (out.tangents.empty() ? 0 : 16));
+  // Bytes written per vertex: a packed direction is 8 (snorm16 x 4) or 4.
+  auto packed = [](const PackedOutput& p) -> size_t {
+    return p.encoding == DirectionEncoding::kFloat ? 0 : p.encoding == DirectionEncoding::kSnorm16 ? 8 : 4;
+  };
+  const size_t normals = out.normals.empty() ? packed(out.packed_normals) : 12;
+  const size_t tangents = out.tangents.empty() ? packed(out.packed_tangents) : 16;
+  return vertex_count * (12 + normals + tangents);
 }
 
 int Evaluator::RegionThreads(int max_threads) {

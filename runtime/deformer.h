@@ -206,8 +206,9 @@ class Deformer {
 };
 
 // Non-temporal (streaming) stores bypass the cache for outputs that are not
-// read back soon; they need packed xyz (stride 3) 64-byte aligned output and
-// are used only where the output allows it.
+// read back soon; they need a stream that is contiguous (float xyz at stride
+// 3, float tangents at 4, packed directions at 8 or 4 bytes) and 64-byte
+// aligned, and are used only where the output allows it.
 enum class StreamingStores : uint32_t {
   kAuto = 0,    // when the outputs exceed `streaming_threshold_bytes`, where
                 // streaming pays on this CPU (StreamingStoresPayOff)
@@ -296,7 +297,7 @@ class Evaluator {
   // The kernel level Run uses (options.simd_level resolved on this CPU).
   SimdLevel simd_level() const { return level_; }
   // Whether the last Run used streaming stores for positions / normals /
-  // tangents.
+  // tangents (float or packed).
   bool streamed_positions() const { return streamed_positions_; }
   bool streamed_normals() const { return streamed_normals_; }
   bool streamed_tangents() const { return streamed_tangents_; }
@@ -315,7 +316,7 @@ class Evaluator {
   // nest another, and for 0 inside any OpenMP region. The Evaluator and the
   // crowd both ask it.
   static int RegionThreads(int max_threads);
-  // Bytes of `out`'s float outputs (packed ones are never streamed), the
+  // Bytes `out` receives a frame (floats and packed directions), the
   // quantity the streaming decision weighs.
   static size_t StreamableOutputBytes(const MeshOutput& out, size_t vertex_count);
   // The per-frame skin table and the kernel's arguments for `out`, and the

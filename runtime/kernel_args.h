@@ -88,9 +88,13 @@ struct Args {
   size_t normal_packed_stride = 0;
   uint8_t* out_tangents_packed = nullptr;
   size_t tangent_packed_stride = 0;
-  bool stream_positions = false;  // non-temporal stores (stride 3, 64-byte aligned)
+  // Non-temporal stores, for outputs that are contiguous and 64-byte
+  // aligned: positions at stride 3; normals and tangents at stride 3 and 4
+  // as floats, or packed in a stream of their own (stride 8 or 4), the flag
+  // applying to whichever of the two is written.
+  bool stream_positions = false;
   bool stream_normals = false;
-  bool stream_tangents = false;   // (stride 4, 64-byte aligned)
+  bool stream_tangents = false;
 };
 
 }  // namespace skinffd::runtime::kernel

@@ -44,9 +44,9 @@
 // Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
 // transpose for xyzw tangents, packed words), or one float at a time for
 // other strides and the last partial lines, so nothing outside a vertex's
-// own floats is ever written. Whole blocks into contiguous float buffers,
-// all streamed or all cached, are compiled apart from the rest
-// (OutputMode, ApplyBlock), with nothing tested per line. The 8-vertex
+// own floats is ever written. Whole blocks into contiguous buffers (float
+// or packed), all streamed or all cached, are compiled apart from the rest
+// (OutputMode, ApplyBlock), with only the encoding tested per line. The 8-vertex
 // lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
 // as the AVX-512 kernel's are: with a 64-byte aligned output, a block's
 // stores fill whole lines.
@@ -165,10 +165,18 @@ SKINFFD_HOT void StoreXyz(__m256 x, __m256 y, __m256 z, float* out, size_t strid
   StoreStrided(bx, by, bz, count, out, stride);
 }
 
+// A 32-byte integer store, non-temporal when `stream` (as Store8).
+SKINFFD_HOT void Store8i(uint8_t* out, __m256i v, bool stream) {
+  if (stream) _mm256_stream_si256(reinterpret_cast<__m256i*>(out), v);
+  else _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), v);
+}
+
 // Quantises 8 SoA unit vectors (w: null for normals) in a packed encoding
-// and stores `count` (kernel.h, StorePackedWords).
+// and stores `count` (kernel.h, StorePackedWords); `stream`: a contiguous
+// stream, 64-byte aligned at each block (Args), so its whole vectors are
+// 32-byte aligned and a block's fill whole lines.
 inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t encoding, uint8_t* out,
-                         size_t stride, uint32_t count) {
+                         size_t stride, uint32_t count, bool stream) {
   // Only the top is clamped (one min): the kernel's unit vectors are within
   // 2^-22 of length 1, so |v| * 32767 rounds to nearest at most 32767 (511
   // for 10 bits), but under a caller's round-up MXCSR mode 32767.01 would
@@ -201,12 +209,12 @@ inline void StorePacked8(__m256 x, __m256 y, __m256 z, const __m256* w, uint32_t
   // 128-bit halves put in vertex order.
   if (count == 8 && encoding == 1 && stride == 8) {
     const __m256i a = _mm256_unpacklo_epi32(w0, w1), b = _mm256_unpackhi_epi32(w0, w1);  // 0 1 | 4 5, 2 3 | 6 7
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_permute2x128_si256(a, b, 0x20));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + 32), _mm256_permute2x128_si256(a, b, 0x31));
+    Store8i(out, _mm256_permute2x128_si256(a, b, 0x20), stream);
+    Store8i(out + 32, _mm256_permute2x128_si256(a, b, 0x31), stream);
     return;
   }
   if (count == 8 && encoding == 2 && stride == 4) {
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), w0);
+    Store8i(out, w0, stream);
     return;
   }
   alignas(32) uint32_t word0[8], word1[8];
@@ -226,7 +234,7 @@ SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs,
   const __m256i set = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(int(signs)), bit), bit);
   const __m256 w = _mm256_blendv_ps(_mm256_set1_ps(1.0f), _mm256_set1_ps(-1.0f), _mm256_castsi256_ps(set));
   if (encoding != 0) {
-    StorePacked8(x, y, z, &w, encoding, packed, packed_stride, count);
+    StorePacked8(x, y, z, &w, encoding, packed, packed_stride, count, stream);
     return;
   }
   if (stride == 4 && count == 8) {
@@ -257,7 +265,7 @@ SKINFFD_HOT void StoreUnitTangents(__m256 x, __m256 y, __m256 z, uint32_t signs,
 SKINFFD_HOT void StoreUnitNormals(__m256 x, __m256 y, __m256 z, float* out, size_t stride, uint32_t count,
                                   uint32_t encoding, uint8_t* packed, size_t packed_stride, bool stream) {
   Normalise(&x, &y, &z);
-  if (encoding != 0) StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count);
+  if (encoding != 0) StorePacked8(x, y, z, nullptr, encoding, packed, packed_stride, count, stream);
   else StoreXyz(x, y, z, out, stride, count, stream);
 }
 
@@ -326,21 +334,30 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
 
 // How ApplyBlock writes a block's outputs. kAny tests at run time, per 8
 // vertices, each stream's stride, encoding and streaming (a partial block,
-// packed normals or tangents, vertex structs, streams streamed differently).
-// kDense and kDenseStreamed are the usual vertex buffers, whole 8-vertex
-// lines of contiguous float xyz (xyzw tangents), all cached or all
-// streamed, with nothing tested per line. Those tests and branches (about
+// vertex structs, streams streamed differently). kDense and kDenseStreamed
+// are the usual vertex buffers, whole 8-vertex lines of contiguous streams
+// (float xyz, float xyzw tangents, or normals and tangents packed in
+// streams of their own), all cached or all streamed, with only the
+// encoding tested per line. Those tests and branches (about
 // 4 instructions a vertex), with the staged-or-decoded test per column that
 // ApplyBlock's kMoves removes, were 5-6% of a frame at 100k vertices,
 // J = 32, K = 4, and the streaming flag as a constant another 0-3%
 // (runtime/README.md, Tried).
 enum class OutputMode { kAny, kDense, kDenseStreamed };
 
+// Bytes per vertex of a packed direction (DirectionEncoding 1 or 2).
+constexpr size_t PackedSize(uint32_t encoding) { return encoding == 1 ? 8 : 4; }
+
 template <bool kNormals, bool kTangents>
 OutputMode OutputModeOf(const Args& a) {
-  const bool dense = a.position_stride == 3 &&
-                     (!kNormals || (a.normal_encoding == 0 && a.out_normals != nullptr && a.normal_stride == 3)) &&
-                     (!kTangents || (a.tangent_encoding == 0 && a.out_tangents != nullptr && a.tangent_stride == 4));
+  auto dense_direction = [](uint32_t encoding, const float* out, size_t stride, size_t float_stride,
+                            size_t packed_stride) {
+    return encoding == 0 ? out != nullptr && stride == float_stride : packed_stride == PackedSize(encoding);
+  };
+  const bool dense =
+      a.position_stride == 3 &&
+      (!kNormals || dense_direction(a.normal_encoding, a.out_normals, a.normal_stride, 3, a.normal_packed_stride)) &&
+      (!kTangents || dense_direction(a.tangent_encoding, a.out_tangents, a.tangent_stride, 4, a.tangent_packed_stride));
   if (!dense) return OutputMode::kAny;
   const bool all = a.stream_positions && (!kNormals || a.stream_normals) && (!kTangents || a.stream_tangents);
   const bool none = !a.stream_positions && (!kNormals || !a.stream_normals) && (!kTangents || !a.stream_tangents);
@@ -406,10 +423,24 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
       constexpr bool kStream = kMode == OutputMode::kDenseStreamed;
       const size_t v = first + h;
       StoreXyz(x, y, z, a.out_positions + 3 * v, 3, 8, kStream);
-      if constexpr (kNormals) StoreUnitNormals(nx, ny, nz, a.out_normals + 3 * v, 3, 8, 0, nullptr, 0, kStream);
-      if constexpr (kTangents)
-        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h, a.out_tangents + 4 * v, 4, 8, 0, nullptr, 0,
-                          kStream);
+      if constexpr (kNormals) {
+        if (a.normal_encoding == 0) StoreUnitNormals(nx, ny, nz, a.out_normals + 3 * v, 3, 8, 0, nullptr, 0, kStream);
+        else if (a.normal_encoding == 1)
+          StoreUnitNormals(nx, ny, nz, nullptr, 3, 8, 1, a.out_normals_packed + PackedSize(1) * v, PackedSize(1), kStream);
+        else
+          StoreUnitNormals(nx, ny, nz, nullptr, 3, 8, 2, a.out_normals_packed + PackedSize(2) * v, PackedSize(2), kStream);
+      }
+      if constexpr (kTangents) {
+        const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
+        if (a.tangent_encoding == 0)
+          StoreUnitTangents(tx, ty, tz, signs, a.out_tangents + 4 * v, 4, 8, 0, nullptr, 0, kStream);
+        else if (a.tangent_encoding == 1)
+          StoreUnitTangents(tx, ty, tz, signs, nullptr, 4, 8, 1, a.out_tangents_packed + PackedSize(1) * v,
+                            PackedSize(1), kStream);
+        else
+          StoreUnitTangents(tx, ty, tz, signs, nullptr, 4, 8, 2, a.out_tangents_packed + PackedSize(2) * v,
+                            PackedSize(2), kStream);
+      }
     } else {
       const uint32_t lanes = count - h < 8 ? count - h : 8;
       StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,

@@ -136,9 +136,14 @@ SKINFFD_HOT void StoreBlock4(__m512 x, __m512 y, __m512 z, __m512 w, float* out,
 }
 
 // Quantises 16 unit vectors (w: 0 for normals) in a packed encoding and
-// stores `count` (kernel.h, StorePackedWords).
+// stores `count` (kernel.h, StorePackedWords); `stream`: a contiguous
+// stream, 64-byte aligned (Args), whose whole blocks are whole lines.
 SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t encoding, uint8_t* out, size_t stride,
-                               uint32_t count) {
+                               uint32_t count, bool stream) {
+  auto store = [&](uint8_t* line, __m512i v) {
+    if (stream) _mm512_stream_si512(reinterpret_cast<__m512i*>(line), v);
+    else _mm512_storeu_si512(line, v);
+  };
   // No clamp to [-1, 1]: the kernel's unit vectors are within 2^-22 of
   // length 1, so |v| * 32767 rounds to nearest at most 32767 (511 for 10
   // bits), whatever the caller's MXCSR rounding mode (rounding is fixed in
@@ -167,12 +172,12 @@ SKINFFD_HOT void StorePacked16(__m512 x, __m512 y, __m512 z, __m512 w, uint32_t 
   if (count == kBlock && encoding == 1 && stride == 8) {
     const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
     const __m512i hi = _mm512_add_epi32(lo, _mm512_set1_epi32(8));
-    _mm512_storeu_si512(out, _mm512_permutex2var_epi32(w0, lo, w1));
-    _mm512_storeu_si512(out + 64, _mm512_permutex2var_epi32(w0, hi, w1));
+    store(out, _mm512_permutex2var_epi32(w0, lo, w1));
+    store(out + 64, _mm512_permutex2var_epi32(w0, hi, w1));
     return;
   }
   if (count == kBlock && encoding == 2 && stride == 4) {
-    _mm512_storeu_si512(out, w0);
+    store(out, w0);
     return;
   }
   alignas(64) uint32_t word0[kBlock], word1[kBlock];
@@ -289,7 +294,7 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       if (a.normal_encoding != 0) {
         StorePacked16(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), _mm512_setzero_ps(),
                       a.normal_encoding, a.out_normals_packed + a.normal_packed_stride * first, a.normal_packed_stride,
-                      count);
+                      count, a.stream_normals);
       } else {
         StoreBlock(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv),
                    a.out_normals + a.normal_stride * first, a.normal_stride, count, a.stream_normals);
@@ -303,7 +308,8 @@ void Run(const Args& a, uint32_t block_begin, uint32_t block_end) {
       const __m512 w = _mm512_mask_blend_ps(__mmask16(a.tangent_signs[b]), _mm512_set1_ps(1.0f), _mm512_set1_ps(-1.0f));
       if (a.tangent_encoding != 0) {
         StorePacked16(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w, a.tangent_encoding,
-                      a.out_tangents_packed + a.tangent_packed_stride * first, a.tangent_packed_stride, count);
+                      a.out_tangents_packed + a.tangent_packed_stride * first, a.tangent_packed_stride, count,
+                      a.stream_tangents);
       } else {
         StoreBlock4(_mm512_mul_ps(rx, inv), _mm512_mul_ps(ry, inv), _mm512_mul_ps(rz, inv), w,
                     a.out_tangents + a.tangent_stride * first, a.tangent_stride, count, a.stream_tangents);

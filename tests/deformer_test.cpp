@@ -438,8 +438,8 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
 // kernel level decode, as a GPU decodes them (max(q / 32767, -1)), to the
 // level's own float output within half a quantisation step; the packing is
 // checked by hand here (bit fields, w), in streams of their own (the
-// kernels' whole-line stores) and at interleaved strides, which must leave
-// the bytes around each element alone.
+// kernels' whole-line stores, cached and, 64-byte aligned, streamed) and at
+// interleaved strides, which must leave the bytes around each element alone.
 TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
   testing::SyntheticRigOptions o;
   o.vertices = 333;
@@ -460,22 +460,39 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
     Evaluator evaluator(*deformer, options);
     std::vector<float> pos(3 * V), nrm(3 * V), tan(4 * V);
     ASSERT_TRUE(evaluator.Run(pose, MeshOutput{pos, 3, nrm, 3, tan, 4}).ok());
-    for (DirectionEncoding encoding : {DirectionEncoding::kSnorm16, DirectionEncoding::kSnorm10})
-    for (size_t guard : {0, 4}) {  // a stream of its own (whole-line stores), or 4 guard bytes after each
-      SCOPED_TRACE(std::string(SimdLevelName(level)) + (encoding == DirectionEncoding::kSnorm16 ? " snorm16" : " 10:10:10:2") +
-                   " stride +" + std::to_string(guard));
-      const size_t size = encoding == DirectionEncoding::kSnorm16 ? 8 : 4, stride = size + guard;
-      const double scale = encoding == DirectionEncoding::kSnorm16 ? 32767 : 511;
-      std::vector<std::byte> packed_n(stride * V, std::byte{0xab}), packed_t(stride * V, std::byte{0xab});
-      std::vector<float> pos2(3 * V);
+    EvaluatorOptions streaming_options = options;
+    streaming_options.streaming_stores = StreamingStores::kAlways;
+    Evaluator streaming(*deformer, streaming_options);
+    using enum DirectionEncoding;
+    // Normals' and tangents' encodings: the same, or each the other's.
+    for (auto [normal_encoding, tangent_encoding] : {std::pair{kSnorm16, kSnorm16}, std::pair{kSnorm10, kSnorm10},
+                                                     std::pair{kSnorm16, kSnorm10}, std::pair{kSnorm10, kSnorm16}})
+    for (size_t guard : {0, 4})  // a stream of its own (whole-line stores), or 4 guard bytes after each
+    for (bool streamed : {false, true}) {
+      if (streamed && guard != 0) continue;  // only a contiguous stream can be streamed
+      auto name = [](DirectionEncoding e) { return e == kSnorm16 ? "snorm16" : "10:10:10:2"; };
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + " normals " + name(normal_encoding) + ", tangents " +
+                   name(tangent_encoding) + ", stride +" + std::to_string(guard) + (streamed ? ", streamed" : ""));
+      auto size_of = [](DirectionEncoding e) -> size_t { return e == kSnorm16 ? 8 : 4; };
+      const size_t stride_n = size_of(normal_encoding) + guard, stride_t = size_of(tangent_encoding) + guard;
+      std::vector<std::byte, kernel::AlignedAllocator<std::byte>> packed_n(stride_n * V, std::byte{0xab}),
+          packed_t(stride_t * V, std::byte{0xab});
+      std::vector<float, kernel::AlignedAllocator<float>> pos2(3 * V);
       MeshOutput out{pos2, 3};
-      out.packed_normals = {packed_n, stride, encoding};
-      out.packed_tangents = {packed_t, stride, encoding};
-      ASSERT_TRUE(evaluator.Validate(pose, out).ok());
-      ASSERT_TRUE(evaluator.Run(pose, out).ok());
-      ASSERT_EQ(pos2, pos);
+      out.packed_normals = {packed_n, stride_n, normal_encoding};
+      out.packed_tangents = {packed_t, stride_t, tangent_encoding};
+      Evaluator& run = streamed ? streaming : evaluator;
+      ASSERT_TRUE(run.Validate(pose, out).ok());
+      ASSERT_TRUE(run.Run(pose, out).ok());
+      // The SIMD levels stream what they are asked to; the scalar one never does.
+      ASSERT_EQ(run.streamed_normals(), streamed && level != SimdLevel::kScalar);
+      ASSERT_EQ(run.streamed_tangents(), streamed && level != SimdLevel::kScalar);
+      ASSERT_EQ(std::vector<float>(pos2.begin(), pos2.end()), pos);
       for (size_t v = 0; v < V; ++v) {
         for (const bool is_tangent : {false, true}) {
+          const size_t stride = is_tangent ? stride_t : stride_n;
+          const size_t size = size_of(is_tangent ? tangent_encoding : normal_encoding);
+          const double scale = size == 8 ? 32767 : 511;
           const std::byte* e = (is_tangent ? packed_t : packed_n).data() + stride * v;
           int32_t q[4];
           if (size == 8) {
@@ -1137,6 +1154,26 @@ TEST(Deformer, AutoStreamingFollowsTheThresholdAndTheCpuRule) {
       std::vector<float, kernel::AlignedAllocator<float>> p(3 * V), n(3 * V), t(4 * V);
       ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{p, 3, n, 3, t, 4}).ok());
       const bool want = threshold <= bytes && level != SimdLevel::kScalar;
+      EXPECT_EQ(evaluator.streamed_positions(), want);
+      EXPECT_EQ(evaluator.streamed_normals(), want);
+      EXPECT_EQ(evaluator.streamed_tangents(), want);
+    }
+    // Packed directions count their own bytes: 12 + 8 + 4 a vertex here.
+    const size_t packed_bytes = V * (12 + 8 + 4);
+    for (size_t threshold : {packed_bytes, packed_bytes + 1}) {
+      SCOPED_TRACE(std::string(SimdLevelName(level)) + " packed, threshold " + std::to_string(threshold));
+      EvaluatorOptions options;
+      options.simd_level = level;
+      options.max_threads = 1;
+      options.streaming_threshold_bytes = threshold;
+      Evaluator evaluator(*deformer, options);
+      std::vector<float, kernel::AlignedAllocator<float>> p(3 * V);
+      std::vector<std::byte, kernel::AlignedAllocator<std::byte>> n(8 * V), t(4 * V);
+      MeshOutput out{p, 3};
+      out.packed_normals = {n, 8, DirectionEncoding::kSnorm16};
+      out.packed_tangents = {t, 4, DirectionEncoding::kSnorm10};
+      ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, out).ok());
+      const bool want = threshold <= packed_bytes && level != SimdLevel::kScalar;
       EXPECT_EQ(evaluator.streamed_positions(), want);
       EXPECT_EQ(evaluator.streamed_normals(), want);
       EXPECT_EQ(evaluator.streamed_tangents(), want);
