@@ -364,6 +364,26 @@ OutputMode OutputModeOf(const Args& a) {
   return all ? OutputMode::kDenseStreamed : none ? OutputMode::kDense : OutputMode::kAny;
 }
 
+// Calls store(out, stride, encoding, packed, packed_stride) with vertex v's
+// place in a normal or tangent output: the float stream or the packed one.
+// kDense: the stream is contiguous (float at `dense_stride`, packed at its
+// encoding's size), and each encoding gets its own call, so the stores see
+// constants.
+template <bool kDense, typename Store>
+SKINFFD_HOT void WithDirectionStream(uint32_t encoding, float* out, size_t stride, size_t dense_stride, uint8_t* packed,
+                                     size_t packed_stride, size_t v, Store&& store) {
+  if constexpr (!kDense) {
+    if (encoding == 0) store(out + stride * v, stride, 0, nullptr, 0);
+    else store(nullptr, stride, encoding, packed + packed_stride * v, packed_stride);
+  } else if (encoding == 0) {
+    store(out + dense_stride * v, dense_stride, 0, nullptr, 0);
+  } else if (encoding == 1) {
+    store(nullptr, dense_stride, 1, packed + PackedSize(1) * v, PackedSize(1));
+  } else {
+    store(nullptr, dense_stride, 2, packed + PackedSize(2) * v, PackedSize(2));
+  }
+}
+
 // Block b's `count` vertices: their blended matrices (BlendPair) applied to
 // the positions, normals and tangents, staged in `moved` when kMoves (the
 // block's FFD), else read in place and decoded in registers; normalised and
@@ -419,44 +439,32 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     x = _mm256_add_ps(x, e[1]);
     y = _mm256_add_ps(y, e[2]);
     z = _mm256_add_ps(z, e[3]);
-    if constexpr (kMode != OutputMode::kAny) {
-      constexpr bool kStream = kMode == OutputMode::kDenseStreamed;
-      const size_t v = first + h;
-      StoreXyz(x, y, z, a.out_positions + 3 * v, 3, 8, kStream);
-      if constexpr (kNormals) {
-        if (a.normal_encoding == 0) StoreUnitNormals(nx, ny, nz, a.out_normals + 3 * v, 3, 8, 0, nullptr, 0, kStream);
-        else if (a.normal_encoding == 1)
-          StoreUnitNormals(nx, ny, nz, nullptr, 3, 8, 1, a.out_normals_packed + PackedSize(1) * v, PackedSize(1), kStream);
-        else
-          StoreUnitNormals(nx, ny, nz, nullptr, 3, 8, 2, a.out_normals_packed + PackedSize(2) * v, PackedSize(2), kStream);
-      }
-      if constexpr (kTangents) {
-        const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
-        if (a.tangent_encoding == 0)
-          StoreUnitTangents(tx, ty, tz, signs, a.out_tangents + 4 * v, 4, 8, 0, nullptr, 0, kStream);
-        else if (a.tangent_encoding == 1)
-          StoreUnitTangents(tx, ty, tz, signs, nullptr, 4, 8, 1, a.out_tangents_packed + PackedSize(1) * v,
-                            PackedSize(1), kStream);
-        else
-          StoreUnitTangents(tx, ty, tz, signs, nullptr, 4, 8, 2, a.out_tangents_packed + PackedSize(2) * v,
-                            PackedSize(2), kStream);
-      }
-    } else {
-      const uint32_t lanes = count - h < 8 ? count - h : 8;
-      StoreXyz(x, y, z, a.out_positions + a.position_stride * (first + h), a.position_stride, lanes,
-               a.stream_positions);
-      if constexpr (kNormals)
-        StoreUnitNormals(nx, ny, nz, a.out_normals != nullptr ? a.out_normals + a.normal_stride * (first + h) : nullptr,
-                         a.normal_stride, lanes, a.normal_encoding,
-                         a.normal_encoding != 0 ? a.out_normals_packed + a.normal_packed_stride * (first + h) : nullptr,
-                         a.normal_packed_stride, a.stream_normals);
-      if constexpr (kTangents)
-        StoreUnitTangents(tx, ty, tz, uint32_t(a.tangent_signs[b]) >> h,
-                          a.out_tangents != nullptr ? a.out_tangents + a.tangent_stride * (first + h) : nullptr,
-                          a.tangent_stride, lanes, a.tangent_encoding,
-                          a.tangent_encoding != 0 ? a.out_tangents_packed + a.tangent_packed_stride * (first + h)
-                                                  : nullptr,
-                          a.tangent_packed_stride, a.stream_tangents);
+    // The dense modes' strides, line length and streaming are constants;
+    // kAny reads them from the Args.
+    constexpr bool kDense = kMode != OutputMode::kAny;
+    auto stream = [&](bool flag) { return kDense ? kMode == OutputMode::kDenseStreamed : flag; };
+    const size_t v = first + h;
+    const uint32_t lanes = kDense ? 8 : count - h < 8 ? count - h : 8;
+    const size_t position_stride = kDense ? 3 : a.position_stride;
+    StoreXyz(x, y, z, a.out_positions + position_stride * v, position_stride, lanes, stream(a.stream_positions));
+    if constexpr (kNormals) {
+      WithDirectionStream<kDense>(a.normal_encoding, a.out_normals, a.normal_stride, 3, a.out_normals_packed,
+                                  a.normal_packed_stride, v,
+                                  [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
+                                      size_t packed_stride) SKINFFD_LAMBDA_HOT {
+                                    StoreUnitNormals(nx, ny, nz, out, stride, lanes, encoding, packed, packed_stride,
+                                                     stream(a.stream_normals));
+                                  });
+    }
+    if constexpr (kTangents) {
+      const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
+      WithDirectionStream<kDense>(a.tangent_encoding, a.out_tangents, a.tangent_stride, 4, a.out_tangents_packed,
+                                  a.tangent_packed_stride, v,
+                                  [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
+                                      size_t packed_stride) SKINFFD_LAMBDA_HOT {
+                                    StoreUnitTangents(tx, ty, tz, signs, out, stride, lanes, encoding, packed,
+                                                      packed_stride, stream(a.stream_tangents));
+                                  });
     }
   }
 }
