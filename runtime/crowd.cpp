@@ -48,7 +48,7 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
     for (size_t i = 0; i < outputs.size(); ++i)
-      bytes += Evaluator::StreamableOutputBytes(outputs[i], evaluators_[i]->deformer_.vertex_count());
+      bytes += Evaluator::OutputBytes(outputs[i], evaluators_[i]->deformer_.vertex_count());
     stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes, threads) ? StreamingStores::kAlways
                                                                                     : StreamingStores::kNever;
   }

@@ -59,8 +59,9 @@ class CrowdEvaluator {
   SimdLevel simd_level() const;
   // Vertices over all instances.
   uint64_t vertex_count() const { return vertex_count_; }
-  // Whether the last Run streamed every instance's positions (and so its
-  // float normals and tangents: one decision per frame).
+  // Whether the last Run streamed every instance's positions (one decision
+  // per frame, for all instances; normals and tangents, float or packed,
+  // follow it where their own buffers are contiguous and 64-byte aligned).
   bool streamed_positions() const;
 
   // One pose and one output per instance, in instance order; each checked as

@@ -450,7 +450,7 @@ Status Evaluator::ValidateOutput(const MeshOutput& out) const {
     if (uint32_t(p.encoding) > uint32_t(DirectionEncoding::kSnorm10))
       return Status::Error(std::string(what) + " encoding " + std::to_string(uint32_t(p.encoding)) + " is unknown");
     if (!floats.empty()) return Status::Error(std::string(what) + "s requested both as floats and packed");
-    const size_t size = p.encoding == DirectionEncoding::kSnorm16 ? 8 : 4;
+    const size_t size = kernel::PackedDirectionBytes(uint32_t(p.encoding));
     if (p.stride < size)
       return Status::Error(std::string(what) + " packed stride " + std::to_string(p.stride) + " is below " +
                            std::to_string(size) + " bytes");
@@ -663,7 +663,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.tangent_packed_stride = out.packed_tangents.stride;
 
   const size_t V = df.vertex_count();
-  const size_t out_bytes = StreamableOutputBytes(out, V);
+  const size_t out_bytes = OutputBytes(out, V);
   const StreamingStores mode = stream != nullptr ? *stream : options_.streaming_stores;
   const bool want_stream = mode == StreamingStores::kAlways ||
                            (mode == StreamingStores::kAuto && out_bytes >= options_.streaming_threshold_bytes &&
@@ -674,7 +674,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   // bytes a vertex for snorm16 x 4, 4 for 10:10:10:2).
   auto aligned = [](const void* p) { return p != nullptr && reinterpret_cast<uintptr_t>(p) % 64 == 0; };
   auto packed_contiguous = [](uint32_t encoding, size_t stride) {
-    return stride == (encoding == uint32_t(DirectionEncoding::kSnorm16) ? 8u : 4u);
+    return stride == kernel::PackedDirectionBytes(encoding);
   };
   // The SIMD kernels have streaming stores (they write whole lines); the
   // scalar one has none.
@@ -698,10 +698,9 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
 #endif
 }
 
-size_t Evaluator::StreamableOutputBytes(const MeshOutput& out, size_t vertex_count) {
-  // Bytes written per vertex: a packed direction is 8 (snorm16 x 4) or 4.
+size_t Evaluator::OutputBytes(const MeshOutput& out, size_t vertex_count) {
   auto packed = [](const PackedOutput& p) -> size_t {
-    return p.encoding == DirectionEncoding::kFloat ? 0 : p.encoding == DirectionEncoding::kSnorm16 ? 8 : 4;
+    return p.encoding == DirectionEncoding::kFloat ? 0 : kernel::PackedDirectionBytes(uint32_t(p.encoding));
   };
   const size_t normals = out.normals.empty() ? packed(out.packed_normals) : 12;
   const size_t tangents = out.tangents.empty() ? packed(out.packed_tangents) : 16;

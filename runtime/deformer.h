@@ -318,7 +318,7 @@ class Evaluator {
   static int RegionThreads(int max_threads);
   // Bytes `out` receives a frame (floats and packed directions), the
   // quantity the streaming decision weighs.
-  static size_t StreamableOutputBytes(const MeshOutput& out, size_t vertex_count);
+  static size_t OutputBytes(const MeshOutput& out, size_t vertex_count);
   // The per-frame skin table and the kernel's arguments for `out`, and the
   // kernel to run them with over any range of blocks (Deform runs all;
   // CrowdEvaluator splits them among threads).

@@ -27,6 +27,10 @@ struct AlignedAllocator {
   bool operator==(const AlignedAllocator<U>&) const { return true; }
 };
 
+// Bytes per vertex of a packed direction: DirectionEncoding (deformer.h) 1,
+// snorm16 x 4, is 8; 2, 10:10:10:2, is 4.
+inline constexpr size_t PackedDirectionBytes(uint32_t encoding) { return encoding == 1 ? 8 : 4; }
+
 // A driver's window this frame. Table driver: the entries of the two keys
 // around its value, group_entry + offset and group_entry + offset + step,
 // activations 1 - t and t (at an end of its range or exactly on a key, one

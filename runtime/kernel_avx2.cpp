@@ -41,10 +41,10 @@
 //    added in SoA first, 16 lanes (two halves) at a time in registers, its
 //    normals and tangents decoded straight into them, then stored into a
 //    small stack buffer.
-// Output: 8-vertex lines (the 9-shuffle interleave for packed xyz, the 4x8
-// transpose for xyzw tangents, packed words), or one float at a time for
-// other strides and the last partial lines, so nothing outside a vertex's
-// own floats is ever written. Whole blocks into contiguous buffers (float
+// Output: 8-vertex lines (the 9-shuffle interleave for contiguous xyz, the
+// 4x8 transpose for xyzw tangents, packed words), or one float (one packed
+// word) at a time for other strides and the last partial lines, so nothing
+// outside a vertex's own floats or words is ever written. Whole blocks into contiguous buffers (float
 // or packed), all streamed or all cached, are compiled apart from the rest
 // (OutputMode, ApplyBlock), with only the encoding tested per line. The 8-vertex
 // lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
@@ -345,42 +345,48 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
 // (runtime/README.md, Tried).
 enum class OutputMode { kAny, kDense, kDenseStreamed };
 
-// Bytes per vertex of a packed direction (DirectionEncoding 1 or 2).
-constexpr size_t PackedSize(uint32_t encoding) { return encoding == 1 ? 8 : 4; }
-
 template <bool kNormals, bool kTangents>
 OutputMode OutputModeOf(const Args& a) {
-  auto dense_direction = [](uint32_t encoding, const float* out, size_t stride, size_t float_stride,
-                            size_t packed_stride) {
-    return encoding == 0 ? out != nullptr && stride == float_stride : packed_stride == PackedSize(encoding);
+  // (Validate has checked that the stream written, float or packed, exists.)
+  auto dense_direction = [](uint32_t encoding, size_t stride, size_t float_stride, size_t packed_stride) {
+    return encoding == 0 ? stride == float_stride : packed_stride == PackedDirectionBytes(encoding);
   };
   const bool dense =
       a.position_stride == 3 &&
-      (!kNormals || dense_direction(a.normal_encoding, a.out_normals, a.normal_stride, 3, a.normal_packed_stride)) &&
-      (!kTangents || dense_direction(a.tangent_encoding, a.out_tangents, a.tangent_stride, 4, a.tangent_packed_stride));
+      (!kNormals || dense_direction(a.normal_encoding, a.normal_stride, 3, a.normal_packed_stride)) &&
+      (!kTangents || dense_direction(a.tangent_encoding, a.tangent_stride, 4, a.tangent_packed_stride));
   if (!dense) return OutputMode::kAny;
   const bool all = a.stream_positions && (!kNormals || a.stream_normals) && (!kTangents || a.stream_tangents);
   const bool none = !a.stream_positions && (!kNormals || !a.stream_normals) && (!kTangents || !a.stream_tangents);
   return all ? OutputMode::kDenseStreamed : none ? OutputMode::kDense : OutputMode::kAny;
 }
 
+// A normal or tangent output as ApplyBlock writes it: floats at `stride`
+// (encoding 0), or packed at `packed_stride` bytes.
+struct DirectionOut {
+  uint32_t encoding;
+  float* out;
+  size_t stride;
+  uint8_t* packed;
+  size_t packed_stride;
+};
+
 // Calls store(out, stride, encoding, packed, packed_stride) with vertex v's
-// place in a normal or tangent output: the float stream or the packed one.
-// kDense: the stream is contiguous (float at `dense_stride`, packed at its
-// encoding's size), and each encoding gets its own call, so the stores see
-// constants.
+// place in `d` (the other stream's pointer null, its stride 0). kDense: the
+// stream is contiguous (floats at `dense_stride`, packed at the encoding's
+// size: OutputModeOf), and each encoding gets its own call, so the stores
+// see constants.
 template <bool kDense, typename Store>
-SKINFFD_HOT void WithDirectionStream(uint32_t encoding, float* out, size_t stride, size_t dense_stride, uint8_t* packed,
-                                     size_t packed_stride, size_t v, Store&& store) {
+SKINFFD_HOT void WithDirectionStream(const DirectionOut& d, size_t dense_stride, size_t v, Store&& store) {
   if constexpr (!kDense) {
-    if (encoding == 0) store(out + stride * v, stride, 0, nullptr, 0);
-    else store(nullptr, stride, encoding, packed + packed_stride * v, packed_stride);
-  } else if (encoding == 0) {
-    store(out + dense_stride * v, dense_stride, 0, nullptr, 0);
-  } else if (encoding == 1) {
-    store(nullptr, dense_stride, 1, packed + PackedSize(1) * v, PackedSize(1));
-  } else {
-    store(nullptr, dense_stride, 2, packed + PackedSize(2) * v, PackedSize(2));
+    if (d.encoding == 0) store(d.out + d.stride * v, d.stride, 0, nullptr, 0);
+    else store(nullptr, 0, d.encoding, d.packed + d.packed_stride * v, d.packed_stride);
+  } else if (d.encoding == 0) {
+    store(d.out + dense_stride * v, dense_stride, 0, nullptr, 0);
+  } else if (d.encoding == 1) {
+    store(nullptr, 0, 1, d.packed + PackedDirectionBytes(1) * v, PackedDirectionBytes(1));
+  } else {  // 2 (Validate refuses any other encoding)
+    store(nullptr, 0, 2, d.packed + PackedDirectionBytes(2) * v, PackedDirectionBytes(2));
   }
 }
 
@@ -448,8 +454,9 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     const size_t position_stride = kDense ? 3 : a.position_stride;
     StoreXyz(x, y, z, a.out_positions + position_stride * v, position_stride, lanes, stream(a.stream_positions));
     if constexpr (kNormals) {
-      WithDirectionStream<kDense>(a.normal_encoding, a.out_normals, a.normal_stride, 3, a.out_normals_packed,
-                                  a.normal_packed_stride, v,
+      const DirectionOut normals{a.normal_encoding, a.out_normals, a.normal_stride, a.out_normals_packed,
+                                 a.normal_packed_stride};
+      WithDirectionStream<kDense>(normals, 3, v,
                                   [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
                                       size_t packed_stride) SKINFFD_LAMBDA_HOT {
                                     StoreUnitNormals(nx, ny, nz, out, stride, lanes, encoding, packed, packed_stride,
@@ -458,8 +465,9 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     }
     if constexpr (kTangents) {
       const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
-      WithDirectionStream<kDense>(a.tangent_encoding, a.out_tangents, a.tangent_stride, 4, a.out_tangents_packed,
-                                  a.tangent_packed_stride, v,
+      const DirectionOut tangents{a.tangent_encoding, a.out_tangents, a.tangent_stride, a.out_tangents_packed,
+                                  a.tangent_packed_stride};
+      WithDirectionStream<kDense>(tangents, 4, v,
                                   [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
                                       size_t packed_stride) SKINFFD_LAMBDA_HOT {
                                     StoreUnitTangents(tx, ty, tz, signs, out, stride, lanes, encoding, packed,

@@ -407,7 +407,7 @@ TEST(Deformer, TangentsMatchDoubleReferenceAtEveryLevel) {
         ASSERT_TRUE(evaluator.Run(pose, MeshOutput{pos2, 3, nrm2, 3}).ok());
         ASSERT_EQ(pos, pos2);
         ASSERT_EQ(nrm, nrm2);
-        // Streaming stores (64-byte aligned packed outputs): the same bits.
+        // Streaming stores (64-byte aligned contiguous outputs): the same bits.
         {
           EvaluatorOptions streamed = options;
           streamed.streaming_stores = StreamingStores::kAlways;
@@ -464,23 +464,27 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
     streaming_options.streaming_stores = StreamingStores::kAlways;
     Evaluator streaming(*deformer, streaming_options);
     using enum DirectionEncoding;
-    // Normals' and tangents' encodings: the same, or each the other's.
-    for (auto [normal_encoding, tangent_encoding] : {std::pair{kSnorm16, kSnorm16}, std::pair{kSnorm10, kSnorm10},
-                                                     std::pair{kSnorm16, kSnorm10}, std::pair{kSnorm10, kSnorm16}})
-    for (size_t guard : {0, 4})  // a stream of its own (whole-line stores), or 4 guard bytes after each
+    using Bytes = std::vector<std::byte, kernel::AlignedAllocator<std::byte>>;
+    using Floats = std::vector<float, kernel::AlignedAllocator<float>>;
+    // Normals' and tangents' encodings: the same, each the other's, or one
+    // of them floats (contiguous, so streamed with the packed one).
+    for (auto [normal_encoding, tangent_encoding] :
+         {std::pair{kSnorm16, kSnorm16}, std::pair{kSnorm10, kSnorm10}, std::pair{kSnorm16, kSnorm10},
+          std::pair{kSnorm10, kSnorm16}, std::pair{kFloat, kSnorm16}, std::pair{kSnorm10, kFloat}})
+    for (size_t guard : {0, 4}) {  // a stream of its own (whole-line stores), or 4 guard bytes after each
+    Bytes cached_n, cached_t;  // the cached run's packed bytes, which the streamed run must repeat
     for (bool streamed : {false, true}) {
       if (streamed && guard != 0) continue;  // only a contiguous stream can be streamed
-      auto name = [](DirectionEncoding e) { return e == kSnorm16 ? "snorm16" : "10:10:10:2"; };
+      auto name = [](DirectionEncoding e) { return e == kFloat ? "float" : e == kSnorm16 ? "snorm16" : "10:10:10:2"; };
       SCOPED_TRACE(std::string(SimdLevelName(level)) + " normals " + name(normal_encoding) + ", tangents " +
                    name(tangent_encoding) + ", stride +" + std::to_string(guard) + (streamed ? ", streamed" : ""));
-      auto size_of = [](DirectionEncoding e) -> size_t { return e == kSnorm16 ? 8 : 4; };
+      auto size_of = [](DirectionEncoding e) -> size_t { return e == kFloat ? 0 : e == kSnorm16 ? 8 : 4; };
       const size_t stride_n = size_of(normal_encoding) + guard, stride_t = size_of(tangent_encoding) + guard;
-      std::vector<std::byte, kernel::AlignedAllocator<std::byte>> packed_n(stride_n * V, std::byte{0xab}),
-          packed_t(stride_t * V, std::byte{0xab});
-      std::vector<float, kernel::AlignedAllocator<float>> pos2(3 * V);
-      MeshOutput out{pos2, 3};
-      out.packed_normals = {packed_n, stride_n, normal_encoding};
-      out.packed_tangents = {packed_t, stride_t, tangent_encoding};
+      Bytes packed_n(stride_n * V, std::byte{0xab}), packed_t(stride_t * V, std::byte{0xab});
+      Floats pos2(3 * V), nrm2(normal_encoding == kFloat ? 3 * V : 0), tan2(tangent_encoding == kFloat ? 4 * V : 0);
+      MeshOutput out{pos2, 3, nrm2, 3, tan2, 4};
+      if (normal_encoding != kFloat) out.packed_normals = {packed_n, stride_n, normal_encoding};
+      if (tangent_encoding != kFloat) out.packed_tangents = {packed_t, stride_t, tangent_encoding};
       Evaluator& run = streamed ? streaming : evaluator;
       ASSERT_TRUE(run.Validate(pose, out).ok());
       ASSERT_TRUE(run.Run(pose, out).ok());
@@ -488,8 +492,21 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
       ASSERT_EQ(run.streamed_normals(), streamed && level != SimdLevel::kScalar);
       ASSERT_EQ(run.streamed_tangents(), streamed && level != SimdLevel::kScalar);
       ASSERT_EQ(std::vector<float>(pos2.begin(), pos2.end()), pos);
+      if (normal_encoding == kFloat) {
+        ASSERT_EQ(std::vector<float>(nrm2.begin(), nrm2.end()), nrm);
+      }
+      if (tangent_encoding == kFloat) {
+        ASSERT_EQ(std::vector<float>(tan2.begin(), tan2.end()), tan);
+      }
+      if (!streamed) {
+        cached_n = packed_n, cached_t = packed_t;
+      } else {
+        ASSERT_TRUE(packed_n == cached_n) << "streamed normals differ from cached ones";
+        ASSERT_TRUE(packed_t == cached_t) << "streamed tangents differ from cached ones";
+      }
       for (size_t v = 0; v < V; ++v) {
         for (const bool is_tangent : {false, true}) {
+          if ((is_tangent ? tangent_encoding : normal_encoding) == kFloat) continue;
           const size_t stride = is_tangent ? stride_t : stride_n;
           const size_t size = size_of(is_tangent ? tangent_encoding : normal_encoding);
           const double scale = size == 8 ? 32767 : 511;
@@ -515,6 +532,7 @@ TEST(Deformer, PackedDirectionsDecodeToTheFloatOutput) {
             ASSERT_EQ(e[g], std::byte{0xab}) << "wrote past element " << v;
         }
       }
+    }
     }
   }
   // Validation: floats and packed at once, a short buffer, a small stride.

@@ -75,8 +75,8 @@ TEST(KernelLevels, ReportsLevels) {
 }
 
 // Every supported SIMD level against the scalar kernel on `deformer` at
-// `pose`: with and without normals, packed and strided, cached and streaming
-// stores.
+// `pose`: with and without normals, contiguous (stride 3) and strided, cached
+// and streaming stores.
 void ExpectLevelsMatchScalar(const std::unique_ptr<Deformer>& deformer, const EulerPose& pose) {
   for (bool normals : {true, false}) {
     for (size_t stride : {size_t(3), size_t(4)}) {
