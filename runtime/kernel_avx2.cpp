@@ -44,10 +44,11 @@
 // Output: 8-vertex lines (the 9-shuffle interleave for contiguous xyz, the
 // 4x8 transpose for xyzw tangents, packed words), or one float (one packed
 // word) at a time for other strides and the last partial lines, so nothing
-// outside a vertex's own floats or words is ever written. Whole blocks into contiguous buffers (float
-// or packed), all streamed or all cached, are compiled apart from the rest
-// (OutputMode, ApplyBlock), with only the encoding tested per line. The 8-vertex
-// lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
+// outside a vertex's own floats or words is ever written. Whole blocks into
+// contiguous float buffers, all streamed or all cached, are compiled apart
+// from the rest (OutputMode, ApplyBlock), with nothing tested per line, and
+// whole blocks into contiguous streams some of which are packed apart again,
+// with the encoding tested per line. The 8-vertex lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
 // as the AVX-512 kernel's are: with a 64-byte aligned output, a block's
 // stores fill whole lines.
 #include <immintrin.h>
@@ -335,15 +336,18 @@ SKINFFD_HOT void ChunkSoa(const float (*chunks)[4][8], uint32_t k, __m256* e) {
 // How ApplyBlock writes a block's outputs. kAny tests at run time, per 8
 // vertices, each stream's stride, encoding and streaming (a partial block,
 // vertex structs, streams streamed differently). kDense and kDenseStreamed
-// are the usual vertex buffers, whole 8-vertex lines of contiguous streams
-// (float xyz, float xyzw tangents, or normals and tangents packed in
-// streams of their own), all cached or all streamed, with only the
-// encoding tested per line. Those tests and branches (about
-// 4 instructions a vertex), with the staged-or-decoded test per column that
-// ApplyBlock's kMoves removes, were 5-6% of a frame at 100k vertices,
-// J = 32, K = 4, and the streaming flag as a constant another 0-3%
-// (runtime/README.md, Tried).
-enum class OutputMode { kAny, kDense, kDenseStreamed };
+// are the usual vertex buffers, whole 8-vertex lines of contiguous float
+// xyz (xyzw tangents), all cached or all streamed, with nothing tested per
+// line. Those tests and branches (about 4 instructions a vertex), with the
+// staged-or-decoded test per column that ApplyBlock's kMoves removes, were
+// 5-6% of a frame at 100k vertices, J = 32, K = 4, and the streaming flag
+// as a constant another 0-3% (runtime/README.md, Tried). kDensePacked:
+// whole lines of contiguous streams of which some are packed (normals or
+// tangents in streams of their own, as a GPU takes them), the encoding and
+// streaming tested per line; a mode of its own so the float modes carry no
+// encoding branch (with it they ran 1.5% slower, 3-5% with a driver and
+// tangents).
+enum class OutputMode { kAny, kDense, kDenseStreamed, kDensePacked };
 
 template <bool kNormals, bool kTangents>
 OutputMode OutputModeOf(const Args& a) {
@@ -356,6 +360,7 @@ OutputMode OutputModeOf(const Args& a) {
       (!kNormals || dense_direction(a.normal_encoding, a.normal_stride, 3, a.normal_packed_stride)) &&
       (!kTangents || dense_direction(a.tangent_encoding, a.tangent_stride, 4, a.tangent_packed_stride));
   if (!dense) return OutputMode::kAny;
+  if ((kNormals && a.normal_encoding != 0) || (kTangents && a.tangent_encoding != 0)) return OutputMode::kDensePacked;
   const bool all = a.stream_positions && (!kNormals || a.stream_normals) && (!kTangents || a.stream_tangents);
   const bool none = !a.stream_positions && (!kNormals || !a.stream_normals) && (!kTangents || !a.stream_tangents);
   return all ? OutputMode::kDenseStreamed : none ? OutputMode::kDense : OutputMode::kAny;
@@ -372,16 +377,17 @@ struct DirectionOut {
 };
 
 // Calls store(out, stride, encoding, packed, packed_stride) with vertex v's
-// place in `d` (the other stream's pointer null, its stride 0). kDense: the
-// stream is contiguous (floats at `dense_stride`, packed at the encoding's
-// size: OutputModeOf), and each encoding gets its own call, so the stores
-// see constants.
-template <bool kDense, typename Store>
+// place in `d` (the other stream's pointer null, its stride 0). The dense
+// modes' streams are contiguous (floats at `dense_stride`, packed at the
+// encoding's size: OutputModeOf): kDense and kDenseStreamed hold floats
+// only; kDensePacked gives each encoding its own call, so the stores see
+// constants.
+template <OutputMode kMode, typename Store>
 SKINFFD_HOT void WithDirectionStream(const DirectionOut& d, size_t dense_stride, size_t v, Store&& store) {
-  if constexpr (!kDense) {
+  if constexpr (kMode == OutputMode::kAny) {
     if (d.encoding == 0) store(d.out + d.stride * v, d.stride, 0, nullptr, 0);
     else store(nullptr, 0, d.encoding, d.packed + d.packed_stride * v, d.packed_stride);
-  } else if (d.encoding == 0) {
+  } else if (kMode != OutputMode::kDensePacked || d.encoding == 0) {
     store(d.out + dense_stride * v, dense_stride, 0, nullptr, 0);
   } else if (d.encoding == 1) {
     store(nullptr, 0, 1, d.packed + PackedDirectionBytes(1) * v, PackedDirectionBytes(1));
@@ -445,10 +451,15 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     x = _mm256_add_ps(x, e[1]);
     y = _mm256_add_ps(y, e[2]);
     z = _mm256_add_ps(z, e[3]);
-    // The dense modes' strides, line length and streaming are constants;
-    // kAny reads them from the Args.
+    // The dense modes' strides and line length are constants, and kDense's
+    // and kDenseStreamed's streaming too; kAny reads them from the Args.
     constexpr bool kDense = kMode != OutputMode::kAny;
-    auto stream = [&](bool flag) { return kDense ? kMode == OutputMode::kDenseStreamed : flag; };
+    auto stream = [&](bool flag) {
+      if constexpr (kMode == OutputMode::kDense || kMode == OutputMode::kDenseStreamed)
+        return kMode == OutputMode::kDenseStreamed;
+      else
+        return flag;
+    };
     const size_t v = first + h;
     const uint32_t lanes = kDense ? 8 : count - h < 8 ? count - h : 8;
     const size_t position_stride = kDense ? 3 : a.position_stride;
@@ -456,7 +467,7 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
     if constexpr (kNormals) {
       const DirectionOut normals{a.normal_encoding, a.out_normals, a.normal_stride, a.out_normals_packed,
                                  a.normal_packed_stride};
-      WithDirectionStream<kDense>(normals, 3, v,
+      WithDirectionStream<kMode>(normals, 3, v,
                                   [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
                                       size_t packed_stride) SKINFFD_LAMBDA_HOT {
                                     StoreUnitNormals(nx, ny, nz, out, stride, lanes, encoding, packed, packed_stride,
@@ -467,7 +478,7 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
       const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
       const DirectionOut tangents{a.tangent_encoding, a.out_tangents, a.tangent_stride, a.out_tangents_packed,
                                   a.tangent_packed_stride};
-      WithDirectionStream<kDense>(tangents, 4, v,
+      WithDirectionStream<kMode>(tangents, 4, v,
                                   [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
                                       size_t packed_stride) SKINFFD_LAMBDA_HOT {
                                     StoreUnitTangents(tx, ty, tz, signs, out, stride, lanes, encoding, packed,
@@ -488,6 +499,11 @@ SKINFFD_HOT void ApplyBlockAs(OutputMode mode, const Args& a, uint32_t b, uint32
       return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kDense>(a, b, count, moved, blended);
     case OutputMode::kDenseStreamed:
       return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kDenseStreamed>(a, b, count, moved, blended);
+    case OutputMode::kDensePacked:
+      if constexpr (kNormals)  // packed directions need normals
+        return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kDensePacked>(a, b, count, moved, blended);
+      else
+        return ApplyBlock<kNormals, kTangents, kMoves, OutputMode::kAny>(a, b, count, moved, blended);
   }
 }
 
