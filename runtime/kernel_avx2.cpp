@@ -468,22 +468,22 @@ SKINFFD_HOT void ApplyBlock(const Args& a, uint32_t b, uint32_t count, const flo
       const DirectionOut normals{a.normal_encoding, a.out_normals, a.normal_stride, a.out_normals_packed,
                                  a.normal_packed_stride};
       WithDirectionStream<kMode>(normals, 3, v,
-                                  [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
-                                      size_t packed_stride) SKINFFD_LAMBDA_HOT {
-                                    StoreUnitNormals(nx, ny, nz, out, stride, lanes, encoding, packed, packed_stride,
-                                                     stream(a.stream_normals));
-                                  });
+                                 [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
+                                     size_t packed_stride) SKINFFD_LAMBDA_HOT {
+                                   StoreUnitNormals(nx, ny, nz, out, stride, lanes, encoding, packed, packed_stride,
+                                                    stream(a.stream_normals));
+                                 });
     }
     if constexpr (kTangents) {
       const uint32_t signs = uint32_t(a.tangent_signs[b]) >> h;
       const DirectionOut tangents{a.tangent_encoding, a.out_tangents, a.tangent_stride, a.out_tangents_packed,
                                   a.tangent_packed_stride};
       WithDirectionStream<kMode>(tangents, 4, v,
-                                  [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
-                                      size_t packed_stride) SKINFFD_LAMBDA_HOT {
-                                    StoreUnitTangents(tx, ty, tz, signs, out, stride, lanes, encoding, packed,
-                                                      packed_stride, stream(a.stream_tangents));
-                                  });
+                                 [&](float* out, size_t stride, uint32_t encoding, uint8_t* packed,
+                                     size_t packed_stride) SKINFFD_LAMBDA_HOT {
+                                   StoreUnitTangents(tx, ty, tz, signs, out, stride, lanes, encoding, packed,
+                                                     packed_stride, stream(a.stream_tangents));
+                                 });
     }
   }
 }

@@ -1158,43 +1158,32 @@ TEST(Deformer, AutoStreamingFollowsTheThresholdAndTheCpuRule) {
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 1, &euler, &translations);
-  const size_t V = rig.vertex_count, bytes = V * (12 + 12 + 16);
-  ASSERT_TRUE(StreamingStoresPayOff(bytes, 1));  // below 16 MiB: on any CPU
-  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
-    if (!SimdLevelSupported(level)) continue;
-    for (size_t threshold : {bytes, bytes + 1}) {
-      SCOPED_TRACE(std::string(SimdLevelName(level)) + " threshold " + std::to_string(threshold));
-      EvaluatorOptions options;
-      options.simd_level = level;
-      options.max_threads = 1;
-      options.streaming_threshold_bytes = threshold;
-      Evaluator evaluator(*deformer, options);
-      std::vector<float, kernel::AlignedAllocator<float>> p(3 * V), n(3 * V), t(4 * V);
-      ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, MeshOutput{p, 3, n, 3, t, 4}).ok());
-      const bool want = threshold <= bytes && level != SimdLevel::kScalar;
-      EXPECT_EQ(evaluator.streamed_positions(), want);
-      EXPECT_EQ(evaluator.streamed_normals(), want);
-      EXPECT_EQ(evaluator.streamed_tangents(), want);
-    }
-    // Packed directions count their own bytes: 12 + 8 + 4 a vertex here.
-    const size_t packed_bytes = V * (12 + 8 + 4);
-    for (size_t threshold : {packed_bytes, packed_bytes + 1}) {
-      SCOPED_TRACE(std::string(SimdLevelName(level)) + " packed, threshold " + std::to_string(threshold));
-      EvaluatorOptions options;
-      options.simd_level = level;
-      options.max_threads = 1;
-      options.streaming_threshold_bytes = threshold;
-      Evaluator evaluator(*deformer, options);
-      std::vector<float, kernel::AlignedAllocator<float>> p(3 * V);
-      std::vector<std::byte, kernel::AlignedAllocator<std::byte>> n(8 * V), t(4 * V);
-      MeshOutput out{p, 3};
-      out.packed_normals = {n, 8, DirectionEncoding::kSnorm16};
-      out.packed_tangents = {t, 4, DirectionEncoding::kSnorm10};
-      ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, out).ok());
-      const bool want = threshold <= packed_bytes && level != SimdLevel::kScalar;
-      EXPECT_EQ(evaluator.streamed_positions(), want);
-      EXPECT_EQ(evaluator.streamed_normals(), want);
-      EXPECT_EQ(evaluator.streamed_tangents(), want);
+  const size_t V = rig.vertex_count;
+  std::vector<float, kernel::AlignedAllocator<float>> p(3 * V), n(3 * V), t(4 * V);
+  const MeshOutput floats{p, 3, n, 3, t, 4};
+  // Packed directions count their own bytes: 12 + 8 + 4 a vertex here.
+  std::vector<std::byte, kernel::AlignedAllocator<std::byte>> packed_n(8 * V), packed_t(4 * V);
+  MeshOutput packed{p, 3};
+  packed.packed_normals = {packed_n, 8, DirectionEncoding::kSnorm16};
+  packed.packed_tangents = {packed_t, 4, DirectionEncoding::kSnorm10};
+  for (auto [out, bytes] : {std::pair{floats, V * (12 + 12 + 16)}, std::pair{packed, V * (12 + 8 + 4)}}) {
+    ASSERT_TRUE(StreamingStoresPayOff(bytes, 1));  // below 16 MiB: on any CPU
+    for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+      if (!SimdLevelSupported(level)) continue;
+      for (size_t threshold : {bytes, bytes + 1}) {
+        SCOPED_TRACE(std::string(SimdLevelName(level)) + (out.normals.empty() ? " packed" : " floats") +
+                     ", threshold " + std::to_string(threshold));
+        EvaluatorOptions options;
+        options.simd_level = level;
+        options.max_threads = 1;
+        options.streaming_threshold_bytes = threshold;
+        Evaluator evaluator(*deformer, options);
+        ASSERT_TRUE(evaluator.Run(EulerPose{euler, translations}, out).ok());
+        const bool want = threshold <= bytes && level != SimdLevel::kScalar;
+        EXPECT_EQ(evaluator.streamed_positions(), want);
+        EXPECT_EQ(evaluator.streamed_normals(), want);
+        EXPECT_EQ(evaluator.streamed_tangents(), want);
+      }
     }
   }
 }
