@@ -680,9 +680,10 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   // scalar one has none.
   const bool can_stream = want_stream && (level_ == SimdLevel::kAvx512 || per_vertex_kernel_);
   a.stream_positions = can_stream && aligned(a.out_positions) && a.position_stride == 3;
-  a.stream_normals = can_stream && (a.normal_encoding != 0 ? aligned(a.out_normals_packed) &&
-                                                                 packed_contiguous(a.normal_encoding, a.normal_packed_stride)
-                                                           : aligned(a.out_normals) && a.normal_stride == 3);
+  a.stream_normals = can_stream && (a.normal_encoding != 0
+                                        ? aligned(a.out_normals_packed) &&
+                                              packed_contiguous(a.normal_encoding, a.normal_packed_stride)
+                                        : aligned(a.out_normals) && a.normal_stride == 3);
   a.stream_tangents = can_stream && (a.tangent_encoding != 0
                                          ? aligned(a.out_tangents_packed) &&
                                                packed_contiguous(a.tangent_encoding, a.tangent_packed_stride)

@@ -48,9 +48,10 @@
 // contiguous float buffers, all streamed or all cached, are compiled apart
 // from the rest (OutputMode, ApplyBlock), with nothing tested per line, and
 // whole blocks into contiguous streams some of which are packed apart again,
-// with the encoding tested per line. The 8-vertex lines are streamed (non-temporal 32-byte stores) when the Evaluator asks,
-// as the AVX-512 kernel's are: with a 64-byte aligned output, a block's
-// stores fill whole lines.
+// with the encoding tested per line. The 8-vertex lines are streamed
+// (non-temporal 32-byte stores) when the Evaluator asks, as the AVX-512
+// kernel's are: with a 64-byte aligned output, a block's stores fill whole
+// lines.
 #include <immintrin.h>
 
 #include <utility>
