@@ -120,12 +120,11 @@ struct FfdProblem::Geometry : FfdLatticeSupport {
   uint32_t E = 0, J = 0;
   bool blas_gram = true;  // ComputeGram by BLAS products per cell (FfdBuildOptions::gram_by_blas)
   std::vector<float> euler;       // E*3J: the examples' angles, as the runtime reads them
-  // The baked weights (K per vertex: joints, dequantised values and the
-  // unorm16 values the regions are cut by) and the joints' parents, for the
-  // drivers' supports.
+  // The baked weights (K per vertex: joints and the unorm16 values the
+  // regions are cut by; the dequantised values are needed only while the
+  // problem is built) and the joints' parents, for the drivers' supports.
   uint32_t K = 0;
   std::vector<uint32_t> weight_joints;
-  std::vector<double> weight_values;
   std::vector<uint16_t> weight_unorm;
   std::vector<int32_t> parents;
   std::vector<double> linear;     // E*V*9: A_ev row-major
@@ -431,7 +430,7 @@ Status FfdProblem::BuildOnSupport(const BakedRig& rig, std::shared_ptr<FfdLattic
   // Blended skin matrix of every vertex in every example, from the runtime's
   // own forward kinematics and the baked weights.
   std::vector<uint32_t>& joints = g.weight_joints;
-  std::vector<double>& weights = g.weight_values;
+  std::vector<double> weights;
   DequantisedWeights(rig, &joints, &weights);
   g.weight_unorm.assign(rig.weights.begin(), rig.weights.end());
   g.K = K;
