@@ -17,10 +17,11 @@
 //                         K - 1 float weights (the last implied), 4x4 matrices
 //                         blended per vertex in 4-wide SIMD (AVX2 + FMA),
 //                         unrolled per influence count up to 4 as ozz's is
-//        Crowd/instances:500/V:5000/K:4/threads:<n>/<level>
+//        Crowd/instances:500/V:5000/K:4/tangents:<0|1>[/snorm16]/threads:<n>/<level>
 //                         CrowdEvaluator over 500 instances of one 5,000-vertex
 //                         rig, beside Single/V:2500000/..., one Evaluator over
-//                         as many vertices
+//                         as many vertices; snorm16: normals and tangents
+//                         packed for the GPU
 //        Deltas/V:20000/drivers:4/bspline:<l>^3/<box|whole-lattice-reference>
 //                         a rig's corrective deltas at load (Deformer::Create),
 //                         against the previous whole-lattice sum
@@ -574,23 +575,31 @@ void RunAosReference(benchmark::State& state, uint32_t vertices, uint32_t influe
 
 // A crowd: 500 instances of one 5,000-vertex rig (J = 32, K = 4, normals, no
 // FFD), 16 distinct poses cycled, one output per instance; and, for the
-// ratio, one Evaluator over a 2.5M-vertex rig (the same total).
+// ratio, one Evaluator over a 2.5M-vertex rig (the same total). The outputs
+// are floats, or (kTangentsSnorm16) what a game uploads to the GPU: float
+// positions with normals and tangents as snorm16 x 4, each in a stream of
+// its own, 28 bytes a vertex instead of 40.
+enum class CrowdOutputs { kNormals, kTangents, kTangentsSnorm16 };
+
 struct CrowdFixture {
   testing::TestRig rig;
   std::unique_ptr<runtime::Deformer> deformer;
   std::vector<std::vector<float>> euler, translations;
   std::vector<AlignedFloats> positions, normals, tangents;
+  std::vector<AlignedBytes> packed_normals, packed_tangents;
   std::vector<runtime::EulerPose> poses;
   std::vector<runtime::MeshOutput> outputs;
 };
 
 constexpr uint32_t kCrowdInstances = 500, kCrowdVertices = 5000;
 
-CrowdFixture& GetCrowdFixture(bool tangents) {
-  static std::unique_ptr<CrowdFixture> cache[2];
-  std::unique_ptr<CrowdFixture>& f = cache[tangents];
-  cache[!tangents].reset();  // one crowd's outputs at a time (60-100 MB)
+CrowdFixture& GetCrowdFixture(CrowdOutputs kind) {
+  static std::unique_ptr<CrowdFixture> cache[3];
+  for (int k = 0; k < 3; ++k)  // one crowd's outputs at a time (60-100 MB)
+    if (k != int(kind)) cache[k].reset();
+  std::unique_ptr<CrowdFixture>& f = cache[int(kind)];
   if (!f) {
+    const bool tangents = kind != CrowdOutputs::kNormals, packed = kind == CrowdOutputs::kTangentsSnorm16;
     f = std::make_unique<CrowdFixture>();
     testing::SyntheticRigOptions o;
     o.vertices = kCrowdVertices;
@@ -607,20 +616,33 @@ CrowdFixture& GetCrowdFixture(bool tangents) {
     f->positions.resize(kCrowdInstances);
     f->normals.resize(kCrowdInstances);
     f->tangents.resize(kCrowdInstances);
+    f->packed_normals.resize(kCrowdInstances);
+    f->packed_tangents.resize(kCrowdInstances);
+    const size_t V = kCrowdVertices, snorm16 = 8;
     for (uint32_t i = 0; i < kCrowdInstances; ++i) {
-      f->positions[i].assign(3 * size_t(kCrowdVertices), 0.0f);
-      f->normals[i].assign(3 * size_t(kCrowdVertices), 0.0f);
-      f->tangents[i].assign(tangents ? 4 * size_t(kCrowdVertices) : 0, 0.0f);
+      f->positions[i].assign(3 * V, 0.0f);
       f->poses.push_back({f->euler[i % 16], f->translations[i % 16]});
-      f->outputs.push_back({f->positions[i], 3, f->normals[i], 3, f->tangents[i], 4});
+      runtime::MeshOutput out{f->positions[i], 3};
+      if (packed) {
+        f->packed_normals[i].assign(snorm16 * V, std::byte{0});
+        f->packed_tangents[i].assign(snorm16 * V, std::byte{0});
+        out.packed_normals = {f->packed_normals[i], snorm16, runtime::DirectionEncoding::kSnorm16};
+        out.packed_tangents = {f->packed_tangents[i], snorm16, runtime::DirectionEncoding::kSnorm16};
+      } else {
+        f->normals[i].assign(3 * V, 0.0f);
+        f->tangents[i].assign(tangents ? 4 * V : 0, 0.0f);
+        out.normals = f->normals[i];
+        out.tangents = f->tangents[i];
+      }
+      f->outputs.push_back(out);
     }
   }
   return *f;
 }
 
-void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::SimdLevel level,
+void RunCrowd(benchmark::State& state, CrowdOutputs kind, int threads, runtime::SimdLevel level,
               runtime::StreamingStores stream = runtime::CrowdOptions{}.streaming_stores) {
-  CrowdFixture& f = GetCrowdFixture(tangents);
+  CrowdFixture& f = GetCrowdFixture(kind);
   const std::vector<const runtime::Deformer*> instances(kCrowdInstances, f.deformer.get());
   runtime::CrowdOptions options;
   options.max_threads = threads;
@@ -639,7 +661,8 @@ void RunCrowd(benchmark::State& state, bool tangents, int threads, runtime::Simd
   }
   // All instances share one rig, so its rest data is read from cache after
   // the first; the counters still count it per vertex, as for one mesh.
-  const double written = tangents ? 40 : 24, write_allocate = crowd.streamed_positions() ? 0 : written;
+  const double written = kind == CrowdOutputs::kNormals ? 24 : kind == CrowdOutputs::kTangents ? 40 : 28;
+  const double write_allocate = crowd.streamed_positions() ? 0 : written;
   SetCounters(state, double(crowd.vertex_count()), f.deformer->kernel_bytes_per_vertex() + written + write_allocate,
               write_allocate);
 }
@@ -843,19 +866,23 @@ void RegisterAll() {
                                    [=](benchmark::State& s) { RunForwardKinematics(s, J, reference); })
           ->UseRealTime();
   // The crowd and the single job of the same vertex count, each level with
-  // SIMD (the scalar level's ratios are the AVX2 ones' story again).
-  for (bool tangents : {false, true})
+  // SIMD (the scalar level's ratios are the AVX2 ones' story again); the
+  // crowd with GPU-ready outputs too (snorm16 normals and tangents).
+  for (CrowdOutputs kind : {CrowdOutputs::kNormals, CrowdOutputs::kTangents, CrowdOutputs::kTangentsSnorm16})
     for (int T : {1, 2})
       for (SimdLevel L : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
-        const std::string suffix = "/K:4/tangents:" + std::to_string(int(tangents)) + "/threads:" +
-                                   std::to_string(T) + "/" + runtime::SimdLevelName(L);
+        const bool tangents = kind != CrowdOutputs::kNormals;
+        const std::string suffix = "/K:4/tangents:" + std::to_string(int(tangents)) +
+                                   (kind == CrowdOutputs::kTangentsSnorm16 ? "/snorm16" : "") +
+                                   "/threads:" + std::to_string(T) + "/" + runtime::SimdLevelName(L);
         benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
-                                     [=](benchmark::State& s) { RunCrowd(s, tangents, T, L); })
+                                     [=](benchmark::State& s) { RunCrowd(s, kind, T, L); })
             ->UseRealTime();
+        if (kind == CrowdOutputs::kTangentsSnorm16) continue;  // the float rows' streaming and single job only
         if (L == SimdLevel::kAvx512)
           benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix + "/stream").c_str(),
                                        [=](benchmark::State& s) {
-                                         RunCrowd(s, tangents, T, L, StreamingStores::kAlways);
+                                         RunCrowd(s, kind, T, L, StreamingStores::kAlways);
                                        })
               ->UseRealTime();
         benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),

@@ -3,8 +3,24 @@
 
 #include <algorithm>
 #include <string>
+#if defined(__x86_64__) || defined(_M_X64) || defined(__i386__) || defined(_M_IX86)
+#include <immintrin.h>
+#endif
 
 namespace skinffd::runtime {
+namespace {
+
+// A spin-wait's pause: lets the core's other work (or its SMT sibling) run
+// and leaves the spin without a memory-order mis-speculation.
+inline void CpuRelax() {
+#if defined(__x86_64__) || defined(_M_X64) || defined(__i386__) || defined(_M_IX86)
+  _mm_pause();
+#elif defined(__aarch64__) && (defined(__GNUC__) || defined(__clang__))
+  asm volatile("yield");
+#endif
+}
+
+}  // namespace
 
 CrowdEvaluator::CrowdEvaluator(std::span<const Deformer* const> instances, CrowdOptions options)
     : options_(options) {
@@ -16,10 +32,15 @@ CrowdEvaluator::CrowdEvaluator(std::span<const Deformer* const> instances, Crowd
   for (uint32_t i = 0; i < instances.size(); ++i) {
     evaluators_.push_back(std::make_unique<Evaluator>(*instances[i], evaluator_options));
     const uint32_t blocks = instances[i]->block_count_;
-    for (uint32_t b = 0; b < blocks; b += chunk_blocks) chunks_.push_back({i, b, std::min(blocks, b + chunk_blocks)});
+    for (uint32_t b = 0, k = 0; b < blocks; b += chunk_blocks, ++k)
+      chunks_.push_back({i, b, std::min(blocks, b + chunk_blocks), i + uint64_t(kPrepareLag) * k});
     vertex_count_ += instances[i]->vertex_count();
   }
-  prepared_.resize(instances.size());
+  // An instance's later chunks are handed out a few chunks after its first,
+  // so the thread that takes one rarely finds the instance still being
+  // prepared (RunAll).
+  std::stable_sort(chunks_.begin(), chunks_.end(), [](const Chunk& a, const Chunk& b) { return a.order < b.order; });
+  prepared_ = std::make_unique<Prepared[]>(instances.size());
 }
 
 SimdLevel CrowdEvaluator::simd_level() const {
@@ -41,7 +62,6 @@ Status CrowdEvaluator::ValidateAll(std::span<const PoseT> poses, std::span<const
 
 template <typename PoseT>
 void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) {
-  const int64_t instances = int64_t(evaluators_.size()), chunks = int64_t(chunks_.size());
   // One streaming decision for the frame, on all instances' output bytes.
   StreamingStores stream = options_.streaming_stores;
   const int threads = Evaluator::RegionThreads(options_.max_threads);
@@ -52,38 +72,46 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
     stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes, threads) ? StreamingStores::kAlways
                                                                                     : StreamingStores::kNever;
   }
-  auto prepare = [&](int64_t i) {
-    Evaluator& e = *evaluators_[size_t(i)];
-    e.Pose(poses[size_t(i)]);
-    e.PrepareKernel(outputs[size_t(i)], &prepared_[size_t(i)].args, &prepared_[size_t(i)].run, &stream);
-  };
+  // An instance is prepared (forward kinematics, driver activations, skin
+  // table) by the first thread to reach one of its chunks; a thread that
+  // reaches another while it is being prepared waits for it (about 1 us).
+  // Nothing waits on a thread that is not preparing, so no order of the
+  // chunks can deadlock. With no barrier between the two kinds of work, one
+  // thread's forward kinematics (arithmetic) runs beside another's vertex
+  // kernel (memory): at 2 threads the separate phases left 400 us of a
+  // 3.1 ms frame to a prepare loop that scaled 1.3x (runtime/README.md).
+  const uint64_t preparing = 2 * ++frame_, ready = preparing + 1;
   auto deform = [&](int64_t c) {
     const Chunk& chunk = chunks_[size_t(c)];
-    const Prepared& p = prepared_[chunk.instance];
+    Prepared& p = prepared_[chunk.instance];
+    uint64_t state = p.state.load(std::memory_order_acquire);
+    if (state != ready) {
+      if (state < preparing && p.state.compare_exchange_strong(state, preparing, std::memory_order_acquire)) {
+        Evaluator& e = *evaluators_[chunk.instance];
+        e.Pose(poses[chunk.instance]);
+        e.PrepareKernel(outputs[chunk.instance], &p.args, &p.run, &stream);
+        p.state.store(ready, std::memory_order_release);
+      } else {
+        while (p.state.load(std::memory_order_acquire) != ready) CpuRelax();
+      }
+    }
     p.run(p.args, chunk.block_begin, chunk.block_end);
   };
+  const int64_t chunks = int64_t(chunks_.size());
 #ifdef _OPENMP
   if (threads > 1) {
-    // One region, two work-shared loops; the implicit barrier between them
-    // makes every instance's tables ready before any of its chunks runs.
-#pragma omp parallel num_threads(threads)
-    {
-#pragma omp for schedule(dynamic, 8)
-      for (int64_t i = 0; i < instances; ++i) prepare(i);
-#pragma omp for schedule(dynamic, 1)
-      for (int64_t c = 0; c < chunks; ++c) deform(c);
-    }
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
+    for (int64_t c = 0; c < chunks; ++c) deform(c);
     return;
   }
 #endif
-  for (int64_t i = 0; i < instances; ++i) prepare(i);
   for (int64_t c = 0; c < chunks; ++c) deform(c);
 }
 
 bool CrowdEvaluator::streamed_positions() const {
-  if (prepared_.empty()) return false;
-  for (const Prepared& p : prepared_)
-    if (!p.args.stream_positions) return false;
+  if (evaluators_.empty()) return false;
+  for (size_t i = 0; i < evaluators_.size(); ++i)
+    if (!prepared_[i].args.stream_positions) return false;
   return true;
 }
 

@@ -6,17 +6,18 @@
 // rig (shared, immutable: a rig's data is held once however many instances
 // use it). Each instance gets its own Evaluator workspace at construction;
 // Run() allocates nothing. One Run evaluates every instance's pose into its
-// own output, in one OpenMP parallel region with two work-shared loops:
-//   1. per instance: forward kinematics (or the engine's skin matrices), the
-//      driver activations, the per-frame skin table (cost O(J + drivers));
-//   2. per chunk of at most `chunk_vertices` vertices of any instance: the
-//      vertex kernel (cost O(vertices in the chunk)), dynamically scheduled,
-//      so small and large instances spread evenly over the threads.
+// own output, in one OpenMP loop over chunks of at most `chunk_vertices`
+// vertices of any instance, dynamically scheduled, so small and large
+// instances spread evenly over the threads. A chunk runs the vertex kernel
+// (cost O(vertices in the chunk)); the first chunk of an instance to run
+// prepares it first: forward kinematics (or the engine's skin matrices),
+// the driver activations, the per-frame skin table (cost O(J + drivers)).
 // Each vertex is computed by the same kernel instructions as
 // Evaluator::Run at the same SIMD level, so the results are the same bits,
 // whatever the thread count or chunking.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <span>
@@ -79,10 +80,20 @@ class CrowdEvaluator {
  private:
   struct Chunk {
     uint32_t instance, block_begin, block_end;
+    uint64_t order;  // instance + kPrepareLag * (its chunk index): the run order
   };
-  struct Prepared {  // per instance, written by loop 1, read by loop 2
+  // An instance's k-th chunk runs about kPrepareLag * k chunks after its
+  // first: with 2 threads a lag of 2 left a thread almost never waiting for
+  // the instance's preparation.
+  static constexpr uint32_t kPrepareLag = 2;
+  // Per instance, written by the thread that prepares it in a frame, read by
+  // every thread that runs one of its chunks. `state` is 2 * frame while
+  // it is being prepared, 2 * frame + 1 once ready (below: an earlier
+  // frame's); a cache line each, as threads prepare neighbours at once.
+  struct alignas(64) Prepared {
     kernel::Args args;
     void (*run)(const kernel::Args&, uint32_t, uint32_t) = nullptr;
+    std::atomic<uint64_t> state{0};
   };
   template <typename PoseT>
   Status ValidateAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) const;
@@ -91,9 +102,10 @@ class CrowdEvaluator {
 
   CrowdOptions options_;
   std::vector<std::unique_ptr<Evaluator>> evaluators_;
-  std::vector<Prepared> prepared_;
+  std::unique_ptr<Prepared[]> prepared_;
   std::vector<Chunk> chunks_;
   uint64_t vertex_count_ = 0;
+  uint64_t frame_ = 0;  // Runs so far
 };
 
 }  // namespace skinffd::runtime

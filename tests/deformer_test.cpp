@@ -237,7 +237,8 @@ TEST(Deformer, MatchesDoubleReference) { ExpectMatchesReference({}); }
 // A crowd of instances of two rigs (one with table drivers), chunked finer
 // than an instance so chunks of one instance land on different threads:
 // every instance matches the double-precision reference, and is bitwise what
-// Evaluator::Run gives at the same level, at 1 and 2 threads.
+// Evaluator::Run gives at the same level, at 1 and 2 threads, in each of
+// three frames of different poses (each frame prepares every instance anew).
 TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
   testing::SyntheticRigOptions with_tables;
   with_tables.vertices = 700;
@@ -257,43 +258,56 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
     rig_of.push_back(i % 3 == 2 ? 1 : 0);
     instances.push_back(deformers[rig_of.back()].get());
   }
-  std::vector<std::vector<float>> euler(kInstances), translations(kInstances), pos(kInstances), nrm(kInstances);
-  std::vector<EulerPose> poses;
+  constexpr int kFrames = 3;
+  std::vector<std::vector<float>> euler(kFrames * kInstances), translations(kFrames * kInstances);
+  std::vector<std::vector<float>> pos(kInstances), nrm(kInstances);
+  std::vector<EulerPose> frame_poses[kFrames];
   std::vector<MeshOutput> outputs;
   for (int i = 0; i < kInstances; ++i) {
-    testing::MakeRandomPose(rigs[rig_of[i]], 10 + i, &euler[i], &translations[i]);
+    for (int f = 0; f < kFrames; ++f) {
+      const int k = f * kInstances + i;
+      testing::MakeRandomPose(rigs[rig_of[i]], 10 + k, &euler[k], &translations[k]);
+    }
     pos[i].assign(3 * size_t(rigs[rig_of[i]].vertex_count), -1.0f);
     nrm[i].assign(pos[i].size(), -1.0f);
   }
   for (int i = 0; i < kInstances; ++i) {
-    poses.push_back({euler[i], translations[i]});
+    for (int f = 0; f < kFrames; ++f)
+      frame_poses[f].push_back({euler[f * kInstances + i], translations[f * kInstances + i]});
     outputs.push_back({pos[i], 3, nrm[i], 3});
   }
+  const std::vector<EulerPose>& poses = frame_poses[0];
   for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
     if (!SimdLevelSupported(level)) continue;
     for (int threads : {1, 2}) {
-      SCOPED_TRACE(std::string(SimdLevelName(level)) + ", threads " + std::to_string(threads));
       CrowdOptions options;
       options.simd_level = level;
       options.max_threads = threads;
       options.chunk_vertices = 64;
       CrowdEvaluator crowd(instances, options);
       EXPECT_EQ(crowd.vertex_count(), 6u * 700 + 3u * 333);
-      ASSERT_TRUE(crowd.Validate(poses, outputs).ok());
-      ASSERT_TRUE(crowd.Run(poses, outputs).ok());
-      for (int i = 0; i < kInstances; ++i) {
-        std::vector<double> ref_pos, ref_nrm;
-        Reference{rigs[rig_of[i]]}.Evaluate(euler[i], translations[i], &ref_pos, &ref_nrm);
-        EvaluatorOptions single;
-        single.simd_level = level;
-        Evaluator evaluator(*instances[i], single);
-        std::vector<float> p(pos[i].size()), n(pos[i].size());
-        ASSERT_TRUE(evaluator.Run(poses[i], MeshOutput{p, 3, n, 3}).ok());
-        for (size_t k = 0; k < p.size(); ++k) {
-          ASSERT_NEAR(pos[i][k], ref_pos[k], 1e-4 * (1 + std::abs(ref_pos[k]))) << "instance " << i << " position " << k;
-          ASSERT_NEAR(nrm[i][k], ref_nrm[k], 2e-3) << "instance " << i << " normal " << k;
-          ASSERT_EQ(pos[i][k], p[k]) << "instance " << i << " position " << k;
-          ASSERT_EQ(nrm[i][k], n[k]) << "instance " << i << " normal " << k;
+      for (int frame = 0; frame < kFrames; ++frame) {
+        SCOPED_TRACE(std::string(SimdLevelName(level)) + ", threads " + std::to_string(threads) + ", frame " +
+                     std::to_string(frame));
+        const std::vector<EulerPose>& these = frame_poses[frame];
+        ASSERT_TRUE(crowd.Validate(these, outputs).ok());
+        ASSERT_TRUE(crowd.Run(these, outputs).ok());
+        for (int i = 0; i < kInstances; ++i) {
+          const size_t pose = size_t(frame) * kInstances + size_t(i);
+          std::vector<double> ref_pos, ref_nrm;
+          Reference{rigs[rig_of[i]]}.Evaluate(euler[pose], translations[pose], &ref_pos, &ref_nrm);
+          EvaluatorOptions single;
+          single.simd_level = level;
+          Evaluator evaluator(*instances[i], single);
+          std::vector<float> p(pos[i].size()), n(pos[i].size());
+          ASSERT_TRUE(evaluator.Run(these[i], MeshOutput{p, 3, n, 3}).ok());
+          for (size_t k = 0; k < p.size(); ++k) {
+            ASSERT_NEAR(pos[i][k], ref_pos[k], 1e-4 * (1 + std::abs(ref_pos[k])))
+                << "instance " << i << " position " << k;
+            ASSERT_NEAR(nrm[i][k], ref_nrm[k], 2e-3) << "instance " << i << " normal " << k;
+            ASSERT_EQ(pos[i][k], p[k]) << "instance " << i << " position " << k;
+            ASSERT_EQ(nrm[i][k], n[k]) << "instance " << i << " normal " << k;
+          }
         }
       }
     }
@@ -1137,6 +1151,54 @@ TEST(Deformer, ValidateRejectsBadEngineInput) {
   values.pop_back();
   values[0] = std::numeric_limits<float>::infinity();
   EXPECT_EQ(evaluator.Validate(SkinnedPose{matrices, values}, out).message(), "value of driver 0 is not finite");
+}
+
+// An Euler or quaternion pose holding a NaN or an infinity anywhere (every
+// angle, quaternion component and translation in turn, so a vectorised
+// check's remainder lanes are covered) is refused; the largest finite
+// float, a subnormal and -0 are not.
+TEST(Deformer, ValidateRejectsANonFiniteValueAnywhereInAPose) {
+  testing::SyntheticRigOptions o;
+  o.joints = 7;  // 21 angles and translations, 28 quaternion components: odd remainders
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  const Evaluator evaluator(*deformer);
+  std::vector<float> pos(3 * size_t(rig.vertex_count));
+  const MeshOutput out{pos, 3};
+  std::vector<float> euler(3 * 7, 0.25f), translations(3 * 7, 0.5f), rotations;
+  for (int j = 0; j < 7; ++j) rotations.insert(rotations.end(), {0.0f, 0.0f, 0.0f, 1.0f});
+  ASSERT_TRUE(evaluator.Validate(EulerPose{euler, translations}, out).ok());
+  ASSERT_TRUE(evaluator.Validate(QuaternionPose{rotations, translations}, out).ok());
+  const float kNaN = std::numeric_limits<float>::quiet_NaN(), kInf = std::numeric_limits<float>::infinity();
+  const std::string refused = "pose holds a NaN or infinite value";
+  for (const float bad : {kNaN, -kNaN, kInf, -kInf}) {
+    for (float* values : {euler.data(), translations.data()})
+      for (size_t i = 0; i < 21; ++i) {
+        const float kept = values[i];
+        values[i] = bad;
+        EXPECT_EQ(evaluator.Validate(EulerPose{euler, translations}, out).message(), refused) << i;
+        if (values == translations.data()) {
+          EXPECT_EQ(evaluator.Validate(QuaternionPose{rotations, translations}, out).message(), refused) << i;
+        }
+        values[i] = kept;
+      }
+    for (size_t i = 0; i < rotations.size(); ++i) {
+      const float kept = rotations[i];
+      rotations[i] = bad;
+      EXPECT_EQ(evaluator.Validate(QuaternionPose{rotations, translations}, out).message(), refused) << i;
+      rotations[i] = kept;
+    }
+  }
+  for (const float fine : {std::numeric_limits<float>::max(), -std::numeric_limits<float>::max(),
+                           std::numeric_limits<float>::denorm_min(), -0.0f}) {
+    for (size_t i = 0; i < 21; ++i) {
+      euler[i] = translations[i] = fine;
+      EXPECT_TRUE(evaluator.Validate(EulerPose{euler, translations}, out).ok()) << fine << " at " << i;
+      euler[i] = 0.25f;
+      translations[i] = 0.5f;
+    }
+  }
 }
 
 // StreamingStores::kAuto: the CPU rule by hand (AMD: not past 16 MiB with
