@@ -502,11 +502,14 @@ void Evaluator::SetActivations(std::span<const float> driver_values) {
       while (f + 2 < n && activation[f] == 0.0f) ++f;
       w.step = deformer_.table_key_stride_[d];
       w.offset = f * w.step;
-      w.activation[0] = activation[f];
-      w.activation[1] = activation[f + 1];
+      w.basis[0].activation = activation[f];
+      w.basis[1].activation = activation[f + 1];
     } else {
-      w.activation[0] = activation[0];
+      w.basis[0].activation = activation[0];
     }
+    const bool half = deformer_.delta_precision_ == DeltaPrecision::kHalf;
+    for (kernel::ActiveBasis& basis : w.basis)
+      for (int g = 0; g < 3; ++g) basis.weight[g] = half ? basis.activation * deformer_.delta_scales_[g] : basis.activation;
     activation += n;
   }
 }
@@ -611,7 +614,7 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   // The kernels read, of each block's group, the entries of its driver's
   // window (kernel.h). With no window open, no group is visited at all.
   const bool ffd_active = std::any_of(windows_.begin(), windows_.end(), [](const kernel::DriverWindow& w) {
-    return w.activation[0] != 0.0f || w.activation[1] != 0.0f;
+    return w.basis[0].activation != 0.0f || w.basis[1].activation != 0.0f;
   });
 
   kernel::Args& a = *args;

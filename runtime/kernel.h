@@ -118,24 +118,25 @@ static inline bool BlockMoves(const Args& a, uint32_t b) {
   return a.ffd_active && a.group_start[b] < a.group_start[b + 1];
 }
 
-// Calls add(entry, activation) for the entries of block b that this frame's
-// windows select (kernel.h layout): each linear group's entry, unless its
-// activation is 0; each table group's two, branch-free (one may have
-// activation 0: p + 0 * delta = p). Cost O(groups of the block), with no
-// test per key: a table of 17 keys reads 2 entries, not 17.
+// Calls add(entry, basis) for the entries of block b that this frame's
+// windows select (kernel.h layout), basis the entry's ActiveBasis: each
+// linear group's entry, unless its activation is 0; each table group's two,
+// branch-free (one may have activation 0: p + 0 * delta = p). Cost O(groups
+// of the block), with no test per key: a table of 17 keys reads 2 entries,
+// not 17.
 template <typename Add>
 static SKINFFD_HOT void ForEachActiveEntry(const Args& a, uint32_t b, Add&& add) {
   if (!a.ffd_active) return;
   const uint32_t begin = a.group_start[b], tables = a.table_start[b], end = a.group_start[b + 1];
   for (uint32_t g = begin; g < tables; ++g) {
-    const float activation = a.windows[a.group_driver[g]].activation[0];
-    if (activation != 0.0f) add(a.group_entry[g], activation);
+    const ActiveBasis& basis = a.windows[a.group_driver[g]].basis[0];
+    if (basis.activation != 0.0f) add(a.group_entry[g], basis);
   }
   for (uint32_t g = tables; g < end; ++g) {
     const DriverWindow& w = a.windows[a.group_driver[g]];
     const uint32_t e = a.group_entry[g] + w.offset;
-    add(e, w.activation[0]);
-    add(e + w.step, w.activation[1]);
+    add(e, w.basis[0]);
+    add(e + w.step, w.basis[1]);
   }
 }
 

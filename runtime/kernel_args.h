@@ -31,15 +31,27 @@ struct AlignedAllocator {
 // snorm16 x 4, is 8; 2, 10:10:10:2, is 4.
 inline constexpr size_t PackedDirectionBytes(uint32_t encoding) { return encoding == 1 ? 8 : 4; }
 
+// One basis function of a driver's window this frame: its activation, and
+// that times each group's delta scale (positions, normals, tangents;
+// Args::delta_scale, 1 with float deltas), which the SIMD kernels multiply
+// halves by. The products are made once a frame here, not per entry of
+// every block (a multiply and a broadcast from a register each, where the
+// kernel now broadcasts from memory); the same float products, so the same
+// bits.
+struct ActiveBasis {
+  float activation = 0;
+  float weight[3] = {0, 0, 0};
+};
+
 // A driver's window this frame. Table driver: the entries of the two keys
 // around its value, group_entry + offset and group_entry + offset + step,
 // activations 1 - t and t (at an end of its range or exactly on a key, one
-// of them 0). Linear driver: offset 0, activation[0] its value (step and
-// activation[1] unused). Set per driver by the Evaluator each frame.
+// of them 0). Linear driver: offset 0, basis[0] its value (step and
+// basis[1] unused). Set per driver by the Evaluator each frame.
 struct DriverWindow {
   uint32_t offset = 0;
   uint32_t step = 0;
-  float activation[2] = {0, 0};
+  ActiveBasis basis[2];
 };
 
 struct Args {

@@ -102,11 +102,11 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, float (*moved)[kBlock]) {
       else if (row < 6) v[r][h] = DecodedRow(a.normals_xy + vertex, a.normals_z + vertex, row - 3);
       else v[r][h] = DecodedRow(a.tangents_xy + vertex, a.tangents_z + vertex, row - 6);
     }
-  ForEachActiveEntry(a, b, [&](uint32_t e, float angle) SKINFFD_LAMBDA_HOT {
+  ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry + kFirst * kBlock;
     if constexpr (kHalf) {
       __m256 w[kRows / 3];  // per group of 3 rows: the activation times the group's scale
-      for (uint32_t g = 0; g < kRows / 3; ++g) w[g] = _mm256_set1_ps(angle * a.delta_scale[kFirst / 3 + g]);
+      for (uint32_t g = 0; g < kRows / 3; ++g) w[g] = _mm256_set1_ps(basis.weight[kFirst / 3 + g]);
       for (uint32_t r = 0; r < kRows; ++r)
         for (uint32_t h = 0; h < 2; ++h) {
           const __m128i halves =
@@ -114,7 +114,7 @@ SKINFFD_HOT void AddDeltas(const Args& a, uint32_t b, float (*moved)[kBlock]) {
           v[r][h] = _mm256_fmadd_ps(w[r / 3], _mm256_cvtph_ps(halves), v[r][h]);
         }
     } else {
-      const __m256 w = _mm256_set1_ps(angle);
+      const __m256 w = _mm256_set1_ps(basis.activation);
       for (uint32_t r = 0; r < kRows; ++r)
         for (uint32_t h = 0; h < 2; ++h)
           v[r][h] = _mm256_fmadd_ps(w, _mm256_load_ps(a.deltas + first + r * kBlock + 8 * h), v[r][h]);

@@ -211,7 +211,7 @@ template <bool kHalf, bool kNormals, bool kTangents>
 SKINFFD_HOT void AddEntries(const Args& a, uint32_t b, __m512& px, __m512& py, __m512& pz, __m512& nx, __m512& ny,
                             __m512& nz, __m512& tx, __m512& ty, __m512& tz) {
   const size_t delta_entry = DeltaEntryValues(a);
-  ForEachActiveEntry(a, b, [&](uint32_t e, float activation) SKINFFD_LAMBDA_HOT {
+  ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) SKINFFD_LAMBDA_HOT {
     const size_t first = e * delta_entry;
     auto row = [&](int r) {
       if constexpr (kHalf)
@@ -219,7 +219,7 @@ SKINFFD_HOT void AddEntries(const Args& a, uint32_t b, __m512& px, __m512& py, _
       else
         return _mm512_load_ps(a.deltas + first + r * kBlock);
     };
-    auto weight = [&](int group) { return _mm512_set1_ps(kHalf ? activation * a.delta_scale[group] : activation); };
+    auto weight = [&](int group) { return _mm512_set1_ps(kHalf ? basis.weight[group] : basis.activation); };
     const __m512 ap = weight(0);
     px = _mm512_fmadd_ps(ap, row(0), px);
     py = _mm512_fmadd_ps(ap, row(1), py);

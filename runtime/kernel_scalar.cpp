@@ -90,10 +90,10 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       }
     }
     const uint32_t rows = a.tangents_xy != nullptr ? 9 : a.normals_xy != nullptr ? 6 : 3;
-    ForEachActiveEntry(a, b, [&](uint32_t e, float activation) {
+    ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) {
       for (uint32_t r = 0; r < rows; ++r)
         for (uint32_t i = 0; i < kBlock; ++i)
-          moved[r][i] += activation * Delta(a, e * delta_entry + r * kBlock + i, int(r / 3));
+          moved[r][i] += basis.activation * Delta(a, e * delta_entry + r * kBlock + i, int(r / 3));
     });
     float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock], tx[kBlock], ty[kBlock], tz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
