@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <string>
+#include <thread>
 #if defined(__x86_64__) || defined(_M_X64) || defined(__i386__) || defined(_M_IX86)
 #include <immintrin.h>
 #endif
@@ -92,7 +93,13 @@ void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOu
         e.PrepareKernel(outputs[chunk.instance], &p.args, &p.run, &stream);
         p.state.store(ready, std::memory_order_release);
       } else {
-        while (p.state.load(std::memory_order_acquire) != ready) CpuRelax();
+        // A bounded spin, then yields: if the preparing thread was
+        // descheduled (more threads than free cores), the waiter gives its
+        // core back instead of spinning out its time slice.
+        for (uint32_t spins = 0; p.state.load(std::memory_order_acquire) != ready; ++spins) {
+          if (spins < 4096) CpuRelax();
+          else std::this_thread::yield();
+        }
       }
     }
     p.run(p.args, chunk.block_begin, chunk.block_end);

@@ -82,9 +82,10 @@ class CrowdEvaluator {
     uint32_t instance, block_begin, block_end;
     uint64_t order;  // instance + kPrepareLag * (its chunk index): the run order
   };
-  // An instance's k-th chunk runs about kPrepareLag * k chunks after its
-  // first: with 2 threads a lag of 2 left a thread almost never waiting for
-  // the instance's preparation.
+  // Sorted by `order`, an instance's k-th chunk runs at least kPrepareLag * k
+  // chunks after its first (more when instances have several chunks), so
+  // with 2 threads a thread almost never finds the instance still being
+  // prepared.
   static constexpr uint32_t kPrepareLag = 2;
   // Per instance, written by the thread that prepares it in a frame, read by
   // every thread that runs one of its chunks. `state` is 2 * frame while

@@ -558,9 +558,20 @@ Status Evaluator::Validate(const SkinnedPose& pose, const MeshOutput& out) const
   if (pose.skin_matrices.size() != rig.skeleton.joint_count)
     return Status::Error("pose holds " + std::to_string(pose.skin_matrices.size()) + " skin matrices, the rig has " +
                          std::to_string(rig.skeleton.joint_count) + " joints");
-  for (size_t j = 0; j < pose.skin_matrices.size(); ++j)
-    for (const float* e = &pose.skin_matrices[j].m[0][0]; e != &pose.skin_matrices[j].m[0][0] + 12; ++e)
-      if (!std::isfinite(*e)) return Status::Error("skin matrix of joint " + std::to_string(j) + " is not finite");
+  // Every entry tested, then the joint looked for only if one is not finite
+  // (NotFinite: the loop vectorises).
+  auto matrix_not_finite = [](const Affine3f& m) {
+    uint32_t not_finite = 0;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) not_finite |= NotFinite(m.m[r][c]);
+    return not_finite;
+  };
+  uint32_t not_finite = 0;
+  for (const Affine3f& m : pose.skin_matrices) not_finite |= matrix_not_finite(m);
+  if (not_finite != 0)
+    for (size_t j = 0; j < pose.skin_matrices.size(); ++j)
+      if (matrix_not_finite(pose.skin_matrices[j]) != 0)
+        return Status::Error("skin matrix of joint " + std::to_string(j) + " is not finite");
   if (pose.driver_values.size() != rig.drivers.size())
     return Status::Error("pose holds " + std::to_string(pose.driver_values.size()) + " driver values, the rig has " +
                          std::to_string(rig.drivers.size()) + " drivers");

@@ -21,13 +21,9 @@ Status CheckSpan(const char* what, size_t actual, size_t expected, bool optional
                        std::to_string(expected));
 }
 
-// Every value tested, no early exit, so the loop vectorises (GCC 12 keeps
-// a loop with an early exit scalar: 500 poses of 32 joints took 76 us to
-// validate, a serial part of a crowd's frame). Not finite: exponent all
-// ones.
 bool AllFinite(std::span<const float> values) {
   uint32_t not_finite = 0;
-  for (float v : values) not_finite |= uint32_t((std::bit_cast<uint32_t>(v) & 0x7f800000u) == 0x7f800000u);
+  for (float v : values) not_finite |= NotFinite(v);  // no early exit (NotFinite)
   return not_finite == 0;
 }
 
