@@ -330,6 +330,49 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
     EXPECT_EQ(std::count(pos[i].begin(), pos[i].end(), -7.0f), std::ptrdiff_t(pos[i].size())) << "instance " << i;
 }
 
+// The crowd's two threads meet on every instance: one chunk a block (so an
+// instance's chunks are taken by both threads) and many frames, each frame's
+// poses new, each instance bitwise what its own Evaluator gives. A thread
+// that ran a chunk before its instance was ready for the frame would use the
+// previous frame's skin table somewhere among the frames' 2,000 chunks.
+TEST(Crowd, EveryFrameIsPreparedBeforeItsChunksRun) {
+  if (omp_get_num_procs() < 2) GTEST_SKIP() << "needs two processors";
+  testing::SyntheticRigOptions o;
+  o.vertices = 16 * 20;  // 20 blocks, 20 chunks an instance
+  o.drivers = 2;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  constexpr int kInstances = 5, kFrames = 20;
+  const std::vector<const Deformer*> instances(kInstances, deformer.get());
+  CrowdOptions options;
+  options.max_threads = 2;
+  options.chunk_vertices = 16;
+  CrowdEvaluator crowd(instances, options);
+  std::vector<std::vector<float>> euler(kInstances), translations(kInstances), pos(kInstances), nrm(kInstances);
+  std::vector<MeshOutput> outputs;
+  for (int i = 0; i < kInstances; ++i) {
+    pos[i].assign(3 * size_t(rig.vertex_count), 0.0f);
+    nrm[i].assign(pos[i].size(), 0.0f);
+    outputs.push_back({pos[i], 3, nrm[i], 3});
+  }
+  Evaluator single(*deformer);
+  std::vector<float> p(pos[0].size()), n(pos[0].size());
+  for (int frame = 0; frame < kFrames; ++frame) {
+    std::vector<EulerPose> poses;
+    for (int i = 0; i < kInstances; ++i) {
+      testing::MakeRandomPose(rig, uint32_t(1000 + frame * kInstances + i), &euler[i], &translations[i]);
+      poses.push_back({euler[i], translations[i]});
+    }
+    ASSERT_TRUE(crowd.Run(poses, outputs).ok());
+    for (int i = 0; i < kInstances; ++i) {
+      ASSERT_TRUE(single.Run(poses[i], MeshOutput{p, 3, n, 3}).ok());
+      ASSERT_EQ(pos[i], p) << "frame " << frame << ", instance " << i;
+      ASSERT_EQ(nrm[i], n) << "frame " << frame << ", instance " << i;
+    }
+  }
+}
+
 // Evaluator::Run validates before it writes (as ozz's jobs do): a pose or an
 // output that Validate refuses is returned as Run's error and nothing is
 // written, where an unchecked kernel would read past the pose or write past
