@@ -125,14 +125,15 @@ void SetCounters(benchmark::State& state, double vertices, double bytes_per_vert
 // the outputs written and, where not streamed, their write-allocate reads.
 // Each iteration evaluates the next of `poses` (an animation's frames; one
 // pose for a still frame).
+template <typename Pose>
 void TimeEvaluator(benchmark::State& state, const runtime::Deformer& deformer, const runtime::EvaluatorOptions& options,
-                   std::span<const runtime::EulerPose> poses, const runtime::MeshOutput& out) {
+                   std::span<const Pose> poses, const runtime::MeshOutput& out) {
   runtime::Evaluator evaluator(deformer, options);
   if (evaluator.simd_level() != options.simd_level) {
     state.SkipWithError("SIMD level not supported on this CPU");
     return;
   }
-  for (const runtime::EulerPose& pose : poses)
+  for (const Pose& pose : poses)
     if (!evaluator.Validate(pose, out).ok()) std::abort();
   size_t frame = 0;
   for (auto _ : state) {
@@ -271,6 +272,10 @@ struct FittedRigFixture {
   std::unique_ptr<runtime::Deformer> deformers[kVariants];
   std::vector<std::vector<float>> angles;               // 3J per frame
   std::vector<runtime::EulerPose> frames;
+  // The same frames as local rotations (rest times the Euler rotation), as
+  // a glTF animation gives them.
+  std::vector<std::vector<float>> rotations;            // 4J per frame
+  std::vector<runtime::QuaternionPose> quaternion_frames;
   AlignedFloats positions, normals;
 };
 
@@ -324,6 +329,15 @@ FittedRigFixture* GetFittedRigFixture() {
       for (size_t i = 0; i < 3 * J; ++i)
         f->angles[t].push_back(float(amplitude[i] * std::sin(2 * M_PI * hertz[i] * t / 60.0 + phase[i])));
     for (const std::vector<float>& a : f->angles) f->frames.push_back(runtime::EulerPose{a, {}});
+    for (const std::vector<float>& a : f->angles) {
+      std::vector<float>& r = f->rotations.emplace_back(4 * J);
+      for (size_t j = 0; j < J; ++j) {
+        float relative[4];
+        rigmath::QuatFromEulerXyz(&a[3 * j], relative);
+        rigmath::QuatMultiply(&rig.skeleton.rest_rotations[4 * j], relative, &r[4 * j]);
+      }
+      f->quaternion_frames.push_back(runtime::QuaternionPose{r, {}});
+    }
     f->positions.assign(3 * size_t(rig.vertex_count), 0.0f);
     f->normals.assign(3 * size_t(rig.vertex_count), 0.0f);
     return f;
@@ -332,14 +346,19 @@ FittedRigFixture* GetFittedRigFixture() {
 }
 
 // variant 0: LBS alone, 1: float deltas, 2: half deltas; 3-5 the same with
-// the vertices ordered by driver set; one thread.
-void RunFittedRig(benchmark::State& state, FittedRigFixture& f, int variant, runtime::SimdLevel level) {
+// the vertices ordered by driver set; one thread; Euler or quaternion poses
+// (the drivers' values read from the rotations).
+void RunFittedRig(benchmark::State& state, FittedRigFixture& f, int variant, bool quaternion,
+                  runtime::SimdLevel level) {
   runtime::EvaluatorOptions options;
   options.max_threads = 1;
   options.simd_level = level;
   const runtime::Deformer& d = *f.deformers[variant];
   const runtime::MeshOutput out{f.positions, 3, d.has_normals() ? std::span<float>(f.normals) : std::span<float>(), 3};
-  TimeEvaluator(state, d, options, f.frames, out);
+  if (quaternion)
+    TimeEvaluator<runtime::QuaternionPose>(state, d, options, f.quaternion_frames, out);
+  else
+    TimeEvaluator<runtime::EulerPose>(state, d, options, f.frames, out);
   state.counters["groups/block"] =
       double(d.ffd_group_count()) / double((d.vertex_count() + runtime::kernel::kBlock - 1) / runtime::kernel::kBlock);
 }
@@ -966,15 +985,17 @@ void RegisterAll() {
     const std::string base = "FittedRig/" + f->stem + "/V:" + std::to_string(rig.vertex_count) +
                              "/K:" + std::to_string(rig.weights.influences) + "/drivers:";
     const std::string drivers = std::to_string(rig.drivers.size());
-    for (int variant = 0; variant < FittedRigFixture::kVariants; ++variant)
-      for (SimdLevel L : levels) {
-        const std::string deltas = variant % 3 == 0 ? "0" : drivers + (variant % 3 == 1 ? "/float" : "/half");
-        benchmark::RegisterBenchmark((base + deltas + (variant >= 3 ? "/ordered" : "") + "/threads:1/" +
-                                      runtime::SimdLevelName(L))
-                                         .c_str(),
-                                     [=](benchmark::State& s) { RunFittedRig(s, *f, variant, L); })
-            ->UseRealTime();
-      }
+    // Quaternion poses for the ordered variants (an engine's glTF animation).
+    for (const bool quaternion : {false, true})
+      for (int variant = quaternion ? 3 : 0; variant < FittedRigFixture::kVariants; ++variant)
+        for (SimdLevel L : levels) {
+          const std::string deltas = variant % 3 == 0 ? "0" : drivers + (variant % 3 == 1 ? "/float" : "/half");
+          benchmark::RegisterBenchmark((base + deltas + (variant >= 3 ? "/ordered" : "") +
+                                        (quaternion ? "/quaternion" : "") + "/threads:1/" + runtime::SimdLevelName(L))
+                                           .c_str(),
+                                       [=](benchmark::State& s) { RunFittedRig(s, *f, variant, quaternion, L); })
+              ->UseRealTime();
+        }
   }
   // 16k stays in L2 (the kernel's compute bound); 12M (about 900 MB) exceeds
   // the last-level cache of the guests measured (480 and 508 MiB), the

@@ -517,8 +517,7 @@ void Evaluator::SetActivations(std::span<const float> driver_values) {
 void Evaluator::Pose(const EulerPose& pose) {
   const Rig& rig = deformer_.rig();
   ComputeSkinMatrices(rig.skeleton, pose, globals_, skin_);
-  for (size_t d = 0; d < rig.drivers.size(); ++d)
-    driver_values_[d] = DriverValueFromEuler(rig.drivers[d], &pose.euler_rad[3 * rig.drivers[d].joint]);
+  DriverValuesFromEuler(rig.drivers, pose.euler_rad, driver_values_);
   SetActivations(driver_values_);
 }
 
@@ -589,12 +588,7 @@ Status Evaluator::Run(const SkinnedPose& pose, const MeshOutput& out) {
 }
 
 void ComputeDriverValues(const Rig& rig, std::span<const float> local_rotations, std::span<float> values) {
-  for (size_t d = 0; d < rig.drivers.size(); ++d) {
-    const Driver& driver = rig.drivers[d];
-    float relative[4];
-    RotationRelativeToRest(rig.skeleton, driver.joint, &local_rotations[4 * driver.joint], relative);
-    values[d] = DriverValueFromRelativeRotation(driver, relative);
-  }
+  DriverValuesFromLocalRotations(rig.skeleton, rig.drivers, local_rotations, values);
 }
 
 void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,

@@ -76,10 +76,14 @@ template <typename T>
 
 // An angle modulo a full turn, in (-pi, pi]: -pi is the half turn +pi is,
 // so the two read alike (a table driver would read its two ends). Exact for
-// an angle already in [-pi, pi] (remainder is).
+// an angle already in [-pi, pi] (remainder is). An angle inside (-pi, pi),
+// nearly every one a pose holds, is returned before the libm call: it is
+// remainder's own result there, and the call was most of an Euler driver's
+// cost (four a driver a frame).
 template <typename T>
 T WrapAngle(T a) {
   const T pi = T(3.14159265358979323846);
+  if (std::abs(a) < pi) return a;
   a = std::remainder(a, 2 * pi);
   return a <= -pi ? a + 2 * pi : a;
 }

@@ -66,6 +66,25 @@ float WrapDriverValue(const Driver& driver, float value);
 float DriverValueFromEuler(const Driver& driver, const float* euler_rad);
 float DriverValueFromRelativeRotation(const Driver& driver, const float* relative_rotation);
 
+// Every driver's value at once, the same floats as the one-driver functions
+// above give each: from an Euler pose's angles (3J), or from the joints'
+// local rotations (4J, as QuaternionPose holds them; relative to rest is
+// taken here). The atan2s of many drivers run 4 at a time. Cost O(drivers);
+// no allocation.
+void DriverValuesFromEuler(std::span<const Driver> drivers, std::span<const float> euler_rad,
+                           std::span<float> values);
+void DriverValuesFromLocalRotations(const Skeleton& skeleton, std::span<const Driver> drivers,
+                                    std::span<const float> local_rotations, std::span<float> values);
+
+namespace internal {
+// sin and cos, and atan2, of n floats 4 at a time without libm (forward
+// kinematics and driver values; skeleton_pose.cpp says how, and how
+// accurate). Arrays hold n rounded up to a multiple of 4. Declared for the
+// tests.
+void SinCos(const float* x, size_t n, float* s, float* c);
+void Atan2(const float* y, const float* x, size_t n, float* out);
+}  // namespace internal
+
 // R_rest^-1 * R for one joint's absolute local rotation R.
 void RotationRelativeToRest(const Skeleton& skeleton, uint32_t joint, const float* rotation, float* relative);
 

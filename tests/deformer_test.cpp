@@ -1142,6 +1142,23 @@ TEST(Deformer, EngineDriverValuesAreTakenModuloAFullTurn) {
   }
 }
 
+// A pose's local rotations R_rest * Rz * Ry * Rx from Eigen's angle-axis
+// product (not rigmath), and the relative rotations Rz * Ry * Rx.
+void LocalRotationsOfEuler(const testing::TestRig& rig, const std::vector<float>& euler,
+                           std::vector<float>* rotations, std::vector<float>* relatives) {
+  rotations->resize(4 * rig.parents.size());
+  relatives->resize(4 * rig.parents.size());
+  for (size_t j = 0; j < rig.parents.size(); ++j) {
+    const Eigen::Quaterniond relative = Eigen::AngleAxisd(euler[3 * j + 2], Eigen::Vector3d::UnitZ()) *
+                                        Eigen::AngleAxisd(euler[3 * j + 1], Eigen::Vector3d::UnitY()) *
+                                        Eigen::AngleAxisd(euler[3 * j + 0], Eigen::Vector3d::UnitX());
+    const float* r = &rig.rest_rotations[4 * j];
+    const Eigen::Quaterniond q = Eigen::Quaterniond(r[3], r[0], r[1], r[2]) * relative;
+    const double qs[4] = {q.x(), q.y(), q.z(), q.w()}, rs[4] = {relative.x(), relative.y(), relative.z(), relative.w()};
+    for (int c = 0; c < 4; ++c) (*rotations)[4 * j + c] = float(qs[c]), (*relatives)[4 * j + c] = float(rs[c]);
+  }
+}
+
 // ComputeDriverValues reads the drivers' Euler coordinates back from local
 // quaternions built from known angles (inside (-pi/2, pi/2), where the
 // decomposition is unique).
@@ -1149,25 +1166,43 @@ TEST(Deformer, DriverValuesFromLocalRotationsAreTheAngles) {
   testing::SyntheticRigOptions o;
   o.drivers = 3;
   const testing::TestRig rig = testing::MakeSyntheticRig(o);
-  std::vector<float> euler, translations;
+  std::vector<float> euler, translations, rotations, relatives;
   testing::MakeRandomPose(rig, 7, &euler, &translations);
-  std::vector<float> rotations(4 * rig.parents.size());
-  for (size_t j = 0; j < rig.parents.size(); ++j) {
-    // R_rest * Rz * Ry * Rx from Eigen's angle-axis product, not rigmath.
-    const Eigen::Quaterniond relative = Eigen::AngleAxisd(euler[3 * j + 2], Eigen::Vector3d::UnitZ()) *
-                                        Eigen::AngleAxisd(euler[3 * j + 1], Eigen::Vector3d::UnitY()) *
-                                        Eigen::AngleAxisd(euler[3 * j + 0], Eigen::Vector3d::UnitX());
-    const float* r = &rig.rest_rotations[4 * j];
-    const Eigen::Quaterniond q = Eigen::Quaterniond(r[3], r[0], r[1], r[2]) * relative;
-    rotations[4 * j] = float(q.x());
-    rotations[4 * j + 1] = float(q.y());
-    rotations[4 * j + 2] = float(q.z());
-    rotations[4 * j + 3] = float(q.w());
-  }
+  LocalRotationsOfEuler(rig, euler, &rotations, &relatives);
   std::vector<float> values(rig.drivers.size(), -99.0f);
   ComputeDriverValues(rig.view(), rotations, values);
   for (size_t d = 0; d < rig.drivers.size(); ++d)
     EXPECT_NEAR(values[d], euler[3 * rig.drivers[d].joint + rig.drivers[d].axis], 2e-5) << "driver " << d;
+}
+
+// ComputeDriverValues stages every driver's atan2s in one array: each driver
+// still reads its own coordinate, whatever reads the same joint before it
+// (Euler axes, a swing between them, the joint again after another).
+TEST(Deformer, DriversSharingAJointEachReadTheirOwnCoordinate) {
+  testing::TestRig rig = testing::MakeSyntheticRig({});
+  std::vector<float> euler, translations, rotations, relatives;
+  testing::MakeRandomPose(rig, 9, &euler, &translations);
+  LocalRotationsOfEuler(rig, euler, &rotations, &relatives);
+  auto driver = [](uint32_t joint, uint32_t axis, DriverCoordinate coordinate) {
+    Driver d;
+    d.joint = joint;
+    d.axis = axis;
+    d.coordinate = coordinate;
+    return d;
+  };
+  rig.drivers = {driver(1, 0, DriverCoordinate::kEuler),  driver(1, 2, DriverCoordinate::kEuler),
+                 driver(1, 1, DriverCoordinate::kSwingA), driver(1, 1, DriverCoordinate::kEuler),
+                 driver(2, 0, DriverCoordinate::kTwist),  driver(2, 2, DriverCoordinate::kEuler),
+                 driver(1, 1, DriverCoordinate::kEuler),  driver(3, 1, DriverCoordinate::kEuler)};
+  std::vector<float> values(rig.drivers.size(), -99.0f);
+  ComputeDriverValues(rig.view(), rotations, values);
+  for (size_t d = 0; d < rig.drivers.size(); ++d) {
+    const Driver& dr = rig.drivers[d];
+    if (dr.coordinate == DriverCoordinate::kEuler)
+      EXPECT_NEAR(values[d], euler[3 * dr.joint + dr.axis], 2e-5) << "driver " << d;
+    else  // the swing-twist read on its own (its values: RuntimeMath tests)
+      EXPECT_NEAR(values[d], DriverValueFromRelativeRotation(dr, &relatives[4 * dr.joint]), 2e-5) << "driver " << d;
+  }
 }
 
 TEST(Deformer, ValidateRejectsBadEngineInput) {

@@ -1,6 +1,9 @@
 // SPDX-License-Identifier: MIT
 #include <cmath>
+#include <algorithm>
+#include <cstdio>
 #include <random>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -298,4 +301,75 @@ TEST(SwingTwist, RecoversTheSwingAndTwistARotationWasBuiltFrom) {
   EXPECT_NEAR(skinffd::runtime::DriverValueFromRelativeRotation(d, q), swing_vector[2], 1e-5f);
   d.coordinate = skinffd::runtime::DriverCoordinate::kSwingB;  // along x
   EXPECT_NEAR(skinffd::runtime::DriverValueFromRelativeRotation(d, q), swing_vector[0], 1e-5f);
+}
+
+// The runtime's own atan2 (driver values) against libm's in double: within
+// 2 float ulps of the double result in every octant, at every scale, and
+// atan2's signed zeros and half turns exactly.
+TEST(RuntimeMath, Atan2IsWithinTwoUlpsOfDoubleAndKeepsTheSignedZeros) {
+  using skinffd::runtime::internal::Atan2;
+  std::vector<float> y, x;
+  for (const double radius : {1e-30, 1e-3, 1.0, 7.5, 1e20})
+    for (int i = -20000; i <= 20000; ++i) {
+      const double angle = 3.14159265358979323846 * i / 20000;
+      y.push_back(float(radius * std::sin(angle)));
+      x.push_back(float(radius * std::cos(angle)));
+    }
+  for (const float tiny : {1e-20f, 1e-38f, 3e-7f}) {  // ratios far from 1 either way
+    y.insert(y.end(), {tiny, -tiny, 1.0f, -1.0f, tiny, -tiny, 1.0f, -1.0f});
+    x.insert(x.end(), {1.0f, 1.0f, tiny, tiny, -1.0f, -1.0f, -tiny, -tiny});
+  }
+  const size_t n = y.size();
+  y.resize((n + 3) / 4 * 4, 0.0f);
+  x.resize(y.size(), 1.0f);
+  std::vector<float> out(y.size());
+  Atan2(y.data(), x.data(), n, out.data());
+  double worst = 0;
+  size_t worst_at = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double exact = std::atan2(double(y[i]), double(x[i]));
+    const float rounded = float(exact);
+    const double ulp = double(std::nextafter(std::abs(rounded), INFINITY)) - std::abs(double(rounded));
+    const double ulps = std::abs(double(out[i]) - exact) / ulp;
+    if (ulps > worst) worst = ulps, worst_at = i;
+  }
+  EXPECT_LE(worst, 2.0) << "atan2(" << y[worst_at] << ", " << x[worst_at] << ") = " << out[worst_at];
+  std::printf("[ measured ] Atan2: largest error %.2f ulp over %zu pairs\n", worst, n);
+
+  // Zeros and axes as atan2 gives them (IEEE 754 / C Annex F).
+  const float z = 0.0f, nz = -0.0f;
+  const float sy[] = {z, nz, z, nz, z, nz, z, nz, 1, -1, 1, -1, 2, -2, 2, -2};
+  const float sx[] = {z, z, nz, nz, 1, 1, -1, -1, z, z, nz, nz, 2, 2, -2, -2};
+  float special[16];
+  Atan2(sy, sx, 16, special);
+  for (int i = 0; i < 16; ++i) {
+    const float expect = std::atan2(sy[i], sx[i]);
+    EXPECT_EQ(special[i], expect) << "atan2(" << sy[i] << ", " << sx[i] << ")";
+    EXPECT_EQ(std::signbit(special[i]), std::signbit(expect)) << "atan2(" << sy[i] << ", " << sx[i] << ")";
+  }
+}
+
+// Forward kinematics' sin and cos against libm's in double: within 1.5e-7
+// absolute over several turns, and the angles past 8192 handed to libm.
+TEST(RuntimeMath, SinCosIsWithinAFloatRoundingOfDouble) {
+  using skinffd::runtime::internal::SinCos;
+  std::vector<float> a;
+  for (int i = -100000; i <= 100000; ++i) a.push_back(float(i) * 1e-3f);  // +-100 rad
+  a.insert(a.end(), {8191.9f, -8191.9f, 8192.0f, -1e6f, 3e30f});
+  const size_t n = a.size();
+  a.resize((n + 3) / 4 * 4, 0.0f);
+  std::vector<float> s(a.size()), c(a.size());
+  SinCos(a.data(), n, s.data(), c.data());
+  double worst = 0;
+  for (size_t i = 0; i < n; ++i) {
+    if (std::abs(a[i]) >= 8192.0f) {
+      EXPECT_EQ(s[i], std::sin(a[i])) << a[i];
+      EXPECT_EQ(c[i], std::cos(a[i])) << a[i];
+      continue;
+    }
+    worst = std::max({worst, std::abs(double(s[i]) - std::sin(double(a[i]))),
+                      std::abs(double(c[i]) - std::cos(double(a[i])))});
+  }
+  EXPECT_LE(worst, 1.5e-7);
+  std::printf("[ measured ] SinCos: largest absolute error %.3g\n", worst);
 }

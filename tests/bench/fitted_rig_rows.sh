@@ -3,7 +3,7 @@
 # The runtime benchmark's FittedRig rows on a rig file (bench/run_bench.sh
 # fits Cesium Man's walk for them; here the C API test's twist-arm rig):
 # every row runs at each SIMD level the CPU has, as given and with the
-# vertices ordered by driver set, bench_table.py gives each row with
+# vertices ordered by driver set (that also with quaternion poses), bench_table.py gives each row with
 # correctives its ratio to the same order's LBS alone, and a rig file that
 # cannot be read stops the benchmark with its path in the message. Timings
 # are not checked (tests never time; bench/ does).
@@ -28,7 +28,7 @@ medians = {r["run_name"].replace("/real_time", ""): r for r in rows if r.get("ag
 errors = {r["run_name"].replace("/real_time", ""): r.get("error_message", "") for r in rows if r.get("error_occurred")}
 names = set(medians) | set(errors)
 pattern = re.compile(rf"FittedRig/{re.escape(stem)}/V:(\d+)/K:(\d+)/drivers:(\d+)(/float|/half)?(/ordered)?"
-                     r"/threads:1/(scalar|avx2|avx512)$")
+                     r"(/quaternion)?/threads:1/(scalar|avx2|avx512)$")
 parsed = [pattern.match(n) for n in names]
 if not names or not all(parsed):
     sys.exit(f"unexpected FittedRig row names: {sorted(names)}")
@@ -39,7 +39,8 @@ D = drivers.pop()
 failed = []
 for level in ("scalar", "avx2", "avx512"):
     for variant in ("drivers:0", f"drivers:{D}/float", f"drivers:{D}/half", "drivers:0/ordered",
-                    f"drivers:{D}/float/ordered", f"drivers:{D}/half/ordered"):
+                    f"drivers:{D}/float/ordered", f"drivers:{D}/half/ordered", "drivers:0/ordered/quaternion",
+                    f"drivers:{D}/float/ordered/quaternion", f"drivers:{D}/half/ordered/quaternion"):
         name = next((n for n in names if f"/{variant}/threads:1/{level}" in n), None)
         if name is None:
             failed.append(f"missing: {variant} at {level}")
@@ -58,7 +59,7 @@ for name in medians:
     if line is None or not re.search(r"\s\d+\.\d\d$", line):
         failed.append(f"bench_table.py gives no x base ratio for {name}: {line!r}")
         continue
-    # The ratio is over the same order's LBS alone.
+    # The ratio is over the same order's (and pose kind's) LBS alone.
     base = name.replace(f"/drivers:{D}/float", "/drivers:0").replace(f"/drivers:{D}/half", "/drivers:0")
     if base in medians:
         expect = medians[base]["vertices/s"] / medians[name]["vertices/s"]
