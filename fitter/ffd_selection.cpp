@@ -702,16 +702,83 @@ const FfdCandidate* Cheapest(const std::vector<FfdCandidate>& curve, double best
   return chosen;
 }
 
+// The configuration when there is nothing to choose (every option given,
+// `fixed`) or nothing to choose by (fewer than 3 examples, no holdout): the
+// first model, basis and smoothness value, and the given divisions (else
+// level 3's), once its problem is known to fit the memory limit.
+Status ChooseFixed(bool fixed, const std::vector<double>& around, uint32_t V, uint32_t E, runtime::DriverModel model,
+                   runtime::LatticeBasis basis, double smoothness, const FfdSelectionOptions& options,
+                   FfdSelection* selection) {
+  selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
+  if (!selection->interpolated_poses.empty())
+    selection->validation += "; refinement validated by " + std::to_string(selection->interpolated_poses.size()) +
+                             " poses interpolated between the examples";
+  FfdCandidate& c = selection->chosen;
+  c.model = model;
+  c.divisions = options.divisions[0] != 0 ? options.divisions : DivisionsForLevel(around, 3);
+  c.smoothness = smoothness < 0 ? 0.0 : smoothness;
+  c.basis = basis;
+  selection->rule = "as given";
+  const runtime::Lattice lattice = LatticeAroundMesh(around, c.divisions, options.lattice_padding, c.basis);
+  return CheckBuildBytes(lattice, FfdBuildBytesBound(lattice, V, E), options.memory_limit_bytes);
+}
+
+// The folds of leave-one-out (E of them) or k-fold (k within [2, E]); none
+// for validation by poses (holdout or interpolated).
+std::vector<Fold> ValidationFolds(ValidationKind kind, uint32_t E, uint32_t k) {
+  if (kind == ValidationKind::kLeaveOneOut) return StridedFolds(E, E);
+  if (kind == ValidationKind::kKFold) return StridedFolds(E, std::clamp(k, 2u, E));
+  return {};
+}
+
+// The report's line on how the search scores its configurations.
+std::string ValidationText(ValidationKind kind, size_t holdout, size_t between, uint32_t E, size_t folds,
+                           const std::string& not_interpolated) {
+  if (kind == ValidationKind::kHoldout) return "holdout poses (" + std::to_string(holdout) + ")";
+  if (kind == ValidationKind::kInterpolated)
+    return "poses interpolated between the examples (" + std::to_string(between) +
+           ", one in each gap; targets: the examples' residuals after skinning, interpolated by cubics through the "
+           "nearest four)";
+  const std::string k = std::to_string(folds);
+  std::string text = kind == ValidationKind::kLeaveOneOut ? "leave-one-example-out (" + std::to_string(E) + " folds)"
+                                                          : k + "-fold (every " + k + "th example)";
+  text += ", table keys rebuilt from each fold's examples";
+  if (!not_interpolated.empty()) text += " (not by interpolated poses: " + not_interpolated + ")";
+  return text;
+}
+
+// One lattice's problems for EvaluateModels: the examples', the holdout
+// poses' and the interpolated poses' (nullptr when the set has none), and
+// when and at what estimated work their build started.
+struct LatticeProblems {
+  runtime::LatticeBasis basis;
+  std::array<uint32_t, 3> divisions;
+  uint32_t control_points;
+  const FfdProblem* train;
+  const FfdProblem* holdout;
+  const FfdProblem* interpolated;
+  Clock::time_point start;
+  double build_work;
+};
+
 // The search's curve as it grows: every configuration tried, the best
 // held-out RMSE so far, and the solutions of those that may still be chosen
 // (within the tolerance of the best; the others' are freed as the best
 // falls).
 struct Search {
-  Search(const FfdSelectionOptions& options, double tie, std::vector<FfdCandidate>* curve, ProgressFn say)
-      : options(options), tie(tie), curve(curve), say(std::move(say)) {}
+  Search(const formats::ExampleSet& set, std::span<const DriverSpec> specs, const FfdSelectionOptions& options,
+         const std::vector<double>& smoothness, bool by_holdout, bool hindsight, double tie,
+         std::vector<FfdCandidate>* curve, ProgressFn say)
+      : set(set), specs(specs), options(options), smoothness(smoothness), by_holdout(by_holdout),
+        hindsight(hindsight), tie(tie), curve(curve), say(std::move(say)) {}
 
+  const formats::ExampleSet& set;
+  const std::span<const DriverSpec> specs;
   const FfdSelectionOptions& options;
-  const double tie;  // errors closer than this are ties (ChooseFfd)
+  const std::vector<double>& smoothness;  // the values tried on every configuration
+  const bool by_holdout;                  // scored by the holdout poses
+  const bool hindsight;                   // the holdout column filled (holdout poses, scored otherwise)
+  const double tie;                       // errors closer than this are ties (ChooseFfd)
   std::vector<FfdCandidate>* const curve;
   const ProgressFn say;
   // Every configuration evaluated takes a number, shown in its progress line
@@ -733,9 +800,70 @@ struct Search {
     say("  " + std::string(runtime::DriverModelName(c.model)) + " " + runtime::LatticeBasisName(c.basis) + " " +
         DivisionsText(c.divisions) + ": skipped, " + why);
   }
+  // Every model not dropped on a lattice none can be solved on, and why.
+  void SkippedLattice(std::span<const runtime::DriverModel> models, const std::vector<uint8_t>& dropped,
+                      runtime::LatticeBasis basis, const std::array<uint32_t, 3>& divisions, uint32_t control_points,
+                      const std::string& why) {
+    for (size_t m = 0; m < models.size(); ++m) {
+      if (dropped[m]) continue;
+      FfdCandidate c;
+      c.model = models[m];
+      c.basis = basis;
+      c.divisions = divisions;
+      c.control_points = control_points;
+      Skipped(c, why);
+    }
+  }
+  // Every model not dropped, evaluated on one lattice's problems (by
+  // `folds`, or the poses), each a curve entry; the lattice's build counts
+  // to the first model evaluated on it. (*model_best)[m] gets model m's
+  // lowest held-out RMSE, *level_best the lattice's.
+  Status EvaluateModels(std::span<const runtime::DriverModel> models, const std::vector<uint8_t>& dropped,
+                        const LatticeProblems& p, const std::vector<Fold>& folds, std::vector<double>* model_best,
+                        double* level_best) {
+    bool first_model = true;
+    for (size_t m = 0; m < models.size(); ++m) {
+      // A model that trailed the best by more than `prune_factor` times the
+      // tolerance at the last level stops rising: it cannot come within
+      // the tolerance on a finer lattice unless its curve falls faster
+      // than the leader's, which it has not done.
+      if (dropped[m]) continue;
+      const runtime::DriverModel model = models[m];
+      const auto config_start = Clock::now();
+      std::vector<runtime::Driver> drivers;
+      std::vector<float> keys;
+      MakeDrivers(set.examples, specs, model, p.control_points, &drivers, &keys);
+      FfdCandidate c;
+      c.model = model;
+      c.basis = p.basis;
+      c.divisions = p.divisions;
+      c.control_points = p.control_points;
+      for (const runtime::Driver& drv : drivers) {
+        c.basis_functions += runtime::DriverBasisCount(drv);
+        c.active_per_frame += std::min(2u, runtime::DriverBasisCount(drv));
+      }
+      Evaluation ev;
+      SKINFFD_RETURN_IF_ERROR(Evaluate(set, *p.train, p.holdout, p.interpolated, specs, model, options, folds,
+                                       by_holdout, smoothness, &ev));
+      c.coefficients = ev.coefficients;
+      c.factor_nonzeros = ev.factor_nonzeros;
+      c.seconds = SecondsSince(first_model ? p.start : config_start);
+      c.work_seconds = ev.work_seconds + (first_model ? p.build_work : 0.0);
+      first_model = false;
+      work_seconds += ev.work_seconds;
+      Evaluated();
+      if (!ev.skipped.empty()) {
+        Skipped(c, ev.skipped);
+        continue;
+      }
+      (*model_best)[m] = Solved(c, &ev);
+      *level_best = std::min(*level_best, (*model_best)[m]);
+    }
+    return Status::Ok();
+  }
   // A solved configuration, one entry per smoothness value (`hindsight`:
   // with the holdout column); returns the lowest of their held-out RMSEs.
-  double Solved(FfdCandidate c, Evaluation* ev, const std::vector<double>& smoothness, bool hindsight) {
+  double Solved(FfdCandidate c, Evaluation* ev) {
     size_t best_i = 0;
     for (size_t i = 0; i < smoothness.size(); ++i) {
       solutions.push_back(std::move(ev->solutions[i]));
@@ -813,42 +941,15 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   selection->by_holdout = kind == ValidationKind::kHoldout;
   SKINFFD_RETURN_IF_ERROR(CheckValidationCanRun(set, options));
 
-  // Nothing to choose (every option given), or nothing to choose by: the
-  // first model, basis and smoothness value and the given divisions (else
-  // level 3's), once the problem is known to fit the memory limit.
+  // Nothing to choose (every option given), or nothing to choose by.
   const bool fixed = models.size() == 1 && bases.size() == 1 && divisions_fixed && smoothness.size() == 1;
   if (fixed || (kind != ValidationKind::kHoldout && E < 3)) {
     selection->interpolated_poses = std::move(between);
-    selection->validation = fixed ? "none (fixed by options)" : "none (fewer than 3 examples and no holdout)";
-    if (!selection->interpolated_poses.empty())
-      selection->validation += "; refinement validated by " + std::to_string(selection->interpolated_poses.size()) +
-                               " poses interpolated between the examples";
-    FfdCandidate& c = selection->chosen;
-    c.model = models[0];
-    c.divisions = divisions_fixed ? options.divisions : DivisionsForLevel(around, 3);
-    c.smoothness = smoothness[0] < 0 ? 0.0 : smoothness[0];
-    c.basis = bases[0];
-    selection->rule = "as given";
-    const runtime::Lattice lattice = LatticeAroundMesh(around, c.divisions, options.lattice_padding, c.basis);
-    return CheckBuildBytes(lattice, FfdBuildBytesBound(lattice, V, E), options.memory_limit_bytes);
+    return ChooseFixed(fixed, around, V, E, models[0], bases[0], smoothness[0], options, selection);
   }
 
-  std::vector<Fold> folds;
-  if (kind == ValidationKind::kHoldout) {
-    selection->validation = "holdout poses (" + std::to_string(set.holdout.size()) + ")";
-  } else if (kind == ValidationKind::kInterpolated) {
-    selection->validation = "poses interpolated between the examples (" + std::to_string(between.size()) +
-                            ", one in each gap; targets: the examples' residuals after skinning, interpolated "
-                            "by cubics through the nearest four)";
-  } else {
-    const uint32_t k = kind == ValidationKind::kLeaveOneOut ? E : std::clamp(options.folds, 2u, E);
-    folds = StridedFolds(E, k);
-    selection->validation = kind == ValidationKind::kLeaveOneOut
-                                ? "leave-one-example-out (" + std::to_string(E) + " folds)"
-                                : std::to_string(k) + "-fold (every " + std::to_string(k) + "th example)";
-    selection->validation += ", table keys rebuilt from each fold's examples";
-    if (!not_interpolated.empty()) selection->validation += " (not by interpolated poses: " + not_interpolated + ")";
-  }
+  std::vector<Fold> folds = ValidationFolds(kind, E, options.folds);
+  selection->validation = ValidationText(kind, set.holdout.size(), between.size(), E, folds.size(), not_interpolated);
   const bool hindsight = has_holdout && kind != ValidationKind::kHoldout;
   bool fold_targets_ready = folds.empty() || !options.gap_corrected_folds;
 
@@ -858,7 +959,8 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
   // Errors closer than a millionth of the mesh's size are ties: below what
   // the rig's float coefficients resolve (two models that both reproduce
   // the examples differ by rounding only).
-  Search search{options, 1e-6 * BoundingBoxDiagonal(set.rest.positions), &selection->curve, say};
+  Search search{set, specs, options, smoothness, kind == ValidationKind::kHoldout, hindsight,
+                1e-6 * BoundingBoxDiagonal(set.rest.positions), &selection->curve, say};
   char tolerance_text[32];
   std::snprintf(tolerance_text, sizeof tolerance_text, "%g%%", options.tolerance * 100);
   for (runtime::LatticeBasis basis : bases) {
@@ -898,17 +1000,9 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
           (has_holdout ? FfdBuildBytesBound(lattice, V, uint32_t(set.holdout.size()), {0}) : 0) +
           (between.empty() ? 0 : FfdBuildBytesBound(lattice, V, uint32_t(between.size()), {0}));
       if (build_bytes > options.memory_limit_bytes) {
-        const std::string why = "its problem needs up to " + Mib(build_bytes) + " to build, over the memory limit of " +
-                                Mib(options.memory_limit_bytes);
-        for (size_t m = 0; m < models.size(); ++m) {
-          if (dropped[m]) continue;
-          FfdCandidate c;
-          c.model = models[m];
-          c.basis = basis;
-          c.divisions = d;
-          c.control_points = P;
-          search.Skipped(c, why);
-        }
+        search.SkippedLattice(models, dropped, basis, d, P,
+                              "its problem needs up to " + Mib(build_bytes) + " to build, over the memory limit of " +
+                                  Mib(options.memory_limit_bytes));
         stopped = "memory limit reached (" + DivisionsText(d) + ")";
         break;
       }
@@ -925,49 +1019,10 @@ Status ChooseFfd(const formats::ExampleSet& set, const BakedRig& weighted, std::
         fold_targets_ready = true;
         GapCorrectFolds(train, set, specs, &folds, &selection->validation);
       }
+      const LatticeProblems problems{basis, d, P, &train, has_holdout ? &holdout : nullptr,
+                                     between.empty() ? nullptr : &interpolated, lattice_start, build_work};
       double level_best = INFINITY;
-      bool first_model = true;  // the lattice's build counts to the first model evaluated on it
-      for (size_t m = 0; m < models.size(); ++m) {
-        // A model that trailed the best by more than `prune_factor` times the
-        // tolerance at the last level stops rising: it cannot come within
-        // the tolerance on a finer lattice unless its curve falls faster
-        // than the leader's, which it has not done.
-        if (dropped[m]) continue;
-        const runtime::DriverModel model = models[m];
-        const auto config_start = Clock::now();
-        std::vector<runtime::Driver> drivers;
-        std::vector<float> keys;
-        MakeDrivers(set.examples, specs, model, P, &drivers, &keys);
-        uint32_t basis_functions = 0, active = 0;
-        for (const runtime::Driver& drv : drivers) {
-          basis_functions += runtime::DriverBasisCount(drv);
-          active += std::min(2u, runtime::DriverBasisCount(drv));
-        }
-        Evaluation ev;
-        SKINFFD_RETURN_IF_ERROR(Evaluate(set, train, has_holdout ? &holdout : nullptr,
-                                         between.empty() ? nullptr : &interpolated, specs, model, options, folds,
-                                         kind == ValidationKind::kHoldout, smoothness, &ev));
-        FfdCandidate c;
-        c.model = model;
-        c.basis = basis;
-        c.divisions = d;
-        c.control_points = P;
-        c.basis_functions = basis_functions;
-        c.active_per_frame = active;
-        c.coefficients = ev.coefficients;
-        c.factor_nonzeros = ev.factor_nonzeros;
-        c.seconds = SecondsSince(first_model ? lattice_start : config_start);
-        c.work_seconds = ev.work_seconds + (first_model ? build_work : 0.0);
-        first_model = false;
-        search.work_seconds += ev.work_seconds;
-        search.Evaluated();
-        if (!ev.skipped.empty()) {
-          search.Skipped(c, ev.skipped);
-          continue;
-        }
-        model_best[m] = search.Solved(c, &ev, smoothness, hindsight);
-        level_best = std::min(level_best, model_best[m]);
-      }
+      SKINFFD_RETURN_IF_ERROR(search.EvaluateModels(models, dropped, problems, folds, &model_best, &level_best));
       if (divisions_fixed) break;
       // The budget left: the next level's cost estimated from this one's,
       // grown with the control points to the power 1.5 (the solves' cost
