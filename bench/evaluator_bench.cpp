@@ -17,7 +17,7 @@
 //                         K - 1 float weights (the last implied), 4x4 matrices
 //                         blended per vertex in 4-wide SIMD (AVX2 + FMA),
 //                         unrolled per influence count up to 4 as ozz's is
-//        Crowd/instances:500/V:5000/K:4/tangents:<0|1>[/snorm16]/threads:<n>/<level>
+//        Crowd/instances:500/V:5000/K:4/tangents:<0|1>[/snorm16]/threads:<n>/<level>[/stream|/cached]
 //                         CrowdEvaluator over 500 instances of one 5,000-vertex
 //                         rig, beside Single/V:2500000/..., one Evaluator over
 //                         as many vertices; snorm16: normals and tangents
@@ -897,12 +897,13 @@ void RegisterAll() {
         benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix).c_str(),
                                      [=](benchmark::State& s) { RunCrowd(s, kind, T, L); })
             ->UseRealTime();
-        if (kind == CrowdOutputs::kTangentsSnorm16) continue;  // the float rows' streaming and single job only
-        if (L == SimdLevel::kAvx512)
-          benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix + "/stream").c_str(),
-                                       [=](benchmark::State& s) {
-                                         RunCrowd(s, kind, T, L, StreamingStores::kAlways);
-                                       })
+        if (kind == CrowdOutputs::kTangentsSnorm16) continue;  // the float rows' store policies and single job only
+        // Both store policies forced, whichever the default picks.
+        for (const StreamingStores policy : {StreamingStores::kAlways, StreamingStores::kNever})
+          benchmark::RegisterBenchmark(("Crowd/instances:500/V:5000" + suffix +
+                                        (policy == StreamingStores::kAlways ? "/stream" : "/cached"))
+                                           .c_str(),
+                                       [=](benchmark::State& s) { RunCrowd(s, kind, T, L, policy); })
               ->UseRealTime();
         benchmark::RegisterBenchmark(("Single/V:2500000" + suffix).c_str(),
                                      [=](benchmark::State& s) {

@@ -63,15 +63,17 @@ Status CrowdEvaluator::ValidateAll(std::span<const PoseT> poses, std::span<const
 
 template <typename PoseT>
 void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) {
-  // One streaming decision for the frame, on all instances' output bytes.
+  // One streaming decision for the frame, on all instances' output bytes:
+  // above the threshold on any CPU and thread count (CrowdOptions says why;
+  // one large mesh's StreamingStoresPayOff exception, AMD with one thread,
+  // measured the other way for a crowd).
   StreamingStores stream = options_.streaming_stores;
   const int threads = Evaluator::RegionThreads(options_.max_threads);
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
     for (size_t i = 0; i < outputs.size(); ++i)
       bytes += Evaluator::OutputBytes(outputs[i], evaluators_[i]->deformer_.vertex_count());
-    stream = bytes >= options_.streaming_threshold_bytes && StreamingStoresPayOff(bytes, threads) ? StreamingStores::kAlways
-                                                                                    : StreamingStores::kNever;
+    stream = bytes >= options_.streaming_threshold_bytes ? StreamingStores::kAlways : StreamingStores::kNever;
   }
   // An instance is prepared (forward kinematics, driver activations, skin
   // table) by the first thread to reach one of its chunks; a thread that

@@ -39,12 +39,16 @@ struct CrowdOptions {
   uint32_t chunk_vertices = 4096;
   // Streaming stores (see EvaluatorOptions), decided once per frame: kAuto
   // streams when the whole crowd's outputs exceed
-  // `streaming_threshold_bytes` and streaming pays on this CPU at the
-  // crowd's thread count (StreamingStoresPayOff), as one large mesh's
-  // would. On the AMD EPYC guest of the README's figures the 500-instance
-  // crowd with tangents ran, one thread, at 494 M/s streamed against 517
-  // cached, and two threads at 913 against 878 (AVX-512, one run, medians
-  // of 3); kAuto picks the faster of each there.
+  // `streaming_threshold_bytes`, on any CPU and thread count. One large
+  // mesh on AMD's cores with one thread writes faster with cached stores
+  // past 16 MiB (StreamingStoresPayOff); a crowd does not: its instances
+  // share their rest data, which cached stores push out of the cache. On
+  // the AMD EPYC guest of the README's figures, 500 instances of 5,000
+  // vertices, one thread, alternated, three rounds, medians of 3: AVX-512
+  // with tangents 4.96-5.10 ms a frame streamed against 5.19-5.20 cached,
+  // without 3.76-3.78 against 3.90-3.93; AVX2 with tangents 9.12-9.32
+  // against 9.62-10.05, without 7.55-8.00 against 7.76-7.91 (the
+  // `Crowd/.../stream` and `/cached` rows). Two threads streamed already.
   StreamingStores streaming_stores = StreamingStores::kAuto;
   size_t streaming_threshold_bytes = size_t(2) << 20;
 };

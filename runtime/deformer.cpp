@@ -486,6 +486,7 @@ Status Evaluator::Validate(const QuaternionPose& pose, const MeshOutput& out) co
 
 void Evaluator::SetActivations(std::span<const float> driver_values) {
   const Rig& rig = deformer_.rig();
+  const bool half = deformer_.delta_precision_ == DeltaPrecision::kHalf;
   float* activation = activations_.data();
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const uint32_t n = DriverBasisCount(rig.drivers[d]);
@@ -507,7 +508,6 @@ void Evaluator::SetActivations(std::span<const float> driver_values) {
     } else {
       w.basis[0].activation = activation[0];
     }
-    const bool half = deformer_.delta_precision_ == DeltaPrecision::kHalf;
     for (kernel::ActiveBasis& basis : w.basis)
       for (int g = 0; g < 3; ++g) basis.weight[g] = half ? basis.activation * deformer_.delta_scales_[g] : basis.activation;
     activation += n;

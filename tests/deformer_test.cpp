@@ -330,6 +330,44 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
     EXPECT_EQ(std::count(pos[i].begin(), pos[i].end(), -7.0f), std::ptrdiff_t(pos[i].size())) << "instance " << i;
 }
 
+// The crowd's kAuto stores: streamed once the whole crowd's outputs reach the
+// threshold, on one thread too and past 16 MiB (where one large mesh on an
+// AMD CPU keeps cached stores), cached below it; the same bits either way.
+TEST(Crowd, AutoStreamsAboveTheThresholdOnOneThreadPastSixteenMiB) {
+  testing::SyntheticRigOptions o;
+  o.vertices = 4096;
+  o.drivers = 0;
+  const testing::TestRig rig = testing::MakeSyntheticRig(o);
+  std::unique_ptr<Deformer> deformer;
+  ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
+  constexpr int kInstances = 180;  // 180 x 4096 x 24 bytes: 16.9 MiB of positions and normals
+  const std::vector<const Deformer*> instances(kInstances, deformer.get());
+  std::vector<float> euler, translations;
+  testing::MakeRandomPose(rig, 3, &euler, &translations);
+  const std::vector<EulerPose> poses(kInstances, EulerPose{euler, translations});
+  using Floats = std::vector<float, kernel::AlignedAllocator<float>>;
+  std::vector<Floats> pos(kInstances, Floats(3 * size_t(rig.vertex_count))), nrm = pos;
+  std::vector<MeshOutput> outputs;
+  for (int i = 0; i < kInstances; ++i) outputs.push_back({pos[i], 3, nrm[i], 3});
+  ASSERT_GT(size_t(kInstances) * 24 * rig.vertex_count, size_t(16) << 20);
+  for (SimdLevel level : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (!SimdLevelSupported(level)) continue;
+    SCOPED_TRACE(SimdLevelName(level));
+    CrowdOptions options;
+    options.simd_level = level;
+    options.max_threads = 1;
+    CrowdEvaluator streamed(instances, options);
+    ASSERT_TRUE(streamed.Run(poses, outputs).ok());
+    EXPECT_TRUE(streamed.streamed_positions());
+    const std::vector<float> first(pos[kInstances - 1].begin(), pos[kInstances - 1].end());
+    options.streaming_threshold_bytes = size_t(kInstances) * 24 * rig.vertex_count + 1;
+    CrowdEvaluator cached(instances, options);
+    ASSERT_TRUE(cached.Run(poses, outputs).ok());
+    EXPECT_FALSE(cached.streamed_positions());
+    EXPECT_EQ(std::vector<float>(pos[kInstances - 1].begin(), pos[kInstances - 1].end()), first);
+  }
+}
+
 // The crowd's two threads meet on every instance: one chunk a block (so an
 // instance's chunks are taken by both threads) and many frames, each frame's
 // poses new, each instance bitwise what its own Evaluator gives. A thread
