@@ -329,6 +329,7 @@ FittedRigFixture* GetFittedRigFixture() {
       for (size_t i = 0; i < 3 * J; ++i)
         f->angles[t].push_back(float(amplitude[i] * std::sin(2 * M_PI * hertz[i] * t / 60.0 + phase[i])));
     for (const std::vector<float>& a : f->angles) f->frames.push_back(runtime::EulerPose{a, {}});
+    f->rotations.reserve(f->angles.size());  // the poses' spans point into them
     for (const std::vector<float>& a : f->angles) {
       std::vector<float>& r = f->rotations.emplace_back(4 * J);
       for (size_t j = 0; j < J; ++j) {

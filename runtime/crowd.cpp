@@ -37,6 +37,9 @@ CrowdEvaluator::CrowdEvaluator(std::span<const Deformer* const> instances, Crowd
       chunks_.push_back({i, b, std::min(blocks, b + chunk_blocks), i + uint64_t(kPrepareLag) * k});
     vertex_count_ += instances[i]->vertex_count();
   }
+  std::vector<const Deformer*> sorted(instances.begin(), instances.end());
+  std::sort(sorted.begin(), sorted.end());
+  shares_deformers_ = std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end();
   // An instance's later chunks are handed out a few chunks after its first,
   // so the thread that takes one rarely finds the instance still being
   // prepared (RunAll).
@@ -64,16 +67,18 @@ Status CrowdEvaluator::ValidateAll(std::span<const PoseT> poses, std::span<const
 template <typename PoseT>
 void CrowdEvaluator::RunAll(std::span<const PoseT> poses, std::span<const MeshOutput> outputs) {
   // One streaming decision for the frame, on all instances' output bytes:
-  // above the threshold on any CPU and thread count (CrowdOptions says why;
-  // one large mesh's StreamingStoresPayOff exception, AMD with one thread,
-  // measured the other way for a crowd).
+  // from the threshold on, where streaming pays for one mesh of that size
+  // (StreamingStoresPayOff) or the instances share a Deformer, whose rest
+  // data cached stores would push out of the cache (CrowdOptions).
   StreamingStores stream = options_.streaming_stores;
   const int threads = Evaluator::RegionThreads(options_.max_threads);
   if (stream == StreamingStores::kAuto) {
     size_t bytes = 0;
     for (size_t i = 0; i < outputs.size(); ++i)
       bytes += Evaluator::OutputBytes(outputs[i], evaluators_[i]->deformer_.vertex_count());
-    stream = bytes >= options_.streaming_threshold_bytes ? StreamingStores::kAlways : StreamingStores::kNever;
+    stream = bytes >= options_.streaming_threshold_bytes && (shares_deformers_ || StreamingStoresPayOff(bytes, threads))
+                 ? StreamingStores::kAlways
+                 : StreamingStores::kNever;
   }
   // An instance is prepared (forward kinematics, driver activations, skin
   // table) by the first thread to reach one of its chunks; a thread that

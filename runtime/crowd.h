@@ -38,11 +38,13 @@ struct CrowdOptions {
   // per-chunk overhead (one kernel call, about 0.1 us) stays under 1%.
   uint32_t chunk_vertices = 4096;
   // Streaming stores (see EvaluatorOptions), decided once per frame: kAuto
-  // streams when the whole crowd's outputs exceed
-  // `streaming_threshold_bytes`, on any CPU and thread count. One large
-  // mesh on AMD's cores with one thread writes faster with cached stores
-  // past 16 MiB (StreamingStoresPayOff); a crowd does not: its instances
-  // share their rest data, which cached stores push out of the cache. On
+  // streams when the whole crowd's outputs reach
+  // `streaming_threshold_bytes` and streaming pays for one mesh of that
+  // size on this CPU at the crowd's thread count (StreamingStoresPayOff),
+  // or the instances share a Deformer. One large mesh on AMD's cores with
+  // one thread writes faster with cached stores past 16 MiB; a crowd of
+  // shared rigs does not: cached stores push the shared rest data out of
+  // the cache. On
   // the AMD EPYC guest of the README's figures, 500 instances of 5,000
   // vertices, one thread, alternated, three rounds, medians of 3: AVX-512
   // with tangents 4.96-5.10 ms a frame streamed against 5.19-5.20 cached,
@@ -107,6 +109,7 @@ class CrowdEvaluator {
 
   CrowdOptions options_;
   std::vector<std::unique_ptr<Evaluator>> evaluators_;
+  bool shares_deformers_ = false;  // two instances or more of one Deformer
   std::unique_ptr<Prepared[]> prepared_;
   std::vector<Chunk> chunks_;
   uint64_t vertex_count_ = 0;

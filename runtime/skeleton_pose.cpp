@@ -23,7 +23,9 @@ namespace internal {
 // past n are computed and ignored). The Euler pose's 3J half-angle sines
 // and cosines were most of forward kinematics' time through 6J libm calls;
 // written as a scalar loop for the compiler to vectorise, it stayed scalar
-// on baseline x86-64 (round() is a libm call there without SSE4.1).
+// on baseline x86-64 (round() is a libm call there without SSE4.1). Swing
+// and twist drivers read from Euler poses take their joints' rotations
+// with it too.
 void SinCos(const float* x, size_t n, float* s, float* c) {
   constexpr float kTwoOverPi = 0.636619772367581343f;
   constexpr float kPiOver2A = 1.5703125f, kPiOver2B = 4.837512969970703125e-4f, kPiOver2C = 7.54978995489188e-8f;
@@ -57,7 +59,7 @@ void SinCos(const float* x, size_t n, float* s, float* c) {
 
 // atan2(y[i], x[i]) for n pairs, 4 at a time in generic vectors (as SinCos:
 // no libm call, no branch). The octant's reduction: t = min / max in [0, 1],
-// above tan(pi/8) u = (t - 1) / (t + 1) (from min and max, one rounding),
+// above tan(pi/8) u = (t - 1) / (t + 1) (from min and max, not from t rounded),
 // else u = t; then the minimax polynomial of Cephes' atanf on u, and the
 // angle as m pi/4 + -atan(u) for the octant's m in 0..4, m pi/4 added last
 // as a float and its remainder (so an angle near 0.4 or a half turn is not
@@ -66,7 +68,8 @@ void SinCos(const float* x, size_t n, float* s, float* c) {
 // Driver values from rotations were most of their time in libm's atan2f and
 // asinf, whose branches on the argument's range mispredict frame to frame.
 // The arrays hold n rounded up to 4 pairs (the lanes past n are computed
-// and ignored).
+// and ignored). Its domain is the drivers': finite pairs with |x| + |y|
+// below FLT_MAX (a NaN beside a zero gives +-0, not NaN).
 void Atan2(const float* y, const float* x, size_t n, float* out) {
   constexpr double kPiOver4Exact = 0.785398163397448309616;
   constexpr float kPiOver4 = float(kPiOver4Exact), kPiOver4Low = float(kPiOver4Exact - double(kPiOver4));

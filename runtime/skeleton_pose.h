@@ -45,7 +45,7 @@ void ComputeSkinMatrices(const Skeleton& skeleton, const QuaternionPose& pose,
 
 // Swing-twist decomposition of a rotation (unit quaternion x, y, z, w) about
 // its own `axis`: q = swing * twist, twist about `axis` by `twist_rad` in
-// [-pi, pi], swing about an axis perpendicular to it, returned as its rotation
+// (-pi, pi], swing about an axis perpendicular to it, returned as its rotation
 // vector (axis times angle, zero along `axis`). Cost O(1).
 void SwingTwist(const float* rotation, uint32_t axis, float* twist_rad, float swing[3]);
 

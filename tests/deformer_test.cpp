@@ -330,10 +330,13 @@ TEST(Crowd, EveryInstanceMatchesTheReferenceAndTheEvaluator) {
     EXPECT_EQ(std::count(pos[i].begin(), pos[i].end(), -7.0f), std::ptrdiff_t(pos[i].size())) << "instance " << i;
 }
 
-// The crowd's kAuto stores: streamed once the whole crowd's outputs reach the
-// threshold, on one thread too and past 16 MiB (where one large mesh on an
-// AMD CPU keeps cached stores), cached below it; the same bits either way.
-TEST(Crowd, AutoStreamsAboveTheThresholdOnOneThreadPastSixteenMiB) {
+// The crowd's kAuto stores: a crowd of one shared Deformer streams once its
+// outputs reach the threshold, on one thread too and past 16 MiB, where one
+// large mesh on an AMD CPU keeps cached stores (so on AMD the previous rule,
+// one mesh's, fails this; elsewhere both stream); below the threshold it
+// caches; every instance gets the same bits either way.
+TEST(Crowd, AutoStreamsASharedRigAboveTheThresholdOnOneThreadPastSixteenMiB) {
+  if (!SimdLevelSupported(SimdLevel::kAvx2)) GTEST_SKIP() << "no SIMD level with streaming stores";
   testing::SyntheticRigOptions o;
   o.vertices = 4096;
   o.drivers = 0;
@@ -341,6 +344,8 @@ TEST(Crowd, AutoStreamsAboveTheThresholdOnOneThreadPastSixteenMiB) {
   std::unique_ptr<Deformer> deformer;
   ASSERT_TRUE(Deformer::Create(rig.view(), &deformer).ok());
   constexpr int kInstances = 180;  // 180 x 4096 x 24 bytes: 16.9 MiB of positions and normals
+  const size_t bytes = size_t(kInstances) * 24 * rig.vertex_count;
+  ASSERT_GT(bytes, size_t(16) << 20);
   const std::vector<const Deformer*> instances(kInstances, deformer.get());
   std::vector<float> euler, translations;
   testing::MakeRandomPose(rig, 3, &euler, &translations);
@@ -349,7 +354,6 @@ TEST(Crowd, AutoStreamsAboveTheThresholdOnOneThreadPastSixteenMiB) {
   std::vector<Floats> pos(kInstances, Floats(3 * size_t(rig.vertex_count))), nrm = pos;
   std::vector<MeshOutput> outputs;
   for (int i = 0; i < kInstances; ++i) outputs.push_back({pos[i], 3, nrm[i], 3});
-  ASSERT_GT(size_t(kInstances) * 24 * rig.vertex_count, size_t(16) << 20);
   for (SimdLevel level : {SimdLevel::kAvx2, SimdLevel::kAvx512}) {
     if (!SimdLevelSupported(level)) continue;
     SCOPED_TRACE(SimdLevelName(level));
@@ -359,12 +363,19 @@ TEST(Crowd, AutoStreamsAboveTheThresholdOnOneThreadPastSixteenMiB) {
     CrowdEvaluator streamed(instances, options);
     ASSERT_TRUE(streamed.Run(poses, outputs).ok());
     EXPECT_TRUE(streamed.streamed_positions());
-    const std::vector<float> first(pos[kInstances - 1].begin(), pos[kInstances - 1].end());
-    options.streaming_threshold_bytes = size_t(kInstances) * 24 * rig.vertex_count + 1;
+    const std::vector<Floats> streamed_pos = pos, streamed_nrm = nrm;
+    for (int i = 0; i < kInstances; ++i) {
+      std::fill(pos[i].begin(), pos[i].end(), -7.0f);
+      std::fill(nrm[i].begin(), nrm[i].end(), -7.0f);
+    }
+    options.streaming_threshold_bytes = bytes + 1;
     CrowdEvaluator cached(instances, options);
     ASSERT_TRUE(cached.Run(poses, outputs).ok());
     EXPECT_FALSE(cached.streamed_positions());
-    EXPECT_EQ(std::vector<float>(pos[kInstances - 1].begin(), pos[kInstances - 1].end()), first);
+    for (int i = 0; i < kInstances; ++i) {
+      ASSERT_EQ(pos[i], streamed_pos[i]) << "instance " << i;
+      ASSERT_EQ(nrm[i], streamed_nrm[i]) << "instance " << i;
+    }
   }
 }
 
@@ -1213,9 +1224,12 @@ TEST(Deformer, DriverValuesFromLocalRotationsAreTheAngles) {
     EXPECT_NEAR(values[d], euler[3 * rig.drivers[d].joint + rig.drivers[d].axis], 2e-5) << "driver " << d;
 }
 
-// ComputeDriverValues stages every driver's atan2s in one array: each driver
+// The batch readers stage drivers' atan2s 32 drivers at a time: each driver
 // still reads its own coordinate, whatever reads the same joint before it
-// (Euler axes, a swing between them, the joint again after another).
+// (Euler axes, a swing between them, the joint again after another), across
+// chunk boundaries (5 x 9 = 45 drivers), from quaternion poses
+// (ComputeDriverValues) and from Euler poses (DriverValuesFromEuler, whose
+// Euler drivers stage nothing).
 TEST(Deformer, DriversSharingAJointEachReadTheirOwnCoordinate) {
   testing::TestRig rig = testing::MakeSyntheticRig({});
   std::vector<float> euler, translations, rotations, relatives;
@@ -1228,18 +1242,25 @@ TEST(Deformer, DriversSharingAJointEachReadTheirOwnCoordinate) {
     d.coordinate = coordinate;
     return d;
   };
-  rig.drivers = {driver(1, 0, DriverCoordinate::kEuler),  driver(1, 2, DriverCoordinate::kEuler),
-                 driver(1, 1, DriverCoordinate::kSwingA), driver(1, 1, DriverCoordinate::kEuler),
-                 driver(2, 0, DriverCoordinate::kTwist),  driver(2, 2, DriverCoordinate::kEuler),
-                 driver(1, 1, DriverCoordinate::kEuler),  driver(3, 1, DriverCoordinate::kEuler)};
-  std::vector<float> values(rig.drivers.size(), -99.0f);
+  const Driver pattern[] = {driver(1, 0, DriverCoordinate::kEuler),  driver(1, 2, DriverCoordinate::kEuler),
+                            driver(1, 1, DriverCoordinate::kSwingA), driver(1, 1, DriverCoordinate::kEuler),
+                            driver(2, 0, DriverCoordinate::kTwist),  driver(2, 2, DriverCoordinate::kEuler),
+                            driver(1, 1, DriverCoordinate::kEuler),  driver(3, 1, DriverCoordinate::kEuler),
+                            driver(4, 2, DriverCoordinate::kSwingB)};
+  rig.drivers.clear();
+  for (int copy = 0; copy < 5; ++copy) rig.drivers.insert(rig.drivers.end(), std::begin(pattern), std::end(pattern));
+  std::vector<float> values(rig.drivers.size(), -99.0f), from_euler(rig.drivers.size(), -99.0f);
   ComputeDriverValues(rig.view(), rotations, values);
+  DriverValuesFromEuler(rig.drivers, euler, from_euler);
   for (size_t d = 0; d < rig.drivers.size(); ++d) {
     const Driver& dr = rig.drivers[d];
-    if (dr.coordinate == DriverCoordinate::kEuler)
-      EXPECT_NEAR(values[d], euler[3 * dr.joint + dr.axis], 2e-5) << "driver " << d;
-    else  // the swing-twist read on its own (its values: RuntimeMath tests)
-      EXPECT_NEAR(values[d], DriverValueFromRelativeRotation(dr, &relatives[4 * dr.joint]), 2e-5) << "driver " << d;
+    // An Euler driver reads its angle; a swing-twist one as read on its own
+    // (its values: the RuntimeMath and SwingTwist tests).
+    const float expect = dr.coordinate == DriverCoordinate::kEuler
+                             ? euler[3 * dr.joint + dr.axis]
+                             : DriverValueFromRelativeRotation(dr, &relatives[4 * dr.joint]);
+    EXPECT_NEAR(values[d], expect, 2e-5) << "driver " << d << ", quaternion pose";
+    EXPECT_NEAR(from_euler[d], expect, 2e-5) << "driver " << d << ", Euler pose";
   }
 }
 
