@@ -635,12 +635,10 @@ void Evaluator::PrepareKernel(const MeshOutput& out, kernel::Args* args,
   a.joint_bits = df.joint_bits_;
   a.weights = df.block_weights_.data();
   a.half_deltas = df.delta_precision_ == DeltaPrecision::kHalf;
-  if (a.half_deltas) {
+  if (a.half_deltas)
     a.deltas_half = df.block_deltas_half_.data();
-    for (int g = 0; g < 3; ++g) a.delta_scale[g] = df.delta_scales_[g];
-  } else {
+  else
     a.deltas = df.block_deltas_.data();
-  }
   a.group_start = df.block_group_start_.data();
   a.table_start = df.block_table_start_.data();
   a.group_driver = df.group_driver_.data();

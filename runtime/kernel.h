@@ -30,7 +30,7 @@
 //               rig has normals) of normals, then (if it has tangents) of
 //               tangents; or, with DeltaPrecision::kHalf, the same as IEEE
 //               binary16 values (deltas_half), group g (positions, normals,
-//               tangents) stored divided by delta_scale[g], a power of two
+//               tangents) stored divided by its scale (Deformer::delta_scales_), a power of two
 //               (exact) that puts the group's largest magnitude in
 //               [2^14, 2^15), so none overflows and each keeps 11
 //               significant bits: relative error at most 2^-11 per delta
@@ -202,7 +202,8 @@ static inline float FloatFromHalf(uint16_t h) {
   __builtin_memcpy(&v, &h, 2);
   return float(v);
 #else
-  const uint32_t bits = uint32_t(h & 0x7fffu) << 13 | uint32_t(h & 0x8000u) << 16;
+  // Sign-extended, the sign lands in bit 31 (bits 28-30 cleared by the mask).
+  const uint32_t bits = uint32_t(int32_t(int16_t(h)) << 13) & 0x8fffe000u;
   float f;
   __builtin_memcpy(&f, &bits, 4);
   return f * 0x1p112f;

@@ -32,9 +32,8 @@ struct AlignedAllocator {
 inline constexpr size_t PackedDirectionBytes(uint32_t encoding) { return encoding == 1 ? 8 : 4; }
 
 // One basis function of a driver's window this frame: its activation, and
-// that times each group's delta scale (positions, normals, tangents;
-// Args::delta_scale, 1 with float deltas), which the SIMD kernels multiply
-// halves by. The products are made once a frame here, not per entry of
+// that times each group's delta scale (positions, normals, tangents; 1 with
+// float deltas), which every kernel multiplies halves by. The products are made once a frame here, not per entry of
 // every block (a multiply and a broadcast from a register each, where the
 // kernel now broadcasts from memory); the same float products, so the same
 // bits.
@@ -71,12 +70,11 @@ struct Args {
   // FFD (see above): per block, its groups; of a group, only the entries of
   // its driver's window are read (ForEachActiveEntry).
   // The layout, stated (not inferred from which pointer is set): floats in
-  // `deltas`, or binary16 halves in `deltas_half`, each group times
-  // delta_scale[g].
+  // `deltas`, or binary16 halves in `deltas_half`, whose group scales are
+  // in the windows' weights (ActiveBasis).
   bool half_deltas = false;
   const float* deltas = nullptr;
   const uint16_t* deltas_half = nullptr;
-  float delta_scale[3] = {1, 1, 1};       // positions, normals, tangents (halves only)
   const uint32_t* group_start = nullptr;   // block count + 1
   const uint32_t* table_start = nullptr;   // block count: its first table group
   const uint32_t* group_driver = nullptr;  // per group

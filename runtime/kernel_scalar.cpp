@@ -5,6 +5,7 @@
 // table and scalar code it ran at 0.45x the plain reference loop). It is the
 // reference the SIMD levels are tested against.
 #include <cmath>
+#include <type_traits>
 
 #include "runtime/float4.h"
 #include "runtime/kernel.h"
@@ -53,11 +54,26 @@ void StorePacked(const float* x, const float* y, const float* z, const float* w,
   StorePackedWords(word0, word1, count, encoding, out, stride);
 }
 
-// Delta value x of the entry array as a float (kernel.h): a float, or a
-// half times its group's scale.
-inline float Delta(const Args& a, size_t x, int group) {
-  if (!a.half_deltas) return a.deltas[x];
-  return a.delta_scale[group] * FloatFromHalf(a.deltas_half[x]);
+// Adds `rows` rows of an entry's deltas times their group's weight (3 rows
+// a group: positions, normals, tangents) to the block's rows: floats times
+// the activation, or halves times the activation times the group's scale
+// (ActiveBasis::weight, the SIMD kernels' product). One plain 16-lane loop
+// per row, which the compiler vectorises. With the precision tested and the
+// scale multiplied per delta, GCC vectorised half of each row and left the
+// rest scalar: halves added 22.6 us to the fitted Cesium Man rig's 42.5 us
+// of LBS, floats 8.0; now 11 (runtime/README.md, Half-precision deltas).
+template <typename Delta>
+inline void AddEntry(const Delta* deltas, const float* weight, uint32_t rows, float (*moved)[kBlock]) {
+  for (uint32_t r = 0; r < rows; ++r) {
+    const float w = weight[r / 3];
+    const Delta* d = deltas + r * kBlock;
+    for (uint32_t i = 0; i < kBlock; ++i) {
+      if constexpr (std::is_same_v<Delta, float>)
+        moved[r][i] += w * d[i];
+      else
+        moved[r][i] += w * FloatFromHalf(d[i]);
+    }
+  }
 }
 
 }  // namespace
@@ -90,11 +106,16 @@ void RunScalar(const Args& a, uint32_t block_begin, uint32_t block_end) {
       }
     }
     const uint32_t rows = a.tangents_xy != nullptr ? 9 : a.normals_xy != nullptr ? 6 : 3;
-    ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) {
-      for (uint32_t r = 0; r < rows; ++r)
-        for (uint32_t i = 0; i < kBlock; ++i)
-          moved[r][i] += basis.activation * Delta(a, e * delta_entry + r * kBlock + i, int(r / 3));
-    });
+    if (a.half_deltas) {
+      ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) {
+        AddEntry(a.deltas_half + e * delta_entry, basis.weight, rows, moved);
+      });
+    } else {
+      ForEachActiveEntry(a, b, [&](uint32_t e, const ActiveBasis& basis) {
+        const float activation[3] = {basis.activation, basis.activation, basis.activation};
+        AddEntry(a.deltas + e * delta_entry, activation, rows, moved);
+      });
+    }
     float ox[kBlock], oy[kBlock], oz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock], tx[kBlock], ty[kBlock], tz[kBlock];
     for (uint32_t i = 0; i < kBlock; ++i) {
       Float4 column[4] = {};  // the blended matrix's columns (m0c, m1c, m2c, 0)
