@@ -100,26 +100,43 @@ void OtherEulerTriple(T* e) {
   e[2] -= half_turn(e[2]);
 }
 
-// Euler XYZ angles of a row-major rotation matrix R = Rz(z) Ry(y) Rx(x).
+// Euler XYZ angles of a row-major rotation matrix R = Rz(z) Ry(y) Rx(x),
+// in two halves that the runtime's driver reader runs with many drivers'
+// atan2s between them (skeleton_pose.cpp, StageRead / FinishRead).
 // Every rotation has two triples, (x, y, z) and (x - pi sgn x, sgn(y) pi - y,
-// z - pi sgn z); this returns the one nearest rest, |x| + |z| <= pi, so y may
-// pass a quarter turn. A twist of 100 degrees about y then reads back as
+// z - pi sgn z); the one read is the one nearest rest, |x| + |z| <= pi, so y
+// may pass a quarter turn. A twist of 100 degrees about y then reads back as
 // (0, 100, 0), not as (180, 80, 180): a driver on the middle axis sees the
 // same value whether the pose came as Euler angles or as a quaternion.
 // At the singularity |y| = pi/2 the split between x and z is arbitrary; x = 0.
+//
+// First half: angle c is atan2(y[c], x[c]) (y's asin(s) as atan2(s,
+// sqrt(1 - s^2)), which needs no branch on |s| near 1).
+template <typename T>
+void EulerXyzAtan2Arguments(const T* r, T* y, T* x) {
+  const T s = std::clamp(-r[6], T(-1), T(1));
+  y[1] = s, x[1] = std::sqrt((T(1) - s) * (T(1) + s));
+  if (std::abs(s) < T(1) - T(1e-6)) {
+    y[0] = r[7], x[0] = r[8], y[2] = r[3], x[2] = r[0];
+  } else {  // gimbal lock: x = 0 (atan2(0, 1))
+    y[0] = 0, x[0] = 1, y[2] = -r[1], x[2] = r[4];
+  }
+}
+
+// Second half: the atan2s' triple made the one nearest rest, each angle in
+// [-pi, pi) wrapped into (-pi, pi] (atan2(-0, -1) is -pi).
+template <typename T>
+void EulerXyzNearestRest(T* euler) {
+  if (std::abs(euler[0]) + std::abs(euler[2]) > T(3.14159265358979323846)) OtherEulerTriple(euler);
+  for (int c = 0; c < 3; ++c) euler[c] = WrapAngle(euler[c]);
+}
+
 template <typename T>
 void EulerXyzFromMatrix(const T* r, T* euler) {
-  const T s = std::clamp(-r[6], T(-1), T(1));
-  euler[1] = std::asin(s);
-  if (std::abs(s) < T(1) - T(1e-6)) {
-    euler[0] = std::atan2(r[7], r[8]);
-    euler[2] = std::atan2(r[3], r[0]);
-  } else {
-    euler[0] = 0;
-    euler[2] = std::atan2(-r[1], r[4]);
-  }
-  if (std::abs(euler[0]) + std::abs(euler[2]) > T(3.14159265358979323846)) OtherEulerTriple(euler);
-  for (int c = 0; c < 3; ++c) euler[c] = WrapAngle(euler[c]);  // atan2(-0, -1) is -pi
+  T y[3], x[3];
+  EulerXyzAtan2Arguments(r, y, x);
+  for (int c = 0; c < 3; ++c) euler[c] = std::atan2(y[c], x[c]);
+  EulerXyzNearestRest(euler);
 }
 
 template <typename T>

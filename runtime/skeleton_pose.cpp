@@ -255,16 +255,9 @@ void SwingQuaternion(const float* q, uint32_t axis, float* s) {
 // FinishRead takes besides their angles.
 uint32_t StageRead(const Driver& d, const float* relative, float* y, float* x, float* aux) {
   if (d.coordinate == DriverCoordinate::kEuler) {
-    // rigmath::EulerXyzFromMatrix's angles, asin(s) as atan2(s, sqrt(1 - s^2)).
     float r[9];
     rigmath::QuatToMatrix(relative, r);
-    const float s = std::clamp(-r[6], -1.0f, 1.0f);
-    y[1] = s, x[1] = std::sqrt((1.0f - s) * (1.0f + s));
-    if (std::abs(s) < 1.0f - 1e-6f) {
-      y[0] = r[7], x[0] = r[8], y[2] = r[3], x[2] = r[0];
-    } else {  // gimbal lock: x = 0 (atan2(0, 1))
-      y[0] = 0.0f, x[0] = 1.0f, y[2] = -r[1], x[2] = r[4];
-    }
+    rigmath::EulerXyzAtan2Arguments(r, y, x);  // rigmath::EulerXyzFromMatrix's first half
     return 3;
   }
   float q[4];
@@ -288,10 +281,9 @@ uint32_t StageRead(const Driver& d, const float* relative, float* y, float* x, f
 float FinishRead(const Driver& d, const float* angle, const float* aux) {
   switch (d.coordinate) {
     case DriverCoordinate::kEuler: {
-      // The triple nearest rest (rigmath::EulerXyzFromMatrix).
       float e[3] = {angle[0], angle[1], angle[2]};
-      if (std::abs(e[0]) + std::abs(e[2]) > kPi) rigmath::OtherEulerTriple(e);
-      return rigmath::WrapAngle(e[d.axis]);  // atan2(-0, -1) is -pi
+      rigmath::EulerXyzNearestRest(e);  // and its second
+      return e[d.axis];
     }
     case DriverCoordinate::kTwist:
       return rigmath::WrapAngle(2.0f * angle[0]);  // at w = 0 it can be -pi
