@@ -17,6 +17,11 @@ option(SKINFFD_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SKINFFD_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(SKINFFD_SANITIZE "Build everything with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(SKINFFD_FUZZ "Build the libFuzzer targets (clang only)" OFF)
+# ThreadSanitizer, for the runtime's OpenMP loops (the vertex blocks, the
+# crowd's instances): clang with LLVM's OpenMP, whose Archer tool tells TSan
+# what libomp's barriers order (run with OMP_TOOL_LIBRARIES=libarcher.so;
+# .ci/portability). With SKINFFD_RUNTIME_ONLY.
+option(SKINFFD_TSAN "Build with ThreadSanitizer (clang, libomp + Archer)" OFF)
 # The runtime alone: the runtime, the rig-file reader and the C API, needing
 # the standard library (and OpenMP, below) and nothing else; no fitter, no
 # tools, no tests.
@@ -51,6 +56,13 @@ add_compile_options(-Wall -Wextra)
 if(SKINFFD_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(SKINFFD_TSAN)
+  if(NOT SKINFFD_RUNTIME_ONLY OR NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "SKINFFD_TSAN needs SKINFFD_RUNTIME_ONLY=ON and clang (LLVM's OpenMP with Archer)")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
 endif()
 if(SKINFFD_FUZZ)
   # Instrument every library for coverage; the fuzz targets add the driver.
