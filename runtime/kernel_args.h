@@ -33,10 +33,13 @@ inline constexpr size_t PackedDirectionBytes(uint32_t encoding) { return encodin
 
 // One basis function of a driver's window this frame: its activation, and
 // that times each group's delta scale (positions, normals, tangents; 1 with
-// float deltas), which every kernel multiplies halves by. The products are made once a frame here, not per entry of
-// every block (a multiply and a broadcast from a register each, where the
-// kernel now broadcasts from memory); the same float products, so the same
-// bits.
+// float deltas), which every kernel multiplies halves by. The products are
+// made once a frame here, not per entry of every block (in the SIMD kernels
+// a multiply and a broadcast from a register each, where they now broadcast
+// from memory): the same float products, so the same bits as before. The
+// scale is a power of two, so activation * (scale * half), the portable
+// kernel's order before, rounds to the same float unless a product leaves
+// the normal range.
 struct ActiveBasis {
   float activation = 0;
   float weight[3] = {0, 0, 0};

@@ -57,11 +57,12 @@ void StorePacked(const float* x, const float* y, const float* z, const float* w,
 // Adds `rows` rows of an entry's deltas times their group's weight (3 rows
 // a group: positions, normals, tangents) to the block's rows: floats times
 // the activation, or halves times the activation times the group's scale
-// (ActiveBasis::weight, the SIMD kernels' product). One plain 16-lane loop
+// (ActiveBasis::weight, the product the SIMD kernels take too). One plain 16-lane loop
 // per row, which the compiler vectorises. With the precision tested and the
 // scale multiplied per delta, GCC vectorised half of each row and left the
-// rest scalar: halves added 22.6 us to the fitted Cesium Man rig's 42.5 us
-// of LBS, floats 8.0; now 11 (runtime/README.md, Half-precision deltas).
+// rest scalar: halves added about 22.6 us to the fitted Cesium Man rig's
+// 42.5 us of LBS, floats about 8.5; now about 11 (runtime/README.md,
+// Half-precision deltas).
 template <typename Delta>
 inline void AddEntry(const Delta* deltas, const float* weight, uint32_t rows, float (*moved)[kBlock]) {
   for (uint32_t r = 0; r < rows; ++r) {

@@ -124,7 +124,7 @@ void EulerXyzAtan2Arguments(const T* r, T* y, T* x) {
 }
 
 // Second half: the atan2s' triple made the one nearest rest, each angle in
-// [-pi, pi) wrapped into (-pi, pi] (atan2(-0, -1) is -pi).
+// [-pi, pi] wrapped into (-pi, pi] (atan2(-0, -1) is -pi).
 template <typename T>
 void EulerXyzNearestRest(T* euler) {
   if (std::abs(euler[0]) + std::abs(euler[2]) > T(3.14159265358979323846)) OtherEulerTriple(euler);
